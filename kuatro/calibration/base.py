@@ -1,0 +1,68 @@
+"""The calibration method interface."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..options import NoOptions, build_options
+
+
+@dataclass(frozen=True)
+class PointPairs:
+    """Corresponding joint positions seen by two sensors at the same instant.
+
+    ``source`` (n, 3) in the sensor being calibrated, ``target`` (n, 3) in the sensor it maps
+    to, ``weight`` (n,) ≥ 0 (joint confidences), ``t`` (n,) capture time, ``joint`` (n,) joint
+    index and ``body`` (n,) the index of the skeleton pair each point belongs to.
+    """
+
+    source: np.ndarray
+    target: np.ndarray
+    weight: np.ndarray
+    t: np.ndarray
+    joint: np.ndarray
+    body: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """A transform ``p_target = matrix · [p_source, 1]`` and how well it fits."""
+
+    matrix: np.ndarray  # (4, 4)
+    method: str
+    rms_m: float  # residual RMS over the pairs used, metres
+    fitness: float  # 1 / (1 + MSE in m²)
+    pairs: int  # joint pairs used
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Calibration:
+    """Base of calibration methods. Override ``_fit``."""
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    Options: ClassVar[type] = NoOptions
+    min_pairs: ClassVar[int] = 12
+
+    def __init__(self, options: Mapping[str, Any] | None = None, *, seed: int = 0) -> None:
+        self.options = build_options(self.Options, options, f"calibrations.{self.name}")
+        self.seed = seed
+
+    def fit(self, pairs: PointPairs) -> CalibrationResult:
+        """The transform that maps ``pairs.source`` onto ``pairs.target``."""
+        if len(pairs) < self.min_pairs:
+            raise CalibrationError(
+                f"{self.name}: {len(pairs)} joint pairs are too few (need at least {self.min_pairs})"
+            )
+        return self._fit(pairs)
+
+    def _fit(self, pairs: PointPairs) -> CalibrationResult:
+        raise NotImplementedError

@@ -1,0 +1,73 @@
+"""The ``kuatro`` command. Subcommands come from plugins (``register_commands``); this module only
+parses, dispatches, and turns ``KuatroError`` into one clear line and exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from . import __version__
+from .errors import KuatroError
+from .plugins import Plugins, load_plugins
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line (SPEC.md §5) instead of usage + error."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _global_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    parser.add_argument(
+        "--plugins-dir", type=Path, action="append", default=[], metavar="DIR",
+        help="load every *.py in DIR as a plugin (repeatable)",
+    )  # fmt: skip
+    parser.add_argument("--no-entry-points", action="store_true", help=argparse.SUPPRESS)
+
+
+def build_parser(plugins: Plugins) -> argparse.ArgumentParser:
+    parser = _Parser(prog="kuatro", description="Interactive music installations driven by full-body motion capture.")
+    parser.add_argument("--version", action="version", version=f"kuatro {__version__}")
+    _global_options(parser)
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    subparsers.required = True
+    plugins.pm.hook.register_commands(subparsers=subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else argv
+    pre = argparse.ArgumentParser(add_help=False)
+    _global_options(pre)
+    # Global options may stand anywhere (`kuatro server --debug`): take them out first.
+    early, rest = pre.parse_known_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if early.debug else logging.INFO,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s" if early.debug else "kuatro: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        plugins = load_plugins(early.plugins_dir, entry_points=not early.no_entry_points)
+        parser = build_parser(plugins)
+        args = parser.parse_args(rest)
+        args.debug, args.plugins_dir = early.debug, early.plugins_dir
+        return int(args.handler(args, plugins) or 0)
+    except KuatroError as e:
+        if early.debug:
+            raise
+        print(f"kuatro: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""kuatro/commands"""

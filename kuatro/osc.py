@@ -1,0 +1,214 @@
+"""A strict OSC 1.0 codec.
+
+Kuatro decodes and encodes OSC itself rather than through python-osc because the server must
+name what is wrong with every bad packet (python-osc drops them silently), must read bundle
+timetags exactly (they are capture times), and sits on the per-frame path, where encoding with
+precomputed layouts is several times faster. python-osc serves as the independent reference in
+the tests.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import BadInput
+
+# Seconds between the NTP epoch (1900) and the Unix epoch (1970).
+NTP_UNIX_OFFSET_S = 2_208_988_800
+IMMEDIATELY = 1  # the OSC timetag that means "now"
+MAX_PACKET = 65_507  # the largest UDP payload over IPv4
+MAX_BUNDLE_DEPTH = 8
+
+_INT = struct.Struct(">i")
+_FLOAT = struct.Struct(">f")
+_UINT64 = struct.Struct(">Q")
+
+
+@dataclass(frozen=True, slots=True)
+class OscMessage:
+    """A decoded message. ``timetag`` is the enclosing bundle's time (Unix seconds), or None
+    when the message came bare or in a bundle stamped "immediately"."""
+
+    address: str
+    args: tuple[Any, ...]
+    timetag: float | None = None
+
+
+def ntp_to_unix(ntp: int) -> float | None:
+    if ntp == IMMEDIATELY:
+        return None
+    return (ntp >> 32) - NTP_UNIX_OFFSET_S + (ntp & 0xFFFFFFFF) / 2**32
+
+
+def unix_to_ntp(t: float | None) -> int:
+    if t is None:
+        return IMMEDIATELY
+    seconds = math.floor(t)
+    fraction = int((t - seconds) * 2**32)
+    return ((int(seconds) + NTP_UNIX_OFFSET_S) << 32) | min(fraction, 0xFFFFFFFF)
+
+
+# ---------------------------------------------------------------------------------- decoding
+
+
+def _read_string(data: bytes, i: int, what: str) -> tuple[str, int]:
+    end = data.find(b"\x00", i)
+    if end < 0:
+        raise BadInput("malformed-packet", f"{what} is not terminated")
+    try:
+        text = data[i:end].decode("utf-8")
+    except UnicodeDecodeError:
+        raise BadInput("malformed-packet", f"{what} is not valid UTF-8") from None
+    i = (end + 4) & ~3
+    if i > len(data):
+        raise BadInput("malformed-packet", f"{what} padding runs past the end")
+    return text, i
+
+
+def _need(data: bytes, i: int, n: int, what: str) -> None:
+    if i + n > len(data):
+        raise BadInput("malformed-packet", f"packet ends inside {what}")
+
+
+def decode_message(data: bytes, timetag: float | None = None) -> OscMessage:
+    """Decode one OSC message. Raises ``BadInput`` naming what is wrong."""
+    if not data.startswith(b"/"):
+        raise BadInput("malformed-packet", "an OSC message must start with '/'")
+    if len(data) % 4:
+        raise BadInput("malformed-packet", f"length {len(data)} is not a multiple of 4")
+    address, i = _read_string(data, 0, "address")
+    if i >= len(data):
+        return OscMessage(address, (), timetag)  # no type tag string: OSC 1.0 allows it
+    if data[i : i + 1] != b",":
+        raise BadInput("malformed-packet", "type tag string must start with ','")
+    tags, i = _read_string(data, i, "type tags")
+    args: list[Any] = []
+    for tag in tags[1:]:
+        if tag == "i":
+            _need(data, i, 4, "an int")
+            args.append(_INT.unpack_from(data, i)[0])
+            i += 4
+        elif tag == "f":
+            _need(data, i, 4, "a float")
+            args.append(_FLOAT.unpack_from(data, i)[0])
+            i += 4
+        elif tag in "sS":
+            s, i = _read_string(data, i, "a string argument")
+            args.append(s)
+        elif tag == "d":
+            _need(data, i, 8, "a double")
+            args.append(struct.unpack_from(">d", data, i)[0])
+            i += 8
+        elif tag == "h":
+            _need(data, i, 8, "an int64")
+            args.append(struct.unpack_from(">q", data, i)[0])
+            i += 8
+        elif tag == "b":
+            _need(data, i, 4, "a blob size")
+            size = _INT.unpack_from(data, i)[0]
+            if size < 0:
+                raise BadInput("malformed-packet", "negative blob size")
+            _need(data, i + 4, size, "a blob")
+            args.append(bytes(data[i + 4 : i + 4 + size]))
+            i = (i + 4 + size + 3) & ~3
+        elif tag == "t":
+            _need(data, i, 8, "a timetag")
+            args.append(ntp_to_unix(_UINT64.unpack_from(data, i)[0]))
+            i += 8
+        elif tag == "c":
+            _need(data, i, 4, "a char")
+            args.append(chr(_INT.unpack_from(data, i)[0] & 0x10FFFF))
+            i += 4
+        elif tag == "T":
+            args.append(True)
+        elif tag == "F":
+            args.append(False)
+        elif tag in "NI":
+            args.append(None if tag == "N" else math.inf)
+        else:
+            raise BadInput("malformed-packet", f"unsupported type tag {tag!r}")
+    return OscMessage(address, tuple(args), timetag)
+
+
+def decode_packet(data: bytes) -> list[OscMessage]:
+    """Decode a datagram (a message or a bundle, bundles nested) into its messages, each with
+    the timetag of its innermost bundle. Raises ``BadInput``."""
+    if len(data) > MAX_PACKET:
+        raise BadInput("too-large", f"{len(data)} bytes")
+    out: list[OscMessage] = []
+    _decode_into(data, None, out, 0)
+    return out
+
+
+def _decode_into(data: bytes, timetag: float | None, out: list[OscMessage], depth: int) -> None:
+    if data.startswith(b"#bundle\x00"):
+        if depth >= MAX_BUNDLE_DEPTH:
+            raise BadInput("malformed-packet", "bundles nested too deep")
+        _need(data, 8, 8, "the bundle timetag")
+        tag = ntp_to_unix(_UINT64.unpack_from(data, 8)[0])
+        inner = timetag if tag is None else tag
+        i = 16
+        while i < len(data):
+            _need(data, i, 4, "a bundle element size")
+            size = _INT.unpack_from(data, i)[0]
+            if size <= 0 or size % 4:
+                raise BadInput("malformed-packet", f"bundle element size {size}")
+            _need(data, i + 4, size, "a bundle element")
+            _decode_into(data[i + 4 : i + 4 + size], inner, out, depth + 1)
+            i += 4 + size
+    else:
+        out.append(decode_message(data, timetag))
+
+
+# ---------------------------------------------------------------------------------- encoding
+
+
+def encode_string(s: str) -> bytes:
+    raw = s.encode("utf-8")
+    return raw + b"\x00" * (4 - len(raw) % 4)
+
+
+def encode_message(address: str, args: Sequence[Any] = ()) -> bytes:
+    """Encode one message: str → s, int → i, float → f, bool → T/F, bytes → b, None → N."""
+    tags = [","]
+    payload: list[bytes] = []
+    for a in args:
+        if isinstance(a, bool):
+            tags.append("T" if a else "F")
+        elif isinstance(a, int):
+            if -(2**31) <= a < 2**31:
+                tags.append("i")
+                payload.append(_INT.pack(a))
+            else:
+                tags.append("h")
+                payload.append(struct.pack(">q", a))
+        elif isinstance(a, float):
+            tags.append("f")
+            payload.append(_FLOAT.pack(a))
+        elif isinstance(a, str):
+            tags.append("s")
+            payload.append(encode_string(a))
+        elif isinstance(a, (bytes, bytearray)):
+            tags.append("b")
+            payload.append(_INT.pack(len(a)) + bytes(a) + b"\x00" * (-len(a) % 4))
+        elif a is None:
+            tags.append("N")
+        else:
+            # numpy scalars land here
+            if hasattr(a, "dtype"):
+                return encode_message(address, [x.item() if hasattr(x, "item") else x for x in args])
+            raise TypeError(f"cannot encode {type(a).__name__} in OSC")
+    return encode_string(address) + encode_string("".join(tags)) + b"".join(payload)
+
+
+def encode_bundle(timetag: float | None, elements: Iterable[bytes]) -> bytes:
+    """A bundle of already encoded messages (or bundles), stamped ``timetag`` (Unix seconds)."""
+    parts = [b"#bundle\x00", _UINT64.pack(unix_to_ntp(timetag))]
+    for element in elements:
+        parts.append(_INT.pack(len(element)))
+        parts.append(element)
+    return b"".join(parts)

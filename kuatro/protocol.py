@@ -1,0 +1,187 @@
+"""The OSC API of SPEC.md §2: Client→Server messages checked into typed records, and the
+Server→View messages built from a scene."""
+
+from __future__ import annotations
+
+import math
+import operator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import BadInput
+from .skeleton import HAND_STATE_NAMES, HANDS, JOINT_INDEX, JOINTS, N_JOINTS, HandState
+
+MAX_CLIENT_USER_ID = 63  # SPEC says 0..5 per Kinect; other sensors track more, so allow some room
+
+
+@dataclass(frozen=True, slots=True)
+class RegisterDevice:
+    client_id: str
+    sensor_type: str
+
+
+@dataclass(frozen=True, slots=True)
+class NewUser:
+    client_id: str
+    user_id: int
+    centre: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class LostUser:
+    client_id: str
+    user_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class Joints:
+    """One skeleton: ``positions`` (25, 3) NaN where unreported, ``confidence`` (25,)."""
+
+    client_id: str
+    user_id: int
+    positions: np.ndarray
+    confidence: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Hand:
+    client_id: str
+    user_id: int
+    hand: int  # 0 left, 1 right
+    state: HandState
+
+
+@dataclass(frozen=True, slots=True)
+class ViewRegistration:
+    host: str
+    port: int
+    register: bool
+
+
+ClientRecord = RegisterDevice | NewUser | LostUser | Joints | Hand
+Record = ClientRecord | ViewRegistration
+
+_NUMBER = (int, float)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, _NUMBER) and not isinstance(v, bool)
+
+
+def _client_and_user(address: str, args: tuple[Any, ...]) -> tuple[str, int]:
+    if len(args) < 2 or not isinstance(args[0], str) or not isinstance(args[1], int) or isinstance(args[1], bool):
+        raise BadInput("wrong-types", f"{address} expects [s client_id, i user_id, ...]")
+    if not args[0]:
+        raise BadInput("wrong-types", f"{address}: empty client_id")
+    if not 0 <= args[1] <= MAX_CLIENT_USER_ID:
+        raise BadInput("bad-user-id", f"{address}: user_id {args[1]} out of range 0..{MAX_CLIENT_USER_ID}")
+    return args[0], args[1]
+
+
+def _finite(address: str, values: tuple[Any, ...]) -> None:
+    if not all(map(math.isfinite, values)):
+        raise BadInput("non-finite", f"{address}: NaN or infinite number")
+
+
+_get_joint = JOINT_INDEX.__getitem__
+
+
+def parse_joint_args(address: str, args: tuple[Any, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The joint part of ``/jointCoordinates`` (``s name, f x, f y, f z, f c`` repeated) →
+    ``(positions (25, 3), confidence (25,))``. Raises ``BadInput``."""
+    body = args
+    if not body or len(body) % 5:
+        raise BadInput("wrong-types", f"{address}: joints come as 1 to 25 groups of [s name, f x, f y, f z, f confidence]")
+    names = body[0::5]
+    numbers = body[1::5] + body[2::5] + body[3::5] + body[4::5]
+    if len(names) > N_JOINTS:
+        raise BadInput("wrong-types", f"{address}: {len(names)} joints, at most {N_JOINTS}")
+    if not all(map(str.__instancecheck__, names)) or not all(map(_is_number, numbers)):
+        raise BadInput("wrong-types", f"{address}: joints come as [s name, f x, f y, f z, f confidence]")
+    _finite(address, numbers)
+    try:
+        index = np.fromiter(map(_get_joint, names), dtype=np.intp, count=len(names))
+    except KeyError as e:
+        raise BadInput("unknown-joint", f"{address}: unknown joint {e.args[0]!r}") from None
+    if len(np.unique(index)) != len(index):
+        raise BadInput("duplicate-joint", f"{address}: a joint is reported twice")
+    values = np.array(numbers, dtype=np.float64).reshape(4, -1)
+    positions = np.full((N_JOINTS, 3), np.nan)
+    confidence = np.zeros(N_JOINTS)
+    positions[index] = values[:3].T
+    conf = values[3]
+    if ((conf < 0) | (conf > 1)).any():
+        raise BadInput("bad-confidence", f"{address}: confidence outside [0, 1]")
+    confidence[index] = conf
+    return positions, confidence
+
+
+def parse_client_message(address: str, args: tuple[Any, ...]) -> Record:
+    """Check one Client→Server or View→Server message (SPEC.md §2). Raises ``BadInput``."""
+    if address == "/jointCoordinates":
+        client_id, user_id = _client_and_user(address, args)
+        positions, confidence = parse_joint_args(address, args[2:])
+        return Joints(client_id, user_id, positions, confidence)
+    if address == "/handState":
+        client_id, user_id = _client_and_user(address, args)
+        if len(args) != 4 or not isinstance(args[2], str) or not isinstance(args[3], str):
+            raise BadInput("wrong-types", "/handState expects [s client_id, i user_id, s hand, s state]")
+        if args[2] not in HANDS:
+            raise BadInput("bad-hand-state", f"/handState: hand {args[2]!r} is not 'left' or 'right'")
+        try:
+            state = HandState.parse(args[3])
+        except ValueError:
+            raise BadInput("bad-hand-state", f"/handState: state {args[3]!r} is not one of {', '.join(HAND_STATE_NAMES)}") from None
+        return Hand(client_id, user_id, HANDS.index(args[2]), state)
+    if address == "/newUser":
+        client_id, user_id = _client_and_user(address, args)
+        if len(args) != 5 or not all(map(_is_number, args[2:])):
+            raise BadInput("wrong-types", "/newUser expects [s client_id, i user_id, f x, f y, f z]")
+        _finite(address, args[2:])
+        return NewUser(client_id, user_id, (float(args[2]), float(args[3]), float(args[4])))
+    if address == "/lostUser":
+        client_id, user_id = _client_and_user(address, args)
+        if len(args) != 2:
+            raise BadInput("wrong-types", "/lostUser expects [s client_id, i user_id]")
+        return LostUser(client_id, user_id)
+    if address == "/registerDevice":
+        if len(args) != 2 or not all(isinstance(a, str) for a in args) or not args[0]:
+            raise BadInput("wrong-types", "/registerDevice expects [s client_id, s sensor_type]")
+        return RegisterDevice(args[0], args[1])
+    if address in ("/registerView", "/unregisterView"):
+        if len(args) != 2 or not isinstance(args[0], str) or not isinstance(args[1], int) or isinstance(args[1], bool):
+            raise BadInput("wrong-types", f"{address} expects [s ip, i port]")
+        if not 0 < args[1] < 65536:
+            raise BadInput("wrong-types", f"{address}: port {args[1]} out of range")
+        return ViewRegistration(args[0], args[1], address == "/registerView")
+    raise BadInput("unknown-address", f"unknown address {address!r}")
+
+
+# ------------------------------------------------------------------------- building messages
+
+_JOINT_NAMES = np.array(JOINTS, dtype=object)
+
+
+def joint_args(positions: np.ndarray, confidence: np.ndarray) -> list[Any]:
+    """``[name, x, y, z, c, ...]`` for the reported joints (confidence > 0 or finite position)
+    of one body, in joint order: the tail of a ``/jointCoordinates`` message."""
+    reported = np.isfinite(positions).all(axis=1)
+    idx = np.flatnonzero(reported)
+    table = np.empty((len(idx), 5), dtype=object)
+    table[:, 0] = _JOINT_NAMES[idx]
+    table[:, 1:4] = positions[idx].astype(np.float64)
+    table[:, 4] = np.clip(confidence[idx], 0.0, 1.0).astype(np.float64)
+    return table.ravel().tolist()
+
+
+def client_joint_message(client_id: str, user_id: int, positions: np.ndarray, confidence: np.ndarray) -> tuple[str, tuple[Any, ...]]:
+    return ("/jointCoordinates", (client_id, int(user_id), *joint_args(positions, confidence)))
+
+
+def client_hand_messages(client_id: str, user_id: int, left: HandState, right: HandState) -> list[tuple[str, tuple[Any, ...]]]:
+    return [
+        ("/handState", (client_id, int(user_id), "left", HandState(left).label)),
+        ("/handState", (client_id, int(user_id), "right", HandState(right).label)),
+    ]

@@ -1,0 +1,91 @@
+"""Skeletons as the whole of Kuatro sees them (SPEC.md §1).
+
+Joint arrays always use the joint order of ``JOINTS``: ``(25, 3)`` positions in metres and
+``(25,)`` confidences for one body, ``(users, 25, 3)`` and ``(users, 25)`` for many. A joint that
+no sensor reported has NaN coordinates and confidence 0.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+JOINTS: tuple[str, ...] = (
+    "SpineBase", "SpineMid", "Neck", "Head",
+    "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
+    "ShoulderRight", "ElbowRight", "WristRight", "HandRight",
+    "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
+    "HipRight", "KneeRight", "AnkleRight", "FootRight",
+    "SpineShoulder", "HandTipLeft", "ThumbLeft", "HandTipRight", "ThumbRight",
+)  # fmt: skip
+N_JOINTS = len(JOINTS)
+JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINTS)}
+
+# Kinect v2 bone tree: (parent, child) joint indices, used by the simulator and by views.
+BONES: tuple[tuple[int, int], ...] = tuple(
+    (JOINT_INDEX[a], JOINT_INDEX[b])
+    for a, b in (
+        ("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"), ("SpineShoulder", "Neck"),
+        ("Neck", "Head"),
+        ("SpineShoulder", "ShoulderLeft"), ("ShoulderLeft", "ElbowLeft"),
+        ("ElbowLeft", "WristLeft"), ("WristLeft", "HandLeft"), ("HandLeft", "HandTipLeft"),
+        ("WristLeft", "ThumbLeft"),
+        ("SpineShoulder", "ShoulderRight"), ("ShoulderRight", "ElbowRight"),
+        ("ElbowRight", "WristRight"), ("WristRight", "HandRight"), ("HandRight", "HandTipRight"),
+        ("WristRight", "ThumbRight"),
+        ("SpineBase", "HipLeft"), ("HipLeft", "KneeLeft"), ("KneeLeft", "AnkleLeft"),
+        ("AnkleLeft", "FootLeft"),
+        ("SpineBase", "HipRight"), ("HipRight", "KneeRight"), ("KneeRight", "AnkleRight"),
+        ("AnkleRight", "FootRight"),
+    )
+)  # fmt: skip
+
+# The trunk joints give a body's position for identity: they are the most stable ones.
+TRUNK = np.array([JOINT_INDEX[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck")])
+
+TRACKED = 1.0
+INFERRED = 0.5
+NOT_TRACKED = 0.0
+
+
+class HandState(IntEnum):
+    """Hand states in tie-breaking order: unknown < open < closed < lasso (SPEC.md §1)."""
+
+    UNKNOWN = 0
+    OPEN = 1
+    CLOSED = 2
+    LASSO = 3
+
+    @classmethod
+    def parse(cls, text: str) -> HandState:
+        """``"open"`` → ``HandState.OPEN``; raises ``ValueError`` for anything else."""
+        try:
+            return cls[text.upper()]
+        except KeyError:
+            raise ValueError(f"unknown hand state {text!r} (expected one of {HAND_STATE_NAMES})")
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+HAND_STATE_NAMES: tuple[str, ...] = tuple(s.label for s in HandState)
+HANDS: tuple[str, ...] = ("left", "right")
+
+
+def empty_positions(users: int = 0) -> np.ndarray:
+    """NaN positions for ``users`` bodies: ``(users, 25, 3)``."""
+    return np.full((users, N_JOINTS, 3), np.nan)
+
+
+def body_centre(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """Centre of a body ``(25, 3)`` for identity: the mean of its reported trunk joints, or of all
+    reported joints when no trunk joint is reported; NaN when nothing is reported."""
+    ok = confidence > 0
+    trunk = ok[TRUNK]
+    if trunk.any():
+        return positions[TRUNK][trunk].mean(axis=0)
+    if ok.any():
+        return positions[ok].mean(axis=0)
+    return np.full(3, np.nan)
