@@ -11,7 +11,7 @@ from typing import NoReturn
 
 from . import __version__
 from .errors import KuatroError
-from .plugins import Plugins, load_plugins
+from .registry import Plugins, load_plugins
 
 EXIT_USAGE = 2
 

@@ -212,3 +212,62 @@ def encode_bundle(timetag: float | None, elements: Iterable[bytes]) -> bytes:
         parts.append(_INT.pack(len(element)))
         parts.append(element)
     return b"".join(parts)
+
+
+# ------------------------------------------------------------- the /jointCoordinates fast path
+
+
+class JointMessageEncoder:
+    """Encodes ``/jointCoordinates``-shaped messages (some leading arguments, then
+    ``s name, f x, f y, f z, f c`` per reported joint) without a Python loop over joints.
+
+    The bytes of the joint names never change, so for each set of reported joints the encoder
+    keeps a template with the names in place and the byte offsets of the floats; a frame only
+    scatters its big-endian floats into a copy of the template.
+    """
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        import numpy as np
+
+        self._np = np
+        self._names = [encode_string(n) for n in joint_names]
+        self._layouts: dict[bytes, tuple[Any, Any, bytes]] = {}
+
+    def _layout(self, mask: Any) -> tuple[Any, Any, bytes]:
+        np = self._np
+        key = mask.tobytes()
+        layout = self._layouts.get(key)
+        if layout is None:
+            parts: list[bytes] = []
+            offsets: list[int] = []
+            pos = 0
+            for j in np.flatnonzero(mask):
+                name = self._names[j]
+                parts.append(name + b"\x00" * 16)
+                offsets.extend(range(pos + len(name), pos + len(name) + 16))
+                pos += len(name) + 16
+            template = np.frombuffer(b"".join(parts), dtype=np.uint8).copy()
+            tags = "sffff" * int(mask.sum())
+            layout = (template, np.array(offsets, dtype=np.intp), tags.encode())
+            if len(self._layouts) < 4096:  # bounded: masks come from the network
+                self._layouts[key] = layout
+        return layout
+
+    def encode(self, address: str, lead: Sequence[Any], positions: Any, confidence: Any) -> bytes:
+        """``positions`` (25, 3) and ``confidence`` (25,); joints with non-finite positions are
+        left out."""
+        np = self._np
+        mask = np.isfinite(positions).all(axis=1)
+        template, offsets, joint_tags = self._layout(mask)
+        values = np.empty((int(mask.sum()), 4), dtype=">f4")
+        values[:, :3] = positions[mask]
+        values[:, 3] = confidence[mask]
+        block = template.copy()
+        block[offsets] = values.view(np.uint8).ravel()
+        head = encode_message(address, lead)  # address, ",<lead tags>", lead payload
+        addr_len = len(encode_string(address))
+        lead_tags = head[addr_len:].split(b"\x00", 1)[0]  # b",si"
+        tags = lead_tags + joint_tags
+        tag_block = tags + b"\x00" * (4 - len(tags) % 4)
+        lead_payload = head[addr_len + len(lead_tags) + (4 - len(lead_tags) % 4) :]
+        return head[:addr_len] + tag_block + lead_payload + block.tobytes()

@@ -3,19 +3,22 @@ sound events of a piece) into experience."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import logging
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 from .options import NoOptions, build_options, parse_argument_options
 from .scene import SceneFrame
 from .sound import SoundEvent
 
+log = logging.getLogger("kuatro.view")
+
 
 class View:
     """Base of view plugins. Override ``_update`` (and ``_play`` when ``accepts_sound``).
 
     The public methods are what the server and the performance call; a view's exception is
-    caught there by the caller's guard (``kuatro.guard``), logged, and the show goes on.
+    caught there by the caller's ``guard``, logged, and the show goes on.
     """
 
     name: ClassVar[str] = ""
@@ -54,3 +57,20 @@ class View:
 
     def close(self) -> None:
         """Flush and release. Called once, also after a failure; must not raise on Ctrl-C paths."""
+
+
+def guard(view: View, what: str, call: Callable[[], None], views: list[View], strict: bool) -> None:
+    """Call a view; on exception log it and disable that view so the show goes on. ``strict``
+    re-raises instead (tests fail loudly)."""
+    try:
+        call()
+    except Exception:
+        if strict:
+            raise
+        log.exception("view %s failed in %s and is disabled for the rest of the run", view.name, what)
+        if view in views:
+            views.remove(view)
+        try:
+            view.close()
+        except Exception:
+            pass

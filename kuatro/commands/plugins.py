@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .. import hookimpl
-from ..plugins import Plugins
+from ..registry import Plugins
 
 
 def list_plugins(plugins: Plugins) -> list[str]:

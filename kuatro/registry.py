@@ -53,6 +53,19 @@ class Plugins:
     def view(self, name: str) -> type[View]:
         return self._lookup("view", self.views, name)
 
+    def make_sensor(
+        self, spec: str, *, client_id: str | None = None, seed: int = 0, options: dict[str, Any] | None = None
+    ) -> Sensor:
+        """A sensor from a SPEC (``simulated``, ``replay:PATH``, ``NAME:ARGUMENT``, SPEC.md §5)."""
+        name, _, argument = spec.partition(":")
+        cls = self.sensor(name)
+        return cls(argument or None, options, client_id=client_id, seed=seed)
+
+    def make_view(self, spec: str, *, options: dict[str, Any] | None = None) -> View:
+        """A view from ``NAME`` or ``NAME:ARGUMENT``."""
+        name, _, argument = spec.partition(":")
+        return self.view(name)(argument or None, options)
+
     def _lookup(self, kind: str, table: dict[str, Any], name: str) -> Any:
         try:
             return table[name]

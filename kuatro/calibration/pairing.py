@@ -1,0 +1,358 @@
+"""Pairing skeletons of two sensors in time and identity (the issue's "Pairing" section).
+
+- **Time**: unsynchronised 30 fps sensors sample up to 17 ms apart and may keep a constant phase
+  offset, so a bare nearest-frame window would lose whole takes. Instead each of the target
+  sensor's tracks is interpolated (linearly, per joint) to the source sensor's capture times.
+- **Identity**: client user ids are per client and unrelated. Every pair of overlapping tracks
+  proposes a transform (a robust rigid fit); the proposal that explains the most joints across
+  *all* tracks wins (a wrong pairing of two dancers maps the other dancer nowhere), then bodies
+  are matched frame by frame as mutual nearest neighbours under it, within a gate. A bystander
+  seen by one sensor only matches nothing and is left out.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import BadInput, TakeError
+from ..protocol import Joints, LostUser, parse_client_message
+from ..skeleton import N_JOINTS
+from .base import PointPairs
+from .rigid import apply, fit_model
+from .robust import robust_fit
+
+Record = tuple[float, str, tuple[Any, ...]]
+"""One message with its capture time: ``(t, address, args)``."""
+
+
+@dataclass
+class Track:
+    """One body seen continuously by one sensor: ``t (n,)``, ``positions (n, 25, 3)`` (NaN where
+    unreported), ``confidence (n, 25)``."""
+
+    client_id: str
+    user_id: int
+    t: np.ndarray
+    positions: np.ndarray
+    confidence: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def at(self, times: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joints interpolated to ``times``: ``(positions (m, 25, 3), confidence (m, 25))``.
+
+        Linear between the two captures around each time when they are at most ``max_gap_s``
+        apart (a capture within 1 ms counts as exact); NaN and confidence 0 elsewhere. The
+        confidence is the lower of the two neighbours'.
+        """
+        m = len(times)
+        pos = np.full((m, N_JOINTS, 3), np.nan)
+        conf = np.zeros((m, N_JOINTS))
+        if len(self.t) == 0 or m == 0:
+            return pos, conf
+        j = np.searchsorted(self.t, times)
+        lo = np.clip(j - 1, 0, len(self.t) - 1)
+        hi = np.clip(j, 0, len(self.t) - 1)
+        # A time just past the last capture (or before the first) snaps to it when within 1 ms.
+        t0, t1 = self.t[lo], self.t[hi]
+        exact_lo = np.abs(times - t0) <= 1e-3
+        exact_hi = np.abs(times - t1) <= 1e-3
+        inside = (t0 <= times) & (times <= t1) & (t1 - t0 <= max_gap_s)
+        ok = inside | exact_lo | exact_hi
+        span = np.where(t1 > t0, t1 - t0, 1.0)
+        alpha = np.where(exact_lo & ~inside, 0.0, np.where(exact_hi & ~inside, 1.0, (times - t0) / span))
+        alpha = np.clip(alpha, 0.0, 1.0)[:, None, None]
+        p = (1.0 - alpha) * self.positions[lo] + alpha * self.positions[hi]
+        # Where alpha is exactly 0 or 1, the other neighbour's NaNs must not leak in.
+        p = np.where(alpha == 0.0, self.positions[lo], np.where(alpha == 1.0, self.positions[hi], p))
+        c = np.where(alpha[..., 0] == 0.0, self.confidence[lo], np.where(alpha[..., 0] == 1.0, self.confidence[hi],
+                     np.minimum(self.confidence[lo], self.confidence[hi])))  # fmt: skip
+        pos[ok] = p[ok]
+        conf[ok] = c[ok]
+        conf[~np.isfinite(pos).all(axis=2)] = 0.0
+        return pos, conf
+
+
+@dataclass
+class Observations:
+    """Everything some sensors saw: tracks per client id, in the order sensors first appear."""
+
+    tracks: dict[str, list[Track]] = field(default_factory=dict)
+
+    @property
+    def sensors(self) -> list[str]:
+        return list(self.tracks)
+
+    def frames(self, client_id: str) -> int:
+        return sum(len(tr) for tr in self.tracks.get(client_id, []))
+
+
+def read_take_records(path: str | Path) -> Iterator[Record]:
+    """``(t, address, args)`` of a take file (SPEC.md §3), using ``kuatro.take`` when present."""
+    try:
+        from ..take import read_take  # type: ignore[attr-defined]
+    except ImportError:
+        yield from _read_take_jsonl(Path(path))
+        return
+    for line in read_take(path):
+        if isinstance(line, tuple):
+            t, address, args = line
+        else:
+            t, address, args = line.t, line.address, line.args
+        yield float(t), str(address), tuple(args)
+
+
+def _read_take_jsonl(path: Path) -> Iterator[Record]:
+    """A minimal reader for take files, used until ``kuatro.take`` exists."""
+    try:
+        f = gzip.open(path, "rt", encoding="utf-8") if path.suffix == ".gz" else open(path, encoding="utf-8")
+    except OSError as e:
+        raise TakeError(f"{path}: cannot read take: {e.strerror}") from e
+    with f:
+        for number, line in enumerate(f, start=1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise TakeError(f"{path}:{number}: not valid JSON: {e.msg}") from e
+            if number == 1:
+                if not isinstance(obj, dict) or obj.get("format") != "kuatro-take":
+                    raise TakeError(f"{path}:1: not a take (expected a header with \"format\": \"kuatro-take\")")
+                continue
+            if not isinstance(obj, dict) or not {"t", "address", "args"} <= set(obj):
+                raise TakeError(f"{path}:{number}: expected {{\"t\", \"address\", \"args\"}}")
+            t = obj["t"]
+            if not isinstance(t, (int, float)) or not math.isfinite(t):
+                raise TakeError(f"{path}:{number}: 't' must be a number of seconds")
+            yield float(t), obj["address"], tuple(obj["args"])
+
+
+def observations_from_records(records: Iterable[Record], *, max_gap_s: float = 0.5) -> Observations:
+    """Tracks from messages. A client's user becomes a new track after ``/lostUser`` or after
+    ``max_gap_s`` without a skeleton. Invalid messages are skipped (they are counted in
+    ``kuatro server``; here only skeletons matter)."""
+    open_tracks: dict[tuple[str, int], list[tuple[float, np.ndarray, np.ndarray]]] = {}
+    done: dict[str, list[tuple[int, list[tuple[float, np.ndarray, np.ndarray]]]]] = {}
+
+    def close(key: tuple[str, int]) -> None:
+        rows = open_tracks.pop(key, None)
+        if rows:
+            done.setdefault(key[0], []).append((key[1], rows))
+
+    for t, address, args in records:
+        if address not in ("/jointCoordinates", "/lostUser"):
+            if address == "/registerDevice" and args and isinstance(args[0], str):
+                done.setdefault(args[0], [])
+            continue
+        try:
+            rec = parse_client_message(address, tuple(args))
+        except BadInput:
+            continue
+        if isinstance(rec, LostUser):
+            close((rec.client_id, rec.user_id))
+            continue
+        assert isinstance(rec, Joints)
+        key = (rec.client_id, rec.user_id)
+        done.setdefault(rec.client_id, [])
+        rows = open_tracks.get(key)
+        if rows and t - rows[-1][0] > max_gap_s:
+            close(key)
+            rows = None
+        if rows and t <= rows[-1][0]:  # a repeated capture time: keep the first
+            continue
+        open_tracks.setdefault(key, []).append((t, rec.positions, rec.confidence))
+    for key in list(open_tracks):
+        close(key)
+    obs = Observations()
+    for cid, tracks in done.items():
+        obs.tracks[cid] = []
+        for uid, rows in tracks:
+            obs.tracks[cid].append(
+                Track(
+                    client_id=cid,
+                    user_id=uid,
+                    t=np.array([r[0] for r in rows]),
+                    positions=np.stack([r[1] for r in rows]),
+                    confidence=np.stack([r[2] for r in rows]),
+                )
+            )
+    return obs
+
+
+def read_observations(paths: Iterable[str | Path]) -> Observations:
+    """Tracks of every sensor in the takes (several takes add up; their times stay apart)."""
+    obs = Observations()
+    offset = 0.0
+    for path in paths:
+        records = list(read_take_records(path))
+        part = observations_from_records(records)
+        for cid, tracks in part.tracks.items():
+            for tr in tracks:
+                tr.t = tr.t + offset  # keep takes apart in time: frames never pair across takes
+            obs.tracks.setdefault(cid, []).extend(tracks)
+        if records:
+            offset += max(r[0] for r in records) + 10.0
+    return obs
+
+
+# ------------------------------------------------------------------ pairing two sensors
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """Joints of a source track and a target track interpolated to the source's times."""
+
+    source_track: int
+    target_track: int
+    t: np.ndarray  # (m,)
+    source: np.ndarray  # (m, 25, 3)
+    source_conf: np.ndarray  # (m, 25)
+    target: np.ndarray  # (m, 25, 3)
+    target_conf: np.ndarray  # (m, 25)
+
+
+def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float) -> list[Candidate]:
+    out = []
+    for i, a in enumerate(src):
+        for j, b in enumerate(dst):
+            lo, hi = max(a.t[0], b.t[0]) - 1e-3, min(a.t[-1], b.t[-1]) + 1e-3
+            sel = (a.t >= lo) & (a.t <= hi)
+            if sel.sum() < 3:
+                continue
+            pos, conf = b.at(a.t[sel], max_interp_gap_s)
+            good = (conf > 0).any(axis=1)
+            if good.sum() < 3:
+                continue
+            idx = np.flatnonzero(sel)[good]
+            out.append(Candidate(i, j, a.t[idx], a.positions[idx], a.confidence[idx], pos[good], conf[good]))
+    return out
+
+
+def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Joint pairs of some frames of a candidate: source, target, weight, t, joint, frame."""
+    f = np.arange(len(c.t)) if frames is None else frames
+    w = c.source_conf[f] * c.target_conf[f]
+    ok = (w > 0) & np.isfinite(c.source[f]).all(axis=2) & np.isfinite(c.target[f]).all(axis=2)
+    fi, ji = np.nonzero(ok)
+    return c.source[f][fi, ji], c.target[f][fi, ji], w[fi, ji], c.t[f][fi], ji, f[fi]
+
+
+def _frame_cost(matrix: np.ndarray, c: Candidate) -> np.ndarray:
+    """Median joint distance per frame under ``matrix`` (inf where nothing is shared)."""
+    d = np.linalg.norm(apply(matrix, c.source) - c.target, axis=2)
+    d[(c.source_conf * c.target_conf) <= 0] = np.nan
+    with np.errstate(all="ignore"):
+        cost = np.nanmedian(np.where(np.isfinite(d), d, np.nan), axis=1)
+    return np.where(np.isfinite(cost), cost, np.inf)
+
+
+def _assign(matrix: np.ndarray, cands: list[Candidate], gate_m: float) -> list[np.ndarray]:
+    """Frames kept per candidate: cost under the gate and mutual nearest at that instant."""
+    costs = [_frame_cost(matrix, c) for c in cands]
+    rows_t = np.concatenate([c.t for c in cands]) if cands else np.zeros(0)
+    rows_c = np.concatenate(costs) if cands else np.zeros(0)
+    rows_a = np.concatenate([np.full(len(c.t), c.source_track) for c in cands]) if cands else np.zeros(0, int)
+    rows_b = np.concatenate([np.full(len(c.t), c.target_track) for c in cands]) if cands else np.zeros(0, int)
+    rows_k = np.concatenate([np.full(len(c.t), k) for k, c in enumerate(cands)]) if cands else np.zeros(0, int)
+    rows_f = np.concatenate([np.arange(len(c.t)) for c in cands]) if cands else np.zeros(0, int)
+    keep = rows_c < gate_m
+    # Mutual nearest: the lowest cost among rows sharing (time, source track), and among rows
+    # sharing (time, target track). Times of one source sensor are shared exactly by its tracks.
+    tkey = np.round(rows_t * 1e4).astype(np.int64)
+    for other in (rows_a, rows_b):
+        order = np.lexsort((rows_c, other, tkey))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = (tkey[order][1:] != tkey[order][:-1]) | (other[order][1:] != other[order][:-1])
+        best = np.zeros(len(order), dtype=bool)
+        best[order[first]] = True
+        keep &= best
+    return [rows_f[(rows_k == k) & keep] for k in range(len(cands))]
+
+
+@dataclass(frozen=True)
+class SensorPairing:
+    """The joint pairs of ``source`` → ``target`` and how they were found."""
+
+    source: str
+    target: str
+    pairs: PointPairs
+    bodies: int  # skeleton pairs
+    track_pairs: list[tuple[int, int]]  # (source track, target track) that contributed
+
+
+def pair_sensors(
+    obs: Observations,
+    source: str,
+    target: str,
+    *,
+    max_interp_gap_s: float = 0.1,
+    gate_m: float = 0.25,
+    min_frames: int = 10,
+    seed: int = 0,
+) -> SensorPairing | None:
+    """Pair the skeletons of two sensors; ``None`` when they never saw the same person together.
+
+    ``PointPairs.body`` numbers the skeleton pairs (one per source frame and matched body).
+    """
+    cands = [c for c in _candidates(obs.tracks.get(source, []), obs.tracks.get(target, []), max_interp_gap_s)
+             if len(c.t) >= min_frames]  # fmt: skip
+    if not cands:
+        return None
+    # Each overlapping track pair proposes a transform; the one that explains most joints wins.
+    best_score, best_matrix = -1.0, None
+    for k, c in enumerate(cands):
+        frames = np.arange(len(c.t))
+        if len(frames) > 90:  # a proposal needs a few seconds, not the whole take
+            frames = np.linspace(0, len(c.t) - 1, 90).round().astype(int)
+        s, t, w, _, _, f = _flatten(c, frames)
+        if len(s) < 30:
+            continue
+        fit = robust_fit(s, t, w, body=f, ransac=8, seed=seed + k)
+        kept = _assign(fit.matrix, cands, gate_m)
+        score = float(sum(len(x) for x in kept))
+        if score > best_score:
+            best_score, best_matrix = score, fit.matrix
+    if best_matrix is None or best_score < min_frames:
+        return None
+    matrix = best_matrix
+    for _ in range(2):  # refine: refit on everything assigned, then assign again
+        kept = _assign(matrix, cands, gate_m)
+        parts = [_flatten(c, f) for c, f in zip(cands, kept) if len(f)]
+        if not parts:
+            return None
+        s, t, w = (np.concatenate([p[i] for p in parts]) for i in range(3))
+        matrix = robust_fit(s, t, w, ransac=0).matrix if len(s) >= 12 else matrix
+    kept = _assign(matrix, cands, gate_m)
+    parts, track_pairs, body_offset = [], [], 0
+    for c, f in zip(cands, kept):
+        if len(f) < 1:
+            continue
+        s, t, w, tt, j, fr = _flatten(c, f)
+        _, body = np.unique(fr, return_inverse=True)
+        parts.append((s, t, w, tt, j, body + body_offset))
+        body_offset += len(f)
+        track_pairs.append((c.source_track, c.target_track))
+    if not parts or body_offset < min_frames:
+        return None
+    cols = [np.concatenate([p[i] for p in parts]) for i in range(6)]
+    order = np.lexsort((cols[4], cols[3]))  # by time, then joint
+    pairs = PointPairs(
+        source=cols[0][order], target=cols[1][order], weight=cols[2][order],
+        t=cols[3][order], joint=cols[4][order].astype(np.intp), body=cols[5][order].astype(np.intp),
+    )  # fmt: skip
+    return SensorPairing(source, target, pairs, body_offset, track_pairs)
+
+
+def fit_direct(pairs: PointPairs, model: str = "rigid") -> np.ndarray:
+    """Plain weighted least squares over all pairs (no rejection): the yardstick of the tests."""
+    return fit_model(model, pairs.source, pairs.target, pairs.weight)

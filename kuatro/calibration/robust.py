@@ -1,0 +1,85 @@
+"""Robust fits: RANSAC over whole skeletons, then trimmed refits, so that inferred limbs,
+left/right swaps and the occasional wrongly paired body don't pull the transform."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rigid import fit_model, residuals
+
+
+@dataclass(frozen=True)
+class RobustFit:
+    """A transform, the pairs it kept (``inliers`` mask) and the last threshold used (m)."""
+
+    matrix: np.ndarray
+    inliers: np.ndarray
+    threshold_m: float
+
+
+def robust_fit(
+    source: np.ndarray,
+    target: np.ndarray,
+    weight: np.ndarray,
+    *,
+    model: str = "rigid",
+    body: np.ndarray | None = None,
+    ransac: int = 48,
+    refits: int = 6,
+    k: float = 3.0,
+    floor_m: float = 0.06,
+    max_strain: float = 0.1,
+    seed: int = 0,
+) -> RobustFit:
+    """Fit ``model`` robustly.
+
+    1. RANSAC (``ransac`` hypotheses, seeded): each fits one skeleton pair (``body``) with the
+       rigid model and scores the weight of the pairs within 10 cm; the best one seeds step 2.
+       Skipped when ``ransac`` is 0 or there is a single body.
+    2. Trimmed refits: fit the kept pairs, keep those whose residual is under
+       ``max(floor_m, k · median residual)``, refit; stop when the kept set no longer changes.
+       For Gaussian noise in 3-D the median distance is ≈1.54 σ, so ``k = 3`` keeps ≈4.6 σ.
+    """
+    n = len(source)
+    keep = weight > 0
+    if body is not None and ransac > 0:
+        bodies = np.unique(body[keep])
+        if len(bodies) > 1:
+            keep = _ransac_bodies(source, target, weight, body, bodies, ransac, seed) & (weight > 0)
+    threshold = np.inf
+    matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
+    for _ in range(refits):
+        d = residuals(matrix, source, target)
+        threshold = max(floor_m, k * float(np.median(d[weight > 0])))
+        new_keep = (d <= threshold) & (weight > 0)
+        if new_keep.sum() < max(12, n // 10):  # too few left: trimming has gone wrong; stop
+            break
+        if np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+        matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
+    return RobustFit(matrix=matrix, inliers=keep, threshold_m=float(threshold))
+
+
+def _ransac_bodies(
+    source: np.ndarray, target: np.ndarray, weight: np.ndarray, body: np.ndarray, bodies: np.ndarray, tries: int, seed: int
+) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(bodies, size=min(tries, len(bodies)), replace=False)
+    best_score, best = -1.0, weight > 0
+    order = np.argsort(body, kind="stable")
+    starts = np.searchsorted(body[order], picks)
+    ends = np.searchsorted(body[order], picks, side="right")
+    for lo, hi in zip(starts, ends):
+        idx = order[lo:hi]
+        idx = idx[weight[idx] > 0]
+        if len(idx) < 6:
+            continue
+        m = fit_model("rigid", source[idx], target[idx], weight[idx])
+        inl = residuals(m, source, target) < 0.10
+        score = float(weight[inl].sum())
+        if score > best_score:
+            best_score, best = score, inl
+    return best

@@ -1,0 +1,109 @@
+"""Model choice by validation (the issue: "choose per sensor by the residual on held-out time
+spans and regions of the space, not in sample").
+
+Skeleton pairs are split into contiguous time spans and into regions along the main axis of
+where the person stood; each candidate model is fitted without a span (or region) and scored on
+it. An affine fit that merely follows noise in one spot loses on the region folds, where it
+must extrapolate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import PointPairs
+from .metrics import subset, tracked_in_both
+from .rigid import residuals
+
+Fitter = Callable[[PointPairs], np.ndarray]
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """Residuals of one model, metres: in sample, on held-out time spans and regions."""
+
+    model: str
+    in_sample_rms_m: float
+    time_rms_m: float
+    region_rms_m: float
+    median_m: float  # held-out median over both kinds of fold
+
+    @property
+    def score_m(self) -> float:
+        """What the choice minimises: the RMS over every held-out residual of both kinds."""
+        return float(np.sqrt((self.time_rms_m**2 + self.region_rms_m**2) / 2.0))
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "in_sample_rms_m": round(self.in_sample_rms_m, 6),
+            "held_out_rms_m": round(self.score_m, 6),
+            "time_rms_m": round(self.time_rms_m, 6),
+            "region_rms_m": round(self.region_rms_m, 6),
+            "held_out_median_m": round(self.median_m, 6),
+        }
+
+
+def folds(pairs: PointPairs, *, time_folds: int = 5, region_folds: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Fold numbers per pair: ``(by time span, by region)``. Whole skeleton pairs stay together."""
+    bodies, inv = np.unique(pairs.body, return_inverse=True)
+    counts = np.bincount(inv)
+    t_body = np.bincount(inv, weights=pairs.t) / counts
+    centre = np.stack([np.bincount(inv, weights=pairs.target[:, k]) / counts for k in range(3)], axis=1)
+    by_time = _quantile_bins(t_body, time_folds)
+    # Regions along the principal axis of where the bodies were (in the target's frame).
+    c = centre - centre.mean(axis=0)
+    axis = np.linalg.svd(c, full_matrices=False)[2][0] if len(c) > 1 else np.array([1.0, 0.0, 0.0])
+    by_region = _quantile_bins(c @ axis, region_folds)
+    return by_time[inv], by_region[inv]
+
+
+def _quantile_bins(x: np.ndarray, k: int) -> np.ndarray:
+    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
+    return np.minimum(ranks * k // max(len(x), 1), k - 1)
+
+
+def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter], evaluate_mask: np.ndarray | None = None,
+             *, time_folds: int = 5, region_folds: int = 3) -> dict[str, HeldOut]:  # fmt: skip
+    """Held-out residuals of each fitter. Residuals are measured on joints tracked in both views
+    and within ``evaluate_mask`` (e.g. not outliers of a robust fit), the same set for every model
+    so that they compare fairly."""
+    by_time, by_region = folds(pairs, time_folds=time_folds, region_folds=region_folds)
+    mask = tracked_in_both(pairs)
+    if evaluate_mask is not None:
+        mask &= evaluate_mask
+    if not mask.any():
+        mask = pairs.weight > 0
+    out: dict[str, HeldOut] = {}
+    for name, fit in fitters.items():
+        whole = fit(pairs)
+        in_sample = residuals(whole, pairs.source[mask], pairs.target[mask])
+        kinds = []
+        for fold_of in (by_time, by_region):
+            d = np.full(len(pairs), np.nan)
+            for f in np.unique(fold_of):
+                test = fold_of == f
+                train = ~test
+                if len(np.unique(pairs.body[train])) < 3:
+                    continue
+                m = fit(subset(pairs, train))
+                sel = test & mask
+                d[sel] = residuals(m, pairs.source[sel], pairs.target[sel])
+            kinds.append(d[np.isfinite(d)])
+        both = np.concatenate(kinds)
+        out[name] = HeldOut(
+            model=name,
+            in_sample_rms_m=float(np.sqrt(np.mean(in_sample**2))),
+            time_rms_m=float(np.sqrt(np.mean(kinds[0] ** 2))) if len(kinds[0]) else float("nan"),
+            region_rms_m=float(np.sqrt(np.mean(kinds[1] ** 2))) if len(kinds[1]) else float("nan"),
+            median_m=float(np.median(both)) if len(both) else float("nan"),
+        )
+    return out
+
+
+def choose(scores: Mapping[str, HeldOut], candidates: tuple[str, ...]) -> str:
+    """The candidate with the lowest held-out residual; ties go to the earlier (simpler) one."""
+    best = min(candidates, key=lambda name: (round(scores[name].score_m, 6), candidates.index(name)))
+    return best

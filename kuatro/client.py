@@ -1,0 +1,68 @@
+"""A sensor client: one sensor plugin's captures → one OSC bundle per captured frame, stamped
+with the capture time, sent to a server over UDP."""
+
+from __future__ import annotations
+
+import logging
+import socket
+
+from .clock import Clock
+from .osc import encode_bundle, encode_message
+from .sensor import Sensor
+
+log = logging.getLogger("kuatro.client")
+
+REGISTER_EVERY_S = 2.0  # UDP may lose the first /registerDevice; the server ignores repeats
+
+
+class UdpSender:
+    """Sends datagrams to one address, never blocking the sensor loop."""
+
+    def __init__(self, server: tuple[str, int]) -> None:
+        info = socket.getaddrinfo(server[0], server[1], 0, socket.SOCK_DGRAM)[0]
+        self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.address = info[4]
+        self.sent = 0
+        self.dropped = 0
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.address)
+            self.sent += 1
+        except OSError as e:  # full buffer, or the server is not up yet (ICMP refused)
+            self.dropped += 1
+            if self.dropped == 1:
+                log.warning("cannot send to %s:%d: %s (counting further losses)", self.address[0], self.address[1], e)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def run_client(sensor: Sensor, server: tuple[str, int], clock: Clock, *, duration_s: float | None = None) -> int:
+    """Send ``sensor``'s captures to ``server`` as they happen; returns the frames sent.
+
+    Each capture becomes one bundle whose timetag is the capture time (SPEC.md §2);
+    ``/registerDevice`` is repeated every couple of seconds."""
+    sender = UdpSender(server)
+    start = clock.now()
+    last_register = -1e18
+    frames = 0
+    register = encode_message(*sensor.register_message())
+    try:
+        for capture in sensor.captures(clock):
+            if duration_s is not None and capture.t - start > duration_s:
+                break
+            clock.sleep_until(capture.t)
+            elements = [encode_message(address, args) for address, args in capture.messages]
+            if capture.t - last_register >= REGISTER_EVERY_S:
+                if not any(a == "/registerDevice" for a, _ in capture.messages):
+                    elements.insert(0, register)
+                last_register = capture.t
+            if elements:
+                sender.send(encode_bundle(capture.timetag, elements))
+                frames += 1
+    finally:
+        sensor.close()
+        sender.close()
+    return frames

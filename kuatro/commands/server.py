@@ -1,0 +1,98 @@
+"""``kuatro server``: the fusion server alone."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+from typing import Any
+
+from .. import hookimpl
+from ..calibration.file import CalibrationSet, load_calibration
+from ..clock import RealClock
+from ..config import Installation, load_installation
+from ..core import FusionCore
+from ..pipeline import Pipeline
+from ..registry import Plugins
+from ..server import FusionServer, parse_address
+from ..errors import ConfigError
+
+log = logging.getLogger("kuatro.server")
+
+
+def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServer, list[Any]]:
+    """The server and the in-process sensors that the installation file and options describe
+    (command-line options override the file)."""
+    inst = load_installation(args.config) if args.config else Installation()
+    listen = parse_address(args.listen or inst.listen or "127.0.0.1:7000", what="--listen")
+    cal_path = args.calibration or inst.calibration
+    calibration = load_calibration(cal_path) if cal_path else CalibrationSet()
+    grace_s = args.grace if args.grace is not None else (inst.grace_s or 1.0)
+    core = FusionCore(calibration, grace_s=grace_s)
+    views = []
+    for spec in inst.views:
+        try:
+            cls = plugins.view(spec.name)
+        except ConfigError as e:
+            raise ConfigError(f"{spec.where}: {e}") from e
+        except Exception as e:
+            raise ConfigError(f"{spec.where}: {e}") from e
+        view = spec.build(cls)
+        view.open()
+        views.append(view)
+    sensors = []
+    for i, spec in enumerate(inst.sensors):
+        try:
+            cls = plugins.sensor(spec.name)
+        except Exception as e:
+            raise ConfigError(f"{spec.where}: {e}") from e
+        sensors.append(spec.build(cls, client_id=spec.options.pop("client_id", None) or f"{spec.name}{i}"))
+    targets = [parse_address(v, what="--view") for v in [*inst.view_targets, *args.view]]
+    server = FusionServer(
+        core, listen, views=targets, plugin_views=views,
+        max_output_hz=inst.max_output_hz or 120.0, allowed_networks=inst.allowed_networks,
+    )  # fmt: skip
+    return server, sensors
+
+
+def run(args: argparse.Namespace, plugins: Plugins) -> int:
+    server, sensors = build_server(args, plugins)
+    host, port = server.address
+    log.info("listening on %s:%d; views: %s", host, port, ", ".join(f"{h}:{p}" for h, p in server.views) or "none yet")
+    plugins.pm.hook.server_started(server=server)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+        server.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        if sensors:
+            pipeline = Pipeline(server.core, sensors, RealClock(), frame_hz=60.0, network=server)
+            for _ in pipeline.frames(args.duration):
+                if stop.is_set():
+                    break
+        else:
+            server.serve(duration_s=args.duration)
+    finally:
+        plugins.pm.hook.server_stopped(server=server)
+        server.close()
+        stats = server.core.stats
+        bad = ", ".join(f"{k} {v}" for k, v in sorted(stats.bad.items())) or "none"
+        log.info("stopped: %d messages in, %d frames out, bad input: %s", stats.messages, stats.frames_out, bad)
+    return 0
+
+
+@hookimpl
+def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("server", help="run the fusion server")
+    p.add_argument("--listen", metavar="HOST:PORT", help="where clients and views reach the server (default 127.0.0.1:7000)")
+    p.add_argument("--calibration", metavar="FILE", help="calibration file (SPEC.md §4); identity when none")
+    p.add_argument("--view", metavar="HOST:PORT", action="append", default=[], help="send the fused scene there (repeatable)")
+    p.add_argument("--config", metavar="FILE", help="installation file (YAML)")
+    p.add_argument("--grace", type=float, metavar="SECONDS", help="keep ids through this much loss of tracking (default 1)")
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
+    p.set_defaults(handler=run)

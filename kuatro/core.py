@@ -1,0 +1,267 @@
+"""The fusion core: everything the server does between receiving messages and sending the scene,
+with no sockets, so that it runs the same on stage, in tests and under a virtual clock.
+
+receive → (per client) map capture time onto the server clock → keep each sensor body as a
+*track* in sensor space → on ``step``: transform tracks into the output frame, assign them to
+persons (``identity``), fuse each person (``fusion``), vote hand states → ``SceneFrame``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .calibration.file import CalibrationSet
+from .errors import BadInput
+from .fusion import fuse, vote_hands
+from .identity import IdentityTracker, TrackKey
+from .protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
+from .scene import SceneFrame
+from .skeleton import N_JOINTS, body_centre
+
+log = logging.getLogger("kuatro.server")
+
+STALE_S = 0.25  # a track with no frame for this long no longer counts as seeing its body
+MAX_EXTRAPOLATION_S = 0.05  # bring views of one instant together by at most this much
+MAX_CLIENTS = 64
+# The server allows each client's clock to run this much faster than its own, per second,
+# before the capture-time offset estimate follows it (it follows a slower clock at once).
+CLOCK_DRIFT_ALLOWANCE = 1e-3
+
+
+class DriftMonitorLike(Protocol):
+    def observe(
+        self, t: float, client_id: str, sensor_positions: np.ndarray, confidence: np.ndarray,
+        others_positions: np.ndarray, others_confidence: np.ndarray,
+    ) -> None: ...  # fmt: skip
+
+    def weight(self, client_id: str) -> float: ...
+
+    def poll(self, t: float) -> list[Any]: ...
+
+
+@dataclass
+class Track:
+    """One client's view of one body, in the client's own camera space."""
+
+    positions: np.ndarray  # (25, 3)
+    confidence: np.ndarray  # (25,)
+    t: float  # capture time on the server clock
+    prev_positions: np.ndarray | None = None
+    prev_t: float = float("nan")
+    hands: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=np.int8))
+
+
+@dataclass
+class ClientState:
+    client_id: str
+    sensor_type: str
+    sender: str
+    offset_s: float | None = None  # server time − client capture time (min over arrivals)
+    last_arrival: float = float("nan")
+    frames: int = 0
+    first_arrival: float = float("nan")
+    rate_hz: float = 0.0
+
+
+@dataclass
+class Stats:
+    """Counters for the monitor and the logs."""
+
+    messages: int = 0
+    frames_out: int = 0
+    bad: Counter[str] = field(default_factory=Counter)
+
+
+class FusionCore:
+    """Calibrate, align, identify and fuse. Not thread-safe: one loop drives it."""
+
+    def __init__(
+        self,
+        calibration: CalibrationSet | None = None,
+        *,
+        grace_s: float = 1.0,
+        stale_s: float = STALE_S,
+        monitor: DriftMonitorLike | None = None,
+    ) -> None:
+        self.calibration = calibration or CalibrationSet()
+        self.identity = IdentityTracker(grace_s)
+        self.stale_s = stale_s
+        self.monitor = monitor
+        self.clients: dict[str, ClientState] = {}
+        self.tracks: dict[TrackKey, Track] = {}
+        self.stats = Stats()
+        self.on_view_registration: Any = None  # callable(ViewRegistration, sender) set by the server
+        self._logged: set[str] = set()
+        self._previous: dict[int, np.ndarray] = {}
+        self._matrices: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ input
+
+    def bad_input(self, error: BadInput, sender: str) -> None:
+        """Count a bad message; log the first of each kind with its sender."""
+        self.stats.bad[error.kind] += 1
+        if error.kind not in self._logged:
+            self._logged.add(error.kind)
+            log.warning("bad input from %s: %s (further %s input is counted, not logged)", sender, error, error.kind)
+
+    def receive_message(
+        self, address: str, args: tuple[Any, ...], *, timetag: float | None, arrival_t: float, sender: str = "local"
+    ) -> None:
+        """Take one Client→Server (or View→Server) message. Bad input is counted and dropped."""
+        self.stats.messages += 1
+        try:
+            record = parse_client_message(address, args)
+            self._receive(record, timetag, arrival_t, sender)
+        except BadInput as e:
+            self.bad_input(e, sender)
+
+    def _receive(self, record: Any, timetag: float | None, arrival_t: float, sender: str) -> None:
+        if isinstance(record, ViewRegistration):
+            if self.on_view_registration is not None:
+                self.on_view_registration(record, sender)
+            return
+        if isinstance(record, RegisterDevice):
+            client = self.clients.get(record.client_id)
+            if client is None:
+                if len(self.clients) >= MAX_CLIENTS:
+                    raise BadInput("too-many-clients", f"client {record.client_id!r} refused: {MAX_CLIENTS} clients")
+                log.info("client %s (%s) registered from %s", record.client_id, record.sensor_type, sender)
+                self.clients[record.client_id] = ClientState(record.client_id, record.sensor_type, sender)
+            return
+        client = self.clients.get(record.client_id)
+        if client is None:
+            raise BadInput("unregistered-client", f"{record.client_id!r} sent data before /registerDevice")
+        t = self._server_time(client, timetag, arrival_t)
+        key = (record.client_id, record.user_id)
+        if isinstance(record, Joints):
+            track = self.tracks.get(key)
+            if track is None:
+                self.tracks[key] = Track(record.positions, record.confidence, t)
+            elif t >= track.t:
+                track.prev_positions, track.prev_t = track.positions, track.t
+                track.positions, track.confidence, track.t = record.positions, record.confidence, t
+            else:
+                return  # a late frame: the newest data wins (STYLE.md, time)
+            client.frames += 1
+        elif isinstance(record, Hand):
+            track = self.tracks.get(key)
+            if track is not None:
+                track.hands[record.hand] = int(record.state)
+        elif isinstance(record, LostUser):
+            self.tracks.pop(key, None)
+        elif isinstance(record, NewUser):
+            pass  # the track starts with its first skeleton; the centre alone says too little
+
+    def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:
+        """A capture time on the server clock. Bundled frames carry the client's capture time;
+        the offset between the two clocks is the smallest seen (least network delay), allowed to
+        drift slowly."""
+        if client.frames == 0 and np.isnan(client.first_arrival):
+            client.first_arrival = arrival_t
+        if not np.isnan(client.last_arrival) and arrival_t > client.last_arrival:
+            dt = arrival_t - client.last_arrival
+            client.rate_hz += (min(1.0 / dt, 1000.0) - client.rate_hz) * min(1.0, dt * 2)
+        client.last_arrival = arrival_t
+        if timetag is None:
+            return arrival_t
+        sample = arrival_t - timetag
+        if client.offset_s is None or abs(sample - client.offset_s) > 60.0:
+            client.offset_s = sample  # first frame, or the client's clock jumped
+        else:
+            since = max(0.0, arrival_t - client.last_arrival)
+            client.offset_s = min(sample, client.offset_s + CLOCK_DRIFT_ALLOWANCE * max(since, 1 / 30))
+        return min(timetag + client.offset_s, arrival_t)
+
+    # ------------------------------------------------------------------ output
+
+    def set_calibration(self, calibration: CalibrationSet) -> None:
+        self.calibration = calibration
+        self._matrices.clear()
+
+    def _output_matrix(self, client_id: str) -> np.ndarray:
+        m = self._matrices.get(client_id)
+        if m is None:
+            m = self._matrices[client_id] = self.calibration.output_matrix(client_id)
+        return m
+
+    def step(self, now: float) -> SceneFrame:
+        """The fused scene at ``now``: every person seen within the grace period, with the
+        users that appeared or were lost since the last step."""
+        for key in [k for k, tr in self.tracks.items() if now - tr.t > max(self.identity.grace_s, 5.0)]:
+            del self.tracks[key]  # a body whose client went silent without /lostUser
+        keys = [k for k, tr in self.tracks.items() if now - tr.t <= self.stale_s and (tr.confidence > 0).any()]
+        n = len(keys)
+        pos = np.empty((n, N_JOINTS, 3))
+        conf = np.empty((n, N_JOINTS))
+        times = np.empty(n)
+        for i, key in enumerate(keys):  # one row per body per sensor
+            tr = self.tracks[key]
+            m = self._output_matrix(key[0])
+            p = tr.positions
+            if tr.prev_positions is not None and 0.005 < tr.t - tr.prev_t < 0.2:
+                # Carry each view forward to the newest capture so that views of one instant
+                # agree on fast limbs (unsynchronised sensors sample up to 17 ms apart).
+                ahead = min(now - tr.t, MAX_EXTRAPOLATION_S)
+                vel = (tr.positions - tr.prev_positions) / (tr.t - tr.prev_t)
+                p = np.where(np.isfinite(vel), p + vel * ahead, p)
+            pos[i] = p @ m[:3, :3].T + m[:3, 3]
+            conf[i] = tr.confidence
+            times[i] = tr.t
+        centres = np.stack([body_centre(pos[i], conf[i]) for i in range(n)]) if n else np.zeros((0, 3))
+        ok = np.isfinite(centres).all(axis=1)
+        new, lost = self.identity.update(now, [k for k, good in zip(keys, ok) if good], centres[ok])
+        row_of = {k: i for i, k in enumerate(keys)}
+
+        people = sorted((p for p in self.identity.persons.values() if p.tracks), key=lambda p: p.id)
+        ids = np.array([p.id for p in people], dtype=np.int64)
+        out_pos = np.full((len(people), N_JOINTS, 3), np.nan)
+        out_conf = np.zeros((len(people), N_JOINTS))
+        out_hands = np.zeros((len(people), 2), dtype=np.int8)
+        for j, person in enumerate(people):  # one fusion per person
+            track_keys = sorted(person.tracks)
+            rows = [row_of[k] for k in track_keys]
+            weights = np.array([self.monitor.weight(k[0]) if self.monitor else 1.0 for k in track_keys])
+            out_pos[j], out_conf[j] = fuse(pos[rows], conf[rows], weights, previous=self._previous.get(person.id))
+            out_hands[j] = vote_hands(np.stack([self.tracks[k].hands for k in track_keys]))
+            centre = body_centre(out_pos[j], out_conf[j])
+            self.identity.set_centre(person.id, centre)
+            self._previous[person.id] = out_pos[j]
+            if self.monitor is not None and len(rows) > 1:
+                self._observe(now, person.id, track_keys, pos[rows], conf[rows], weights)
+        for pid in lost:
+            self._previous.pop(pid, None)
+        if self.monitor is not None:
+            for change in self.monitor.poll(now):
+                self._matrices.pop(change.client_id, None)
+        new_centres = tuple(
+            tuple(float(v) for v in self.identity.persons[pid].centre) for pid in new if pid in self.identity.persons
+        )
+        self.stats.frames_out += 1
+        return SceneFrame(
+            t=now, user_ids=ids, positions=out_pos, confidence=out_conf, hands=out_hands,
+            new_users=tuple(pid for pid in new if pid in self.identity.persons),
+            lost_users=tuple(lost), new_user_centres=new_centres,
+        )  # fmt: skip
+
+    def _observe(
+        self, now: float, pid: int, keys: list[TrackKey], pos: np.ndarray, conf: np.ndarray, weights: np.ndarray
+    ) -> None:
+        """Give the drift monitor each sensor's raw view beside the fusion of the *other*
+        sensors (leave-one-out, so a drifted sensor cannot pull its own reference)."""
+        assert self.monitor is not None
+        stage_inv = None if self.calibration.stage is None else np.linalg.inv(self.calibration.stage)
+        for i, key in enumerate(keys):
+            others = [r for r in range(len(keys)) if r != i]
+            o_pos, o_conf = fuse(pos[others], conf[others], weights[others])
+            if stage_inv is not None:  # the monitor works in the reference frame
+                o_pos = o_pos @ stage_inv[:3, :3].T + stage_inv[:3, 3]
+            tr = self.tracks[key]
+            self.monitor.observe(tr.t, key[0], tr.positions, tr.confidence, o_pos, o_conf)
+
+
+__all__ = ["FusionCore", "Stats"]

@@ -1,0 +1,92 @@
+"""Fusing the views that several sensors have of one person into one skeleton.
+
+Per joint: a confidence-weighted average of the sensors that report it, leaving out the ones
+that disagree grossly with the others (an outlier limb, a left/right swap, a drifted sensor).
+Vectorised over sensors and joints.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from .skeleton import HandState
+
+OUTLIER_M = 0.20  # a joint this far from the sensors' consensus is left out
+
+
+def fuse(
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    sensor_weight: np.ndarray | None = None,
+    *,
+    outlier_m: float = OUTLIER_M,
+    previous: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fuse ``k`` views of one body.
+
+    :param positions: ``(k, 25, 3)`` in the common frame, NaN where a sensor does not report.
+    :param confidence: ``(k, 25)`` in [0, 1].
+    :param sensor_weight: ``(k,)`` multiplies the confidences (live re-calibration weights a
+        suspect sensor down); ones by default.
+    :param previous: ``(25, 3)`` the last fused skeleton, which breaks a two-sensor
+        disagreement of equal confidence in favour of continuity.
+    :returns: ``(25, 3)`` positions (NaN where no sensor reports) and ``(25,)`` confidences
+        (the best confidence among the sensors kept).
+    """
+    k = positions.shape[0]
+    if sensor_weight is None:
+        sensor_weight = np.ones(k)
+    finite = np.isfinite(positions).all(axis=2)
+    w = np.where(finite, confidence * sensor_weight[:, None], 0.0)
+    valid = w > 0
+    if k == 1:
+        out = np.where(valid[0, :, None], positions[0], np.nan)
+        return out, np.where(valid[0], confidence[0], 0.0)
+    masked = np.where(valid[..., None], positions, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN joints stay NaN
+        consensus = np.nanmedian(masked, axis=0)  # (25, 3): robust for k >= 3
+    n_valid = valid.sum(axis=0)
+    # With two views the median is their midpoint, which cannot tell who is wrong: when they
+    # disagree, keep the more confident one, or the one nearer the previous fused position.
+    two = n_valid == 2
+    if two.any():
+        score = w.copy()
+        if previous is not None:
+            dist_prev = np.linalg.norm(np.nan_to_num(masked - previous[None], nan=1e3), axis=2)
+            score = score - 1e-3 * dist_prev  # only decides between equal confidences
+        best = np.argmax(np.where(valid, score, -np.inf), axis=0)  # (25,)
+        pick = positions[best, np.arange(positions.shape[1])]
+        consensus = np.where(two[:, None], pick, consensus)
+    dist = np.linalg.norm(np.nan_to_num(masked - consensus[None], nan=np.inf), axis=2)  # (k, 25)
+    keep = valid & (dist <= outlier_m)
+    # A joint whose views all disagree with the consensus keeps the best-weighted view.
+    lost = valid.any(axis=0) & ~keep.any(axis=0)
+    if lost.any():
+        best = np.argmax(w, axis=0)
+        keep[best[lost], np.flatnonzero(lost)] = True
+    wk = np.where(keep, w, 0.0)
+    total = wk.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fused = np.einsum("kj,kjd->jd", wk, np.nan_to_num(positions)) / total[:, None]
+    reported = total > 0
+    fused[~reported] = np.nan
+    conf = np.where(keep, confidence, 0.0).max(axis=0)
+    return fused, np.where(reported, conf, 0.0)
+
+
+def vote_hands(states: np.ndarray) -> np.ndarray:
+    """Hand state per hand from ``(k, 2)`` views: the state most views report, ties to the
+    higher state (SPEC.md §1). ``unknown`` views do not vote unless no view knows."""
+    out = np.zeros(2, dtype=np.int8)
+    for hand in range(2):  # two hands, not a loop over joints
+        counts = np.bincount(states[:, hand].astype(np.intp), minlength=len(HandState))
+        known = counts[1:]
+        if known.any():
+            # argmax over reversed counts picks the highest state among the tied maxima
+            out[hand] = len(HandState) - 1 - int(np.argmax(known[::-1]))
+        else:
+            out[hand] = HandState.UNKNOWN
+    return out

@@ -1,0 +1,109 @@
+"""One identity per person, whatever sensors see them.
+
+Every sensor's body (a *track*: one client's user id) is assigned to a person by position in the
+common frame, one sensor at a time, with an optimal assignment (Hungarian, not greedy) that
+prefers the assignment a track already has. A person outlives a short loss of tracking (the grace
+period), and ids are never reused within a run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+TrackKey = tuple[str, int]  # (client_id, client user id)
+
+MATCH_M = 0.6  # a body farther than this from every person is someone new
+STICKY_M = 0.3  # an existing assignment wins unless another person is this much closer
+
+
+@dataclass
+class Person:
+    id: int
+    centre: np.ndarray  # (3,) last known centre, common frame
+    last_seen: float
+    tracks: set[TrackKey] = field(default_factory=set)
+
+
+class IdentityTracker:
+    """Assigns tracks to persons; reports persons that appear and that are lost."""
+
+    def __init__(self, grace_s: float = 1.0, *, match_m: float = MATCH_M, sticky_m: float = STICKY_M) -> None:
+        # scipy.optimize takes a third of a second to import: pay it when a server starts, not
+        # on every `kuatro` command.
+        from scipy.optimize import linear_sum_assignment
+
+        self._assign = linear_sum_assignment
+        self.grace_s = grace_s
+        self.match_m = match_m
+        self.sticky_m = sticky_m
+        self.persons: dict[int, Person] = {}
+        self.assignment: dict[TrackKey, int] = {}
+        self._next_id = 0
+
+    def update(
+        self, now: float, keys: Sequence[TrackKey], centres: np.ndarray
+    ) -> tuple[list[int], list[int]]:
+        """Assign the tracks seen now (``keys`` with their ``(m, 3)`` centres, NaN-free).
+
+        :returns: ``(new_person_ids, lost_person_ids)`` since the last update.
+        """
+        new: list[int] = []
+        by_sensor: dict[Hashable, list[int]] = {}
+        for i, key in enumerate(keys):
+            by_sensor.setdefault(key[0], []).append(i)
+        live = set(keys)
+        for person in self.persons.values():
+            person.tracks &= live
+        for track in list(self.assignment):
+            if track not in live:
+                del self.assignment[track]
+        for client in sorted(by_sensor):
+            rows = by_sensor[client]
+            pids = list(self.persons)
+            matched: dict[int, int] = {}
+            if pids:
+                pc = np.stack([self.persons[p].centre for p in pids])
+                cost = np.linalg.norm(centres[rows][:, None, :] - pc[None, :, :], axis=2)
+                for r, i in enumerate(rows):
+                    current = self.assignment.get(keys[i])
+                    if current is not None:
+                        cost[r, pids.index(current)] -= self.sticky_m
+                # The gate keeps implausible matches out of the assignment itself.
+                gated = np.where(cost <= self.match_m, cost, 1e6)
+                rr, cc = self._assign(gated)
+                for r, c in zip(rr, cc):
+                    if gated[r, c] < 1e6:
+                        matched[rows[r]] = pids[c]
+            for i in rows:
+                key = keys[i]
+                pid = matched.get(i)
+                if pid is None:
+                    pid = self._new_person(now, centres[i])
+                    new.append(pid)
+                old = self.assignment.get(key)
+                if old is not None and old != pid and old in self.persons:
+                    self.persons[old].tracks.discard(key)
+                self.assignment[key] = pid
+                person = self.persons[pid]
+                person.tracks.add(key)
+                person.last_seen = now
+                person.centre = centres[i]  # refined to the fused centre by the caller
+        lost = [p.id for p in self.persons.values() if now - p.last_seen > self.grace_s]
+        for pid in lost:
+            for track in self.persons[pid].tracks:
+                self.assignment.pop(track, None)
+            del self.persons[pid]
+        return new, lost
+
+    def set_centre(self, person_id: int, centre: np.ndarray) -> None:
+        if person_id in self.persons and np.isfinite(centre).all():
+            self.persons[person_id].centre = centre
+
+    def _new_person(self, now: float, centre: np.ndarray) -> int:
+        pid = self._next_id
+        self._next_id += 1
+        self.persons[pid] = Person(pid, centre.copy(), now)
+        return pid

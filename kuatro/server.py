@@ -1,0 +1,268 @@
+"""The fusion server on the network: UDP in (clients, views registering), UDP out (views).
+
+One thread, one socket: it drains every datagram that is waiting, steps the fusion core, and
+sends the scene to every view. Sending never blocks: a view that is gone or slow loses its own
+datagrams and delays nobody.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import selectors
+import socket
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from .clock import Clock, RealClock
+from .core import FusionCore
+from .errors import BadInput, ConfigError
+from .osc import JointMessageEncoder, decode_packet, encode_message
+from .protocol import ViewRegistration
+from .scene import SceneFrame
+from .skeleton import JOINTS, HandState
+from .view import View, guard
+
+log = logging.getLogger("kuatro.server")
+
+Address = tuple[str, int]
+MAX_VIEWS = 64
+
+
+def parse_address(text: str, *, default_host: str = "127.0.0.1", what: str = "address") -> Address:
+    """``"HOST:PORT"`` or ``":PORT"`` or ``"PORT"`` → ``(host, port)``; raises ``ConfigError``."""
+    host, sep, port_text = text.rpartition(":")
+    if not sep:
+        host, port_text = "", text
+    host = host.strip("[]") or default_host
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigError(f"{what} {text!r}: expected HOST:PORT") from None
+    if not 0 <= port < 65536:
+        raise ConfigError(f"{what} {text!r}: port out of range")
+    return host, port
+
+
+@dataclass
+class ViewTarget:
+    address: Address
+    sent: int = 0
+    dropped: int = 0
+    source: str = "config"
+
+
+class SceneEncoder:
+    """Server→View messages (SPEC.md §2) for successive frames.
+
+    Hand states go out when they change, and again every ``hand_refresh_s`` so that a patch
+    opened late learns them."""
+
+    def __init__(self, hand_refresh_s: float = 1.0) -> None:
+        self._joints = JointMessageEncoder(JOINTS)
+        self.hand_refresh_s = hand_refresh_s
+        self._hands_sent: dict[int, tuple[int, int, float]] = {}
+
+    def _hand_rows(self, frame: SceneFrame) -> list[int]:
+        rows = []
+        for i, pid in enumerate(frame.user_ids.tolist()):
+            state = (int(frame.hands[i, 0]), int(frame.hands[i, 1]))
+            sent = self._hands_sent.get(pid)
+            if sent is None or sent[:2] != state or frame.t - sent[2] >= self.hand_refresh_s:
+                self._hands_sent[pid] = (*state, frame.t)
+                rows.append(i)
+        for pid in frame.lost_users:
+            self._hands_sent.pop(pid, None)
+        return rows
+
+    def encode(self, frame: SceneFrame) -> list[bytes]:
+        hand_rows = self._hand_rows(frame)
+        out = []
+        for pid, centre in zip(frame.new_users, frame.new_user_centres):
+            out.append(encode_message("/newUser", [int(pid), *map(float, centre)]))
+        for i, pid in enumerate(frame.user_ids.tolist()):
+            out.append(self._joints.encode("/jointCoordinates", [pid], frame.positions[i], frame.confidence[i]))
+        for i in hand_rows:
+            pid = int(frame.user_ids[i])
+            for hand, name in enumerate(("left", "right")):
+                out.append(encode_message("/handState", [pid, name, HandState(int(frame.hands[i, hand])).label]))
+        for pid in frame.lost_users:
+            out.append(encode_message("/lostUser", [int(pid)]))
+        return out
+
+
+class FusionServer:
+    """UDP transport around a ``FusionCore``.
+
+    :param views: addresses that receive the scene from the start (``--view``); more register
+        with ``/registerView``.
+    :param plugin_views: in-process ``View`` plugins; each call is guarded (``strict`` re-raises,
+        for tests).
+    :param allowed_networks: when given, datagrams from other senders are dropped and counted.
+    """
+
+    def __init__(
+        self,
+        core: FusionCore,
+        listen: Address = ("127.0.0.1", 7000),
+        *,
+        views: Sequence[Address] = (),
+        plugin_views: Sequence[View] = (),
+        clock: Clock | None = None,
+        max_output_hz: float = 120.0,
+        idle_step_hz: float = 30.0,
+        allowed_networks: Sequence[str] = (),
+        strict: bool = False,
+    ) -> None:
+        self.core = core
+        self.clock = clock or RealClock()
+        self.max_output_hz = max_output_hz
+        self.idle_step_hz = idle_step_hz
+        self.strict = strict
+        self.encoder = SceneEncoder()
+        self.views: dict[Address, ViewTarget] = {}
+        self.plugin_views = list(plugin_views)
+        self.allowed = [ipaddress.ip_network(n, strict=False) for n in allowed_networks]
+        family = socket.AF_INET6 if ":" in listen[0] else socket.AF_INET
+        self.sock = socket.socket(family, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        try:
+            self.sock.bind(listen)
+        except OSError as e:
+            self.sock.close()
+            raise ConfigError(f"cannot listen on {listen[0]}:{listen[1]}: {e.strerror}") from e
+        self.sock.setblocking(False)
+        self.address: Address = self.sock.getsockname()[:2]
+        for address in views:
+            self.add_view(address, source="config")
+        core.on_view_registration = self._on_view_registration
+        self._pending = False
+        self._last_step = -1e18
+        self._stop = threading.Event()
+
+    # ------------------------------------------------------------------ views
+
+    def add_view(self, address: Address, source: str = "config") -> None:
+        if address not in self.views:
+            if len(self.views) >= MAX_VIEWS:
+                raise BadInput("too-many-views", f"view {address[0]}:{address[1]} refused: {MAX_VIEWS} views")
+            try:
+                resolved = socket.getaddrinfo(address[0], address[1], self.sock.family, socket.SOCK_DGRAM)[0][4][:2]
+            except (socket.gaierror, UnicodeError) as e:
+                raise BadInput("bad-view", f"view {address[0]}:{address[1]}: {e}") from None
+            log.info("view %s:%d added (%s)", address[0], address[1], source)
+            self.views[address] = ViewTarget((str(resolved[0]), int(resolved[1])), source=source)
+
+    def remove_view(self, address: Address) -> None:
+        if self.views.pop(address, None) is not None:
+            log.info("view %s:%d removed", *address)
+
+    def _on_view_registration(self, reg: ViewRegistration, sender: str) -> None:
+        if reg.register:
+            self.add_view((reg.host, reg.port), source=f"/registerView from {sender}")
+        else:
+            self.remove_view((reg.host, reg.port))
+
+    # ------------------------------------------------------------------ input
+
+    def _allowed(self, host: str) -> bool:
+        if not self.allowed:
+            return True
+        try:
+            ip = ipaddress.ip_address(host)
+        except ValueError:
+            return False
+        return any(ip in net for net in self.allowed)
+
+    def drain(self, now: float | None = None, max_datagrams: int = 100_000) -> int:
+        """Handle every datagram waiting on the socket; returns how many."""
+        n = 0
+        while n < max_datagrams:
+            try:
+                data, peer = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as e:  # e.g. ICMP port unreachable reported on the socket
+                log.debug("recvfrom: %s", e)
+                continue
+            n += 1
+            arrival = self.clock.now() if now is None else now
+            sender = f"{peer[0]}:{peer[1]}"
+            if not self._allowed(peer[0]):
+                self.core.bad_input(BadInput("not-allowed", f"sender {sender} is outside the allowed networks"), sender)
+                continue
+            try:
+                messages = decode_packet(data)
+            except BadInput as e:
+                self.core.stats.messages += 1
+                self.core.bad_input(e, sender)
+                continue
+            for m in messages:
+                self.core.receive_message(m.address, m.args, timetag=m.timetag, arrival_t=arrival, sender=sender)
+            self._pending = True
+        return n
+
+    # ------------------------------------------------------------------ output
+
+    def send_frame(self, frame: SceneFrame) -> None:
+        """Send one frame to every registered view and hand it to the plugin views."""
+        if self.views:
+            datagrams = self.encoder.encode(frame)
+            for target in list(self.views.values()):
+                for data in datagrams:
+                    try:
+                        self.sock.sendto(data, target.address)
+                        target.sent += 1
+                    except (BlockingIOError, InterruptedError):
+                        target.dropped += 1  # the view is slow: its loss, nobody else's
+                    except OSError as e:
+                        target.dropped += 1
+                        log.debug("send to %s:%d failed: %s", *target.address, e)
+        for view in list(self.plugin_views):
+            guard(view, "update", lambda v=view: v.update(frame), self.plugin_views, self.strict)
+
+    def step(self) -> SceneFrame:
+        now = self.clock.now()
+        frame = self.core.step(now)
+        self._last_step = now
+        self._pending = False
+        self.send_frame(frame)
+        return frame
+
+    def serve(self, duration_s: float | None = None, on_frame: Callable[[SceneFrame], None] | None = None) -> None:
+        """Run until ``stop()`` (or ``duration_s``): drain, step when new data came (at most
+        ``max_output_hz``) or at ``idle_step_hz`` so that lost users are noticed."""
+        selector = selectors.DefaultSelector()
+        selector.register(self.sock, selectors.EVENT_READ)
+        start = self.clock.now()
+        min_gap = 1.0 / self.max_output_hz
+        idle_gap = 1.0 / self.idle_step_hz
+        try:
+            while not self._stop.is_set():
+                now = self.clock.now()
+                if duration_s is not None and now - start >= duration_s:
+                    break
+                due = self._last_step + (min_gap if self._pending else idle_gap)
+                timeout = max(0.0, min(due - now, 0.1))
+                if selector.select(timeout):
+                    self.drain()
+                now = self.clock.now()
+                if now >= self._last_step + (min_gap if self._pending else idle_gap):
+                    frame = self.step()
+                    if on_frame is not None:
+                        on_frame(frame)
+        finally:
+            selector.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        for view in self.plugin_views:
+            try:
+                view.close()
+            except Exception:
+                log.exception("view %s failed to close", view.name)
+        self.sock.close()
+
