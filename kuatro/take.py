@@ -20,6 +20,7 @@ import time
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -158,14 +159,15 @@ _FLOAT_SLICES: dict[str, tuple[slice, ...]] = {
 }
 
 
-def typed_args(address: str, args: Sequence[Any]) -> tuple[Any, ...]:
-    """``args`` with every number that SPEC.md §2 types ``f`` as a Python float."""
+def typed_args(address: str, args: Sequence[Any], digits: int | None = None) -> tuple[Any, ...]:
+    """``args`` with every number that SPEC.md §2 types ``f`` as a Python float, rounded to
+    ``digits`` decimals when given (OSC floats are 32-bit: their 17-digit doubles are noise)."""
     slices = _FLOAT_SLICES.get(address)
     if slices is None:
         return tuple(args)
     out = list(args)
     for s in slices:
-        out[s] = map(float, out[s])
+        out[s] = map(float, out[s]) if digits is None else map(partial(round, ndigits=digits), map(float, out[s]))
     return tuple(out)
 
 

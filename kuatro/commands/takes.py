@@ -1,0 +1,238 @@
+"""``kuatro record`` and ``kuatro replay``: takes to and from the network (SPEC.md §3, §5).
+
+``record`` listens where a server would, checks every message like the server does (bad input
+is counted, logged once per kind with its sender, and dropped) and writes the Client→Server
+messages to a take, stamped with their capture time. ``replay`` sends a take to a server with
+its original timing, through the ``replay`` sensor and the ordinary client.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import logging
+import math
+import signal
+import socket
+import threading
+from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+from .. import hookimpl
+from ..clock import Clock, RealClock
+from ..errors import BadInput, ConfigError
+from ..osc import MAX_PACKET, decode_packet
+from ..protocol import ViewRegistration, parse_client_message
+from ..client import run_client
+from ..registry import Plugins
+from ..server import parse_address
+from ..take import TakeWriter, typed_args
+
+log = logging.getLogger("kuatro.record")
+
+DEFAULT_LISTEN = "127.0.0.1:7000"
+FLOAT_DIGITS = 7  # OSC floats are 32-bit; 7 decimals (0.1 µm) keeps all they hold at stage scale
+POLL_S = 0.1  # how often the receive loop looks at the stop flag and flushes
+
+
+@dataclass
+class RecordStats:
+    """What a recording received."""
+
+    messages: int = 0  # written to the take
+    datagrams: int = 0
+    clients: dict[str, None] = field(default_factory=dict)  # in order of first appearance
+    bad: Counter[str] = field(default_factory=Counter)  # bad input by kind
+    duration_s: float = 0.0  # the take's last t
+
+    def summary(self, path: str) -> str:
+        clients = ", ".join(self.clients) or "none"
+        text = (
+            f"recorded {self.messages} messages from {len(self.clients)} client(s) ({clients}) "
+            f"over {self.duration_s:.1f} s to {path}"
+        )
+        if self.bad:
+            kinds = ", ".join(f"{kind} {n}" for kind, n in sorted(self.bad.items()))
+            text += f"; bad input dropped: {sum(self.bad.values())} ({kinds})"
+        return text
+
+
+class Recorder:
+    """Datagrams → take lines. ``t`` is each message's capture time (its bundle's timetag, else
+    its arrival) minus the first message's, never decreasing."""
+
+    def __init__(self, writer: TakeWriter) -> None:
+        self.writer = writer
+        self.stats = RecordStats()
+        self._t0: float | None = None
+        self._last_t = 0.0
+
+    def receive(self, data: bytes, sender: str, arrival_t: float) -> None:
+        """One datagram from ``sender`` (``host:port``) that arrived at ``arrival_t``."""
+        self.stats.datagrams += 1
+        try:
+            messages = decode_packet(data)
+        except BadInput as e:
+            self._bad(e, sender)
+            return
+        for message in messages:
+            try:
+                record = parse_client_message(message.address, message.args)
+                if isinstance(record, ViewRegistration):
+                    raise BadInput("view-message", f"{message.address} is for a server; a take holds what clients send")
+            except BadInput as e:
+                self._bad(e, sender)
+                continue
+            capture_t = message.timetag if message.timetag is not None else arrival_t
+            if self._t0 is None:
+                self._t0 = capture_t
+            # Two clients' clocks, or a bundle after a bare message, may disagree by a little:
+            # a take's lines must not go back in time, so such a message keeps the last t.
+            t = max(capture_t - self._t0, self._last_t)
+            self._last_t = t
+            args = typed_args(message.address, message.args, FLOAT_DIGITS)
+            self.writer.write(t, message.address, args)
+            self.stats.messages += 1
+            self.stats.clients.setdefault(str(args[0]))
+            self.stats.duration_s = t
+
+    def _bad(self, error: BadInput, sender: str) -> None:
+        self.stats.bad[error.kind] += 1
+        if self.stats.bad[error.kind] == 1:
+            log.warning("bad input from %s: %s (dropped; further %s input is counted, not logged)", sender, error, error.kind)
+
+
+def record(
+    sock: socket.socket,
+    writer: TakeWriter,
+    clock: Clock,
+    *,
+    duration_s: float | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> RecordStats:
+    """Receive on ``sock`` into ``writer`` until ``duration_s`` has passed on ``clock`` or
+    ``should_stop()`` is true (it is checked every ``POLL_S``). Does not close either."""
+    recorder = Recorder(writer)
+    start = clock.now()
+    while not should_stop():
+        timeout = POLL_S
+        if duration_s is not None:
+            remaining = start + duration_s - clock.now()
+            if remaining <= 0:
+                break
+            timeout = min(timeout, remaining)
+        sock.settimeout(timeout)
+        try:
+            data, address = sock.recvfrom(MAX_PACKET + 1)
+        except TimeoutError:
+            writer.maybe_flush()
+            continue
+        except OSError as e:  # e.g. ICMP port unreachable reported on the socket: not fatal
+            log.debug("receive error: %s", e)
+            continue
+        recorder.receive(data, f"{address[0]}:{address[1]}", clock.now())
+        writer.maybe_flush()
+    return recorder.stats
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT or SIGTERM while inside (main thread only; elsewhere never)."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous: dict[int, Any] = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, handler)
+    except ValueError:  # not the main thread: the caller stops us another way
+        pass
+    try:
+        yield stop
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    try:
+        info = socket.getaddrinfo(host, port, 0, socket.SOCK_DGRAM)[0]
+        sock = socket.socket(info[0], socket.SOCK_DGRAM)
+        sock.bind(info[4])
+    except OSError as e:
+        raise ConfigError(f"--listen {host}:{port}: cannot listen: {e.strerror or e}") from e
+    return sock
+
+
+def run_record(args: argparse.Namespace, plugins: Plugins) -> int:
+    host, port = parse_address(args.listen, what="--listen")
+    sock = _bind(host, port)
+    bound = sock.getsockname()
+    header = {
+        "source": f"kuatro record on {bound[0]}:{bound[1]}",
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    try:
+        with TakeWriter(args.out, header, check=False) as writer, _stop_on_signals() as stop:
+            log.info("recording on %s:%d to %s (Ctrl-C to stop)", bound[0], bound[1], args.out)
+            stats = record(sock, writer, RealClock(), duration_s=args.duration, should_stop=stop.is_set)
+    finally:
+        sock.close()
+    print(stats.summary(str(args.out)))
+    return 0
+
+
+def run_replay(args: argparse.Namespace, plugins: Plugins) -> int:
+    server = parse_address(args.server, what="--server")
+    sensor = plugins.make_sensor(f"replay:{args.take}", options={"speed": args.speed, "loop": args.loop})
+
+    def on_term(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, on_term)
+    except ValueError:  # not the main thread
+        previous = None
+    log.info("replaying %s to %s:%d at speed %g%s", args.take, *server, args.speed, " in a loop" if args.loop else "")
+    try:
+        frames = run_client(sensor, server, RealClock(), duration_s=args.duration)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    print(f"sent {frames} frames from {args.take} to {server[0]}:{server[1]}")
+    return 0
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+@hookimpl
+def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("record", help="record what clients send, as a take")
+    p.add_argument("--out", required=True, metavar="TAKE", help="the take to write (*.take.jsonl, or .gz to compress)")
+    p.add_argument("--listen", default=DEFAULT_LISTEN, metavar="HOST:PORT", help=f"where clients send (default {DEFAULT_LISTEN})")
+    p.add_argument("--duration", type=_positive, metavar="SECONDS", help="stop after this long (default: at Ctrl-C)")
+    p.set_defaults(handler=run_record)
+
+    p = subparsers.add_parser("replay", help="send a take to a server with its original timing")
+    p.add_argument("take", metavar="TAKE", help="a take, or Kinect v2 JSON body frames")
+    p.add_argument("--server", default=DEFAULT_LISTEN, metavar="HOST:PORT", help=f"the server (default {DEFAULT_LISTEN})")
+    p.add_argument("--speed", type=_positive, default=1.0, metavar="X", help="play X times as fast (default 1)")
+    p.add_argument("--loop", action="store_true", help="start again at the end, until stopped")
+    p.add_argument("--duration", type=_positive, metavar="SECONDS", help="stop after this long")
+    p.set_defaults(handler=run_replay)
