@@ -26,6 +26,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.commands.server",
     "kuatro.commands.client",
     "kuatro.commands.plugins",
+    "kuatro.commands.takes", "kuatro.plugins.sensors.replay", "kuatro.plugins.sensors.kinect2",
 )
 
 ENTRY_POINT_GROUP = "kuatro"
