@@ -173,7 +173,7 @@ def encode_string(s: str) -> bytes:
 
 
 def encode_message(address: str, args: Sequence[Any] = ()) -> bytes:
-    """Encode one message: str → s, int → i, float → f, bool → T/F, bytes → b, None → N."""
+    """Encode one message: str → s, int → i (h beyond 32 bits), float → f (d beyond float32), bool → T/F, bytes → b, None → N."""
     tags = [","]
     payload: list[bytes] = []
     for a in args:
@@ -187,8 +187,12 @@ def encode_message(address: str, args: Sequence[Any] = ()) -> bytes:
                 tags.append("h")
                 payload.append(struct.pack(">q", a))
         elif isinstance(a, float):
-            tags.append("f")
-            payload.append(_FLOAT.pack(a))
+            try:
+                payload.append(_FLOAT.pack(a))
+                tags.append("f")
+            except OverflowError:  # beyond float32: send it as a double rather than fail
+                payload.append(struct.pack(">d", a))
+                tags.append("d")
         elif isinstance(a, str):
             tags.append("s")
             payload.append(encode_string(a))

@@ -35,7 +35,7 @@ class GAParams:
     tournament: int = 3
     elite: int = 2
     angle_step_deg: tuple[float, float] = (30.0, 0.02)  # mutation limit, first and last epoch
-    translation_step_m: tuple[float, float] = (0.5, 0.0005)
+    translation_step_m: tuple[float, float] = (0.3, 0.0003)
 
 
 @dataclass(frozen=True)
@@ -129,17 +129,28 @@ def run_ga(
     params: GAParams,
     *,
     seed: int = 0,
-    score: Callable[[Moments], Score] | None = None,
+    score: Callable[[np.ndarray, np.ndarray, np.ndarray], Score] | None = None,
 ) -> GAOutcome:
-    """Fit a rigid transform by the GA. ``score`` builds the fitness from the moments (the fast
-    one by default); the benchmark passes a naive one to measure what the moments save."""
-    moments = Moments.of(source, target, weight)
-    # Translations stay within a box that surely holds the answer: |t| ≤ |q| + |R p| for any
-    # pair, so the farthest point of either cloud from its origin, plus a margin.
-    bound = float(max(np.linalg.norm(source, axis=1).max(), np.linalg.norm(target, axis=1).max())) * 2.0 + 1.0
+    """Fit a rigid transform by the GA. By default the fitness comes from the moments;
+    ``score(source, target, weight)`` builds another one from the (centred) points: the
+    benchmark passes ``naive_score`` to measure what the moments save."""
+    # Genes are expressed about the clouds' weighted centres: p' = R (p − cs) + ct + u. It is the
+    # same family of transforms, but rotating about the data rather than the sensor decouples the
+    # rotation genes from the translation genes, which a GA (mutating each gene independently)
+    # needs to converge.
+    cs = weight @ source / weight.sum()
+    ct = weight @ target / weight.sum()
+    src, dst = source - cs, target - ct
+    moments = Moments.of(src, dst, weight)
+    # |u| cannot usefully exceed the clouds' own size (plus a margin).
+    bound = float(max(np.linalg.norm(src, axis=1).max(), np.linalg.norm(dst, axis=1).max())) + 1.0
     genome = Genome(params.mode, moments, bound)
     rng = np.random.default_rng(seed)
-    return evolve(genome, (score or fast_score)(moments), params, rng)
+    make = fast_score if score is None else score
+    out = evolve(genome, make(moments) if score is None else make(src, dst, weight), params, rng)
+    m = out.matrix.copy()
+    m[:3, 3] = ct + m[:3, 3] - m[:3, :3] @ cs
+    return GAOutcome(matrix=m, fitness=out.fitness, history=out.history, genes=out.genes)
 
 
 def naive_score(source: np.ndarray, target: np.ndarray, weight: np.ndarray) -> Score:

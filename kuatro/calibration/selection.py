@@ -103,7 +103,14 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter], evaluate_mask: np
     return out
 
 
-def choose(scores: Mapping[str, HeldOut], candidates: tuple[str, ...]) -> str:
-    """The candidate with the lowest held-out residual; ties go to the earlier (simpler) one."""
-    best = min(candidates, key=lambda name: (round(scores[name].score_m, 6), candidates.index(name)))
-    return best
+def choose(scores: Mapping[str, HeldOut], candidates: tuple[str, ...], *, tolerance: float = 0.02,
+           bound: str | None = None) -> str:  # fmt: skip
+    """The simplest candidate (earliest in ``candidates``) whose held-out residual is within
+    ``tolerance`` (relative) of the best one: a more flexible model must earn its keep. When
+    that candidate is worse than the model named ``bound`` (e.g. the paper's regression), the
+    best candidate is taken instead, so the choice is never worse than that yardstick."""
+    best = min(candidates, key=lambda name: scores[name].score_m)
+    limit = scores[best].score_m * (1.0 + tolerance)
+    if bound is not None and bound in scores:
+        limit = min(limit, max(scores[bound].score_m, scores[best].score_m))
+    return next(name for name in candidates if scores[name].score_m <= limit)

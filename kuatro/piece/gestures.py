@@ -57,7 +57,8 @@ def resolve_joint(name: str, where: Where) -> int:
         raise where.error(f"a joint is named by text like 'HandLeft', got {name!r}")
     canonical = _ALIASES.get(_normalise(name))
     if canonical is None:
-        raise where.error(f"unknown joint {name!r}{did_you_mean(name, JOINTS)}; joints are {', '.join(JOINTS)}")
+        hint = did_you_mean(name, JOINTS) or f" (joints are {', '.join(JOINTS)})"
+        raise where.error(f"unknown joint {name!r}{hint}")
     return JOINT_INDEX[canonical]
 
 

@@ -1,0 +1,99 @@
+"""``kuatro calibrate TAKE... --method NAME --out FILE [--reference ID] [--plot PNG]`` (SPEC.md §5):
+compute a calibration file from recorded takes and print, per sensor, the residual (cm), the
+fitness, the pairs used and the time taken."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from .. import hookimpl
+from ..calibration.metrics import make_result
+from ..calibration.session import CalibrationReport, calibrate_takes
+from ..errors import ConfigError
+from ..options import parse_argument_options
+from ..registry import Plugins
+
+
+def format_report(report: CalibrationReport) -> list[str]:
+    """The lines ``kuatro calibrate`` prints."""
+    lines = [f"reference {report.reference}"]
+    width = max([len(s.client_id) for s in report.sensors] + [len(report.reference)])
+    for s in report.sensors:
+        via = f"  via {' → '.join(s.via)}" if s.via else ""
+        model = f"  model {s.extra['model']}" if "model" in s.extra else ""
+        lines.append(
+            f"{s.client_id:<{width}}  {s.method}  residual {s.rms_m * 100:.2f} cm (median {s.median_m * 100:.2f} cm)"
+            f"  fitness {s.fitness:.6f}  pairs {s.pairs}  time {s.time_s:.2f} s{model}{via}"
+        )
+        held = s.extra.get("held_out")
+        if held:
+            parts = ", ".join(f"{name} {h['held_out_rms_m'] * 100:.2f}" for name, h in held.items())
+            in_sample = ", ".join(f"{name} {h['in_sample_rms_m'] * 100:.2f}" for name, h in held.items())
+            lines.append(f"{'':<{width}}  held-out RMS cm: {parts}")
+            lines.append(f"{'':<{width}}  in-sample RMS cm: {in_sample}")
+        if "rigid_rms_m" in s.extra and s.extra.get("model") != "rigid":
+            lines.append(f"{'':<{width}}  rigid fit residual {s.extra['rigid_rms_m'] * 100:.2f} cm")
+    return lines
+
+
+def compare_lines(report: CalibrationReport, plugins: Plugins, seed: int) -> list[str]:
+    """Every registered method on the same pairs as the chosen one (direct edges)."""
+    lines = []
+    for edge in report.edges:
+        for name in sorted(plugins.calibrations):
+            t0 = time.perf_counter()
+            res = plugins.calibration(name)(seed=seed).fit(edge.pairs)
+            dt = time.perf_counter() - t0
+            r = make_result(res.matrix, name, edge.pairs)
+            lines.append(
+                f"compare {edge.source} → {edge.target}  {name:<10}  residual {r.rms_m * 100:.2f} cm"
+                f"  tracked RMS {r.extra['rms_tracked_m'] * 100:.2f} cm  median {r.extra['median_tracked_m'] * 100:.2f} cm"
+                f"  fitness {r.fitness:.6f}  time {dt:.3f} s"
+            )
+    return lines
+
+
+def run(args: argparse.Namespace, plugins: Plugins) -> int:
+    method_cls = plugins.calibration(args.method)
+    options: dict[str, Any] = parse_argument_options(",".join(args.option)) if args.option else {}
+    method = method_cls(options, seed=args.seed)
+    for take in args.takes:
+        if not Path(take).exists():
+            raise ConfigError(f"{take}: no such take")
+    cal, report = calibrate_takes(args.takes, method, reference=args.reference, seed=args.seed,
+                                  refine=not args.no_refine, stage=not args.no_stage)  # fmt: skip
+    for line in format_report(report):
+        print(line)
+    if args.compare:
+        for line in compare_lines(report, plugins, args.seed):
+            print(line)
+    cal.save(args.out)
+    print(f"wrote {args.out} ({len(cal.sensors)} sensors{', with stage' if cal.stage is not None else ''}) "
+          f"in {report.total_s:.2f} s")  # fmt: skip
+    if args.plot:
+        from ..calibration.plot import plot_report
+
+        methods = sorted(plugins.calibrations) if args.compare else [args.method]
+        plot_report(report, {name: plugins.calibration(name) for name in methods}, args.plot, seed=args.seed)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+@hookimpl
+def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("calibrate", help="compute a calibration file from recorded takes")
+    p.add_argument("takes", nargs="+", metavar="TAKE", help="take files (*.take.jsonl[.gz])")
+    p.add_argument("--method", default="kabsch", metavar="NAME", help="calibration method (default: kabsch)")
+    p.add_argument("--out", required=True, type=Path, metavar="FILE", help="calibration file to write (YAML)")
+    p.add_argument("--reference", metavar="ID", help="the sensor whose space is the common frame")
+    p.add_argument("--plot", type=Path, metavar="PNG", help="draw the fitness per frame (and GA convergence)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a method option, e.g. model=rigid (repeatable)")  # fmt: skip
+    p.add_argument("--compare", action="store_true", help="also fit every other method on the same pairs")
+    p.add_argument("--seed", type=int, default=0, help="seed for the randomised methods")
+    p.add_argument("--no-refine", action="store_true", help="keep chained transforms as fitted")
+    p.add_argument("--no-stage", action="store_true", help="do not estimate the floor-aligned stage frame")
+    p.set_defaults(handler=run)

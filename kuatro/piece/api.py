@@ -1,0 +1,144 @@
+"""Everything a piece script needs, in one import::
+
+    from kuatro.piece.api import *
+
+    left_hand_rises = above("HandLeft", "Head", name="left-hand-rises")
+    piece = Piece(
+        title="Minimal",
+        phrases={"call": phrase("G3 B3 D4*2")},
+        sections=[Section("only", when(left_hand_rises, play("call")))],
+    )
+
+Gestures (each takes ``name=``, ``who=``, ``refractory_s=``, ``hold_s=``; see
+``kuatro.piece.gestures``): ``above``, ``below``, ``inside``, ``moves``, ``still``, ``hand``,
+``enters``, ``leaves``, ``distance``, ``people_near``, ``people_apart``, and to compose them
+``all_of``/``&``, ``any_of``/``|``, ``not_``/``~``, ``sequence``/``>>``. Zones: ``Box``,
+``Cylinder``. The score: ``Piece``, ``Section``, ``Transition``, ``when``, ``play``. Music:
+``phrase`` and the rest of ``kuatro.music``. Choreography for the simulated dancer:
+``kuatro.sim.choreography``'s moves, when the simulator is installed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence as _Seq
+from typing import Any
+
+from ..music.phrase import Note, Phrase
+from .gestures import (
+    Above, AllOf, AnyOf, Below, Distance, Enters, Gesture, Hand, Inside, Leaves, Moves, Not,
+    PeopleDistance, Sequence_, Still,
+)  # fmt: skip
+from .score import Piece, Play, Section, Transition, play, when
+from .where import caller
+from .zones import Box, Cylinder, Zone
+
+
+def phrase(text: str, *, name: str = "", channel: int = 0) -> Phrase:
+    """A phrase in ``kuatro.music``'s inline notation (``"G2+D3+B3 C4*3/2"``)."""
+    return Phrase.from_notation(text, name=name, channel=channel)
+
+
+def above(joint: str, ref: str | float, *, by: float = 0.0, hysteresis: float = 0.05, **kw: Any) -> Gesture:
+    """``joint`` higher than another joint or a height (metres above the floor) by ``by``."""
+    return Above(joint, ref, by=by, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def below(joint: str, ref: str | float, *, by: float = 0.0, hysteresis: float = 0.05, **kw: Any) -> Gesture:
+    """``joint`` lower than another joint or a height by ``by``."""
+    return Below(joint, ref, by=by, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def inside(joint: str, zone: Zone, *, hysteresis: float = 0.05, **kw: Any) -> Gesture:
+    """``joint`` inside a ``Box`` or ``Cylinder``."""
+    return Inside(joint, zone, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def moves(joint: str, faster_than: float, *, direction: str | _Seq[float] | None = None, hysteresis: float = 0.4, **kw: Any) -> Gesture:
+    """``joint`` faster than ``faster_than`` m/s, optionally in a ``direction``."""
+    return Moves(joint, faster_than, direction=direction, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def still(joint: str | None = None, *, for_s: float = 2.0, below_m_s: float = 0.15, **kw: Any) -> Gesture:
+    """``joint`` (or the whole body) still for ``for_s`` seconds."""
+    return Still(joint, for_s=for_s, below_m_s=below_m_s, where=caller(), **kw)
+
+
+def hand(side: str, state: str, *, settle_s: float = 0.15, **kw: Any) -> Gesture:
+    """A hand (``"left"``/``"right"``) becomes ``"open"``, ``"closed"`` or ``"lasso"``."""
+    return Hand(side, state, settle_s=settle_s, where=caller(), **kw)
+
+
+def enters(**kw: Any) -> Gesture:
+    """A person enters the stage."""
+    return Enters(where=caller(), **kw)
+
+
+def leaves(**kw: Any) -> Gesture:
+    """A person leaves the stage."""
+    return Leaves(where=caller(), **kw)
+
+
+def distance(a: str, b: str, *, below: float | None = None, above: float | None = None, hysteresis: float = 0.05, **kw: Any) -> Gesture:
+    """Two joints of one person closer than ``below`` (or farther than ``above``) metres."""
+    return Distance(a, b, below=below, above=above, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def people_near(within: float, *, joint: str | None = None, hysteresis: float = 0.1, **kw: Any) -> Gesture:
+    """A person within ``within`` metres of another person."""
+    return PeopleDistance(below=within, joint=joint, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def people_apart(beyond: float, *, joint: str | None = None, hysteresis: float = 0.1, **kw: Any) -> Gesture:
+    """A person farther than ``beyond`` metres from everyone else."""
+    return PeopleDistance(above=beyond, joint=joint, hysteresis=hysteresis, where=caller(), **kw)
+
+
+def all_of(*gestures: Gesture, **kw: Any) -> Gesture:
+    """Held while every gesture is held (``a & b``)."""
+    return AllOf(*gestures, where=caller(), **kw)
+
+
+def any_of(*gestures: Gesture, **kw: Any) -> Gesture:
+    """Held while any gesture is held (``a | b``)."""
+    return AnyOf(*gestures, where=caller(), **kw)
+
+
+def not_(gesture: Gesture, **kw: Any) -> Gesture:
+    """Held while ``gesture`` is not (``~g``): fires when it is released."""
+    return Not(gesture, where=caller(), **kw)
+
+
+def sequence(*gestures: Gesture, within_s: float = 2.0, **kw: Any) -> Gesture:
+    """The gestures one after the other, each within ``within_s`` of the previous (``a >> b``)."""
+    return Sequence_(*gestures, within_s=within_s, where=caller(), **kw)
+
+
+__all__ = [
+    "Piece", "Section", "Transition", "Play", "when", "play",
+    "Phrase", "Note", "phrase",
+    "Gesture", "Box", "Cylinder", "Zone",
+    "above", "below", "inside", "moves", "still", "hand", "enters", "leaves", "distance",
+    "people_near", "people_apart", "all_of", "any_of", "not_", "sequence",
+]  # fmt: skip
+
+try:  # the music helper's richer material, when present
+    from .. import music as _music
+
+    for _name in getattr(_music, "__all__", ()):
+        if _name not in globals():
+            globals()[_name] = getattr(_music, _name)
+            __all__.append(_name)
+except ImportError:  # pragma: no cover - kuatro.music is part of the package
+    pass
+
+try:  # choreography for the simulated dancer
+    from ..sim import choreography as _choreography
+
+    for _name in getattr(_choreography, "__all__", ()):
+        if _name not in globals():
+            globals()[_name] = getattr(_choreography, _name)
+            __all__.append(_name)
+    choreography = _choreography
+    __all__.append("choreography")
+except ImportError:
+    pass

@@ -1,0 +1,101 @@
+"""Loading piece scripts: by name from the registry (``register_pieces``) or by path.
+
+A piece script is ordinary Python that defines a module-level ``piece = Piece(...)``. Whatever
+goes wrong while loading it — a syntax error, an unknown joint, phrase or section, a bad zone, any
+exception — becomes a ``PieceError`` "file:line: what is wrong".
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import sys
+import traceback
+import types
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import KuatroError, PieceError
+from .score import Piece
+from .where import did_you_mean
+
+if TYPE_CHECKING:
+    from ..registry import Plugins
+
+
+def looks_like_path(spec: str) -> bool:
+    return spec.endswith(".py") or "/" in spec or "\\" in spec
+
+
+def piece_path(spec: str, plugins: Plugins | None) -> Path:
+    """The script that ``spec`` (a registered name, or a path) names.
+
+    :raises PieceError: an unknown name, or a path that is not a readable file.
+    """
+    if looks_like_path(spec) or (plugins is None):
+        path = Path(spec)
+        if not path.is_file():
+            raise PieceError(f"{spec}: no such piece script")
+        return path
+    pieces = plugins.pieces
+    if spec in pieces:
+        return pieces[spec]
+    if Path(spec).is_file():
+        return Path(spec)
+    known = ", ".join(sorted(pieces)) or "none"
+    raise PieceError(f"unknown piece {spec!r}{did_you_mean(spec, list(pieces))} (known: {known}; or give a path to a script)")
+
+
+def load_piece(spec: str | Path, plugins: Plugins | None = None) -> Piece:
+    """Load and check a piece by name or path.
+
+    :raises PieceError: "file:line: message" for anything wrong in the script.
+    """
+    path = piece_path(str(spec), plugins)
+    return load_piece_file(path)
+
+
+def load_piece_file(path: Path) -> Piece:
+    path = Path(path)
+    try:
+        source = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise PieceError(f"{path}: cannot read the piece script: {e}") from e
+    filename = str(path)
+    try:
+        code = compile(source, filename, "exec")
+    except SyntaxError as e:
+        raise PieceError(f"{filename}:{e.lineno or 0}: syntax error: {e.msg}") from e
+    # A module of its own (named after the file's contents, so that a reload is a new module),
+    # registered while it runs so that dataclasses and pickling inside the script work.
+    digest = hashlib.sha1(source.encode()).hexdigest()[:10]
+    name = f"kuatro_piece_{path.stem}_{digest}"
+    module = types.ModuleType(name)
+    module.__file__ = filename
+    module.__loader__ = importlib.machinery.SourceFileLoader(name, filename)
+    sys.modules[name] = module
+    try:
+        exec(code, module.__dict__)
+    except KuatroError as e:
+        if isinstance(e, PieceError) and str(e).startswith(filename):
+            raise
+        raise PieceError(f"{_script_line(e, filename)}: {e}") from e
+    except Exception as e:
+        raise PieceError(f"{_script_line(e, filename)}: {type(e).__name__}: {e}") from e
+    finally:
+        sys.modules.pop(name, None)
+    piece = module.__dict__.get("piece")
+    if not isinstance(piece, Piece):
+        what = "defines no `piece`" if piece is None else f"`piece` is {type(piece).__name__}, not a Piece"
+        raise PieceError(f"{filename}: {what} (a piece script ends with `piece = Piece(title=..., sections=[...])`)")
+    piece.path = filename
+    return piece
+
+
+def _script_line(error: BaseException, filename: str) -> str:
+    """"file:line" of the deepest frame of ``error``'s traceback that is in the script."""
+    line = 0
+    for frame in traceback.extract_tb(error.__traceback__):
+        if frame.filename == filename:
+            line = frame.lineno or 0
+    return f"{filename}:{line}" if line else filename

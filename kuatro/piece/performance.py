@@ -1,0 +1,347 @@
+"""The performance: scene frames in, sections and sound out.
+
+For each ``SceneFrame``: the current section's gestures are evaluated; a firing transition moves
+to the next section; firing cues schedule their phrases on the musical clock; the notes that are
+due go to the sound views, the frame to the scene views. Every view call is guarded (a failing
+view is logged and disabled; the show goes on), and a stop for any reason (end of the piece,
+``--duration``, Ctrl-C) closes the views so that no note is left hanging.
+
+Time is performance time: seconds since the performance began on the run's clock (virtual under
+``--fast``), so the same seed gives the same events and the same MIDI bytes.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..clock import Clock
+from ..scene import SceneFrame
+from ..sound import ControlEvent, NoteEvent, SoundEvent
+from ..view import View, guard
+from .gestures import Fire, Motion, MotionTracker
+from .phrasing import realise, schedule_phrase
+from .score import Piece, Play, Section
+
+log = logging.getLogger("kuatro.perform")
+
+Listener = Callable[[float, str, dict[str, Any]], None]
+"""Called with (performance time, event kind, fields) for every event of the performance."""
+
+
+@dataclass(frozen=True, slots=True)
+class Trigger:
+    """A cue that fired: for the display and the events."""
+
+    t: float
+    section: str
+    gesture: str
+    phrase: str
+    user_id: int | None
+    position: tuple[float, float, float] | None
+    velocity: int
+
+
+@dataclass
+class Status:
+    """What the live display shows."""
+
+    title: str
+    section: str = ""
+    section_index: int = -1
+    sections: int = 0
+    t: float = 0.0
+    section_t: float = 0.0
+    people: int = 0
+    notes: int = 0
+    triggers: deque[Trigger] = field(default_factory=lambda: deque(maxlen=8))
+    ended: str = ""
+
+
+class Performance:
+    """One performance of ``piece``.
+
+    :param seed: seeds every stochastic choice of the piece (``np.random.default_rng``).
+    :param views: the views; sound-capable ones get notes, scene-capable ones get frames.
+    :param listeners: event callbacks (the events file, the display).
+    :param strict: re-raise a view's exception instead of disabling it (tests).
+    :param reload: called at each section boundary; returns a new ``Piece`` to continue with
+        (``--watch``), or None.
+    """
+
+    def __init__(
+        self,
+        piece: Piece,
+        *,
+        seed: int = 0,
+        views: Iterable[View] = (),
+        listeners: Iterable[Listener] = (),
+        strict: bool = False,
+        reload: Callable[[], Piece | None] | None = None,
+    ) -> None:
+        self.piece = piece
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.views = list(views)
+        self._sound = [v for v in self.views if v.accepts_sound]
+        self._scene = [v for v in self.views if v.accepts_scene]
+        self.listeners = list(listeners)
+        self.strict = strict
+        self.reload = reload
+        self.tracker = MotionTracker()
+        self.status = Status(title=piece.title, sections=len(piece.sections))
+        self.section: Section | None = None
+        self.section_start = 0.0
+        self.start_t: float | None = None
+        self.ended: str = ""
+        self._pending: list[tuple[float, int, SoundEvent]] = []
+        self._seq = itertools.count()
+        self._last_motion: Motion | None = None
+        self._closed = False
+        self.notes_played = 0
+        self._sounding_until = 0.0
+
+    # ------------------------------------------------------------------ events
+
+    def _emit(self, t: float, event: str, **fields: Any) -> None:
+        for listener in list(self.listeners):
+            listener(t, event, fields)
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self, frames: Iterable[SceneFrame], clock: Clock, *, duration_s: float | None = None) -> str:
+        """Perform over ``frames`` (from a ``Pipeline``), then let the last notes ring and close
+        the views. Returns why it ended: ``piece`` (the last section ended), ``duration``,
+        ``frames`` (the sensors or the choreography ended) or ``interrupted`` (Ctrl-C)."""
+        self.begin(clock.now())
+        iterator = iter(frames)
+        reason = "frames"
+        try:
+            for frame in iterator:
+                self.step(frame)
+                if self.ended:
+                    reason = self.ended
+                    break
+                if duration_s is not None and self.now(frame.t) >= duration_s - 1e-9:
+                    reason = "duration"
+                    break
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        finally:
+            close = getattr(iterator, "close", None)
+            if close is not None:
+                close()  # stops the pipeline's sensors
+        try:
+            if reason == "piece":
+                self.ring_out(clock)
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        finally:
+            self.finish(clock.now(), reason)
+        return reason
+
+    def now(self, t: float) -> float:
+        """Performance time of clock time ``t``."""
+        return t - (self.start_t if self.start_t is not None else t)
+
+    def begin(self, start_t: float) -> None:
+        """The performance starts at clock time ``start_t``."""
+        self.start_t = start_t
+        for view in list(self.views):
+            guard(view, "open", view.open, self.views, self.strict)
+        self._sound = [v for v in self._sound if v in self.views]
+        self._scene = [v for v in self._scene if v in self.views]
+        self._emit(
+            0.0, "start", piece=self.piece.title, seed=self.seed, sections=[s.name for s in self.piece.sections],
+            tempo=self.piece.tempo,
+        )  # fmt: skip
+        if self.piece.program is not None:
+            channels = sorted({p.channel or 0 for s in self.piece.sections for p in s.plays()} or {0})
+            for ch in channels:
+                self._queue(ControlEvent(t=0.0, value=self.piece.program, control=None, channel=ch))
+
+    def step(self, frame: SceneFrame) -> None:
+        """One scene frame: gestures, transitions, cues, due notes, views."""
+        if self.start_t is None:
+            self.begin(frame.t)
+        t = self.now(frame.t)
+        m = self.tracker.update(_at(frame, t))
+        self._last_motion = m
+        if self.section is None and not self.ended:
+            self._enter(self.piece.sections[0], m)
+        elif self.section is not None:
+            self._transition(m)
+        if self.section is not None and not self.ended:
+            for cue in self.section.cues:
+                for fire in cue.gesture.fires(m):
+                    for action in cue.actions:
+                        self._trigger(fire, action)
+        self._deliver(t)
+        for view in list(self._scene):
+            guard(view, "update", lambda v=view: v.update(frame), self._scene, self.strict)
+        self._status(t, m)
+
+    def _status(self, t: float, m: Motion) -> None:
+        s = self.status
+        s.t = t
+        s.section_t = t - self.section_start
+        s.people = len(m)
+        s.notes = self.notes_played
+
+    # ------------------------------------------------------------------ sections
+
+    def _enter(self, section: Section, m: Motion) -> None:
+        self.section = section
+        self.section_start = m.t
+        for g in section.gestures():
+            g.prime(m)
+        index = self.piece.sections.index(section)
+        self.status.section, self.status.section_index = section.name, index
+        log.info("section %d/%d: %s (t=%.1f s)", index + 1, len(self.piece.sections), section.name, m.t)
+        self._emit(m.t, "section", section=section.name, index=index)
+
+    def _transition(self, m: Motion) -> None:
+        section = self.section
+        assert section is not None
+        until = section.until
+        if until is None:
+            return
+        elapsed = m.t - self.section_start
+        fires = until.gesture.fires(m) if until.gesture is not None else []
+        fire: Fire | None = None
+        if elapsed + 1e-9 >= until.after_s and fires:
+            fire = fires[0]
+        elif until.timeout_s is None or elapsed + 1e-9 < until.timeout_s:
+            return
+        nxt = self.piece.next_section(section)
+        self._emit(
+            m.t, "transition", section=section.name, to=nxt.name if nxt else None,
+            gesture=fire.name if fire else "timeout",
+        )  # fmt: skip
+        if until.play is not None:
+            self._trigger(fire or Fire(until.gesture or _TIMEOUT, m.t, None, None, 0.0), until.play)  # type: ignore[arg-type]
+        if nxt is not None and self.reload is not None:
+            nxt = self._reloaded(nxt)
+        if nxt is None:
+            self.section = None
+            self.ended = "piece"
+            self.status.ended = "piece"
+            return
+        self._enter(nxt, m)
+
+    def _reloaded(self, nxt: Section) -> Section:
+        assert self.reload is not None
+        piece = self.reload()
+        if piece is None:
+            return nxt
+        log.info("piece reloaded from %s", piece.path)
+        names = [s.name for s in piece.sections]
+        self.piece = piece
+        self.status.title, self.status.sections = piece.title, len(piece.sections)
+        if nxt.name in names:
+            return piece.section(nxt.name)
+        return piece.sections[min(len(piece.sections) - 1, max(0, self.status.section_index + 1))]
+
+    # ------------------------------------------------------------------ sound
+
+    def _trigger(self, fire: Fire, action: Play) -> None:
+        section = self.section.name if self.section is not None else ""
+        velocity = action.velocity_for(fire.speed_m_s)
+        source = self.piece.resolve(action)
+        phrase = realise(source, self.rng)
+        name = action.phrase_name if isinstance(action.phrase, str) else (getattr(phrase, "name", "") or action.phrase_name)
+        tempo = self.section.tempo if self.section is not None and self.section.tempo else self.piece.tempo
+        quantise = self.piece.quantise if action.quantise is None else action.quantise
+        events = schedule_phrase(
+            phrase, at_s=fire.t, tempo=tempo, quantise_beats=quantise, velocity=velocity,
+            channel=action.channel, transpose=action.transpose, position=fire.position,
+            source=f"{section}/{fire.name}/{name}",
+        )  # fmt: skip
+        for ev in events:
+            self._queue(ev)
+        trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, velocity)
+        self.status.triggers.appendleft(trigger)
+        log.debug("trigger %s → %s (person %s, velocity %d)", fire.name, name, fire.user_id, velocity)
+        self._emit(
+            fire.t, "trigger", section=section, gesture=fire.name, phrase=name, person=fire.user_id,
+            position=list(fire.position) if fire.position else None, velocity=velocity, notes=len(events),
+        )  # fmt: skip
+
+    def _queue(self, ev: SoundEvent) -> None:
+        heapq.heappush(self._pending, (ev.t, next(self._seq), ev))
+
+    def _deliver(self, t: float) -> None:
+        """Every queued sound event due by ``t``, in time order; then let the views flush."""
+        while self._pending and self._pending[0][0] <= t + 1e-9:
+            _, _, ev = heapq.heappop(self._pending)
+            for view in list(self._sound):
+                guard(view, "play", lambda v=view: v.play(ev), self._sound, self.strict)
+            if isinstance(ev, NoteEvent):
+                self.notes_played += 1
+                self._sounding_until = max(self._sounding_until, ev.t + ev.duration_s)
+                self._emit(
+                    ev.t, "note", pitch=ev.pitch, velocity=ev.velocity, duration=ev.duration_s,
+                    channel=ev.channel, source=ev.source,
+                )  # fmt: skip
+        for view in list(self._sound):
+            advance = getattr(view, "advance", None)
+            if advance is not None:
+                guard(view, "advance", lambda a=advance: a(t), self._sound, self.strict)
+
+    def ring_out(self, clock: Clock) -> None:
+        """After the last section: play what is still queued, each at its time, and wait for the
+        last note to end, so that the MIDI file and the audio hold the whole tail."""
+        assert self.start_t is not None
+        while self._pending:
+            t_next = self._pending[0][0]
+            clock.sleep_until(self.start_t + t_next)
+            self._deliver(t_next)
+        end = max(self.now(clock.now()), self._sounding_until)
+        clock.sleep_until(self.start_t + end)
+        self._deliver(end)
+
+    def finish(self, now: float, reason: str) -> None:
+        """End: flush the views' note-offs, close them, emit ``end``. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        t = self.now(now)
+        for view in list(self._sound):
+            advance = getattr(view, "advance", None)
+            if advance is not None:
+                guard(view, "advance", lambda a=advance: a(t), self._sound, self.strict)
+        for view in self.views:
+            try:
+                view.close()
+            except Exception:
+                if self.strict:
+                    raise
+                log.exception("view %s failed to close", view.name)
+        self.ended = self.ended or reason
+        self.status.ended = reason
+        log.info("end (%s) at t=%.1f s: %d notes", reason, t, self.notes_played)
+        self._emit(t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played)
+
+
+class _Timeout:
+    name = "timeout"
+
+
+_TIMEOUT = _Timeout()
+
+
+def _at(frame: SceneFrame, t: float) -> SceneFrame:
+    """The frame with its time replaced by performance time."""
+    return SceneFrame(
+        t=t, user_ids=frame.user_ids, positions=frame.positions, confidence=frame.confidence, hands=frame.hands,
+        new_users=frame.new_users, lost_users=frame.lost_users, new_user_centres=frame.new_user_centres,
+    )  # fmt: skip
+
+

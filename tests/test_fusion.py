@@ -1,0 +1,70 @@
+"""Fusing several views of one body."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from kuatro.fusion import fuse, vote_hands
+from kuatro.skeleton import HandState
+
+
+def _views(seed: int, k: int, noise: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    truth = rng.normal(size=(25, 3))
+    return truth, truth + rng.normal(scale=noise, size=(k, 25, 3))
+
+
+@given(st.integers(0, 10_000), st.integers(1, 6))
+def test_agreeing_views_average_to_the_truth(seed, k):
+    truth, views = _views(seed, k)
+    fused, conf = fuse(views, np.ones((k, 25)))
+    assert np.abs(fused - truth).max() < 0.05
+    assert (conf == 1.0).all()
+
+
+@given(st.integers(0, 10_000), st.integers(3, 6), st.integers(0, 24))
+def test_a_gross_outlier_is_left_out(seed, k, joint):
+    truth, views = _views(seed, k, noise=0.005)
+    views[0, joint] += 0.5
+    fused, _ = fuse(views, np.ones((k, 25)))
+    assert np.linalg.norm(fused[joint] - truth[joint]) < 0.03
+
+
+def test_two_views_that_disagree_keep_the_more_confident():
+    truth, views = _views(0, 2, noise=0.0)
+    views[1, 5] += 0.6
+    conf = np.ones((2, 25))
+    conf[1, 5] = 0.5
+    fused, c = fuse(views, conf)
+    np.testing.assert_allclose(fused[5], truth[5])
+    assert c[5] == 1.0
+
+
+def test_every_joint_one_sensor_reports_goes_out():
+    truth, views = _views(1, 2, noise=0.0)
+    views[0, :10] = np.nan
+    conf = np.ones((2, 25))
+    conf[0, :10] = 0
+    views[1, 20:] = np.nan
+    conf[1, 20:] = 0
+    fused, c = fuse(views, conf)
+    assert np.isfinite(fused).all() and (c > 0).all()
+    np.testing.assert_allclose(fused, truth)
+
+
+def test_weights_follow_confidence_and_sensor_weight():
+    truth, views = _views(2, 2, noise=0.0)
+    views[1] += 0.1  # within the outlier gate: both kept, weighted
+    fused, _ = fuse(views, np.array([np.ones(25), np.full(25, 0.5)]))
+    np.testing.assert_allclose(fused, truth + 0.1 / 3)
+    fused, _ = fuse(views, np.ones((2, 25)), np.array([1.0, 0.0]))
+    np.testing.assert_allclose(fused, truth)
+
+
+def test_hand_state_majority_with_ties_to_the_higher_state():
+    O, C, L, U = HandState.OPEN, HandState.CLOSED, HandState.LASSO, HandState.UNKNOWN
+    assert list(vote_hands(np.array([[O, C], [O, L], [C, U]]))) == [O, L]
+    assert list(vote_hands(np.array([[U, U]]))) == [U, U]
+    assert list(vote_hands(np.array([[O, U], [U, U], [U, U]]))) == [O, U]

@@ -1,0 +1,156 @@
+"""The fusion server over real UDP sockets on loopback."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from kuatro.core import FusionCore
+from kuatro.osc import encode_bundle, encode_message
+from kuatro.server import FusionServer
+
+from bodies import body_at, joints
+from conftest import UdpPeer
+
+
+class Client:
+    def __init__(self, server: FusionServer) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.to = server.address
+
+    def send(self, address: str, args: tuple | list) -> None:
+        self.sock.sendto(encode_message(address, list(args)), self.to)
+
+    def raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.to)
+
+
+def pump(server: FusionServer, wait: float = 0.02) -> None:
+    time.sleep(wait)
+    server.drain()
+    server.step()
+
+
+@pytest.fixture
+def server():
+    srv = FusionServer(FusionCore(), ("127.0.0.1", 0), strict=True)
+    yield srv
+    srv.close()
+
+
+def _send_frame(client: Client, cid: str = "k1", x: float = 0.0, stamp: float | None = None) -> None:
+    address, args = joints(cid, 0, body_at(x, 2.0))
+    client.raw(encode_bundle(stamp, [encode_message(address, list(args)), encode_message("/handState", [cid, 0, "left", "open"])]))
+
+
+def test_views_register_and_receive_the_scene(server, udp_peer):
+    client = Client(server)
+    client.send("/registerView", ("127.0.0.1", udp_peer.address[1]))
+    client.send("/registerDevice", ("k1", "test"))
+    _send_frame(client, stamp=time.time())
+    pump(server)
+    got = udp_peer.messages(timeout=0.5)
+    addresses = [m.address for m in got]
+    assert addresses[:2] == ["/newUser", "/jointCoordinates"]
+    assert got[1].args[0] == 0 and len(got[1].args) == 1 + 25 * 5
+    assert ("/handState", (0, "left", "open")) in [(m.address, m.args) for m in got]
+    client.send("/unregisterView", ("127.0.0.1", udp_peer.address[1]))
+    _send_frame(client)
+    pump(server)
+    assert udp_peer.messages(timeout=0.1) == []
+
+
+def test_an_unreachable_view_does_not_delay_the_others(server, udp_peer):
+    dead = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dead.bind(("127.0.0.1", 0))
+    dead_port = dead.getsockname()[1]
+    dead.close()  # nobody listens there: the kernel answers ICMP port unreachable
+    server.add_view(("127.0.0.1", dead_port))
+    server.add_view(udp_peer.address)
+    client = Client(server)
+    client.send("/registerDevice", ("k1", "test"))
+    for i in range(20):
+        _send_frame(client, x=i * 0.01)
+        pump(server, 0.005)
+    joints_seen = [m for m in udp_peer.messages(timeout=0.5) if m.address == "/jointCoordinates"]
+    assert len(joints_seen) == 20
+
+
+hostile = st.one_of(
+    st.binary(max_size=300),
+    st.builds(lambda a, args: encode_message(a, args), st.sampled_from(["/jointCoordinates", "/handState", "/newUser", "/registerView", "/x"]),
+              st.lists(st.one_of(st.integers(-5, 100), st.floats(), st.text(max_size=8)), max_size=12)),
+    st.builds(lambda n: encode_message("/jointCoordinates", ["k1", 0, "Head", n, 0.0, 1.0, 1.0]), st.sampled_from([float("nan"), float("inf")])),
+    st.builds(lambda cut: encode_message("/jointCoordinates", ["k1", 0, "Head", 0.0, 0.0, 1.0, 1.0])[:cut], st.integers(1, 40)),
+    st.builds(lambda cid: encode_message("/jointCoordinates", [cid, 0, "Head", 0.0, 0.0, 1.0, 1.0]), st.text(min_size=1, max_size=5)),
+    st.just(b"#bundle\x00" + b"\xff" * 8 + b"\x00\x00\x00\x40"),
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(hostile, min_size=1, max_size=8))
+def test_hostile_input_never_stops_the_server_and_the_next_frame_is_relayed(server, udp_peer, packets):
+    server.add_view(udp_peer.address)
+    client = Client(server)
+    client.send("/registerDevice", ("k1", "test"))
+    for data in packets:
+        client.raw(data)
+    pump(server, 0.002)
+    udp_peer.messages()
+    _send_frame(client, x=0.123)
+    pump(server, 0.005)
+    frames = [m for m in udp_peer.messages(timeout=0.5) if m.address == "/jointCoordinates"]
+    assert frames, "the valid frame after hostile input did not reach the view"
+    assert frames[-1].args[2] == pytest.approx(0.123, abs=1e-5)
+
+
+def test_huge_packets_are_refused_and_counted(server):
+    client = Client(server)
+    client.raw(b"/x\x00\x00,b\x00\x00" + (60000).to_bytes(4, "big") + b"\x00" * 60000)
+    pump(server)
+    assert sum(server.core.stats.bad.values()) == 1
+
+
+@pytest.mark.skipif(not (shutil.which("oscsend") and shutil.which("oscdump")), reason="liblo-tools (oscsend, oscdump) not installed")
+def test_liblo_peers_talk_to_the_kuatro_server_command(tmp_path):
+    """A third-party OSC implementation as client and as view, against `kuatro server`."""
+    ports = []
+    for _ in range(2):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        ports.append(s.getsockname()[1])
+        s.close()
+    server_port, view_port = ports
+    dump = subprocess.Popen(["oscdump", "-L", str(view_port)], stdout=subprocess.PIPE, text=True)
+    srv = subprocess.Popen(
+        [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{server_port}", "--view", f"127.0.0.1:{view_port}", "--duration", "6"],
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.time() + 10
+        while "listening on" not in (line := srv.stderr.readline()):
+            assert time.time() < deadline and line, "server did not start"
+        send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
+        send("/registerDevice", "ss", "k1", "kinect2")
+        send("/jointCoordinates", "sisffffsffff", "k1", "0", "SpineBase", "0.1", "0.9", "2.0", "1.0", "Head", "0.1", "1.6", "2.0", "0.5")
+        send("/handState", "siss", "k1", "0", "right", "lasso")
+        send("/jointCoordinates", "sisffff", "ghost", "0", "Head", "0", "0", "0", "1")
+        time.sleep(0.5)
+    finally:
+        srv.terminate()
+        srv.wait(5)
+        dump.terminate()
+    out = dump.communicate(timeout=5)[0]
+    assert "/newUser ifff 0 0.100000 0.900000 2.000000" in out
+    assert '/jointCoordinates isffffsffff 0 "SpineBase" 0.100000 0.900000 2.000000 1.000000 "Head" 0.100000 1.600000 2.000000 0.500000' in out
+    assert '/handState iss 0 "right" "lasso"' in out
+    assert srv.returncode == 0
