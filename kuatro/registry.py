@@ -27,6 +27,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.commands.client",
     "kuatro.commands.plugins",
     "kuatro.commands.takes", "kuatro.plugins.sensors.replay", "kuatro.plugins.sensors.kinect2",
+    "kuatro.plugins.calibrations.kabsch", "kuatro.plugins.calibrations.regression", "kuatro.plugins.calibrations.ga", "kuatro.commands.calibrate",
 )
 
 ENTRY_POINT_GROUP = "kuatro"
