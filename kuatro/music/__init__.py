@@ -1,1 +1,36 @@
-"""kuatro/music"""
+"""Music material for pieces: phrases, their notation and transformations, chance, musical time.
+
+    from kuatro.music import phrase, Phrase, MusicalClock, Choice, PhraseMarkov
+    opening = phrase("G2+D3+B3 C4*3/2+G2*2+E3*2 B3/2", name="opening")
+    events = MusicalClock(bpm=60, beats_per_bar=3).schedule(opening.transpose(2), at_s=now)
+
+Modules: ``phrase`` (``Note``, ``Phrase`` and its transformations), ``notation`` (the inline
+notation), ``midifile`` (reading scores by bars, writing performances), ``clock``
+(``MusicalClock``, ``velocity_from_speed``), ``stochastic`` (``Choice``, ``MarkovChain``,
+``PhraseMarkov``), ``render`` (``render_wav`` through FluidSynth).
+"""
+
+from __future__ import annotations
+
+from .clock import MusicalClock, velocity_from_speed
+from .notation import DYNAMICS, parse_pitch, phrase, pitch_name
+from .phrase import BEAT_GRID, Note, Phrase
+from .render import render_wav
+from .stochastic import Choice, MarkovChain, PhraseMarkov, humanize
+
+__all__ = [
+    "BEAT_GRID",
+    "DYNAMICS",
+    "Choice",
+    "MarkovChain",
+    "MusicalClock",
+    "Note",
+    "Phrase",
+    "PhraseMarkov",
+    "humanize",
+    "parse_pitch",
+    "phrase",
+    "pitch_name",
+    "render_wav",
+    "velocity_from_speed",
+]
