@@ -21,7 +21,7 @@ from .fusion import fuse, vote_hands
 from .identity import IdentityTracker, TrackKey
 from .protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 from .scene import SceneFrame
-from .skeleton import N_JOINTS, body_centre
+from .skeleton import N_JOINTS, body_centre, body_centres
 
 log = logging.getLogger("kuatro.server")
 
@@ -196,23 +196,24 @@ class FusionCore:
             del self.tracks[key]  # a body whose client went silent without /lostUser
         keys = [k for k, tr in self.tracks.items() if now - tr.t <= self.stale_s and (tr.confidence > 0).any()]
         n = len(keys)
-        pos = np.empty((n, N_JOINTS, 3))
-        conf = np.empty((n, N_JOINTS))
-        times = np.empty(n)
-        for i, key in enumerate(keys):  # one row per body per sensor
-            tr = self.tracks[key]
-            m = self._output_matrix(key[0])
-            p = tr.positions
-            if tr.prev_positions is not None and 0.005 < tr.t - tr.prev_t < 0.2:
-                # Carry each view forward to the newest capture so that views of one instant
-                # agree on fast limbs (unsynchronised sensors sample up to 17 ms apart).
-                ahead = min(now - tr.t, MAX_EXTRAPOLATION_S)
-                vel = (tr.positions - tr.prev_positions) / (tr.t - tr.prev_t)
-                p = np.where(np.isfinite(vel), p + vel * ahead, p)
-            pos[i] = p @ m[:3, :3].T + m[:3, 3]
-            conf[i] = tr.confidence
-            times[i] = tr.t
-        centres = np.stack([body_centre(pos[i], conf[i]) for i in range(n)]) if n else np.zeros((0, 3))
+        tracks = [self.tracks[k] for k in keys]
+        raw = np.array([tr.positions for tr in tracks]).reshape(n, N_JOINTS, 3)
+        conf = np.array([tr.confidence for tr in tracks]).reshape(n, N_JOINTS)
+        t_now = np.array([tr.t for tr in tracks])
+        t_prev = np.array([tr.prev_t for tr in tracks])
+        prev = np.array([raw[i] if tr.prev_positions is None else tr.prev_positions for i, tr in enumerate(tracks)])
+        prev = prev.reshape(n, N_JOINTS, 3)
+        # Carry each view forward to ``now`` (at most 50 ms) so that views of one instant agree
+        # on fast limbs: unsynchronised sensors sample up to 17 ms apart.
+        dt = t_now - t_prev
+        usable = np.isfinite(dt) & (dt > 0.005) & (dt < 0.2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            vel = np.where(usable[:, None, None], (raw - prev) / np.where(usable, dt, 1.0)[:, None, None], 0.0)
+        ahead = np.minimum(now - t_now, MAX_EXTRAPOLATION_S)[:, None, None]
+        raw = np.where(np.isfinite(vel), raw + vel * ahead, raw)
+        m = np.array([self._output_matrix(k[0]) for k in keys]).reshape(n, 4, 4)
+        pos = np.einsum("nij,nkj->nki", m[:, :3, :3], raw) + m[:, None, :3, 3]
+        centres = body_centres(pos, conf)
         ok = np.isfinite(centres).all(axis=1)
         new, lost = self.identity.update(now, [k for k, good in zip(keys, ok) if good], centres[ok])
         row_of = {k: i for i, k in enumerate(keys)}

@@ -7,8 +7,6 @@ Vectorised over sensors and joints.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from .skeleton import HandState
@@ -45,10 +43,8 @@ def fuse(
         out = np.where(valid[0, :, None], positions[0], np.nan)
         return out, np.where(valid[0], confidence[0], 0.0)
     masked = np.where(valid[..., None], positions, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN joints stay NaN
-        consensus = np.nanmedian(masked, axis=0)  # (25, 3): robust for k >= 3
     n_valid = valid.sum(axis=0)
+    consensus = _nan_median(masked, n_valid)  # (25, 3): robust for k >= 3
     # With two views the median is their midpoint, which cannot tell who is wrong: when they
     # disagree, keep the more confident one, or the one nearer the previous fused position.
     two = n_valid == 2
@@ -75,6 +71,20 @@ def fuse(
     fused[~reported] = np.nan
     conf = np.where(keep, confidence, 0.0).max(axis=0)
     return fused, np.where(reported, conf, 0.0)
+
+
+def _nan_median(masked: np.ndarray, n_valid: np.ndarray) -> np.ndarray:
+    """Per-joint, per-axis median over the first axis ignoring NaN (NaN where nothing is
+    valid). Sorting puts NaN last, so the median sits at ``(n-1)//2`` and ``n//2``: much cheaper
+    than ``np.nanmedian``, which goes through masked arrays."""
+    ordered = np.sort(masked, axis=0)
+    lo = np.maximum((n_valid - 1) // 2, 0)[None, :, None]
+    hi = np.maximum(n_valid // 2, 0)[None, :, None]
+    lo = np.broadcast_to(lo, (1, *masked.shape[1:]))
+    hi = np.broadcast_to(hi, (1, *masked.shape[1:]))
+    median = 0.5 * (np.take_along_axis(ordered, lo, 0)[0] + np.take_along_axis(ordered, hi, 0)[0])
+    median[n_valid == 0] = np.nan
+    return median
 
 
 def vote_hands(states: np.ndarray) -> np.ndarray:

@@ -64,6 +64,8 @@ ClientRecord = RegisterDevice | NewUser | LostUser | Joints | Hand
 Record = ClientRecord | ViewRegistration
 
 _NUMBER = (int, float)
+_NUMBER_TYPES = {int, float}
+_STR = {str}
 
 
 def _is_number(v: Any) -> bool:
@@ -98,7 +100,8 @@ def parse_joint_args(address: str, args: tuple[Any, ...]) -> tuple[np.ndarray, n
     numbers = body[1::5] + body[2::5] + body[3::5] + body[4::5]
     if len(names) > N_JOINTS:
         raise BadInput("wrong-types", f"{address}: {len(names)} joints, at most {N_JOINTS}")
-    if not all(map(str.__instancecheck__, names)) or not all(map(_is_number, numbers)):
+    # type() rather than isinstance: bools are ints to isinstance, and this runs per message
+    if not set(map(type, names)) <= _STR or not set(map(type, numbers)) <= _NUMBER_TYPES:
         raise BadInput("wrong-types", f"{address}: joints come as [s name, f x, f y, f z, f confidence]")
     _finite(address, numbers)
     try:

@@ -89,3 +89,15 @@ def body_centre(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     if ok.any():
         return positions[ok].mean(axis=0)
     return np.full(3, np.nan)
+
+
+def body_centres(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """``body_centre`` for ``(n, 25, 3)`` bodies at once → ``(n, 3)``."""
+    ok = (confidence > 0) & np.isfinite(positions).all(axis=2)
+    trunk = ok[:, TRUNK]
+    use = np.where(trunk.any(axis=1)[:, None], np.isin(np.arange(N_JOINTS), TRUNK)[None, :] & ok, ok)
+    count = use.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centres = np.einsum("nj,njd->nd", use.astype(float), np.nan_to_num(positions)) / count[:, None]
+    centres[count == 0] = np.nan
+    return centres

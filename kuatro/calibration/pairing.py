@@ -12,9 +12,6 @@
 
 from __future__ import annotations
 
-import gzip
-import json
-import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BadInput, TakeError
+from ..errors import BadInput
 from ..protocol import Joints, LostUser, parse_client_message
 from ..skeleton import N_JOINTS
+from ..take import read_take
 from .base import PointPairs
 from .rigid import apply, fit_model
 from .robust import robust_fit
@@ -97,44 +95,9 @@ class Observations:
 
 
 def read_take_records(path: str | Path) -> Iterator[Record]:
-    """``(t, address, args)`` of a take file (SPEC.md §3), using ``kuatro.take`` when present."""
-    try:
-        from ..take import read_take  # type: ignore[attr-defined]
-    except ImportError:
-        yield from _read_take_jsonl(Path(path))
-        return
+    """``(t, address, args)`` of a take file (SPEC.md §3). Raises ``TakeError``."""
     for line in read_take(path):
-        if isinstance(line, tuple):
-            t, address, args = line
-        else:
-            t, address, args = line.t, line.address, line.args
-        yield float(t), str(address), tuple(args)
-
-
-def _read_take_jsonl(path: Path) -> Iterator[Record]:
-    """A minimal reader for take files, used until ``kuatro.take`` exists."""
-    try:
-        f = gzip.open(path, "rt", encoding="utf-8") if path.suffix == ".gz" else open(path, encoding="utf-8")
-    except OSError as e:
-        raise TakeError(f"{path}: cannot read take: {e.strerror}") from e
-    with f:
-        for number, line in enumerate(f, start=1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise TakeError(f"{path}:{number}: not valid JSON: {e.msg}") from e
-            if number == 1:
-                if not isinstance(obj, dict) or obj.get("format") != "kuatro-take":
-                    raise TakeError(f"{path}:1: not a take (expected a header with \"format\": \"kuatro-take\")")
-                continue
-            if not isinstance(obj, dict) or not {"t", "address", "args"} <= set(obj):
-                raise TakeError(f"{path}:{number}: expected {{\"t\", \"address\", \"args\"}}")
-            t = obj["t"]
-            if not isinstance(t, (int, float)) or not math.isfinite(t):
-                raise TakeError(f"{path}:{number}: 't' must be a number of seconds")
-            yield float(t), obj["address"], tuple(obj["args"])
+        yield line.t, line.address, tuple(line.args)
 
 
 def observations_from_records(records: Iterable[Record], *, max_gap_s: float = 0.5) -> Observations:

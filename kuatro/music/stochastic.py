@@ -1,17 +1,20 @@
 """Chance, made repeatable: every draw takes an injected ``np.random.Generator``.
 
     rng = np.random.default_rng(seed)
-    pick = Choice({opening: 3, descent: 2, cadence: 1}, rng)   # weighted, never twice running
-    pick()                                                     # → one of the phrases
+    pick = Choice({opening: 3, descent: 2, cadence: 1})        # weighted, never twice running
+    pick.choose(rng)                                           # → one of the phrases
 
-    chain = MarkovChain.train([["opening", "descent", "cadence"], ...])   # over any states
-    chain.generate(8, rng)
+    chain = MarkovChain.train([[opening, descent, cadence], ...])   # over any states
+    chain.choose(rng)                                          # a walk, one state per call
+    chain.generate(rng, 8)                                     # or 8 states at once
 
-    melody = PhraseMarkov([descent, ascent, turn])             # trained on melodic steps
-    melody.generate(16, rng, start_pitch=50)                   # a new phrase of 16 notes
+    melody = PhraseMarkov([descent, ascent, turn], notes=16)   # trained on melodic steps
+    melody.generate(rng, start_pitch=50)                       # a new phrase of 16 notes
 
-The same seed gives the same draws: items are kept in the order they were given, never in a
-set's or hash's order.
+``choose(rng)`` / ``generate(rng)`` is what a piece's performance calls on stochastic
+material, with its own seeded generator (``kuatro.piece``); a generator given at construction
+is used when none is passed. The same seed gives the same draws: items are kept in the order
+they were given, never in a set's or hash's order.
 """
 
 from __future__ import annotations
@@ -26,6 +29,14 @@ from ..errors import PieceError
 from .phrase import DEFAULT_VELOCITY, Note, Phrase, _beats
 
 T = TypeVar("T", bound=Hashable)
+
+
+def _rng(given: np.random.Generator | None, own: np.random.Generator | None, who: str) -> np.random.Generator:
+    if given is not None:
+        return given
+    if own is None:
+        raise PieceError(f"{who}: no random generator (pass one: np.random.default_rng(seed))")
+    return own
 
 
 def _draw(rng: np.random.Generator, weights: Sequence[float]) -> int:
@@ -45,14 +56,14 @@ class Choice(Generic[T]):
 
     :param weights: ``{item: weight}`` (weights ≥ 0, at least one > 0), or a sequence of items
         with equal weights. Items are phrases, names, anything hashable.
-    :param rng: the generator to draw from.
+    :param rng: the generator to draw from when ``choose`` gets none.
     :param repeat: allow the same item twice in a row (default False).
 
     With repeats forbidden, each draw leaves out the previous item and renormalises; when the
     previous item is the only one with weight, it is drawn again (nothing else is possible).
     """
 
-    def __init__(self, weights: Mapping[T, float] | Iterable[T], rng: np.random.Generator, *, repeat: bool = False) -> None:
+    def __init__(self, weights: Mapping[T, float] | Iterable[T], rng: np.random.Generator | None = None, *, repeat: bool = False) -> None:
         table = dict(weights) if isinstance(weights, Mapping) else {item: 1.0 for item in weights}
         if not table:
             raise PieceError("Choice: nothing to choose from")
@@ -67,22 +78,23 @@ class Choice(Generic[T]):
         self.repeat = repeat
         self.last: T | None = None
 
-    def __call__(self) -> T:
-        """Draw the next item."""
+    def choose(self, rng: np.random.Generator | None = None) -> T:
+        """Draw the next item from ``rng`` (or the generator given at construction)."""
+        rng = _rng(rng, self.rng, "Choice")
         weights = list(self.weights)
         if not self.repeat and self.last is not None:
             i = self.items.index(self.last)
             if any(w > 0 for k, w in enumerate(weights) if k != i):
                 weights[i] = 0.0
-        item = self.items[_draw(self.rng, weights)]
+        item = self.items[_draw(rng, weights)]
         self.last = item
         return item
 
-    next = __call__
+    __call__ = choose
 
-    def take(self, n: int) -> list[T]:
+    def take(self, n: int, rng: np.random.Generator | None = None) -> list[T]:
         """``n`` successive draws."""
-        return [self() for _ in range(n)]
+        return [self.choose(rng) for _ in range(n)]
 
 
 S = TypeVar("S", bound=Hashable)
@@ -97,16 +109,20 @@ class MarkovChain(Generic[S]):
     ``generate(n)`` always returns ``n`` states.
     """
 
-    def __init__(self, order: int = 1) -> None:
+    def __init__(self, order: int = 1, rng: np.random.Generator | None = None) -> None:
         if order < 1:
             raise PieceError(f"MarkovChain: order must be at least 1, got {order}")
         self.order = order
+        self.rng = rng
         self.transitions: dict[tuple[S, ...], dict[S, int]] = {}
         self.starts: dict[tuple[S, ...], int] = {}
+        self._walk: list[S] = []  # the states of the walk ``choose`` is on
+        self._served = 0
 
     @classmethod
-    def train(cls, sequences: Iterable[Sequence[S]], order: int = 1) -> MarkovChain[S]:
-        chain: MarkovChain[S] = cls(order)
+    def train(cls, sequences: Iterable[Sequence[S]], order: int = 1, rng: np.random.Generator | None = None) -> MarkovChain[S]:
+        """A chain counted from ``sequences``. :raises PieceError: none is long enough."""
+        chain: MarkovChain[S] = cls(order, rng)
         for sequence in sequences:
             chain.add(sequence)
         if not chain.starts:
@@ -133,20 +149,42 @@ class MarkovChain(Generic[S]):
         keys = list(self.starts)
         return keys[_draw(rng, [self.starts[k] for k in keys])]
 
-    def generate(self, n: int, rng: np.random.Generator, start: Sequence[S] | None = None) -> list[S]:
-        """``n`` states; ``start`` (``order`` states) fixes the beginning."""
+    def _next(self, out: list[S], rng: np.random.Generator) -> None:
+        successors = self.transitions.get(tuple(out[-self.order :]))
+        if not successors:
+            out.extend(self._start(rng))
+            return
+        states = list(successors)
+        out.append(states[_draw(rng, [successors[s] for s in states])])
+
+    def choose(self, rng: np.random.Generator | None = None) -> S:
+        """The next state of an ongoing walk (the first call draws a beginning)."""
+        rng = _rng(rng, self.rng, "MarkovChain")
+        if not self.starts:
+            raise PieceError("MarkovChain: not trained")
+        if not self._walk:
+            self._walk = list(self._start(rng))
+            self._served = 0
+        elif self._served >= len(self._walk):
+            self._next(self._walk, rng)
+        state = self._walk[self._served]
+        self._served += 1
+        if len(self._walk) > 4 * self.order:  # keep only the context
+            drop = len(self._walk) - self.order
+            self._walk = self._walk[drop:]
+            self._served -= drop
+        return state
+
+    def generate(self, rng: np.random.Generator | None = None, n: int = 8, start: Sequence[S] | None = None) -> list[S]:
+        """``n`` states of a fresh walk; ``start`` (``order`` states) fixes the beginning."""
+        rng = _rng(rng, self.rng, "MarkovChain")
         if not self.starts:
             raise PieceError("MarkovChain: not trained")
         out: list[S] = list(start) if start is not None else list(self._start(rng))
         if start is not None and len(out) < self.order:
             raise PieceError(f"MarkovChain: start needs {self.order} state(s), got {len(out)}")
         while len(out) < n:
-            successors = self.transitions.get(tuple(out[-self.order :]))
-            if not successors:
-                out.extend(self._start(rng))
-                continue
-            states = list(successors)
-            out.append(states[_draw(rng, [successors[s] for s in states])])
+            self._next(out, rng)
         return out[:n]
 
 
@@ -180,55 +218,89 @@ class PhraseMarkov:
     Each onset of a training phrase becomes one step: the interval its top note moves by
     (``intervals=True``, transposable; or the absolute pitch), the shape of the chord below it,
     the time to the next onset and the durations. ``generate`` walks the chain, keeping the
-    melody within ``low..high`` by octave folding.
+    top notes within ``low..high`` by octave folding. The keyword arguments of the constructor
+    are the defaults of ``generate``.
+
+    :param notes: onsets (single notes or chords) per generated phrase.
+    :param start_pitch: the first top note in interval mode (default: the first top note of
+        the first training phrase).
+    :param low: lowest top note (inclusive); ``high`` the highest; they must span an octave.
     """
 
-    def __init__(self, phrases: Iterable[Phrase], *, order: int = 1, intervals: bool = True) -> None:
-        self.intervals = intervals
-        phrases = list(phrases)
-        sequences = [phrase_steps(p, intervals=intervals) for p in phrases]
-        self.chain: MarkovChain[Step] = MarkovChain.train([s for s in sequences if s], order=order)
-
-    def generate(
+    def __init__(
         self,
-        n: int,
-        rng: np.random.Generator,
+        phrases: Iterable[Phrase],
         *,
+        order: int = 1,
+        intervals: bool = True,
+        notes: int = 16,
         start_pitch: int | None = None,
         low: int = 36,
         high: int = 84,
         velocity: int = DEFAULT_VELOCITY,
         channel: int = 0,
         name: str = "markov",
-    ) -> Phrase:
-        """A phrase of ``n`` onsets (single notes or chords).
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        phrases = [p for p in phrases if p.notes]
+        if not phrases:
+            raise PieceError("PhraseMarkov: no phrase with notes to learn from")
+        if high - low < 11:
+            raise PieceError(f"PhraseMarkov: low..high must span an octave, got {low}..{high}")
+        self.intervals = intervals
+        self.chain: MarkovChain[Step] = MarkovChain.train([phrase_steps(p, intervals=intervals) for p in phrases], order=order)
+        first = phrases[0]
+        self.defaults = {
+            "n": notes,
+            "start_pitch": start_pitch if start_pitch is not None else max(n.pitch for n in first.notes if n.onset_beats == first.notes[0].onset_beats),
+            "low": low,
+            "high": high,
+            "velocity": velocity,
+            "channel": channel,
+            "name": name,
+        }
+        self.rng = rng
 
-        :param start_pitch: the first top note in interval mode (default: the middle of
-            ``low..high``).
-        :param low: lowest top note (inclusive); ``high`` the highest; ``high - low ≥ 11``.
-        """
+    def generate(
+        self,
+        rng: np.random.Generator | None = None,
+        n: int | None = None,
+        *,
+        start_pitch: int | None = None,
+        low: int | None = None,
+        high: int | None = None,
+        velocity: int | None = None,
+        channel: int | None = None,
+        name: str | None = None,
+    ) -> Phrase:
+        """A new phrase of ``n`` onsets; arguments left out take the constructor's values."""
+        rng = _rng(rng, self.rng, "PhraseMarkov")
+        d = self.defaults
+        n = d["n"] if n is None else n
+        top: int = d["start_pitch"] if start_pitch is None else start_pitch
+        low = d["low"] if low is None else low
+        high = d["high"] if high is None else high
+        velocity = d["velocity"] if velocity is None else velocity
+        channel = d["channel"] if channel is None else channel
         if high - low < 11:
             raise PieceError(f"PhraseMarkov.generate: low..high must span an octave, got {low}..{high}")
-        steps = self.chain.generate(n, rng)
-        top = start_pitch if start_pitch is not None else (low + high) // 2
         onset = 0.0
-        notes: list[Note] = []
-        for move, shape, step, durations in steps:
+        out: list[Note] = []
+        for move, shape, step, durations in self.chain.generate(rng, n):
             if self.intervals:
                 top = top + (move or 0)
-            else:
-                top = int(move) if move is not None else top
+            elif move is not None:
+                top = move
             while top > high:
                 top -= 12
             while top < low:
                 top += 12
             for offset, duration in zip((0, *shape), durations):
-                pitch = top + offset
-                if 0 <= pitch <= 127:
-                    notes.append(Note(pitch, onset, duration, velocity, channel))
+                if 0 <= top + offset <= 127:
+                    out.append(Note(top + offset, onset, duration, velocity, channel))
             onset = _beats(onset + step)
-        end = max([onset, *(x.onset_beats + x.duration_beats for x in notes)])
-        return Phrase(notes, end, name)
+        end = max([onset, *(x.onset_beats + x.duration_beats for x in out)])
+        return Phrase(out, end, d["name"] if name is None else name)
 
 
 def humanize(p: Phrase, rng: np.random.Generator, *, timing_beats: float = 0.02, velocity: float = 6.0) -> Phrase:

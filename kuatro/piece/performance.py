@@ -27,7 +27,9 @@ from ..scene import SceneFrame
 from ..sound import ControlEvent, NoteEvent, SoundEvent
 from ..view import View, guard
 from .gestures import Fire, Motion, MotionTracker
-from .phrasing import realise, schedule_phrase
+from ..music.clock import MusicalClock
+from ..music.phrase import Phrase
+from .material import realise
 from .score import Piece, Play, Section
 
 log = logging.getLogger("kuatro.perform")
@@ -46,7 +48,7 @@ class Trigger:
     phrase: str
     user_id: int | None
     position: tuple[float, float, float] | None
-    velocity: int
+    dynamics: float  # the velocity scale from the movement
 
 
 @dataclass
@@ -96,6 +98,7 @@ class Performance:
         self.strict = strict
         self.reload = reload
         self.tracker = MotionTracker()
+        self.clock = MusicalClock(piece.tempo, beats_per_bar=piece.beats_per_bar, quantise=piece.quantise)
         self.status = Status(title=piece.title, sections=len(piece.sections))
         self.section: Section | None = None
         self.section_start = 0.0
@@ -107,6 +110,7 @@ class Performance:
         self._closed = False
         self.notes_played = 0
         self._sounding_until = 0.0
+        self._named: dict[str, Phrase] = {}
 
     # ------------------------------------------------------------------ events
 
@@ -200,6 +204,9 @@ class Performance:
     def _enter(self, section: Section, m: Motion) -> None:
         self.section = section
         self.section_start = m.t
+        tempo = section.tempo or self.piece.tempo
+        if tempo != self.clock.tempo_at(m.t):
+            self.clock.set_tempo(tempo, at_s=m.t)
         for g in section.gestures():
             g.prime(m)
         index = self.piece.sections.index(section)
@@ -253,26 +260,34 @@ class Performance:
 
     def _trigger(self, fire: Fire, action: Play) -> None:
         section = self.section.name if self.section is not None else ""
-        velocity = action.velocity_for(fire.speed_m_s)
-        source = self.piece.resolve(action)
-        phrase = realise(source, self.rng)
-        name = action.phrase_name if isinstance(action.phrase, str) else (getattr(phrase, "name", "") or action.phrase_name)
-        tempo = self.section.tempo if self.section is not None and self.section.tempo else self.piece.tempo
-        quantise = self.piece.quantise if action.quantise is None else action.quantise
-        events = schedule_phrase(
-            phrase, at_s=fire.t, tempo=tempo, quantise_beats=quantise, velocity=velocity,
-            channel=action.channel, transpose=action.transpose, position=fire.position,
-            source=f"{section}/{fire.name}/{name}",
+        scale = action.velocity_scale(fire.speed_m_s)
+        phrase = realise(action.phrase, self.rng, self._lookup)
+        if action.transpose:
+            phrase = phrase.transpose(action.transpose)
+        name = phrase.name or action.phrase_name
+        events = self.clock.schedule(
+            phrase, fire.t, velocity_scale=scale, channel=action.channel, position=fire.position,
+            source=f"{section}/{fire.name}/{name}", quantise=action.quantise,
         )  # fmt: skip
         for ev in events:
             self._queue(ev)
-        trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, velocity)
+        trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, scale)
         self.status.triggers.appendleft(trigger)
-        log.debug("trigger %s → %s (person %s, velocity %d)", fire.name, name, fire.user_id, velocity)
+        log.debug("trigger %s → %s (person %s, dynamics %.2f)", fire.name, name, fire.user_id, scale)
         self._emit(
             fire.t, "trigger", section=section, gesture=fire.name, phrase=name, person=fire.user_id,
-            position=list(fire.position) if fire.position else None, velocity=velocity, notes=len(events),
+            position=list(fire.position) if fire.position else None, dynamics=round(scale, 4), notes=len(events),
         )  # fmt: skip
+
+    def _lookup(self, name: str) -> Phrase:
+        value = self.piece.phrases[name]
+        if isinstance(value, Phrase):
+            # The events name a phrase by its key in the score.
+            if name not in self._named:
+                self._named[name] = value if value.name == name else value.named(name)
+            return self._named[name]
+        p = realise(value, self.rng, self._lookup)
+        return p if p.name else p.named(name)
 
     def _queue(self, ev: SoundEvent) -> None:
         heapq.heappush(self._pending, (ev.t, next(self._seq), ev))

@@ -22,56 +22,67 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..music.clock import velocity_from_speed
+from ..music.phrase import Phrase
 from .gestures import Gesture
+from .material import Material
+from ..errors import PieceError
 from .where import Where, caller, did_you_mean
 
-#: Dynamics from movement: a gesture's speed (m/s) from ``slow`` to ``fast`` maps to MIDI
-#: velocity from ``soft`` to ``loud`` (clamped).
-DEFAULT_DYNAMICS = (0.2, 2.5, 40, 110)
+_GRID_WORDS = ("beat", "bar")
+
+
+def _check_grid(value: Any, where: Where) -> None:
+    if value is None or value in _GRID_WORDS:
+        return
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise where.error(f"quantise is 'beat', 'bar', a positive number of beats, or None, got {value!r}")
 
 
 class Play:
-    """Play a phrase when a cue fires: by name (from ``Piece.phrases``) or a phrase object.
+    """Play a phrase when a cue fires: by name (from ``Piece.phrases``) or a phrase object
+    (a ``Phrase``, or stochastic material such as a choice or a Markov chain).
 
-    ``velocity``: a number fixes the loudness; ``None`` takes it from the movement (the speed
-    of the gesture's joint, through ``dynamics``). ``quantise`` (beats) starts the phrase on
-    the musical grid (None: the piece's default). ``channel`` and ``transpose`` as in MIDI.
+    ``dynamics``: ``"movement"`` takes the loudness from the speed of the gesture's joint
+    (``kuatro.music.velocity_from_speed`` between ``slow_m_s`` and ``fast_m_s``); a number is a
+    fixed scale of the written velocities (1.0 as written). ``quantise``: the grid the phrase
+    starts on (``"beat"``, ``"bar"``, beats, or None for at once); by default the piece's.
+    ``channel`` replaces the notes' MIDI channel; ``transpose`` moves them by semitones.
     """
 
     def __init__(
         self,
         phrase: Any,
         *,
-        velocity: int | None = None,
-        dynamics: tuple[float, float, int, int] = DEFAULT_DYNAMICS,
+        dynamics: str | float = "movement",
+        slow_m_s: float = 0.2,
+        fast_m_s: float = 2.5,
         channel: int | None = None,
         transpose: int = 0,
-        quantise: float | None = None,
+        quantise: Any = "default",
         where: Where | None = None,
     ) -> None:
         self.where = where or caller()
         if phrase is None or (isinstance(phrase, str) and not phrase):
             raise self.where.error("play() needs a phrase (a name from the piece's phrases, or a phrase)")
         self.phrase = phrase
-        if velocity is not None and not (isinstance(velocity, int) and 1 <= velocity <= 127):
-            raise self.where.error(f"velocity is a whole number 1..127, got {velocity!r}")
-        self.velocity = velocity
-        try:
-            slow, fast, soft, loud = (float(dynamics[0]), float(dynamics[1]), int(dynamics[2]), int(dynamics[3]))
-        except (TypeError, ValueError, IndexError):
-            raise self.where.error(f"dynamics is (slow_m_s, fast_m_s, soft, loud), got {dynamics!r}") from None
-        if not (0 <= slow < fast and 1 <= soft <= loud <= 127):
-            raise self.where.error(f"dynamics needs 0 <= slow < fast and 1 <= soft <= loud <= 127, got {dynamics!r}")
-        self.dynamics = (slow, fast, soft, loud)
+        if dynamics != "movement" and (
+            isinstance(dynamics, bool) or not (isinstance(dynamics, (int, float)) and 0 < dynamics <= 4)
+        ):
+            raise self.where.error(f"dynamics is 'movement' or a velocity scale (0 < scale ≤ 4), got {dynamics!r}")
+        self.dynamics = dynamics
+        if not (isinstance(slow_m_s, (int, float)) and isinstance(fast_m_s, (int, float)) and 0 <= slow_m_s < fast_m_s):
+            raise self.where.error(f"need 0 <= slow_m_s < fast_m_s, got {slow_m_s!r}, {fast_m_s!r}")
+        self.slow_m_s, self.fast_m_s = float(slow_m_s), float(fast_m_s)
         if channel is not None and not (isinstance(channel, int) and 0 <= channel <= 15):
             raise self.where.error(f"channel is 0..15, got {channel!r}")
         self.channel = channel
-        if not isinstance(transpose, int) or abs(transpose) > 48:
+        if isinstance(transpose, bool) or not isinstance(transpose, int) or abs(transpose) > 48:
             raise self.where.error(f"transpose is a whole number of semitones (within ±48), got {transpose!r}")
         self.transpose = transpose
-        if quantise is not None and not (isinstance(quantise, (int, float)) and quantise >= 0):
-            raise self.where.error(f"quantise is a number of beats (0 for none), got {quantise!r}")
-        self.quantise = None if quantise is None else float(quantise)
+        if quantise != "default":
+            _check_grid(quantise, self.where)
+        self.quantise = quantise
 
     @property
     def phrase_name(self) -> str:
@@ -79,13 +90,11 @@ class Play:
             return self.phrase
         return str(getattr(self.phrase, "name", "") or type(self.phrase).__name__)
 
-    def velocity_for(self, speed_m_s: float) -> int:
-        """The MIDI velocity for a gesture of this speed."""
-        if self.velocity is not None:
-            return self.velocity
-        slow, fast, soft, loud = self.dynamics
-        x = 0.0 if not math.isfinite(speed_m_s) else min(1.0, max(0.0, (speed_m_s - slow) / (fast - slow)))
-        return int(round(soft + x * (loud - soft)))
+    def velocity_scale(self, speed_m_s: float) -> float:
+        """How loud, as a scale of the written velocities, for a gesture of this speed."""
+        if self.dynamics != "movement":
+            return float(self.dynamics)
+        return float(velocity_from_speed(speed_m_s, slow_m_s=self.slow_m_s, fast_m_s=self.fast_m_s))
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,7 +213,8 @@ def play(phrase: Any, **kw: Any) -> Play:
 
 class Piece:
     """A piece: its title, its phrases by name, its sections in order, the tempo (beats per
-    minute), the default quantisation of phrase starts (beats), the MIDI ``program`` (General
+    minute) and metre (``beats_per_bar``), the default grid that phrases start on (``quantise``:
+    ``"beat"``, ``"bar"``, beats, or None), the MIDI ``program`` (General
     MIDI, 0-based; None sends none), and the choreography that the simulated dancer performs."""
 
     def __init__(
@@ -215,7 +225,8 @@ class Piece:
         phrases: Mapping[str, Any] | None = None,
         choreography: Any = None,
         tempo: float = 60.0,
-        quantise: float = 0.0,
+        beats_per_bar: float = 4.0,
+        quantise: Any = None,
         program: int | None = None,
         composer: str = "",
         description: str = "",
@@ -242,22 +253,46 @@ class Piece:
         for name in self.phrases:
             if not isinstance(name, str) or not name:
                 raise self.where.error(f"phrase names are non-empty text, got {name!r}")
+        known = ", ".join(sorted(self.phrases)) or "none"
+
+        def check_name(name: str, where: Where) -> None:
+            if name not in self.phrases:
+                raise where.error(f"unknown phrase {name!r}{did_you_mean(name, list(self.phrases))} (phrases: {known})")
+
+        for value in self.phrases.values():
+            if isinstance(value, Material):
+                for name in value.names():
+                    check_name(name, value.where)
+            elif not (isinstance(value, Phrase) or callable(value)):
+                raise self.where.error(f"phrases= maps names to phrases or material, got {value!r}")
         for s in sections:
             for p in s.plays():
-                if isinstance(p.phrase, str) and p.phrase not in self.phrases:
-                    known = ", ".join(sorted(self.phrases)) or "none"
-                    raise p.where.error(f"unknown phrase {p.phrase!r}{did_you_mean(p.phrase, list(self.phrases))} (phrases: {known})")
+                if isinstance(p.phrase, str):
+                    check_name(p.phrase, p.where)
+                elif isinstance(p.phrase, Material):
+                    for name in p.phrase.names():
+                        check_name(name, p.where)
+                elif not (isinstance(p.phrase, Phrase) or callable(p.phrase)):
+                    raise p.where.error(f"play() takes a phrase, a phrase name or material, got {p.phrase!r}")
+                material = self.resolve(p)
+                if isinstance(material, Phrase) and p.transpose:
+                    try:
+                        material.transpose(p.transpose)
+                    except PieceError as e:
+                        raise p.where.error(str(e)) from None
         if not (isinstance(tempo, (int, float)) and 10 <= tempo <= 400):
             raise self.where.error(f"tempo is beats per minute (10..400), got {tempo!r}")
-        if not (isinstance(quantise, (int, float)) and quantise >= 0):
-            raise self.where.error(f"quantise is a number of beats (0 for none), got {quantise!r}")
+        _check_grid(quantise, self.where)
+        if not (isinstance(beats_per_bar, (int, float)) and beats_per_bar > 0):
+            raise self.where.error(f"beats_per_bar is a positive number, got {beats_per_bar!r}")
         if program is not None and not (isinstance(program, int) and 0 <= program <= 127):
             raise self.where.error(f"program is a General MIDI program number 0..127, got {program!r}")
         self.title = title
         self.sections = sections
         self.choreography = choreography
         self.tempo = float(tempo)
-        self.quantise = float(quantise)
+        self.quantise = quantise
+        self.beats_per_bar = float(beats_per_bar)
         self.program = program
         self.composer = composer
         self.description = description
