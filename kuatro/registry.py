@@ -28,6 +28,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.commands.plugins",
     "kuatro.commands.takes", "kuatro.plugins.sensors.replay", "kuatro.plugins.sensors.kinect2",
     "kuatro.plugins.calibrations.kabsch", "kuatro.plugins.calibrations.regression", "kuatro.plugins.calibrations.ga", "kuatro.commands.calibrate",
+    "kuatro.plugins.builtin_pieces", "kuatro.commands.perform",
 )
 
 ENTRY_POINT_GROUP = "kuatro"

@@ -1,0 +1,261 @@
+"""``kuatro perform PIECE`` and ``kuatro pieces`` (SPEC.md §5).
+
+``perform`` runs the fusion core, the sensors (simulated by default: the piece's own
+choreography seen by simulated sensors; or ``--sensor`` plugins; or real clients over the network
+with ``--listen``), the piece and the views, with a live display on a terminal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import signal
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from .. import hookimpl
+from ..calibration.file import CalibrationSet, load_calibration
+from ..clock import Clock, RealClock, VirtualClock
+from ..core import FusionCore
+from ..errors import ConfigError, KuatroError, PieceError, PluginError
+from ..pipeline import Pipeline
+from ..registry import Plugins
+from ..sensor import Sensor
+from ..server import FusionServer, parse_address
+from ..view import View
+from ..piece.display import display_for
+from ..piece.events import EventWriter
+from ..piece.loader import load_piece
+from ..piece.performance import Performance
+from ..piece.score import Piece
+
+log = logging.getLogger("kuatro.perform")
+
+FRAME_HZ = 30.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensors
+
+
+def simulated_scene(piece: Piece, seed: int) -> Any:
+    """The simulated stage for ``piece``: its choreography danced by a simulated dancer, seen by
+    the simulator's default sensors."""
+    from ..sim.scene import SimScene
+
+    return SimScene.for_choreography(piece.choreography, seed=seed)
+
+
+def build_sensors(args: argparse.Namespace, plugins: Plugins, piece: Piece) -> tuple[list[Sensor], CalibrationSet, str]:
+    """The in-process sensors, the calibration and a description of where skeletons come from."""
+    calibration = load_calibration(args.calibration) if args.calibration else None
+    if args.sensor:
+        sensors: list[Sensor] = []
+        names = [spec.partition(":")[0] for spec in args.sensor]
+        for i, spec in enumerate(args.sensor):
+            name, _, argument = spec.partition(":")
+            cls = plugins.sensor(name)
+            if args.fast and cls.realtime_only:
+                raise ConfigError(f"--sensor {spec}: {name} runs only in real time; drop --fast")
+            client_id = f"{name}{i}" if names.count(name) > 1 else None
+            sensors.append(cls(argument or None, client_id=client_id, seed=args.seed + i))
+        return sensors, calibration or CalibrationSet(), ", ".join(args.sensor)
+    if args.listen:
+        return [], calibration or CalibrationSet(), f"network clients on {args.listen}"
+    if piece.choreography is None:
+        raise PieceError(f"{piece.path}: the piece has no choreography for the simulated dancer; give --sensor or --listen")
+    scene = simulated_scene(piece, args.seed)
+    sensors = list(scene.sensors())
+    if calibration is None:
+        calibration = scene.true_calibration()
+    return sensors, calibration, f"{len(sensors)} simulated sensors watching the piece's choreography"
+
+
+# ---------------------------------------------------------------------------------------------
+# Views
+
+
+def build_views(args: argparse.Namespace, plugins: Plugins, midi_file: str | None) -> list[View]:
+    views: list[View] = []
+    if "midi" in plugins.views:
+        options = {k: v for k, v in (("port", args.midi_port), ("file", midi_file)) if v is not None}
+        views.append(plugins.view("midi")(options=options))
+    elif args.midi_port or midi_file:
+        raise PluginError("no 'midi' view plugin is installed, so --midi-port/--midi-file/--audio cannot work")
+    for target in args.osc_view:
+        parse_address(target, what="--osc-view")  # a clear error before anything starts
+        views.append(plugins.view("osc")(argument=target))
+    return views
+
+
+# ---------------------------------------------------------------------------------------------
+# perform
+
+
+class _Watcher:
+    """``--watch``: reload the script when it changes (checked at section boundaries)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.mtime = self._stat()
+
+    def _stat(self) -> float:
+        try:
+            return os.stat(self.path).st_mtime_ns
+        except OSError:
+            return math.nan
+
+    def __call__(self) -> Piece | None:
+        mtime = self._stat()
+        if mtime == self.mtime or math.isnan(mtime):
+            return None
+        self.mtime = mtime
+        try:
+            from ..piece.loader import load_piece_file
+
+            return load_piece_file(self.path)
+        except KuatroError as e:
+            log.error("--watch: not reloading, the script is broken: %s", e)
+            return None
+
+
+def _sigterm_as_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = None) -> str:
+    """Run one performance as the options say; returns why it ended."""
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration}: expected a positive number of seconds")
+    if args.fast and args.listen and not args.sensor:
+        raise ConfigError("--fast runs on a virtual clock and cannot wait for network clients (--listen); drop one")
+    piece = load_piece(args.piece, plugins)
+    sensors, calibration, source = build_sensors(args, plugins, piece)
+    clock: Clock = VirtualClock(0.0) if args.fast else RealClock()
+    core = FusionCore(calibration)
+    network = FusionServer(core, parse_address(args.listen, what="--listen"), clock=clock) if args.listen else None
+    temp_midi: str | None = None
+    midi_file = args.midi_file
+    if args.audio and not midi_file:
+        fd, temp_midi = tempfile.mkstemp(prefix="kuatro-", suffix=".mid")
+        os.close(fd)
+        midi_file = temp_midi
+    try:
+        views = build_views(args, plugins, midi_file)
+        writer = EventWriter(args.events) if args.events else None
+        listeners = [writer] if writer else []
+        watcher = _Watcher(Path(piece.path or args.piece)) if args.watch else None
+        performance = Performance(
+            piece, seed=args.seed, views=views, listeners=listeners, strict=args.debug, reload=watcher,
+        )  # fmt: skip
+        display = display_for(performance, core, live=live)
+        performance.listeners.append(display)
+        log.info(
+            "performing %s (%s) — %s%s", piece.title, piece.path, source,
+            f"; virtual clock, seed {args.seed}" if args.fast else "",
+        )  # fmt: skip
+        pipeline = Pipeline(core, sensors, clock, frame_hz=FRAME_HZ, network=network)
+        previous = signal.getsignal(signal.SIGTERM)
+        if _in_main_thread():
+            signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+        wall = time.perf_counter()
+        quiet = logging.getLogger("kuatro.perform")
+        level = quiet.level
+        try:
+            with display:
+                if display.__class__.__name__ == "LiveDisplay":
+                    quiet.setLevel(logging.WARNING)  # the display says it; log lines would tear it
+                reason = performance.run(pipeline.frames(args.duration), clock, duration_s=args.duration)
+        finally:
+            quiet.setLevel(level)
+            if _in_main_thread():
+                signal.signal(signal.SIGTERM, previous)
+            if writer is not None:
+                writer.close()
+            if network is not None:
+                network.close()
+        log.info(
+            "%s: ended (%s) after %.1f s of performance in %.1f s; %d notes%s",
+            piece.title, reason, performance.status.t, time.perf_counter() - wall, performance.notes_played,
+            f"; MIDI file {args.midi_file}" if args.midi_file else "",
+        )  # fmt: skip
+        if args.audio:
+            from ..music.render import render_wav
+
+            assert midi_file is not None
+            render_wav(midi_file, args.audio)
+            log.info("audio rendered to %s", args.audio)
+        return reason
+    finally:
+        if temp_midi is not None:
+            Path(temp_midi).unlink(missing_ok=True)
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def run_perform(args: argparse.Namespace, plugins: Plugins) -> int:
+    reason = perform(args, plugins)
+    return 130 if reason == "interrupted" else 0
+
+
+# ---------------------------------------------------------------------------------------------
+# pieces
+
+
+def list_pieces(plugins: Plugins) -> Iterator[tuple[str, Path, Piece | None, str]]:
+    """``(name, path, piece or None, error)`` for every registered piece, by name."""
+    for name in sorted(plugins.pieces):
+        path = plugins.pieces[name]
+        try:
+            yield name, path, load_piece(str(path)), ""
+        except KuatroError as e:
+            yield name, path, None, str(e)
+
+
+def run_pieces(args: argparse.Namespace, plugins: Plugins) -> int:
+    for name, path, piece, error in list_pieces(plugins):
+        if piece is None:
+            print(f"{name}  (broken: {error})")
+            continue
+        print(f"{name}  {piece.title}" + (f" — {piece.composer}" if piece.composer else ""))
+        print(f"    {path}")
+        print(f"    sections: {', '.join(s.name for s in piece.sections)}")
+    return 0
+
+
+def _seconds(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+
+
+@hookimpl
+def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("perform", help="perform a piece (a name from `kuatro pieces`, or a script)")
+    p.add_argument("piece", metavar="PIECE", help="a piece name (see `kuatro pieces`) or the path of a piece script")
+    p.add_argument("--sensor", action="append", default=[], metavar="SPEC", help="a sensor (simulated, replay:TAKE, kinect2, NAME:ARG); repeatable. Default: simulated sensors watching the piece's choreography")
+    p.add_argument("--calibration", metavar="FILE", help="calibration file (SPEC §4); default: the simulated scene's true calibration, or none")
+    p.add_argument("--duration", type=_seconds, metavar="SECONDS", help="stop after this much performance time (default: when the piece ends)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the simulation and of every chance operation (default 0)")
+    p.add_argument("--fast", action="store_true", help="virtual clock: as fast as the machine allows, deterministic for a seed")
+    p.add_argument("--midi-port", metavar="NAME", help="send MIDI to this port (or create a virtual one)")
+    p.add_argument("--midi-file", metavar="PATH", help="write the performance as a Standard MIDI File")
+    p.add_argument("--osc-view", action="append", default=[], metavar="HOST:PORT", help="send the fused scene as OSC to HOST:PORT; repeatable")
+    p.add_argument("--events", metavar="PATH", help="write the events (sections, triggers, notes) as JSON Lines")
+    p.add_argument("--listen", metavar="HOST:PORT", help="also accept real sensor clients over the network here")
+    p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
+    p.add_argument("--watch", action="store_true", help="reload the piece script when it changes, at the next section boundary")
+    p.set_defaults(handler=run_perform)
+    q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")
+    q.set_defaults(handler=run_pieces)
+
