@@ -1,0 +1,245 @@
+"""Live re-calibration (the paper's closing idea, §3.4): the server keeps checking each sensor's
+residual against the fused skeletons of the *other* sensors. When a sensor drifts away (bumped or
+moved), it is flagged within a few seconds and weighted down so the fused output stays clean,
+re-calibrated from the data seen since the drift began (robust kabsch), and the new calibration is
+saved atomically. It must not fire on ordinary noise or when a person walks out of view: no
+observations is not drift, so the state only moves when there is data.
+
+The fusion server drives it::
+
+    monitor = DriftMonitor(calibration, save_path=path)
+    monitor.observe(t, client_id, sensor_positions, confidence, others_positions, others_confidence)
+    w = monitor.weight(client_id)          # multiply the sensor's fusion weights by this
+    for change in monitor.poll(t): ...     # matrices changed since the last poll
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .file import CalibrationSet, SensorCalibration
+from .rigid import apply
+from .robust import robust_fit
+
+log = logging.getLogger("kuatro.calibration")
+
+
+@dataclass
+class Recalibration:
+    """A sensor's new matrix (``p_ref = matrix · [p_sensor, 1]``) and its residuals (median
+    joint distance to the fused skeletons of the others, metres) before and after."""
+
+    client_id: str
+    matrix: np.ndarray
+    before_rms_m: float
+    after_rms_m: float
+
+
+@dataclass
+class _Sensor:
+    """Rolling window and drift state of one sensor."""
+
+    t: deque[float] = field(default_factory=deque)
+    source: deque[np.ndarray] = field(default_factory=deque)  # (25, 3) sensor space
+    target: deque[np.ndarray] = field(default_factory=deque)  # (25, 3) reference frame
+    weight: deque[np.ndarray] = field(default_factory=deque)  # (25,)
+    residual: deque[float] = field(default_factory=deque)  # per frame, under the current matrix
+    levels: deque[float] = field(default_factory=lambda: deque(maxlen=120))  # smoothed, per check
+    baseline_m: float | None = None
+    suspect_since: float | None = None  # first check above the threshold
+    last_refit_t: float = -np.inf
+    recalibrations: int = 0
+
+
+class DriftMonitor:
+    """Watches each sensor's residual against the others' fused skeletons and re-calibrates a
+    sensor that drifted. See the module docstring for how the server drives it.
+
+    :param window_s: how much recent data each sensor keeps (the refit uses what came after the
+        drift began, within this window).
+    :param check_every_s: how often the smoothed residual is compared with the baseline.
+    :param smooth_s: the smoothed residual is the median of per-frame residuals over this span.
+    :param persist_s: how long the residual must stay high before a refit.
+    :param factor, margin_m: the threshold is ``max(factor · baseline, baseline + margin_m)``.
+    :param suspect_weight: ``weight()`` of a suspect sensor.
+    :param min_joints: joints seen by both sides for a frame to count.
+    :param min_gain: a refit is accepted only if it divides the residual by at least this much
+        and brings it under the threshold.
+    """
+
+    def __init__(
+        self,
+        calibration: CalibrationSet,
+        *,
+        save_path: Path | None = None,
+        window_s: float = 10.0,
+        check_every_s: float = 1.0,
+        seed: int = 0,
+        smooth_s: float = 1.0,
+        persist_s: float = 2.0,
+        warmup_s: float = 3.0,
+        factor: float = 2.5,
+        margin_m: float = 0.04,
+        suspect_weight: float = 0.05,
+        min_joints: int = 6,
+        min_refit_s: float = 1.5,
+        min_gain: float = 2.0,
+    ) -> None:
+        self.calibration = calibration
+        self.save_path = None if save_path is None else Path(save_path)
+        self.window_s = window_s
+        self.check_every_s = check_every_s
+        self.seed = seed
+        self.smooth_s = smooth_s
+        self.persist_s = persist_s
+        self.warmup_s = warmup_s
+        self.factor = factor
+        self.margin_m = margin_m
+        self.suspect_weight = suspect_weight
+        self.min_joints = min_joints
+        self.min_refit_s = min_refit_s
+        self.min_gain = min_gain
+        self._sensors: dict[str, _Sensor] = {}
+        self._pending: list[Recalibration] = []
+        self._next_check = -np.inf
+        self._first_t: dict[str, float] = {}
+
+    # ----------------------------------------------------------------- the server's side
+
+    def observe(self, t: float, client_id: str, sensor_positions: np.ndarray, confidence: np.ndarray,
+                others_positions: np.ndarray, others_confidence: np.ndarray) -> None:  # fmt: skip
+        """One skeleton of ``client_id`` (its own space) beside the same person fused from the
+        other sensors (reference frame). Frames with fewer than ``min_joints`` joints seen by
+        both are ignored."""
+        w = np.where(np.isfinite(sensor_positions).all(axis=1) & np.isfinite(others_positions).all(axis=1),
+                     np.asarray(confidence) * np.asarray(others_confidence), 0.0)  # fmt: skip
+        if (w > 0).sum() < self.min_joints:
+            self._maybe_check(t)
+            return
+        s = self._sensors.setdefault(client_id, _Sensor())
+        self._first_t.setdefault(client_id, t)
+        src = np.where(w[:, None] > 0, sensor_positions, 0.0)
+        dst = np.where(w[:, None] > 0, others_positions, 0.0)
+        s.t.append(float(t))
+        s.source.append(src)
+        s.target.append(dst)
+        s.weight.append(w)
+        s.residual.append(self._frame_residual(self.calibration.matrix(client_id), src, dst, w))
+        while s.t and s.t[0] < t - self.window_s:
+            s.t.popleft(), s.source.popleft(), s.target.popleft(), s.weight.popleft(), s.residual.popleft()
+        self._maybe_check(t)
+
+    def weight(self, client_id: str) -> float:
+        """1.0 normally; ``suspect_weight`` while the sensor is suspect."""
+        s = self._sensors.get(client_id)
+        return self.suspect_weight if s is not None and s.suspect_since is not None else 1.0
+
+    def poll(self, t: float) -> list[Recalibration]:
+        """The re-calibrations since the last poll (their matrices are already in the
+        ``CalibrationSet``, and saved when ``save_path`` was given)."""
+        self._maybe_check(t)
+        out, self._pending = self._pending, []
+        return out
+
+    def residual_m(self, client_id: str) -> float | None:
+        """The latest smoothed residual of a sensor (median joint distance, metres)."""
+        s = self._sensors.get(client_id)
+        return s.levels[-1] if s is not None and s.levels else None
+
+    def baseline_m(self, client_id: str) -> float | None:
+        s = self._sensors.get(client_id)
+        return None if s is None else s.baseline_m
+
+    # ----------------------------------------------------------------- the checks
+
+    @staticmethod
+    def _frame_residual(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> float:
+        d = np.linalg.norm(apply(matrix, src) - dst, axis=1)
+        return float(np.median(d[w > 0]))
+
+    def threshold_m(self, baseline_m: float) -> float:
+        return max(self.factor * baseline_m, baseline_m + self.margin_m)
+
+    def _maybe_check(self, t: float) -> None:
+        if t < self._next_check:
+            return
+        self._next_check = t + self.check_every_s
+        for cid, s in self._sensors.items():
+            self._check(t, cid, s)
+
+    def _check(self, t: float, cid: str, s: _Sensor) -> None:
+        times = np.fromiter(s.t, float, len(s.t))
+        recent = times >= t - self.smooth_s
+        if recent.sum() < 5:  # nobody in view of this sensor lately: nothing to judge
+            return
+        level = float(np.median(np.fromiter(s.residual, float, len(s.residual))[recent]))
+        s.levels.append(level)
+        if s.baseline_m is None:
+            if t - self._first_t[cid] >= self.warmup_s:
+                s.baseline_m = float(np.median(s.levels))
+            return
+        threshold = self.threshold_m(s.baseline_m)
+        if level <= threshold:
+            if s.suspect_since is not None:
+                log.info("sensor %s: residual back to %.1f cm (baseline %.1f cm); no longer suspect",
+                         cid, level * 100, s.baseline_m * 100)  # fmt: skip
+            s.suspect_since = None
+            # The baseline follows slow changes (lighting, people) but not jumps.
+            s.baseline_m = 0.95 * s.baseline_m + 0.05 * level
+            return
+        if s.suspect_since is None:
+            # The drift began at the first frame above the threshold, not at this check.
+            res = np.fromiter(s.residual, float, len(s.residual))
+            high = np.flatnonzero(res <= threshold)
+            onset = times[high[-1] + 1] if len(high) and high[-1] + 1 < len(times) else times[0]
+            s.suspect_since = float(min(onset, t))
+            log.warning("sensor %s: residual %.1f cm, above %.1f cm (baseline %.1f cm); weighting it down",
+                        cid, level * 100, threshold * 100, s.baseline_m * 100)  # fmt: skip
+            return
+        if t - s.suspect_since >= self.persist_s and t - s.last_refit_t >= self.min_refit_s:
+            self._refit(t, cid, s, threshold)
+
+    def _refit(self, t: float, cid: str, s: _Sensor, threshold: float) -> None:
+        s.last_refit_t = t
+        times = np.fromiter(s.t, float, len(s.t))
+        since = times >= s.suspect_since  # only what the moved sensor saw
+        if since.sum() < 15:
+            return
+        src = np.stack(s.source)[since]
+        dst = np.stack(s.target)[since]
+        w = np.stack(s.weight)[since]
+        frame, joint = np.nonzero(w > 0)
+        fit = robust_fit(src[frame, joint], dst[frame, joint], w[frame, joint], model="rigid", body=frame,
+                         ransac=16, seed=self.seed)  # fmt: skip
+        old = self.calibration.matrix(cid)
+        before = float(np.median(np.fromiter(s.residual, float, len(s.residual))[since]))
+        after = float(np.median([self._frame_residual(fit.matrix, a, b, c) for a, b, c in zip(src, dst, w)]))
+        if not (after * self.min_gain <= before and after <= threshold):
+            log.info("sensor %s: refit from %d frames rejected (residual %.1f cm → %.1f cm)",
+                     cid, len(src), before * 100, after * 100)  # fmt: skip
+            return
+        entry = self.calibration.sensors.get(cid)
+        if entry is None:
+            entry = self.calibration.sensors[cid] = SensorCalibration(matrix=old)
+        entry.matrix = fit.matrix
+        entry.method = "kabsch"
+        entry.rms_m = after
+        entry.pairs = int(fit.inliers.sum())
+        entry.via = []
+        entry.extra = dict(entry.extra, live=True)
+        s.residual = deque(self._frame_residual(fit.matrix, a, b, c) for a, b, c in zip(s.source, s.target, s.weight))
+        s.suspect_since = None
+        s.recalibrations += 1
+        s.levels.clear()
+        self._pending.append(Recalibration(cid, fit.matrix.copy(), before, after))
+        where = ""
+        if self.save_path is not None:
+            self.calibration.save(self.save_path)
+            where = f"; saved {self.save_path}"
+        log.warning("sensor %s moved: re-calibrated from %d frames, residual %.1f cm → %.1f cm%s",
+                    cid, len(src), before * 100, after * 100, where)  # fmt: skip
