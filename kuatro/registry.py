@@ -29,6 +29,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.commands.takes", "kuatro.plugins.sensors.replay", "kuatro.plugins.sensors.kinect2",
     "kuatro.plugins.calibrations.kabsch", "kuatro.plugins.calibrations.regression", "kuatro.plugins.calibrations.ga", "kuatro.commands.calibrate",
     "kuatro.plugins.builtin_pieces", "kuatro.commands.perform",
+    "kuatro.plugins.views.midi",
 )
 
 ENTRY_POINT_GROUP = "kuatro"

@@ -1,0 +1,410 @@
+"""View ``midi``: plays a piece's notes on a MIDI port and/or writes them to a MIDI file.
+
+Options (installation file ``views: {midi: {...}}``, or ``midi:port=NAME,file=PATH``; a bare
+argument is a file when it ends in ``.mid``/``.midi``, else a port name)::
+
+    port: Kuatro            # open this output port, or create a virtual one of that name
+    file: performance.mid   # a Standard MIDI File of the performance, written at close
+    program: 42             # GM program (0-based; 42 = cello) for every channel that plays
+    programs: {1: 40}       # per-channel programs
+    channel: null           # force every note onto one channel
+    backend: null           # a mido backend, e.g. mido.backends.rtmidi/UNIX_JACK
+
+With neither ``port`` nor ``file``: a virtual port ``Kuatro`` where the system allows it,
+otherwise the file ``kuatro-performance.mid`` in the working directory (logged).
+
+The backend is ``backend``, else ``$MIDO_BACKEND``, else JACK when a JACK server is running,
+else the system's own (ALSA, CoreMIDI, Windows MM). ``python -m kuatro.plugins.views.midi``
+lists what is available.
+
+Timing contract: ``play(event)`` is called at (or, under a virtual clock, just before) the
+note's time ``event.t`` and sends the note-on at once; the note-off is due at ``t +
+duration_s`` and is sent by ``advance(now)``, which the performance calls every frame, and in
+any case by ``close()``, which also ends every sounding note and sends All Notes Off (CC 123)
+on every channel, so a crash or Ctrl-C leaves nothing stuck (the performance closes its views
+in a ``finally``). The file's timing comes from ``event.t`` alone (``kuatro.music.midifile``:
+480 ticks per quarter at 120 bpm), so it is exact and byte-identical for the same events.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import heapq
+import logging
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mido
+
+from kuatro import hookimpl
+from kuatro.errors import KuatroError
+from kuatro.music.midifile import control_message, performance_midi
+from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
+from kuatro.view import View
+
+log = logging.getLogger(__name__)
+
+RTMIDI = "mido.backends.rtmidi"
+DEFAULT_PORT = "Kuatro"
+DEFAULT_FILE = "kuatro-performance.mid"
+DRUM_CHANNEL = 9
+ALL_NOTES_OFF = 123
+# APIs that can create virtual ports (Windows MM cannot).
+VIRTUAL_APIS = ("LINUX_ALSA", "UNIX_JACK", "MACOSX_CORE")
+INSTALL_HINT = "no MIDI backend: install python-rtmidi (pip install 'kuatro[midi]')"
+
+
+@dataclass(frozen=True)
+class MidiOptions:
+    port: str | None = None
+    file: str | None = None
+    program: int = 42
+    programs: dict[int, int] = field(default_factory=dict)
+    channel: int | None = None
+    backend: str | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.program <= 127:
+            raise ValueError(f"program {self.program} is outside 0..127")
+        programs: dict[int, int] = {}
+        for key, value in self.programs.items():
+            try:
+                channel, program = int(key), int(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"programs: expected channel: program numbers, got {key!r}: {value!r}") from None
+            if not (0 <= channel <= 15 and 0 <= program <= 127):
+                raise ValueError(f"programs: channel {channel} must be 0..15 and program {program} 0..127")
+            programs[channel] = program
+        object.__setattr__(self, "programs", programs)
+        if self.channel is not None and not 0 <= self.channel <= 15:
+            raise ValueError(f"channel {self.channel} is outside 0..15")
+        if self.port is not None and not self.port.strip():
+            raise ValueError("port: the name is empty")
+        if self.file is not None and not self.file.strip():
+            raise ValueError("file: the path is empty")
+
+
+# -- backends and ports -----------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Silence file descriptor 2 while probing: ALSA's and JACK's C libraries print their
+    failures straight to it ("Cannot connect to server socket"), which would litter the stage
+    display for an answer that is simply "not here"."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _rtmidi_apis() -> list[str]:
+    """The rtmidi APIs compiled in (mido's names: LINUX_ALSA, UNIX_JACK, ...)."""
+    try:
+        import rtmidi
+    except ImportError as e:
+        raise KuatroError(INSTALL_HINT) from e
+    names = {getattr(rtmidi, n): n.removeprefix("API_") for n in dir(rtmidi) if n.startswith("API_")}
+    return [names[a] for a in rtmidi.get_compiled_api() if names.get(a) not in (None, "RTMIDI_DUMMY", "UNSPECIFIED")]
+
+
+def api_usable(api: str) -> bool:
+    """Whether rtmidi's ``api`` works here (ALSA: the sequencer exists; JACK: a server runs).
+    Never starts a JACK server."""
+    import rtmidi
+
+    rtapi = getattr(rtmidi, f"API_{api}", None)
+    if rtapi is None:
+        return False
+    with _quiet_stderr():
+        try:
+            probe = rtmidi.MidiOut(rtapi=rtapi, name="kuatro-probe")
+        except Exception:  # rtmidi raises SystemError/RuntimeError subclasses per API
+            return False
+        probe.delete()
+    return True
+
+
+def jack_running() -> bool:
+    """Whether a JACK server answers (through rtmidi's JACK API)."""
+    try:
+        return "UNIX_JACK" in _rtmidi_apis() and api_usable("UNIX_JACK")
+    except KuatroError:
+        return False
+
+
+def midi_backend(name: str | None = None) -> mido.Backend:
+    """The mido backend to use: ``name``, else ``$MIDO_BACKEND``, else rtmidi on JACK when a
+    JACK server runs, else rtmidi on the first system API that works.
+
+    :raises KuatroError: python-rtmidi missing, the named backend unusable, or no API works.
+    """
+    chosen = name or os.environ.get("MIDO_BACKEND") or None
+    if chosen:
+        try:
+            backend = mido.Backend(chosen, load=True)
+        except ImportError as e:
+            hint = INSTALL_HINT if "rtmidi" in chosen else f"cannot load MIDI backend {chosen!r}"
+            raise KuatroError(f"{hint}: {e}") from e
+        except (ValueError, AttributeError) as e:
+            raise KuatroError(f"MIDI backend {chosen!r}: {e}") from e
+        return backend
+    apis = _rtmidi_apis()
+    order = (["UNIX_JACK"] if "UNIX_JACK" in apis else []) + [a for a in apis if a != "UNIX_JACK"]
+    for api in order:
+        if api_usable(api):
+            return mido.Backend(f"{RTMIDI}/{api}", load=True)
+    raise KuatroError(
+        f"no MIDI system works here (rtmidi has {', '.join(apis) or 'no API'}; ALSA needs /dev/snd/seq, "
+        "JACK a running server: jackd -d dummy): use views.midi.file to write a MIDI file instead"
+    )
+
+
+def _backend_api(backend: mido.Backend) -> str | None:
+    return backend.api or None
+
+
+def output_names(backend: mido.Backend) -> list[str]:
+    """The output ports the backend sees (empty when it cannot list them)."""
+    with _quiet_stderr():
+        try:
+            return list(backend.get_output_names())
+        except Exception as e:
+            log.debug("cannot list MIDI outputs of %s: %s", backend, e)
+            return []
+
+
+def describe_midi() -> str:
+    """What MIDI output is available here, one line per rtmidi API, for error messages and
+    ``python -m kuatro.plugins.views.midi``."""
+    try:
+        apis = _rtmidi_apis()
+    except KuatroError as e:
+        return str(e)
+    lines = []
+    for api in apis:
+        if not api_usable(api):
+            why = "no server running" if api == "UNIX_JACK" else "not available on this system"
+            lines.append(f"{api}: {why}")
+            continue
+        names = output_names(mido.Backend(f"{RTMIDI}/{api}", load=True))
+        virtual = "can create virtual ports" if api in VIRTUAL_APIS else "no virtual ports"
+        lines.append(f"{api}: {virtual}; outputs: {', '.join(map(repr, names)) or 'none'}")
+    env = os.environ.get("MIDO_BACKEND")
+    if env:
+        lines.append(f"MIDO_BACKEND={env}")
+    return "\n".join(lines) or "rtmidi has no MIDI API compiled in"
+
+
+def _match_port(name: str, names: list[str]) -> str | None:
+    """``name`` among the backend's outputs: exactly, or as the client part of a JACK/ALSA
+    name (``Foo`` matches ``Foo:Foo 128:0`` and ``Foo:out``) when that is unambiguous."""
+    if name in names:
+        return name
+    close = [n for n in names if n.split(":")[0] == name or n.startswith(name + " ")]
+    return close[0] if len(close) == 1 else None
+
+
+def open_output(name: str, backend: mido.Backend, *, where: str = "views.midi") -> tuple[mido.ports.BaseOutput, str]:
+    """Open the output port ``name``, or create a virtual port of that name where the backend
+    can. Returns the port and a description for the log.
+
+    :raises KuatroError: neither is possible; the message lists the available outputs.
+    """
+    names = output_names(backend)
+    match = _match_port(name, names)
+    try:
+        with _quiet_stderr():
+            if match is not None:
+                return backend.open_output(match), f"MIDI port {match!r} ({backend.name})"
+            api = _backend_api(backend)
+            if api is not None and api not in VIRTUAL_APIS:
+                raise OSError(f"{api} cannot create virtual ports")
+            # client_name: the port shows up under its own name (JACK "Name:Name").
+            return backend.open_output(name, virtual=True, client_name=name), f"virtual MIDI port {name!r} ({backend.name})"
+    except (OSError, SystemError, RuntimeError, ValueError) as e:
+        available = ", ".join(map(repr, names)) or "none"
+        raise KuatroError(f"{where}: cannot open or create MIDI port {name!r}: {e} (outputs: {available})") from e
+
+
+# -- the view ---------------------------------------------------------------------------------
+
+
+class MidiView(View):
+    """Notes on a MIDI port and/or in a MIDI file; see the module docstring.
+
+    :param output: an already open mido output port to use instead of ``port`` (tests, or a
+        host application that owns its ports).
+    """
+
+    name = "midi"
+    description = "plays the piece's notes on a MIDI port (virtual where possible) and/or writes a MIDI file"
+    Options = MidiOptions
+    accepts_sound = True
+    accepts_scene = False
+
+    def __init__(
+        self,
+        argument: str | None = None,
+        options: dict[str, Any] | None = None,
+        *,
+        output: mido.ports.BaseOutput | None = None,
+    ) -> None:
+        super().__init__(argument, options)
+        self._given_output = output
+        self.port: mido.ports.BaseOutput | None = None
+        self.port_description = ""
+        self.file: Path | None = Path(self.options.file).expanduser() if self.options.file else None
+        self.events: list[SoundEvent] = []  # what the file will hold
+        self._pending: list[tuple[float, int, int, int]] = []  # (off time, seq, channel, pitch)
+        self._sounding: dict[tuple[int, int], int] = {}  # (channel, pitch) -> seq of the note
+        self._programmed: set[int] = set()
+        self._seq = 0
+        self._open = False
+        self._closed = False
+        self.notes_on = 0
+        self.notes_off = 0
+
+    def _parse_argument(self, argument: str | None) -> dict[str, Any]:
+        if argument and "=" not in argument:
+            if argument.lower().endswith((".mid", ".midi")):
+                return {"file": argument}
+            return {"port": argument}
+        return super()._parse_argument(argument)
+
+    def open(self) -> None:
+        """Open or create the port (``KuatroError`` when impossible); choose the fallback file
+        when neither a port nor a file was asked for and no virtual port can be made."""
+        o = self.options
+        if self._given_output is not None:
+            self.port, self.port_description = self._given_output, f"MIDI port {self._given_output.name!r}"
+        elif o.port is not None:
+            self.port, self.port_description = open_output(o.port, midi_backend(o.backend))
+        elif self.file is None:
+            try:
+                self.port, self.port_description = open_output(DEFAULT_PORT, midi_backend(o.backend))
+            except KuatroError as e:
+                self.file = Path(DEFAULT_FILE).resolve()
+                log.warning("views.midi: no MIDI port (%s); writing the performance to %s", e, self.file)
+        if self.port is not None:
+            log.info("views.midi: playing on %s", self.port_description)
+            self._program(o.channel if o.channel is not None else 0)
+        if self.file is not None:
+            log.info("views.midi: the performance will be written to %s", self.file)
+        self._open = True
+
+    # -- sending --------------------------------------------------------------------------
+
+    def _send(self, msg: mido.Message) -> None:
+        if self.port is not None:
+            self.port.send(msg)
+
+    def _program(self, channel: int) -> None:
+        if channel in self._programmed or channel == DRUM_CHANNEL:
+            return
+        self._programmed.add(channel)
+        program = self.options.programs.get(channel, self.options.program)
+        self._send(mido.Message("program_change", channel=channel, program=program))
+
+    def _note_off(self, channel: int, pitch: int) -> None:
+        self._send(mido.Message("note_off", channel=channel, note=pitch, velocity=0))
+        self.notes_off += 1
+
+    def _play(self, event: SoundEvent) -> None:
+        if self._closed:
+            raise KuatroError("views.midi: play() after close()")
+        if not self._open:
+            self.open()
+        forced = self.options.channel
+        if forced is not None and event.channel != forced:
+            event = dataclasses.replace(event, channel=forced)
+        self.events.append(event)
+        self.advance(event.t)  # earlier notes end before this one starts
+        if isinstance(event, ControlEvent):
+            self._send(control_message(event))
+            if event.control is None:
+                self._programmed.add(event.channel)
+            return
+        assert isinstance(event, NoteEvent)
+        channel = min(15, max(0, event.channel))
+        pitch = min(127, max(0, event.pitch))
+        self._program(channel)
+        key = (channel, pitch)
+        if key in self._sounding:  # the same key again: end the sounding note first
+            self._note_off(channel, pitch)
+        self._seq += 1
+        self._sounding[key] = self._seq
+        self._send(mido.Message("note_on", channel=channel, note=pitch, velocity=min(127, max(1, event.velocity))))
+        self.notes_on += 1
+        heapq.heappush(self._pending, (event.t + max(0.0, event.duration_s), self._seq, channel, pitch))
+
+    def advance(self, t: float) -> None:
+        """Send the note-offs due by performance time ``t``. The performance calls this every
+        frame (and before each note: ``play`` does it itself)."""
+        while self._pending and self._pending[0][0] <= t:
+            _, seq, channel, pitch = heapq.heappop(self._pending)
+            if self._sounding.get((channel, pitch)) == seq:  # not re-struck since
+                del self._sounding[(channel, pitch)]
+                self._note_off(channel, pitch)
+
+    @property
+    def sounding(self) -> int:
+        """How many notes are on now."""
+        return len(self._sounding)
+
+    def close(self) -> None:
+        """End every sounding note, All Notes Off on all channels, release the port, then write
+        the file (atomically). Safe to call twice; port errors are logged, not raised, so that
+        the file is still written on the way out of a crash."""
+        if self._closed:
+            return
+        self._closed = True
+        port, self.port = self.port, None
+        if port is not None:
+            try:
+                for channel, pitch in sorted(self._sounding):
+                    port.send(mido.Message("note_off", channel=channel, note=pitch, velocity=0))
+                    self.notes_off += 1
+                for channel in range(16):
+                    port.send(mido.Message("control_change", channel=channel, control=ALL_NOTES_OFF, value=0))
+            except Exception:
+                log.exception("views.midi: could not send the final note-offs to %s", self.port_description)
+            finally:
+                self._sounding.clear()
+                self._pending.clear()
+                if port is not self._given_output:
+                    try:
+                        port.close()
+                    except Exception:
+                        log.exception("views.midi: could not close %s", self.port_description)
+        if self.file is not None:
+            from kuatro.atomic import write_atomic
+
+            data = performance_midi(self.events, program=self.options.program, programs=self.options.programs)
+            try:
+                write_atomic(self.file, data)
+            except OSError as e:
+                raise KuatroError(f"views.midi: cannot write the MIDI file {self.file}: {e}") from e
+            notes = sum(isinstance(e, NoteEvent) for e in self.events)
+            log.info("views.midi: wrote %s (%d notes)", self.file, notes)
+
+
+@hookimpl
+def register_views(register: Any) -> None:
+    register(MidiView)
+
+
+if __name__ == "__main__":  # python -m kuatro.plugins.views.midi: what MIDI output is here
+    print(describe_midi())
