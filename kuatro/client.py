@@ -8,7 +8,7 @@ import socket
 
 from .clock import Clock
 from .osc import encode_bundle, encode_message
-from .sensor import Sensor
+from .sensor import Capture, Sensor
 
 log = logging.getLogger("kuatro.client")
 
@@ -39,30 +39,44 @@ class UdpSender:
         self.sock.close()
 
 
+class SensorClient:
+    """Turns one sensor's captures into bundles for a server (``send``), repeating
+    ``/registerDevice`` every couple of seconds."""
+
+    def __init__(self, sensor: Sensor, server: tuple[str, int]) -> None:
+        self.sensor = sensor
+        self.sender = UdpSender(server)
+        self.frames = 0
+        self._register = encode_message(*sensor.register_message())
+        self._last_register = -1e18
+
+    def send(self, capture: Capture) -> None:
+        elements = [encode_message(address, args) for address, args in capture.messages]
+        if capture.t - self._last_register >= REGISTER_EVERY_S:
+            if not any(a == "/registerDevice" for a, _ in capture.messages):
+                elements.insert(0, self._register)
+            self._last_register = capture.t
+        if elements:
+            self.sender.send(encode_bundle(capture.timetag, elements))
+            self.frames += 1
+
+    def close(self) -> None:
+        self.sensor.close()
+        self.sender.close()
+
+
 def run_client(sensor: Sensor, server: tuple[str, int], clock: Clock, *, duration_s: float | None = None) -> int:
     """Send ``sensor``'s captures to ``server`` as they happen; returns the frames sent.
 
-    Each capture becomes one bundle whose timetag is the capture time (SPEC.md §2);
-    ``/registerDevice`` is repeated every couple of seconds."""
-    sender = UdpSender(server)
+    Each capture becomes one bundle whose timetag is the capture time (SPEC.md §2)."""
+    client = SensorClient(sensor, server)
     start = clock.now()
-    last_register = -1e18
-    frames = 0
-    register = encode_message(*sensor.register_message())
     try:
         for capture in sensor.captures(clock):
             if duration_s is not None and capture.t - start > duration_s:
                 break
             clock.sleep_until(capture.t)
-            elements = [encode_message(address, args) for address, args in capture.messages]
-            if capture.t - last_register >= REGISTER_EVERY_S:
-                if not any(a == "/registerDevice" for a, _ in capture.messages):
-                    elements.insert(0, register)
-                last_register = capture.t
-            if elements:
-                sender.send(encode_bundle(capture.timetag, elements))
-                frames += 1
+            client.send(capture)
     finally:
-        sensor.close()
-        sender.close()
-    return frames
+        client.close()
+    return client.frames
