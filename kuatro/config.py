@@ -6,6 +6,7 @@ allowed_networks: [192.168.1.0/24] # senders outside these are dropped (empty: e
 calibration: room.calibration.yaml # relative to this file
 grace_s: 1.0                       # keep a person's id through this much loss of tracking
 max_output_hz: 120
+view_registration: same-host      # any (default) | same-host | off: who may /registerView
 view_targets: ["192.168.1.20:9000"] # OSC destinations, like --view
 sensors:                           # sensors run inside the server process
   - simulated: {sensors: 2, index: 0}
@@ -29,7 +30,7 @@ import yaml
 from .errors import ConfigError, KuatroError
 from .options import _did_you_mean
 
-KEYS = ("listen", "allowed_networks", "calibration", "grace_s", "max_output_hz", "view_targets", "sensors", "views")
+KEYS = ("listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_targets", "sensors", "views")
 
 
 @dataclass
@@ -53,6 +54,7 @@ class Installation:
     source: Path | None = None
     listen: str | None = None
     allowed_networks: list[str] = field(default_factory=list)
+    view_registration: str = "any"
     calibration: Path | None = None
     grace_s: float | None = None
     max_output_hz: float | None = None
@@ -106,6 +108,10 @@ def load_installation(path: str | Path) -> Installation:
                 except ValueError:
                     raise ConfigError(f"{where}: allowed_networks: {net!r} is not a network like 192.168.1.0/24") from None
             inst.allowed_networks = [str(n) for n in value]
+        elif key == "view_registration":
+            if value not in ("any", "same-host", "off"):
+                raise ConfigError(f"{where}: view_registration: expected any, same-host or off, got {value!r}")
+            inst.view_registration = value
         elif key == "calibration":
             if not isinstance(value, str):
                 raise ConfigError(f"{where}: calibration: expected a file path, got {value!r}")

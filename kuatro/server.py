@@ -28,6 +28,7 @@ log = logging.getLogger("kuatro.server")
 
 Address = tuple[str, int]
 MAX_VIEWS = 64
+VIEW_REGISTRATION = ("any", "same-host", "off")
 
 
 def parse_address(text: str, *, default_host: str = "127.0.0.1", what: str = "address") -> Address:
@@ -100,6 +101,9 @@ class FusionServer:
     :param plugin_views: in-process ``View`` plugins; each call is guarded (``strict`` re-raises,
         for tests).
     :param allowed_networks: when given, datagrams from other senders are dropped and counted.
+    :param view_registration: who may add views with ``/registerView``: ``"any"`` (SPEC.md §2),
+        ``"same-host"`` (only the sender's own address, so that a spoofed packet cannot turn
+        the server into a reflector towards a third party) or ``"off"``.
     """
 
     def __init__(
@@ -113,8 +117,12 @@ class FusionServer:
         max_output_hz: float = 120.0,
         idle_step_hz: float = 30.0,
         allowed_networks: Sequence[str] = (),
+        view_registration: str = "any",
         strict: bool = False,
     ) -> None:
+        if view_registration not in VIEW_REGISTRATION:
+            raise ConfigError(f"view_registration: expected one of {', '.join(VIEW_REGISTRATION)}, got {view_registration!r}")
+        self.view_registration = view_registration
         self.core = core
         self.clock = clock or RealClock()
         self.max_output_hz = max_output_hz
@@ -159,6 +167,16 @@ class FusionServer:
             log.info("view %s:%d removed", *address)
 
     def _on_view_registration(self, reg: ViewRegistration, sender: str) -> None:
+        if self.view_registration == "off":
+            raise BadInput("view-registration-refused", f"/registerView from {sender}: registration is off")
+        if self.view_registration == "same-host" and reg.register:
+            sender_host = sender.rpartition(":")[0]
+            try:
+                target = socket.getaddrinfo(reg.host, reg.port, self.sock.family, socket.SOCK_DGRAM)[0][4][0]
+            except (socket.gaierror, UnicodeError):
+                target = reg.host
+            if target != sender_host:
+                raise BadInput("view-registration-refused", f"/registerView from {sender} for {reg.host}:{reg.port}: only the sender's own address may register")
         if reg.register:
             self.add_view((reg.host, reg.port), source=f"/registerView from {sender}")
         else:

@@ -18,7 +18,7 @@ import math
 import os
 import time
 import zlib
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -223,7 +223,7 @@ class Take:
     def __iter__(self) -> Iterator[TakeLine]:
         return self.lines()
 
-    def lines(self, status: ReadStatus | None = None) -> Iterator[TakeLine]:
+    def lines(self, status: ReadStatus | None = None) -> Generator[TakeLine, None, None]:
         """Stream the lines after the header. A cut-short last line (the recording was
         interrupted) is skipped with a warning; ``status.truncated`` tells afterwards."""
         previous_t = -math.inf

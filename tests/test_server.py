@@ -154,3 +154,27 @@ def test_liblo_peers_talk_to_the_kuatro_server_command(tmp_path):
     assert '/jointCoordinates isffffsffff 0 "SpineBase" 0.100000 0.900000 2.000000 1.000000 "Head" 0.100000 1.600000 2.000000 0.500000' in out
     assert '/handState iss 0 "right" "lasso"' in out
     assert srv.returncode == 0
+
+
+def test_same_host_registration_refuses_reflection_to_a_third_party(udp_peer):
+    srv = FusionServer(FusionCore(), ("127.0.0.1", 0), view_registration="same-host")
+    try:
+        client = Client(srv)
+        client.send("/registerView", ("10.9.8.7", 9000))  # not the sender: refused, counted
+        client.send("/registerView", ("127.0.0.1", udp_peer.address[1]))
+        pump(srv)
+        assert list(srv.views) == [("127.0.0.1", udp_peer.address[1])]
+        assert srv.core.stats.bad["view-registration-refused"] == 1
+    finally:
+        srv.close()
+
+
+def test_senders_outside_the_allowed_networks_are_dropped():
+    srv = FusionServer(FusionCore(), ("127.0.0.1", 0), allowed_networks=["10.0.0.0/8"])
+    try:
+        client = Client(srv)
+        client.send("/registerDevice", ("k1", "test"))
+        pump(srv)
+        assert srv.core.clients == {} and srv.core.stats.bad["not-allowed"] == 1
+    finally:
+        srv.close()

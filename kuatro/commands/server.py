@@ -52,6 +52,7 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     server = FusionServer(
         core, listen, views=targets, plugin_views=views,
         max_output_hz=inst.max_output_hz or 120.0, allowed_networks=inst.allowed_networks,
+        view_registration=inst.view_registration,
     )  # fmt: skip
     return server, sensors
 

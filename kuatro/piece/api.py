@@ -14,7 +14,8 @@ Gestures (each takes ``name=``, ``who=``, ``refractory_s=``, ``hold_s=``; see
 ``enters``, ``leaves``, ``distance``, ``people_near``, ``people_apart``, and to compose them
 ``all_of``/``&``, ``any_of``/``|``, ``not_``/``~``, ``sequence``/``>>``. Zones: ``Box``,
 ``Cylinder``. The score: ``Piece``, ``Section``, ``Transition``, ``when``, ``play``. Music:
-``phrase`` and the rest of ``kuatro.music``. Choreography for the simulated dancer:
+``phrase`` (``kuatro.music``'s notation), and chance drawn from the performance's seed:
+``one_of``, ``markov``, ``humanized``. Choreography for the simulated dancer:
 ``kuatro.sim.choreography``'s moves, when the simulator is installed.
 """
 
@@ -23,19 +24,15 @@ from __future__ import annotations
 from collections.abc import Sequence as _Seq
 from typing import Any
 
-from ..music.phrase import Note, Phrase
+from ..music import Note, Phrase, parse_pitch, phrase, pitch_name
 from .gestures import (
     Above, AllOf, AnyOf, Below, Distance, Enters, Gesture, Hand, Inside, Leaves, Moves, Not,
     PeopleDistance, Sequence_, Still,
 )  # fmt: skip
+from .material import Humanized, Markov, Material, OneOf
 from .score import Piece, Play, Section, Transition, play, when
 from .where import caller
 from .zones import Box, Cylinder, Zone
-
-
-def phrase(text: str, *, name: str = "", channel: int = 0) -> Phrase:
-    """A phrase in ``kuatro.music``'s inline notation (``"G2+D3+B3 C4*3/2"``)."""
-    return Phrase.from_notation(text, name=name, channel=channel)
 
 
 def above(joint: str, ref: str | float, *, by: float = 0.0, hysteresis: float = 0.05, **kw: Any) -> Gesture:
@@ -113,23 +110,30 @@ def sequence(*gestures: Gesture, within_s: float = 2.0, **kw: Any) -> Gesture:
     return Sequence_(*gestures, within_s=within_s, where=caller(), **kw)
 
 
+def one_of(items: Any, *, repeat: bool = False, name: str = "") -> Material:
+    """A weighted choice at each trigger: ``one_of({"opening": 3, "answer": 1})`` or
+    ``one_of(["a", "b", "c"])``; never the same twice running unless ``repeat``."""
+    return OneOf(items, repeat=repeat, name=name, where=caller())
+
+
+def markov(phrases: Any, *, notes: int = 8, start_pitch: int | None = None, low: int = 36, high: int = 84, order: int = 1, name: str = "markov") -> Material:
+    """A new phrase in the idiom of ``phrases`` at each trigger (a Markov chain over their
+    melodic steps)."""
+    return Markov(phrases, notes=notes, start_pitch=start_pitch, low=low, high=high, order=order, name=name, where=caller())
+
+
+def humanized(material: Any, *, timing_beats: float = 0.02, velocity: float = 6.0) -> Material:
+    """``material`` with small random deviations of timing and loudness each time."""
+    return Humanized(material, timing_beats=timing_beats, velocity=velocity, where=caller())
+
+
 __all__ = [
     "Piece", "Section", "Transition", "Play", "when", "play",
-    "Phrase", "Note", "phrase",
+    "Phrase", "Note", "phrase", "pitch_name", "parse_pitch", "one_of", "markov", "humanized",
     "Gesture", "Box", "Cylinder", "Zone",
     "above", "below", "inside", "moves", "still", "hand", "enters", "leaves", "distance",
     "people_near", "people_apart", "all_of", "any_of", "not_", "sequence",
 ]  # fmt: skip
-
-try:  # the music helper's richer material, when present
-    from .. import music as _music
-
-    for _name in getattr(_music, "__all__", ()):
-        if _name not in globals():
-            globals()[_name] = getattr(_music, _name)
-            __all__.append(_name)
-except ImportError:  # pragma: no cover - kuatro.music is part of the package
-    pass
 
 try:  # choreography for the simulated dancer
     from ..sim import choreography as _choreography
