@@ -19,6 +19,7 @@ import os
 import time
 import zlib
 from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
+from contextlib import closing
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -64,12 +65,6 @@ class TakeSummary:
 # ------------------------------------------------------------------------------- raw lines
 
 
-def is_gzip(path: str | os.PathLike[str]) -> bool:
-    """True when the file starts with the gzip magic number (the name does not matter)."""
-    with open(path, "rb") as f:
-        return f.read(2) == GZIP_MAGIC
-
-
 @dataclass
 class ReadStatus:
     """Filled in while ``raw_lines`` reads: whether the file ended early."""
@@ -98,7 +93,7 @@ def _chunks(f: IO[bytes], gz: bool, where: str, status: ReadStatus) -> Iterator[
         yield chunk
 
 
-def raw_lines(path: str | os.PathLike[str], status: ReadStatus | None = None) -> Iterator[tuple[int, bytes, bool]]:
+def raw_lines(path: str | os.PathLike[str], status: ReadStatus | None = None) -> Generator[tuple[int, bytes, bool], None, None]:
     """``(line_number, bytes, complete)`` for each line of a plain or gzip file; ``complete``
     is False only for a last line without its newline. Raises ``TakeError`` for I/O errors."""
     where = str(path)
@@ -274,10 +269,11 @@ def read_take(path: str | os.PathLike[str]) -> Take:
     """Open a take (plain or gzip, told apart by content) and check its header. The lines are
     read, and checked, when the ``Take`` is iterated. Raises ``TakeError``."""
     path = Path(path)
-    for number, raw, _complete in raw_lines(path):
-        if not raw.strip():
-            raise TakeError(f"{path}:{number}: expected the take header, found a blank line")
-        return Take(path, check_header(_json(raw, f"{path}:1"), f"{path}:1"))
+    with closing(raw_lines(path)) as lines:
+        for number, raw, _complete in lines:
+            if not raw.strip():
+                raise TakeError(f"{path}:{number}: expected the take header, found a blank line")
+            return Take(path, check_header(_json(raw, f"{path}:1"), f"{path}:1"))
     raise TakeError(f"{path}: empty file, expected a take header {{\"format\": \"{TAKE_FORMAT}\", \"version\": {TAKE_VERSION}}}")
 
 

@@ -86,7 +86,7 @@ class Kinect2Sensor(Sensor):
         got_frame = False
         last_t = start
         while True:
-            tick += period_s / 2
+            tick = max(tick + period_s / 2, clock.now())  # after a stall, do not race to catch up
             clock.sleep_until(tick)
             if not runtime.has_new_body_frame():
                 if not got_frame and clock.now() - start > self.options.first_frame_timeout_s:

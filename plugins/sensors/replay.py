@@ -13,7 +13,8 @@ import dataclasses
 import gzip
 import json
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Generator, Iterator, Mapping
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -126,11 +127,8 @@ class ReplaySensor(Sensor):
             self.take = read_take(self.path)
             # A take's lines keep their own client ids. The sensor speaks for the first of them,
             # so that whoever re-sends ``register_message()`` registers a real client.
-            lines = self.take.lines()
-            try:
+            with closing(self.take.lines()) as lines:
                 first = next(lines, None)
-            finally:
-                lines.close()
             if first is not None:
                 self.client_id = first.client_id
                 if first.address == "/registerDevice":
@@ -163,7 +161,7 @@ class ReplaySensor(Sensor):
 
     # -------------------------------------------------------------------------- takes
 
-    def _take_pass(self, start: float, offset_s: float, speed: float, registered: set[str]) -> Iterator[Capture]:
+    def _take_pass(self, start: float, offset_s: float, speed: float, registered: set[str]) -> Generator[Capture, None, float | None]:
         """One pass over the take; returns the last line's t, or None for an empty take."""
         assert self.take is not None
         active: dict[str, dict[int, None]] = {}  # client → users seen and not lost, this pass
@@ -220,7 +218,7 @@ class ReplaySensor(Sensor):
 
     # -------------------------------------------------------------------- Kinect JSON
 
-    def _kinect_pass(self, start: float, offset_s: float, speed: float, registered: set[str]) -> Iterator[Capture]:
+    def _kinect_pass(self, start: float, offset_s: float, speed: float, registered: set[str]) -> Generator[Capture, None, float | None]:
         """One pass over the Kinect JSON frames at ``fps``; returns the last frame's time."""
         assert self.kinect_frames is not None
         converter = Kinect2Converter(self.client_id)

@@ -3,6 +3,7 @@ liblo's oscsend/oscdump as independent peers."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import shutil
@@ -263,19 +264,12 @@ def test_oscdump_sees_what_kuatro_replay_sends(tmp_path: Path) -> None:
     ],
 )
 def test_user_errors_are_one_line_and_status_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], what: str) -> None:
-    with pytest.raises(SystemExit) if "expected a number" in what else _no_exit():
+    # argparse rejects a bad number itself (SystemExit 2); the rest returns 2 from main.
+    with pytest.raises(SystemExit) if "expected a number" in what else contextlib.nullcontext():
         status = main([a.format(tmp=tmp_path) for a in argv])
         assert status == 2
     err = capsys.readouterr().err
     assert what in err and len(err.strip().splitlines()) == 1
-
-
-class _no_exit:
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> bool:
-        return False
 
 
 def test_a_busy_port_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
