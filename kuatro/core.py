@@ -19,7 +19,7 @@ from .calibration.file import CalibrationSet
 from .errors import BadInput
 from .fusion import fuse, vote_hands
 from .identity import IdentityTracker, TrackKey
-from .protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
+from .protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, joints_from_values, parse_client_message
 from .scene import SceneFrame
 from .skeleton import N_JOINTS, body_centre, body_centres
 
@@ -117,6 +117,16 @@ class FusionCore:
         try:
             record = parse_client_message(address, args)
             self._receive(record, timetag, arrival_t, sender)
+        except BadInput as e:
+            self.bad_input(e, sender)
+
+    def receive_joints(
+        self, client_id: str, user_id: int, values: np.ndarray, *, timetag: float | None, arrival_t: float, sender: str = "local"
+    ) -> None:
+        """A full skeleton from the fast decoder; the same checks and path as a message."""
+        self.stats.messages += 1
+        try:
+            self._receive(joints_from_values(client_id, user_id, values), timetag, arrival_t, sender)
         except BadInput as e:
             self.bad_input(e, sender)
 

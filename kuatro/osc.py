@@ -134,17 +134,31 @@ def decode_message(data: bytes, timetag: float | None = None) -> OscMessage:
     return OscMessage(address, tuple(args), timetag)
 
 
-def decode_packet(data: bytes) -> list[OscMessage]:
+@dataclass(frozen=True, slots=True)
+class FastJoints:
+    """A ``/jointCoordinates`` message read by ``JointMessageDecoder``: ``values`` is
+    ``(25, 4)`` x, y, z, confidence in SPEC joint order."""
+
+    client_id: str
+    user_id: int
+    values: Any
+    timetag: float | None = None
+
+
+def decode_packet(data: bytes, joints: JointMessageDecoder | None = None) -> list[OscMessage | FastJoints]:
     """Decode a datagram (a message or a bundle, bundles nested) into its messages, each with
-    the timetag of its innermost bundle. Raises ``BadInput``."""
+    the timetag of its innermost bundle. With ``joints``, full skeletons in the common layout
+    come out as ``FastJoints``. Raises ``BadInput``."""
     if len(data) > MAX_PACKET:
         raise BadInput("too-large", f"{len(data)} bytes")
-    out: list[OscMessage] = []
-    _decode_into(data, None, out, 0)
+    out: list[OscMessage | FastJoints] = []
+    _decode_into(data, None, out, 0, joints)
     return out
 
 
-def _decode_into(data: bytes, timetag: float | None, out: list[OscMessage], depth: int) -> None:
+def _decode_into(
+    data: bytes, timetag: float | None, out: list[Any], depth: int, joints: JointMessageDecoder | None = None
+) -> None:
     if data.startswith(b"#bundle\x00"):
         if depth >= MAX_BUNDLE_DEPTH:
             raise BadInput("malformed-packet", "bundles nested too deep")
@@ -158,10 +172,14 @@ def _decode_into(data: bytes, timetag: float | None, out: list[OscMessage], dept
             if size <= 0 or size % 4:
                 raise BadInput("malformed-packet", f"bundle element size {size}")
             _need(data, i + 4, size, "a bundle element")
-            _decode_into(data[i + 4 : i + 4 + size], inner, out, depth + 1)
+            _decode_into(data[i + 4 : i + 4 + size], inner, out, depth + 1, joints)
             i += 4 + size
     else:
-        out.append(decode_message(data, timetag))
+        fast = joints.decode(data) if joints is not None else None
+        if fast is not None:
+            out.append(FastJoints(fast[0], fast[1], fast[2], timetag))
+        else:
+            out.append(decode_message(data, timetag))
 
 
 # ---------------------------------------------------------------------------------- encoding
@@ -275,3 +293,60 @@ class JointMessageEncoder:
         tag_block = tags + b"\x00" * (4 - len(tags) % 4)
         lead_payload = head[addr_len + len(lead_tags) + (4 - len(lead_tags) % 4) :]
         return head[:addr_len] + tag_block + lead_payload + block.tobytes()
+
+
+class JointMessageDecoder:
+    """Decodes the common layout of ``/jointCoordinates`` — ``s client_id, i user_id`` then all
+    25 joints in SPEC order — straight from the bytes with numpy, about an order of magnitude
+    faster than decoding argument by argument. ``decode`` returns None for any other layout,
+    and the caller falls back to ``decode_message``.
+    """
+
+    ADDRESS = b"/jointCoordinates\x00\x00\x00"
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        import numpy as np
+
+        self._np = np
+        n = len(joint_names)
+        self._n = n
+        tags = ",si" + "sffff" * n
+        self._head = self.ADDRESS + encode_string(tags)
+        parts, float_offsets, name_offsets = [], [], []
+        pos = 0
+        for name in joint_names:
+            raw = encode_string(name)
+            parts.append(raw + b"\x00" * 16)
+            name_offsets.extend(range(pos, pos + len(raw)))
+            float_offsets.extend(range(pos + len(raw), pos + len(raw) + 16))
+            pos += len(raw) + 16
+        template = np.frombuffer(b"".join(parts), dtype=np.uint8)
+        self._block_len = pos
+        self._name_idx = np.array(name_offsets, dtype=np.intp)
+        self._name_bytes = template[self._name_idx]
+        self._float_idx = np.array(float_offsets, dtype=np.intp)
+
+    def decode(self, data: bytes) -> tuple[str, int, Any] | None:
+        """``(client_id, user_id, values)`` with ``values`` a ``(25, 4)`` float64 array of
+        x, y, z, confidence, or None when ``data`` has another layout."""
+        np = self._np
+        head = self._head
+        if not data.startswith(head):
+            return None
+        i = len(head)
+        end = data.find(b"\x00", i)
+        if end < 0:
+            return None
+        j = (end + 4) & ~3
+        if len(data) != j + 4 + self._block_len:
+            return None
+        try:
+            client_id = data[i:end].decode("utf-8")
+        except UnicodeDecodeError:
+            return None
+        user_id = _INT.unpack_from(data, j)[0]
+        block = np.frombuffer(data, dtype=np.uint8, offset=j + 4)
+        if not np.array_equal(block[self._name_idx], self._name_bytes):
+            return None
+        values = block[self._float_idx].view(">f4").reshape(self._n, 4).astype(np.float64)
+        return client_id, user_id, values

@@ -121,6 +121,19 @@ def parse_joint_args(address: str, args: tuple[Any, ...]) -> tuple[np.ndarray, n
     return positions, confidence
 
 
+def joints_from_values(client_id: str, user_id: int, values: np.ndarray) -> Joints:
+    """A full skeleton from the fast decoder (``(25, 4)`` x, y, z, confidence) with the same
+    checks as ``parse_client_message``. Raises ``BadInput``."""
+    address = "/jointCoordinates"
+    _client_and_user(address, (client_id, user_id))
+    if not np.isfinite(values).all():
+        raise BadInput("non-finite", f"{address}: NaN or infinite number")
+    conf = values[:, 3]
+    if ((conf < 0) | (conf > 1)).any():
+        raise BadInput("bad-confidence", f"{address}: confidence outside [0, 1]")
+    return Joints(client_id, user_id, values[:, :3].copy(), conf.copy())
+
+
 def parse_client_message(address: str, args: tuple[Any, ...]) -> Record:
     """Check one Client→Server or View→Server message (SPEC.md §2). Raises ``BadInput``."""
     if address == "/jointCoordinates":

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from .clock import Clock, RealClock
 from .core import FusionCore
 from .errors import BadInput, ConfigError
-from .osc import JointMessageEncoder, decode_packet, encode_message
+from .osc import FastJoints, JointMessageDecoder, JointMessageEncoder, decode_packet, encode_message
 from .protocol import ViewRegistration
 from .scene import SceneFrame
 from .skeleton import JOINTS, HandState
@@ -129,6 +129,7 @@ class FusionServer:
         self.idle_step_hz = idle_step_hz
         self.strict = strict
         self.encoder = SceneEncoder()
+        self._joint_decoder = JointMessageDecoder(JOINTS)
         self.views: dict[Address, ViewTarget] = {}
         self.plugin_views = list(plugin_views)
         self.allowed = [ipaddress.ip_network(n, strict=False) for n in allowed_networks]
@@ -211,13 +212,16 @@ class FusionServer:
                 self.core.bad_input(BadInput("not-allowed", f"sender {sender} is outside the allowed networks"), sender)
                 continue
             try:
-                messages = decode_packet(data)
+                messages = decode_packet(data, self._joint_decoder)
             except BadInput as e:
                 self.core.stats.messages += 1
                 self.core.bad_input(e, sender)
                 continue
             for m in messages:
-                self.core.receive_message(m.address, m.args, timetag=m.timetag, arrival_t=arrival, sender=sender)
+                if isinstance(m, FastJoints):
+                    self.core.receive_joints(m.client_id, m.user_id, m.values, timetag=m.timetag, arrival_t=arrival, sender=sender)
+                else:
+                    self.core.receive_message(m.address, m.args, timetag=m.timetag, arrival_t=arrival, sender=sender)
             self._pending = True
         return n
 

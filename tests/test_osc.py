@@ -93,3 +93,28 @@ def test_fast_joint_encoder_matches_generic_encoding(mask, seed):
     params = PyOscMessage(fast).params
     assert params[0] == seed and len(params) == 1 + 5 * sum(mask)
     assert all(math.isfinite(p) for p in params[2::5])
+
+
+@given(st.integers(0, 2**16), st.text(min_size=1, max_size=12).filter(lambda s: "\x00" not in s), st.integers(0, 63))
+def test_fast_joint_decoder_agrees_with_the_generic_decoder(seed, client_id, user_id):
+    from kuatro.osc import JointMessageDecoder
+
+    rng = np.random.default_rng(seed)
+    positions, confidence = rng.normal(size=(25, 3)), rng.random(25)
+    data = encode_message("/jointCoordinates", [client_id, user_id, *joint_args(positions, confidence)])
+    cid, uid, values = JointMessageDecoder(JOINTS).decode(data)
+    (generic,) = decode_packet(data)
+    assert (cid, uid) == generic.args[:2]
+    np.testing.assert_array_equal(values.ravel(), np.array(generic.args[2:]).reshape(25, 5)[:, 1:].astype(float).ravel())
+
+
+def test_fast_joint_decoder_declines_other_layouts():
+    from kuatro.osc import JointMessageDecoder
+
+    decoder = JointMessageDecoder(JOINTS)
+    positions, confidence = np.zeros((25, 3)), np.ones(25)
+    args = joint_args(positions, confidence)
+    swapped = args[5:10] + args[:5] + args[10:]  # joints out of SPEC order
+    assert decoder.decode(encode_message("/jointCoordinates", ["k1", 0, *swapped])) is None
+    assert decoder.decode(encode_message("/jointCoordinates", ["k1", 0, *args[:-5]])) is None
+    assert decoder.decode(encode_message("/jointCoordinates", ["k1", 0, *args])[:-4]) is None

@@ -35,6 +35,8 @@ from .phrase import BEAT_GRID, DEFAULT_VELOCITY, Note, Phrase
 
 DYNAMICS: dict[str, int] = {"ppp": 16, "pp": 33, "p": 49, "mp": 64, "mf": 80, "f": 96, "ff": 112, "fff": 127}
 
+MAX_BEATS = 100_000  # longer than any performance; keeps times finite floats
+
 _STEPS = {"C": 0, "D": 2, "E": 4, "F": 5, "G": 7, "A": 9, "B": 11}
 _ALTER = {"": 0, "#": 1, "##": 2, "b": -1, "bb": -2, "♯": 1, "♭": -1}
 _NAMES = ("C", "C#", "D", "Eb", "E", "F", "F#", "G", "G#", "A", "Bb", "B")
@@ -125,6 +127,8 @@ def parse(text: str, *, name: str = "", channel: int = 0, velocity: int = DEFAUL
                     duration += dot
                 if duration <= 0:
                     raise bad("a duration must be longer than zero")
+                if duration < Fraction(1, BEAT_GRID) or duration > MAX_BEATS:
+                    raise bad(f"a duration must lie between 1/{BEAT_GRID} and {MAX_BEATS} beats")
             vel: int | None = None
             if e["vel"]:
                 vel = int(e["vel"])
