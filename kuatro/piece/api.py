@@ -10,7 +10,7 @@
     )
 
 Gestures (each takes ``name=``, ``who=``, ``refractory_s=``, ``hold_s=``; see
-``kuatro.piece.gestures``): ``above``, ``below``, ``inside``, ``moves``, ``still``, ``hand``,
+``kuatro.piece.gestures``): ``above``, ``below``, ``inside``, ``moves``, ``still``, ``offset``, ``hand``,
 ``enters``, ``leaves``, ``distance``, ``people_near``, ``people_apart``, and to compose them
 ``all_of``/``&``, ``any_of``/``|``, ``not_``/``~``, ``sequence``/``>>``. Zones: ``Box``,
 ``Cylinder``. The score: ``Piece``, ``Section``, ``Transition``, ``when``, ``play``. Music:
@@ -27,7 +27,7 @@ from typing import Any
 from ..music import Note, Phrase, parse_pitch, phrase, pitch_name
 from .gestures import (
     Above, AllOf, AnyOf, Below, Distance, Enters, Gesture, Hand, Inside, Leaves, Moves, Not,
-    PeopleDistance, Sequence_, Still,
+    Offset, PeopleDistance, Sequence_, Still,
 )  # fmt: skip
 from .material import Humanized, Markov, Material, OneOf
 from .score import Piece, Play, Section, Transition, play, when
@@ -55,9 +55,18 @@ def moves(joint: str, faster_than: float, *, direction: str | _Seq[float] | None
     return Moves(joint, faster_than, direction=direction, hysteresis=hysteresis, where=caller(), **kw)
 
 
-def still(joint: str | None = None, *, for_s: float = 2.0, below_m_s: float = 0.15, **kw: Any) -> Gesture:
-    """``joint`` (or the whole body) still for ``for_s`` seconds."""
-    return Still(joint, for_s=for_s, below_m_s=below_m_s, where=caller(), **kw)
+def still(joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.06, **kw: Any) -> Gesture:
+    """``joint`` (or the whole body) still — within ``within_m`` of one place — for ``for_s``."""
+    return Still(joint, for_s=for_s, within_m=within_m, where=caller(), **kw)
+
+
+def offset(
+    joint: str, ref: str, *, along: Any, beyond: float, either_way: bool = False, hysteresis: float = 0.02, **kw: Any
+) -> Gesture:
+    """``joint`` away from ``ref`` along an axis (two joints, a direction or a vector) by more
+    than ``beyond`` metres: ``offset("Head", "Neck", along=("ShoulderRight", "ShoulderLeft"),
+    beyond=0.05, either_way=True)`` is a head turn."""
+    return Offset(joint, ref, along=along, beyond=beyond, either_way=either_way, hysteresis=hysteresis, where=caller(), **kw)
 
 
 def hand(side: str, state: str, *, settle_s: float = 0.15, **kw: Any) -> Gesture:
@@ -131,7 +140,7 @@ __all__ = [
     "Piece", "Section", "Transition", "Play", "when", "play",
     "Phrase", "Note", "phrase", "pitch_name", "parse_pitch", "one_of", "markov", "humanized",
     "Gesture", "Box", "Cylinder", "Zone",
-    "above", "below", "inside", "moves", "still", "hand", "enters", "leaves", "distance",
+    "above", "below", "inside", "moves", "still", "offset", "hand", "enters", "leaves", "distance",
     "people_near", "people_apart", "all_of", "any_of", "not_", "sequence",
 ]  # fmt: skip
 

@@ -569,6 +569,54 @@ class Distance(Threshold):
         return -d if self.closer else d
 
 
+class Offset(Threshold):
+    """How far ``joint`` is from ``ref`` along an axis — a body axis from one joint to another
+    (``along=("ShoulderRight", "ShoulderLeft")``, the dancer's left) or a fixed direction — is
+    beyond ``beyond`` metres (either way when ``either_way``); released ``hysteresis`` short
+    of it. A head turn is the Head's offset from the Neck along the shoulders (the Kinect
+    reports the head as one point, which moves sideways as the head turns and tilts)."""
+
+    def __init__(
+        self, joint: str, ref: str, *, along: tuple[str, str] | str | Sequence[float], beyond: float,
+        either_way: bool = False, hysteresis: float = 0.02, **kw: object,
+    ) -> None:  # fmt: skip
+        where: Where = kw.pop("where", None) or caller()  # type: ignore[assignment]
+        self.joint_name, self.ref_name = joint, ref
+        self.focus, self.ref = resolve_joint(joint, where), resolve_joint(ref, where)
+        self.axis_joints: tuple[int, int] | None = None
+        self.axis: np.ndarray | None = None
+        if isinstance(along, tuple) and len(along) == 2 and all(isinstance(a, str) for a in along):
+            self.axis_joints = (resolve_joint(along[0], where), resolve_joint(along[1], where))
+        elif isinstance(along, str):
+            if along not in _DIRECTIONS:
+                raise where.error(f"unknown direction {along!r} (use one of {', '.join(_DIRECTIONS)}, two joints, or a vector)")
+            self.axis = np.array(_DIRECTIONS[along])
+        else:
+            d = np.asarray(along, dtype=np.float64)
+            if d.shape != (3,) or not np.isfinite(d).all() or np.linalg.norm(d) == 0:
+                raise where.error(f"along= takes two joints, a direction or a 3-vector, got {along!r}")
+            self.axis = d / np.linalg.norm(d)
+        limit = _check_nonnegative(beyond, "beyond", where)
+        h = _check_nonnegative(hysteresis, "hysteresis", where)
+        self.either_way = bool(either_way)
+        self.on, self.off = limit, limit - h
+        super().__init__(where=where, **kw)
+
+    def _default_name(self) -> str:
+        return f"{self.joint_name}-offset-from-{self.ref_name}"
+
+    def _signal(self, m: Motion) -> np.ndarray:
+        d = m.positions[:, self.focus] - m.positions[:, self.ref]
+        if self.axis_joints is not None:
+            a = m.positions[:, self.axis_joints[1]] - m.positions[:, self.axis_joints[0]]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+            s = np.einsum("ij,ij->i", d, a)
+        else:
+            s = d @ self.axis
+        return np.abs(s) if self.either_way else s
+
+
 class PeopleDistance(Threshold):
     """A person within ``below`` (or beyond ``above``) metres of the nearest other person,
     measured between their ``joint``s (the body centre by default)."""
@@ -607,38 +655,50 @@ class PeopleDistance(Threshold):
 
 
 class Still(Gesture):
-    """A joint (or the whole body, ``joint=None``) slower than ``below_m_s`` for ``for_s``
-    seconds; movement faster than 1.5 × ``below_m_s`` restarts the count (the hysteresis)."""
+    """A joint (or the whole body, ``joint=None``) staying within ``within_m`` metres of where
+    it was, for ``for_s`` seconds. Moving farther restarts the count from the new place (the
+    hysteresis): sensor jitter of a few millimetres does not break stillness, a step does."""
 
-    def __init__(self, joint: str | None = None, *, for_s: float = 2.0, below_m_s: float = 0.15, **kw: object) -> None:
+    def __init__(self, joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.06, **kw: object) -> None:
         where: Where = kw.pop("where", None) or caller()  # type: ignore[assignment]
         self.joint_name = joint
         self.joint = resolve_joint(joint, where) if joint is not None else None
         if self.joint is not None:
             self.focus = self.joint
         self.for_s = _check_nonnegative(for_s, "for_s", where)
-        self.below_m_s = _check_nonnegative(below_m_s, "below_m_s", where)
-        self._still = PersonState(0.0)
+        self.within_m = _check_nonnegative(within_m, "within_m", where)
+        if self.within_m <= 0:
+            raise where.error("within_m must be a positive distance in metres")
+        self._anchor: dict[int, np.ndarray] = {}
+        self._since = PersonState(0.0)
         super().__init__(where=where, **kw)
 
     def _default_name(self) -> str:
         return f"{self.joint_name}-still" if self.joint_name else "body-still"
 
     def _reset(self) -> None:
-        self._still.clear()
+        self._anchor.clear()
+        self._since.clear()
 
     def _level(self, m: Motion) -> np.ndarray:
-        if self.joint is None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                speed = np.nanmax(np.where(m.confidence > 0, m.speed, np.nan), axis=1) if len(m) else np.zeros(0)
-        else:
-            speed = m.speed[:, self.joint]
-        timer = self._still.get(m.user_ids)
-        with np.errstate(invalid="ignore"):
-            timer = np.where(speed < self.below_m_s, timer + m.dt, np.where(speed > 1.5 * self.below_m_s, 0.0, timer))
-        self._still.set(m.user_ids, timer)
-        return timer >= self.for_s - 1e-9
+        n = len(m)
+        if not n:
+            return np.zeros(0, dtype=bool)
+        pts = m.positions if self.joint is None else m.positions[:, self.joint : self.joint + 1]
+        keys = m.user_ids.tolist()
+        anchor = np.stack([self._anchor.get(k, p) for k, p in zip(keys, pts)])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            moved = np.nanmax(np.linalg.norm(pts - anchor, axis=-1), axis=1)
+        since = self._since.get(m.user_ids, default=np.full(n, m.t))
+        restart = moved > self.within_m  # NaN (nothing seen) keeps counting
+        since = np.where(restart, m.t, since)
+        for i, k in enumerate(keys):
+            if restart[i] or k not in self._anchor:
+                # The new anchor keeps the old place for joints not seen now.
+                self._anchor[k] = np.where(np.isnan(pts[i]), anchor[i], pts[i])
+        self._since.set(m.user_ids, since)
+        return m.t - since >= self.for_s - 1e-9
 
 
 class Hand(Gesture):

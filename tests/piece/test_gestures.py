@@ -7,7 +7,7 @@ import pytest
 
 from kuatro.errors import PieceError
 from kuatro.piece.api import (
-    Box, Cylinder, above, below, distance, enters, hand, inside, leaves, moves, not_, people_near, sequence, still,
+    Box, Cylinder, above, below, distance, enters, hand, inside, leaves, moves, not_, offset, people_near, sequence, still,
 )  # fmt: skip
 from kuatro.skeleton import HandState
 
@@ -102,14 +102,22 @@ def test_speed_above_a_threshold_in_a_direction(stage):
     assert Stage().run(down, frames) == []
 
 
-def test_stillness_of_the_whole_body(stage):
-    g = still(for_s=1.0)
-    wiggle = [{1: body(x=0.05 * (k % 2))} for k in range(20)]
-    calm = [{1: body()}] * 45
-    fired = stage.run(g, wiggle + calm)
+def test_stillness_of_the_whole_body_ignores_jitter_not_steps(stage):
+    g = still(for_s=1.0, within_m=0.05)
+    rng = np.random.default_rng(0)
+    steps = [{1: body(x=0.1 * k)} for k in range(20)]  # walking: 3 m/s
+    jitter = [{1: body(x=1.9) + rng.normal(0, 0.005, (25, 3))} for _ in range(45)]  # 5 mm noise
+    fired = stage.run(g, steps + jitter)
     assert len(fired) == 1
-    # Smoothing takes a few frames to settle; then one second of stillness.
-    assert 20 / 30 + 1.0 <= fired[0].t <= 20 / 30 + 1.5
+    assert fired[0].t == pytest.approx(19 / 30 + 1.0, abs=0.04)
+
+
+def test_a_head_turn_is_the_heads_offset_along_the_shoulders(stage):
+    turn = offset("Head", "Neck", along=("ShoulderRight", "ShoulderLeft"), beyond=0.05, either_way=True)
+    looks_left = body(Head=(-0.08, 1.67, 2.0))  # ShoulderLeft is at -x in this body
+    looks_right = body(Head=(0.08, 1.67, 2.0))
+    frames = [{1: body()}, {1: looks_left}, {1: body()}] + [{1: body()}] * 20 + [{1: looks_right}]
+    assert len(stage.run(turn, frames)) == 2
 
 
 def test_hand_state_change_settles_before_it_counts(stage):
