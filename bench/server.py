@@ -136,7 +136,8 @@ def latency(kind: str, seconds: float, sensors: int = 8, users: int = 6, fps: fl
                             seen[mk] = t - sent_at[mk]
         frame += 1
     finish(proc)
-    return np.array(list(seen.values())) * 1000.0
+    warm_up = 15  # frames: the first ones include process start-up and first-person set-up
+    return np.array([v for k, v in seen.items() if k >= warm_up]) * 1000.0
 
 
 def main() -> None:
@@ -144,7 +145,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     seconds = 1.0 if args.quick else 2.0
-    rates = [2000, 5000, 10000, 20000, 40000, 80000]
+    rates = [2000, 5000, 10000, 20000, 40000, 80000, 160000]
     print("== throughput: 25-joint /jointCoordinates, highest rate with no loss ==")
     base = None
     for kind in TARGETS:

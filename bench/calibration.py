@@ -1,0 +1,138 @@
+"""Benchmark of the calibration methods on one scene with known ground truth.
+
+For each method: calibration time, rotation error (°), translation error (cm, of the matrix,
+i.e. at the sensor's own origin), RMS residual (cm), and the time as a ratio to the naive GA
+(the paper's GA with every point transformed for every evaluation) measured in the same run.
+
+    python bench/calibration.py [--scene sim|synthetic] [--seconds 20] [--seed 0]
+
+The scene: three sensors around the space (radius 3 m), two dancers, 1.5 cm joint noise and a
+few per cent outlier joints. With ``--scene sim`` (the default when ``kuatro.sim`` has scenes)
+it is the simulator's; ``synthetic`` is a self-contained stand-in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from kuatro.calibration.base import PointPairs
+from kuatro.calibration.ga import GAParams, naive_score, run_ga
+from kuatro.calibration.metrics import make_result
+from kuatro.calibration.pairing import Observations, observations_from_records, pair_sensors
+from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_error
+from kuatro.protocol import client_joint_message
+from kuatro.skeleton import N_JOINTS
+from kuatro.plugins.calibrations.ga import GeneticAlgorithm
+from kuatro.plugins.calibrations.kabsch import Kabsch
+from kuatro.plugins.calibrations.regression import Regression
+
+
+def synthetic_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, np.ndarray]]:
+    """Three sensors at 3 m around two dancers walking loops; 1.5 cm noise, 3 % outliers."""
+    rng = np.random.default_rng(seed)
+    times = np.arange(0, seconds, 1 / 30)
+    poses = {f"k{i + 1}": to_matrix(rotation_y(np.radians(180 + 120 * i + rng.uniform(-10, 10))),
+                                    rotation_y(np.radians(120 * i)) @ np.array([0.0, 0.9 + 0.1 * i, 3.0]))
+             for i in range(3)}  # fmt: skip
+    body = rng.normal(0, 0.25, (N_JOINTS, 3)) + [0, 1.0, 0]
+    dancers = []
+    for k, (cx, cz) in enumerate([(-0.7, 0.0), (0.8, 0.3)]):
+        s = 2 * np.pi * times / (9.0 + 2 * k)
+        centre = np.stack([cx + 0.8 * np.sin(s), 0 * s, cz + 0.6 * np.cos(s)], axis=1)
+        world = body[None] + centre[:, None]
+        world[:, [5, 6, 7, 9, 10, 11], 1] += 0.3 * np.sin(3 * s + k)[:, None]
+        dancers.append(world)
+    records = []
+    for cid, pose in poses.items():
+        inv = np.linalg.inv(pose)
+        for uid, world in enumerate(dancers):
+            local = apply(inv, world) + rng.normal(0, 0.015, world.shape)
+            bad = rng.random(world.shape[:2]) < 0.03
+            local[bad] += rng.normal(0, 0.25, (bad.sum(), 3))
+            for t, pos in zip(times, local):
+                records.append((float(t), *client_joint_message(cid, uid, pos, np.ones(N_JOINTS))))
+    records.sort(key=lambda r: r[0])
+    return observations_from_records(records), poses
+
+
+def sim_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, np.ndarray]]:
+    """The simulator's scene: three sensors around two dancers (needs ``kuatro.sim.SimScene``)."""
+    from kuatro.calibration.simdata import scene_observations
+    from kuatro.sim import SimScene  # type: ignore[attr-defined]
+
+    scene = SimScene.around(3, 3.0, 2, seed)
+    obs = scene_observations(scene, seconds)
+    cal = scene.true_calibration("k1") if "k1" in obs.sensors else scene.true_calibration(obs.sensors[0])
+    return obs, {cid: cal.matrix(cid) for cid in obs.sensors}
+
+
+def naive_ga(seed: int) -> Callable[[PointPairs], np.ndarray]:
+    def fit(p: PointPairs) -> np.ndarray:
+        return run_ga(p.source, p.target, p.weight, GAParams(), seed=seed, score=naive_score).matrix
+
+    return fit
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", choices=("sim", "synthetic"), default=None)
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    scene = args.scene
+    if scene is None:
+        try:
+            from kuatro.sim import SimScene  # type: ignore[attr-defined]  # noqa: F401
+
+            scene = "sim"
+        except ImportError:
+            scene = "synthetic"
+    obs, poses = (sim_scene if scene == "sim" else synthetic_scene)(args.seconds, args.seed)
+    sensors = obs.sensors
+    source, target = sensors[1], sensors[0]
+    pairing = pair_sensors(obs, source, target, seed=args.seed)
+    if pairing is None:
+        print(f"{source} and {target} never saw the same person", file=sys.stderr)
+        return 1
+    pairs = pairing.pairs
+    truth = np.linalg.inv(poses[target]) @ poses[source]
+    methods: list[tuple[str, Callable[[PointPairs], np.ndarray]]] = [
+        ("kabsch (auto)", lambda p: Kabsch(seed=args.seed).fit(p).matrix),
+        ("kabsch rigid", lambda p: Kabsch({"model": "rigid"}, seed=args.seed).fit(p).matrix),
+        ("kabsch yaw (4-DoF)", lambda p: Kabsch({"model": "yaw"}, seed=args.seed).fit(p).matrix),
+        ("regression (paper)", lambda p: Regression().fit(p).matrix),
+        ("ga 3d (moments)", lambda p: GeneticAlgorithm(seed=args.seed).fit(p).matrix),
+        ("ga 2d (moments)", lambda p: GeneticAlgorithm({"mode": "2d"}, seed=args.seed).fit(p).matrix),
+        ("ga 3d naive", naive_ga(args.seed)),
+    ]
+    rows: list[dict[str, Any]] = []
+    for name, fit in methods:
+        t0 = time.perf_counter()
+        matrix = fit(pairs)
+        dt = time.perf_counter() - t0
+        rot, trans = transform_error(matrix, truth)
+        res = make_result(matrix, name, pairs)
+        rows.append({"method": name, "time_s": dt, "rot_deg": rot, "trans_cm": trans * 100, "rms_cm": res.rms_m * 100})
+    naive = next(r["time_s"] for r in rows if r["method"] == "ga 3d naive")
+    print(f"scene: {scene}, {args.seconds:.0f} s, sensors {', '.join(sensors)}; pair {source} → {target}: "
+          f"{len(pairs)} joint pairs from {pairing.bodies} skeleton pairs")  # fmt: skip
+    print(f"| {'method':<20} | {'time s':>8} | {'rot err °':>9} | {'trans err cm':>12} | {'RMS cm':>7} | {'time / naive GA':>15} |")
+    print(f"|{'-' * 22}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 9}|{'-' * 17}|")
+    for r in rows:
+        print(f"| {r['method']:<20} | {r['time_s']:>8.3f} | {r['rot_deg']:>9.3f} | {r['trans_cm']:>12.2f} | "
+              f"{r['rms_cm']:>7.2f} | {r['time_s'] / naive:>15.4f} |")  # fmt: skip
+    kabsch = next(r["time_s"] for r in rows if r["method"] == "kabsch (auto)")
+    ga = next(r["time_s"] for r in rows if r["method"] == "ga 3d (moments)")
+    print(f"kabsch / naive GA = {kabsch / naive:.4f};  GA (moments) / naive GA = {ga / naive:.4f} "
+          f"({naive / ga:.0f}× faster)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
