@@ -37,6 +37,7 @@ GZIP_MAGIC = b"\x1f\x8b"
 FLUSH_INTERVAL_S = 1.0
 GZIP_LEVEL = 6
 _CHUNK = 1 << 16
+MAX_LINE_BYTES = 1 << 20  # a full skeleton is about 1.5 kB; a megabyte is not a take line
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,15 +105,22 @@ def raw_lines(path: str | os.PathLike[str], status: ReadStatus | None = None) ->
             gz = f.read(2) == GZIP_MAGIC
             f.seek(0)
             number = 0
-            pending = b""
+            pending: list[bytes] = []  # the start of a line that the next chunk continues
+            pending_len = 0
             for chunk in _chunks(f, gz, where, status):
-                pieces = (pending + chunk).split(b"\n")
-                pending = pieces.pop()
-                for piece in pieces:
-                    number += 1
-                    yield number, piece, True
-            if pending:
-                yield number + 1, pending, False
+                pieces = chunk.split(b"\n")
+                if len(pieces) > 1:
+                    pieces[0] = b"".join(pending) + pieces[0]
+                    pending, pending_len = [], 0
+                    for piece in pieces[:-1]:
+                        number += 1
+                        yield number, piece, True
+                pending.append(pieces[-1])
+                pending_len += len(pieces[-1])
+                if pending_len > MAX_LINE_BYTES:
+                    raise TakeError(f"{where}:{number + 1}: line longer than {MAX_LINE_BYTES} bytes: not a take")
+            if pending_len:
+                yield number + 1, b"".join(pending), False
     except OSError as e:
         raise TakeError(f"{where}: cannot read: {e.strerror or e}") from e
     if status.truncated and gz:
@@ -274,6 +282,8 @@ def read_take(path: str | os.PathLike[str]) -> Take:
         for number, raw, _complete in lines:
             if not raw.strip():
                 raise TakeError(f"{path}:{number}: expected the take header, found a blank line")
+            if raw.lstrip()[:1] == b"[":
+                raise TakeError(f"{path}:1: not a take: it starts with a list, like Kinect v2 JSON body frames (those play with --sensor replay:PATH)")
             return Take(path, check_header(_json(raw, f"{path}:1"), f"{path}:1"))
     raise TakeError(f"{path}: empty file, expected a take header {{\"format\": \"{TAKE_FORMAT}\", \"version\": {TAKE_VERSION}}}")
 

@@ -205,7 +205,8 @@ def test_a_bad_line_names_file_line_and_what(tmp_path: Path, line: str, what: st
         ('{"format": "kuatro-take"}\n', "version None"),
         ('{"format": "kuatro-take", "version": 2}\n', "unsupported take version 2"),
         ('{"format": "other", "version": 1}\n', "not a take"),
-        ("[[]]\n", "take header"),
+        ("[[]]\n", "not a take: it starts with a list"),
+        ("7\n", "take header"),
         ("hello\n", "not valid JSON"),
     ],
 )
@@ -214,6 +215,19 @@ def test_a_bad_header_is_an_error(tmp_path: Path, text: str, what: str) -> None:
     path.write_text(text)
     with pytest.raises(TakeError, match=rf"^{path}(:1)?: .*{what}"):
         read_take(path)
+
+
+def test_kinect_json_is_not_mistaken_for_a_take() -> None:
+    path = shared_data("kinect2-json/exercise-reference.json")
+    with pytest.raises(TakeError, match="not a take: it starts with a list, like Kinect v2 JSON body frames"):
+        read_take(path)
+
+
+def test_a_line_without_end_is_refused_without_reading_it_all(tmp_path: Path) -> None:
+    path = tmp_path / "huge.take.jsonl"
+    path.write_bytes(b'{"format": "kuatro-take", "version": 1}\n' + b"x" * (3 << 20))
+    with pytest.raises(TakeError, match=rf"^{path}:2: line longer than"):
+        list(read_take(path))
 
 
 def test_missing_file_and_corrupt_gzip(tmp_path: Path) -> None:
