@@ -53,6 +53,9 @@ class ReplayOptions:
             raise ValueError(f"fps must be a number > 0, got {self.fps}")
 
 
+REGISTER_EVERY_S = 2.0  # as often as kuatro.client re-registers a live sensor
+
+
 def _head(path: Path) -> bytes:
     """The first bytes of the file's content (decompressed when it is gzip)."""
     try:
@@ -119,6 +122,7 @@ class ReplaySensor(Sensor):
             raise ConfigError("sensor replay needs a file: --sensor replay:PATH (a take or Kinect v2 JSON frames)")
         self.path = Path(self.options.path)
         self.take: Take | None = None
+        self._sensor_types: dict[str, str] = {}  # client → the type its take's /registerDevice gave
         self.kinect_frames: list[Any] | None = None
         if looks_like_kinect_json(_head(self.path)):
             self.kinect_frames = _load_kinect_frames(self.path)
@@ -148,7 +152,7 @@ class ReplaySensor(Sensor):
     def _captures(self, clock: Clock) -> Iterator[Capture]:
         start = clock.now()
         speed = self.options.speed
-        registered: set[str] = set()
+        registered: dict[str, float] = {}  # client → when it last registered (run time)
         offset_s = 0.0  # take time at which the current pass starts
         while True:
             if self.kinect_frames is not None:
@@ -161,7 +165,7 @@ class ReplaySensor(Sensor):
 
     # -------------------------------------------------------------------------- takes
 
-    def _take_pass(self, start: float, offset_s: float, speed: float, registered: set[str]) -> Generator[Capture, None, float | None]:
+    def _take_pass(self, start: float, offset_s: float, speed: float, registered: dict[str, float]) -> Generator[Capture, None, float | None]:
         """One pass over the take; returns the last line's t, or None for an empty take."""
         assert self.take is not None
         active: dict[str, dict[int, None]] = {}  # client → users seen and not lost, this pass
@@ -189,7 +193,7 @@ class ReplaySensor(Sensor):
         start: float,
         offset_s: float,
         speed: float,
-        registered: set[str],
+        registered: dict[str, float],
         active: dict[str, dict[int, None]],
     ) -> Iterator[Capture]:
         """The lines that share one ``t``: one Capture per client, in order of appearance."""
@@ -199,10 +203,15 @@ class ReplaySensor(Sensor):
         t = start + (offset_s + lines[0].t) / speed
         for client, messages in by_client.items():
             out: list[Message] = []
-            if client not in registered:
-                registered.add(client)
-                if not any(address == "/registerDevice" for address, _ in messages):
-                    out.append(("/registerDevice", (client, self.sensor_type)))
+            for address, args in messages:
+                if address == "/registerDevice":
+                    registered[client] = t
+                    self._sensor_types[client] = str(args[1])
+            # UDP may lose a registration, and a server drops what an unregistered client sends;
+            # every client of the take is re-registered now and then, as a live client would be.
+            if t - registered.get(client, -math.inf) >= REGISTER_EVERY_S:
+                registered[client] = t
+                out.append(("/registerDevice", (client, self._sensor_types.get(client, self.sensor_type))))
             users = active.setdefault(client, {})
             for address, args in messages:
                 if address == "/newUser":
@@ -218,7 +227,7 @@ class ReplaySensor(Sensor):
 
     # -------------------------------------------------------------------- Kinect JSON
 
-    def _kinect_pass(self, start: float, offset_s: float, speed: float, registered: set[str]) -> Generator[Capture, None, float | None]:
+    def _kinect_pass(self, start: float, offset_s: float, speed: float, registered: dict[str, float]) -> Generator[Capture, None, float | None]:
         """One pass over the Kinect JSON frames at ``fps``; returns the last frame's time."""
         assert self.kinect_frames is not None
         converter = Kinect2Converter(self.client_id)
@@ -229,7 +238,7 @@ class ReplaySensor(Sensor):
             t = start + (offset_s + last_s) / speed
             messages = converter.convert(bodies_from_json_frame(frame))
             if self.client_id not in registered:
-                registered.add(self.client_id)
+                registered[self.client_id] = t  # later ones: the client re-registers its sensor
                 messages.insert(0, self.register_message())
             if messages:
                 yield Capture(t, tuple(messages), stamp=t)

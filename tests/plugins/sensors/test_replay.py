@@ -159,6 +159,13 @@ def test_the_real_azure_take_replays_as_two_clients() -> None:
     for capture in captures[:100]:
         for address, args in capture.messages:
             parse_client_message(address, args)
+    # Both clients re-register every 2 s with their own sensor type, as live clients would, so a
+    # lost /registerDevice does not silence one for the rest of the take.
+    registrations = [(args, c.t) for c in captures for a, args in c.messages if a == "/registerDevice"]
+    for client in ("master", "sub"):
+        times = [t for args, t in registrations if args == (client, "azure-kinect")]
+        assert 15 <= len(times) <= 17 and np.diff(times) == pytest.approx(np.full(len(times) - 1, 2.0), abs=0.05)
+    assert {args for args, _ in registrations} == {("master", "azure-kinect"), ("sub", "azure-kinect")}
     # One skeleton per captured frame of each camera: a capture never holds two of one client.
     assert all(sum(a == "/jointCoordinates" for a, _ in c.messages) <= 1 for c in captures)
 
