@@ -216,6 +216,17 @@ def test_kinect_json_takes_the_given_client_id_speed_and_a_flat_list(tmp_path: P
     assert captures[-2].t - START == pytest.approx(9 / 30 / 2)
 
 
+def test_kinect_json_loops_with_the_person_lost_and_found_again(tmp_path: Path) -> None:
+    frames = json.loads(shared_data("kinect2-json/exercise-reference.json").read_text())[0][:4]
+    path = tmp_path / "short.json"
+    path.write_text(json.dumps([frames]))
+    captures = play(ReplaySensor(str(path), {"loop": True}), VirtualClock(START), limit=10)
+    addresses = [[a for a, _ in c.messages] for c in captures]
+    assert addresses[0][:2] == ["/registerDevice", "/newUser"]
+    assert addresses[4] == ["/lostUser"] and addresses[5][0] == "/newUser"  # registered once
+    assert captures[5].t - START == pytest.approx(4 / 30)  # one frame after the last one
+
+
 def test_a_broken_kinect_frame_is_named(tmp_path: Path) -> None:
     frames = json.loads(shared_data("kinect2-json/exercise-reference.json").read_text())[0][:5]
     del frames[3]["bodies"][0]["joints"][7]
