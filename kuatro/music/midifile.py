@@ -29,6 +29,7 @@ TICKS_PER_BEAT = 480
 TEMPO_US = 500_000  # 120 bpm
 TICKS_PER_SECOND = TICKS_PER_BEAT * 1_000_000 // TEMPO_US  # 960
 DRUM_CHANNEL = 9
+ALL_NOTES_OFF = 123  # MIDI CC
 
 
 # -- reading --------------------------------------------------------------------------------
@@ -153,40 +154,47 @@ def _clamp(x: int, lo: int, hi: int) -> int:
     return min(hi, max(lo, int(x)))
 
 
-def note_schedule(notes: Iterable[NoteEvent]) -> list[tuple[int, int, mido.Message]]:
-    """Note events → ``(tick, order, message)``, note-offs before note-ons at one tick.
+def note_schedule(notes: Iterable[NoteEvent]) -> list[tuple[int, mido.Message]]:
+    """Note events → ``(tick, message)`` in playing order (note-offs before note-ons at a tick).
 
-    A note that starts while the same pitch still sounds on its channel first ends the sounding
-    one (MIDI cannot hold one key twice), and the earlier note's own note-off is dropped, so every
-    note-on has exactly one note-off and nothing is cut short by a stale one. Each note lasts
-    at least one tick.
+    A note that starts while the same key still sounds on its channel first ends the sounding
+    one (MIDI cannot hold one key twice), and the earlier note's own note-off is dropped, so
+    every note-on has exactly one note-off and nothing is cut short by a stale one. Two notes on
+    one key at the same tick sound as one, as long as the longer. Each note lasts at least one
+    tick.
     """
     ordered = sorted(
         notes, key=lambda e: (e.t, e.channel, e.pitch, e.duration_s, e.velocity, e.source, e.position or ())
     )
-    out: list[tuple[int, int, mido.Message]] = []
+    out: list[tuple[int, mido.Message]] = []
     pending: list[tuple[int, int, int, int]] = []  # heap of (off tick, seq, channel, pitch)
-    current: dict[tuple[int, int], int] = {}  # (channel, pitch) -> seq of the sounding note
+    current: dict[tuple[int, int], tuple[int, int, int]] = {}  # key -> (seq, on tick, off tick)
 
-    def off_until(tick: int) -> None:
+    def off_until(tick: float) -> None:
         while pending and pending[0][0] <= tick:
             off, seq, channel, pitch = heapq.heappop(pending)
-            if current.get((channel, pitch)) == seq:
+            if current.get((channel, pitch), (None,))[0] == seq:
                 del current[(channel, pitch)]
-                out.append((off, 0, mido.Message("note_off", channel=channel, note=pitch, velocity=0)))
+                out.append((off, mido.Message("note_off", channel=channel, note=pitch, velocity=0)))
 
     for seq, e in enumerate(ordered):
         channel, pitch = _clamp(e.channel, 0, 15), _clamp(e.pitch, 0, 127)
+        key = (channel, pitch)
         on = seconds_to_tick(e.t)
         off = max(on + 1, seconds_to_tick(e.t + max(0.0, e.duration_s)))
         off_until(on)
-        if (channel, pitch) in current:  # retrigger
-            del current[(channel, pitch)]
-            out.append((on, 0, mido.Message("note_off", channel=channel, note=pitch, velocity=0)))
-        current[(channel, pitch)] = seq
-        out.append((on, 2, mido.Message("note_on", channel=channel, note=pitch, velocity=_clamp(e.velocity, 1, 127))))
+        if key in current:
+            _, started, until = current[key]
+            if started == on:  # a unison: one note, as long as the longer
+                off = max(off, until)
+                current[key] = (seq, on, off)
+                heapq.heappush(pending, (off, seq, channel, pitch))
+                continue
+            out.append((on, mido.Message("note_off", channel=channel, note=pitch, velocity=0)))  # retrigger
+        current[key] = (seq, on, off)
+        out.append((on, mido.Message("note_on", channel=channel, note=pitch, velocity=_clamp(e.velocity, 1, 127))))
         heapq.heappush(pending, (off, seq, channel, pitch))
-    off_until(math.inf)  # type: ignore[arg-type]
+    off_until(math.inf)
     return out
 
 
@@ -220,14 +228,15 @@ def performance_midi(
     for channel in channels:
         if channel != DRUM_CHANNEL:
             items.append((0, 1, len(items), mido.Message("program_change", channel=channel, program=_clamp(programs.get(channel, program), 0, 127))))
+    # At one tick: programs and controls first, then the notes in playing order.
     for e in controls:
         items.append((seconds_to_tick(e.t), 1, len(items), control_message(e)))
-    for tick, order, msg in note_schedule(notes):
-        items.append((tick, order, len(items), msg))
+    for tick, msg in note_schedule(notes):
+        items.append((tick, 2, len(items), msg))
     items.sort(key=lambda x: (x[0], x[1], x[2]))
     last = items[-1][0] if items else 0
     for channel in channels:
-        items.append((last, 3, len(items), mido.Message("control_change", channel=channel, control=123, value=0)))
+        items.append((last, 3, len(items), mido.Message("control_change", channel=channel, control=ALL_NOTES_OFF, value=0)))
 
     track = mido.MidiTrack()
     track.append(mido.MetaMessage("track_name", name=title, time=0))

@@ -14,6 +14,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import mido
+
 from ..errors import KuatroError
 
 SOUNDFONT_ENV = "KUATRO_SOUNDFONT"
@@ -70,7 +72,7 @@ def render_wav(
     all: FluidSynth writes a temporary file that is renamed when complete).
 
     :raises KuatroError: fluidsynth or a soundfont missing (says what to install), the MIDI
-        file missing, or FluidSynth failing (with its last words).
+        file missing or unreadable, or FluidSynth failing (with its last words).
     """
     midi = Path(midi_path)
     wav = Path(wav_path)
@@ -78,6 +80,10 @@ def render_wav(
         raise KuatroError(f"{midi}: no such MIDI file to render")
     if not (isinstance(sample_rate, int) and 8000 <= sample_rate <= 192000):
         raise KuatroError(f"sample rate {sample_rate!r}: expected a whole number of Hz in 8000..192000")
+    try:  # FluidSynth exits 0 with an empty WAV for a broken file: check it first
+        mido.MidiFile(midi)
+    except (OSError, EOFError, ValueError, KeyError, IndexError) as e:
+        raise KuatroError(f"{midi}: not a readable MIDI file: {e}") from e
     exe = find_fluidsynth()
     sf2 = find_soundfont(soundfont)
     wav.parent.mkdir(parents=True, exist_ok=True)
@@ -94,8 +100,12 @@ def render_wav(
             raise KuatroError(f"fluidsynth took longer than {timeout_s:g} s rendering {midi}") from e
         except OSError as e:
             raise KuatroError(f"could not run {exe}: {e}") from e
-        if done.returncode != 0 or not tmp.is_file() or tmp.stat().st_size <= 44:
-            words = (done.stderr or done.stdout).strip().splitlines()[-3:]
+        output = f"{done.stderr}\n{done.stdout}"
+        # FluidSynth exits 0 and renders silence when the soundfont does not load.
+        font_failed = "Failed to load" in output
+        if done.returncode != 0 or font_failed or not tmp.is_file() or tmp.stat().st_size <= 44:
+            lines = [line for line in output.strip().splitlines() if line.strip()]
+            words = [line for line in lines if "Failed to load" in line][-1:] if font_failed else lines[-3:]
             raise KuatroError(f"fluidsynth failed rendering {midi} (exit {done.returncode}): {' / '.join(words) or 'no output'}")
         os.replace(tmp, wav)
     finally:

@@ -269,7 +269,8 @@ class MidiView(View):
         self.file: Path | None = Path(self.options.file).expanduser() if self.options.file else None
         self.events: list[SoundEvent] = []  # what the file will hold
         self._pending: list[tuple[float, int, int, int]] = []  # (off time, seq, channel, pitch)
-        self._sounding: dict[tuple[int, int], int] = {}  # (channel, pitch) -> seq of the note
+        # (channel, pitch) -> (seq, on time, off time) of the note sounding on that key
+        self._sounding: dict[tuple[int, int], tuple[int, float, float]] = {}
         self._programmed: set[int] = set()
         self._seq = 0
         self._open = False
@@ -342,20 +343,27 @@ class MidiView(View):
         pitch = min(127, max(0, event.pitch))
         self._program(channel)
         key = (channel, pitch)
-        if key in self._sounding:  # the same key again: end the sounding note first
-            self._note_off(channel, pitch)
+        off = event.t + max(0.0, event.duration_s)
         self._seq += 1
-        self._sounding[key] = self._seq
+        if key in self._sounding:
+            _, started, until = self._sounding[key]
+            if started == event.t:  # a unison: one note, as long as the longer (as in the file)
+                off = max(off, until)
+                self._sounding[key] = (self._seq, started, off)
+                heapq.heappush(self._pending, (off, self._seq, channel, pitch))
+                return
+            self._note_off(channel, pitch)  # the same key again: end the sounding note first
+        self._sounding[key] = (self._seq, event.t, off)
         self._send(mido.Message("note_on", channel=channel, note=pitch, velocity=min(127, max(1, event.velocity))))
         self.notes_on += 1
-        heapq.heappush(self._pending, (event.t + max(0.0, event.duration_s), self._seq, channel, pitch))
+        heapq.heappush(self._pending, (off, self._seq, channel, pitch))
 
     def advance(self, t: float) -> None:
         """Send the note-offs due by performance time ``t``. The performance calls this every
         frame (and before each note: ``play`` does it itself)."""
         while self._pending and self._pending[0][0] <= t:
             _, seq, channel, pitch = heapq.heappop(self._pending)
-            if self._sounding.get((channel, pitch)) == seq:  # not re-struck since
+            if self._sounding.get((channel, pitch), (None,))[0] == seq:  # not re-struck since
                 del self._sounding[(channel, pitch)]
                 self._note_off(channel, pitch)
 
