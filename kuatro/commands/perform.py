@@ -37,6 +37,9 @@ from ..piece.score import Piece
 log = logging.getLogger("kuatro.perform")
 
 FRAME_HZ = 30.0
+SIM_SENSORS = 3  # simulated sensors round the stage, as in the paper's installation
+SIM_RADIUS_M = 3.0
+CHOREOGRAPHY_TAIL_S = 15.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -48,7 +51,7 @@ def simulated_scene(piece: Piece, seed: int) -> Any:
     the simulator's default sensors."""
     from ..sim.scene import SimScene
 
-    return SimScene.for_choreography(piece.choreography, seed=seed)
+    return SimScene.around(SIM_SENSORS, radius_m=SIM_RADIUS_M, dancers=[piece.choreography], seed=seed)
 
 
 def build_sensors(args: argparse.Namespace, plugins: Plugins, piece: Piece) -> tuple[list[Sensor], CalibrationSet, str]:
@@ -70,7 +73,9 @@ def build_sensors(args: argparse.Namespace, plugins: Plugins, piece: Piece) -> t
     if piece.choreography is None:
         raise PieceError(f"{piece.path}: the piece has no choreography for the simulated dancer; give --sensor or --listen")
     scene = simulated_scene(piece, args.seed)
-    sensors = list(scene.sensors())
+    # The simulation ends a little after the choreography, so a piece whose last gesture
+    # never comes still ends ("or when the choreography ends").
+    sensors = list(scene.sensors(duration_s=piece.choreography.end_s + CHOREOGRAPHY_TAIL_S))
     if calibration is None:
         calibration = scene.true_calibration()
     return sensors, calibration, f"{len(sensors)} simulated sensors watching the piece's choreography"

@@ -55,8 +55,9 @@ def moves(joint: str, faster_than: float, *, direction: str | _Seq[float] | None
     return Moves(joint, faster_than, direction=direction, hysteresis=hysteresis, where=caller(), **kw)
 
 
-def still(joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.06, **kw: Any) -> Gesture:
-    """``joint`` (or the whole body) still — within ``within_m`` of one place — for ``for_s``."""
+def still(joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.08, **kw: Any) -> Gesture:
+    """``joint`` (or the whole body) still — within ``within_m`` of one place — for ``for_s``
+    (``median_s=`` and ``ignore=`` tune the filtering of sensor jitter, see ``Still``)."""
     return Still(joint, for_s=for_s, within_m=within_m, where=caller(), **kw)
 
 

@@ -299,6 +299,18 @@ class Gesture:
         self._prev.set(m.user_ids, level)
         self._step = m.step
 
+    def clear(self) -> None:
+        """Forget everything (a new performance begins with this gesture)."""
+        for g in self.walk():
+            for value in vars(g).values():
+                if isinstance(value, PersonState):
+                    value.clear()
+            g._reset()
+            g._step = g._fire_step = -1
+            g._fires = []
+            g._last_fire_any = -math.inf
+            g._all_prev = False
+
     def prime(self, m: Motion) -> None:
         """Start afresh at ``m`` (a section begins): timers restart, and whatever is held now
         counts as already held, so the movement that ended the last section does not fire here."""
@@ -657,9 +669,17 @@ class PeopleDistance(Threshold):
 class Still(Gesture):
     """A joint (or the whole body, ``joint=None``) staying within ``within_m`` metres of where
     it was, for ``for_s`` seconds. Moving farther restarts the count from the new place (the
-    hysteresis): sensor jitter of a few millimetres does not break stillness, a step does."""
+    hysteresis).
 
-    def __init__(self, joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.06, **kw: object) -> None:
+    Fused skeletons jitter by a few centimetres and now and then a joint jumps (an outlier, a
+    left/right swap), so positions are first filtered — the median of the last ``median_s`` —
+    and the whole body counts as still while all but its ``ignore`` most restless joints are.
+    """
+
+    def __init__(
+        self, joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.08, median_s: float = 0.25,
+        ignore: int = 2, **kw: object,
+    ) -> None:  # fmt: skip
         where: Where = kw.pop("where", None) or caller()  # type: ignore[assignment]
         self.joint_name = joint
         self.joint = resolve_joint(joint, where) if joint is not None else None
@@ -669,6 +689,11 @@ class Still(Gesture):
         self.within_m = _check_nonnegative(within_m, "within_m", where)
         if self.within_m <= 0:
             raise where.error("within_m must be a positive distance in metres")
+        self.median_s = _check_nonnegative(median_s, "median_s", where)
+        if not (isinstance(ignore, int) and 0 <= ignore < len(JOINTS)):
+            raise where.error(f"ignore is a number of joints 0..{len(JOINTS) - 1}, got {ignore!r}")
+        self.ignore = ignore if joint is None else 0
+        self._recent: dict[int, list[tuple[float, np.ndarray]]] = {}
         self._anchor: dict[int, np.ndarray] = {}
         self._since = PersonState(0.0)
         super().__init__(where=where, **kw)
@@ -677,6 +702,7 @@ class Still(Gesture):
         return f"{self.joint_name}-still" if self.joint_name else "body-still"
 
     def _reset(self) -> None:
+        self._recent.clear()
         self._anchor.clear()
         self._since.clear()
 
@@ -685,20 +711,26 @@ class Still(Gesture):
         if not n:
             return np.zeros(0, dtype=bool)
         pts = m.positions if self.joint is None else m.positions[:, self.joint : self.joint + 1]
-        keys = m.user_ids.tolist()
-        anchor = np.stack([self._anchor.get(k, p) for k, p in zip(keys, pts)])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            moved = np.nanmax(np.linalg.norm(pts - anchor, axis=-1), axis=1)
         since = self._since.get(m.user_ids, default=np.full(n, m.t))
-        restart = moved > self.within_m  # NaN (nothing seen) keeps counting
-        since = np.where(restart, m.t, since)
-        for i, k in enumerate(keys):
-            if restart[i] or k not in self._anchor:
+        held = np.zeros(n, dtype=bool)
+        for i, k in enumerate(m.user_ids.tolist()):  # people, not joints: a handful at most
+            recent = self._recent.setdefault(k, [])
+            recent.append((m.t, pts[i]))
+            while recent[0][0] < m.t - self.median_s:
+                recent.pop(0)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                filtered = np.nanmedian(np.stack([p for _, p in recent]), axis=0)
+                anchor = self._anchor.get(k, filtered)
+                moved = np.sort(np.nan_to_num(np.linalg.norm(filtered - anchor, axis=-1), nan=0.0))
+            restless = moved[len(moved) - 1 - self.ignore]
+            if restless > self.within_m or k not in self._anchor:
+                since[i] = m.t
                 # The new anchor keeps the old place for joints not seen now.
-                self._anchor[k] = np.where(np.isnan(pts[i]), anchor[i], pts[i])
+                self._anchor[k] = np.where(np.isnan(filtered), anchor, filtered)
+            held[i] = m.t - since[i] >= self.for_s - 1e-9
         self._since.set(m.user_ids, since)
-        return m.t - since >= self.for_s - 1e-9
+        return held
 
 
 class Hand(Gesture):

@@ -33,6 +33,9 @@ class Material:
         """The phrase names it refers to (checked when the piece loads)."""
         return []
 
+    def reset(self) -> None:
+        """Forget what was drawn before (a new performance begins)."""
+
 
 def realise(source: Any, rng: np.random.Generator, lookup: Lookup) -> Phrase:
     """The phrase to play now from ``source``: a ``Phrase``, a phrase name, ``Material``, or a
@@ -58,18 +61,21 @@ class OneOf(Material):
         if not table:
             raise self.where.error("one_of() needs something to choose from")
         try:
-            Choice(table, np.random.default_rng(0), repeat=repeat)  # validates the weights now
+            self._choice: Choice[Any] = Choice(table, repeat=repeat)  # validates the weights now
         except Exception as e:
             raise self.where.error(str(e)) from None
         self.table = table
         self.repeat = repeat
         self.name = name
-        self._choice: Choice[Any] | None = None
 
     def realise(self, rng: np.random.Generator, lookup: Lookup) -> Phrase:
-        if self._choice is None or self._choice.rng is not rng:
-            self._choice = Choice(self.table, rng, repeat=self.repeat)
-        return realise(self._choice(), rng, lookup)
+        return realise(self._choice.choose(rng), rng, lookup)
+
+    def reset(self) -> None:
+        self._choice.last = None
+        for item in self.table:
+            if isinstance(item, Material):
+                item.reset()
 
     def names(self) -> list[str]:
         out: list[str] = []
@@ -98,13 +104,13 @@ class Markov(Material):
         if high - low < 11:
             raise self.where.error(f"markov(): low..high must span an octave, got {low}..{high}")
         try:
-            self.model = PhraseMarkov(phrases, order=order)
+            self.model = PhraseMarkov(phrases, order=order, notes=notes, start_pitch=start_pitch, low=low, high=high, name=name)
         except Exception as e:
             raise self.where.error(f"markov(): {e}") from None
         self.notes, self.start_pitch, self.low, self.high, self.name = notes, start_pitch, low, high, name
 
     def realise(self, rng: np.random.Generator, lookup: Lookup) -> Phrase:
-        return self.model.generate(self.notes, rng, start_pitch=self.start_pitch, low=self.low, high=self.high, name=self.name)
+        return self.model.generate(rng=rng)
 
 
 class Humanized(Material):
@@ -118,6 +124,10 @@ class Humanized(Material):
     def realise(self, rng: np.random.Generator, lookup: Lookup) -> Phrase:
         p = realise(self.material, rng, lookup)
         return humanize(p, rng, timing_beats=self.timing_beats, velocity=self.velocity)
+
+    def reset(self) -> None:
+        if isinstance(self.material, Material):
+            self.material.reset()
 
     def names(self) -> list[str]:
         if isinstance(self.material, str):

@@ -89,6 +89,7 @@ class Performance:
         reload: Callable[[], Piece | None] | None = None,
     ) -> None:
         self.piece = piece
+        piece.reset()  # a piece object may be performed more than once in a process
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.views = list(views)
@@ -249,6 +250,7 @@ class Performance:
         if piece is None:
             return nxt
         log.info("piece reloaded from %s", piece.path)
+        piece.reset()
         names = [s.name for s in piece.sections]
         self.piece = piece
         self.status.title, self.status.sections = piece.title, len(piece.sections)
@@ -341,6 +343,7 @@ class Performance:
                 log.exception("view %s failed to close", view.name)
         self.ended = self.ended or reason
         self.status.ended = reason
+        self.status.t = t
         log.info("end (%s) at t=%.1f s: %d notes", reason, t, self.notes_played)
         self._emit(t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played)
 

@@ -313,6 +313,25 @@ class Piece:
         i = self.sections.index(current)
         return self.sections[i + 1] if i + 1 < len(self.sections) else None
 
+    def gestures(self) -> list[Gesture]:
+        """Every top-level gesture of every section, once each."""
+        out: list[Gesture] = []
+        for s in self.sections:
+            out.extend(g for g in s.gestures() if all(g is not o for o in out))
+        return out
+
+    def materials(self) -> list[Material]:
+        out = [v for v in self.phrases.values() if isinstance(v, Material)]
+        out += [p.phrase for s in self.sections for p in s.plays() if isinstance(p.phrase, Material)]
+        return out
+
+    def reset(self) -> None:
+        """Forget the state of every gesture and every chance operation: a new performance."""
+        for g in self.gestures():
+            g.clear()
+        for m in self.materials():
+            m.reset()
+
     def resolve(self, p: Play) -> Any:
         """The phrase object a ``Play`` refers to."""
         return self.phrases[p.phrase] if isinstance(p.phrase, str) else p.phrase

@@ -109,7 +109,8 @@ def test_stillness_of_the_whole_body_ignores_jitter_not_steps(stage):
     jitter = [{1: body(x=1.9) + rng.normal(0, 0.005, (25, 3))} for _ in range(45)]  # 5 mm noise
     fired = stage.run(g, steps + jitter)
     assert len(fired) == 1
-    assert fired[0].t == pytest.approx(19 / 30 + 1.0, abs=0.04)
+    # One second after the last step, plus the lag of the median filter (at most its window).
+    assert 19 / 30 + 1.0 <= fired[0].t <= 19 / 30 + 1.0 + 0.25
 
 
 def test_a_head_turn_is_the_heads_offset_along_the_shoulders(stage):

@@ -1,0 +1,168 @@
+"""*Liminal Space* — for cello and dance (the paper, §5).
+
+The past meets the present: J. S. Bach's Sarabande from the Cello Suite No. 1 in G major
+(BWV 1007) meets movement computing and stochastic music. In five sections, different movements
+of the dancer — sometimes the left hand, sometimes the head, sometimes the right foot — sound
+predetermined phrases, a different set in each section: first the Sarabande's opening chords and
+their answer, then its melodic fragments, then those fragments mirrored, reversed and stretched,
+then new melodies that chance draws from its idiom, until the opening returns, slowed, and the
+piece closes on its final cadence. The dancer drives every transition with a deliberate gesture
+(both arms raised and held, a walk across the threshold, a deep squat, a walk back to the centre,
+stillness); a time limit in each section keeps the piece moving if the gesture never comes.
+
+Stage coordinates: metres, y = height above the floor; the simulated stage is a circle of
+sensors round the centre (0, 0), the main one at (0, −3) looking along +z, towards the
+audience's side of the dancer.
+"""
+
+from __future__ import annotations
+
+from kuatro.pieces._sarabande import BEATS_PER_BAR, BPM, MELODIC, PHRASES, PROGRAM
+from kuatro.piece.api import *  # noqa: F403
+from kuatro.sim.choreography import (
+    Choreography, keep_still, kick, raise_hand, squat, turn_head, walk_to,
+)  # fmt: skip
+
+# ------------------------------------------------------------------------------ the stage
+
+CENTRE = (0.0, 0.0)  # (x, z) on the floor: where the dancer begins and returns
+THRESHOLD = (-1.0, 0.6)  # a doorway between past and present, off centre
+
+# ------------------------------------------------------------------------------ gestures
+# What moved, in the events' words. Each waits for a deliberate movement: hysteresis bands are
+# wide, the refractory times long, so that dancing between the gestures stays silent.
+
+left_hand_rises = all_of(
+    above("HandLeft", "Head", by=0.08, hysteresis=0.25), not_(above("HandRight", "Head")),
+    hold_s=0.2, refractory_s=2.0, name="left-hand-rises",
+)  # fmt: skip
+
+head_turns = offset(
+    "Head", "Neck", along=("ShoulderRight", "ShoulderLeft"), beyond=0.05, either_way=True,
+    hysteresis=0.025, hold_s=0.25, refractory_s=2.0, name="head-turns",
+)  # fmt: skip
+
+right_foot_kicks = above("FootRight", 0.35, hysteresis=0.2, hold_s=0.1, refractory_s=1.5, name="right-foot-kicks")
+
+arms_open = all_of(above("HandLeft", "Head", by=0.05), above("HandRight", "Head", by=0.05), hold_s=1.0, name="both-arms-raised")
+
+crosses_threshold = inside("SpineBase", Cylinder(THRESHOLD, 0.45), name="walks-to-the-threshold")
+returns_to_centre = inside("SpineBase", Cylinder(CENTRE, 0.35), hold_s=0.5, name="returns-to-the-centre")
+sinks = below("SpineBase", 0.72, hysteresis=0.08, hold_s=0.5, name="sinks-low")
+stillness = still(for_s=4.0, name="stillness")
+
+# ------------------------------------------------------------------------------ phrases
+# I: the Sarabande as written. II: its melodic fragments. III: the fragments transformed.
+# IV: chance in its idiom. V: the opening returns, slowed, and the cadence.
+
+S = PHRASES
+phrases = {
+    # I. Threshold
+    "opening-chords": S["opening-chords"],
+    "answer": S["answer"],
+    "opening-chord": S["opening-chord"].transpose(-12).augment(2),
+    # II. Memory
+    "descent": S["descent"],
+    "ascent": S["ascent"],
+    "turn": S["turn"],
+    "half-cadence": S["half-cadence"],
+    "fragment": one_of({"ascent": 2, "turn": 2, "triplet-turn": 1}),
+    "triplet-turn": S["triplet-turn"],
+    # III. Mirror
+    "opening-mirrored": S["opening-chords"].invert("D3"),
+    "chromatic-reversed": S["chromatic"].retrograde(),
+    "sequence-stretched": S["sequence"].augment(2).transpose(-12),
+    "answer-inverted": S["answer"].invert("A3").retrograde(),
+    "mirror": one_of({"chromatic-reversed": 2, "answer-inverted": 1}),
+    # IV. Chance
+    "chance-melody": markov([S[name] for name in MELODIC], notes=12, start_pitch=62, low=50, high=74, name="chance-melody"),
+    "chance-bass": markov([S[name] for name in MELODIC], notes=6, start_pitch=43, low=31, high=50, name="chance-bass"),
+    "chance-fragment": humanized(one_of(["descent", "turn", "chromatic-reversed", "answer-inverted"]), timing_beats=0.05),
+    # V. Return
+    "opening-slow": S["opening-chords"].augment(2),
+    "d-major": S["d-major-chords"],
+    "memory": one_of({"chance-melody": 1, "turn": 1, "descent": 1}),
+    "final-cadence": S["final-cadence"],
+}
+
+# ------------------------------------------------------------------------------ the score
+
+piece = Piece(
+    title="Liminal Space",
+    composer="after J. S. Bach, Sarabande BWV 1007",
+    description="cello and dance in five sections; the Sarabande meets movement and chance",
+    tempo=BPM,
+    beats_per_bar=BEATS_PER_BAR,
+    quantise="beat",
+    program=PROGRAM,
+    phrases=phrases,
+    sections=[
+        Section(
+            "I. Threshold",
+            when(left_hand_rises, play("opening-chords")),
+            when(head_turns, play("answer")),
+            when(right_foot_kicks, play("opening-chord", dynamics=1.2)),
+            until=Transition(arms_open, after_s=15, timeout_s=60),
+            tempo=54,
+        ),
+        Section(
+            "II. Memory",
+            when(left_hand_rises, play("descent")),
+            when(head_turns, play("fragment")),
+            when(right_foot_kicks, play("half-cadence")),
+            until=Transition(crosses_threshold, after_s=10, timeout_s=60),
+            tempo=60,
+        ),
+        Section(
+            "III. Mirror",
+            when(left_hand_rises, play("opening-mirrored")),
+            when(head_turns, play("mirror")),
+            when(right_foot_kicks, play("sequence-stretched")),
+            until=Transition(sinks, after_s=10, timeout_s=60),
+            tempo=66,
+        ),
+        Section(
+            "IV. Chance",
+            when(left_hand_rises, play("chance-melody")),
+            when(head_turns, play("chance-fragment")),
+            when(right_foot_kicks, play("chance-bass")),
+            until=Transition(returns_to_centre, after_s=10, timeout_s=60),
+            tempo=72,
+        ),
+        Section(
+            "V. Return",
+            when(left_hand_rises, play("opening-slow")),
+            when(head_turns, play("memory")),
+            when(right_foot_kicks, play("d-major")),
+            until=Transition(stillness, after_s=10, timeout_s=60, play="final-cadence"),
+            tempo=50,
+        ),
+    ],
+    # The simulated dancer's part: every section's three movements, then its transition.
+    choreography=Choreography(
+        [
+            walk_to(CENTRE, at=0.0, speed=0.8, face_deg=180),  # wherever she stands, she comes to the centre
+            # I. Threshold
+            raise_hand("left", at=3.0, hold=1.5), turn_head(at=8.0, yaw_deg=60), kick("right", at=12.5),
+            raise_hand("left", at=16.0, hold=1.5), turn_head(at=21.0, yaw_deg=-60), kick("right", at=25.5),
+            raise_hand("both", at=29.0, hold=2.5),
+            # II. Memory
+            raise_hand("left", at=36.0, hold=1.5), kick("right", at=40.5), turn_head(at=44.0, yaw_deg=60),
+            raise_hand("left", at=48.5, hold=1.5), turn_head(at=53.0, yaw_deg=-60), kick("right", at=57.0),
+            walk_to(THRESHOLD, at=59.0, speed=0.7),
+            # III. Mirror
+            raise_hand("left", at=68.5, hold=1.5), turn_head(at=73.0, yaw_deg=-60), kick("right", at=77.0),
+            raise_hand("left", at=81.0, hold=1.5), kick("right", at=85.5), turn_head(at=89.0, yaw_deg=60),
+            squat(at=93.0, depth_m=0.35, hold=2.0),
+            # IV. Chance
+            raise_hand("left", at=101.0, hold=1.5), kick("right", at=105.0), turn_head(at=108.5, yaw_deg=60),
+            raise_hand("left", at=113.0, hold=1.5), turn_head(at=117.5, yaw_deg=-60), kick("right", at=121.5),
+            walk_to(CENTRE, at=123.5, speed=0.7, face_deg=180),
+            # V. Return
+            raise_hand("left", at=134.0, hold=2.0), turn_head(at=139.0, yaw_deg=-60), kick("right", at=143.5),
+            raise_hand("left", at=147.0, hold=2.0),
+            keep_still(at=152.0, duration=8.0),
+        ],
+        energy=0.35,
+    ),
+)
