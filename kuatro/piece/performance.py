@@ -329,7 +329,7 @@ class Performance:
         if self._closed:
             return
         self._closed = True
-        t = self.now(now)
+        t = max(self.now(now), self.status.t)
         for view in list(self._sound):
             advance = getattr(view, "advance", None)
             if advance is not None:
