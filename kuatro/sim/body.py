@@ -108,6 +108,13 @@ _THIGH = [_B("HipLeft", "KneeLeft"), _B("HipRight", "KneeRight")]
 _SHANK = [_B("KneeLeft", "AnkleLeft"), _B("KneeRight", "AnkleRight")]
 _FOOT = [_B("AnkleLeft", "FootLeft"), _B("AnkleRight", "FootRight")]
 _SIDE = np.array([1.0, -1.0])  # left, right: the sign that mirrors body-frame x
+# Index into pose_joints' segment stack [spine1, spine2, neck, head, pelvis, upper arm L/R,
+# forearm L/R, hand L/R, fingertips L/R] for each bone (legs: solved by IK, index unused).
+_SEGMENT_OF_BONE = np.zeros(N_BONES, dtype=int)
+for _seg, _bones in enumerate([_SPINE1, _SPINE2, _NECK, _HEAD, _PELVIS]):
+    _SEGMENT_OF_BONE[_bones] = _seg
+for _seg, _bones in ((5, _UPPER_ARM), (7, _FOREARM), (9, _HAND), (9, _THUMB), (11, _TIP)):
+    _SEGMENT_OF_BONE[_bones] = [_seg, _seg + 1]
 
 
 @dataclass(frozen=True)
@@ -190,43 +197,99 @@ def rot_z(a: np.ndarray) -> np.ndarray:
 def rot_zxy(z: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``Rz(z) · Rx(x) · Ry(y)``: side tilt outermost, then forward bend, then twist. For a bone
     pointing up, positive ``x`` bends it forward, positive ``z`` tilts it to the right (−x)."""
-    return rot_z(z) @ rot_x(x) @ rot_y(y)
+    return euler_zxy(np.stack(np.broadcast_arrays(z, x, y), axis=-1))
+
+
+def euler_zxy(angles: np.ndarray) -> np.ndarray:
+    """``Rz(a[..., 0]) · Rx(a[..., 1]) · Ry(a[..., 2])`` for angles ``(..., 3)`` in closed form
+    (one sine and cosine call for a whole batch) → ``(..., 3, 3)``."""
+    s = np.sin(angles)
+    c = np.cos(angles)
+    sz, sx, sy = s[..., 0], s[..., 1], s[..., 2]
+    cz, cx, cy = c[..., 0], c[..., 1], c[..., 2]
+    out = np.empty(angles.shape[:-1] + (3, 3))
+    sxsy, sxcy = sx * sy, sx * cy
+    out[..., 0, 0] = cz * cy - sz * sxsy
+    out[..., 0, 1] = -sz * cx
+    out[..., 0, 2] = cz * sy + sz * sxcy
+    out[..., 1, 0] = sz * cy + cz * sxsy
+    out[..., 1, 1] = cz * cx
+    out[..., 1, 2] = sz * sy - cz * sxcy
+    out[..., 2, 0] = -cx * sy
+    out[..., 2, 1] = sx
+    out[..., 2, 2] = cx * cy
+    return out
 
 
 def _swing(elev: np.ndarray, az: np.ndarray, side: np.ndarray) -> np.ndarray:
     """Rotation taking a hanging limb (−y) to elevation ``elev`` (0 down, π up) in the plane at
     azimuth ``az`` (0 forward, π/2 out to the side ``side``): Rodrigues about a horizontal axis,
     well defined even straight up."""
-    k = np.stack([-np.cos(az), np.zeros_like(az), side * np.sin(az)], axis=-1)
-    c, s = np.cos(elev)[..., None, None], np.sin(elev)[..., None, None]
-    kx = np.zeros(k.shape + (3,))
-    kx[..., 0, 1], kx[..., 0, 2] = -k[..., 2], k[..., 1]
-    kx[..., 1, 0], kx[..., 1, 2] = k[..., 2], -k[..., 0]
-    kx[..., 2, 0], kx[..., 2, 1] = -k[..., 1], k[..., 0]
-    return c * np.eye(3) + s * kx + (1.0 - c) * (k[..., :, None] * k[..., None, :])
+    kx, kz = -np.cos(az), side * np.sin(az)  # the axis (kx, 0, kz)
+    c, s = np.cos(elev), np.sin(elev)
+    v = 1.0 - c
+    out = np.empty(np.shape(elev) + (3, 3))
+    out[..., 0, 0] = c + v * kx * kx
+    out[..., 0, 1] = -s * kz
+    out[..., 0, 2] = v * kx * kz
+    out[..., 1, 0] = s * kz
+    out[..., 1, 1] = c
+    out[..., 1, 2] = -s * kx
+    out[..., 2, 0] = v * kx * kz
+    out[..., 2, 1] = s * kx
+    out[..., 2, 2] = c + v * kz * kz
+    return out
 
 
 # -------------------------------------------------------------------------- kinematics
 
 
+ANGLES: tuple[str, ...] = (
+    "heading", "tilt_fwd", "tilt_side", "bend", "side", "twist", "head_yaw", "head_pitch", "head_roll",
+    *(f"{s}_{k}" for s in "lr" for k in ("swing", "elev", "az", "twist", "elbow", "wrist", "curl")),
+)  # fmt: skip
+"""The pose angles of ``PoseBatch.angles``, radians. ``heading``: world facing (0 faces +z);
+``tilt_*``: pelvis; ``bend``/``side``/``twist``: the spine in total; ``head_yaw`` (+ looks left),
+``head_pitch`` (+ down), ``head_roll`` (+ tilts right); per arm: ``swing`` forward, ``elev``
+(0 hanging, π straight up) in the plane at azimuth ``az`` (0 forward, π/2 out to the side),
+``twist`` of the upper arm, ``elbow`` and ``wrist`` flexion, finger ``curl``."""
+_A = {name: i for i, name in enumerate(ANGLES)}
+
+# Every local rotation of the tree is Rz·Rx·Ry with Euler angles linear in ANGLES: e = angles @ M.
+# Rows of e: 0 heading, 1 pelvis tilt, 2 each spine segment (half the spine), 3 neck (a third of
+# the head's motion) and 4 head (the rest; side tilt outermost, so a roll moves the Head joint
+# sideways in the body frame whatever the yaw), 5/6 arm swing, 7/8 upper-arm twist, 9/10 elbows,
+# 11/12 wrists, 13/14 fingertips.
+_EULER_MAP = np.zeros((len(ANGLES), 15, 3))
+_EULER_MAP[_A["heading"], 0, 2] = 1.0
+_EULER_MAP[_A["tilt_side"], 1, 0] = 1.0
+_EULER_MAP[_A["tilt_fwd"], 1, 1] = 1.0
+_EULER_MAP[_A["side"], 2, 0] = _EULER_MAP[_A["bend"], 2, 1] = _EULER_MAP[_A["twist"], 2, 2] = 0.5
+for _row, _share in ((3, 1 / 3), (4, 2 / 3)):
+    _EULER_MAP[_A["head_roll"], _row, 0] = _share
+    _EULER_MAP[_A["head_pitch"], _row, 1] = _share
+    _EULER_MAP[_A["head_yaw"], _row, 2] = _share
+for _k, (_s, _sign) in enumerate((("l", 1.0), ("r", -1.0))):
+    _EULER_MAP[_A[f"{_s}_swing"], 5 + _k, 1] = -1.0
+    _EULER_MAP[_A[f"{_s}_twist"], 7 + _k, 2] = _sign
+    _EULER_MAP[_A[f"{_s}_elbow"], 9 + _k, 1] = -1.0
+    _EULER_MAP[_A[f"{_s}_wrist"], 11 + _k, 1] = -1.0
+    _EULER_MAP[_A[f"{_s}_curl"], 13 + _k, 0] = -_sign  # fingers curl towards the palm
+_EULER_MAP = _EULER_MAP.reshape(len(ANGLES), 45)
+_ELEV = [_A["l_elev"], _A["r_elev"]]
+_AZ = [_A["l_az"], _A["r_az"]]
+_POLE = np.array([[0.12, 0.0, 1.0], [-0.12, 0.0, 1.0]])  # knees point forward, a little out
+
+
 @dataclass
 class PoseBatch:
-    """Pose parameters of ``n`` dancers at one instant (angles in radians, body frame).
-
-    ``pelvis`` (n, 3) world SpineBase; ``heading`` (n,); ``pelvis_tilt`` (n, 2) forward, side;
-    ``spine`` (n, 3) bend forward, side tilt, twist (total over the two spine segments);
-    ``head`` (n, 3) yaw (+ looks left), pitch (+ down), roll (+ tilts to the right);
-    ``arms`` (n, 2, 7) per side [swing forward, elevation, azimuth, twist, elbow, wrist, finger
-    curl]; ``ankles`` (n, 2, 3) world ankle targets; ``foot_pitch`` (n, 2) (rad, + toes down),
-    ``foot_yaw`` (n, 2) world headings of the feet; ``planted`` (n, 2) feet on the floor.
-    """
+    """Pose parameters of ``n`` dancers at one instant: ``pelvis`` (n, 3) world SpineBase,
+    ``angles`` (n, len(ANGLES)), ``ankles`` (n, 2, 3) world ankle targets (left, right),
+    ``foot_pitch`` (n, 2) (rad, + toes down), ``foot_yaw`` (n, 2) world headings of the feet,
+    ``planted`` (n, 2) feet standing on the floor."""
 
     pelvis: np.ndarray
-    heading: np.ndarray
-    pelvis_tilt: np.ndarray
-    spine: np.ndarray
-    head: np.ndarray
-    arms: np.ndarray
+    angles: np.ndarray
     ankles: np.ndarray
     foot_pitch: np.ndarray
     foot_yaw: np.ndarray
@@ -236,71 +299,56 @@ class PoseBatch:
 def pose_joints(lengths: np.ndarray, pose: PoseBatch) -> np.ndarray:
     """World joints ``(n, 25, 3)`` for bone ``lengths`` ``(n, 24)`` and a ``PoseBatch``."""
     n = lengths.shape[0]
-    r_pelvis = rot_y(pose.heading) @ rot_zxy(pose.pelvis_tilt[:, 1], pose.pelvis_tilt[:, 0], np.zeros(n))
-    half = rot_zxy(pose.spine[:, 1] / 2, pose.spine[:, 0] / 2, pose.spine[:, 2] / 2)
-    r_spine1 = r_pelvis @ half
-    r_spine2 = r_spine1 @ half
-    h = pose.head
-    # The neck takes a third of the head's motion, the head the rest (side tilt outermost, so a
-    # roll moves the Head joint sideways in the body frame whatever the yaw).
-    r_neck = r_spine2 @ rot_zxy(h[:, 2] / 3, h[:, 1] / 3, h[:, 0] / 3)
-    r_head = r_neck @ rot_zxy(2 * h[:, 2] / 3, 2 * h[:, 1] / 3, 2 * h[:, 0] / 3)
-    a = pose.arms
-    side = np.broadcast_to(_SIDE, (n, 2))
-    r_upper = (
-        r_spine2[:, None] @ rot_x(-a[..., 0]) @ _swing(a[..., 1], a[..., 2], side) @ rot_y(side * a[..., 3])
-    )
-    r_fore = r_upper @ rot_x(-a[..., 4])
-    r_hand = r_fore @ rot_x(-a[..., 5])
-    r_tip = r_hand @ rot_z(-side * a[..., 6])
-
-    rot = np.empty((n, N_BONES, 3, 3))
-    rot[:, _SPINE1] = r_spine1[:, None]
-    rot[:, _SPINE2] = r_spine2[:, None]
-    rot[:, _NECK] = r_neck[:, None]
-    rot[:, _HEAD] = r_head[:, None]
-    rot[:, _PELVIS] = r_pelvis[:, None]
-    rot[:, _UPPER_ARM] = r_upper
-    rot[:, _FOREARM] = r_fore
-    rot[:, _HAND] = r_hand
-    rot[:, _THUMB] = r_hand
-    rot[:, _TIP] = r_tip
-    rot[:, _THIGH + _SHANK + _FOOT] = np.eye(3)
-    direction = np.einsum("nbij,bj->nbi", rot, REST_DIRECTIONS)
+    a = pose.angles
+    r = euler_zxy((a @ _EULER_MAP).reshape(n, 15, 3))
+    r_pelvis = r[:, 0] @ r[:, 1]
+    r_spine1 = r_pelvis @ r[:, 2]
+    r_spine2 = r_spine1 @ r[:, 2]
+    r_neck = r_spine2 @ r[:, 3]
+    r_head = r_neck @ r[:, 4]
+    r_upper = r_spine2[:, None] @ r[:, 5:7] @ _swing(a[:, _ELEV], a[:, _AZ], _SIDE) @ r[:, 7:9]
+    r_fore = r_upper @ r[:, 9:11]
+    r_hand = r_fore @ r[:, 11:13]
+    r_tip = r_hand @ r[:, 13:15]
+    segments = np.concatenate(
+        [r_spine1[:, None], r_spine2[:, None], r_neck[:, None], r_head[:, None], r_pelvis[:, None],
+         r_upper, r_fore, r_hand, r_tip], axis=1)  # fmt: skip
+    direction = np.einsum("nbij,bj->nbi", segments[:, _SEGMENT_OF_BONE], REST_DIRECTIONS)
 
     # Legs: two-bone IK from each hip to its ankle target, knee towards the pelvis' front.
     hips = pose.pelvis[:, None] + lengths[:, _PELVIS, None] * direction[:, _PELVIS]
     thigh = lengths[:, _THIGH, None]
     shank = lengths[:, _SHANK, None]
     reach = pose.ankles - hips
-    dist = np.linalg.norm(reach, axis=-1, keepdims=True)
+    dist = np.sqrt((reach * reach).sum(-1, keepdims=True))
     u = reach / np.maximum(dist, 1e-9)
     d = np.clip(dist, np.abs(thigh - shank) + 1e-6, (thigh + shank) * (1 - 1e-6))
-    along = (thigh**2 - shank**2 + d**2) / (2 * d)
-    across = np.sqrt(np.maximum(thigh**2 - along**2, 0.0))
-    pole = np.einsum("nij,kj->nki", r_pelvis, np.array([[0.12, 0.0, 1.0], [-0.12, 0.0, 1.0]]))
-    pole = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    pole_norm = np.linalg.norm(pole, axis=-1, keepdims=True)
-    up_fallback = _UP - u[..., 1:2] * u  # a leg pointing straight forward: knee up
-    pole = np.where(pole_norm > 1e-6, pole / np.maximum(pole_norm, 1e-12), up_fallback)
-    pole /= np.linalg.norm(pole, axis=-1, keepdims=True)
-    knee = along * u + across * pole
+    along = (thigh * thigh - shank * shank + d * d) / (2 * d)
+    across = np.sqrt(np.maximum(thigh * thigh - along * along, 0.0))
+    pole = _POLE @ r_pelvis.transpose(0, 2, 1)
+    pole = pole - (pole * u).sum(-1, keepdims=True) * u
+    pole_norm = np.sqrt((pole * pole).sum(-1, keepdims=True))
+    if (pole_norm < 1e-6).any():  # a leg pointing straight along the pole: knee up
+        up = _UP - u[..., 1:2] * u
+        pole = np.where(pole_norm < 1e-6, up, pole)
+        pole_norm = np.sqrt((pole * pole).sum(-1, keepdims=True))
+    knee = along * u + across * (pole / np.maximum(pole_norm, 1e-12))
     direction[:, _THIGH] = knee / thigh
     direction[:, _SHANK] = (d * u - knee) / shank
 
     # Feet: pitched down to the forefoot; a planted foot pivots on its toes (heel-off) rather
     # than pushing the Foot joint through the floor.
-    ankle_y = pose.pelvis[:, None, 1] + (lengths[:, _PELVIS, None] * direction[:, _PELVIS] + d * u)[..., 1]
-    foot_len = lengths[:, _FOOT]
-    floor_pitch = np.arcsin(np.clip((ankle_y - FOOT_CLEARANCE_M) / foot_len, -1.0, 1.0))
+    ankle_y = hips[..., 1] + d[..., 0] * u[..., 1]
+    floor_pitch = np.arcsin(np.clip((ankle_y - FOOT_CLEARANCE_M) / lengths[:, _FOOT], -1.0, 1.0))
     pitch = np.where(pose.planted, np.maximum(pose.foot_pitch, floor_pitch), pose.foot_pitch)
     cp = np.cos(pitch)
-    direction[:, _FOOT] = np.stack(
-        [np.sin(pose.foot_yaw) * cp, -np.sin(pitch), np.cos(pose.foot_yaw) * cp], axis=-1
-    )
+    foot = direction[:, _FOOT]
+    foot[..., 0] = np.sin(pose.foot_yaw) * cp
+    foot[..., 1] = -np.sin(pitch)
+    foot[..., 2] = np.cos(pose.foot_yaw) * cp
+    direction[:, _FOOT] = foot
 
-    bones = lengths[..., None] * direction
-    return pose.pelvis[:, None, :] + ANCESTORS @ bones
+    return pose.pelvis[:, None, :] + ANCESTORS @ (lengths[..., None] * direction)
 
 
 def bone_lengths(joints: np.ndarray) -> np.ndarray:
@@ -311,6 +359,6 @@ def bone_lengths(joints: np.ndarray) -> np.ndarray:
 
 
 __all__ = [
-    "ANCESTORS", "BONE_RATIOS", "Body", "JOINTS", "PoseBatch", "bone_lengths", "pose_joints",
+    "ANCESTORS", "ANGLES", "BONE_RATIOS", "Body", "PoseBatch", "bone_lengths", "euler_zxy", "pose_joints",
     "rot_x", "rot_y", "rot_z", "rot_zxy",
 ]  # fmt: skip

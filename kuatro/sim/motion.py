@@ -57,9 +57,9 @@ _IDLE: dict[str, tuple[float, float, float, float]] = {
 _IDLE_CHANNEL = {"swing": "swing", "elev": "elev", "az": "az", "twist": "arm_twist", "elbow": "elbow",
                  "wrist": "wrist", "curl": "curl"}  # fmt: skip
 # How much of each channel's idle motion stops while walking (1: all of it).
-_WALK_FADE = np.full(N_CHANNELS, 0.75)
+WALK_FADE = np.full(N_CHANNELS, 0.75)
 for _name in ("drop", "shift", "tilt_side", "turn", "l_swing", "r_swing"):
-    _WALK_FADE[CH[_name]] = 1.0
+    WALK_FADE[CH[_name]] = 1.0
 _LIMITS_LOW = np.full(N_CHANNELS, -np.inf)
 _LIMITS_HIGH = np.full(N_CHANNELS, np.inf)
 for _s in "lr":
@@ -125,16 +125,20 @@ class Idle:
         phase = rng.uniform(0.0, 2 * np.pi, size=(N_CHANNELS, k))
         return cls(offset, amp, freq, phase)
 
+    @classmethod
+    def stack(cls, idles: Sequence[Idle]) -> Idle:
+        """Several dancers' oscillators as one batch."""
+        if not idles:
+            return cls(np.zeros((0, N_CHANNELS)), *(np.zeros((0, N_CHANNELS, 2)) for _ in range(3)))
+        return cls(*(np.stack([getattr(i, k) for i in idles]) for k in ("offset", "amp", "freq_hz", "phase")))
 
-def idle_channels(idles: Sequence[Idle], t: float, energy: np.ndarray, walking: np.ndarray) -> np.ndarray:
-    """Idle poses ``(n, C)`` of ``n`` dancers at ``t`` (one array expression for all)."""
-    offset = np.stack([i.offset for i in idles])
-    amp = np.stack([i.amp for i in idles])
-    freq = np.stack([i.freq_hz for i in idles])
-    phase = np.stack([i.phase for i in idles])
-    osc = (amp * np.sin(2 * np.pi * freq * t + phase)).sum(axis=-1)
-    scale = energy[:, None] * (1.0 - walking[:, None] * _WALK_FADE)
-    return NEUTRAL + scale * (offset + osc)
+
+def idle_channels(idle: Idle, t: float, energy: np.ndarray, walking: np.ndarray) -> np.ndarray:
+    """Idle poses ``(n, C)`` of ``n`` dancers at ``t``, from their oscillators stacked into one
+    ``Idle`` with ``(n, C)`` / ``(n, C, K)`` arrays (``Idle.stack``): one array expression."""
+    osc = (idle.amp * np.sin(2 * np.pi * idle.freq_hz * t + idle.phase)).sum(axis=-1)
+    scale = energy[:, None] * (1.0 - walking[:, None] * WALK_FADE)
+    return NEUTRAL + scale * (idle.offset + osc)
 
 
 def clamp_channels(q: np.ndarray) -> np.ndarray:

@@ -1,0 +1,142 @@
+"""``SimulatedSensor``: one virtual sensor of a ``SimScene`` as a Kuatro sensor plugin.
+
+From the command line each ``kuatro client --sensor simulated:sensors=3,index=1,seed=7`` builds
+the same scene from its options (same seed → same dancers) and speaks for the pose ``index``;
+in-process, ``scene.sensor("sim1")`` or ``SimulatedSensor.from_scene(scene, "sim1")``.
+
+Timing: scene time is ``clock.now() − start`` (``start``: when the captures begin, unless the
+``start`` option gives a clock time, which lets separately started processes perform in
+lockstep). Frames are periodic on the sensor's own clock (30 fps, ``stamp``), which runs a few
+milliseconds off and a few ppm fast or slow; ``Capture.t`` is when a frame happens on the run's
+clock. Captures are yielded without sleeping: the caller's scheduler sleeps until ``t``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..clock import Clock
+from ..sensor import Capture, Sensor
+from .camera import SensorFaults, VirtualSensor, observation_messages
+from .scene import SimScene
+
+
+@dataclass(frozen=True)
+class Options:
+    """``--sensor simulated:key=value,...``."""
+
+    sensors: int = 1  # virtual sensors in the scene
+    index: int = 0  # which of them this client is (0-based); its client id is sim<index>
+    dancers: int = 1
+    seed: int | None = None  # default: the run's --seed
+    layout: str = "around"  # or "corridor"
+    radius_m: float = 3.0  # around: the circle of sensors
+    spacing_m: float = 3.2  # corridor: between neighbours
+    noise_m: float = 0.01
+    outlier_rate: float = 0.02
+    duration_s: float | None = None  # stop after this many seconds (default: never)
+    start: float | None = None  # clock time of scene time 0 (default: when captures begin)
+
+    def __post_init__(self) -> None:
+        if self.layout not in ("around", "corridor"):
+            raise ValueError(f"layout must be 'around' or 'corridor', got {self.layout!r}")
+        if not 1 <= self.sensors <= 16:
+            raise ValueError(f"sensors must be within 1..16, got {self.sensors}")
+        if not 0 <= self.index < self.sensors:
+            raise ValueError(f"index {self.index} is not one of the {self.sensors} sensors (0..{self.sensors - 1})")
+        if not 0 <= self.dancers <= 6:
+            raise ValueError(f"dancers must be within 0..6, got {self.dancers}")
+        if self.noise_m < 0 or not 0 <= self.outlier_rate <= 1:
+            raise ValueError("noise_m must be ≥ 0 and outlier_rate within 0..1")
+        if self.duration_s is not None and self.duration_s <= 0:
+            raise ValueError(f"duration_s must be positive, got {self.duration_s}")
+
+
+class SimulatedSensor(Sensor):
+    """A virtual depth sensor watching simulated dancers, with ground truth and seeded faults."""
+
+    name = "simulated"
+    description = "virtual Kinect-like sensors watching simulated dancers (seeded faults, ground truth)"
+    sensor_type = "simulated"
+    Options = Options
+
+    def __init__(
+        self,
+        argument: str | None = None,
+        options: Mapping[str, Any] | None = None,
+        *,
+        client_id: str | None = None,
+        seed: int = 0,
+        scene: SimScene | None = None,
+        start: float | None = None,
+        duration_s: float | None = None,
+    ) -> None:
+        super().__init__(argument, options, client_id=client_id, seed=seed)
+        opts: Options = self.options  # type: ignore[assignment]
+        if scene is None:
+            scene_seed = opts.seed if opts.seed is not None else seed
+            faults = SensorFaults(noise_m=opts.noise_m, outlier_rate=opts.outlier_rate)
+            if opts.layout == "corridor":
+                scene = SimScene.corridor(max(opts.sensors, 2), opts.spacing_m, opts.dancers, scene_seed, faults=faults)
+            else:
+                scene = SimScene.around(opts.sensors, opts.radius_m, opts.dancers, scene_seed, faults=faults)
+            if opts.index >= len(scene.poses):
+                raise ValueError(f"index {opts.index} out of range")
+            self.pose = scene.poses[opts.index]
+        else:
+            self.pose = scene.pose(client_id or scene.poses[0].client_id)
+        self.scene = scene
+        self.client_id = client_id or self.pose.client_id
+        self.index = scene.index(self.pose.client_id)
+        self.start = start if start is not None else opts.start
+        self.duration_s = duration_s if duration_s is not None else opts.duration_s
+        clock_rng = np.random.default_rng([scene.seed, 11, self.index])
+        f = scene.faults
+        self.clock_offset_s = float(clock_rng.uniform(-1, 1) * f.clock_offset_s)
+        self.clock_drift = float(clock_rng.uniform(-1, 1) * f.clock_drift)
+        self.phase_s = float(clock_rng.uniform(0, 1 / f.fps))
+        self.view: VirtualSensor | None = None  # the running fault model (for evaluation)
+
+    @classmethod
+    def from_scene(
+        cls, scene: SimScene, client_id: str, *, start: float | None = None, duration_s: float | None = None
+    ) -> SimulatedSensor:
+        """The sensor at ``scene``'s pose ``client_id`` (in-process use)."""
+        return cls(client_id=client_id, seed=scene.seed, scene=scene, start=start, duration_s=duration_s)
+
+    def sensor_clock(self, t: float, start: float) -> float:
+        """What this sensor's clock reads at run-clock time ``t``."""
+        return t + self.clock_offset_s + self.clock_drift * (t - start)
+
+    def _captures(self, clock: Clock) -> Iterator[Capture]:
+        now = clock.now()
+        start = now if self.start is None else float(self.start)
+        f = self.scene.faults
+        period = 1.0 / f.fps / (1.0 + self.clock_drift)  # frames are periodic on the sensor's clock
+        first = max(0, math.ceil((now - start - self.phase_s) / period - 1e-9))
+        rng = np.random.default_rng([self.scene.seed, 13, self.index])
+        self.view = view = VirtualSensor(self.pose, f, rng, self.scene.n_dancers)
+        stamp0 = self.sensor_clock(start + self.phase_s, start)
+        register = self.register_message()
+        end = math.inf if self.duration_s is None else start + self.duration_s
+        k = first
+        while True:
+            t = start + self.phase_s + k * period
+            stamp = stamp0 + k / f.fps
+            if t > end:
+                lost = view.drop_all()  # say goodbye to whoever is still tracked
+                if lost:
+                    yield Capture(t, tuple(("/lostUser", (self.client_id, uid)) for uid in lost), stamp)
+                return
+            scene_t = t - start
+            obs = view.observe(scene_t, self.scene.truth(scene_t), self.scene.hand_states(scene_t))
+            messages = observation_messages(self.client_id, obs)
+            if k == first:
+                messages.insert(0, register)
+            yield Capture(t, tuple(messages), stamp)
+            k += 1
