@@ -30,6 +30,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.plugins.calibrations.kabsch", "kuatro.plugins.calibrations.regression", "kuatro.plugins.calibrations.ga", "kuatro.commands.calibrate",
     "kuatro.plugins.builtin_pieces", "kuatro.commands.perform",
     "kuatro.plugins.views.midi",
+    "kuatro.plugins.sensors.simulated",
 )
 
 ENTRY_POINT_GROUP = "kuatro"
