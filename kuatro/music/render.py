@@ -107,6 +107,10 @@ def render_wav(
             lines = [line for line in output.strip().splitlines() if line.strip()]
             words = [line for line in lines if "Failed to load" in line][-1:] if font_failed else lines[-3:]
             raise KuatroError(f"fluidsynth failed rendering {midi} (exit {done.returncode}): {' / '.join(words) or 'no output'}")
+        # mkstemp makes the file private (0600); a rendered WAV is an ordinary user file.
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
         os.replace(tmp, wav)
     finally:
         tmp.unlink(missing_ok=True)

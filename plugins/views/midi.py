@@ -33,7 +33,7 @@ import dataclasses
 import heapq
 import logging
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -258,7 +258,7 @@ class MidiView(View):
     def __init__(
         self,
         argument: str | None = None,
-        options: dict[str, Any] | None = None,
+        options: Mapping[str, Any] | None = None,
         *,
         output: mido.ports.BaseOutput | None = None,
     ) -> None:
