@@ -267,7 +267,7 @@ class MidiView(View):
         self.port: mido.ports.BaseOutput | None = None
         self.port_description = ""
         self.file: Path | None = Path(self.options.file).expanduser() if self.options.file else None
-        self.events: list[SoundEvent] = []  # what the file will hold
+        self.events: list[SoundEvent] = []  # what the file will hold (kept only for a file)
         self._pending: list[tuple[float, int, int, int]] = []  # (off time, seq, channel, pitch)
         # (channel, pitch) -> (seq, on time, off time) of the note sounding on that key
         self._sounding: dict[tuple[int, int], tuple[int, float, float]] = {}
@@ -288,6 +288,8 @@ class MidiView(View):
     def open(self) -> None:
         """Open or create the port (``KuatroError`` when impossible); choose the fallback file
         when neither a port nor a file was asked for and no virtual port can be made."""
+        if self._open:
+            return
         o = self.options
         if self._given_output is not None:
             self.port, self.port_description = self._given_output, f"MIDI port {self._given_output.name!r}"
@@ -331,7 +333,8 @@ class MidiView(View):
         forced = self.options.channel
         if forced is not None and event.channel != forced:
             event = dataclasses.replace(event, channel=forced)
-        self.events.append(event)
+        if self.file is not None:
+            self.events.append(event)
         self.advance(event.t)  # earlier notes end before this one starts
         if isinstance(event, ControlEvent):
             self._send(control_message(event))
