@@ -167,6 +167,10 @@ for _i, _name in enumerate(JOINTS):
         LIMB[_i] = 3 if _name.endswith("Left") else 4
 # The joint each joint becomes when left and right are swapped.
 MIRROR = np.array([_J[n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")] for n in JOINTS])
+# Seen from behind, a Kinect cannot make out hands and feet: they become inferred or lost.
+AWAY_HIDDEN = np.zeros(N_JOINTS, dtype=bool)
+for _name in ("Wrist", "Hand", "HandTip", "Thumb", "Foot"):
+    AWAY_HIDDEN[[_J[_name + "Left"], _J[_name + "Right"]]] = True
 _TRUNK_VIEW = np.array([_J[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck", "Head", "ShoulderLeft",
                                         "ShoulderRight", "HipLeft", "HipRight")])  # fmt: skip
 _SELF_SAFE = np.zeros(N_JOINTS, dtype=bool)  # joints on the torso's axis: never behind it
@@ -309,7 +313,7 @@ class VirtualSensor:
         self._swap_until = np.where(start_swap, t + swap_len, self._swap_until)
         swapped = (t < self._swap_until) & (self.user_id >= 0)
 
-        hidden = ~view | self_hidden | other_hidden
+        hidden = ~view | self_hidden | other_hidden | (away[:, None] & AWAY_HIDDEN)
         dropped = hidden & self._limb_lost[:, LIMB] & (LIMB > 0)
         inferred = hidden & ~dropped
         sigma = np.where(inferred, f.inferred_noise_m, self._sigma) * np.where(away, 1.5, 1.0)[:, None]

@@ -45,13 +45,20 @@ class Area:
         """Radius of a disc that holds the area."""
         return self.radius_m if self.half_size_m is None else math.hypot(*self.half_size_m)
 
-    def sample(self, rng: np.random.Generator) -> np.ndarray:
+    def sample(self, rng: np.random.Generator, part: int = 0, parts: int = 1) -> np.ndarray:
+        """A random point of the area, or of its ``part``-th of ``parts`` shares (sectors of a
+        disc, strips of a rectangle along its longer side): dancers wandering in their own
+        shares never walk through each other."""
         c = np.asarray(self.centre, dtype=float)
         if self.half_size_m is None:
-            r = self.radius_m * math.sqrt(rng.random())
-            a = rng.uniform(0, 2 * math.pi)
+            r = self.radius_m * math.sqrt(rng.uniform(0.1 if parts > 1 else 0.0, 1.0))
+            a = 2 * math.pi * (part + rng.uniform(0.08, 0.92) if parts > 1 else rng.random()) / max(parts, 1)
             return c + r * np.array([math.cos(a), math.sin(a)])
-        return c + rng.uniform(-1, 1, size=2) * np.asarray(self.half_size_m)
+        u = rng.uniform(-1, 1, size=2)
+        if parts > 1:  # strips along the longer side
+            long_axis = 0 if self.half_size_m[0] >= self.half_size_m[1] else 1
+            u[long_axis] = -1 + (2 * part + rng.uniform(0.1, 0.9)) / parts
+        return c + u * np.asarray(self.half_size_m)
 
 
 @dataclass(frozen=True)
@@ -107,7 +114,8 @@ class SimScene:
             rng = np.random.default_rng([self.seed, 1, i])
             choreo = d.choreography or Choreography.free(seed=int(rng.integers(2**31)))
             start = d.start if d.start is not None else (0.0, 0.0)
-            self.performers.append(choreo.compile(body, start, math.radians(d.heading_deg or 0.0), self, rng))
+            stage = _DancerStage(self, i, len(self.dancers))
+            self.performers.append(choreo.compile(body, start, math.radians(d.heading_deg or 0.0), stage, rng))
         self._lengths = np.stack([b.lengths for b in self.bodies]) if self.bodies else np.zeros((0, 24))
         self._pelvis_h = np.array([b.pelvis_height_m for b in self.bodies])
         self._lateral = np.array([b.foot_lateral_m for b in self.bodies])
@@ -176,15 +184,15 @@ class SimScene:
         rng = np.random.default_rng([self.seed, 4])
         out: list[Dancer] = []
         placed: list[np.ndarray] = [np.asarray(d.start, dtype=float) for d in specs if d.start is not None]
-        for d in specs:
+        for k, d in enumerate(specs):
             height = d.height_m if d.height_m is not None else float(rng.uniform(1.6, 1.9))
             start = d.start
             if start is None:
-                best = self.area.sample(rng)
+                best = self.area.sample(rng, k, len(specs))
                 for _ in range(50):  # keep dancers apart
                     if all(np.hypot(*(best - p)) > 0.9 for p in placed):
                         break
-                    best = self.area.sample(rng)
+                    best = self.area.sample(rng, k, len(specs))
                 placed.append(best)
                 start = (float(best[0]), float(best[1]))
             heading = d.heading_deg
@@ -197,9 +205,6 @@ class SimScene:
         """The heading that faces the first sensor from ``position``."""
         d = np.asarray(self.poses[0].position) - np.asarray(position, dtype=float)
         return math.atan2(d[0], d[1])
-
-    def sample_point(self, rng: np.random.Generator) -> np.ndarray:
-        return self.area.sample(rng)
 
     def exit_point(self, position: np.ndarray) -> np.ndarray:
         """The nearest floor point from which no sensor sees any part of a standing dancer
@@ -333,6 +338,22 @@ class SimScene:
 
     def __repr__(self) -> str:
         return f"SimScene({len(self.poses)} sensors, {len(self.dancers)} dancers, seed={self.seed})"
+
+
+class _DancerStage:
+    """The scene as one dancer's choreography sees it: its own share of the area to wander."""
+
+    def __init__(self, scene: SimScene, index: int, count: int) -> None:
+        self.scene, self.index, self.count = scene, index, count
+
+    def exit_point(self, position: np.ndarray) -> np.ndarray:
+        return self.scene.exit_point(position)
+
+    def sample_point(self, rng: np.random.Generator) -> np.ndarray:
+        return self.scene.area.sample(rng, self.index, self.count)
+
+    def audience_heading(self, position: np.ndarray) -> float:
+        return self.scene.audience_heading(position)
 
 
 __all__ = ["Area", "Dancer", "SimScene"]
