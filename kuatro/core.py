@@ -17,7 +17,7 @@ import numpy as np
 
 from .calibration.file import CalibrationSet
 from .errors import BadInput
-from .fusion import fuse, vote_hands
+from .fusion import fuse, unswap, vote_hands
 from .identity import IdentityTracker, TrackKey
 from .protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, joints_from_values, parse_client_message
 from .scene import SceneFrame
@@ -26,7 +26,6 @@ from .skeleton import N_JOINTS, body_centre, body_centres
 log = logging.getLogger("kuatro.server")
 
 STALE_S = 0.25  # a track with no frame for this long no longer counts as seeing its body
-MAX_EXTRAPOLATION_S = 0.05  # bring views of one instant together by at most this much
 MAX_CLIENTS = 64
 # The server allows each client's clock to run this much faster than its own, per second,
 # before the capture-time offset estimate follows it (it follows a slower clock at once).
@@ -51,8 +50,6 @@ class Track:
     positions: np.ndarray  # (25, 3)
     confidence: np.ndarray  # (25,)
     t: float  # capture time on the server clock
-    prev_positions: np.ndarray | None = None
-    prev_t: float = float("nan")
     hands: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=np.int8))
 
 
@@ -153,7 +150,6 @@ class FusionCore:
             if track is None:
                 self.tracks[key] = Track(record.positions, record.confidence, t)
             elif t >= track.t:
-                track.prev_positions, track.prev_t = track.positions, track.t
                 track.positions, track.confidence, track.t = record.positions, record.confidence, t
             else:
                 return  # a late frame: the newest data wins (STYLE.md, time)
@@ -209,19 +205,9 @@ class FusionCore:
         tracks = [self.tracks[k] for k in keys]
         raw = np.array([tr.positions for tr in tracks]).reshape(n, N_JOINTS, 3)
         conf = np.array([tr.confidence for tr in tracks]).reshape(n, N_JOINTS)
-        t_now = np.array([tr.t for tr in tracks])
-        t_prev = np.array([tr.prev_t for tr in tracks])
-        prev = np.array([raw[i] if tr.prev_positions is None else tr.prev_positions for i, tr in enumerate(tracks)])
-        prev = prev.reshape(n, N_JOINTS, 3)
-        # Carry each view forward to ``now`` (at most 50 ms) so that views of one instant agree
-        # on fast limbs: unsynchronised sensors sample up to 17 ms apart.
-        dt = t_now - t_prev
-        usable = np.isfinite(dt) & (dt > 0.005) & (dt < 0.2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            vel = np.where(usable[:, None, None], (raw - prev) / np.where(usable, dt, 1.0)[:, None, None], 0.0)
-        ahead = np.minimum(now - t_now, MAX_EXTRAPOLATION_S)[:, None, None]
-        raw = np.where(np.isfinite(vel), raw + vel * ahead, raw)
         m = np.array([self._output_matrix(k[0]) for k in keys]).reshape(n, 4, 4)
+        # The newest frame of each sensor, as it is: carrying views forward by their velocity
+        # amplifies tracking noise more than it removes lag (measured on the simulator).
         pos = np.einsum("nij,nkj->nki", m[:, :3, :3], raw) + m[:, None, :3, 3]
         centres = body_centres(pos, conf)
         ok = np.isfinite(centres).all(axis=1)
@@ -237,7 +223,9 @@ class FusionCore:
             track_keys = sorted(person.tracks)
             rows = [row_of[k] for k in track_keys]
             weights = np.array([self.monitor.weight(k[0]) if self.monitor else 1.0 for k in track_keys])
-            out_pos[j], out_conf[j] = fuse(pos[rows], conf[rows], weights, previous=self._previous.get(person.id))
+            previous = self._previous.get(person.id)
+            views = unswap(pos[rows], previous)
+            out_pos[j], out_conf[j] = fuse(views, conf[rows], weights, previous=previous)
             out_hands[j] = vote_hands(np.stack([self.tracks[k].hands for k in track_keys]))
             centre = body_centre(out_pos[j], out_conf[j])
             self.identity.set_centre(person.id, centre)

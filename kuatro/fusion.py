@@ -9,7 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .skeleton import HandState
+from .skeleton import JOINT_INDEX, HandState
+
+# Sensors that see a person from behind often report the skeleton mirrored: left and right
+# limbs swapped, at full confidence. Arms and legs are checked as groups.
+_LIMBS = {
+    "arms": ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb"),
+    "legs": ("Hip", "Knee", "Ankle", "Foot"),
+}
+_LEFT = [np.array([JOINT_INDEX[j + "Left"] for j in group]) for group in _LIMBS.values()]
+_RIGHT = [np.array([JOINT_INDEX[j + "Right"] for j in group]) for group in _LIMBS.values()]
+SWAP_GAIN_M = 0.10  # mean distance per joint that a swap must save before it is believed
 
 OUTLIER_M = 0.20  # a joint this far from the sensors' consensus is left out
 
@@ -71,6 +81,28 @@ def fuse(
     fused[~reported] = np.nan
     conf = np.where(keep, confidence, 0.0).max(axis=0)
     return fused, np.where(reported, conf, 0.0)
+
+
+def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """``positions`` (k, 25, 3) with mirrored limbs put back: a view whose left and right arms
+    (or legs) are each much nearer the other side of the ``previous`` fused skeleton is swapped
+    back. Returns a new array when anything changed."""
+    if previous is None or not np.isfinite(previous).any():
+        return positions
+    out = positions
+    for left, right in zip(_LEFT, _RIGHT):
+        a, b = positions[:, left], positions[:, right]  # (k, n, 3)
+        pl, pr = previous[left], previous[right]
+        keep = np.nanmean(np.linalg.norm(a - pl, axis=2) + np.linalg.norm(b - pr, axis=2), axis=1)
+        swap = np.nanmean(np.linalg.norm(a - pr, axis=2) + np.linalg.norm(b - pl, axis=2), axis=1)
+        flip = np.isfinite(keep) & np.isfinite(swap) & (keep - swap > 2 * SWAP_GAIN_M)
+        if flip.any():
+            if out is positions:
+                out = positions.copy()
+            rows = np.flatnonzero(flip)
+            out[np.ix_(rows, left)] = positions[np.ix_(rows, right)]
+            out[np.ix_(rows, right)] = positions[np.ix_(rows, left)]
+    return out
 
 
 def _nan_median(masked: np.ndarray, n_valid: np.ndarray) -> np.ndarray:

@@ -44,10 +44,15 @@ class CaptureMerger:
 
     def pop_due(self, t: float) -> Iterator[Capture]:
         """Captures with ``capture.t <= t``, in time order."""
+        for _, capture in self.pop_due_indexed(t):
+            yield capture
+
+    def pop_due_indexed(self, t: float) -> Iterator[tuple[int, Capture]]:
+        """``(sensor index, capture)`` for the captures with ``capture.t <= t``, in time order."""
         while self._heap and self._heap[0][0] <= t:
             _, i, _, capture = heapq.heappop(self._heap)
             self._pull(i)
-            yield capture
+            yield i, capture
 
     @property
     def exhausted(self) -> bool:

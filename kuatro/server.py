@@ -146,6 +146,7 @@ class FusionServer:
         for address in views:
             self.add_view(address, source="config")
         core.on_view_registration = self._on_view_registration
+        self.datagrams = 0  # received, good or bad
         self._pending = False
         self._last_step = -1e18
         self._stop = threading.Event()
@@ -206,6 +207,7 @@ class FusionServer:
                 log.debug("recvfrom: %s", e)
                 continue
             n += 1
+            self.datagrams += 1
             arrival = self.clock.now() if now is None else now
             sender = f"{peer[0]}:{peer[1]}"
             if not self._allowed(peer[0]):

@@ -68,3 +68,24 @@ def test_hand_state_majority_with_ties_to_the_higher_state():
     assert list(vote_hands(np.array([[O, C], [O, L], [C, U]]))) == [O, L]
     assert list(vote_hands(np.array([[U, U]]))) == [U, U]
     assert list(vote_hands(np.array([[O, U], [U, U], [U, U]]))) == [O, U]
+
+
+def test_a_mirrored_view_is_swapped_back():
+    from kuatro.fusion import unswap
+    from kuatro.skeleton import JOINT_INDEX
+
+    from bodies import STANDING
+
+    previous = STANDING.copy()
+    previous[JOINT_INDEX["WristLeft"]] += [0, 0.9, 0]  # left arm raised
+    previous[JOINT_INDEX["HandLeft"]] += [0, 0.9, 0]
+    mirrored = previous.copy()
+    for j in ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb"):
+        mirrored[JOINT_INDEX[j + "Left"]], mirrored[JOINT_INDEX[j + "Right"]] = previous[JOINT_INDEX[j + "Right"]], previous[JOINT_INDEX[j + "Left"]]
+    views = np.stack([previous, mirrored])
+    fixed = unswap(views, previous)
+    np.testing.assert_allclose(fixed[1], previous)
+    np.testing.assert_allclose(fixed[0], previous)
+    # arms at rest are nearly symmetric: nothing to gain, nothing swapped
+    assert unswap(np.stack([STANDING]), STANDING) is not None
+    np.testing.assert_allclose(unswap(np.stack([STANDING[[*range(25)]]]), STANDING)[0], STANDING)

@@ -155,14 +155,17 @@ def run_ga(
 
 def naive_score(source: np.ndarray, target: np.ndarray, weight: np.ndarray) -> Score:
     """The fitness computed by transforming every point for every individual (the baseline the
-    benchmark compares against; same values as ``fast_score``)."""
+    benchmark compares against; same values as ``fast_score``). Individuals are scored a few at
+    a time as one array operation, so the baseline is honest numpy, not a Python loop."""
     w_sum = float(weight.sum())
+    chunk = max(1, 2_000_000 // max(len(source), 1))
 
     def score(r: np.ndarray, t: np.ndarray) -> np.ndarray:
         out = np.empty(len(r))
-        for i in range(len(r)):
-            d = source @ r[i].T + t[i] - target
-            out[i] = weight @ (d * d).sum(axis=1) / w_sum
+        for lo in range(0, len(r), chunk):
+            moved = np.einsum("pij,nj->pni", r[lo : lo + chunk], source) + t[lo : lo + chunk, None, :]
+            d = moved - target
+            out[lo : lo + chunk] = np.einsum("pni,pni->pn", d, d) @ weight / w_sum
         return np.asarray(fitness_of_mse(out))
 
     return score

@@ -91,6 +91,57 @@ def compose(path: list[str], edges: list[Edge]) -> np.ndarray:
     return m
 
 
+# ------------------------------------------------------------------ consistency
+
+
+def edge_quality(e: Edge) -> float:
+    """How much an edge is to be trusted: skeleton pairs over the squared median residual."""
+    med = float(e.result.extra.get("median_tracked_m", e.result.rms_m)) or 1e-3
+    return len(np.unique(e.pairs.body)) / max(med, 1e-3) ** 2
+
+
+def prune_inconsistent(edges: list[Edge], *, factor: float = 1.5, margin_m: float = 0.03) -> tuple[list[Edge], list[Edge]]:
+    """Drop edges that contradict the others: ``(kept, dropped)``.
+
+    With two or more dancers, two sensors that never share a view may still each see *someone*
+    at the same time, and a rigid transform can be found that loosely maps one dancer onto the
+    other. Such an edge disagrees with the chains of genuine ones. The most trusted edges form a
+    spanning forest (Kruskal on ``edge_quality``); every other edge is kept only if the forest's
+    chain between its two sensors explains its pairs about as well as the edge itself (median
+    within ``max(factor × own, own + margin_m)``).
+    """
+    order = sorted(edges, key=edge_quality, reverse=True)
+    parent: dict[str, str] = {}
+
+    def root(x: str) -> str:
+        while parent.get(x, x) != x:
+            x = parent[x]
+        return x
+
+    tree, rest = [], []
+    for e in order:
+        ra, rb = root(e.source), root(e.target)
+        if ra != rb:
+            parent[ra] = rb
+            tree.append(e)
+        else:
+            rest.append(e)
+    kept, dropped = list(tree), []
+    for e in rest:
+        path = shortest_paths(e.target, tree).get(e.source)
+        if path is None:
+            kept.append(e)
+            continue
+        chain = compose(path[1], tree)  # source → target through the forest
+        d = np.linalg.norm(apply(chain, e.pairs.source) - e.pairs.target, axis=1)
+        own = float(e.result.extra.get("median_tracked_m", e.result.rms_m))
+        if float(np.median(d)) <= max(factor * own, own + margin_m):
+            kept.append(e)
+        else:
+            dropped.append(e)
+    return kept, dropped
+
+
 # ------------------------------------------------------------------ joint refinement
 
 

@@ -24,12 +24,25 @@ def tracked_in_both(pairs: PointPairs) -> np.ndarray:
     return pairs.weight >= 1.0 - 1e-9
 
 
+GROSS_M = 0.25  # residuals beyond max(this, 5 × median) are gross errors (swaps, outliers)
+
+
 def residual_summary(matrix: np.ndarray, pairs: PointPairs) -> dict[str, float]:
-    """Weighted RMS and MSE over all pairs, and RMS and median over the joints tracked in both
-    views (what the data README quotes), metres."""
+    """Residuals of ``matrix`` over the pairs, metres.
+
+    ``rms_m``/``mse_m2`` (what the file and the fitness report) are weighted over every pair
+    except gross errors — a residual beyond ``max(25 cm, 5 × median)`` is a left/right swap or an
+    outlier joint and says nothing about the calibration (on the real two-camera take no residual
+    of a good fit is that large, so there it is the plain RMS). ``rms_tracked_m`` and
+    ``median_tracked_m`` are over the joints tracked in both views, with no exclusion (what the
+    data README quotes); ``gross`` is the fraction excluded.
+    """
     d = residuals(matrix, pairs.source, pairs.target)
     w = pairs.weight
-    mse = float(w @ d**2 / w.sum()) if w.sum() > 0 else float("nan")
+    gate = max(GROSS_M, 5.0 * float(np.median(d))) if len(d) else GROSS_M
+    ok = d <= gate
+    sw = float(w[ok].sum())
+    mse = float(w[ok] @ d[ok] ** 2 / sw) if sw > 0 else float("nan")
     both = tracked_in_both(pairs)
     db = d[both] if both.any() else d
     return {
@@ -37,14 +50,15 @@ def residual_summary(matrix: np.ndarray, pairs: PointPairs) -> dict[str, float]:
         "mse_m2": mse,
         "rms_tracked_m": float(np.sqrt(np.mean(db**2))),
         "median_tracked_m": float(np.median(db)),
+        "gross": float(1.0 - ok.mean()) if len(d) else 0.0,
     }
 
 
 def make_result(matrix: np.ndarray, method: str, pairs: PointPairs, extra: dict[str, Any] | None = None) -> CalibrationResult:
-    """A ``CalibrationResult`` whose residuals are measured over every pair given to the method
-    (so methods compare on equal terms, whatever each rejected internally)."""
+    """A ``CalibrationResult`` whose residuals are measured over the pairs given to the method
+    (``residual_summary``), so methods compare on equal terms whatever each rejected inside."""
     summary = residual_summary(matrix, pairs)
-    out = {"rms_tracked_m": summary["rms_tracked_m"], "median_tracked_m": summary["median_tracked_m"]}
+    out = {k: summary[k] for k in ("rms_tracked_m", "median_tracked_m", "gross")}
     out.update(extra or {})
     return CalibrationResult(
         matrix=np.asarray(matrix, dtype=np.float64),

@@ -79,6 +79,22 @@ class Track:
         conf[~np.isfinite(pos).all(axis=2)] = 0.0
         return pos, conf
 
+    def smoothed(self, frames: int = 7) -> Track:
+        """A centred moving average over ``frames`` captures (NaN-aware), same times."""
+        ok = np.isfinite(self.positions).all(axis=2) & (self.confidence > 0)
+        x = np.where(ok[..., None], self.positions, 0.0)
+        pad = frames // 2
+
+        def run(a: np.ndarray) -> np.ndarray:
+            c = np.cumsum(np.concatenate([np.zeros((1,) + a.shape[1:]), a]), axis=0)
+            idx = np.arange(len(a))
+            lo, hi = np.clip(idx - pad, 0, len(a)), np.clip(idx + pad + 1, 0, len(a))
+            return c[hi] - c[lo]
+        n = run(ok.astype(float))
+        pos = run(x) / np.maximum(n, 1)[..., None]
+        pos[n == 0] = np.nan
+        return Track(self.client_id, self.user_id, self.t, pos, np.where(n > 0, self.confidence, 0.0))
+
 
 @dataclass
 class Observations:
@@ -184,15 +200,17 @@ class Candidate:
     target_conf: np.ndarray  # (m, 25)
 
 
-def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float) -> list[Candidate]:
+def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float, offset_s: float = 0.0) -> list[Candidate]:
+    """Every overlapping (source track, target track), the target read at source time +
+    ``offset_s`` (the target clock's lead)."""
     out = []
     for i, a in enumerate(src):
         for j, b in enumerate(dst):
-            lo, hi = max(a.t[0], b.t[0]) - 1e-3, min(a.t[-1], b.t[-1]) + 1e-3
+            lo, hi = max(a.t[0], b.t[0] - offset_s) - 1e-3, min(a.t[-1], b.t[-1] - offset_s) + 1e-3
             sel = (a.t >= lo) & (a.t <= hi)
             if sel.sum() < 3:
                 continue
-            pos, conf = b.at(a.t[sel], max_interp_gap_s)
+            pos, conf = b.at(a.t[sel] + offset_s, max_interp_gap_s)
             good = (conf > 0).any(axis=1)
             if good.sum() < 3:
                 continue
@@ -219,8 +237,9 @@ def _frame_cost(matrix: np.ndarray, c: Candidate) -> np.ndarray:
     return np.where(np.isfinite(cost), cost, np.inf)
 
 
-def _assign(matrix: np.ndarray, cands: list[Candidate], gate_m: float) -> list[np.ndarray]:
-    """Frames kept per candidate: cost under the gate and mutual nearest at that instant."""
+def _assign(matrix: np.ndarray, cands: list[Candidate], gate_m: float, costs_out: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Frames kept per candidate: cost under the gate and mutual nearest at that instant. With
+    ``costs_out``, the kept frames' costs are appended to it, per candidate."""
     costs = [_frame_cost(matrix, c) for c in cands]
     rows_t = np.concatenate([c.t for c in cands]) if cands else np.zeros(0)
     rows_c = np.concatenate(costs) if cands else np.zeros(0)
@@ -239,6 +258,8 @@ def _assign(matrix: np.ndarray, cands: list[Candidate], gate_m: float) -> list[n
         best = np.zeros(len(order), dtype=bool)
         best[order[first]] = True
         keep &= best
+    if costs_out is not None:
+        costs_out.extend(rows_c[(rows_k == k) & keep] for k in range(len(cands)))
     return [rows_f[(rows_k == k) & keep] for k in range(len(cands))]
 
 
@@ -251,6 +272,7 @@ class SensorPairing:
     pairs: PointPairs
     bodies: int  # skeleton pairs
     track_pairs: list[tuple[int, int]]  # (source track, target track) that contributed
+    offset_s: float = 0.0  # the target's capture times read this much later than the source's
 
 
 def pair_sensors(
@@ -259,16 +281,19 @@ def pair_sensors(
     target: str,
     *,
     max_interp_gap_s: float = 0.1,
-    gate_m: float = 0.25,
+    gate_m: float = 0.12,
     min_frames: int = 10,
+    max_offset_s: float = 0.04,
     seed: int = 0,
 ) -> SensorPairing | None:
     """Pair the skeletons of two sensors; ``None`` when they never saw the same person together.
 
     ``PointPairs.body`` numbers the skeleton pairs (one per source frame and matched body).
+    With ``max_offset_s`` > 0, a constant offset between the two sensors' clocks (within that
+    bound) is estimated and compensated (``estimate_offset``).
     """
-    cands = [c for c in _candidates(obs.tracks.get(source, []), obs.tracks.get(target, []), max_interp_gap_s)
-             if len(c.t) >= min_frames]  # fmt: skip
+    src_tracks, dst_tracks = obs.tracks.get(source, []), obs.tracks.get(target, [])
+    cands = [c for c in _candidates(src_tracks, dst_tracks, max_interp_gap_s) if len(c.t) >= min_frames]
     if not cands:
         return None
     # Each overlapping track pair proposes a transform; the one that explains most joints wins.
@@ -281,13 +306,22 @@ def pair_sensors(
         if len(s) < 30:
             continue
         fit = robust_fit(s, t, w, body=f, ransac=8, seed=seed + k)
-        kept = _assign(fit.matrix, cands, gate_m)
-        score = float(sum(len(x) for x in kept))
+        costs: list[np.ndarray] = []
+        _assign(fit.matrix, cands, gate_m, costs)
+        # Frames that fit tightly count most: two different dancers can be made to overlap
+        # loosely by some rigid transform, but never as closely as one dancer seen twice.
+        score = float(sum(np.sum(1.0 - (c / gate_m) ** 2) for c in costs))
         if score > best_score:
             best_score, best_matrix = score, fit.matrix
     if best_matrix is None or best_score < min_frames:
         return None
     matrix = best_matrix
+    offset = 0.0
+    if max_offset_s > 0:
+        offset = estimate_offset(src_tracks, dst_tracks, matrix, max_offset_s=max_offset_s,
+                                 max_interp_gap_s=max_interp_gap_s, gate_m=gate_m)  # fmt: skip
+        if offset != 0.0:
+            cands = [c for c in _candidates(src_tracks, dst_tracks, max_interp_gap_s, offset) if len(c.t) >= min_frames]
     for _ in range(2):  # refine: refit on everything assigned, then assign again
         kept = _assign(matrix, cands, gate_m)
         parts = [_flatten(c, f) for c, f in zip(cands, kept) if len(f)]
@@ -313,7 +347,57 @@ def pair_sensors(
         source=cols[0][order], target=cols[1][order], weight=cols[2][order],
         t=cols[3][order], joint=cols[4][order].astype(np.intp), body=cols[5][order].astype(np.intp),
     )  # fmt: skip
-    return SensorPairing(source, target, pairs, body_offset, track_pairs)
+    return SensorPairing(source, target, pairs, body_offset, track_pairs, offset)
+
+
+def _offset_cost(src: list[Track], dst: list[Track], matrix: np.ndarray, offset_s: float, max_interp_gap_s: float,
+                 gate_m: float, frames: int = 600) -> float:  # fmt: skip
+    """Mean squared residual of a rigid refit over the inlier pairs at one clock offset."""
+    cands = _candidates(src, dst, max_interp_gap_s, offset_s)
+    kept = _assign(matrix, cands, gate_m)
+    parts = [_flatten(c, f) for c, f in zip(cands, kept) if len(f)]
+    if not parts:
+        return np.inf
+    s, t, w = (np.concatenate([p[i] for p in parts]) for i in range(3))
+    if len(s) > frames * 25:  # a thinned, evenly spread sample is plenty to compare offsets
+        pick = np.linspace(0, len(s) - 1, frames * 25).round().astype(int)
+        s, t, w = s[pick], t[pick], w[pick]
+    near = np.linalg.norm(apply(matrix, s) - t, axis=1) < 0.1
+    if near.sum() < 30:
+        return np.inf
+    m = fit_model("rigid", s[near], t[near], w[near])
+    d = np.linalg.norm(apply(m, s[near]) - t[near], axis=1)
+    return float(w[near] @ d**2 / w[near].sum())
+
+
+def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = 0.04,
+                    max_interp_gap_s: float = 0.1, gate_m: float = 0.12) -> float:  # fmt: skip
+    """The constant clock offset between two sensors, seconds (``0.0`` unless it clearly helps).
+
+    Sensors' clocks may differ by a few milliseconds; a moving body then looks displaced by
+    velocity × offset, which biases the fit (walking in a circle, it is a rotation). The offset
+    that minimises the residual is found on a 4 ms grid, refined by a parabola through the best
+    three, and kept only when it lowers the residual by more than 1 % (a still body says nothing
+    about time)."""
+    # Interpolating between two noisy captures averages them, which lowers the residual at any
+    # offset that is not a whole number of frames; smoothing both sides first makes that
+    # averaging negligible, so the residual measures the motion mismatch alone.
+    src = [tr.smoothed() for tr in src]
+    dst = [tr.smoothed() for tr in dst]
+    grid = np.arange(-max_offset_s, max_offset_s + 1e-9, 0.004)
+    costs = np.array([_offset_cost(src, dst, matrix, float(d), max_interp_gap_s, gate_m) for d in grid])
+    zero = _offset_cost(src, dst, matrix, 0.0, max_interp_gap_s, gate_m)
+    k = int(np.argmin(costs))
+    if not np.isfinite(costs[k]):
+        return 0.0
+    best = float(grid[k])
+    if 0 < k < len(grid) - 1:
+        c0, c1, c2 = costs[k - 1 : k + 2]
+        denom = c0 - 2 * c1 + c2
+        if denom > 0:
+            best += 0.004 * 0.5 * (c0 - c2) / denom
+    best_cost = _offset_cost(src, dst, matrix, best, max_interp_gap_s, gate_m)
+    return best if best_cost < 0.99 * zero else 0.0
 
 
 def fit_direct(pairs: PointPairs, model: str = "rigid") -> np.ndarray:

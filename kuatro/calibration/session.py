@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import CalibrationError
 from .base import Calibration, CalibrationResult, PointPairs
 from .file import CalibrationSet, SensorCalibration
-from .graph import Edge, choose_reference, compose, refine_jointly, shortest_paths
+from .graph import Edge, choose_reference, compose, prune_inconsistent, refine_jointly, shortest_paths
 from .metrics import residual_summary
 from .pairing import Observations, SensorPairing, pair_sensors, read_observations
 from .rigid import apply
@@ -49,6 +49,7 @@ class CalibrationReport:
     sensors: list[SensorReport]
     edges: list[Edge]
     pairings: dict[tuple[str, str], SensorPairing]
+    dropped: list[Edge]
     stage: bool
     total_s: float
 
@@ -114,6 +115,10 @@ def calibrate_observations(
         edges.append(Edge(a, b, result, pairing.pairs))
         if progress:
             progress(f"{a} → {b}: {result.rms_m * 100:.2f} cm over {len(pairing.pairs)} pairs")
+    edges, dropped = prune_inconsistent(edges)
+    for e in dropped:
+        log.info("%s: pairs %s–%s contradict the other sensors' chains; left out (two dancers mistaken "
+                 "for one?)", source, e.source, e.target)  # fmt: skip
     if reference is None:
         reference = choose_reference(sensors, edges)
     paths = shortest_paths(reference, edges)
@@ -160,7 +165,7 @@ def calibrate_observations(
             has_stage = True
         except ValueError as e:
             log.warning("%s: no stage frame: %s", source, e)
-    report = CalibrationReport(reference, reports, edges, pairings, has_stage, time.perf_counter() - start)
+    report = CalibrationReport(reference, reports, edges, pairings, dropped, has_stage, time.perf_counter() - start)
     return cal, report
 
 

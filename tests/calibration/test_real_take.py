@@ -11,9 +11,9 @@ from conftest import shared_data  # noqa: F401  (tests/conftest.py, on the test 
 from kuatro.calibration.metrics import residual_summary, tracked_in_both
 from kuatro.calibration.pairing import pair_sensors, read_observations
 from kuatro.calibration.rigid import fit_rigid, residuals
-from plugins.calibrations.ga import GeneticAlgorithm
-from plugins.calibrations.kabsch import Kabsch
-from plugins.calibrations.regression import Regression
+from kuatro.plugins.calibrations.ga import GeneticAlgorithm
+from kuatro.plugins.calibrations.kabsch import Kabsch
+from kuatro.plugins.calibrations.regression import Regression
 
 
 @pytest.fixture(scope="module")

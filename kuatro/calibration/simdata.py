@@ -1,0 +1,33 @@
+"""Take-like records from a simulated scene (``kuatro.sim``): every sensor run under a virtual
+clock, each message stamped with its capture's timetag (the sensor's own clock), as a take
+recorded from those sensors would hold. For tests, benchmarks and ``kuatro perform`` rehearsals."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from ..clock import VirtualClock
+from .pairing import Observations, Record, observations_from_records
+
+if TYPE_CHECKING:
+    from ..sim import SimScene
+
+
+def scene_records(scene: SimScene, seconds: float, *, start: float = 0.0, **sensor_kwargs: Any) -> list[Record]:
+    """``(timetag, address, args)`` of every message every sensor of ``scene`` sends in
+    ``seconds``, in time order."""
+    records: list[Record] = []
+    for pose in scene.poses:
+        sensor = scene.sensor(pose.client_id, start=start, duration_s=seconds, **sensor_kwargs)
+        clock = VirtualClock(start)
+        for capture in sensor.captures(clock):
+            clock.sleep_until(capture.t)
+            stamp = capture.timetag
+            records.extend((stamp, address, tuple(args)) for address, args in capture.messages)
+    records.sort(key=lambda r: r[0])
+    return records
+
+
+def scene_observations(scene: SimScene, seconds: float, **kwargs: Any) -> Observations:
+    """The tracks of ``scene_records``."""
+    return observations_from_records(scene_records(scene, seconds, **kwargs))
