@@ -21,16 +21,22 @@ from .view import View
 log = logging.getLogger(__name__)
 
 DEFAULT_PLUGINS: tuple[str, ...] = (
-    # Each built-in is an ordinary plugin module; one line each.
+    # Each built-in is an ordinary plugin module, in the order of the data path.
+    "kuatro.plugins.sensors.simulated",
+    "kuatro.plugins.sensors.replay",
+    "kuatro.plugins.sensors.kinect2",
+    "kuatro.plugins.calibrations.kabsch",
+    "kuatro.plugins.calibrations.regression",
+    "kuatro.plugins.calibrations.ga",
     "kuatro.plugins.views.osc",
+    "kuatro.plugins.views.midi",
+    "kuatro.plugins.builtin_pieces",
     "kuatro.commands.server",
     "kuatro.commands.client",
+    "kuatro.commands.takes",
+    "kuatro.commands.calibrate",
+    "kuatro.commands.perform",
     "kuatro.commands.plugins",
-    "kuatro.commands.takes", "kuatro.plugins.sensors.replay", "kuatro.plugins.sensors.kinect2",
-    "kuatro.plugins.calibrations.kabsch", "kuatro.plugins.calibrations.regression", "kuatro.plugins.calibrations.ga", "kuatro.commands.calibrate",
-    "kuatro.plugins.builtin_pieces", "kuatro.commands.perform",
-    "kuatro.plugins.views.midi",
-    "kuatro.plugins.sensors.simulated",
 )
 
 ENTRY_POINT_GROUP = "kuatro"
