@@ -39,7 +39,7 @@ log = logging.getLogger("kuatro.perform")
 FRAME_HZ = 30.0
 SIM_SENSORS = 3  # simulated sensors round the stage, as in the paper's installation
 SIM_RADIUS_M = 3.0
-CHOREOGRAPHY_TAIL_S = 15.0
+CHOREOGRAPHY_TAIL_S = 5.0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,141 @@
+"""``kuatro perform`` and ``kuatro pieces`` from the command line: pieces by path and by name,
+errors as one line with exit 2, OSC views, real clients over the network."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kuatro.cli import main
+from kuatro.osc import decode_packet, encode_message
+from kuatro.skeleton import JOINTS
+
+ROOT = Path(__file__).resolve().parents[2]
+MINIMAL = ROOT / "examples" / "minimal_piece.py"
+
+
+def events(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_pieces_lists_liminal_with_its_sections(capsys):
+    assert main(["--no-entry-points", "pieces"]) == 0
+    out = capsys.readouterr().out
+    assert "liminal  Liminal Space" in out
+    assert "sections: I. Threshold, II. Memory, III. Mirror, IV. Chance, V. Return" in out
+
+
+def test_a_piece_by_path_with_duration_events_and_midi_file(tmp_path):
+    ev, mid = tmp_path / "ev.jsonl", tmp_path / "out.mid"
+    argv = ["--no-entry-points", "perform", str(MINIMAL), "--fast", "--seed", "2", "--duration", "8", "--events", str(ev), "--midi-file", str(mid)]
+    assert main(argv) == 0
+    lines = events(ev)
+    assert lines[0]["event"] == "start" and lines[1] == {"t": lines[1]["t"], "event": "section", "section": "only", "index": 0}
+    triggers = [e for e in lines if e["event"] == "trigger"]
+    # The hand begins to rise at 2 s and 6 s and passes the head during its 0.5 s ramp.
+    assert [int(e["t"]) for e in triggers] == [2, 6]
+    assert all(e["gesture"] == "left-hand-rises" and e["phrase"] == "chord" for e in triggers)
+    assert lines[-1]["event"] == "end" and lines[-1]["reason"] == "duration"
+    assert lines[-1]["t"] == pytest.approx(8.0, abs=0.05)
+    import mido
+
+    pitches = sorted({m.note for m in mido.MidiFile(mid) if m.type == "note_on" and m.velocity > 0})
+    assert pitches == [43, 50, 59]  # G2 D3 B3
+
+
+@pytest.mark.parametrize(
+    "script, line, what",
+    [
+        ("from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('a', when(above('Hed', 1.0), play('p')))])\n", 2, "unknown joint 'Hed'"),
+        ("from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('a', when(above('Head', 1.0), play('p')))])\n", 2, "unknown phrase 'p'"),
+        ("from kuatro.piece.api import *\n\nz = Box((0, 0, 0), (1, 1))\n", 3, "bad zone"),
+        ("piece = (\n", 1, "syntax error"),
+    ],
+)
+def test_a_broken_piece_is_one_line_and_exit_2(tmp_path, capsys, script, line, what):
+    path = tmp_path / "broken.py"
+    path.write_text(script)
+    assert main(["--no-entry-points", "perform", str(path), "--fast"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"kuatro: error: {path}:{line}: ") and what in err[0]
+
+
+def test_unknown_piece_and_bad_options_exit_2(capsys):
+    assert main(["--no-entry-points", "perform", "limnal"]) == 2
+    assert "unknown piece 'limnal' (did you mean 'liminal'?)" in capsys.readouterr().err
+    assert main(["--no-entry-points", "perform", "liminal", "--fast", "--listen", "127.0.0.1:0"]) == 2
+    assert "--fast" in capsys.readouterr().err
+    assert main(["--no-entry-points", "perform", "liminal", "--duration", "-3"]) == 2
+    assert main(["--no-entry-points", "perform", "liminal", "--fast", "--osc-view", "nowhere:port"]) == 2
+
+
+def test_osc_views_receive_the_fused_scene(tmp_path):
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(0.2)
+    port = rx.getsockname()[1]
+    try:
+        argv = ["--no-entry-points", "perform", str(MINIMAL), "--fast", "--duration", "3", "--osc-view", f"127.0.0.1:{port}", "--midi-file", str(tmp_path / "m.mid")]
+        assert main(argv) == 0
+        addresses = []
+        while True:
+            try:
+                data = rx.recv(65536)
+            except TimeoutError:
+                break
+            addresses += [m.address for m in decode_packet(data)]
+    finally:
+        rx.close()
+    assert "/newUser" in addresses and addresses.count("/jointCoordinates") > 30
+
+
+def _skeleton_message(client: str, hand_y: float) -> bytes:
+    """A standing body seen by a real client (its own camera space: y up), left hand at hand_y."""
+    args: list[object] = [client, 0]
+    for name in JOINTS:
+        y = {"Head": 1.65, "Neck": 1.5, "HandLeft": hand_y, "HandRight": 0.9}.get(name, 1.1)
+        args += [name, 0.1 if "Left" in name else -0.1, float(y), 2.5, 1.0]
+    return encode_message("/jointCoordinates", args)
+
+
+def test_real_clients_over_the_network_drive_the_piece(tmp_path):
+    """--listen: a client on another machine (here: this test) sends skeletons; the piece hears
+    the hand rise. Real clock, a few seconds."""
+    port = free_port()
+    ev = tmp_path / "ev.jsonl"
+    argv = ["--no-entry-points", "perform", str(MINIMAL), "--listen", f"127.0.0.1:{port}", "--duration", "2.5",
+            "--events", str(ev), "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    result: list[int] = []
+    runner = threading.Thread(target=lambda: result.append(main(argv)))
+    runner.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        deadline = time.monotonic() + 2.0
+        k = 0
+        while time.monotonic() < deadline and runner.is_alive():
+            tx.sendto(encode_message("/registerDevice", ["k1", "kinect2"]), ("127.0.0.1", port)) if k % 30 == 0 else None
+            up = (k // 15) % 2 == 1  # half a second down, half a second up
+            tx.sendto(_skeleton_message("k1", 1.95 if up else 0.9), ("127.0.0.1", port))
+            k += 1
+            time.sleep(1 / 30)
+    finally:
+        tx.close()
+        runner.join(timeout=10)
+    assert result == [0]
+    triggers = [e for e in events(ev) if e["event"] == "trigger"]
+    assert len(triggers) >= 1 and triggers[0]["gesture"] == "left-hand-rises"
+    assert np.isfinite(triggers[0]["position"]).all()
