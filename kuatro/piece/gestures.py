@@ -671,14 +671,16 @@ class Still(Gesture):
     it was, for ``for_s`` seconds. Moving farther restarts the count from the new place (the
     hysteresis).
 
-    Fused skeletons jitter by a few centimetres and now and then a joint jumps (an outlier, a
-    left/right swap), so positions are first filtered — the median of the last ``median_s`` —
-    and the whole body counts as still while all but its ``ignore`` most restless joints are.
+    Fused skeletons jitter by a few centimetres, and now and then a joint or a whole limb
+    jumps for a moment (an outlier, a left/right swap, a sensor that loses the legs), so
+    positions are first filtered — the median of the last ``median_s`` — and the whole body
+    counts as still while all but its ``ignore`` most restless joints are: a glitching limb does
+    not break stillness, while walking, turning or dancing moves far more joints than that.
     """
 
     def __init__(
         self, joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.08, median_s: float = 0.25,
-        ignore: int = 2, **kw: object,
+        ignore: int = 6, **kw: object,
     ) -> None:  # fmt: skip
         where: Where = kw.pop("where", None) or caller()  # type: ignore[assignment]
         self.joint_name = joint

@@ -113,6 +113,15 @@ def test_stillness_of_the_whole_body_ignores_jitter_not_steps(stage):
     assert 19 / 30 + 1.0 <= fired[0].t <= 19 / 30 + 1.0 + 0.25
 
 
+def test_a_limb_that_glitches_for_a_moment_does_not_break_stillness(stage):
+    g = still(for_s=2.0)
+    calm = [{1: body()}] * 30
+    legs_jump = [{1: body(KneeLeft=(-0.1, 0.5, 2.12), KneeRight=(0.1, 0.5, 2.12), AnkleLeft=(-0.1, 0.08, 2.12),
+                         AnkleRight=(0.1, 0.08, 2.12), FootLeft=(-0.1, 0.03, 2.22), FootRight=(0.1, 0.03, 2.22))}] * 20
+    fired = stage.run(g, calm + legs_jump + calm)
+    assert len(fired) == 1 and fired[0].t == pytest.approx(2.0, abs=0.05)
+
+
 def test_a_head_turn_is_the_heads_offset_along_the_shoulders(stage):
     turn = offset("Head", "Neck", along=("ShoulderRight", "ShoulderLeft"), beyond=0.05, either_way=True)
     looks_left = body(Head=(-0.08, 1.67, 2.0))  # ShoulderLeft is at -x in this body
