@@ -118,15 +118,16 @@ def main(argv: list[str] | None = None) -> int:
         dt = time.perf_counter() - t0
         rot, trans = transform_error(matrix, truth)
         res = make_result(matrix, name, pairs)
-        rows.append({"method": name, "time_s": dt, "rot_deg": rot, "trans_cm": trans * 100, "rms_cm": res.rms_m * 100})
+        rows.append({"method": name, "time_s": dt, "rot_deg": rot, "trans_cm": trans * 100, "rms_cm": res.rms_m * 100,
+                     "median_cm": res.extra["median_tracked_m"] * 100})  # fmt: skip
     naive = next(r["time_s"] for r in rows if r["method"] == "ga 3d naive")
     print(f"scene: {scene}, {args.seconds:.0f} s, sensors {', '.join(sensors)}; pair {source} → {target}: "
           f"{len(pairs)} joint pairs from {pairing.bodies} skeleton pairs")  # fmt: skip
-    print(f"| {'method':<20} | {'time s':>8} | {'rot err °':>9} | {'trans err cm':>12} | {'RMS cm':>7} | {'time / naive GA':>15} |")
-    print(f"|{'-' * 22}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 9}|{'-' * 17}|")
+    print(f"| {'method':<20} | {'time s':>8} | {'rot err °':>9} | {'trans err cm':>12} | {'RMS cm':>7} | {'median cm':>9} | {'time / naive GA':>15} |")
+    print(f"|{'-' * 22}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 9}|{'-' * 11}|{'-' * 17}|")
     for r in rows:
         print(f"| {r['method']:<20} | {r['time_s']:>8.3f} | {r['rot_deg']:>9.3f} | {r['trans_cm']:>12.2f} | "
-              f"{r['rms_cm']:>7.2f} | {r['time_s'] / naive:>15.4f} |")  # fmt: skip
+              f"{r['rms_cm']:>7.2f} | {r['median_cm']:>9.2f} | {r['time_s'] / naive:>15.4f} |")  # fmt: skip
     kabsch = next(r["time_s"] for r in rows if r["method"] == "kabsch (auto)")
     ga = next(r["time_s"] for r in rows if r["method"] == "ga 3d (moments)")
     print(f"kabsch / naive GA = {kabsch / naive:.4f};  GA (moments) / naive GA = {ga / naive:.4f} "

@@ -145,18 +145,21 @@ def prune_inconsistent(edges: list[Edge], *, factor: float = 1.5, margin_m: floa
 # ------------------------------------------------------------------ joint refinement
 
 
-def refine_jointly(matrices: Mapping[str, np.ndarray], reference: str, edges: list[Edge], *, inlier_m: float = 0.1,
-                   iterations: int = 2) -> dict[str, np.ndarray]:  # fmt: skip
+def refine_jointly(matrices: Mapping[str, np.ndarray], reference: str, edges: list[Edge], *, k: float = 3.0,
+                   floor_m: float = 0.06, iterations: int = 2) -> dict[str, np.ndarray]:  # fmt: skip
     """Adjust every non-reference sensor's rigid transform over all overlapping pairs at once.
 
     Each edge (a, b) contributes ``Σ w |Δa·x − Δb·y|²`` where ``x = Ma·p`` and ``y = Mb·q`` are
     its pairs already in the reference frame and ``Δ`` the corrections sought. That sum is a
     rigid error of ``Δbᵀ·Δa`` over (x, y), so it comes from precomputed moments and the whole
     problem is a small smooth minimisation (6 numbers per sensor). Pairs farther apart than
-    ``inlier_m`` under the current transforms are left out (outliers, left/right swaps).
+    ``max(floor_m, k × median)`` under the current transforms are left out (outliers, swaps),
+    as in the trimmed kabsch fit. Without a loop in the graph there is nothing to reconcile:
+    the chained edges are returned unchanged.
     """
     free = [s for s in matrices if s != reference]
-    if not free or len(edges) < 2:
+    nodes = {s for e in edges for s in (e.source, e.target)}
+    if not free or len(edges) < len(nodes):  # a tree (or forest): no loop to close
         return dict(matrices)
     current = {s: np.asarray(m, dtype=np.float64) for s, m in matrices.items()}
     index = {s: i for i, s in enumerate(free)}
@@ -167,7 +170,8 @@ def refine_jointly(matrices: Mapping[str, np.ndarray], reference: str, edges: li
                 continue
             x = apply(current[e.source], e.pairs.source)
             y = apply(current[e.target], e.pairs.target)
-            keep = (np.linalg.norm(x - y, axis=1) < inlier_m) & (e.pairs.weight > 0)
+            d = np.linalg.norm(x - y, axis=1)
+            keep = (d <= max(floor_m, k * float(np.median(d)))) & (e.pairs.weight > 0)
             if keep.sum() < 12:
                 continue
             origin = y[keep].mean(axis=0)  # the corrections act about the data, for conditioning

@@ -22,11 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..skeleton import JOINT_INDEX, JOINTS
 from .file import CalibrationSet, SensorCalibration
 from .rigid import apply
 from .robust import robust_fit
 
 log = logging.getLogger("kuatro.calibration")
+
+# Left ↔ right: a sensor that sees someone's back may report them mirrored for a second or so;
+# that is a tracking error, not drift, so each frame is also scored with the sides swapped.
+MIRROR = np.array([JOINT_INDEX[n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")] for n in JOINTS])
 
 
 @dataclass
@@ -50,7 +55,9 @@ class _Sensor:
     weight: deque[np.ndarray] = field(default_factory=deque)  # (25,)
     residual: deque[float] = field(default_factory=deque)  # per frame, under the current matrix
     levels: deque[float] = field(default_factory=lambda: deque(maxlen=120))  # smoothed, per check
+    calm: deque[float] = field(default_factory=lambda: deque(maxlen=60))  # levels while not suspect
     baseline_m: float | None = None
+    high_since: float | None = None  # first check above the threshold, not yet suspect
     suspect_since: float | None = None  # first check above the threshold
     last_refit_t: float = -np.inf
     recalibrations: int = 0
@@ -65,7 +72,9 @@ class DriftMonitor:
     :param check_every_s: how often the smoothed residual is compared with the baseline.
     :param smooth_s: the smoothed residual is the median of per-frame residuals over this span.
     :param persist_s: how long the residual must stay high before a refit.
-    :param factor, margin_m: the threshold is ``max(factor · baseline, baseline + margin_m)``.
+    :param factor, margin_m: the threshold is ``max(factor · baseline, baseline + margin_m)``;
+        the baseline is the median smoothed residual of the last minute of calm checks. Two
+        checks in a row above it make the sensor suspect (one may be a tracking hiccup).
     :param suspect_weight: ``weight()`` of a suspect sensor.
     :param min_joints: joints seen by both sides for a frame to count.
     :param min_gain: a refit is accepted only if it divides the residual by at least this much
@@ -83,8 +92,8 @@ class DriftMonitor:
         smooth_s: float = 1.0,
         persist_s: float = 2.0,
         warmup_s: float = 3.0,
-        factor: float = 2.5,
-        margin_m: float = 0.04,
+        factor: float = 3.0,
+        margin_m: float = 0.08,
         suspect_weight: float = 0.05,
         min_joints: int = 6,
         min_refit_s: float = 1.5,
@@ -159,8 +168,16 @@ class DriftMonitor:
 
     @staticmethod
     def _frame_residual(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> float:
-        d = np.linalg.norm(apply(matrix, src) - dst, axis=1)
-        return float(np.median(d[w > 0]))
+        """Median joint distance, the lower of as reported and with left and right swapped."""
+        moved = apply(matrix, src)
+        d = np.linalg.norm(moved - dst, axis=1)
+        ok = w > 0
+        mirrored = ok[MIRROR] & ok
+        plain = float(np.median(d[ok]))
+        if mirrored.sum() < 6:
+            return plain
+        dm = np.linalg.norm(moved[MIRROR] - dst, axis=1)
+        return min(plain, float(np.median(dm[mirrored])))
 
     def threshold_m(self, baseline_m: float) -> float:
         return max(self.factor * baseline_m, baseline_m + self.margin_m)
@@ -180,24 +197,29 @@ class DriftMonitor:
         level = float(np.median(np.fromiter(s.residual, float, len(s.residual))[recent]))
         s.levels.append(level)
         if s.baseline_m is None:
+            s.calm.append(level)
             if t - self._first_t[cid] >= self.warmup_s:
-                s.baseline_m = float(np.median(s.levels))
+                s.baseline_m = float(np.median(s.calm))
             return
         threshold = self.threshold_m(s.baseline_m)
         if level <= threshold:
             if s.suspect_since is not None:
                 log.info("sensor %s: residual back to %.1f cm (baseline %.1f cm); no longer suspect",
                          cid, level * 100, s.baseline_m * 100)  # fmt: skip
-            s.suspect_since = None
-            # The baseline follows slow changes (lighting, people) but not jumps.
-            s.baseline_m = 0.95 * s.baseline_m + 0.05 * level
+            s.suspect_since = s.high_since = None
+            # The baseline (median of the recent calm levels) follows slow changes, not jumps.
+            s.calm.append(level)
+            s.baseline_m = float(np.median(s.calm))
             return
         if s.suspect_since is None:
+            if s.high_since is None:  # one high check may be a tracking hiccup: wait for another
+                s.high_since = t
+                return
             # The drift began at the first frame above the threshold, not at this check.
             res = np.fromiter(s.residual, float, len(s.residual))
-            high = np.flatnonzero(res <= threshold)
-            onset = times[high[-1] + 1] if len(high) and high[-1] + 1 < len(times) else times[0]
-            s.suspect_since = float(min(onset, t))
+            low = np.flatnonzero(res <= threshold)
+            onset = times[low[-1] + 1] if len(low) and low[-1] + 1 < len(times) else times[0]
+            s.suspect_since = float(min(onset, s.high_since))
             log.warning("sensor %s: residual %.1f cm, above %.1f cm (baseline %.1f cm); weighting it down",
                         cid, level * 100, threshold * 100, s.baseline_m * 100)  # fmt: skip
             return
@@ -233,7 +255,7 @@ class DriftMonitor:
         entry.via = []
         entry.extra = dict(entry.extra, live=True)
         s.residual = deque(self._frame_residual(fit.matrix, a, b, c) for a, b, c in zip(s.source, s.target, s.weight))
-        s.suspect_since = None
+        s.suspect_since = s.high_since = None
         s.recalibrations += 1
         s.levels.clear()
         self._pending.append(Recalibration(cid, fit.matrix.copy(), before, after))

@@ -231,10 +231,12 @@ def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray
 def _frame_cost(matrix: np.ndarray, c: Candidate) -> np.ndarray:
     """Median joint distance per frame under ``matrix`` (inf where nothing is shared)."""
     d = np.linalg.norm(apply(matrix, c.source) - c.target, axis=2)
-    d[(c.source_conf * c.target_conf) <= 0] = np.nan
-    with np.errstate(all="ignore"):
-        cost = np.nanmedian(np.where(np.isfinite(d), d, np.nan), axis=1)
-    return np.where(np.isfinite(cost), cost, np.inf)
+    valid = ((c.source_conf * c.target_conf) > 0) & np.isfinite(d)
+    d = np.where(valid, d, np.inf)
+    n = valid.sum(axis=1)
+    d.sort(axis=1)  # the (lower) median of the valid ones: they sort before the infs
+    cost = np.take_along_axis(d, np.maximum(n - 1, 0)[:, None] // 2, axis=1)[:, 0]
+    return np.where(n > 0, cost, np.inf)
 
 
 def _assign(matrix: np.ndarray, cands: list[Candidate], gate_m: float, costs_out: list[np.ndarray] | None = None) -> list[np.ndarray]:
@@ -350,56 +352,68 @@ def pair_sensors(
     return SensorPairing(source, target, pairs, body_offset, track_pairs, offset)
 
 
-def _offset_cost(src: list[Track], dst: list[Track], matrix: np.ndarray, offset_s: float, max_interp_gap_s: float,
-                 gate_m: float, frames: int = 600) -> float:  # fmt: skip
-    """Mean squared residual of a rigid refit over the inlier pairs at one clock offset."""
+def _offset_step(src: list[Track], dst: list[Track], matrix: np.ndarray, offset_s: float, max_interp_gap_s: float,
+                 gate_m: float) -> tuple[np.ndarray, float, float] | None:  # fmt: skip
+    """One step of the offset estimate: ``(refitted matrix, correction s, its standard error s)``.
+
+    Reading the target ``ε`` seconds late shifts each joint by ``v·ε`` (``v`` its velocity), so
+    the residual of a fit regresses on the velocity. Only the velocity's variation counts: a
+    constant velocity is indistinguishable from a translation.
+    """
     cands = _candidates(src, dst, max_interp_gap_s, offset_s)
     kept = _assign(matrix, cands, gate_m)
-    parts = [_flatten(c, f) for c, f in zip(cands, kept) if len(f)]
-    if not parts:
-        return np.inf
-    s, t, w = (np.concatenate([p[i] for p in parts]) for i in range(3))
-    if len(s) > frames * 25:  # a thinned, evenly spread sample is plenty to compare offsets
-        pick = np.linspace(0, len(s) - 1, frames * 25).round().astype(int)
-        s, t, w = s[pick], t[pick], w[pick]
-    near = np.linalg.norm(apply(matrix, s) - t, axis=1) < 0.1
-    if near.sum() < 30:
-        return np.inf
-    m = fit_model("rigid", s[near], t[near], w[near])
-    d = np.linalg.norm(apply(m, s[near]) - t[near], axis=1)
-    return float(w[near] @ d**2 / w[near].sum())
+    h = 1.0 / 30.0
+    rows = []
+    step = max(1, sum(len(f) for f in kept) // 600)  # ~600 frames are plenty for one number
+    for c, f in zip(cands, kept):
+        f = f[::step]
+        if not len(f):
+            continue
+        track = dst[c.target_track]
+        ahead, _ = track.at(c.t[f] + offset_s + h, max_interp_gap_s + 2 * h)
+        behind, _ = track.at(c.t[f] + offset_s - h, max_interp_gap_s + 2 * h)
+        vel = (ahead - behind) / (2 * h)
+        w = c.source_conf[f] * c.target_conf[f]
+        ok = (w > 0) & np.isfinite(c.source[f]).all(axis=2) & np.isfinite(c.target[f]).all(axis=2) & np.isfinite(vel).all(axis=2)
+        fi, ji = np.nonzero(ok)
+        rows.append((c.source[f][fi, ji], c.target[f][fi, ji], w[fi, ji], vel[fi, ji]))
+    if not rows:
+        return None
+    p, q, w, v = (np.concatenate([r[i] for r in rows]) for i in range(4))
+    near = np.linalg.norm(apply(matrix, p) - q, axis=1) < 0.1
+    if near.sum() < 100:
+        return None
+    p, q, w, v = p[near], q[near], w[near], v[near]
+    m = fit_model("rigid", p, q, w)
+    r = apply(m, p) - q  # ≈ −v·ε + noise
+    vc = v - (w @ v) / w.sum()
+    info = float(w @ (vc * vc).sum(axis=1))
+    if info <= 0:
+        return None
+    eps = float(w @ (r * vc).sum(axis=1)) / info
+    sigma2 = float(w @ (r * r).sum(axis=1)) / w.sum() / 3.0
+    return m, eps, float(np.sqrt(sigma2 / info))
 
 
 def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = 0.04,
                     max_interp_gap_s: float = 0.1, gate_m: float = 0.12) -> float:  # fmt: skip
-    """The constant clock offset between two sensors, seconds (``0.0`` unless it clearly helps).
+    """The constant clock offset between two sensors, seconds (``0.0`` unless it is clear).
 
     Sensors' clocks may differ by a few milliseconds; a moving body then looks displaced by
     velocity × offset, which biases the fit (walking in a circle, it is a rotation). The offset
-    that minimises the residual is found on a 4 ms grid, refined by a parabola through the best
-    three, and kept only when it lowers the residual by more than 1 % (a still body says nothing
-    about time)."""
-    # Interpolating between two noisy captures averages them, which lowers the residual at any
-    # offset that is not a whole number of frames; smoothing both sides first makes that
-    # averaging negligible, so the residual measures the motion mismatch alone.
-    src = [tr.smoothed() for tr in src]
-    dst = [tr.smoothed() for tr in dst]
-    grid = np.arange(-max_offset_s, max_offset_s + 1e-9, 0.004)
-    costs = np.array([_offset_cost(src, dst, matrix, float(d), max_interp_gap_s, gate_m) for d in grid])
-    zero = _offset_cost(src, dst, matrix, 0.0, max_interp_gap_s, gate_m)
-    k = int(np.argmin(costs))
-    if not np.isfinite(costs[k]):
-        return 0.0
-    best = float(grid[k])
-    if 0 < k < len(grid) - 1:
-        c0, c1, c2 = costs[k - 1 : k + 2]
-        denom = c0 - 2 * c1 + c2
-        if denom > 0:
-            best += 0.004 * 0.5 * (c0 - c2) / denom
-    best_cost = _offset_cost(src, dst, matrix, best, max_interp_gap_s, gate_m)
-    return best if best_cost < 0.99 * zero else 0.0
-
-
-def fit_direct(pairs: PointPairs, model: str = "rigid") -> np.ndarray:
-    """Plain weighted least squares over all pairs (no rejection): the yardstick of the tests."""
-    return fit_model(model, pairs.source, pairs.target, pairs.weight)
+    is found by regressing the fit's residuals on the joints' velocities (``_offset_step``),
+    refitting in between until the step is below 0.2 ms; it is kept when it exceeds three standard errors (a
+    still body says nothing about time) and lies within ``max_offset_s``.
+    """
+    # Velocities from smoothed tracks: a difference of raw noisy captures is mostly noise.
+    dst_s = [tr.smoothed() for tr in dst]
+    offset, stderr = 0.0, np.inf
+    for _ in range(8):
+        step = _offset_step(src, dst_s, matrix, offset, max_interp_gap_s, gate_m)
+        if step is None:
+            return 0.0
+        matrix, eps, stderr = step
+        offset = float(np.clip(offset + eps, -max_offset_s, max_offset_s))
+        if abs(eps) < 2e-4:
+            break
+    return offset if abs(offset) > 3.0 * stderr and abs(offset) < max_offset_s else 0.0

@@ -66,10 +66,17 @@ def _quantile_bins(x: np.ndarray, k: int) -> np.ndarray:
 
 
 def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter], evaluate_mask: np.ndarray | None = None,
-             *, time_folds: int = 5, region_folds: int = 3) -> dict[str, HeldOut]:  # fmt: skip
+             *, time_folds: int = 5, region_folds: int = 3, max_bodies: int = 500) -> dict[str, HeldOut]:  # fmt: skip
     """Held-out residuals of each fitter. Residuals are measured on joints tracked in both views
     and within ``evaluate_mask`` (e.g. not outliers of a robust fit), the same set for every model
-    so that they compare fairly."""
+    so that they compare fairly. Beyond ``max_bodies`` skeleton pairs, an evenly spread subset is
+    used (consecutive frames at 30 fps add little to a comparison)."""
+    bodies = np.unique(pairs.body)
+    if len(bodies) > max_bodies:
+        chosen = bodies[np.linspace(0, len(bodies) - 1, max_bodies).round().astype(int)]
+        sel = np.isin(pairs.body, chosen)
+        pairs = subset(pairs, sel)
+        evaluate_mask = None if evaluate_mask is None else evaluate_mask[sel]
     by_time, by_region = folds(pairs, time_folds=time_folds, region_folds=region_folds)
     mask = tracked_in_both(pairs)
     if evaluate_mask is not None:

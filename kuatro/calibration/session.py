@@ -69,7 +69,7 @@ def calibrate_takes(
     seed: int = 0,
     *,
     options: dict[str, Any] | None = None,
-    refine: bool = True,
+    refine: bool = False,
     stage: bool = True,
 ) -> tuple[CalibrationSet, CalibrationReport]:
     """Calibrate every sensor of the takes into one frame. Raises ``TakeError`` for an
@@ -87,7 +87,7 @@ def calibrate_observations(
     seed: int = 0,
     *,
     options: dict[str, Any] | None = None,
-    refine: bool = True,
+    refine: bool = False,
     stage: bool = True,
     source: str = "the observations",
     progress: Callable[[str], None] | None = None,

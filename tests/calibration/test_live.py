@@ -19,14 +19,15 @@ FPS = 30.0
 def _performance(make_dancer: Callable[..., np.ndarray], seconds: float, *, bump_at: float | None = None,
                  bump: np.ndarray | None = None, gap: tuple[float, float] | None = None, seed: int = 0):  # fmt: skip
     """Frames ``(t, sensor view, confidence, others' fused view, confidence, true pose)`` of one
-    dancer seen by sensor ``k2``; its pose is bumped at ``bump_at`` (the calibration is not told).
+    dancer seen by sensor ``k2``; at ``bump_at`` the sensor is knocked by ``bump`` (a motion in its
+    own frame: it turns about itself), and the calibration is not told.
     During ``gap`` the dancer is out of ``k2``'s view."""
     rng = np.random.default_rng(seed)
     times = np.arange(0, seconds, 1 / FPS)
     world = make_dancer(np.random.default_rng(seed + 1), times, start=(0.0, 0.0), walk_m=1.2, period_s=9.0)
     pose = to_matrix(rotation_y(np.radians(120)), np.array([2.5, 0.1, 1.5]))
     for t, body in zip(times, world):
-        true_pose = pose if bump_at is None or t < bump_at else bump @ pose
+        true_pose = pose if bump_at is None or t < bump_at else pose @ bump
         if gap is not None and gap[0] <= t < gap[1]:
             continue
         seen = apply(np.linalg.inv(true_pose), body) + rng.normal(0, 0.015, body.shape)
@@ -83,3 +84,68 @@ def test_a_clean_sensor_never_fires_even_when_the_dancer_walks_out(tmp_path: Pat
     monitor = DriftMonitor(cal, save_path=path)
     changes, weights, _ = _run(monitor, _performance(make_dancer, 60.0, gap=(20.0, 32.0), seed=5))
     assert changes == [] and min(weights) == 1.0 and not path.exists()
+
+
+# ------------------------------------------------------------------ on a simulated performance
+
+
+def _sim_feed(seconds: float, bump: np.ndarray | None, bump_at: float, seed: int = 4):
+    """(t, sim1's skeleton in its own space, conf, the others' fused skeleton, conf) from the
+    simulator; after ``bump_at`` sim1 has been knocked by ``bump`` (a motion in its own frame),
+    which its calibration does not know."""
+    from kuatro.calibration.pairing import observations_from_records
+    from kuatro.calibration.simdata import scene_records
+    from kuatro.sim import SimScene
+
+    scene = SimScene.around(3, 3.0, 1, seed, noise_m=0.015, outlier_rate=0.03)
+    truth = scene.true_calibration("sim0")
+    obs = observations_from_records(scene_records(scene, seconds))
+    for track in obs.tracks["sim1"]:
+        others = []
+        for cid in ("sim0", "sim2"):
+            for other in obs.tracks[cid]:
+                pos, conf = other.at(track.t, 0.1)
+                others.append((apply(truth.matrix(cid), pos), conf))
+        if not others:
+            continue
+        stack = np.stack([p for p, _ in others])
+        confs = np.stack([c for _, c in others])
+        w = np.where(confs > 0, confs, 0.0)
+        with np.errstate(invalid="ignore"):
+            fused = np.nansum(np.where(w[..., None] > 0, stack, 0.0) * w[..., None], axis=0) / w.sum(axis=0)[..., None]
+        fused_conf = confs.max(axis=0)
+        for k, t in enumerate(track.t):
+            seen = track.positions[k]
+            if bump is not None and t >= bump_at:
+                seen = apply(np.linalg.inv(bump), seen)
+            yield t, seen, track.confidence[k], fused[k], fused_conf[k]
+    return truth
+
+
+def test_a_bumped_sensor_in_a_simulated_performance(tmp_path: Path) -> None:
+    from kuatro.sim import SimScene
+
+    bump = to_matrix(rotation_y(np.radians(6.0)), np.array([0.15, 0.0, 0.1]))
+    cal = SimScene.around(3, 3.0, 1, 4).true_calibration("sim0")
+    original = cal.matrix("sim1").copy()
+    monitor = DriftMonitor(cal, save_path=tmp_path / "cal.yaml")
+    changes = []
+    for t, seen, conf, fused, fconf in sorted(_sim_feed(40.0, bump, 20.0), key=lambda r: r[0]):
+        monitor.observe(t, "sim1", seen, conf, fused, fconf)
+        changes += [(t, c) for c in monitor.poll(t)]
+    assert len(changes) == 1 and 20.0 < changes[0][0] < 25.0
+    rot, trans = transform_error(changes[0][1].matrix, original @ bump, at=np.array([0.0, 0.0, 3.0]))
+    assert rot < 0.5 and trans < 0.02
+
+
+def test_a_clean_simulated_performance_never_fires(tmp_path: Path) -> None:
+    from kuatro.sim import SimScene
+
+    cal = SimScene.around(3, 3.0, 1, 4).true_calibration("sim0")
+    monitor = DriftMonitor(cal, save_path=tmp_path / "cal.yaml")
+    fired = []
+    for t, seen, conf, fused, fconf in sorted(_sim_feed(40.0, None, 0.0), key=lambda r: r[0]):
+        monitor.observe(t, "sim1", seen, conf, fused, fconf)
+        fired += monitor.poll(t)
+        assert monitor.weight("sim1") == 1.0
+    assert fired == [] and not (tmp_path / "cal.yaml").exists()
