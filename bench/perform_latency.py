@@ -1,0 +1,157 @@
+"""Latency of ``kuatro perform``: from a joint frame reaching the server to the MIDI message
+leaving it, p50/p99, on this machine.
+
+A client thread sends one skeleton per 1/30 s over loopback UDP to a real ``FusionServer``, its
+left hand going above the head and back every few frames; the performance (the real pipeline
+under the real clock, a one-gesture piece) plays a note on each rise through the real ``midi``
+view, whose output port records when each note-on leaves. The latency of a rise is the note-on's
+time minus the send time of the first datagram with the hand up.
+
+The figures are printed beside two baselines measured in the same run: the raw one-way UDP
+loopback latency (the network's share) and the frame period (the pipeline steps the core at
+``--frame-hz``, so a datagram waits for the next tick: half a period on average, a whole one at
+worst), and with the time the performance itself takes per frame (gestures, scheduling, MIDI).
+
+    python bench/perform_latency.py [--seconds 20] [--frame-hz 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import threading
+import time
+
+import mido
+import numpy as np
+
+from kuatro.clock import RealClock
+from kuatro.core import FusionCore
+from kuatro.osc import encode_message
+from kuatro.pipeline import Pipeline
+from kuatro.piece.api import Piece, Section, above, phrase, play, when
+from kuatro.piece.performance import Performance
+from kuatro.plugins.views.midi import MidiView
+from kuatro.server import FusionServer
+from kuatro.skeleton import JOINTS
+
+
+class TimingPort(mido.ports.BaseOutput):
+    """A MIDI output that notes when each note-on leaves."""
+
+    def __init__(self) -> None:
+        super().__init__(name="timing")
+        self.note_on_times: list[float] = []
+
+    def _send(self, msg: mido.Message) -> None:
+        if msg.type == "note_on" and msg.velocity > 0:
+            self.note_on_times.append(time.perf_counter())
+
+
+def skeleton(hand_y: float) -> bytes:
+    args: list[object] = ["bench", 0]
+    for name in JOINTS:
+        y = {"Head": 1.65, "Neck": 1.5, "HandLeft": hand_y, "HandRight": 0.9}.get(name, 1.1)
+        args += [name, 0.1 if "Left" in name else -0.1, float(y), 2.5, 1.0]
+    return encode_message("/jointCoordinates", args)
+
+
+def udp_baseline(n: int = 2000) -> np.ndarray:
+    """One-way loopback latency of a datagram of the skeleton's size, seconds."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    data = skeleton(1.0)
+    out = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        tx.sendto(data, rx.getsockname())
+        rx.recv(65536)
+        out[i] = time.perf_counter() - t0
+    rx.close()
+    tx.close()
+    return out
+
+
+def measure(seconds: float, frame_hz: float, period_frames: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Latencies of each rise (s) and the performance's processing time per frame (s)."""
+    core = FusionCore()
+    server = FusionServer(core, ("127.0.0.1", 0), clock=RealClock())
+    port = TimingPort()
+    piece = Piece(
+        title="latency",
+        phrases={"note": phrase("C4/4")},
+        sections=[Section("only", when(above("HandLeft", "Head", hysteresis=0.1, refractory_s=0.0), play("note", quantise=None)))],
+    )
+    midi = MidiView(output=port)
+    perf = Performance(piece, views=[midi], strict=True)
+    step = perf.step
+    step_times: list[float] = []
+
+    def timed_step(frame):  # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        step(frame)
+        step_times.append(time.perf_counter() - t0)
+
+    perf.step = timed_step  # type: ignore[method-assign]
+    rises: list[float] = []
+    stop = threading.Event()
+
+    def client() -> None:
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        tx.sendto(encode_message("/registerDevice", ["bench", "kinect2"]), server.address)
+        k = 0
+        next_t = time.perf_counter()
+        while not stop.is_set():
+            up = (k // period_frames) % 2 == 1
+            if up and k % period_frames == 0:
+                rises.append(time.perf_counter())
+            tx.sendto(skeleton(1.95 if up else 0.9), server.address)
+            k += 1
+            # Slightly slower than 30 fps, as a real sensor's clock is never the server's: the
+            # arrival phase sweeps across the frame period instead of locking to it.
+            next_t += 1 / 29.7
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+        tx.close()
+
+    sender = threading.Thread(target=client, daemon=True)
+    clock = RealClock()
+    pipeline = Pipeline(core, [], clock, frame_hz=frame_hz, network=server)
+    sender.start()
+    try:
+        perf.run(pipeline.frames(seconds), clock, duration_s=seconds)
+    finally:
+        stop.set()
+        sender.join()
+        server.close()
+    notes = np.array(port.note_on_times)
+    sent = np.array(rises)
+    # Pair each note with the latest rise sent before it (the first rise after start is primed).
+    idx = np.searchsorted(sent, notes) - 1
+    lat = notes[idx >= 0] - sent[idx[idx >= 0]]
+    return lat, np.array(step_times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--frame-hz", type=float, action="append", default=[])
+    args = ap.parse_args()
+    udp = udp_baseline()
+    u50, u99 = np.percentile(udp, [50, 99]) * 1e3
+    print(f"baseline: UDP loopback one-way p50 {u50:.3f} ms, p99 {u99:.3f} ms")
+    for hz in args.frame_hz or [30.0]:
+        lat, steps = measure(args.seconds, hz)
+        p50, p99 = np.percentile(lat, [50, 99]) * 1e3
+        s50, s99 = np.percentile(steps, [50, 99]) * 1e3
+        period = 1e3 / hz
+        print(
+            f"frame {hz:g} Hz ({len(lat)} rises): joint frame → MIDI note-on p50 {p50:.1f} ms, p99 {p99:.1f} ms"
+            f" = {p50 / period:.2f} / {p99 / period:.2f} frame periods ({period:.1f} ms);"
+            f" the performance's own step per frame p50 {s50:.3f} ms, p99 {s99:.3f} ms"
+            f" = {s50 / period:.3f} / {s99 / period:.3f} frame periods"
+        )
+
+
+if __name__ == "__main__":
+    main()
