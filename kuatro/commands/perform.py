@@ -28,7 +28,7 @@ from ..registry import Plugins
 from ..sensor import Sensor
 from ..server import FusionServer, parse_address
 from ..view import View
-from ..piece.display import display_for
+from ..piece.display import LiveDisplay, display_for
 from ..piece.events import EventWriter
 from ..piece.loader import load_piece
 from ..piece.performance import Performance
@@ -173,7 +173,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         level = quiet.level
         try:
             with display:
-                if display.__class__.__name__ == "LiveDisplay":
+                if isinstance(display, LiveDisplay):
                     quiet.setLevel(logging.WARNING)  # the display says it; log lines would tear it
                 reason = performance.run(pipeline.frames(args.duration), clock, duration_s=args.duration)
         finally:
@@ -257,7 +257,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--midi-file", metavar="PATH", help="write the performance as a Standard MIDI File")
     p.add_argument("--osc-view", action="append", default=[], metavar="HOST:PORT", help="send the fused scene as OSC to HOST:PORT; repeatable")
     p.add_argument("--events", metavar="PATH", help="write the events (sections, triggers, notes) as JSON Lines")
-    p.add_argument("--listen", metavar="HOST:PORT", help="also accept real sensor clients over the network here")
+    p.add_argument("--listen", metavar="HOST:PORT", help="accept real sensor clients (kuatro client, other programs) over the network here; without --sensor they replace the simulated dancer")
     p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
     p.add_argument("--watch", action="store_true", help="reload the piece script when it changes, at the next section boundary")
     p.set_defaults(handler=run_perform)

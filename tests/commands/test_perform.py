@@ -4,6 +4,7 @@ errors as one line with exit 2, OSC views, real clients over the network."""
 from __future__ import annotations
 
 import json
+import os
 import socket
 import threading
 import time
@@ -139,3 +140,70 @@ def test_real_clients_over_the_network_drive_the_piece(tmp_path):
     triggers = [e for e in events(ev) if e["event"] == "trigger"]
     assert len(triggers) >= 1 and triggers[0]["gesture"] == "left-hand-rises"
     assert np.isfinite(triggers[0]["position"]).all()
+
+
+@pytest.mark.skipif(__import__("shutil").which("fluidsynth") is None, reason="fluidsynth is not installed")
+def test_audio_is_rendered_from_the_performance(tmp_path):
+    wav = tmp_path / "out.wav"
+    assert main(["--no-entry-points", "perform", str(MINIMAL), "--fast", "--duration", "4", "--audio", str(wav)]) == 0
+    data = wav.read_bytes()
+    assert data[:4] == b"RIFF" and data[8:12] == b"WAVE" and len(data) > 44_100  # more than a quarter second of sound
+    assert not list(tmp_path.glob("*.mid"))  # the temporary MIDI file is gone
+
+
+def test_watch_reloads_the_script_at_the_next_section_boundary(tmp_path):
+    from kuatro.clock import VirtualClock
+    from kuatro.commands.perform import _Watcher
+    from kuatro.piece.loader import load_piece
+    from kuatro.piece.performance import Performance
+
+    from ..piece.conftest import body, frame
+
+    text = """\
+from kuatro.piece.api import *
+up = above("HandLeft", "Head", refractory_s=0)
+piece = Piece(title="w", phrases={"a": phrase("C4"), "b": phrase("E4")}, sections=[
+    Section("one", when(up, play("a")), until=Transition(timeout_s=1.0)),
+    Section("two", when(up, play("a")), until=Transition(timeout_s=1.0)),
+])
+"""
+    path = tmp_path / "w.py"
+    path.write_text(text)
+    watcher = _Watcher(path)
+    events: list = []
+    perf = Performance(load_piece(str(path)), reload=watcher, listeners=[lambda t, e, f: events.append((t, e, f))])
+
+    def frames():  # type: ignore[no-untyped-def]
+        for k in range(1, 61):
+            t = k / 30
+            if k == 10:  # the composer saves a change during section one
+                path.write_text(text.replace('when(up, play("a")), until=Transition(timeout_s=1.0)),\n])', 'when(up, play("b")), until=Transition(timeout_s=1.0)),\n])'))
+                os.utime(path, ns=(path.stat().st_mtime_ns + 10**9,) * 2)
+            hand = (-0.3, 1.9, 2.0) if (k // 5) % 2 else (-0.3, 0.9, 2.0)
+            yield frame(t, {0: body(HandLeft=hand)})
+
+    perf.run(frames(), VirtualClock(0.0))
+    played = {(f["section"], f["phrase"]) for _, e, f in events if e == "trigger"}
+    assert ("one", "a") in played and ("two", "b") in played and ("two", "a") not in played
+
+
+def test_the_live_display_shows_section_time_people_and_triggers():
+    import io
+
+    from rich.console import Console
+
+    from kuatro.clock import VirtualClock
+    from kuatro.piece.display import LiveDisplay
+    from kuatro.piece.loader import load_piece
+    from kuatro.piece.performance import Performance
+
+    from ..piece.conftest import body, frame
+
+    perf = Performance(load_piece(str(MINIMAL)))
+    frames = [frame(k / 30, {3: body(HandLeft=(-0.3, 1.9 if k > 20 else 0.9, 2.0))}) for k in range(1, 40)]
+    perf.run(frames, VirtualClock(0.0))
+    out = io.StringIO()
+    Console(file=out, width=100).print(LiveDisplay(perf))
+    text = out.getvalue()
+    assert "Minimal" in text and "1/1  only" in text and "left-hand-rises" in text and "chord" in text
+    assert "people" in text
