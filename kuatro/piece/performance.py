@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..clock import Clock
+from ..errors import PieceError
 from ..scene import SceneFrame
 from ..sound import ControlEvent, NoteEvent, SoundEvent
 from ..view import View, guard
@@ -179,6 +180,9 @@ class Performance:
         t = self.now(frame.t)
         m = self.tracker.update(_at(frame, t))
         self._last_motion = m
+        # Notes that fell due since the last frame go first, so that the events stay in time
+        # order; the notes of this frame's triggers that are due at once follow below.
+        self._deliver(t)
         if self.section is None and not self.ended:
             self._enter(self.piece.sections[0], m)
         elif self.section is not None:
@@ -261,6 +265,16 @@ class Performance:
     # ------------------------------------------------------------------ sound
 
     def _trigger(self, fire: Fire, action: Play) -> None:
+        try:
+            self._play(fire, action)
+        except (PieceError, ValueError, TypeError) as e:
+            # Chance can draw material that cannot sound (a transposition out of range): that
+            # cue stays silent this time, the show goes on.
+            if self.strict:
+                raise
+            log.error("%s: %s → %s failed: %s", action.where, fire.name, action.phrase_name, e)
+
+    def _play(self, fire: Fire, action: Play) -> None:
         section = self.section.name if self.section is not None else ""
         scale = action.velocity_scale(fire.speed_m_s)
         phrase = realise(action.phrase, self.rng, self._lookup)

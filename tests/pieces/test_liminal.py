@@ -54,6 +54,13 @@ def test_all_five_sections_in_order_driven_by_the_dancer(performance):
     assert events[-1]["t"] < 240
 
 
+def test_the_events_are_in_time_order(performance):
+    events, _ = performance
+    times = [e["t"] for e in events]
+    assert times == sorted(times)
+    assert {e["event"] for e in events} == {"start", "section", "trigger", "transition", "note", "end"}
+
+
 def test_triggers_from_the_left_hand_the_head_and_the_right_foot_in_every_section(performance):
     events, _ = performance
     by_section = Counter((e["section"], e["gesture"]) for e in events if e["event"] == "trigger")
