@@ -25,17 +25,21 @@ def format_report(report: CalibrationReport) -> list[str]:
         via = f"  via {' → '.join(s.via)}" if s.via else ""
         model = f"  model {s.extra['model']}" if "model" in s.extra else ""
         lines.append(
-            f"{s.client_id:<{width}}  {s.method}  residual {s.rms_m * 100:.2f} cm (median {s.median_m * 100:.2f} cm)"
+            f"{s.client_id:<{width}}  {s.method}  residual {s.rms_m * 100:.2f} cm (joints tracked in both views:"
+            f" {s.extra.get('rms_tracked_m', s.rms_m) * 100:.2f} cm RMS, {s.median_m * 100:.2f} cm median)"
             f"  fitness {s.fitness:.6f}  pairs {s.pairs}  time {s.time_s:.2f} s{model}{via}"
         )
         held = s.extra.get("held_out")
         if held:
             parts = ", ".join(f"{name} {h['held_out_rms_m'] * 100:.2f}" for name, h in held.items())
             in_sample = ", ".join(f"{name} {h['in_sample_rms_m'] * 100:.2f}" for name, h in held.items())
-            lines.append(f"{'':<{width}}  held-out RMS cm: {parts}")
-            lines.append(f"{'':<{width}}  in-sample RMS cm: {in_sample}")
+            lines.append(f"{'':<{width}}  held-out RMS cm (robust inliers): {parts}")
+            lines.append(f"{'':<{width}}  in-sample RMS cm (same joints): {in_sample}")
         if "rigid_rms_m" in s.extra and s.extra.get("model") != "rigid":
-            lines.append(f"{'':<{width}}  rigid fit residual {s.extra['rigid_rms_m'] * 100:.2f} cm")
+            lines.append(
+                f"{'':<{width}}  rigid fit: residual {s.extra['rigid_rms_m'] * 100:.2f} cm; over joints tracked in both"
+                f" views {s.extra['rigid_rms_tracked_m'] * 100:.2f} cm RMS, {s.extra['rigid_median_tracked_m'] * 100:.2f} cm median"
+            )
     return lines
 
 

@@ -59,7 +59,8 @@ class Kabsch(Calibration):
         o = self.options
         rigid = robust_fit(pairs.source, pairs.target, pairs.weight, model="rigid", body=pairs.body, ransac=o.ransac,
                            k=o.trim_k, floor_m=o.trim_floor_m, seed=self.seed)  # fmt: skip
-        extra: dict[str, object] = {"rigid_rms_m": residual_summary(rigid.matrix, pairs)["rms_m"]}
+        rigid_summary = residual_summary(rigid.matrix, pairs)
+        extra: dict[str, object] = {f"rigid_{k}": rigid_summary[k] for k in ("rms_m", "rms_tracked_m", "median_tracked_m")}
         if o.model == "auto":
             # Folds refit from the trimmed start only: RANSAC's one job (a sane start) is done.
             fitters = {m: self._fitter(m, ransac=0) for m in AUTO_CANDIDATES}

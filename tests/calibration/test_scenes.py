@@ -17,7 +17,7 @@ from kuatro.sim.scene import Dancer
 @pytest.mark.parametrize("n_sensors, seed", [(3, 0), (4, 1)])
 def test_kabsch_around_two_dancers_is_within_half_a_degree_and_a_centimetre(n_sensors: int, seed: int) -> None:
     scene = SimScene.around(n_sensors, 3.0, 2, seed, noise_m=0.015, outlier_rate=0.03)
-    obs = scene_observations(scene, 20.0)
+    obs = scene_observations(scene, 14.0)
     cal, report = calibrate_observations(obs, Kabsch(seed=seed), reference="sim0")
     truth = scene.true_calibration("sim0")
     assert set(cal.sensors) == {f"sim{k}" for k in range(n_sensors)}
