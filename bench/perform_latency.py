@@ -12,7 +12,12 @@ loopback latency (the network's share) and the frame period (the pipeline steps 
 ``--frame-hz``, so a datagram waits for the next tick: half a period on average, a whole one at
 worst), and with the time the performance itself takes per frame (gestures, scheduling, MIDI).
 
-    python bench/perform_latency.py [--seconds 20] [--frame-hz 30]
+    python bench/perform_latency.py [--seconds 20] [--frame-hz 30] [--liminal]
+
+``--liminal`` also times ``kuatro perform liminal --fast --seed 1`` (the whole piece, simulated
+sensors, virtual clock): performance seconds per wall second, and the share of the wall time
+that the performance itself (gestures, sections, scheduling, MIDI) takes beside the simulation
+and the fusion.
 """
 
 from __future__ import annotations
@@ -132,10 +137,48 @@ def measure(seconds: float, frame_hz: float, period_frames: int = 3) -> tuple[np
     return lat, np.array(step_times)
 
 
+def time_liminal() -> None:
+    import tempfile
+    from pathlib import Path
+
+    from kuatro.clock import VirtualClock
+    from kuatro.commands.perform import SIM_RADIUS_M, simulated_scene
+    from kuatro.piece.loader import load_piece
+    from kuatro.registry import load_plugins
+
+    plugins = load_plugins(entry_points=False)
+    piece = load_piece("liminal", plugins)
+    scene = simulated_scene(piece, 1)
+    clock = VirtualClock(0.0)
+    core = FusionCore(scene.true_calibration())
+    pipeline = Pipeline(core, scene.sensors(duration_s=piece.choreography.end_s + 5), clock)
+    with tempfile.TemporaryDirectory() as tmp:
+        midi = MidiView(options={"file": str(Path(tmp) / "liminal.mid")})
+        perf = Performance(piece, seed=1, views=[midi])
+        step = perf.step
+        spent = [0.0]
+
+        def timed_step(frame):  # type: ignore[no-untyped-def]
+            t0 = time.perf_counter()
+            step(frame)
+            spent[0] += time.perf_counter() - t0
+
+        perf.step = timed_step  # type: ignore[method-assign]
+        t0 = time.perf_counter()
+        reason = perf.run(pipeline.frames(), clock)
+        wall = time.perf_counter() - t0
+    print(
+        f"liminal --fast --seed 1 ({SIM_RADIUS_M:g} m stage, {len(scene.poses)} simulated sensors): {perf.status.t:.1f} s of"
+        f" performance in {wall:.1f} s wall = {perf.status.t / wall:.1f}× real time (ended: {reason});"
+        f" the performance's own share {spent[0] / wall:.1%} of the wall time"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--frame-hz", type=float, action="append", default=[])
+    ap.add_argument("--liminal", action="store_true", help="also time the whole of Liminal Space under --fast")
     args = ap.parse_args()
     udp = udp_baseline()
     u50, u99 = np.percentile(udp, [50, 99]) * 1e3
@@ -151,6 +194,8 @@ def main() -> None:
             f" the performance's own step per frame p50 {s50:.3f} ms, p99 {s99:.3f} ms"
             f" = {s50 / period:.3f} / {s99 / period:.3f} frame periods"
         )
+    if args.liminal:
+        time_liminal()
 
 
 if __name__ == "__main__":

@@ -1,1 +1,28 @@
-"""kuatro/piece"""
+"""The composer's API: pieces as scores of sections, gestures and phrases.
+
+A piece is a Python script that defines ``piece = Piece(...)``; ``kuatro perform SCRIPT`` (or a
+registered name: ``kuatro perform liminal``) performs it. Everything a script needs comes from
+one import::
+
+    from kuatro.piece.api import *
+    from kuatro.sim.choreography import Choreography, raise_hand
+
+    left_hand_rises = above("HandLeft", "Head", hysteresis=0.15, name="left-hand-rises")
+    piece = Piece(
+        title="Minimal",
+        phrases={"chord": phrase("G2+D3+B3*2")},
+        sections=[Section("only", when(left_hand_rises, play("chord")))],
+        choreography=Choreography([raise_hand("left", at=2.0)]),
+    )
+
+Modules:
+
+- ``gestures``: conditions over the fused skeletons (stage coordinates), vectorised over people,
+  each with hysteresis, a refractory time and ``who`` (any, each, all, the k-th person);
+  ``zones``: ``Box`` and ``Cylinder``.
+- ``score``: ``Piece``, ``Section``, ``Transition``, ``when``/``play`` (cues).
+- ``material``: chance drawn from the performance's seed (``one_of``, ``markov``, ``humanized``).
+- ``loader``: scripts by name or path; every mistake is a ``PieceError`` "file:line: what".
+- ``performance``: the loop (frames → gestures → sections → notes → views), deterministic
+  under a virtual clock; ``events``: the JSON Lines events; ``display``: the live display.
+"""
