@@ -12,7 +12,9 @@ Time is performance time: seconds since the performance began on the run's clock
 
 from __future__ import annotations
 
+import contextlib
 import heapq
+import sys
 import itertools
 import logging
 from collections import deque
@@ -23,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..clock import Clock
-from ..errors import PieceError
+from ..errors import KuatroError, PieceError
 from ..scene import SceneFrame
 from ..sound import ControlEvent, NoteEvent, SoundEvent
 from ..view import View, guard
@@ -161,7 +163,18 @@ class Performance:
         """The performance starts at clock time ``start_t``."""
         self.start_t = start_t
         for view in list(self.views):
-            guard(view, "open", view.open, self.views, self.strict)
+            try:
+                view.open()
+            except KuatroError:
+                # A port or file the user asked for cannot be had: that is their error to fix,
+                # before the show rather than silently during it.
+                for other in self.views:
+                    with contextlib.suppress(Exception):
+                        other.close()
+                self._closed = True
+                raise
+            except Exception:
+                guard(view, "open", _reraise, self.views, self.strict)
         self._sound = [v for v in self._sound if v in self.views]
         self._scene = [v for v in self._scene if v in self.views]
         self._emit(
@@ -360,6 +373,11 @@ class Performance:
         self.status.t = t
         log.info("end (%s) at t=%.1f s: %d notes", reason, t, self.notes_played)
         self._emit(t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played)
+
+
+def _reraise() -> None:
+    """Re-raise the exception being handled, inside ``guard`` (which logs and disables)."""
+    raise sys.exc_info()[1]  # type: ignore[misc]
 
 
 class _Timeout:

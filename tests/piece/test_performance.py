@@ -168,3 +168,32 @@ def test_a_section_without_until_lasts_until_the_frames_end():
     assert perf.run(frames(6.0), VirtualClock(100.0)) == "frames"
     assert [e for e, _ in events].count("trigger") >= 1
     assert events[-1][0] == "end" and events[-1][1]["reason"] == "frames"
+
+
+def test_a_port_that_cannot_be_opened_stops_the_show_before_it_starts():
+    from kuatro.errors import ConfigError
+
+    class NoPort(Recorder):
+        name = "noport"
+
+        def open(self) -> None:
+            raise ConfigError("views.noport: cannot open port 'Nope'")
+
+    rec = Recorder()
+    perf = Performance(make_piece(), views=[rec, NoPort()])
+    with pytest.raises(ConfigError, match="Nope"):
+        perf.run(frames(), VirtualClock(100.0))
+    assert rec.closed == 1
+
+
+def test_a_view_that_crashes_on_open_is_disabled():
+    class Crash(Recorder):
+        name = "crash"
+
+        def open(self) -> None:
+            raise RuntimeError("driver bug")
+
+    rec = Recorder()
+    perf = Performance(make_piece(), views=[Crash(), rec])
+    assert perf.run(frames(), VirtualClock(100.0)) == "piece"
+    assert any(isinstance(e, NoteEvent) for e in rec.played)
