@@ -66,9 +66,9 @@ def sim_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, np.nda
     from kuatro.calibration.simdata import scene_observations
     from kuatro.sim import SimScene  # type: ignore[attr-defined]
 
-    scene = SimScene.around(3, 3.0, 2, seed)
+    scene = SimScene.around(3, 3.0, 2, seed, noise_m=0.015, outlier_rate=0.03)
     obs = scene_observations(scene, seconds)
-    cal = scene.true_calibration("k1") if "k1" in obs.sensors else scene.true_calibration(obs.sensors[0])
+    cal = scene.true_calibration(scene.poses[0].client_id)
     return obs, {cid: cal.matrix(cid) for cid in obs.sensors}
 
 

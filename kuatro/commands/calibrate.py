@@ -68,7 +68,7 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
         if not Path(take).exists():
             raise ConfigError(f"{take}: no such take")
     cal, report = calibrate_takes(args.takes, method, reference=args.reference, seed=args.seed,
-                                  refine=not args.no_refine, stage=not args.no_stage)  # fmt: skip
+                                  refine=args.refine, stage=not args.no_stage)  # fmt: skip
     for line in format_report(report):
         print(line)
     if args.compare:
@@ -98,6 +98,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
                    help="a method option, e.g. model=rigid (repeatable)")  # fmt: skip
     p.add_argument("--compare", action="store_true", help="also fit every other method on the same pairs")
     p.add_argument("--seed", type=int, default=0, help="seed for the randomised methods")
-    p.add_argument("--no-refine", action="store_true", help="keep chained transforms as fitted")
+    p.add_argument("--refine", action="store_true",
+                   help="adjust all transforms jointly over every overlapping pair (closes loops)")  # fmt: skip
     p.add_argument("--no-stage", action="store_true", help="do not estimate the floor-aligned stage frame")
     p.set_defaults(handler=run)
