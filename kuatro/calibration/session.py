@@ -98,6 +98,10 @@ def calibrate_observations(
     sensors = [s for s in obs.sensors if obs.frames(s) > 0]
     if len(sensors) < 1:
         raise CalibrationError(f"{source}: no skeletons in the take")
+    blind = [s for s in obs.sensors if obs.frames(s) == 0]
+    if blind:
+        raise CalibrationError(f"{source}: sensor(s) {', '.join(blind)} saw nobody, so they cannot be calibrated; "
+                               "record a take where someone walks through every sensor's view")  # fmt: skip
     if reference is not None and reference not in sensors:
         known = ", ".join(sensors) or "none"
         raise CalibrationError(f"{source}: reference {reference!r} is not a sensor of the take (sensors: {known})")

@@ -13,7 +13,7 @@ from kuatro.calibration.file import load_calibration
 from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_error
 from kuatro.cli import main
 from kuatro.protocol import client_joint_message
-from kuatro.take import TakeWriter
+from kuatro.take import TakeWriter, read_take
 
 POSES = {
     "left": to_matrix(rotation_y(np.radians(150)), np.array([-1.5, 0.9, 2.6])),
@@ -82,6 +82,13 @@ def test_user_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Capt
     assert main(["calibrate", str(take), "--out", str(out), "--reference", "k9"]) == 2
     assert "reference 'k9' is not a sensor" in capsys.readouterr().err
     assert main(["calibrate", str(tmp_path / "missing.take.jsonl"), "--out", str(out)]) == 2
+    blind = tmp_path / "blind.take.jsonl"
+    with TakeWriter(blind) as w:
+        w.write(0.0, "/registerDevice", ["k9", "simulated"])
+        for line in list(read_take(take))[3:]:
+            w.write(line.t, line.address, list(line.args))
+    assert main(["calibrate", str(blind), "--out", str(out)]) == 2
+    assert "k9 saw nobody" in capsys.readouterr().err
     assert not out.exists()
 
 
