@@ -4,7 +4,7 @@ for ``ga``, the convergence of the best fitness over epochs across 20 runs with 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -24,10 +24,10 @@ def ga_convergence(pairs: PointPairs, params: GAParams, runs: int = 20, seed: in
     return np.stack([run_ga(pairs.source, pairs.target, pairs.weight, params, seed=seed + k).history for k in range(runs)])
 
 
-def plot_report(report: CalibrationReport, methods: Mapping[str, type[Calibration]], path: str | Path,
+def plot_report(report: CalibrationReport, methods: Mapping[str, Callable[[], Calibration]], path: str | Path,
                 *, seed: int = 0, runs: int = 20) -> None:  # fmt: skip
-    """Write a PNG: Fig. 5 for every direct sensor pair and method; Fig. 4 when ``ga`` is among
-    the methods."""
+    """Write a PNG: Fig. 5 for every direct sensor pair and method (``methods`` maps a name to
+    a factory of the configured method); Fig. 4 when ``ga`` is among them."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,8 +37,8 @@ def plot_report(report: CalibrationReport, methods: Mapping[str, type[Calibratio
     fig, axes = plt.subplots(1, 2 if with_ga else 1, figsize=(13 if with_ga else 8, 4.5), squeeze=False)
     ax = axes[0, 0]
     for edge in report.edges:
-        for name, cls in methods.items():
-            res = cls(seed=seed).fit(edge.pairs)
+        for name, make in methods.items():
+            res = make().fit(edge.pairs)
             t, f = fitness_per_body(res.matrix, edge.pairs)
             ax.plot(t, f, lw=0.8, label=f"{name} {edge.source}→{edge.target} (mean {f.mean():.5f})")
     ax.set_xlabel("time (s)")
@@ -48,7 +48,7 @@ def plot_report(report: CalibrationReport, methods: Mapping[str, type[Calibratio
     ax.grid(alpha=0.3)
     if with_ga and report.edges:
         edge = report.edges[0]
-        ga = methods["ga"](seed=seed)
+        ga = methods["ga"]()
         params = ga.params() if hasattr(ga, "params") else GAParams()
         hist = ga_convergence(edge.pairs, params, runs=runs, seed=seed)
         epochs = np.arange(1, hist.shape[1] + 1)

@@ -7,9 +7,11 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 from .. import hookimpl
+from ..calibration.base import Calibration
 from ..calibration.metrics import make_result
 from ..calibration.session import CalibrationReport, calibrate_takes
 from ..errors import ConfigError
@@ -80,8 +82,13 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
     if args.plot:
         from ..calibration.plot import plot_report
 
-        methods = sorted(plugins.calibrations) if args.compare else [args.method]
-        plot_report(report, {name: plugins.calibration(name) for name in methods}, args.plot, seed=args.seed)
+        names = sorted(plugins.calibrations) if args.compare else [args.method]
+
+        def factory(name: str) -> Callable[[], Calibration]:
+            # The chosen method keeps its --option values; the others run with their defaults.
+            return lambda: plugins.calibration(name)(options if name == args.method else None, seed=args.seed)
+
+        plot_report(report, {name: factory(name) for name in names}, args.plot, seed=args.seed)
         print(f"wrote {args.plot}")
     return 0
 

@@ -100,3 +100,16 @@ def test_the_real_take(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert "held-out RMS cm" in text and "compare" in text
     entry = load_calibration(out).sensors["sub"]
     assert entry.rms_m is not None and entry.rms_m < 0.035
+
+
+def test_ga_plot_has_the_convergence_panel(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    take = tmp_path / "three.take.jsonl"
+    _write_take(take, seconds=4.0)
+    png = tmp_path / "ga.png"
+    args = ["calibrate", str(take), "--method", "ga", "--option", "epochs=40", "--out", str(tmp_path / "c.yaml"),
+            "--reference", "left", "--plot", str(png), "--no-stage"]  # fmt: skip
+    assert main(args) == 0
+    import matplotlib.image
+
+    image = matplotlib.image.imread(png)
+    assert image.shape[1] > 1.5 * image.shape[0]  # two panels side by side: Fig. 5 and Fig. 4
