@@ -181,9 +181,16 @@ def _summary(m_s: np.ndarray, m_other: np.ndarray, p_s: np.ndarray, p_other: np.
 
 
 def _file_extra(res: CalibrationResult, summary: dict[str, float]) -> dict[str, Any]:
+    """The per-sensor keys beyond SPEC §4's: the fitness, and for a model chosen by validation,
+    the choice with its held-out residuals (metres) beside the rigid fit's residual."""
     out: dict[str, Any] = {"fitness": round(1.0 / (1.0 + summary["mse_m2"]), 6)}
     if "model" in res.extra:
         out["model"] = res.extra["model"]
+    if "rigid_rms_m" in res.extra and res.extra.get("model") != "rigid":
+        out["rigid_rms_m"] = round(float(res.extra["rigid_rms_m"]), 6)
+    held = res.extra.get("held_out")
+    if held:
+        out["held_out_rms_m"] = {name: h["held_out_rms_m"] for name, h in held.items()}
     return out
 
 
