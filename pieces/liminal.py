@@ -37,9 +37,11 @@ left_hand_rises = all_of(
     hold_s=0.2, refractory_s=2.0, name="left-hand-rises",
 )  # fmt: skip
 
+# The Kinect sees the head as one point: a turn shows as the Head leaving the Neck's vertical
+# along the shoulders (either way). Turning back through the middle must not count again.
 head_turns = offset(
     "Head", "Neck", along=("ShoulderRight", "ShoulderLeft"), beyond=0.05, either_way=True,
-    hysteresis=0.025, hold_s=0.25, refractory_s=2.0, name="head-turns",
+    hysteresis=0.03, hold_s=0.25, refractory_s=3.0, name="head-turns",
 )  # fmt: skip
 
 right_foot_kicks = above("FootRight", 0.35, hysteresis=0.2, hold_s=0.1, refractory_s=1.5, name="right-foot-kicks")
@@ -159,9 +161,9 @@ piece = Piece(
             raise_hand("left", at=113.0, hold=1.5), turn_head(at=117.5, yaw_deg=-60), kick("right", at=121.5),
             walk_to(CENTRE, at=123.5, speed=0.7, face_deg=180),
             # V. Return
-            raise_hand("left", at=134.0, hold=2.0), turn_head(at=139.0, yaw_deg=-60), kick("right", at=143.5),
-            raise_hand("left", at=147.0, hold=2.0),
-            keep_still(at=152.0, duration=8.0),
+            raise_hand("left", at=133.0, hold=2.0), turn_head(at=137.5, yaw_deg=-60), kick("right", at=141.5),
+            raise_hand("left", at=144.5, hold=2.0), turn_head(at=149.0, yaw_deg=60), kick("right", at=153.0),
+            keep_still(at=155.0, duration=8.0),
         ],
         energy=0.35,
     ),
