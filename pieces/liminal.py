@@ -55,14 +55,15 @@ stillness = still(for_s=4.0, name="stillness")
 
 # ------------------------------------------------------------------------------ phrases
 # I: the Sarabande as written. II: its melodic fragments. III: the fragments transformed.
-# IV: chance in its idiom. V: the opening returns, slowed, and the cadence.
+# IV: chance in its idiom. V: the opening returns, slowed, and the cadence. Everything stays
+# within the cello's range (C2 and up), as the instrument of the piece would play it.
 
 S = PHRASES
 phrases = {
     # I. Threshold
     "opening-chords": S["opening-chords"],
     "answer": S["answer"],
-    "opening-chord": S["opening-chord"].transpose(-12).augment(2),
+    "opening-chord": S["opening-chord"].augment(2),
     # II. Memory
     "descent": S["descent"],
     "ascent": S["ascent"],
@@ -73,12 +74,12 @@ phrases = {
     # III. Mirror
     "opening-mirrored": S["opening-chords"].invert("D3"),
     "chromatic-reversed": S["chromatic"].retrograde(),
-    "sequence-stretched": S["sequence"].augment(2).transpose(-12),
+    "sequence-stretched": S["sequence"].augment(2),
     "answer-inverted": S["answer"].invert("A3").retrograde(),
     "mirror": one_of({"chromatic-reversed": 2, "answer-inverted": 1}),
     # IV. Chance
-    "chance-melody": markov([S[name] for name in MELODIC], notes=12, start_pitch=62, low=50, high=74, name="chance-melody"),
-    "chance-bass": markov([S[name] for name in MELODIC], notes=6, start_pitch=43, low=31, high=50, name="chance-bass"),
+    "chance-melody": markov([S[name] for name in MELODIC], notes=12, start_pitch=62, low=54, high=74, name="chance-melody"),
+    "chance-low": markov([S[name] for name in MELODIC], notes=6, start_pitch=55, low=53, high=65, name="chance-low"),
     "chance-fragment": humanized(one_of(["descent", "turn", "chromatic-reversed", "answer-inverted"]), timing_beats=0.05),
     # V. Return
     "opening-slow": S["opening-chords"].augment(2),
@@ -127,7 +128,7 @@ piece = Piece(
             "IV. Chance",
             when(left_hand_rises, play("chance-melody")),
             when(head_turns, play("chance-fragment")),
-            when(right_foot_kicks, play("chance-bass")),
+            when(right_foot_kicks, play("chance-low")),
             until=Transition(returns_to_centre, after_s=10, timeout_s=60),
             tempo=72,
         ),

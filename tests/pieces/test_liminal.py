@@ -84,10 +84,11 @@ def test_the_midi_file_holds_the_notes_with_pitches_from_the_sarabande(performan
     first = [e for e in events if e["event"] == "note"][:3]
     assert sorted(e["pitch"] for e in first) == sorted(PHRASES["opening-chord"].pitches)
     written = [e["pitch"] for e in events if e["event"] == "note" and e["source"].startswith(("I.", "II."))]
-    assert set(written) <= sarabande_pitches() | {p - 12 for p in sarabande_pitches()}
+    assert set(written) <= sarabande_pitches()
     # The arc: the Sarabande's own pitches dominate the whole performance.
     every = [m.note for m in notes]
     assert sum(p in sarabande_pitches() for p in every) / len(every) > 0.7
+    assert 36 <= min(every) and max(every) <= 81  # a cello's range, C2 to A5
     programs = [m for m in mido.MidiFile(mid) if m.type == "program_change"]
     assert programs and all(p.program == 42 for p in programs)  # cello
 
