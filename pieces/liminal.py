@@ -10,9 +10,9 @@ piece closes on its final cadence. The dancer drives every transition with a del
 (both arms raised and held, a walk across the threshold, a deep squat, a walk back to the centre,
 stillness); a time limit in each section keeps the piece moving if the gesture never comes.
 
-Stage coordinates: metres, y = height above the floor; the simulated stage is a circle of
-sensors round the centre (0, 0), the main one at (0, −3) looking along +z, towards the
-audience's side of the dancer.
+Stage coordinates: metres, y = height above the floor, (x, z) on the floor. The simulated stage
+is a circle of three sensors round the centre (0, 0); the dancer faces the first of them, at
+(0, −3) looking along +z.
 """
 
 from __future__ import annotations
