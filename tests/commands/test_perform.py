@@ -207,3 +207,25 @@ def test_the_live_display_shows_section_time_people_and_triggers():
     text = out.getvalue()
     assert "Minimal" in text and "1/1  only" in text and "left-hand-rises" in text and "chord" in text
     assert "people" in text
+
+
+SQUATS = ROOT.parent / "shared" / "data" / "takes" / "azure-dual-squats.take.jsonl"
+
+
+@pytest.mark.skipif(not SQUATS.is_file(), reason="the real recording shared/data/takes/azure-dual-squats.take.jsonl is absent")
+def test_a_real_recording_drives_a_piece(tmp_path):
+    """Two real Azure Kinect cameras, one person doing squats: each squat (the hip sinking to
+    the knee) plays a note."""
+    piece = tmp_path / "squats.py"
+    piece.write_text(
+        "from kuatro.piece.api import *\n"
+        "down = distance('SpineBase', 'KneeLeft', below=0.3, hysteresis=0.08, refractory_s=0.5, name='squats')\n"
+        "piece = Piece(title='Squats', phrases={'n': phrase('G2')}, sections=[Section('only', when(down, play('n')))])\n"
+    )
+    ev = tmp_path / "ev.jsonl"
+    argv = ["--no-entry-points", "perform", str(piece), "--fast", "--sensor", f"replay:{SQUATS}", "--events", str(ev), "--midi-file", str(tmp_path / "m.mid")]
+    assert main(argv) == 0
+    lines = events(ev)
+    triggers = [e for e in lines if e["event"] == "trigger"]
+    assert 3 <= len(triggers) <= 15
+    assert lines[-1]["reason"] == "frames" and lines[-1]["t"] > 30  # the whole 33 s take
