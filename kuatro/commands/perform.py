@@ -59,14 +59,17 @@ def build_sensors(args: argparse.Namespace, plugins: Plugins, piece: Piece) -> t
     calibration = load_calibration(args.calibration) if args.calibration else None
     if args.sensor:
         sensors: list[Sensor] = []
-        names = [spec.partition(":")[0] for spec in args.sensor]
         for i, spec in enumerate(args.sensor):
             name, _, argument = spec.partition(":")
             cls = plugins.sensor(name)
             if args.fast and cls.realtime_only:
                 raise ConfigError(f"--sensor {spec}: {name} runs only in real time; drop --fast")
-            client_id = f"{name}{i}" if names.count(name) > 1 else None
-            sensors.append(cls(argument or None, client_id=client_id, seed=args.seed + i))
+            sensor = cls(argument or None, seed=args.seed)
+            # Plugins name their clients (sim0, sim1, …); two of a kind that would share a
+            # name are told apart by their position on the command line.
+            if any(s.client_id == sensor.client_id for s in sensors):
+                sensor = cls(argument or None, client_id=f"{sensor.client_id}{i}", seed=args.seed)
+            sensors.append(sensor)
         return sensors, calibration or CalibrationSet(), ", ".join(args.sensor)
     if args.listen:
         return [], calibration or CalibrationSet(), f"network clients on {args.listen}"
