@@ -127,31 +127,34 @@ class Performance:
     def run(self, frames: Iterable[SceneFrame], clock: Clock, *, duration_s: float | None = None) -> str:
         """Perform over ``frames`` (from a ``Pipeline``), then let the last notes ring and close
         the views. Returns why it ended: ``piece`` (the last section ended), ``duration``,
-        ``frames`` (the sensors or the choreography ended) or ``interrupted`` (Ctrl-C)."""
+        ``frames`` (the sensors or the choreography ended) or ``interrupted`` (Ctrl-C). Any other
+        exception propagates after the views are closed."""
         self.begin(clock.now())
         iterator = iter(frames)
         reason = "frames"
         try:
-            for frame in iterator:
-                self.step(frame)
-                if self.ended:
-                    reason = self.ended
-                    break
-                if duration_s is not None and self.now(frame.t) >= duration_s - 1e-9:
-                    reason = "duration"
-                    break
-        except KeyboardInterrupt:
-            reason = "interrupted"
-        finally:
-            close = getattr(iterator, "close", None)
-            if close is not None:
-                close()  # stops the pipeline's sensors
-        try:
+            try:
+                for frame in iterator:
+                    self.step(frame)
+                    if self.ended:
+                        reason = self.ended
+                        break
+                    if duration_s is not None and self.now(frame.t) >= duration_s - 1e-9:
+                        reason = "duration"
+                        break
+            finally:
+                close = getattr(iterator, "close", None)
+                if close is not None:
+                    close()  # stops the pipeline's sensors
             if reason == "piece":
                 self.ring_out(clock)
         except KeyboardInterrupt:
             reason = "interrupted"
+        except BaseException:
+            reason = "error"
+            raise
         finally:
+            # Whatever happened, the views close: every sounding note ends.
             self.finish(clock.now(), reason)
         return reason
 

@@ -197,3 +197,14 @@ def test_a_view_that_crashes_on_open_is_disabled():
     perf = Performance(make_piece(), views=[Crash(), rec])
     assert perf.run(frames(), VirtualClock(100.0)) == "piece"
     assert any(isinstance(e, NoteEvent) for e in rec.played)
+
+
+def test_a_failing_sensor_still_closes_the_views():
+    def failing() -> Iterator[SceneFrame]:
+        yield from list(frames())[:40]
+        raise OSError("the sensor's cable came out")
+
+    rec = Recorder()
+    with pytest.raises(OSError, match="cable"):
+        Performance(make_piece(), views=[rec]).run(failing(), VirtualClock(100.0))
+    assert rec.closed == 1
