@@ -89,7 +89,7 @@ def test_a_clean_sensor_never_fires_even_when_the_dancer_walks_out(tmp_path: Pat
 # ------------------------------------------------------------------ on a simulated performance
 
 
-def _sim_feed(seconds: float, bump: np.ndarray | None, bump_at: float, seed: int = 4):
+def _sim_feed(seconds: float, bump: np.ndarray | None, bump_at: float, seed: int = 4, dancers: object = 1):
     """(t, sim1's skeleton in its own space, conf, the others' fused skeleton, conf) from the
     simulator; after ``bump_at`` sim1 has been knocked by ``bump`` (a motion in its own frame),
     which its calibration does not know."""
@@ -97,7 +97,7 @@ def _sim_feed(seconds: float, bump: np.ndarray | None, bump_at: float, seed: int
     from kuatro.calibration.simdata import scene_records
     from kuatro.sim import SimScene
 
-    scene = SimScene.around(3, 3.0, 1, seed, noise_m=0.015, outlier_rate=0.03)
+    scene = SimScene.around(3, 3.0, dancers, seed, noise_m=0.015, outlier_rate=0.03)
     truth = scene.true_calibration("sim0")
     obs = observations_from_records(scene_records(scene, seconds))
     for track in obs.tracks["sim1"]:
@@ -149,3 +149,18 @@ def test_a_clean_simulated_performance_never_fires(tmp_path: Path) -> None:
         fired += monitor.poll(t)
         assert monitor.weight("sim1") == 1.0
     assert fired == [] and not (tmp_path / "cal.yaml").exists()
+
+
+def test_a_dancer_who_walks_out_of_view_and_back_is_not_drift(tmp_path: Path) -> None:
+    from kuatro.sim import Choreography, SimScene
+    from kuatro.sim.choreography import enter, free_dance, leave
+
+    score = Choreography([free_dance(0.0, 12.0), leave(at=12.0), enter(at=22.0), free_dance(26.0, 14.0)], energy=1.0)
+    cal = SimScene.around(3, 3.0, 1, 5).true_calibration("sim0")
+    monitor = DriftMonitor(cal, save_path=tmp_path / "cal.yaml")
+    times = []
+    for t, seen, conf, fused, fconf in sorted(_sim_feed(40.0, None, 0.0, seed=5, dancers=[score]), key=lambda r: r[0]):
+        monitor.observe(t, "sim1", seen, conf, fused, fconf)
+        assert monitor.poll(t) == [] and monitor.weight("sim1") == 1.0
+        times.append(t)
+    assert np.diff(times).max() > 8.0  # the dancer really was out of view for a while
