@@ -61,7 +61,7 @@ def test_around_an_area_every_sensor_pairs_directly_and_refinement_keeps_it_tigh
                                     rotation_y(np.radians(120 * i)) @ np.array([0.0, 0.8, 3.2]))
              for i in range(3)}  # fmt: skip
     obs = observations_from_records(_scene(world, times, poses, reach_m=10.0))
-    cal, report = calibrate_observations(obs, Kabsch({"model": "rigid"}), reference="k1")
+    cal, report = calibrate_observations(obs, Kabsch({"model": "rigid"}), reference="k1", refine=True)
     assert len(report.edges) == 3
     for cid, pose in poses.items():
         truth = np.linalg.inv(poses["k1"]) @ pose
