@@ -84,11 +84,19 @@ class FusionCore:
         grace_s: float = 1.0,
         stale_s: float = STALE_S,
         monitor: DriftMonitorLike | None = None,
+        monitor_every_s: float = 0.1,
+        on_recalibration: Any = None,
     ) -> None:
+        """:param monitor: live re-calibration (``kuatro.calibration.live.DriftMonitor``); it
+            sees each sensor beside the others' fusion every ``monitor_every_s``.
+        :param on_recalibration: called with each ``Recalibration`` the monitor makes."""
         self.calibration = calibration or CalibrationSet()
         self.identity = IdentityTracker(grace_s)
         self.stale_s = stale_s
         self.monitor = monitor
+        self.monitor_every_s = monitor_every_s
+        self.on_recalibration = on_recalibration
+        self._last_observe = -np.inf
         self.clients: dict[str, ClientState] = {}
         self.tracks: dict[TrackKey, Track] = {}
         self.stats = Stats()
@@ -219,6 +227,9 @@ class FusionCore:
         out_pos = np.full((len(people), N_JOINTS, 3), np.nan)
         out_conf = np.zeros((len(people), N_JOINTS))
         out_hands = np.zeros((len(people), 2), dtype=np.int8)
+        observe = self.monitor is not None and now - self._last_observe >= self.monitor_every_s
+        if observe:
+            self._last_observe = now
         for j, person in enumerate(people):  # one fusion per person
             track_keys = sorted(person.tracks)
             rows = [row_of[k] for k in track_keys]
@@ -230,13 +241,15 @@ class FusionCore:
             centre = body_centre(out_pos[j], out_conf[j])
             self.identity.set_centre(person.id, centre)
             self._previous[person.id] = out_pos[j]
-            if self.monitor is not None and len(rows) > 1:
+            if observe and len(rows) > 1:
                 self._observe(now, person.id, track_keys, pos[rows], conf[rows], weights)
         for pid in lost:
             self._previous.pop(pid, None)
         if self.monitor is not None:
             for change in self.monitor.poll(now):
                 self._matrices.pop(change.client_id, None)
+                if self.on_recalibration is not None:
+                    self.on_recalibration(change)
         new_centres = tuple(
             tuple(float(v) for v in self.identity.persons[pid].centre) for pid in new if pid in self.identity.persons
         )

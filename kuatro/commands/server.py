@@ -29,7 +29,24 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     cal_path = args.calibration or inst.calibration
     calibration = load_calibration(cal_path) if cal_path else CalibrationSet()
     grace_s = args.grace if args.grace is not None else (inst.grace_s or 1.0)
-    core = FusionCore(calibration, grace_s=grace_s)
+    monitor = None
+    if cal_path and args.recalibrate and len(calibration.sensors) > 1:
+        # Live re-calibration (paper §3.4): a bumped sensor is noticed, weighted down,
+        # re-calibrated from recent data, and the file is rewritten atomically.
+        from ..calibration.live import DriftMonitor
+
+        monitor = DriftMonitor(calibration, save_path=cal_path)
+
+    def recalibrated(change: Any) -> None:
+        log.warning(
+            "sensor %s moved: re-calibrated, residual %.1f cm → %.1f cm; saved %s",
+            change.client_id, change.before_rms_m * 100, change.after_rms_m * 100, cal_path,
+        )  # fmt: skip
+        plugins.pm.hook.calibration_changed(
+            client_id=change.client_id, before_rms_m=change.before_rms_m, after_rms_m=change.after_rms_m, path=cal_path
+        )
+
+    core = FusionCore(calibration, grace_s=grace_s, monitor=monitor, on_recalibration=recalibrated)
     views = []
     for spec in inst.views:
         try:
@@ -96,4 +113,8 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--config", metavar="FILE", help="installation file (YAML)")
     p.add_argument("--grace", type=float, metavar="SECONDS", help="keep ids through this much loss of tracking (default 1)")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
+    p.add_argument(
+        "--no-recalibrate", dest="recalibrate", action="store_false",
+        help="do not re-calibrate a sensor that was bumped (on by default with --calibration)",
+    )  # fmt: skip
     p.set_defaults(handler=run)

@@ -1,0 +1,90 @@
+"""Live re-calibration inside the fusion core: a bumped sensor in a simulated performance is
+noticed, weighted down and re-calibrated; a clean performance never is."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from kuatro.calibration.file import load_calibration
+from kuatro.calibration.live import DriftMonitor
+from kuatro.clock import Clock, VirtualClock
+from kuatro.core import FusionCore
+from kuatro.pipeline import Pipeline
+from kuatro.protocol import client_joint_message, parse_client_message
+from kuatro.sensor import Capture, Sensor
+from kuatro.sim.scene import SimScene
+
+from bodies import yaw_matrix
+
+BUMP_AT = 12.0
+
+
+class Bumped(Sensor):
+    """A simulated sensor that is knocked at ``at``: from then on it sees the room from a pose
+    rotated and shifted by ``bump`` (in its own camera space)."""
+
+    name = "bumped"
+
+    def __init__(self, inner: Sensor, bump: np.ndarray, at: float) -> None:
+        super().__init__(client_id=inner.client_id)
+        self.inner, self.bump_inv, self.at = inner, np.linalg.inv(bump), at
+
+    def _captures(self, clock: Clock) -> Iterator[Capture]:
+        start = clock.now()
+        for capture in self.inner.captures(clock):
+            if capture.t - start < self.at:
+                yield capture
+                continue
+            messages = []
+            for address, args in capture.messages:
+                if address == "/jointCoordinates":
+                    rec = parse_client_message(address, args)
+                    moved = rec.positions @ self.bump_inv[:3, :3].T + self.bump_inv[:3, 3]
+                    address, args = client_joint_message(rec.client_id, rec.user_id, moved, rec.confidence)
+                messages.append((address, args))
+            yield Capture(capture.t, tuple(messages), capture.stamp)
+
+
+def perform(tmp_path, bump: np.ndarray | None, seconds: float = 26.0):
+    scene = SimScene.around(3, radius_m=3.0, dancers=1, seed=4)
+    calibration = scene.true_calibration("sim0")
+    path = tmp_path / "room.yaml"
+    calibration.save(path)
+    changes = []
+    monitor = DriftMonitor(calibration, save_path=path)
+    core = FusionCore(calibration, monitor=monitor, on_recalibration=changes.append)
+    sensors: list[Sensor] = [scene.sensor(p.client_id) for p in scene.poses]
+    if bump is not None:
+        sensors[2] = Bumped(sensors[2], bump, BUMP_AT)
+    clock = VirtualClock(0.0)
+    weights = []
+    for frame in Pipeline(core, sensors, clock).frames(seconds):
+        weights.append((frame.t, monitor.weight("sim2")))
+    return scene, calibration, path, changes, weights
+
+
+@pytest.mark.slow
+def test_a_bumped_sensor_is_recalibrated_and_saved(tmp_path):
+    bump = yaw_matrix(7.0, (0.15, 0.0, 0.1))
+    scene, calibration, path, changes, weights = perform(tmp_path, bump)
+    assert [c.client_id for c in changes] == ["sim2"]
+    change = changes[0]
+    assert change.after_rms_m < change.before_rms_m / 2
+    # the new matrix is the true one of the moved sensor
+    truth = scene.true_calibration("sim0").matrix("sim2") @ bump
+    saved = load_calibration(path).matrix("sim2")
+    angle = np.degrees(np.arccos(np.clip((np.trace(saved[:3, :3].T @ truth[:3, :3]) - 1) / 2, -1, 1)))
+    assert angle < 1.0 and np.linalg.norm(saved[:3, 3] - truth[:3, 3]) < 0.03
+    # weighted down while suspect, within a few seconds of the bump
+    suspect = [t for t, w in weights if w < 1.0]
+    assert suspect and BUMP_AT < suspect[0] < BUMP_AT + 5.0
+
+
+@pytest.mark.slow
+def test_a_clean_performance_never_recalibrates(tmp_path):
+    _, _, path, changes, weights = perform(tmp_path, None)
+    assert changes == []
+    assert all(w == 1.0 for _, w in weights)
