@@ -7,6 +7,8 @@ Vectorised over sensors and joints.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from .skeleton import JOINT_INDEX, HandState
@@ -83,19 +85,53 @@ def fuse(
     return fused, np.where(reported, conf, 0.0)
 
 
+def _mirror_gain(views: np.ndarray, reference: np.ndarray) -> list[np.ndarray]:
+    """Per limb group, how much nearer each view's limbs come to ``reference`` (per view, or
+    one skeleton for all) when its left and right sides are swapped: ``(k,)`` metres, NaN where
+    nothing can be compared."""
+    gains = []
+    for left, right in zip(_LEFT, _RIGHT):
+        a, b = views[:, left], views[:, right]
+        rl, rr = reference[..., left, :], reference[..., right, :]
+        keep = np.linalg.norm(a - rl, axis=-1) + np.linalg.norm(b - rr, axis=-1)
+        swap = np.linalg.norm(a - rr, axis=-1) + np.linalg.norm(b - rl, axis=-1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # limbs no view reports
+            gains.append(np.nanmean(keep - swap, axis=-1))
+    return gains
+
+
 def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-    """``positions`` (k, 25, 3) with mirrored limbs put back: a view whose left and right arms
-    (or legs) are each much nearer the other side of the ``previous`` fused skeleton is swapped
-    back. Returns a new array when anything changed."""
-    if previous is None or not np.isfinite(previous).any():
+    """``positions`` (k, 25, 3) with mirrored limbs put back.
+
+    A view whose left and right arms (or legs) are each much nearer the other side of what the
+    *other views* report is swapped back. Only two views that mirror each other fall back on
+    the ``previous`` fused skeleton to tell which one is mirrored. A lone view is left as it
+    is: judged against the fused past, one wrong frame would lock the mirror in (measured on
+    the simulator: kicks and still legs were flipped). Returns a new array when anything
+    changed."""
+    k = positions.shape[0]
+    if k < 2:
         return positions
     out = positions
-    for left, right in zip(_LEFT, _RIGHT):
-        a, b = positions[:, left], positions[:, right]  # (k, n, 3)
-        pl, pr = previous[left], previous[right]
-        keep = np.nanmean(np.linalg.norm(a - pl, axis=2) + np.linalg.norm(b - pr, axis=2), axis=1)
-        swap = np.nanmean(np.linalg.norm(a - pr, axis=2) + np.linalg.norm(b - pl, axis=2), axis=1)
-        flip = np.isfinite(keep) & np.isfinite(swap) & (keep - swap > 2 * SWAP_GAIN_M)
+    if k == 2:
+        others = positions[::-1]
+    else:
+        # leave-one-out consensus: the median of the other views, per joint
+        idx = np.array([[j for j in range(k) if j != i] for i in range(k)])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            others = np.nanmedian(positions[idx], axis=1)
+    gains = _mirror_gain(positions, others)
+    prev_gains = _mirror_gain(positions, previous) if previous is not None else None
+    for g, (left, right) in enumerate(zip(_LEFT, _RIGHT)):
+        flip = np.isfinite(gains[g]) & (gains[g] > 2 * SWAP_GAIN_M)
+        if k == 2 and flip.all():
+            # the two views mirror each other: the one mirrored against the past is wrong
+            if prev_gains is None or not np.isfinite(prev_gains[g]).all():
+                continue
+            flip = prev_gains[g] == np.max(prev_gains[g])
+            flip &= prev_gains[g] > 2 * SWAP_GAIN_M
         if flip.any():
             if out is positions:
                 out = positions.copy()

@@ -86,6 +86,9 @@ def test_a_mirrored_view_is_swapped_back():
     fixed = unswap(views, previous)
     np.testing.assert_allclose(fixed[1], previous)
     np.testing.assert_allclose(fixed[0], previous)
-    # arms at rest are nearly symmetric: nothing to gain, nothing swapped
-    assert unswap(np.stack([STANDING]), STANDING) is not None
-    np.testing.assert_allclose(unswap(np.stack([STANDING[[*range(25)]]]), STANDING)[0], STANDING)
+    # among three views the other two outvote a mirrored one, with no past needed
+    fixed = unswap(np.stack([previous, mirrored, previous + 0.01]), None)
+    np.testing.assert_allclose(fixed[1], previous)
+    # a lone view is never judged against the fused past (that would lock a mistake in)
+    assert unswap(mirrored[None], previous) is not None
+    np.testing.assert_allclose(unswap(mirrored[None], previous)[0], mirrored)
