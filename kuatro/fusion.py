@@ -23,7 +23,7 @@ _LEFT = [np.array([JOINT_INDEX[j + "Left"] for j in group]) for group in _LIMBS.
 _RIGHT = [np.array([JOINT_INDEX[j + "Right"] for j in group]) for group in _LIMBS.values()]
 SWAP_GAIN_M = 0.10  # mean distance per joint that a swap must save before it is believed
 
-OUTLIER_M = 0.20  # a joint this far from the sensors' consensus is left out
+OUTLIER_M = 0.15  # beyond this from the sensors' consensus a view fades out (gone at 2x)
 
 
 def fuse(
@@ -69,13 +69,18 @@ def fuse(
         pick = positions[best, np.arange(positions.shape[1])]
         consensus = np.where(two[:, None], pick, consensus)
     dist = np.linalg.norm(np.nan_to_num(masked - consensus[None], nan=np.inf), axis=2)  # (k, 25)
-    keep = valid & (dist <= outlier_m)
+    # A view counts fully up to ``outlier_m`` from the consensus and fades out by twice that:
+    # a hard cut would make the fused joint jump whenever a disagreement crossed it.
+    fade = np.clip((2 * outlier_m - dist) / outlier_m, 0.0, 1.0)
+    keep = valid & (fade > 0)
     # A joint whose views all disagree with the consensus keeps the best-weighted view.
     lost = valid.any(axis=0) & ~keep.any(axis=0)
     if lost.any():
         best = np.argmax(w, axis=0)
-        keep[best[lost], np.flatnonzero(lost)] = True
-    wk = np.where(keep, w, 0.0)
+        cols = np.flatnonzero(lost)
+        keep[best[lost], cols] = True
+        fade[best[lost], cols] = 1.0
+    wk = np.where(keep, w * fade, 0.0)
     total = wk.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         fused = np.einsum("kj,kjd->jd", wk, np.nan_to_num(positions)) / total[:, None]

@@ -56,9 +56,9 @@ def test_every_joint_one_sensor_reports_goes_out():
 
 def test_weights_follow_confidence_and_sensor_weight():
     truth, views = _views(2, 2, noise=0.0)
-    views[1] += 0.1  # within the outlier gate: both kept, weighted
+    views[1] += 0.05  # within the outlier gate: both kept, weighted
     fused, _ = fuse(views, np.array([np.ones(25), np.full(25, 0.5)]))
-    np.testing.assert_allclose(fused, truth + 0.1 / 3)
+    np.testing.assert_allclose(fused, truth + 0.05 / 3)
     fused, _ = fuse(views, np.ones((2, 25)), np.array([1.0, 0.0]))
     np.testing.assert_allclose(fused, truth)
 
@@ -92,3 +92,18 @@ def test_a_mirrored_view_is_swapped_back():
     # a lone view is never judged against the fused past (that would lock a mistake in)
     assert unswap(mirrored[None], previous) is not None
     np.testing.assert_allclose(unswap(mirrored[None], previous)[0], mirrored)
+
+
+def test_a_growing_disagreement_moves_the_fused_joint_smoothly():
+    """No jump when two views drift apart past the outlier gate."""
+    truth, views = _views(3, 2, noise=0.0)
+    conf = np.ones((2, 25))
+    conf[1] = 0.9
+    path = []
+    for d in np.linspace(0.0, 0.6, 121):
+        v = views.copy()
+        v[1, 0] = truth[0] + [d, 0, 0]
+        path.append(fuse(v, conf)[0][0, 0])
+    steps = np.abs(np.diff(path))
+    assert steps.max() < 0.01
+    assert path[-1] == truth[0, 0]  # far apart: the more confident view alone
