@@ -47,14 +47,21 @@ class SensorClient:
         self.sensor = sensor
         self.sender = UdpSender(server)
         self.frames = 0
-        self._register = encode_message(*sensor.register_message())
+        # Every client this sensor speaks for (a take may hold several) is re-registered.
+        address, args = sensor.register_message()
+        self._registers: dict[str, bytes] = {args[0]: encode_message(address, args)}
         self._last_register = -1e18
 
     def send(self, capture: Capture) -> None:
-        elements = [encode_message(address, args) for address, args in capture.messages]
+        elements = []
+        for address, args in capture.messages:
+            data = encode_message(address, args)
+            if address == "/registerDevice" and args:
+                self._registers[str(args[0])] = data
+            elements.append(data)
         if capture.t - self._last_register >= REGISTER_EVERY_S:
-            if not any(a == "/registerDevice" for a, _ in capture.messages):
-                elements.insert(0, self._register)
+            sent = {args[0] for address, args in capture.messages if address == "/registerDevice" and args}
+            elements[:0] = [data for cid, data in self._registers.items() if cid not in sent]
             self._last_register = capture.t
         if elements:
             self.sender.send(encode_bundle(capture.timetag, elements))

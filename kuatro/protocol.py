@@ -83,7 +83,11 @@ def _client_and_user(address: str, args: tuple[Any, ...]) -> tuple[str, int]:
 
 
 def _finite(address: str, values: tuple[Any, ...]) -> None:
-    if not all(map(math.isfinite, values)):
+    try:
+        finite = all(map(math.isfinite, values))
+    except OverflowError:  # an int beyond float range (possible from JSON takes, not OSC)
+        finite = False
+    if not finite:
         raise BadInput("non-finite", f"{address}: NaN or infinite number")
 
 

@@ -69,3 +69,9 @@ def test_anything_else_raises_only_bad_input(args):
             parse_client_message(address, tuple(args))
         except BadInput:
             pass
+
+
+def test_an_integer_beyond_float_range_is_bad_input_not_a_crash():
+    with pytest.raises(BadInput) as e:
+        parse_client_message("/newUser", ("k1", 0, 10**400, 0.0, 1.0))
+    assert e.value.kind == "non-finite"
