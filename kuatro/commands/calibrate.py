@@ -8,15 +8,17 @@ import argparse
 import time
 from pathlib import Path
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .. import hookimpl
 from ..calibration.base import Calibration
 from ..calibration.metrics import make_result
-from ..calibration.session import CalibrationReport, calibrate_takes
 from ..errors import ConfigError
 from ..options import parse_argument_options
 from ..registry import Plugins
+
+if TYPE_CHECKING:  # the session pulls in scipy.optimize: not for every `kuatro` command
+    from ..calibration.session import CalibrationReport
 
 
 def format_report(report: CalibrationReport) -> list[str]:
@@ -69,6 +71,8 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
     for take in args.takes:
         if not Path(take).exists():
             raise ConfigError(f"{take}: no such take")
+    from ..calibration.session import calibrate_takes
+
     cal, report = calibrate_takes(args.takes, method, reference=args.reference, seed=args.seed,
                                   refine=args.refine, stage=not args.no_stage)  # fmt: skip
     for line in format_report(report):
