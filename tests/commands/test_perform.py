@@ -214,18 +214,22 @@ SQUATS = ROOT.parent / "shared" / "data" / "takes" / "azure-dual-squats.take.jso
 
 @pytest.mark.skipif(not SQUATS.is_file(), reason="the real recording shared/data/takes/azure-dual-squats.take.jsonl is absent")
 def test_a_real_recording_drives_a_piece(tmp_path):
-    """Two real Azure Kinect cameras, one person doing squats: each squat (the hip sinking to
-    the knee) plays a note."""
+    """Two real Azure Kinect cameras, one person doing squats: calibrated from the take itself
+    (with the floor, so heights are above it), each squat (the pelvis sinking below 0.65 m)
+    plays a note. The person squats 12 times."""
+    calibration = tmp_path / "room.yaml"
+    assert main(["--no-entry-points", "calibrate", str(SQUATS), "--method", "kabsch", "--out", str(calibration)]) == 0
     piece = tmp_path / "squats.py"
     piece.write_text(
         "from kuatro.piece.api import *\n"
-        "down = distance('SpineBase', 'KneeLeft', below=0.3, hysteresis=0.08, refractory_s=0.5, name='squats')\n"
+        "down = below('SpineBase', 0.65, hysteresis=0.15, refractory_s=0.5, name='squats')\n"
         "piece = Piece(title='Squats', phrases={'n': phrase('G2')}, sections=[Section('only', when(down, play('n')))])\n"
     )
     ev = tmp_path / "ev.jsonl"
-    argv = ["--no-entry-points", "perform", str(piece), "--fast", "--sensor", f"replay:{SQUATS}", "--events", str(ev), "--midi-file", str(tmp_path / "m.mid")]
+    argv = ["--no-entry-points", "perform", str(piece), "--fast", "--sensor", f"replay:{SQUATS}",
+            "--calibration", str(calibration), "--events", str(ev), "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
     assert main(argv) == 0
     lines = events(ev)
     triggers = [e for e in lines if e["event"] == "trigger"]
-    assert 3 <= len(triggers) <= 15
+    assert 10 <= len(triggers) <= 13
     assert lines[-1]["reason"] == "frames" and lines[-1]["t"] > 30  # the whole 33 s take
