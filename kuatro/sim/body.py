@@ -207,18 +207,13 @@ def euler_zxy(angles: np.ndarray) -> np.ndarray:
     c = np.cos(angles)
     sz, sx, sy = s[..., 0], s[..., 1], s[..., 2]
     cz, cx, cy = c[..., 0], c[..., 1], c[..., 2]
-    out = np.empty(angles.shape[:-1] + (3, 3))
     sxsy, sxcy = sx * sy, sx * cy
-    out[..., 0, 0] = cz * cy - sz * sxsy
-    out[..., 0, 1] = -sz * cx
-    out[..., 0, 2] = cz * sy + sz * sxcy
-    out[..., 1, 0] = sz * cy + cz * sxsy
-    out[..., 1, 1] = cz * cx
-    out[..., 1, 2] = sz * sy - cz * sxcy
-    out[..., 2, 0] = -cx * sy
-    out[..., 2, 1] = sx
-    out[..., 2, 2] = cx * cy
-    return out
+    entries = (
+        cz * cy - sz * sxsy, -sz * cx, cz * sy + sz * sxcy,
+        sz * cy + cz * sxsy, cz * cx, sz * sy - cz * sxcy,
+        -cx * sy, sx, cx * cy,
+    )  # fmt: skip
+    return np.stack(entries, axis=-1).reshape(angles.shape[:-1] + (3, 3))
 
 
 def _swing(elev: np.ndarray, az: np.ndarray, side: np.ndarray) -> np.ndarray:
@@ -228,17 +223,9 @@ def _swing(elev: np.ndarray, az: np.ndarray, side: np.ndarray) -> np.ndarray:
     kx, kz = -np.cos(az), side * np.sin(az)  # the axis (kx, 0, kz)
     c, s = np.cos(elev), np.sin(elev)
     v = 1.0 - c
-    out = np.empty(np.shape(elev) + (3, 3))
-    out[..., 0, 0] = c + v * kx * kx
-    out[..., 0, 1] = -s * kz
-    out[..., 0, 2] = v * kx * kz
-    out[..., 1, 0] = s * kz
-    out[..., 1, 1] = c
-    out[..., 1, 2] = -s * kx
-    out[..., 2, 0] = v * kx * kz
-    out[..., 2, 1] = s * kx
-    out[..., 2, 2] = c + v * kz * kz
-    return out
+    vxz = v * kx * kz
+    entries = (c + v * kx * kx, -s * kz, vxz, s * kz, c, -s * kx, vxz, s * kx, c + v * kz * kz)
+    return np.stack(entries, axis=-1).reshape(np.shape(elev) + (3, 3))
 
 
 # -------------------------------------------------------------------------- kinematics

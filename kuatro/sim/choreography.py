@@ -390,7 +390,7 @@ class Wander(Move):
                 break
             target = c.stage.sample_point(rng)
             WalkTo(t, (float(target[0]), float(target[1])), float(rng.uniform(0.5, 1.0)))._compile(c)
-            t = c.plan.cursor_s
+            t = max(t, c.plan.cursor_s)  # a walk to where she already is takes no time
 
     @staticmethod
     def _gesture(rng: np.random.Generator, at: float) -> Move | None:

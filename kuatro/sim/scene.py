@@ -51,7 +51,7 @@ class Area:
         shares never walk through each other."""
         c = np.asarray(self.centre, dtype=float)
         if self.half_size_m is None:
-            r = self.radius_m * math.sqrt(rng.uniform(0.1 if parts > 1 else 0.0, 1.0))
+            r = self.radius_m * math.sqrt(rng.uniform(0.2 if parts > 1 else 0.0, 1.0))
             a = 2 * math.pi * (part + rng.uniform(0.08, 0.92) if parts > 1 else rng.random()) / max(parts, 1)
             return c + r * np.array([math.cos(a), math.sin(a)])
         u = rng.uniform(-1, 1, size=2)

@@ -126,14 +126,14 @@ class SimulatedSensor(Sensor):
         end = math.inf if self.duration_s is None else start + self.duration_s
         k = first
         while True:
-            t = start + self.phase_s + k * period
+            scene_t = self.phase_s + k * period  # not t − start: the same bits under any clock
+            t = start + scene_t
             stamp = stamp0 + k / f.fps
             if t > end:
                 lost = view.drop_all()  # say goodbye to whoever is still tracked
                 if lost:
                     yield Capture(t, tuple(("/lostUser", (self.client_id, uid)) for uid in lost), stamp)
                 return
-            scene_t = t - start
             obs = view.observe(scene_t, self.scene.truth(scene_t), self.scene.hand_states(scene_t))
             messages = observation_messages(self.client_id, obs)
             if k == first:

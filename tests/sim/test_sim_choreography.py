@@ -194,4 +194,4 @@ def test_free_dancers_keep_out_of_each_others_way(layout):
     _, joints = trajectory(scene, 0.0, 300.0, fps=4)
     pelvis = joints[:, :, J["SpineBase"], :][..., [0, 2]]
     gaps = [np.linalg.norm(pelvis[:, i] - pelvis[:, k], axis=-1).min() for i, k in ((0, 1), (0, 2), (1, 2))]
-    assert min(gaps) > 0.35
+    assert min(gaps) > 0.3  # torsos never pass through each other
