@@ -16,6 +16,7 @@ hand states that are sometimes ``unknown``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -178,6 +179,11 @@ _SELF_SAFE[[_J[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck", "H
 TORSO_RADIUS_M = 0.15
 
 
+@functools.lru_cache(maxsize=8)
+def _own(n: int) -> np.ndarray:
+    return np.eye(n, dtype=bool)[:, None, :]
+
+
 def occluded(cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Joints hidden behind a torso, seen from the camera at the origin: ``(self, others)``,
     both ``(n, 25)``. Each torso is a capsule around SpineBase–SpineShoulder; a joint is hidden
@@ -199,7 +205,7 @@ def occluded(cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dist = np.sqrt((gap * gap).sum(-1))
     z_axis = za + u * (zb - za)
     hidden = (dist < TORSO_RADIUS_M / z_axis) & (zp[..., None] > z_axis + 0.06)
-    own = np.eye(n, dtype=bool)[:, None, :]  # (n, 1, m): capsule m is joint's own body
+    own = _own(n)  # (n, 1, m): capsule m is the joint's own body
     self_hidden = (hidden & own).any(-1) & ~_SELF_SAFE
     other_hidden = (hidden & ~own).any(-1)
     return self_hidden, other_hidden
@@ -303,14 +309,17 @@ class VirtualSensor:
             new.append(int(i))
 
         redraw = t >= self._limb_redraw
-        self._limb_lost = np.where(redraw, limb_draw < f.lost_limb_rate, self._limb_lost)
-        self._limb_redraw = np.where(redraw, t + limb_next, self._limb_redraw)
+        if redraw.any():  # limbs switch between "inferred" and "lost" every second or so
+            self._limb_lost[redraw] = limb_draw[redraw] < f.lost_limb_rate
+            self._limb_redraw[redraw] = t + limb_next[redraw]
         redraw = t >= self._hand_redraw
-        self._hand_unknown = np.where(redraw, hand_draw < f.hand_unknown_rate, self._hand_unknown)
-        self._hand_redraw = np.where(redraw, t + hand_next, self._hand_redraw)
+        if redraw.any():
+            self._hand_unknown[redraw] = hand_draw[redraw] < f.hand_unknown_rate
+            self._hand_redraw[redraw] = t + hand_next[redraw]
         away = face < -0.3
         start_swap = away & (t >= self._swap_until) & (swap_draw < f.swap_rate_hz / f.fps)
-        self._swap_until = np.where(start_swap, t + swap_len, self._swap_until)
+        if start_swap.any():
+            self._swap_until[start_swap] = t + swap_len[start_swap]
         swapped = (t < self._swap_until) & (self.user_id >= 0)
 
         hidden = ~view | self_hidden | other_hidden | (away[:, None] & AWAY_HIDDEN)
@@ -319,8 +328,9 @@ class VirtualSensor:
         sigma = np.where(inferred, f.inferred_noise_m, self._sigma) * np.where(away, 1.5, 1.0)[:, None]
         positions = cam + noise * sigma[..., None]
         outlier = (outlier_draw < f.outlier_rate) & ~dropped
-        direction = outlier_dir / np.maximum(np.sqrt((outlier_dir * outlier_dir).sum(-1, keepdims=True)), 1e-9)
-        positions = np.where(outlier[..., None], positions + direction * outlier_len[..., None], positions)
+        if outlier.any():
+            d = outlier_dir[outlier]
+            positions[outlier] += d * (outlier_len[outlier] / np.maximum(np.sqrt((d * d).sum(-1)), 1e-9))[:, None]
         confidence = np.where(inferred, INFERRED, TRACKED)
         positions[dropped] = np.nan
         confidence = np.where(dropped, 0.0, confidence)
