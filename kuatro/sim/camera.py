@@ -108,7 +108,7 @@ class SensorFaults:
     outlier_rate: float = 0.02  # fraction of reported joints with a gross error
     outlier_m: tuple[float, float] = (0.2, 0.5)
     lost_limb_rate: float = 0.5  # chance that a hidden limb is dropped rather than inferred
-    swap_rate_hz: float = 0.4  # left/right swap episodes per second while facing away
+    swap_rate_hz: float = 0.15  # left/right swap episodes per second while facing away
     hand_unknown_rate: float = 0.05
     fov_h_deg: float = 70.6
     fov_v_deg: float = 60.0
@@ -168,6 +168,7 @@ for _i, _name in enumerate(JOINTS):
         LIMB[_i] = 3 if _name.endswith("Left") else 4
 # The joint each joint becomes when left and right are swapped.
 MIRROR = np.array([_J[n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")] for n in JOINTS])
+AWAY_FACING = -0.6  # a body turned more than ~127° from the sensor faces away from it
 # Seen from behind, a Kinect cannot make out hands and feet: they become inferred or lost.
 AWAY_HIDDEN = np.zeros(N_JOINTS, dtype=bool)
 for _name in ("Wrist", "Hand", "HandTip", "Thumb", "Foot"):
@@ -316,7 +317,7 @@ class VirtualSensor:
         if redraw.any():
             self._hand_unknown[redraw] = hand_draw[redraw] < f.hand_unknown_rate
             self._hand_redraw[redraw] = t + hand_next[redraw]
-        away = face < -0.3
+        away = face < AWAY_FACING
         start_swap = away & (t >= self._swap_until) & (swap_draw < f.swap_rate_hz / f.fps)
         if start_swap.any():
             self._swap_until[start_swap] = t + swap_len[start_swap]
