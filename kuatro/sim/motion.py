@@ -33,8 +33,6 @@ CHANNELS: tuple[str, ...] = (
 )  # fmt: skip
 CH: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
 N_CHANNELS = len(CHANNELS)
-ARM_SLICES = (slice(CH["l_swing"], CH["l_curl"] + 1), slice(CH["r_swing"], CH["r_curl"] + 1))
-FOOT_SLICES = (slice(CH["l_foot_x"], CH["l_toe"] + 1), slice(CH["r_foot_x"], CH["r_toe"] + 1))
 
 # Standing at rest: arms hanging slightly away from the body, elbows soft, fingers relaxed.
 NEUTRAL = np.zeros(N_CHANNELS)
@@ -269,8 +267,7 @@ class _Walk:
                 lift_m = 0.06 * min(max((behind - 0.2) / 0.5, 0.0), 1.0)
             xz = self.start + direction * s_f + left * (side * lateral_m)
             feet[foot] = (xz[0], ankle_m + lift_m, xz[1])
-        speed_weight = 1.0
-        return Ground(self.start + direction * s_body, self.heading, speed_weight, s_body, feet, planted)
+        return Ground(self.start + direction * s_body, self.heading, 1.0, s_body, feet, planted)
 
 
 class PathPlan:
@@ -337,11 +334,10 @@ class PathPlan:
         seg.plan_steps()
         self._add(seg)
         self.position = target_xz.copy()
-        # Slow down out of the walk: locomotion weight falls over a short stand.
-        settle = _Stand(seg.t1, seg.t1 + 0.4, self.position.copy(), self.heading, self.heading)
-        settle.approach = False
-        self._segments.append(_Settle(settle))
-        self._t0s.append(seg.t1)
+        # Slow down out of the walk: the locomotion weight falls over a short stand.
+        settle = _Settle(seg.t1, seg.t1 + 0.4, self.position.copy(), self.heading, self.heading)
+        self._segments.append(settle)
+        self._t0s.append(settle.t0)
         self.cursor_s = settle.t1
         return seg.t1
 
@@ -358,9 +354,6 @@ class PathPlan:
 
 class _Settle(_Stand):
     """The short stand after a walk, with the locomotion weight falling from 1 to 0."""
-
-    def __init__(self, stand: _Stand) -> None:
-        super().__init__(stand.t0, stand.t1, stand.position, stand.h_from, stand.h_to)
 
     def at(self, t: float, lateral_m: float, ankle_m: float) -> Ground:
         u = smoothstep((t - self.t0) / (self.t1 - self.t0))
