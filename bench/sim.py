@@ -36,6 +36,8 @@ def main() -> None:
     a = np.ones((args.dancers, 25, 3))
     baseline = _rate(lambda i: a + a, 20000)
     truth = _rate(lambda i: scene.truth(i / 30), frames)
+    block = 15
+    many = _rate(lambda i: scene.truth_many(np.arange(i * block, (i + 1) * block) / 30), frames // block) * block
     captures = scene.sensor("sim0").captures(VirtualClock(0.0))
     sensor = _rate(lambda i: next(captures), frames)
     every = [s.captures(VirtualClock(0.0)) for s in scene.sensors()]
@@ -45,10 +47,11 @@ def main() -> None:
             next(c)
     all_s = time.perf_counter() - t0
     print(f"scene: {args.sensors} sensors, {args.dancers} dancers, {args.seconds:g} s at 30 fps")
-    print(f"baseline numpy add        {baseline:12.0f} /s")
-    print(f"truth(t)                  {truth:12.0f} frames/s  {1e6 / truth:7.0f} us/frame  ({baseline / truth:.0f}x baseline)")
-    print(f"one sensor's captures     {sensor:12.0f} frames/s  {1e6 / sensor:7.0f} us/frame  ({baseline / sensor:.0f}x baseline)")
-    print(f"all sensors, real time x  {args.seconds / all_s:12.1f}  ({all_s:.2f} s for {args.seconds:g} s of performance)")
+    print(f"baseline numpy add         {baseline:12.0f} /s")
+    print(f"truth(t)                   {truth:12.0f} frames/s  {1e6 / truth:7.0f} us/frame  ({baseline / truth:.0f}x baseline)")
+    print(f"truth_many, {block} at once    {many:12.0f} frames/s  {1e6 / many:7.0f} us/frame  ({baseline / many:.0f}x baseline)")
+    print(f"one sensor's captures      {sensor:12.0f} frames/s  {1e6 / sensor:7.0f} us/frame  ({baseline / sensor:.0f}x baseline)")
+    print(f"all sensors, real time x   {args.seconds / all_s:12.1f}  ({all_s:.2f} s for {args.seconds:g} s of performance)")
 
 
 if __name__ == "__main__":

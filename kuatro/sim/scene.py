@@ -26,7 +26,7 @@ from ..errors import ConfigError
 from .body import ANGLES, FOOT_PITCH0, Body, PoseBatch, pose_joints
 from .camera import SensorFaults, SensorPose, in_view
 from .choreography import Choreography
-from .motion import CH, WALK_DROP_M, Idle, clamp_channels, idle_channels
+from .motion import CH, N_CHANNELS, NEUTRAL, WALK_DROP_M, WALK_FADE, Idle, clamp_channels
 
 if TYPE_CHECKING:
     from .sensor import SimulatedSensor
@@ -238,19 +238,31 @@ class SimScene:
 
     def truth(self, t: float) -> np.ndarray:
         """World joints ``(n_dancers, 25, 3)`` at scene time ``t`` seconds."""
-        n = len(self.performers)
-        if n == 0:
-            return np.zeros((0, 25, 3))
-        grounds = [p.plan.at(t) for p in self.performers]
-        energy = np.array([p.energy(t) for p in self.performers])
-        walking = np.array([g.walking for g in grounds])
-        q = idle_channels(self._idle, t, energy, walking)
-        for i, (p, g) in enumerate(zip(self.performers, grounds)):
-            p.shape(t, q[i], g)
-        q = clamp_channels(q)
-        return pose_joints(self._lengths, self._pose(q, grounds, walking))
+        return self.truth_many(np.array([float(t)]))[0]
 
-    def _pose(self, q: np.ndarray, grounds: list, walking: np.ndarray) -> PoseBatch:  # type: ignore[type-arg]
+    def truth_many(self, ts: np.ndarray) -> np.ndarray:
+        """World joints ``(len(ts), n_dancers, 25, 3)``: ``truth`` at many times, with the
+        kinematics of all of them in one batch (how sensors read ahead)."""
+        ts = np.asarray(ts, dtype=float).reshape(-1)
+        k, n = len(ts), len(self.performers)
+        if n == 0 or k == 0:
+            return np.zeros((k, n, 25, 3))
+        grounds = [p.plan.at(t) for t in ts.tolist() for p in self.performers]  # time-major
+        energy = np.array([p.energy(t) for t in ts.tolist() for p in self.performers])
+        walking = np.array([g.walking for g in grounds])
+        idle = self._idle
+        osc = (idle.amp * np.sin(2 * np.pi * idle.freq_hz * ts[:, None, None, None] + idle.phase)).sum(-1)
+        scale = energy[:, None] * (1.0 - walking[:, None] * WALK_FADE)
+        q = NEUTRAL + scale * (np.broadcast_to(idle.offset, (k, n, N_CHANNELS)) + osc).reshape(k * n, N_CHANNELS)
+        for i, g in enumerate(grounds):
+            self.performers[i % n].shape(float(ts[i // n]), q[i], g)
+        q = clamp_channels(q)
+        lengths = np.tile(self._lengths, (k, 1))
+        joints = pose_joints(lengths, self._pose(q, grounds, walking, k))
+        return joints.reshape(k, n, 25, 3)
+
+    def _pose(self, q: np.ndarray, grounds: list, walking: np.ndarray, k: int) -> PoseBatch:  # type: ignore[type-arg]
+        pelvis_h, lateral, ankle_h = (np.tile(a, k) for a in (self._pelvis_h, self._lateral, self._ankle_h))
         n = len(grounds)
         path_heading = np.array([g.heading for g in grounds])
         heading = path_heading + q[:, CH["turn"]]
@@ -258,7 +270,7 @@ class SimScene:
         ch, sh = np.cos(heading), np.sin(heading)
         left = np.stack([ch, -sh], -1)
         pelvis_xz = xz + left * q[:, CH["shift"], None]
-        pelvis_y = self._pelvis_h - q[:, CH["drop"]] - WALK_DROP_M * walking
+        pelvis_y = pelvis_h - q[:, CH["drop"]] - WALK_DROP_M * walking
         pelvis = np.stack([pelvis_xz[:, 0], pelvis_y, pelvis_xz[:, 1]], -1)
         side = np.array([1.0, -1.0])
         foot = q[:, CH["l_foot_x"]:CH["r_toe"] + 1].reshape(n, 2, 4)  # x out, y up, z forward, toe
@@ -271,7 +283,7 @@ class SimScene:
 
         offsets = to_world(foot[..., 0], foot[..., 1], foot[..., 2])
         zeros = np.zeros((n, 2))
-        base = to_world(self._lateral[:, None] + zeros, self._ankle_h[:, None] + zeros, zeros)
+        base = to_world(lateral[:, None] + zeros, ankle_h[:, None] + zeros, zeros)
         base[..., 0] += xz[:, None, 0]
         base[..., 2] += xz[:, None, 1]
         planted = foot[..., 1] < 0.02

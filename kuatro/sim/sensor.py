@@ -26,6 +26,9 @@ from .camera import SensorFaults, VirtualSensor, observation_messages
 from .scene import SimScene
 
 
+READ_AHEAD = 15  # frames of ground truth computed at once
+
+
 @dataclass(frozen=True)
 class Options:
     """``--sensor simulated:key=value,...``."""
@@ -125,16 +128,23 @@ class SimulatedSensor(Sensor):
         register = self.register_message()
         end = math.inf if self.duration_s is None else start + self.duration_s
         k = first
+        block: np.ndarray = np.zeros((0, self.scene.n_dancers, 25, 3))
+        block_start = first
         while True:
             scene_t = self.phase_s + k * period  # not t − start: the same bits under any clock
             t = start + scene_t
+            if k - block_start >= len(block):
+                # Read the truth ahead in blocks (it is a pure function of time): the kinematics
+                # of many frames cost little more than one.
+                block_start = k
+                block = self.scene.truth_many(self.phase_s + np.arange(k, k + READ_AHEAD) * period)
             stamp = stamp0 + k / f.fps
             if t > end:
                 lost = view.drop_all()  # say goodbye to whoever is still tracked
                 if lost:
                     yield Capture(t, tuple(("/lostUser", (self.client_id, uid)) for uid in lost), stamp)
                 return
-            obs = view.observe(scene_t, self.scene.truth(scene_t), self.scene.hand_states(scene_t))
+            obs = view.observe(scene_t, block[k - block_start], self.scene.hand_states(scene_t))
             messages = observation_messages(self.client_id, obs)
             if k == first:
                 messages.insert(0, register)
