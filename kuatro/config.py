@@ -28,7 +28,7 @@ from typing import Any
 import yaml
 
 from .errors import ConfigError, KuatroError
-from .options import _did_you_mean
+from .options import _did_you_mean, read_yaml_text, yaml_error_message
 
 KEYS = ("listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_targets", "sensors", "views")
 
@@ -70,16 +70,11 @@ def _plain(node: yaml.Node) -> Any:
 def load_installation(path: str | Path) -> Installation:
     """Read and check an installation file. Raises ``ConfigError`` with file:line."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read installation file: {e.strerror}") from e
+    text = read_yaml_text(path, "installation file", ConfigError)
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark else ""
-        raise ConfigError(f"{path}{line}: not valid YAML: {getattr(e, 'problem', e)}") from e
+        raise ConfigError(yaml_error_message(path, e)) from e
     inst = Installation(source=path)
     if root is None:
         return inst

@@ -8,6 +8,7 @@ import difflib
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 from .errors import ConfigError
@@ -125,3 +126,18 @@ def parse_argument_options(argument: str | None) -> dict[str, str]:
             raise ConfigError(f"expected key=value in {argument!r}, got {part!r}")
         out[key.strip()] = value.strip()
     return out
+
+
+def read_yaml_text(path: Path, what: str, error: type[Exception]) -> str:
+    """The text of a YAML file, or ``error("PATH: cannot read WHAT: reason")``."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise error(f"{path}: cannot read {what}: {e.strerror}") from e
+
+
+def yaml_error_message(path: Path, e: Exception) -> str:
+    """``PATH:LINE: not valid YAML: problem`` for a PyYAML error."""
+    mark = getattr(e, "problem_mark", None)
+    line = f":{mark.line + 1}" if mark else ""
+    return f"{path}{line}: not valid YAML: {getattr(e, 'problem', None) or e}"

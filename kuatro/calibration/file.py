@@ -12,6 +12,7 @@ import yaml
 
 from ..atomic import write_atomic
 from ..errors import CalibrationError
+from ..options import read_yaml_text, yaml_error_message
 
 
 @dataclass
@@ -137,14 +138,9 @@ def parse_calibration(data: Any, source: str = "calibration") -> CalibrationSet:
 def load_calibration(path: str | Path) -> CalibrationSet:
     """Read a calibration file. Raises ``CalibrationError`` naming the file and what is wrong."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise CalibrationError(f"{path}: cannot read calibration file: {e.strerror}") from e
+    text = read_yaml_text(path, "calibration file", CalibrationError)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark else ""
-        raise CalibrationError(f"{path}{line}: not valid YAML: {getattr(e, 'problem', e)}") from e
+        raise CalibrationError(yaml_error_message(path, e)) from e
     return parse_calibration(data, str(path))
