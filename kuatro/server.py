@@ -149,6 +149,7 @@ class FusionServer:
         self.datagrams = 0  # received, good or bad
         self._pending = False
         self._last_step = -1e18
+        self._last_data_step = -1e18  # the output rate cap counts only steps that carried data
         self._stop = threading.Event()
 
     # ------------------------------------------------------------------ views
@@ -250,6 +251,8 @@ class FusionServer:
         now = self.clock.now()
         frame = self.core.step(now)
         self._last_step = now
+        if self._pending:
+            self._last_data_step = now
         self._pending = False
         self.send_frame(frame)
         return frame
@@ -267,17 +270,24 @@ class FusionServer:
                 now = self.clock.now()
                 if duration_s is not None and now - start >= duration_s:
                     break
-                due = self._last_step + (min_gap if self._pending else idle_gap)
+                due = self._due(min_gap, idle_gap)
                 timeout = max(0.0, min(due - now, 0.1))
                 if selector.select(timeout):
                     self.drain()
                 now = self.clock.now()
-                if now >= self._last_step + (min_gap if self._pending else idle_gap):
+                if now >= self._due(min_gap, idle_gap):
                     frame = self.step()
                     if on_frame is not None:
                         on_frame(frame)
         finally:
             selector.close()
+
+    def _due(self, min_gap: float, idle_gap: float) -> float:
+        """When the next step is due: soon after new data (but at most ``max_output_hz`` data
+        steps), else at the idle rate. An idle step never delays the next frame's data."""
+        if self._pending:
+            return self._last_data_step + min_gap
+        return self._last_step + idle_gap
 
     def stop(self) -> None:
         self._stop.set()
