@@ -110,11 +110,11 @@ def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     """``positions`` (k, 25, 3) with mirrored limbs put back.
 
     A view whose left and right arms (or legs) are each much nearer the other side of what the
-    *other views* report is swapped back. Only two views that mirror each other fall back on
-    the ``previous`` fused skeleton to tell which one is mirrored. A lone view is left as it
-    is: judged against the fused past, one wrong frame would lock the mirror in (measured on
-    the simulator: kicks and still legs were flipped). Returns a new array when anything
-    changed."""
+    *other views* report (the other view, or the median of three or more) is swapped back.
+    Only two views that mirror each other fall back on the ``previous`` fused skeleton to tell
+    which one is mirrored. A lone view is left as it is: judged against the fused past, one
+    wrong frame would lock the mirror in (measured on the simulator: kicks and still legs were
+    flipped). Returns a new array when anything changed."""
     k = positions.shape[0]
     if k < 2:
         return positions
@@ -122,17 +122,16 @@ def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     if k == 2:
         others = positions[::-1]
     else:
-        # leave-one-out consensus: the median of the other views, per joint
-        idx = np.array([[j for j in range(k) if j != i] for i in range(k)])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            others = np.nanmedian(positions[idx], axis=1)
+        # the median of all views: one mirrored view among three or more cannot move it much
+        others = _nan_median(positions, np.isfinite(positions).all(axis=2).sum(axis=0))
     gains = _mirror_gain(positions, others)
-    prev_gains = _mirror_gain(positions, previous) if previous is not None else None
+    prev_gains = None
     for g, (left, right) in enumerate(zip(_LEFT, _RIGHT)):
         flip = np.isfinite(gains[g]) & (gains[g] > 2 * SWAP_GAIN_M)
         if k == 2 and flip.all():
             # the two views mirror each other: the one mirrored against the past is wrong
+            if prev_gains is None and previous is not None:
+                prev_gains = _mirror_gain(positions, previous)
             if prev_gains is None or not np.isfinite(prev_gains[g]).all():
                 continue
             flip = prev_gains[g] == np.max(prev_gains[g])
@@ -147,8 +146,8 @@ def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
 
 
 def _nan_median(masked: np.ndarray, n_valid: np.ndarray) -> np.ndarray:
-    """Per-joint, per-axis median over the first axis ignoring NaN (NaN where nothing is
-    valid). Sorting puts NaN last, so the median sits at ``(n-1)//2`` and ``n//2``: much cheaper
+    """``(m, n, 3)`` → ``(n, 3)``: per row, per axis, the median over the first axis ignoring
+    NaN (NaN where nothing is valid; a row is valid or NaN as a whole). Sorting puts NaN last, so the median sits at ``(n-1)//2`` and ``n//2``: much cheaper
     than ``np.nanmedian``, which goes through masked arrays."""
     ordered = np.sort(masked, axis=0)
     lo = np.maximum((n_valid - 1) // 2, 0)[None, :, None]
