@@ -3,7 +3,7 @@
 Needs Windows, the Kinect for Windows SDK 2.0 (its runtime, ``Kinect20.dll``) and
 ``pip install kuatro[kinect2]`` (PyKinect2 and comtypes). Elsewhere it raises
 ``SensorUnavailable`` when it starts, saying so. The body frames are converted by
-``kuatro.kinect2_frames``, the same code that replays Kinect JSON recordings.
+``kuatro.plugins.sensors.kinect2_frames``, the same code that replays Kinect JSON recordings.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 from kuatro import hookimpl
 from kuatro.clock import Clock
 from kuatro.errors import SensorUnavailable
-from kuatro.kinect2_frames import Kinect2Converter, RelativeTimeMap, body_from_pykinect
+from kuatro.plugins.sensors.kinect2_frames import Kinect2Converter, RelativeTimeMap, body_from_pykinect
 from kuatro.sensor import Capture, Sensor
 
 NEEDS = "kinect2 needs Windows with the Kinect for Windows SDK 2.0 and `pip install kuatro[kinect2]`"

@@ -23,7 +23,7 @@ import numpy as np
 from kuatro import hookimpl
 from kuatro.clock import Clock
 from kuatro.errors import ConfigError, TakeError
-from kuatro.kinect2_frames import (
+from kuatro.plugins.sensors.kinect2_frames import (
     Kinect2Converter,
     bodies_from_json_frame,
     frames_from_json,

@@ -17,7 +17,7 @@ import pytest
 
 from kuatro.clock import VirtualClock
 from kuatro.errors import SensorUnavailable
-from kuatro.kinect2_frames import (
+from kuatro.plugins.sensors.kinect2_frames import (
     TICKS_PER_S,
     Kinect2Converter,
     KinectBody,

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .protocol import client_hand_messages, client_joint_message
-from .sensor import Message
-from .skeleton import N_JOINTS, HandState, body_centre
+from kuatro.protocol import client_hand_messages, client_joint_message
+from kuatro.sensor import Message
+from kuatro.skeleton import N_JOINTS, HandState, body_centre
 
 MAX_BODIES = 6  # the Kinect v2 tracks at most six bodies; their user ids are 0..5
 
