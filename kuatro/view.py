@@ -72,5 +72,5 @@ def guard(view: View, what: str, call: Callable[[], None], views: list[View], st
             views.remove(view)
         try:
             view.close()
-        except Exception:
-            pass
+        except Exception:  # already failed and reported once; its cleanup may fail too
+            log.debug("view %s also failed to close", view.name, exc_info=True)

@@ -178,3 +178,47 @@ def test_senders_outside_the_allowed_networks_are_dropped():
         assert srv.core.clients == {} and srv.core.stats.bad["not-allowed"] == 1
     finally:
         srv.close()
+
+
+def test_a_failing_view_plugin_is_disabled_and_the_others_go_on(caplog):
+    from kuatro.view import View
+
+    class Broken(View):
+        name = "broken"
+
+        def _update(self, frame):
+            raise RuntimeError("boom")
+
+    class Counting(View):
+        name = "counting"
+        frames = 0
+
+        def _update(self, frame):
+            Counting.frames += 1
+
+    srv = FusionServer(FusionCore(), ("127.0.0.1", 0), plugin_views=[Broken(), Counting()])
+    try:
+        for _ in range(3):
+            srv.step()
+    finally:
+        srv.close()
+    assert Counting.frames == 3
+    assert [v.name for v in srv.plugin_views] == ["counting"]
+    assert "view broken failed in update" in caplog.text
+
+
+def test_in_tests_a_failing_view_fails_loudly():
+    from kuatro.view import View
+
+    class Broken(View):
+        name = "broken"
+
+        def _update(self, frame):
+            raise RuntimeError("boom")
+
+    srv = FusionServer(FusionCore(), ("127.0.0.1", 0), plugin_views=[Broken()], strict=True)
+    try:
+        with pytest.raises(RuntimeError, match="boom"):
+            srv.step()
+    finally:
+        srv.close()
