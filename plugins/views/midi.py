@@ -33,6 +33,7 @@ import dataclasses
 import heapq
 import logging
 import os
+import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +47,7 @@ from kuatro.music.midifile import control_message, performance_midi
 from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
 from kuatro.view import View
 
+CLOSE_DRAIN_S = 0.1  # time for the MIDI system to take the last messages before the port closes
 log = logging.getLogger(__name__)
 
 RTMIDI = "mido.backends.rtmidi"
@@ -397,6 +399,10 @@ class MidiView(View):
                 self._pending.clear()
                 if port is not self._given_output:
                     try:
+                        # rtmidi hands messages to the MIDI system asynchronously (JACK's
+                        # process callback drains a ring buffer): closing at once can lose the
+                        # final note-offs, and with JACK races the callback and crashes.
+                        time.sleep(CLOSE_DRAIN_S)
                         port.close()
                     except Exception:
                         log.exception("views.midi: could not close %s", self.port_description)
