@@ -212,6 +212,19 @@ def _check_nonnegative(value: float, what: str, where: Where) -> float:
         raise where.error(f"{what} must be zero or more, got {value!r}")
     return v
 
+def _distance_thresholds(
+    what: str, below: float | None, above: float | None, hysteresis: float, where: Where
+) -> tuple[bool, float, float]:
+    """``(closer, on, off)`` for a distance gesture given exactly one of ``below``/``above``.
+    Closer: the signal is minus the distance, so "on" is still "signal >= on"."""
+    if (below is None) == (above is None):
+        raise where.error(f"{what} needs exactly one of below= or above= (metres)")
+    h = _check_nonnegative(hysteresis, "hysteresis", where)
+    closer = below is not None
+    limit = _check_nonnegative(below if below is not None else above, "distance", where)  # type: ignore[arg-type]
+    return (closer, -limit, -limit - h) if closer else (closer, limit, limit - h)
+
+
 
 class Gesture:
     """Base of gestures. Subclasses override ``_level`` (per-person held state, hysteresis
@@ -564,13 +577,7 @@ class Distance(Threshold):
         self.a, self.b = resolve_joint(a, where), resolve_joint(b, where)
         self.focus = self.a
         self.names = (a, b)
-        if (below is None) == (above is None):
-            raise where.error("distance needs exactly one of below= or above= (metres)")
-        h = _check_nonnegative(hysteresis, "hysteresis", where)
-        self.closer = below is not None
-        limit = _check_nonnegative(below if below is not None else above, "distance", where)  # type: ignore[arg-type]
-        # Closer: the signal is minus the distance, so "on" is still "signal >= on".
-        self.on, self.off = (-limit, -limit - h) if self.closer else (limit, limit - h)
+        self.closer, self.on, self.off = _distance_thresholds("distance", below, above, hysteresis, where)
         super().__init__(where=where, **kw)
 
     def _default_name(self) -> str:
@@ -641,12 +648,7 @@ class PeopleDistance(Threshold):
         self.joint = resolve_joint(joint, where) if joint is not None else None
         if self.joint is not None:
             self.focus = self.joint
-        if (below is None) == (above is None):
-            raise where.error("people distance needs exactly one of below= or above= (metres)")
-        h = _check_nonnegative(hysteresis, "hysteresis", where)
-        self.closer = below is not None
-        limit = _check_nonnegative(below if below is not None else above, "distance", where)  # type: ignore[arg-type]
-        self.on, self.off = (-limit, -limit - h) if self.closer else (limit, limit - h)
+        self.closer, self.on, self.off = _distance_thresholds("people distance", below, above, hysteresis, where)
         super().__init__(where=where, **kw)
 
     def _default_name(self) -> str:
