@@ -193,10 +193,6 @@ class FusionCore:
 
     # ------------------------------------------------------------------ output
 
-    def set_calibration(self, calibration: CalibrationSet) -> None:
-        self.calibration = calibration
-        self._matrices.clear()
-
     def _output_matrix(self, client_id: str) -> np.ndarray:
         m = self._matrices.get(client_id)
         if m is None:

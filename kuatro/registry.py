@@ -40,7 +40,6 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
 )
 
 ENTRY_POINT_GROUP = "kuatro"
-KINDS = ("sensor", "calibration", "view")
 
 
 @dataclass
@@ -71,11 +70,6 @@ class Plugins:
         name, _, argument = spec.partition(":")
         cls = self.sensor(name)
         return cls(argument or None, options, client_id=client_id, seed=seed)
-
-    def make_view(self, spec: str, *, options: dict[str, Any] | None = None) -> View:
-        """A view from ``NAME`` or ``NAME:ARGUMENT``."""
-        name, _, argument = spec.partition(":")
-        return self.view(name)(argument or None, options)
 
     def _lookup(self, kind: str, table: dict[str, Any], name: str) -> Any:
         try:

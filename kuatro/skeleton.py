@@ -74,11 +74,6 @@ HAND_STATE_NAMES: tuple[str, ...] = tuple(s.label for s in HandState)
 HANDS: tuple[str, ...] = ("left", "right")
 
 
-def empty_positions(users: int = 0) -> np.ndarray:
-    """NaN positions for ``users`` bodies: ``(users, 25, 3)``."""
-    return np.full((users, N_JOINTS, 3), np.nan)
-
-
 def body_centre(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     """Centre of a body ``(25, 3)`` for identity: the mean of its reported trunk joints, or of all
     reported joints when no trunk joint is reported; NaN when nothing is reported."""
