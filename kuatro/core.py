@@ -9,6 +9,7 @@ persons (``identity``), fuse each person (``fusion``), vote hand states → ``Sc
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -18,11 +19,12 @@ import numpy as np
 from .bodyframe import BodyFrame
 from .calibration.file import CalibrationSet
 from .errors import BadInput
-from .fusion import fuse_many, unswap_many, vote_hands_many
+from .fusion import fuse_many
 from .identity import IdentityTracker, TrackKey
 from .scene import SceneFrame
-from .skeleton import N_JOINTS, body_centres
+from .skeleton import N_JOINTS
 from .smoothing import OneEuro, SmoothingSettings
+from .tracks import Track, TrackTable, TrackView
 from .trust import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
 from .wire.protocol import (
     Hand,
@@ -49,30 +51,6 @@ FALL_BEHIND_MARGIN_S = 0.02
 FALL_BEHIND_S = 2.0
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
-_NO_CONFIDENCE = np.zeros(N_JOINTS)
-_NO_HANDS = np.zeros(2, dtype=np.int8)
-_IDENTITY = np.eye(4)
-
-
-class DriftMonitorLike(Protocol):
-    def observe(
-        self, t: float, client_id: str, sensor_positions: np.ndarray, confidence: np.ndarray,
-        others_positions: np.ndarray, others_confidence: np.ndarray,
-    ) -> None: ...  # fmt: skip
-
-    def weight(self, client_id: str) -> float: ...
-
-    def poll(self, t: float) -> list[Any]: ...
-
-
-@dataclass
-class Track:
-    """One client's view of one body, in the client's own camera space."""
-
-    positions: np.ndarray  # (25, 3)
-    confidence: np.ndarray  # (25,)
-    t: float  # capture time on the server clock
-    hands: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=np.int8))
 
 
 @dataclass
@@ -127,6 +105,7 @@ class FusionCore:
         max_bodies: dict[str, int] | None = None,
         first_id: int = 0,
         reserve_ids: Any = None,
+        compiled: bool = True,
     ) -> None:
         """:param monitor: live re-calibration (``kuatro.calibration.live.DriftMonitor``); it
             sees each sensor beside the others' fusion every ``monitor_every_s``.
@@ -134,34 +113,41 @@ class FusionCore:
         :param smoothing: the One Euro filter's settings for the output (``kuatro.smoothing``);
             none by default. Identity and fusion go on with the unsmoothed skeletons.
         :param max_bodies: bodies a sensor type may report at once (default 6, SPEC.md §9).
-        :param first_id: the first server user id; ``reserve_ids`` as ``IdentityTracker``'s."""
+        :param first_id: the first server user id; ``reserve_ids`` as ``IdentityTracker``'s.
+        :param compiled: False: the numpy step even with Numba installed (the reference the
+            compiled one is tested against)."""
         self.calibration = calibration or CalibrationSet()
-        self.identity = IdentityTracker(grace_s, first_id=first_id, reserve=reserve_ids)
+        # The compiled step (kuatro.fusion_kernel) when Numba is installed; imported here, not
+        # with the module, so that commands that build no core do not pay for Numba.
+        from . import fusion_kernel
+
+        self._kernel = fusion_kernel
+        self.compiled = compiled and fusion_kernel.AVAILABLE
+        if self.compiled:
+            fusion_kernel.warm_up()
+        self.identity = IdentityTracker(grace_s, first_id=first_id, reserve=reserve_ids, compiled=self.compiled)
         self.max_bodies = dict(max_bodies or {})
         self.stale_s = stale_s
         self.monitor = monitor
         self.monitor_every_s = monitor_every_s
         self.on_recalibration = on_recalibration
         self.smoother = None if smoothing is None else OneEuro(smoothing)
-        # The compiled fusion (kuatro.fusion_kernel) when Numba is installed; imported here, not
-        # with the module, so that commands that build no core do not pay for Numba.
-        from . import fusion_kernel
-
-        compiled = fusion_kernel.AVAILABLE
-        if compiled:
-            fusion_kernel.warm_up()
-        self._fuse_people = fusion_kernel.fuse_people if compiled else None
-        self._centres = fusion_kernel.body_centres if compiled else body_centres
-        self._votes = fusion_kernel.vote_hands if compiled else vote_hands_many
         self._last_observe = -np.inf
         self.clients: dict[str, ClientState] = {}
-        self.tracks: dict[TrackKey, Track] = {}
+        self._table = TrackTable()
+        #: every track (one client's view of one body), read-only: copies of the table's rows
+        self.tracks = TrackView(self._table)
         self.stats = Stats()
         self._logged: set[str] = set()
-        self._previous: dict[int, np.ndarray] = {}
+        self._previous_by_id: dict[int, np.ndarray] = {}  # each person's last fused skeleton ...
+        self._last: tuple[tuple[int, ...], np.ndarray] = ((), np.zeros((0, N_JOINTS, 3)))  # ... the last step's not yet in it
         self._matrices: dict[str, np.ndarray] = {}
-        self._arrived: dict[TrackKey, float] = {}  # step time by which each track's frame came
-        self._seen_t: dict[TrackKey, float] = {}  # the capture time it had then
+        self._matrices_changed = False  # the table's row matrices need refreshing
+        # the last step's selection (table version, fresh rows → keys, rows, a name for them)
+        self._selection: tuple[int, bytes, list[TrackKey], np.ndarray, int] | None = None
+        self._selections = 0
+        # the last step's gather of people (identity version, selection name → ids, ...)
+        self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray] | None = None
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
@@ -228,30 +214,30 @@ class FusionCore:
         reported = check_body_frame(frame)
         ids = frame.ids.tolist()
         present = set(ids)
-        lost = [k for k in self.tracks if k[0] == client_id and (k[1] not in present or k[1] in frame.reassigned)]
+        table = self._table
+        lost = [k for k in table.row if k[0] == client_id and (k[1] not in present or k[1] in frame.reassigned)]
         rows = np.flatnonzero(reported.any(axis=1)).tolist()
         if not lost and not rows:
             return  # nothing the wire would have sent
         t = self._server_time(client, frame.timetag, frame.t)
         for key in lost:
-            del self.tracks[key]
+            table.remove(key)
         if reported.all():  # as the wire has them: unreported joints NaN with confidence 0
-            positions, confidence = frame.positions.copy(), frame.confidence.copy()
+            positions, confidence = frame.positions, frame.confidence
         else:
             positions = np.where(reported[..., None], frame.positions, np.nan)
             confidence = np.where(reported, frame.confidence, 0.0)
         hands = frame.hands.tolist()
         for i in rows:
             key = (client_id, ids[i])
-            track = self.tracks.get(key)
-            if track is None:
-                track = self.tracks[key] = Track(positions[i], confidence[i], t)
-            elif t >= track.t:
-                track.positions, track.confidence, track.t = positions[i], confidence[i], t
-            else:
-                track.hands[:] = hands[i]  # a late skeleton is dropped, its hands are not
+            r = table.row.get(key)
+            if r is None:
+                r = table.add(key, self._output_matrix(client_id))
+            elif not t >= table.t[r]:
+                table.hands[r] = hands[i]  # a late skeleton is dropped, its hands are not
                 continue
-            track.hands[:] = hands[i]
+            table.positions[r], table.confidence[r], table.t[r] = positions[i], confidence[i], t
+            table.hands[r] = hands[i]
             client.frames += 1
             self.stats.frames_in += 1
 
@@ -262,10 +248,30 @@ class FusionCore:
         """A full skeleton whose message checks (types, range, finite, confidence) were done
         already, in a batch (``kuatro.intake``); the sender's checks and the track as for any."""
         self.stats.messages += 1
-        try:
-            self._receive(Joints(client_id, user_id, positions, confidence), timetag, arrival_t, sender)
-        except BadInput as e:
-            self.bad_input(e, sender)
+        client = self.clients.get(client_id)
+        if client is None or client.host != host_of(sender):
+            try:
+                self._receive(Joints(client_id, user_id, positions, confidence), timetag, arrival_t, sender)
+            except BadInput as e:
+                self.bad_input(e, sender)
+            return
+        # what _receive does for a Joints record of a known sender, without building one
+        client.last_data = arrival_t
+        t = self._server_time(client, timetag, arrival_t)
+        table = self._table
+        r = table.row.get((client_id, user_id))
+        if r is None:
+            limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
+            if table.per_client.get(client_id, 0) >= limit:
+                self.bad_input(BadInput("too-many-bodies", f"client {short(client_id)} reports more than {limit} bodies ({client.sensor_type})"), sender)
+                return
+            r = table.add((client_id, user_id), self._output_matrix(client_id))
+        elif not t >= table.t[r]:
+            self.stats.late += 1
+            return  # a late frame: the newest data wins (STYLE.md, time)
+        table.positions[r], table.confidence[r], table.t[r] = positions, confidence, t
+        client.frames += 1
+        self.stats.frames_in += 1
 
     def superseded_joints(self, client_id: str, sender: str, arrival_t: float) -> None:
         """A good skeleton that a newer one of its track replaced before any step used it:
@@ -294,26 +300,26 @@ class FusionCore:
         client.last_data = arrival_t
         t = self._server_time(client, timetag, arrival_t)
         key = (record.client_id, record.user_id)
+        table = self._table
         if isinstance(record, Joints):
-            track = self.tracks.get(key)
-            if track is None:
+            r = table.row.get(key)
+            if r is None:
                 limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
-                if sum(1 for k in self.tracks if k[0] == record.client_id) >= limit:
+                if table.per_client.get(record.client_id, 0) >= limit:
                     raise BadInput("too-many-bodies", f"client {short(record.client_id)} reports more than {limit} bodies ({client.sensor_type})")
-                self.tracks[key] = Track(record.positions, record.confidence, t)
-            elif t >= track.t:
-                track.positions, track.confidence, track.t = record.positions, record.confidence, t
-            else:
+                r = table.add(key, self._output_matrix(record.client_id))
+            elif not t >= table.t[r]:
                 self.stats.late += 1
                 return  # a late frame: the newest data wins (STYLE.md, time)
+            table.positions[r], table.confidence[r], table.t[r] = record.positions, record.confidence, t
             client.frames += 1
             self.stats.frames_in += 1
         elif isinstance(record, Hand):
-            track = self.tracks.get(key)
-            if track is not None:
-                track.hands[record.hand] = int(record.state)
+            r = table.row.get(key)
+            if r is not None:
+                table.hands[r, record.hand] = int(record.state)
         elif isinstance(record, LostUser):
-            self.tracks.pop(key, None)
+            table.remove(key)
         elif isinstance(record, NewUser):
             pass  # the track starts with its first skeleton; the centre alone says too little
 
@@ -343,17 +349,17 @@ class FusionCore:
         """Drop a client and its bodies."""
         if self.clients.pop(client_id, None) is not None:
             log.info("client %s dropped: %s", short(client_id), why)
-        for key in [k for k in self.tracks if k[0] == client_id]:
-            del self.tracks[key]
+        for key in [k for k in self._table.row if k[0] == client_id]:
+            self._table.remove(key)
         self._matrices.pop(client_id, None)
 
     def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:
         """A capture time on the server clock. Bundled frames carry the client's capture time;
         the offset between the two clocks is the smallest seen (least network delay), allowed to
         drift slowly."""
-        if client.frames == 0 and np.isnan(client.first_arrival):
+        if client.frames == 0 and math.isnan(client.first_arrival):
             client.first_arrival = arrival_t
-        if not np.isnan(client.last_arrival) and arrival_t > client.last_arrival:
+        if arrival_t > client.last_arrival:  # False while it is NaN
             dt = arrival_t - client.last_arrival
             client.rate_hz += (min(1.0 / dt, 1000.0) - client.rate_hz) * min(1.0, dt * 2)
         client.last_arrival = arrival_t
@@ -382,6 +388,7 @@ class FusionCore:
         re-calibration, if any, starts over against it."""
         self.calibration = calibration
         self._matrices.clear()
+        self._matrices_changed = True
         use = getattr(self.monitor, "use", None)
         if use is not None:
             use(calibration)
@@ -394,94 +401,137 @@ class FusionCore:
             m = self._matrices[client_id] = self.calibration.output_matrix(client_id)
         return m
 
+    def _refresh_matrices(self) -> None:
+        """Every row's output matrix again, after the calibration changed."""
+        self._matrices_changed = False
+        table = self._table
+        for key, r in table.row.items():
+            table.matrix[r] = self._output_matrix(key[0])
+
     def step(self, now: float) -> SceneFrame:
         """The fused scene at ``now``: every person seen within the grace period, with the
         users that appeared or were lost since the last step."""
         self.last_step_t = now
-        arrived = self._note_arrivals(now)
-        for key in [k for k in self.tracks if now - arrived[k] > max(self.identity.grace_s, 5.0)]:
-            del self.tracks[key]  # a body whose client went silent without /lostUser
+        kernel, compiled, table = self._kernel, self.compiled, self._table
+        if self._matrices_changed:
+            self._refresh_matrices()
+        all_keys, all_rows = table.order()
         # Stale by arrival, not by capture time: frames that come late still see the body
         # (issue 10: half a second of network delay ended every person).
-        fresh = [(k, tr) for k, tr in self.tracks.items() if now - arrived[k] <= self.stale_s]
-        # one padding row (NaN, confidence 0) at the end, for the empty view slots below
-        raw = np.array([tr.positions for _, tr in fresh] + [_NAN_BODY]).reshape(len(fresh) + 1, N_JOINTS, 3)
-        conf = np.array([tr.confidence for _, tr in fresh] + [_NO_CONFIDENCE]).reshape(len(fresh) + 1, N_JOINTS)
-        seeing = (conf > 0).any(axis=1)
-        seeing[-1] = True  # the padding row
-        if not seeing.all():
-            raw, conf = raw[seeing], conf[seeing]
-            fresh = [f for f, s in zip(fresh, seeing.tolist()) if s]
-        keys = [k for k, _ in fresh]
-        tracks = [tr for _, tr in fresh]
+        state = kernel.note_rows(
+            all_rows, table.t, table.seen_t, table.arrived, table.confidence, now, self.stale_s,
+            max(self.identity.grace_s, 5.0), compiled,
+        )  # fmt: skip
+        if state.max(initial=0) == 2:  # a body whose client went silent without /lostUser
+            for i in np.flatnonzero(state == 2).tolist():
+                table.remove(all_keys[i])
+            all_keys, all_rows = table.order()
+            state = state[state != 2]
+        keys, rows, selection = self._select(table.version, state, all_keys, all_rows)
         n = len(keys)
-        m = np.array([self._output_matrix(k[0]) for k in keys] + [_IDENTITY]).reshape(n + 1, 4, 4)
         # The newest frame of each sensor, as it is: carrying views forward by their velocity
         # amplifies tracking noise more than it removes lag (measured on the simulator).
-        pos = raw @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
-        centres = self._centres(pos[:n], conf[:n])
-        ok = np.isfinite(centres).all(axis=1)
-        new, lost = self.identity.update(now, [k for k, good in zip(keys, ok) if good], centres[ok])
-        for pid in lost:
-            self._previous.pop(pid, None)
+        # One padding row (NaN, confidence 0) at the end, for the empty view slots below.
+        pos, conf, hands, centres = kernel.gather_tracks(table.positions, table.confidence, table.matrix, table.hands, rows, compiled)
+        if np.isfinite(centres).all():
+            new, lost = self.identity.update(now, keys, centres, selection)
+        else:
+            ok = np.isfinite(centres).all(axis=1)
+            new, lost = self.identity.update(now, [k for k, good in zip(keys, ok.tolist()) if good], centres[ok])
+        if lost:
+            self._flush_previous()
+            for pid in lost:
+                self._previous_by_id.pop(pid, None)
 
         # Every person's views in one padded (people, views, 25, 3) array: one mirror check,
         # one fusion, one hand vote for all (issue 10).
-        people = sorted((p for p in self.identity.persons.values() if p.tracks), key=lambda p: p.id)
-        ids = np.array([p.id for p in people], dtype=np.int64)
-        row_of = {k: i for i, k in enumerate(keys)}
-        person_keys = [sorted(p.tracks) for p in people]
-        views = np.array([len(tk) for tk in person_keys], dtype=np.intp)
-        slots = int(views.max()) if len(people) else 1
-        rows = np.full((len(people), slots), n, dtype=np.intp)
-        for j, tk in enumerate(person_keys):
-            rows[j, : len(tk)] = [row_of[k] for k in tk]
+        ids, person_keys, views, gather = self._gather(keys, selection)
         weight = np.ones(n + 1)
         if self.monitor is not None:
             weight[:n] = [self.monitor.weight(k[0]) for k in keys]
-        hands = np.array([tr.hands for tr in tracks] + [_NO_HANDS]).reshape(n + 1, 2)
-        previous = np.array([self._previous.get(p.id, _NAN_BODY) for p in people]).reshape(len(people), N_JOINTS, 3)
-        seen_pos, seen_conf, seen_weight = pos[rows], conf[rows], weight[rows]
-        if self._fuse_people is not None:  # compiled, when Numba is installed; the same result
-            out_pos, out_conf = self._fuse_people(seen_pos, seen_conf, seen_weight, views, previous)
-        else:
-            out_pos, out_conf = fuse_many(unswap_many(seen_pos, views, previous), seen_conf, seen_weight, previous=previous)
-        out_hands = self._votes(hands[rows], rows < n)
-        self.identity.set_centres(ids, self._centres(out_pos, out_conf))
-        for j, pid in enumerate(ids.tolist()):
-            self._previous[pid] = out_pos[j]
+        previous = self._previous_of(ids)
+        out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
+        self.identity.set_centres(ids, out_centres)
+        self._last = (tuple(ids.tolist()), out_pos)
         if self.monitor is not None:
             if now - self._last_observe >= self.monitor_every_s:
                 self._last_observe = now
-                self._observe(person_keys, views, seen_pos, seen_conf, seen_weight)
+                self._observe(person_keys, views, pos[gather], conf[gather], weight[gather])
             for change in self.monitor.poll(now):
                 self._matrices.pop(change.client_id, None)
+                self._matrices_changed = True
                 if self.on_recalibration is not None:
                     self.on_recalibration(change)
-        new_centres = tuple(
-            tuple(float(v) for v in self.identity.persons[pid].centre) for pid in new if pid in self.identity.persons
-        )
+        persons = self.identity.persons
+        new_users = tuple(pid for pid in new if pid in persons)
+        new_centres = tuple(tuple(float(v) for v in persons[pid].centre) for pid in new_users)
         self.stats.frames_out += 1
         if self.smoother is not None:
             out_pos = self.smoother(now, ids, out_pos)
         return SceneFrame(
             t=now, user_ids=ids, positions=out_pos, confidence=out_conf, hands=out_hands,
-            new_users=tuple(pid for pid in new if pid in self.identity.persons),
-            lost_users=tuple(lost), new_user_centres=new_centres,
+            new_users=new_users, lost_users=tuple(lost), new_user_centres=new_centres,
         )  # fmt: skip
 
-    def _note_arrivals(self, now: float) -> dict[TrackKey, float]:
-        """When each track's newest frame arrived, to within a step: a frame that is new since
-        the last step (its capture time changed) arrived by ``now``."""
-        arrived, seen_t = self._arrived, self._seen_t
-        for key, tr in self.tracks.items():
-            if seen_t.get(key) != tr.t:
-                seen_t[key] = tr.t
-                arrived[key] = now
-        if len(arrived) > len(self.tracks):  # tracks ended by /lostUser
-            for key in [k for k in arrived if k not in self.tracks]:
-                del arrived[key], seen_t[key]
-        return arrived
+    def _select(
+        self, version: int, state: np.ndarray, all_keys: list[TrackKey], all_rows: np.ndarray
+    ) -> tuple[list[TrackKey], np.ndarray, int]:
+        """The fresh tracks (``state`` 1): their keys, table rows and a number naming this
+        selection, kept while the tracks and which of them are fresh stay the same."""
+        fresh = state == 1
+        mask = fresh.tobytes()
+        cached = self._selection
+        if cached is not None and cached[0] == version and cached[1] == mask:
+            return cached[2], cached[3], cached[4]
+        self._selections += 1
+        keys = [k for k, f in zip(all_keys, fresh.tolist()) if f]
+        rows = np.ascontiguousarray(all_rows[fresh])
+        self._selection = (version, mask, keys, rows, self._selections)
+        return keys, rows, self._selections
+
+    def _gather(self, keys: list[TrackKey], selection: int) -> tuple[np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray]:
+        """The persons with tracks, by id: ``(people,)`` ids, each one's track keys (sorted),
+        ``(people,)`` view counts and ``(people, slots)`` rows of the selection (``len(keys)``,
+        the padding row, in empty slots); kept while the identity and the selection stay."""
+        identity = self.identity
+        cached = self._people
+        if cached is not None and cached[0] == identity.version and cached[1] == selection:
+            return cached[2], cached[3], cached[4], cached[5]
+        people = sorted((p for p in identity.persons.values() if p.tracks), key=lambda p: p.id)
+        ids = np.array([p.id for p in people], dtype=np.int64)
+        row_of = {k: i for i, k in enumerate(keys)}
+        person_keys = [sorted(p.tracks) for p in people]
+        views = np.array([len(tk) for tk in person_keys], dtype=np.intp)
+        slots = int(views.max()) if len(people) else 1
+        gather = np.full((len(people), slots), len(keys), dtype=np.intp)
+        for j, tk in enumerate(person_keys):
+            gather[j, : len(tk)] = [row_of[k] for k in tk]
+        self._people = (identity.version, selection, ids, person_keys, views, gather)
+        return ids, person_keys, views, gather
+
+    def _previous_of(self, ids: np.ndarray) -> np.ndarray:
+        """The last fused skeleton of each of ``ids`` (NaN for someone new) ``(people, 25, 3)``:
+        the last step's output as it is when the people are the same."""
+        last_ids, last_pos = self._last
+        if len(ids) == len(last_ids) and tuple(ids.tolist()) == last_ids:
+            return last_pos
+        self._flush_previous()
+        return np.array([self._previous_by_id.get(pid, _NAN_BODY) for pid in ids.tolist()]).reshape(len(ids), N_JOINTS, 3)
+
+    @property
+    def _previous(self) -> dict[int, np.ndarray]:
+        """Each person's last fused skeleton, by id (what the mirror check and a two-view
+        disagreement look back to)."""
+        self._flush_previous()
+        return self._previous_by_id
+
+    def _flush_previous(self) -> None:
+        """Keep the last step's fused skeletons in ``_previous`` (they are held apart from it
+        while the people stay the same, to spare a dict update per person and step)."""
+        last_ids, last_pos = self._last
+        for j, pid in enumerate(last_ids):
+            self._previous_by_id[pid] = last_pos[j]
+        self._last = ((), last_pos[:0])
 
     def _observe(
         self, person_keys: list[list[TrackKey]], views: np.ndarray, pos: np.ndarray, conf: np.ndarray, weight: np.ndarray
@@ -500,10 +550,11 @@ class FusionCore:
         if self.calibration.stage is not None:  # the monitor works in the reference frame
             stage_inv = np.linalg.inv(self.calibration.stage)
             o_pos = o_pos @ stage_inv[:3, :3].T + stage_inv[:3, 3]
+        table = self._table
         for q, (j, i) in enumerate(zip(person.tolist(), left_out.tolist())):
             key = person_keys[j][i]
-            tr = self.tracks[key]
-            self.monitor.observe(tr.t, key[0], tr.positions, tr.confidence, o_pos[q], o_conf[q])
+            r = table.row[key]
+            self.monitor.observe(float(table.t[r]), key[0], table.positions[r].copy(), table.confidence[r].copy(), o_pos[q], o_conf[q])
 
 
-__all__ = ["FusionCore", "Stats"]
+__all__ = ["FusionCore", "Stats", "Track"]

@@ -14,13 +14,16 @@ import math
 
 import numpy as np
 
-from .fusion import _LEFT, _RIGHT, OUTLIER_M, SWAP_GAIN_M
+from .fusion import _LEFT, _RIGHT, OUTLIER_M, SWAP_GAIN_M, fuse_many, unswap_many, vote_hands_many
 from .skeleton import TRUNK, HandState
+from .skeleton import body_centres as skeleton_centres
 
 try:
     from numba import njit
 except ImportError:  # the numpy form is used instead
     njit = None
+
+AVAILABLE = njit is not None
 
 _GROUP = np.array([0] * 6 + [1] * 4, dtype=np.int64)  # limb group of each entry of _LEFT
 assert len(_GROUP) == len(_LEFT)
@@ -244,14 +247,133 @@ def _votes(states: np.ndarray, present: np.ndarray, n_states: int) -> np.ndarray
     return out
 
 
+def _note_rows(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
+    now: float, stale_s: float, expire_s: float,
+) -> np.ndarray:  # fmt: skip
+    """Note the arrivals of ``rows`` of a track table (a capture time that changed since the
+    last step arrived by ``now``: ``seen_t``, ``arrived`` updated in place) and sort them:
+    ``(n,)`` int8, 2 where the track expired (nothing arrived for ``expire_s``), 1 where it is
+    fresh (a frame arrived within ``stale_s`` and it reports a joint), 0 otherwise."""
+    n, n_joints = len(rows), confidence.shape[1]
+    out = np.zeros(n, dtype=np.int8)
+    for i in range(n):
+        r = rows[i]
+        if not t[r] == seen_t[r]:  # NaN: a new row
+            seen_t[r] = t[r]
+            arrived[r] = now
+        age = now - arrived[r]
+        if age > expire_s:
+            out[i] = 2
+        elif age <= stale_s:
+            for j in range(n_joints):
+                if confidence[r, j] > 0:
+                    out[i] = 1
+                    break
+    return out
+
+
+def _note_rows_numpy(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
+    now: float, stale_s: float, expire_s: float,
+) -> np.ndarray:  # fmt: skip
+    """``_note_rows`` with numpy."""
+    changed = rows[~(t[rows] == seen_t[rows])]
+    seen_t[changed] = t[changed]
+    arrived[changed] = now
+    age = now - arrived[rows]
+    fresh = (age <= stale_s) & (confidence[rows] > 0).any(axis=1)
+    return np.where(age > expire_s, 2, fresh.astype(np.int8)).astype(np.int8)
+
+
+def _gather_tracks(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, rows: np.ndarray,
+    trunk: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Rows of a track table in the output frame: ``(n + 1, 25, 3)`` positions (each row's
+    ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
+    confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
+    n, n_joints = len(rows), positions.shape[1]
+    pos = np.full((n + 1, n_joints, 3), np.nan)
+    conf = np.zeros((n + 1, n_joints))
+    out_hands = np.zeros((n + 1, 2), dtype=np.int8)
+    for i in range(n):
+        r = rows[i]
+        for j in range(n_joints):
+            x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+            for d in range(3):
+                pos[i, j, d] = x * matrix[r, d, 0] + y * matrix[r, d, 1] + z * matrix[r, d, 2] + matrix[r, d, 3]
+            conf[i, j] = confidence[r, j]
+        out_hands[i, 0], out_hands[i, 1] = hands[r, 0], hands[r, 1]
+    return pos, conf, out_hands, _centres(pos[:n], conf[:n], trunk)
+
+
+def _fuse_gathered(
+    pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray, trunk: np.ndarray, n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Each person's views gathered (``gather`` ``(people, slots)`` rows of ``pos``, the last
+    row padding), fused (``_fuse_people``), their hands voted (``_votes``) and the fused
+    centres (``_centres``), in one call."""
+    n_people, slots = gather.shape
+    n, n_joints = pos.shape[0] - 1, pos.shape[1]
+    seen_pos = np.empty((n_people, slots, n_joints, 3))
+    seen_conf = np.empty((n_people, slots, n_joints))
+    seen_weight = np.empty((n_people, slots))
+    seen_hands = np.empty((n_people, slots, 2), dtype=np.int8)
+    present = np.empty((n_people, slots), dtype=np.bool_)
+    for p in range(n_people):
+        for s in range(slots):
+            r = gather[p, s]
+            seen_pos[p, s] = pos[r]
+            seen_conf[p, s] = conf[r]
+            seen_weight[p, s] = weight[r]
+            seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[r, 0], hands[r, 1]
+            present[p, s] = r < n
+    out_pos, out_conf = _fuse_people(seen_pos, seen_conf, seen_weight, views, previous, outlier_m, swap_gain_m, left, right, group)
+    return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _steady(
+    centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
+    sticky_m: float, match_m: float,
+) -> bool:  # fmt: skip
+    """``IdentityTracker._unchanged``'s test: every track's own person, ahead by ``sticky_m``,
+    is within ``match_m`` and nearer than any other person (the centre each person has for the
+    track's sensor: track ``source[sensor, person]``'s, or ``start`` where -1)."""
+    for i in range(len(sens)):
+        s, own = sens[i], cols[i]
+        current, other = math.nan, math.inf
+        for c in range(start.shape[0]):
+            k = source[s, c]
+            if k >= 0:
+                d = _dist(centres, i, centres, k)
+            else:
+                d = _dist(centres, i, start, c)
+            if c == own:
+                current = d - sticky_m
+            elif d != d:  # NaN: numpy's min is NaN, and no comparison with it holds
+                return False
+            elif d < other:
+                other = d
+        if not (current <= match_m and current < other):
+            return False
+    return True
+
+
 if njit is not None:
-    _centres = njit(cache=True)(_centres)
-    _votes = njit(cache=True)(_votes)
+    _centres = njit(cache=True, error_model="numpy")(_centres)
+    _votes = njit(cache=True, error_model="numpy")(_votes)
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
-    _median = njit(cache=True, inline="always")(_median)
-    _dist = njit(cache=True, inline="always")(_dist)
-    _gain = njit(cache=True, inline="always")(_gain)
-    _fuse_people = njit(cache=True)(_fuse_people)
+    _median = njit(cache=True, inline="always", error_model="numpy")(_median)
+    _dist = njit(cache=True, inline="always", error_model="numpy")(_dist)
+    _gain = njit(cache=True, inline="always", error_model="numpy")(_gain)
+    _fuse_people = njit(cache=True, error_model="numpy")(_fuse_people)
+    _note_rows = njit(cache=True, error_model="numpy")(_note_rows)
+    _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
+    _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
+    _steady = njit(cache=True, error_model="numpy")(_steady)
 
 
 def fuse_people(
@@ -289,6 +411,65 @@ _TRUNK64 = TRUNK.astype(np.int64)
 _warm = False
 
 
+def note_rows(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
+    now: float, stale_s: float, expire_s: float, compiled: bool = AVAILABLE,
+) -> np.ndarray:  # fmt: skip
+    """Note which track-table ``rows`` have a new frame (``seen_t``/``arrived`` updated in
+    place) → ``(n,)`` int8: 2 expired (no frame arrived for ``expire_s``), 1 fresh (one arrived
+    within ``stale_s`` and it reports a joint), 0 neither. ``compiled`` False: numpy."""
+    fn = _note_rows if compiled else _note_rows_numpy
+    return fn(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+
+
+def gather_tracks(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, rows: np.ndarray,
+    compiled: bool = AVAILABLE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Track-table ``rows`` in the output frame: ``(n + 1, 25, 3)`` positions (each row's
+    ``(4, 4)`` ``matrix`` applied), ``(n + 1, 25)`` confidences, ``(n + 1, 2)`` hands — the
+    last row padding: NaN, confidence 0, unknown — and the ``(n, 3)`` body centres."""
+    if compiled:
+        return _gather_tracks(positions, confidence, matrix, hands, rows, _TRUNK64)
+    n = len(rows)
+    m = matrix[rows]
+    pos = np.full((n + 1, positions.shape[1], 3), np.nan)
+    pos[:n] = positions[rows] @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
+    conf = np.zeros((n + 1, confidence.shape[1]))
+    conf[:n] = confidence[rows]
+    out_hands = np.zeros((n + 1, 2), dtype=np.int8)
+    out_hands[:n] = hands[rows]
+    return pos, conf, out_hands, skeleton_centres(pos[:n], conf[:n])
+
+
+def fuse_gathered(
+    pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray,
+    views: np.ndarray, previous: np.ndarray, compiled: bool = AVAILABLE, *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``gather_tracks``' output fused per person: ``gather`` ``(people, slots)`` int64 rows of
+    ``pos`` (the last, padding row in empty slots; person ``i``'s ``views[i]`` views first) →
+    fused ``(people, 25, 3)`` positions, ``(people, 25)`` confidences, ``(people, 2)`` hand
+    votes and ``(people, 3)`` centres: ``fuse_many(unswap_many(...))``, ``vote_hands_many``
+    and ``body_centres`` of the gathered views, in one compiled call."""
+    if compiled:
+        return _fuse_gathered(
+            pos, conf, weight, hands, gather, views, previous, float(outlier_m), SWAP_GAIN_M, _LEFT64, _RIGHT64,
+            _GROUP, _TRUNK64, len(HandState),
+        )  # fmt: skip
+    seen_pos, seen_conf, seen_weight = pos[gather], conf[gather], weight[gather]
+    out_pos, out_conf = fuse_many(unswap_many(seen_pos, views, previous), seen_conf, seen_weight, previous=previous, outlier_m=outlier_m)
+    out_hands = vote_hands_many(hands[gather], gather < len(pos) - 1)
+    return out_pos, out_conf, out_hands, skeleton_centres(out_pos, out_conf)
+
+
+def steady(
+    centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
+    sticky_m: float, match_m: float,
+) -> bool:  # fmt: skip
+    """``IdentityTracker``'s steady-state test, compiled (``_steady``)."""
+    return _steady(centres, start, source, sens, cols, sticky_m, match_m)
+
+
 def warm_up() -> None:
     """Load (or, the first time after an install or a change, compile) the kernels now, once per
     process: when a core is built, not in the first step of a show, where it would stall the
@@ -300,8 +481,14 @@ def warm_up() -> None:
     fuse_people(body, np.ones((1, 1, 25)), np.ones((1, 1)), np.ones(1, dtype=np.int64), np.full((1, 25, 3), np.nan))
     body_centres(body[0], np.ones((1, 25)))
     vote_hands(np.zeros((1, 1, 2), dtype=np.int8), np.ones((1, 1), dtype=np.bool_))
+    # the step's kernels, with the track table's types (kuatro.tracks)
+    rows = np.zeros(1, dtype=np.intp)
+    table = (np.zeros((1, 25, 3)), np.ones((1, 25)))
+    note_rows(rows, np.zeros(1), np.zeros(1), np.zeros(1), table[1], 0.0, 0.25, 5.0)
+    pos, conf, hands, centres = gather_tracks(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows)
+    fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
+    steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
     _warm = True
 
-AVAILABLE = njit is not None
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_people", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "steady", "vote_hands", "warm_up"]

@@ -27,16 +27,28 @@ class Person:
     tracks: set[TrackKey] = field(default_factory=set)
 
 
+@dataclass
+class _Layout:
+    """What the steady-state test needs of the tracks and the assignment (``_layout``)."""
+
+    pids: list[int]
+    cols: np.ndarray  # (tracks,) each track's person column
+    sens: np.ndarray  # (tracks,) each track's sensor row
+    source: np.ndarray  # (sensors + 1, persons) the track whose centre a person has, -1: its own
+    followed: list[tuple[int, int]]  # (person, track) of the centres the update ends with
+
+
 class IdentityTracker:
     """Assigns tracks to persons; reports persons that appear and that are lost."""
 
     def __init__(
         self, grace_s: float = 1.0, *, match_m: float = MATCH_M, sticky_m: float = STICKY_M,
-        first_id: int = 0, reserve: Callable[[int], int] | None = None,
+        first_id: int = 0, reserve: Callable[[int], int] | None = None, compiled: bool = True,
     ) -> None:  # fmt: skip
         """:param first_id: the first person's id. :param reserve: called with the next id when
         it reaches the reserved limit; returns the new limit (``kuatro.trust.IdBlocks``), so
-        that a restarted server never repeats ids."""
+        that a restarted server never repeats ids. :param compiled: False: numpy only, even
+        with Numba installed."""
         # scipy.optimize takes a third of a second to import: pay it when a server starts, not
         # on every `kuatro` command.
         from scipy.optimize import linear_sum_assignment
@@ -51,16 +63,22 @@ class IdentityTracker:
         self._reserve = reserve
         self._limit = first_id if reserve is not None else None
         self.version = 0  # counts changes of the assignment or the persons
-        self._cached: tuple[tuple[TrackKey, ...], int, tuple[list[int], np.ndarray, np.ndarray, np.ndarray] | None] | None = None
+        self._cached: tuple[Hashable, int, _Layout | None] | None = None
+        # The steady-state test compiled (kuatro.fusion_kernel) when Numba is installed.
+        from . import fusion_kernel
+
+        self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
 
     def update(
-        self, now: float, keys: Sequence[TrackKey], centres: np.ndarray
+        self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None
     ) -> tuple[list[int], list[int]]:
         """Assign the tracks seen now (``keys`` with their ``(m, 3)`` centres, NaN-free).
 
+        :param token: the caller's name for ``keys``: equal (non-None) tokens promise equal keys,
+            which spares comparing them in the steady state.
         :returns: ``(new_person_ids, lost_person_ids)`` since the last update.
         """
-        if self._unchanged(now, keys, centres):
+        if self._unchanged(now, keys, centres, token):
             return [], self._drop_lost(now)
         new: list[int] = []
         by_sensor: dict[Hashable, list[int]] = {}
@@ -106,55 +124,62 @@ class IdentityTracker:
         self.version += 1
         return new, self._drop_lost(now)
 
-    def _unchanged(self, now: float, keys: Sequence[TrackKey], centres: np.ndarray) -> bool:
+    def _unchanged(self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None) -> bool:
         """When the same tracks are seen again and each one's assignment is still the best one
         by a margin, the assignment would come out as it is: apply its effects (centres, last
         seen) without it, and return True (issue 10: eight assignments per step cost more than
         the fusion). The centres are followed sensor by sensor as the full update does."""
-        layout = self._layout(tuple(keys))
+        layout = self._layout(keys, token)
         if layout is None:
             return False
-        pids, cols, sens, source = layout
-        start = np.stack([self.persons[p].centre for p in pids])
-        ahead = np.where((source >= 0)[..., None], centres[np.maximum(source, 0)], start[None])
-        gap = centres[:, None, :] - ahead[sens]
-        cost = np.sqrt(np.einsum("tpd,tpd->tp", gap, gap))  # (tracks, persons)
-        rows = np.arange(len(keys))
-        current = cost[rows, cols] - self.sticky_m
-        cost[rows, cols] = np.inf
-        if not ((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all():
-            return False
-        for c, pid in enumerate(pids):
-            person = self.persons[pid]
-            if source[-1, c] >= 0:
-                person.last_seen = now
-                person.centre = centres[source[-1, c]]  # refined to the fused centre by the caller
+        persons = self.persons
+        start = np.array([persons[p].centre for p in layout.pids])
+        if self._steady is not None:
+            if not self._steady(centres, start, layout.source, layout.sens, layout.cols, self.sticky_m, self.match_m):
+                return False
+        else:
+            source, cols = layout.source, layout.cols
+            ahead = np.where((source >= 0)[..., None], centres[np.maximum(source, 0)], start[None])
+            gap = centres[:, None, :] - ahead[layout.sens]
+            cost = np.sqrt(np.einsum("tpd,tpd->tp", gap, gap))  # (tracks, persons)
+            rows = np.arange(len(keys))
+            current = cost[rows, cols] - self.sticky_m
+            cost[rows, cols] = np.inf
+            if not ((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all():
+                return False
+        for pid, i in layout.followed:
+            person = persons[pid]
+            person.last_seen = now
+            person.centre = centres[i]  # refined to the fused centre by the caller
         return True
 
-    def _layout(self, keys: tuple[TrackKey, ...]) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray] | None:
+    def _layout(self, keys: Sequence[TrackKey], token: Hashable = None) -> _Layout | None:
         """For tracks that all have an assignment: the persons, each track's person column and
         sensor row, and for each sensor row and person the track whose centre the full update
         would be using (-1: the person's own). Kept while the tracks and the assignment stay."""
-        if self._cached is not None and self._cached[0] == keys and self._cached[1] == self.version:
+        name = tuple(keys) if token is None else ("token", token)
+        if self._cached is not None and self._cached[1] == self.version and self._cached[0] == name:
             return self._cached[2]
         layout = None
         if keys and len(keys) == len(self.assignment) and all(k in self.assignment for k in keys):
             pids = list(self.persons)
             column = {pid: c for c, pid in enumerate(pids)}
-            cols = np.array([column[self.assignment[k]] for k in keys])
+            cols = np.array([column[self.assignment[k]] for k in keys], dtype=np.intp)
             sensors = sorted({k[0] for k in keys})
             sensor_of = {s: i for i, s in enumerate(sensors)}
-            sens = np.array([sensor_of[k[0]] for k in keys])
+            sens = np.array([sensor_of[k[0]] for k in keys], dtype=np.intp)
             # The full update matches one sensor after the other, each against the centres the
             # sensors before it left: person c's centre for sensor s is that of its track from
             # the last sensor before s that sees it, or its centre now.
-            track_of = np.full((len(sensors) + 1, len(pids)), -1)
+            track_of = np.full((len(sensors) + 1, len(pids)), -1, dtype=np.intp)
             track_of[sens + 1, cols] = np.arange(len(keys))
             # two tracks of one sensor on one person: let the assignment sort it out
             if not (np.bincount(sens * len(pids) + cols, minlength=len(sensors) * len(pids)) > 1).any():
                 last = np.maximum.accumulate(np.where(track_of >= 0, np.arange(len(sensors) + 1)[:, None], 0), axis=0)
-                layout = pids, cols, sens, track_of[last, np.arange(len(pids))]
-        self._cached = (keys, self.version, layout)
+                source = np.ascontiguousarray(track_of[last, np.arange(len(pids))])
+                followed = [(pid, int(i)) for pid, i in zip(pids, source[-1].tolist()) if i >= 0]
+                layout = _Layout(pids, cols, sens, source, followed)
+        self._cached = (name, self.version, layout)
         return layout
 
     def _drop_lost(self, now: float) -> list[int]:

@@ -80,13 +80,11 @@ def test_the_compiled_centres_and_hand_votes_are_the_numpy_ones(seed):
 
 def test_the_core_gives_the_same_scene_with_and_without_numba():
     from kuatro.core import FusionCore
-    from kuatro.fusion import vote_hands_many
     from kuatro.sim import SimScene
-    from kuatro.skeleton import body_centres
 
     scene = SimScene.around(4, 3.0, 3, seed=5)
-    compiled, plain = FusionCore(scene.true_calibration("sim0")), FusionCore(scene.true_calibration("sim0"))
-    plain._fuse_people, plain._centres, plain._votes = None, body_centres, vote_hands_many  # the fallback
+    compiled, plain = FusionCore(scene.true_calibration("sim0")), FusionCore(scene.true_calibration("sim0"), compiled=False)
+    assert compiled.compiled and not plain.compiled and plain.identity._steady is None  # the fallback
     for a, b in step_side_by_side(scene, (compiled, plain), 120):
         np.testing.assert_array_equal(a.user_ids, b.user_ids)
         np.testing.assert_allclose(a.positions, b.positions, rtol=1e-12, atol=1e-12)
