@@ -69,34 +69,49 @@ def _gain(pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray,
     out[1] = s1 / c1 if c1 > 0 else math.nan
 
 
-def _fuse_people(
-    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, views: np.ndarray, previous: np.ndarray,
-    outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray,
+def _fuse_rows(
+    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """``fuse_many(unswap_many(positions, views, previous), confidence, weight, previous=previous)``."""
-    n_people, n_views, n_joints = confidence.shape
+    """``fuse_many(unswap_many(positions[gather], views, previous), confidence[gather],
+    weight[gather], previous=previous)`` without gathering: person ``p``'s view ``v`` is row
+    ``gather[p, v]`` of ``positions`` ``(rows, 25, 3)``, ``confidence`` ``(rows, 25)`` and
+    ``weight`` ``(rows,)``."""
+    n_people, n_views = gather.shape
+    n_joints = positions.shape[1]
     out_pos = np.full((n_people, n_joints, 3), np.nan)
     out_conf = np.zeros((n_people, n_joints))
-    column = np.empty(n_views)  # scratch, allocated once: allocations in the loops would cost most
+    # scratch, allocated once: allocations in the loops would cost most
+    column = np.empty(n_views)
     consensus = np.empty(3)
     fade = np.zeros(n_views)
     keep = np.zeros(n_views, dtype=np.bool_)
+    pos = np.empty((n_views, n_joints, 3))
+    finite = np.zeros((n_views, n_joints), dtype=np.bool_)
+    gains = np.empty((n_views, 2))
+    prev_gains = np.empty((2, 2))
+    median = np.full((n_joints, 3), np.nan)  # of the limb joints only: all the gains read
+    flip = np.zeros((n_views, 2), dtype=np.bool_)
+    w = np.zeros((n_views, n_joints))
+    valid = np.zeros((n_views, n_joints), dtype=np.bool_)
     for p in range(n_people):
-        pos = positions[p].copy()
         k = views[p]
-        finite = np.zeros((n_views, n_joints), dtype=np.bool_)
         for v in range(n_views):
+            r = gather[p, v]
             for j in range(n_joints):
-                finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
+                x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
+                finite[v, j] = math.isfinite(x + y + z)
         # --- the mirror check (unswap_many)
         if k >= 2 and n_views >= 2:
-            gains = np.full((n_views, 2), np.nan)
+            gains[:] = math.nan
             if k == 2:
                 _gain(pos[0], pos[1], left, right, group, gains[0])
                 _gain(pos[1], pos[0], left, right, group, gains[1])
             else:
-                median = np.empty((n_joints, 3))
-                for j in range(n_joints):
+                for side in range(2 * len(left)):
+                    j = left[side] if side < len(left) else right[side - len(left)]
                     rows = 0
                     for v in range(n_views):
                         rows += finite[v, j]
@@ -109,12 +124,13 @@ def _fuse_people(
                         median[j, d] = _median(column, count, rows)
                 for v in range(n_views):
                     _gain(pos[v], median, left, right, group, gains[v])
-            flip = np.zeros((n_views, 2), dtype=np.bool_)
+            any_flip = False
             for v in range(n_views):
                 for g in range(2):
                     flip[v, g] = gains[v, g] > 2 * swap_gain_m
-            if k == 2:
-                prev_gains = np.full((2, 2), np.nan)
+                    any_flip |= flip[v, g]
+            if k == 2 and any_flip:
+                prev_gains[:] = math.nan
                 _gain(pos[0], previous[p], left, right, group, prev_gains[0])
                 _gain(pos[1], previous[p], left, right, group, prev_gains[1])
                 for g in range(2):
@@ -124,22 +140,22 @@ def _fuse_people(
                             top = max(prev_gains[0, g], prev_gains[1, g])
                             for v in range(2):
                                 flip[v, g] = prev_gains[v, g] == top and prev_gains[v, g] > 2 * swap_gain_m
-            original = pos.copy()
-            for v in range(n_views):
-                for i in range(len(left)):
-                    if flip[v, group[i]]:
-                        pos[v, left[i]] = original[v, right[i]]
-                        pos[v, right[i]] = original[v, left[i]]
-                        finite[v, left[i]], finite[v, right[i]] = finite[v, right[i]], finite[v, left[i]]
+            if any_flip:
+                for v in range(n_views):
+                    for i in range(len(left)):
+                        if flip[v, group[i]]:
+                            a, b = left[i], right[i]
+                            for d in range(3):
+                                pos[v, a, d], pos[v, b, d] = pos[v, b, d], pos[v, a, d]
+                            finite[v, a], finite[v, b] = finite[v, b], finite[v, a]
         # --- the fusion (fuse_many)
-        w = np.zeros((n_views, n_joints))
-        valid = np.zeros((n_views, n_joints), dtype=np.bool_)
         for v in range(n_views):
+            r = gather[p, v]
             for j in range(n_joints):
-                x = confidence[p, v, j] * weight[p, v]
-                if x > 0 and finite[v, j]:
-                    valid[v, j] = True
-                    w[v, j] = x
+                x = confidence[r, j] * weight[r]
+                good = x > 0 and finite[v, j]
+                valid[v, j] = good
+                w[v, j] = x if good else 0.0
         for j in range(n_joints):
             n_valid = 0
             for v in range(n_views):
@@ -156,7 +172,7 @@ def _fuse_people(
                     score -= 1e-3 * (1e3 * math.sqrt(3.0) if math.isnan(dist) else dist)
                     if best < 0 or score > best_score:
                         best, best_score = v, score
-                consensus[:] = pos[best, j]
+                consensus[0], consensus[1], consensus[2] = pos[best, j, 0], pos[best, j, 1], pos[best, j, 2]
             else:
                 for d in range(3):
                     count = 0
@@ -165,10 +181,10 @@ def _fuse_people(
                             column[count] = pos[v, j, d]
                             count += 1
                     consensus[d] = _median(column, count, n_valid)
-            fade[:] = 0.0
-            keep[:] = False
             kept = False
             for v in range(n_views):
+                fade[v] = 0.0
+                keep[v] = False
                 if valid[v, j]:
                     dist = math.sqrt((pos[v, j, 0] - consensus[0]) ** 2 + (pos[v, j, 1] - consensus[1]) ** 2
                                      + (pos[v, j, 2] - consensus[2]) ** 2)  # fmt: skip
@@ -191,13 +207,27 @@ def _fuse_people(
                         x0 += wk * pos[v, j, 0]
                         x1 += wk * pos[v, j, 1]
                         x2 += wk * pos[v, j, 2]
-                    conf = max(conf, confidence[p, v, j])
+                    conf = max(conf, confidence[gather[p, v], j])
             if total > 0:
                 out_pos[p, j, 0] = x0 / total
                 out_pos[p, j, 1] = x1 / total
                 out_pos[p, j, 2] = x2 / total
                 out_conf[p, j] = conf
     return out_pos, out_conf
+
+
+def _fuse_people(
+    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, views: np.ndarray, previous: np.ndarray,
+    outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``fuse_many(unswap_many(positions, views, previous), confidence, weight, previous=previous)``
+    of ``(people, views, 25, 3)`` arrays: ``_fuse_rows`` of them flattened."""
+    n_people, n_views, n_joints = confidence.shape
+    gather = np.arange(n_people * n_views).reshape(n_people, n_views)
+    return _fuse_rows(
+        positions.reshape(n_people * n_views, n_joints, 3), confidence.reshape(n_people * n_views, n_joints),
+        weight.reshape(n_people * n_views), gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+    )  # fmt: skip
 
 
 def _centres(positions: np.ndarray, confidence: np.ndarray, trunk: np.ndarray) -> np.ndarray:
@@ -214,11 +244,11 @@ def _centres(positions: np.ndarray, confidence: np.ndarray, trunk: np.ndarray) -
             for j in range(n_joints):
                 if only_trunk and not is_trunk[j]:
                     continue
-                p = positions[i, j]
-                if confidence[i, j] > 0 and math.isfinite(p[0] + p[1] + p[2]):
-                    x0 += p[0]
-                    x1 += p[1]
-                    x2 += p[2]
+                a, b, c = positions[i, j, 0], positions[i, j, 1], positions[i, j, 2]
+                if confidence[i, j] > 0 and math.isfinite(a + b + c):
+                    x0 += a
+                    x1 += b
+                    x2 += c
                     count += 1
             if count:
                 out[i, 0], out[i, 1], out[i, 2] = x0 / count, x1 / count, x2 / count
@@ -317,21 +347,15 @@ def _fuse_gathered(
     row padding), fused (``_fuse_people``), their hands voted (``_votes``) and the fused
     centres (``_centres``), in one call."""
     n_people, slots = gather.shape
-    n, n_joints = pos.shape[0] - 1, pos.shape[1]
-    seen_pos = np.empty((n_people, slots, n_joints, 3))
-    seen_conf = np.empty((n_people, slots, n_joints))
-    seen_weight = np.empty((n_people, slots))
+    n = pos.shape[0] - 1
     seen_hands = np.empty((n_people, slots, 2), dtype=np.int8)
     present = np.empty((n_people, slots), dtype=np.bool_)
     for p in range(n_people):
         for s in range(slots):
             r = gather[p, s]
-            seen_pos[p, s] = pos[r]
-            seen_conf[p, s] = conf[r]
-            seen_weight[p, s] = weight[r]
             seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[r, 0], hands[r, 1]
             present[p, s] = r < n
-    out_pos, out_conf = _fuse_people(seen_pos, seen_conf, seen_weight, views, previous, outlier_m, swap_gain_m, left, right, group)
+    out_pos, out_conf = _fuse_rows(pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group)
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
 
 
@@ -369,6 +393,7 @@ if njit is not None:
     _median = njit(cache=True, inline="always", error_model="numpy")(_median)
     _dist = njit(cache=True, inline="always", error_model="numpy")(_dist)
     _gain = njit(cache=True, inline="always", error_model="numpy")(_gain)
+    _fuse_rows = njit(cache=True, error_model="numpy")(_fuse_rows)
     _fuse_people = njit(cache=True, error_model="numpy")(_fuse_people)
     _note_rows = njit(cache=True, error_model="numpy")(_note_rows)
     _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
