@@ -146,6 +146,7 @@ class FusionCore:
         # the last step's selection (table version, fresh rows → keys, rows, a name for them)
         self._selection: tuple[int, bytes, list[TrackKey], np.ndarray, int] | None = None
         self._selections = 0
+        self._last_state = np.zeros(0, dtype=np.int8)
         # the last step's gather of people (identity version, selection name → ids, ...)
         self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray] | None = None
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
@@ -416,25 +417,29 @@ class FusionCore:
         if self._matrices_changed:
             self._refresh_matrices()
         all_keys, all_rows = table.order()
+        # The last step's fresh rows, and what the identity needs to test whether its
+        # assignment holds, go into the same compiled call (kuatro.fusion_kernel.step_in).
+        last = self._selection
+        same_rows = last is not None and last[0] == table.version
+        layout = self.identity.steady_layout(last[4]) if same_rows and compiled else None  # type: ignore[index]
         # Stale by arrival, not by capture time: frames that come late still see the body
         # (issue 10: half a second of network delay ended every person).
-        state = kernel.note_rows(
-            all_rows, table.t, table.seen_t, table.arrived, table.confidence, now, self.stale_s,
-            max(self.identity.grace_s, 5.0), compiled,
-        )  # fmt: skip
-        if state.max(initial=0) == 2:  # a body whose client went silent without /lostUser
-            for i in np.flatnonzero(state == 2).tolist():
-                table.remove(all_keys[i])
-            all_keys, all_rows = table.order()
-            state = state[state != 2]
-        keys, rows, selection = self._select(table.version, state, all_keys, all_rows)
-        n = len(keys)
         # The newest frame of each sensor, as it is: carrying views forward by their velocity
         # amplifies tracking noise more than it removes lag (measured on the simulator).
         # One padding row (NaN, confidence 0) at the end, for the empty view slots below.
-        pos, conf, hands, centres = kernel.gather_tracks(table.positions, table.confidence, table.matrix, table.hands, rows, compiled)
+        state, pos, conf, hands, centres, steady = kernel.step_in(
+            all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
+            table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
+            layout, self.identity.sticky_m, self.identity.match_m, compiled,
+        )  # fmt: skip
+        self._last_state = state
+        keys, rows, selection = self._select(table.version, state, all_keys, all_rows)
+        if state.max(initial=0) == 2:  # a body whose client went silent without /lostUser
+            for i in np.flatnonzero(state == 2).tolist():
+                table.remove(all_keys[i])  # (never fresh: the selection stands)
+        n = len(keys)
         if np.isfinite(centres).all():
-            new, lost = self.identity.update(now, keys, centres, selection)
+            new, lost = self.identity.update(now, keys, centres, selection, steady)
         else:
             ok = np.isfinite(centres).all(axis=1)
             new, lost = self.identity.update(now, [k for k, good in zip(keys, ok.tolist()) if good], centres[ok])

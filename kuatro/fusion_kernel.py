@@ -31,18 +31,59 @@ assert len(_GROUP) == len(_LEFT)
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
     """The median as ``fusion._nan_median`` takes it: of the sorted non-NaN values (the first
-    ``count`` of ``values``, sorted in place), the entries at ``(n-1)//2`` and ``n//2`` with
-    ``n`` the number of wholly valid rows."""
+    ``count`` of ``values``; ``values`` may be reordered), the entries at ``(n-1)//2`` and
+    ``n//2`` with ``n`` the number of wholly valid rows.
+
+    Without a branch on the data: a sort's branches depend on the values, and each new frame's
+    values defeat the branch predictor (an insertion sort took half of the fusion on the
+    simulator's frames, issue 10). Up to eight values go through a sorting network of min and
+    max (padded with +inf); more are ranked by counting."""
     if valid_rows == 0:
         return math.nan
-    for i in range(1, count):  # insertion sort: a handful of values
+    lo, hi = max((valid_rows - 1) // 2, 0), max(valid_rows // 2, 0)
+    if count <= 8 and len(values) >= 8:
+        for i in range(count, 8):
+            values[i] = math.inf
+        # _NETWORK8, written out: a loop over it would not compile to straight min/max
+        v0, v1, v2, v3, v4, v5, v6, v7 = values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7]
+        v0, v2 = min(v0, v2), max(v0, v2)
+        v1, v3 = min(v1, v3), max(v1, v3)
+        v4, v6 = min(v4, v6), max(v4, v6)
+        v5, v7 = min(v5, v7), max(v5, v7)
+        v0, v4 = min(v0, v4), max(v0, v4)
+        v1, v5 = min(v1, v5), max(v1, v5)
+        v2, v6 = min(v2, v6), max(v2, v6)
+        v3, v7 = min(v3, v7), max(v3, v7)
+        v0, v1 = min(v0, v1), max(v0, v1)
+        v2, v3 = min(v2, v3), max(v2, v3)
+        v4, v5 = min(v4, v5), max(v4, v5)
+        v6, v7 = min(v6, v7), max(v6, v7)
+        v2, v4 = min(v2, v4), max(v2, v4)
+        v3, v5 = min(v3, v5), max(v3, v5)
+        v1, v4 = min(v1, v4), max(v1, v4)
+        v3, v6 = min(v3, v6), max(v3, v6)
+        v1, v2 = min(v1, v2), max(v1, v2)
+        v3, v4 = min(v3, v4), max(v3, v4)
+        v5, v6 = min(v5, v6), max(v5, v6)
+        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7] = v0, v1, v2, v3, v4, v5, v6, v7
+        return 0.5 * (values[lo] + values[hi])
+    a = b = 0.0
+    for i in range(count):
         x = values[i]
-        k = i - 1
-        while k >= 0 and values[k] > x:
-            values[k + 1] = values[k]
-            k -= 1
-        values[k + 1] = x
-    return 0.5 * (values[max((valid_rows - 1) // 2, 0)] + values[max(valid_rows // 2, 0)])
+        rank = 0
+        for k in range(count):
+            y = values[k]
+            rank += (y < x) | ((y == x) & (k < i))
+        a = x if rank == lo else a
+        b = x if rank == hi else b
+    return 0.5 * (a + b)
+
+
+# An optimal sorting network for eight values (Knuth, TAOCP vol. 3, §5.3.4): 19 comparators.
+_NETWORK8 = (
+    (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7), (0, 1), (2, 3), (4, 5), (6, 7),
+    (2, 4), (3, 5), (1, 4), (3, 6), (1, 2), (3, 4), (5, 6),
+)  # fmt: skip
 
 
 def _dist(a: np.ndarray, i: int, b: np.ndarray, k: int) -> float:
@@ -83,7 +124,7 @@ def _fuse_rows(
     out_pos = np.full((n_people, n_joints, 3), np.nan)
     out_conf = np.zeros((n_people, n_joints))
     # scratch, allocated once: allocations in the loops would cost most
-    column = np.empty(n_views)
+    column = np.empty(max(n_views, 8))  # the sorting network pads to eight
     consensus = np.empty(3)
     fade = np.zeros(n_views)
     keep = np.zeros(n_views, dtype=np.bool_)
@@ -338,6 +379,35 @@ def _gather_tracks(
     return pos, conf, out_hands, _centres(pos[:n], conf[:n], trunk)
 
 
+def _step_in(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
+    cols: np.ndarray, sticky_m: float, match_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
+    """``_note_rows``, then ``_gather_tracks`` of the fresh rows, then — when the fresh rows
+    are those ``last_state`` had fresh and a layout is given — ``_steady`` of their centres
+    (1 steady, 0 not, -1 not tested): the step's input in one call."""
+    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    n = 0
+    for i in range(len(rows)):
+        n += state[i] == 1
+    fresh = np.empty(n, dtype=rows.dtype)
+    n = 0
+    same = len(last_state) == len(rows)
+    for i in range(len(rows)):
+        if state[i] == 1:
+            fresh[n] = rows[i]
+            n += 1
+        if same and (state[i] == 1) != (last_state[i] == 1):
+            same = False
+    pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+    steady = -1
+    if same and len(sens) == n and n > 0:
+        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
+    return state, pos, conf, out_hands, centres, steady
+
+
 def _fuse_gathered(
     pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray, views: np.ndarray,
     previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
@@ -399,6 +469,7 @@ if njit is not None:
     _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
     _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
     _steady = njit(cache=True, error_model="numpy")(_steady)
+    _step_in = njit(cache=True, error_model="numpy")(_step_in)
 
 
 def fuse_people(
@@ -433,6 +504,8 @@ def vote_hands(states: np.ndarray, present: np.ndarray) -> np.ndarray:
 
 
 _TRUNK64 = TRUNK.astype(np.int64)
+_NO_STATE = np.zeros(0, dtype=np.int8)
+_NO_LAYOUT = (np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
 _warm = False
 
 
@@ -487,6 +560,29 @@ def fuse_gathered(
     return out_pos, out_conf, out_hands, skeleton_centres(out_pos, out_conf)
 
 
+def step_in(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    sticky_m: float, match_m: float, compiled: bool = AVAILABLE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
+    """``note_rows`` of a track table's ``rows``, then ``gather_tracks`` of the fresh ones →
+    ``(state, positions, confidence, hands, centres, steady)``. When the fresh rows are the
+    ones ``last_state`` had fresh, ``steady`` is the identity's steady-state test of their
+    centres against ``layout`` (``(start, source, sens, cols)``, see ``IdentityTracker``):
+    1 or 0; -1 when not tested (numpy: never). Compiled, it is one call: a call into Numba
+    costs several µs once the step's other work has left the caches."""
+    if not compiled:
+        state = _note_rows_numpy(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+        return (state, *gather_tracks(positions, confidence, matrix, hands, np.ascontiguousarray(rows[state == 1]), False), -1)
+    if last_state is None or layout is None:
+        last_state, layout = _NO_STATE, _NO_LAYOUT
+    return _step_in(
+        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
+        last_state, *layout, sticky_m, match_m,
+    )  # fmt: skip
+
+
 def steady(
     centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
     sticky_m: float, match_m: float,
@@ -513,7 +609,9 @@ def warm_up() -> None:
     pos, conf, hands, centres = gather_tracks(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows)
     fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
+    step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
+            0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "steady", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "steady", "step_in", "vote_hands", "warm_up"]

@@ -70,15 +70,17 @@ class IdentityTracker:
         self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
 
     def update(
-        self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None
+        self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
     ) -> tuple[list[int], list[int]]:
         """Assign the tracks seen now (``keys`` with their ``(m, 3)`` centres, NaN-free).
 
         :param token: the caller's name for ``keys``: equal (non-None) tokens promise equal keys,
             which spares comparing them in the steady state.
+        :param steady: the steady-state test already made of ``steady_layout(token)`` (1 or 0,
+            by ``kuatro.fusion_kernel.step_in``); -1: make it here.
         :returns: ``(new_person_ids, lost_person_ids)`` since the last update.
         """
-        if self._unchanged(now, keys, centres, token):
+        if self._unchanged(now, keys, centres, token, steady):
             return [], self._drop_lost(now)
         new: list[int] = []
         by_sensor: dict[Hashable, list[int]] = {}
@@ -124,7 +126,18 @@ class IdentityTracker:
         self.version += 1
         return new, self._drop_lost(now)
 
-    def _unchanged(self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None) -> bool:
+    def steady_layout(self, token: Hashable) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """What the steady-state test of the tracks named ``token`` needs — the persons'
+        centres, ``source``, ``sens``, ``cols`` — when their layout is known; else None."""
+        cached = self._cached
+        if cached is None or cached[2] is None or cached[1] != self.version or cached[0] != ("token", token):
+            return None
+        layout = cached[2]
+        return np.array([self.persons[p].centre for p in layout.pids]), layout.source, layout.sens, layout.cols
+
+    def _unchanged(
+        self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
+    ) -> bool:
         """When the same tracks are seen again and each one's assignment is still the best one
         by a margin, the assignment would come out as it is: apply its effects (centres, last
         seen) without it, and return True (issue 10: eight assignments per step cost more than
@@ -133,11 +146,15 @@ class IdentityTracker:
         if layout is None:
             return False
         persons = self.persons
-        start = np.array([persons[p].centre for p in layout.pids])
-        if self._steady is not None:
+        if steady >= 0:
+            if not steady:
+                return False
+        elif self._steady is not None:
+            start = np.array([persons[p].centre for p in layout.pids])
             if not self._steady(centres, start, layout.source, layout.sens, layout.cols, self.sticky_m, self.match_m):
                 return False
         else:
+            start = np.array([persons[p].centre for p in layout.pids])
             source, cols = layout.source, layout.cols
             ahead = np.where((source >= 0)[..., None], centres[np.maximum(source, 0)], start[None])
             gap = centres[:, None, :] - ahead[layout.sens]
