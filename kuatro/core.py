@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -147,6 +148,7 @@ class FusionCore:
         self._selection: tuple[int, bytes, list[TrackKey], np.ndarray, int] | None = None
         self._selections = 0
         self._last_state = np.zeros(0, dtype=np.int8)
+        self._ones = np.ones(1)
         # the last step's gather of people (identity version, selection name → ids, ...)
         self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray] | None = None
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
@@ -273,6 +275,48 @@ class FusionCore:
         table.positions[r], table.confidence[r], table.t[r] = positions, confidence, t
         client.frames += 1
         self.stats.frames_in += 1
+
+    def receive_checked_batch(
+        self, client_ids: Sequence[str], user_ids: Sequence[int], values: np.ndarray, timetags: Sequence[float | None],
+        arrivals: Sequence[float], senders: Sequence[str],
+    ) -> None:  # fmt: skip
+        """``receive_checked_joints`` of ``m`` skeletons in arrival order, ``values`` ``(m, 25,
+        4)`` (x, y, z, confidence): the same checks, counters, late and too-many-bodies rules and
+        tracks, with one array write for all the skeletons taken instead of two per skeleton."""
+        table, stats, clients = self._table, self.stats, self.clients
+        taken: dict[int, int] = {}  # row → the item it takes (the newest good one)
+        times: dict[int, float] = {}  # row → its capture time so far in this batch
+        for i, (client_id, user_id, timetag, arrival_t, sender) in enumerate(zip(client_ids, user_ids, timetags, arrivals, senders)):
+            stats.messages += 1
+            client = clients.get(client_id)
+            if client is None or client.host != host_of(sender):
+                try:  # refused as one at a time: before it touches a track
+                    self._receive(Joints(client_id, user_id, values[i, :, :3], values[i, :, 3]), timetag, arrival_t, sender)
+                except BadInput as e:
+                    self.bad_input(e, sender)
+                continue
+            client.last_data = arrival_t
+            t = self._server_time(client, timetag, arrival_t)
+            key = (client_id, user_id)
+            r = table.row.get(key)
+            if r is None:
+                limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
+                if table.per_client.get(client_id, 0) >= limit:
+                    self.bad_input(BadInput("too-many-bodies", f"client {short(client_id)} reports more than {limit} bodies ({client.sensor_type})"), sender)
+                    continue
+                r = table.add(key, self._output_matrix(client_id))
+            elif not t >= times.get(r, table.t[r]):
+                stats.late += 1
+                continue  # a late frame: the newest data wins (STYLE.md, time)
+            times[r], taken[r] = t, i
+            client.frames += 1
+            stats.frames_in += 1
+        if taken:
+            rows = np.fromiter(taken, dtype=np.intp, count=len(taken))
+            items = np.fromiter(taken.values(), dtype=np.intp, count=len(taken))
+            table.positions[rows] = values[items, :, :3]
+            table.confidence[rows] = values[items, :, 3]
+            table.t[rows] = [times[r] for r in taken]
 
     def superseded_joints(self, client_id: str, sender: str, arrival_t: float) -> None:
         """A good skeleton that a newer one of its track replaced before any step used it:
@@ -451,8 +495,10 @@ class FusionCore:
         # Every person's views in one padded (people, views, 25, 3) array: one mirror check,
         # one fusion, one hand vote for all (issue 10).
         ids, person_keys, views, gather = self._gather(keys, selection)
-        weight = np.ones(n + 1)
+        weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
+        self._ones = weight
         if self.monitor is not None:
+            weight = np.ones(n + 1)
             weight[:n] = [self.monitor.weight(k[0]) for k in keys]
         previous = self._previous_of(ids)
         out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
@@ -483,11 +529,11 @@ class FusionCore:
     ) -> tuple[list[TrackKey], np.ndarray, int]:
         """The fresh tracks (``state`` 1): their keys, table rows and a number naming this
         selection, kept while the tracks and which of them are fresh stay the same."""
-        fresh = state == 1
-        mask = fresh.tobytes()
+        mask = state.tobytes()  # (an expired row changes the version too)
         cached = self._selection
         if cached is not None and cached[0] == version and cached[1] == mask:
             return cached[2], cached[3], cached[4]
+        fresh = state == 1
         self._selections += 1
         keys = [k for k, f in zip(all_keys, fresh.tolist()) if f]
         rows = np.ascontiguousarray(all_rows[fresh])

@@ -215,9 +215,11 @@ class IdentityTracker:
 
     def set_centres(self, person_ids: np.ndarray, centres: np.ndarray) -> None:
         """``set_centre`` for ``(n,)`` ids and their ``(n, 3)`` centres."""
+        persons = self.persons
         for pid, centre, good in zip(person_ids.tolist(), centres, np.isfinite(centres).all(axis=1).tolist()):
-            if good and pid in self.persons:
-                self.persons[pid].centre = centre
+            person = persons.get(pid)
+            if good and person is not None:
+                person.centre = centre
 
     def _new_person(self, now: float, centre: np.ndarray) -> int:
         pid = self._next_id

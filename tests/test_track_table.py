@@ -1,0 +1,91 @@
+"""The fusion core's track table (``kuatro.tracks``): rows come and go, grow past their first
+capacity, and the batched receive gives what receiving one skeleton at a time gives."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bodies import body_at
+from kuatro.calibration.file import CalibrationSet, SensorCalibration
+from kuatro.core import FusionCore
+from kuatro.tracks import TrackTable
+
+SENDER = "127.0.0.1:9000"
+
+
+def _core(clients: int = 3) -> FusionCore:
+    cal = CalibrationSet("k0", {f"k{c}": SensorCalibration(np.eye(4)) for c in range(clients)})
+    core = FusionCore(cal, max_bodies={"test": 3})
+    for c in range(clients):
+        core.register_client(f"k{c}", "test", sender=SENDER)
+    return core
+
+
+def test_rows_are_reused_and_the_table_grows_keeping_its_rows_and_order():
+    table = TrackTable(capacity=2)
+    rows = [table.add(("a", u), np.eye(4)) for u in range(3)]  # the third grows the table
+    table.positions[rows[0]] = 1.0
+    assert table.positions.shape[0] >= 3 and len(set(rows)) == 3
+    assert (table.positions[rows[0]] == 1.0).all()
+    assert table.remove(("a", 1)) and not table.remove(("a", 1))
+    again = table.add(("a", 1), np.eye(4))
+    assert np.isnan(table.positions[again]).all() and np.isnan(table.t[again])  # a fresh row
+    keys, order = table.order()
+    assert keys == [("a", 0), ("a", 2), ("a", 1)]  # the order the tracks appeared in
+    assert order.tolist() == [table.row[k] for k in keys]
+    assert table.per_client == {"a": 3}
+
+
+def test_more_tracks_than_the_first_capacity_are_all_fused():
+    core = _core(0)
+    cal = {f"k{c}": SensorCalibration(np.eye(4)) for c in range(30)}
+    core.set_calibration(CalibrationSet("k0", cal))
+    for c in range(30):
+        core.register_client(f"k{c}", "test", sender=SENDER)
+    for c in range(30):
+        for u in range(3):  # 90 tracks of 3 people far apart
+            body = body_at(3.0 * u, 2.0)
+            core.receive_checked_joints(f"k{c}", u, body, np.ones(25), timetag=None, arrival_t=0.0, sender=SENDER)
+    frame = core.step(0.0)
+    assert len(core.tracks) == 90 and len(frame) == 3
+    for u in range(3):
+        np.testing.assert_allclose(frame.positions[u], body_at(3.0 * u, 2.0), atol=1e-12)
+
+
+item = st.tuples(
+    st.sampled_from(["k0", "k1", "k2", "ghost"]),  # ghost: never registered
+    st.integers(0, 4),  # more bodies than the sensor type may report
+    st.floats(0.0, 1.0),  # capture time: some come late
+    st.sampled_from([SENDER, SENDER, SENDER, "10.0.0.9:9000"]),  # some from the wrong host
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(item, max_size=12), min_size=1, max_size=5))
+def test_the_batched_receive_is_the_one_at_a_time_receive(batches):
+    one, batched = _core(), _core()
+    rng = np.random.default_rng(len(batches))
+    for b, batch in enumerate(batches):
+        values = rng.random((len(batch), 25, 4))
+        arrival = 2.0 + b
+        for (client, user, timetag, sender), v in zip(batch, values):
+            one.receive_checked_joints(client, user, v[:, :3], v[:, 3], timetag=timetag + b, arrival_t=arrival, sender=sender)
+        batched.receive_checked_batch(
+            [i[0] for i in batch], [i[1] for i in batch], values, [i[2] + b for i in batch], [arrival] * len(batch),
+            [i[3] for i in batch],
+        )  # fmt: skip
+        assert list(one.tracks) == list(batched.tracks)
+        for key in one.tracks:
+            a, c = one.tracks[key], batched.tracks[key]
+            np.testing.assert_array_equal(a.positions, c.positions)
+            np.testing.assert_array_equal(a.confidence, c.confidence)
+            assert a.t == c.t
+        assert one.stats == batched.stats
+        assert {k: (c.frames, c.offset_s, c.last_data) for k, c in one.clients.items()} == {
+            k: (c.frames, c.offset_s, c.last_data) for k, c in batched.clients.items()
+        }
+        fa, fb = one.step(arrival), batched.step(arrival)
+        np.testing.assert_array_equal(fa.user_ids, fb.user_ids)
+        np.testing.assert_array_equal(fa.positions, fb.positions)
