@@ -80,18 +80,20 @@ class IdentityTracker:
             by ``kuatro.fusion_kernel.step_in``); -1: make it here.
         :returns: ``(new_person_ids, lost_person_ids)`` since the last update.
         """
+        if len(self.assignment) > len(keys):
+            # Tracks that ended leave first, as the full update has them leave; then the rest
+            # may still be steady (issue 10: a sensor losing sight of one body is common).
+            version = self.version
+            self._forget_ended(set(keys))
+            if self.version != version:
+                steady = -1  # it was made against the assignment before
         if self._unchanged(now, keys, centres, token, steady):
             return [], self._drop_lost(now)
         new: list[int] = []
         by_sensor: dict[Hashable, list[int]] = {}
         for i, key in enumerate(keys):
             by_sensor.setdefault(key[0], []).append(i)
-        live = set(keys)
-        for person in self.persons.values():
-            person.tracks &= live
-        for track in list(self.assignment):
-            if track not in live:
-                del self.assignment[track]
+        self._forget_ended(set(keys))
         for client in sorted(by_sensor):
             rows = by_sensor[client]
             pids = list(self.persons)
@@ -125,6 +127,17 @@ class IdentityTracker:
                 person.centre = centres[i]  # refined to the fused centre by the caller
         self.version += 1
         return new, self._drop_lost(now)
+
+    def _forget_ended(self, live: set[TrackKey]) -> None:
+        """Unassign every track not in ``live``."""
+        ended = [track for track in self.assignment if track not in live]
+        if not ended:
+            return
+        for person in self.persons.values():
+            person.tracks &= live
+        for track in ended:
+            del self.assignment[track]
+        self.version += 1
 
     def steady_layout(self, token: Hashable) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """What the steady-state test of the tracks named ``token`` needs — the persons'
