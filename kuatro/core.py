@@ -54,6 +54,17 @@ FALL_BEHIND_S = 2.0
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
 
 
+class DriftMonitorLike(Protocol):
+    def observe(
+        self, t: float, client_id: str, sensor_positions: np.ndarray, confidence: np.ndarray,
+        others_positions: np.ndarray, others_confidence: np.ndarray,
+    ) -> None: ...  # fmt: skip
+
+    def weight(self, client_id: str) -> float: ...
+
+    def poll(self, t: float) -> list[Any]: ...
+
+
 @dataclass
 class ClientState:
     client_id: str

@@ -71,7 +71,9 @@ def test_the_batched_receive_is_the_one_at_a_time_receive(batches):
         values = rng.random((len(batch), 25, 4))
         arrival = 2.0 + b
         for (client, user, timetag, sender), v in zip(batch, values):
-            one.receive_checked_joints(client, user, v[:, :3], v[:, 3], timetag=timetag + b, arrival_t=arrival, sender=sender)
+            one.receive_checked_joints(
+                client, user, v[:, :3], v[:, 3], timetag=timetag + b, arrival_t=arrival, sender=sender
+            )
         batched.receive_checked_batch(
             [i[0] for i in batch], [i[1] for i in batch], values, [i[2] + b for i in batch], [arrival] * len(batch),
             [i[3] for i in batch],
