@@ -31,7 +31,11 @@ def to_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``matrix · [p, 1]`` for points ``(..., 3)``."""
-    return points @ matrix[:3, :3].T + matrix[:3, 3]
+    # A contiguous Aᵀ and an in-place add: numpy's matmul is ~2× slower against a transposed
+    # view, and the extra temporary of a second array costs as much again (issue 10).
+    out = points @ np.ascontiguousarray(matrix[:3, :3].T)
+    out += matrix[:3, 3]
+    return out
 
 
 def _weighted_centres(source: np.ndarray, target: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -128,8 +132,10 @@ def fit_model(model: str, source: np.ndarray, target: np.ndarray, weight: np.nda
 
 def residuals(matrix: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Distance ``|M·p − q|`` per pair, metres."""
-    d = apply(matrix, source) - target
-    return np.sqrt(np.einsum("ij,ij->i", d, d))  # (not norm(axis=1): numpy is slow over 3 values)
+    d = apply(matrix, source)
+    d -= target
+    np.square(d, out=d)
+    return np.sqrt(d @ np.ones(3))  # (not norm(axis=1) nor einsum: numpy is slow over 3 values)
 
 
 def weighted_rms(distances: np.ndarray, weight: np.ndarray | None = None) -> float:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -65,13 +66,29 @@ def _quantile_bins(x: np.ndarray, k: int) -> np.ndarray:
     return np.minimum(ranks * k // max(len(x), 1), k - 1)
 
 
-def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter], evaluate_mask: np.ndarray | None = None,
+class RowsFitter(Protocol):
+    """A fitter that fits many subsets of one set of pairs at once (``subsets.robust_fit_rows``):
+    ``fit_rows(pairs, rows (F, n) bool) → (F, 4, 4)``, row ``f`` the fit of the pairs where
+    ``rows[f]``. The folds keep whole skeleton pairs together."""
+
+    def fit_rows(self, pairs: PointPairs, rows: np.ndarray) -> np.ndarray: ...
+
+
+def _fit_rows(fit: Fitter | RowsFitter, pairs: PointPairs, rows: np.ndarray) -> np.ndarray:
+    if hasattr(fit, "fit_rows"):
+        return fit.fit_rows(pairs, rows)
+    return np.stack([fit(subset(pairs, r)) for r in rows])  # type: ignore[operator]
+
+
+def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], evaluate_mask: np.ndarray | None = None,
              *, time_folds: int = 5, region_folds: int = 3, max_bodies: int = 150) -> dict[str, HeldOut]:  # fmt: skip
     """Held-out residuals of each fitter. Residuals are measured on joints tracked in both views
     and within ``evaluate_mask`` (e.g. not outliers of a robust fit), the same set for every model
     so that they compare fairly. Beyond ``max_bodies`` skeleton pairs, an evenly spread subset is
     used: consecutive frames at 30 fps add little to a comparison, and every model is fitted
-    nine times (issue 10: 500 bodies made the choice most of a calibration's time)."""
+    nine times (issue 10: 500 bodies made the choice most of a calibration's time). A fitter
+    with ``fit_rows`` (``RowsFitter``) gets the whole set and every fold's training part in one
+    call."""
     bodies = np.unique(pairs.body)
     if len(bodies) > max_bodies:
         chosen = bodies[np.linspace(0, len(bodies) - 1, max_bodies).round().astype(int)]
@@ -84,28 +101,34 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter], evaluate_mask: np
         mask &= evaluate_mask
     if not mask.any():
         mask = pairs.weight > 0
+    # Row 0: every pair (the in-sample fit); then each fold's training part, of each kind.
+    rows = [np.ones(len(pairs), dtype=bool)]
+    tests: list[tuple[int, np.ndarray]] = []  # (kind, test mask) per row after the first
+    for kind, fold_of in enumerate((by_time, by_region)):
+        for f in np.unique(fold_of):
+            test = fold_of == f
+            if len(np.unique(pairs.body[~test])) < 3:
+                continue
+            rows.append(~test)
+            tests.append((kind, test & mask))
+    train = np.stack(rows)
     out: dict[str, HeldOut] = {}
     for name, fit in fitters.items():
-        whole = fit(pairs)
-        in_sample = residuals(whole, pairs.source[mask], pairs.target[mask])
-        kinds = []
-        for fold_of in (by_time, by_region):
-            d = np.full(len(pairs), np.nan)
-            for f in np.unique(fold_of):
-                test = fold_of == f
-                train = ~test
-                if len(np.unique(pairs.body[train])) < 3:
-                    continue
-                m = fit(subset(pairs, train))
-                sel = test & mask
-                d[sel] = residuals(m, pairs.source[sel], pairs.target[sel])
-            kinds.append(d[np.isfinite(d)])
-        both = np.concatenate(kinds)
+        matrices = _fit_rows(fit, pairs, train)
+        in_sample = residuals(matrices[0], pairs.source[mask], pairs.target[mask])
+        kinds: list[list[np.ndarray]] = [[], []]
+        for m, (kind, sel) in zip(matrices[1:], tests):
+            kinds[kind].append(residuals(m, pairs.source[sel], pairs.target[sel]))
+        # (the folds of one kind partition the pairs: the order of the residuals does not
+        # change their RMS or median)
+        time_d, region_d = (np.concatenate(k) if k else np.zeros(0) for k in kinds)
+        time_d, region_d = time_d[np.isfinite(time_d)], region_d[np.isfinite(region_d)]
+        both = np.concatenate([time_d, region_d])
         out[name] = HeldOut(
             model=name,
             in_sample_rms_m=float(np.sqrt(np.mean(in_sample**2))),
-            time_rms_m=float(np.sqrt(np.mean(kinds[0] ** 2))) if len(kinds[0]) else float("nan"),
-            region_rms_m=float(np.sqrt(np.mean(kinds[1] ** 2))) if len(kinds[1]) else float("nan"),
+            time_rms_m=float(np.sqrt(np.mean(time_d**2))) if len(time_d) else float("nan"),
+            region_rms_m=float(np.sqrt(np.mean(region_d**2))) if len(region_d) else float("nan"),
             median_m=float(np.median(both)) if len(both) else float("nan"),
         )
     return out

@@ -11,10 +11,11 @@ import numpy as np
 import kuatro
 from kuatro.calibration.base import Calibration, CalibrationResult, PointPairs
 from kuatro.calibration.metrics import make_result, residual_summary
-from kuatro.calibration.regression import fit_regression
+from kuatro.calibration.regression import combine, per_body
 from kuatro.calibration.rigid import MODELS
 from kuatro.calibration.robust import robust_fit
-from kuatro.calibration.selection import choose, evaluate
+from kuatro.calibration.selection import RowsFitter, choose, evaluate
+from kuatro.calibration.subsets import robust_fit_rows
 
 AUTO_CANDIDATES = ("rigid", "similarity", "affine")
 
@@ -39,6 +40,35 @@ class KabschOptions:
             raise ValueError(f"max_strain must be in [0, 1), got {self.max_strain}")
 
 
+@dataclass(frozen=True)
+class _RobustRows:
+    """The trimmed robust fit (no RANSAC) of ``model`` on many subsets at once."""
+
+    model: str
+    k: float
+    floor_m: float
+    max_strain: float
+
+    def fit_rows(self, pairs: PointPairs, rows: np.ndarray) -> np.ndarray:
+        return robust_fit_rows(pairs.source, pairs.target, pairs.weight, rows, model=self.model, k=self.k,
+                               floor_m=self.floor_m, max_strain=self.max_strain)  # fmt: skip
+
+
+class _RegressionRows:
+    """The paper's regression on many sets of whole skeleton pairs: each skeleton pair's
+    estimate is computed once, and each set averages its own."""
+
+    def fit_rows(self, pairs: PointPairs, rows: np.ndarray) -> np.ndarray:
+        est = per_body(pairs)
+        index = np.searchsorted(est.bodies, pairs.body)
+        out = []
+        for row in rows:
+            select = np.zeros(len(est.bodies), dtype=bool)
+            select[index[row]] = True
+            out.append(combine(est, select).matrix)
+        return np.stack(out)
+
+
 class Kabsch(Calibration):
     name = "kabsch"
     description = "closed-form weighted Kabsch/Umeyama with outlier rejection; model chosen by held-out residual"
@@ -55,6 +85,10 @@ class Kabsch(Calibration):
 
         return fit
 
+    def _rows_fitter(self, model: str) -> _RobustRows:
+        o = self.options
+        return _RobustRows(model, o.trim_k, o.trim_floor_m, o.max_strain)
+
     def _fit(self, pairs: PointPairs) -> CalibrationResult:
         o = self.options
         rigid = robust_fit(pairs.source, pairs.target, pairs.weight, model="rigid", body=pairs.body, ransac=o.ransac,
@@ -63,8 +97,9 @@ class Kabsch(Calibration):
         extra: dict[str, object] = {f"rigid_{k}": rigid_summary[k] for k in ("rms_m", "rms_tracked_m", "median_tracked_m")}
         if o.model == "auto":
             # Folds refit from the trimmed start only: RANSAC's one job (a sane start) is done.
-            fitters = {m: self._fitter(m, ransac=0) for m in AUTO_CANDIDATES}
-            fitters["regression"] = lambda p: fit_regression(p).matrix
+            # (every fold at once: the same fits as self._fitter(m, ransac=0) one by one)
+            fitters: dict[str, RowsFitter] = {m: self._rows_fitter(m) for m in AUTO_CANDIDATES}
+            fitters["regression"] = _RegressionRows()
             scores = evaluate(pairs, fitters, rigid.inliers)
             model = choose(scores, AUTO_CANDIDATES, bound="regression")
             extra["held_out"] = {name: s.as_dict() for name, s in scores.items()}
