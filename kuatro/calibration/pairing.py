@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -258,42 +258,107 @@ def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray
     return c.source[f][fi, ji], c.target[f][fi, ji], w[fi, ji], c.t[f][fi], ji, f[fi]
 
 
-def _frame_cost(matrix: np.ndarray, c: Candidate) -> np.ndarray:
-    """Median joint distance per frame under ``matrix`` (inf where nothing is shared)."""
-    diff = apply(matrix, c.source) - c.target
-    d = np.sqrt(np.einsum("fjd,fjd->fj", diff, diff))
-    valid = ((c.source_conf * c.target_conf) > 0) & np.isfinite(d)
+@dataclass(frozen=True)
+class _Rows:
+    """The frames of some candidates stacked, candidate after candidate, in time order within
+    each: what ``_assign_many`` judges in one array operation."""
+
+    cands: list[Candidate]
+    source: np.ndarray  # (R, 25, 3)
+    target: np.ndarray  # (R, 25, 3)
+    weight: np.ndarray  # (R, 25): source × target confidence, 0 where either is not finite
+    cand: np.ndarray  # (R,) which candidate
+    frame: np.ndarray  # (R,) which of its frames
+    group_order: np.ndarray  # rows sorted by (time, source track) and by (time, target track)
+    group_of: tuple[np.ndarray, np.ndarray]  # per sorted row, its group number, per kind
+    group_start: tuple[np.ndarray, np.ndarray]  # per group, its first sorted row
+
+    @classmethod
+    def of(cls, cands: list[Candidate]) -> _Rows:
+        if cands:
+            source = np.concatenate([c.source for c in cands])
+            target = np.concatenate([c.target for c in cands])
+            conf = np.concatenate([c.source_conf * c.target_conf for c in cands])
+            t = np.concatenate([c.t for c in cands])
+            cand = np.concatenate([np.full(len(c.t), k) for k, c in enumerate(cands)])
+            frame = np.concatenate([np.arange(len(c.t)) for c in cands])
+            a = np.concatenate([np.full(len(c.t), c.source_track) for c in cands])
+            b = np.concatenate([np.full(len(c.t), c.target_track) for c in cands])
+        else:
+            source = target = np.zeros((0, N_JOINTS, 3))
+            conf = np.zeros((0, N_JOINTS))
+            t = np.zeros(0)
+            cand = frame = a = b = np.zeros(0, dtype=np.intp)
+        weight = np.where(_finite(source) & _finite(target), conf, 0.0)
+        # Mutual nearest means one row per (time, source track) and per (time, target track):
+        # the groups depend only on the rows, so they are found once (times of one source
+        # sensor are shared exactly by its tracks).
+        tkey = np.round(t * 1e4).astype(np.int64)
+        orders, group_of, group_start = [], [], []
+        for other in (a, b):
+            order = np.lexsort((other, tkey))
+            new = np.ones(len(order), dtype=bool)
+            new[1:] = (tkey[order][1:] != tkey[order][:-1]) | (other[order][1:] != other[order][:-1])
+            orders.append(order)
+            group_of.append(np.cumsum(new) - 1)
+            group_start.append(np.flatnonzero(new))
+        return cls(cands, source, target, weight, cand, frame, np.stack(orders) if cands else np.zeros((2, 0), np.intp),
+                   (group_of[0], group_of[1]), (group_start[0], group_start[1]))  # fmt: skip
+
+    def __len__(self) -> int:
+        return len(self.cand)
+
+
+def _frame_costs(matrices: np.ndarray, rows: _Rows) -> np.ndarray:
+    """Median joint distance per frame under each of ``matrices (K, 4, 4)``: ``(K, R)``, inf
+    where nothing is shared."""
+    moved = np.matmul(rows.source[None], matrices[:, None, :3, :3].transpose(0, 1, 3, 2))
+    moved += matrices[:, None, None, :3, 3]
+    moved -= rows.target[None]
+    np.square(moved, out=moved)
+    d = np.sqrt(moved @ np.ones(3))  # (K, R, 25)
+    valid = (rows.weight > 0)[None] & np.isfinite(d)
     d = np.where(valid, d, np.inf)
-    n = valid.sum(axis=1)
-    d.sort(axis=1)  # the (lower) median of the valid ones: they sort before the infs
-    cost = np.take_along_axis(d, np.maximum(n - 1, 0)[:, None] // 2, axis=1)[:, 0]
+    n = valid.sum(axis=2)
+    d.sort(axis=2)  # the (lower) median of the valid ones: they sort before the infs
+    cost = np.take_along_axis(d, (np.maximum(n - 1, 0) // 2)[..., None], axis=2)[..., 0]
     return np.where(n > 0, cost, np.inf)
 
 
-def _assign(matrix: np.ndarray, cands: list[Candidate], gate_m: float, costs_out: list[np.ndarray] | None = None) -> list[np.ndarray]:
-    """Frames kept per candidate: cost under the gate and mutual nearest at that instant. With
-    ``costs_out``, the kept frames' costs are appended to it, per candidate."""
-    costs = [_frame_cost(matrix, c) for c in cands]
-    rows_t = np.concatenate([c.t for c in cands]) if cands else np.zeros(0)
-    rows_c = np.concatenate(costs) if cands else np.zeros(0)
-    rows_a = np.concatenate([np.full(len(c.t), c.source_track) for c in cands]) if cands else np.zeros(0, int)
-    rows_b = np.concatenate([np.full(len(c.t), c.target_track) for c in cands]) if cands else np.zeros(0, int)
-    rows_k = np.concatenate([np.full(len(c.t), k) for k, c in enumerate(cands)]) if cands else np.zeros(0, int)
-    rows_f = np.concatenate([np.arange(len(c.t)) for c in cands]) if cands else np.zeros(0, int)
-    keep = rows_c < gate_m
-    # Mutual nearest: the lowest cost among rows sharing (time, source track), and among rows
-    # sharing (time, target track). Times of one source sensor are shared exactly by its tracks.
-    tkey = np.round(rows_t * 1e4).astype(np.int64)
-    for other in (rows_a, rows_b):
-        order = np.lexsort((rows_c, other, tkey))
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = (tkey[order][1:] != tkey[order][:-1]) | (other[order][1:] != other[order][:-1])
-        best = np.zeros(len(order), dtype=bool)
-        best[order[first]] = True
-        keep &= best
-    if costs_out is not None:
-        costs_out.extend(rows_c[(rows_k == k) & keep] for k in range(len(cands)))
-    return [rows_f[(rows_k == k) & keep] for k in range(len(cands))]
+def _assign_many(matrices: np.ndarray, rows: _Rows, gate_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows kept under each matrix, ``(K, R)`` bool, and their costs ``(K, R)``: cost under the
+    gate and mutual nearest at that instant (the lowest cost of its (time, source track) and of
+    its (time, target track); the earlier row on a tie)."""
+    costs = _frame_costs(matrices, rows)
+    keep = costs < gate_m
+    for kind in range(2):
+        order, group, start = rows.group_order[kind], rows.group_of[kind], rows.group_start[kind]
+        c = costs[:, order]  # (K, R) grouped
+        low = np.minimum.reduceat(c, start, axis=1) if len(order) else c
+        best = c == low[:, group]
+        # the first best row of each group (rows of a group are in their original order)
+        seen = np.cumsum(best, axis=1)
+        before = np.where(start > 0, seen[:, np.maximum(start - 1, 0)], 0)
+        first = best & (seen - before[:, group] == 1)
+        chosen = np.zeros_like(keep)
+        chosen[:, order] = first
+        keep &= chosen
+    return keep, costs
+
+
+def _assign(matrix: np.ndarray, rows: _Rows, gate_m: float) -> np.ndarray:
+    """The rows kept under one matrix (``_assign_many``)."""
+    return _assign_many(matrix[None], rows, gate_m)[0][0]
+
+
+def _pairs_of(rows: _Rows, keep: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Joint pairs of the kept rows: source, target, weight, t, joint, body (the kept row's
+    rank: one skeleton pair each)."""
+    r = np.flatnonzero(keep)
+    w = rows.weight[r]
+    fi, ji = np.nonzero(w > 0)
+    t = np.concatenate([c.t for c in rows.cands])[r] if len(r) else np.zeros(0)
+    return rows.source[r][fi, ji], rows.target[r][fi, ji], w[fi, ji], t[fi], ji, fi
 
 
 @dataclass(frozen=True)
@@ -330,9 +395,9 @@ def pair_sensors(
     if not cands:
         return None
     # Each overlapping track pair proposes a transform; the one that explains most joints wins
-    # (judged on a thinned set of frames, the same for every proposal).
-    judge = _thin(cands, SCORE_FRAMES)
-    best_score, best_matrix = -1.0, None
+    # (judged on a thinned set of frames, the same for every proposal, all in one batch).
+    judge = _Rows.of(_thin(cands, SCORE_FRAMES))
+    proposals = []
     for k, c in enumerate(cands):
         frames = np.arange(len(c.t))
         if len(frames) > 90:  # a proposal needs a few seconds, not the whole take
@@ -340,116 +405,155 @@ def pair_sensors(
         s, t, w, _, _, f = _flatten(c, frames)
         if len(s) < 30:
             continue
-        fit = robust_fit(s, t, w, body=f, ransac=8, seed=seed + k)
-        costs: list[np.ndarray] = []
-        _assign(fit.matrix, judge, gate_m, costs)
-        # Frames that fit tightly count most: two different dancers can be made to overlap
-        # loosely by some rigid transform, but never as closely as one dancer seen twice.
-        score = float(sum(np.sum(1.0 - (c / gate_m) ** 2) for c in costs))
-        if score > best_score:
-            best_score, best_matrix = score, fit.matrix
-    if best_matrix is None or best_score < min_frames:
+        proposals.append(robust_fit(s, t, w, body=f, ransac=8, seed=seed + k).matrix)
+    if not proposals:
         return None
-    matrix = best_matrix
+    matrices = np.stack(proposals)
+    keep, costs = _assign_many(matrices, judge, gate_m)
+    # Frames that fit tightly count most: two different dancers can be made to overlap
+    # loosely by some rigid transform, but never as closely as one dancer seen twice.
+    scores = np.where(keep, 1.0 - (np.where(keep, costs, 0.0) / gate_m) ** 2, 0.0).sum(axis=1)
+    best = int(np.argmax(scores))  # the first of equal scores, as before
+    if scores[best] < min_frames:
+        return None
+    matrix = matrices[best]
     offset = 0.0
     if max_offset_s > 0:
-        offset = estimate_offset(src_tracks, dst_tracks, matrix, max_offset_s=max_offset_s,
-                                 max_interp_gap_s=max_interp_gap_s, gate_m=gate_m)  # fmt: skip
+        offset, matrix = estimate_offset(src_tracks, dst_tracks, matrix, max_offset_s=max_offset_s,
+                                         max_interp_gap_s=max_interp_gap_s, gate_m=gate_m, with_matrix=True)  # fmt: skip
         if offset != 0.0:
             cands = [c for c in _candidates(src_tracks, dst_tracks, max_interp_gap_s, offset) if len(c.t) >= min_frames]
-    for _ in range(2):  # refine: refit on everything assigned, then assign again
-        kept = _assign(matrix, cands, gate_m)
-        parts = [_flatten(c, f) for c, f in zip(cands, kept) if len(f)]
-        if not parts:
-            return None
-        s, t, w = (np.concatenate([p[i] for p in parts]) for i in range(3))
-        matrix = robust_fit(s, t, w, ransac=0).matrix if len(s) >= 12 else matrix
-    kept = _assign(matrix, cands, gate_m)
-    parts, track_pairs, body_offset = [], [], 0
-    for c, f in zip(cands, kept):
-        if len(f) < 1:
-            continue
-        s, t, w, tt, j, fr = _flatten(c, f)
-        _, body = np.unique(fr, return_inverse=True)
-        parts.append((s, t, w, tt, j, body + body_offset))
-        body_offset += len(f)
-        track_pairs.append((c.source_track, c.target_track))
-    if not parts or body_offset < min_frames:
+            judge = _Rows.of(_thin(cands, SCORE_FRAMES))
+    rows = _Rows.of(cands)
+    # Refine: refit on everything assigned, then assign again. The matrix only decides which
+    # frames pair; a thinned set of frames decides it as well as every frame (issue 10).
+    for _ in range(2):
+        s, t, w = _pairs_of(judge, _assign(matrix, judge, gate_m))[:3]
+        if len(s) < 12:
+            break
+        matrix = robust_fit(s, t, w, ransac=0).matrix
+    kept = _assign(matrix, rows, gate_m)
+    if kept.sum() < max(1, min_frames):
         return None
-    cols = [np.concatenate([p[i] for p in parts]) for i in range(6)]
-    order = np.lexsort((cols[4], cols[3]))  # by time, then joint
+    s, t, w, tt, j, body = _pairs_of(rows, kept)
+    contributed = np.unique(rows.cand[kept])
+    track_pairs = [(cands[k].source_track, cands[k].target_track) for k in contributed]
+    order = np.lexsort((j, tt))  # by time, then joint
     pairs = PointPairs(
-        source=cols[0][order], target=cols[1][order], weight=cols[2][order],
-        t=cols[3][order], joint=cols[4][order].astype(np.intp), body=cols[5][order].astype(np.intp),
+        source=s[order], target=t[order], weight=w[order],
+        t=tt[order], joint=j[order].astype(np.intp), body=body[order].astype(np.intp),
     )  # fmt: skip
-    return SensorPairing(source, target, pairs, body_offset, track_pairs, offset)
+    return SensorPairing(source, target, pairs, int(kept.sum()), track_pairs, offset)
 
 
-def _offset_step(src: list[Track], dst: list[Track], matrix: np.ndarray, offset_s: float, max_interp_gap_s: float,
-                 gate_m: float) -> tuple[np.ndarray, float, float] | None:  # fmt: skip
+@dataclass(frozen=True)
+class _OffsetFrames:
+    """The frames the offset is estimated on: per target track, the source's joints at its
+    capture times ``t``."""
+
+    target_track: np.ndarray  # (m,)
+    t: np.ndarray  # (m,)
+    source: np.ndarray  # (m, 25, 3)
+    source_conf: np.ndarray  # (m, 25)
+
+
+def _offset_frames(src: list[Track], dst: list[Track], matrix: np.ndarray, max_interp_gap_s: float,
+                   gate_m: float) -> _OffsetFrames | None:  # fmt: skip
+    """~600 frames paired under ``matrix`` (offset 0): the source captures on a grid that gives
+    about that many before the gate, then every few of those kept."""
+    stride = max(1, sum(len(tr) for tr in src) // 600)
+    rows = _Rows.of(_candidates(src, dst, max_interp_gap_s, 0.0, stride))
+    kept = np.flatnonzero(_assign(matrix, rows, gate_m))
+    if not len(kept):
+        return None
+    step = max(1, len(kept) // 600)
+    # every step-th kept frame of each candidate, as each candidate's own subsample
+    picked = [r[::step] for r in np.split(kept, np.flatnonzero(np.diff(rows.cand[kept])) + 1)]
+    r = np.concatenate(picked)
+    t = np.concatenate([c.t for c in rows.cands])[r]
+    src_conf = np.concatenate([c.source_conf for c in rows.cands])[r]
+    track = np.array([c.target_track for c in rows.cands])[rows.cand[r]]
+    return _OffsetFrames(track, t, rows.source[r], src_conf)
+
+
+def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, offset_s: float,
+                 max_interp_gap_s: float) -> tuple[np.ndarray, float, float] | None:  # fmt: skip
     """One step of the offset estimate: ``(refitted matrix, correction s, its standard error s)``.
 
     Reading the target ``ε`` seconds late shifts each joint by ``v·ε`` (``v`` its velocity), so
     the residual of a fit regresses on the velocity. Only the velocity's variation counts: a
     constant velocity is indistinguishable from a translation.
     """
-    # ~600 frames are plenty for one number: the source captures on a grid that gives about
-    # that many before the gate
-    stride = max(1, sum(len(tr) for tr in src) // 600)
-    cands = _candidates(src, dst, max_interp_gap_s, offset_s, stride)
-    kept = _assign(matrix, cands, gate_m)
     h = 1.0 / 30.0
-    rows = []
-    step = max(1, sum(len(f) for f in kept) // 600)
-    for c, f in zip(cands, kept):
-        f = f[::step]
-        if not len(f):
-            continue
-        track = dst[c.target_track]
-        ahead, _ = track.at(c.t[f] + offset_s + h, max_interp_gap_s + 2 * h)
-        behind, _ = track.at(c.t[f] + offset_s - h, max_interp_gap_s + 2 * h)
-        vel = (ahead - behind) / (2 * h)
-        w = c.source_conf[f] * c.target_conf[f]
-        ok = (w > 0) & _finite(c.source[f]) & _finite(c.target[f]) & _finite(vel)
-        fi, ji = np.nonzero(ok)
-        rows.append((c.source[f][fi, ji], c.target[f][fi, ji], w[fi, ji], vel[fi, ji]))
-    if not rows:
-        return None
-    p, q, w, v = (np.concatenate([r[i] for r in rows]) for i in range(4))
+    m = len(frames.t)
+    q = np.full((m, N_JOINTS, 3), np.nan)
+    q_conf = np.zeros((m, N_JOINTS))
+    vel = np.full((m, N_JOINTS, 3), np.nan)
+    for j in np.unique(frames.target_track):  # each target track read once per step
+        sel = frames.target_track == j
+        at = frames.t[sel] + offset_s
+        q[sel], q_conf[sel] = dst[j].at(at, max_interp_gap_s)
+        ahead, _ = dst[j].at(at + h, max_interp_gap_s + 2 * h)
+        behind, _ = dst[j].at(at - h, max_interp_gap_s + 2 * h)
+        vel[sel] = (ahead - behind) / (2 * h)
+    w = frames.source_conf * q_conf
+    ok = (w > 0) & _finite(frames.source) & _finite(q) & _finite(vel)
+    fi, ji = np.nonzero(ok)
+    p, q, w, v = frames.source[fi, ji], q[fi, ji], w[fi, ji], vel[fi, ji]
     near = residuals(matrix, p, q) < 0.1
     if near.sum() < 100:
         return None
     p, q, w, v = p[near], q[near], w[near], v[near]
-    m = fit_model("rigid", p, q, w)
-    r = apply(m, p) - q  # ≈ −v·ε + noise
+    fitted = fit_model("rigid", p, q, w)
+    r = apply(fitted, p) - q  # ≈ −v·ε + noise
     vc = v - (w @ v) / w.sum()
     info = float(w @ (vc * vc).sum(axis=1))
     if info <= 0:
         return None
     eps = float(w @ (r * vc).sum(axis=1)) / info
     sigma2 = float(w @ (r * r).sum(axis=1)) / w.sum() / 3.0
-    return m, eps, float(np.sqrt(sigma2 / info))
+    return fitted, eps, float(np.sqrt(sigma2 / info))
 
 
+@overload
+def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = ...,
+                    max_interp_gap_s: float = ..., gate_m: float = ..., with_matrix: Literal[False] = ...) -> float: ...  # fmt: skip
+@overload
+def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = ...,
+                    max_interp_gap_s: float = ..., gate_m: float = ...,
+                    with_matrix: Literal[True]) -> tuple[float, np.ndarray]: ...  # fmt: skip
 def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = 0.04,
-                    max_interp_gap_s: float = 0.1, gate_m: float = 0.12) -> float:  # fmt: skip
+                    max_interp_gap_s: float = 0.1, gate_m: float = 0.12,
+                    with_matrix: bool = False) -> float | tuple[float, np.ndarray]:  # fmt: skip
     """The constant clock offset between two sensors, seconds (``0.0`` unless it is clear).
 
     Sensors' clocks may differ by a few milliseconds; a moving body then looks displaced by
     velocity × offset, which biases the fit (walking in a circle, it is a rotation). The offset
     is found by regressing the fit's residuals on the joints' velocities (``_offset_step``),
-    refitting in between until the step is below 0.2 ms or its standard error; it is kept when it exceeds three standard errors (a
-    still body says nothing about time) and lies within ``max_offset_s``.
+    refitting in between until the step is below 0.2 ms or its standard error; it is kept when
+    it exceeds three standard errors (a still body says nothing about time) and lies within
+    ``max_offset_s``. The frames are paired once, under ``matrix`` (an offset within that bound
+    moves a joint by centimetres, against a 12 cm gate); each step reads the target tracks
+    again at the new offset. With ``with_matrix``, also the last refitted rigid matrix (the
+    given one when there was none).
     """
     # Velocities from smoothed tracks: a difference of raw noisy captures is mostly noise.
     dst_s = [tr.smoothed() for tr in dst]
+    start = matrix
     offset, stderr = 0.0, np.inf
-    for _ in range(8):
-        step = _offset_step(src, dst_s, matrix, offset, max_interp_gap_s, gate_m)
+    frames = _offset_frames(src, dst_s, matrix, max_interp_gap_s, gate_m)
+    for _ in range(8 if frames is not None else 0):
+        assert frames is not None
+        step = _offset_step(frames, dst_s, matrix, offset, max_interp_gap_s)
         if step is None:
-            return 0.0
+            offset, matrix = 0.0, start
+            break
         matrix, eps, stderr = step
         offset = float(np.clip(offset + eps, -max_offset_s, max_offset_s))
         if abs(eps) < max(2e-4, stderr):  # a correction within its own noise says no more
             break
-    return offset if abs(offset) > 3.0 * stderr and abs(offset) < max_offset_s else 0.0
+    else:
+        if frames is None:
+            offset = 0.0
+    found = offset if abs(offset) > 3.0 * stderr and abs(offset) < max_offset_s else 0.0
+    return (found, matrix) if with_matrix else found
