@@ -54,10 +54,12 @@ def residual_summary(matrix: np.ndarray, pairs: PointPairs) -> dict[str, float]:
     }
 
 
-def make_result(matrix: np.ndarray, method: str, pairs: PointPairs, extra: dict[str, Any] | None = None) -> CalibrationResult:
+def make_result(matrix: np.ndarray, method: str, pairs: PointPairs, extra: dict[str, Any] | None = None,
+                *, summary: dict[str, float] | None = None) -> CalibrationResult:  # fmt: skip
     """A ``CalibrationResult`` whose residuals are measured over the pairs given to the method
-    (``residual_summary``), so methods compare on equal terms whatever each rejected inside."""
-    summary = residual_summary(matrix, pairs)
+    (``residual_summary``), so methods compare on equal terms whatever each rejected inside.
+    ``summary``: ``residual_summary(matrix, pairs)`` when the caller has it already."""
+    summary = residual_summary(matrix, pairs) if summary is None else summary
     out = {k: summary[k] for k in ("rms_tracked_m", "median_tracked_m", "gross")}
     out.update(extra or {})
     return CalibrationResult(

@@ -28,6 +28,7 @@ from .rigid import apply, fit_model, residuals
 from .robust import robust_fit
 
 SCORE_FRAMES = 600  # frames on which the proposals of pair_sensors are compared
+OFFSET_FRAMES = 1200  # candidate frames the clock offset is estimated from (~600 pair)
 
 Record = tuple[float, str, tuple[Any, ...]]
 """One message with its capture time: ``(t, address, args)``."""
@@ -55,10 +56,8 @@ class Track:
         confidence is the lower of the two neighbours'.
         """
         m = len(times)
-        pos = np.full((m, N_JOINTS, 3), np.nan)
-        conf = np.zeros((m, N_JOINTS))
         if len(self.t) == 0 or m == 0:
-            return pos, conf
+            return np.full((m, N_JOINTS, 3), np.nan), np.zeros((m, N_JOINTS))
         j = np.searchsorted(self.t, times)
         lo = np.clip(j - 1, 0, len(self.t) - 1)
         hi = np.clip(j, 0, len(self.t) - 1)
@@ -71,18 +70,20 @@ class Track:
         span = np.where(t1 > t0, t1 - t0, 1.0)
         alpha = np.where(exact_lo & ~inside, 0.0, np.where(exact_hi & ~inside, 1.0, (times - t0) / span))
         alpha = np.clip(alpha, 0.0, 1.0)
-        p0, p1 = self.positions[lo], self.positions[hi]
-        p = p0 + alpha[:, None, None] * (p1 - p0)
+        # Where alpha is exactly 0 or 1, the other neighbour's NaNs must not leak in: both ends
+        # are then the one capture (p + α·0 is p exactly, and NaN where p is), so every row is
+        # one expression over whole arrays (issue 10: masked row copies cost more than the maths).
+        lo, hi = np.where(alpha == 1.0, hi, lo), np.where(alpha == 0.0, lo, hi)
+        p0 = self.positions[lo]
+        p = self.positions[hi] - p0
+        p *= alpha[:, None, None]
+        p += p0
         c = np.minimum(self.confidence[lo], self.confidence[hi])
-        # Where alpha is exactly 0 or 1, the other neighbour's NaNs must not leak in. (Rows
-        # are replaced by index: numpy is slow to broadcast a mask against xyz.)
-        at_lo, at_hi = alpha == 0.0, alpha == 1.0
-        p[at_lo], c[at_lo] = p0[at_lo], self.confidence[lo][at_lo]
-        p[at_hi], c[at_hi] = p1[at_hi], self.confidence[hi][at_hi]
-        pos[ok] = p[ok]
-        conf[ok] = c[ok]
-        conf[~_finite(pos)] = 0.0
-        return pos, conf
+        if not ok.all():
+            p[~ok] = np.nan
+            c[~ok] = 0.0
+        c[~_finite(p)] = 0.0
+        return p, c
 
     def smoothed(self, frames: int = 7) -> Track:
         """A centred moving average over ``frames`` captures (NaN-aware), same times."""
@@ -420,7 +421,8 @@ def pair_sensors(
     offset = 0.0
     if max_offset_s > 0:
         offset, matrix = estimate_offset(src_tracks, dst_tracks, matrix, max_offset_s=max_offset_s,
-                                         max_interp_gap_s=max_interp_gap_s, gate_m=gate_m, with_matrix=True)  # fmt: skip
+                                         max_interp_gap_s=max_interp_gap_s, gate_m=gate_m,
+                                         rows=_Rows.of(_thin(cands, OFFSET_FRAMES)), with_matrix=True)  # fmt: skip
         if offset != 0.0:
             cands = [c for c in _candidates(src_tracks, dst_tracks, max_interp_gap_s, offset) if len(c.t) >= min_frames]
             judge = _Rows.of(_thin(cands, SCORE_FRAMES))
@@ -457,12 +459,9 @@ class _OffsetFrames:
     source_conf: np.ndarray  # (m, 25)
 
 
-def _offset_frames(src: list[Track], dst: list[Track], matrix: np.ndarray, max_interp_gap_s: float,
-                   gate_m: float) -> _OffsetFrames | None:  # fmt: skip
-    """~600 frames paired under ``matrix`` (offset 0): the source captures on a grid that gives
-    about that many before the gate, then every few of those kept."""
-    stride = max(1, sum(len(tr) for tr in src) // 600)
-    rows = _Rows.of(_candidates(src, dst, max_interp_gap_s, 0.0, stride))
+def _offset_frames(rows: _Rows, matrix: np.ndarray, gate_m: float) -> _OffsetFrames | None:
+    """About 600 of ``rows`` (candidates read at offset 0) paired under ``matrix``: every few
+    of those kept."""
     kept = np.flatnonzero(_assign(matrix, rows, gate_m))
     if not len(kept):
         return None
@@ -493,9 +492,8 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
         sel = frames.target_track == j
         at = frames.t[sel] + offset_s
         q[sel], q_conf[sel] = dst[j].at(at, max_interp_gap_s)
-        ahead, _ = dst[j].at(at + h, max_interp_gap_s + 2 * h)
-        behind, _ = dst[j].at(at - h, max_interp_gap_s + 2 * h)
-        vel[sel] = (ahead - behind) / (2 * h)
+        around, _ = dst[j].at(np.concatenate([at + h, at - h]), max_interp_gap_s + 2 * h)
+        vel[sel] = (around[: len(at)] - around[len(at) :]) / (2 * h)
     w = frames.source_conf * q_conf
     ok = (w > 0) & _finite(frames.source) & _finite(q) & _finite(vel)
     fi, ji = np.nonzero(ok)
@@ -517,13 +515,14 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
 
 @overload
 def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = ...,
-                    max_interp_gap_s: float = ..., gate_m: float = ..., with_matrix: Literal[False] = ...) -> float: ...  # fmt: skip
+                    max_interp_gap_s: float = ..., gate_m: float = ..., rows: _Rows | None = ...,
+                    with_matrix: Literal[False] = ...) -> float: ...  # fmt: skip
 @overload
 def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = ...,
-                    max_interp_gap_s: float = ..., gate_m: float = ...,
+                    max_interp_gap_s: float = ..., gate_m: float = ..., rows: _Rows | None = ...,
                     with_matrix: Literal[True]) -> tuple[float, np.ndarray]: ...  # fmt: skip
 def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = 0.04,
-                    max_interp_gap_s: float = 0.1, gate_m: float = 0.12,
+                    max_interp_gap_s: float = 0.1, gate_m: float = 0.12, rows: _Rows | None = None,
                     with_matrix: bool = False) -> float | tuple[float, np.ndarray]:  # fmt: skip
     """The constant clock offset between two sensors, seconds (``0.0`` unless it is clear).
 
@@ -533,15 +532,19 @@ def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, m
     refitting in between until the step is below 0.2 ms or its standard error; it is kept when
     it exceeds three standard errors (a still body says nothing about time) and lies within
     ``max_offset_s``. The frames are paired once, under ``matrix`` (an offset within that bound
-    moves a joint by centimetres, against a 12 cm gate); each step reads the target tracks
-    again at the new offset. With ``with_matrix``, also the last refitted rigid matrix (the
-    given one when there was none).
+    moves a joint by centimetres, against a 12 cm gate), from ``rows`` (the candidates at offset
+    0, e.g. thinned, when the caller has them) or else from the source captures on a grid; each
+    step reads the target tracks again at the new offset. With ``with_matrix``, also the last
+    refitted rigid matrix (the given one when there was none).
     """
     # Velocities from smoothed tracks: a difference of raw noisy captures is mostly noise.
     dst_s = [tr.smoothed() for tr in dst]
     start = matrix
     offset, stderr = 0.0, np.inf
-    frames = _offset_frames(src, dst_s, matrix, max_interp_gap_s, gate_m)
+    if rows is None:  # the source captures on a grid that gives about 600 before the gate
+        stride = max(1, sum(len(tr) for tr in src) // 600)
+        rows = _Rows.of(_candidates(src, dst, max_interp_gap_s, 0.0, stride))
+    frames = _offset_frames(rows, matrix, gate_m)
     for _ in range(8 if frames is not None else 0):
         assert frames is not None
         step = _offset_step(frames, dst_s, matrix, offset, max_interp_gap_s)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .rigid import fit_model, residuals
+from .subsets import fit_rigid_groups, residuals_many
 
 SCORE_PAIRS = 2000  # pairs each RANSAC hypothesis is scored on
 
@@ -80,16 +81,14 @@ def _ransac_bodies(
     ends = np.searchsorted(body[order], picks, side="right")
     sample = np.linspace(0, len(source) - 1, min(score_pairs, len(source))).round().astype(np.intp)
     s_src, s_dst, s_w = source[sample], target[sample], weight[sample]
-    best_score, best_matrix = -1.0, None
-    for lo, hi in zip(starts, ends):
-        idx = order[lo:hi]
-        idx = idx[weight[idx] > 0]
-        if len(idx) < 6:
-            continue
-        m = fit_model("rigid", source[idx], target[idx], weight[idx])
-        score = float(s_w[residuals(m, s_src, s_dst) < 0.10].sum())
-        if score > best_score:
-            best_score, best_matrix = score, m
-    if best_matrix is None:
+    runs = [order[lo:hi] for lo, hi in zip(starts, ends)]
+    runs = [idx[weight[idx] > 0] for idx in runs]
+    runs = [idx for idx in runs if len(idx) >= 6]
+    if not runs:
         return weight > 0
-    return residuals(best_matrix, source, target) < 0.10
+    # Every hypothesis fitted and scored in one batch (subsets.fit_rigid_groups).
+    idx = np.concatenate(runs)
+    matrices = fit_rigid_groups(source[idx], target[idx], weight[idx], np.array([len(r) for r in runs]))
+    scores = (residuals_many(matrices, s_src, s_dst) < 0.10) @ s_w
+    best = matrices[int(np.argmax(scores))]  # the first of equal scores
+    return residuals(best, source, target) < 0.10

@@ -86,9 +86,7 @@ def robust_fit_rows(source: np.ndarray, target: np.ndarray, weight: np.ndarray, 
         if not len(idx):
             break
         m = matrices[idx]
-        # (matmul, not einsum: numpy's einsum is several times slower at these shapes)
-        diff = np.matmul(source, m[:, :3, :3].transpose(0, 2, 1)) + (m[:, None, :3, 3] - target[None])
-        d = np.sqrt(np.square(diff) @ np.ones(3))
+        d = residuals_many(m, source, target)
         ranked = np.sort(np.where(valid[idx], d, np.inf), axis=1)
         med = (np.take_along_axis(ranked, lo_i[idx, None], 1)[:, 0] + np.take_along_axis(ranked, hi_i[idx, None], 1)[:, 0]) / 2
         threshold = np.maximum(floor_m, k * med)
@@ -103,3 +101,27 @@ def robust_fit_rows(source: np.ndarray, target: np.ndarray, weight: np.ndarray, 
         keep[idx] = new_keep[go]
         matrices[idx] = fit_weighted(model, source, target, weight * keep[idx], max_strain=max_strain)
     return matrices
+
+
+def fit_rigid_groups(source: np.ndarray, target: np.ndarray, weight: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``rigid.fit_rigid`` of each run of consecutive pairs (``lengths``: how many pairs each
+    run holds, all > 0 with positive weight): ``(G, 4, 4)``. RANSAC's hypotheses, one per
+    skeleton pair, in one batch."""
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    w_sum = np.add.reduceat(weight, starts)
+    cs = np.add.reduceat(source * weight[:, None], starts) / w_sum[:, None]
+    ct = np.add.reduceat(target * weight[:, None], starts) / w_sum[:, None]
+    outer = (target * weight[:, None])[:, :, None] * source[:, None, :]  # w q pᵀ
+    cov = np.add.reduceat(outer, starts) / w_sum[:, None, None] - ct[:, :, None] * cs[:, None, :]
+    r = _rigid(cov, source, weight[None], w_sum, cs, scale=False)
+    out = np.tile(np.eye(4), (len(lengths), 1, 1))
+    out[:, :3, :3] = r
+    out[:, :3, 3] = ct - np.matmul(r, cs[:, :, None])[:, :, 0]
+    return out
+
+
+def residuals_many(matrices: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``rigid.residuals`` under each of ``matrices (K, 4, 4)``: ``(K, n)``. (matmul, not
+    einsum: numpy's einsum is several times slower at these shapes.)"""
+    diff = np.matmul(source, matrices[:, :3, :3].transpose(0, 2, 1)) + (matrices[:, None, :3, 3] - target[None])
+    return np.sqrt(np.square(diff) @ np.ones(3))

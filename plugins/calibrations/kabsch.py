@@ -108,7 +108,7 @@ class Kabsch(Calibration):
         matrix = rigid.matrix if model == "rigid" else self._fitter(model)(pairs)
         extra["model"] = model
         extra["inliers"] = int(rigid.inliers.sum())
-        return make_result(matrix, self.name, pairs, extra)
+        return make_result(matrix, self.name, pairs, extra, summary=rigid_summary if model == "rigid" else None)
 
 
 @kuatro.hookimpl
