@@ -469,6 +469,8 @@ def _offset_frames(rows: _Rows, matrix: np.ndarray, gate_m: float) -> _OffsetFra
     # every step-th kept frame of each candidate, as each candidate's own subsample
     picked = [r[::step] for r in np.split(kept, np.flatnonzero(np.diff(rows.cand[kept])) + 1)]
     r = np.concatenate(picked)
+    track = np.array([c.target_track for c in rows.cands])[rows.cand[r]]
+    r = r[np.argsort(track, kind="stable")]  # grouped by target track, for _offset_step
     t = np.concatenate([c.t for c in rows.cands])[r]
     src_conf = np.concatenate([c.source_conf for c in rows.cands])[r]
     track = np.array([c.target_track for c in rows.cands])[rows.cand[r]]
@@ -484,32 +486,34 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
     constant velocity is indistinguishable from a translation.
     """
     h = 1.0 / 30.0
-    m = len(frames.t)
-    q = np.full((m, N_JOINTS, 3), np.nan)
-    q_conf = np.zeros((m, N_JOINTS))
-    vel = np.full((m, N_JOINTS, 3), np.nan)
-    for j in np.unique(frames.target_track):  # each target track read once per step
-        sel = frames.target_track == j
-        at = frames.t[sel] + offset_s
-        q[sel], q_conf[sel] = dst[j].at(at, max_interp_gap_s)
-        around, _ = dst[j].at(np.concatenate([at + h, at - h]), max_interp_gap_s + 2 * h)
-        vel[sel] = (around[: len(at)] - around[len(at) :]) / (2 * h)
-    w = frames.source_conf * q_conf
-    ok = (w > 0) & _finite(frames.source) & _finite(q) & _finite(vel)
+    q, q_conf, vel = [], [], []
+    bounds = np.flatnonzero(np.diff(frames.target_track)) + 1  # frames come grouped by track
+    for sl in np.split(np.arange(len(frames.t)), bounds):  # each target track read once per step
+        track = dst[int(frames.target_track[sl[0]])]
+        at = frames.t[sl] + offset_s
+        pos, conf = track.at(at, max_interp_gap_s)
+        around, _ = track.at(np.concatenate([at + h, at - h]), max_interp_gap_s + 2 * h)
+        q.append(pos)
+        q_conf.append(conf)
+        vel.append((around[: len(at)] - around[len(at) :]) / (2 * h))
+    qa, va = np.concatenate(q), np.concatenate(vel)
+    w = frames.source_conf * np.concatenate(q_conf)
+    ok = (w > 0) & _finite(frames.source) & _finite(qa) & _finite(va)
     fi, ji = np.nonzero(ok)
-    p, q, w, v = frames.source[fi, ji], q[fi, ji], w[fi, ji], vel[fi, ji]
-    near = residuals(matrix, p, q) < 0.1
+    p, qq, w, v = frames.source[fi, ji], qa[fi, ji], w[fi, ji], va[fi, ji]
+    near = residuals(matrix, p, qq) < 0.1
     if near.sum() < 100:
         return None
-    p, q, w, v = p[near], q[near], w[near], v[near]
-    fitted = fit_model("rigid", p, q, w)
-    r = apply(fitted, p) - q  # ≈ −v·ε + noise
+    p, qq, w, v = p[near], qq[near], w[near], v[near]
+    fitted = fit_model("rigid", p, qq, w)
+    r = apply(fitted, p) - qq  # ≈ −v·ε + noise
     vc = v - (w @ v) / w.sum()
-    info = float(w @ (vc * vc).sum(axis=1))
+    # (Σ over pairs first, then over xyz: numpy is slow to reduce over three values)
+    info = float((w @ np.square(vc)).sum())
     if info <= 0:
         return None
-    eps = float(w @ (r * vc).sum(axis=1)) / info
-    sigma2 = float(w @ (r * r).sum(axis=1)) / w.sum() / 3.0
+    eps = float((w @ (r * vc)).sum()) / info
+    sigma2 = float((w @ np.square(r)).sum()) / w.sum() / 3.0
     return fitted, eps, float(np.sqrt(sigma2 / info))
 
 
