@@ -29,6 +29,7 @@ from .robust import robust_fit
 
 SCORE_FRAMES = 600  # frames on which the proposals of pair_sensors are compared
 OFFSET_FRAMES = 1200  # candidate frames the clock offset is estimated from (~600 pair)
+PROPOSAL_FRAMES = 45  # frames of a candidate its proposal is fitted on (evenly spread)
 
 Record = tuple[float, str, tuple[Any, ...]]
 """One message with its capture time: ``(t, address, args)``."""
@@ -218,21 +219,32 @@ def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float, off
     ``offset_s`` (the target clock's lead). With ``stride`` > 1, only the source captures on a
     grid of ``stride`` frames (the same instants for every track of the source sensor, so that
     bodies seen together still meet in ``_assign``)."""
-    out = []
+    # Every target track is read once, at the times of all the source tracks it overlaps
+    # (one interpolation per target track, not per pair: issue 10).
+    picks: list[list[tuple[int, np.ndarray]]] = [[] for _ in dst]
     for i, a in enumerate(src):
         on_grid = np.round(a.t * 30.0).astype(np.int64) % stride == 0 if stride > 1 else True
         for j, b in enumerate(dst):
             lo, hi = max(a.t[0], b.t[0] - offset_s) - 1e-3, min(a.t[-1], b.t[-1] - offset_s) + 1e-3
-            sel = (a.t >= lo) & (a.t <= hi) & on_grid
-            if sel.sum() < 3:
-                continue
-            pos, conf = b.at(a.t[sel] + offset_s, max_interp_gap_s)
+            sel = np.flatnonzero((a.t >= lo) & (a.t <= hi) & on_grid)
+            if len(sel) >= 3:
+                picks[j].append((i, sel))
+    found: dict[tuple[int, int], Candidate] = {}
+    for j, b in enumerate(dst):
+        if not picks[j]:
+            continue
+        times = np.concatenate([src[i].t[sel] for i, sel in picks[j]]) + offset_s
+        pos_all, conf_all = b.at(times, max_interp_gap_s)
+        start = 0
+        for i, sel in picks[j]:
+            pos, conf = pos_all[start : start + len(sel)], conf_all[start : start + len(sel)]
+            start += len(sel)
             good = (conf > 0).any(axis=1)
             if good.sum() < 3:
                 continue
-            idx = np.flatnonzero(sel)[good]
-            out.append(Candidate(i, j, a.t[idx], a.positions[idx], a.confidence[idx], pos[good], conf[good]))
-    return out
+            a, idx = src[i], sel[good]
+            found[i, j] = Candidate(i, j, a.t[idx], a.positions[idx], a.confidence[idx], pos[good], conf[good])
+    return [found[key] for key in sorted(found)]  # by source track, then target track
 
 
 def _thin(cands: list[Candidate], frames: int) -> list[Candidate]:
@@ -401,8 +413,8 @@ def pair_sensors(
     proposals = []
     for k, c in enumerate(cands):
         frames = np.arange(len(c.t))
-        if len(frames) > 90:  # a proposal needs a few seconds, not the whole take
-            frames = np.linspace(0, len(c.t) - 1, 90).round().astype(int)
+        if len(frames) > PROPOSAL_FRAMES:  # a proposal needs a few seconds, not the whole take
+            frames = np.linspace(0, len(c.t) - 1, PROPOSAL_FRAMES).round().astype(int)
         s, t, w, _, _, f = _flatten(c, frames)
         if len(s) < 30:
             continue
