@@ -11,14 +11,26 @@ The fusion server drives it::
     monitor.observe(t, client_id, sensor_positions, confidence, others_positions, others_confidence)
     w = monitor.weight(client_id)          # multiply the sensor's fusion weights by this
     for change in monitor.poll(t): ...     # matrices changed since the last poll
+
+The refits never stall the server's step (issue 10: a robust fit of a 10 s window took tens of
+milliseconds inside ``poll``): the step only copies the window; the fit runs on ``executor``
+(a worker thread on stage) and its result is taken up by the first ``observe``/``poll`` at least
+``publish_after_s`` later on the monitor's clock. That instant depends only on the data, never
+on how fast the worker was (a late worker is waited for), so with any executor, an inline one
+or a thread, the same input gives the same re-calibrations at the same times.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +44,24 @@ log = logging.getLogger("kuatro.calibration")
 # Left ↔ right: a sensor that sees someone's back may report them mirrored for a second or so;
 # that is a tracking error, not drift, so each frame is also scored with the sides swapped.
 MIRROR = np.array([JOINT_INDEX[n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")] for n in JOINTS])
+
+
+class InlineExecutor(Executor):
+    """Runs each job at ``submit``, on the caller's thread (tests, benchmarks' baseline)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # handed to whoever takes the result, as a thread would
+            future.set_exception(exc)
+        return future
+
+
+def worker_thread() -> ThreadPoolExecutor:
+    """The executor the server gives the monitor: one daemon worker, so jobs (fits, saves) run
+    in the order they were submitted."""
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="kuatro-refit")
 
 
 @dataclass
@@ -63,6 +93,72 @@ class _Sensor:
     recalibrations: int = 0
     onset: float | None = None  # since when the data shows the sensor's present pose
     next_refine: float | None = None  # when to refit again from the longer span since onset
+    job: _Job | None = None  # a refit running on the executor
+
+
+@dataclass(frozen=True)
+class _Job:
+    """A fit handed to the executor, and what deciding on its result needs."""
+
+    kind: str  # "refit" or "refine"
+    due_t: float  # taken up by the first observe/poll at or after this time
+    onset: float
+    frames: int
+    threshold: float  # (refit) the level the new matrix must beat
+    before: float  # (refit) the median residual since the onset under the old matrix
+    future: Future[_Fitted | None]
+
+
+@dataclass(frozen=True)
+class _Fitted:
+    """What a worker returns: the new matrix, its inliers, the median residual of the frames
+    under it and under the matrix the sensor had."""
+
+    matrix: np.ndarray
+    inliers: int
+    after: float
+    before: float
+
+
+def _log_failed_save(future: Future[None]) -> None:
+    exc = future.exception()
+    if exc is not None:
+        log.error("saving the re-calibration failed: %s", exc)
+
+
+def _masked_median(x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per row of ``x (F, J)``, ``np.median`` of the entries where ``mask``; NaN where none."""
+    ranked = np.sort(np.where(mask, x, np.inf), axis=1)
+    n = mask.sum(axis=1)
+    lo = np.take_along_axis(ranked, (np.maximum(n - 1, 0) // 2)[:, None], axis=1)[:, 0]
+    hi = np.take_along_axis(ranked, (n // 2)[:, None], axis=1)[:, 0]
+    out = (lo + hi) / 2
+    out[n == 0] = np.nan
+    return out
+
+
+def frame_residuals(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Per frame ``(F, 25, 3)``: median joint distance under ``matrix``, the lower of as reported
+    and with left and right swapped (when at least 6 joints pair up mirrored)."""
+    moved = apply(matrix, src)
+    ok = w > 0
+    plain = _masked_median(np.linalg.norm(moved - dst, axis=2), ok)
+    mirrored = ok[:, MIRROR] & ok
+    swapped = _masked_median(np.linalg.norm(moved[:, MIRROR] - dst, axis=2), mirrored)
+    return np.where(mirrored.sum(axis=1) < 6, plain, np.minimum(plain, swapped))
+
+
+def _robust_refit(src: np.ndarray, dst: np.ndarray, w: np.ndarray, current: np.ndarray, ransac: int,
+                  seed: int) -> _Fitted:  # fmt: skip
+    """The robust fit (``kuatro calibrate``'s kabsch: RANSAC over skeletons, trimmed refits) of
+    frames ``(F, 25, 3)`` and their residuals under it and under ``current``. Runs on the
+    executor: it reads only its arguments."""
+    frame, joint = np.nonzero(w > 0)
+    fit = robust_fit(src[frame, joint], dst[frame, joint], w[frame, joint], model="rigid", body=frame,
+                     ransac=ransac, seed=seed)  # fmt: skip
+    after = float(np.median(frame_residuals(fit.matrix, src, dst, w)))
+    before = float(np.median(frame_residuals(current, src, dst, w)))
+    return _Fitted(fit.matrix, int(fit.inliers.sum()), after, before)
 
 
 class DriftMonitor:
@@ -86,6 +182,10 @@ class DriftMonitor:
         only ``persist_s`` of data (issue 10: it came back 2.5× worse than the first calibration).
     :param refine_gain: a refinement is kept when it lowers the residual by this fraction.
     :param ransac: hypotheses of the robust fit (the same fit as ``kuatro calibrate``'s kabsch).
+    :param executor: where the fits and the saves run: ``None`` runs them inline, on the
+        caller's thread (``InlineExecutor``); the server passes ``worker_thread()``.
+    :param publish_after_s: a fit's result is taken up this long after it was started (monitor
+        time), whatever the executor: the worker has that long before the step waits for it.
     """
 
     def __init__(
@@ -108,6 +208,8 @@ class DriftMonitor:
         refine_every_s: float = 2.0,
         refine_gain: float = 0.05,
         ransac: int = 48,
+        executor: Executor | None = None,
+        publish_after_s: float = 0.25,
     ) -> None:
         self.calibration = calibration
         self.save_path = None if save_path is None else Path(save_path)
@@ -126,6 +228,9 @@ class DriftMonitor:
         self.refine_every_s = refine_every_s
         self.refine_gain = refine_gain
         self.ransac = ransac
+        self.executor: Executor = InlineExecutor() if executor is None else executor
+        self.publish_after_s = publish_after_s
+        self._saving: Future[None] | None = None
         self._sensors: dict[str, _Sensor] = {}
         self._pending: list[Recalibration] = []
         self._next_check = -np.inf
@@ -160,7 +265,7 @@ class DriftMonitor:
         """Watch against ``calibration`` from now on (a new calibration was accepted): every
         sensor's window and baseline start over, since they were measured under the old one."""
         self.calibration = calibration
-        self._sensors.clear()
+        self._sensors.clear()  # (with any fit still running: it was of the old calibration)
         self._first_t.clear()
 
     def weight(self, client_id: str) -> float:
@@ -174,6 +279,15 @@ class DriftMonitor:
         self._maybe_check(t)
         out, self._pending = self._pending, []
         return out
+
+    def wait(self) -> None:
+        """Wait for the fits still running and the last save (at shutdown, in tests); a save
+        that failed raises here."""
+        for s in self._sensors.values():
+            if s.job is not None:
+                futures_wait([s.job.future])
+        if self._saving is not None:
+            self._saving.result()
 
     def residual_m(self, client_id: str) -> float | None:
         """The latest smoothed residual of a sensor (median joint distance, metres)."""
@@ -189,28 +303,23 @@ class DriftMonitor:
     @staticmethod
     def _frame_residual(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> float:
         """Median joint distance, the lower of as reported and with left and right swapped."""
-        moved = apply(matrix, src)
-        d = np.linalg.norm(moved - dst, axis=1)
-        ok = w > 0
-        mirrored = ok[MIRROR] & ok
-        plain = float(np.median(d[ok]))
-        if mirrored.sum() < 6:
-            return plain
-        dm = np.linalg.norm(moved[MIRROR] - dst, axis=1)
-        return min(plain, float(np.median(dm[mirrored])))
+        return float(frame_residuals(matrix, src[None], dst[None], w[None])[0])
 
     def threshold_m(self, baseline_m: float) -> float:
         return max(self.factor * baseline_m, baseline_m + self.margin_m)
 
     def _maybe_check(self, t: float) -> None:
+        self._take_up(t)
         if t < self._next_check:
             return
         self._next_check = t + self.check_every_s
         for cid, s in self._sensors.items():
             self._check(t, cid, s)
+        if self.publish_after_s <= 0:  # (due at once: decided in the same call, as inline fits were)
+            self._take_up(t)
 
     def _check(self, t: float, cid: str, s: _Sensor) -> None:
-        if s.next_refine is not None and t >= s.next_refine and s.suspect_since is None:
+        if s.next_refine is not None and t >= s.next_refine and s.suspect_since is None and s.job is None:
             self._refine(t, cid, s)
         times = np.fromiter(s.t, float, len(s.t))
         recent = times >= t - self.smooth_s
@@ -245,7 +354,7 @@ class DriftMonitor:
             log.warning("sensor %s: residual %.1f cm, above %.1f cm (baseline %.1f cm); weighting it down",
                         cid, level * 100, threshold * 100, s.baseline_m * 100)  # fmt: skip
             return
-        if t - s.suspect_since >= self.persist_s and t - s.last_refit_t >= self.min_refit_s:
+        if t - s.suspect_since >= self.persist_s and t - s.last_refit_t >= self.min_refit_s and s.job is None:
             if cid == self.calibration.reference and any(
                 o.suspect_since is not None for c, o in self._sensors.items() if c != cid
             ):
@@ -255,44 +364,52 @@ class DriftMonitor:
                 return
             self._refit(t, cid, s, threshold)
 
-    def _fit(self, s: _Sensor, since: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-        """The robust fit (``kuatro calibrate``'s kabsch: RANSAC over skeletons, trimmed refits)
-        of everything the sensor saw since ``since`` → matrix, inliers and the frames used."""
+    def _submit(self, t: float, kind: str, cid: str, s: _Sensor, since: float, *, threshold: float = np.inf) -> bool:
+        """Copy what the sensor saw since ``since`` and start its robust fit on the executor;
+        ``False`` when there are too few frames."""
         times = np.fromiter(s.t, float, len(s.t))
         use = times >= since
         if use.sum() < 15:
-            return None
-        src = np.stack(s.source)[use]
-        dst = np.stack(s.target)[use]
-        w = np.stack(s.weight)[use]
-        frame, joint = np.nonzero(w > 0)
-        fit = robust_fit(src[frame, joint], dst[frame, joint], w[frame, joint], model="rigid", body=frame,
-                         ransac=self.ransac, seed=self.seed)  # fmt: skip
-        return fit.matrix, fit.inliers, src, dst, w
+            return False
+        idx = np.flatnonzero(use)
+        src = np.stack([s.source[i] for i in idx])
+        dst = np.stack([s.target[i] for i in idx])
+        w = np.stack([s.weight[i] for i in idx])
+        before = float(np.median(np.fromiter(s.residual, float, len(s.residual))[use]))
+        future = self.executor.submit(_robust_refit, src, dst, w, self.calibration.matrix(cid).copy(), self.ransac, self.seed)
+        s.job = _Job(kind, t + self.publish_after_s, since, len(idx), threshold, before, future)
+        return True
 
-    def _median_residual(self, matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> float:
-        return float(np.median([self._frame_residual(matrix, a, b, c) for a, b, c in zip(src, dst, w)]))
+    def _take_up(self, t: float) -> None:
+        """Decide on every fit whose time has come (waiting for a worker that is late)."""
+        for cid, s in list(self._sensors.items()):
+            job = s.job
+            if job is None or t < job.due_t:
+                continue
+            s.job = None
+            fitted = job.future.result()  # a failed fit raises here, as it did inline
+            if fitted is not None:
+                (self._decide_refit if job.kind == "refit" else self._decide_refine)(cid, s, job, fitted)
 
     def _refit(self, t: float, cid: str, s: _Sensor, threshold: float) -> None:
         s.last_refit_t = t
         assert s.suspect_since is not None
-        onset = s.suspect_since
-        fitted = self._fit(s, onset)  # only what the moved sensor saw
-        if fitted is None:
+        self._submit(t, "refit", cid, s, s.suspect_since, threshold=threshold)  # only what the moved sensor saw
+
+    def _decide_refit(self, cid: str, s: _Sensor, job: _Job, fitted: _Fitted) -> None:
+        before, after = job.before, fitted.after
+        if s.suspect_since is None:  # back to normal meanwhile: nothing to re-calibrate
             return
-        matrix, inliers, src, dst, w = fitted
-        times = np.fromiter(s.t, float, len(s.t))
-        before = float(np.median(np.fromiter(s.residual, float, len(s.residual))[times >= onset]))
-        after = self._median_residual(matrix, src, dst, w)
-        if not (after * self.min_gain <= before and after <= threshold):
+        if not (after * self.min_gain <= before and after <= job.threshold):
             log.info("sensor %s: refit from %d frames rejected (residual %.1f cm → %.1f cm)",
-                     cid, len(src), before * 100, after * 100)  # fmt: skip
+                     cid, job.frames, before * 100, after * 100)  # fmt: skip
             return
-        s.onset, s.next_refine = onset, t + self.refine_every_s
+        onset = job.onset
+        s.onset, s.next_refine = onset, job.due_t - self.publish_after_s + self.refine_every_s
         s.suspect_since = s.high_since = None
         s.recalibrations += 1
         s.levels.clear()
-        self._apply(cid, s, matrix, int(inliers.sum()), before, after, f"re-calibrated from {len(src)} frames")
+        self._apply(cid, s, fitted.matrix, fitted.inliers, before, after, f"re-calibrated from {job.frames} frames")
         # The others' references since the drift began were fused with this sensor's old
         # matrix: they say nothing about the others, so they go, and the others start calm.
         for other_id, other in self._sensors.items():
@@ -312,14 +429,14 @@ class DriftMonitor:
         times = np.fromiter(s.t, float, len(s.t))
         done = len(times) == 0 or times[0] >= s.onset or t - s.onset >= self.window_s
         s.next_refine = None if done else t + self.refine_every_s
-        fitted = self._fit(s, s.onset)
-        if fitted is None:
+        self._submit(t, "refine", cid, s, s.onset)
+
+    def _decide_refine(self, cid: str, s: _Sensor, job: _Job, fitted: _Fitted) -> None:
+        if s.suspect_since is not None:  # moved again meanwhile: the refit will see to it
             return
-        matrix, inliers, src, dst, w = fitted
-        before = self._median_residual(self.calibration.matrix(cid), src, dst, w)
-        after = self._median_residual(matrix, src, dst, w)
+        before, after = fitted.before, fitted.after
         if after <= before * (1.0 - self.refine_gain):  # not for noise: each change is saved and announced
-            self._apply(cid, s, matrix, int(inliers.sum()), before, after, f"refined from {len(src)} frames")
+            self._apply(cid, s, fitted.matrix, fitted.inliers, before, after, f"refined from {job.frames} frames")
 
     def _apply(self, cid: str, s: _Sensor, matrix: np.ndarray, pairs: int, before: float, after: float, how: str) -> None:
         """Make ``matrix`` the sensor's, re-score its window under it, save and report."""
@@ -332,10 +449,14 @@ class DriftMonitor:
         entry.pairs = pairs
         entry.via = []
         entry.extra = dict(entry.extra, live=True)
-        s.residual = deque(self._frame_residual(matrix, a, b, c) for a, b, c in zip(s.source, s.target, s.weight))
+        if s.t:  # the window re-scored in one batch
+            s.residual = deque(frame_residuals(matrix, np.stack(s.source), np.stack(s.target), np.stack(s.weight)).tolist())
         self._pending.append(Recalibration(cid, matrix.copy(), before, after))
         where = ""
         if self.save_path is not None:
-            self.calibration.save(self.save_path)
+            # The file is written on the executor (an fsync may take milliseconds), from a copy
+            # taken now; one worker keeps the saves in order.
+            self._saving = self.executor.submit(copy.deepcopy(self.calibration).save, self.save_path)
+            self._saving.add_done_callback(_log_failed_save)
             where = f"; saved {self.save_path}"
         log.warning("sensor %s moved: %s, residual %.1f cm → %.1f cm%s", cid, how, before * 100, after * 100, where)

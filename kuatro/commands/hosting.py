@@ -99,9 +99,10 @@ def build_core(
     from recent data, the file rewritten atomically, and ``calibration_changed`` fired."""
     monitor = None
     if calibration_path and recalibrate and len(calibration.sensors) > 1:
-        from ..calibration.live import DriftMonitor
+        from ..calibration.live import DriftMonitor, worker_thread
 
-        monitor = DriftMonitor(calibration, save_path=calibration_path)
+        # Refits run on a worker thread: the step never waits for one (issue 10).
+        monitor = DriftMonitor(calibration, save_path=calibration_path, executor=worker_thread())
 
     def recalibrated(change: Any) -> None:
         log.warning(

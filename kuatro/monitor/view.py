@@ -254,9 +254,9 @@ class MonitorView(View):
     def _set_live(self, core: Any, enabled: bool) -> bool:
         if enabled and core.monitor is None:
             if self._drift is None:
-                from ..calibration.live import DriftMonitor
+                from ..calibration.live import DriftMonitor, worker_thread
 
-                self._drift = DriftMonitor(core.calibration, save_path=self.save_path)
+                self._drift = DriftMonitor(core.calibration, save_path=self.save_path, executor=worker_thread())
             self._drift.use(core.calibration)
             core.monitor, self._drift = self._drift, None
             log.info("monitor: live re-calibration on")

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from concurrent.futures import Executor, Future
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from kuatro.calibration.file import CalibrationSet, SensorCalibration, load_calibration
-from kuatro.calibration.live import DriftMonitor
+from kuatro.calibration.live import MIRROR, DriftMonitor, InlineExecutor, frame_residuals, worker_thread
 from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_error
 
 FPS = 30.0
@@ -164,3 +165,99 @@ def test_a_dancer_who_walks_out_of_view_and_back_is_not_drift(tmp_path: Path) ->
         assert monitor.poll(t) == [] and monitor.weight("sim1") == 1.0
         times.append(t)
     assert np.diff(times).max() > 8.0  # the dancer really was out of view for a while
+
+
+# ------------------------------------------------------------------ the refit off the step
+
+
+class HeldExecutor(Executor):
+    """Keeps every job until ``run_all``: whatever the step does, it cannot be the fit."""
+
+    def __init__(self) -> None:
+        self.jobs: list[tuple[Future, Callable[..., object], tuple]] = []
+
+    def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
+        future: Future = Future()
+        self.jobs.append((future, fn, args))
+        return future
+
+    def run_all(self) -> int:
+        done = 0
+        for future, fn, args in self.jobs:
+            if not future.done():
+                future.set_result(fn(*args))
+                done += 1
+        return done
+
+
+def test_frame_residuals_is_the_median_of_each_frame_as_reported_or_mirrored() -> None:
+    rng = np.random.default_rng(7)
+    frames = 200
+    src = rng.normal(0, 0.4, (frames, 25, 3))
+    dst = src + rng.normal(0, 0.03, src.shape)
+    dst[:50] = dst[:50, MIRROR]  # some frames seen mirrored
+    w = np.where(rng.random((frames, 25)) < rng.random((frames, 1)), 0.0, 1.0)
+    w[:, :7] = 1.0  # every frame pairs at least 7 joints
+    matrix = to_matrix(rotation_y(0.1), np.array([0.1, 0.0, -0.2]))
+    got = frame_residuals(matrix, apply(np.linalg.inv(matrix), src), dst, w)
+    for k in range(frames):
+        ok = w[k] > 0
+        plain = np.median(np.linalg.norm(src[k] - dst[k], axis=1)[ok])
+        both = ok & ok[MIRROR]
+        expect = plain if both.sum() < 6 else min(plain, np.median(np.linalg.norm(src[k, MIRROR] - dst[k], axis=1)[both]))
+        assert got[k] == pytest.approx(expect, abs=1e-12)
+
+
+def test_the_refit_runs_on_the_executor_and_is_taken_up_later(make_dancer: Callable[..., np.ndarray]) -> None:
+    held = HeldExecutor()
+    monitor = DriftMonitor(_calibration(), executor=held, publish_after_s=0.5)
+    bump = to_matrix(rotation_y(np.radians(7.0)), np.zeros(3))
+    submitted_at = None
+    changes = []
+    for t, seen, conf, others, oconf, _ in _performance(make_dancer, 30.0, bump_at=15.0, bump=bump):
+        monitor.observe(t, "k2", seen, conf, others, oconf)
+        changes += [(t, c) for c in monitor.poll(t)]
+        if held.jobs and submitted_at is None:
+            submitted_at = t
+            assert not held.jobs[0][0].done()  # the step went on without the fit
+        if submitted_at is not None and t < submitted_at + 0.5:
+            assert changes == [] and monitor.weight("k2") < 1.0  # still weighted down meanwhile
+        held.run_all()  # the "worker" finishes between steps
+    assert submitted_at is not None and 15.0 < submitted_at < 20.0
+    assert changes and changes[0][0] >= submitted_at + 0.5  # taken up at the first poll after its time
+
+
+def test_the_same_refits_with_a_worker_thread_as_inline(tmp_path: Path, make_dancer: Callable[..., np.ndarray]) -> None:
+    """The instant a result is taken up depends on the data only (a late worker is waited
+    for), so a thread changes nothing but where the fit runs."""
+    bump = to_matrix(rotation_y(np.radians(5.0)), np.array([0.2, 0.0, 0.0]))
+    results = []
+    for executor in (InlineExecutor(), worker_thread()):
+        path = tmp_path / f"{type(executor).__name__}.yaml"
+        monitor = DriftMonitor(_calibration(), save_path=path, executor=executor)
+        changes, weights, _ = _run(monitor, _performance(make_dancer, 30.0, bump_at=15.0, bump=bump))
+        monitor.wait()
+        results.append((changes, weights, load_calibration(path).matrix("k2")))
+        executor.shutdown()
+    (inline, w_inline, saved_inline), (thread, w_thread, saved_thread) = results
+    assert len(inline) >= 1 and [t for t, _ in inline] == [t for t, _ in thread] and w_inline == w_thread
+    for (_, a), (_, b) in zip(inline, thread):
+        assert np.array_equal(a.matrix, b.matrix) and a.after_rms_m == b.after_rms_m
+    assert np.array_equal(saved_inline, saved_thread)
+
+
+def test_a_fit_running_when_a_new_calibration_is_accepted_is_dropped(make_dancer: Callable[..., np.ndarray]) -> None:
+    held = HeldExecutor()
+    cal = _calibration()
+    monitor = DriftMonitor(cal, executor=held)
+    bump = to_matrix(rotation_y(np.radians(7.0)), np.zeros(3))
+    changes = []
+    for t, seen, conf, others, oconf, _ in _performance(make_dancer, 22.0, bump_at=15.0, bump=bump):
+        monitor.observe(t, "k2", seen, conf, others, oconf)
+        changes += monitor.poll(t)
+        if held.jobs:
+            break
+    assert held.jobs and changes == []
+    monitor.use(cal)  # e.g. the operator accepted a new calibration meanwhile
+    held.run_all()
+    assert monitor.poll(t + 5.0) == []
