@@ -4,12 +4,18 @@ For each method: calibration time, rotation error (°), translation error (cm, o
 i.e. at the sensor's own origin), RMS residual (cm), and the time as a ratio to the naive GA
 (the paper's GA with every point transformed for every evaluation) measured in the same run.
 
-    python bench/calibration.py [--scene sim|synthetic] [--seconds 20] [--seed 0]
+    python bench/calibration.py [--scene sim|synthetic] [--seconds 20] [--seed 0] [--skip-slow]
+
+``--skip-slow`` leaves out the naive GA row (most of the bench's two minutes); the ratio column
+then has no baseline and shows "—".
 
 Then the figure of issue 10: ``kabsch`` (auto) on 30 s of *two* simulated sensors with the
 pairing included (what ``kuatro calibrate`` does for a pair), in CPU time (``process_time``,
 so that other load on the machine counts less), against a plain weighted Kabsch (one SVD over
 the same joint pairs) measured in the same run.
+
+BLAS gets one thread, as under the ``kuatro`` command (``kuatro/cli.py``): its threads spin
+and their CPU counts in ``process_time`` without making matrices of this size any faster.
 
 The scene: three sensors around the space (radius 3 m), two dancers, 1.5 cm joint noise and a
 few per cent outlier joints. With ``--scene sim`` (the default when ``kuatro.sim`` has scenes)
@@ -18,24 +24,29 @@ it is the simulator's; ``synthetic`` is a self-contained stand-in.
 
 from __future__ import annotations
 
-import argparse
-import sys
-import time
-from collections.abc import Callable
-from typing import Any
+import os
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # as kuatro/cli.py, before numpy
+    os.environ.setdefault(_var, "1")
 
-from kuatro.calibration.base import PointPairs
-from kuatro.calibration.ga import GAParams, naive_score, run_ga
-from kuatro.calibration.metrics import make_result
-from kuatro.calibration.pairing import Observations, observations_from_records, pair_sensors
-from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_error
-from kuatro.plugins.calibrations.ga import GeneticAlgorithm
-from kuatro.plugins.calibrations.kabsch import Kabsch
-from kuatro.plugins.calibrations.regression import Regression
-from kuatro.skeleton import N_JOINTS
-from kuatro.wire.protocol import client_joint_message
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from kuatro.calibration.base import PointPairs  # noqa: E402
+from kuatro.calibration.ga import GAParams, naive_score, run_ga  # noqa: E402
+from kuatro.calibration.metrics import make_result  # noqa: E402
+from kuatro.calibration.pairing import Observations, observations_from_records, pair_sensors  # noqa: E402
+from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_error  # noqa: E402
+from kuatro.plugins.calibrations.ga import GeneticAlgorithm  # noqa: E402
+from kuatro.plugins.calibrations.kabsch import Kabsch  # noqa: E402
+from kuatro.plugins.calibrations.regression import Regression  # noqa: E402
+from kuatro.skeleton import N_JOINTS  # noqa: E402
+from kuatro.wire.protocol import client_joint_message  # noqa: E402
 
 
 def synthetic_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, np.ndarray]]:
@@ -89,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scene", choices=("sim", "synthetic"), default=None)
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--skip-slow", action="store_true", help="leave out the naive GA row (about two minutes)")
     args = parser.parse_args(argv)
     scene = args.scene
     if scene is None:
@@ -114,8 +126,9 @@ def main(argv: list[str] | None = None) -> int:
         ("regression (paper)", lambda p: Regression().fit(p).matrix),
         ("ga 3d (moments)", lambda p: GeneticAlgorithm(seed=args.seed).fit(p).matrix),
         ("ga 2d (moments)", lambda p: GeneticAlgorithm({"mode": "2d"}, seed=args.seed).fit(p).matrix),
-        ("ga 3d naive", naive_ga(args.seed)),
     ]
+    if not args.skip_slow:
+        methods.append(("ga 3d naive", naive_ga(args.seed)))
     rows: list[dict[str, Any]] = []
     for name, fit in methods:
         t0 = time.perf_counter()
@@ -125,18 +138,20 @@ def main(argv: list[str] | None = None) -> int:
         res = make_result(matrix, name, pairs)
         rows.append({"method": name, "time_s": dt, "rot_deg": rot, "trans_cm": trans * 100, "rms_cm": res.rms_m * 100,
                      "median_cm": res.extra["median_tracked_m"] * 100})  # fmt: skip
-    naive = next(r["time_s"] for r in rows if r["method"] == "ga 3d naive")
+    naive = next((r["time_s"] for r in rows if r["method"] == "ga 3d naive"), None)
     print(f"scene: {scene}, {args.seconds:.0f} s, sensors {', '.join(sensors)}; pair {source} → {target}: "
           f"{len(pairs)} joint pairs from {pairing.bodies} skeleton pairs")  # fmt: skip
     print(f"| {'method':<20} | {'time s':>8} | {'rot err °':>9} | {'trans err cm':>12} | {'RMS cm':>7} | {'median cm':>9} | {'time / naive GA':>15} |")
     print(f"|{'-' * 22}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 9}|{'-' * 11}|{'-' * 17}|")
     for r in rows:
+        ratio = "—" if naive is None else f"{r['time_s'] / naive:.4f}"
         print(f"| {r['method']:<20} | {r['time_s']:>8.3f} | {r['rot_deg']:>9.3f} | {r['trans_cm']:>12.2f} | "
-              f"{r['rms_cm']:>7.2f} | {r['median_cm']:>9.2f} | {r['time_s'] / naive:>15.4f} |")  # fmt: skip
+              f"{r['rms_cm']:>7.2f} | {r['median_cm']:>9.2f} | {ratio:>15} |")  # fmt: skip
     kabsch = next(r["time_s"] for r in rows if r["method"] == "kabsch (auto)")
     ga = next(r["time_s"] for r in rows if r["method"] == "ga 3d (moments)")
-    print(f"kabsch / naive GA = {kabsch / naive:.4f};  GA (moments) / naive GA = {ga / naive:.4f} "
-          f"({naive / ga:.0f}× faster)")  # fmt: skip
+    if naive is not None:
+        print(f"kabsch / naive GA = {kabsch / naive:.4f};  GA (moments) / naive GA = {ga / naive:.4f} "
+              f"({naive / ga:.0f}× faster)")  # fmt: skip
     if scene == "sim":
         pairing_included(args.seed)
     return 0
