@@ -268,7 +268,8 @@ def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray
     w = c.source_conf[f] * c.target_conf[f]
     ok = (w > 0) & _finite(c.source[f]) & _finite(c.target[f])
     fi, ji = np.nonzero(ok)
-    return c.source[f][fi, ji], c.target[f][fi, ji], w[fi, ji], c.t[f][fi], ji, f[fi]
+    flat = ok.ravel()  # (a mask over flattened rows gathers faster than two index arrays; same order)
+    return c.source[f].reshape(-1, 3)[flat], c.target[f].reshape(-1, 3)[flat], w.ravel()[flat], c.t[f][fi], ji, f[fi]
 
 
 @dataclass(frozen=True)
@@ -329,13 +330,14 @@ def _frame_costs(matrices: np.ndarray, rows: _Rows) -> np.ndarray:
     moved += matrices[:, None, None, :3, 3]
     moved -= rows.target[None]
     np.square(moved, out=moved)
-    d = np.sqrt(moved @ np.ones(3))  # (K, R, 25)
-    valid = (rows.weight > 0)[None] & np.isfinite(d)
-    d = np.where(valid, d, np.inf)
-    n = valid.sum(axis=2)
-    d.sort(axis=2)  # the (lower) median of the valid ones: they sort before the infs
-    cost = np.take_along_axis(d, (np.maximum(n - 1, 0) // 2)[..., None], axis=2)[..., 0]
-    return np.where(n > 0, cost, np.inf)
+    d2 = moved @ np.ones(3)  # (K, R, 25) squared: the median of the squares is the square of the median
+    valid = rows.weight > 0  # (joints with a weight are finite on both sides)
+    d2[:, ~valid] = np.inf
+    n = valid.sum(axis=1)
+    d2.sort(axis=2)  # the (lower) median of the valid ones: they sort before the infs
+    middle = np.broadcast_to((np.maximum(n - 1, 0) // 2)[None, :, None], d2.shape[:2] + (1,))
+    cost = np.sqrt(np.take_along_axis(d2, middle, axis=2)[..., 0])
+    return np.where(n[None] > 0, cost, np.inf)
 
 
 def _assign_many(matrices: np.ndarray, rows: _Rows, gate_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -370,8 +372,9 @@ def _pairs_of(rows: _Rows, keep: np.ndarray) -> tuple[np.ndarray, ...]:
     r = np.flatnonzero(keep)
     w = rows.weight[r]
     fi, ji = np.nonzero(w > 0)
+    flat = (w > 0).ravel()
     t = np.concatenate([c.t for c in rows.cands])[r] if len(r) else np.zeros(0)
-    return rows.source[r][fi, ji], rows.target[r][fi, ji], w[fi, ji], t[fi], ji, fi
+    return rows.source[r].reshape(-1, 3)[flat], rows.target[r].reshape(-1, 3)[flat], w.ravel()[flat], t[fi], ji, fi
 
 
 @dataclass(frozen=True)
@@ -511,8 +514,8 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
     qa, va = np.concatenate(q), np.concatenate(vel)
     w = frames.source_conf * np.concatenate(q_conf)
     ok = (w > 0) & _finite(frames.source) & _finite(qa) & _finite(va)
-    fi, ji = np.nonzero(ok)
-    p, qq, w, v = frames.source[fi, ji], qa[fi, ji], w[fi, ji], va[fi, ji]
+    flat = ok.ravel()  # (a mask over flattened rows gathers faster than two index arrays; same order)
+    p, qq, w, v = frames.source.reshape(-1, 3)[flat], qa.reshape(-1, 3)[flat], w.ravel()[flat], va.reshape(-1, 3)[flat]
     near = residuals(matrix, p, qq) < 0.1
     if near.sum() < 100:
         return None

@@ -15,11 +15,13 @@ SCORE_PAIRS = 2000  # pairs each RANSAC hypothesis is scored on
 
 @dataclass(frozen=True)
 class RobustFit:
-    """A transform, the pairs it kept (``inliers`` mask) and the last threshold used (m)."""
+    """A transform, the pairs it kept (``inliers`` mask), the last threshold used (m) and the
+    pairs the trimmed refits started from (``start``: RANSAC's inliers, or every weighted pair)."""
 
     matrix: np.ndarray
     inliers: np.ndarray
     threshold_m: float
+    start: np.ndarray | None = None
 
 
 def robust_fit(
@@ -35,22 +37,28 @@ def robust_fit(
     floor_m: float = 0.06,
     max_strain: float = 0.1,
     seed: int = 0,
+    start: np.ndarray | None = None,
 ) -> RobustFit:
     """Fit ``model`` robustly.
 
     1. RANSAC (``ransac`` hypotheses, seeded): each fits one skeleton pair (``body``) with the
        rigid model and scores the weight of the pairs within 10 cm; the best one seeds step 2.
-       Skipped when ``ransac`` is 0 or there is a single body.
+       Skipped when ``ransac`` is 0 or there is a single body, or given as ``start`` (the
+       ``start`` of an earlier fit of the same pairs with the same RANSAC arguments: RANSAC
+       fits rigid skeletons whatever the model, so it would find the same).
     2. Trimmed refits: fit the kept pairs, keep those whose residual is under
        ``max(floor_m, k · median residual)``, refit; stop when the kept set no longer changes.
        For Gaussian noise in 3-D the median distance is ≈1.54 σ, so ``k = 3`` keeps ≈4.6 σ.
     """
     n = len(source)
     keep = weight > 0
-    if body is not None and ransac > 0:
+    if start is not None:
+        keep = start & (weight > 0)
+    elif body is not None and ransac > 0:
         bodies = np.unique(body[keep])
         if len(bodies) > 1:
             keep = _ransac_bodies(source, target, weight, body, bodies, ransac, seed) & (weight > 0)
+    first = keep
     threshold = np.inf
     matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
     for _ in range(refits):
@@ -63,7 +71,7 @@ def robust_fit(
             break
         keep = new_keep
         matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
-    return RobustFit(matrix=matrix, inliers=keep, threshold_m=float(threshold))
+    return RobustFit(matrix=matrix, inliers=keep, threshold_m=float(threshold), start=first)
 
 
 def _ransac_bodies(

@@ -105,7 +105,11 @@ class Kabsch(Calibration):
             extra["held_out"] = {name: s.as_dict() for name, s in scores.items()}
         else:
             model = o.model
-        matrix = rigid.matrix if model == "rigid" else self._fitter(model)(pairs)
+        if model == "rigid":
+            matrix = rigid.matrix
+        else:  # from the rigid fit's RANSAC inliers: the same RANSAC would find them again
+            matrix = robust_fit(pairs.source, pairs.target, pairs.weight, model=model, k=o.trim_k, floor_m=o.trim_floor_m,
+                                max_strain=o.max_strain, start=rigid.start).matrix  # fmt: skip
         extra["model"] = model
         extra["inliers"] = int(rigid.inliers.sum())
         return make_result(matrix, self.name, pairs, extra, summary=rigid_summary if model == "rigid" else None)
