@@ -26,6 +26,7 @@ from ..wire.protocol import Joints, LostUser, parse_client_message
 from .base import PointPairs
 from .rigid import apply, fit_model, residuals
 from .robust import robust_fit
+from .subsets import transform_many
 
 SCORE_FRAMES = 600  # frames on which the proposals of pair_sensors are compared
 OFFSET_FRAMES = 1200  # candidate frames the clock offset is estimated from (~600 pair)
@@ -326,11 +327,11 @@ class _Rows:
 def _frame_costs(matrices: np.ndarray, rows: _Rows) -> np.ndarray:
     """Median joint distance per frame under each of ``matrices (K, 4, 4)``: ``(K, R)``, inf
     where nothing is shared."""
-    moved = np.matmul(rows.source[None], matrices[:, None, :3, :3].transpose(0, 1, 3, 2))
-    moved += matrices[:, None, None, :3, 3]
-    moved -= rows.target[None]
+    moved = transform_many(matrices, rows.source.reshape(-1, 3))  # (R·25, K, 3)
+    moved -= rows.target.reshape(-1, 1, 3)
     np.square(moved, out=moved)
-    d2 = moved @ np.ones(3)  # (K, R, 25) squared: the median of the squares is the square of the median
+    # (K, R, 25) squared: the median of the squares is the square of the median
+    d2 = np.ascontiguousarray((moved @ np.ones(3)).T).reshape(len(matrices), len(rows), N_JOINTS)
     valid = rows.weight > 0  # (joints with a weight are finite on both sides)
     d2[:, ~valid] = np.inf
     n = valid.sum(axis=1)

@@ -120,8 +120,20 @@ def fit_rigid_groups(source: np.ndarray, target: np.ndarray, weight: np.ndarray,
     return out
 
 
+def transform_many(matrices: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Every point ``(n, 3)`` under each of ``matrices (K, 4, 4)``: ``(n, K, 3)``, in one matrix
+    product against ``[A_1ᵀ | A_2ᵀ | ...]`` (numpy's batched matmul makes one small product per
+    matrix, several times slower at these shapes; so is einsum)."""
+    k = len(matrices)
+    stacked = matrices[:, :3, :3].transpose(2, 0, 1).reshape(3, 3 * k)
+    moved = (points @ stacked).reshape(len(points), k, 3)
+    moved += matrices[None, :, :3, 3]
+    return moved
+
+
 def residuals_many(matrices: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``rigid.residuals`` under each of ``matrices (K, 4, 4)``: ``(K, n)``. (matmul, not
-    einsum: numpy's einsum is several times slower at these shapes.)"""
-    diff = np.matmul(source, matrices[:, :3, :3].transpose(0, 2, 1)) + (matrices[:, None, :3, 3] - target[None])
-    return np.sqrt(np.square(diff) @ np.ones(3))
+    """``rigid.residuals`` under each of ``matrices (K, 4, 4)``: ``(K, n)``."""
+    diff = transform_many(matrices, source)
+    diff -= target[:, None, :]
+    np.square(diff, out=diff)
+    return np.sqrt(diff @ np.ones(3)).T
