@@ -59,7 +59,7 @@ class InlineExecutor(Executor):
 
 
 def worker_thread() -> ThreadPoolExecutor:
-    """The executor the server gives the monitor: one daemon worker, so jobs (fits, saves) run
+    """The executor the server gives the monitor: one worker thread, so jobs (fits, saves) run
     in the order they were submitted."""
     return ThreadPoolExecutor(max_workers=1, thread_name_prefix="kuatro-refit")
 
