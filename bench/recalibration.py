@@ -8,7 +8,7 @@ worker thread has the time it would have), and every ``FusionCore.step`` is time
 spent in the monitor's ``observe``/``poll``. The baseline, measured in the same run, is the
 blocking refit (the fit inline, its result taken up at once: what the monitor did before).
 
-    python bench/recalibration.py [--seeds 4 5 6]
+    python bench/recalibration.py [--seeds 4 5 6] [--dancers 1]
 """
 
 from __future__ import annotations
@@ -63,9 +63,10 @@ def _timed(fn: Callable[..., Any], into: list[float]) -> Callable[..., Any]:
     return call
 
 
-def run(seed: int, mode: str) -> dict[str, float]:
-    """One bumped performance; ``mode`` ``blocking`` (the old monitor) or ``worker``."""
-    scene = SimScene.around(2, radius_m=3.0, dancers=1, seed=seed)
+def run(seed: int, mode: str, dancers: int = 1) -> dict[str, float]:
+    """One bumped performance; ``mode`` ``blocking`` (the old monitor) or ``worker`` (the
+    server's: ``worker_thread()``)."""
+    scene = SimScene.around(2, radius_m=3.0, dancers=dancers, seed=seed)
     calibration = scene.true_calibration("sim0")
     if mode == "blocking":
         monitor = DriftMonitor(calibration, executor=InlineExecutor(), publish_after_s=0.0)
@@ -104,6 +105,7 @@ def run(seed: int, mode: str) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[4, 5, 6])
+    ap.add_argument("--dancers", type=int, default=1, help="more dancers: longer windows, bigger refits")
     args = ap.parse_args()
     logging.disable(logging.WARNING)
     print(f"| {'seed':>4} | {'monitor':>8} | {'before cm':>9} | {'8 s after cm':>12} | {'after / before':>14} | {'matrix off °':>12} "
@@ -111,7 +113,7 @@ def main() -> None:
     print(f"|{'-' * 6}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 16}|{'-' * 14}|{'-' * 7}|{'-' * 18}|{'-' * 13}|{'-' * 13}|{'-' * 13}|")
     ratios: dict[str, list[float]] = {"worst": [], "p99": []}
     for seed in args.seeds:
-        rows = {mode: run(seed, mode) for mode in ("blocking", "worker")}
+        rows = {mode: run(seed, mode, args.dancers) for mode in ("blocking", "worker")}
         for mode, r in rows.items():
             print(f"| {seed:>4} | {mode:>8} | {r['before'] * 100:>9.2f} | {r['after'] * 100:>12.2f} | {r['after'] / r['before']:>14.2f} "
                   f"| {r['rot']:>12.2f} | {r['trans'] * 100:>5.1f} | {r['monitor_max_ms']:>16.2f} | {r['step_p50_ms']:>11.3f} "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import sys
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -58,9 +59,16 @@ class InlineExecutor(Executor):
         return future
 
 
-def worker_thread() -> ThreadPoolExecutor:
+def worker_thread(*, switch_interval_s: float = 0.0005) -> ThreadPoolExecutor:
     """The executor the server gives the monitor: one worker thread, so jobs (fits, saves) run
-    in the order they were submitted."""
+    in the order they were submitted.
+
+    It also lowers the interpreter's thread switch interval to ``switch_interval_s`` (never
+    raises it): a fit is mostly short numpy calls, and with Python's default of 5 ms the step
+    thread waited up to that long for the GIL at every call while a fit ran (bench/recalibration.py
+    with 3 dancers: the worst monitor time per step 9 ms at 5 ms, 2.7 ms at 0.5 ms)."""
+    if sys.getswitchinterval() > switch_interval_s:
+        sys.setswitchinterval(switch_interval_s)
     return ThreadPoolExecutor(max_workers=1, thread_name_prefix="kuatro-refit")
 
 
