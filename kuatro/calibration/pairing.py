@@ -515,12 +515,15 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
     qa, va = np.concatenate(q), np.concatenate(vel)
     w = frames.source_conf * np.concatenate(q_conf)
     ok = (w > 0) & _finite(frames.source) & _finite(qa) & _finite(va)
-    flat = ok.ravel()  # (a mask over flattened rows gathers faster than two index arrays; same order)
-    p, qq, w, v = frames.source.reshape(-1, 3)[flat], qa.reshape(-1, 3)[flat], w.ravel()[flat], va.reshape(-1, 3)[flat]
-    near = residuals(matrix, p, qq) < 0.1
-    if near.sum() < 100:
+    # Every joint stays in place, weighted 0 where it does not count (and its NaNs made 0): a
+    # zero weight adds nothing, and gathering the rest cost more than the maths (issue 10).
+    p = np.nan_to_num(frames.source.reshape(-1, 3))
+    qq = np.nan_to_num(qa.reshape(-1, 3), copy=False)
+    v = np.nan_to_num(va.reshape(-1, 3), copy=False)
+    w = np.where(ok, w, 0.0).ravel()
+    w *= residuals(matrix, p, qq) < 0.1
+    if np.count_nonzero(w) < 100:
         return None
-    p, qq, w, v = p[near], qq[near], w[near], v[near]
     fitted = fit_model("rigid", p, qq, w)
     r = apply(fitted, p) - qq  # ≈ −v·ε + noise
     vc = v - (w @ v) / w.sum()
