@@ -17,12 +17,12 @@ milliseconds inside ``poll``): the step only copies the window; the fit runs on 
 (a worker thread on stage) and its result is taken up by the first ``observe``/``poll`` at least
 ``publish_after_s`` later on the monitor's clock. That instant depends only on the data, never
 on how fast the worker was (a late worker is waited for), so with any executor, an inline one
-or a thread, the same input gives the same re-calibrations at the same times.
+or a thread, the same input gives the same re-calibrations at the same times. (The file is still saved in the step, when a
+re-calibration is taken up: ``calibration_changed`` hands plugins a path already written.)
 """
 
 from __future__ import annotations
 
-import copy
 import logging
 import sys
 from collections import deque
@@ -60,8 +60,8 @@ class InlineExecutor(Executor):
 
 
 def worker_thread(*, switch_interval_s: float = 0.0005) -> ThreadPoolExecutor:
-    """The executor the server gives the monitor: one worker thread, so jobs (fits, saves) run
-    in the order they were submitted.
+    """The executor the server gives the monitor: one worker thread, so fits run in the order
+    they were submitted.
 
     It also lowers the interpreter's thread switch interval to ``switch_interval_s`` (never
     raises it): a fit is mostly short numpy calls, and with Python's default of 5 ms the step
@@ -128,12 +128,6 @@ class _Fitted:
     before: float
 
 
-def _log_failed_save(future: Future[None]) -> None:
-    exc = future.exception()
-    if exc is not None:
-        log.error("saving the re-calibration failed: %s", exc)
-
-
 def _masked_median(x: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Per row of ``x (F, J)``, ``np.median`` of the entries where ``mask``; NaN where none."""
     ranked = np.sort(np.where(mask, x, np.inf), axis=1)
@@ -190,7 +184,7 @@ class DriftMonitor:
         only ``persist_s`` of data (issue 10: it came back 2.5× worse than the first calibration).
     :param refine_gain: a refinement is kept when it lowers the residual by this fraction.
     :param ransac: hypotheses of the robust fit (the same fit as ``kuatro calibrate``'s kabsch).
-    :param executor: where the fits and the saves run: ``None`` runs them inline, on the
+    :param executor: where the fits run: ``None`` runs them inline, on the
         caller's thread (``InlineExecutor``); the server passes ``worker_thread()``.
     :param publish_after_s: a fit's result is taken up this long after it was started (monitor
         time), whatever the executor: the worker has that long before the step waits for it.
@@ -238,7 +232,6 @@ class DriftMonitor:
         self.ransac = ransac
         self.executor: Executor = InlineExecutor() if executor is None else executor
         self.publish_after_s = publish_after_s
-        self._saving: Future[None] | None = None
         self._sensors: dict[str, _Sensor] = {}
         self._pending: list[Recalibration] = []
         self._next_check = -np.inf
@@ -289,13 +282,8 @@ class DriftMonitor:
         return out
 
     def wait(self) -> None:
-        """Wait for the fits still running and the last save (at shutdown, in tests); a save
-        that failed raises here."""
-        for s in self._sensors.values():
-            if s.job is not None:
-                futures_wait([s.job.future])
-        if self._saving is not None:
-            self._saving.result()
+        """Wait for the fits still running (at shutdown, in tests)."""
+        futures_wait([s.job.future for s in self._sensors.values() if s.job is not None])
 
     def residual_m(self, client_id: str) -> float | None:
         """The latest smoothed residual of a sensor (median joint distance, metres)."""
@@ -462,9 +450,8 @@ class DriftMonitor:
         self._pending.append(Recalibration(cid, matrix.copy(), before, after))
         where = ""
         if self.save_path is not None:
-            # The file is written on the executor (an fsync may take milliseconds), from a copy
-            # taken now; one worker keeps the saves in order.
-            self._saving = self.executor.submit(copy.deepcopy(self.calibration).save, self.save_path)
-            self._saving.add_done_callback(_log_failed_save)
+            # Written here, not on the executor: calibration_changed promises the file is
+            # written when it is called (one atomic write per re-calibration, a few ms).
+            self.calibration.save(self.save_path)
             where = f"; saved {self.save_path}"
         log.warning("sensor %s moved: %s, residual %.1f cm → %.1f cm%s", cid, how, before * 100, after * 100, where)
