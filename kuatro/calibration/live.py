@@ -17,8 +17,9 @@ milliseconds inside ``poll``): the step only copies the window; the fit runs on 
 (a worker thread on stage) and its result is taken up by the first ``observe``/``poll`` at least
 ``publish_after_s`` later on the monitor's clock. That instant depends only on the data, never
 on how fast the worker was (a late worker is waited for), so with any executor, an inline one
-or a thread, the same input gives the same re-calibrations at the same times. (The file is still saved in the step, when a
-re-calibration is taken up: ``calibration_changed`` hands plugins a path already written.)
+or a thread, the same input gives the same re-calibrations at the same times. The file is still
+saved in the step, when a re-calibration is taken up: ``calibration_changed`` hands plugins a
+path already written.
 """
 
 from __future__ import annotations
