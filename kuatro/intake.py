@@ -67,10 +67,16 @@ class Skeleton:
     timetag: float | None
     arrival: float
     sender: str
-    element: bytes
+    element: bytes  # the datagram (or bundle element) that holds the message, from ``start`` on
+    start: int = 0
     status: str = ""
     reason: str = ""
     values: np.ndarray | None = None  # (25, 4) x, y, z, confidence once checked
+
+    @property
+    def message(self) -> bytes:
+        """The ``/jointCoordinates`` message's own bytes."""
+        return self.element[self.start :] if self.start else self.element
 
 
 class JointIntake:
@@ -86,16 +92,16 @@ class JointIntake:
     def __len__(self) -> int:
         return len(self._kept)
 
-    def check(self, data: bytes) -> tuple[str, int, int] | None:
-        """``(client_id, user_id, offset of the joints)`` if ``data`` (one OSC message, as
-        bytes) is a skeleton in the common layout with a UTF-8 client id; None otherwise."""
-        if not data.startswith(HEAD):
+    def check(self, data: bytes, at: int = 0) -> tuple[str, int, int] | None:
+        """``(client_id, user_id, offset of the joints)`` if ``data`` from ``at`` to its end is
+        one OSC message, a skeleton in the common layout with a UTF-8 client id; None otherwise."""
+        if not data.startswith(HEAD, at):
             return None
-        i = len(HEAD)
+        i = at + len(HEAD)
         end = data.find(b"\x00", i)
         if end < 0:
             return None
-        j = (end + 4) & ~3
+        j = end + 4 - (end - at) % 4  # past the NUL and the padding (at is word-aligned)
         if len(data) != j + 4 + BLOCK_LEN:
             return None
         raw = data[i:end]
@@ -111,10 +117,12 @@ class JointIntake:
             return None  # the ordinary decoder names the problem
         return client_id, int.from_bytes(data[j : j + 4], "big", signed=True), j + 4
 
-    def keep(self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str) -> Skeleton:
-        """Keep a skeleton that ``check`` recognised."""
+    def keep(
+        self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str, start: int = 0
+    ) -> Skeleton:  # fmt: skip
+        """Keep a skeleton that ``check`` recognised (in ``data`` from ``start`` on)."""
         client_id, user_id, at = checked
-        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data)
+        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start)
         self._kept.append(kept)
         self._offsets.append(at)
         if client_id:
@@ -144,9 +152,19 @@ class JointIntake:
         finite = np.isfinite(values).all(axis=(1, 2))
         conf = values[:, :, 3]
         conf_ok = ((conf >= 0) & (conf <= 1)).all(axis=1)
+        users = np.fromiter((s.user_id for s in kept), dtype=np.int64, count=n)
+        client_ok = np.fromiter((0 < len(s.client_id) <= MAX_CLIENT_ID for s in kept), dtype=bool, count=n)
+        good = names_ok & finite & conf_ok & client_ok & (users >= 0) & (users <= MAX_CLIENT_USER_ID)
         best: dict[tuple[str, int, str], tuple[float, int]] = {}
-        for k, (s, layout, fin, cok) in enumerate(zip(kept, names_ok.tolist(), finite.tolist(), conf_ok.tolist())):
-            if not layout:
+        for k, (s, ok) in enumerate(zip(kept, good.tolist())):
+            if ok:
+                s.status = "old"
+                s.values = values[k]
+                key = (s.client_id, s.user_id, s.sender)
+                t = s.arrival if s.timetag is None else s.timetag
+                if key not in best or t >= best[key][0]:
+                    best[key] = (t, k)
+            elif not names_ok[k]:
                 s.status = "layout"
             elif len(s.client_id) > MAX_CLIENT_ID:
                 s.status, s.reason = "long-client-id", f"/jointCoordinates: client id {short(s.client_id)} is longer than {MAX_CLIENT_ID} characters"
@@ -154,17 +172,10 @@ class JointIntake:
                 s.status, s.reason = "wrong-types", "/jointCoordinates: empty client_id"
             elif not 0 <= s.user_id <= MAX_CLIENT_USER_ID:
                 s.status, s.reason = "bad-user-id", f"/jointCoordinates: user_id {s.user_id} out of range 0..{MAX_CLIENT_USER_ID}"
-            elif not fin:
+            elif not finite[k]:
                 s.status, s.reason = "non-finite", "/jointCoordinates: NaN or infinite number"
-            elif not cok:
-                s.status, s.reason = "bad-confidence", "/jointCoordinates: confidence outside [0, 1]"
             else:
-                s.status = "old"
-                s.values = values[k]
-                key = (s.client_id, s.user_id, s.sender)
-                t = s.arrival if s.timetag is None else s.timetag
-                if key not in best or t >= best[key][0]:
-                    best[key] = (t, k)
+                s.status, s.reason = "bad-confidence", "/jointCoordinates: confidence outside [0, 1]"
         for _, k in best.values():
             kept[k].status = "new"
         return kept
@@ -205,12 +216,20 @@ class Datagrams:
         refused one by one, as the ordinary path does)."""
         items = self._items
         if skeletons and len(data) <= MAX_PACKET:
-            if data.startswith(HEAD):
-                kept = self.skeletons.offer(data, None, arrival, sender)
+            intake = self.skeletons
+            if data.startswith(HEAD, 20) and data.startswith(_BUNDLE) and int.from_bytes(data[16:20], "big", signed=True) == len(data) - 20:
+                # The usual datagram: one skeleton in a bundle that says when it was captured.
+                # Its client, user and timetag read at fixed offsets, the datagram kept whole.
+                checked = intake.check(data, 20)
+                if checked is not None:
+                    items.append(intake.keep(data, checked, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender, 20))
+                    return
+            elif data.startswith(HEAD):
+                kept = intake.offer(data, None, arrival, sender)
                 if kept is not None:
                     items.append(kept)
                     return
-            elif data.startswith(_BUNDLE) and self._bundle(data, arrival, sender):
+            if data.startswith(_BUNDLE) and self._bundle(data, arrival, sender):
                 return
         items.append(Other(arrival, sender, packet=data))
 
@@ -221,13 +240,6 @@ class Datagrams:
         if n < 16:
             return False
         timetag = ntp_to_unix(int.from_bytes(data[8:16], "big"))
-        if n > 20 + len(HEAD) and int.from_bytes(data[16:20], "big", signed=True) == n - 20 and data.startswith(HEAD, 20):
-            # One skeleton in a bundle: its timetag and client, user at fixed offsets.
-            element = data[20:]
-            checked = self.skeletons.check(element)
-            if checked is not None:
-                self._items.append(self.skeletons.keep(element, checked, timetag, arrival, sender))
-                return True
         spans = []
         i = 16
         while i < n:

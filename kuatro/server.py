@@ -10,6 +10,7 @@ Sending never blocks: a view that is gone or slow loses its own datagrams and de
 from __future__ import annotations
 
 import errno
+import gc
 import ipaddress
 import logging
 import math
@@ -325,7 +326,7 @@ class FusionServer:
                 elif status == "old":
                     core.superseded_joints(item.client_id, item.sender, item.arrival)
                 elif status == "layout":  # names not in SPEC order: the ordinary decoder
-                    self._packet(item.element, item.timetag, item.arrival, item.sender)
+                    self._packet(item.message, item.timetag, item.arrival, item.sender)
                 else:
                     core.stats.messages += 1
                     core.bad_input(BadInput(status, item.reason), item.sender)
@@ -439,6 +440,11 @@ class FusionServer:
         selector = selectors.DefaultSelector()
         selector.register(self.sock, selectors.EVENT_READ)
         clock, trigger = self.clock, self.trigger
+        # Everything alive now (modules, the compiled fusion, plugins) lives as long as the
+        # server: moved out of the collector's sight, a full collection no longer walks it
+        # (30–50 ms pauses in the middle of a show with Numba loaded, issue 10).
+        gc.collect()
+        gc.freeze()
         start = clock.now()
         trigger.stepped(start)
         min_gap = 1.0 / self.max_output_hz
@@ -462,6 +468,7 @@ class FusionServer:
                 if on_frame is not None:
                     on_frame(frame)
         finally:
+            gc.unfreeze()
             selector.close()
 
     def _due(self, min_gap: float) -> float:

@@ -109,3 +109,35 @@ def test_datagrams_keep_the_order_of_a_bundle_and_take_a_bad_bundle_whole():
     assert [i.status for i in items if isinstance(i, Skeleton)] == ["new", "new"]
     assert items[2].message.timetag == 5.0 and items[1].timetag == 5.0
     assert len(d) == 0
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    client=st.sampled_from(["k", "k1", "k12", "k123", "", "ü", "x" * 65]),
+    user=st.sampled_from([0, 5, 64, -1]),
+    values=st.lists(floats, min_size=100, max_size=100),
+    stamp=st.one_of(st.none(), st.floats(1e9, 2e9)),
+    cut=st.integers(0, 8),
+)
+def test_a_skeleton_alone_in_a_bundle_reads_as_the_bare_message_does(client, user, values, stamp, cut):
+    from kuatro.intake import Datagrams, Other, Skeleton
+    from kuatro.wire.osc import encode_bundle, ntp_to_unix, unix_to_ntp
+
+    v = np.array(values, dtype=np.float32).astype(np.float64).reshape(25, 4)
+    message = skeleton(client, user, v)
+    bundle = encode_bundle(stamp, [message])
+    d = Datagrams()
+    d.add(bundle if not cut else bundle[: len(bundle) - 4 * cut], 2.0, "a:1")
+    (item,) = d.take()
+    if cut:  # a truncated bundle is the ordinary decoder's to name
+        assert isinstance(item, Other) and item.packet is not None
+        return
+    bare = JointIntake()
+    bare.offer(message, None, 2.0, "a:1")
+    (want,) = bare.take()
+    assert isinstance(item, Skeleton)
+    assert (item.client_id, item.user_id, item.status, item.reason) == (want.client_id, want.user_id, want.status, want.reason)
+    assert item.message == message
+    assert item.timetag == ntp_to_unix(unix_to_ntp(stamp))
+    if want.values is not None:
+        np.testing.assert_array_equal(item.values, want.values)

@@ -2,33 +2,105 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..scene import SceneFrame
 from ..skeleton import JOINTS, HandState
-from .osc import JointMessageEncoder, encode_message
+from .osc import JointMessageEncoder, encode_message, encode_string
+
+_JOINTS_ADDRESS = "/jointCoordinates"
+
+
+def _full_template() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A ``/jointCoordinates`` of one person with all 25 joints (``i user_id`` then
+    ``s name, f x, f y, f z, f c`` per joint, SPEC §2) with zeros for the numbers, as big-endian
+    32-bit words (every OSC field is whole words): the words, the word of the user id, and the
+    words of x, y, z (75, joint by joint) and of the confidences (25)."""
+    head = encode_string(_JOINTS_ADDRESS) + encode_string(",i" + "sffff" * len(JOINTS))
+    parts, xyz, conf = [head, b"\x00" * 4], [], []
+    at = len(head) // 4 + 1
+    for name in JOINTS:
+        raw = encode_string(name)
+        parts += [raw, b"\x00" * 16]
+        at += len(raw) // 4
+        xyz += [at, at + 1, at + 2]
+        conf.append(at + 3)
+        at += 4
+    template = np.frombuffer(b"".join(parts), dtype=">u4")
+    return template, np.array([len(head) // 4]), np.array(xyz, dtype=np.intp), np.array(conf, dtype=np.intp)
 
 
 class SceneEncoder:
     """Server→View messages (SPEC.md §2) for successive frames.
 
     Hand states go out when they change, and again every ``hand_refresh_s`` so that a patch
-    opened late learns them."""
+    opened late learns them.
+
+    Everyone whose 25 joints are all reported (the usual case once several sensors see a person)
+    is encoded in one numpy operation: their user ids and floats are scattered into a copy of one
+    constant template per person, and each message is a slice of the result. Anyone else goes
+    through ``JointMessageEncoder`` (fewer joints, another layout). The bytes are the same either
+    way (tests/test_scene_encoder.py)."""
 
     def __init__(self, hand_refresh_s: float = 1.0) -> None:
         self._joints = JointMessageEncoder(JOINTS)
         self.hand_refresh_s = hand_refresh_s
         self._hands_sent: dict[int, tuple[int, int, float]] = {}
+        self._template, self._id_word, self._xyz_words, self._conf_words = _full_template()
+        self._words = len(self._template)
+        self._size = 4 * self._words
+        self._buffer = np.empty(0, dtype=">u4")  # grown to the most people seen
+        self._index: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k → flat word indices
 
     def _hand_rows(self, frame: SceneFrame) -> list[int]:
         rows = []
-        for i, pid in enumerate(frame.user_ids.tolist()):
-            state = (int(frame.hands[i, 0]), int(frame.hands[i, 1]))
+        for i, (pid, left, right) in enumerate(zip(frame.user_ids.tolist(), frame.hands[:, 0].tolist(), frame.hands[:, 1].tolist())):
             sent = self._hands_sent.get(pid)
-            if sent is None or sent[:2] != state or frame.t - sent[2] >= self.hand_refresh_s:
-                self._hands_sent[pid] = (*state, frame.t)
+            if sent is None or sent[0] != left or sent[1] != right or frame.t - sent[2] >= self.hand_refresh_s:
+                self._hands_sent[pid] = (left, right, frame.t)
                 rows.append(i)
         for pid in frame.lost_users:
             self._hands_sent.pop(pid, None)
         return rows
+
+    def joint_messages(self, frame: SceneFrame) -> list[bytes]:
+        """One ``/jointCoordinates`` per person, in the frame's order; joints with non-finite
+        positions are left out."""
+        n = len(frame.user_ids)
+        if not n:
+            return []
+        ids = frame.user_ids
+        full = np.isfinite(frame.positions).all(axis=(1, 2))
+        # The template's "i" holds int32; larger ids (never made by the identity, but a frame
+        # may come from anywhere) go the generic way, which picks "h".
+        full &= (ids >= -(2**31)) & (ids < 2**31)
+        k = int(full.sum())
+        out: list[bytes] = []
+        if k:
+            rows = slice(None) if k == n else np.flatnonzero(full)
+            index = self._index.get(k)
+            if index is None:
+                base = (np.arange(k) * self._words)[:, None]
+                index = self._index[k] = ((base + self._id_word).ravel(), (base + self._xyz_words).ravel(), (base + self._conf_words).ravel())
+            if len(self._buffer) < k * self._words:
+                self._buffer = np.empty(k * self._words, dtype=">u4")
+            words = self._buffer[: k * self._words]
+            words.reshape(k, self._words)[:] = self._template
+            # The casts to big-endian int32 / float32 happen in the assignments.
+            words.view(">i4")[index[0]] = ids[rows]
+            floats = words.view(">f4")
+            floats[index[1]] = frame.positions[rows].reshape(-1)
+            floats[index[2]] = frame.confidence[rows].reshape(-1)
+            raw = words.tobytes()
+            size = self._size
+            out = [raw[r * size : (r + 1) * size] for r in range(k)]
+            if k == n:
+                return out
+        encoded = iter(out)
+        return [
+            next(encoded) if ok else self._joints.encode(_JOINTS_ADDRESS, [pid], frame.positions[i], frame.confidence[i])
+            for i, (ok, pid) in enumerate(zip(full.tolist(), ids.tolist()))
+        ]
 
     def encode(self, frame: SceneFrame) -> list[bytes]:
         """One datagram per message, in SPEC order: new users, skeletons, hands, lost users."""
@@ -36,12 +108,12 @@ class SceneEncoder:
         out = []
         for pid, centre in zip(frame.new_users, frame.new_user_centres):
             out.append(encode_message("/newUser", [int(pid), *map(float, centre)]))
-        for i, pid in enumerate(frame.user_ids.tolist()):
-            out.append(self._joints.encode("/jointCoordinates", [pid], frame.positions[i], frame.confidence[i]))
-        for i in hand_rows:
-            pid = int(frame.user_ids[i])
-            for hand, name in enumerate(("left", "right")):
-                out.append(encode_message("/handState", [pid, name, HandState(int(frame.hands[i, hand])).label]))
+        out += self.joint_messages(frame)
+        if hand_rows:
+            ids, hands = frame.user_ids.tolist(), frame.hands.tolist()
+            for i in hand_rows:
+                for hand, name in enumerate(("left", "right")):
+                    out.append(encode_message("/handState", [ids[i], name, HandState(int(hands[i][hand])).label]))
         for pid in frame.lost_users:
             out.append(encode_message("/lostUser", [int(pid)]))
         return out
