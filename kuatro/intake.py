@@ -50,6 +50,13 @@ BLOCK_LEN = len(_BLOCK)
 NAME_IDX = np.array(_names, dtype=np.intp)
 NAME_BYTES = np.frombuffer(_BLOCK, dtype=np.uint8)[NAME_IDX]
 FLOAT_IDX = np.array(_floats, dtype=np.intp)
+# The same as 32-bit words (every OSC field is whole words): a block matches SPEC's joint names
+# when, with its float words masked out, it equals the template; its floats are 100 words.
+_WORDS = BLOCK_LEN // 4
+FLOAT_WORDS = FLOAT_IDX[::4] // 4
+NAME_MASK = np.full(_WORDS, 0xFFFFFFFF, dtype=np.uint32)
+NAME_MASK[FLOAT_WORDS] = 0
+NAME_WORDS = np.frombuffer(_BLOCK, dtype=np.uint32) & NAME_MASK
 del _names, _floats, _at, _name, _n
 
 
@@ -67,8 +74,9 @@ class Skeleton:
     timetag: float | None
     arrival: float
     sender: str
-    element: bytes  # the datagram (or bundle element) that holds the message, from ``start`` on
+    element: bytes  # the datagram that holds the message, from ``start`` to ``stop``
     start: int = 0
+    stop: int | None = None
     status: str = ""
     reason: str = ""
     values: np.ndarray | None = None  # (25, 4) x, y, z, confidence once checked
@@ -76,7 +84,7 @@ class Skeleton:
     @property
     def message(self) -> bytes:
         """The ``/jointCoordinates`` message's own bytes."""
-        return self.element[self.start :] if self.start else self.element
+        return self.element[self.start : self.stop] if self.start or self.stop is not None else self.element
 
 
 class JointIntake:
@@ -92,17 +100,17 @@ class JointIntake:
     def __len__(self) -> int:
         return len(self._kept)
 
-    def check(self, data: bytes, at: int = 0) -> tuple[str, int, int] | None:
-        """``(client_id, user_id, offset of the joints)`` if ``data`` from ``at`` to its end is
-        one OSC message, a skeleton in the common layout with a UTF-8 client id; None otherwise."""
+    def check(self, data: bytes, at: int = 0, stop: int | None = None) -> tuple[str, int, int] | None:
+        """``(client_id, user_id, offset of the joints)`` if ``data[at:stop]`` is one OSC
+        message, a skeleton in the common layout with a UTF-8 client id; None otherwise."""
         if not data.startswith(HEAD, at):
             return None
         i = at + len(HEAD)
-        end = data.find(b"\x00", i)
+        end = data.find(b"\x00", i, stop)
         if end < 0:
             return None
-        j = end + 4 - (end - at) % 4  # past the NUL and the padding (at is word-aligned)
-        if len(data) != j + 4 + BLOCK_LEN:
+        j = end + 4 - (end - at) % 4  # past the NUL and the padding
+        if (len(data) if stop is None else stop) != j + 4 + BLOCK_LEN:
             return None
         raw = data[i:end]
         client_id = self._clients.get(raw, "")
@@ -118,11 +126,12 @@ class JointIntake:
         return client_id, int.from_bytes(data[j : j + 4], "big", signed=True), j + 4
 
     def keep(
-        self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str, start: int = 0
+        self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str,
+        start: int = 0, stop: int | None = None,
     ) -> Skeleton:  # fmt: skip
-        """Keep a skeleton that ``check`` recognised (in ``data`` from ``start`` on)."""
+        """Keep a skeleton that ``check`` recognised (``data[start:stop]``)."""
         client_id, user_id, at = checked
-        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start)
+        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop)
         self._kept.append(kept)
         self._offsets.append(at)
         if client_id:
@@ -145,13 +154,14 @@ class JointIntake:
         n = len(kept)
         if not n:
             return kept
-        block = np.frombuffer(b"".join(memoryview(s.element)[o:] for s, o in zip(kept, offsets)), dtype=np.uint8)
-        block = block.reshape(n, BLOCK_LEN)
-        names_ok = (block[:, NAME_IDX] == NAME_BYTES).all(axis=1)
-        values = np.ascontiguousarray(block[:, FLOAT_IDX]).view(">f4").reshape(n, len(JOINTS), 4).astype(np.float64)
-        finite = np.isfinite(values).all(axis=(1, 2))
+        raw = b"".join([memoryview(s.element)[o : o + BLOCK_LEN] for s, o in zip(kept, offsets)])
+        words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
+        names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
+        values = np.frombuffer(raw, dtype=">f4").reshape(n, _WORDS)[:, FLOAT_WORDS].reshape(n, len(JOINTS), 4).astype(np.float64)
+        # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
+        finite = np.isfinite(values.sum(axis=(1, 2)))
         conf = values[:, :, 3]
-        conf_ok = ((conf >= 0) & (conf <= 1)).all(axis=1)
+        conf_ok = (conf.min(axis=1) >= 0) & (conf.max(axis=1) <= 1)
         users = np.fromiter((s.user_id for s in kept), dtype=np.int64, count=n)
         client_ok = np.fromiter((0 < len(s.client_id) <= MAX_CLIENT_ID for s in kept), dtype=bool, count=n)
         good = names_ok & finite & conf_ok & client_ok & (users >= 0) & (users <= MAX_CLIENT_USER_ID)
@@ -240,35 +250,35 @@ class Datagrams:
         if n < 16:
             return False
         timetag = ntp_to_unix(int.from_bytes(data[8:16], "big"))
-        spans = []
+        # Every element's span and what it is, before anything is kept: one bad element makes
+        # the whole packet bad, counted once, as before.
+        pending: list[tuple[int, int, OscMessage | tuple[str, int, int]]] = []
+        check = self.skeletons.check
         i = 16
         while i < n:
             if i + 4 > n:
                 return False
             size = int.from_bytes(data[i : i + 4], "big", signed=True)
-            if size <= 0 or size % 4 or i + 4 + size > n:
+            a, b = i + 4, i + 4 + size
+            if size <= 0 or size % 4 or b > n:
                 return False
-            spans.append((i + 4, i + 4 + size))
-            i += 4 + size
-        pending: list[tuple[bytes, OscMessage | tuple[str, int, int]]] = []
-        for a, b in spans:
-            element = data[a:b]
-            if element.startswith(_BUNDLE):
-                return False  # nested: the ordinary decoder
-            if element.startswith(HEAD):
-                kept = self.skeletons.check(element)
-                if kept is not None:
-                    pending.append((element, kept))
-                    continue
-            try:
-                pending.append((element, decode_message(element, timetag)))
-            except BadInput:
-                return False  # the whole packet is bad, counted once, as before
-        for element, what in pending:
-            if isinstance(what, tuple):
-                self._items.append(self.skeletons.keep(element, what, timetag, arrival, sender))
+            if data.startswith(HEAD, a) and (checked := check(data, a, b)) is not None:
+                pending.append((a, b, checked))
             else:
-                self._items.append(Other(arrival, sender, message=what))
+                element = data[a:b]
+                if element.startswith(_BUNDLE):
+                    return False  # nested: the ordinary decoder
+                try:
+                    pending.append((a, b, decode_message(element, timetag)))
+                except BadInput:
+                    return False
+            i = b
+        keep, items = self.skeletons.keep, self._items
+        for a, b, what in pending:
+            if isinstance(what, tuple):
+                items.append(keep(data, what, timetag, arrival, sender, a, b))
+            else:
+                items.append(Other(arrival, sender, message=what))
         return True
 
     def take(self) -> list[Skeleton | Other]:

@@ -284,6 +284,7 @@ class FusionServer:
         """Read waiting datagrams into the step's input (``kuatro.intake``) until none waits,
         ``max_datagrams`` were read or the clock passes ``until``; returns how many."""
         sock, buf, view, clock, add, trusts = self.sock, self._buf, self._view, self.clock, self._input.add, self.gate.trusts
+        senders, keyless = self._senders, self.gate.key is None
         n = 0
         while n < max_datagrams:
             if n & 15 == 15 and clock.now() >= until:
@@ -299,12 +300,13 @@ class FusionServer:
                     log.debug("recvfrom: %s", e)
                 continue
             n += 1
-            host, sender, allowed = self._sender(peer)
+            known = senders.get(peer)
+            host, sender, allowed = self._sender(peer) if known is None else known
             if not allowed:
                 self.core.bad_input(BadInput("not-allowed", f"sender {sender} is outside the allowed networks"), sender)
                 continue
             # An untrusted host's skeletons go the ordinary way, refused one by one (SPEC §9).
-            add(bytes(view[:size]), clock.now() if now is None else now, sender, skeletons=trusts(host))
+            add(bytes(view[:size]), clock.now() if now is None else now, sender, skeletons=keyless or trusts(host))
         self.datagrams += n
         return n
 
