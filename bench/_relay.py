@@ -1,6 +1,6 @@
 """The targets of bench/server.py, each in its own process, and the OSC bytes they are fed.
 
-    python bench/_relay.py KIND [VIEW_PORT]
+    python bench/_relay.py KIND [VIEW_PORT] [--phases]
 
 KIND is ``ceiling`` (a raw socket that parses every packet with numpy: the floor for any Python
 server), ``relay`` (a raw socket that forwards every datagram to the view untouched: the
@@ -183,18 +183,72 @@ def serve_python_osc(stop: threading.Event) -> dict[str, int]:
     return {"messages": count[0]}
 
 
+def timed_server_class() -> type:
+    """``FusionServer`` with each data step timed phase by phase (``--phases``): handing the
+    input to the core, the fusion step, encoding and sending, and the newest datagram's read
+    to the frame sent. perf_counter around the real methods; nothing else changes."""
+    from time import perf_counter
+
+    from kuatro.server import FusionServer
+
+    class TimedServer(FusionServer):
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+            self.phases: dict[str, list[float]] = {"input → core": [], "fusion step": [], "encode + send": [], "last read → sent": []}
+            self._input_s = self._send_s = 0.0
+            self._read_at = self._stepped_at = 0.0
+
+        def _read(self, *args: object) -> int:
+            n = super()._read(*args)  # type: ignore[arg-type]
+            if n:
+                self._read_at = perf_counter()
+            return n
+
+        def _take_input(self) -> int:
+            t = perf_counter()
+            try:
+                return super()._take_input()
+            finally:
+                self._input_s += perf_counter() - t
+
+        def send_frame(self, frame: object) -> None:
+            t = perf_counter()
+            super().send_frame(frame)  # type: ignore[arg-type]
+            self._send_s = perf_counter() - t
+
+        def step(self) -> object:
+            data = self.trigger.has_data and self._read_at > self._stepped_at
+            t = perf_counter()
+            before = self._input_s
+            frame = super().step()
+            done = perf_counter()
+            if data:
+                in_step = self._input_s - before
+                self.phases["input → core"].append(self._input_s * 1e3)
+                self.phases["fusion step"].append((done - t - in_step - self._send_s) * 1e3)
+                self.phases["encode + send"].append(self._send_s * 1e3)
+                self.phases["last read → sent"].append((done - self._read_at) * 1e3)
+            self._input_s = 0.0
+            self._stepped_at = done
+            return frame
+
+    return TimedServer
+
+
 class KuatroTarget:
-    def __init__(self) -> None:
+    def __init__(self, phases: bool = False) -> None:
         from kuatro.core import FusionCore  # imported once: the compiled fusion loads here
-
-        FusionCore()
-
-    def serve(self, stop: threading.Event) -> dict[str, int]:
-        from kuatro.core import FusionCore
         from kuatro.server import FusionServer
 
+        FusionCore()
+        self.phases = phases
+        self.server_class = timed_server_class() if phases else FusionServer
+
+    def serve(self, stop: threading.Event) -> dict[str, object]:
+        from kuatro.core import FusionCore
+
         # One bundle per view per step, as an installation tuned for speed sets it (view_bundles).
-        server = FusionServer(FusionCore(), ("127.0.0.1", 0), view_bundles=True)
+        server = self.server_class(FusionCore(), ("127.0.0.1", 0), view_bundles=True)
         print(server.address[1], flush=True)
         threading.Thread(target=lambda: (stop.wait(), server.stop()), daemon=True).start()
         try:
@@ -202,7 +256,10 @@ class KuatroTarget:
         finally:
             server.close()
         stats = server.core.stats
-        return {"messages": stats.messages, "bad": sum(stats.bad.values()), "frames_out": stats.frames_out}
+        out: dict[str, object] = {"messages": stats.messages, "bad": sum(stats.bad.values()), "frames_out": stats.frames_out}
+        if self.phases:
+            out["phases"] = {k: v[15:] for k, v in server.phases.items()}  # past the warm-up
+        return out
 
 
 def _stop_on_next_line(stop: threading.Event) -> None:
@@ -211,9 +268,10 @@ def _stop_on_next_line(stop: threading.Event) -> None:
 
 
 def main() -> None:
-    kind = sys.argv[1]
-    view = ("127.0.0.1", int(sys.argv[2])) if len(sys.argv) > 2 else None
-    kuatro = KuatroTarget() if kind == "kuatro" else None
+    args = [a for a in sys.argv[1:] if a != "--phases"]
+    kind = args[0]
+    view = ("127.0.0.1", int(args[1])) if len(args) > 1 else None
+    kuatro = KuatroTarget("--phases" in sys.argv) if kind == "kuatro" else None
     print("ready", flush=True)
     for line in sys.stdin:
         if line.strip() != "run":

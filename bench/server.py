@@ -20,7 +20,10 @@ capture time (SPEC §2).
    frame one bundle, sent staggered across the frame period or in synchronised bursts: from the
    *last* sensor's datagram of an instant leaving to the first view datagram that carries it,
    against a bare relay (a raw socket forwarding every datagram) in the same run. The view
-   blocks in ``recv`` on its own thread, stamping each datagram as it arrives.
+   blocks in ``recv`` on its own thread, stamping each datagram as it arrives. The relay and
+   Kuatro run in alternating blocks (each a fresh server, its first 15 instants left out), so
+   that on a shared machine both see the same load; ``--phases`` also prints where the
+   server's time goes in each data step (bench/_relay.py ``TimedServer``).
 """
 
 from __future__ import annotations
@@ -62,8 +65,8 @@ def cpu_s(pid: int) -> float:
 class Target:
     """One target process, serving one run at a time."""
 
-    def __init__(self, kind: str, view_port: int | None = None) -> None:
-        cmd = [sys.executable, str(HERE / "_relay.py"), kind] + ([str(view_port)] if view_port else [])
+    def __init__(self, kind: str, view_port: int | None = None, *, phases: bool = False) -> None:
+        cmd = [sys.executable, str(HERE / "_relay.py"), kind] + ([str(view_port)] if view_port else []) + (["--phases"] if phases else [])
         env = dict(os.environ, PYTHONPATH=str(HERE.parent))
         self.kind = kind
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
@@ -329,50 +332,49 @@ def cpu_per_message(kind: str, rate: float, seconds: float) -> float:
 # ------------------------------------------------------------------ latency
 
 
-def latency(kind: str, seconds: float, synchronised: bool) -> np.ndarray:
-    """ms from the last sensor's datagram of each instant leaving to the first view datagram
-    that carries its frame number (the confidence of joint MARK, which only the last sensor
-    reports above 0.01; fusion keeps the best confidence)."""
-    view = View()
-    target = Target(kind, view.port if kind == "relay" else None)
-    try:
-        port = target.begin()
-        clients = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(SENSORS)]
-        view.start()
-        register(kind, port, clients, view)
-        b = bodies(1)
-        period = 1.0 / FPS
-        sent_at: dict[int, float] = {}
-        start = time.perf_counter()
-        frame = 0
-        addr = ("127.0.0.1", port)
-        while time.perf_counter() - start < seconds:
-            marker = frame % 900
-            base = start + frame * period
-            # Every sensor's bundle encoded before the first leaves, so that a burst is a burst.
-            stamp = time.time()
-            datagrams = []
-            for s in range(SENSORS):
-                conf = np.ones(25)
-                conf[MARK] = (marker + 50) / 1000.0 if s == SENSORS - 1 else 0.01
-                datagrams.append(osc_bundle(stamp, [joints_message(f"k{s}", u, b[u], conf) for u in range(USERS)]))
-            for s, data in enumerate(datagrams):
-                when = base if synchronised else base + s * period / SENSORS
-                delay = when - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-                leaves = time.perf_counter()
-                clients[s].sendto(data, addr)
-            sent_at[frame] = leaves  # the last sensor's datagram
-            frame += 1
-            delay = start + frame * period - time.perf_counter()
+def latency_run(target: Target, view: View, seconds: float, synchronised: bool) -> tuple[np.ndarray, dict]:
+    """One run against ``target``: ms from the last sensor's datagram of each instant leaving
+    to the first view datagram that carries its frame number (the confidence of joint MARK,
+    which only the last sensor reports above 0.01; fusion keeps the best confidence), and the
+    target's counts."""
+    kind = target.kind
+    port = target.begin()
+    clients = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(SENSORS)]
+    view.start()
+    register(kind, port, clients, view)
+    b = bodies(1)
+    period = 1.0 / FPS
+    sent_at: dict[int, float] = {}
+    start = time.perf_counter()
+    frame = 0
+    addr = ("127.0.0.1", port)
+    while time.perf_counter() - start < seconds:
+        marker = frame % 900
+        base = start + frame * period
+        # Every sensor's bundle encoded before the first leaves, so that a burst is a burst.
+        stamp = time.time()
+        datagrams = []
+        for s in range(SENSORS):
+            conf = np.ones(25)
+            conf[MARK] = (marker + 50) / 1000.0 if s == SENSORS - 1 else 0.01
+            datagrams.append(osc_bundle(stamp, [joints_message(f"k{s}", u, b[u], conf) for u in range(USERS)]))
+        for s, data in enumerate(datagrams):
+            when = base if synchronised else base + s * period / SENSORS
+            delay = when - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-        time.sleep(0.2)
-        got = view.stop()
-        target.end()
-    finally:
-        target.close()
+            leaves = time.perf_counter()
+            clients[s].sendto(data, addr)
+        sent_at[frame] = leaves  # the last sensor's datagram
+        frame += 1
+        delay = start + frame * period - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+    time.sleep(0.2)
+    got = view.stop()
+    counts = target.end()
+    for c in clients:
+        c.close()
     seen: dict[int, float] = {}
     for t, data in got:
         for user, c in joint_users(data):
@@ -384,12 +386,34 @@ def latency(kind: str, seconds: float, synchronised: bool) -> np.ndarray:
             seen.setdefault(marker, t)
     lat = []
     for k, t_sent in sent_at.items():
-        if k < 15:  # warm-up: process start and the first persons
+        if k < 15:  # warm-up: a fresh server and the first persons
             continue
         t = seen.get(k % 900)
         if t is not None and t >= t_sent - 1e-4 and t - t_sent < 0.5:
             lat.append(t - t_sent)
-    return np.array(lat) * 1e3
+    return np.array(lat) * 1e3, counts
+
+
+def latency(seconds: float, synchronised: bool, blocks: int, phases: bool = False) -> tuple[dict[str, np.ndarray], list[dict]]:
+    """The relay's and Kuatro's latencies (ms), measured in ``blocks`` alternating runs of
+    ``seconds / blocks`` each (the one that goes first alternating too), so that both see the
+    same load from the rest of the machine rather than one of them a quiet minute and the other
+    a busy one. Returns both, and Kuatro's per-run phase timings (``--phases``)."""
+    views = {kind: View() for kind in ("relay", "kuatro")}
+    targets = {"relay": Target("relay", views["relay"].port), "kuatro": Target("kuatro", phases=phases)}
+    out: dict[str, list[np.ndarray]] = {"relay": [], "kuatro": []}
+    timings = []
+    try:
+        for block in range(blocks):
+            for kind in ("relay", "kuatro") if block % 2 == 0 else ("kuatro", "relay"):
+                lat, counts = latency_run(targets[kind], views[kind], seconds / blocks, synchronised)
+                out[kind].append(lat)
+                if "phases" in counts:
+                    timings.append(counts["phases"])
+    finally:
+        for target in targets.values():
+            target.close()
+    return {kind: np.concatenate(x) for kind, x in out.items()}, timings
 
 
 # ------------------------------------------------------------------ main
@@ -402,10 +426,11 @@ def main() -> None:
     ap.add_argument("--python-osc", action="store_true", help="also bisect python-osc's own server")
     ap.add_argument("--cpu-rate", type=float, default=20_000.0, help="the common rate for CPU per message")
     ap.add_argument("--only", choices=("throughput", "cpu", "latency"), action="append", help="run only these parts")
+    ap.add_argument("--phases", action="store_true", help="latency: also time the server's steps inside it, phase by phase")
     args = ap.parse_args()
     parts = set(args.only or ("throughput", "cpu", "latency"))
     seconds = 1.0 if args.quick else 2.0
-    lat_seconds = 4.0 if args.quick else 10.0
+    lat_seconds = 4.0 if args.quick else 12.0
     print(f"== throughput: 8 clients × 6 users, highest lossless rate ({args.tries} tries a rate, {seconds:g} s each) ==")
     rates: dict[str, float] = {}
     for kind in () if "throughput" not in parts else ("ceiling", *(("python-osc",) if args.python_osc else ()), "kuatro"):
@@ -417,13 +442,19 @@ def main() -> None:
     for kind in ("ceiling", "kuatro") if "cpu" in parts else ():
         cpu[kind] = cpu_per_message(kind, args.cpu_rate, max(seconds, 3.0))
         print(f"{kind:>11}: {cpu[kind] * 1e6:6.2f} µs/msg  ({cpu[kind] / cpu['ceiling']:.2f} × ceiling)", flush=True)
-    print(f"== latency at {SENSORS} × {USERS} × {FPS:g} fps = {SENSORS * USERS * FPS:.0f} msgs/s: last sensor's datagram → view ==")
+    blocks = 2 if args.quick else 4
+    print(f"== latency at {SENSORS} × {USERS} × {FPS:g} fps = {SENSORS * USERS * FPS:.0f} msgs/s: last sensor's datagram → view "
+          f"(relay and kuatro alternating, {blocks} runs of {lat_seconds / blocks:g} s each) ==")  # fmt: skip
     lat: dict[tuple[str, bool], np.ndarray] = {}
     for synchronised in (False, True) if "latency" in parts else ():
+        both, timings = latency(lat_seconds, synchronised, blocks, args.phases)
+        mode = "synchronised" if synchronised else "staggered"
         for kind in ("relay", "kuatro"):
-            x = lat[kind, synchronised] = latency(kind, lat_seconds, synchronised)
-            mode = "synchronised" if synchronised else "staggered"
+            x = lat[kind, synchronised] = both[kind]
             print(f"{kind:>11} {mode:>12}: p50 {np.percentile(x, 50):6.2f} ms  p99 {np.percentile(x, 99):6.2f} ms  ({len(x)} instants)", flush=True)
+        for phase in timings[0] if timings else ():
+            x = np.concatenate([t[phase] for t in timings])
+            print(f"{'':>11} {'':>12}  {phase:>18}: p50 {np.percentile(x, 50):6.3f} ms  p99 {np.percentile(x, 99):6.3f} ms  ({len(x)} steps)")
     print("== issue 10 targets (ratios in this run) ==")
     if "throughput" in parts:
         share = rates["kuatro"] / max(rates["ceiling"], 1.0)

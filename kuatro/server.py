@@ -58,6 +58,11 @@ IPV6_RECVERR = getattr(socket, "IPV6_RECVERR", 25)
 READ_BUDGET_S = 0.004
 #: The largest bundle sent to a view; a scene that does not fit goes in several.
 MAX_BUNDLE = 8192
+#: While the server waits for the rest of an instant's frames, what came is handed to the core
+#: at once if no sensor sends more than this many frames a second: a track then has at most one
+#: frame between two steps anyway, so nothing is taken in that the step's batch would have
+#: skipped as superseded. Faster senders (a flood, a bench) keep the batch.
+EARLY_INPUT_HZ = 240.0
 VIEW_REGISTRATION = ("any", "same-host", "off")
 VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))
 
@@ -163,6 +168,7 @@ class FusionServer:
         self._input = Datagrams()
         self.trigger = StepTrigger(core, idle_s=1.0 / idle_step_hz, pending=self._input.skeletons.latest)
         self._last_data_step = -1e18  # the output rate cap counts only steps that carried data
+        self._early = 0  # skeletons handed to the core since the last step, before it was due
         self._stop = threading.Event()
         self._closed = False
         if host is not None:
@@ -425,6 +431,7 @@ class FusionServer:
 
     def step(self) -> SceneFrame:
         """Hand the core what came in, step it and send the frame."""
+        self._early = 0
         self._take_input()
         now = self.clock.now()
         if self.trigger.has_data:
@@ -460,8 +467,14 @@ class FusionServer:
                     if selector.select(min(due - now, 0.1)):
                         self._read(None, 100_000, clock.now() + READ_BUDGET_S)
                         trigger.arrived(clock.now())
+                        if len(self._input) and trigger.frames_at_most(EARLY_INPUT_HZ, now) and clock.now() < self._due(min_gap):
+                            # The rest of an instant's frames are on their way: hand the core
+                            # what came meanwhile, so that the step that follows the last one
+                            # has only that one to take in (issue 10: the 48 skeletons of a
+                            # synchronised burst took 0.3–0.5 ms after the burst).
+                            self._early += self._take_input()
                     continue
-                if trigger.has_data and not self._take_input() and now - trigger.last_step < trigger.idle_s:
+                if trigger.has_data and not (self._early + self._take_input()) and now - trigger.last_step < trigger.idle_s:
                     # What came was no sensor's frame after all (refused, bad, a late copy):
                     # junk never makes the server send more (SPEC §9).
                     trigger.first_new = None

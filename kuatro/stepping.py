@@ -9,6 +9,13 @@ frames it steps at the idle rate, so that lost users are noticed and due notes g
 
 Only sensor frames count: datagrams that are junk, or from an unregistered sender, change no
 client's arrival and never make the loop step more often (SPEC §9).
+
+Whether a sensor's next frame is due comes from its frame period as the trigger sees it, from
+the second frame on (a fast average of the gaps between its arrivals, gaps under
+``FRAME_GAP_S`` being datagrams of one frame), as well as from the core's rate estimate, which
+starts at zero and takes about 50 frames to settle: with the core's alone, for the first
+1.7 s after a start every synchronised burst was stepped datagram by datagram (issue 10:
+server-added latency p50 5 ms over those instants, 2 ms after).
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ from typing import Protocol
 
 #: A sensor that sent nothing for this long is not waited for.
 ACTIVE_S = 0.25
+#: Arrivals of one client closer than this are one frame (a sensor sending a datagram per body).
+FRAME_GAP_S = 0.002
 
 
 class _Client(Protocol):
@@ -51,6 +60,7 @@ class StepTrigger:
         self.last_step = -math.inf
         self.first_new: float | None = None  # when the first frame since the last step was noticed
         self._all_in = False
+        self._frames: dict[str, tuple[float, float]] = {}  # client → (latest arrival seen, frame period; NaN: unknown)
 
     def arrived(self, now: float) -> None:
         """New input was handed to the core by ``now``: note whether a sensor's frame came, and
@@ -59,25 +69,53 @@ class StepTrigger:
         fresh = False
         waiting = False
         pending = self.pending
-        for cid, client in self.core.clients.items():
+        frames = self._frames
+        clients = self.core.clients
+        for cid, client in clients.items():
             t = client.last_arrival
             if pending:
                 t = max(t, pending.get(cid, -math.inf)) if t == t else pending.get(cid, t)
+            seen = frames.get(cid)
+            if seen is None:
+                if t == t:
+                    frames[cid] = (t, math.nan)
+            elif t > seen[0]:
+                gap, period = t - seen[0], seen[1]
+                if gap >= FRAME_GAP_S:  # a new frame: the period follows within a few frames
+                    period = gap if period != period else period + 0.25 * (min(gap, 2 * period) - period)
+                frames[cid] = (t, period)
             if not t > last:  # NaN (never sent) or nothing since the last step
-                if now - t <= self.active_s and self._expected_soon(client, now):
+                if now - t <= self.active_s and self._expected_soon(client, now, t, frames.get(cid)):
                     waiting = True
                 continue
             fresh = True
+        if len(frames) > 2 * len(clients) + 16:  # clients that were dropped
+            for cid in [c for c in frames if c not in clients]:
+                del frames[cid]
         if fresh and self.first_new is None:
             self.first_new = now
         self._all_in = fresh and not waiting
 
-    def _expected_soon(self, client: _Client, now: float) -> bool:
-        """Whether ``client``'s next frame is due within the coalescing window (or overdue)."""
+    def frames_at_most(self, hz: float, now: float) -> bool:
+        """Whether every sensor active at ``now`` sends frames (datagrams more than
+        ``FRAME_GAP_S`` apart) at most ``hz`` a second, as far as the trigger has seen; False
+        while one's period is not known yet."""
+        shortest = 1.0 / hz
+        for t, period in self._frames.values():
+            if now - t <= self.active_s and not period >= shortest:  # NaN: not known
+                return False
+        return True
+
+    def _expected_soon(self, client: _Client, now: float, t: float, seen: tuple[float, float] | None) -> bool:
+        """Whether ``client``'s next frame (its latest came at ``t``) is due within the
+        coalescing window (or overdue), by the trigger's frame period or the core's rate."""
+        soon = now + self.coalesce_s
+        if seen is not None and seen[1] == seen[1] and t + seen[1] <= soon:
+            return True
         rate = client.rate_hz
         if rate <= 0:
             return True
-        return client.last_arrival + 1.0 / rate <= now + self.coalesce_s
+        return client.last_arrival + 1.0 / rate <= soon
 
     def due(self) -> float:
         """When the next step is due: now when every expected sensor is in, else at most

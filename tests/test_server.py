@@ -241,3 +241,85 @@ def test_in_tests_a_failing_view_fails_loudly():
             srv.step()
     finally:
         srv.close()
+
+
+class _StepLog(FusionServer):
+    """Notes, at each step, how many skeletons the core took in since the previous step and how
+    many of them before the step was due."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.log: list[tuple[int, int]] = []  # (taken in before the step was due, taken in since the last step)
+        self._at_last = 0
+
+    def step(self):
+        early = self._early
+        frame = super().step()
+        self.log.append((early, self.core.stats.frames_in - self._at_last))
+        self._at_last = self.core.stats.frames_in
+        return frame
+
+
+def _serving(srv: FusionServer):
+    import threading
+
+    thread = threading.Thread(target=srv.serve, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_frames_that_come_while_the_server_waits_for_the_instant_are_taken_in_at_once():
+    """Two 30 fps sensors a little apart: the first one's frame goes to the core while the
+    server waits for the second, the step follows the second with both, and every frame is
+    taken in, none skipped. (The coalescing window is widened to 20 ms so that the test does
+    not hang on this shared machine's scheduling.)"""
+    srv = _StepLog(FusionCore(), ("127.0.0.1", 0))
+    srv.trigger.coalesce_s = 0.02
+    a, b = Client(srv), Client(srv)
+    thread = _serving(srv)
+    try:
+        a.send("/registerDevice", ("k1", "test"))
+        b.send("/registerDevice", ("k2", "test"))
+        time.sleep(0.05)
+        frames = {}
+        for cid in ("k1", "k2"):
+            address, args = joints(cid, 0, body_at(0.0, 2.0))
+            frames[cid] = encode_message(address, list(args))
+        start = time.perf_counter()
+        for k in range(45):
+            a.raw(encode_bundle(time.time(), [frames["k1"]]))
+            time.sleep(0.003)
+            b.raw(encode_bundle(time.time(), [frames["k2"]]))
+            time.sleep(max(0.0, start + (k + 1) / 30 - time.perf_counter()))
+        time.sleep(0.05)
+    finally:
+        srv.stop()
+        thread.join(2.0)
+        srv.close()
+    assert srv.core.stats.frames_in == 90 and srv.core.stats.messages - 2 == 90 and not srv.core.stats.bad
+    data = [entry for entry in srv.log[5:] if entry[1]]
+    assert sum(entry == (1, 2) for entry in data) >= 0.8 * len(data), srv.log  # k1 early, k2 then the step
+
+
+def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in():
+    srv = _StepLog(FusionCore(), ("127.0.0.1", 0))
+    a = Client(srv)
+    thread = _serving(srv)
+    try:
+        a.send("/registerDevice", ("k1", "test"))
+        time.sleep(0.05)
+        address, args = joints("k1", 0, body_at(0.0, 2.0))
+        message = encode_message(address, list(args))
+        for k in range(400):  # 2 kHz: far beyond any sensor
+            a.raw(encode_bundle(time.time(), [message]))
+            if k % 4 == 3:
+                time.sleep(0.001)
+        time.sleep(0.05)
+    finally:
+        srv.stop()
+        thread.join(2.0)
+        srv.close()
+    stats = srv.core.stats
+    assert stats.messages == 401 and not stats.bad
+    assert stats.frames_in < 300  # superseded frames counted, not fused
+    assert not srv.trigger.frames_at_most(240.0, srv.clock.now() - 0.05)

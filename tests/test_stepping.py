@@ -105,3 +105,34 @@ def test_a_frame_follows_the_datagram_that_brings_it_not_the_next_tick():
     finally:
         tx.close()
         server.close()
+
+
+def test_from_their_second_frame_on_the_sensors_of_a_burst_are_waited_for():
+    """The core's rate estimate starts at zero and settles over about 50 frames; the trigger's
+    own frame period is known from the second frame, so a synchronised burst is one step from
+    then on rather than one step per sensor for the first seconds."""
+    core = Core({c: Client(rate_hz=1.0) for c in "abc"})  # the core's estimate, still warming up
+    trigger = StepTrigger(core, coalesce_s=0.001)
+    t = 10.0
+    for frame in range(3):
+        trigger.stepped(t - 0.002)
+        core.clients["a"].last_arrival = t
+        trigger.arrived(t)
+        if frame == 2:
+            assert trigger.due() == t + 0.001  # b and c are due: wait for them (at most 1 ms)
+        for c in "bc":
+            core.clients[c].last_arrival = t + 0.0002
+        trigger.arrived(t + 0.0002)
+        if frame == 2:
+            assert trigger.due() == t  # everyone in: step at once
+        t += 1 / 30
+    assert trigger.frames_at_most(240.0, t) and not trigger.frames_at_most(20.0, t)
+
+
+def test_datagrams_of_one_frame_are_not_frames():
+    core = Core({"a": Client(rate_hz=0.5)})
+    trigger = StepTrigger(core)
+    for k in range(12):  # 6 bodies a frame, one datagram each, 100 µs apart
+        core.clients["a"].last_arrival = 10.0 + (k // 6) / 30 + (k % 6) * 1e-4
+        trigger.arrived(core.clients["a"].last_arrival)
+    assert trigger.frames_at_most(60.0, 10.04) and not trigger.frames_at_most(20.0, 10.04)
