@@ -185,8 +185,9 @@ def serve_python_osc(stop: threading.Event) -> dict[str, int]:
 
 def timed_server_class() -> type:
     """``FusionServer`` with each data step timed phase by phase (``--phases``): handing the
-    input to the core, the fusion step, encoding and sending, and the newest datagram's read
-    to the frame sent. perf_counter around the real methods; nothing else changes."""
+    input to the core once the step is due (and, apart, while the server still waited for the
+    instant's other sensors), the fusion step, encoding and sending, and the newest datagram's
+    read to the frame sent. perf_counter around the real methods; nothing else changes."""
     from time import perf_counter
 
     from kuatro.server import FusionServer
@@ -194,8 +195,10 @@ def timed_server_class() -> type:
     class TimedServer(FusionServer):
         def __init__(self, *args: object, **kwargs: object) -> None:
             super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-            self.phases: dict[str, list[float]] = {"input → core": [], "fusion step": [], "encode + send": [], "last read → sent": []}
-            self._input_s = self._send_s = 0.0
+            self.phases: dict[str, list[float]] = {
+                "input → core": [], "(earlier, waiting)": [], "fusion step": [], "encode + send": [], "last read → sent": [],
+            }  # fmt: skip
+            self._input_s = self._early_s = self._send_s = 0.0
             self._read_at = self._stepped_at = 0.0
 
         def _read(self, *args: object) -> int:
@@ -205,11 +208,15 @@ def timed_server_class() -> type:
             return n
 
         def _take_input(self) -> int:
+            early = self.clock.now() < self._due(1.0 / self.max_output_hz)  # while the step is not due yet
             t = perf_counter()
             try:
                 return super()._take_input()
             finally:
-                self._input_s += perf_counter() - t
+                if early:
+                    self._early_s += perf_counter() - t
+                else:
+                    self._input_s += perf_counter() - t
 
         def send_frame(self, frame: object) -> None:
             t = perf_counter()
@@ -225,10 +232,11 @@ def timed_server_class() -> type:
             if data:
                 in_step = self._input_s - before
                 self.phases["input → core"].append(self._input_s * 1e3)
+                self.phases["(earlier, waiting)"].append(self._early_s * 1e3)
                 self.phases["fusion step"].append((done - t - in_step - self._send_s) * 1e3)
                 self.phases["encode + send"].append(self._send_s * 1e3)
                 self.phases["last read → sent"].append((done - self._read_at) * 1e3)
-            self._input_s = 0.0
+            self._input_s = self._early_s = 0.0
             self._stepped_at = done
             return frame
 

@@ -2,8 +2,10 @@
 
 One thread, one socket. Reading is cheap per datagram (``kuatro.intake``: a skeleton's header
 checked and its bytes kept, the newest of each track used); a step checks what came in one
-batch, fuses, and sends each view one bundle. The loop steps on the sensors' frames as they
-arrive (``kuatro.stepping``), each read bounded in time so that no load stops the output.
+batch, fuses, and sends each view the scene (SPEC §2's messages, or one bundle a step with
+``view_bundles``). The loop steps on the sensors' frames as they arrive (``kuatro.stepping``),
+each read bounded in time so that no load stops the output; while it waits for the rest of an
+instant, what came from sensors of ordinary frame rates goes to the core at once.
 Sending never blocks: a view that is gone or slow loses its own datagrams and delays nobody.
 """
 
@@ -450,8 +452,9 @@ class FusionServer:
         selector.register(self.sock, selectors.EVENT_READ)
         clock, trigger = self.clock, self.trigger
         # Everything alive now (modules, the compiled fusion, plugins) lives as long as the
-        # server: moved out of the collector's sight, a full collection no longer walks it
-        # (30–50 ms pauses in the middle of a show with Numba loaded, issue 10).
+        # server: moved out of the collector's sight, a full collection no longer walks it.
+        # Full collections are rare in a show (none in 30 s of bench/server.py's load), but
+        # one walking the ~125 k start-up objects with Numba loaded stalls 30–60 ms (issue 10).
         gc.collect()
         gc.freeze()
         start = clock.now()
