@@ -323,3 +323,60 @@ def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in()
     assert stats.messages == 401 and not stats.bad
     assert stats.frames_in < 300  # superseded frames counted, not fused
     assert not srv.trigger.frames_at_most(240.0, srv.clock.now() - 0.05)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    plan=st.lists(
+        st.tuples(
+            st.sampled_from(["k1", "k2", "ghost"]),  # ghost never registered
+            st.integers(0, 2),  # user
+            st.sampled_from(["skeleton", "skeleton", "hand", "lost", "bad"]),
+            st.booleans(),  # in a bundle with a hand state
+            st.booleans(),  # captured earlier than it comes (late)
+        ),
+        min_size=1,
+        max_size=30,
+    )
+)
+def test_batched_skeletons_leave_the_core_as_one_at_a_time_does(plan):
+    """The cheap path (kept skeletons, checked in a batch, the newest of each track handed to
+    the core in batches) leaves the same tracks, hand states and counts of bad input as the
+    ordinary decoder handing every message to the core one by one."""
+    import numpy as np
+
+    servers = [FusionServer(FusionCore(), ("127.0.0.1", 0)) for _ in range(2)]
+    try:
+        for srv, fast in zip(servers, (True, False)):
+            for cid in ("k1", "k2"):
+                srv._input.add(encode_message("/registerDevice", [cid, "test"]), 0.5, "127.0.0.1:9")
+            for k, (cid, user, kind, bundled, late) in enumerate(plan):
+                x = 0.1 * k
+                if kind == "skeleton":
+                    address, args = joints(cid, user, body_at(x, 2.0))
+                    m = encode_message(address, list(args))
+                elif kind == "hand":
+                    m = encode_message("/handState", [cid, user, "left", "open" if k % 2 else "closed"])
+                elif kind == "lost":
+                    m = encode_message("/lostUser", [cid, user])
+                else:
+                    address, args = joints(cid, user, body_at(x, 2.0))
+                    args = list(args)
+                    args[4] = float("nan")
+                    m = encode_message(address, args)
+                stamp = 1.0 + (k - 3 * late) / 100
+                data = encode_bundle(stamp, [m, encode_message("/handState", [cid, user, "right", "lasso"])]) if bundled else encode_bundle(stamp, [m])
+                srv._input.add(data, 1.0 + k / 100, "127.0.0.1:9", skeletons=fast)
+            srv._take_input()
+        fast, ordinary = (s.core for s in servers)
+        assert dict(fast.stats.bad) == dict(ordinary.stats.bad)
+        assert fast.stats.messages == ordinary.stats.messages
+        assert sorted(fast.tracks) == sorted(ordinary.tracks)
+        for key in ordinary.tracks:
+            a, b = fast.tracks[key], ordinary.tracks[key]
+            np.testing.assert_array_equal(a.positions, b.positions)
+            np.testing.assert_array_equal(a.hands, b.hands)
+            assert a.t == b.t
+    finally:
+        for srv in servers:
+            srv.close()
