@@ -161,13 +161,10 @@ class JointIntake:
         # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
         finite = np.isfinite(values.sum(axis=(1, 2)))
         conf = values[:, :, 3]
-        conf_ok = (conf.min(axis=1) >= 0) & (conf.max(axis=1) <= 1)
-        users = np.fromiter((s.user_id for s in kept), dtype=np.int64, count=n)
-        client_ok = np.fromiter((0 < len(s.client_id) <= MAX_CLIENT_ID for s in kept), dtype=bool, count=n)
-        good = names_ok & finite & conf_ok & client_ok & (users >= 0) & (users <= MAX_CLIENT_USER_ID)
+        good = (names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)).tolist()
         best: dict[tuple[str, int, str], tuple[float, int]] = {}
-        for k, (s, ok) in enumerate(zip(kept, good.tolist())):
-            if ok:
+        for k, s in enumerate(kept):
+            if good[k] and 0 <= s.user_id <= MAX_CLIENT_USER_ID and 0 < len(s.client_id) <= MAX_CLIENT_ID:
                 s.status = "old"
                 s.values = values[k]
                 key = (s.client_id, s.user_id, s.sender)
