@@ -3,9 +3,10 @@
 Issue 10: decoding and checking each ``/jointCoordinates`` as it came cost 18–20 µs, a third of
 the decode an ``np.array_equal`` on the joint names. Here a datagram in the common layout
 (SPEC §2: ``s client_id, i user_id``, then all 25 joints in SPEC order, bare or in a bundle) is
-recognised by its fixed header, its client, user and timetag read at fixed offsets and its bytes
-kept; nothing else is done until ``take``, which checks every kept skeleton in one batched numpy
-operation — joint names compared as bytes, numbers finite, confidences in [0, 1] — and says,
+recognised by its fixed header where it lies in the datagram (no copy), its client, user and
+timetag read at fixed offsets and the datagram kept; nothing else is done until ``take``, which
+checks every kept skeleton in one batched numpy operation — joint names compared as 32-bit words
+against a template with the floats masked out, numbers finite, confidences in [0, 1] — and says,
 in arrival order, which one of each track is the newest good frame. Everything else (other
 layouts, other messages) goes the ordinary way, and the caller takes the kept skeletons first
 so that the order of a sender's messages never changes.
