@@ -23,8 +23,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from .clock import Clock, RealClock
 from .core import FusionCore
 from .errors import BadInput, ConfigError
@@ -323,57 +321,30 @@ class FusionServer:
     def _take_input(self) -> int:
         """Hand the step's input to the core in arrival order: of each track's skeletons the
         newest good one (a track's first frame too, so that what follows it finds it), the
-        others counted; bad input counted by kind. Returns how many skeletons the core took.
-
-        The skeletons to take go to the core in batches (``FusionCore.receive_checked_batch``),
-        each handed over before anything that could depend on it: any other message, and the
-        next frame of a track that the batch starts."""
+        others counted; bad input counted by kind. Returns how many skeletons the core took."""
         core = self.core
         before = core.stats.frames_in
-        batch: list[Skeleton] = []
-        starts: set[tuple[str, int]] = set()  # tracks that the batch starts
-        tracks = core.tracks
         for item in self._input.take():
             if isinstance(item, Skeleton):
                 status = item.status
-                if status == "new":
-                    batch.append(item)
-                    continue
-                if status == "old":
-                    key = (item.client_id, item.user_id)
-                    if key in starts:
-                        self._hand_over(batch, starts)
-                    if key not in tracks:
-                        batch.append(item)
-                        starts.add(key)
-                    else:
-                        core.superseded_joints(item.client_id, item.sender, item.arrival)
-                    continue
-                self._hand_over(batch, starts)
-                if status == "layout":  # names not in SPEC order: the ordinary decoder
+                if status == "new" or (status == "old" and (item.client_id, item.user_id) not in core.tracks):
+                    v = item.values
+                    assert v is not None
+                    core.receive_checked_joints(
+                        item.client_id, item.user_id, v[:, :3], v[:, 3], timetag=item.timetag, arrival_t=item.arrival, sender=item.sender
+                    )  # fmt: skip
+                elif status == "old":
+                    core.superseded_joints(item.client_id, item.sender, item.arrival)
+                elif status == "layout":  # names not in SPEC order: the ordinary decoder
                     self._packet(item.message, item.timetag, item.arrival, item.sender)
                 else:
                     core.stats.messages += 1
                     core.bad_input(BadInput(status, item.reason), item.sender)
-                continue
-            self._hand_over(batch, starts)
-            if item.message is not None:
+            elif item.message is not None:
                 self._message(item.message, item.arrival, item.sender)
             elif item.packet is not None:
                 self._packet(item.packet, None, item.arrival, item.sender)
-        self._hand_over(batch, starts)
         return core.stats.frames_in - before
-
-    def _hand_over(self, batch: list[Skeleton], starts: set[tuple[str, int]]) -> None:
-        """The checked skeletons in ``batch`` to the core, in one call; empties both."""
-        if batch:
-            values = np.stack([s.values for s in batch])  # type: ignore[misc]
-            self.core.receive_checked_batch(
-                [s.client_id for s in batch], [s.user_id for s in batch], values,
-                [s.timetag for s in batch], [s.arrival for s in batch], [s.sender for s in batch],
-            )  # fmt: skip
-            batch.clear()
-            starts.clear()
 
     def _packet(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> None:
         """One datagram (or one bundle element, with its bundle's ``timetag``) the ordinary way."""

@@ -339,10 +339,10 @@ def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in()
         max_size=30,
     )
 )
-def test_batched_skeletons_leave_the_core_as_one_at_a_time_does(plan):
-    """The cheap path (kept skeletons, checked in a batch, the newest of each track handed to
-    the core in batches) leaves the same tracks, hand states and counts of bad input as the
-    ordinary decoder handing every message to the core one by one."""
+def test_the_cheap_path_leaves_the_core_as_the_ordinary_one_does(plan):
+    """The cheap path (kept skeletons checked in a batch, of each track only the newest handed
+    to the core) leaves the same tracks, hand states and counts of bad input as the ordinary
+    decoder handing every message to the core one by one."""
     import numpy as np
 
     servers = [FusionServer(FusionCore(), ("127.0.0.1", 0)) for _ in range(2)]
