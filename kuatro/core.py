@@ -415,9 +415,9 @@ class FusionCore:
         drift slowly."""
         if client.frames == 0 and math.isnan(client.first_arrival):
             client.first_arrival = arrival_t
-        if arrival_t > client.last_arrival:  # False while it is NaN
-            dt = arrival_t - client.last_arrival
-            client.rate_hz += (min(1.0 / dt, 1000.0) - client.rate_hz) * min(1.0, dt * 2)
+        since = arrival_t - client.last_arrival  # NaN for the first arrival
+        if since > 0:  # False while it is NaN
+            client.rate_hz += (min(1.0 / since, 1000.0) - client.rate_hz) * min(1.0, since * 2)
         client.last_arrival = arrival_t
         if timetag is None:
             return arrival_t
@@ -425,8 +425,9 @@ class FusionCore:
         if client.offset_s is None or abs(sample - client.offset_s) > 60.0:
             client.offset_s = sample  # first frame, or the client's clock jumped
         else:
-            since = max(0.0, arrival_t - client.last_arrival)
-            client.offset_s = min(sample, client.offset_s + CLOCK_DRIFT_ALLOWANCE * max(since, 1 / 30))
+            # The allowance grows with the time since this client's previous datagram, not per
+            # datagram: the six skeletons of one frame allow one frame's drift, not six.
+            client.offset_s = min(sample, client.offset_s + CLOCK_DRIFT_ALLOWANCE * (since if since > 0 else 0.0))
         # A client that falls behind (every frame for FALL_BEHIND_S later than the best latency
         # by more than the margin) gets the best latency of that spell as its new offset.
         if sample <= client.offset_s + FALL_BEHIND_MARGIN_S:

@@ -6,7 +6,7 @@ import numpy as np
 
 from bodies import body_at, joints, transform, yaw_matrix
 from kuatro.calibration.file import CalibrationSet, SensorCalibration
-from kuatro.core import FusionCore
+from kuatro.core import CLOCK_DRIFT_ALLOWANCE, FusionCore
 
 
 def feed(core: FusionCore, t: float, client: str, user: int, positions: np.ndarray, timetag: float | None = None) -> None:
@@ -126,3 +126,17 @@ def test_view_registration_is_the_servers_business_not_the_cores():
     core.receive_message("/registerView", ("127.0.0.1", 9000), timetag=None, arrival_t=0.0, sender="127.0.0.1:5")
     assert core.stats.bad["view-message"] == 1
     assert not hasattr(core, "on_view_registration")
+
+
+def test_the_clock_drift_allowance_is_per_second_not_per_skeleton():
+    core = FusionCore()
+    register(core, "k1")
+    # Six bodies per frame at 30 Hz; the client's clock loses 2 ms per second, so every frame
+    # arrives a little later than the offset says. The offset may follow by CLOCK_DRIFT_ALLOWANCE
+    # (1 ms) per second of arrivals, whatever the number of skeletons in a frame.
+    for i in range(8 * 30 + 1):
+        t = i / 30
+        for user in range(6):
+            feed(core, t + 0.003, "k1", user, body_at(user, 2), timetag=t * (1 - 2e-3) - 1000.0)
+    offset = core.clients["k1"].offset_s
+    assert abs(offset - (1000.003 + CLOCK_DRIFT_ALLOWANCE * 8.0)) < 2e-4
