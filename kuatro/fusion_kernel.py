@@ -456,7 +456,35 @@ def _steady(
     return True
 
 
+def _sensor_steady(
+    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
+) -> bool:  # fmt: skip
+    """``IdentityTracker._sensor_steady``: each of one sensor's tracks (``rows`` of
+    ``centres``) has its own person (column ``own`` of ``pc``), ahead by ``sticky_m``, within
+    ``match_m`` and nearer than any other; no two tracks have the same one."""
+    n = len(rows)
+    for i in range(n):
+        for k in range(i):
+            if own[i] == own[k]:
+                return False
+    for i in range(n):
+        r, c_own = rows[i], own[i]
+        current, other = math.nan, math.inf
+        for c in range(pc.shape[0]):
+            d = _dist(centres, r, pc, c)
+            if c == c_own:
+                current = d - sticky_m
+            elif d != d:  # NaN: numpy's min is NaN, and no comparison with it holds
+                return False
+            elif d < other:
+                other = d
+        if not (current <= match_m and current < other):
+            return False
+    return True
+
+
 if njit is not None:
+    _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
     _centres = njit(cache=True, error_model="numpy")(_centres)
     _votes = njit(cache=True, error_model="numpy")(_votes)
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
@@ -591,6 +619,14 @@ def steady(
     return _steady(centres, start, source, sens, cols, sticky_m, match_m)
 
 
+def sensor_steady(
+    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
+) -> bool:  # fmt: skip
+    """One sensor's part of ``IdentityTracker``'s full update holds as it is (compiled,
+    ``_sensor_steady``)."""
+    return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
+
+
 def warm_up() -> None:
     """Load (or, the first time after an install or a change, compile) the kernels now, once per
     process: when a core is built, not in the first step of a show, where it would stall the
@@ -609,9 +645,10 @@ def warm_up() -> None:
     pos, conf, hands, centres = gather_tracks(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows)
     fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
+    sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
     step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
             0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "steady", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "sensor_steady", "steady", "step_in", "vote_hands", "warm_up"]

@@ -68,6 +68,7 @@ class IdentityTracker:
         from . import fusion_kernel
 
         self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
+        self._sensor_steady_kernel = fusion_kernel.sensor_steady if compiled and fusion_kernel.AVAILABLE else None
 
     def update(
         self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
@@ -94,12 +95,25 @@ class IdentityTracker:
         for i, key in enumerate(keys):
             by_sensor.setdefault(key[0], []).append(i)
         self._forget_ended(set(keys))
+        persons, assignment = self.persons, self.assignment
+        pids = list(persons)
+        column = {pid: c for c, pid in enumerate(pids)}
+        pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
         for client in sorted(by_sensor):
             rows = by_sensor[client]
-            pids = list(self.persons)
+            # A sensor whose tracks all keep their person by the steady test's margin needs no
+            # assignment (it would come out as it is): only the sensors with a new track, or
+            # a track that moved, pay for one (issue 10: a new track made every sensor's).
+            own = [column.get(assignment.get(keys[i], -1), -1) for i in rows]
+            if min(own, default=-1) >= 0 and self._sensor_steady(centres, np.array(rows, dtype=np.intp), pc, np.array(own, dtype=np.intp)):
+                for i, c in zip(rows, own):
+                    person = persons[pids[c]]
+                    person.last_seen = now
+                    person.centre = centres[i]  # refined to the fused centre by the caller
+                    pc[c] = centres[i]
+                continue
             matched: dict[int, int] = {}
             if pids:
-                pc = np.stack([self.persons[p].centre for p in pids])
                 cost = np.linalg.norm(centres[rows][:, None, :] - pc[None, :, :], axis=2)
                 for r, i in enumerate(rows):
                     current = self.assignment.get(keys[i])
@@ -125,8 +139,27 @@ class IdentityTracker:
                 person.tracks.add(key)
                 person.last_seen = now
                 person.centre = centres[i]  # refined to the fused centre by the caller
+            pids = list(persons)
+            column = {pid: c for c, pid in enumerate(pids)}
+            pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
         self.version += 1
         return new, self._drop_lost(now)
+
+    def _sensor_steady(self, centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray) -> bool:
+        """Whether one sensor's assignment (its tracks ``rows`` of ``centres`` on the persons
+        ``own`` columns of ``pc``) is the one the optimal assignment would give: each track's own
+        person, ahead by ``sticky_m``, within ``match_m`` and strictly nearer than any other,
+        no two tracks on one person (then the sum of the rows' minima is reached only so)."""
+        if self._sensor_steady_kernel is not None:
+            return self._sensor_steady_kernel(centres, rows, pc, own, self.sticky_m, self.match_m)
+        if len(np.unique(own)) != len(own):
+            return False
+        gap = centres[rows][:, None, :] - pc[None, :, :]
+        cost = np.sqrt(np.einsum("tpd,tpd->tp", gap, gap))
+        at = np.arange(len(rows))
+        current = cost[at, own] - self.sticky_m
+        cost[at, own] = np.inf
+        return bool(((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all())
 
     def _forget_ended(self, live: set[TrackKey]) -> None:
         """Unassign every track not in ``live``."""
