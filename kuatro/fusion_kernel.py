@@ -461,7 +461,8 @@ def _sensor_steady(
 ) -> bool:  # fmt: skip
     """``IdentityTracker._sensor_steady``: each of one sensor's tracks (``rows`` of
     ``centres``) has its own person (column ``own`` of ``pc``), ahead by ``sticky_m``, within
-    ``match_m`` and nearer than any other; no two tracks have the same one."""
+    ``match_m`` and nearer than any other; no two tracks have the same one. When so, the
+    persons' rows of ``pc`` take their tracks' centres."""
     n = len(rows)
     for i in range(n):
         for k in range(i):
@@ -480,6 +481,9 @@ def _sensor_steady(
                 other = d
         if not (current <= match_m and current < other):
             return False
+    for i in range(n):
+        for d in range(3):
+            pc[own[i], d] = centres[rows[i], d]
     return True
 
 
@@ -623,7 +627,7 @@ def sensor_steady(
     centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
 ) -> bool:  # fmt: skip
     """One sensor's part of ``IdentityTracker``'s full update holds as it is (compiled,
-    ``_sensor_steady``)."""
+    ``_sensor_steady``); then ``pc``'s rows of its persons take its tracks' centres."""
     return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
 
 

@@ -99,19 +99,19 @@ class IdentityTracker:
         pids = list(persons)
         column = {pid: c for c, pid in enumerate(pids)}
         pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
+        followed: dict[int, int] = {}  # column of pc → the track whose centre it took
         for client in sorted(by_sensor):
             rows = by_sensor[client]
             # A sensor whose tracks all keep their person by the steady test's margin needs no
             # assignment (it would come out as it is): only the sensors with a new track, or
             # a track that moved, pay for one (issue 10: a new track made every sensor's).
+            # ``_sensor_steady`` moves those persons' centres in ``pc`` to their tracks', as
+            # the assignment would; the persons follow before the next assignment reads them.
             own = [column.get(assignment.get(keys[i], -1), -1) for i in rows]
             if min(own, default=-1) >= 0 and self._sensor_steady(centres, np.array(rows, dtype=np.intp), pc, np.array(own, dtype=np.intp)):
-                for i, c in zip(rows, own):
-                    person = persons[pids[c]]
-                    person.last_seen = now
-                    person.centre = centres[i]  # refined to the fused centre by the caller
-                    pc[c] = centres[i]
+                followed.update(zip(own, rows))
                 continue
+            self._follow(now, pids, followed, centres)
             matched: dict[int, int] = {}
             if pids:
                 cost = np.linalg.norm(centres[rows][:, None, :] - pc[None, :, :], axis=2)
@@ -142,14 +142,26 @@ class IdentityTracker:
             pids = list(persons)
             column = {pid: c for c, pid in enumerate(pids)}
             pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
+        self._follow(now, pids, followed, centres)
         self.version += 1
         return new, self._drop_lost(now)
+
+    def _follow(self, now: float, pids: list[int], followed: dict[int, int], centres: np.ndarray) -> None:
+        """The persons (columns of ``pids``) that ``followed`` tracks (rows of ``centres``)
+        without an assignment take their centres and are seen ``now``; ``followed`` empties."""
+        persons = self.persons
+        for c, i in followed.items():
+            person = persons[pids[c]]
+            person.last_seen = now
+            person.centre = centres[i]  # refined to the fused centre by the caller
+        followed.clear()
 
     def _sensor_steady(self, centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray) -> bool:
         """Whether one sensor's assignment (its tracks ``rows`` of ``centres`` on the persons
         ``own`` columns of ``pc``) is the one the optimal assignment would give: each track's own
         person, ahead by ``sticky_m``, within ``match_m`` and strictly nearer than any other,
-        no two tracks on one person (then the sum of the rows' minima is reached only so)."""
+        no two tracks on one person (then the sum of the rows' minima is reached only so).
+        When it holds, those persons' rows of ``pc`` take their tracks' centres."""
         if self._sensor_steady_kernel is not None:
             return self._sensor_steady_kernel(centres, rows, pc, own, self.sticky_m, self.match_m)
         if len(np.unique(own)) != len(own):
@@ -159,7 +171,10 @@ class IdentityTracker:
         at = np.arange(len(rows))
         current = cost[at, own] - self.sticky_m
         cost[at, own] = np.inf
-        return bool(((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all())
+        if not ((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all():
+            return False
+        pc[own] = centres[rows]
+        return True
 
     def _forget_ended(self, live: set[TrackKey]) -> None:
         """Unassign every track not in ``live``."""
