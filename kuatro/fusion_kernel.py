@@ -133,6 +133,11 @@ def _fuse_rows(
     gains = np.empty((n_views, 2))
     prev_gains = np.empty((2, 2))
     median = np.full((n_joints, 3), np.nan)  # of the limb joints only: all the gains read
+    # median[j] is also the fusion's consensus of joint j when every view whose position is
+    # finite is valid, no view has some coordinates NaN and none was flipped: the same values
+    # (this spares most of the fusion's medians when three or more views see a person)
+    median_ok = np.zeros(n_joints, dtype=np.bool_)
+    median_rows = np.zeros(n_joints, dtype=np.int64)
     flip = np.zeros((n_views, 2), dtype=np.bool_)
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
@@ -145,6 +150,7 @@ def _fuse_rows(
                 pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
                 finite[v, j] = math.isfinite(x + y + z)
         # --- the mirror check (unswap_many)
+        median_ok[:] = False
         if k >= 2 and n_views >= 2:
             gains[:] = math.nan
             if k == 2:
@@ -156,6 +162,7 @@ def _fuse_rows(
                     rows = 0
                     for v in range(n_views):
                         rows += finite[v, j]
+                    whole = True
                     for d in range(3):
                         count = 0
                         for v in range(n_views):
@@ -163,6 +170,8 @@ def _fuse_rows(
                                 column[count] = pos[v, j, d]
                                 count += 1
                         median[j, d] = _median(column, count, rows)
+                        whole &= count == rows
+                    median_ok[j], median_rows[j] = whole, rows
                 for v in range(n_views):
                     _gain(pos[v], median, left, right, group, gains[v])
             any_flip = False
@@ -182,6 +191,7 @@ def _fuse_rows(
                             for v in range(2):
                                 flip[v, g] = prev_gains[v, g] == top and prev_gains[v, g] > 2 * swap_gain_m
             if any_flip:
+                median_ok[:] = False
                 for v in range(n_views):
                     for i in range(len(left)):
                         if flip[v, group[i]]:
@@ -214,6 +224,8 @@ def _fuse_rows(
                     if best < 0 or score > best_score:
                         best, best_score = v, score
                 consensus[0], consensus[1], consensus[2] = pos[best, j, 0], pos[best, j, 1], pos[best, j, 2]
+            elif median_ok[j] and n_valid == median_rows[j]:  # the valid views are the finite ones
+                consensus[0], consensus[1], consensus[2] = median[j, 0], median[j, 1], median[j, 2]
             else:
                 for d in range(3):
                     count = 0
