@@ -499,7 +499,24 @@ def _sensor_steady(
     return True
 
 
+def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
+    """``IdentityTracker._source``: for each sensor row ``s`` (1-based; row 0 is "before any
+    sensor") and person, the track of the last sensor up to ``s`` that sees the person, -1 when
+    none does; ``[[-2]]`` when two tracks of one sensor are on one person."""
+    track_of = np.full((n_sensors + 1, n_persons), -1, dtype=np.intp)
+    for i in range(len(sens)):
+        if track_of[sens[i] + 1, cols[i]] >= 0:
+            return np.full((1, 1), -2, dtype=np.intp)
+        track_of[sens[i] + 1, cols[i]] = i
+    for s in range(1, n_sensors + 1):
+        for c in range(n_persons):
+            if track_of[s, c] < 0:
+                track_of[s, c] = track_of[s - 1, c]
+    return track_of
+
+
 if njit is not None:
+    _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
     _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
     _centres = njit(cache=True, error_model="numpy")(_centres)
     _votes = njit(cache=True, error_model="numpy")(_votes)
@@ -643,6 +660,12 @@ def sensor_steady(
     return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
 
 
+def layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
+    """``IdentityTracker._source``'s table, compiled (``_layout_source``); ``[[-2]]`` when two
+    tracks of one sensor are on one person."""
+    return _layout_source(sens, cols, n_sensors, n_persons)
+
+
 def warm_up() -> None:
     """Load (or, the first time after an install or a change, compile) the kernels now, once per
     process: when a core is built, not in the first step of a show, where it would stall the
@@ -662,9 +685,10 @@ def warm_up() -> None:
     fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
     sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
+    layout_source(rows, rows, 1, 1)
     step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
             0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "sensor_steady", "steady", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "steady", "step_in", "vote_hands", "warm_up"]

@@ -69,6 +69,7 @@ class IdentityTracker:
 
         self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
         self._sensor_steady_kernel = fusion_kernel.sensor_steady if compiled and fusion_kernel.AVAILABLE else None
+        self._source_kernel = fusion_kernel.layout_source if compiled and fusion_kernel.AVAILABLE else None
 
     def update(
         self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
@@ -239,26 +240,38 @@ class IdentityTracker:
         if self._cached is not None and self._cached[1] == self.version and self._cached[0] == name:
             return self._cached[2]
         layout = None
-        if keys and len(keys) == len(self.assignment) and all(k in self.assignment for k in keys):
+        assignment = self.assignment
+        if keys and len(keys) == len(assignment) and all(k in assignment for k in keys):
             pids = list(self.persons)
             column = {pid: c for c, pid in enumerate(pids)}
-            cols = np.array([column[self.assignment[k]] for k in keys], dtype=np.intp)
+            cols = np.array([column[assignment[k]] for k in keys], dtype=np.intp)
             sensors = sorted({k[0] for k in keys})
             sensor_of = {s: i for i, s in enumerate(sensors)}
             sens = np.array([sensor_of[k[0]] for k in keys], dtype=np.intp)
-            # The full update matches one sensor after the other, each against the centres the
-            # sensors before it left: person c's centre for sensor s is that of its track from
-            # the last sensor before s that sees it, or its centre now.
-            track_of = np.full((len(sensors) + 1, len(pids)), -1, dtype=np.intp)
-            track_of[sens + 1, cols] = np.arange(len(keys))
-            # two tracks of one sensor on one person: let the assignment sort it out
-            if not (np.bincount(sens * len(pids) + cols, minlength=len(sensors) * len(pids)) > 1).any():
-                last = np.maximum.accumulate(np.where(track_of >= 0, np.arange(len(sensors) + 1)[:, None], 0), axis=0)
-                source = np.ascontiguousarray(track_of[last, np.arange(len(pids))])
+            source = self._source(sens, cols, len(sensors), len(pids))
+            if source is not None:
                 followed = [(pid, int(i)) for pid, i in zip(pids, source[-1].tolist()) if i >= 0]
                 layout = _Layout(pids, cols, sens, source, followed)
         self._cached = (name, self.version, layout)
         return layout
+
+    def _source(self, sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray | None:
+        """For tracks on sensor rows ``sens`` and person columns ``cols``: ``(sensors + 1,
+        persons)`` the track whose centre the full update uses for each sensor and person (-1:
+        the person's own), or None when two tracks of one sensor are on one person."""
+        if self._source_kernel is not None:
+            source = self._source_kernel(sens, cols, n_sensors, n_persons)
+            return None if source[0, 0] == -2 else source
+        # The full update matches one sensor after the other, each against the centres the
+        # sensors before it left: person c's centre for sensor s is that of its track from
+        # the last sensor before s that sees it, or its centre now.
+        track_of = np.full((n_sensors + 1, n_persons), -1, dtype=np.intp)
+        track_of[sens + 1, cols] = np.arange(len(sens))
+        # two tracks of one sensor on one person: let the assignment sort it out
+        if (np.bincount(sens * n_persons + cols, minlength=n_sensors * n_persons) > 1).any():
+            return None
+        last = np.maximum.accumulate(np.where(track_of >= 0, np.arange(n_sensors + 1)[:, None], 0), axis=0)
+        return np.ascontiguousarray(track_of[last, np.arange(n_persons)])
 
     def _drop_lost(self, now: float) -> list[int]:
         lost = [p.id for p in self.persons.values() if now - p.last_seen > self.grace_s]

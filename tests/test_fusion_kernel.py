@@ -91,3 +91,23 @@ def test_the_core_gives_the_same_scene_with_and_without_numba():
         np.testing.assert_array_equal(a.confidence, b.confidence)
         np.testing.assert_array_equal(a.hands, b.hands)
     assert len(a) == 3
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_compiled_identity_tables_are_the_numpy_ones(seed):
+    from kuatro.identity import IdentityTracker
+
+    rng = np.random.default_rng(seed)
+    plain, compiled = IdentityTracker(compiled=False), IdentityTracker()
+    n_sensors, n_persons, n = int(rng.integers(1, 5)), int(rng.integers(1, 5)), int(rng.integers(1, 9))
+    sens, cols = rng.integers(0, n_sensors, n).astype(np.intp), rng.integers(0, n_persons, n).astype(np.intp)
+    a, b = plain._source(sens, cols, n_sensors, n_persons), compiled._source(sens, cols, n_sensors, n_persons)
+    assert (a is None) == (b is None)
+    if a is not None:
+        np.testing.assert_array_equal(a, b)
+    centres, pc = rng.normal(scale=0.4, size=(n, 3)), rng.normal(scale=0.4, size=(n_persons, 3))
+    rows = np.arange(n, dtype=np.intp)[sens == 0]
+    own = np.arange(len(rows), dtype=np.intp) % n_persons
+    pa, pb = pc.copy(), pc.copy()
+    assert plain._sensor_steady(centres, rows, pa, own) == compiled._sensor_steady(centres, rows, pb, own)
+    np.testing.assert_array_equal(pa, pb)
