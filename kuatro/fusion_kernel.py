@@ -499,6 +499,26 @@ def _sensor_steady(
     return True
 
 
+def _sensors_steady(
+    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
+    follow: np.ndarray, sticky_m: float, match_m: float,
+) -> int:  # fmt: skip
+    """``IdentityTracker._sensors_steady``: ``_sensor_steady`` of each sensor from ``s0`` on
+    (tracks ``order[starts[s]:starts[s + 1]]``, persons ``own`` at the same places) up to the
+    first that fails or has a track with no person (returned; ``len(starts) - 1``: none);
+    ``follow[person]`` = the last track that kept it."""
+    for s in range(s0, len(starts) - 1):
+        a, b = starts[s], starts[s + 1]
+        for k in range(a, b):
+            if own[k] < 0:
+                return s
+        if not _sensor_steady(centres, order[a:b], pc, own[a:b], sticky_m, match_m):
+            return s
+        for k in range(a, b):
+            follow[own[k]] = order[k]
+    return len(starts) - 1
+
+
 def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
     """``IdentityTracker._source``: for each sensor row ``s`` (1-based; row 0 is "before any
     sensor") and person, the track of the last sensor up to ``s`` that sees the person, -1 when
@@ -518,6 +538,7 @@ def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons
 if njit is not None:
     _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
     _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
+    _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
     _centres = njit(cache=True, error_model="numpy")(_centres)
     _votes = njit(cache=True, error_model="numpy")(_votes)
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
@@ -660,6 +681,15 @@ def sensor_steady(
     return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
 
 
+def sensors_steady(
+    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
+    follow: np.ndarray, sticky_m: float, match_m: float,
+) -> int:  # fmt: skip
+    """The sensors from ``s0`` on whose part of ``IdentityTracker``'s full update holds as it
+    is, up to the first that does not (compiled, ``_sensors_steady``)."""
+    return _sensors_steady(centres, order, starts, s0, own, pc, follow, sticky_m, match_m)
+
+
 def layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
     """``IdentityTracker._source``'s table, compiled (``_layout_source``); ``[[-2]]`` when two
     tracks of one sensor are on one person."""
@@ -685,10 +715,11 @@ def warm_up() -> None:
     fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
     sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
+    sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
     layout_source(rows, rows, 1, 1)
     step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
             0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "steady", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_in", "vote_hands", "warm_up"]

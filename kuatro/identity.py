@@ -68,7 +68,7 @@ class IdentityTracker:
         from . import fusion_kernel
 
         self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
-        self._sensor_steady_kernel = fusion_kernel.sensor_steady if compiled and fusion_kernel.AVAILABLE else None
+        self._sensors_steady_kernel = fusion_kernel.sensors_steady if compiled and fusion_kernel.AVAILABLE else None
         self._source_kernel = fusion_kernel.layout_source if compiled and fusion_kernel.AVAILABLE else None
 
     def update(
@@ -97,22 +97,34 @@ class IdentityTracker:
             by_sensor.setdefault(key[0], []).append(i)
         self._forget_ended(set(keys))
         persons, assignment = self.persons, self.assignment
-        pids = list(persons)
-        column = {pid: c for c, pid in enumerate(pids)}
-        pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
-        followed: dict[int, int] = {}  # column of pc → the track whose centre it took
-        for client in sorted(by_sensor):
+        sensors = sorted(by_sensor)
+        order_list = [i for client in sensors for i in by_sensor[client]]
+        order = np.array(order_list, dtype=np.intp)  # the tracks sensor by sensor
+        starts = np.zeros(len(sensors) + 1, dtype=np.intp)  # each sensor's first in ``order``
+        starts[1:] = np.cumsum([len(by_sensor[client]) for client in sensors])
+        s = 0
+        while s < len(sensors):
+            # The sensors whose tracks all keep their person by the steady test's margin need no
+            # assignment (it would come out as it is): only a sensor with a new track, or a
+            # track that moved, pays for one (issue 10: a new track made every sensor's).
+            # ``_sensors_steady`` moves those persons' centres in ``pc`` to their tracks', as
+            # the assignment would, up to the first sensor that needs one; the persons follow
+            # before that assignment reads them.
+            pids = list(persons)
+            column = {pid: c for c, pid in enumerate(pids)}
+            pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
+            own = np.array([column.get(assignment.get(keys[i], -1), -1) for i in order_list], dtype=np.intp)
+            follow = np.full(len(pids), -1, dtype=np.intp)
+            s_next = self._sensors_steady(centres, order, starts, s, own, pc, follow)
+            for c in np.flatnonzero(follow >= 0).tolist():
+                person = persons[pids[c]]
+                person.last_seen = now
+                person.centre = centres[follow[c]]  # refined to the fused centre by the caller
+            if s_next == len(sensors):
+                break
+            s = s_next + 1
+            client = sensors[s_next]
             rows = by_sensor[client]
-            # A sensor whose tracks all keep their person by the steady test's margin needs no
-            # assignment (it would come out as it is): only the sensors with a new track, or
-            # a track that moved, pay for one (issue 10: a new track made every sensor's).
-            # ``_sensor_steady`` moves those persons' centres in ``pc`` to their tracks', as
-            # the assignment would; the persons follow before the next assignment reads them.
-            own = [column.get(assignment.get(keys[i], -1), -1) for i in rows]
-            if min(own, default=-1) >= 0 and self._sensor_steady(centres, np.array(rows, dtype=np.intp), pc, np.array(own, dtype=np.intp)):
-                followed.update(zip(own, rows))
-                continue
-            self._follow(now, pids, followed, centres)
             matched: dict[int, int] = {}
             if pids:
                 cost = np.linalg.norm(centres[rows][:, None, :] - pc[None, :, :], axis=2)
@@ -140,31 +152,32 @@ class IdentityTracker:
                 person.tracks.add(key)
                 person.last_seen = now
                 person.centre = centres[i]  # refined to the fused centre by the caller
-            pids = list(persons)
-            column = {pid: c for c, pid in enumerate(pids)}
-            pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
-        self._follow(now, pids, followed, centres)
         self.version += 1
         return new, self._drop_lost(now)
 
-    def _follow(self, now: float, pids: list[int], followed: dict[int, int], centres: np.ndarray) -> None:
-        """The persons (columns of ``pids``) that ``followed`` tracks (rows of ``centres``)
-        without an assignment take their centres and are seen ``now``; ``followed`` empties."""
-        persons = self.persons
-        for c, i in followed.items():
-            person = persons[pids[c]]
-            person.last_seen = now
-            person.centre = centres[i]  # refined to the fused centre by the caller
-        followed.clear()
+    def _sensors_steady(
+        self, centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s: int, own: np.ndarray, pc: np.ndarray,
+        follow: np.ndarray,
+    ) -> int:  # fmt: skip
+        """``_sensor_steady`` of sensor ``s`` (its tracks ``order[starts[s]:starts[s + 1]]`` on the
+        persons ``own`` at the same places, -1: none) and the ones after it, up to the first that
+        does not hold; returns that sensor (``len(starts) - 1``: none). ``follow`` takes, for
+        each person that kept a track, the last such track."""
+        if self._sensors_steady_kernel is not None:
+            return self._sensors_steady_kernel(centres, order, starts, s, own, pc, follow, self.sticky_m, self.match_m)
+        for s in range(s, len(starts) - 1):
+            rows, cols = order[starts[s] : starts[s + 1]], own[starts[s] : starts[s + 1]]
+            if cols.min(initial=0) < 0 or not self._sensor_steady(centres, rows, pc, cols):
+                return s
+            follow[cols] = rows
+        return len(starts) - 1
 
     def _sensor_steady(self, centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray) -> bool:
-        """Whether one sensor's assignment (its tracks ``rows`` of ``centres`` on the persons
+        """(numpy) Whether one sensor's assignment (its tracks ``rows`` of ``centres`` on the persons
         ``own`` columns of ``pc``) is the one the optimal assignment would give: each track's own
         person, ahead by ``sticky_m``, within ``match_m`` and strictly nearer than any other,
         no two tracks on one person (then the sum of the rows' minima is reached only so).
         When it holds, those persons' rows of ``pc`` take their tracks' centres."""
-        if self._sensor_steady_kernel is not None:
-            return self._sensor_steady_kernel(centres, rows, pc, own, self.sticky_m, self.match_m)
         if len(np.unique(own)) != len(own):
             return False
         gap = centres[rows][:, None, :] - pc[None, :, :]

@@ -105,9 +105,12 @@ def test_the_compiled_identity_tables_are_the_numpy_ones(seed):
     assert (a is None) == (b is None)
     if a is not None:
         np.testing.assert_array_equal(a, b)
+    # the sensors whose assignment holds as it is, sensor by sensor
     centres, pc = rng.normal(scale=0.4, size=(n, 3)), rng.normal(scale=0.4, size=(n_persons, 3))
-    rows = np.arange(n, dtype=np.intp)[sens == 0]
-    own = np.arange(len(rows), dtype=np.intp) % n_persons
-    pa, pb = pc.copy(), pc.copy()
-    assert plain._sensor_steady(centres, rows, pa, own) == compiled._sensor_steady(centres, rows, pb, own)
+    order = np.argsort(sens, kind="stable").astype(np.intp)
+    starts = np.searchsorted(sens[order], np.arange(n_sensors + 1)).astype(np.intp)
+    own = np.where(rng.random(n) < 0.9, cols, -1)[order].astype(np.intp)
+    pa, pb, fa, fb = pc.copy(), pc.copy(), np.full(n_persons, -1, dtype=np.intp), np.full(n_persons, -1, dtype=np.intp)
+    assert plain._sensors_steady(centres, order, starts, 0, own, pa, fa) == compiled._sensors_steady(centres, order, starts, 0, own, pb, fb)
     np.testing.assert_array_equal(pa, pb)
+    np.testing.assert_array_equal(fa, fb)

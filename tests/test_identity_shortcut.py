@@ -42,7 +42,7 @@ def test_assigning_only_the_sensors_that_changed_changes_nothing():
         partial = FusionCore(scene.true_calibration("sim0"), compiled=compiled)
         full = FusionCore(scene.true_calibration("sim0"), compiled=compiled)
         full.identity._unchanged = lambda *args: False
-        full.identity._sensor_steady = lambda *args: False
+        full.identity._sensors_steady = lambda centres, order, starts, s, *args: s  # none holds
         calls = {partial: 0, full: 0}
         for core in calls:
             def counted(cost, core=core, assign=core.identity._assign):
