@@ -161,7 +161,8 @@ class FusionCore:
         self._last_state = np.zeros(0, dtype=np.int8)
         self._ones = np.ones(1)
         # the last step's gather of people (identity version, selection name → ids, ...)
-        self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray] | None = None
+        # (and the ids as a tuple: the last step's output is of these people when its ids are it)
+        self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray, tuple[int, ...]] | None = None
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
@@ -483,11 +484,23 @@ class FusionCore:
         # The newest frame of each sensor, as it is: carrying views forward by their velocity
         # amplifies tracking noise more than it removes lag (measured on the simulator).
         # One padding row (NaN, confidence 0) at the end, for the empty view slots below.
-        state, pos, conf, hands, centres, steady = kernel.step_in(
-            all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
-            table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
-            layout, self.identity.sticky_m, self.identity.match_m, compiled,
-        )  # fmt: skip
+        # When the identity may be steady, the last step's gather of people and its output (the
+        # mirror check's previous) go in too, and a steady step's fusion comes out of that call.
+        people = self._people
+        fused = None
+        if layout is not None and self.monitor is None and people is not None and people[0] == self.identity.version \
+                and people[1] == last[4] and self._last[0] is people[6] and len(self._ones) == len(last[2]) + 1:  # type: ignore[index]
+            state, pos, conf, hands, centres, steady, fused = kernel.step_fused(
+                all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
+                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state, layout,
+                self.identity.sticky_m, self.identity.match_m, self._ones, people[5], people[4], self._last[1],
+            )  # fmt: skip
+        else:
+            state, pos, conf, hands, centres, steady = kernel.step_in(
+                all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
+                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
+                layout, self.identity.sticky_m, self.identity.match_m, compiled,
+            )  # fmt: skip
         self._last_state = state
         keys, rows, selection = self._select(table.version, state, all_keys, all_rows)
         if state.max(initial=0) == 2:  # a body whose client went silent without /lostUser
@@ -507,15 +520,20 @@ class FusionCore:
         # Every person's views in one padded (people, views, 25, 3) array: one mirror check,
         # one fusion, one hand vote for all (issue 10).
         ids, person_keys, views, gather = self._gather(keys, selection)
-        weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
-        self._ones = weight
-        if self.monitor is not None:
-            weight = np.ones(n + 1)
-            weight[:n] = [self.monitor.weight(k[0]) for k in keys]
-        previous = self._previous_of(ids)
-        out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
+        people_now = self._people
+        assert people_now is not None
+        if fused is not None and people_now is people:  # the gather that went in stands
+            out_pos, out_conf, out_hands, out_centres = fused
+        else:
+            weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
+            self._ones = weight
+            if self.monitor is not None:
+                weight = np.ones(n + 1)
+                weight[:n] = [self.monitor.weight(k[0]) for k in keys]
+            previous = self._previous_of(ids)
+            out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
         self.identity.set_centres(ids, out_centres)
-        self._last = (tuple(ids.tolist()), out_pos)
+        self._last = (people_now[6], out_pos)
         if self.monitor is not None:
             if now - self._last_observe >= self.monitor_every_s:
                 self._last_observe = now
@@ -569,13 +587,16 @@ class FusionCore:
         gather = np.full((len(people), slots), len(keys), dtype=np.intp)
         for j, tk in enumerate(person_keys):
             gather[j, : len(tk)] = [row_of[k] for k in tk]
-        self._people = (identity.version, selection, ids, person_keys, views, gather)
+        self._people = (identity.version, selection, ids, person_keys, views, gather, tuple(ids.tolist()))
         return ids, person_keys, views, gather
 
     def _previous_of(self, ids: np.ndarray) -> np.ndarray:
         """The last fused skeleton of each of ``ids`` (NaN for someone new) ``(people, 25, 3)``:
         the last step's output as it is when the people are the same."""
         last_ids, last_pos = self._last
+        people = self._people
+        if people is not None and people[2] is ids and last_ids is people[6]:
+            return last_pos
         if len(ids) == len(last_ids) and tuple(ids.tolist()) == last_ids:
             return last_pos
         self._flush_previous()

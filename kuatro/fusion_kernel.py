@@ -441,6 +441,34 @@ def _fuse_gathered(
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
 
 
+def _step_fused(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
+    cols: np.ndarray, sticky_m: float, match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray, n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``_step_in``, then — when the identity is steady, so that the last step's gather of
+    people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. The
+    fused arrays are empty when not steady."""
+    state, pos, conf, out_hands, centres, steady = _step_in(
+        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, trunk,
+        last_state, start, source, sens, cols, sticky_m, match_m,
+    )  # fmt: skip
+    if steady == 1 and len(weight) == pos.shape[0]:
+        f_pos, f_conf, f_hands, f_centres = _fuse_gathered(
+            pos, conf, weight, out_hands, gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+            trunk, n_states,
+        )  # fmt: skip
+        return state, pos, conf, out_hands, centres, steady, f_pos, f_conf, f_hands, f_centres
+    n_joints = positions.shape[1]
+    return (
+        state, pos, conf, out_hands, centres, steady, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)),
+        np.zeros((0, 2), dtype=np.int8), np.zeros((0, 3)),
+    )  # fmt: skip
+
+
 def _steady(
     centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
     sticky_m: float, match_m: float,
@@ -552,6 +580,7 @@ if njit is not None:
     _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
     _steady = njit(cache=True, error_model="numpy")(_steady)
     _step_in = njit(cache=True, error_model="numpy")(_step_in)
+    _step_fused = njit(cache=True, error_model="numpy")(_step_fused)
 
 
 def fuse_people(
@@ -665,6 +694,26 @@ def step_in(
     )  # fmt: skip
 
 
+def step_fused(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    last_state: np.ndarray, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], sticky_m: float,
+    match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray,
+    *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:  # fmt: skip
+    """``step_in`` (compiled, with ``last_state`` and ``layout``) and, when its ``steady`` is 1,
+    ``fuse_gathered`` of its output by the last step's ``gather``, ``views``, ``previous`` and
+    ``weight`` (which must be for the fresh rows ``last_state`` had, and the padding row):
+    ``(*step_in's, fused or None)``. One call for a steady step (issue 10: each call into
+    Numba costs several µs once the step's other work has left the caches)."""
+    out = _step_fused(
+        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
+        last_state, *layout, sticky_m, match_m, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
+        _LEFT64, _RIGHT64, _GROUP, len(HandState),
+    )  # fmt: skip
+    return (*out[:6], out[6:] if out[5] == 1 and len(weight) == len(out[1]) else None)
+
+
 def steady(
     centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
     sticky_m: float, match_m: float,
@@ -717,9 +766,12 @@ def warm_up() -> None:
     sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
     sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
     layout_source(rows, rows, 1, 1)
+    step_fused(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
+               0.0, 0.25, 5.0, _NO_STATE, _NO_LAYOUT, 0.3, 0.6, np.ones(2), np.zeros((1, 1), dtype=np.intp),
+               np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))  # fmt: skip
     step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
             0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_fused", "step_in", "vote_hands", "warm_up"]
