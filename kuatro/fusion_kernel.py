@@ -172,7 +172,7 @@ def _fuse_rows(
                         median[j, d] = _median(column, count, rows)
                         whole &= count == rows
                     median_ok[j], median_rows[j] = whole, rows
-                for v in range(n_views):
+                for v in range(min(k, n_views)):  # the empty slots after them stay NaN
                     _gain(pos[v], median, left, right, group, gains[v])
             any_flip = False
             for v in range(n_views):
@@ -377,9 +377,12 @@ def _gather_tracks(
     ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
     confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
     n, n_joints = len(rows), positions.shape[1]
-    pos = np.full((n + 1, n_joints, 3), np.nan)
-    conf = np.zeros((n + 1, n_joints))
-    out_hands = np.zeros((n + 1, 2), dtype=np.int8)
+    pos = np.empty((n + 1, n_joints, 3))  # every row written once: the rows, then the padding
+    conf = np.empty((n + 1, n_joints))
+    out_hands = np.empty((n + 1, 2), dtype=np.int8)
+    pos[n] = np.nan
+    conf[n] = 0.0
+    out_hands[n] = 0
     for i in range(n):
         r = rows[i]
         for j in range(n_joints):
