@@ -85,12 +85,22 @@ def test_the_core_gives_the_same_scene_with_and_without_numba():
     scene = SimScene.around(4, 3.0, 3, seed=5)
     compiled, plain = FusionCore(scene.true_calibration("sim0")), FusionCore(scene.true_calibration("sim0"), compiled=False)
     assert compiled.compiled and not plain.compiled and plain.identity._steady is None  # the fallback
+    fused = []
+
+    def step_fused(*args, **kwargs):  # the steady steps' one call, counted
+        out = fusion_kernel.step_fused(*args, **kwargs)
+        fused.append(out[-1] is not None)
+        return out
+
+    compiled._kernel = type("Kernel", (), {name: staticmethod(getattr(fusion_kernel, name)) for name in fusion_kernel.__all__})
+    compiled._kernel.step_fused = staticmethod(step_fused)
     for a, b in step_side_by_side(scene, (compiled, plain), 120):
         np.testing.assert_array_equal(a.user_ids, b.user_ids)
         np.testing.assert_allclose(a.positions, b.positions, rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(a.confidence, b.confidence)
         np.testing.assert_array_equal(a.hands, b.hands)
     assert len(a) == 3
+    assert sum(fused) > 60  # most steps were steady, fused in the same call as their input
 
 
 @pytest.mark.parametrize("seed", range(20))
