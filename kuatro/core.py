@@ -525,6 +525,12 @@ class FusionCore:
         if fused is not None and people_now is people:  # the gather that went in stands
             out_pos, out_conf, out_hands, out_centres = fused
         else:
+            if fused is not None:  # its views were read from the table: gather them now
+                _, pos, conf, hands, _, _ = kernel.step_in(
+                    all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence,
+                    table.matrix, table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), None, None,
+                    self.identity.sticky_m, self.identity.match_m, compiled,
+                )  # fmt: skip
             weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
             self._ones = weight
             if self.monitor is not None:

@@ -113,14 +113,19 @@ def _gain(pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray,
 def _fuse_rows(
     positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
     previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
-    group: np.ndarray,
+    group: np.ndarray, table_rows: np.ndarray, matrix: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """``fuse_many(unswap_many(positions[gather], views, previous), confidence[gather],
     weight[gather], previous=previous)`` without gathering: person ``p``'s view ``v`` is row
     ``gather[p, v]`` of ``positions`` ``(rows, 25, 3)``, ``confidence`` ``(rows, 25)`` and
-    ``weight`` ``(rows,)``."""
+    ``weight`` ``(rows,)``. With ``table_rows`` not empty, ``positions``, ``confidence`` and
+    ``matrix`` are a track table's and view row ``g`` is table row ``table_rows[g]`` taken into
+    the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding view):
+    the fresh rows are not gathered first (issue 10: on a busy machine the step's time follows
+    the memory it touches)."""
     n_people, n_views = gather.shape
     n_joints = positions.shape[1]
+    direct, n_rows = len(table_rows) > 0, len(table_rows)
     out_pos = np.full((n_people, n_joints, 3), np.nan)
     out_conf = np.zeros((n_people, n_joints))
     # scratch, allocated once: allocations in the loops would cost most
@@ -141,14 +146,30 @@ def _fuse_rows(
     flip = np.zeros((n_views, 2), dtype=np.bool_)
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
+    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (never swapped)
     for p in range(n_people):
         k = views[p]
         for v in range(n_views):
             r = gather[p, v]
-            for j in range(n_joints):
-                x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
-                pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
-                finite[v, j] = math.isfinite(x + y + z)
+            if not direct:
+                for j in range(n_joints):
+                    x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                    pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
+                    finite[v, j] = math.isfinite(x + y + z)
+                    seen_conf[v, j] = confidence[r, j]
+            elif r >= n_rows:  # the padding view: NaN, confidence 0
+                for j in range(n_joints):
+                    pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
+                    finite[v, j] = False
+                    seen_conf[v, j] = 0.0
+            else:
+                tr = table_rows[r]
+                for j in range(n_joints):
+                    a, b, c = positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2]
+                    for d in range(3):  # as _gather_tracks: the same operations, the same bits
+                        pos[v, j, d] = a * matrix[tr, d, 0] + b * matrix[tr, d, 1] + c * matrix[tr, d, 2] + matrix[tr, d, 3]
+                    finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
+                    seen_conf[v, j] = confidence[tr, j]
         # --- the mirror check (unswap_many)
         median_ok[:] = False
         if k >= 2 and n_views >= 2:
@@ -203,7 +224,7 @@ def _fuse_rows(
         for v in range(n_views):
             r = gather[p, v]
             for j in range(n_joints):
-                x = confidence[r, j] * weight[r]
+                x = seen_conf[v, j] * weight[r]
                 good = x > 0 and finite[v, j]
                 valid[v, j] = good
                 w[v, j] = x if good else 0.0
@@ -260,7 +281,7 @@ def _fuse_rows(
                         x0 += wk * pos[v, j, 0]
                         x1 += wk * pos[v, j, 1]
                         x2 += wk * pos[v, j, 2]
-                    conf = max(conf, confidence[gather[p, v], j])
+                    conf = max(conf, seen_conf[v, j])
             if total > 0:
                 out_pos[p, j, 0] = x0 / total
                 out_pos[p, j, 1] = x1 / total
@@ -280,6 +301,7 @@ def _fuse_people(
     return _fuse_rows(
         positions.reshape(n_people * n_views, n_joints, 3), confidence.reshape(n_people * n_views, n_joints),
         weight.reshape(n_people * n_views), gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
     )  # fmt: skip
 
 
@@ -440,8 +462,65 @@ def _fuse_gathered(
             r = gather[p, s]
             seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[r, 0], hands[r, 1]
             present[p, s] = r < n
-    out_pos, out_conf = _fuse_rows(pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group)
+    out_pos, out_conf = _fuse_rows(
+        pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
+    )  # fmt: skip
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _fuse_table(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
+    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, outlier_m: float,
+    swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray, trunk: np.ndarray, n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``_fuse_gathered`` of ``_gather_tracks(positions, confidence, matrix, hands, fresh)``
+    (a track table's arrays and its fresh rows), read from the table as it is."""
+    n_people, slots = gather.shape
+    n = len(fresh)
+    seen_hands = np.zeros((n_people, slots, 2), dtype=np.int8)
+    present = np.empty((n_people, slots), dtype=np.bool_)
+    for p in range(n_people):
+        for s in range(slots):
+            r = gather[p, s]
+            present[p, s] = r < n
+            if r < n:
+                seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[fresh[r], 0], hands[fresh[r], 1]
+    out_pos, out_conf = _fuse_rows(
+        positions, confidence, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group, fresh, matrix
+    )  # fmt: skip
+    return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _table_centres(positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, fresh: np.ndarray, trunk: np.ndarray) -> np.ndarray:
+    """``_centres`` of ``_gather_tracks``' positions, from the table: only the joints it reads
+    are taken into the output frame (the same operations, the same bits)."""
+    n, n_joints = len(fresh), positions.shape[1]
+    out = np.full((n, 3), np.nan)
+    is_trunk = np.zeros(n_joints, dtype=np.bool_)
+    for j in trunk:
+        is_trunk[j] = True
+    for i in range(n):
+        r = fresh[i]
+        for only_trunk in (True, False):
+            x0 = x1 = x2 = 0.0
+            count = 0
+            for j in range(n_joints):
+                if only_trunk and not is_trunk[j]:
+                    continue
+                a, b, c = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                p0 = a * matrix[r, 0, 0] + b * matrix[r, 0, 1] + c * matrix[r, 0, 2] + matrix[r, 0, 3]
+                p1 = a * matrix[r, 1, 0] + b * matrix[r, 1, 1] + c * matrix[r, 1, 2] + matrix[r, 1, 3]
+                p2 = a * matrix[r, 2, 0] + b * matrix[r, 2, 1] + c * matrix[r, 2, 2] + matrix[r, 2, 3]
+                if confidence[r, j] > 0 and math.isfinite(p0 + p1 + p2):
+                    x0 += p0
+                    x1 += p1
+                    x2 += p2
+                    count += 1
+            if count:
+                out[i, 0], out[i, 1], out[i, 2] = x0 / count, x1 / count, x2 / count
+                break
+    return out
 
 
 def _step_fused(
@@ -453,19 +532,39 @@ def _step_fused(
     group: np.ndarray, n_states: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """``_step_in``, then — when the identity is steady, so that the last step's gather of
-    people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. The
-    fused arrays are empty when not steady."""
-    state, pos, conf, out_hands, centres, steady = _step_in(
-        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, trunk,
-        last_state, start, source, sens, cols, sticky_m, match_m,
-    )  # fmt: skip
-    if steady == 1 and len(weight) == pos.shape[0]:
-        f_pos, f_conf, f_hands, f_centres = _fuse_gathered(
-            pos, conf, weight, out_hands, gather, views, previous, outlier_m, swap_gain_m, left, right, group,
-            trunk, n_states,
-        )  # fmt: skip
-        return state, pos, conf, out_hands, centres, steady, f_pos, f_conf, f_hands, f_centres
+    people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. A
+    steady step reads its views from the table as they are: its positions, confidences and
+    hands come back empty, the fused arrays filled; otherwise the other way round."""
+    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    n = 0
+    for i in range(len(rows)):
+        n += state[i] == 1
+    fresh = np.empty(n, dtype=rows.dtype)
+    n = 0
+    same = len(last_state) == len(rows)
+    for i in range(len(rows)):
+        if state[i] == 1:
+            fresh[n] = rows[i]
+            n += 1
+        if same and (state[i] == 1) != (last_state[i] == 1):
+            same = False
     n_joints = positions.shape[1]
+    if same and len(sens) == n and n > 0:
+        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
+        if steady == 1 and len(weight) == n + 1:
+            f_pos, f_conf, f_hands, f_centres = _fuse_table(
+                positions, confidence, matrix, hands, fresh, weight, gather, views, previous, outlier_m,
+                swap_gain_m, left, right, group, trunk, n_states,
+            )  # fmt: skip
+            return (
+                state, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8), centres,
+                steady, f_pos, f_conf, f_hands, f_centres,
+            )  # fmt: skip
+        pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+    else:
+        steady = -1
+        pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
     return (
         state, pos, conf, out_hands, centres, steady, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)),
         np.zeros((0, 2), dtype=np.int8), np.zeros((0, 3)),
@@ -583,6 +682,8 @@ if njit is not None:
     _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
     _steady = njit(cache=True, error_model="numpy")(_steady)
     _step_in = njit(cache=True, error_model="numpy")(_step_in)
+    _fuse_table = njit(cache=True, error_model="numpy")(_fuse_table)
+    _table_centres = njit(cache=True, error_model="numpy")(_table_centres)
     _step_fused = njit(cache=True, error_model="numpy")(_step_fused)
 
 
@@ -708,13 +809,15 @@ def step_fused(
     ``fuse_gathered`` of its output by the last step's ``gather``, ``views``, ``previous`` and
     ``weight`` (which must be for the fresh rows ``last_state`` had, and the padding row):
     ``(*step_in's, fused or None)``. One call for a steady step (issue 10: each call into
-    Numba costs several µs once the step's other work has left the caches)."""
+    Numba costs several µs once the step's other work has left the caches). When fused, the
+    step's positions, confidences and hands are empty (the views were read from the table):
+    ``step_in`` gives them again (noting the rows again changes nothing at the same ``now``)."""
     out = _step_fused(
         rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
         last_state, *layout, sticky_m, match_m, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
         _LEFT64, _RIGHT64, _GROUP, len(HandState),
     )  # fmt: skip
-    return (*out[:6], out[6:] if out[5] == 1 and len(weight) == len(out[1]) else None)
+    return (*out[:6], out[6:] if len(out[1]) == 0 else None)  # fused: no gathered rows, not even the padding
 
 
 def steady(

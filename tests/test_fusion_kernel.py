@@ -124,3 +124,31 @@ def test_the_compiled_identity_tables_are_the_numpy_ones(seed):
     assert plain._sensors_steady(centres, order, starts, 0, own, pa, fa) == compiled._sensors_steady(centres, order, starts, 0, own, pb, fb)
     np.testing.assert_array_equal(pa, pb)
     np.testing.assert_array_equal(fa, fb)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_fusing_from_the_table_is_fusing_the_gathered_rows(seed):
+    """A steady step reads its views from the track table as they are: the same bits as
+    gathering them into the output frame first."""
+    from kuatro.fusion import OUTLIER_M, SWAP_GAIN_M
+
+    rng = np.random.default_rng(seed)
+    rows = 10
+    positions, confidence = rng.normal(size=(rows, 25, 3)), rng.random((rows, 25))
+    confidence[confidence < 0.2] = 0.0
+    positions[rng.random((rows, 25)) < 0.05] = np.nan
+    matrix = np.tile(np.eye(4), (rows, 1, 1))
+    matrix[:, :3, :3] = np.linalg.qr(rng.normal(size=(rows, 3, 3)))[0]
+    matrix[:, :3, 3] = rng.normal(size=(rows, 3))
+    hands = rng.integers(0, 4, (rows, 2)).astype(np.int8)
+    fresh = np.sort(rng.choice(rows, 6, replace=False)).astype(np.intp)
+    k = fusion_kernel
+    pos, conf, seen_hands, centres = k._gather_tracks(positions, confidence, matrix, hands, fresh, k._TRUNK64)
+    np.testing.assert_array_equal(k._table_centres(positions, confidence, matrix, fresh, k._TRUNK64), centres)
+    gather, views = np.array([[0, 1, 2], [3, 4, 6], [5, 6, 6]], dtype=np.intp), np.array([3, 2, 1], dtype=np.intp)
+    weight, previous = rng.random(7), rng.normal(size=(3, 25, 3))
+    constants = (OUTLIER_M, SWAP_GAIN_M, k._LEFT64, k._RIGHT64, k._GROUP, k._TRUNK64, 4)
+    gathered = k._fuse_gathered(pos, conf, weight, seen_hands, gather, views, previous, *constants)
+    direct = k._fuse_table(positions, confidence, matrix, hands, fresh, weight, gather, views, previous, *constants)
+    for a, b in zip(gathered, direct):
+        np.testing.assert_array_equal(a, b)
