@@ -484,16 +484,21 @@ class FusionCore:
         # The newest frame of each sensor, as it is: carrying views forward by their velocity
         # amplifies tracking noise more than it removes lag (measured on the simulator).
         # One padding row (NaN, confidence 0) at the end, for the empty view slots below.
-        # When the identity may be steady, the last step's gather of people and its output (the
-        # mirror check's previous) go in too, and a steady step's fusion comes out of that call.
+        # Compiled (and with no drift monitor, which wants the gathered views), the step reads
+        # the views from the table as they are; when the identity may be steady, the last
+        # step's gather of people and its output (the mirror check's previous) go in too, and a
+        # steady step's fusion comes out of the same call.
+        from_table = compiled and self.monitor is None
         people = self._people
         fused = None
-        if layout is not None and self.monitor is None and people is not None and people[0] == self.identity.version \
-                and people[1] == last[4] and self._last[0] is people[6] and len(self._ones) == len(last[2]) + 1:  # type: ignore[index]
+        if from_table:
+            ready = layout is not None and people is not None and people[0] == self.identity.version \
+                and people[1] == last[4] and self._last[0] is people[6] and len(self._ones) == len(last[2]) + 1  # type: ignore[index]
             state, pos, conf, hands, centres, steady, fused = kernel.step_fused(
                 all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
-                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state, layout,
-                self.identity.sticky_m, self.identity.match_m, self._ones, people[5], people[4], self._last[1],
+                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
+                layout, self.identity.sticky_m, self.identity.match_m,
+                *((self._ones, people[5], people[4], self._last[1]) if ready else ()),  # type: ignore[index]
             )  # fmt: skip
         else:
             state, pos, conf, hands, centres, steady = kernel.step_in(
@@ -524,13 +529,13 @@ class FusionCore:
         assert people_now is not None
         if fused is not None and people_now is people:  # the gather that went in stands
             out_pos, out_conf, out_hands, out_centres = fused
+        elif from_table:
+            weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
+            self._ones = weight
+            out_pos, out_conf, out_hands, out_centres = kernel.fuse_table(
+                table.positions, table.confidence, table.matrix, table.hands, rows, weight, gather, views, self._previous_of(ids)
+            )  # fmt: skip
         else:
-            if fused is not None:  # its views were read from the table: gather them now
-                _, pos, conf, hands, _, _ = kernel.step_in(
-                    all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence,
-                    table.matrix, table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), None, None,
-                    self.identity.sticky_m, self.identity.match_m, compiled,
-                )  # fmt: skip
             weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
             self._ones = weight
             if self.monitor is not None:

@@ -529,12 +529,14 @@ def _step_fused(
     trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
     cols: np.ndarray, sticky_m: float, match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
     previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
-    group: np.ndarray, n_states: int,
+    group: np.ndarray, n_states: int, gather_rows: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """``_step_in``, then — when the identity is steady, so that the last step's gather of
     people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. A
     steady step reads its views from the table as they are: its positions, confidences and
-    hands come back empty, the fused arrays filled; otherwise the other way round."""
+    hands come back empty, the fused arrays filled; otherwise the fused arrays are empty, and
+    the positions, confidences and hands are ``_gather_tracks``' when ``gather_rows``, else
+    empty too (the caller fuses from the table: ``_fuse_table``)."""
     state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
     n = 0
     for i in range(len(rows)):
@@ -561,10 +563,13 @@ def _step_fused(
                 state, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8), centres,
                 steady, f_pos, f_conf, f_hands, f_centres,
             )  # fmt: skip
-        pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
     else:
         steady = -1
+        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+    if gather_rows:
         pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+    else:
+        pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
     return (
         state, pos, conf, out_hands, centres, steady, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)),
         np.zeros((0, 2), dtype=np.int8), np.zeros((0, 3)),
@@ -721,6 +726,8 @@ def vote_hands(states: np.ndarray, present: np.ndarray) -> np.ndarray:
 _TRUNK64 = TRUNK.astype(np.int64)
 _NO_STATE = np.zeros(0, dtype=np.int8)
 _NO_LAYOUT = (np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
+_NO_WEIGHT, _NO_GATHER, _NO_VIEWS = np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp)
+_NO_PREVIOUS = np.zeros((0, 25, 3))
 _warm = False
 
 
@@ -801,23 +808,41 @@ def step_in(
 def step_fused(
     rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
     confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
-    last_state: np.ndarray, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], sticky_m: float,
-    match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray,
-    *, outlier_m: float = OUTLIER_M,
+    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    sticky_m: float, match_m: float, weight: np.ndarray | None = None, gather: np.ndarray | None = None,
+    views: np.ndarray | None = None, previous: np.ndarray | None = None, *, gather_rows: bool = False,
+    outlier_m: float = OUTLIER_M,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:  # fmt: skip
-    """``step_in`` (compiled, with ``last_state`` and ``layout``) and, when its ``steady`` is 1,
-    ``fuse_gathered`` of its output by the last step's ``gather``, ``views``, ``previous`` and
-    ``weight`` (which must be for the fresh rows ``last_state`` had, and the padding row):
-    ``(*step_in's, fused or None)``. One call for a steady step (issue 10: each call into
-    Numba costs several µs once the step's other work has left the caches). When fused, the
-    step's positions, confidences and hands are empty (the views were read from the table):
-    ``step_in`` gives them again (noting the rows again changes nothing at the same ``now``)."""
+    """``step_in`` (compiled) and, when its ``steady`` is 1 and the last step's ``gather``,
+    ``views``, ``previous`` and ``weight`` are given (for the fresh rows ``last_state`` had, and
+    the padding row), their fusion: ``(*step_in's, fused or None)``. One call for a steady
+    step (issue 10: each call into Numba costs several µs once the step's other work has left
+    the caches). The views are read from the table as they are: the positions, confidences and
+    hands come back empty unless ``gather_rows`` and not fused; ``fuse_table`` fuses from the
+    table when the people changed."""
+    if last_state is None or layout is None:
+        last_state, layout = _NO_STATE, _NO_LAYOUT
+    if weight is None or gather is None or views is None or previous is None:
+        weight, gather, views, previous = _NO_WEIGHT, _NO_GATHER, _NO_VIEWS, _NO_PREVIOUS
     out = _step_fused(
         rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
         last_state, *layout, sticky_m, match_m, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
-        _LEFT64, _RIGHT64, _GROUP, len(HandState),
+        _LEFT64, _RIGHT64, _GROUP, len(HandState), gather_rows,
     )  # fmt: skip
-    return (*out[:6], out[6:] if len(out[1]) == 0 else None)  # fused: no gathered rows, not even the padding
+    # the kernel fuses exactly when steady with a weight for every fresh row and the padding
+    return (*out[:6], out[6:] if out[5] == 1 and len(weight) == len(out[4]) + 1 else None)
+
+
+def fuse_table(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
+    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``fuse_gathered(*gather_tracks(positions, confidence, matrix, hands, fresh)[:3], ...)`` of a
+    track table's arrays and its ``fresh`` rows, compiled, reading the rows as they are."""
+    return _fuse_table(
+        positions, confidence, matrix, hands, fresh, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
+        _LEFT64, _RIGHT64, _GROUP, _TRUNK64, len(HandState),
+    )  # fmt: skip
 
 
 def steady(
@@ -873,11 +898,12 @@ def warm_up() -> None:
     sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
     layout_source(rows, rows, 1, 1)
     step_fused(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
-               0.0, 0.25, 5.0, _NO_STATE, _NO_LAYOUT, 0.3, 0.6, np.ones(2), np.zeros((1, 1), dtype=np.intp),
+               0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
+    fuse_table(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows, np.ones(2), np.zeros((1, 1), dtype=np.intp),
                np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))  # fmt: skip
     step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
             0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_fused", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "fuse_table", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_fused", "step_in", "vote_hands", "warm_up"]
