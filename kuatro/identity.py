@@ -165,10 +165,10 @@ class IdentityTracker:
         each person that kept a track, the last such track."""
         if self._sensors_steady_kernel is not None:
             return self._sensors_steady_kernel(centres, order, starts, s, own, pc, follow, self.sticky_m, self.match_m)
-        for s in range(s, len(starts) - 1):
-            rows, cols = order[starts[s] : starts[s + 1]], own[starts[s] : starts[s + 1]]
+        for sensor in range(s, len(starts) - 1):
+            rows, cols = order[starts[sensor] : starts[sensor + 1]], own[starts[sensor] : starts[sensor + 1]]
             if cols.min(initial=0) < 0 or not self._sensor_steady(centres, rows, pc, cols):
-                return s
+                return sensor
             follow[cols] = rows
         return len(starts) - 1
 
