@@ -161,7 +161,8 @@ class FusionCore:
         self._last_state = np.zeros(0, dtype=np.int8)
         self._ones = np.ones(1)
         # the last step's gather of people (identity version, selection name → ids, ...)
-        self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray] | None = None
+        # (and the ids as a tuple: the last step's output is of these people when its ids are it)
+        self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray, tuple[int, ...]] | None = None
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
@@ -415,9 +416,9 @@ class FusionCore:
         drift slowly."""
         if client.frames == 0 and math.isnan(client.first_arrival):
             client.first_arrival = arrival_t
-        if arrival_t > client.last_arrival:  # False while it is NaN
-            dt = arrival_t - client.last_arrival
-            client.rate_hz += (min(1.0 / dt, 1000.0) - client.rate_hz) * min(1.0, dt * 2)
+        since = arrival_t - client.last_arrival  # NaN for the first arrival
+        if since > 0:  # False while it is NaN
+            client.rate_hz += (min(1.0 / since, 1000.0) - client.rate_hz) * min(1.0, since * 2)
         client.last_arrival = arrival_t
         if timetag is None:
             return arrival_t
@@ -425,8 +426,9 @@ class FusionCore:
         if client.offset_s is None or abs(sample - client.offset_s) > 60.0:
             client.offset_s = sample  # first frame, or the client's clock jumped
         else:
-            since = max(0.0, arrival_t - client.last_arrival)
-            client.offset_s = min(sample, client.offset_s + CLOCK_DRIFT_ALLOWANCE * max(since, 1 / 30))
+            # The allowance grows with the time since this client's previous datagram, not per
+            # datagram: the six skeletons of one frame allow one frame's drift, not six.
+            client.offset_s = min(sample, client.offset_s + CLOCK_DRIFT_ALLOWANCE * (since if since > 0 else 0.0))
         # A client that falls behind (every frame for FALL_BEHIND_S later than the best latency
         # by more than the margin) gets the best latency of that spell as its new offset.
         if sample <= client.offset_s + FALL_BEHIND_MARGIN_S:
@@ -482,11 +484,28 @@ class FusionCore:
         # The newest frame of each sensor, as it is: carrying views forward by their velocity
         # amplifies tracking noise more than it removes lag (measured on the simulator).
         # One padding row (NaN, confidence 0) at the end, for the empty view slots below.
-        state, pos, conf, hands, centres, steady = kernel.step_in(
-            all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
-            table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
-            layout, self.identity.sticky_m, self.identity.match_m, compiled,
-        )  # fmt: skip
+        # Compiled (and with no drift monitor, which wants the gathered views), the step reads
+        # the views from the table as they are; when the identity may be steady, the last
+        # step's gather of people and its output (the mirror check's previous) go in too, and a
+        # steady step's fusion comes out of the same call.
+        from_table = compiled and self.monitor is None
+        people = self._people
+        fused = None
+        if from_table:
+            ready = layout is not None and people is not None and people[0] == self.identity.version \
+                and people[1] == last[4] and self._last[0] is people[6] and len(self._ones) == len(last[2]) + 1  # type: ignore[index]
+            state, pos, conf, hands, centres, steady, fused = kernel.step_fused(
+                all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
+                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
+                layout, self.identity.sticky_m, self.identity.match_m,
+                *((self._ones, people[5], people[4], self._last[1]) if ready else ()),  # type: ignore[index]
+            )  # fmt: skip
+        else:
+            state, pos, conf, hands, centres, steady = kernel.step_in(
+                all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
+                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
+                layout, self.identity.sticky_m, self.identity.match_m, compiled,
+            )  # fmt: skip
         self._last_state = state
         keys, rows, selection = self._select(table.version, state, all_keys, all_rows)
         if state.max(initial=0) == 2:  # a body whose client went silent without /lostUser
@@ -506,15 +525,26 @@ class FusionCore:
         # Every person's views in one padded (people, views, 25, 3) array: one mirror check,
         # one fusion, one hand vote for all (issue 10).
         ids, person_keys, views, gather = self._gather(keys, selection)
-        weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
-        self._ones = weight
-        if self.monitor is not None:
-            weight = np.ones(n + 1)
-            weight[:n] = [self.monitor.weight(k[0]) for k in keys]
-        previous = self._previous_of(ids)
-        out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
+        people_now = self._people
+        assert people_now is not None
+        if fused is not None and people_now is people:  # the gather that went in stands
+            out_pos, out_conf, out_hands, out_centres = fused
+        elif from_table:
+            weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
+            self._ones = weight
+            out_pos, out_conf, out_hands, out_centres = kernel.fuse_table(
+                table.positions, table.confidence, table.matrix, table.hands, rows, weight, gather, views, self._previous_of(ids)
+            )  # fmt: skip
+        else:
+            weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
+            self._ones = weight
+            if self.monitor is not None:
+                weight = np.ones(n + 1)
+                weight[:n] = [self.monitor.weight(k[0]) for k in keys]
+            previous = self._previous_of(ids)
+            out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
         self.identity.set_centres(ids, out_centres)
-        self._last = (tuple(ids.tolist()), out_pos)
+        self._last = (people_now[6], out_pos)
         if self.monitor is not None:
             if now - self._last_observe >= self.monitor_every_s:
                 self._last_observe = now
@@ -568,13 +598,16 @@ class FusionCore:
         gather = np.full((len(people), slots), len(keys), dtype=np.intp)
         for j, tk in enumerate(person_keys):
             gather[j, : len(tk)] = [row_of[k] for k in tk]
-        self._people = (identity.version, selection, ids, person_keys, views, gather)
+        self._people = (identity.version, selection, ids, person_keys, views, gather, tuple(ids.tolist()))
         return ids, person_keys, views, gather
 
     def _previous_of(self, ids: np.ndarray) -> np.ndarray:
         """The last fused skeleton of each of ``ids`` (NaN for someone new) ``(people, 25, 3)``:
         the last step's output as it is when the people are the same."""
         last_ids, last_pos = self._last
+        people = self._people
+        if people is not None and people[2] is ids and last_ids is people[6]:
+            return last_pos
         if len(ids) == len(last_ids) and tuple(ids.tolist()) == last_ids:
             return last_pos
         self._flush_previous()

@@ -113,14 +113,19 @@ def _gain(pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray,
 def _fuse_rows(
     positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
     previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
-    group: np.ndarray,
+    group: np.ndarray, table_rows: np.ndarray, matrix: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """``fuse_many(unswap_many(positions[gather], views, previous), confidence[gather],
     weight[gather], previous=previous)`` without gathering: person ``p``'s view ``v`` is row
     ``gather[p, v]`` of ``positions`` ``(rows, 25, 3)``, ``confidence`` ``(rows, 25)`` and
-    ``weight`` ``(rows,)``."""
+    ``weight`` ``(rows,)``. With ``table_rows`` not empty, ``positions``, ``confidence`` and
+    ``matrix`` are a track table's and view row ``g`` is table row ``table_rows[g]`` taken into
+    the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding view):
+    the fresh rows are not gathered first (issue 10: on a busy machine the step's time follows
+    the memory it touches)."""
     n_people, n_views = gather.shape
     n_joints = positions.shape[1]
+    direct, n_rows = len(table_rows) > 0, len(table_rows)
     out_pos = np.full((n_people, n_joints, 3), np.nan)
     out_conf = np.zeros((n_people, n_joints))
     # scratch, allocated once: allocations in the loops would cost most
@@ -133,18 +138,40 @@ def _fuse_rows(
     gains = np.empty((n_views, 2))
     prev_gains = np.empty((2, 2))
     median = np.full((n_joints, 3), np.nan)  # of the limb joints only: all the gains read
+    # median[j] is also the fusion's consensus of joint j when every view whose position is
+    # finite is valid, no view has some coordinates NaN and none was flipped: the same values
+    # (this spares most of the fusion's medians when three or more views see a person)
+    median_ok = np.zeros(n_joints, dtype=np.bool_)
+    median_rows = np.zeros(n_joints, dtype=np.int64)
     flip = np.zeros((n_views, 2), dtype=np.bool_)
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
+    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (never swapped)
     for p in range(n_people):
         k = views[p]
         for v in range(n_views):
             r = gather[p, v]
-            for j in range(n_joints):
-                x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
-                pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
-                finite[v, j] = math.isfinite(x + y + z)
+            if not direct:
+                for j in range(n_joints):
+                    x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                    pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
+                    finite[v, j] = math.isfinite(x + y + z)
+                    seen_conf[v, j] = confidence[r, j]
+            elif r >= n_rows:  # the padding view: NaN, confidence 0
+                for j in range(n_joints):
+                    pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
+                    finite[v, j] = False
+                    seen_conf[v, j] = 0.0
+            else:
+                tr = table_rows[r]
+                for j in range(n_joints):
+                    a, b, c = positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2]
+                    for d in range(3):  # as _gather_tracks: the same operations, the same bits
+                        pos[v, j, d] = a * matrix[tr, d, 0] + b * matrix[tr, d, 1] + c * matrix[tr, d, 2] + matrix[tr, d, 3]
+                    finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
+                    seen_conf[v, j] = confidence[tr, j]
         # --- the mirror check (unswap_many)
+        median_ok[:] = False
         if k >= 2 and n_views >= 2:
             gains[:] = math.nan
             if k == 2:
@@ -156,6 +183,7 @@ def _fuse_rows(
                     rows = 0
                     for v in range(n_views):
                         rows += finite[v, j]
+                    whole = True
                     for d in range(3):
                         count = 0
                         for v in range(n_views):
@@ -163,7 +191,9 @@ def _fuse_rows(
                                 column[count] = pos[v, j, d]
                                 count += 1
                         median[j, d] = _median(column, count, rows)
-                for v in range(n_views):
+                        whole &= count == rows
+                    median_ok[j], median_rows[j] = whole, rows
+                for v in range(min(k, n_views)):  # the empty slots after them stay NaN
                     _gain(pos[v], median, left, right, group, gains[v])
             any_flip = False
             for v in range(n_views):
@@ -182,6 +212,7 @@ def _fuse_rows(
                             for v in range(2):
                                 flip[v, g] = prev_gains[v, g] == top and prev_gains[v, g] > 2 * swap_gain_m
             if any_flip:
+                median_ok[:] = False
                 for v in range(n_views):
                     for i in range(len(left)):
                         if flip[v, group[i]]:
@@ -193,7 +224,7 @@ def _fuse_rows(
         for v in range(n_views):
             r = gather[p, v]
             for j in range(n_joints):
-                x = confidence[r, j] * weight[r]
+                x = seen_conf[v, j] * weight[r]
                 good = x > 0 and finite[v, j]
                 valid[v, j] = good
                 w[v, j] = x if good else 0.0
@@ -214,6 +245,8 @@ def _fuse_rows(
                     if best < 0 or score > best_score:
                         best, best_score = v, score
                 consensus[0], consensus[1], consensus[2] = pos[best, j, 0], pos[best, j, 1], pos[best, j, 2]
+            elif median_ok[j] and n_valid == median_rows[j]:  # the valid views are the finite ones
+                consensus[0], consensus[1], consensus[2] = median[j, 0], median[j, 1], median[j, 2]
             else:
                 for d in range(3):
                     count = 0
@@ -248,7 +281,7 @@ def _fuse_rows(
                         x0 += wk * pos[v, j, 0]
                         x1 += wk * pos[v, j, 1]
                         x2 += wk * pos[v, j, 2]
-                    conf = max(conf, confidence[gather[p, v], j])
+                    conf = max(conf, seen_conf[v, j])
             if total > 0:
                 out_pos[p, j, 0] = x0 / total
                 out_pos[p, j, 1] = x1 / total
@@ -268,6 +301,7 @@ def _fuse_people(
     return _fuse_rows(
         positions.reshape(n_people * n_views, n_joints, 3), confidence.reshape(n_people * n_views, n_joints),
         weight.reshape(n_people * n_views), gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
     )  # fmt: skip
 
 
@@ -365,9 +399,12 @@ def _gather_tracks(
     ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
     confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
     n, n_joints = len(rows), positions.shape[1]
-    pos = np.full((n + 1, n_joints, 3), np.nan)
-    conf = np.zeros((n + 1, n_joints))
-    out_hands = np.zeros((n + 1, 2), dtype=np.int8)
+    pos = np.empty((n + 1, n_joints, 3))  # every row written once: the rows, then the padding
+    conf = np.empty((n + 1, n_joints))
+    out_hands = np.empty((n + 1, 2), dtype=np.int8)
+    pos[n] = np.nan
+    conf[n] = 0.0
+    out_hands[n] = 0
     for i in range(n):
         r = rows[i]
         for j in range(n_joints):
@@ -425,8 +462,118 @@ def _fuse_gathered(
             r = gather[p, s]
             seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[r, 0], hands[r, 1]
             present[p, s] = r < n
-    out_pos, out_conf = _fuse_rows(pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group)
+    out_pos, out_conf = _fuse_rows(
+        pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
+    )  # fmt: skip
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _fuse_table(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
+    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, outlier_m: float,
+    swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray, trunk: np.ndarray, n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``_fuse_gathered`` of ``_gather_tracks(positions, confidence, matrix, hands, fresh)``
+    (a track table's arrays and its fresh rows), read from the table as it is."""
+    n_people, slots = gather.shape
+    n = len(fresh)
+    seen_hands = np.zeros((n_people, slots, 2), dtype=np.int8)
+    present = np.empty((n_people, slots), dtype=np.bool_)
+    for p in range(n_people):
+        for s in range(slots):
+            r = gather[p, s]
+            present[p, s] = r < n
+            if r < n:
+                seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[fresh[r], 0], hands[fresh[r], 1]
+    out_pos, out_conf = _fuse_rows(
+        positions, confidence, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group, fresh, matrix
+    )  # fmt: skip
+    return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _table_centres(positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, fresh: np.ndarray, trunk: np.ndarray) -> np.ndarray:
+    """``_centres`` of ``_gather_tracks``' positions, from the table: only the joints it reads
+    are taken into the output frame (the same operations, the same bits)."""
+    n, n_joints = len(fresh), positions.shape[1]
+    out = np.full((n, 3), np.nan)
+    is_trunk = np.zeros(n_joints, dtype=np.bool_)
+    for j in trunk:
+        is_trunk[j] = True
+    for i in range(n):
+        r = fresh[i]
+        for only_trunk in (True, False):
+            x0 = x1 = x2 = 0.0
+            count = 0
+            for j in range(n_joints):
+                if only_trunk and not is_trunk[j]:
+                    continue
+                a, b, c = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                p0 = a * matrix[r, 0, 0] + b * matrix[r, 0, 1] + c * matrix[r, 0, 2] + matrix[r, 0, 3]
+                p1 = a * matrix[r, 1, 0] + b * matrix[r, 1, 1] + c * matrix[r, 1, 2] + matrix[r, 1, 3]
+                p2 = a * matrix[r, 2, 0] + b * matrix[r, 2, 1] + c * matrix[r, 2, 2] + matrix[r, 2, 3]
+                if confidence[r, j] > 0 and math.isfinite(p0 + p1 + p2):
+                    x0 += p0
+                    x1 += p1
+                    x2 += p2
+                    count += 1
+            if count:
+                out[i, 0], out[i, 1], out[i, 2] = x0 / count, x1 / count, x2 / count
+                break
+    return out
+
+
+def _step_fused(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
+    cols: np.ndarray, sticky_m: float, match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray, n_states: int, gather_rows: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``_step_in``, then — when the identity is steady, so that the last step's gather of
+    people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. A
+    steady step reads its views from the table as they are: its positions, confidences and
+    hands come back empty, the fused arrays filled; otherwise the fused arrays are empty, and
+    the positions, confidences and hands are ``_gather_tracks``' when ``gather_rows``, else
+    empty too (the caller fuses from the table: ``_fuse_table``)."""
+    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    n = 0
+    for i in range(len(rows)):
+        n += state[i] == 1
+    fresh = np.empty(n, dtype=rows.dtype)
+    n = 0
+    same = len(last_state) == len(rows)
+    for i in range(len(rows)):
+        if state[i] == 1:
+            fresh[n] = rows[i]
+            n += 1
+        if same and (state[i] == 1) != (last_state[i] == 1):
+            same = False
+    n_joints = positions.shape[1]
+    if same and len(sens) == n and n > 0:
+        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
+        if steady == 1 and len(weight) == n + 1:
+            f_pos, f_conf, f_hands, f_centres = _fuse_table(
+                positions, confidence, matrix, hands, fresh, weight, gather, views, previous, outlier_m,
+                swap_gain_m, left, right, group, trunk, n_states,
+            )  # fmt: skip
+            return (
+                state, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8), centres,
+                steady, f_pos, f_conf, f_hands, f_centres,
+            )  # fmt: skip
+    else:
+        steady = -1
+        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+    if gather_rows:
+        pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+    else:
+        pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
+    return (
+        state, pos, conf, out_hands, centres, steady, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)),
+        np.zeros((0, 2), dtype=np.int8), np.zeros((0, 3)),
+    )  # fmt: skip
 
 
 def _steady(
@@ -456,7 +603,77 @@ def _steady(
     return True
 
 
+def _sensor_steady(
+    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
+) -> bool:  # fmt: skip
+    """``IdentityTracker._sensor_steady``: each of one sensor's tracks (``rows`` of
+    ``centres``) has its own person (column ``own`` of ``pc``), ahead by ``sticky_m``, within
+    ``match_m`` and nearer than any other; no two tracks have the same one. When so, the
+    persons' rows of ``pc`` take their tracks' centres."""
+    n = len(rows)
+    for i in range(n):
+        for k in range(i):
+            if own[i] == own[k]:
+                return False
+    for i in range(n):
+        r, c_own = rows[i], own[i]
+        current, other = math.nan, math.inf
+        for c in range(pc.shape[0]):
+            d = _dist(centres, r, pc, c)
+            if c == c_own:
+                current = d - sticky_m
+            elif d != d:  # NaN: numpy's min is NaN, and no comparison with it holds
+                return False
+            elif d < other:
+                other = d
+        if not (current <= match_m and current < other):
+            return False
+    for i in range(n):
+        for d in range(3):
+            pc[own[i], d] = centres[rows[i], d]
+    return True
+
+
+def _sensors_steady(
+    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
+    follow: np.ndarray, sticky_m: float, match_m: float,
+) -> int:  # fmt: skip
+    """``IdentityTracker._sensors_steady``: ``_sensor_steady`` of each sensor from ``s0`` on
+    (tracks ``order[starts[s]:starts[s + 1]]``, persons ``own`` at the same places) up to the
+    first that fails or has a track with no person (returned; ``len(starts) - 1``: none);
+    ``follow[person]`` = the last track that kept it."""
+    for s in range(s0, len(starts) - 1):
+        a, b = starts[s], starts[s + 1]
+        for k in range(a, b):
+            if own[k] < 0:
+                return s
+        if not _sensor_steady(centres, order[a:b], pc, own[a:b], sticky_m, match_m):
+            return s
+        for k in range(a, b):
+            follow[own[k]] = order[k]
+    return len(starts) - 1
+
+
+def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
+    """``IdentityTracker._source``: for each sensor row ``s`` (1-based; row 0 is "before any
+    sensor") and person, the track of the last sensor up to ``s`` that sees the person, -1 when
+    none does; ``[[-2]]`` when two tracks of one sensor are on one person."""
+    track_of = np.full((n_sensors + 1, n_persons), -1, dtype=np.intp)
+    for i in range(len(sens)):
+        if track_of[sens[i] + 1, cols[i]] >= 0:
+            return np.full((1, 1), -2, dtype=np.intp)
+        track_of[sens[i] + 1, cols[i]] = i
+    for s in range(1, n_sensors + 1):
+        for c in range(n_persons):
+            if track_of[s, c] < 0:
+                track_of[s, c] = track_of[s - 1, c]
+    return track_of
+
+
 if njit is not None:
+    _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
+    _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
+    _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
     _centres = njit(cache=True, error_model="numpy")(_centres)
     _votes = njit(cache=True, error_model="numpy")(_votes)
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
@@ -470,6 +687,9 @@ if njit is not None:
     _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
     _steady = njit(cache=True, error_model="numpy")(_steady)
     _step_in = njit(cache=True, error_model="numpy")(_step_in)
+    _fuse_table = njit(cache=True, error_model="numpy")(_fuse_table)
+    _table_centres = njit(cache=True, error_model="numpy")(_table_centres)
+    _step_fused = njit(cache=True, error_model="numpy")(_step_fused)
 
 
 def fuse_people(
@@ -506,6 +726,8 @@ def vote_hands(states: np.ndarray, present: np.ndarray) -> np.ndarray:
 _TRUNK64 = TRUNK.astype(np.int64)
 _NO_STATE = np.zeros(0, dtype=np.int8)
 _NO_LAYOUT = (np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
+_NO_WEIGHT, _NO_GATHER, _NO_VIEWS = np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp)
+_NO_PREVIOUS = np.zeros((0, 25, 3))
 _warm = False
 
 
@@ -583,12 +805,75 @@ def step_in(
     )  # fmt: skip
 
 
+def step_fused(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    sticky_m: float, match_m: float, weight: np.ndarray | None = None, gather: np.ndarray | None = None,
+    views: np.ndarray | None = None, previous: np.ndarray | None = None, *, gather_rows: bool = False,
+    outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:  # fmt: skip
+    """``step_in`` (compiled) and, when its ``steady`` is 1 and the last step's ``gather``,
+    ``views``, ``previous`` and ``weight`` are given (for the fresh rows ``last_state`` had, and
+    the padding row), their fusion: ``(*step_in's, fused or None)``. One call for a steady
+    step (issue 10: each call into Numba costs several µs once the step's other work has left
+    the caches). The views are read from the table as they are: the positions, confidences and
+    hands come back empty unless ``gather_rows`` and not fused; ``fuse_table`` fuses from the
+    table when the people changed."""
+    if last_state is None or layout is None:
+        last_state, layout = _NO_STATE, _NO_LAYOUT
+    if weight is None or gather is None or views is None or previous is None:
+        weight, gather, views, previous = _NO_WEIGHT, _NO_GATHER, _NO_VIEWS, _NO_PREVIOUS
+    out = _step_fused(
+        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
+        last_state, *layout, sticky_m, match_m, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
+        _LEFT64, _RIGHT64, _GROUP, len(HandState), gather_rows,
+    )  # fmt: skip
+    # the kernel fuses exactly when steady with a weight for every fresh row and the padding
+    return (*out[:6], out[6:] if out[5] == 1 and len(weight) == len(out[4]) + 1 else None)
+
+
+def fuse_table(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
+    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``fuse_gathered(*gather_tracks(positions, confidence, matrix, hands, fresh)[:3], ...)`` of a
+    track table's arrays and its ``fresh`` rows, compiled, reading the rows as they are."""
+    return _fuse_table(
+        positions, confidence, matrix, hands, fresh, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
+        _LEFT64, _RIGHT64, _GROUP, _TRUNK64, len(HandState),
+    )  # fmt: skip
+
+
 def steady(
     centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
     sticky_m: float, match_m: float,
 ) -> bool:  # fmt: skip
     """``IdentityTracker``'s steady-state test, compiled (``_steady``)."""
     return _steady(centres, start, source, sens, cols, sticky_m, match_m)
+
+
+def sensor_steady(
+    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
+) -> bool:  # fmt: skip
+    """One sensor's part of ``IdentityTracker``'s full update holds as it is (compiled,
+    ``_sensor_steady``); then ``pc``'s rows of its persons take its tracks' centres."""
+    return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
+
+
+def sensors_steady(
+    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
+    follow: np.ndarray, sticky_m: float, match_m: float,
+) -> int:  # fmt: skip
+    """The sensors from ``s0`` on whose part of ``IdentityTracker``'s full update holds as it
+    is, up to the first that does not (compiled, ``_sensors_steady``)."""
+    return _sensors_steady(centres, order, starts, s0, own, pc, follow, sticky_m, match_m)
+
+
+def layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
+    """``IdentityTracker._source``'s table, compiled (``_layout_source``); ``[[-2]]`` when two
+    tracks of one sensor are on one person."""
+    return _layout_source(sens, cols, n_sensors, n_persons)
 
 
 def warm_up() -> None:
@@ -609,9 +894,16 @@ def warm_up() -> None:
     pos, conf, hands, centres = gather_tracks(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows)
     fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
+    sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
+    sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
+    layout_source(rows, rows, 1, 1)
+    step_fused(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
+               0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
+    fuse_table(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows, np.ones(2), np.zeros((1, 1), dtype=np.intp),
+               np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))  # fmt: skip
     step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
             0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "gather_tracks", "note_rows", "steady", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "fuse_table", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_fused", "step_in", "vote_hands", "warm_up"]

@@ -68,6 +68,8 @@ class IdentityTracker:
         from . import fusion_kernel
 
         self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
+        self._sensors_steady_kernel = fusion_kernel.sensors_steady if compiled and fusion_kernel.AVAILABLE else None
+        self._source_kernel = fusion_kernel.layout_source if compiled and fusion_kernel.AVAILABLE else None
 
     def update(
         self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
@@ -94,12 +96,37 @@ class IdentityTracker:
         for i, key in enumerate(keys):
             by_sensor.setdefault(key[0], []).append(i)
         self._forget_ended(set(keys))
-        for client in sorted(by_sensor):
+        persons, assignment = self.persons, self.assignment
+        sensors = sorted(by_sensor)
+        order_list = [i for client in sensors for i in by_sensor[client]]
+        order = np.array(order_list, dtype=np.intp)  # the tracks sensor by sensor
+        starts = np.zeros(len(sensors) + 1, dtype=np.intp)  # each sensor's first in ``order``
+        starts[1:] = np.cumsum([len(by_sensor[client]) for client in sensors])
+        s = 0
+        while s < len(sensors):
+            # The sensors whose tracks all keep their person by the steady test's margin need no
+            # assignment (it would come out as it is): only a sensor with a new track, or a
+            # track that moved, pays for one (issue 10: a new track made every sensor's).
+            # ``_sensors_steady`` moves those persons' centres in ``pc`` to their tracks', as
+            # the assignment would, up to the first sensor that needs one; the persons follow
+            # before that assignment reads them.
+            pids = list(persons)
+            column = {pid: c for c, pid in enumerate(pids)}
+            pc = np.array([persons[p].centre for p in pids], dtype=np.float64).reshape(len(pids), 3)
+            own = np.array([column.get(assignment.get(keys[i], -1), -1) for i in order_list], dtype=np.intp)
+            follow = np.full(len(pids), -1, dtype=np.intp)
+            s_next = self._sensors_steady(centres, order, starts, s, own, pc, follow)
+            for c in np.flatnonzero(follow >= 0).tolist():
+                person = persons[pids[c]]
+                person.last_seen = now
+                person.centre = centres[follow[c]]  # refined to the fused centre by the caller
+            if s_next == len(sensors):
+                break
+            s = s_next + 1
+            client = sensors[s_next]
             rows = by_sensor[client]
-            pids = list(self.persons)
             matched: dict[int, int] = {}
             if pids:
-                pc = np.stack([self.persons[p].centre for p in pids])
                 cost = np.linalg.norm(centres[rows][:, None, :] - pc[None, :, :], axis=2)
                 for r, i in enumerate(rows):
                     current = self.assignment.get(keys[i])
@@ -127,6 +154,41 @@ class IdentityTracker:
                 person.centre = centres[i]  # refined to the fused centre by the caller
         self.version += 1
         return new, self._drop_lost(now)
+
+    def _sensors_steady(
+        self, centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s: int, own: np.ndarray, pc: np.ndarray,
+        follow: np.ndarray,
+    ) -> int:  # fmt: skip
+        """``_sensor_steady`` of sensor ``s`` (its tracks ``order[starts[s]:starts[s + 1]]`` on the
+        persons ``own`` at the same places, -1: none) and the ones after it, up to the first that
+        does not hold; returns that sensor (``len(starts) - 1``: none). ``follow`` takes, for
+        each person that kept a track, the last such track."""
+        if self._sensors_steady_kernel is not None:
+            return self._sensors_steady_kernel(centres, order, starts, s, own, pc, follow, self.sticky_m, self.match_m)
+        for sensor in range(s, len(starts) - 1):
+            rows, cols = order[starts[sensor] : starts[sensor + 1]], own[starts[sensor] : starts[sensor + 1]]
+            if cols.min(initial=0) < 0 or not self._sensor_steady(centres, rows, pc, cols):
+                return sensor
+            follow[cols] = rows
+        return len(starts) - 1
+
+    def _sensor_steady(self, centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray) -> bool:
+        """(numpy) Whether one sensor's assignment (its tracks ``rows`` of ``centres`` on the persons
+        ``own`` columns of ``pc``) is the one the optimal assignment would give: each track's own
+        person, ahead by ``sticky_m``, within ``match_m`` and strictly nearer than any other,
+        no two tracks on one person (then the sum of the rows' minima is reached only so).
+        When it holds, those persons' rows of ``pc`` take their tracks' centres."""
+        if len(np.unique(own)) != len(own):
+            return False
+        gap = centres[rows][:, None, :] - pc[None, :, :]
+        cost = np.sqrt(np.einsum("tpd,tpd->tp", gap, gap))
+        at = np.arange(len(rows))
+        current = cost[at, own] - self.sticky_m
+        cost[at, own] = np.inf
+        if not ((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all():
+            return False
+        pc[own] = centres[rows]
+        return True
 
     def _forget_ended(self, live: set[TrackKey]) -> None:
         """Unassign every track not in ``live``."""
@@ -191,26 +253,38 @@ class IdentityTracker:
         if self._cached is not None and self._cached[1] == self.version and self._cached[0] == name:
             return self._cached[2]
         layout = None
-        if keys and len(keys) == len(self.assignment) and all(k in self.assignment for k in keys):
+        assignment = self.assignment
+        if keys and len(keys) == len(assignment) and all(k in assignment for k in keys):
             pids = list(self.persons)
             column = {pid: c for c, pid in enumerate(pids)}
-            cols = np.array([column[self.assignment[k]] for k in keys], dtype=np.intp)
+            cols = np.array([column[assignment[k]] for k in keys], dtype=np.intp)
             sensors = sorted({k[0] for k in keys})
             sensor_of = {s: i for i, s in enumerate(sensors)}
             sens = np.array([sensor_of[k[0]] for k in keys], dtype=np.intp)
-            # The full update matches one sensor after the other, each against the centres the
-            # sensors before it left: person c's centre for sensor s is that of its track from
-            # the last sensor before s that sees it, or its centre now.
-            track_of = np.full((len(sensors) + 1, len(pids)), -1, dtype=np.intp)
-            track_of[sens + 1, cols] = np.arange(len(keys))
-            # two tracks of one sensor on one person: let the assignment sort it out
-            if not (np.bincount(sens * len(pids) + cols, minlength=len(sensors) * len(pids)) > 1).any():
-                last = np.maximum.accumulate(np.where(track_of >= 0, np.arange(len(sensors) + 1)[:, None], 0), axis=0)
-                source = np.ascontiguousarray(track_of[last, np.arange(len(pids))])
+            source = self._source(sens, cols, len(sensors), len(pids))
+            if source is not None:
                 followed = [(pid, int(i)) for pid, i in zip(pids, source[-1].tolist()) if i >= 0]
                 layout = _Layout(pids, cols, sens, source, followed)
         self._cached = (name, self.version, layout)
         return layout
+
+    def _source(self, sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray | None:
+        """For tracks on sensor rows ``sens`` and person columns ``cols``: ``(sensors + 1,
+        persons)`` the track whose centre the full update uses for each sensor and person (-1:
+        the person's own), or None when two tracks of one sensor are on one person."""
+        if self._source_kernel is not None:
+            source = self._source_kernel(sens, cols, n_sensors, n_persons)
+            return None if source[0, 0] == -2 else source
+        # The full update matches one sensor after the other, each against the centres the
+        # sensors before it left: person c's centre for sensor s is that of its track from
+        # the last sensor before s that sees it, or its centre now.
+        track_of = np.full((n_sensors + 1, n_persons), -1, dtype=np.intp)
+        track_of[sens + 1, cols] = np.arange(len(sens))
+        # two tracks of one sensor on one person: let the assignment sort it out
+        if (np.bincount(sens * n_persons + cols, minlength=n_sensors * n_persons) > 1).any():
+            return None
+        last = np.maximum.accumulate(np.where(track_of >= 0, np.arange(n_sensors + 1)[:, None], 0), axis=0)
+        return np.ascontiguousarray(track_of[last, np.arange(n_persons)])
 
     def _drop_lost(self, now: float) -> list[int]:
         lost = [p.id for p in self.persons.values() if now - p.last_seen > self.grace_s]

@@ -85,9 +85,70 @@ def test_the_core_gives_the_same_scene_with_and_without_numba():
     scene = SimScene.around(4, 3.0, 3, seed=5)
     compiled, plain = FusionCore(scene.true_calibration("sim0")), FusionCore(scene.true_calibration("sim0"), compiled=False)
     assert compiled.compiled and not plain.compiled and plain.identity._steady is None  # the fallback
+    fused = []
+
+    def step_fused(*args, **kwargs):  # the steady steps' one call, counted
+        out = fusion_kernel.step_fused(*args, **kwargs)
+        fused.append(out[-1] is not None)
+        return out
+
+    compiled._kernel = type("Kernel", (), {name: staticmethod(getattr(fusion_kernel, name)) for name in fusion_kernel.__all__})
+    compiled._kernel.step_fused = staticmethod(step_fused)
     for a, b in step_side_by_side(scene, (compiled, plain), 120):
         np.testing.assert_array_equal(a.user_ids, b.user_ids)
         np.testing.assert_allclose(a.positions, b.positions, rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(a.confidence, b.confidence)
         np.testing.assert_array_equal(a.hands, b.hands)
     assert len(a) == 3
+    assert sum(fused) > 60  # most steps were steady, fused in the same call as their input
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_compiled_identity_tables_are_the_numpy_ones(seed):
+    from kuatro.identity import IdentityTracker
+
+    rng = np.random.default_rng(seed)
+    plain, compiled = IdentityTracker(compiled=False), IdentityTracker()
+    n_sensors, n_persons, n = int(rng.integers(1, 5)), int(rng.integers(1, 5)), int(rng.integers(1, 9))
+    sens, cols = rng.integers(0, n_sensors, n).astype(np.intp), rng.integers(0, n_persons, n).astype(np.intp)
+    a, b = plain._source(sens, cols, n_sensors, n_persons), compiled._source(sens, cols, n_sensors, n_persons)
+    assert (a is None) == (b is None)
+    if a is not None:
+        np.testing.assert_array_equal(a, b)
+    # the sensors whose assignment holds as it is, sensor by sensor
+    centres, pc = rng.normal(scale=0.4, size=(n, 3)), rng.normal(scale=0.4, size=(n_persons, 3))
+    order = np.argsort(sens, kind="stable").astype(np.intp)
+    starts = np.searchsorted(sens[order], np.arange(n_sensors + 1)).astype(np.intp)
+    own = np.where(rng.random(n) < 0.9, cols, -1)[order].astype(np.intp)
+    pa, pb, fa, fb = pc.copy(), pc.copy(), np.full(n_persons, -1, dtype=np.intp), np.full(n_persons, -1, dtype=np.intp)
+    assert plain._sensors_steady(centres, order, starts, 0, own, pa, fa) == compiled._sensors_steady(centres, order, starts, 0, own, pb, fb)
+    np.testing.assert_array_equal(pa, pb)
+    np.testing.assert_array_equal(fa, fb)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_fusing_from_the_table_is_fusing_the_gathered_rows(seed):
+    """A steady step reads its views from the track table as they are: the same bits as
+    gathering them into the output frame first."""
+    from kuatro.fusion import OUTLIER_M, SWAP_GAIN_M
+
+    rng = np.random.default_rng(seed)
+    rows = 10
+    positions, confidence = rng.normal(size=(rows, 25, 3)), rng.random((rows, 25))
+    confidence[confidence < 0.2] = 0.0
+    positions[rng.random((rows, 25)) < 0.05] = np.nan
+    matrix = np.tile(np.eye(4), (rows, 1, 1))
+    matrix[:, :3, :3] = np.linalg.qr(rng.normal(size=(rows, 3, 3)))[0]
+    matrix[:, :3, 3] = rng.normal(size=(rows, 3))
+    hands = rng.integers(0, 4, (rows, 2)).astype(np.int8)
+    fresh = np.sort(rng.choice(rows, 6, replace=False)).astype(np.intp)
+    k = fusion_kernel
+    pos, conf, seen_hands, centres = k._gather_tracks(positions, confidence, matrix, hands, fresh, k._TRUNK64)
+    np.testing.assert_array_equal(k._table_centres(positions, confidence, matrix, fresh, k._TRUNK64), centres)
+    gather, views = np.array([[0, 1, 2], [3, 4, 6], [5, 6, 6]], dtype=np.intp), np.array([3, 2, 1], dtype=np.intp)
+    weight, previous = rng.random(7), rng.normal(size=(3, 25, 3))
+    constants = (OUTLIER_M, SWAP_GAIN_M, k._LEFT64, k._RIGHT64, k._GROUP, k._TRUNK64, 4)
+    gathered = k._fuse_gathered(pos, conf, weight, seen_hands, gather, views, previous, *constants)
+    direct = k._fuse_table(positions, confidence, matrix, hands, fresh, weight, gather, views, previous, *constants)
+    for a, b in zip(gathered, direct):
+        np.testing.assert_array_equal(a, b)
