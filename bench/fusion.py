@@ -1,12 +1,13 @@
 """How long the fusion core's step takes, and how close its output is to the simulator's truth.
 
-    python bench/fusion.py [--sensors 8] [--dancers 6] [--seconds 6] [--seed 1]
+    python bench/fusion.py [--sensors 8] [--dancers 6] [--seconds 6] [--seed 1] [--rounds 5]
 
-A simulated performance of ``sensors`` × ``dancers`` feeds two cores in lockstep with the same
-messages: ``FusionCore`` and the per-person step it replaced (``bench/_fusion_reference.py``).
+A simulated performance of ``sensors`` × ``dancers`` is played to two cores, the same messages
+to each: ``FusionCore`` and the per-person step it replaced (``bench/_fusion_reference.py``).
 Each step (transform, identity, mirror check, fusion, hand votes, the scene frame) is timed with
-its input already received, the two alternating so that they share the machine's load; beside
-them, as a floor, a numpy confidence-weighted mean of the same ``(people, views, 25, 3)`` views.
+its input already received. The cores take turns playing the whole performance, ``rounds``
+times each, so that they share the machine's load; beside them, as a floor, a numpy
+confidence-weighted mean of the same ``(people, views, 25, 3)`` views.
 The fused error (median and p90, cm, tracked joints, each user against the nearest dancer) of
 both cores over the same steps shows that the faster step did not get worse.
 """
@@ -53,30 +54,56 @@ def timed(fn, *args):  # type: ignore[no-untyped-def]
     return out, time.perf_counter() - t0
 
 
-def run(sensors: int, dancers: int, seconds: float, seed: int) -> dict[str, dict[str, np.ndarray]]:
+def simulate(sensors: int, dancers: int, seconds: float, seed: int) -> tuple[SimScene, list[tuple[float, list, np.ndarray]]]:
+    """The performance as the cores will get it: for each step, its time, the messages that
+    came since the step before, and the dancers' true joints."""
     scene = SimScene.around(sensors, 3.0, dancers, seed)
-    cores = {"vectorised": FusionCore(scene.true_calibration("sim0")), "per person": ReferenceCore(scene.true_calibration("sim0"))}
-    figures: dict[str, dict[str, list]] = {name: {"time": [], "error": []} for name in [*cores, "numpy mean"]}
     clock = VirtualClock(0.0)
     merger = TimeMerger([s.captures(clock) for s in scene_sensors(scene)])
-    rng = np.random.default_rng(0)
-    pos = rng.normal(size=(dancers, sensors, N_JOINTS, 3))
-    w = rng.random((dancers, sensors, N_JOINTS))
+    steps = []
     for k in range(1, int(seconds * 30)):
         t = k / 30
         clock.sleep_until(t)
-        for capture in merger.pop_due(t):
-            for address, args in capture.messages:
-                for core in cores.values():
-                    core.receive_message(address, args, timetag=capture.timetag, arrival_t=capture.t)
-        truth = scene.truth(t)
-        for name, core in (cores.items() if k % 2 else reversed(cores.items())):
-            frame, dt = timed(core.step, t)
-            if t > 1.0:  # once every dancer is in
-                figures[name]["time"].append(dt)
-                figures[name]["error"].append(fused_errors(frame, truth))
-        _, dt = timed(lambda: np.einsum("pvj,pvjd->pjd", w, pos) / w.sum(axis=1)[..., None])
-        figures["numpy mean"]["time"].append(dt)
+        messages = [(address, args, c.timetag, c.t) for c in merger.pop_due(t) for address, args in c.messages]
+        steps.append((t, messages, scene.truth(t)))
+    return scene, steps
+
+
+def play(core, steps: list[tuple[float, list, np.ndarray]], *, errors: bool) -> tuple[list[float], list[np.ndarray]]:  # type: ignore[no-untyped-def]
+    """Feed ``core`` the whole performance; each step is timed with its input already received."""
+    times, errs = [], []
+    for t, messages, truth in steps:
+        for address, args, timetag, arrival in messages:
+            core.receive_message(address, args, timetag=timetag, arrival_t=arrival)
+        frame, dt = timed(core.step, t)
+        if t > 1.0:  # once every dancer is in
+            times.append(dt)
+            if errors:
+                errs.append(fused_errors(frame, truth))
+    return times, errs
+
+
+def run(sensors: int, dancers: int, seconds: float, seed: int, rounds: int = 5) -> dict[str, dict[str, np.ndarray]]:
+    """Each core plays the whole performance ``rounds`` times, a fresh core each time, the
+    cores taking turns (and the floor between them), so that all share the machine's load
+    while each step runs as it does in a server: after the previous step of the same core,
+    not after another core's (which would leave the caches full of the other's data)."""
+    scene, steps = simulate(sensors, dancers, seconds, seed)
+    makers = {"vectorised": FusionCore, "per person": ReferenceCore}
+    figures: dict[str, dict[str, list]] = {name: {"time": [], "error": []} for name in [*makers, "numpy mean"]}
+    rng = np.random.default_rng(0)
+    pos = rng.normal(size=(dancers, sensors, N_JOINTS, 3))
+    w = rng.random((dancers, sensors, N_JOINTS))
+    n_timed = sum(1 for t, _, _ in steps if t > 1.0)
+    for r in range(rounds):
+        for name in makers if r % 2 == 0 else reversed(list(makers)):
+            times, errs = play(makers[name](scene.true_calibration("sim0")), steps, errors=r < 2)
+            figures[name]["time"] += times
+            if r < 2:  # the same every round: two show that it is
+                figures[name]["error"] += errs
+        for _ in range(n_timed):
+            _, dt = timed(lambda: np.einsum("pvj,pvjd->pjd", w, pos) / w.sum(axis=1)[..., None])
+            figures["numpy mean"]["time"].append(dt)
     return {
         name: {"time": np.array(f["time"]), "error": np.concatenate(f["error"]) if f["error"] else np.zeros(0)}
         for name, f in figures.items()
@@ -89,10 +116,11 @@ def main() -> None:
     ap.add_argument("--dancers", type=int, default=6)
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=5, help="times each core plays the performance")
     args = ap.parse_args()
-    figures = run(args.sensors, args.dancers, args.seconds, args.seed)
+    figures = run(args.sensors, args.dancers, args.seconds, args.seed, args.rounds)
     new, old, floor = (float(np.median(figures[n]["time"])) for n in ("vectorised", "per person", "numpy mean"))
-    print(f"{args.sensors} sensors × {args.dancers} dancers, {len(figures['vectorised']['time'])} steps, seed {args.seed}")
+    print(f"{args.sensors} sensors × {args.dancers} dancers, {len(figures['vectorised']['time'])} steps ({args.rounds} rounds), seed {args.seed}")
     print(f"| {'step':<12} | {'median µs':>9} | {'p90 µs':>8} | {'÷ numpy mean':>12} | {'error median cm':>15} | {'p90 cm':>6} |")
     print(f"|{'-' * 14}|{'-' * 11}|{'-' * 10}|{'-' * 14}|{'-' * 17}|{'-' * 8}|")
     for name, f in figures.items():
