@@ -416,16 +416,9 @@ def _gather_tracks(
     return pos, conf, out_hands, _centres(pos[:n], conf[:n], trunk)
 
 
-def _step_in(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
-    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
-    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
-    cols: np.ndarray, sticky_m: float, match_m: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
-    """``_note_rows``, then ``_gather_tracks`` of the fresh rows, then — when the fresh rows
-    are those ``last_state`` had fresh and a layout is given — ``_steady`` of their centres
-    (1 steady, 0 not, -1 not tested): the step's input in one call."""
-    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+def _fresh_rows(rows: np.ndarray, state: np.ndarray, last_state: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The rows whose ``state`` is 1 (fresh), and whether the same rows were fresh in
+    ``last_state``, the step before (then the last step's layout may stand)."""
     n = 0
     for i in range(len(rows)):
         n += state[i] == 1
@@ -438,6 +431,21 @@ def _step_in(
             n += 1
         if same and (state[i] == 1) != (last_state[i] == 1):
             same = False
+    return fresh, same
+
+
+def _step_in(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
+    cols: np.ndarray, sticky_m: float, match_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
+    """``_note_rows``, then ``_gather_tracks`` of the fresh rows, then — when the fresh rows
+    are those ``last_state`` had fresh and a layout is given — ``_steady`` of their centres
+    (1 steady, 0 not, -1 not tested): the step's input in one call."""
+    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    fresh, same = _fresh_rows(rows, state, last_state)
+    n = len(fresh)
     pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
     steady = -1
     if same and len(sens) == n and n > 0:
@@ -538,18 +546,8 @@ def _step_fused(
     the positions, confidences and hands are ``_gather_tracks``' when ``gather_rows``, else
     empty too (the caller fuses from the table: ``_fuse_table``)."""
     state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
-    n = 0
-    for i in range(len(rows)):
-        n += state[i] == 1
-    fresh = np.empty(n, dtype=rows.dtype)
-    n = 0
-    same = len(last_state) == len(rows)
-    for i in range(len(rows)):
-        if state[i] == 1:
-            fresh[n] = rows[i]
-            n += 1
-        if same and (state[i] == 1) != (last_state[i] == 1):
-            same = False
+    fresh, same = _fresh_rows(rows, state, last_state)
+    n = len(fresh)
     n_joints = positions.shape[1]
     if same and len(sens) == n and n > 0:
         centres = _table_centres(positions, confidence, matrix, fresh, trunk)
@@ -683,6 +681,7 @@ if njit is not None:
     _fuse_rows = njit(cache=True, error_model="numpy")(_fuse_rows)
     _fuse_people = njit(cache=True, error_model="numpy")(_fuse_people)
     _note_rows = njit(cache=True, error_model="numpy")(_note_rows)
+    _fresh_rows = njit(cache=True, inline="always", error_model="numpy")(_fresh_rows)
     _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
     _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
     _steady = njit(cache=True, error_model="numpy")(_steady)
