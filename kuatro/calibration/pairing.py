@@ -50,12 +50,13 @@ class Track:
     def __len__(self) -> int:
         return len(self.t)
 
-    def at(self, times: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
+    def at(self, times: np.ndarray, max_gap_s: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Joints interpolated to ``times``: ``(positions (m, 25, 3), confidence (m, 25))``.
 
         Linear between the two captures around each time when they are at most ``max_gap_s``
         apart (a capture within 1 ms counts as exact); NaN and confidence 0 elsewhere. The
-        confidence is the lower of the two neighbours'.
+        confidence is the lower of the two neighbours'. ``max_gap_s`` may be one per time
+        ``(m,)``: every time is read on its own, so reads with different gaps share one call.
         """
         m = len(times)
         if len(self.t) == 0 or m == 0:
@@ -507,11 +508,13 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
     for sl in np.split(np.arange(len(frames.t)), bounds):  # each target track read once per step
         track = dst[int(frames.target_track[sl[0]])]
         at = frames.t[sl] + offset_s
-        pos, conf = track.at(at, max_interp_gap_s)
-        around, _ = track.at(np.concatenate([at + h, at - h]), max_interp_gap_s + 2 * h)
-        q.append(pos)
-        q_conf.append(conf)
-        vel.append((around[: len(at)] - around[len(at) :]) / (2 * h))
+        m = len(at)
+        # the joints at the times and a frame either side (for the velocity), in one read
+        gaps = np.concatenate([np.full(m, max_interp_gap_s), np.full(2 * m, max_interp_gap_s + 2 * h)])
+        read, conf = track.at(np.concatenate([at, at + h, at - h]), gaps)
+        q.append(read[:m])
+        q_conf.append(conf[:m])
+        vel.append((read[m : 2 * m] - read[2 * m :]) / (2 * h))
     qa, va = np.concatenate(q), np.concatenate(vel)
     w = frames.source_conf * np.concatenate(q_conf)
     ok = (w > 0) & _finite(frames.source) & _finite(qa) & _finite(va)
@@ -560,14 +563,16 @@ def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, m
     step reads the target tracks again at the new offset. With ``with_matrix``, also the last
     refitted rigid matrix (the given one when there was none).
     """
-    # Velocities from smoothed tracks: a difference of raw noisy captures is mostly noise.
-    dst_s = [tr.smoothed() for tr in dst]
     start = matrix
     offset, stderr = 0.0, np.inf
     if rows is None:  # the source captures on a grid that gives about 600 before the gate
         stride = max(1, sum(len(tr) for tr in src) // 600)
         rows = _Rows.of(_candidates(src, dst, max_interp_gap_s, 0.0, stride))
     frames = _offset_frames(rows, matrix, gate_m)
+    # Velocities from smoothed tracks: a difference of raw noisy captures is mostly noise.
+    # (only the tracks the frames read: the others are never looked at)
+    used = set() if frames is None else set(np.unique(frames.target_track).tolist())
+    dst_s = [tr.smoothed() if k in used else tr for k, tr in enumerate(dst)]
     for _ in range(8 if frames is not None else 0):
         assert frames is not None
         step = _offset_step(frames, dst_s, matrix, offset, max_interp_gap_s)

@@ -23,6 +23,22 @@ def test_interpolation_reaches_the_other_sensors_capture_time() -> None:
     assert np.isnan(outside).all() and (c_out == 0).all()
 
 
+def test_a_read_with_a_gap_per_time_is_the_reads_with_each_gap() -> None:
+    """The offset estimate reads a track at three sets of times with two gaps in one call."""
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0, 3, 80))
+    t = t[np.concatenate([[True], np.diff(t) > 1e-3])]
+    pos = rng.normal(0, 1, (len(t), 25, 3))
+    pos[rng.random((len(t), 25)) < 0.1] = np.nan
+    track = Track("b", 0, t, pos, rng.uniform(0, 1, (len(t), 25)))
+    a, b = rng.uniform(-0.2, 3.2, 40), rng.uniform(-0.2, 3.2, 30)
+    both, c_both = track.at(np.concatenate([a, b]), np.concatenate([np.full(40, 0.04), np.full(30, 0.11)]))
+    pa, ca = track.at(a, 0.04)
+    pb, cb = track.at(b, 0.11)
+    np.testing.assert_array_equal(both, np.concatenate([pa, pb]))
+    np.testing.assert_array_equal(c_both, np.concatenate([ca, cb]))
+
+
 def _records(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], pose_a: np.ndarray, pose_b: np.ndarray,
              *, offset_s: float = 0.016, seconds: float = 12.0) -> list[tuple[float, str, tuple]]:  # fmt: skip
     """Sensor a sees two dancers and a bystander; sensor b (frames ``offset_s`` later, other user
