@@ -51,20 +51,24 @@ def robust_fit(
        For Gaussian noise in 3-D the median distance is ≈1.54 σ, so ``k = 3`` keeps ≈4.6 σ.
     """
     n = len(source)
-    keep = weight > 0
+    weighted = weight > 0
+    every = bool(weighted.all())  # (pairs from pairing all have weight: no mask to apply)
+    keep = weighted
     if start is not None:
-        keep = start & (weight > 0)
+        keep = start & weighted
     elif body is not None and ransac > 0:
-        bodies = np.unique(body[keep])
+        bodies = np.unique(body if every else body[keep])
         if len(bodies) > 1:
-            keep = _ransac_bodies(source, target, weight, body, bodies, ransac, seed) & (weight > 0)
+            keep = _ransac_bodies(source, target, weight, body, bodies, ransac, seed) & weighted
     first = keep
     threshold = np.inf
     matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
     for _ in range(refits):
         d = residuals(matrix, source, target)
-        threshold = max(floor_m, k * float(np.median(d[weight > 0])))
-        new_keep = (d <= threshold) & (weight > 0)
+        threshold = max(floor_m, k * float(np.median(d if every else d[weighted])))
+        new_keep = d <= threshold
+        if not every:
+            new_keep &= weighted
         if new_keep.sum() < max(12, n // 10):  # too few left: trimming has gone wrong; stop
             break
         if np.array_equal(new_keep, keep):

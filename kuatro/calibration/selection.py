@@ -104,10 +104,13 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], eval
     # Row 0: every pair (the in-sample fit); then each fold's training part, of each kind.
     rows = [np.ones(len(pairs), dtype=bool)]
     tests: list[tuple[int, np.ndarray]] = []  # (kind, test mask) per row after the first
+    _, inv = np.unique(pairs.body, return_inverse=True)
     for kind, fold_of in enumerate((by_time, by_region)):
+        body_fold = np.zeros(inv.max() + 1 if len(inv) else 0, dtype=fold_of.dtype)
+        body_fold[inv] = fold_of  # a fold holds whole skeleton pairs (``folds``)
         for f in np.unique(fold_of):
             test = fold_of == f
-            if len(np.unique(pairs.body[~test])) < 3:
+            if np.count_nonzero(body_fold != f) < 3:  # skeleton pairs left to train on
                 continue
             rows.append(~test)
             tests.append((kind, test & mask))
