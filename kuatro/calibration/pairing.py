@@ -26,7 +26,7 @@ from ..wire.protocol import Joints, LostUser, parse_client_message
 from .base import PointPairs
 from .rigid import apply, fit_model, residuals
 from .robust import robust_fit
-from .subsets import transform_many
+from .subsets import sum3, transform_many
 
 SCORE_FRAMES = 600  # frames on which the proposals of pair_sensors are compared
 OFFSET_FRAMES = 1200  # candidate frames the clock offset is estimated from (~600 pair)
@@ -197,9 +197,9 @@ def read_observations(paths: Iterable[str | Path]) -> Observations:
 
 
 def _finite(points: np.ndarray) -> np.ndarray:
-    """``(..., 3)`` → ``(...)``: all three coordinates finite (a matrix product: numpy is
-    several times slower at reducing over three values)."""
-    return np.isfinite(points @ np.ones(3))
+    """``(..., 3)`` → ``(...)``: all three coordinates finite (a matrix product, ``sum3``:
+    numpy is several times slower at reducing over three values)."""
+    return np.isfinite(sum3(points))
 
 
 @dataclass(frozen=True)
@@ -332,7 +332,7 @@ def _frame_costs(matrices: np.ndarray, rows: _Rows) -> np.ndarray:
     moved -= rows.target.reshape(-1, 1, 3)
     np.square(moved, out=moved)
     # (K, R, 25) squared: the median of the squares is the square of the median
-    d2 = np.ascontiguousarray((moved @ np.ones(3)).T).reshape(len(matrices), len(rows), N_JOINTS)
+    d2 = np.ascontiguousarray(sum3(moved).T).reshape(len(matrices), len(rows), N_JOINTS)
     valid = rows.weight > 0  # (joints with a weight are finite on both sides)
     d2[:, ~valid] = np.inf
     n = valid.sum(axis=1)

@@ -136,4 +136,12 @@ def residuals_many(matrices: np.ndarray, source: np.ndarray, target: np.ndarray)
     diff = transform_many(matrices, source)
     diff -= target[:, None, :]
     np.square(diff, out=diff)
-    return np.sqrt(diff @ np.ones(3)).T
+    return np.sqrt(sum3(diff)).T
+
+
+def sum3(a: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` → ``(...)``: the sum over the last axis, as ``a @ np.ones(3)`` (the same
+    values: one matrix-vector product over rows of three). Flattened to two dimensions first:
+    numpy multiplies a stack of ``(K, 3)`` by a vector in its own loop, several times slower
+    than the one BLAS call over every row (issue 10)."""
+    return (a.reshape(-1, 3) @ np.ones(3)).reshape(a.shape[:-1])

@@ -169,3 +169,15 @@ def test_proposals_judged_in_one_batch_keep_the_frames_each_would_alone(make_dan
     # under the truth every shared instant of both dancers pairs (the target's first capture is
     # 4 ms after the source's sixth: that instant has nothing to interpolate from)
     assert keep[0].sum() == 2 * (len(times) - 6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31), shape=st.sampled_from([(1,), (7,), (40, 1), (300, 9), (12, 25)]))
+def test_the_sum_over_xyz_is_the_product_with_ones_it_replaced(seed: int, shape: tuple[int, ...]) -> None:
+    """sum3 flattens a stack before its matrix-vector product: bit for bit the same sums."""
+    from kuatro.calibration.subsets import sum3
+
+    rng = np.random.default_rng(seed)
+    a = rng.random(shape + (3,)) * 10.0 ** rng.integers(-6, 4, shape + (3,))
+    a[rng.random(shape + (3,)) < 0.05] = np.nan
+    np.testing.assert_array_equal(sum3(a), a @ np.ones(3))
