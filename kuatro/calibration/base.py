@@ -12,6 +12,13 @@ from ..errors import CalibrationError
 from ..options import NoOptions, build_options
 
 
+def rows_where(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``a[mask]`` for a boolean ``mask`` over the first axis: the same copy, several times
+    faster for rows of a few values (``np.compress`` copies whole rows; boolean indexing goes
+    element by element). Issue 10: the trimmed refits gather their inliers at every step."""
+    return np.compress(mask, a, axis=0)
+
+
 @dataclass(frozen=True)
 class PointPairs:
     """Corresponding joint positions seen by two sensors at the same instant.

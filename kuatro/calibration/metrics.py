@@ -13,9 +13,12 @@ from .rigid import fitness_of_mse, residuals
 
 def subset(pairs: PointPairs, mask: np.ndarray) -> PointPairs:
     """The pairs where ``mask`` is true (a boolean or index array)."""
+    mask = np.asarray(mask)
+    if mask.dtype == bool:
+        mask = np.flatnonzero(mask)  # (indices gather rows several times faster than a mask)
     return PointPairs(
-        source=pairs.source[mask], target=pairs.target[mask], weight=pairs.weight[mask],
-        t=pairs.t[mask], joint=pairs.joint[mask], body=pairs.body[mask],
+        source=pairs.source.take(mask, axis=0), target=pairs.target.take(mask, axis=0), weight=pairs.weight.take(mask),
+        t=pairs.t.take(mask), joint=pairs.joint.take(mask), body=pairs.body.take(mask),
     )  # fmt: skip
 
 

@@ -23,7 +23,7 @@ from ..errors import BadInput
 from ..skeleton import N_JOINTS
 from ..take import read_take
 from ..wire.protocol import Joints, LostUser, parse_client_message
-from .base import PointPairs
+from .base import PointPairs, rows_where
 from .rigid import apply, fit_model, residuals
 from .robust import robust_fit
 from .subsets import sum3, transform_many
@@ -245,7 +245,8 @@ def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float, off
             if good.sum() < 3:
                 continue
             a, idx = src[i], sel[good]
-            found[i, j] = Candidate(i, j, a.t[idx], a.positions[idx], a.confidence[idx], pos[good], conf[good])
+            found[i, j] = Candidate(i, j, a.t[idx], a.positions[idx], a.confidence[idx], rows_where(pos, good),
+                                    rows_where(conf, good))  # fmt: skip
     return [found[key] for key in sorted(found)]  # by source track, then target track
 
 
@@ -271,7 +272,8 @@ def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray
     ok = (w > 0) & _finite(c.source[f]) & _finite(c.target[f])
     fi, ji = np.nonzero(ok)
     flat = ok.ravel()  # (a mask over flattened rows gathers faster than two index arrays; same order)
-    return c.source[f].reshape(-1, 3)[flat], c.target[f].reshape(-1, 3)[flat], w.ravel()[flat], c.t[f][fi], ji, f[fi]
+    return (rows_where(c.source[f].reshape(-1, 3), flat), rows_where(c.target[f].reshape(-1, 3), flat),
+            rows_where(w.ravel(), flat), c.t[f][fi], ji, f[fi])  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -376,7 +378,8 @@ def _pairs_of(rows: _Rows, keep: np.ndarray) -> tuple[np.ndarray, ...]:
     fi, ji = np.nonzero(w > 0)
     flat = (w > 0).ravel()
     t = np.concatenate([c.t for c in rows.cands])[r] if len(r) else np.zeros(0)
-    return rows.source[r].reshape(-1, 3)[flat], rows.target[r].reshape(-1, 3)[flat], w.ravel()[flat], t[fi], ji, fi
+    return (rows_where(rows.source[r].reshape(-1, 3), flat), rows_where(rows.target[r].reshape(-1, 3), flat),
+            rows_where(w.ravel(), flat), t[fi], ji, fi)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .base import rows_where
 from .rigid import fit_model, residuals
 from .subsets import fit_rigid_groups, residuals_many
 
@@ -62,7 +63,7 @@ def robust_fit(
             keep = _ransac_bodies(source, target, weight, body, bodies, ransac, seed) & weighted
     first = keep
     threshold = np.inf
-    matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
+    matrix = fit_model(model, *(rows_where(a, keep) for a in (source, target, weight)), max_strain=max_strain)
     for _ in range(refits):
         d = residuals(matrix, source, target)
         threshold = max(floor_m, k * float(np.median(d if every else d[weighted])))
@@ -74,7 +75,7 @@ def robust_fit(
         if np.array_equal(new_keep, keep):
             break
         keep = new_keep
-        matrix = fit_model(model, source[keep], target[keep], weight[keep], max_strain=max_strain)
+        matrix = fit_model(model, *(rows_where(a, keep) for a in (source, target, weight)), max_strain=max_strain)
     return RobustFit(matrix=matrix, inliers=keep, threshold_m=float(threshold), start=first)
 
 

@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .base import PointPairs
+from .base import PointPairs, rows_where
 from .metrics import subset, tracked_in_both
 from .rigid import residuals
 
@@ -118,10 +118,10 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], eval
     out: dict[str, HeldOut] = {}
     for name, fit in fitters.items():
         matrices = _fit_rows(fit, pairs, train)
-        in_sample = residuals(matrices[0], pairs.source[mask], pairs.target[mask])
+        in_sample = residuals(matrices[0], rows_where(pairs.source, mask), rows_where(pairs.target, mask))
         kinds: list[list[np.ndarray]] = [[], []]
         for m, (kind, sel) in zip(matrices[1:], tests):
-            kinds[kind].append(residuals(m, pairs.source[sel], pairs.target[sel]))
+            kinds[kind].append(residuals(m, rows_where(pairs.source, sel), rows_where(pairs.target, sel)))
         # (the folds of one kind partition the pairs: the order of the residuals does not
         # change their RMS or median)
         time_d, region_d = (np.concatenate(k) if k else np.zeros(0) for k in kinds)
