@@ -19,6 +19,20 @@ def rows_where(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.compress(mask, a, axis=0)
 
 
+def unique_ints(x: np.ndarray, *, return_inverse: bool = False) -> Any:
+    """``np.unique(x, return_inverse=...)`` of integers such as skeleton-pair numbers: the same
+    arrays, by counting when the values are non-negative and dense (numpy sorts or hashes; a
+    count is several times faster, and every robust fit and fold asks for them: issue 10)."""
+    x = np.asarray(x)
+    if x.ndim != 1 or x.dtype.kind not in "iu" or not len(x) or x.min() < 0 or x.max() > 4 * len(x) + 1024:
+        return np.unique(x, return_inverse=return_inverse)
+    present = np.bincount(x) > 0
+    values = np.flatnonzero(present).astype(x.dtype, copy=False)
+    if not return_inverse:
+        return values
+    return values, (np.cumsum(present) - 1)[x]
+
+
 @dataclass(frozen=True)
 class PointPairs:
     """Corresponding joint positions seen by two sensors at the same instant.

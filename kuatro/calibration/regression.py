@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..skeleton import N_JOINTS
-from .base import PointPairs
+from .base import PointPairs, unique_ints
 from .rigid import to_matrix
 
 
@@ -31,7 +31,7 @@ class RegressionFit:
 def per_body_arrays(pairs: PointPairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Scatter pairs into ``(bodies, 25, 3)`` source and target arrays and a ``(bodies, 25)``
     mask of present joints."""
-    bodies, inv = np.unique(pairs.body, return_inverse=True)
+    bodies, inv = unique_ints(pairs.body, return_inverse=True)
     v = np.zeros((len(bodies), N_JOINTS, 3))
     vp = np.zeros((len(bodies), N_JOINTS, 3))
     mask = np.zeros((len(bodies), N_JOINTS), dtype=bool)
@@ -63,7 +63,7 @@ class PerBody:
 
 def per_body(pairs: PointPairs, *, outlier_m: float = 0.10, min_joints: int = 6) -> PerBody:
     """Each skeleton pair's estimate, vectorised over them (no loop over skeletons or joints)."""
-    bodies = np.unique(pairs.body)
+    bodies = unique_ints(pairs.body)
     v, vp, mask = per_body_arrays(pairs)
     # The outlier rule (§3.2): compare each joint's distance from its skeleton's centre.
     c, cp = _centres(v, mask), _centres(vp, mask)

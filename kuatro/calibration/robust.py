@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import rows_where
+from .base import rows_where, unique_ints
 from .rigid import fit_model, residuals
 from .subsets import fit_rigid_groups, residuals_many
 
@@ -58,7 +58,7 @@ def robust_fit(
     if start is not None:
         keep = start & weighted
     elif body is not None and ransac > 0:
-        bodies = np.unique(body if every else body[keep])
+        bodies = unique_ints(body if every else body[keep])
         if len(bodies) > 1:
             keep = _ransac_bodies(source, target, weight, body, bodies, ransac, seed) & weighted
     first = keep

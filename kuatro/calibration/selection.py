@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .base import PointPairs, rows_where
+from .base import PointPairs, rows_where, unique_ints
 from .metrics import subset, tracked_in_both
 from .rigid import residuals
 
@@ -49,7 +49,7 @@ class HeldOut:
 
 def folds(pairs: PointPairs, *, time_folds: int = 5, region_folds: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Fold numbers per pair: ``(by time span, by region)``. Whole skeleton pairs stay together."""
-    bodies, inv = np.unique(pairs.body, return_inverse=True)
+    bodies, inv = unique_ints(pairs.body, return_inverse=True)
     counts = np.bincount(inv)
     t_body = np.bincount(inv, weights=pairs.t) / counts
     centre = np.stack([np.bincount(inv, weights=pairs.target[:, k]) / counts for k in range(3)], axis=1)
@@ -89,7 +89,7 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], eval
     nine times (issue 10: 500 bodies made the choice most of a calibration's time). A fitter
     with ``fit_rows`` (``RowsFitter``) gets the whole set and every fold's training part in one
     call."""
-    bodies = np.unique(pairs.body)
+    bodies = unique_ints(pairs.body)
     if len(bodies) > max_bodies:
         chosen = bodies[np.linspace(0, len(bodies) - 1, max_bodies).round().astype(int)]
         sel = np.isin(pairs.body, chosen)
@@ -104,7 +104,7 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], eval
     # Row 0: every pair (the in-sample fit); then each fold's training part, of each kind.
     rows = [np.ones(len(pairs), dtype=bool)]
     tests: list[tuple[int, np.ndarray]] = []  # (kind, test mask) per row after the first
-    _, inv = np.unique(pairs.body, return_inverse=True)
+    _, inv = unique_ints(pairs.body, return_inverse=True)
     for kind, fold_of in enumerate((by_time, by_region)):
         body_fold = np.zeros(inv.max() + 1 if len(inv) else 0, dtype=fold_of.dtype)
         body_fold[inv] = fold_of  # a fold holds whole skeleton pairs (``folds``)

@@ -181,3 +181,20 @@ def test_the_sum_over_xyz_is_the_product_with_ones_it_replaced(seed: int, shape:
     a = rng.random(shape + (3,)) * 10.0 ** rng.integers(-6, 4, shape + (3,))
     a[rng.random(shape + (3,)) < 0.05] = np.nan
     np.testing.assert_array_equal(sum3(a), a @ np.ones(3))
+
+
+@settings(max_examples=80, deadline=None)
+@given(values=st.lists(st.integers(-3, 5000), min_size=0, max_size=300))
+def test_unique_skeleton_numbers_by_counting_are_np_unique(values: list[int]) -> None:
+    """base.unique_ints counts where it can: the same values, order, dtype and inverse."""
+    from kuatro.calibration.base import rows_where, unique_ints
+
+    x = np.array(values, dtype=np.intp)
+    np.testing.assert_array_equal(unique_ints(x), np.unique(x))
+    assert unique_ints(x).dtype == np.unique(x).dtype
+    got, inv = unique_ints(x, return_inverse=True)
+    want, want_inv = np.unique(x, return_inverse=True)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(inv, want_inv)
+    mask = x % 3 == 0
+    np.testing.assert_array_equal(rows_where(np.stack([x, -x], axis=1), mask), np.stack([x, -x], axis=1)[mask])
