@@ -89,7 +89,10 @@ def _ransac_bodies(
     and the winner's inliers are then found among all pairs."""
     rng = np.random.default_rng(seed)
     picks = rng.choice(bodies, size=min(tries, len(bodies)), replace=False)
-    order = np.argsort(body, kind="stable")
+    # the picked skeleton pairs' rows, grouped by skeleton pair, each group in row order
+    # (sorting only those rows, not every body number: issue 10)
+    rows = np.flatnonzero(np.isin(body, picks, kind="table"))
+    order = rows[np.argsort(body[rows], kind="stable")]
     starts = np.searchsorted(body[order], picks)
     ends = np.searchsorted(body[order], picks, side="right")
     sample = np.linspace(0, len(source) - 1, min(score_pairs, len(source))).round().astype(np.intp)
