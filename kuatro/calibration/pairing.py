@@ -77,31 +77,33 @@ class Track:
         # are then the one capture (p + α·0 is p exactly, and NaN where p is), so every row is
         # one expression over whole arrays (issue 10: masked row copies cost more than the maths).
         lo, hi = np.where(alpha == 1.0, hi, lo), np.where(alpha == 0.0, lo, hi)
-        p0 = self.positions[lo]
-        p = self.positions[hi] - p0
+        # (take: the same rows as fancy indexing, faster)
+        p0 = self.positions.take(lo, axis=0)
+        p = self.positions.take(hi, axis=0) - p0
         p *= alpha[:, None, None]
         p += p0
-        c = np.minimum(self.confidence[lo], self.confidence[hi])
+        c = np.minimum(self.confidence.take(lo, axis=0), self.confidence.take(hi, axis=0))
         if not ok.all():
             p[~ok] = np.nan
             c[~ok] = 0.0
-        c[~_finite(p)] = 0.0
+        np.copyto(c, 0.0, where=~_finite(p))
         return p, c
 
     def smoothed(self, frames: int = 7) -> Track:
         """A centred moving average over ``frames`` captures (NaN-aware), same times."""
-        ok = np.isfinite(self.positions).all(axis=2) & (self.confidence > 0)
+        ok = _finite(self.positions) & (self.confidence > 0)
         x = np.where(ok[..., None], self.positions, 0.0)
         pad = frames // 2
+        idx = np.arange(len(x))
+        lo, hi = np.clip(idx - pad, 0, len(x)), np.clip(idx + pad + 1, 0, len(x))
 
         def run(a: np.ndarray) -> np.ndarray:
-            c = np.cumsum(np.concatenate([np.zeros((1,) + a.shape[1:]), a]), axis=0)
-            idx = np.arange(len(a))
-            lo, hi = np.clip(idx - pad, 0, len(a)), np.clip(idx + pad + 1, 0, len(a))
-            return c[hi] - c[lo]
+            c = np.zeros((len(a) + 1,) + a.shape[1:])  # a running sum from 0
+            np.cumsum(a, axis=0, out=c[1:])
+            return c.take(hi, axis=0) - c.take(lo, axis=0)
         n = run(ok.astype(float))
         pos = run(x) / np.maximum(n, 1)[..., None]
-        pos[n == 0] = np.nan
+        np.copyto(pos, np.nan, where=(n == 0)[..., None])
         return Track(self.client_id, self.user_id, self.t, pos, np.where(n > 0, self.confidence, 0.0))
 
 
