@@ -247,8 +247,8 @@ def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float, off
             if good.sum() < 3:
                 continue
             a, idx = src[i], sel[good]
-            found[i, j] = Candidate(i, j, a.t[idx], a.positions[idx], a.confidence[idx], rows_where(pos, good),
-                                    rows_where(conf, good))  # fmt: skip
+            found[i, j] = Candidate(i, j, a.t[idx], a.positions.take(idx, axis=0), a.confidence.take(idx, axis=0),
+                                    rows_where(pos, good), rows_where(conf, good))  # fmt: skip
     return [found[key] for key in sorted(found)]  # by source track, then target track
 
 
@@ -263,18 +263,20 @@ def _thin(cands: list[Candidate], frames: int) -> list[Candidate]:
     out = []
     for c in cands:
         f = np.flatnonzero(np.round(c.t * 30.0).astype(np.int64) % stride == 0)
-        out.append(Candidate(c.source_track, c.target_track, c.t[f], c.source[f], c.source_conf[f], c.target[f], c.target_conf[f]))
+        parts = (a.take(f, axis=0) for a in (c.source, c.source_conf, c.target, c.target_conf))
+        out.append(Candidate(c.source_track, c.target_track, c.t[f], *parts))
     return out
 
 
 def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Joint pairs of some frames of a candidate: source, target, weight, t, joint, frame."""
     f = np.arange(len(c.t)) if frames is None else frames
-    w = c.source_conf[f] * c.target_conf[f]
-    ok = (w > 0) & _finite(c.source[f]) & _finite(c.target[f])
+    source, target = c.source.take(f, axis=0), c.target.take(f, axis=0)
+    w = c.source_conf.take(f, axis=0) * c.target_conf.take(f, axis=0)
+    ok = (w > 0) & _finite(source) & _finite(target)
     fi, ji = np.nonzero(ok)
     flat = ok.ravel()  # (a mask over flattened rows gathers faster than two index arrays; same order)
-    return (rows_where(c.source[f].reshape(-1, 3), flat), rows_where(c.target[f].reshape(-1, 3), flat),
+    return (rows_where(source.reshape(-1, 3), flat), rows_where(target.reshape(-1, 3), flat),
             rows_where(w.ravel(), flat), c.t[f][fi], ji, f[fi])  # fmt: skip
 
 
