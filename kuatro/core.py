@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -287,48 +286,6 @@ class FusionCore:
         table.positions[r], table.confidence[r], table.t[r] = positions, confidence, t
         client.frames += 1
         self.stats.frames_in += 1
-
-    def receive_checked_batch(
-        self, client_ids: Sequence[str], user_ids: Sequence[int], values: np.ndarray, timetags: Sequence[float | None],
-        arrivals: Sequence[float], senders: Sequence[str],
-    ) -> None:  # fmt: skip
-        """``receive_checked_joints`` of ``m`` skeletons in arrival order, ``values`` ``(m, 25,
-        4)`` (x, y, z, confidence): the same checks, counters, late and too-many-bodies rules and
-        tracks, with one array write for all the skeletons taken instead of two per skeleton."""
-        table, stats, clients = self._table, self.stats, self.clients
-        taken: dict[int, int] = {}  # row → the item it takes (the newest good one)
-        times: dict[int, float] = {}  # row → its capture time so far in this batch
-        for i, (client_id, user_id, timetag, arrival_t, sender) in enumerate(zip(client_ids, user_ids, timetags, arrivals, senders)):
-            stats.messages += 1
-            client = clients.get(client_id)
-            if client is None or client.host != host_of(sender):
-                try:  # refused as one at a time: before it touches a track
-                    self._receive(Joints(client_id, user_id, values[i, :, :3], values[i, :, 3]), timetag, arrival_t, sender)
-                except BadInput as e:
-                    self.bad_input(e, sender)
-                continue
-            client.last_data = arrival_t
-            t = self._server_time(client, timetag, arrival_t)
-            key = (client_id, user_id)
-            r = table.row.get(key)
-            if r is None:
-                limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
-                if table.per_client.get(client_id, 0) >= limit:
-                    self.bad_input(BadInput("too-many-bodies", f"client {short(client_id)} reports more than {limit} bodies ({client.sensor_type})"), sender)
-                    continue
-                r = table.add(key, self._output_matrix(client_id))
-            elif not t >= times.get(r, table.t[r]):
-                stats.late += 1
-                continue  # a late frame: the newest data wins (STYLE.md, time)
-            times[r], taken[r] = t, i
-            client.frames += 1
-            stats.frames_in += 1
-        if taken:
-            rows = np.fromiter(taken, dtype=np.intp, count=len(taken))
-            items = np.fromiter(taken.values(), dtype=np.intp, count=len(taken))
-            table.positions[rows] = values[items, :, :3]
-            table.confidence[rows] = values[items, :, 3]
-            table.t[rows] = [times[r] for r in taken]
 
     def superseded_joints(self, client_id: str, sender: str, arrival_t: float) -> None:
         """A good skeleton that a newer one of its track replaced before any step used it:

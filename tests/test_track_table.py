@@ -1,11 +1,9 @@
 """The fusion core's track table (``kuatro.tracks``): rows come and go, grow past their first
-capacity, and the batched receive gives what receiving one skeleton at a time gives."""
+capacity."""
 
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from bodies import body_at
 from kuatro.calibration.file import CalibrationSet, SensorCalibration
@@ -53,41 +51,3 @@ def test_more_tracks_than_the_first_capacity_are_all_fused():
     for u in range(3):
         np.testing.assert_allclose(frame.positions[u], body_at(3.0 * u, 2.0), atol=1e-12)
 
-
-item = st.tuples(
-    st.sampled_from(["k0", "k1", "k2", "ghost"]),  # ghost: never registered
-    st.integers(0, 4),  # more bodies than the sensor type may report
-    st.floats(0.0, 1.0),  # capture time: some come late
-    st.sampled_from([SENDER, SENDER, SENDER, "10.0.0.9:9000"]),  # some from the wrong host
-)
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.lists(item, max_size=12), min_size=1, max_size=5))
-def test_the_batched_receive_is_the_one_at_a_time_receive(batches):
-    one, batched = _core(), _core()
-    rng = np.random.default_rng(len(batches))
-    for b, batch in enumerate(batches):
-        values = rng.random((len(batch), 25, 4))
-        arrival = 2.0 + b
-        for (client, user, timetag, sender), v in zip(batch, values):
-            one.receive_checked_joints(
-                client, user, v[:, :3], v[:, 3], timetag=timetag + b, arrival_t=arrival, sender=sender
-            )
-        batched.receive_checked_batch(
-            [i[0] for i in batch], [i[1] for i in batch], values, [i[2] + b for i in batch], [arrival] * len(batch),
-            [i[3] for i in batch],
-        )  # fmt: skip
-        assert list(one.tracks) == list(batched.tracks)
-        for key in one.tracks:
-            a, c = one.tracks[key], batched.tracks[key]
-            np.testing.assert_array_equal(a.positions, c.positions)
-            np.testing.assert_array_equal(a.confidence, c.confidence)
-            assert a.t == c.t
-        assert one.stats == batched.stats
-        assert {k: (c.frames, c.offset_s, c.last_data) for k, c in one.clients.items()} == {
-            k: (c.frames, c.offset_s, c.last_data) for k, c in batched.clients.items()
-        }
-        fa, fb = one.step(arrival), batched.step(arrival)
-        np.testing.assert_array_equal(fa.user_ids, fb.user_ids)
-        np.testing.assert_array_equal(fa.positions, fb.positions)
