@@ -306,29 +306,14 @@ def _fuse_people(
 
 
 def _centres(positions: np.ndarray, confidence: np.ndarray, trunk: np.ndarray) -> np.ndarray:
-    """``skeleton.body_centres``: the mean of the reported trunk joints, else of all reported."""
-    n, n_joints = confidence.shape
-    out = np.full((n, 3), np.nan)
-    is_trunk = np.zeros(n_joints, dtype=np.bool_)
-    for j in trunk:
-        is_trunk[j] = True
+    """``skeleton.body_centres``: the mean of the reported trunk joints, else of all reported
+    (``_table_centres`` of every row under the identity, which changes no finite value)."""
+    n = confidence.shape[0]
+    eye = np.zeros((n, 4, 4))
     for i in range(n):
-        for only_trunk in (True, False):
-            x0 = x1 = x2 = 0.0
-            count = 0
-            for j in range(n_joints):
-                if only_trunk and not is_trunk[j]:
-                    continue
-                a, b, c = positions[i, j, 0], positions[i, j, 1], positions[i, j, 2]
-                if confidence[i, j] > 0 and math.isfinite(a + b + c):
-                    x0 += a
-                    x1 += b
-                    x2 += c
-                    count += 1
-            if count:
-                out[i, 0], out[i, 1], out[i, 2] = x0 / count, x1 / count, x2 / count
-                break
-    return out
+        for d in range(4):
+            eye[i, d, d] = 1.0
+    return _table_centres(positions, confidence, eye, np.arange(n), trunk)
 
 
 def _votes(states: np.ndarray, present: np.ndarray, n_states: int) -> np.ndarray:
@@ -501,8 +486,9 @@ def _fuse_table(
 
 
 def _table_centres(positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, fresh: np.ndarray, trunk: np.ndarray) -> np.ndarray:
-    """``_centres`` of ``_gather_tracks``' positions, from the table: only the joints it reads
-    are taken into the output frame (the same operations, the same bits)."""
+    """The body centres (``skeleton.body_centres``: the mean of the reported trunk joints, else
+    of all reported) of the table's ``fresh`` rows, each joint taken into the output frame as
+    ``_gather_tracks`` does: only the joints it reads (the same operations, the same bits)."""
     n, n_joints = len(fresh), positions.shape[1]
     out = np.full((n, 3), np.nan)
     is_trunk = np.zeros(n_joints, dtype=np.bool_)
@@ -581,24 +567,29 @@ def _steady(
     """``IdentityTracker._unchanged``'s test: every track's own person, ahead by ``sticky_m``,
     is within ``match_m`` and nearer than any other person (the centre each person has for the
     track's sensor: track ``source[sensor, person]``'s, or ``start`` where -1)."""
+    d = np.empty(start.shape[0])
     for i in range(len(sens)):
-        s, own = sens[i], cols[i]
-        current, other = math.nan, math.inf
+        s = sens[i]
         for c in range(start.shape[0]):
             k = source[s, c]
-            if k >= 0:
-                d = _dist(centres, i, centres, k)
-            else:
-                d = _dist(centres, i, start, c)
-            if c == own:
-                current = d - sticky_m
-            elif d != d:  # NaN: numpy's min is NaN, and no comparison with it holds
-                return False
-            elif d < other:
-                other = d
-        if not (current <= match_m and current < other):
+            d[c] = _dist(centres, i, centres, k) if k >= 0 else _dist(centres, i, start, c)
+        if not _nearest_own(d, cols[i], sticky_m, match_m):
             return False
     return True
+
+
+def _nearest_own(d: np.ndarray, own: int, sticky_m: float, match_m: float) -> bool:
+    """Whether, of the distances ``d`` to each person, person ``own``'s less ``sticky_m`` is
+    within ``match_m`` and below every other (a NaN anywhere else: no, as numpy's min says)."""
+    current, other = math.nan, math.inf
+    for c in range(len(d)):
+        if c == own:
+            current = d[c] - sticky_m
+        elif d[c] != d[c]:  # NaN: numpy's min is NaN, and no comparison with it holds
+            return False
+        elif d[c] < other:
+            other = d[c]
+    return current <= match_m and current < other
 
 
 def _sensor_steady(
@@ -613,18 +604,11 @@ def _sensor_steady(
         for k in range(i):
             if own[i] == own[k]:
                 return False
+    d = np.empty(pc.shape[0])
     for i in range(n):
-        r, c_own = rows[i], own[i]
-        current, other = math.nan, math.inf
         for c in range(pc.shape[0]):
-            d = _dist(centres, r, pc, c)
-            if c == c_own:
-                current = d - sticky_m
-            elif d != d:  # NaN: numpy's min is NaN, and no comparison with it holds
-                return False
-            elif d < other:
-                other = d
-        if not (current <= match_m and current < other):
+            d[c] = _dist(centres, rows[i], pc, c)
+        if not _nearest_own(d, own[i], sticky_m, match_m):
             return False
     for i in range(n):
         for d in range(3):
@@ -684,6 +668,7 @@ if njit is not None:
     _fresh_rows = njit(cache=True, inline="always", error_model="numpy")(_fresh_rows)
     _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
     _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
+    _nearest_own = njit(cache=True, inline="always", error_model="numpy")(_nearest_own)
     _steady = njit(cache=True, error_model="numpy")(_steady)
     _step_in = njit(cache=True, error_model="numpy")(_step_in)
     _fuse_table = njit(cache=True, error_model="numpy")(_fuse_table)

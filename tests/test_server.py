@@ -314,7 +314,10 @@ def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in()
             a.raw(encode_bundle(time.time(), [message]))
             if k % 4 == 3:
                 time.sleep(0.001)
-        time.sleep(0.05)
+        sent_at = srv.clock.now()
+        deadline = time.monotonic() + 5.0  # a loaded machine may take a while to read them all
+        while srv.core.stats.messages < 401 and time.monotonic() < deadline:
+            time.sleep(0.01)
     finally:
         srv.stop()
         thread.join(2.0)
@@ -322,7 +325,7 @@ def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in()
     stats = srv.core.stats
     assert stats.messages == 401 and not stats.bad
     assert stats.frames_in < 300  # superseded frames counted, not fused
-    assert not srv.trigger.frames_at_most(240.0, srv.clock.now() - 0.05)
+    assert not srv.trigger.frames_at_most(240.0, sent_at)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
