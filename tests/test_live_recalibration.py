@@ -46,20 +46,28 @@ class Bumped(Sensor):
             yield dataclasses.replace(frame, positions=moved)
 
 
-def perform(tmp_path, bump: np.ndarray | None, seconds: float = 26.0):
-    scene = SimScene.around(3, radius_m=3.0, dancers=1, seed=4)
+def monitored(tmp_path, sensors: int, bump: np.ndarray | None, at: float):
+    """A simulated performance of one dancer seen by ``sensors`` sensors, the last one bumped
+    by ``bump`` at ``at`` (none: never), through a core with live re-calibration saving to
+    ``tmp_path / "room.yaml"``: the scene, its calibration, that path, the list the
+    re-calibrations go to, the monitor and the pipeline to run."""
+    scene = SimScene.around(sensors, radius_m=3.0, dancers=1, seed=4)
     calibration = scene.true_calibration("sim0")
     path = tmp_path / "room.yaml"
     calibration.save(path)
-    changes = []
+    changes: list = []
     monitor = DriftMonitor(calibration, save_path=path)
     core = FusionCore(calibration, monitor=monitor, on_recalibration=changes.append)
-    sensors: list[Sensor] = [SimulatedSensor.from_scene(scene, p.client_id) for p in scene.poses]
+    seen: list[Sensor] = [SimulatedSensor.from_scene(scene, p.client_id) for p in scene.poses]
     if bump is not None:
-        sensors[2] = Bumped(sensors[2], bump, BUMP_AT)
-    clock = VirtualClock(0.0)
+        seen[-1] = Bumped(seen[-1], bump, at)
+    return scene, calibration, path, changes, monitor, Pipeline(core, seen, VirtualClock(0.0))
+
+
+def perform(tmp_path, bump: np.ndarray | None, seconds: float = 26.0):
+    scene, calibration, path, changes, monitor, pipeline = monitored(tmp_path, 3, bump, BUMP_AT)
     weights = []
-    for frame in Pipeline(core, sensors, clock).frames(seconds):
+    for frame in pipeline.frames(seconds):
         weights.append((frame.t, monitor.weight("sim2")))
     return scene, calibration, path, changes, weights
 

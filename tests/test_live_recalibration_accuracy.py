@@ -8,14 +8,7 @@ import pytest
 
 from bodies import yaw_matrix
 from kuatro.calibration.file import load_calibration
-from kuatro.calibration.live import DriftMonitor
-from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
-from kuatro.pipeline import Pipeline
-from kuatro.sensor import Sensor
-from kuatro.sim.scene import SimScene
-from kuatro.sim.sensor import SimulatedSensor
-from test_live_recalibration import Bumped
+from test_live_recalibration import monitored
 
 BUMP_AT = 10.0
 
@@ -33,18 +26,10 @@ def fused_error(frame, truth: np.ndarray) -> float:
 
 @pytest.mark.slow
 def test_after_a_bump_the_fused_error_comes_back_within_half_again(tmp_path):
-    scene = SimScene.around(2, radius_m=3.0, dancers=1, seed=4)
-    calibration = scene.true_calibration("sim0")
-    path = tmp_path / "room.yaml"
-    calibration.save(path)
-    changes = []
-    monitor = DriftMonitor(calibration, save_path=path)
-    core = FusionCore(calibration, monitor=monitor, on_recalibration=changes.append)
     bump = yaw_matrix(15.0, (-0.36, 0.0, 0.0))
-    sensors: list[Sensor] = [SimulatedSensor.from_scene(scene, p.client_id) for p in scene.poses]
-    sensors[1] = Bumped(sensors[1], bump, BUMP_AT)
+    scene, _, path, changes, _, pipeline = monitored(tmp_path, 2, bump, BUMP_AT)
     errors = []
-    for frame in Pipeline(core, sensors, VirtualClock(0.0)).frames(BUMP_AT + 9.0):
+    for frame in pipeline.frames(BUMP_AT + 9.0):
         errors.append((frame.t, fused_error(frame, scene.truth(frame.t))))
     t, e = np.array(errors).T
     before = np.nanmedian(e[(t > BUMP_AT - 6) & (t < BUMP_AT)])
