@@ -28,37 +28,19 @@ import numpy as np
 from .errors import BadInput
 from .skeleton import JOINTS
 from .trust import MAX_CLIENT_ID, short
-from .wire.osc import MAX_PACKET, OscMessage, decode_message, ntp_to_unix
-from .wire.protocol import MAX_CLIENT_USER_ID
+from .wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
+from .wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID
 
-
-def _osc_string(text: str) -> bytes:
-    raw = text.encode("utf-8")
-    return raw + b"\x00" * (4 - len(raw) % 4)
-
-
-ADDRESS = _osc_string("/jointCoordinates")
-HEAD = ADDRESS + _osc_string(",si" + "sffff" * len(JOINTS))
-
-_BLOCK = b"".join(_osc_string(n) + b"\x00" * 16 for n in JOINTS)
-_names, _floats, _at = [], [], 0
-for _name in JOINTS:
-    _n = len(_osc_string(_name))
-    _names.extend(range(_at, _at + _n))
-    _floats.extend(range(_at + _n, _at + _n + 16))
-    _at += _n + 16
-BLOCK_LEN = len(_BLOCK)
-NAME_IDX = np.array(_names, dtype=np.intp)
-NAME_BYTES = np.frombuffer(_BLOCK, dtype=np.uint8)[NAME_IDX]
-FLOAT_IDX = np.array(_floats, dtype=np.intp)
-# The same as 32-bit words (every OSC field is whole words): a block matches SPEC's joint names
-# when, with its float words masked out, it equals the template; its floats are 100 words.
+ADDRESS = encode_string("/jointCoordinates")
+HEAD = ADDRESS + encode_string(",si" + "sffff" * len(JOINTS))
+BLOCK_LEN = len(JOINT_BLOCK)
+# A block matches SPEC's joint names when, with its float words masked out, it equals the
+# template; its floats are 100 words.
 _WORDS = BLOCK_LEN // 4
-FLOAT_WORDS = FLOAT_IDX[::4] // 4
+FLOAT_WORDS = JOINT_WORDS.ravel()
 NAME_MASK = np.full(_WORDS, 0xFFFFFFFF, dtype=np.uint32)
 NAME_MASK[FLOAT_WORDS] = 0
-NAME_WORDS = np.frombuffer(_BLOCK, dtype=np.uint32) & NAME_MASK
-del _names, _floats, _at, _name, _n
+NAME_WORDS = np.frombuffer(JOINT_BLOCK, dtype=np.uint32) & NAME_MASK
 
 
 @dataclass(slots=True)

@@ -12,11 +12,31 @@ import numpy as np
 from ..bodyframe import BodyFrame
 from ..errors import BadInput
 from ..skeleton import HAND_STATE_NAMES, HANDS, JOINT_INDEX, JOINTS, N_JOINTS, HandState
+from .osc import encode_string
 
 MAX_CLIENT_USER_ID = 63  # SPEC says 0..5 per Kinect; other sensors track more, so allow some room
 
 Message = tuple[str, tuple[Any, ...]]
 """One OSC message: address and arguments exactly as SPEC.md §2 (client_id first)."""
+
+
+def _joint_block() -> tuple[bytes, np.ndarray]:
+    """The 25 joints of a full skeleton as a ``/jointCoordinates`` lays them out (SPEC §2:
+    ``s name, f x, f y, f z, f c`` per joint, in SPEC order) with zeros for the numbers, and the
+    32-bit word offsets of each joint's x, y, z, c in it, ``(25, 4)``: every OSC field is whole
+    words, so a batch of skeletons is read (``kuatro.intake``) or written (``wire.scene``) as
+    words at these offsets."""
+    parts, words, at = [], [], 0
+    for name in JOINTS:
+        raw = encode_string(name)
+        parts += [raw, b"\x00" * 16]
+        at += len(raw) // 4
+        words.append(range(at, at + 4))
+        at += 4
+    return b"".join(parts), np.array(words, dtype=np.intp)
+
+
+JOINT_BLOCK, JOINT_WORDS = _joint_block()
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,27 +7,20 @@ import numpy as np
 from ..scene import SceneFrame
 from ..skeleton import JOINTS, HandState
 from .osc import JointMessageEncoder, encode_message, encode_string
+from .protocol import JOINT_BLOCK, JOINT_WORDS
 
 _JOINTS_ADDRESS = "/jointCoordinates"
 
 
-def _full_template() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _full_template() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A ``/jointCoordinates`` of one person with all 25 joints (``i user_id`` then
     ``s name, f x, f y, f z, f c`` per joint, SPEC §2) with zeros for the numbers, as big-endian
     32-bit words (every OSC field is whole words): the words, the word of the user id, and the
     words of x, y, z (75, joint by joint) and of the confidences (25)."""
     head = encode_string(_JOINTS_ADDRESS) + encode_string(",i" + "sffff" * len(JOINTS))
-    parts, xyz, conf = [head, b"\x00" * 4], [], []
-    at = len(head) // 4 + 1
-    for name in JOINTS:
-        raw = encode_string(name)
-        parts += [raw, b"\x00" * 16]
-        at += len(raw) // 4
-        xyz += [at, at + 1, at + 2]
-        conf.append(at + 3)
-        at += 4
-    template = np.frombuffer(b"".join(parts), dtype=">u4")
-    return template, np.array([len(head) // 4]), np.array(xyz, dtype=np.intp), np.array(conf, dtype=np.intp)
+    template = np.frombuffer(head + b"\x00" * 4 + JOINT_BLOCK, dtype=">u4")
+    block = JOINT_WORDS + len(head) // 4 + 1  # the joints follow the head and the user id
+    return template, np.array([len(head) // 4]), block[:, :3].ravel(), block[:, 3].copy()
 
 
 class SceneEncoder:
