@@ -49,6 +49,8 @@ CLOCK_DRIFT_ALLOWANCE = 1e-3
 # fallen behind (a queue, a slower network path): its offset follows at once (issue 10).
 FALL_BEHIND_MARGIN_S = 0.02
 FALL_BEHIND_S = 2.0
+# A capture-time offset that changes by more than this at once is the client's clock jumping.
+CLOCK_JUMP_S = 60.0
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
 
@@ -247,10 +249,11 @@ class FusionCore:
             r = table.row.get(key)
             if r is None:
                 r = table.add(key, self._output_matrix(client_id))
-            elif not t >= table.t[r]:
+            elif self._late(r, t, frame.timetag):
                 table.hands[r] = hands[i]  # a late skeleton is dropped, its hands are not
                 continue
             table.positions[r], table.confidence[r], table.t[r] = positions[i], confidence[i], t
+            table.stamp[r] = math.nan if frame.timetag is None else frame.timetag
             table.hands[r] = hands[i]
             client.frames += 1
             self.stats.frames_in += 1
@@ -280,10 +283,11 @@ class FusionCore:
                 self.bad_input(BadInput("too-many-bodies", f"client {short(client_id)} reports more than {limit} bodies ({client.sensor_type})"), sender)
                 return
             r = table.add((client_id, user_id), self._output_matrix(client_id))
-        elif not t >= table.t[r]:
+        elif self._late(r, t, timetag):
             self.stats.late += 1
             return  # a late frame: the newest data wins (STYLE.md, time)
         table.positions[r], table.confidence[r], table.t[r] = positions, confidence, t
+        table.stamp[r] = math.nan if timetag is None else timetag
         client.frames += 1
         self.stats.frames_in += 1
 
@@ -322,10 +326,11 @@ class FusionCore:
                 if table.per_client.get(record.client_id, 0) >= limit:
                     raise BadInput("too-many-bodies", f"client {short(record.client_id)} reports more than {limit} bodies ({client.sensor_type})")
                 r = table.add(key, self._output_matrix(record.client_id))
-            elif not t >= table.t[r]:
+            elif self._late(r, t, timetag):
                 self.stats.late += 1
                 return  # a late frame: the newest data wins (STYLE.md, time)
             table.positions[r], table.confidence[r], table.t[r] = record.positions, record.confidence, t
+            table.stamp[r] = math.nan if timetag is None else timetag
             client.frames += 1
             self.stats.frames_in += 1
         elif isinstance(record, Hand):
@@ -367,6 +372,17 @@ class FusionCore:
             self._table.remove(key)
         self._matrices.pop(client_id, None)
 
+    def _late(self, r: int, t: float, timetag: float | None) -> bool:
+        """Whether a frame captured at ``t`` (server clock; ``timetag`` on the client's) is older
+        than row ``r``'s. Two frames of one client are ordered by the client's own clock: the
+        offset onto the server clock may have dropped between them (a frame with less network
+        delay), which would make the newer one look older. The server clock decides when either
+        has no timetag, or the client's clock jumped between them (as ``_server_time`` sees it)."""
+        stamp = self._table.stamp[r]
+        if timetag is not None and abs(timetag - stamp) <= CLOCK_JUMP_S:  # False while stamp is NaN
+            return timetag < stamp
+        return not t >= self._table.t[r]
+
     def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:
         """A capture time on the server clock. Bundled frames carry the client's capture time;
         the offset between the two clocks is the smallest seen (least network delay), allowed to
@@ -380,7 +396,7 @@ class FusionCore:
         if timetag is None:
             return arrival_t
         sample = arrival_t - timetag
-        if client.offset_s is None or abs(sample - client.offset_s) > 60.0:
+        if client.offset_s is None or abs(sample - client.offset_s) > CLOCK_JUMP_S:
             client.offset_s = sample  # first frame, or the client's clock jumped
         else:
             # The allowance grows with the time since this client's previous datagram, not per

@@ -45,6 +45,7 @@ class TrackTable:
         self.positions = np.full((capacity, N_JOINTS, 3), np.nan)
         self.confidence = np.zeros((capacity, N_JOINTS))
         self.t = np.full(capacity, np.nan)  # capture time of the newest frame, server clock
+        self.stamp = np.full(capacity, np.nan)  # the same on the client's clock (its timetag; NaN: none)
         self.seen_t = np.full(capacity, np.nan)  # the capture time the last step saw
         self.arrived = np.full(capacity, np.nan)  # the step time by which that frame had come
         self.hands = np.zeros((capacity, 2), dtype=np.int8)
@@ -52,10 +53,10 @@ class TrackTable:
 
     def _grow(self) -> None:
         old = self.positions.shape[0]
-        arrays = (self.positions, self.confidence, self.t, self.seen_t, self.arrived, self.hands, self.matrix)
+        arrays = (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix)
         self._allocate(2 * old)
         for new, kept in zip(
-            (self.positions, self.confidence, self.t, self.seen_t, self.arrived, self.hands, self.matrix), arrays
+            (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix), arrays
         ):
             new[:old] = kept
         self._free = list(range(2 * old - 1, old - 1, -1))
@@ -69,7 +70,7 @@ class TrackTable:
         self.per_client[key[0]] = self.per_client.get(key[0], 0) + 1
         self.positions[r] = np.nan
         self.confidence[r] = 0.0
-        self.t[r] = self.seen_t[r] = self.arrived[r] = np.nan
+        self.t[r] = self.stamp[r] = self.seen_t[r] = self.arrived[r] = np.nan
         self.hands[r] = 0
         self.matrix[r] = matrix
         self.version += 1

@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from bodies import body_at, joints
@@ -342,6 +342,10 @@ def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in()
         max_size=30,
     )
 )
+# A frame with less network delay lowers the clock offset between two frames of one track: the
+# later-captured frame must still win (compared on the client's clock, not the server's).
+@example(plan=[("k1", 1, "skeleton", False, True), ("k1", 1, "skeleton", False, True),
+               ("k1", 0, "skeleton", False, False), ("k1", 1, "skeleton", False, True)])  # fmt: skip
 def test_the_cheap_path_leaves_the_core_as_the_ordinary_one_does(plan):
     """The cheap path (kept skeletons checked in a batch, of each track only the newest handed
     to the core) leaves the same tracks, hand states and counts of bad input as the ordinary
