@@ -8,8 +8,8 @@ import warnings
 
 import numpy as np
 
-from kuatro.core import FusionCore
-from kuatro.identity import TrackKey
+from kuatro.fusion.core import FusionCore
+from kuatro.fusion.identity import TrackKey
 from kuatro.scene import SceneFrame
 from kuatro.skeleton import JOINT_INDEX, N_JOINTS, HandState, body_centre, body_centres
 

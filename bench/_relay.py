@@ -190,7 +190,7 @@ def timed_server_class() -> type:
     read to the frame sent. perf_counter around the real methods; nothing else changes."""
     from time import perf_counter
 
-    from kuatro.server import FusionServer
+    from kuatro.server.server import FusionServer
 
     class TimedServer(FusionServer):
         def __init__(self, *args: object, **kwargs: object) -> None:
@@ -245,15 +245,15 @@ def timed_server_class() -> type:
 
 class KuatroTarget:
     def __init__(self, phases: bool = False) -> None:
-        from kuatro.core import FusionCore  # imported once: the compiled fusion loads here
-        from kuatro.server import FusionServer
+        from kuatro.fusion.core import FusionCore  # imported once: the compiled fusion loads here
+        from kuatro.server.server import FusionServer
 
         FusionCore()
         self.phases = phases
         self.server_class = timed_server_class() if phases else FusionServer
 
     def serve(self, stop: threading.Event) -> dict[str, object]:
-        from kuatro.core import FusionCore
+        from kuatro.fusion.core import FusionCore
 
         # One bundle per view per step, as an installation tuned for speed sets it (view_bundles).
         server = self.server_class(FusionCore(), ("127.0.0.1", 0), view_bundles=True)

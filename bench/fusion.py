@@ -26,9 +26,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _fusion_reference import ReferenceCore  # noqa: E402
 
 from kuatro.clock import VirtualClock  # noqa: E402
-from kuatro.core import FusionCore  # noqa: E402
-from kuatro.pipeline import TimeMerger  # noqa: E402
+from kuatro.fusion.core import FusionCore  # noqa: E402
 from kuatro.scene import SceneFrame  # noqa: E402
+from kuatro.server.pipeline import TimeMerger  # noqa: E402
 from kuatro.sim import (
     SimScene,  # type: ignore[attr-defined]  # noqa: E402
     scene_sensors,  # noqa: E402

@@ -18,7 +18,7 @@ import numpy as np
 
 from kuatro.bodyframe import BodyFrame
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
+from kuatro.fusion.core import FusionCore
 from kuatro.sim import SimScene, scene_sensors
 from kuatro.wire.client import ClientEncoder
 

@@ -24,8 +24,8 @@ import threading
 import time
 
 from kuatro.calibration.simdata import scene_records
-from kuatro.core import FusionCore
-from kuatro.monitor import MonitorView
+from kuatro.fusion.core import FusionCore
+from kuatro.plugins.views.monitor import MonitorView
 from kuatro.sim import SimScene
 from kuatro.viewhost import Show, ViewHost
 

@@ -35,12 +35,12 @@ import mido
 import numpy as np
 
 from kuatro.clock import RealClock
-from kuatro.core import FusionCore
+from kuatro.fusion.core import FusionCore
 from kuatro.piece.api import Piece, Section, above, phrase, play, when
 from kuatro.piece.performance import Performance
-from kuatro.pipeline import Pipeline
 from kuatro.plugins.views.midi import MidiView
-from kuatro.server import FusionServer
+from kuatro.server.pipeline import Pipeline
+from kuatro.server.server import FusionServer
 from kuatro.sim import scene_sensors
 from kuatro.skeleton import JOINTS
 

@@ -25,16 +25,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "tests"))
 
+from test_live_recalibration import Bumped  # noqa: E402
+from test_live_recalibration_accuracy import BUMP_AT, fused_error  # noqa: E402
+
 from bodies import yaw_matrix  # noqa: E402
 from kuatro.calibration.live import DriftMonitor, InlineExecutor, worker_thread  # noqa: E402
 from kuatro.calibration.rigid import transform_error  # noqa: E402
 from kuatro.clock import VirtualClock  # noqa: E402
-from kuatro.core import FusionCore  # noqa: E402
-from kuatro.pipeline import Pipeline  # noqa: E402
+from kuatro.fusion.core import FusionCore  # noqa: E402
+from kuatro.server.pipeline import Pipeline  # noqa: E402
 from kuatro.sim.scene import SimScene  # noqa: E402
 from kuatro.sim.sensor import SimulatedSensor  # noqa: E402
-from test_live_recalibration import Bumped  # noqa: E402
-from test_live_recalibration_accuracy import BUMP_AT, fused_error  # noqa: E402
 
 
 class PacedClock(VirtualClock):

@@ -17,13 +17,13 @@ import argparse
 import numpy as np
 
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
-from kuatro.pipeline import TimeMerger
+from kuatro.fusion.core import FusionCore
+from kuatro.fusion.smoothing import SmoothingSettings
+from kuatro.server.pipeline import TimeMerger
 from kuatro.sim import (
     SimScene,  # type: ignore[attr-defined]
     scene_sensors,
 )
-from kuatro.smoothing import SmoothingSettings
 
 LAGS_MS = np.arange(0, 151, 5)
 

@@ -35,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kuatro.core import FusionCore  # noqa: E402
-from kuatro.server import FusionServer  # noqa: E402
+from kuatro.fusion.core import FusionCore  # noqa: E402
+from kuatro.server.server import FusionServer  # noqa: E402
 from kuatro.testing.frames import standing_at  # noqa: E402
 from kuatro.wire.osc import encode_bundle, encode_message  # noqa: E402
 from kuatro.wire.protocol import client_joint_message  # noqa: E402

@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
+from kuatro.fusion.core import FusionCore
 from kuatro.plugins.views.spatial import SpatialView
 from kuatro.sim import SimScene, scene_sensors
 from kuatro.spatial import ring

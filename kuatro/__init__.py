@@ -88,10 +88,10 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from .bodyframe import BodyFrame
-    from .calibration.base import Calibration, CalibrationResult, PointPairs
-    from .clock import Clock, RealClock, VirtualClock
-    from .errors import (
+    from kuatro.bodyframe import BodyFrame
+    from kuatro.calibration.base import Calibration, CalibrationResult, PointPairs
+    from kuatro.clock import Clock, RealClock, VirtualClock
+    from kuatro.errors import (
         BadInput,
         CalibrationError,
         ConfigError,
@@ -101,13 +101,13 @@ if TYPE_CHECKING:
         SensorUnavailable,
         TakeError,
     )
-    from .scene import SceneFrame
-    from .sensor import Sensor
-    from .skeleton import JOINT_INDEX, JOINTS, N_JOINTS, TRUNK, HandState
-    from .sound import ControlEvent, NoteEvent, SoundEvent
-    from .view import View
-    from .viewhost import Show, ViewHost
-    from .wire.address import parse_address
-    from .wire.client import Capture
-    from .wire.osc import decode_packet, encode_bundle, encode_message, encode_typed
-    from .wire.udp import UdpSender
+    from kuatro.scene import SceneFrame
+    from kuatro.sensor import Sensor
+    from kuatro.skeleton import JOINT_INDEX, JOINTS, N_JOINTS, TRUNK, HandState
+    from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
+    from kuatro.view import View
+    from kuatro.viewhost import Show, ViewHost
+    from kuatro.wire.address import parse_address
+    from kuatro.wire.client import Capture
+    from kuatro.wire.osc import decode_packet, encode_bundle, encode_message, encode_typed
+    from kuatro.wire.udp import UdpSender

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .skeleton import N_JOINTS, HandState
+from kuatro.skeleton import N_JOINTS, HandState
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -17,9 +17,9 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import NoReturn  # noqa: E402
 
-from . import __version__  # noqa: E402
-from .errors import KuatroError  # noqa: E402
-from .registry import Plugins, load_plugins  # noqa: E402
+from kuatro import __version__  # noqa: E402
+from kuatro.errors import KuatroError  # noqa: E402
+from kuatro.registry import Plugins, load_plugins  # noqa: E402
 
 EXIT_USAGE = 2
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from .clock import Clock
-from .sensor import Sensor
-from .wire.client import Capture
-from .wire.osc import encode_bundle, encode_message
-from .wire.udp import UdpSender
+from kuatro.clock import Clock
+from kuatro.sensor import Sensor
+from kuatro.wire.client import Capture
+from kuatro.wire.osc import encode_bundle, encode_message
+from kuatro.wire.udp import UdpSender
 
 REGISTER_EVERY_S = 2.0  # UDP may lose the first /registerDevice; the server ignores repeats
 

@@ -64,7 +64,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
 
 @hookspec
 def server_started(server: Any) -> None:
-    """Called once when a fusion server (``kuatro.server.FusionServer``) is ready.
+    """Called once when a fusion server (``kuatro.server.server.FusionServer``) is ready.
 
     :param server: the running server; read its state, do not block.
     """

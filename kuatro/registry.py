@@ -12,11 +12,11 @@ from typing import Any
 
 import pluggy
 
-from . import hookspecs
-from .calibration.base import Calibration
-from .errors import PluginError
-from .sensor import Sensor
-from .view import View
+from kuatro import hookspecs
+from kuatro.calibration.base import Calibration
+from kuatro.errors import PluginError
+from kuatro.sensor import Sensor
+from kuatro.view import View
 
 log = logging.getLogger(__name__)
 

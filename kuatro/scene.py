@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .skeleton import N_JOINTS
+from kuatro.skeleton import N_JOINTS
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,12 +8,12 @@ import math
 from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
 
-from .bodyframe import BodyFrame
-from .clock import Clock
-from .errors import ConfigError
-from .options import NoOptions, build_options, parse_argument_options
-from .wire.client import Capture, ClientEncoder
-from .wire.protocol import Message
+from kuatro.bodyframe import BodyFrame
+from kuatro.clock import Clock
+from kuatro.errors import ConfigError
+from kuatro.support.options import NoOptions, build_options, parse_argument_options
+from kuatro.wire.client import Capture, ClientEncoder
+from kuatro.wire.protocol import Message
 
 
 class Sensor:

@@ -6,12 +6,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from .options import NoOptions, build_options, parse_argument_options
-from .scene import SceneFrame
-from .sound import SoundEvent
+from kuatro.scene import SceneFrame
+from kuatro.sound import SoundEvent
+from kuatro.support.options import NoOptions, build_options, parse_argument_options
 
 if TYPE_CHECKING:
-    from .viewhost import Show
+    from kuatro.viewhost import Show
 
 
 class View:

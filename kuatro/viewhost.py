@@ -23,14 +23,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from .errors import KuatroError
-from .scene import SceneFrame
-from .sound import SoundEvent
+from kuatro.errors import KuatroError
+from kuatro.scene import SceneFrame
+from kuatro.sound import SoundEvent
 
 if TYPE_CHECKING:
-    from .clock import Clock
-    from .core import FusionCore
-    from .view import View
+    from kuatro.clock import Clock
+    from kuatro.fusion.core import FusionCore
+    from kuatro.view import View
 
 log = logging.getLogger("kuatro.view")
 

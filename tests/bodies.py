@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kuatro.take import TakeWriter
 from kuatro.testing.frames import STANDING, standing_at  # noqa: F401  (STANDING: re-exported, tests import it from here)
 from kuatro.wire.protocol import client_joint_message
+from kuatro.wire.take import TakeWriter
 
 body_at = standing_at
 

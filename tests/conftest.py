@@ -106,7 +106,7 @@ def step_side_by_side(scene, cores, steps: int) -> Iterator[list]:
     """Every core fed the same simulated captures of ``scene`` and stepped together at 30 Hz:
     the list of their scene frames at each step ``k / 30`` for ``k`` in 1..steps-1."""
     from kuatro.clock import VirtualClock
-    from kuatro.pipeline import TimeMerger
+    from kuatro.server.pipeline import TimeMerger
     from kuatro.sim import scene_sensors
 
     clock = VirtualClock(0.0)

@@ -11,10 +11,10 @@ from typing import Any
 
 from kuatro.calibration.simdata import scene_records
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
-from kuatro.monitor import MonitorView
+from kuatro.fusion.core import FusionCore
+from kuatro.plugins.views.monitor import MonitorView
 from kuatro.registry import load_plugins
-from kuatro.server import FusionServer
+from kuatro.server.server import FusionServer
 from kuatro.sim import SimScene
 from kuatro.viewhost import Show, ViewHost
 

@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from bodies import body_at
 from kuatro.bodyframe import BodyFrame
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
-from kuatro.pipeline import Pipeline, TimeMerger
+from kuatro.fusion.core import FusionCore
 from kuatro.sensor import Sensor
+from kuatro.server.pipeline import Pipeline, TimeMerger
 from kuatro.sim import SimScene, scene_sensors
 from kuatro.skeleton import JOINT_INDEX, N_JOINTS, HandState, body_centre
 from kuatro.wire.client import ClientEncoder

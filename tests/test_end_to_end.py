@@ -14,9 +14,9 @@ from conftest import UdpPeer, free_udp_port
 from kuatro.calibration.file import CalibrationSet
 from kuatro.client import SensorClient
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
-from kuatro.pipeline import TimeMerger
-from kuatro.server import FusionServer
+from kuatro.fusion.core import FusionCore
+from kuatro.server.pipeline import TimeMerger
+from kuatro.server.server import FusionServer
 from kuatro.sim.choreography import Choreography, leave, raise_hand, walk_to
 from kuatro.sim.scene import SimScene
 from kuatro.sim.sensor import SimulatedSensor

@@ -178,7 +178,7 @@ def cycles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
 
 def test_the_scan_sees_the_package() -> None:
     known = modules()
-    assert {"kuatro", "kuatro.core", "kuatro.calibration.session", "kuatro.music.phrase", "kuatro.registry",
+    assert {"kuatro", "kuatro.fusion.core", "kuatro.calibration.session", "kuatro.music.phrase", "kuatro.registry",
             "kuatro.commands.calibrate", "kuatro.plugins.views.midi", "kuatro.pieces.liminal"} <= set(known)  # fmt: skip
     edges = graph(module_level_only=False)
     # Relative, absolute, late and package imports are all seen.

@@ -12,8 +12,8 @@ import pytest
 
 from kuatro.clock import VirtualClock
 from kuatro.registry import load_plugins
-from kuatro.take import TakeWriter
 from kuatro.testing import check_calibration, check_sensor, check_view
+from kuatro.wire.take import TakeWriter
 
 PLUGINS = load_plugins(entry_points=False)
 

@@ -83,8 +83,8 @@ def test_the_wheel_carries_plugins_and_pieces(tmp_path):
     # the monitor's page is package data: served from the wheel by a real server on loopback
     page = run("-c", "\n".join([
         "import http.client",
-        "from kuatro.core import FusionCore",
-        "from kuatro.monitor import MonitorView",
+        "from kuatro.fusion.core import FusionCore",
+        "from kuatro.plugins.views.monitor import MonitorView",
         "from kuatro.viewhost import Show, ViewHost",
         "view = MonitorView('127.0.0.1:0')",
         "with ViewHost([view], strict=True, show=Show(core=FusionCore())):",

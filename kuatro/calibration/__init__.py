@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .base import Calibration, CalibrationResult, PointPairs
+from kuatro.calibration.base import Calibration, CalibrationResult, PointPairs
 
 __all__ = ["Calibration", "CalibrationResult", "PointPairs", "DriftMonitor", "Recalibration", "calibrate_takes"]
 
@@ -20,11 +20,11 @@ __all__ = ["Calibration", "CalibrationResult", "PointPairs", "DriftMonitor", "Re
 def __getattr__(name: str) -> Any:
     # The heavier parts load on first use, so importing the method interface stays cheap.
     if name in ("DriftMonitor", "Recalibration"):
-        from . import live
+        from kuatro.calibration import live
 
         return getattr(live, name)
     if name == "calibrate_takes":
-        from .session import calibrate_takes
+        from kuatro.calibration.session import calibrate_takes
 
         return calibrate_takes
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

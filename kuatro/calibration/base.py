@@ -8,8 +8,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import CalibrationError
-from ..options import NoOptions, build_options
+from kuatro.errors import CalibrationError
+from kuatro.support.options import NoOptions, build_options
 
 
 def rows_where(a: np.ndarray, mask: np.ndarray) -> np.ndarray:

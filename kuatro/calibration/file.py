@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..atomic import write_atomic
-from ..errors import CalibrationError
-from ..yamlfile import compose_yaml, construct, line_of, yaml_error_message
+from kuatro.errors import CalibrationError
+from kuatro.support.atomic import write_atomic
+from kuatro.support.yamlfile import compose_yaml, construct, line_of, yaml_error_message
 
 # How far a calibration's linear part may be from a rotation (singular values within 1 ± this).
 # Two depth cameras both measure metres: a fitted similarity or strain-limited affine model

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rigid import Moments, euler_xyz, fitness_of_mse, rotation_y, to_matrix
+from kuatro.calibration.rigid import Moments, euler_xyz, fitness_of_mse, rotation_y, to_matrix
 
 Score = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``score(rotations (P, 3, 3), translations (P, 3)) -> fitness (P,)``."""

@@ -14,8 +14,8 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from .base import CalibrationResult, PointPairs
-from .rigid import Moments, apply
+from kuatro.calibration.base import CalibrationResult, PointPairs
+from kuatro.calibration.rigid import Moments, apply
 
 
 @dataclass(frozen=True)

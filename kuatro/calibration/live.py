@@ -36,10 +36,10 @@ from typing import Any
 
 import numpy as np
 
-from ..skeleton import JOINT_INDEX, JOINTS
-from .file import CalibrationSet, SensorCalibration
-from .rigid import apply
-from .robust import robust_fit
+from kuatro.calibration.file import CalibrationSet, SensorCalibration
+from kuatro.calibration.rigid import apply
+from kuatro.calibration.robust import robust_fit
+from kuatro.skeleton import JOINT_INDEX, JOINTS
 
 log = logging.getLogger("kuatro.calibration")
 

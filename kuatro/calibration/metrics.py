@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from .base import CalibrationResult, PointPairs
-from .rigid import fitness_of_mse, residuals
+from kuatro.calibration.base import CalibrationResult, PointPairs
+from kuatro.calibration.rigid import fitness_of_mse, residuals
 
 
 def subset(pairs: PointPairs, mask: np.ndarray) -> PointPairs:

@@ -19,14 +19,14 @@ from typing import Any, Literal, overload
 
 import numpy as np
 
-from ..errors import BadInput
-from ..skeleton import N_JOINTS
-from ..take import read_take
-from ..wire.protocol import Joints, LostUser, parse_client_message
-from .base import PointPairs, rows_where
-from .rigid import apply, fit_model, residuals
-from .robust import robust_fit
-from .subsets import sum3, transform_many
+from kuatro.calibration.base import PointPairs, rows_where
+from kuatro.calibration.rigid import apply, fit_model, residuals
+from kuatro.calibration.robust import robust_fit
+from kuatro.calibration.subsets import sum3, transform_many
+from kuatro.errors import BadInput
+from kuatro.skeleton import N_JOINTS
+from kuatro.wire.protocol import Joints, LostUser, parse_client_message
+from kuatro.wire.take import read_take
 
 SCORE_FRAMES = 600  # frames on which the proposals of pair_sensors are compared
 OFFSET_FRAMES = 1200  # candidate frames the clock offset is estimated from (~600 pair)

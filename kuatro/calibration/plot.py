@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..atomic import write_atomic
-from .base import Calibration, PointPairs
-from .ga import GAParams, run_ga
-from .metrics import fitness_per_body
+from kuatro.calibration.base import Calibration, PointPairs
+from kuatro.calibration.ga import GAParams, run_ga
+from kuatro.calibration.metrics import fitness_per_body
+from kuatro.support.atomic import write_atomic
 
 if TYPE_CHECKING:
-    from .session import CalibrationReport
+    from kuatro.calibration.session import CalibrationReport
 
 
 def ga_convergence(pairs: PointPairs, params: GAParams, runs: int = 20, seed: int = 0) -> np.ndarray:

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..skeleton import N_JOINTS
-from .base import PointPairs, unique_ints
-from .rigid import to_matrix
+from kuatro.calibration.base import PointPairs, unique_ints
+from kuatro.calibration.rigid import to_matrix
+from kuatro.skeleton import N_JOINTS
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import rows_where, unique_ints
-from .rigid import fit_model, residuals
-from .subsets import fit_rigid_groups, residuals_many
+from kuatro.calibration.base import rows_where, unique_ints
+from kuatro.calibration.rigid import fit_model, residuals
+from kuatro.calibration.subsets import fit_rigid_groups, residuals_many
 
 SCORE_PAIRS = 2000  # pairs each RANSAC hypothesis is scored on
 

@@ -15,9 +15,9 @@ from typing import Protocol
 
 import numpy as np
 
-from .base import PointPairs, rows_where, unique_ints
-from .metrics import subset, tracked_in_both
-from .rigid import residuals
+from kuatro.calibration.base import PointPairs, rows_where, unique_ints
+from kuatro.calibration.metrics import subset, tracked_in_both
+from kuatro.calibration.rigid import residuals
 
 Fitter = Callable[[PointPairs], np.ndarray]
 

@@ -21,14 +21,14 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CalibrationError
-from .base import Calibration, CalibrationResult, PointPairs
-from .file import CalibrationSet, SensorCalibration
-from .graph import Edge, choose_reference, compose, prune_inconsistent, refine_jointly, shortest_paths
-from .metrics import residual_summary
-from .pairing import Observations, SensorPairing, pair_sensors, read_observations
-from .rigid import apply
-from .stage import estimate_stage
+from kuatro.calibration.base import Calibration, CalibrationResult, PointPairs
+from kuatro.calibration.file import CalibrationSet, SensorCalibration
+from kuatro.calibration.graph import Edge, choose_reference, compose, prune_inconsistent, refine_jointly, shortest_paths
+from kuatro.calibration.metrics import residual_summary
+from kuatro.calibration.pairing import Observations, SensorPairing, pair_sensors, read_observations
+from kuatro.calibration.rigid import apply
+from kuatro.calibration.stage import estimate_stage
+from kuatro.errors import CalibrationError
 
 log = logging.getLogger("kuatro.calibration")
 

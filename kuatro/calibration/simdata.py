@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from ..clock import VirtualClock
-from ..sim.sensor import SimulatedSensor
-from .pairing import Observations, Record, observations_from_records
+from kuatro.calibration.pairing import Observations, Record, observations_from_records
+from kuatro.clock import VirtualClock
+from kuatro.sim.sensor import SimulatedSensor
 
 if TYPE_CHECKING:
-    from ..sim import SimScene
+    from kuatro.sim import SimScene
 
 
 def scene_records(scene: SimScene, seconds: float, *, start: float = 0.0, **sensor_kwargs: Any) -> list[Record]:

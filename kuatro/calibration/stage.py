@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeleton import JOINT_INDEX
+from kuatro.skeleton import JOINT_INDEX
 
 FEET = np.array([JOINT_INDEX["FootLeft"], JOINT_INDEX["FootRight"]])
 HEAD = JOINT_INDEX["Head"]

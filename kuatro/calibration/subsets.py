@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rigid import MODELS
+from kuatro.calibration.rigid import MODELS
 
 
 def fit_weighted(model: str, source: np.ndarray, target: np.ndarray, weights: np.ndarray, *,

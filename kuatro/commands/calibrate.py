@@ -10,16 +10,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .. import hookimpl
-from ..calibration.base import Calibration
-from ..calibration.metrics import make_result
-from ..errors import ConfigError
-from ..options import parse_argument_options
-from ..registry import Plugins
-from ..validate import output_file, require_module, seed_arg
+from kuatro import hookimpl
+from kuatro.calibration.base import Calibration
+from kuatro.calibration.metrics import make_result
+from kuatro.errors import ConfigError
+from kuatro.registry import Plugins
+from kuatro.support.options import parse_argument_options
+from kuatro.support.validate import output_file, require_module, seed_arg
 
 if TYPE_CHECKING:  # the session pulls in scipy.optimize: not for every `kuatro` command
-    from ..calibration.session import CalibrationReport
+    from kuatro.calibration.session import CalibrationReport
 
 
 def format_report(report: CalibrationReport) -> list[str]:
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
     if args.plot:
         output_file(args.plot, "--plot")
         require_module("matplotlib", "--plot", "plot")
-    from ..calibration.session import calibrate_takes
+    from kuatro.calibration.session import calibrate_takes
 
     cal, report = calibrate_takes(args.takes, method, reference=args.reference, seed=args.seed,
                                   refine=args.refine, stage=not args.no_stage)  # fmt: skip
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
     print(f"wrote {args.out} ({len(cal.sensors)} sensors{', with stage' if cal.stage is not None else ''}) "
           f"in {report.total_s:.2f} s")  # fmt: skip
     if args.plot:
-        from ..calibration.plot import plot_report
+        from kuatro.calibration.plot import plot_report
 
         names = sorted(plugins.calibrations) if args.compare else [args.method]
 

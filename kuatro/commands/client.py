@@ -7,11 +7,11 @@ import logging
 import signal
 from typing import Any
 
-from .. import hookimpl
-from ..client import run_client
-from ..clock import RealClock
-from ..registry import Plugins
-from ..validate import destination, positive_arg, seed_arg
+from kuatro import hookimpl
+from kuatro.client import run_client
+from kuatro.clock import RealClock
+from kuatro.registry import Plugins
+from kuatro.support.validate import destination, positive_arg, seed_arg
 
 log = logging.getLogger("kuatro.client")
 

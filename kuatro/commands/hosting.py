@@ -8,16 +8,16 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from ..calibration.file import CalibrationSet
-from ..config import PluginSpec
-from ..core import FusionCore
-from ..errors import ConfigError, KuatroError
-from ..registry import Plugins
-from ..validate import destination, host_port
-from ..view import View
-from ..wire.address import Address
+from kuatro.calibration.file import CalibrationSet
+from kuatro.errors import ConfigError, KuatroError
+from kuatro.fusion.core import FusionCore
+from kuatro.registry import Plugins
+from kuatro.support.config import PluginSpec
+from kuatro.support.validate import destination, host_port
+from kuatro.view import View
+from kuatro.wire.address import Address
 
-log = logging.getLogger("kuatro.server")
+log = logging.getLogger("kuatro.server.server")
 
 
 def parse_view_option(text: str, plugins: Plugins) -> tuple[type[View], str | None] | Address:
@@ -99,7 +99,7 @@ def build_core(
     from recent data, the file rewritten atomically, and ``calibration_changed`` fired."""
     monitor = None
     if calibration_path and recalibrate and len(calibration.sensors) > 1:
-        from ..calibration.live import DriftMonitor, worker_thread
+        from kuatro.calibration.live import DriftMonitor, worker_thread
 
         # Refits run on a worker thread: the step never waits for one (issue 10).
         monitor = DriftMonitor(calibration, save_path=calibration_path, executor=worker_thread())

@@ -19,25 +19,25 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .. import hookimpl
-from ..calibration.file import CalibrationSet, load_calibration
-from ..clock import Clock, RealClock, VirtualClock
-from ..config import Installation, load_installation
-from ..errors import ConfigError, KuatroError, PieceError, PluginError
-from ..piece.display import LiveDisplay, display_for
-from ..piece.events import EventWriter
-from ..piece.keys import key_source
-from ..piece.loader import load_piece
-from ..piece.performance import Performance
-from ..piece.score import Piece
-from ..pipeline import Pipeline
-from ..registry import Plugins
-from ..sensor import Sensor
-from ..server import FusionServer
-from ..validate import destination, host_port, installation_key, output_file, require_module, seed
-from ..view import View
-from ..viewhost import Show
-from .hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro import hookimpl
+from kuatro.calibration.file import CalibrationSet, load_calibration
+from kuatro.clock import Clock, RealClock, VirtualClock
+from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
+from kuatro.piece.display import LiveDisplay, display_for
+from kuatro.piece.events import EventWriter
+from kuatro.piece.keys import key_source
+from kuatro.piece.loader import load_piece
+from kuatro.piece.performance import Performance
+from kuatro.piece.score import Piece
+from kuatro.registry import Plugins
+from kuatro.sensor import Sensor
+from kuatro.server.pipeline import Pipeline
+from kuatro.server.server import FusionServer
+from kuatro.support.config import Installation, load_installation
+from kuatro.support.validate import destination, host_port, installation_key, output_file, require_module, seed
+from kuatro.view import View
+from kuatro.viewhost import Show
 
 log = logging.getLogger("kuatro.perform")
 
@@ -54,7 +54,7 @@ CHOREOGRAPHY_TAIL_S = 5.0
 def simulated_scene(piece: Piece, seed: int) -> Any:
     """The simulated stage for ``piece``: each part of its choreography danced by a simulated
     dancer of its own (part k is person k), seen by the simulator's default sensors."""
-    from ..sim.scene import SimScene
+    from kuatro.sim.scene import SimScene
 
     return SimScene.around(SIM_SENSORS, radius_m=SIM_RADIUS_M, dancers=list(piece.choreographies), seed=seed)
 
@@ -96,7 +96,7 @@ def build_sensors(
         return [], calibration or CalibrationSet(), f"network clients on {args.listen}"
     if piece.choreography is None:
         raise PieceError(f"{piece.path}: the piece has no choreography for the simulated dancer; give --sensor or --listen")
-    from ..sim.sensor import scene_sensors  # the simulator loads only when it is used
+    from kuatro.sim.sensor import scene_sensors  # the simulator loads only when it is used
 
     scene = simulated_scene(piece, args.seed)
     # The simulation ends a little after the choreography, so a piece whose last gesture
@@ -163,7 +163,7 @@ class _Watcher:
             return None
         self.mtime = mtime
         try:
-            from ..piece.loader import load_piece_file
+            from kuatro.piece.loader import load_piece_file
 
             return load_piece_file(self.path)
         except KuatroError as e:
@@ -186,7 +186,7 @@ def check_outputs(args: argparse.Namespace) -> None:
         require_module("rtmidi", "--midi-port", "midi")
     if args.audio:
         output_file(args.audio, "--audio")
-        from ..music.render import find_fluidsynth, find_soundfont
+        from kuatro.music.render import find_fluidsynth, find_soundfont
 
         try:
             find_fluidsynth()
@@ -222,8 +222,8 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     if args.speakers:
         if not args.audio:
             raise ConfigError("--speakers renders one channel per speaker of --audio OUT.wav; give --audio (live: --view spatial:speakers=...)")
-        from ..spatial import load_layout
-        from ..spatial.render import SoundRecorder
+        from kuatro.spatial import load_layout
+        from kuatro.spatial.render import SoundRecorder
 
         speakers = load_layout(args.speakers)
         recorder = SoundRecorder()
@@ -289,7 +289,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             if view.name == "midi" and path is not None and str(path) != temp_midi and Path(path).exists():
                 print(f"MIDI file: {path}")
         if args.audio and speakers is not None:
-            from ..spatial.render import render_speakers
+            from kuatro.spatial.render import render_speakers
 
             # A hosted spatial view over the same speakers lends its law (and its options).
             pan = next((v.pan for v in views if v.name == "spatial" and getattr(v, "layout", None) == speakers), None)
@@ -297,7 +297,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(rendered.channels, rendered.shares()))
             log.info("audio rendered to %s: %d channels, one per speaker of %s (energy: %s)", args.audio, len(speakers), args.speakers, shares)
         elif args.audio:
-            from ..music.render import render_wav
+            from kuatro.music.render import render_wav
 
             assert midi_file is not None
             try:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from .. import hookimpl
-from ..registry import Plugins
+from kuatro import hookimpl
+from kuatro.registry import Plugins
 
 
 def list_plugins(plugins: Plugins) -> list[str]:

@@ -8,20 +8,20 @@ import signal
 import threading
 from typing import Any
 
-from .. import hookimpl
-from ..calibration.file import CalibrationSet, load_calibration
-from ..clock import RealClock
-from ..config import Installation, load_installation
-from ..errors import ConfigError
-from ..pipeline import Pipeline
-from ..registry import Plugins
-from ..server import FusionServer
-from ..trust import DEFAULT_MAX_BODIES, IdBlocks
-from ..validate import destination, host_port, installation_key, positive_arg
-from ..viewhost import Show, ViewHost
-from .hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro import hookimpl
+from kuatro.calibration.file import CalibrationSet, load_calibration
+from kuatro.clock import RealClock
+from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro.errors import ConfigError
+from kuatro.registry import Plugins
+from kuatro.server.pipeline import Pipeline
+from kuatro.server.server import FusionServer
+from kuatro.server.trust import DEFAULT_MAX_BODIES, IdBlocks
+from kuatro.support.config import Installation, load_installation
+from kuatro.support.validate import destination, host_port, installation_key, positive_arg
+from kuatro.viewhost import Show, ViewHost
 
-log = logging.getLogger("kuatro.server")
+log = logging.getLogger("kuatro.server.server")
 
 
 def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServer, list[Any]]:
@@ -33,7 +33,7 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     calibration = load_calibration(cal_path) if cal_path else CalibrationSet()
     grace_s = args.grace if args.grace is not None else (inst.grace_s or 1.0)
     # Ids that never repeat across restarts: kept beside the calibration file when there is one,
-    # else they start at 0 (kuatro.trust.IdBlocks says why).
+    # else they start at 0 (kuatro.server.trust.IdBlocks says why).
     ids = IdBlocks(f"{cal_path}.ids" if cal_path else None)
     max_bodies = {cls.sensor_type or name: getattr(cls, "max_bodies", DEFAULT_MAX_BODIES) for name, cls in plugins.sensors.items()}
     core = build_core(

@@ -22,18 +22,18 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
 
-from .. import hookimpl
-from ..client import run_client
-from ..clock import Clock, RealClock, VirtualClock
-from ..errors import BadInput, ConfigError
-from ..pipeline import TimeMerger
-from ..registry import Plugins
-from ..sensor import Sensor
-from ..take import TakeWriter, typed_args
-from ..validate import destination, host_port, output_file, positive_arg
-from ..wire.client import Capture
-from ..wire.osc import MAX_PACKET, decode_packet
-from ..wire.protocol import ViewRegistration, parse_client_message
+from kuatro import hookimpl
+from kuatro.client import run_client
+from kuatro.clock import Clock, RealClock, VirtualClock
+from kuatro.errors import BadInput, ConfigError
+from kuatro.registry import Plugins
+from kuatro.sensor import Sensor
+from kuatro.server.pipeline import TimeMerger
+from kuatro.support.validate import destination, host_port, output_file, positive_arg
+from kuatro.wire.client import Capture
+from kuatro.wire.osc import MAX_PACKET, decode_packet
+from kuatro.wire.protocol import ViewRegistration, parse_client_message
+from kuatro.wire.take import TakeWriter, typed_args
 
 log = logging.getLogger("kuatro.record")
 

@@ -13,13 +13,13 @@ and its transformations, built on the four before it), ``clock`` (``MusicalClock
 
 from __future__ import annotations
 
-from .clock import MusicalClock, velocity_from_speed
-from .notation import DYNAMICS
-from .note import BEAT_GRID, Note
-from .phrase import Phrase, phrase
-from .pitch import parse_pitch, pitch_name
-from .render import render_wav
-from .stochastic import Choice, MarkovChain, PhraseMarkov, humanize
+from kuatro.music.clock import MusicalClock, velocity_from_speed
+from kuatro.music.notation import DYNAMICS
+from kuatro.music.note import BEAT_GRID, Note
+from kuatro.music.phrase import Phrase, phrase
+from kuatro.music.pitch import parse_pitch, pitch_name
+from kuatro.music.render import render_wav
+from kuatro.music.stochastic import Choice, MarkovChain, PhraseMarkov, humanize
 
 __all__ = [
     "BEAT_GRID",

@@ -21,9 +21,9 @@ from typing import overload
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import PieceError
-from ..sound import NoteEvent
-from .phrase import Phrase
+from kuatro.errors import PieceError
+from kuatro.music.phrase import Phrase
+from kuatro.sound import NoteEvent
 
 Grid = float | str | None
 """A quantisation grid: beats (``0.5`` = every half beat), ``"beat"``, ``"bar"``, or None."""

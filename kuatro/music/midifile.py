@@ -26,9 +26,9 @@ from pathlib import Path
 
 import mido
 
-from ..errors import PieceError
-from ..sound import ControlEvent, NoteEvent, SoundEvent
-from .note import Note
+from kuatro.errors import PieceError
+from kuatro.music.note import Note
+from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
 
 TICKS_PER_BEAT = 480
 TEMPO_US = 500_000  # 120 bpm
@@ -305,7 +305,7 @@ def performance_midi(
 
 def write_performance(path: str | Path, events: Iterable[SoundEvent], **kwargs: object) -> Path:
     """``performance_midi`` written atomically to ``path``; returns the path."""
-    from ..atomic import write_atomic
+    from kuatro.support.atomic import write_atomic
 
     path = Path(path)
     write_atomic(path, performance_midi(events, **kwargs))  # type: ignore[arg-type]

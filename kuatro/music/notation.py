@@ -34,9 +34,9 @@ import re
 from collections.abc import Iterable
 from fractions import Fraction
 
-from ..errors import PieceError
-from .note import BEAT_GRID, DEFAULT_VELOCITY, Note
-from .pitch import parse_pitch, pitch_name
+from kuatro.errors import PieceError
+from kuatro.music.note import BEAT_GRID, DEFAULT_VELOCITY, Note
+from kuatro.music.pitch import parse_pitch, pitch_name
 
 __all__ = ["DYNAMICS", "parse_notes", "to_notation", "parse_pitch", "pitch_name"]
 

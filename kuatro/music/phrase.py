@@ -30,11 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import PieceError
-from .midifile import read_score
-from .notation import parse_notes, to_notation
-from .note import BEAT_GRID, DEFAULT_VELOCITY, Note, _beats
-from .pitch import parse_pitch
+from kuatro.errors import PieceError
+from kuatro.music.midifile import read_score
+from kuatro.music.notation import parse_notes, to_notation
+from kuatro.music.note import BEAT_GRID, DEFAULT_VELOCITY, Note, _beats
+from kuatro.music.pitch import parse_pitch
 
 if TYPE_CHECKING:
     import os

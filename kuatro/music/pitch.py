@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-from ..errors import PieceError
+from kuatro.errors import PieceError
 
 _STEPS = {"C": 0, "D": 2, "E": 4, "F": 5, "G": 7, "A": 9, "B": 11}
 _ALTER = {"": 0, "#": 1, "##": 2, "b": -1, "bb": -2, "♯": 1, "♭": -1}

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import mido
 
-from ..errors import KuatroError
+from kuatro.errors import KuatroError
 
 SOUNDFONT_ENV = "KUATRO_SOUNDFONT"
 SOUNDFONT_PLACES = (

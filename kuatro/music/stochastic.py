@@ -25,9 +25,9 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from ..errors import PieceError
-from .note import DEFAULT_VELOCITY, Note, _beats
-from .phrase import Phrase
+from kuatro.errors import PieceError
+from kuatro.music.note import DEFAULT_VELOCITY, Note, _beats
+from kuatro.music.phrase import Phrase
 
 T = TypeVar("T", bound=Hashable)
 

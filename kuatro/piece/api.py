@@ -33,9 +33,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..music import Note, Phrase, parse_pitch, phrase, pitch_name
-from .controls import Control, Follow, control, follow
-from .gestures import (
+from kuatro.music import Note, Phrase, parse_pitch, phrase, pitch_name
+from kuatro.piece.controls import Control, Follow, control, follow
+from kuatro.piece.gestures import (
     Above,
     AllOf,
     AnyOf,
@@ -55,10 +55,10 @@ from .gestures import (
     PersonState,
     Still,
 )  # fmt: skip
-from .material import Humanized, Markov, OneOf
-from .score import Piece, Play, Section, Transition, play, when
-from .sources import Distance as _DistanceSource
-from .sources import (
+from kuatro.piece.material import Humanized, Markov, OneOf
+from kuatro.piece.score import Piece, Play, Section, Transition, play, when
+from kuatro.piece.sources import Distance as _DistanceSource
+from kuatro.piece.sources import (
     Point,
     Source,
     contraction,
@@ -70,8 +70,8 @@ from .sources import (
     quantity_of_motion,
     speed,
 )
-from .where import caller
-from .zones import Box, Cylinder, Zone
+from kuatro.piece.where import caller
+from kuatro.piece.zones import Box, Cylinder, Zone
 
 above = Above
 below = Below
@@ -128,7 +128,7 @@ __all__ = [
 ]  # fmt: skip
 
 try:  # choreography for the simulated dancer
-    from ..sim import choreography as _choreography
+    from kuatro.sim import choreography as _choreography
 
     for _name in getattr(_choreography, "__all__", ()):
         if _name not in globals():

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from ..sound import ControlEvent
-from .gestures.motion import Motion
-from .sources import Source
-from .where import Where, caller
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.sources import Source
+from kuatro.piece.where import Where, caller
+from kuatro.sound import ControlEvent
 
 CURVES = ("linear", "exponential", "logarithmic", "s-curve")
 DEFAULT_RATE_HZ = 30.0
@@ -55,7 +55,7 @@ def _pair(value: Any, what: str, where: Where) -> tuple[float, float]:
 def _curve(curve: Any, where: Where) -> float | str:
     if isinstance(curve, str):
         if curve not in CURVES:
-            from .where import did_you_mean
+            from kuatro.piece.where import did_you_mean
 
             raise where.error(f"curve is one of {', '.join(CURVES)} or an exponent, got {curve!r}{did_you_mean(curve, CURVES)}")
         return curve

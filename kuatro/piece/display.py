@@ -12,9 +12,9 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from .keys import HELP as KEYS_HELP
-from .performance import Performance
-from .stageview import stage_view, zones_of
+from kuatro.piece.keys import HELP as KEYS_HELP
+from kuatro.piece.performance import Performance
+from kuatro.piece.stageview import stage_view, zones_of
 
 log = logging.getLogger("kuatro.perform")
 

@@ -16,8 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..atomic import AtomicFile
-from ..errors import ConfigError
+from kuatro.errors import ConfigError
+from kuatro.support.atomic import AtomicFile
 
 log = logging.getLogger(__name__)
 SYNC_INTERVAL_S = 1.0

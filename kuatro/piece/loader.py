@@ -18,12 +18,12 @@ import types
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import KuatroError, PieceError
-from .score import Piece
-from .where import did_you_mean
+from kuatro.errors import KuatroError, PieceError
+from kuatro.piece.score import Piece
+from kuatro.piece.where import did_you_mean
 
 if TYPE_CHECKING:
-    from ..registry import Plugins
+    from kuatro.registry import Plugins
 
 log = logging.getLogger("kuatro.piece")
 
@@ -115,7 +115,7 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
         return ""
     qualname, word = match.groups()
     owner = qualname.split(".")[0]
-    from . import api
+    from kuatro.piece import api
 
     candidates: list[str] = []
     # A gesture passes its common options on to Gesture.__init__: the object being built

@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from ..music.phrase import Phrase
-from ..music.stochastic import Choice, PhraseMarkov, humanize
-from .where import Where, caller
+from kuatro.music.phrase import Phrase
+from kuatro.music.stochastic import Choice, PhraseMarkov, humanize
+from kuatro.piece.where import Where, caller
 
 Lookup = Callable[[str], Phrase]
 

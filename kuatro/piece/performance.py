@@ -23,18 +23,18 @@ from typing import Any
 
 import numpy as np
 
-from ..clock import Clock
-from ..errors import PieceError
-from ..music.clock import MusicalClock
-from ..music.midifile import seconds_to_tick
-from ..music.phrase import Phrase
-from ..scene import SceneFrame
-from ..sound import ControlEvent, NoteEvent, SoundEvent
-from ..view import View
-from ..viewhost import Show, ViewHost
-from .gestures import Fire, Motion, MotionTracker
-from .material import realise
-from .score import Piece, Play, Section
+from kuatro.clock import Clock
+from kuatro.errors import PieceError
+from kuatro.music.clock import MusicalClock
+from kuatro.music.midifile import seconds_to_tick
+from kuatro.music.phrase import Phrase
+from kuatro.piece.gestures import Fire, Motion, MotionTracker
+from kuatro.piece.material import realise
+from kuatro.piece.score import Piece, Play, Section
+from kuatro.scene import SceneFrame
+from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
+from kuatro.view import View
+from kuatro.viewhost import Show, ViewHost
 
 log = logging.getLogger("kuatro.perform")
 
@@ -110,7 +110,7 @@ class Performance:
         if from_section is not None:
             names = [s.name for s in piece.sections]
             if from_section not in names:
-                from .where import did_you_mean
+                from kuatro.piece.where import did_you_mean
 
                 raise PieceError(f"--from-section {from_section!r}: no such section{did_you_mean(from_section, names)} (sections: {', '.join(names)})")
         self.from_section = from_section

@@ -16,7 +16,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from .score import Piece
+    from kuatro.piece.score import Piece
 
 SETTLE_S = 1.5  # after a section's last move: for its transition gesture to be held and seen
 TURN_S = 1.0  # a walk turns the dancer towards its target first
@@ -34,14 +34,14 @@ def _length(move: Any, last_point: list[tuple[float, float]]) -> float:
 
 def plan_sections(piece: Piece) -> dict[str, float]:
     """Planned start (seconds) of every section the piece reaches, by name."""
-    from ..sim.choreography import InSection
+    from kuatro.sim.choreography import InSection
 
     timed: dict[str, list[tuple[float, Any, int]]] = {}
     for k, part in enumerate(piece.choreographies):
         for m in getattr(part, "pending", ()):
             ref: InSection = m.at
             if ref.section not in {s.name for s in piece.sections}:
-                from .where import did_you_mean
+                from kuatro.piece.where import did_you_mean
 
                 names = [s.name for s in piece.sections]
                 raise piece.where.error(

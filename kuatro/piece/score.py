@@ -22,13 +22,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import PieceError
-from ..music.clock import velocity_from_speed
-from ..music.phrase import Phrase
-from .controls import Control, Follow
-from .gestures import Gesture
-from .material import Material
-from .where import Where, caller, did_you_mean
+from kuatro.errors import PieceError
+from kuatro.music.clock import velocity_from_speed
+from kuatro.music.phrase import Phrase
+from kuatro.piece.controls import Control, Follow
+from kuatro.piece.gestures import Gesture
+from kuatro.piece.material import Material
+from kuatro.piece.where import Where, caller, did_you_mean
 
 _GRID_WORDS = ("beat", "bar")
 
@@ -354,7 +354,7 @@ class Piece:
         #: True when some move is timed ``in_section``: the performance then compares its plan.
         self.plans_sections = any(getattr(c, "pending", ()) for c in self.choreographies)
         if self.choreographies:
-            from .rehearsal import plan_sections
+            from kuatro.piece.rehearsal import plan_sections
 
             self.planned_starts = plan_sections(self)
             self.choreographies = [c.resolved(self.planned_starts) if hasattr(c, "resolved") else c for c in self.choreographies]

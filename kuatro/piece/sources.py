@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from ..skeleton import JOINT_INDEX, HandState
-from .gestures.joints import resolve_joint
-from .gestures.motion import Motion
-from .where import Where, caller
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.where import Where, caller
+from kuatro.skeleton import JOINT_INDEX, HandState
 
 AXES = {"x": 0, "y": 1, "z": 2}
 # The extremities whose spread from the spine says how open a body is (contraction index).
@@ -101,7 +101,7 @@ class Point:
 
 
 def _joint_name(index: int) -> str:
-    from ..skeleton import JOINTS
+    from kuatro.skeleton import JOINTS
 
     return JOINTS[index]
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeleton import BONES, JOINT_INDEX
-from .zones import Box, Cylinder, Zone
+from kuatro.piece.zones import Box, Cylinder, Zone
+from kuatro.skeleton import BONES, JOINT_INDEX
 
 _BONES = np.array(BONES)
 _ALONG = np.linspace(0.0, 1.0, 6)[None, :, None]  # points drawn along each bone

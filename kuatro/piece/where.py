@@ -8,7 +8,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import PieceError
+from kuatro.errors import PieceError
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent) + os.sep
 

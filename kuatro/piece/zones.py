@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .where import Where, caller
+from kuatro.piece.where import Where, caller
 
 
 def _finite(values: Sequence[float], what: str, where: Where) -> tuple[float, ...]:

@@ -21,9 +21,9 @@ what a sensor reports), ``scene`` (``SimScene``), ``sensor`` (the ``simulated`` 
 
 from __future__ import annotations
 
-from .camera import SensorFaults, SensorPose
-from .choreography import Choreography
-from .scene import Area, Dancer, SimScene
-from .sensor import SimulatedSensor, scene_sensors
+from kuatro.sim.camera import SensorFaults, SensorPose
+from kuatro.sim.choreography import Choreography
+from kuatro.sim.scene import Area, Dancer, SimScene
+from kuatro.sim.sensor import SimulatedSensor, scene_sensors
 
 __all__ = ["Area", "Choreography", "Dancer", "SensorFaults", "SensorPose", "SimScene", "SimulatedSensor", "scene_sensors"]

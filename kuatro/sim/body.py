@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..skeleton import BONES, JOINT_INDEX, N_JOINTS
+from kuatro.skeleton import BONES, JOINT_INDEX, N_JOINTS
 
 N_BONES = len(BONES)
 _J = JOINT_INDEX

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from ..bodyframe import BodyFrame
-from ..skeleton import INFERRED, JOINT_INDEX, JOINTS, N_JOINTS, TRACKED, HandState
+from kuatro.bodyframe import BodyFrame
+from kuatro.skeleton import INFERRED, JOINT_INDEX, JOINTS, N_JOINTS, TRACKED, HandState
 
 MAX_USERS = 6  # Kinect v2 tracks six bodies, ids 0..5
 

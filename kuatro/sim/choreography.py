@@ -45,9 +45,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ..skeleton import HAND_STATE_NAMES, HandState
-from .body import Body
-from .motion import CH, EnergySpan, HandSpan, Idle, PathPlan, Performer, envelope, smoothstep
+from kuatro.sim.body import Body
+from kuatro.sim.motion import CH, EnergySpan, HandSpan, Idle, PathPlan, Performer, envelope, smoothstep
+from kuatro.skeleton import HAND_STATE_NAMES, HandState
 
 HANDS_ARG = ("left", "right", "both")
 

@@ -19,8 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
-from ..skeleton import HandState
-from .body import Body
+from kuatro.sim.body import Body
+from kuatro.skeleton import HandState
 
 CHANNELS: tuple[str, ...] = (
     "drop", "shift", "tilt_fwd", "tilt_side", "bend", "side", "twist",

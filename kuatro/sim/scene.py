@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration.file import CalibrationSet, SensorCalibration
-from ..errors import ConfigError
-from .body import ANGLES, FOOT_PITCH0, Body, PoseBatch, pose_joints
-from .camera import SensorFaults, SensorPose, in_view
-from .choreography import Choreography
-from .motion import CH, N_CHANNELS, NEUTRAL, WALK_DROP_M, WALK_FADE, Idle, clamp_channels
+from kuatro.calibration.file import CalibrationSet, SensorCalibration
+from kuatro.errors import ConfigError
+from kuatro.sim.body import ANGLES, FOOT_PITCH0, Body, PoseBatch, pose_joints
+from kuatro.sim.camera import SensorFaults, SensorPose, in_view
+from kuatro.sim.choreography import Choreography
+from kuatro.sim.motion import CH, N_CHANNELS, NEUTRAL, WALK_DROP_M, WALK_FADE, Idle, clamp_channels
 
 
 @dataclass(frozen=True)

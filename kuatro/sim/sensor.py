@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from ..bodyframe import BodyFrame
-from ..clock import Clock
-from ..sensor import Sensor
-from .camera import SensorFaults, VirtualSensor, observation_frame
-from .scene import SimScene
+from kuatro.bodyframe import BodyFrame
+from kuatro.clock import Clock
+from kuatro.sensor import Sensor
+from kuatro.sim.camera import SensorFaults, VirtualSensor, observation_frame
+from kuatro.sim.scene import SimScene
 
 READ_AHEAD = 15  # frames of ground truth computed at once
 

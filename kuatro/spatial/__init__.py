@@ -3,8 +3,8 @@ over sources. The ``spatial`` view plugin and the N-channel render use them."""
 
 from __future__ import annotations
 
-from .dbap import dbap_gains, rolloff_exponent
-from .layouts import PRESETS, SpeakerLayout, load_layout, read_layout_file, ring
-from .vbap import VBAP
+from kuatro.spatial.dbap import dbap_gains, rolloff_exponent
+from kuatro.spatial.layouts import PRESETS, SpeakerLayout, load_layout, read_layout_file, ring
+from kuatro.spatial.vbap import VBAP
 
 __all__ = ["PRESETS", "SpeakerLayout", "VBAP", "dbap_gains", "load_layout", "read_layout_file", "ring", "rolloff_exponent"]

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..errors import ConfigError
-from ..options import read_yaml_text, yaml_error_message
+from kuatro.errors import ConfigError
+from kuatro.support.options import read_yaml_text, yaml_error_message
 
 EAR_HEIGHT_M = 1.5
 

@@ -11,7 +11,7 @@ import struct
 import numpy as np
 
 # Through the public face: the OSC codec is moving into ``kuatro.wire``.
-from .. import encode_message
+from kuatro import encode_message
 
 
 def _head(address: str, args: list[object]) -> bytes:

@@ -24,14 +24,14 @@ from pathlib import Path
 import mido
 import numpy as np
 
-from ..atomic import write_atomic
-from ..errors import KuatroError
-from ..music.midifile import DRUM_CHANNEL, TEMPO_US, TICKS_PER_BEAT, TICKS_PER_SECOND
-from ..music.render import render_wav
-from ..sound import ControlEvent, NoteEvent, SoundEvent
-from ..view import View
-from .dbap import dbap_gains
-from .layouts import SpeakerLayout
+from kuatro.errors import KuatroError
+from kuatro.music.midifile import DRUM_CHANNEL, TEMPO_US, TICKS_PER_BEAT, TICKS_PER_SECOND
+from kuatro.music.render import render_wav
+from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
+from kuatro.spatial.dbap import dbap_gains
+from kuatro.spatial.layouts import SpeakerLayout
+from kuatro.support.atomic import write_atomic
+from kuatro.view import View
 
 TAIL_S = 2.0  # each note's cut runs this long past its end: the release and a little reverb
 HEADROOM = 0.9  # the mix is scaled so that its peak is at most this (no clipping)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
+from kuatro.errors import ConfigError
 
 _EPS = 1e-9
 

@@ -12,10 +12,10 @@ gives the fixtures ``virtual_clock``, ``recording_view`` and ``frame_builder``.
 
 from __future__ import annotations
 
-from ..clock import VirtualClock
-from .contracts import check_calibration, check_sensor, check_view
-from .frames import STANDING, FrameBuilder, standing_at
-from .views import RecordingView
+from kuatro.clock import VirtualClock
+from kuatro.testing.contracts import check_calibration, check_sensor, check_view
+from kuatro.testing.frames import STANDING, FrameBuilder, standing_at
+from kuatro.testing.views import RecordingView
 
 __all__ = [
     "STANDING", "FrameBuilder", "RecordingView", "VirtualClock", "check_calibration", "check_sensor", "check_view",

@@ -15,17 +15,17 @@ from typing import Any
 
 import numpy as np
 
-from ..bodyframe import BodyFrame
-from ..calibration.base import Calibration, CalibrationResult, PointPairs
-from ..clock import VirtualClock
-from ..errors import CalibrationError, ConfigError, SensorUnavailable
-from ..scene import SceneFrame
-from ..sensor import Sensor
-from ..sound import ControlEvent, NoteEvent
-from ..view import View
-from ..viewhost import Show, ViewHost
-from ..wire.protocol import check_body_frame
-from .frames import FrameBuilder, standing_at
+from kuatro.bodyframe import BodyFrame
+from kuatro.calibration.base import Calibration, CalibrationResult, PointPairs
+from kuatro.clock import VirtualClock
+from kuatro.errors import CalibrationError, ConfigError, SensorUnavailable
+from kuatro.scene import SceneFrame
+from kuatro.sensor import Sensor
+from kuatro.sound import ControlEvent, NoteEvent
+from kuatro.testing.frames import FrameBuilder, standing_at
+from kuatro.view import View
+from kuatro.viewhost import Show, ViewHost
+from kuatro.wire.protocol import check_body_frame
 
 _UNKNOWN = "no_such_option_kuatro"
 
@@ -137,7 +137,7 @@ def _check_frame(name: str, frame: Any) -> None:
 
 
 def _check_capture(name: str, capture: Any) -> None:
-    from ..wire.protocol import parse_client_message
+    from kuatro.wire.protocol import parse_client_message
 
     for address, args in capture.messages:
         parse_client_message(address, tuple(args))  # raises BadInput naming what is wrong
@@ -146,7 +146,7 @@ def _check_capture(name: str, capture: Any) -> None:
 
 def _calibration_pairs(seed: int) -> tuple[PointPairs, np.ndarray]:
     """Two people walking about, seen by a sensor 75° round and 2 m away, 1 cm noise."""
-    from ..calibration.rigid import apply, rotation_y, to_matrix
+    from kuatro.calibration.rigid import apply, rotation_y, to_matrix
 
     rng = np.random.default_rng(seed)
     truth = to_matrix(rotation_y(np.radians(75)), np.array([1.5, 0.2, -2.0]))
@@ -168,7 +168,7 @@ def check_calibration(
     finite 4×4 transform with ``[0, 0, 0, 1]`` below, within the given error of the truth, reports
     its residual and pairs as the base class promises, is the same for the same seed, and too
     few pairs is a ``CalibrationError``. Returns the result."""
-    from ..calibration.rigid import transform_error
+    from kuatro.calibration.rigid import transform_error
 
     _check_identity(cls, Calibration, "calibration")
     _check_unknown_option(lambda extra: cls({**(options or {}), **extra}), "calibration", cls.name)

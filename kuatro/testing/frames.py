@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..scene import SceneFrame
-from ..skeleton import JOINT_INDEX, N_JOINTS, HandState
+from kuatro.scene import SceneFrame
+from kuatro.skeleton import JOINT_INDEX, N_JOINTS, HandState
 
 # A standing adult, metres, feet at y = 0, facing +z (SPEC §1 axes).
 _STANDING = {

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..scene import SceneFrame
-from ..sound import NoteEvent, SoundEvent
-from ..view import View
+from kuatro.scene import SceneFrame
+from kuatro.sound import NoteEvent, SoundEvent
+from kuatro.view import View
 
 
 class RecordingView(View):

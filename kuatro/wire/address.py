@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import ConfigError
+from kuatro.errors import ConfigError
 
 Address = tuple[str, int]
 

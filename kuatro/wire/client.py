@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..bodyframe import BodyFrame
-from ..skeleton import HandState, body_centre
-from .protocol import Message, client_hand_messages, client_joint_message
+from kuatro.bodyframe import BodyFrame
+from kuatro.skeleton import HandState, body_centre
+from kuatro.wire.protocol import Message, client_hand_messages, client_joint_message
 
 
 @dataclass(frozen=True, slots=True)

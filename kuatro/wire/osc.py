@@ -15,7 +15,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import BadInput
+from kuatro.errors import BadInput
 
 # Seconds between the NTP epoch (1900) and the Unix epoch (1970).
 NTP_UNIX_OFFSET_S = 2_208_988_800

@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from ..bodyframe import BodyFrame
-from ..errors import BadInput
-from ..skeleton import HAND_STATE_NAMES, HANDS, JOINT_INDEX, JOINTS, N_JOINTS, HandState
-from .osc import encode_string
+from kuatro.bodyframe import BodyFrame
+from kuatro.errors import BadInput
+from kuatro.skeleton import HAND_STATE_NAMES, HANDS, JOINT_INDEX, JOINTS, N_JOINTS, HandState
+from kuatro.wire.osc import encode_string
 
 MAX_CLIENT_USER_ID = 63  # SPEC says 0..5 per Kinect; other sensors track more, so allow some room
 
@@ -24,7 +24,7 @@ def _joint_block() -> tuple[bytes, np.ndarray]:
     """The 25 joints of a full skeleton as a ``/jointCoordinates`` lays them out (SPEC §2:
     ``s name, f x, f y, f z, f c`` per joint, in SPEC order) with zeros for the numbers, and the
     32-bit word offsets of each joint's x, y, z, c in it, ``(25, 4)``: every OSC field is whole
-    words, so a batch of skeletons is read (``kuatro.intake``) or written (``wire.scene``) as
+    words, so a batch of skeletons is read (``kuatro.server.intake``) or written (``wire.scene``) as
     words at these offsets."""
     parts, words, at = [], [], 0
     for name in JOINTS:

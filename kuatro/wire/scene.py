@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..scene import SceneFrame
-from ..skeleton import JOINTS, HandState
-from .osc import JointMessageEncoder, encode_message, encode_string
-from .protocol import JOINT_BLOCK, JOINT_WORDS
+from kuatro.scene import SceneFrame
+from kuatro.skeleton import JOINTS, HandState
+from kuatro.wire.osc import JointMessageEncoder, encode_message, encode_string
+from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS
 
 _JOINTS_ADDRESS = "/jointCoordinates"
 
@@ -33,7 +33,7 @@ class SceneEncoder:
     is encoded in one numpy operation: their user ids and floats are scattered into a copy of one
     constant template per person, and each message is a slice of the result. Anyone else goes
     through ``JointMessageEncoder`` (fewer joints, another layout). The bytes are the same either
-    way (tests/test_scene_encoder.py)."""
+    way (tests/wire/test_scene_encoder.py)."""
 
     def __init__(self, hand_refresh_s: float = 1.0) -> None:
         self._joints = JointMessageEncoder(JOINTS)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import socket
 
-from .address import Address
+from kuatro.wire.address import Address
 
 log = logging.getLogger("kuatro.wire")
 

@@ -37,9 +37,9 @@ from kuatro.plugins.sensors.kinect2_frames import (
 )
 from kuatro.sensor import Sensor
 from kuatro.skeleton import HANDS, N_JOINTS, HandState
-from kuatro.take import GZIP_MAGIC, Take, TakeLine, read_take
 from kuatro.wire.client import Capture, announce_centre
 from kuatro.wire.protocol import Joints, Message, parse_client_message
+from kuatro.wire.take import GZIP_MAGIC, Take, TakeLine, read_take
 
 Item = TypeVar("Item", BodyFrame, Capture)
 Pass = Callable[[float, float, float, dict[str, float]], Generator[Item, None, "float | None"]]

@@ -455,7 +455,7 @@ class MidiView(View):
                     except Exception:
                         log.exception("views.midi: could not close %s", self.port_description)
         if self.file is not None:
-            from kuatro.atomic import write_atomic
+            from kuatro.support.atomic import write_atomic
 
             piece = self._piece()
             programs = {ch: self._default_program(ch) for ch in range(16)}

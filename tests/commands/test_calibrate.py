@@ -12,8 +12,8 @@ from conftest import shared_data
 from kuatro.calibration.file import load_calibration
 from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_error
 from kuatro.cli import main
-from kuatro.take import TakeWriter, read_take
 from kuatro.wire.protocol import client_joint_message
+from kuatro.wire.take import TakeWriter, read_take
 
 POSES = {
     "left": to_matrix(rotation_y(np.radians(150)), np.array([-1.5, 0.9, 2.6])),

@@ -229,9 +229,9 @@ def _two_camera_squats(path: Path, squats: int, period_s: float = 3.0) -> Path:
     """A take of two cameras 2.4 m apart, 1.1 m above the floor and turned towards a person
     who squats ``squats`` times (the pelvis from 1.0 m down to 0.45 m) and sways meanwhile."""
     from kuatro.calibration.rigid import apply, rotation_y, to_matrix
-    from kuatro.take import TakeWriter
     from kuatro.testing.frames import STANDING
     from kuatro.wire.protocol import client_joint_message
+    from kuatro.wire.take import TakeWriter
 
     rng = np.random.default_rng(5)
     poses = {"front": to_matrix(rotation_y(np.radians(160)), np.array([-1.2, 1.1, 2.5])),

@@ -23,9 +23,9 @@ from conftest import UdpPeer, free_udp_port, start_oscdump
 from kuatro.cli import main
 from kuatro.clock import RealClock
 from kuatro.commands.takes import record
-from kuatro.take import TakeWriter, read_take
 from kuatro.wire.osc import encode_bundle, encode_message
 from kuatro.wire.protocol import client_joint_message
+from kuatro.wire.take import TakeWriter, read_take
 
 T0 = 1_700_000_000.0  # capture times that senders stamp on their bundles (Unix seconds)
 
@@ -278,7 +278,7 @@ def test_record_of_in_process_sensors_holds_what_their_clients_would_send(tmp_pa
     from kuatro.clock import VirtualClock
     from kuatro.commands.takes import FLOAT_DIGITS, record_sensors
     from kuatro.sim import SimScene, scene_sensors
-    from kuatro.take import typed_args
+    from kuatro.wire.take import typed_args
 
     scene = SimScene.around(2, dancers=2, seed=4)
     path = tmp_path / "sim.take.jsonl"

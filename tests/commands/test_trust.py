@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from kuatro.cli import main
-from kuatro.take import TakeWriter, read_take
 from kuatro.wire.osc import encode_message
+from kuatro.wire.take import TakeWriter, read_take
 
 IDENTITY = "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]"
 

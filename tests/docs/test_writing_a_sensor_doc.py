@@ -10,8 +10,8 @@ import numpy as np
 
 from conftest import import_file, write_doc_example
 from kuatro.cli import main
-from kuatro.take import read_take
 from kuatro.testing import check_sensor, standing_at
+from kuatro.wire.take import read_take
 
 
 def write_example(folder: Path) -> Path:

@@ -45,9 +45,9 @@ def test_the_view_plugs_into_a_performance(example_module, tmp_path):
     plugins = load_plugins(entry_points=False, extra=(example_module,))
     view = plugins.view("trace")(options={"path": str(tmp_path / "trace.jsonl"), "every": 1})
     from kuatro.commands.perform import simulated_scene
-    from kuatro.core import FusionCore
+    from kuatro.fusion.core import FusionCore
     from kuatro.piece.performance import Performance
-    from kuatro.pipeline import Pipeline
+    from kuatro.server.pipeline import Pipeline
 
     piece = load_piece(str(EXAMPLES / "minimal_piece.py"))
     scene = simulated_scene(piece, seed=0)

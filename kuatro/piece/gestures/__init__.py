@@ -23,21 +23,21 @@ Modules, from the ground up:
 
 from __future__ import annotations
 
-from .base import Gesture, Who
-from .composition import AllOf, AnyOf, Composite, InSequence, Not
-from .distances import Distance, PeopleDistance
-from .firing import Fire
-from .hands import Hand
-from .heights import Above, Below
-from .inside import Inside
-from .joints import resolve_joint
-from .motion import Motion, MotionTracker
-from .offsets import Offset
-from .people import Enters, Leaves
-from .speed import Moves
-from .state import PersonState
-from .stillness import Still
-from .thresholds import Threshold
+from kuatro.piece.gestures.base import Gesture, Who
+from kuatro.piece.gestures.composition import AllOf, AnyOf, Composite, InSequence, Not
+from kuatro.piece.gestures.distances import Distance, PeopleDistance
+from kuatro.piece.gestures.firing import Fire
+from kuatro.piece.gestures.hands import Hand
+from kuatro.piece.gestures.heights import Above, Below
+from kuatro.piece.gestures.inside import Inside
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion, MotionTracker
+from kuatro.piece.gestures.offsets import Offset
+from kuatro.piece.gestures.people import Enters, Leaves
+from kuatro.piece.gestures.speed import Moves
+from kuatro.piece.gestures.state import PersonState
+from kuatro.piece.gestures.stillness import Still
+from kuatro.piece.gestures.thresholds import Threshold
 
 __all__ = [
     "Above", "AllOf", "AnyOf", "Below", "Composite", "Distance", "Enters", "Fire", "Gesture", "Hand",

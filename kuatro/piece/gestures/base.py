@@ -24,13 +24,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ...skeleton import JOINT_INDEX
-from ..where import Where, caller
-from .checks import nonnegative
-from .firing import Fire, point
-from .joints import resolve_joint
-from .motion import Motion
-from .state import PersonState
+from kuatro.piece.gestures.checks import nonnegative
+from kuatro.piece.gestures.firing import Fire, point
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.state import PersonState
+from kuatro.piece.where import Where, caller
+from kuatro.skeleton import JOINT_INDEX
 
 Who = str | int
 

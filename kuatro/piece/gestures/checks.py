@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..where import Where
+from kuatro.piece.where import Where
 
 
 def number(value: object, what: str, where: Where) -> float:

@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from .base import Gesture, origin
-from .checks import nonnegative
-from .motion import Motion
-from .state import PersonState
+from kuatro.piece.gestures.base import Gesture, origin
+from kuatro.piece.gestures.checks import nonnegative
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.state import PersonState
 
 
 class Composite(Gesture):

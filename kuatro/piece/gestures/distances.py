@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from .base import origin
-from .joints import resolve_joint
-from .motion import Motion
-from .thresholds import Threshold, distance_thresholds
+from kuatro.piece.gestures.base import origin
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.thresholds import Threshold, distance_thresholds
 
 
 class Distance(Threshold):

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # for the annotation only: a Fire names the gesture that made it
-    from .base import Gesture
+    from kuatro.piece.gestures.base import Gesture
 
 
 @dataclass(frozen=True, slots=True)

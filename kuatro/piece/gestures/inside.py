@@ -6,12 +6,12 @@ from typing import Any
 
 import numpy as np
 
-from ..zones import Zone
-from .base import origin
-from .checks import nonnegative
-from .joints import resolve_joint
-from .motion import Motion
-from .thresholds import Threshold
+from kuatro.piece.gestures.base import origin
+from kuatro.piece.gestures.checks import nonnegative
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.thresholds import Threshold
+from kuatro.piece.zones import Zone
 
 
 class Inside(Threshold):

@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
-from ...skeleton import JOINT_INDEX, JOINTS
-from ..where import Where, did_you_mean
+from kuatro.piece.where import Where, did_you_mean
+from kuatro.skeleton import JOINT_INDEX, JOINTS
 
 
 def _normalise(name: str) -> str:

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...scene import SceneFrame
-from ...skeleton import JOINTS, TRUNK
-from ..where import caller
-from .joints import lookup_joint, resolve_joint
+from kuatro.piece.gestures.joints import lookup_joint, resolve_joint
+from kuatro.piece.where import caller
+from kuatro.scene import SceneFrame
+from kuatro.skeleton import JOINTS, TRUNK
 
 
 @dataclass(frozen=True, eq=False)

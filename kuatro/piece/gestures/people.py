@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from .base import Gesture, origin
-from .firing import Fire
-from .motion import Motion
+from kuatro.piece.gestures.base import Gesture, origin
+from kuatro.piece.gestures.firing import Fire
+from kuatro.piece.gestures.motion import Motion
 
 
 class Enters(Gesture):

@@ -7,12 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from .base import origin
-from .checks import nonnegative
-from .directions import DIRECTIONS
-from .joints import resolve_joint
-from .motion import Motion
-from .thresholds import Threshold
+from kuatro.piece.gestures.base import origin
+from kuatro.piece.gestures.checks import nonnegative
+from kuatro.piece.gestures.directions import DIRECTIONS
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.thresholds import Threshold
 
 
 class Moves(Threshold):

@@ -7,12 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from ...skeleton import JOINTS
-from .base import Gesture, origin
-from .checks import nonnegative
-from .joints import resolve_joint
-from .motion import Motion
-from .state import PersonState
+from kuatro.piece.gestures.base import Gesture, origin
+from kuatro.piece.gestures.checks import nonnegative
+from kuatro.piece.gestures.joints import resolve_joint
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.state import PersonState
+from kuatro.skeleton import JOINTS
 
 
 class Still(Gesture):

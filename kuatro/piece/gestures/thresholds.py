@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from ..where import Where
-from .base import Gesture
-from .checks import nonnegative
-from .motion import Motion
-from .state import PersonState
+from kuatro.piece.gestures.base import Gesture
+from kuatro.piece.gestures.checks import nonnegative
+from kuatro.piece.gestures.motion import Motion
+from kuatro.piece.gestures.state import PersonState
+from kuatro.piece.where import Where
 
 
 class Threshold(Gesture):

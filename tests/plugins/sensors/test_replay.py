@@ -15,16 +15,16 @@ from conftest import UdpPeer, shared_data
 from kinect2_json import kinect2_frames, write_kinect2_json
 from kuatro.client import run_client
 from kuatro.clock import VirtualClock
-from kuatro.core import FusionCore
 from kuatro.errors import ConfigError, TakeError
-from kuatro.pipeline import Pipeline, TimeMerger
+from kuatro.fusion.core import FusionCore
 from kuatro.plugins.sensors.replay import ReplaySensor
 from kuatro.registry import load_plugins
+from kuatro.server.pipeline import Pipeline, TimeMerger
 from kuatro.sim import SimScene, scene_sensors
 from kuatro.skeleton import HandState
-from kuatro.take import TakeWriter
 from kuatro.wire.client import Capture
 from kuatro.wire.protocol import Joints, NewUser, client_joint_message, parse_client_message
+from kuatro.wire.take import TakeWriter
 
 START = 1_000.0
 

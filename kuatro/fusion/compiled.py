@@ -1,0 +1,893 @@
+"""The fusion step compiled with Numba: the mirror check and the fusion of ``kuatro.fusion.fuse`` in
+one pass over people × views × joints, when Numba is installed (``pip install kuatro[fast]``).
+
+Why compiled: the numpy form (``unswap_many`` then ``fuse_many``) is about 150 numpy calls on
+arrays of a few thousand numbers; at 1–3 µs of fixed cost per call it cannot come under 100 µs
+at 8 sensors × 6 users (issue 10), whereas the arithmetic itself takes a few µs. The numpy form
+stays the reference: ``tests/fusion/test_compiled.py`` checks that both give the same result, and
+the core falls back on it when Numba is absent.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kuatro.fusion.fuse import _LEFT, _RIGHT, OUTLIER_M, SWAP_GAIN_M, fuse_many, unswap_many, vote_hands_many
+from kuatro.skeleton import TRUNK, HandState
+from kuatro.skeleton import body_centres as skeleton_centres
+
+try:
+    from numba import njit
+except ImportError:  # the numpy form is used instead
+    njit = None
+
+AVAILABLE = njit is not None
+
+_GROUP = np.array([0] * 6 + [1] * 4, dtype=np.int64)  # limb group of each entry of _LEFT
+assert len(_GROUP) == len(_LEFT)
+
+
+def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
+    """The median as ``fusion._nan_median`` takes it: of the sorted non-NaN values (the first
+    ``count`` of ``values``; ``values`` may be reordered), the entries at ``(n-1)//2`` and
+    ``n//2`` with ``n`` the number of wholly valid rows.
+
+    Without a branch on the data: a sort's branches depend on the values, and each new frame's
+    values defeat the branch predictor (an insertion sort took half of the fusion on the
+    simulator's frames, issue 10). Up to eight values go through a sorting network of min and
+    max (padded with +inf); more are ranked by counting."""
+    if valid_rows == 0:
+        return math.nan
+    lo, hi = max((valid_rows - 1) // 2, 0), max(valid_rows // 2, 0)
+    if count <= 8 and len(values) >= 8:
+        for i in range(count, 8):
+            values[i] = math.inf
+        # _NETWORK8, written out: a loop over it would not compile to straight min/max
+        v0, v1, v2, v3, v4, v5, v6, v7 = values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7]
+        v0, v2 = min(v0, v2), max(v0, v2)
+        v1, v3 = min(v1, v3), max(v1, v3)
+        v4, v6 = min(v4, v6), max(v4, v6)
+        v5, v7 = min(v5, v7), max(v5, v7)
+        v0, v4 = min(v0, v4), max(v0, v4)
+        v1, v5 = min(v1, v5), max(v1, v5)
+        v2, v6 = min(v2, v6), max(v2, v6)
+        v3, v7 = min(v3, v7), max(v3, v7)
+        v0, v1 = min(v0, v1), max(v0, v1)
+        v2, v3 = min(v2, v3), max(v2, v3)
+        v4, v5 = min(v4, v5), max(v4, v5)
+        v6, v7 = min(v6, v7), max(v6, v7)
+        v2, v4 = min(v2, v4), max(v2, v4)
+        v3, v5 = min(v3, v5), max(v3, v5)
+        v1, v4 = min(v1, v4), max(v1, v4)
+        v3, v6 = min(v3, v6), max(v3, v6)
+        v1, v2 = min(v1, v2), max(v1, v2)
+        v3, v4 = min(v3, v4), max(v3, v4)
+        v5, v6 = min(v5, v6), max(v5, v6)
+        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7] = v0, v1, v2, v3, v4, v5, v6, v7
+        return 0.5 * (values[lo] + values[hi])
+    a = b = 0.0
+    for i in range(count):
+        x = values[i]
+        rank = 0
+        for k in range(count):
+            y = values[k]
+            rank += (y < x) | ((y == x) & (k < i))
+        a = x if rank == lo else a
+        b = x if rank == hi else b
+    return 0.5 * (a + b)
+
+
+# An optimal sorting network for eight values (Knuth, TAOCP vol. 3, §5.3.4): 19 comparators.
+_NETWORK8 = (
+    (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7), (0, 1), (2, 3), (4, 5), (6, 7),
+    (2, 4), (3, 5), (1, 4), (3, 6), (1, 2), (3, 4), (5, 6),
+)  # fmt: skip
+
+
+def _dist(a: np.ndarray, i: int, b: np.ndarray, k: int) -> float:
+    """``|a[i] − b[k]|`` of rows of two ``(n, 3)`` arrays (NaN propagates). Indices, not row
+    slices: a slice in a compiled loop costs a reference count, and these run a thousand
+    times a step."""
+    return math.sqrt((a[i, 0] - b[k, 0]) ** 2 + (a[i, 1] - b[k, 1]) ** 2 + (a[i, 2] - b[k, 2]) ** 2)
+
+
+def _gain(pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
+    """``fusion._mirror_gain`` of one view ``(25, 3)`` against one reference → ``out (2,)``."""
+    s0 = s1 = c0 = c1 = 0.0
+    for i in range(len(left)):
+        a, b = left[i], right[i]
+        g = _dist(pos, a, ref, a) - _dist(pos, a, ref, b) + _dist(pos, b, ref, b) - _dist(pos, b, ref, a)
+        if not math.isnan(g):
+            if group[i] == 0:
+                s0 += g
+                c0 += 1
+            else:
+                s1 += g
+                c1 += 1
+    out[0] = s0 / c0 if c0 > 0 else math.nan
+    out[1] = s1 / c1 if c1 > 0 else math.nan
+
+
+def _fuse_rows(
+    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray, table_rows: np.ndarray, matrix: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``fuse_many(unswap_many(positions[gather], views, previous), confidence[gather],
+    weight[gather], previous=previous)`` without gathering: person ``p``'s view ``v`` is row
+    ``gather[p, v]`` of ``positions`` ``(rows, 25, 3)``, ``confidence`` ``(rows, 25)`` and
+    ``weight`` ``(rows,)``. With ``table_rows`` not empty, ``positions``, ``confidence`` and
+    ``matrix`` are a track table's and view row ``g`` is table row ``table_rows[g]`` taken into
+    the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding view):
+    the fresh rows are not gathered first (issue 10: on a busy machine the step's time follows
+    the memory it touches)."""
+    n_people, n_views = gather.shape
+    n_joints = positions.shape[1]
+    direct, n_rows = len(table_rows) > 0, len(table_rows)
+    out_pos = np.full((n_people, n_joints, 3), np.nan)
+    out_conf = np.zeros((n_people, n_joints))
+    # scratch, allocated once: allocations in the loops would cost most
+    column = np.empty(max(n_views, 8))  # the sorting network pads to eight
+    consensus = np.empty(3)
+    fade = np.zeros(n_views)
+    keep = np.zeros(n_views, dtype=np.bool_)
+    pos = np.empty((n_views, n_joints, 3))
+    finite = np.zeros((n_views, n_joints), dtype=np.bool_)
+    gains = np.empty((n_views, 2))
+    prev_gains = np.empty((2, 2))
+    median = np.full((n_joints, 3), np.nan)  # of the limb joints only: all the gains read
+    # median[j] is also the fusion's consensus of joint j when every view whose position is
+    # finite is valid, no view has some coordinates NaN and none was flipped: the same values
+    # (this spares most of the fusion's medians when three or more views see a person)
+    median_ok = np.zeros(n_joints, dtype=np.bool_)
+    median_rows = np.zeros(n_joints, dtype=np.int64)
+    flip = np.zeros((n_views, 2), dtype=np.bool_)
+    w = np.zeros((n_views, n_joints))
+    valid = np.zeros((n_views, n_joints), dtype=np.bool_)
+    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (never swapped)
+    for p in range(n_people):
+        k = views[p]
+        for v in range(n_views):
+            r = gather[p, v]
+            if not direct:
+                for j in range(n_joints):
+                    x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                    pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
+                    finite[v, j] = math.isfinite(x + y + z)
+                    seen_conf[v, j] = confidence[r, j]
+            elif r >= n_rows:  # the padding view: NaN, confidence 0
+                for j in range(n_joints):
+                    pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
+                    finite[v, j] = False
+                    seen_conf[v, j] = 0.0
+            else:
+                tr = table_rows[r]
+                for j in range(n_joints):
+                    a, b, c = positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2]
+                    for d in range(3):  # as _gather_tracks: the same operations, the same bits
+                        pos[v, j, d] = a * matrix[tr, d, 0] + b * matrix[tr, d, 1] + c * matrix[tr, d, 2] + matrix[tr, d, 3]
+                    finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
+                    seen_conf[v, j] = confidence[tr, j]
+        # --- the mirror check (unswap_many)
+        median_ok[:] = False
+        if k >= 2 and n_views >= 2:
+            gains[:] = math.nan
+            if k == 2:
+                _gain(pos[0], pos[1], left, right, group, gains[0])
+                _gain(pos[1], pos[0], left, right, group, gains[1])
+            else:
+                for side in range(2 * len(left)):
+                    j = left[side] if side < len(left) else right[side - len(left)]
+                    rows = 0
+                    for v in range(n_views):
+                        rows += finite[v, j]
+                    whole = True
+                    for d in range(3):
+                        count = 0
+                        for v in range(n_views):
+                            if not math.isnan(pos[v, j, d]):
+                                column[count] = pos[v, j, d]
+                                count += 1
+                        median[j, d] = _median(column, count, rows)
+                        whole &= count == rows
+                    median_ok[j], median_rows[j] = whole, rows
+                for v in range(min(k, n_views)):  # the empty slots after them stay NaN
+                    _gain(pos[v], median, left, right, group, gains[v])
+            any_flip = False
+            for v in range(n_views):
+                for g in range(2):
+                    flip[v, g] = gains[v, g] > 2 * swap_gain_m
+                    any_flip |= flip[v, g]
+            if k == 2 and any_flip:
+                prev_gains[:] = math.nan
+                _gain(pos[0], previous[p], left, right, group, prev_gains[0])
+                _gain(pos[1], previous[p], left, right, group, prev_gains[1])
+                for g in range(2):
+                    if flip[0, g] and flip[1, g]:
+                        flip[0, g] = flip[1, g] = False
+                        if math.isfinite(prev_gains[0, g]) and math.isfinite(prev_gains[1, g]):
+                            top = max(prev_gains[0, g], prev_gains[1, g])
+                            for v in range(2):
+                                flip[v, g] = prev_gains[v, g] == top and prev_gains[v, g] > 2 * swap_gain_m
+            if any_flip:
+                median_ok[:] = False
+                for v in range(n_views):
+                    for i in range(len(left)):
+                        if flip[v, group[i]]:
+                            a, b = left[i], right[i]
+                            for d in range(3):
+                                pos[v, a, d], pos[v, b, d] = pos[v, b, d], pos[v, a, d]
+                            finite[v, a], finite[v, b] = finite[v, b], finite[v, a]
+        # --- the fusion (fuse_many)
+        for v in range(n_views):
+            r = gather[p, v]
+            for j in range(n_joints):
+                x = seen_conf[v, j] * weight[r]
+                good = x > 0 and finite[v, j]
+                valid[v, j] = good
+                w[v, j] = x if good else 0.0
+        for j in range(n_joints):
+            n_valid = 0
+            for v in range(n_views):
+                n_valid += valid[v, j]
+            if n_valid == 0:
+                continue
+            if n_valid == 2:
+                best, best_score = -1, -np.inf
+                for v in range(n_views):
+                    if not valid[v, j]:
+                        continue
+                    score = w[v, j]
+                    dist = _dist(pos[v], j, previous[p], j)
+                    score -= 1e-3 * (1e3 * math.sqrt(3.0) if math.isnan(dist) else dist)
+                    if best < 0 or score > best_score:
+                        best, best_score = v, score
+                consensus[0], consensus[1], consensus[2] = pos[best, j, 0], pos[best, j, 1], pos[best, j, 2]
+            elif median_ok[j] and n_valid == median_rows[j]:  # the valid views are the finite ones
+                consensus[0], consensus[1], consensus[2] = median[j, 0], median[j, 1], median[j, 2]
+            else:
+                for d in range(3):
+                    count = 0
+                    for v in range(n_views):
+                        if valid[v, j]:
+                            column[count] = pos[v, j, d]
+                            count += 1
+                    consensus[d] = _median(column, count, n_valid)
+            kept = False
+            for v in range(n_views):
+                fade[v] = 0.0
+                keep[v] = False
+                if valid[v, j]:
+                    dist = math.sqrt((pos[v, j, 0] - consensus[0]) ** 2 + (pos[v, j, 1] - consensus[1]) ** 2
+                                     + (pos[v, j, 2] - consensus[2]) ** 2)  # fmt: skip
+                    fade[v] = min(max((2 * outlier_m - dist) / outlier_m, 0.0), 1.0)
+                    keep[v] = fade[v] > 0
+                    kept |= keep[v]
+            if not kept:  # every view disagrees: keep the best-weighted one
+                best = 0
+                for v in range(n_views):
+                    if w[v, j] > w[best, j]:
+                        best = v
+                keep[best] = True
+                fade[best] = 1.0
+            total = x0 = x1 = x2 = conf = 0.0
+            for v in range(n_views):
+                if keep[v]:
+                    wk = w[v, j] * fade[v]
+                    total += wk
+                    if valid[v, j]:
+                        x0 += wk * pos[v, j, 0]
+                        x1 += wk * pos[v, j, 1]
+                        x2 += wk * pos[v, j, 2]
+                    conf = max(conf, seen_conf[v, j])
+            if total > 0:
+                out_pos[p, j, 0] = x0 / total
+                out_pos[p, j, 1] = x1 / total
+                out_pos[p, j, 2] = x2 / total
+                out_conf[p, j] = conf
+    return out_pos, out_conf
+
+
+def _fuse_people(
+    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, views: np.ndarray, previous: np.ndarray,
+    outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``fuse_many(unswap_many(positions, views, previous), confidence, weight, previous=previous)``
+    of ``(people, views, 25, 3)`` arrays: ``_fuse_rows`` of them flattened."""
+    n_people, n_views, n_joints = confidence.shape
+    gather = np.arange(n_people * n_views).reshape(n_people, n_views)
+    return _fuse_rows(
+        positions.reshape(n_people * n_views, n_joints, 3), confidence.reshape(n_people * n_views, n_joints),
+        weight.reshape(n_people * n_views), gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
+    )  # fmt: skip
+
+
+def _centres(positions: np.ndarray, confidence: np.ndarray, trunk: np.ndarray) -> np.ndarray:
+    """``skeleton.body_centres``: the mean of the reported trunk joints, else of all reported
+    (``_table_centres`` of every row under the identity, which changes no finite value)."""
+    n = confidence.shape[0]
+    eye = np.zeros((n, 4, 4))
+    for i in range(n):
+        for d in range(4):
+            eye[i, d, d] = 1.0
+    return _table_centres(positions, confidence, eye, np.arange(n), trunk)
+
+
+def _votes(states: np.ndarray, present: np.ndarray, n_states: int) -> np.ndarray:
+    """``fusion.vote_hands_many``: per person and hand, the state most views report (unknown
+    views do not vote), ties to the higher state; unknown when no view knows."""
+    n, n_views, hands = states.shape
+    out = np.zeros((n, hands), dtype=np.int8)
+    counts = np.zeros(n_states, dtype=np.int64)
+    for i in range(n):
+        for h in range(hands):
+            counts[:] = 0
+            for v in range(n_views):
+                s = states[i, v, h]
+                if present[i, v] and 0 < s < n_states:
+                    counts[s] += 1
+            best = 0
+            for s in range(n_states - 1, 0, -1):  # from the highest: ties go to it
+                if counts[s] > 0 and counts[s] > counts[best]:
+                    best = s
+            out[i, h] = best
+    return out
+
+
+def _note_rows(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
+    now: float, stale_s: float, expire_s: float,
+) -> np.ndarray:  # fmt: skip
+    """Note the arrivals of ``rows`` of a track table (a capture time that changed since the
+    last step arrived by ``now``: ``seen_t``, ``arrived`` updated in place) and sort them:
+    ``(n,)`` int8, 2 where the track expired (nothing arrived for ``expire_s``), 1 where it is
+    fresh (a frame arrived within ``stale_s`` and it reports a joint), 0 otherwise."""
+    n, n_joints = len(rows), confidence.shape[1]
+    out = np.zeros(n, dtype=np.int8)
+    for i in range(n):
+        r = rows[i]
+        if not t[r] == seen_t[r]:  # NaN: a new row
+            seen_t[r] = t[r]
+            arrived[r] = now
+        age = now - arrived[r]
+        if age > expire_s:
+            out[i] = 2
+        elif age <= stale_s:
+            for j in range(n_joints):
+                if confidence[r, j] > 0:
+                    out[i] = 1
+                    break
+    return out
+
+
+def _note_rows_numpy(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
+    now: float, stale_s: float, expire_s: float,
+) -> np.ndarray:  # fmt: skip
+    """``_note_rows`` with numpy."""
+    changed = rows[~(t[rows] == seen_t[rows])]
+    seen_t[changed] = t[changed]
+    arrived[changed] = now
+    age = now - arrived[rows]
+    fresh = (age <= stale_s) & (confidence[rows] > 0).any(axis=1)
+    return np.where(age > expire_s, 2, fresh.astype(np.int8)).astype(np.int8)
+
+
+def _gather_tracks(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, rows: np.ndarray,
+    trunk: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Rows of a track table in the output frame: ``(n + 1, 25, 3)`` positions (each row's
+    ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
+    confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
+    n, n_joints = len(rows), positions.shape[1]
+    pos = np.empty((n + 1, n_joints, 3))  # every row written once: the rows, then the padding
+    conf = np.empty((n + 1, n_joints))
+    out_hands = np.empty((n + 1, 2), dtype=np.int8)
+    pos[n] = np.nan
+    conf[n] = 0.0
+    out_hands[n] = 0
+    for i in range(n):
+        r = rows[i]
+        for j in range(n_joints):
+            x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+            for d in range(3):
+                pos[i, j, d] = x * matrix[r, d, 0] + y * matrix[r, d, 1] + z * matrix[r, d, 2] + matrix[r, d, 3]
+            conf[i, j] = confidence[r, j]
+        out_hands[i, 0], out_hands[i, 1] = hands[r, 0], hands[r, 1]
+    return pos, conf, out_hands, _centres(pos[:n], conf[:n], trunk)
+
+
+def _fresh_rows(rows: np.ndarray, state: np.ndarray, last_state: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The rows whose ``state`` is 1 (fresh), and whether the same rows were fresh in
+    ``last_state``, the step before (then the last step's layout may stand)."""
+    n = 0
+    for i in range(len(rows)):
+        n += state[i] == 1
+    fresh = np.empty(n, dtype=rows.dtype)
+    n = 0
+    same = len(last_state) == len(rows)
+    for i in range(len(rows)):
+        if state[i] == 1:
+            fresh[n] = rows[i]
+            n += 1
+        if same and (state[i] == 1) != (last_state[i] == 1):
+            same = False
+    return fresh, same
+
+
+def _step_in(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
+    cols: np.ndarray, sticky_m: float, match_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
+    """``_note_rows``, then ``_gather_tracks`` of the fresh rows, then — when the fresh rows
+    are those ``last_state`` had fresh and a layout is given — ``_steady`` of their centres
+    (1 steady, 0 not, -1 not tested): the step's input in one call."""
+    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    fresh, same = _fresh_rows(rows, state, last_state)
+    n = len(fresh)
+    pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+    steady = -1
+    if same and len(sens) == n and n > 0:
+        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
+    return state, pos, conf, out_hands, centres, steady
+
+
+def _fuse_gathered(
+    pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray, trunk: np.ndarray, n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Each person's views gathered (``gather`` ``(people, slots)`` rows of ``pos``, the last
+    row padding), fused (``_fuse_people``), their hands voted (``_votes``) and the fused
+    centres (``_centres``), in one call."""
+    n_people, slots = gather.shape
+    n = pos.shape[0] - 1
+    seen_hands = np.empty((n_people, slots, 2), dtype=np.int8)
+    present = np.empty((n_people, slots), dtype=np.bool_)
+    for p in range(n_people):
+        for s in range(slots):
+            r = gather[p, s]
+            seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[r, 0], hands[r, 1]
+            present[p, s] = r < n
+    out_pos, out_conf = _fuse_rows(
+        pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group,
+        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
+    )  # fmt: skip
+    return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _fuse_table(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
+    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, outlier_m: float,
+    swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray, trunk: np.ndarray, n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``_fuse_gathered`` of ``_gather_tracks(positions, confidence, matrix, hands, fresh)``
+    (a track table's arrays and its fresh rows), read from the table as it is."""
+    n_people, slots = gather.shape
+    n = len(fresh)
+    seen_hands = np.zeros((n_people, slots, 2), dtype=np.int8)
+    present = np.empty((n_people, slots), dtype=np.bool_)
+    for p in range(n_people):
+        for s in range(slots):
+            r = gather[p, s]
+            present[p, s] = r < n
+            if r < n:
+                seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[fresh[r], 0], hands[fresh[r], 1]
+    out_pos, out_conf = _fuse_rows(
+        positions, confidence, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group, fresh, matrix
+    )  # fmt: skip
+    return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
+
+
+def _table_centres(positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, fresh: np.ndarray, trunk: np.ndarray) -> np.ndarray:
+    """The body centres (``skeleton.body_centres``: the mean of the reported trunk joints, else
+    of all reported) of the table's ``fresh`` rows, each joint taken into the output frame as
+    ``_gather_tracks`` does: only the joints it reads (the same operations, the same bits)."""
+    n, n_joints = len(fresh), positions.shape[1]
+    out = np.full((n, 3), np.nan)
+    is_trunk = np.zeros(n_joints, dtype=np.bool_)
+    for j in trunk:
+        is_trunk[j] = True
+    for i in range(n):
+        r = fresh[i]
+        for only_trunk in (True, False):
+            x0 = x1 = x2 = 0.0
+            count = 0
+            for j in range(n_joints):
+                if only_trunk and not is_trunk[j]:
+                    continue
+                a, b, c = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+                p0 = a * matrix[r, 0, 0] + b * matrix[r, 0, 1] + c * matrix[r, 0, 2] + matrix[r, 0, 3]
+                p1 = a * matrix[r, 1, 0] + b * matrix[r, 1, 1] + c * matrix[r, 1, 2] + matrix[r, 1, 3]
+                p2 = a * matrix[r, 2, 0] + b * matrix[r, 2, 1] + c * matrix[r, 2, 2] + matrix[r, 2, 3]
+                if confidence[r, j] > 0 and math.isfinite(p0 + p1 + p2):
+                    x0 += p0
+                    x1 += p1
+                    x2 += p2
+                    count += 1
+            if count:
+                out[i, 0], out[i, 1], out[i, 2] = x0 / count, x1 / count, x2 / count
+                break
+    return out
+
+
+def _step_fused(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
+    cols: np.ndarray, sticky_m: float, match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
+    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
+    group: np.ndarray, n_states: int, gather_rows: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``_step_in``, then — when the identity is steady, so that the last step's gather of
+    people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. A
+    steady step reads its views from the table as they are: its positions, confidences and
+    hands come back empty, the fused arrays filled; otherwise the fused arrays are empty, and
+    the positions, confidences and hands are ``_gather_tracks``' when ``gather_rows``, else
+    empty too (the caller fuses from the table: ``_fuse_table``)."""
+    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    fresh, same = _fresh_rows(rows, state, last_state)
+    n = len(fresh)
+    n_joints = positions.shape[1]
+    if same and len(sens) == n and n > 0:
+        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
+        if steady == 1 and len(weight) == n + 1:
+            f_pos, f_conf, f_hands, f_centres = _fuse_table(
+                positions, confidence, matrix, hands, fresh, weight, gather, views, previous, outlier_m,
+                swap_gain_m, left, right, group, trunk, n_states,
+            )  # fmt: skip
+            return (
+                state, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8), centres,
+                steady, f_pos, f_conf, f_hands, f_centres,
+            )  # fmt: skip
+    else:
+        steady = -1
+        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+    if gather_rows:
+        pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+    else:
+        pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
+    return (
+        state, pos, conf, out_hands, centres, steady, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)),
+        np.zeros((0, 2), dtype=np.int8), np.zeros((0, 3)),
+    )  # fmt: skip
+
+
+def _steady(
+    centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
+    sticky_m: float, match_m: float,
+) -> bool:  # fmt: skip
+    """``IdentityTracker._unchanged``'s test: every track's own person, ahead by ``sticky_m``,
+    is within ``match_m`` and nearer than any other person (the centre each person has for the
+    track's sensor: track ``source[sensor, person]``'s, or ``start`` where -1)."""
+    d = np.empty(start.shape[0])
+    for i in range(len(sens)):
+        s = sens[i]
+        for c in range(start.shape[0]):
+            k = source[s, c]
+            d[c] = _dist(centres, i, centres, k) if k >= 0 else _dist(centres, i, start, c)
+        if not _nearest_own(d, cols[i], sticky_m, match_m):
+            return False
+    return True
+
+
+def _nearest_own(d: np.ndarray, own: int, sticky_m: float, match_m: float) -> bool:
+    """Whether, of the distances ``d`` to each person, person ``own``'s less ``sticky_m`` is
+    within ``match_m`` and below every other (a NaN anywhere else: no, as numpy's min says)."""
+    current, other = math.nan, math.inf
+    for c in range(len(d)):
+        if c == own:
+            current = d[c] - sticky_m
+        elif d[c] != d[c]:  # NaN: numpy's min is NaN, and no comparison with it holds
+            return False
+        elif d[c] < other:
+            other = d[c]
+    return current <= match_m and current < other
+
+
+def _sensor_steady(
+    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
+) -> bool:  # fmt: skip
+    """``IdentityTracker._sensor_steady``: each of one sensor's tracks (``rows`` of
+    ``centres``) has its own person (column ``own`` of ``pc``), ahead by ``sticky_m``, within
+    ``match_m`` and nearer than any other; no two tracks have the same one. When so, the
+    persons' rows of ``pc`` take their tracks' centres."""
+    n = len(rows)
+    for i in range(n):
+        for k in range(i):
+            if own[i] == own[k]:
+                return False
+    d = np.empty(pc.shape[0])
+    for i in range(n):
+        for c in range(pc.shape[0]):
+            d[c] = _dist(centres, rows[i], pc, c)
+        if not _nearest_own(d, own[i], sticky_m, match_m):
+            return False
+    for i in range(n):
+        for d in range(3):
+            pc[own[i], d] = centres[rows[i], d]
+    return True
+
+
+def _sensors_steady(
+    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
+    follow: np.ndarray, sticky_m: float, match_m: float,
+) -> int:  # fmt: skip
+    """``IdentityTracker._sensors_steady``: ``_sensor_steady`` of each sensor from ``s0`` on
+    (tracks ``order[starts[s]:starts[s + 1]]``, persons ``own`` at the same places) up to the
+    first that fails or has a track with no person (returned; ``len(starts) - 1``: none);
+    ``follow[person]`` = the last track that kept it."""
+    for s in range(s0, len(starts) - 1):
+        a, b = starts[s], starts[s + 1]
+        for k in range(a, b):
+            if own[k] < 0:
+                return s
+        if not _sensor_steady(centres, order[a:b], pc, own[a:b], sticky_m, match_m):
+            return s
+        for k in range(a, b):
+            follow[own[k]] = order[k]
+    return len(starts) - 1
+
+
+def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
+    """``IdentityTracker._source``: for each sensor row ``s`` (1-based; row 0 is "before any
+    sensor") and person, the track of the last sensor up to ``s`` that sees the person, -1 when
+    none does; ``[[-2]]`` when two tracks of one sensor are on one person."""
+    track_of = np.full((n_sensors + 1, n_persons), -1, dtype=np.intp)
+    for i in range(len(sens)):
+        if track_of[sens[i] + 1, cols[i]] >= 0:
+            return np.full((1, 1), -2, dtype=np.intp)
+        track_of[sens[i] + 1, cols[i]] = i
+    for s in range(1, n_sensors + 1):
+        for c in range(n_persons):
+            if track_of[s, c] < 0:
+                track_of[s, c] = track_of[s - 1, c]
+    return track_of
+
+
+if njit is not None:
+    _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
+    _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
+    _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
+    _centres = njit(cache=True, error_model="numpy")(_centres)
+    _votes = njit(cache=True, error_model="numpy")(_votes)
+    # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
+    _median = njit(cache=True, inline="always", error_model="numpy")(_median)
+    _dist = njit(cache=True, inline="always", error_model="numpy")(_dist)
+    _gain = njit(cache=True, inline="always", error_model="numpy")(_gain)
+    _fuse_rows = njit(cache=True, error_model="numpy")(_fuse_rows)
+    _fuse_people = njit(cache=True, error_model="numpy")(_fuse_people)
+    _note_rows = njit(cache=True, error_model="numpy")(_note_rows)
+    _fresh_rows = njit(cache=True, inline="always", error_model="numpy")(_fresh_rows)
+    _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
+    _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
+    _nearest_own = njit(cache=True, inline="always", error_model="numpy")(_nearest_own)
+    _steady = njit(cache=True, error_model="numpy")(_steady)
+    _step_in = njit(cache=True, error_model="numpy")(_step_in)
+    _fuse_table = njit(cache=True, error_model="numpy")(_fuse_table)
+    _table_centres = njit(cache=True, error_model="numpy")(_table_centres)
+    _step_fused = njit(cache=True, error_model="numpy")(_step_fused)
+
+
+def fuse_people(
+    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, views: np.ndarray, previous: np.ndarray,
+    *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The mirror check and the fusion of ``p`` people at once, compiled: the same result as
+    ``fuse_many(unswap_many(positions, views, previous), confidence, weight, previous=previous)``
+    (``previous`` NaN for someone new). Raises ``RuntimeError`` without Numba."""
+    if njit is None:
+        raise RuntimeError("the compiled fusion needs Numba (pip install kuatro[fast])")
+    return _fuse_people(
+        _f64(positions), _f64(confidence), _f64(weight), np.asarray(views, dtype=np.int64), _f64(previous),
+        float(outlier_m), SWAP_GAIN_M, _LEFT64, _RIGHT64, _GROUP,
+    )  # fmt: skip
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return a if a.dtype == np.float64 and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.float64)
+
+
+_LEFT64, _RIGHT64 = _LEFT.astype(np.int64), _RIGHT.astype(np.int64)
+
+def body_centres(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """``skeleton.body_centres``, compiled."""
+    return _centres(_f64(positions), _f64(confidence), _TRUNK64)
+
+
+def vote_hands(states: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """``fusion.vote_hands_many(states, present)``, compiled."""
+    return _votes(np.ascontiguousarray(states, dtype=np.int8), np.ascontiguousarray(present, dtype=np.bool_), len(HandState))
+
+
+_TRUNK64 = TRUNK.astype(np.int64)
+_NO_STATE = np.zeros(0, dtype=np.int8)
+_NO_LAYOUT = (np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
+_NO_WEIGHT, _NO_GATHER, _NO_VIEWS = np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp)
+_NO_PREVIOUS = np.zeros((0, 25, 3))
+_warm = False
+
+
+def note_rows(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
+    now: float, stale_s: float, expire_s: float, compiled: bool = AVAILABLE,
+) -> np.ndarray:  # fmt: skip
+    """Note which track-table ``rows`` have a new frame (``seen_t``/``arrived`` updated in
+    place) → ``(n,)`` int8: 2 expired (no frame arrived for ``expire_s``), 1 fresh (one arrived
+    within ``stale_s`` and it reports a joint), 0 neither. ``compiled`` False: numpy."""
+    fn = _note_rows if compiled else _note_rows_numpy
+    return fn(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+
+
+def gather_tracks(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, rows: np.ndarray,
+    compiled: bool = AVAILABLE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Track-table ``rows`` in the output frame: ``(n + 1, 25, 3)`` positions (each row's
+    ``(4, 4)`` ``matrix`` applied), ``(n + 1, 25)`` confidences, ``(n + 1, 2)`` hands — the
+    last row padding: NaN, confidence 0, unknown — and the ``(n, 3)`` body centres."""
+    if compiled:
+        return _gather_tracks(positions, confidence, matrix, hands, rows, _TRUNK64)
+    n = len(rows)
+    m = matrix[rows]
+    pos = np.full((n + 1, positions.shape[1], 3), np.nan)
+    pos[:n] = positions[rows] @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
+    conf = np.zeros((n + 1, confidence.shape[1]))
+    conf[:n] = confidence[rows]
+    out_hands = np.zeros((n + 1, 2), dtype=np.int8)
+    out_hands[:n] = hands[rows]
+    return pos, conf, out_hands, skeleton_centres(pos[:n], conf[:n])
+
+
+def fuse_gathered(
+    pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray,
+    views: np.ndarray, previous: np.ndarray, compiled: bool = AVAILABLE, *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``gather_tracks``' output fused per person: ``gather`` ``(people, slots)`` int64 rows of
+    ``pos`` (the last, padding row in empty slots; person ``i``'s ``views[i]`` views first) →
+    fused ``(people, 25, 3)`` positions, ``(people, 25)`` confidences, ``(people, 2)`` hand
+    votes and ``(people, 3)`` centres: ``fuse_many(unswap_many(...))``, ``vote_hands_many``
+    and ``body_centres`` of the gathered views, in one compiled call."""
+    if compiled:
+        return _fuse_gathered(
+            pos, conf, weight, hands, gather, views, previous, float(outlier_m), SWAP_GAIN_M, _LEFT64, _RIGHT64,
+            _GROUP, _TRUNK64, len(HandState),
+        )  # fmt: skip
+    seen_pos, seen_conf, seen_weight = pos[gather], conf[gather], weight[gather]
+    out_pos, out_conf = fuse_many(unswap_many(seen_pos, views, previous), seen_conf, seen_weight, previous=previous, outlier_m=outlier_m)
+    out_hands = vote_hands_many(hands[gather], gather < len(pos) - 1)
+    return out_pos, out_conf, out_hands, skeleton_centres(out_pos, out_conf)
+
+
+def step_in(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    sticky_m: float, match_m: float, compiled: bool = AVAILABLE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
+    """``note_rows`` of a track table's ``rows``, then ``gather_tracks`` of the fresh ones →
+    ``(state, positions, confidence, hands, centres, steady)``. When the fresh rows are the
+    ones ``last_state`` had fresh, ``steady`` is the identity's steady-state test of their
+    centres against ``layout`` (``(start, source, sens, cols)``, see ``IdentityTracker``):
+    1 or 0; -1 when not tested (numpy: never). Compiled, it is one call: a call into Numba
+    costs several µs once the step's other work has left the caches."""
+    if not compiled:
+        state = _note_rows_numpy(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+        return (state, *gather_tracks(positions, confidence, matrix, hands, np.ascontiguousarray(rows[state == 1]), False), -1)
+    if last_state is None or layout is None:
+        last_state, layout = _NO_STATE, _NO_LAYOUT
+    return _step_in(
+        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
+        last_state, *layout, sticky_m, match_m,
+    )  # fmt: skip
+
+
+def step_fused(
+    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
+    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
+    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    sticky_m: float, match_m: float, weight: np.ndarray | None = None, gather: np.ndarray | None = None,
+    views: np.ndarray | None = None, previous: np.ndarray | None = None, *, gather_rows: bool = False,
+    outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:  # fmt: skip
+    """``step_in`` (compiled) and, when its ``steady`` is 1 and the last step's ``gather``,
+    ``views``, ``previous`` and ``weight`` are given (for the fresh rows ``last_state`` had, and
+    the padding row), their fusion: ``(*step_in's, fused or None)``. One call for a steady
+    step (issue 10: each call into Numba costs several µs once the step's other work has left
+    the caches). The views are read from the table as they are: the positions, confidences and
+    hands come back empty unless ``gather_rows`` and not fused; ``fuse_table`` fuses from the
+    table when the people changed."""
+    if last_state is None or layout is None:
+        last_state, layout = _NO_STATE, _NO_LAYOUT
+    if weight is None or gather is None or views is None or previous is None:
+        weight, gather, views, previous = _NO_WEIGHT, _NO_GATHER, _NO_VIEWS, _NO_PREVIOUS
+    out = _step_fused(
+        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
+        last_state, *layout, sticky_m, match_m, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
+        _LEFT64, _RIGHT64, _GROUP, len(HandState), gather_rows,
+    )  # fmt: skip
+    # the kernel fuses exactly when steady with a weight for every fresh row and the padding
+    return (*out[:6], out[6:] if out[5] == 1 and len(weight) == len(out[4]) + 1 else None)
+
+
+def fuse_table(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
+    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, *, outlier_m: float = OUTLIER_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``fuse_gathered(*gather_tracks(positions, confidence, matrix, hands, fresh)[:3], ...)`` of a
+    track table's arrays and its ``fresh`` rows, compiled, reading the rows as they are."""
+    return _fuse_table(
+        positions, confidence, matrix, hands, fresh, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
+        _LEFT64, _RIGHT64, _GROUP, _TRUNK64, len(HandState),
+    )  # fmt: skip
+
+
+def steady(
+    centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
+    sticky_m: float, match_m: float,
+) -> bool:  # fmt: skip
+    """``IdentityTracker``'s steady-state test, compiled (``_steady``)."""
+    return _steady(centres, start, source, sens, cols, sticky_m, match_m)
+
+
+def sensor_steady(
+    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
+) -> bool:  # fmt: skip
+    """One sensor's part of ``IdentityTracker``'s full update holds as it is (compiled,
+    ``_sensor_steady``); then ``pc``'s rows of its persons take its tracks' centres."""
+    return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
+
+
+def sensors_steady(
+    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
+    follow: np.ndarray, sticky_m: float, match_m: float,
+) -> int:  # fmt: skip
+    """The sensors from ``s0`` on whose part of ``IdentityTracker``'s full update holds as it
+    is, up to the first that does not (compiled, ``_sensors_steady``)."""
+    return _sensors_steady(centres, order, starts, s0, own, pc, follow, sticky_m, match_m)
+
+
+def layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
+    """``IdentityTracker._source``'s table, compiled (``_layout_source``); ``[[-2]]`` when two
+    tracks of one sensor are on one person."""
+    return _layout_source(sens, cols, n_sensors, n_persons)
+
+
+def warm_up() -> None:
+    """Load (or, the first time after an install or a change, compile) the kernels now, once per
+    process: when a core is built, not in the first step of a show, where it would stall the
+    output for a fraction of a second (or seconds, when compiling)."""
+    global _warm
+    if _warm or njit is None:
+        return
+    body = np.zeros((1, 1, 25, 3))
+    fuse_people(body, np.ones((1, 1, 25)), np.ones((1, 1)), np.ones(1, dtype=np.int64), np.full((1, 25, 3), np.nan))
+    body_centres(body[0], np.ones((1, 25)))
+    vote_hands(np.zeros((1, 1, 2), dtype=np.int8), np.ones((1, 1), dtype=np.bool_))
+    # the step's kernels, with the track table's types (kuatro.fusion.tracks)
+    rows = np.zeros(1, dtype=np.intp)
+    table = (np.zeros((1, 25, 3)), np.ones((1, 25)))
+    note_rows(rows, np.zeros(1), np.zeros(1), np.zeros(1), table[1], 0.0, 0.25, 5.0)
+    pos, conf, hands, centres = gather_tracks(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows)
+    fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
+    steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
+    sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
+    sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
+    layout_source(rows, rows, 1, 1)
+    step_fused(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
+               0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
+    fuse_table(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows, np.ones(2), np.zeros((1, 1), dtype=np.intp),
+               np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))  # fmt: skip
+    step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
+            0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
+    _warm = True
+
+
+__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "fuse_table", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_fused", "step_in", "vote_hands", "warm_up"]

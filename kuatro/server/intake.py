@@ -1,0 +1,268 @@
+"""The server's cheap per-datagram path for skeletons, and their batched check at step time.
+
+Issue 10: decoding and checking each ``/jointCoordinates`` as it came cost 18–20 µs, a third of
+the decode an ``np.array_equal`` on the joint names. Here a datagram in the common layout
+(SPEC §2: ``s client_id, i user_id``, then all 25 joints in SPEC order, bare or in a bundle) is
+recognised by its fixed header where it lies in the datagram (no copy), its client, user and
+timetag read at fixed offsets and the datagram kept; nothing else is done until ``take``, which
+checks every kept skeleton in one batched numpy operation — joint names compared as 32-bit words
+against a template with the floats masked out, numbers finite, confidences in [0, 1] — and says,
+in arrival order, which one of each track is the newest good frame. Everything else (other
+layouts, other messages) goes the ordinary way, and the caller takes the kept skeletons first
+so that the order of a sender's messages never changes.
+
+``Datagrams`` is the whole input side of a step: every datagram, in arrival order, as kept
+skeletons, messages decoded the ordinary way, or whole packets left for ``decode_packet`` (which
+names what is wrong with them).
+
+The checks and the kinds of bad input are exactly ``FusionCore.receive_joints``'s (the client
+id's length, then ``wire.protocol.joints_from_values``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kuatro.errors import BadInput
+from kuatro.server.trust import MAX_CLIENT_ID, short
+from kuatro.skeleton import JOINTS
+from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
+from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID
+
+ADDRESS = encode_string("/jointCoordinates")
+HEAD = ADDRESS + encode_string(",si" + "sffff" * len(JOINTS))
+BLOCK_LEN = len(JOINT_BLOCK)
+# A block matches SPEC's joint names when, with its float words masked out, it equals the
+# template; its floats are 100 words.
+_WORDS = BLOCK_LEN // 4
+FLOAT_WORDS = JOINT_WORDS.ravel()
+NAME_MASK = np.full(_WORDS, 0xFFFFFFFF, dtype=np.uint32)
+NAME_MASK[FLOAT_WORDS] = 0
+NAME_WORDS = np.frombuffer(JOINT_BLOCK, dtype=np.uint32) & NAME_MASK
+
+
+@dataclass(slots=True)
+class Skeleton:
+    """One kept ``/jointCoordinates``, checked by ``take``.
+
+    ``status`` is ``"new"`` (the newest good frame of its track: the one to use), ``"old"``
+    (good, but a newer frame of its track came in the same batch), ``"layout"`` (the joint
+    names are not SPEC's in order: decode ``element`` the ordinary way) or the kind of bad
+    input it is, with ``reason``."""
+
+    client_id: str
+    user_id: int
+    timetag: float | None
+    arrival: float
+    sender: str
+    element: bytes  # the datagram that holds the message, from ``start`` to ``stop``
+    start: int = 0
+    stop: int | None = None
+    status: str = ""
+    reason: str = ""
+    values: np.ndarray | None = None  # (25, 4) x, y, z, confidence once checked
+
+    @property
+    def message(self) -> bytes:
+        """The ``/jointCoordinates`` message's own bytes."""
+        return self.element[self.start : self.stop] if self.start or self.stop is not None else self.element
+
+
+class JointIntake:
+    """Keeps the skeletons of the common layout as they come; ``take`` checks them all at once."""
+
+    def __init__(self) -> None:
+        self._kept: list[Skeleton] = []
+        self._offsets: list[int] = []
+        self._clients: dict[bytes, str | None] = {}  # client id bytes → str (None: not UTF-8)
+        #: client id → arrival of its newest kept skeleton (what a step trigger waits for)
+        self.latest: dict[str, float] = {}
+
+    def __len__(self) -> int:
+        return len(self._kept)
+
+    def check(self, data: bytes, at: int = 0, stop: int | None = None) -> tuple[str, int, int] | None:
+        """``(client_id, user_id, offset of the joints)`` if ``data[at:stop]`` is one OSC
+        message, a skeleton in the common layout with a UTF-8 client id; None otherwise."""
+        if not data.startswith(HEAD, at):
+            return None
+        i = at + len(HEAD)
+        end = data.find(b"\x00", i, stop)
+        if end < 0:
+            return None
+        j = end + 4 - (end - at) % 4  # past the NUL and the padding
+        if (len(data) if stop is None else stop) != j + 4 + BLOCK_LEN:
+            return None
+        raw = data[i:end]
+        client_id = self._clients.get(raw, "")
+        if client_id == "":
+            try:
+                client_id = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                client_id = None
+            if len(self._clients) < 4096:  # a flood of made-up ids must not grow this forever
+                self._clients[raw] = client_id
+        if client_id is None:
+            return None  # the ordinary decoder names the problem
+        return client_id, int.from_bytes(data[j : j + 4], "big", signed=True), j + 4
+
+    def keep(
+        self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str,
+        start: int = 0, stop: int | None = None,
+    ) -> Skeleton:  # fmt: skip
+        """Keep a skeleton that ``check`` recognised (``data[start:stop]``)."""
+        client_id, user_id, at = checked
+        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop)
+        self._kept.append(kept)
+        self._offsets.append(at)
+        if client_id:
+            self.latest[client_id] = arrival
+        return kept
+
+    def offer(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Skeleton | None:
+        """Keep ``data`` (one OSC message, as bytes) if it is a skeleton in the common layout;
+        None (nothing kept) for anything else, which the caller decodes the ordinary way."""
+        checked = self.check(data)
+        return None if checked is None else self.keep(data, checked, timetag, arrival, sender)
+
+    def take(self) -> list[Skeleton]:
+        """Every kept skeleton in arrival order, checked in one batched operation, and forget
+        them. Marks the newest good frame of each ``(client, user, sender)`` ``"new"``: the
+        latest capture time (timetag; arrival without one), the later arrival on a tie."""
+        kept, offsets = self._kept, self._offsets
+        self._kept, self._offsets = [], []
+        self.latest.clear()
+        n = len(kept)
+        if not n:
+            return kept
+        raw = b"".join([memoryview(s.element)[o : o + BLOCK_LEN] for s, o in zip(kept, offsets)])
+        words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
+        names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
+        values = np.frombuffer(raw, dtype=">f4").reshape(n, _WORDS)[:, FLOAT_WORDS].reshape(n, len(JOINTS), 4).astype(np.float64)
+        # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
+        finite = np.isfinite(values.sum(axis=(1, 2)))
+        conf = values[:, :, 3]
+        good = (names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)).tolist()
+        best: dict[tuple[str, int, str], tuple[float, int]] = {}
+        for k, s in enumerate(kept):
+            if good[k] and 0 <= s.user_id <= MAX_CLIENT_USER_ID and 0 < len(s.client_id) <= MAX_CLIENT_ID:
+                s.status = "old"
+                s.values = values[k]
+                key = (s.client_id, s.user_id, s.sender)
+                t = s.arrival if s.timetag is None else s.timetag
+                if key not in best or t >= best[key][0]:
+                    best[key] = (t, k)
+            elif not names_ok[k]:
+                s.status = "layout"
+            elif len(s.client_id) > MAX_CLIENT_ID:
+                s.status, s.reason = "long-client-id", f"/jointCoordinates: client id {short(s.client_id)} is longer than {MAX_CLIENT_ID} characters"
+            elif not s.client_id:
+                s.status, s.reason = "wrong-types", "/jointCoordinates: empty client_id"
+            elif not 0 <= s.user_id <= MAX_CLIENT_USER_ID:
+                s.status, s.reason = "bad-user-id", f"/jointCoordinates: user_id {s.user_id} out of range 0..{MAX_CLIENT_USER_ID}"
+            elif not finite[k]:
+                s.status, s.reason = "non-finite", "/jointCoordinates: NaN or infinite number"
+            else:
+                s.status, s.reason = "bad-confidence", "/jointCoordinates: confidence outside [0, 1]"
+        for _, k in best.values():
+            kept[k].status = "new"
+        return kept
+
+
+__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton"]
+
+
+@dataclass(slots=True)
+class Other:
+    """Input that is not a kept skeleton: ``message`` (decoded, with its timetag) or a whole
+    ``packet`` to decode the ordinary way."""
+
+    arrival: float
+    sender: str
+    message: OscMessage | None = None
+    packet: bytes | None = None
+
+
+_BUNDLE = b"#bundle\x00"
+
+
+class Datagrams:
+    """The datagrams since the last step, in arrival order, split cheaply: the skeletons of a
+    datagram (bare, or elements of a bundle) go to a ``JointIntake``; a bundle's other elements
+    are decoded at once (a bundle with one bad element is bad as a whole, as before); anything
+    else is kept whole. ``take`` returns everything in order, the skeletons checked."""
+
+    def __init__(self) -> None:
+        self.skeletons = JointIntake()
+        self._items: list[Skeleton | Other] = []
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def add(self, data: bytes, arrival: float, sender: str, *, skeletons: bool = True) -> None:
+        """One datagram. ``skeletons=False``: keep it whole (a sender whose skeletons must be
+        refused one by one, as the ordinary path does)."""
+        items = self._items
+        if skeletons and len(data) <= MAX_PACKET:
+            intake = self.skeletons
+            if data.startswith(HEAD, 20) and data.startswith(_BUNDLE) and int.from_bytes(data[16:20], "big", signed=True) == len(data) - 20:
+                # The usual datagram: one skeleton in a bundle that says when it was captured.
+                # Its client, user and timetag read at fixed offsets, the datagram kept whole.
+                checked = intake.check(data, 20)
+                if checked is not None:
+                    items.append(intake.keep(data, checked, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender, 20))
+                    return
+            elif data.startswith(HEAD):
+                kept = intake.offer(data, None, arrival, sender)
+                if kept is not None:
+                    items.append(kept)
+                    return
+            if data.startswith(_BUNDLE) and self._bundle(data, arrival, sender):
+                return
+        items.append(Other(arrival, sender, packet=data))
+
+    def _bundle(self, data: bytes, arrival: float, sender: str) -> bool:
+        """A bundle of messages (not nested) whose skeletons are kept and other elements
+        decoded; False (nothing kept) when it is anything else, malformed or nested."""
+        n = len(data)
+        if n < 16:
+            return False
+        timetag = ntp_to_unix(int.from_bytes(data[8:16], "big"))
+        # Every element's span and what it is, before anything is kept: one bad element makes
+        # the whole packet bad, counted once, as before.
+        pending: list[tuple[int, int, OscMessage | tuple[str, int, int]]] = []
+        check = self.skeletons.check
+        i = 16
+        while i < n:
+            if i + 4 > n:
+                return False
+            size = int.from_bytes(data[i : i + 4], "big", signed=True)
+            a, b = i + 4, i + 4 + size
+            if size <= 0 or size % 4 or b > n:
+                return False
+            if data.startswith(HEAD, a) and (checked := check(data, a, b)) is not None:
+                pending.append((a, b, checked))
+            else:
+                element = data[a:b]
+                if element.startswith(_BUNDLE):
+                    return False  # nested: the ordinary decoder
+                try:
+                    pending.append((a, b, decode_message(element, timetag)))
+                except BadInput:
+                    return False
+            i = b
+        keep, items = self.skeletons.keep, self._items
+        for a, b, what in pending:
+            if isinstance(what, tuple):
+                items.append(keep(data, what, timetag, arrival, sender, a, b))
+            else:
+                items.append(Other(arrival, sender, message=what))
+        return True
+
+    def take(self) -> list[Skeleton | Other]:
+        """Everything since the last ``take``, in arrival order; the skeletons checked."""
+        items, self._items = self._items, []
+        self.skeletons.take()
+        return items

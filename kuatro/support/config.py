@@ -1,0 +1,184 @@
+"""Installation files: one YAML file that describes a room (``--config FILE``).
+
+```yaml
+listen: 0.0.0.0:7000              # where clients and views reach the server
+key: a-long-random-word            # registrations must carry it (SPEC.md §9)
+allowed_networks: [192.168.1.0/24] # senders outside these are dropped (empty: everyone)
+calibration: room.calibration.yaml # relative to this file
+grace_s: 1.0                       # keep a person's id through this much loss of tracking
+max_output_hz: 1000                # at most this many frames a second (the server steps on the sensors' frames)
+view_bundles: false                # true: each view gets one OSC bundle per step instead of bare messages
+view_registration: same-host      # any (default) | same-host | off: who may /registerView
+view_targets: ["192.168.1.20:9000"] # OSC destinations, like --view
+sensors:                           # sensors run inside the server process
+  - simulated: {sensors: 2, index: 0}
+views:                             # view plugins and their options
+  - osc: {host: 192.168.1.20, port: 9001}
+smoothing: {min_cutoff: 1.0, beta: 10.0, d_cutoff: 1.0}  # One Euro filter on the output (off when absent)
+```
+
+Command-line options override the file. Errors name the file, the line, the key and what is
+expected.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from kuatro.errors import ConfigError, KuatroError
+from kuatro.fusion.smoothing import SmoothingSettings
+from kuatro.support.options import _did_you_mean
+from kuatro.support.validate import destination, host_port
+from kuatro.support.yamlfile import compose_yaml, construct, yaml_error_message
+
+KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing")
+
+
+@dataclass
+class PluginSpec:
+    """One entry of ``sensors:`` or ``views:``."""
+
+    name: str
+    options: dict[str, Any]
+    where: str  # "file:line" for messages
+
+    def build(self, cls: type, **kwargs: Any) -> Any:
+        """Instantiate ``cls`` with these options; errors point at the file and line."""
+        try:
+            return cls(options=self.options, **kwargs)
+        except KuatroError as e:
+            raise ConfigError(f"{self.where}: {e}") from e
+
+
+@dataclass
+class Installation:
+    source: Path | None = None
+    listen: str | None = None
+    key: str | None = None
+    allowed_networks: list[str] = field(default_factory=list)
+    view_registration: str = "any"
+    calibration: Path | None = None
+    grace_s: float | None = None
+    max_output_hz: float | None = None
+    view_bundles: bool = False
+    view_targets: list[str] = field(default_factory=list)
+    sensors: list[PluginSpec] = field(default_factory=list)
+    views: list[PluginSpec] = field(default_factory=list)
+    smoothing: SmoothingSettings | None = None
+
+
+def _plain(node: yaml.Node, path: Path) -> Any:
+    try:
+        return construct(node)
+    except yaml.YAMLError as e:
+        raise ConfigError(yaml_error_message(path, e)) from e
+
+
+def load_installation(path: str | Path) -> Installation:
+    """Read and check an installation file. Raises ``ConfigError`` with file:line."""
+    path = Path(path)
+    root = compose_yaml(path, "installation file", ConfigError)
+    inst = Installation(source=path)
+    if root is None:
+        return inst
+    if not isinstance(root, yaml.MappingNode):
+        raise ConfigError(f"{path}:{root.start_mark.line + 1}: expected a mapping of settings")
+
+    def at(node: yaml.Node) -> str:
+        return f"{path}:{node.start_mark.line + 1}"
+
+    for key_node, value_node in root.value:
+        key = key_node.value
+        where = at(value_node)
+        if key not in KEYS:
+            raise ConfigError(f"{at(key_node)}: unknown key {key!r}{_did_you_mean(key, KEYS)}")
+        value = _plain(value_node, path)
+        if key == "key":
+            if not isinstance(value, str) or not value.strip() or len(value) > 256:
+                raise ConfigError(f"{where}: key: expected a secret word (1 to 256 characters)")
+            inst.key = value
+        elif key == "listen":
+            if not isinstance(value, (str, int)):
+                raise ConfigError(f"{where}: listen: expected HOST:PORT, got {value!r}")
+            try:
+                host_port(str(value), "listen", listen=True)
+            except ConfigError as e:
+                raise ConfigError(f"{where}: {e}") from None
+            inst.listen = str(value)
+        elif key == "allowed_networks":
+            if not isinstance(value, list):
+                raise ConfigError(f"{where}: allowed_networks: expected a list of networks like 192.168.1.0/24")
+            for net in value:
+                try:
+                    ipaddress.ip_network(str(net), strict=False)
+                except ValueError:
+                    raise ConfigError(f"{where}: allowed_networks: {net!r} is not a network like 192.168.1.0/24") from None
+            inst.allowed_networks = [str(n) for n in value]
+        elif key == "view_bundles":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}: view_bundles: expected true or false, got {value!r}")
+            inst.view_bundles = value
+        elif key == "view_registration":
+            if value not in ("any", "same-host", "off"):
+                raise ConfigError(f"{where}: view_registration: expected any, same-host or off, got {value!r}")
+            inst.view_registration = value
+        elif key == "calibration":
+            if not isinstance(value, str):
+                raise ConfigError(f"{where}: calibration: expected a file path, got {value!r}")
+            inst.calibration = (path.parent / value) if not Path(value).is_absolute() else Path(value)
+        elif key in ("grace_s", "max_output_hz"):
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 < value < float("inf"):
+                raise ConfigError(f"{where}: {key}: expected a positive number, got {value!r}")
+            setattr(inst, key, float(value))
+        elif key == "view_targets":
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{where}: view_targets: expected a list of HOST:PORT")
+            for target in value:
+                try:
+                    destination(target, "view_targets:")
+                except ConfigError as e:
+                    raise ConfigError(f"{where}: {e}") from None
+            inst.view_targets = value
+        elif key == "smoothing":
+            if value is None:
+                value = {}
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: smoothing: expected a mapping of min_cutoff, beta, d_cutoff")
+            try:
+                inst.smoothing = SmoothingSettings.from_mapping(value)
+            except (ConfigError, TypeError) as e:
+                raise ConfigError(f"{where}: {e}") from e
+        else:  # sensors, views
+            setattr(inst, key, _plugin_specs(value_node, key, at, path))
+    return inst
+
+
+def _plugin_specs(node: yaml.Node, key: str, at: Any, path: Path) -> list[PluginSpec]:
+    """``- name: {options}`` items (or one mapping ``name: {options}``)."""
+    if isinstance(node, yaml.MappingNode):
+        items = [(k, v) for k, v in node.value]
+    elif isinstance(node, yaml.SequenceNode):
+        items = []
+        for item in node.value:
+            if isinstance(item, yaml.ScalarNode):
+                items.append((item, None))
+            elif isinstance(item, yaml.MappingNode) and len(item.value) == 1:
+                items.append(item.value[0])
+            else:
+                raise ConfigError(f"{at(item)}: {key}: each item is `- NAME: {{options}}`")
+    else:
+        raise ConfigError(f"{at(node)}: {key}: expected a list of `- NAME: {{options}}`")
+    specs = []
+    for name_node, opts_node in items:
+        opts = {} if opts_node is None else _plain(opts_node, path)
+        if opts is None:
+            opts = {}
+        if not isinstance(opts, dict):
+            raise ConfigError(f"{at(opts_node)}: {key}.{name_node.value}: options must be a mapping")
+        specs.append(PluginSpec(str(name_node.value), opts, at(name_node)))
+    return specs
