@@ -12,7 +12,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import logging  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import NoReturn  # noqa: E402
@@ -20,6 +19,7 @@ from typing import NoReturn  # noqa: E402
 from kuatro import __version__  # noqa: E402
 from kuatro.errors import KuatroError  # noqa: E402
 from kuatro.registry import Plugins, load_plugins  # noqa: E402
+from kuatro.support.logs import setup_logging  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -36,6 +36,10 @@ def _global_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--plugins-dir", type=Path, action="append", default=[], metavar="DIR",
         help="load every *.py in DIR as a plugin (repeatable)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--log-file", type=Path, metavar="PATH",
+        help="also write the log to PATH, rotated at 10 MiB (5 older files kept)",
     )  # fmt: skip
     parser.add_argument("--no-entry-points", action="store_true", help=argparse.SUPPRESS)
 
@@ -70,16 +74,16 @@ def main(argv: list[str] | None = None) -> int:
     _global_options(pre)
     # Global options may stand anywhere (`kuatro server --debug`): take them out first.
     early, rest = pre.parse_known_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if early.debug else logging.INFO,
-        format="%(asctime)s %(name)s %(levelname)s %(message)s" if early.debug else "kuatro: %(message)s",
-        stream=sys.stderr,
-    )
+    try:
+        close_log = setup_logging(debug=early.debug, log_file=early.log_file)
+    except OSError as e:
+        print(f"kuatro: error: --log-file {early.log_file}: cannot write: {e.strerror or e}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         plugins = load_plugins(early.plugins_dir, entry_points=not early.no_entry_points)
         parser = build_parser(plugins)
         args = parser.parse_args(rest)
-        args.debug, args.plugins_dir = early.debug, early.plugins_dir
+        args.debug, args.plugins_dir, args.log_file = early.debug, early.plugins_dir, early.log_file
         return int(args.handler(args, plugins) or 0)
     except KuatroError as e:
         if early.debug:
@@ -88,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
+    finally:
+        close_log()
 
 
 if __name__ == "__main__":

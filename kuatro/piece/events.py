@@ -47,6 +47,10 @@ class EventWriter:
     existing events file stays whole until the new one is complete); flushed at section
     boundaries and fsynced at most once a second, so that after a crash the partial file holds
     the performance up to then. ``abort`` leaves ``path`` alone and keeps the partial file.
+
+    A write that fails during the show (a full disk, a lost network share) never stops it
+    (issue 18): it is logged once, the partial file is kept as it is, ``failed`` says why, and
+    later events are not written.
     """
 
     def __init__(self, path: str | Path, *, monotonic: Callable[[], float] = time.monotonic) -> None:
@@ -57,19 +61,38 @@ class EventWriter:
             raise ConfigError(f"--events {path}: cannot write: {e.strerror or e}") from e
         self.replaces = self._atomic.replaces
         self.count = 0
+        self.failed: str | None = None
+        self.kept: Path | None = None
         self._monotonic = monotonic
         self._synced_at = monotonic()
 
     def __call__(self, t: float, event: str, fields: dict[str, Any]) -> None:
         if self._atomic is None:
             return
-        self._atomic.file.write((event_line(t, event, **fields) + "\n").encode("utf-8"))
-        self.count += 1
-        if event in ("section", "end"):
-            self._atomic.file.flush()
-        if self._monotonic() - self._synced_at >= SYNC_INTERVAL_S:
-            self._atomic.sync()
-            self._synced_at = self._monotonic()
+        try:
+            self._atomic.file.write((event_line(t, event, **fields) + "\n").encode("utf-8"))
+            self.count += 1
+            if event in ("section", "end"):
+                self._atomic.file.flush()
+            if self._monotonic() - self._synced_at >= SYNC_INTERVAL_S:
+                self._atomic.sync()
+                self._synced_at = self._monotonic()
+        except OSError as e:
+            self._give_up(e, t)
+
+    def _give_up(self, error: OSError, t: float) -> None:
+        atomic, self._atomic = self._atomic, None
+        assert atomic is not None
+        self.failed = error.strerror or str(error)
+        self.kept = atomic.abort(keep=True)
+        log.error(
+            "--events %s: cannot write at t=%.1f s (%s); the show goes on without it, %d events kept in %s",
+            self.path,
+            t,
+            self.failed,
+            self.count,
+            self.kept,
+        )
 
     def close(self) -> None:
         """Finish the file and rename it into place."""

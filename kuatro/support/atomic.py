@@ -4,13 +4,44 @@ from __future__ import annotations
 
 import errno
 import os
+import stat
 import tempfile
 from pathlib import Path
 
+_SPECIAL = (
+    (stat.S_ISCHR, "a device"),
+    (stat.S_ISBLK, "a device"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def refuse_special(path: str | os.PathLike[str]) -> Path:
+    """Raise ``OSError`` when ``path`` names (or links to) something that is not a regular file:
+    a device (``/dev/full``), a FIFO, a socket. Renaming a file over such a node would replace
+    it (issue 18: ``--events /dev/full`` as root left a regular file where the device was), and
+    writing to it in place would not be atomic, so neither is attempted."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode  # follows a symlink to what it names
+    except (FileNotFoundError, NotADirectoryError):
+        return path  # nothing there yet (or a dangling link, or no such folder: said later)
+    except OSError as e:
+        raise OSError(e.errno, f"cannot check what is there: {e.strerror}", str(path)) from e
+    if stat.S_ISDIR(mode):
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    if not stat.S_ISREG(mode):
+        kind = next((name for test, name in _SPECIAL if test(mode)), "not a regular file")
+        raise OSError(
+            errno.EINVAL, f"is {kind}, not a regular file: Kuatro writes files whole and will not replace it", str(path)
+        )
+    return path
+
 
 def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``."""
-    path = Path(path)
+    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``.
+    Refuses, before any work, a ``path`` that is not a regular file (``refuse_special``)."""
+    path = refuse_special(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     raw = data.encode("utf-8") if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -55,10 +86,9 @@ def check_writable(path: str | os.PathLike[str], *, make_folder: bool = False) -
 
     A missing folder is an error (a mistyped ``--out`` should not make folders), unless
     ``make_folder``. Raises ``OSError`` whose ``strerror`` a user can act on: the path is a
-    folder, its folder is missing or is a file, or the folder cannot be written."""
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    folder, a device, FIFO or socket (or a link to one), its folder is missing or is a file, or the
+    folder cannot be written."""
+    path = refuse_special(path)
     if make_folder:
         path.parent.mkdir(parents=True, exist_ok=True)
     elif not path.parent.exists():

@@ -4,6 +4,7 @@ after the last frame (issue 11)."""
 
 from __future__ import annotations
 
+import errno
 import logging
 from pathlib import Path
 
@@ -76,3 +77,47 @@ def test_an_events_file_is_replaced_only_when_complete(tmp_path: Path) -> None:
     writer.close()
     assert read_events(path) == [{"t": 0.0, "event": "section", "section": "two"}]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["e.jsonl", kept.name])
+
+
+class _FillsUp:
+    """A file on a disk that fills up after ``room`` bytes (the stand-in for a full disk)."""
+
+    def __init__(self, file, room: int) -> None:
+        self._file, self._room = file, room
+
+    def write(self, data: bytes) -> int:
+        if len(data) > self._room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self._room -= len(data)
+        return self._file.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._file, name)
+
+
+def test_a_full_disk_under_events_logs_once_and_the_show_goes_on(tmp_path, monkeypatch, caplog):
+    """Issue 18: ``--events`` on a disk that fills at about 12 s ended the performance with a
+    traceback (exit 1). Now the performance plays to its end, one line says what happened, and
+    the events written until then are kept."""
+    from kuatro.cli import main
+    from kuatro.piece import events as events_module
+
+    class FullDisk(events_module.AtomicFile):
+        def __init__(self, path) -> None:
+            super().__init__(path)
+            self.file = _FillsUp(self.file, room=300)
+
+    monkeypatch.setattr(events_module, "AtomicFile", FullDisk)
+    ev, mid = tmp_path / "ev.jsonl", tmp_path / "out.mid"
+    piece = Path(__file__).resolve().parents[2] / "examples" / "minimal_piece.py"
+    argv = ["--no-entry-points", "perform", str(piece), "--fast", "--seed", "2", "--duration", "8"]
+    argv += ["--events", str(ev), "--midi-file", str(mid)]
+    with caplog.at_level(logging.ERROR, logger="kuatro.piece.events"):
+        assert main(argv) == 0
+    failures = [r for r in caplog.records if "cannot write" in r.getMessage()]
+    assert len(failures) == 1 and "the show goes on" in failures[0].getMessage()
+    assert not ev.exists()  # never renamed over: the partial file holds what was written
+    (kept,) = tmp_path.glob("ev.jsonl.*.partial")
+    lines = read_events(kept)
+    assert lines[0]["event"] == "start" and 0 < len(lines) < 8
+    assert mid.exists() and mid.stat().st_size > 0  # the performance itself went on to its end
