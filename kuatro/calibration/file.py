@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,11 +76,34 @@ class CalibrationSet:
             out["stage"] = {"matrix": _matrix_list(self.stage)}
         return out
 
-    def save(self, path: str | Path) -> None:
-        """Write atomically: a crash leaves the old file or the new one."""
+    def save(self, path: str | Path, *, keep_previous: datetime.datetime | None = None) -> Path | None:
+        """Write atomically: a crash leaves the old file or the new one. With ``keep_previous``
+        (the time now), the file already at ``path`` is first copied beside it, named for that
+        time (``room.yaml`` → ``room.2026-12-24T10-00-00.yaml``), and the copy's path returned:
+        what a person wrote is never replaced without a copy."""
         text = "# Kuatro calibration (SPEC.md §4): p_ref = M · [p_sensor, 1]\n"
         text += yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
+        kept = keep_copy(path, keep_previous) if keep_previous is not None else None
         write_atomic(path, text)
+        return kept
+
+
+def keep_copy(path: str | Path, now: datetime.datetime) -> Path | None:
+    """Copy the file at ``path`` (if there is one) to ``STEM.YYYY-mm-ddTHH-MM-SS[-N]SUFFIX``
+    beside it, atomically, and return the copy's path; ``-N`` only when that name is taken."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    stamp = now.strftime("%Y-%m-%dT%H-%M-%S")
+    copy = path.with_name(f"{path.stem}.{stamp}{path.suffix}")
+    n = 1
+    while copy.exists():
+        copy = path.with_name(f"{path.stem}.{stamp}-{n}{path.suffix}")
+        n += 1
+    write_atomic(copy, data)
+    return copy
 
 
 def _matrix_list(m: np.ndarray) -> list[list[float]]:

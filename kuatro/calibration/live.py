@@ -24,6 +24,7 @@ path already written.
 
 from __future__ import annotations
 
+import datetime
 import logging
 import sys
 from collections import deque
@@ -42,6 +43,9 @@ from kuatro.calibration.robust import robust_fit
 from kuatro.skeleton import JOINT_INDEX, JOINTS
 
 log = logging.getLogger("kuatro.calibration")
+
+#: ``recalibrate:`` in an installation file: never, a proposal to accept, or applied and saved.
+RECALIBRATE_MODES = ("off", "propose", "on")
 
 # Left ↔ right: a sensor that sees someone's back may report them mirrored for a second or so;
 # that is a tracking error, not drift, so each frame is also scored with the sides swapped.
@@ -189,6 +193,13 @@ class DriftMonitor:
         caller's thread (``InlineExecutor``); the server passes ``worker_thread()``.
     :param publish_after_s: a fit's result is taken up this long after it was started (monitor
         time), whatever the executor: the worker has that long before the step waits for it.
+    :param mode: ``"on"``: a refit that passes is applied and saved; ``"propose"``: it is kept in
+        ``proposals`` and logged, nothing changes until ``accept`` (the sensor stays weighted
+        down meanwhile, so the fused output stays clean).
+    :param min_pair_share: a refit needs at least this share of the joint pairs the sensor's
+        calibration was fitted on (when the file says), and never fewer than ``min_pairs``
+        (issue 18: a refit from 495 pairs replaced one from 16 596 and came out 28° off).
+    :param now: the wall clock that names the copies kept of the file (``save_path``).
     """
 
     def __init__(
@@ -213,8 +224,20 @@ class DriftMonitor:
         ransac: int = 48,
         executor: Executor | None = None,
         publish_after_s: float = 0.25,
+        mode: str = "on",
+        min_pair_share: float = 0.1,
+        min_pairs: int = 500,
+        now: Callable[[], datetime.datetime] = lambda: datetime.datetime.now().astimezone(),
     ) -> None:
+        if mode not in RECALIBRATE_MODES[1:]:
+            raise ValueError(f"mode must be 'propose' or 'on', got {mode!r}")
         self.calibration = calibration
+        self.mode = mode
+        self.min_pair_share = min_pair_share
+        self.min_pairs = min_pairs
+        self.now = now
+        self.proposals: dict[str, Recalibration] = {}
+        self._proposed: dict[str, tuple[_Job, _Fitted]] = {}
         self.save_path = None if save_path is None else Path(save_path)
         self.window_s = window_s
         self.check_every_s = check_every_s
@@ -268,6 +291,8 @@ class DriftMonitor:
         sensor's window and baseline start over, since they were measured under the old one."""
         self.calibration = calibration
         self._sensors.clear()  # (with any fit still running: it was of the old calibration)
+        self.proposals.clear()
+        self._proposed.clear()
         self._first_t.clear()
 
     def weight(self, client_id: str) -> float:
@@ -335,6 +360,9 @@ class DriftMonitor:
                 log.info("sensor %s: residual back to %.1f cm (baseline %.1f cm); no longer suspect",
                          cid, level * 100, s.baseline_m * 100)  # fmt: skip
             s.suspect_since = s.high_since = None
+            if self._proposed.pop(cid, None) is not None:  # what it proposed no longer applies
+                del self.proposals[cid]
+                log.info("sensor %s: the proposed re-calibration is withdrawn", cid)
             # The baseline (median of the recent calm levels) follows slow changes, not jumps.
             s.calm.append(level)
             s.baseline_m = float(np.median(s.calm))
@@ -401,12 +429,48 @@ class DriftMonitor:
             log.info("sensor %s: refit from %d frames rejected (residual %.1f cm → %.1f cm)",
                      cid, job.frames, before * 100, after * 100)  # fmt: skip
             return
+        needed = self.pairs_needed(cid)
+        if fitted.inliers < needed:
+            log.info("sensor %s: refit rejected: %d joint pairs, at least %d needed (residual %.1f cm → %.1f cm)",
+                     cid, fitted.inliers, needed, before * 100, after * 100)  # fmt: skip
+            return
+        if self.mode == "propose":
+            first = cid not in self.proposals
+            self._proposed[cid] = (job, fitted)
+            self.proposals[cid] = Recalibration(cid, fitted.matrix.copy(), before, after)
+            if first:
+                log.warning(
+                    "sensor %s moved: a re-calibration from %d joint pairs is proposed (residual %.1f cm → %.1f cm), "
+                    "not applied (recalibrate: propose); the sensor is weighted down until it is accepted on the "
+                    "monitor",
+                    cid, fitted.inliers, before * 100, after * 100,
+                )  # fmt: skip
+            return
+        self._adopt(cid, s, job, fitted)
+
+    def pairs_needed(self, client_id: str) -> int:
+        """The joint pairs a refit of ``client_id`` needs: ``min_pair_share`` of those its
+        calibration was fitted on, and at least ``min_pairs``."""
+        entry = self.calibration.sensors.get(client_id)
+        fitted_on = entry.pairs if entry is not None and entry.pairs else 0
+        return max(self.min_pairs, int(np.ceil(self.min_pair_share * fitted_on)))
+
+    def accept(self, client_id: str) -> Recalibration:
+        """Apply the re-calibration proposed for ``client_id`` (mode ``"propose"``): as if the
+        mode had been ``"on"`` when it was fitted. Raises ``KeyError`` when there is none."""
+        job, fitted = self._proposed.pop(client_id)
+        self.proposals.pop(client_id)
+        s = self._sensors.setdefault(client_id, _Sensor())
+        self._adopt(client_id, s, job, fitted)
+        return self._pending[-1]
+
+    def _adopt(self, cid: str, s: _Sensor, job: _Job, fitted: _Fitted) -> None:
         onset = job.onset
         s.onset, s.next_refine = onset, job.due_t - self.publish_after_s + self.refine_every_s
         s.suspect_since = s.high_since = None
         s.recalibrations += 1
         s.levels.clear()
-        self._apply(cid, s, fitted.matrix, fitted.inliers, before, after, f"re-calibrated from {job.frames} frames")
+        self._apply(cid, s, fitted.matrix, fitted.inliers, job.before, fitted.after, f"re-calibrated from {job.frames} frames")
         # The others' references since the drift began were fused with this sensor's old
         # matrix: they say nothing about the others, so they go, and the others start calm.
         for other_id, other in self._sensors.items():
@@ -453,6 +517,6 @@ class DriftMonitor:
         if self.save_path is not None:
             # Written here, not on the executor: calibration_changed promises the file is
             # written when it is called (one atomic write per re-calibration, a few ms).
-            self.calibration.save(self.save_path)
-            where = f"; saved {self.save_path}"
+            kept = self.calibration.save(self.save_path, keep_previous=self.now())
+            where = f"; saved {self.save_path}" + (f", the previous one kept as {kept}" if kept else "")
         log.warning("sensor %s moved: %s, residual %.1f cm → %.1f cm%s", cid, how, before * 100, after * 100, where)

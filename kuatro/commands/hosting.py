@@ -91,18 +91,20 @@ def build_core(
     plugins: Plugins,
     *,
     calibration_path: str | Path | None = None,
-    recalibrate: bool = True,
+    recalibrate: str = "propose",
     **options: Any,
 ) -> FusionCore:
-    """A fusion core. With a calibration file of more than one sensor and ``recalibrate``, live
-    re-calibration (paper §3.4) is on: a bumped sensor is noticed, weighted down, re-calibrated
-    from recent data, the file rewritten atomically, and ``calibration_changed`` fired."""
+    """A fusion core. With a calibration file of more than one sensor and ``recalibrate`` other
+    than ``"off"``, live re-calibration (paper §3.4) watches: a bumped sensor is noticed and
+    weighted down, and a refit from recent data is proposed (``"propose"``: logged and shown on
+    the monitor, nothing changes until it is accepted) or applied (``"on"``: the file rewritten
+    atomically, the previous one kept beside it, ``calibration_changed`` fired)."""
     monitor = None
-    if calibration_path and recalibrate and len(calibration.sensors) > 1:
+    if calibration_path and recalibrate != "off" and len(calibration.sensors) > 1:
         from kuatro.calibration.live import DriftMonitor, worker_thread
 
         # Refits run on a worker thread: the step never waits for one (issue 10).
-        monitor = DriftMonitor(calibration, save_path=calibration_path, executor=worker_thread())
+        monitor = DriftMonitor(calibration, save_path=calibration_path, executor=worker_thread(), mode=recalibrate)
 
     def recalibrated(change: Any) -> None:
         log.warning(

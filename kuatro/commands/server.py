@@ -10,6 +10,7 @@ from typing import Any
 
 from kuatro import hookimpl
 from kuatro.calibration.file import CalibrationSet, load_calibration
+from kuatro.calibration.live import RECALIBRATE_MODES
 from kuatro.clock import RealClock
 from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
 from kuatro.errors import ConfigError
@@ -36,8 +37,9 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     # else they start at 0 (kuatro.server.trust.IdBlocks says why).
     ids = IdBlocks(f"{cal_path}.ids" if cal_path else None)
     max_bodies = {cls.sensor_type or name: getattr(cls, "max_bodies", DEFAULT_MAX_BODIES) for name, cls in plugins.sensors.items()}
+    recalibrate = args.recalibrate or inst.recalibrate
     core = build_core(
-        calibration, plugins, calibration_path=cal_path, recalibrate=args.recalibrate, grace_s=grace_s,
+        calibration, plugins, calibration_path=cal_path, recalibrate=recalibrate, grace_s=grace_s,
         smoothing=inst.smoothing, first_id=ids.first(), reserve_ids=ids.reserve, max_bodies=max_bodies,
     )  # fmt: skip
     named, addresses = views_from_options(args.view, plugins)
@@ -101,7 +103,9 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--duration", type=positive_arg, metavar="SECONDS", help="stop after this long")
     add_monitor_option(p)
     p.add_argument(
-        "--no-recalibrate", dest="recalibrate", action="store_false",
-        help="do not re-calibrate a sensor that was bumped (on by default with --calibration)",
+        "--recalibrate", choices=RECALIBRATE_MODES, default=None,
+        help="a sensor that was bumped: off, propose a refit to accept on the monitor (the default), or "
+             "on (refit, save, keep the previous file beside it); overrides recalibrate: in --config",
     )  # fmt: skip
+    p.add_argument("--no-recalibrate", dest="recalibrate", action="store_const", const="off", help="--recalibrate off")
     p.set_defaults(handler=run)

@@ -36,7 +36,7 @@ from kuatro.support.options import _did_you_mean
 from kuatro.support.validate import destination, host_port
 from kuatro.support.yamlfile import compose_yaml, construct, yaml_error_message
 
-KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing")
+KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "recalibrate")
 
 
 @dataclass
@@ -70,6 +70,7 @@ class Installation:
     sensors: list[PluginSpec] = field(default_factory=list)
     views: list[PluginSpec] = field(default_factory=list)
     smoothing: SmoothingSettings | None = None
+    recalibrate: str = "propose"
 
 
 def _plain(node: yaml.Node, path: Path) -> Any:
@@ -123,6 +124,12 @@ def load_installation(path: str | Path) -> Installation:
             if not isinstance(value, bool):
                 raise ConfigError(f"{where}: view_bundles: expected true or false, got {value!r}")
             inst.view_bundles = value
+        elif key == "recalibrate":
+            # YAML 1.1 (PyYAML) reads a bare off/on as false/true.
+            value = "off" if value is False else "on" if value is True else value
+            if value not in ("off", "propose", "on"):
+                raise ConfigError(f"{where}: recalibrate: expected off, propose or on, got {value!r}")
+            inst.recalibrate = value
         elif key == "view_registration":
             if value not in ("any", "same-host", "off"):
                 raise ConfigError(f"{where}: view_registration: expected any, same-host or off, got {value!r}")

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from calibration.test_live_recalibration import monitored
 
 from bodies import yaw_matrix
+from calibration.test_live_recalibration import monitored
 from kuatro.calibration.file import load_calibration
 
 BUMP_AT = 10.0

@@ -155,4 +155,4 @@ def test_live_recalibration_reaches_the_calibration_changed_hook(tmp_path):
     assert core.monitor is not None  # a file of two sensors: live re-calibration is on
     core.on_recalibration(SimpleNamespace(client_id="k2", before_rms_m=0.2, after_rms_m=0.01))
     assert heard == [("k2", 0.2, 0.01, path)]
-    assert build_core(calibration, plugins, calibration_path=path, recalibrate=False).monitor is None
+    assert build_core(calibration, plugins, calibration_path=path, recalibrate="off").monitor is None

@@ -57,3 +57,11 @@ def test_view_bundles_is_a_switch(tmp_path):
     path.write_text("view_bundles: yes please\n")
     with pytest.raises(ConfigError, match=r"room.yaml:1: view_bundles: expected true or false, got 'yes please'"):
         load_installation(path)
+
+
+def test_recalibrate_is_off_propose_or_on_and_proposes_by_default(tmp_path):
+    assert load_installation(write(tmp_path, "listen: 127.0.0.1:7000\n")).recalibrate == "propose"
+    for text in ("off", "propose", "on", '"off"'):
+        assert load_installation(write(tmp_path, f"recalibrate: {text}\n")).recalibrate == text.strip('"')
+    with pytest.raises(ConfigError, match=r"room\.yaml:1: recalibrate: expected off, propose or on, got 'always'"):
+        load_installation(write(tmp_path, "recalibrate: always\n"))
