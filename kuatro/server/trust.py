@@ -10,7 +10,10 @@ every datagram before the fusion core sees it:
   each message from a new port.
 - ``IdBlocks``: server user ids continue across restarts from a high-water mark kept beside the
   installation's calibration file (``FILE.ids``), reserved in blocks so that the file is written
-  once per ``block`` new people, before any id of the block is used. Kept beside the file, not
+  once per ``block`` new people, before any id of the block is used: after any stop, a crash or a
+  power cut included, the next run starts past every id given out. Blocks are small (16), so a
+  restart skips fewer than 16 ids (issue 18: 4096 made ids jump at every restart) and the file is
+  written at most once per 16 new people, an atomic write of a few milliseconds. Kept beside the file, not
   taken from the clock: a clock-based base repeats ids after a run that made more people per
   second than the base advances (a flood of ghosts, then a restart), it must squeeze into OSC's
   int32, and the first run of an installation would not start at 0, as peers expect. A server
@@ -130,7 +133,7 @@ class IdBlocks:
     ``first()`` is where a run starts; ``reserve(next_id)`` is called whenever ``next_id``
     reaches the reserved limit and returns the new limit (written to ``path`` first)."""
 
-    def __init__(self, path: str | Path | None = None, *, block: int = 4096) -> None:
+    def __init__(self, path: str | Path | None = None, *, block: int = 16) -> None:
         self.path = Path(path) if path is not None else None
         self.block = block
         self.limit = 0

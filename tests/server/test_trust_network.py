@@ -345,6 +345,18 @@ def test_server_ids_never_repeat_across_restarts(tmp_path: Path):
     assert seen[:6] == list(range(6))  # the first run of an installation starts at 0
 
 
+def test_a_restart_skips_fewer_ids_than_a_small_block(tmp_path: Path):
+    """Issue 18: ids jumped by 4096 at every restart; the default block is 16."""
+    path = tmp_path / "room.calibration.yaml.ids"
+    firsts = []
+    for _run in range(3):
+        blocks = IdBlocks(path)
+        core = FusionCore(first_id=blocks.first(), reserve_ids=blocks.reserve)
+        core.identity._new_person(0.0, body_at(0, 2)[0])  # one dancer a run
+        firsts.append(min(core.identity.persons))
+    assert firsts == [0, 16, 32]
+
+
 @pytest.mark.skipif(shutil.which("oscsend") is None or shutil.which("oscdump") is None, reason="liblo-tools (oscsend, oscdump) not installed")
 def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Path):
     """oscsend sends each message from a new port: the host that registered with the key is
@@ -357,9 +369,12 @@ def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Pa
         stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        deadline = time.time() + 20
+        # The first start after an install compiles the fusion kernel before it listens (tens of
+        # seconds on a loaded machine): wait for the line, not for a guess of the time it takes.
+        deadline = time.time() + 300
         while "listening on" not in (line := srv.stderr.readline()):
-            assert time.time() < deadline and line, "server did not start"
+            assert line, f"the server exited ({srv.wait()}) before listening: {srv.stderr.read()}"
+            assert time.time() < deadline, "the server did not listen within 300 s"
         send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
         send("/registerView", "si", "127.0.0.1", str(view_port))  # no key: refused
         send("/registerView", "sis", "127.0.0.1", str(view_port), KEY)
