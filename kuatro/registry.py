@@ -25,6 +25,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.plugins.sensors.simulated",
     "kuatro.plugins.sensors.replay",
     "kuatro.plugins.sensors.kinect2",
+    "kuatro.plugins.sensors.webcam",
+    "kuatro.plugins.sensors.osc_in",
     "kuatro.plugins.calibrations.kabsch",
     "kuatro.plugins.calibrations.regression",
     "kuatro.plugins.calibrations.ga",
