@@ -302,43 +302,49 @@ def place_landmarks(
     if not np.isfinite(t).all() or t[2] <= 0.05:
         t = np.array([0.0, 0.0, 3.0])
 
-    # 2. Gauss-Newton on (rotation vector, t, log s) with a forward-difference Jacobian, all
-    # parameter perturbations evaluated at once.
-    params = np.concatenate([np.zeros(3), t, [math.log(s)]])
-    free = np.ones(7, dtype=bool)
-    free[6] = floor
-    eps = 1e-6
-
-    def residuals(p: np.ndarray) -> np.ndarray:  # p (k, 7) → (k, m)
-        rot = _rodrigues(p[:, :3])
-        pts = np.exp(p[:, 6])[:, None, None] * (w @ rot.transpose(0, 2, 1)) + p[:, None, 3:6]
-        z = np.maximum(pts[..., 2], 1e-3)
-        res = [
-            ((pts[..., 0] / z - a) * sw),
-            ((pts[..., 1] / z - b) * sw),
-            p[:, :3] * math.sqrt(placement.rotation_prior),
-        ]
-        if floor:
-            res.append((pts[:, FEET] @ up + h - FEET_CLEARANCE_M) * np.sqrt(4.0 * weight[FEET]) * 0.3)
-        return np.concatenate(res, -1)
-
-    idx = np.flatnonzero(free)
+    # 2. Gauss-Newton on (rotation, t, log s) with the analytic Jacobian: R ← exp([ω]×) R,
+    # so a point q = s R W moves by ω × q; its image (X/Z, Y/Z) by the projection's derivative.
+    rot = np.eye(3)
+    log_s = math.log(s)
+    prior = math.sqrt(placement.rotation_prior)
+    fw = np.sqrt(4.0 * weight[FEET]) * 0.3
+    n_params = 7 if floor else 6
     for _ in range(placement.iterations):
-        probes = np.repeat(params[None], len(idx) + 1, axis=0)
-        probes[np.arange(1, len(idx) + 1), idx] += eps
-        r = residuals(probes)
-        jac = ((r[1:] - r[0]) / eps).T  # (m, free)
-        step = np.linalg.lstsq(jac, -r[0], rcond=None)[0]
+        q = math.exp(log_s) * (w @ rot.T)
+        pts = q + t
+        z = np.maximum(pts[:, 2], 1e-3)
+        inv = 1.0 / z
+        du = np.stack([inv, zero, -pts[:, 0] * inv * inv], -1)
+        dv = np.stack([zero, inv, -pts[:, 1] * inv * inv], -1)
+        blocks_u = [np.cross(q, du), du]
+        blocks_v = [np.cross(q, dv), dv]
+        if floor:
+            blocks_u.append((du * q).sum(-1, keepdims=True))
+            blocks_v.append((dv * q).sum(-1, keepdims=True))
+        rows = [np.concatenate(blocks_u, -1) * sw[:, None], np.concatenate(blocks_v, -1) * sw[:, None]]
+        res = [(pts[:, 0] * inv - a) * sw, (pts[:, 1] * inv - b) * sw]
+        skew = (rot - rot.T) / 2  # the rotation so far, to first order: pulled towards none
+        prior_rows = np.zeros((3, n_params))
+        prior_rows[:, :3] = prior * np.eye(3)
+        rows.append(prior_rows)
+        res.append(prior * np.array([skew[2, 1], skew[0, 2], skew[1, 0]]))
+        if floor:
+            qf = q[FEET]
+            rows.append(np.concatenate([np.cross(qf, up), np.broadcast_to(up, (len(FEET), 3)), (qf @ up)[:, None]], -1) * fw[:, None])
+            res.append((pts[FEET] @ up + h - FEET_CLEARANCE_M) * fw)
+        step = np.linalg.lstsq(np.concatenate(rows), -np.concatenate(res), rcond=None)[0]
         if not np.isfinite(step).all():
             break
-        params[idx] += step
-        if np.abs(step).max() < 1e-7:
+        rot = _rodrigues(step[None, :3])[0] @ rot
+        t = t + step[3:6]
+        if floor:
+            log_s += float(step[6])
+        if np.abs(step).max() < 1e-6:
             break
-    rot = _rodrigues(params[None, :3])[0]
-    pts_cv = math.exp(params[6]) * (w @ rot.T) + params[3:6]
+    pts_cv = math.exp(log_s) * (w @ rot.T) + t
     out = pts_cv * np.array([-1.0, -1.0, 1.0])  # OpenCV axes → SPEC §1 (x left, y up, z forward)
     out[~ok] = np.nan
-    return out, size * math.exp(params[6])
+    return out, size * math.exp(log_s)
 
 
 __all__ = [

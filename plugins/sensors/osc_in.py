@@ -116,7 +116,7 @@ def _args(msg: OscMessage, tags: str, kind: str) -> tuple[Any, ...]:
         if not ok:
             raise BadInput(kind, f"{msg.address}: wrong argument types {[type(a).__name__ for a in args]}")
         if tag == "f" and not math.isfinite(value):
-            raise BadInput("non-finite number", f"{msg.address}: {value}")
+            raise BadInput("non-finite", f"{msg.address}: {value}")
     return args
 
 
@@ -128,50 +128,50 @@ def decode_kinectv2_osc(msg: OscMessage) -> Update:
     """One KinectV2-OSC message → an update of body ``TrackingId``."""
     parts = msg.address.split("/")
     if len(parts) != 5 or parts[0] or parts[1] != "bodies" or not parts[2].isdigit():
-        raise BadInput("unknown address", msg.address)
+        raise BadInput("unknown-address", msg.address)
     body = int(parts[2])
     if parts[3] == "joints":
-        x, y, z, state = _args(msg, "fffs", "bad arguments")
+        x, y, z, state = _args(msg, "fffs", "wrong-types")
         if parts[4] not in JOINT_INDEX:
-            raise BadInput("unknown joint name", parts[4])
+            raise BadInput("unknown-joint", parts[4])
         if state not in _TRACKING:
-            raise BadInput("bad arguments", f"{msg.address}: tracking state {state!r}")
+            raise BadInput("wrong-types", f"{msg.address}: tracking state {state!r}")
         return _one(body, parts[4], (x, y, z), _TRACKING[state])
     if parts[3] == "hands" and parts[4] in ("Left", "Right"):
-        state, _confidence = _args(msg, "ss", "bad arguments")
+        state, _confidence = _args(msg, "ss", "wrong-types")
         if state not in _KINECT_HANDS:
-            raise BadInput("bad arguments", f"{msg.address}: hand state {state!r}")
+            raise BadInput("wrong-types", f"{msg.address}: hand state {state!r}")
         # BodySender.cs sends the right hand last: the body's frame is complete.
         return Update(body, hand=(0 if parts[4] == "Left" else 1, _KINECT_HANDS[state]), end=parts[4] == "Right")
-    raise BadInput("unknown address", msg.address)
+    raise BadInput("unknown-address", msg.address)
 
 
 def decode_osceleton(msg: OscMessage) -> Update | None:
     if msg.address == "/joint":
-        name, user, x, y, z = _args(msg, "sifff", "bad arguments")
+        name, user, x, y, z = _args(msg, "sifff", "wrong-types")
         if name in OSCELETON_IGNORED:
             return None
         if name not in OSCELETON_JOINTS:
-            raise BadInput("unknown joint name", name)
+            raise BadInput("unknown-joint", name)
         # OSCeleton.cpp: x = (1280 − X) / 2560, y = (1280 − Y) / 2560, z = Z · 7.8125 / 10000 (mm).
         xyz = ((1280.0 - 2560.0 * x) / 1000.0, (1280.0 - 2560.0 * y) / 1000.0, z * 1.28)
         return _one(user, OSCELETON_JOINTS[name], xyz, 1.0)  # OSCeleton sends only joints of confidence ≥ 0.5
     if msg.address in ("/new_user", "/new_skel", "/lost_user"):
-        (user,) = _args(msg, "i", "bad arguments")
+        (user,) = _args(msg, "i", "wrong-types")
         return Update(user, lost=msg.address == "/lost_user")
-    raise BadInput("unknown address", msg.address)
+    raise BadInput("unknown-address", msg.address)
 
 
 def decode_osceleton2(msg: OscMessage) -> Update | None:
     if msg.address != "/osceleton2/joint":
         if msg.address in ("/osceleton2/face_rotation", "/osceleton2/face_property"):
             return None  # face tracking: nothing for a skeleton
-        raise BadInput("unknown address", msg.address)
+        raise BadInput("unknown-address", msg.address)
     if len(msg.args) != 8:
-        raise BadInput("bad arguments", f"{msg.address} needs 8 arguments, got {len(msg.args)}")
-    name, sensor, user, x, y, z, confidence = _args(OscMessage(msg.address, msg.args[:7]), "siiffff", "bad arguments")
+        raise BadInput("wrong-types", f"{msg.address} needs 8 arguments, got {len(msg.args)}")
+    name, sensor, user, x, y, z, confidence = _args(OscMessage(msg.address, msg.args[:7]), "siiffff", "wrong-types")
     if name not in OSCELETON_JOINTS:
-        raise BadInput("unknown joint name", name)
+        raise BadInput("unknown-joint", name)
     # TrackingInformation.cs: x·1000, −y·1000, z·1000 (pointScale); NotTracked is sent as 0.1.
     conf = 0.0 if confidence < 0.25 else min(float(confidence), 1.0)
     return _one((sensor, user), OSCELETON_JOINTS[name], (x / 1000.0, -y / 1000.0, z / 1000.0), conf,
@@ -183,36 +183,36 @@ def decode_kuatro(msg: OscMessage) -> Update | None:
     if msg.address == "/jointCoordinates":
         args = msg.args
         if len(args) < 6 or (len(args) - 1) % 5 or not isinstance(args[0], int):
-            raise BadInput("bad arguments", f"/jointCoordinates with {len(args)} arguments")
+            raise BadInput("wrong-types", f"/jointCoordinates with {len(args)} arguments")
         names = args[1::5]
         if not all(isinstance(n, str) for n in names):
-            raise BadInput("bad arguments", "/jointCoordinates: a joint name is not text")
+            raise BadInput("wrong-types", "/jointCoordinates: a joint name is not text")
         try:
             idx = np.array([JOINT_INDEX[n] for n in names])
         except KeyError as e:
-            raise BadInput("unknown joint name", str(e.args[0])) from None
+            raise BadInput("unknown-joint", str(e.args[0])) from None
         try:
             values = np.array([args[2 + 5 * k : 6 + 5 * k] for k in range(len(names))], dtype=float)
         except (TypeError, ValueError):
-            raise BadInput("bad arguments", "/jointCoordinates: a coordinate is not a number") from None
+            raise BadInput("wrong-types", "/jointCoordinates: a coordinate is not a number") from None
         if not np.isfinite(values).all():
-            raise BadInput("non-finite number", "/jointCoordinates")
+            raise BadInput("non-finite", "/jointCoordinates")
         return Update(args[0], idx, values[:, :3], np.clip(values[:, 3], 0.0, 1.0), end=True)
     if msg.address == "/handState":
-        user, hand, state = _args(msg, "iss", "bad arguments")
+        user, hand, state = _args(msg, "iss", "wrong-types")
         if hand not in HANDS:
-            raise BadInput("bad arguments", f"/handState hand {hand!r}")
+            raise BadInput("wrong-types", f"/handState hand {hand!r}")
         try:
             return Update(user, hand=(HANDS.index(hand), HandState.parse(state)))
         except ValueError as e:
-            raise BadInput("bad arguments", str(e)) from None
+            raise BadInput("wrong-types", str(e)) from None
     if msg.address == "/newUser":
-        _args(msg, "ifff", "bad arguments")
+        _args(msg, "ifff", "wrong-types")
         return Update(msg.args[0])
     if msg.address == "/lostUser":
-        (user,) = _args(msg, "i", "bad arguments")
+        (user,) = _args(msg, "i", "wrong-types")
         return Update(user, lost=True)
-    raise BadInput("unknown address", msg.address)
+    raise BadInput("unknown-address", msg.address)
 
 
 DECODERS = {"kinectv2-osc": decode_kinectv2_osc, "osceleton": decode_osceleton, "osceleton2": decode_osceleton2,
@@ -288,7 +288,7 @@ class Assembler:
             return None
         if body is None:
             if len(self.bodies) >= self.max_bodies:
-                self._bad(BadInput("too many bodies", f"more than {self.max_bodies} at once"), "?")
+                self._bad(BadInput("too-many-bodies", f"more than {self.max_bodies} at once"), "?")
                 return None
             body = self.bodies[u.body] = _Body(self._allocate(), now)
         body.last_heard = now
