@@ -59,8 +59,16 @@ def test_one_dancer_is_one_building_person_across_two_rooms(tmp_path):
         start = time.time() + 1.0
         sims = [
             subprocess.Popen(
-                [sys.executable, "-m", "kuatro", "client", "--server", f"127.0.0.1:{port}",
-                 "--sensor", f"simulated:sensors=2,index={i},layout=corridor,dancers=1,seed={seed},start={start},duration_s=8"],
+                [
+                    sys.executable,
+                    "-m",
+                    "kuatro",
+                    "client",
+                    "--server",
+                    f"127.0.0.1:{port}",
+                    "--sensor",
+                    f"simulated:sensors=2,index={i},layout=corridor,dancers=1,seed={seed},start={start},duration_s=8",
+                ],
                 stderr=subprocess.DEVNULL,
             )  # fmt: skip
             for i, port in enumerate((a_port, r_port))

@@ -3,11 +3,13 @@ the same checks a third-party plugin's own tests call."""
 
 from __future__ import annotations
 
+import importlib.util
 import socket
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from kuatro.clock import VirtualClock
@@ -59,8 +61,17 @@ def test_every_view_keeps_the_view_contract(name, tmp_path, udp_sink):
 @pytest.mark.parametrize("name", sorted(PLUGINS.sensors))
 def test_every_sensor_keeps_the_sensor_contract(name, tmp_path):
     argument = str(small_take(tmp_path / "small.take.jsonl")) if name == "replay" else None
+    if name == "video":  # a still image: an empty room at fps
+        import matplotlib.pyplot as plt
+
+        argument = str(tmp_path / "room.png")
+        plt.imsave(argument, np.full((48, 64, 3), 0.4))
+        argument += ",fps=5"
     captures = check_sensor(PLUGINS.sensor(name), argument)
-    if name != "kinect2":  # the real sensor: SensorUnavailable here, checked by check_sensor
+    # Real hardware (a Kinect, a camera) or the webcam extra missing: SensorUnavailable here,
+    # checked by check_sensor.
+    needs_extra = name == "video" and importlib.util.find_spec("mediapipe") is None
+    if name not in ("kinect2", "webcam") and not needs_extra:
         assert captures
 
 

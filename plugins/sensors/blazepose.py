@@ -330,7 +330,10 @@ def place_landmarks(
         res.append(prior * np.array([skew[2, 1], skew[0, 2], skew[1, 0]]))
         if floor:
             qf = q[FEET]
-            rows.append(np.concatenate([np.cross(qf, up), np.broadcast_to(up, (len(FEET), 3)), (qf @ up)[:, None]], -1) * fw[:, None])
+            rows.append(
+                np.concatenate([np.cross(qf, up), np.broadcast_to(up, (len(FEET), 3)), (qf @ up)[:, None]], -1)
+                * fw[:, None]
+            )
             res.append((pts[FEET] @ up + h - FEET_CLEARANCE_M) * fw)
         step = np.linalg.lstsq(np.concatenate(rows), -np.concatenate(res), rcond=None)[0]
         if not np.isfinite(step).all():

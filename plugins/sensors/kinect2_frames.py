@@ -36,7 +36,11 @@ TICKS_PER_S = 10_000_000  # Kinect RelativeTime is a TimeSpan in 100 ns ticks
 
 def hand_state(kinect_value: int) -> HandState:
     """A Kinect ``HandState`` integer (0..4) as a ``HandState``; raises ``ValueError``."""
-    if isinstance(kinect_value, bool) or not isinstance(kinect_value, (int, np.integer)) or not 0 <= kinect_value < len(KINECT_HAND_STATES):
+    if (
+        isinstance(kinect_value, bool)
+        or not isinstance(kinect_value, (int, np.integer))
+        or not 0 <= kinect_value < len(KINECT_HAND_STATES)
+    ):
         raise ValueError(f"Kinect hand state {kinect_value!r} is not one of 0..{len(KINECT_HAND_STATES) - 1}")
     return KINECT_HAND_STATES[int(kinect_value)]
 
@@ -93,7 +97,9 @@ def body_from_pykinect(body: Any, slot: int) -> KinectBody:
     (a list of joint objects) is read joint by joint.
     """
     positions, states = _joint_arrays(body.joints)
-    return KinectBody.from_arrays(body.tracking_id, slot, positions, states, int(body.hand_left_state), int(body.hand_right_state))
+    return KinectBody.from_arrays(
+        body.tracking_id, slot, positions, states, int(body.hand_left_state), int(body.hand_right_state)
+    )
 
 
 def _joint_arrays(joints: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +148,9 @@ def body_from_json(obj: Mapping[str, Any]) -> KinectBody | None:
         raise ValueError(f"body {slot}: cameraX/Y/Z must be numbers") from None
     tracked = np.full(N_JOINTS, 2, dtype=np.intp)
     try:
-        return KinectBody.from_arrays(tracking_id, slot, xyz, tracked, obj.get("leftHandState", 0), obj.get("rightHandState", 0))
+        return KinectBody.from_arrays(
+            tracking_id, slot, xyz, tracked, obj.get("leftHandState", 0), obj.get("rightHandState", 0)
+        )
     except ValueError as e:
         raise ValueError(f"body {slot}: {e}") from None
 
@@ -162,7 +170,7 @@ def frames_from_json(data: Any) -> list[Any]:
 def bodies_from_json_frame(frame: Any) -> list[KinectBody]:
     """The tracked bodies of one JSON frame. Raises ``ValueError``."""
     if not isinstance(frame, Mapping) or not isinstance(frame.get("bodies"), list):
-        raise ValueError("a frame must be an object with a \"bodies\" list")
+        raise ValueError('a frame must be an object with a "bodies" list')
     bodies = [body_from_json(b) for b in frame["bodies"]]
     return [b for b in bodies if b is not None]
 

@@ -86,7 +86,7 @@ def _load_kinect_frames(path: Path) -> list[Any]:
     try:
         with open(path, "rb") as f:
             gz = f.read(2) == GZIP_MAGIC
-        with (gzip.open(path, "rb") if gz else open(path, "rb")) as f:
+        with gzip.open(path, "rb") if gz else open(path, "rb") as f:
             data = json.load(f)
     except (OSError, EOFError) as e:
         raise TakeError(f"{path}: cannot read: {e}") from e
@@ -186,7 +186,9 @@ class ReplaySensor(Sensor):
 
     # -------------------------------------------------------------------------- takes
 
-    def _take_pass(self, start: float, offset_s: float, speed: float, registered: dict[str, float]) -> Generator[Capture, None, float | None]:
+    def _take_pass(
+        self, start: float, offset_s: float, speed: float, registered: dict[str, float]
+    ) -> Generator[Capture, None, float | None]:
         """One pass over the take; returns the last line's t, or None for an empty take."""
         assert self.take is not None
         active: dict[str, dict[int, None]] = {}  # client → users seen and not lost, this pass
@@ -240,7 +242,9 @@ class ReplaySensor(Sensor):
                 out.append((address, args))
             yield Capture(t, tuple(out), stamp=t)
 
-    def _take_frame_pass(self, start: float, offset_s: float, speed: float, registered: dict[str, float]) -> Generator[BodyFrame, None, float | None]:
+    def _take_frame_pass(
+        self, start: float, offset_s: float, speed: float, registered: dict[str, float]
+    ) -> Generator[BodyFrame, None, float | None]:
         """One pass over the take as body frames: per instant, one frame per client that has
         lines then, holding every user it has announced and not lost (those without a skeleton
         at that instant report no joint). Returns the last line's t."""
@@ -303,7 +307,9 @@ class ReplaySensor(Sensor):
 
     # -------------------------------------------------------------------- Kinect JSON
 
-    def _kinect_pass(self, start: float, offset_s: float, speed: float, registered: dict[str, float]) -> Generator[BodyFrame, None, float | None]:
+    def _kinect_pass(
+        self, start: float, offset_s: float, speed: float, registered: dict[str, float]
+    ) -> Generator[BodyFrame, None, float | None]:
         """One pass over the Kinect JSON frames at ``fps``; returns the last frame's time. At
         the end everyone leaves, so that a loop starts clean."""
         assert self.kinect_frames is not None

@@ -249,6 +249,7 @@ class _CameraSensor(Sensor):
     _stop: threading.Event | None = None
     _threads: tuple[threading.Thread, ...] = ()
     dropped = 0  # images the reader replaced before inference took them (real clock)
+    timings: list[tuple[float, float, float]]
     inferred = 0
 
     def _open_source(self) -> _Source:
@@ -299,6 +300,7 @@ class _CameraSensor(Sensor):
     ) -> Iterator[BodyFrame]:
         """A reader thread keeps the newest image; an inference thread turns it into a frame."""
         stop = self._stop = threading.Event()
+        self.timings = []
         latest: list[tuple[np.ndarray, float] | None] = [None]
         fresh = threading.Condition()
         out: queue.Queue[BodyFrame | BaseException | None] = queue.Queue(maxsize=64)
@@ -338,8 +340,14 @@ class _CameraSensor(Sensor):
                     if item is None:
                         break
                     image, stamp = item
-                    frame = skeletons.frame(estimator(image), stamp, stamp, (image.shape[1], image.shape[0]))
+                    taken = clock.now()
+                    found = estimator(image)
+                    inferred = clock.now()
+                    frame = skeletons.frame(found, stamp, stamp, (image.shape[1], image.shape[0]))
                     self.inferred += 1
+                    # (capture, taken by the worker, inference done): what the benchmark splits
+                    # a frame's latency into.
+                    self.timings.append((stamp, taken, inferred))
                     out.put(frame)
             except BaseException as e:  # noqa: BLE001
                 out.put(e)

@@ -235,7 +235,9 @@ def test_python_osc_sender_over_loopback():
         sensor.close()
 
 
-@pytest.mark.skipif(shutil.which("oscsend") is None, reason="liblo-tools (oscsend) not installed: apt-get install liblo-tools")
+@pytest.mark.skipif(
+    shutil.which("oscsend") is None, reason="liblo-tools (oscsend) not installed: apt-get install liblo-tools"
+)
 @pytest.mark.parametrize("fmt", ["kinectv2-osc", "osceleton", "osceleton2"])
 def test_liblo_oscsend_sender_over_loopback(fmt):
     sensor = OscInSensor(f"format={fmt},listen=127.0.0.1:0")

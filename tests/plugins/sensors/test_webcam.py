@@ -20,10 +20,16 @@ from kuatro.clock import VirtualClock
 from kuatro.errors import ConfigError, SensorUnavailable
 from kuatro.plugins.sensors.blazepose import LM, MAP, Intrinsics, Placement, landmarks_to_joints, place_landmarks
 from kuatro.plugins.sensors.webcam import VideoSensor, WebcamSensor
+from kuatro.plugins.sensors.webcam_sim import (
+    calibration_error,
+    camera_joint_error,
+    fused_joint_error,
+    run_webcams,
+    write_take,
+)
 from kuatro.registry import load_plugins
 from kuatro.sim import SimScene
 from kuatro.sim.pinhole import PinholeCamera
-from kuatro.sim.webcams import calibration_error, camera_joint_error, fused_joint_error, run_webcams, write_take
 from kuatro.skeleton import BONES, JOINT_INDEX, JOINTS
 
 J = JOINT_INDEX
@@ -49,7 +55,9 @@ def test_the_landmark_table_is_spec_10():
             assert conf[J[joint + side]] == vis[LM[f"{s}_{joint.lower()}"]]
     # SpineMid between the hips and the shoulders, Neck between the shoulders and the head.
     for joint, lo, hi in (("SpineMid", "SpineBase", "SpineShoulder"), ("Neck", "SpineShoulder", "Head")):
-        f = np.dot(joints[J[joint]] - joints[J[lo]], joints[J[hi]] - joints[J[lo]]) / np.sum((joints[J[hi]] - joints[J[lo]]) ** 2)
+        f = np.dot(joints[J[joint]] - joints[J[lo]], joints[J[hi]] - joints[J[lo]]) / np.sum(
+            (joints[J[hi]] - joints[J[lo]]) ** 2
+        )
         assert 0.2 < f < 0.8
     assert conf[J["HandLeft"]] == min(vis[LM["left_wrist"]], vis[LM["left_index"]], vis[LM["left_pinky"]])
     assert MAP.shape == (25, 33)
@@ -57,7 +65,11 @@ def test_the_landmark_table_is_spec_10():
 
 @settings(max_examples=40, deadline=None)
 @given(
-    x=st.floats(-0.8, 0.8), y=st.floats(-0.4, 0.4), z=st.floats(1.5, 6.0), yaw=st.floats(-0.5, 0.5), hfov=st.floats(40, 90)
+    x=st.floats(-0.8, 0.8),
+    y=st.floats(-0.4, 0.4),
+    z=st.floats(1.5, 6.0),
+    yaw=st.floats(-0.5, 0.5),
+    hfov=st.floats(40, 90),
 )
 def test_placement_recovers_an_exact_projection(x, y, z, yaw, hfov):
     """Noise-free landmarks of a body at a known place come back where they were."""
@@ -102,7 +114,9 @@ def test_without_the_floor_a_wrong_size_is_a_wrong_depth():
     cam = [PinholeCamera(scene.poses[0], size_error=0.08)]
     told = np.nanmedian(camera_joint_error(run_webcams(scene, cam, 2.0, floor=True), "sim0"))
     untold = np.nanmedian(camera_joint_error(run_webcams(scene, cam, 2.0), "sim0"))
-    height = np.nanmedian(camera_joint_error(run_webcams(scene, cam, 2.0, person_height_m=scene.bodies[0].height_m), "sim0"))
+    height = np.nanmedian(
+        camera_joint_error(run_webcams(scene, cam, 2.0, person_height_m=scene.bodies[0].height_m), "sim0")
+    )
     assert told < 0.06 and height < 0.06 and untold > 0.12, (told, height, untold)
 
 
@@ -145,7 +159,12 @@ def test_webcam_without_a_camera_says_so_in_one_line():
 def test_the_cli_fails_cleanly_without_a_camera():
     if any(Path("/dev").glob("video*")):
         pytest.skip("this machine has a camera device")
-    p = subprocess.run(["kuatro", "client", "--sensor", "webcam", "--server", "127.0.0.1:9"], capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        ["kuatro", "client", "--sensor", "webcam", "--server", "127.0.0.1:9"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2
     lines = [line for line in p.stderr.splitlines() if "error" in line]
     assert len(lines) == 1 and ("no camera at device 0" in lines[0] or "kuatro[webcam]" in lines[0]), p.stderr
@@ -169,8 +188,12 @@ def fetch_messi() -> Path | None:
         subprocess.run(["apt-get", "download", "opencv-doc"], cwd=CACHE, check=True, capture_output=True, timeout=300)
         deb = sorted(CACHE.glob("opencv-doc_*.deb"))[-1]
         member = "./usr/share/doc/opencv-doc/examples/data/messi5.jpg"
-        tar = subprocess.run(["dpkg-deb", "--fsys-tarfile", str(deb)], check=True, capture_output=True, timeout=300).stdout
-        MESSI.write_bytes(subprocess.run(["tar", "-x", "-O", member], input=tar, check=True, capture_output=True, timeout=60).stdout)
+        tar = subprocess.run(
+            ["dpkg-deb", "--fsys-tarfile", str(deb)], check=True, capture_output=True, timeout=300
+        ).stdout
+        MESSI.write_bytes(
+            subprocess.run(["tar", "-x", "-O", member], input=tar, check=True, capture_output=True, timeout=60).stdout
+        )
         deb.unlink()
     except (subprocess.SubprocessError, OSError, IndexError):
         return None
@@ -181,7 +204,9 @@ def fetch_messi() -> Path | None:
 def test_mediapipe_finds_a_standing_person_in_a_real_photo():
     photo = fetch_messi()
     if photo is None:
-        pytest.skip("messi5.jpg (Debian opencv-doc) could not be fetched; .ci/run fetches it into ~/.cache/kuatro-tests")
+        pytest.skip(
+            "messi5.jpg (Debian opencv-doc) could not be fetched; .ci/run fetches it into ~/.cache/kuatro-tests"
+        )
     import cv2
 
     from kuatro.plugins.sensors.webcam import MediaPipePose
@@ -214,7 +239,16 @@ def test_mediapipe_finds_a_standing_person_in_a_real_photo():
     assert abs(u[J["SpineBase"]] - hips_u) < 0.05 * w
     assert (pos[J["SpineBase"], 0] > 0) == (hips_u < w / 2)
     assert 1.0 < pos[J["SpineBase"], 2] < 8.0
-    assert JOINTS[int(np.argmax(pos[:, 1]))] in ("Head", "HandTipRight", "HandTipLeft", "HandRight", "HandLeft", "WristRight", "WristLeft", "Neck")
+    assert JOINTS[int(np.argmax(pos[:, 1]))] in (
+        "Head",
+        "HandTipRight",
+        "HandTipLeft",
+        "HandRight",
+        "HandLeft",
+        "WristRight",
+        "WristLeft",
+        "Neck",
+    )
 
 
 @pytest.mark.skipif(not HAVE_MEDIAPIPE, reason="MediaPipe/OpenCV not installed: pip install 'kuatro[webcam]'")

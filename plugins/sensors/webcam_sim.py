@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bodyframe import BodyFrame
-from ..calibration.file import CalibrationSet
-from ..wire.client import ClientEncoder
-from .pinhole import PinholeCamera
-from .scene import SimScene
+from kuatro.bodyframe import BodyFrame
+from kuatro.calibration.file import CalibrationSet
+from kuatro.sim.pinhole import PinholeCamera
+from kuatro.sim.scene import SimScene
+from kuatro.wire.client import ClientEncoder
 
 
 @dataclass
@@ -41,8 +41,8 @@ def run_webcams(
     """Every camera's body frames of ``scene``'s first dancer, through ``webcam.Skeletons``
     (placement, mapping, size settling) exactly as the sensor makes them. ``floor``: each
     camera is told its true height and tilt."""
-    from ..plugins.sensors.blazepose import Intrinsics, Placement
-    from ..plugins.sensors.webcam import Skeletons
+    from kuatro.plugins.sensors.blazepose import Intrinsics, Placement
+    from kuatro.plugins.sensors.webcam import Skeletons
 
     times = np.arange(0.0, seconds, 1.0 / fps)
     world = scene.truth_many(times)  # (frames, dancers, 25, 3)
@@ -69,7 +69,7 @@ def run_webcams(
 def write_take(run: WebcamRun, path: Path) -> Path:
     """One take of every camera together, as ``kuatro record --sensor webcam:device=0 --sensor
     webcam:device=1 ...`` writes it while someone walks through."""
-    from ..take import TakeWriter
+    from kuatro.take import TakeWriter
 
     encoders = {cid: ClientEncoder(lambda _cid: "webcam") for cid in run.frames}
     with TakeWriter(path, {"source": "simulated webcams"}) as writer:
@@ -87,10 +87,12 @@ def camera_joint_error(run: WebcamRun, client_id: str) -> np.ndarray:
     return np.linalg.norm(pos - run.truth_cam[client_id], axis=-1)
 
 
-def fused_joint_error(run: WebcamRun, calibration: CalibrationSet, reference: str, client_ids: Sequence[str]) -> np.ndarray:
+def fused_joint_error(
+    run: WebcamRun, calibration: CalibrationSet, reference: str, client_ids: Sequence[str]
+) -> np.ndarray:
     """The fusion core's output from ``client_ids``' frames against the truth, in the reference
     camera's space (the calibration's ``stage`` is dropped): per frame and joint, metres."""
-    from ..core import FusionCore
+    from kuatro.core import FusionCore
 
     cal = CalibrationSet(reference=calibration.reference, sensors=calibration.sensors)
     core = FusionCore(cal, compiled=False)
