@@ -394,6 +394,13 @@ class WebcamSensor(_CameraSensor):
     realtime_only = True
     _camera = True
 
+    def __init__(
+        self, argument: str | None = None, options: Any = None, *, client_id: str | None = None, seed: int = 0
+    ) -> None:
+        super().__init__(argument, options, client_id=client_id, seed=seed)
+        if client_id is None:  # several cameras on one machine are told apart: webcam0, webcam1, ...
+            self.client_id = f"webcam{self.options.device}"
+
     def _open_source(self) -> _Source:
         cv2 = load_cv2(f"sensor {self.name}")
         o = self.options

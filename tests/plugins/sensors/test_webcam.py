@@ -151,6 +151,7 @@ def test_webcam_without_a_camera_says_so_in_one_line():
     if any(Path("/dev").glob("video*")):
         pytest.skip("this machine has a camera device")
     sensor = WebcamSensor("device=7")
+    assert sensor.client_id == "webcam7"
     with pytest.raises(SensorUnavailable, match="^webcam: no camera at device 7$"):
         next(sensor.frames(VirtualClock(0.0)))
     sensor.close()
