@@ -28,6 +28,7 @@ import numpy as np
 from kuatro.errors import PieceError
 from kuatro.music.note import DEFAULT_VELOCITY, Note, _beats
 from kuatro.music.phrase import Phrase
+from kuatro.music.scales import Scale
 
 T = TypeVar("T", bound=Hashable)
 
@@ -195,8 +196,10 @@ class MarkovChain(Generic[S]):
 Step = tuple[int | None, tuple[int, ...], float, tuple[float, ...]]
 
 
-def phrase_steps(p: Phrase, *, intervals: bool = True) -> list[Step]:
-    """``p`` as a list of steps, one per onset (see ``PhraseMarkov``)."""
+def phrase_steps(p: Phrase, *, intervals: bool = True, scale: Scale | None = None) -> list[Step]:
+    """``p`` as a list of steps, one per onset (see ``PhraseMarkov``). With a ``scale`` the
+    pitches count in its degrees (a note outside it as the nearest note of it)."""
+    key = (lambda pitch: pitch) if scale is None else (lambda pitch: scale.degree(scale.snap(pitch)))
     groups: dict[float, list[Note]] = {}
     for n in p.notes:
         groups.setdefault(n.onset_beats, []).append(n)
@@ -205,10 +208,10 @@ def phrase_steps(p: Phrase, *, intervals: bool = True) -> list[Step]:
     previous_top: int | None = None
     for i, onset in enumerate(onsets):
         notes = sorted(groups[onset], key=lambda n: -n.pitch)
-        top = notes[0].pitch
+        top = key(notes[0].pitch)
         nxt = onsets[i + 1] if i + 1 < len(onsets) else p.length_beats
         move: int | None = top if not intervals else (None if previous_top is None else top - previous_top)
-        steps.append((move, tuple(n.pitch - top for n in notes[1:]), _beats(nxt - onset), tuple(n.duration_beats for n in notes)))
+        steps.append((move, tuple(key(n.pitch) - top for n in notes[1:]), _beats(nxt - onset), tuple(n.duration_beats for n in notes)))
         previous_top = top
     return steps
 
@@ -226,6 +229,8 @@ class PhraseMarkov:
     :param start_pitch: the first top note in interval mode (default: the first top note of
         the first training phrase).
     :param low: lowest top note (inclusive); ``high`` the highest; they must span an octave.
+    :param scale: a ``Scale`` to keep to: the chain then learns and walks in its degrees (a
+        step of a third stays a third of the mode), so every note it makes is in the scale.
     """
 
     def __init__(
@@ -242,14 +247,19 @@ class PhraseMarkov:
         channel: int = 0,
         name: str = "markov",
         rng: np.random.Generator | None = None,
+        scale: Scale | None = None,
     ) -> None:
         phrases = [p for p in phrases if p.notes]
         if not phrases:
             raise PieceError("PhraseMarkov: no phrase with notes to learn from")
         if high - low < 11:
             raise PieceError(f"PhraseMarkov: low..high must span an octave, got {low}..{high}")
+        if scale is not None and not isinstance(scale, Scale):
+            raise PieceError(f"PhraseMarkov: scale is a Scale (scale('D', 'minor')), got {scale!r}")
         self.intervals = intervals
-        self.chain: MarkovChain[Step] = MarkovChain.train([phrase_steps(p, intervals=intervals) for p in phrases], order=order)
+        self.scale = scale
+        steps = [phrase_steps(p, intervals=intervals, scale=scale) for p in phrases]
+        self.chain: MarkovChain[Step] = MarkovChain.train(steps, order=order)
         first = phrases[0]
         self.defaults = {
             "n": notes,
@@ -285,6 +295,12 @@ class PhraseMarkov:
         channel = d["channel"] if channel is None else channel
         if high - low < 11:
             raise PieceError(f"PhraseMarkov.generate: low..high must span an octave, got {low}..{high}")
+        s = self.scale
+        octave = 12
+        if s is not None:
+            # Everything in degrees of the scale; an octave is len(scale) degrees.
+            octave = len(s)
+            top, low, high = s.degree(s.snap(top)), s.degree(s.snap(low, "up")), s.degree(s.snap(high, "down"))
         onset = 0.0
         out: list[Note] = []
         for move, shape, step, durations in self.chain.generate(rng, n):
@@ -293,15 +309,24 @@ class PhraseMarkov:
             elif move is not None:
                 top = move
             while top > high:
-                top -= 12
+                top -= octave
             while top < low:
-                top += 12
+                top += octave
             for offset, duration in zip((0, *shape), durations):
-                if 0 <= top + offset <= 127:
-                    out.append(Note(top + offset, onset, duration, velocity, channel))
+                pitch = top + offset if s is None else _degree_pitch(s, top + offset)
+                if pitch is not None and 0 <= pitch <= 127:
+                    out.append(Note(pitch, onset, duration, velocity, channel))
             onset = _beats(onset + step)
         end = max([onset, *(x.onset_beats + x.duration_beats for x in out)])
         return Phrase(out, end, d["name"] if name is None else name)
+
+
+def _degree_pitch(s: Scale, degree: int) -> int | None:
+    """The pitch of a degree, None when it falls outside MIDI (the note is left out)."""
+    try:
+        return s.pitch(degree)
+    except PieceError:
+        return None
 
 
 def humanize(p: Phrase, rng: np.random.Generator, *, timing_beats: float = 0.02, velocity: float = 6.0) -> Phrase:

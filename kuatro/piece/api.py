@@ -17,8 +17,11 @@ Gestures (each also takes the common options ``name=``, ``who=``, ``refractory_s
 and to compose them ``all_of``/``&``, ``any_of``/``|``, ``not_``/``~``, ``sequence``/``>>``; a
 piece's own gesture subclasses ``Gesture`` and overrides ``level``. Zones: ``Box``,
 ``Cylinder``. The score: ``Piece``, ``Section``, ``Transition``, ``when``, ``play``. Music:
-``phrase`` (``kuatro.music``'s notation), and chance drawn from the performance's seed:
-``one_of``, ``markov``, ``humanized``. Continuous control: ``control``
+``phrase`` (``kuatro.music``'s notation); harmony: ``scale``, ``chord`` (``Scale``, ``Chord``);
+patterns, streams of values for any parameter and note events to play: ``notes``, ``mini``,
+``seq``, ``choose``, ``shuffle``, ``walk``, ``white``, ``series``, ``euclid``, ``stutter``,
+``snap`` (``Pattern``, ``NotePattern``, ``Event``); and chance drawn from the performance's
+seed: ``one_of``, ``markov``, ``humanized``. Continuous control: ``control``
 (to a MIDI CC, pitch bend, aftertouch, the tempo or OSC) and ``follow`` (a phrase's dynamics or
 transposition) from the sources ``height``, ``position``, ``distance`` between ``person``s or
 ``joint``s, ``speed``, ``quantity_of_motion``, ``contraction``, ``hand_closure``.
@@ -31,9 +34,26 @@ so that every option and its default is written once, in the class that uses it.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from kuatro.music import Note, Phrase, parse_pitch, phrase, pitch_name
+from kuatro.music.patterns import (
+    Event,
+    NotePattern,
+    Pattern,
+    choose,
+    euclid,
+    mini,
+    notes,
+    seq,
+    series,
+    shuffle,
+    snap,
+    stutter,
+    walk,
+    white,
+)
+from kuatro.music.scales import Chord, Scale, chord, scale
 from kuatro.piece.controls import Control, Follow, control, follow
 from kuatro.piece.gestures import (
     Above,
@@ -70,8 +90,11 @@ from kuatro.piece.sources import (
     quantity_of_motion,
     speed,
 )
-from kuatro.piece.where import caller
+from kuatro.piece.where import caller as _caller
 from kuatro.piece.zones import Box, Cylinder, Zone
+
+if TYPE_CHECKING:  # annotations only: ``Any`` is no name of the composer's namespace
+    from typing import Any
 
 above = Above
 below = Below
@@ -91,9 +114,9 @@ def distance(a: Any, b: Any, **options: Any) -> Any:
     joint("HandLeft", who=1))``, it is a continuous source (metres) for ``control``/``follow``."""
     if isinstance(a, Point) or isinstance(b, Point):
         if options:
-            raise caller().error(f"distance(person(...), person(...)) is a source and takes no options, got {', '.join(options)}")
-        return _DistanceSource(a, b, where=caller())
-    return Distance(a, b, where=caller(), **options)
+            raise _caller().error(f"distance(person(...), person(...)) is a source and takes no options, got {', '.join(options)}")
+        return _DistanceSource(a, b, where=_caller())
+    return Distance(a, b, where=_caller(), **options)
 
 all_of = AllOf
 any_of = AnyOf
@@ -120,12 +143,19 @@ def people_apart(beyond: float, **options: Any) -> Gesture:
 __all__ = [
     "Piece", "Section", "Transition", "Play", "when", "play",
     "Phrase", "Note", "phrase", "pitch_name", "parse_pitch", "one_of", "markov", "humanized",
+    "scale", "chord", "Scale", "Chord",
+    "notes", "mini", "seq", "choose", "shuffle", "walk", "white", "series", "euclid", "stutter", "snap",
+    "Pattern", "NotePattern", "Event",
     "Gesture", "Motion", "PersonState", "Box", "Cylinder", "Zone",
     "above", "below", "inside", "moves", "still", "offset", "hand", "enters", "leaves", "distance",
     "people_near", "people_apart", "all_of", "any_of", "not_", "sequence",
     "control", "follow", "Control", "Follow", "Source", "Point", "person", "joint", "position", "height", "speed",
     "quantity_of_motion", "contraction", "hand_closure",
 ]  # fmt: skip
+
+# The module's own helpers stay out of a composer's namespace (``dir``, ``help``, completion):
+# ``annotations`` is the __future__ feature (already applied when the module was compiled).
+del annotations, TYPE_CHECKING
 
 try:  # choreography for the simulated dancer
     from kuatro.sim import choreography as _choreography

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 
 from kuatro.music.phrase import Phrase
+from kuatro.music.scales import Scale
+from kuatro.music.scales import scale as make_scale
 from kuatro.music.stochastic import Choice, PhraseMarkov, humanize
 from kuatro.piece.where import Where, caller
 
@@ -89,11 +91,14 @@ class OneOf(Material):
 
 class Markov(Material):
     """A new phrase of exactly ``notes`` notes in the idiom of ``phrases``
-    (``kuatro.music.PhraseMarkov`` over their melodic steps) at each trigger."""
+    (``kuatro.music.PhraseMarkov`` over their melodic steps) at each trigger; with ``scale``
+    (a ``Scale`` or its name, ``"D minor"``) learnt and walked in the scale's degrees, so that
+    every note is in it."""
 
     def __init__(
         self, phrases: Iterable[Phrase], *, notes: int = 8, start_pitch: int | None = None, low: int = 36,
-        high: int = 84, order: int = 1, name: str = "markov", where: Where | None = None,
+        high: int = 84, order: int = 1, scale: Scale | str | None = None, name: str = "markov",
+        where: Where | None = None,
     ) -> None:  # fmt: skip
         self.where = where or caller()
         phrases = list(phrases)
@@ -104,9 +109,12 @@ class Markov(Material):
         if high - low < 11:
             raise self.where.error(f"markov(): low..high must span an octave, got {low}..{high}")
         try:
-            self.model = PhraseMarkov(phrases, order=order, notes=notes, start_pitch=start_pitch, low=low, high=high, name=name)
+            if isinstance(scale, str):
+                scale = make_scale(scale)
+            self.model = PhraseMarkov(phrases, order=order, notes=notes, start_pitch=start_pitch, low=low, high=high, name=name, scale=scale)
         except Exception as e:
             raise self.where.error(f"markov(): {e}") from None
+        self.scale = scale
         self.notes, self.start_pitch, self.low, self.high, self.name = notes, start_pitch, low, high, name
 
     def realise(self, rng: np.random.Generator, lookup: Lookup) -> Phrase:

@@ -24,6 +24,8 @@ PRELUDE = "from kuatro.piece.api import *  # noqa: F403\n"
 # Names whose constructor a composer never calls: the doc says what they hold instead.
 NO_SIGNATURE = {
     "Motion": "made by the performance for every frame; its fields are documented",
+    "NotePattern": "made by notes() and mini(); its methods are documented",
+    "Pattern": "the base class of every pattern",
     "Stage": "a protocol the simulated scene provides",
     "Zone": "the base class of Box and Cylinder",
 }
