@@ -23,7 +23,7 @@ import tempfile
 import threading
 import time
 
-from kuatro.calibration.simdata import scene_records
+from kuatro.sim.records import scene_records
 from kuatro.fusion.core import FusionCore
 from kuatro.plugins.views.monitor import MonitorView
 from kuatro.sim import SimScene

@@ -33,7 +33,22 @@ _EXPORTS: dict[str, str] = {
     # plugin base classes and what flows through them
     "View": "kuatro.view",
     "ViewHost": "kuatro.viewhost",
-    "Show": "kuatro.viewhost",
+    "Show": "kuatro.view",
+    # the typed, read-only faces of the run that a view and a hook read (kuatro.faces)
+    "CoreFace": "kuatro.faces",
+    "ServerFace": "kuatro.faces",
+    "PerformanceFace": "kuatro.faces",
+    "PerformanceListener": "kuatro.faces",
+    "ClientFace": "kuatro.faces",
+    "TrackFace": "kuatro.faces",
+    "StatsFace": "kuatro.faces",
+    "IdentityFace": "kuatro.faces",
+    "PersonFace": "kuatro.faces",
+    "ViewTargetFace": "kuatro.faces",
+    "PieceFace": "kuatro.faces",
+    "SectionFace": "kuatro.faces",
+    "StatusFace": "kuatro.faces",
+    "TriggerFace": "kuatro.faces",
     "Sensor": "kuatro.sensor",
     "BodyFrame": "kuatro.bodyframe",
     "Capture": "kuatro.wire.client",
@@ -101,12 +116,28 @@ if TYPE_CHECKING:
         SensorUnavailable,
         TakeError,
     )
+    from kuatro.faces import (
+        ClientFace,
+        CoreFace,
+        IdentityFace,
+        PerformanceFace,
+        PerformanceListener,
+        PersonFace,
+        PieceFace,
+        SectionFace,
+        ServerFace,
+        StatsFace,
+        StatusFace,
+        TrackFace,
+        TriggerFace,
+        ViewTargetFace,
+    )
     from kuatro.scene import SceneFrame
     from kuatro.sensor import Sensor
     from kuatro.skeleton import JOINT_INDEX, JOINTS, N_JOINTS, TRUNK, HandState
     from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
-    from kuatro.view import View
-    from kuatro.viewhost import Show, ViewHost
+    from kuatro.view import Show, View
+    from kuatro.viewhost import ViewHost
     from kuatro.wire.address import parse_address
     from kuatro.wire.client import Capture
     from kuatro.wire.osc import decode_packet, encode_bundle, encode_message, encode_typed

@@ -3,12 +3,17 @@ pipeline alike.
 
 The contract a view can rely on, whichever command hosts it:
 
-1. ``view.show`` is set (a ``Show``: what the view may read of the run) before anything else;
+1. ``view.show`` is set (a ``kuatro.view.Show``: what the view may read of the run, through the
+   typed faces of ``kuatro.faces``) before anything else;
 2. ``open()`` once, before any other call;
 3. then, in any interleaving: ``update(frame)`` for scene frames (views with
    ``accepts_scene``), ``play(event)`` for the piece's sound events (views with
    ``accepts_sound``, only where there is a piece), ``tick(t)`` once per step of the host;
 4. ``close()`` exactly once, also after a failure or Ctrl-C.
+
+Every time a view is handed (``frame.t``, ``tick(t)``, ``event.t``) is show time, starting at 0:
+the host subtracts ``show.t0`` (the clock's reading at show time 0, set by whoever feeds the host
+clock times, such as the network server) from the times it is given.
 
 Every call is guarded: a view that raises is logged, closed and disabled, and the show goes on
 (``strict`` re-raises instead, so that tests fail loudly). A ``KuatroError`` from ``open`` is the
@@ -18,44 +23,17 @@ are closed.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from kuatro.errors import KuatroError
 from kuatro.scene import SceneFrame
 from kuatro.sound import SoundEvent
-
-if TYPE_CHECKING:
-    from kuatro.clock import Clock
-    from kuatro.fusion.core import FusionCore
-    from kuatro.view import View
+from kuatro.view import Show, View
 
 log = logging.getLogger("kuatro.view")
-
-
-@dataclass
-class Show:
-    """What a hosted view may read of the run that hosts it. Read it; do not block on it.
-
-    :param core: the fusion core (clients, stats, calibration), or None.
-    :param server: the ``FusionServer`` when the run listens on the network, else None.
-    :param performance: the ``Performance`` under ``kuatro perform``, else None.
-    :param clock: the clock that drives the run (virtual under ``--fast``).
-    :param calibration_path: the calibration file in use, or None.
-    :param views: every view of the host, so that views can find each other (the monitor draws
-        a spatial view's speakers).
-    :param hook: the plugin manager's hook relay (``plugins.pm.hook``), or None.
-    """
-
-    core: FusionCore | None = None
-    server: Any = None
-    performance: Any = None
-    clock: Clock | None = None
-    calibration_path: str | None = None
-    views: list[View] = field(default_factory=list)
-    hook: Any = None
 
 
 class ViewHost:
@@ -127,16 +105,26 @@ class ViewHost:
         return list(self._open_views)
 
     def update(self, frame: SceneFrame) -> None:
+        """``frame`` (clock time) to every scene view, at show time."""
+        t0 = self.show.t0
+        if t0:
+            frame = dataclasses.replace(frame, t=frame.t - t0)
         for view in self._live():
             if view.accepts_scene:
                 self._call(view, "update", view.update, frame)
 
     def play(self, event: SoundEvent) -> None:
+        """``event`` (clock time) to every sound view, at show time."""
+        t0 = self.show.t0
+        if t0:
+            event = dataclasses.replace(event, t=event.t - t0)
         for view in self._live():
             if view.accepts_sound:
                 self._call(view, "play", view.play, event)
 
     def tick(self, t: float) -> None:
+        """Show time moves on to that of clock time ``t``."""
+        t -= self.show.t0 or 0.0
         for view in self._live():
             self._call(view, "tick", view.tick, t)
 

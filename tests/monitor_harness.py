@@ -9,7 +9,7 @@ import threading
 import time
 from typing import Any
 
-from kuatro.calibration.simdata import scene_records
+from kuatro.sim.records import scene_records
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import FusionCore
 from kuatro.plugins.views.monitor import MonitorView

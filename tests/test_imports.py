@@ -11,7 +11,10 @@ Kuatro is layered, lowest first:
 4. the plugin host and the front door: ``kuatro.registry``, ``kuatro.commands``, ``kuatro.cli``.
 
 A layer never imports one above it, even inside a function (a late import hides a dependency,
-it does not remove it), and there are no import cycles.
+it does not remove it), and there are no import cycles: not at module level, not through an
+import inside a function, not through an import for type checking only (each hides a cycle, it
+does not remove it), and none among the packages (``kuatro.calibration`` → ``kuatro.sim`` →
+``kuatro.calibration`` is a cycle even when no single module closes it).
 """
 
 from __future__ import annotations
@@ -42,8 +45,24 @@ EXCEPTIONS: dict[tuple[str, str], str] = {
     "its caller (a command) to look pieces up by name, and never imports it",
 }
 
-# Cycles known today and being removed elsewhere; each entry says why it is here.
-KNOWN_CYCLES: dict[frozenset[str], str] = {}
+# Being removed by the split of the performance (issue 16, "the performance in parts", the
+# piece package's own work): its cycles and its use of the simulator. The checks below are
+# strict xfails, so that they fail, and are to be unmarked, once that work is merged.
+PIECE_SPLIT = (
+    "kuatro.piece's own cycles (score <-> rehearsal, gestures.base <-> gestures.firing) and its "
+    "import of kuatro.sim are removed by the split of the performance (issue 16, the piece package's part)"
+)
+# Being removed by the re-layout of the core (issue 16, the core's part): kuatro.fusion.core
+# imports kuatro.server.trust (the server is above the core), and kuatro.support.config imports
+# kuatro.fusion.smoothing (the helpers are below the core).
+CORE_LAYOUT = (
+    "kuatro.fusion <-> kuatro.server (fusion.core imports server.trust) and kuatro.support -> kuatro.fusion "
+    "(support.config imports fusion.smoothing) are removed by the re-layout of the core (issue 16, the core's part)"
+)
+CORE_LAYOUT_EDGES = (
+    ("kuatro.fusion.core", "kuatro.server.trust"),
+    ("kuatro.support.config", "kuatro.fusion.smoothing"),
+)
 
 
 def _within(name: str, prefixes: tuple[str, ...]) -> bool:
@@ -60,10 +79,10 @@ def layer(name: str) -> str:
     return "core"
 
 
-def modules() -> dict[str, Path]:
+def modules(sources: dict[str, Path] = SOURCES) -> dict[str, Path]:
     """Every module of the package, by dotted name."""
     out: dict[str, Path] = {}
-    for package, root in SOURCES.items():
+    for package, root in sources.items():
         for path in sorted(root.rglob("*.py")):
             parts = list(path.relative_to(root).with_suffix("").parts)
             if package == "kuatro" and parts[0] in ("plugins", "pieces"):
@@ -88,10 +107,11 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> list[tuple[str, bo
     """
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
     package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    roots = {n.split(".")[0] for n in known} | {"kuatro"}
     found: list[tuple[str, bool, bool]] = []
 
     def add(module: str, top: bool, typing_only: bool) -> None:
-        if module == "kuatro" or module.startswith("kuatro."):
+        if module.split(".")[0] in roots:
             found.append((module, top, typing_only))
 
     def visit(nodes: list[ast.stmt], top: bool, typing_only: bool) -> None:
@@ -128,17 +148,44 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> list[tuple[str, bo
     return found
 
 
-def graph(*, module_level_only: bool) -> dict[str, set[str]]:
-    """Import edges among kuatro modules, without type-checking-only imports."""
-    known = modules()
+def graph(
+    *, module_level_only: bool, type_checking: bool = True, sources: dict[str, Path] = SOURCES
+) -> dict[str, set[str]]:
+    """Import edges among the modules: all of them, or only those run on import
+    (``module_level_only``, which also leaves out imports for type checking); ``type_checking``
+    False leaves out only the imports for type checking."""
+    known = modules(sources)
     edges: dict[str, set[str]] = {}
     for name, path in known.items():
         edges[name] = {
             target
             for target, top, typing_only in imports(name, path, known)
-            if target in known and target != name and not typing_only and (top or not module_level_only)
+            if target in known
+            and target != name
+            and (top or not module_level_only)
+            and not (typing_only and (module_level_only or not type_checking))
         }
     return edges
+
+
+def package_of(name: str) -> str:
+    """The package a module belongs to for the package graph: ``kuatro.X`` for every module of
+    ``kuatro/X/`` (and for ``kuatro/X.py``), ``kuatro.plugins.views.X`` for a view's package."""
+    parts = name.split(".")
+    depth = 4 if parts[:3] == ["kuatro", "plugins", "views"] else 3 if parts[:2] == ["kuatro", "plugins"] else 2
+    return ".".join(parts[:depth])
+
+
+def package_graph(edges: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The edges between packages that the module edges make."""
+    out: dict[str, set[str]] = {package_of(name): set() for name in edges}
+    for name, targets in edges.items():
+        out[package_of(name)] |= {package_of(t) for t in targets} - {package_of(name)}
+    return out
+
+
+def _in_piece(cycle: frozenset[str]) -> bool:
+    return all(_within(name, PIECE) for name in cycle)
 
 
 def cycles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
@@ -221,13 +268,95 @@ def test_every_exception_is_still_needed() -> None:
     assert not set(EXCEPTIONS) - still, f"no longer imported: remove from EXCEPTIONS: {set(EXCEPTIONS) - still}"
 
 
+def test_the_scan_sees_every_kind_of_cycle(tmp_path: Path) -> None:
+    """A cycle closed at module level, one closed by a late import, and one closed by an import
+    for type checking are all found; a package cycle that no module closes is found too."""
+    root = tmp_path / "toy"
+    (root / "low").mkdir(parents=True)
+    (root / "high").mkdir()
+    files = {
+        "__init__.py": "",
+        "a.py": "from toy import b\n",
+        "b.py": "import toy.a\n",
+        "c.py": "def f():\n    from toy.d import x\n",
+        "d.py": "from toy import c\n",
+        "e.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from toy.f import F\n",
+        "f.py": "from toy.e import E\n",
+        "low/__init__.py": "",
+        "low/one.py": "from toy.high.two import y\n",
+        "high/__init__.py": "",
+        "high/two.py": "from toy.low import three\n",
+        "low/three.py": "",
+    }
+    for name, text in files.items():
+        (root / name).write_text(text)
+    sources = {"toy": root}
+    every = graph(module_level_only=False, sources=sources)
+    assert sorted(sorted(c) for c in cycles(every)) == [["toy.a", "toy.b"], ["toy.c", "toy.d"], ["toy.e", "toy.f"]]
+    assert cycles(graph(module_level_only=True, sources=sources)) == [frozenset({"toy.a", "toy.b"})]
+    assert sorted(sorted(c) for c in cycles(graph(module_level_only=False, type_checking=False, sources=sources))) == [
+        ["toy.a", "toy.b"],
+        ["toy.c", "toy.d"],
+    ]
+    assert frozenset({"toy.low", "toy.high"}) in cycles(package_graph(every))
+
+
 def test_no_import_cycles_at_module_level() -> None:
     assert cycles(graph(module_level_only=True)) == []
 
 
-def test_no_import_cycles_hidden_behind_late_imports() -> None:
-    found = cycles(graph(module_level_only=False))
-    unknown = [sorted(c) for c in found if c not in KNOWN_CYCLES]
-    assert not unknown, f"import cycles (counting imports inside functions): {unknown}"
-    fixed = [sorted(c) for c in KNOWN_CYCLES if c not in found]
-    assert not fixed, f"these cycles are gone: remove them from KNOWN_CYCLES: {fixed}"
+def test_no_import_cycles_counting_late_and_type_checking_imports() -> None:
+    """Outside ``kuatro.piece`` (whose own cycles the next test follows)."""
+    found = [sorted(c) for c in cycles(graph(module_level_only=False)) if not _in_piece(c)]
+    assert not found, f"import cycles (counting imports inside functions and for type checking): {found}"
+
+
+@pytest.mark.xfail(strict=True, reason=PIECE_SPLIT)
+def test_no_import_cycles_in_the_piece_package() -> None:
+    found = [sorted(c) for c in cycles(graph(module_level_only=False)) if _in_piece(c)]
+    assert not found, f"import cycles in kuatro.piece: {found}"
+
+
+@pytest.mark.xfail(strict=True, reason=CORE_LAYOUT)
+def test_no_cycles_among_packages() -> None:
+    found = [sorted(c) for c in cycles(package_graph(graph(module_level_only=False)))]
+    assert not found, f"packages that import each other: {found}"
+
+
+def test_no_cycles_among_packages_but_the_one_the_core_layout_removes() -> None:
+    """Until the core's re-layout lands (``CORE_LAYOUT``), the packages make no cycle without its
+    two imports: none is added meanwhile."""
+    edges = graph(module_level_only=False)
+    for importer, imported in CORE_LAYOUT_EDGES:
+        edges[importer].discard(imported)
+    found = [sorted(c) for c in cycles(package_graph(edges))]
+    assert not found, f"packages that import each other: {found}"
+
+
+@pytest.mark.xfail(strict=True, reason=PIECE_SPLIT)
+def test_the_piece_package_imports_nothing_from_the_simulator() -> None:
+    """What a composer's runtime runs on does not depend on the simulator (the piece defines what
+    it needs of a dancer, e.g. a protocol for ``in_section``)."""
+    known = modules()
+    wrong = [
+        f"{name} imports {target}"
+        for name, path in known.items()
+        if _within(name, PIECE)
+        for target, _, _ in imports(name, path, known)
+        if _within(target, ("kuatro.sim",))
+    ]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_core_layer_imports_no_plugin() -> None:
+    """Not even inside a function or for type checking: the built-ins are plugins like anyone
+    else's, found through the registry."""
+    known = modules()
+    wrong = [
+        f"{name} imports {target}"
+        for name, path in known.items()
+        if layer(name) == "core"
+        for target, _, _ in imports(name, path, known)
+        if _within(target, ("kuatro.plugins",))
+    ]
+    assert not wrong, "\n".join(wrong)

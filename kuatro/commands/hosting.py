@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from concurrent.futures import Executor, Future
 from pathlib import Path
 from typing import Any
 
@@ -96,13 +97,15 @@ def build_core(
 ) -> FusionCore:
     """A fusion core. With a calibration file of more than one sensor and ``recalibrate``, live
     re-calibration (paper §3.4) is on: a bumped sensor is noticed, weighted down, re-calibrated
-    from recent data, the file rewritten atomically, and ``calibration_changed`` fired."""
+    from recent data, the file rewritten atomically, and ``calibration_changed`` fired. With a
+    calibration file it is there but off otherwise, for the monitor page's switch
+    (``core.live_recalibration``) to turn on."""
     monitor = None
-    if calibration_path and recalibrate and len(calibration.sensors) > 1:
-        from kuatro.calibration.live import DriftMonitor, worker_thread
+    if calibration_path:
+        from kuatro.calibration.live import DriftMonitor
 
         # Refits run on a worker thread: the step never waits for one (issue 10).
-        monitor = DriftMonitor(calibration, save_path=calibration_path, executor=worker_thread())
+        monitor = DriftMonitor(calibration, save_path=calibration_path, executor=_WorkerOnFirstFit())
 
     def recalibrated(change: Any) -> None:
         log.warning(
@@ -114,7 +117,29 @@ def build_core(
             path=calibration_path,
         )  # fmt: skip
 
-    return FusionCore(calibration, monitor=monitor, on_recalibration=recalibrated, **options)
+    core = FusionCore(calibration, monitor=monitor, on_recalibration=recalibrated, **options)
+    core.live_recalibration = bool(calibration_path and recalibrate and len(calibration.sensors) > 1)
+    return core
+
+
+class _WorkerOnFirstFit(Executor):
+    """``kuatro.calibration.live.worker_thread()``, made when the first fit is submitted: a run
+    whose live re-calibration stays off starts no thread and keeps the interpreter's switch
+    interval."""
+
+    def __init__(self) -> None:
+        self._worker: Executor | None = None
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        if self._worker is None:
+            from kuatro.calibration.live import worker_thread
+
+            self._worker = worker_thread()
+        return self._worker.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        if self._worker is not None:
+            self._worker.shutdown(wait, cancel_futures=cancel_futures)
 
 
 __all__ = ["add_monitor_option", "build_core", "monitor_views", "parse_view_option", "views_from_options", "views_from_specs"]

@@ -414,6 +414,30 @@ class FusionCore:
                 client.offset_s, client.behind_since = client.behind_min, None
         return min(timetag + client.offset_s, arrival_t)
 
+    _stashed_monitor: DriftMonitorLike | None = None  # the drift monitor while it is switched off
+
+    @property
+    def live_recalibration(self) -> bool:
+        """Whether live re-calibration is on (a drift monitor watches the sensors). Setting False
+        stashes the drift monitor; True restores it, starting over against the calibration in use
+        (or starts one, writing no file, when the core never had one)."""
+        return self.monitor is not None
+
+    @live_recalibration.setter
+    def live_recalibration(self, on: bool) -> None:
+        if on and self.monitor is None:
+            monitor = self._stashed_monitor
+            if monitor is None:
+                from kuatro.calibration.live import DriftMonitor, worker_thread
+
+                monitor = DriftMonitor(self.calibration, executor=worker_thread())
+            use = getattr(monitor, "use", None)
+            if use is not None:
+                use(self.calibration)
+            self.monitor, self._stashed_monitor = monitor, None
+        elif not on and self.monitor is not None:
+            self._stashed_monitor, self.monitor = self.monitor, None
+
     def set_calibration(self, calibration: CalibrationSet) -> None:
         """Use ``calibration`` from the next ``step`` on (the monitor's Accept); the live
         re-calibration, if any, starts over against it."""

@@ -150,6 +150,17 @@ class Performance:
 
     # ------------------------------------------------------------------ events
 
+    def subscribe(self, listener: Listener) -> Callable[[], None]:
+        """Call ``listener(t, event, fields)`` for every event from now on; the returned callable
+        unsubscribes (idempotent)."""
+        self.listeners.append(listener)
+
+        def unsubscribe() -> None:
+            if listener in self.listeners:
+                self.listeners.remove(listener)
+
+        return unsubscribe
+
     def _emit(self, t: float, event: str, **fields: Any) -> None:
         for listener in list(self.listeners):
             listener(t, event, fields)

@@ -175,6 +175,8 @@ class FusionServer:
         self._closed = False
         if host is not None:
             host.show.core, host.show.server, host.show.clock = core, self, self.clock
+            if host.show.t0 is None:  # the views' show time starts at 0 now (kuatro.view.Show)
+                host.show.t0 = self.clock.now()
             try:
                 host.open()
             except BaseException:

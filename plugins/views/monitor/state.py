@@ -14,13 +14,17 @@ import math
 import threading
 from collections import deque
 from collections.abc import Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from kuatro.plugins.views.monitor.recent import RecentTracks, loss_fraction
 from kuatro.scene import SceneFrame
 from kuatro.skeleton import BONES, JOINTS
+
+if TYPE_CHECKING:
+    from kuatro.faces import PerformanceFace, PieceFace
+    from kuatro.view import Show
 
 RECEIVING_S = 1.0  # SPEC §8: a frame within the last second
 
@@ -71,10 +75,10 @@ class WarningLog(logging.Handler):
             return list(self.records)
 
 
-def zones_of(piece: Any) -> list[dict[str, Any]]:
+def zones_of(piece: PieceFace | None) -> list[dict[str, Any]]:
     """The piece's zones (``inside`` gestures, however deeply composed), once each."""
     seen: list[Any] = []
-    stack = list(piece.gestures()) if piece is not None and hasattr(piece, "gestures") else []
+    stack: list[Any] = list(piece.gestures()) if piece is not None else []
     names: dict[int, str] = {}
     while stack:
         g = stack.pop()
@@ -143,7 +147,7 @@ def sound_sources_of(views: Iterable[Any]) -> list[dict[str, Any]]:
 def build_state(
     *,
     now: float,
-    show: Any,
+    show: Show,
     frame: SceneFrame | None,
     recent: RecentTracks,
     warnings: WarningLog | None,
@@ -207,7 +211,7 @@ def build_state(
     state["people"] = people
     server = show.server
     views: list[dict[str, Any]] = []
-    if server is not None and hasattr(server, "views"):
+    if server is not None:
         for target in list(server.views.values()):
             host, port = target.address[:2]
             views.append({"address": f"{host}:{port}", "sent": target.sent, "dropped": target.dropped,
@@ -226,11 +230,11 @@ def build_state(
     return state
 
 
-def piece_state(performance: Any, notes: Iterable[Any] = ()) -> dict[str, Any] | None:
+def piece_state(performance: PerformanceFace | None, notes: Iterable[Any] = ()) -> dict[str, Any] | None:
     """``{"title", "section", "t", ...}`` under ``kuatro perform``, else None."""
-    status = getattr(performance, "status", None)
-    if status is None:
+    if performance is None:
         return None
+    status = performance.status
     triggers = [{"t": _num(tr.t, 2), "section": tr.section, "gesture": tr.gesture, "phrase": tr.phrase,
                  "user": tr.user_id} for tr in list(status.triggers)]  # fmt: skip
     return {
@@ -241,12 +245,12 @@ def piece_state(performance: Any, notes: Iterable[Any] = ()) -> dict[str, Any] |
     }  # fmt: skip
 
 
-def static_state(show: Any) -> dict[str, Any]:
+def static_state(show: Show) -> dict[str, Any]:
     """What changes rarely (recomputed on open and after a calibration change): the skeleton's
     bones, the stage's speakers and zones, whether there is a floor."""
     core = show.core
     performance = show.performance
-    piece = getattr(performance, "piece", None)
+    piece = performance.piece if performance is not None else None
     return {
         "bones": [list(b) for b in BONES],
         "joint_names": list(JOINTS),

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from kuatro.errors import ConfigError
+from kuatro.faces import CoreFace
 from kuatro.plugins.views.monitor.calibrate import CalibrationJob, Proposal
 from kuatro.plugins.views.monitor.http import Hub, MonitorHttpServer, Request, start_server
 from kuatro.plugins.views.monitor.recent import RecentTracks
@@ -86,7 +87,6 @@ class MonitorView(View):
         self._job_taken = True
         self.proposal: Proposal | None = None
         self.saved: dict[str, Any] | None = None
-        self._drift: Any = None  # the live re-calibration while it is switched off
         self._method: Any = None  # the calibration class of the Calibrate button, found at open
         self._static: dict[str, Any] = {}
         self._next_publish = -float("inf")
@@ -135,7 +135,9 @@ class MonitorView(View):
         hook.register_calibrations(register=lambda cls: found.setdefault(getattr(cls, "name", ""), cls))
         if self.options.method not in found:
             known = ", ".join(sorted(n for n in found if n)) or "none"
-            raise ConfigError(f"views.monitor.method: no calibration method {self.options.method!r} (installed: {known})")
+            raise ConfigError(
+                f"views.monitor.method: no calibration method {self.options.method!r} (installed: {known})"
+            )
         return found[self.options.method]
 
     def close(self) -> None:
@@ -154,8 +156,8 @@ class MonitorView(View):
 
     def _core_now(self, fallback: float) -> float:
         """Now on the core's timeline: the time of its last step, to which its arrivals and tracks
-        belong. (A performance hands views its own time, which starts at zero; and the wall clock
-        runs ahead of a loop that is late, which would make every sensor look silent.)"""
+        belong. (The host hands views show time, which starts at zero; and the wall clock runs
+        ahead of a loop that is late, which would make every sensor look silent.)"""
         core = self.show.core if self.show else None
         if core is not None and math.isfinite(core.last_step_t):
             return float(core.last_step_t)
@@ -228,9 +230,7 @@ class MonitorView(View):
                 self.proposal.calibration.save(path)
             except OSError as e:
                 return 500, {"error": f"cannot write {path}: {e.strerror or e}"}
-            core.set_calibration(self.proposal.calibration)
-            if self._drift is not None and hasattr(self._drift, "use"):
-                self._drift.use(self.proposal.calibration)
+            core.set_calibration(self.proposal.calibration)  # live re-calibration, on or off, starts over against it
             self.saved = {"path": str(path), "t": time.time(), "sensors": self.proposal.sensors}
             self.proposal = None
             self._static = static_state(self.show)
@@ -251,19 +251,12 @@ class MonitorView(View):
         self.proposal = job.proposal
         return 200, job.proposal.to_json()
 
-    def _set_live(self, core: Any, enabled: bool) -> bool:
-        if enabled and core.monitor is None:
-            if self._drift is None:
-                from kuatro.calibration.live import DriftMonitor, worker_thread
-
-                self._drift = DriftMonitor(core.calibration, save_path=self.save_path, executor=worker_thread())
-            self._drift.use(core.calibration)
-            core.monitor, self._drift = self._drift, None
-            log.info("monitor: live re-calibration on")
-        elif not enabled and core.monitor is not None:
-            self._drift, core.monitor = core.monitor, None
-            log.info("monitor: live re-calibration off")
-        return core.monitor is not None
+    def _set_live(self, core: CoreFace, enabled: bool) -> bool:
+        """The page's switch: the core keeps its drift monitor while it is off."""
+        if bool(enabled) != core.live_recalibration:
+            core.live_recalibration = bool(enabled)
+            log.info("monitor: live re-calibration %s", "on" if enabled else "off")
+        return core.live_recalibration
 
     # ------------------------------------------------------------------ snapshots
 
@@ -283,7 +276,7 @@ class MonitorView(View):
             "stage": cal is not None and cal.stage is not None,
             "sensors": sensors,
             "method": self.options.method,
-            "live_recalibration": core is not None and core.monitor is not None,
+            "live_recalibration": core is not None and core.live_recalibration,
             "history_s": self.options.history_s,
             "job": None if self.job is None else self.job.to_json(),
             "proposal": None if self.proposal is None else self.proposal.to_json(),

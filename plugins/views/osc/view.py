@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import difflib
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -99,7 +100,7 @@ class OscView(View):
                 self._encoders.append(SceneEncoder(o.hand_refresh_s))
         self._sender: UdpSender | None = None
         self._sent = self._dropped = 0  # kept after close
-        self._listening: list[Any] | None = None
+        self._unsubscribe: Callable[[], None] | None = None  # from the performance, while subscribed
 
     @property
     def address(self) -> tuple[str, int]:
@@ -130,13 +131,15 @@ class OscView(View):
 
     def open(self) -> None:
         self._sender = UdpSender((self.options.host, self.port))
-        performance = getattr(self.show, "performance", None)
+        performance = self.show.performance if self.show is not None else None
         if self.options.events and performance is not None:
-            # Sections and triggers are the performance's events, not sound: listen to them.
-            performance.listeners.append(self.on_event)
-            self._listening = performance.listeners
+            # Sections and triggers are the performance's events, not sound: subscribe to them.
+            self._unsubscribe = performance.subscribe(self.on_event)
         elif self.options.events:
-            log.warning("osc view %s:%d: events=1, but no piece is performed here (events come under kuatro perform)", *self.address)
+            log.warning(
+                "osc view %s:%d: events=1, but no piece is performed here (events come under kuatro perform)",
+                *self.address,
+            )
 
     def _send(self, datagrams: list[bytes]) -> None:
         assert self._sender is not None, "open() first"
@@ -163,16 +166,16 @@ class OscView(View):
                 self._send([data])
         except Exception:  # a listener must not stop the show: log, stop listening, go on
             log.exception("osc view: cannot send the %s event; the piece's events stop here", event)
-            if self._listening is not None and self.on_event in self._listening:
-                self._listening.remove(self.on_event)
+            self._stop_listening()
+
+    def _stop_listening(self) -> None:
+        unsubscribe, self._unsubscribe = self._unsubscribe, None
+        if unsubscribe is not None:
+            unsubscribe()
 
     def close(self) -> None:
-        if self._listening is not None:
-            if self.on_event in self._listening:
-                self._listening.remove(self.on_event)
-            self._listening = None
+        self._stop_listening()
         if self._sender is not None:
             self._sent, self._dropped = self._sender.sent, self._sender.dropped
             self._sender.close()
             self._sender = None
-

@@ -1,17 +1,18 @@
-"""Take-like records from a simulated scene (``kuatro.sim``): every sensor run under a virtual
-clock, each message stamped with its capture's timetag (the sensor's own clock), as a take
-recorded from those sensors would hold. For tests, benchmarks and ``kuatro perform`` rehearsals."""
+"""Take-like records from a simulated scene: every sensor run under a virtual clock, each
+message stamped with its capture's timetag (the sensor's own clock), as a take recorded from
+those sensors would hold. For tests, benchmarks and ``kuatro perform`` rehearsals.
+
+It lives with the simulator, which sits above calibration (a scene knows its true calibration),
+so that ``kuatro.calibration`` never imports ``kuatro.sim``."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from kuatro.calibration.pairing import Observations, Record, observations_from_records
 from kuatro.clock import VirtualClock
+from kuatro.sim.scene import SimScene
 from kuatro.sim.sensor import SimulatedSensor
-
-if TYPE_CHECKING:
-    from kuatro.sim import SimScene
 
 
 def scene_records(scene: SimScene, seconds: float, *, start: float = 0.0, **sensor_kwargs: Any) -> list[Record]:
