@@ -7,7 +7,7 @@ import pytest
 
 from kuatro.errors import ConfigError
 from kuatro.scene import SceneFrame
-from kuatro.sound import NoteEvent
+from kuatro.sound import NoteEvent, SoundEvent
 from kuatro.view import View
 from kuatro.viewhost import Show, ViewHost
 
@@ -124,3 +124,42 @@ def test_a_view_added_to_an_open_host_is_opened_at_once():
     host.tick(0.0)
     host.close()
     assert [what for _, what in late.log] == ["open", "tick", "close"]
+
+
+class Times(View):
+    """Remembers the times the host hands it."""
+
+    name = "times"
+    accepts_sound = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: list[tuple[str, float]] = []
+
+    def _update(self, frame: SceneFrame) -> None:
+        self.seen.append(("update", frame.t))
+
+    def _play(self, event: SoundEvent) -> None:
+        self.seen.append(("play", event.t))
+
+    def _tick(self, t: float) -> None:
+        self.seen.append(("tick", t))
+
+
+def test_views_get_show_time_from_t0():
+    """Clock times in, show time out: ``t - show.t0`` for frames, events and ticks."""
+    view = Times()
+    t0 = 1_798_079_616.0  # a Unix time: as an OSC float32 it would be 1798079616.000000 for ever
+    with ViewHost([view], strict=True, show=Show(t0=t0)) as host:
+        host.update(SceneFrame.empty(t0 + 0.25))
+        host.play(NoteEvent(t=t0 + 0.5, pitch=60, velocity=80, duration_s=0.5))
+        host.tick(t0 + 0.75)
+    assert view.seen == [("update", 0.25), ("play", 0.5), ("tick", 0.75)]
+
+
+def test_without_t0_the_times_are_show_time_already():
+    view = Times()
+    with ViewHost([view], strict=True) as host:  # as under kuatro perform: performance time
+        host.update(SceneFrame.empty(3.0))
+        host.tick(3.0)
+    assert view.seen == [("update", 3.0), ("tick", 3.0)]

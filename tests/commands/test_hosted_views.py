@@ -156,3 +156,22 @@ def test_live_recalibration_reaches_the_calibration_changed_hook(tmp_path):
     core.on_recalibration(SimpleNamespace(client_id="k2", before_rms_m=0.2, after_rms_m=0.01))
     assert heard == [("k2", 0.2, 0.01, path)]
     assert build_core(calibration, plugins, calibration_path=path, recalibrate=False).monitor is None
+
+
+def test_live_recalibration_switched_on_later_writes_the_file_in_use(tmp_path):
+    """Off at the start (``--no-recalibrate``, ``kuatro perform``), the drift monitor is there for
+    the monitor page's switch, and writes the calibration file in use, as the hook reports."""
+    from kuatro.calibration.file import CalibrationSet, SensorCalibration
+    from kuatro.commands.hosting import build_core
+    from kuatro.registry import load_plugins
+
+    calibration = CalibrationSet("k1", {k: SensorCalibration(np.eye(4)) for k in ("k1", "k2")})
+    path = tmp_path / "room.yaml"
+    core = build_core(calibration, load_plugins(entry_points=False), calibration_path=path, recalibrate=False)
+    assert not core.live_recalibration and core.monitor is None
+    core.live_recalibration = True
+    assert core.live_recalibration and core.monitor.save_path == path
+    core.live_recalibration = False
+    assert core.monitor is None
+    core.live_recalibration = True  # the same monitor, not a new one
+    assert core.monitor.save_path == path

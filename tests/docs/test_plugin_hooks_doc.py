@@ -1,5 +1,6 @@
 """docs/plugin-hooks.md stays in step with kuatro/hookspecs.py: one heading per hook, with the
-hook's arguments in order, and one bullet per argument."""
+hook's arguments in order, and one bullet per argument; an argument typed with a face of
+kuatro/faces.py is documented as that face, and the page names every face a hook hands out."""
 
 from __future__ import annotations
 
@@ -9,13 +10,23 @@ from pathlib import Path
 
 import pytest
 
-from kuatro import hookspecs
+import kuatro
+from kuatro import faces, hookspecs
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "plugin-hooks.md"
 HOOKS = {
     name: list(inspect.signature(fn).parameters)
     for name, fn in inspect.getmembers(hookspecs, inspect.isfunction)
     if hasattr(fn, "kuatro_spec")
+}
+#: hook -> argument -> the face it is typed with (annotations are strings: ``from __future__``)
+FACES = {
+    name: {
+        argument: p.annotation
+        for argument, p in inspect.signature(getattr(hookspecs, name)).parameters.items()
+        if p.annotation in faces.__all__
+    }
+    for name in HOOKS
 }
 
 
@@ -42,3 +53,23 @@ def test_each_section_names_the_hooks_arguments(hook):
     assert arguments == HOOKS[hook]
     for argument in arguments:
         assert re.search(rf"^- `{argument}`:", body, flags=re.M), f"{hook}: no bullet for {argument}"
+
+
+def test_the_lifecycle_hooks_are_typed_with_faces():
+    assert FACES["server_started"] == {"server": "ServerFace"} and FACES["server_stopped"] == {"server": "ServerFace"}
+
+
+@pytest.mark.parametrize("hook", sorted(h for h in HOOKS if FACES[h]))
+def test_an_argument_typed_with_a_face_is_documented_as_it(hook):
+    _, body = sections()[hook]
+    for argument, face in FACES[hook].items():
+        bullet = re.search(rf"^- `{argument}`:(.*?)(?=^- |\Z)", body, flags=re.M | re.S)
+        assert bullet and f"`kuatro.{face}`" in bullet[1], f"{hook}: {argument} is not documented as kuatro.{face}"
+        assert getattr(kuatro, face) is getattr(faces, face)  # and plugins can name it
+
+
+def test_the_page_names_the_faces_and_where_they_are_defined():
+    text = DOC.read_text()
+    assert "kuatro/faces.py" in text
+    for face in ("ServerFace", "CoreFace", "PerformanceFace"):
+        assert f"`kuatro.{face}`" in text
