@@ -89,7 +89,7 @@ def _load_dir(directory: Path) -> list[tuple[str, object]]:
     """Import every ``*.py`` in ``directory`` as a one-off plugin module (datasette style)."""
     if not directory.is_dir():
         raise PluginError(f"--plugins-dir {directory}: not a directory")
-    modules = []
+    modules: list[tuple[str, object]] = []
     for path in sorted(directory.glob("*.py")):
         name = f"kuatro_local_plugin_{path.stem}"
         spec = importlib.util.spec_from_file_location(name, path)
@@ -130,8 +130,8 @@ def load_plugins(
         except Exception as e:
             raise PluginError(f"a plugin from the {ENTRY_POINT_GROUP!r} entry point failed to load: {e}") from e
     for directory in plugins_dirs:
-        for name, module in _load_dir(Path(directory)):
-            pm.register(module, name=name)
+        for name, local in _load_dir(Path(directory)):
+            pm.register(local, name=name)
     for plugin in extra:
         pm.register(plugin)
     try:
@@ -170,7 +170,7 @@ def build_registries(pm: pluggy.PluginManager) -> Plugins:
     for impl in pm.hook.register_pieces.get_hookimpls():
         owner = impl.plugin_name
 
-        def register_piece(name: str, path: Any, owner: str = owner) -> None:
+        def register_piece(name: str, path: str | Path, owner: str = owner) -> None:
             _claim(plugins, "piece", name, owner)
             plugins.pieces[name] = Path(path)
 

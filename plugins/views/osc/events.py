@@ -64,7 +64,7 @@ def sound_message(event: SoundEvent) -> bytes | None:
 
 
 def performance_message(event: str, fields: dict[str, Any]) -> bytes | None:
-    """The message for one event of a ``Performance``'s listeners (``section`` and ``trigger``;
+    """The message for one event a performance's subscribers get (``section`` and ``trigger``;
     None for the others, whose sound reaches the view through ``play``)."""
     if event == "section":
         return section_message(fields.get("section", ""))
