@@ -79,8 +79,8 @@ def synthetic_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, 
 
 def sim_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, np.ndarray]]:
     """The simulator's scene: three sensors around two dancers (needs ``kuatro.sim.SimScene``)."""
-    from kuatro.sim.records import scene_observations
     from kuatro.sim import SimScene  # type: ignore[attr-defined]
+    from kuatro.sim.records import scene_observations
 
     scene = SimScene.around(3, 3.0, 2, seed, noise_m=0.015, outlier_rate=0.03)
     obs = scene_observations(scene, seconds)
@@ -170,8 +170,8 @@ def plain_kabsch(source: np.ndarray, target: np.ndarray, w: np.ndarray) -> np.nd
 def pairing_included(seed: int, seconds: float = 30.0, repeats: int = 3) -> None:
     """Pairing + kabsch (auto) on ``seconds`` of two simulated sensors, CPU seconds, best of
     ``repeats``; the baseline is one weighted Kabsch over the same joint pairs."""
-    from kuatro.sim.records import scene_observations
     from kuatro.sim import SimScene  # type: ignore[attr-defined]
+    from kuatro.sim.records import scene_observations
 
     scene = SimScene.around(2, 3.0, 2, seed, noise_m=0.015, outlier_rate=0.03)
     obs = scene_observations(scene, seconds)

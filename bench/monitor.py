@@ -23,10 +23,10 @@ import tempfile
 import threading
 import time
 
-from kuatro.sim.records import scene_records
 from kuatro.fusion.core import FusionCore
 from kuatro.plugins.views.monitor import MonitorView
 from kuatro.sim import SimScene
+from kuatro.sim.records import scene_records
 from kuatro.viewhost import Show, ViewHost
 
 STEP_HZ = 60.0

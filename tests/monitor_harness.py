@@ -9,13 +9,13 @@ import threading
 import time
 from typing import Any
 
-from kuatro.sim.records import scene_records
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import FusionCore
 from kuatro.plugins.views.monitor import MonitorView
 from kuatro.registry import load_plugins
 from kuatro.server.server import FusionServer
 from kuatro.sim import SimScene
+from kuatro.sim.records import scene_records
 from kuatro.viewhost import Show, ViewHost
 
 FRAME_S = 1 / 30

@@ -95,8 +95,8 @@ def _sim_feed(seconds: float, bump: np.ndarray | None, bump_at: float, seed: int
     simulator; after ``bump_at`` sim1 has been knocked by ``bump`` (a motion in its own frame),
     which its calibration does not know."""
     from kuatro.calibration.pairing import observations_from_records
-    from kuatro.sim.records import scene_records
     from kuatro.sim import SimScene
+    from kuatro.sim.records import scene_records
 
     scene = SimScene.around(3, 3.0, dancers, seed, noise_m=0.015, outlier_rate=0.03)
     truth = scene.true_calibration("sim0")

@@ -7,10 +7,10 @@ import pytest
 
 from kuatro.calibration.rigid import transform_error
 from kuatro.calibration.session import calibrate_observations
-from kuatro.sim.records import scene_observations
 from kuatro.plugins.calibrations.kabsch import Kabsch
 from kuatro.sim import Choreography, SimScene
 from kuatro.sim.choreography import walk_to
+from kuatro.sim.records import scene_observations
 from kuatro.sim.scene import Dancer
 
 
