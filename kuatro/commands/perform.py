@@ -212,7 +212,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     sensors, calibration, source = build_sensors(args, plugins, piece, clock)
     grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
     # Live re-calibration stays a server feature: a rehearsal must not rewrite the room's file.
-    core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate=False, **grace)
+    core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **grace)
     network = (
         FusionServer(core, host_port(args.listen, "--listen", listen=True), clock=clock, hook=plugins.pm.hook,
                      key=installation_key(getattr(args, "key", None)) or (inst.key if inst is not None else None))
@@ -247,7 +247,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             from_section=getattr(args, "from_section", None), keys=keys,
         )  # fmt: skip
         display = display_for(performance, core, live=live, debug=args.debug)
-        performance.listeners.append(display)
+        performance.subscribe(display)
         log.info(
             "performing %s (%s) — %s%s", piece.title, piece.path, source,
             f"; virtual clock, seed {args.seed}" if args.fast else "",
