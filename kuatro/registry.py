@@ -31,6 +31,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.plugins.views.osc",
     "kuatro.plugins.views.midi",
     "kuatro.plugins.views.spatial",
+    "kuatro.plugins.views.sound",
     "kuatro.plugins.views.monitor",
     "kuatro.plugins.builtin_pieces",
     "kuatro.commands.server",
