@@ -69,6 +69,7 @@ def _engine(conn: Connection, clock: Any, names: list[str], soundfont: str, opti
             "xruns": jack_out.xruns, "periods": jack_out.periods, "cpu": shares.copy(),
             "dropped": mixer.dropped, "starved": mixer.starved, "peak_voices": mixer.peak_voices,
             "rendered": bank.rendered, "reused": bank.reused, "render_errors": list(bank.errors),
+            "scheduling": jack_out.scheduling,
         }  # fmt: skip
 
     try:

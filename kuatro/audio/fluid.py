@@ -196,7 +196,8 @@ class FluidOutput(_Synth):
             settings["audio.driver"] = driver
         if driver == "jack":
             # The client's name; JACK's own rate wins over synth.sample-rate. Never start a
-            # server with settings of FluidSynth's choosing.
+            # server with settings of FluidSynth's choosing (libjack reads this variable).
+            os.environ.setdefault("JACK_NO_START_SERVER", "1")
             settings.update(
                 {"audio.jack.id": client_name, "audio.jack.autoconnect": int(connect), "audio.jack.server": ""}
             )

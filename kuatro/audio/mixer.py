@@ -26,7 +26,6 @@ frame. Under CPython the GIL makes each of these reads and writes whole; none wa
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import queue
@@ -48,7 +47,7 @@ FREE, LIVE, DONE = 0, 1, 2
 MAX_BLOCK = 8192  # frames per period the buffers hold (JACK periods are 16 … 4096)
 HEAD_FRAMES = 4096  # a new note is published once this much of it is rendered
 FADE_FRAMES = 256
-RENDER_NICE = 15  # the render threads' niceness (Linux: per thread)
+RT_PRIORITY = 10  # the callback thread's SCHED_FIFO priority where allowed (JACK's clients run at 5..70)
 
 
 @dataclass(frozen=True, slots=True)
@@ -279,10 +278,10 @@ class VoiceBank:
         return True
 
     def _work(self, renderer: Any) -> None:
-        # Rendering runs far ahead of real time: it yields the CPU to the audio callback, which
-        # without a real-time JACK (--no-realtime) is an ordinary thread competing for it.
-        with contextlib.suppress(OSError, AttributeError):
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), RENDER_NICE)
+        # The render threads keep the ordinary priority, on purpose (measured at 48 kHz / 256
+        # frames, a load of 4 on 2 cores, 10 s of Liminal): niced, one preempted while it holds
+        # the interpreter's lock makes the callback wait for it (14-18 xruns); real-time, they
+        # starve a server started --no-realtime (6-8 xruns); ordinary, none.
         while True:
             cut = self._jobs.get()
             if cut is None:
@@ -367,6 +366,8 @@ class JackSpeakers:
         self.clock = clock
         self.connected: list[tuple[str, str]] = []
         self._active = False
+        self._prioritised = False
+        self.scheduling = ""
         self.client.set_process_callback(self._process)
         self.client.set_xrun_callback(self._xrun)
         if activate:
@@ -380,6 +381,8 @@ class JackSpeakers:
             self.connect_playback()
 
     def _process(self, frames: int) -> None:
+        if not self._prioritised:
+            self._prioritise()
         t0 = time.perf_counter()
         out = self.mixer.process(frames)
         for i, port in enumerate(self.ports):
@@ -390,6 +393,24 @@ class JackSpeakers:
             clock[1] = self.mixer.wall
         self.cpu_s[self.periods % len(self.cpu_s)] = time.perf_counter() - t0
         self.periods += 1
+
+    def _prioritise(self) -> None:
+        """Once, in JACK's thread: ask for real-time scheduling, as JACK gives its clients when
+        its server runs real time; a server started ``--no-realtime`` (CI, the dummy driver)
+        leaves the callback an ordinary thread that any busy process can hold off. Without the
+        permission: a higher priority (lower niceness), else as it is."""
+        self._prioritised = True
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))  # 0: this thread
+            self.scheduling = "SCHED_FIFO"
+            return
+        except (OSError, AttributeError):
+            pass
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
+            self.scheduling = "nice -10"
+        except (OSError, AttributeError):
+            self.scheduling = "normal"
 
     def _xrun(self, delay_usecs: float) -> None:
         self.xruns += 1

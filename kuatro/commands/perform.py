@@ -118,7 +118,8 @@ def build_sensors(
 
 
 def build_views(
-    args: argparse.Namespace, plugins: Plugins, midi_file: str | None, inst: Installation | None = None
+    args: argparse.Namespace, plugins: Plugins, midi_file: str | None, inst: Installation | None = None,
+    *, temporary_midi: bool = False,
 ) -> list[View]:
     """The performance's views: the MIDI view (unless ``--view midi:…`` or the installation file
     names one), then ``views:`` of ``--config``, then ``--view`` and ``--osc-view`` in order.
@@ -131,13 +132,68 @@ def build_views(
     if not any(v.name == "midi" for v in [*listed, *named]):
         if "midi" in plugins.views:
             options = {k: v for k, v in (("port", args.midi_port), ("file", midi_file)) if v is not None}
-            views.append(plugins.view("midi")(options=options))
+            midi = plugins.view("midi")
+            views.append(midi(options=options, temporary=True) if temporary_midi else midi(options=options))
         elif args.midi_port or midi_file:
             raise PluginError("no 'midi' view plugin is installed, so --midi-port/--midi-file/--audio cannot work")
     views += listed + named
     views += [plugins.view("osc")(argument=f"{host}:{port}") for host, port in addresses]
     views += monitor_views(args, plugins, inst)
     return views
+
+
+SOUND_CHOICES = ("auto", "off", "jack", "pulseaudio", "alsa", "coreaudio", "dsound")
+OFFLINE_HINT = "--fast --audio FILE.wav renders it offline"
+
+
+def live_speakers(args: argparse.Namespace) -> bool:
+    """Whether ``--speakers`` is the live sound's (``--sound`` in real time) or ``--audio``'s."""
+    return bool(args.speakers) and not args.audio and not args.fast and args.sound != "off"
+
+
+def sound_view(args: argparse.Namespace, plugins: Plugins, views: list[View]) -> View | None:
+    """The live sound (``--sound``, SPEC §11), opened before the show; None when it stays off.
+
+    ``auto`` plays where FluidSynth's library and a soundfont are found, no ``--midi-port`` is
+    named and the clock is real; a sound that cannot start (no library, soundfont, device or
+    JACK server) is one line, and the performance goes on with MIDI."""
+    mode = args.sound
+    if mode == "off" or any(v.name == "sound" for v in views) or "sound" not in plugins.views:
+        return None
+    if args.fast:
+        if mode == "auto":
+            return None  # a virtual clock runs faster than sound can
+        raise ConfigError(f"--sound {mode} plays in real time and --fast runs on a virtual clock: drop one ({OFFLINE_HINT})")
+    if mode == "auto" and args.midi_port:
+        return None  # the named port's synthesizer plays
+    speakers = args.speakers if live_speakers(args) else None
+    driver = None if mode == "auto" else mode
+    if speakers and driver not in (None, "jack"):
+        raise ConfigError(f"--speakers {speakers} with --sound: one JACK port per speaker needs --sound jack, not {driver}")
+    options: dict[str, Any] = {"driver": driver, "soundfont": args.soundfont, "speakers": speakers, "connect": args.connect}
+    if mode == "auto" and not speakers:
+        tries: list[str | None] = [None, "jack"]  # FluidSynth's default driver, then a running JACK
+    else:
+        tries = [driver]
+    cls = plugins.view("sound")
+    reasons: list[str] = []
+    for attempt in tries:
+        view = cls(options={**options, "driver": attempt})
+        try:
+            view.open()
+        except KuatroError as e:
+            view.close()
+            reasons.append(str(e))
+            if "audio driver" not in str(e):
+                break  # no library or no soundfont: another driver will not help
+            continue
+        return view
+    if len(reasons) > 1 and all("audio driver" in r for r in reasons):
+        why = "FluidSynth finds no audio output here: neither its default driver nor a JACK server"
+    else:
+        why = reasons[0]
+    log.warning("no live sound (%s); the performance goes on with MIDI, and %s", why, OFFLINE_HINT)
+    return None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,6 +240,10 @@ def check_outputs(args: argparse.Namespace) -> None:
         output_file(args.events, "--events")
     if args.midi_port:
         require_module("rtmidi", "--midi-port", "midi")
+    if args.soundfont is not None and args.sound == "off":
+        raise ConfigError("--soundfont is the live sound's: it means nothing with --sound off")
+    if args.connect and not (args.sound == "jack" or live_speakers(args)):
+        raise ConfigError("--connect joins the live sound's JACK ports: give --sound jack")
     if args.audio:
         output_file(args.audio, "--audio")
         from kuatro.music.render import find_fluidsynth, find_soundfont
@@ -219,9 +279,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         if args.listen else None
     )  # fmt: skip
     speakers = None
-    if args.speakers:
+    if args.speakers and not live_speakers(args):
         if not args.audio:
-            raise ConfigError("--speakers renders one channel per speaker of --audio OUT.wav; give --audio (live: --view spatial:speakers=...)")
+            raise ConfigError("--speakers: one channel per speaker of --audio OUT.wav (with --fast), or live: --sound jack --speakers LAYOUT")
         from kuatro.spatial import load_layout
         from kuatro.spatial.render import SoundRecorder
 
@@ -234,9 +294,12 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         os.close(fd)
         midi_file = temp_midi
     try:
-        views = build_views(args, plugins, midi_file, inst)
+        views = build_views(args, plugins, midi_file, inst, temporary_midi=temp_midi is not None)
         if speakers is not None:
             views.append(recorder)
+        sound = sound_view(args, plugins, views)
+        if sound is not None:
+            views.append(sound)
         writer = EventWriter(args.events) if args.events else None
         listeners = [writer] if writer else []
         watcher = _Watcher(Path(piece.path or args.piece)) if args.watch else None
@@ -282,12 +345,12 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         if args.midi_file and not Path(args.midi_file).is_file():
             raise KuatroError(f"--midi-file {args.midi_file}: the MIDI file was not written (the error is logged above)")
         log.info("%s: %.1f s of performance in %.1f s of wall time", piece.title, performance.status.t, time.perf_counter() - wall)
-        # What played, in words, and where the music went: always said, whatever the log level.
+        # What played, in words, and where the music went: always said, whatever the log level,
+        # after the display has ended; the MIDI file's place is the last line.
         print(performance.summary)
         for view in views:
-            path = getattr(view, "file", None)
-            if view.name == "midi" and path is not None and str(path) != temp_midi and Path(path).exists():
-                print(f"MIDI file: {path}")
+            if view.name == "sound" and hasattr(view, "stats"):
+                print(_sound_words(view))
         if args.audio and speakers is not None:
             from kuatro.spatial.render import render_speakers
 
@@ -308,10 +371,28 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
                     raise KuatroError(f"--audio {args.audio}: {e} (the performance is kept as MIDI in {kept})") from e
                 raise
             log.info("audio rendered to %s", args.audio)
+        for view in views:
+            path = getattr(view, "file", None)
+            if view.name == "midi" and path is not None and str(path) != temp_midi and Path(path).exists():
+                print(f"MIDI file: {path}")
         return reason
     finally:
         if temp_midi is not None:
             Path(temp_midi).unlink(missing_ok=True)
+
+
+def _sound_words(view: View) -> str:
+    """One line on what the live sound did (where, notes, late events, xruns, callback time)."""
+    stats: dict[str, Any] = view.stats()  # type: ignore[attr-defined]
+    words = [getattr(view, "description_line", "sound").removeprefix("sound: ")]
+    words.append(f"{stats.get('notes', 0)} notes")
+    if stats.get("late"):
+        words.append(f"{stats['late']} events later than their time")
+    if "xruns" in stats:
+        words.append(f"{stats['xruns']} xruns")
+    if "cpu_median" in stats:
+        words.append(f"callback {stats['cpu_median']:.1%} of a period (p99 {stats['cpu_p99']:.1%})")
+    return "Sound: " + "; ".join(words)
 
 
 def _own_calibration(sensors: list[Sensor], specs: list[str]) -> CalibrationSet:
@@ -369,6 +450,14 @@ def run_pieces(args: argparse.Namespace, plugins: Plugins) -> int:
     return 0
 
 
+def _sound_mode(text: str) -> str:
+    """``--sound``: auto, off, or a FluidSynth audio driver's name."""
+    word = text.strip().lower()
+    if not word or not all(ch.isalnum() or ch in "-_" for ch in word):
+        raise argparse.ArgumentTypeError(f"expected one of {', '.join(SOUND_CHOICES)} or a FluidSynth audio driver, got {text!r}")
+    return word
+
+
 def _seconds(text: str) -> float:
     try:
         return float(text)
@@ -395,7 +484,10 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--listen", metavar="HOST:PORT", help="accept real sensor clients (kuatro client, other programs) over the network here; without --sensor they replace the simulated dancer")
     p.add_argument("--key", metavar="SECRET", help="with --listen: the installation key that registrations must carry (SPEC §9)")
     p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
-    p.add_argument("--speakers", metavar="LAYOUT", help="with --audio: one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened")
+    p.add_argument("--speakers", metavar="LAYOUT", help="one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened: of --audio's WAV, or live with --sound jack (JACK ports kuatro:out_1..N)")
+    p.add_argument("--sound", default="auto", type=_sound_mode, metavar="auto|off|DRIVER", help="play the piece as it happens through FluidSynth: auto (default: where FluidSynth and a soundfont are found and no --midi-port is named), off, or an audio driver: jack, pulseaudio, alsa, coreaudio, dsound (SPEC §11)")
+    p.add_argument("--soundfont", metavar="PATH.sf2", help="the live sound's General MIDI soundfont (default: $KUATRO_SOUNDFONT, then the system's, e.g. Debian's fluid-soundfont-gm)")
+    p.add_argument("--connect", action="store_true", help="with --sound jack: join Kuatro's JACK outputs to the system's playback ports, in order")
     p.add_argument("--watch", action="store_true", help="reload the piece script when it changes, at the next section boundary")
     p.add_argument("--from-section", metavar="NAME", help="begin at this section (the simulated dancers begin where the plan puts it)")
     p.set_defaults(handler=run_perform)

@@ -11,10 +11,11 @@ argument is a file when it ends in ``.mid``/``.midi``, else a port name)::
     backend: null           # a mido backend, e.g. mido.backends.rtmidi/UNIX_JACK
 
 With neither ``port`` nor ``file``: a virtual port ``Kuatro`` where the system allows it,
-otherwise a file named after the piece in the user's data directory
-(``$XDG_DATA_HOME/kuatro/performances/<piece>.mid``, ``~/.local/share`` by default; outside
-a performance ``kuatro-performance.mid`` in the working directory), logged as a warning and
-in ``file`` for the command to print.
+otherwise a file named after the piece and the moment the run began, in the user's data
+directory (``$XDG_DATA_HOME/kuatro/performances/<piece>-YYYYmmdd-HHMMSS.mid``, ``~/.local/share``
+by default; outside a performance ``kuatro-performance-YYYYmmdd-HHMMSS.mid`` in the working
+directory): a new name per run, so nothing overwrites an earlier one (SPEC §11). It is logged
+as a warning and in ``file`` for the command to print.
 
 In a performance the piece's ``program``/``programs`` are the defaults of ``program``/
 ``programs`` (so no other instrument sounds before the piece's own), and the file carries the
@@ -62,13 +63,24 @@ log = logging.getLogger(__name__)
 
 RTMIDI = "mido.backends.rtmidi"
 DEFAULT_PORT = "Kuatro"
-DEFAULT_FILE = "kuatro-performance.mid"
+DEFAULT_FILE = "kuatro-performance.mid"  # the stem outside a performance (stamped per run)
 
 
 def data_dir() -> Path:
     """Where Kuatro keeps what it writes for the user: ``$XDG_DATA_HOME/kuatro``."""
     base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(base) / "kuatro"
+
+
+def stamped(folder: Path, stem: str, now: float | None = None) -> Path:
+    """``folder/stem-YYYYmmdd-HHMMSS.mid`` at local time ``now`` (default: now), with ``-2``,
+    ``-3``… when that name is taken (two runs in one second): never an existing file."""
+    base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S', time.localtime(now))}"
+    path, k = folder / f"{base}.mid", 1
+    while path.exists():
+        k += 1
+        path = folder / f"{base}-{k}.mid"
+    return path
 
 
 def slug(title: str) -> str:
@@ -286,8 +298,12 @@ class MidiView(View):
         options: Mapping[str, Any] | None = None,
         *,
         output: mido.ports.BaseOutput | None = None,
+        temporary: bool = False,
     ) -> None:
+        """:param temporary: the file is the caller's, deleted after use (``--audio``'s MIDI):
+        its writing is not announced."""
         super().__init__(argument, options)
+        self.temporary = temporary
         # The options the user wrote: those win over the piece's program.
         self._given = set(options or {}) | set(self._parse_argument(argument))
         self._given_output = output
@@ -331,7 +347,7 @@ class MidiView(View):
         if self.port is not None:
             log.info("views.midi: playing on %s", self.port_description)
             self._program(o.channel if o.channel is not None else 0)
-        if self.file is not None:
+        if self.file is not None and not self.temporary:
             log.info("views.midi: the performance will be written to %s", self.file)
         self._open = True
 
@@ -342,8 +358,8 @@ class MidiView(View):
     def _default_file(self) -> Path:
         piece = self._piece()
         if piece is None:
-            return Path(DEFAULT_FILE).resolve()
-        return data_dir() / "performances" / f"{slug(piece.title)}.mid"
+            return stamped(Path.cwd(), Path(DEFAULT_FILE).stem)
+        return stamped(data_dir() / "performances", slug(piece.title))
 
     def _default_program(self, channel: int) -> int:
         """The program of ``channel``: the view's own option when given, else the piece's."""
@@ -468,7 +484,7 @@ class MidiView(View):
                 raise KuatroError(f"views.midi: cannot write the MIDI file {self.file}: {e}") from e
             # The file's note-ons: unisons are one note there, as in the performance's count.
             notes = sum(m.type == "note_on" for _, m in note_schedule(e for e in self.events if isinstance(e, NoteEvent)))
-            log.info("views.midi: wrote %s (%d notes)", self.file, notes)
+            (log.debug if self.temporary else log.info)("views.midi: wrote %s (%d notes)", self.file, notes)
 
 
 @hookimpl
