@@ -73,13 +73,6 @@ class Cut:
         self.ready = 0
 
 
-def expression_gain(value: int, default: int) -> float:
-    """The amplitude factor of CC 7/11 at ``value`` relative to ``default``: FluidSynth's
-    default modulators map them through the SoundFont concave curve, 40·log10(v/127) dB, so
-    amplitude goes as (v/127)²."""
-    return (max(0, min(127, value)) / default) ** 2
-
-
 class SpatialMixer:
     """N speaker outputs from up to ``voices`` sounding cuts, each times its gains (and its MIDI
     channel's volume × expression). ``process(n)`` is the audio callback's work."""
@@ -316,6 +309,23 @@ class VoiceBank:
         self._renderers = []
 
 
+def realtime_thread() -> str:
+    """Called once from JACK's thread: ask for real-time scheduling, as JACK gives its clients
+    when its server runs real time. A server started ``--no-realtime`` (CI, the dummy driver)
+    leaves the callback an ordinary thread that any busy process can hold off. Without the
+    permission: a higher priority (lower niceness), else as it is. Returns which."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))  # 0: this thread
+        return "SCHED_FIFO"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
+        return "nice -10"
+    except (OSError, AttributeError):
+        return "normal"
+
+
 JACK_HINT = "install the JACK client binding: pip install '.[sound]' from the checkout (or pip install JACK-Client), and JACK (Debian/Ubuntu: apt install jackd2)"
 
 
@@ -366,8 +376,7 @@ class JackSpeakers:
         self.clock = clock
         self.connected: list[tuple[str, str]] = []
         self._active = False
-        self._prioritised = False
-        self.scheduling = ""
+        self.scheduling = ""  # what the callback's thread got: see realtime_thread
         self.client.set_process_callback(self._process)
         self.client.set_xrun_callback(self._xrun)
         if activate:
@@ -381,8 +390,8 @@ class JackSpeakers:
             self.connect_playback()
 
     def _process(self, frames: int) -> None:
-        if not self._prioritised:
-            self._prioritise()
+        if not self.scheduling:
+            self.scheduling = realtime_thread()
         t0 = time.perf_counter()
         out = self.mixer.process(frames)
         for i, port in enumerate(self.ports):
@@ -393,24 +402,6 @@ class JackSpeakers:
             clock[1] = self.mixer.wall
         self.cpu_s[self.periods % len(self.cpu_s)] = time.perf_counter() - t0
         self.periods += 1
-
-    def _prioritise(self) -> None:
-        """Once, in JACK's thread: ask for real-time scheduling, as JACK gives its clients when
-        its server runs real time; a server started ``--no-realtime`` (CI, the dummy driver)
-        leaves the callback an ordinary thread that any busy process can hold off. Without the
-        permission: a higher priority (lower niceness), else as it is."""
-        self._prioritised = True
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))  # 0: this thread
-            self.scheduling = "SCHED_FIFO"
-            return
-        except (OSError, AttributeError):
-            pass
-        try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
-            self.scheduling = "nice -10"
-        except (OSError, AttributeError):
-            self.scheduling = "normal"
 
     def _xrun(self, delay_usecs: float) -> None:
         self.xruns += 1

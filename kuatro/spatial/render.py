@@ -7,8 +7,9 @@ spread over the speakers by the gains at its position, one channel per speaker.
 
 FluidSynth runs once, on a catalogue: a MIDI file that plays every distinct note (program, pitch,
 velocity, duration) once, one after another with a gap for its release. Each note of the
-performance is then that note's cut, times its gains, at its time. A note with no position plays
-equally from every speaker (gains 1/√N).
+performance is then that note's cut, times its gains, at its time, times its channel's volume
+(CC 7) and expression (CC 11) as they change while it sounds. A note with no position plays
+equally from every speaker (gains 1/√N). The live mixer (``kuatro.audio``) does the same.
 """
 
 from __future__ import annotations
@@ -34,6 +35,33 @@ from kuatro.support.atomic import write_atomic
 from kuatro.view import View
 
 TAIL_S = 2.0  # each note's cut runs this long past its end: the release and a little reverb
+#: The controls that scale a whole channel, with the GM values FluidSynth starts from.
+CHANNEL_GAIN_DEFAULTS = {7: 100, 11: 127}
+
+
+def expression_gain(value: int, default: int) -> float:
+    """The amplitude factor of CC 7/11 at ``value`` relative to ``default``: FluidSynth's
+    default modulators map them through the SoundFont concave curve, 40·log10(v/127) dB, so
+    amplitude goes as (v/127)²."""
+    return (max(0, min(127, value)) / default) ** 2
+
+
+def channel_gains(events: Iterable[SoundEvent]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per MIDI channel that has CC 7/11 changes: their times and the channel's gain from each
+    on (volume × expression relative to the defaults)."""
+    state: dict[tuple[int, int], int] = {}
+    out: dict[int, tuple[list[float], list[float]]] = {}
+    for ev in sorted((e for e in events if isinstance(e, ControlEvent)), key=lambda e: e.t):
+        if ev.kind != "midi" or ev.control not in CHANNEL_GAIN_DEFAULTS:
+            continue
+        state[(ev.channel, ev.control)] = ev.value
+        gain = 1.0
+        for cc, default in CHANNEL_GAIN_DEFAULTS.items():
+            gain *= expression_gain(state.get((ev.channel, cc), default), default)
+        times, gains = out.setdefault(ev.channel, ([], []))
+        times.append(ev.t)
+        gains.append(gain)
+    return {ch: (np.asarray(t), np.asarray(g, dtype=np.float32)) for ch, (t, g) in out.items()}
 HEADROOM = 0.9  # the mix is scaled so that its peak is at most this (no clipping)
 
 
@@ -131,7 +159,9 @@ def render_speakers(
     :raises KuatroError: FluidSynth or a soundfont missing, or FluidSynth failing.
     """
     pan = pan or (lambda p: dbap_gains(p, layout.positions))
+    events = list(events)
     notes = _voices(events)
+    scaled = channel_gains(events)
     n_speakers = len(layout)
     distinct = sorted({voice for _, voice in notes})
     index = {voice: k for k, voice in enumerate(distinct)}
@@ -164,6 +194,10 @@ def render_speakers(
         cut = mono[first : first + samples(voice[4] + tail_ticks)]
         at = samples(round(max(ev.t, 0.0) * TICKS_PER_SECOND))
         cut = cut[: mix.shape[1] - at]
+        if ev.channel in scaled:  # the channel's volume × expression, sample by sample
+            times, levels = scaled[ev.channel]
+            k = np.searchsorted(times, (at + np.arange(len(cut))) / sample_rate, side="right") - 1
+            cut = cut * np.where(k >= 0, levels[np.maximum(k, 0)], np.float32(1.0))
         mix[:, at : at + len(cut)] += g[:, None].astype(np.float32) * cut[None, :]
     peak = float(np.abs(mix).max()) if mix.size else 0.0
     if peak > HEADROOM:

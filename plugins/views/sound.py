@@ -54,9 +54,6 @@ from kuatro.view import View
 
 log = logging.getLogger("kuatro.view.sound")
 
-VOLUME_CC, EXPRESSION_CC = 7, 11
-DEFAULTS = {VOLUME_CC: 100, EXPRESSION_CC: 127}  # the GM defaults FluidSynth starts from
-
 
 @dataclass(frozen=True)
 class SoundOptions:
@@ -296,8 +293,8 @@ class SoundView(View):
     # -- speakers
 
     def _play_speakers(self, event: SoundEvent) -> None:
-        from kuatro.audio.mixer import expression_gain
-        from kuatro.spatial.render import TAIL_S
+        from kuatro.spatial.render import CHANNEL_GAIN_DEFAULTS as DEFAULTS
+        from kuatro.spatial.render import TAIL_S, expression_gain
 
         engine = self._engine
         rate = self.sample_rate
