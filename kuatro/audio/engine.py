@@ -61,6 +61,7 @@ def _engine(conn: Connection, clock: Any, names: list[str], soundfont: str, opti
     except Exception as e:  # anything else: said in one line, not a silent child
         conn.send(("error", f"{type(e).__name__}: {e}"))
         return
+    receiving_priority()
     conn.send(("ready", jack_out.sample_rate, jack_out.blocksize, jack_out.client.name, jack_out.connected))
 
     def stats() -> dict[str, Any]:
@@ -98,6 +99,22 @@ def _engine(conn: Connection, clock: Any, names: list[str], soundfont: str, opti
             conn.send(("closed", final))
         except (OSError, ValueError):
             pass
+
+
+RECEIVER_PRIORITY = 5  # below the callback's (kuatro.audio.mixer.RT_PRIORITY)
+
+
+def receiving_priority() -> str:
+    """Real-time scheduling for the thread that receives the notes, below the callback, where
+    allowed. Why: woken by each note, an ordinary thread on a loaded machine waits for the CPU
+    for milliseconds, and the note with it (measured: +6 ms median from note-on to the port at
+    a load of 5 on 2 cores). Its work per note is small and bounded (a dictionary look-up and
+    a slot's few fields), unlike the render threads', which stay ordinary (see VoiceBank)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RECEIVER_PRIORITY))
+        return "SCHED_FIFO"
+    except (OSError, AttributeError):
+        return "normal"
 
 
 class SpeakerEngine:

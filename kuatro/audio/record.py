@@ -40,6 +40,11 @@ class JackRecorder:
         self.blocksize = int(self.client.blocksize)
         self._buffer = np.zeros((len(sources), int(seconds * self.sample_rate) + self.blocksize), dtype=np.float32)
         self.frames = 0  # frames recorded
+        # Each period's JACK frame time and where it went in the buffer: a period skipped by an
+        # xrun leaves a gap in JACK's clock that the buffer does not have.
+        self._cycle_frame = np.zeros(self._buffer.shape[1] // max(1, self.blocksize) + 2, dtype=np.int64)
+        self._cycle_pos = np.zeros_like(self._cycle_frame)
+        self.cycles = 0
         self.first_frame = -1  # JACK's frame time of the first recorded frame
         self.xruns = 0
         self.ports = [self.client.inports.register(f"in_{i + 1}") for i in range(len(sources))]
@@ -54,8 +59,11 @@ class JackRecorder:
             self.first_frame = self.client.last_frame_time
         room = self._buffer.shape[1] - self.frames
         n = frames if frames < room else room
-        if n <= 0:
+        if n <= 0 or self.cycles >= len(self._cycle_frame):
             return
+        self._cycle_frame[self.cycles] = self.client.last_frame_time
+        self._cycle_pos[self.cycles] = self.frames
+        self.cycles += 1
         for i, port in enumerate(self.ports):
             self._buffer[i, self.frames : self.frames + n] = port.get_array()[:n]
         self.frames += n
@@ -89,6 +97,20 @@ class JackRecorder:
                 return False
             time.sleep(poll_s)
         return True
+
+    def frame_of(self, index: int) -> int:
+        """JACK's frame time of the recording's sample ``index`` (the period that began then)."""
+        k = int(np.searchsorted(self._cycle_pos[: self.cycles], index, side="right")) - 1
+        if k < 0:
+            return int(self.first_frame + index)
+        return int(self._cycle_frame[k] + index - self._cycle_pos[k])
+
+    def index_of(self, frame: int) -> int:
+        """The recording's sample index of JACK frame ``frame`` (clipped to the recording)."""
+        k = int(np.searchsorted(self._cycle_frame[: self.cycles], frame, side="right")) - 1
+        if k < 0:
+            return 0
+        return int(min(self.frames, self._cycle_pos[k] + frame - self._cycle_frame[k]))
 
     @property
     def audio(self) -> np.ndarray:
