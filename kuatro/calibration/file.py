@@ -77,7 +77,7 @@ class CalibrationSet:
 
     def save(self, path: str | Path) -> None:
         """Write atomically: a crash leaves the old file or the new one."""
-        text = "# Kuatro calibration (SPEC.md §4): p_ref = M · [p_sensor, 1]\n"
+        text = "# Kuatro calibration (docs/spec.md §4): p_ref = M · [p_sensor, 1]\n"
         text += yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
         write_atomic(path, text)
 

@@ -66,7 +66,7 @@ def views_from_specs(specs: Iterable[PluginSpec], plugins: Plugins) -> list[View
 
 
 def monitor_views(args: Any, plugins: Plugins, inst: Any = None) -> list[View]:
-    """The monitor (SPEC §8) that ``--monitor [HOST:]PORT`` asks for, with the installation's key
+    """The monitor (docs/spec.md §8) that ``--monitor [HOST:]PORT`` asks for, with the installation's key
     (SPEC §9: ``--key`` or ``key:`` in the installation file), or nothing."""
     address = getattr(args, "monitor", None)
     if not address:
@@ -81,7 +81,7 @@ def monitor_views(args: Any, plugins: Plugins, inst: Any = None) -> list[View]:
 def add_monitor_option(parser: Any) -> None:
     parser.add_argument(
         "--monitor", metavar="[HOST:]PORT",
-        help="serve the monitor page (SPEC §8) at http://HOST:PORT/ (host 127.0.0.1 unless given; "
+        help="serve the monitor page (docs/spec.md §8) at http://HOST:PORT/ (host 127.0.0.1 unless given; "
              "beyond loopback it needs the installation's key)",
     )  # fmt: skip
 

@@ -93,10 +93,10 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
 def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser("server", help="run the fusion server")
     p.add_argument("--listen", metavar="HOST:PORT", help="where clients and views reach the server (default 127.0.0.1:7000)")
-    p.add_argument("--calibration", metavar="FILE", help="calibration file (SPEC.md §4); identity when none")
-    p.add_argument("--view", metavar="NAME[:ARGUMENT]", action="append", default=[], help="a view plugin (see `kuatro plugins`), e.g. osc:HOST:PORT,preset=wekinator, or HOST:PORT for the OSC stream of SPEC §2; repeatable")
+    p.add_argument("--calibration", metavar="FILE", help="calibration file (docs/spec.md §4); identity when none")
+    p.add_argument("--view", metavar="NAME[:ARGUMENT]", action="append", default=[], help="a view plugin (see `kuatro plugins`), e.g. osc:HOST:PORT,preset=wekinator, or HOST:PORT for the OSC stream of docs/spec.md §2; repeatable")
     p.add_argument("--config", metavar="FILE", help="installation file (YAML)")
-    p.add_argument("--key", metavar="SECRET", help="installation key that registrations must carry (SPEC §9); overrides key: in --config")
+    p.add_argument("--key", metavar="SECRET", help="installation key that registrations must carry (docs/spec.md §9); overrides key: in --config")
     p.add_argument("--grace", type=positive_arg, metavar="SECONDS", help="keep ids through this much loss of tracking (default 1)")
     p.add_argument("--duration", type=positive_arg, metavar="SECONDS", help="stop after this long")
     add_monitor_option(p)

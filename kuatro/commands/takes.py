@@ -307,7 +307,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("take", metavar="TAKE", help="a take, or Kinect v2 JSON body frames")
     p.add_argument("--server", default=DEFAULT_LISTEN, metavar="HOST:PORT", help=f"the server (default {DEFAULT_LISTEN})")
     p.add_argument("--speed", type=positive_arg, default=1.0, metavar="X", help="play X times as fast (default 1)")
-    p.add_argument("--key", metavar="SECRET", help="the installation key, when the server has one (SPEC §9)")
+    p.add_argument("--key", metavar="SECRET", help="the installation key, when the server has one (docs/spec.md §9)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until stopped")
     p.add_argument("--duration", type=positive_arg, metavar="SECONDS", help="stop after this long")
     p.set_defaults(handler=run_replay)

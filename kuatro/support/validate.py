@@ -133,10 +133,20 @@ def output_file(path: str | Path, what: str) -> Path:
         raise ConfigError(f"{what} {path}: cannot write: {e.strerror or e}") from None
 
 
+#: The PyPI package of an optional module, where its name differs.
+PACKAGES = {"rtmidi": "python-rtmidi", "fluidsynth": "pyfluidsynth", "jack": "JACK-Client"}
+
+
+def install_words(extra: str, module: str) -> str:
+    """How to install an extra, in words right for a checkout and for an installed Kuatro
+    alike: Kuatro is installed from its checkout (``pip install '.[midi]'``), no registry has it."""
+    return f"pip install '.[{extra}]' in Kuatro's checkout (or pip install {PACKAGES.get(module, module)})"
+
+
 def require_module(module: str, what: str, extra: str) -> None:
     """An optional Python dependency, or one line saying which extra installs it."""
     if importlib.util.find_spec(module) is None:
-        raise ConfigError(f"{what} needs {module}, which is not installed: pip install 'kuatro[{extra}]'")
+        raise ConfigError(f"{what} needs {module}, which is not installed: {install_words(extra, module)}")
 
 
 def require_program(program: str, what: str, install: str) -> str:

@@ -124,14 +124,14 @@ def test_calibrate_plot_without_matplotlib_says_which_extra(folder: Path, capsys
     status = main(["calibrate", str(folder / "t.take.jsonl"), "--out", str(folder / "c.yaml"), "--plot", str(folder / "fit.png")])
     assert status == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["kuatro: error: --plot needs matplotlib, which is not installed: pip install 'kuatro[plot]'"]
+    assert err == ["kuatro: error: --plot needs matplotlib, which is not installed: pip install '.[plot]' in Kuatro's checkout (or pip install matplotlib)"]
     assert not (folder / "c.yaml").exists()
 
 
 def test_midi_port_without_rtmidi_says_which_extra(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "rtmidi", None)
     assert main(["perform", "liminal", "--fast", "--midi-port", "Synth"]) == 2
-    assert capsys.readouterr().err.strip() == "kuatro: error: --midi-port needs rtmidi, which is not installed: pip install 'kuatro[midi]'"
+    assert capsys.readouterr().err.strip() == "kuatro: error: --midi-port needs rtmidi, which is not installed: pip install '.[midi]' in Kuatro's checkout (or pip install python-rtmidi)"
 
 
 def test_audio_without_fluidsynth_says_how_to_install_it(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:

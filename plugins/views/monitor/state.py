@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from kuatro.music.pitch import pitch_name
 from kuatro.plugins.views.monitor.recent import RecentTracks, loss_fraction
 from kuatro.scene import SceneFrame
 from kuatro.skeleton import BONES, JOINTS
@@ -140,6 +141,35 @@ def sound_sources_of(views: Iterable[Any]) -> list[dict[str, Any]]:
     return []
 
 
+def destination_of(view: Any) -> str | None:
+    """Where an in-process view sends what it makes, in words (the MIDI port or file, the
+    sound output, an OSC target), or None when it does not say."""
+    name = getattr(view, "name", "")
+    if name == "midi":
+        port, file = getattr(view, "port_description", ""), getattr(view, "file", None)
+        parts = [p for p in (port, f"file {file}" if file is not None else "") if p]
+        return " and ".join(parts) or None
+    if name == "sound":
+        line = getattr(view, "description_line", "")
+        return line.removeprefix("sound: ") or None
+    target = getattr(view, "target", None)
+    if isinstance(target, tuple) and len(target) >= 2:
+        return f"OSC to {target[0]}:{target[1]}"
+    return None
+
+
+def residual_words(method: str | None, before_same_data: float | None) -> dict[str, Any]:
+    """What the residual column should say beside its number: a simulated sensor's calibration
+    is its scene's truth ("exact (simulated)", not a measured 0 mm), and after a calibration from
+    live data, the residual the calibration before had on the same data."""
+    out: dict[str, Any] = {}
+    if method == "truth":
+        out["rms_note"] = "exact (simulated)"
+    if before_same_data is not None:
+        out["rms_before_m"] = before_same_data
+    return out
+
+
 def build_state(
     *,
     now: float,
@@ -158,6 +188,8 @@ def build_state(
     clients: list[dict[str, Any]] = []
     sensors: list[dict[str, Any]] = []
     bad: dict[str, int] = {}
+    saved = (calibration or {}).get("saved") or {}
+    before = {s["id"]: s.get("before_rms_m") for s in saved.get("sensors", ()) if not s.get("reference")}
     if core is not None:
         cal = core.calibration
         for cid, c in core.clients.items():
@@ -175,6 +207,7 @@ def build_state(
                 "loss": _num(loss_fraction(recent.times(cid, now - 5.0)), 3),
                 "reference": cid == cal.reference, "calibrated": entry is not None,
                 "origin": np.round(origin, 3).tolist(),
+                **residual_words(entry.method if entry else None, before.get(cid)),
             })  # fmt: skip
         keys = [k for k, tr in core.tracks.items() if now - tr.t <= 0.5]
         if keys:
@@ -212,8 +245,15 @@ def build_state(
             host, port = target.address[:2]
             views.append({"address": f"{host}:{port}", "sent": target.sent, "dropped": target.dropped,
                           "source": getattr(target, "source", "")})  # fmt: skip
+    # The views in this process too (the page lists them), with where each one sends.
+    in_process = [v for v in list(show.views) if getattr(v, "name", "") != "monitor"]
+    for v in in_process:
+        views.append({"address": "in-process", "name": getattr(v, "name", type(v).__name__), "sent": None,
+                      "dropped": None, "destination": destination_of(v)})  # fmt: skip
     state["views"] = views
-    state["plugins"] = [{"name": getattr(v, "name", type(v).__name__)} for v in list(show.views)]
+    state["plugins"] = [
+        {"name": getattr(v, "name", type(v).__name__), "destination": destination_of(v)} for v in list(show.views)
+    ]
     state["calibration"] = calibration
     state["piece"] = piece_state(show.performance, notes)
     state["skeletons"] = {"fused": fused, "sensors": sensors}
@@ -237,7 +277,7 @@ def piece_state(performance: Any, notes: Iterable[Any] = ()) -> dict[str, Any] |
         "title": status.title, "section": status.section or None, "t": _num(status.t, 2),
         "section_index": status.section_index, "sections": status.sections, "section_t": _num(status.section_t, 2),
         "notes": status.notes, "ended": status.ended or None, "triggers": triggers[::-1],
-        "last_notes": [{"t": _num(n.t, 2), "pitch": n.pitch, "velocity": n.velocity} for n in list(notes)][::-1],
+        "last_notes": [{"t": _num(n.t, 2), "pitch": n.pitch, "name": pitch_name(n.pitch), "velocity": n.velocity} for n in list(notes)][::-1],
     }  # fmt: skip
 
 

@@ -52,7 +52,10 @@ function renderClients(s) {
     cell(row, c.loss === null ? "–" : (c.loss * 100).toFixed(1) + " %", "num loss");
     cell(row, c.last_frame_age_s === null ? "never" : fmt(c.last_frame_age_s, 2, " s"), "num age");
     cell(row, c.reference ? "reference" : (c.method || (c.calibrated ? "file" : "none")), "method");
-    cell(row, mm(c.rms_m), "num rms");
+    // A simulated sensor's calibration is its scene's truth, not a measured 0 mm; after a
+    // calibration from live data, the residual before it on the same data stands beside it.
+    const rms = c.rms_note ? c.rms_note : mm(c.rms_m) + (c.rms_before_m != null ? ` (was ${mm(c.rms_before_m)} on the same data)` : "");
+    cell(row, rms, "num rms");
     cell(row, c.frames, "num");
     body.appendChild(row);
   }
@@ -63,12 +66,13 @@ function renderViews(s) {
   body.replaceChildren();
   for (const v of s.views) {
     const row = el("tr");
-    cell(row, v.address);
-    cell(row, v.sent, "num");
-    cell(row, v.dropped, "num");
+    const inProcess = v.address === "in-process";
+    cell(row, inProcess ? `${v.name} (in-process)` + (v.destination ? ` → ${v.destination}` : "") : v.address);
+    cell(row, v.sent === null ? "–" : v.sent, "num");
+    cell(row, v.dropped === null ? "–" : v.dropped, "num");
     body.appendChild(row);
   }
-  if (!s.views.length) {
+  if (!s.views.some(v => v.address !== "in-process")) {
     const row = el("tr");
     cell(row, "no network views registered", "dim").colSpan = 3;
     body.appendChild(row);
@@ -93,7 +97,7 @@ function renderPiece(s) {
     list.appendChild(el("li", `${fmt(t.t, 1, " s")}  ${t.gesture} → ${t.phrase}` + (t.user !== null ? ` (person ${t.user})` : "")));
   }
   if (!p.triggers.length) list.appendChild(el("li", "none yet", "dim"));
-  const notes = p.last_notes.map(n => n.pitch).join(" ");
+  const notes = p.last_notes.map(n => n.name || n.pitch).join(" ");
   document.getElementById("notes").textContent = notes ? "last notes: " + notes : "";
 }
 

@@ -111,3 +111,31 @@ def test_a_spatial_views_speakers_and_sources_reach_the_monitor(udp_peer):
     assert names == list(spatial.layout.names)
     people = [s for s in state["sound_sources"] if s["kind"] == "person"]
     assert people and all(len(s["position"]) == 3 for s in people)
+
+
+def test_the_monitor_names_the_views_in_process_where_they_send_the_notes_and_a_simulated_residual():
+    """Issue 20: ``/api/state`` lists the in-process views (with the MIDI destination), notes
+    are names, and a simulated sensor's residual is the scene's truth, not a measured 0 mm."""
+    from kuatro.music.pitch import parse_pitch
+    from kuatro.plugins.views.midi import MidiView
+    from kuatro.plugins.views.monitor.state import residual_words
+
+    plugins = load_plugins(entry_points=False)
+    piece = load_piece("liminal", plugins)
+    scene = simulated_scene(piece, seed=0)
+    clock = VirtualClock(0.0)
+    core = FusionCore(scene.true_calibration())
+    monitor = MonitorView("127.0.0.1:0", monotonic=clock.now)
+    midi = MidiView(options={"file": "unused.mid"})
+    midi.close = lambda: None  # type: ignore[method-assign]  # nothing to write for this test
+    states: list[dict] = []
+    performance = Performance(piece, views=[midi, monitor], strict=True, show=Show(core=core, clock=clock),
+                              listeners=[lambda t, kind, f: states.append(get_state(monitor)) if kind == "trigger" else None])  # fmt: skip
+    performance.run(Pipeline(core, scene_sensors(scene, duration_s=12.0), clock, frame_hz=30.0).frames(12.0), clock, duration_s=12.0)
+    last = states[-1]
+    (listed,) = [v for v in last["views"] if v["address"] == "in-process"]
+    assert listed["name"] == "midi" and listed["destination"] == "file unused.mid"
+    assert all(c["rms_note"] == "exact (simulated)" for c in last["clients"] if not c["reference"])
+    notes = last["piece"]["last_notes"]
+    assert notes and all(parse_pitch(n["name"]) == n["pitch"] for n in notes)
+    assert residual_words("kabsch", 0.0451) == {"rms_before_m": 0.0451}  # after a calibration: the same data, before
