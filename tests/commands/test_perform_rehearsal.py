@@ -5,6 +5,7 @@ unless it carries its own or ``--calibration none`` says camera space is meant;
 from __future__ import annotations
 
 import io
+import re
 from pathlib import Path
 
 from bodies import small_take
@@ -48,8 +49,12 @@ def test_without_a_port_or_file_the_midi_goes_to_the_data_directory_named_after_
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
     monkeypatch.chdir(tmp_path)
     assert main(["--no-entry-points", "perform", str(MINIMAL), "--fast", "--duration", "3"]) == 0
-    expected = tmp_path / "data" / "kuatro" / "performances" / "minimal.mid"
-    assert expected.is_file() and f"MIDI file: {expected}" in capsys.readouterr().out
+    # A new name per run (SPEC §11): minimal-YYYYmmdd-HHMMSS.mid; the last line says where it went.
+    (expected,) = (tmp_path / "data" / "kuatro" / "performances").glob("minimal-*.mid")
+    assert re.fullmatch(r"minimal-\d{8}-\d{6}(-\d+)?\.mid", expected.name)
+    assert expected.is_file() and capsys.readouterr().out.strip().splitlines()[-1] == f"MIDI file: {expected}"
+    assert main(["--no-entry-points", "perform", str(MINIMAL), "--fast", "--duration", "3"]) == 0
+    assert len(list(expected.parent.glob("minimal-*.mid"))) == 2  # the second run wrote beside the first
     assert not list(tmp_path.glob("*.mid"))  # never silently into the working directory
 
 

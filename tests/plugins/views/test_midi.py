@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
 import time
 
@@ -200,10 +201,12 @@ def test_without_port_or_file_and_no_midi_system_a_file_is_written(tmp_path, mon
     view = MidiView()
     with caplog.at_level("WARNING"):
         view.open()
-    assert "kuatro-performance.mid" in caplog.text
+    assert f"writing the performance to {view.file}" in caplog.text
+    # A new name per run (SPEC §11): kuatro-performance-YYYYmmdd-HHMMSS.mid, never an older one's.
+    assert view.file is not None and re.fullmatch(r"kuatro-performance-\d{8}-\d{6}(-\d+)?\.mid", view.file.name)
     view.play(NoteEvent(0.0, 60, 90, 1.0))
     view.close()
-    assert (tmp_path / "kuatro-performance.mid").exists()
+    assert view.file.parent == tmp_path and view.file.exists()
 
 
 class FakeBackend:
