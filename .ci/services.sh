@@ -1,7 +1,8 @@
 # Sourced by .ci/run before the tests: start the services that some tests need.
 #
 # JACK: a server with the dummy driver (no sound card), so that the MIDI view's virtual ports
-# can be tested through rtmidi's JACK API (pytest marker `jack`; those tests skip with a reason
+# can be tested through rtmidi's JACK API, and the live sound's ports per speaker through a
+# recording client (pytest marker `jack`; those tests skip with a reason
 # when no server answers). Nothing here fails the run: a missing jackd only means skipped tests.
 #
 # Exports: JACK_NO_START_SERVER=1 (clients never autostart a second server with other
@@ -27,14 +28,15 @@ kuatro_start_jack() {
         return 0
     fi
     local log="${TMPDIR:-/tmp}/kuatro-jackd.$$.log"
-    jackd --no-realtime -d dummy -r 48000 >"$log" 2>&1 &
+    # 256-frame periods (5.3 ms at 48 kHz): the live sound's tests and bench/sound.py measure at them.
+    jackd --no-realtime -d dummy -r 48000 -p 256 >"$log" 2>&1 &
     KUATRO_JACKD_PID=$!
     export KUATRO_JACKD_PID
     # Sleep between polls: a busy loop beside jackd starves it on a small machine.
     local i
     for i in $(seq 1 50); do
         if kuatro_jack_answers; then
-            echo "services: jackd (dummy driver, 48 kHz) running as pid $KUATRO_JACKD_PID" >&2
+            echo "services: jackd (dummy driver, 48 kHz, 256-frame periods) running as pid $KUATRO_JACKD_PID" >&2
             return 0
         fi
         if ! kill -0 "$KUATRO_JACKD_PID" 2>/dev/null; then

@@ -47,12 +47,15 @@ def view_arguments(name: str, tmp_path: Path, port: int) -> tuple[str | None, di
         "osc": (f"127.0.0.1:{port}", {}),
         "midi": (None, {"file": str(tmp_path / "contract.mid")}),
         "monitor": ("127.0.0.1:0", {"save": str(tmp_path / "calibration.yaml")}),  # any free port
+        "sound": (None, {"driver": "file", "file": str(tmp_path / "contract.wav")}),  # FluidSynth's file driver
     }.get(name, (None, {}))
 
 
 @pytest.mark.parametrize("name", sorted(PLUGINS.views))
 def test_every_view_keeps_the_view_contract(name, tmp_path, udp_sink):
     argument, options = view_arguments(name, tmp_path, udp_sink)
+    if name == "sound":
+        pytest.importorskip("fluidsynth", reason="the live sound needs FluidSynth's library: pip install '.[sound]', apt install libfluidsynth3")
     check_view(PLUGINS.view(name), argument, options)
 
 
