@@ -186,7 +186,11 @@ class SoundView(View):
         log.info("%s", self.description_line)
 
     def close(self) -> None:
-        """Silence every note and release the driver or the JACK client (safe twice)."""
+        """Let what is scheduled sound (``delay_ms``: the performance's last notes are still on
+        their way), then silence every note and release the driver or the JACK client (safe
+        twice)."""
+        if self.notes and (self._out is not None or self._engine is not None):
+            time.sleep(min(0.5, self.options.delay_ms / 1000.0))
         if self._out is not None:
             out, self._out = self._out, None
             try:
