@@ -55,7 +55,10 @@ def view_arguments(name: str, tmp_path: Path, port: int) -> tuple[str | None, di
 def test_every_view_keeps_the_view_contract(name, tmp_path, udp_sink):
     argument, options = view_arguments(name, tmp_path, udp_sink)
     if name == "sound":
-        pytest.importorskip("fluidsynth", reason="the live sound needs FluidSynth's library: pip install '.[sound]', apt install libfluidsynth3")
+        pytest.importorskip(
+            "fluidsynth",
+            reason="the live sound needs FluidSynth's library: pip install '.[sound]', apt install libfluidsynth3",
+        )
     check_view(PLUGINS.view(name), argument, options)
 
 

@@ -118,8 +118,12 @@ def build_sensors(
 
 
 def build_views(
-    args: argparse.Namespace, plugins: Plugins, midi_file: str | None, inst: Installation | None = None,
-    *, temporary_midi: bool = False,
+    args: argparse.Namespace,
+    plugins: Plugins,
+    midi_file: str | None,
+    inst: Installation | None = None,
+    *,
+    temporary_midi: bool = False,
 ) -> list[View]:
     """The performance's views: the MIDI view (unless ``--view midi:…`` or the installation file
     names one), then ``views:`` of ``--config``, then ``--view`` and ``--osc-view`` in order.
@@ -163,14 +167,23 @@ def sound_view(args: argparse.Namespace, plugins: Plugins, views: list[View]) ->
     if args.fast:
         if mode == "auto":
             return None  # a virtual clock runs faster than sound can
-        raise ConfigError(f"--sound {mode} plays in real time and --fast runs on a virtual clock: drop one ({OFFLINE_HINT})")
+        raise ConfigError(
+            f"--sound {mode} plays in real time and --fast runs on a virtual clock: drop one ({OFFLINE_HINT})"
+        )
     if mode == "auto" and args.midi_port:
         return None  # the named port's synthesizer plays
     speakers = args.speakers if live_speakers(args) else None
     driver = None if mode == "auto" else mode
     if speakers and driver not in (None, "jack"):
-        raise ConfigError(f"--speakers {speakers} with --sound: one JACK port per speaker needs --sound jack, not {driver}")
-    options: dict[str, Any] = {"driver": driver, "soundfont": args.soundfont, "speakers": speakers, "connect": args.connect}
+        raise ConfigError(
+            f"--speakers {speakers} with --sound: one JACK port per speaker needs --sound jack, not {driver}"
+        )
+    options: dict[str, Any] = {
+        "driver": driver,
+        "soundfont": args.soundfont,
+        "speakers": speakers,
+        "connect": args.connect,
+    }
     if mode == "auto" and not speakers:
         tries: list[str | None] = [None, "jack"]  # FluidSynth's default driver, then a running JACK
     else:
@@ -281,7 +294,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     speakers = None
     if args.speakers and not live_speakers(args):
         if not args.audio:
-            raise ConfigError("--speakers: one channel per speaker of --audio OUT.wav (with --fast), or live: --sound jack --speakers LAYOUT")
+            raise ConfigError(
+                "--speakers: one channel per speaker of --audio OUT.wav (with --fast), or live: --sound jack --speakers LAYOUT"
+            )
         from kuatro.spatial import load_layout
         from kuatro.spatial.render import SoundRecorder
 
@@ -454,7 +469,9 @@ def _sound_mode(text: str) -> str:
     """``--sound``: auto, off, or a FluidSynth audio driver's name."""
     word = text.strip().lower()
     if not word or not all(ch.isalnum() or ch in "-_" for ch in word):
-        raise argparse.ArgumentTypeError(f"expected one of {', '.join(SOUND_CHOICES)} or a FluidSynth audio driver, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected one of {', '.join(SOUND_CHOICES)} or a FluidSynth audio driver, got {text!r}"
+        )
     return word
 
 

@@ -91,7 +91,9 @@ DRUM_CHANNEL = 9
 ALL_NOTES_OFF = 123
 # APIs that can create virtual ports (Windows MM cannot).
 VIRTUAL_APIS = ("LINUX_ALSA", "UNIX_JACK", "MACOSX_CORE")
-INSTALL_HINT = "no MIDI backend: install python-rtmidi (pip install '.[midi]' in Kuatro's checkout, or pip install python-rtmidi)"
+INSTALL_HINT = (
+    "no MIDI backend: install python-rtmidi (pip install '.[midi]' in Kuatro's checkout, or pip install python-rtmidi)"
+)
 
 
 @dataclass(frozen=True)

@@ -131,7 +131,9 @@ def test_the_monitor_names_the_views_in_process_where_they_send_the_notes_and_a_
     states: list[dict] = []
     performance = Performance(piece, views=[midi, monitor], strict=True, show=Show(core=core, clock=clock),
                               listeners=[lambda t, kind, f: states.append(get_state(monitor)) if kind == "trigger" else None])  # fmt: skip
-    performance.run(Pipeline(core, scene_sensors(scene, duration_s=12.0), clock, frame_hz=30.0).frames(12.0), clock, duration_s=12.0)
+    performance.run(
+        Pipeline(core, scene_sensors(scene, duration_s=12.0), clock, frame_hz=30.0).frames(12.0), clock, duration_s=12.0
+    )
     last = states[-1]
     (listed,) = [v for v in last["views"] if v["address"] == "in-process"]
     assert listed["name"] == "midi" and listed["destination"] == "file unused.mid"
