@@ -240,6 +240,8 @@ class SpeakerEngine:
 def main(argv: list[str]) -> int:
     """``python -m kuatro.audio.engine SOCKET_FD CLOCK_FD``: the engine process (started by
     SpeakerEngine, which passes it the two descriptors)."""
+    # Its warnings (speakers left unconnected, a note that cannot render) read as the command's own.
+    logging.basicConfig(level=logging.WARNING, format="kuatro: %(message)s")
     conn = Connection(int(argv[0]))
     shared = mmap.mmap(int(argv[1]), 16)
     clock = np.ndarray((2,), dtype=np.float64, buffer=shared)

@@ -203,7 +203,7 @@ class SoundView(View):
             self.final = engine.close()
             self.xruns = int(self.final.get("xruns", 0))
         if self._opened and (self.late or getattr(self, "xruns", 0)):
-            log.info("sound: %d events sounded after their time; %d xruns", self.late, getattr(self, "xruns", 0))
+            log.debug("sound: %d events sounded after their time; %d xruns", self.late, self.xruns)
 
     # ------------------------------------------------------------------ time
 
