@@ -81,7 +81,7 @@ class CalibrationSet:
         (the time now), the file already at ``path`` is first copied beside it, named for that
         time (``room.yaml`` → ``room.2026-12-24T10-00-00.yaml``), and the copy's path returned:
         what a person wrote is never replaced without a copy."""
-        text = "# Kuatro calibration (SPEC.md §4): p_ref = M · [p_sensor, 1]\n"
+        text = "# Kuatro calibration (docs/spec.md §4): p_ref = M · [p_sensor, 1]\n"
         text += yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
         kept = keep_copy(path, keep_previous) if keep_previous is not None else None
         write_atomic(path, text)
