@@ -247,7 +247,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             from_section=getattr(args, "from_section", None), keys=keys,
         )  # fmt: skip
         display = display_for(performance, core, live=live, debug=args.debug)
-        performance.listeners.append(display)
+        performance.subscribe(display)
         log.info(
             "performing %s (%s) — %s%s", piece.title, piece.path, source,
             f"; virtual clock, seed {args.seed}" if args.fast else "",

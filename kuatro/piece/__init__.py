@@ -31,6 +31,15 @@ Modules:
   transposition; ``rehearsal``: the planned section starts behind ``in_section`` moves.
 - ``loader``: scripts by name or path; every mistake is a ``PieceError`` "file:line: what".
 - ``performance``: the loop (frames → gestures → sections → notes → views), deterministic
-  under a virtual clock; ``events``: the JSON Lines events; ``display``: the live display,
-  with ``stageview`` (stick figures and zones) and ``keys`` (cues and transitions by hand).
+  under a virtual clock; ``Performance.subscribe`` follows its events. Its parts, by concern:
+  ``sections`` (the section state machine and transitions), ``cues`` (firings made sound),
+  ``schedule`` (sound events in time order, delivered to the views), ``byhand`` (cues fired by
+  key) and ``near_misses`` (``--debug``), ``summary`` (the end in words), ``status`` (what the
+  displays read), ``listeners``.
+- ``events``: the JSON Lines events; ``display``: the live display, with ``stageview`` (stick
+  figures and zones) and ``keys`` (cues and transitions by hand).
+
+The piece package never imports the simulator: ``rehearsal`` reads a choreography through
+protocols, and the choreography's moves reach ``from kuatro.piece.api import *`` through the
+``kuatro.vocabulary`` entry point.
 """

@@ -127,14 +127,27 @@ __all__ = [
     "quantity_of_motion", "contraction", "hand_closure",
 ]  # fmt: skip
 
-try:  # choreography for the simulated dancer
-    from kuatro.sim import choreography as _choreography
 
-    for _name in getattr(_choreography, "__all__", ()):
-        if _name not in globals():
-            globals()[_name] = getattr(_choreography, _name)
-            __all__.append(_name)
-    choreography = _choreography
-    __all__.append("choreography")
-except ImportError:
-    pass
+def _offer_vocabularies() -> None:
+    """Offer the names of every installed composer's vocabulary (the ``kuatro.vocabulary``
+    entry points: ``choreography`` is the simulator's ``kuatro.sim.choreography``) to
+    ``import *``, and each module under its entry point's name. The piece package itself never
+    imports the simulator: whatever provides a vocabulary registers it, as a plugin would."""
+    from importlib.metadata import entry_points
+
+    for ep in sorted(entry_points(group=VOCABULARY_GROUP), key=lambda e: e.name):
+        try:
+            module = ep.load()
+        except ImportError:
+            continue  # not installed here (an optional part): its names are simply not offered
+        for name in getattr(module, "__all__", ()):
+            if name not in globals():
+                globals()[name] = getattr(module, name)
+                __all__.append(name)
+        if ep.name not in globals():
+            globals()[ep.name] = module
+            __all__.append(ep.name)
+
+
+VOCABULARY_GROUP = "kuatro.vocabulary"
+_offer_vocabularies()

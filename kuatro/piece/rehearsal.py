@@ -8,15 +8,19 @@ section with no move of its own lasts its ``timeout_s`` (else its ``after_s``). 
 counted as long as it takes at its speed from where the last walk of that dancer ended (from
 the stage centre at first), plus a second to turn. The plan is a plan: the performance itself
 moves on when the dancer's gesture is seen, a little earlier or later.
+
+The plan reads the choreography through the small protocols below, never the simulator itself:
+any choreography whose parts list ``pending`` moves, each ``at`` a ``SectionTime``, can be
+planned (``kuatro.sim.choreography`` is one).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, Protocol
 
-if TYPE_CHECKING:
-    from kuatro.piece.score import Piece
+from kuatro.piece.where import Where, did_you_mean
 
 SETTLE_S = 1.5  # after a section's last move: for its transition gesture to be held and seen
 TURN_S = 1.0  # a walk turns the dancer towards its target first
@@ -32,26 +36,62 @@ def _length(move: Any, last_point: list[tuple[float, float]]) -> float:
     return length
 
 
-def plan_sections(piece: Piece) -> dict[str, float]:
-    """Planned start (seconds) of every section the piece reaches, by name."""
-    from kuatro.sim.choreography import InSection
+class SectionTime(Protocol):
+    """A time within a section: ``in_section(section, at)`` of the choreography."""
 
+    section: str
+    at: float
+
+
+class TimedMove(Protocol):
+    """A move of a choreography waiting for its section's start (``pending``)."""
+
+    at: SectionTime
+
+    def length_s(self) -> float: ...
+
+
+class Ending(Protocol):
+    """How a section ends, as far as the plan needs (``score.Transition``)."""
+
+    after_s: float
+    timeout_s: float | None
+
+
+class PlannedSection(Protocol):
+    """A section, as far as the plan needs (``score.Section``)."""
+
+    name: str
+    until: Ending | None
+
+
+def plan_sections(
+    sections: Sequence[PlannedSection],
+    following: Callable[[Any], PlannedSection | None],
+    parts: Iterable[Any],
+    where: Where,
+) -> dict[str, float]:
+    """Planned start (seconds) of every section the piece reaches, by name: ``sections`` in
+    order, ``following(section)`` the one its transition leads to (None at the end), ``parts``
+    the choreography's parts (their ``pending`` moves are the ones timed in a section).
+
+    :raises PieceError: at ``where``, a move timed in a section the piece does not have.
+    """
+    names = [s.name for s in sections]
     timed: dict[str, list[tuple[float, Any, int]]] = {}
-    for k, part in enumerate(piece.choreographies):
-        for m in getattr(part, "pending", ()):
-            ref: InSection = m.at
-            if ref.section not in {s.name for s in piece.sections}:
-                from kuatro.piece.where import did_you_mean
-
-                names = [s.name for s in piece.sections]
-                raise piece.where.error(
+    for k, part in enumerate(parts):
+        pending: Iterable[TimedMove] = getattr(part, "pending", ())
+        for m in pending:
+            ref = m.at
+            if ref.section not in names:
+                raise where.error(
                     f"choreography: in_section({ref.section!r}) names no section{did_you_mean(ref.section, names)}"
                 )
             timed.setdefault(ref.section, []).append((ref.at, m, k))
     starts: dict[str, float] = {}
     walker: dict[int, list[tuple[float, float]]] = {}
     t = 0.0
-    current = piece.sections[0]
+    current: PlannedSection | None = sections[0]
     while current is not None and current.name not in starts:
         starts[current.name] = t
         until = current.until
@@ -66,5 +106,5 @@ def plan_sections(piece: Piece) -> dict[str, float]:
         else:
             length = until.timeout_s if until.timeout_s is not None else until.after_s
         t += length
-        current = piece.next_section(current)
+        current = following(current)
     return starts

@@ -28,6 +28,7 @@ from kuatro.music.phrase import Phrase
 from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture
 from kuatro.piece.material import Material
+from kuatro.piece.rehearsal import plan_sections
 from kuatro.piece.where import Where, caller, did_you_mean
 
 _GRID_WORDS = ("beat", "bar")
@@ -354,9 +355,7 @@ class Piece:
         #: True when some move is timed ``in_section``: the performance then compares its plan.
         self.plans_sections = any(getattr(c, "pending", ()) for c in self.choreographies)
         if self.choreographies:
-            from kuatro.piece.rehearsal import plan_sections
-
-            self.planned_starts = plan_sections(self)
+            self.planned_starts = plan_sections(sections, self.next_section, self.choreographies, self.where)
             self.choreographies = [c.resolved(self.planned_starts) if hasattr(c, "resolved") else c for c in self.choreographies]
             if len(self.choreographies) == 1:
                 self.choreography = self.choreographies[0]

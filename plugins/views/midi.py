@@ -53,7 +53,7 @@ import mido
 
 from kuatro import hookimpl
 from kuatro.errors import KuatroError
-from kuatro.music.midifile import MIDI_KINDS, control_message, note_schedule, performance_midi
+from kuatro.music.midifile import MIDI_KINDS, control_message, note_schedule, performance_midi, seconds_to_tick
 from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
 from kuatro.view import View
 
@@ -299,6 +299,8 @@ class MidiView(View):
         # (channel, pitch) -> (seq, on time, off time) of the note sounding on that key
         self._sounding: dict[tuple[int, int], tuple[int, float, float]] = {}
         self._programmed: set[int] = set()
+        # (channel, pitch) -> (MIDI tick, note) of the last strike of that key, for ``merge_unison``
+        self._struck: dict[tuple[int, int], tuple[int, NoteEvent]] = {}
         self._seq = 0
         self._open = False
         self._closed = False
@@ -356,6 +358,30 @@ class MidiView(View):
             if piece.program is not None:
                 return int(piece.program)
         return self.options.program
+
+    def merge_unison(self, event: NoteEvent) -> tuple[bool, NoteEvent | None]:
+        """Whether ``event`` strikes a key that a note struck at the same MIDI tick holds
+        (``kuatro.piece.schedule.MergesUnisons``): MIDI cannot sound one key twice, so the two
+        are one note, as long as the longer (as in the MIDI file, ``note_schedule``). Returns
+        ``(False, None)`` for a note of its own; ``(True, note)`` for a unison, where ``note``
+        is the longer one moved to the first one's time (so that a live port merges it too), or
+        None when the first is the longer. The performance then counts and writes no new note
+        (one count of notes everywhere, issue 11); the log says so."""
+        key = (min(15, max(0, event.channel)), min(127, max(0, event.pitch)))
+        tick = seconds_to_tick(event.t)
+        struck = self._struck.get(key)
+        if struck is None or struck[0] != tick:
+            self._struck[key] = (tick, event)
+            return False, None
+        first = struck[1]
+        log.info(
+            "t=%.3f s: pitch %d on channel %d struck twice at once (%s and %s): one note, %.3f s long",
+            event.t, event.pitch, event.channel, first.source or "?", event.source or "?",
+            max(first.duration_s, event.duration_s),
+        )  # fmt: skip
+        if event.duration_s > first.duration_s:
+            return True, dataclasses.replace(event, t=first.t)
+        return True, None
 
     # -- sending --------------------------------------------------------------------------
 

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # for the annotation only: a Fire names the gesture that made it
-    from kuatro.piece.gestures.base import Gesture
+
+class Fired(Protocol):
+    """What a firing needs of the gesture that made it: its name (a ``Gesture``, or a stand-in
+    such as a timeout). Named here so that this module does not import ``base``, which imports it."""
+
+    name: str
 
 
 @dataclass(frozen=True, slots=True)
@@ -17,7 +21,7 @@ class Fire:
     gesture's focus joint, stage metres, None when not seen), and how fast that joint moved
     (m/s: what movement-driven dynamics read)."""
 
-    gesture: Gesture
+    gesture: Fired
     t: float
     user_id: int | None
     position: tuple[float, float, float] | None

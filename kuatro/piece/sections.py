@@ -1,0 +1,139 @@
+"""The section state machine: which section plays, when it began, how each one ended, and the
+transition to the next (on its gesture once ``after_s`` has passed, at its ``timeout_s``, or by
+hand), with ``--watch``'s reload at the boundary."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from kuatro.music.clock import MusicalClock
+from kuatro.piece.gestures import Fire, Motion
+from kuatro.piece.schedule import Schedule
+from kuatro.piece.score import Piece, Play, Section
+from kuatro.piece.status import Status
+from kuatro.sound import ControlEvent
+
+log = logging.getLogger("kuatro.perform")
+
+
+class Timeout:
+    """What a transition made by its timeout (or by hand without a gesture) is named after."""
+
+    name = "timeout"
+
+
+TIMEOUT = Timeout()
+
+
+class Sections:
+    """Where the performance is in ``piece``.
+
+    :param trigger: plays a transition's ``play`` (``CuePlayer.trigger`` for the section).
+    :param hand_fire: a firing made by hand (``HandKeys.fire``).
+    :param reload: ``--watch``: a new ``Piece`` at a boundary, or None.
+    :param on_piece: told of the new piece after a reload.
+    """
+
+    def __init__(
+        self,
+        piece: Piece,
+        *,
+        clock: MusicalClock,
+        schedule: Schedule,
+        status: Status,
+        emit: Callable[..., None],
+        trigger: Callable[[Fire, Play], None],
+        hand_fire: Callable[[Any, Motion], Fire],
+        reload: Callable[[], Piece | None] | None = None,
+        on_piece: Callable[[Piece], None] | None = None,
+    ) -> None:
+        self.piece = piece
+        self.clock = clock
+        self.schedule = schedule
+        self.status = status
+        self.emit = emit
+        self.trigger = trigger
+        self.hand_fire = hand_fire
+        self.reload = reload
+        self.on_piece = on_piece
+        self.section: Section | None = None
+        self.section_start = 0.0
+        self.played: list[tuple[str, float, str]] = []  # (section, entered at, how it ended)
+        self.ended = ""
+
+    def enter(self, section: Section, m: Motion) -> None:
+        """``section`` begins at ``m``: its tempo and marker, its mappings and gestures afresh."""
+        self.section = section
+        self.section_start = m.t
+        tempo = section.tempo or self.piece.tempo
+        if tempo != self.clock.tempo_at(m.t):
+            self.clock.set_tempo(tempo, at_s=m.t)
+        at = m.t if self.played else 0.0  # the first section begins the file
+        self.schedule.queue(ControlEvent(t=at, value=round(tempo), kind="tempo", name="tempo", level=float(tempo)))
+        self.schedule.queue(ControlEvent(t=at, value=0, kind="marker", name=section.name))
+        self.played.append((section.name, m.t, ""))
+        for c in section.controls:
+            c.reset()  # a section's mapping starts afresh each time it is active
+        for g in section.gestures():
+            g.prime(m)
+        index = self.piece.sections.index(section)
+        self.status.section, self.status.section_index = section.name, index
+        log.info("section %d/%d: %s (t=%.1f s)", index + 1, len(self.piece.sections), section.name, m.t)
+        self.emit(m.t, "section", section=section.name, index=index)
+
+    def transition(self, m: Motion, *, by_hand: bool = False) -> None:
+        """The section's transition, if it happens at ``m`` (``by_hand``: the ``n`` key)."""
+        section = self.section
+        assert section is not None
+        until = section.until
+        if until is None and not by_hand:
+            return
+        elapsed = m.t - self.section_start
+        fires = until.gesture.fires(m) if until is not None and until.gesture is not None else []
+        fire: Fire | None = None
+        how = ""
+        if by_hand:
+            fire = self.hand_fire(until.gesture if until and until.gesture else TIMEOUT, m)
+            how = "by hand"
+        elif until is not None and elapsed + 1e-9 >= until.after_s and fires:
+            fire = fires[0]
+            how = f"on {fire.name!r}"
+        elif until is None or until.timeout_s is None or elapsed + 1e-9 < until.timeout_s:
+            return
+        else:
+            how = f"at its timeout ({until.timeout_s:g} s)"
+        name, entered, _ = self.played[-1]
+        self.played[-1] = (name, entered, f"ended {how} after {m.t - entered:.1f} s")
+        nxt = self.piece.next_section(section)
+        self.emit(
+            m.t, "transition", section=section.name, to=nxt.name if nxt else None,
+            gesture=fire.name if fire else "timeout",
+        )  # fmt: skip
+        if until is not None and until.play is not None:
+            self.trigger(fire or Fire(until.gesture or TIMEOUT, m.t, None, None, 0.0), until.play)
+        if nxt is not None and self.reload is not None:
+            nxt = self._reloaded(nxt)
+        if nxt is None:
+            self.section = None
+            self.ended = "piece"
+            self.status.ended = "piece"
+            return
+        self.enter(nxt, m)
+
+    def _reloaded(self, nxt: Section) -> Section:
+        assert self.reload is not None
+        piece = self.reload()
+        if piece is None:
+            return nxt
+        log.info("piece reloaded from %s", piece.path)
+        piece.reset()
+        names = [s.name for s in piece.sections]
+        self.piece = piece
+        if self.on_piece is not None:
+            self.on_piece(piece)
+        self.status.title, self.status.sections = piece.title, len(piece.sections)
+        if nxt.name in names:
+            return piece.section(nxt.name)
+        return piece.sections[min(len(piece.sections) - 1, max(0, self.status.section_index + 1))]
