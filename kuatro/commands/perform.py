@@ -24,7 +24,7 @@ from kuatro.calibration.file import CalibrationSet, load_calibration
 from kuatro.clock import Clock, RealClock, VirtualClock
 from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
 from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
-from kuatro.piece.display import LiveDisplay, display_for
+from kuatro.piece.display import display_for
 from kuatro.piece.events import EventWriter
 from kuatro.piece.keys import key_source
 from kuatro.piece.loader import load_piece
@@ -257,17 +257,12 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         if _in_main_thread():
             signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         wall = time.perf_counter()
-        quiet = logging.getLogger("kuatro.perform")
-        level = quiet.level
         completed = False
         try:
-            with display:
-                if isinstance(display, LiveDisplay):
-                    quiet.setLevel(logging.WARNING)  # the display says it; log lines would tear it
+            with display:  # the live display prints log lines above itself, never over them
                 reason = performance.run(pipeline.frames(args.duration), clock, duration_s=args.duration)
             completed = True
         finally:
-            quiet.setLevel(level)
             if _in_main_thread():
                 signal.signal(signal.SIGTERM, previous)
             if writer is not None:

@@ -38,4 +38,4 @@ class HandKeys:
             p = m.positions[0, focus]
             pos = None if np.isnan(p).any() else (float(p[0]), float(p[1]), float(p[2]))
         log.info("by hand: %s", gesture.name)
-        return Fire(gesture, m.t, int(m.user_ids[0]) if len(m) else None, pos, 1.0)
+        return Fire(gesture, m.t, int(m.user_ids[0]) if len(m) else None, pos, 1.0, by_hand=True)

@@ -225,6 +225,12 @@ class Control:
         self._sent: int | float | None = None
         self._sent_t = -math.inf
 
+    @property
+    def last_value(self) -> float | None:
+        """The value it last sent (its destination's units: a CC or bend value, beats per
+        minute, an OSC level), None before the first."""
+        return None if self._sent is None else float(self._sent)
+
     def _data(self, level: float) -> tuple[int, float]:
         """(MIDI data value, the level ControlEvent carries) for a level 0..1."""
         if self.kind == "bend":

@@ -84,12 +84,16 @@ class CuePlayer:
                 )
         for ev in events:
             self.schedule.queue(ev)
-        trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, scale)
+        trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, scale, by_hand=fire.by_hand)
         self.status.triggers.appendleft(trigger)
         log.debug("trigger %s → %s (person %s, dynamics %.2f)", fire.name, name, fire.user_id, scale)
+        marks: dict[str, Any] = {"by_hand": True} if fire.by_hand else {}
+        if fire.part is not None:
+            marks["part"] = fire.part
         self.emit(
             fire.t, "trigger", section=section, gesture=fire.name, phrase=name, person=fire.user_id,
             position=list(fire.position) if fire.position else None, dynamics=round(scale, 4), notes=len(events),
+            **marks,
         )  # fmt: skip
 
     def lookup(self, name: str) -> Phrase:

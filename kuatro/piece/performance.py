@@ -100,9 +100,10 @@ class Performance:
         self.strict = strict
         self.tracker = MotionTracker()
         self.clock = MusicalClock(piece.tempo, beats_per_bar=piece.beats_per_bar, quantise=piece.quantise)
-        self.status = Status(title=piece.title, sections=len(piece.sections))
+        self.status = Status(title=piece.title, sections=len(piece.sections), planned_s=piece.planned_length_s)
         self.start_t: float | None = None
         self.last_motion: Motion | None = None
+        self._keys_told = -1
         self._closed = False
         self._followers = piece.followers()  # what the plays read, updated every frame
         self.summary = ""
@@ -262,6 +263,8 @@ class Performance:
         section = sections.section
         if section is not None and not sections.ended:
             by_hand = self.hand.now(m)
+            if by_hand:
+                self._unknown_keys(by_hand, section, m)
             for k, cue in enumerate(section.cues):
                 fires = cue.gesture.fires(m)
                 if str(k + 1) in by_hand and not fires:
@@ -276,6 +279,16 @@ class Performance:
         self.host.tick(t)
         self._status(t, m)
 
+    def _unknown_keys(self, keys: set[str], section: Section, m: Motion) -> None:
+        """A digit with no cue behind it says so (once per press), rather than doing nothing."""
+        if self._keys_told == m.step:
+            return
+        self._keys_told = m.step
+        n = len(section.cues)
+        for key in sorted(k for k in keys if k.isdigit() and not 1 <= int(k) <= n):
+            which = f"its cues are 1–{n}" if n > 1 else ("its one cue is 1" if n == 1 else "it has no cues")
+            log.warning("key %s: section %r has no cue %s (%s)", key, section.name, key, which)
+
     def _trigger(self, fire: Fire, action: Play) -> None:
         self.cues.trigger(fire, action, self.section.name if self.section is not None else "")
 
@@ -284,6 +297,7 @@ class Performance:
         self.piece = piece
         self.cues.piece = piece
         self._followers = piece.followers()
+        self.status.planned_s = piece.planned_length_s
 
     def _continuous(self, m: Motion, section: Section) -> None:
         """The piece's and the section's continuous mappings, and every ``follow`` of a play:
@@ -304,6 +318,12 @@ class Performance:
         s.section_t = t - self.section_start
         s.people = len(m)
         s.notes = self.notes_played
+        s.tempo = self.clock.tempo_at(t)
+        section = self.section
+        s.mappings = {
+            c.name: (c.follow.level, c.last_value)
+            for c in [*self.piece.controls, *(section.controls if section else ())]
+        }
 
     # ------------------------------------------------------------------ the end
 

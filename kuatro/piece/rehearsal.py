@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from kuatro.piece.where import Where, did_you_mean
@@ -65,15 +66,34 @@ class PlannedSection(Protocol):
     until: Ending | None
 
 
+@dataclass(frozen=True)
+class Plan:
+    """The planned start of every section the piece reaches (seconds, by name) and when the
+    last one is planned to end (None: it ends with the choreography, or the sections loop)."""
+
+    starts: dict[str, float]
+    end_s: float | None
+
+
 def plan_sections(
     sections: Sequence[PlannedSection],
     following: Callable[[Any], PlannedSection | None],
     parts: Iterable[Any],
     where: Where,
 ) -> dict[str, float]:
-    """Planned start (seconds) of every section the piece reaches, by name: ``sections`` in
-    order, ``following(section)`` the one its transition leads to (None at the end), ``parts``
-    the choreography's parts (their ``pending`` moves are the ones timed in a section).
+    """Planned start (seconds) of every section the piece reaches, by name (``plan``)."""
+    return plan(sections, following, parts, where).starts
+
+
+def plan(
+    sections: Sequence[PlannedSection],
+    following: Callable[[Any], PlannedSection | None],
+    parts: Iterable[Any],
+    where: Where,
+) -> Plan:
+    """The plan of the piece: ``sections`` in order, ``following(section)`` the one its
+    transition leads to (None at the end), ``parts`` the choreography's parts (their
+    ``pending`` moves are the ones timed in a section).
 
     :raises PieceError: at ``where``, a move timed in a section the piece does not have.
     """
@@ -107,4 +127,4 @@ def plan_sections(
             length = until.timeout_s if until.timeout_s is not None else until.after_s
         t += length
         current = following(current)
-    return starts
+    return Plan(starts, t if current is None else None)

@@ -28,7 +28,7 @@ from kuatro.music.phrase import Phrase
 from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture
 from kuatro.piece.material import Material
-from kuatro.piece.rehearsal import plan_sections
+from kuatro.piece.rehearsal import plan
 from kuatro.piece.where import Where, caller, did_you_mean
 
 _GRID_WORDS = ("beat", "bar")
@@ -354,8 +354,12 @@ class Piece:
         self.warnings = score_warnings(sections, self.next_section)
         #: True when some move is timed ``in_section``: the performance then compares its plan.
         self.plans_sections = any(getattr(c, "pending", ()) for c in self.choreographies)
+        #: When the last section is planned to end (seconds; None when the plan cannot say).
+        self.planned_end_s: float | None = None
         if self.choreographies:
-            self.planned_starts = plan_sections(sections, self.next_section, self.choreographies, self.where)
+            the_plan = plan(sections, self.next_section, self.choreographies, self.where)
+            self.planned_starts = the_plan.starts
+            self.planned_end_s = the_plan.end_s
             self.choreographies = [c.resolved(self.planned_starts) if hasattr(c, "resolved") else c for c in self.choreographies]
             if len(self.choreographies) == 1:
                 self.choreography = self.choreographies[0]
@@ -363,6 +367,7 @@ class Piece:
                 self.choreography = list(self.choreographies)
         else:
             self.planned_starts = {}
+            self.planned_end_s = plan(sections, self.next_section, [], self.where).end_s
         self.tempo = float(tempo)
         self.quantise = quantise
         self.beats_per_bar = float(beats_per_bar)
@@ -400,6 +405,17 @@ class Piece:
             for p in s.plays():
                 out += [f for f in p.followers() if all(f is not o for o in out)]
         return out
+
+    @property
+    def planned_length_s(self) -> float | None:
+        """How long the piece is planned to last: the end of its sections' plan when moves are
+        timed in its sections, else the end of its choreography (what the dancers do), else the
+        sections' own timeouts; None when none says (the sections loop, or wait for a gesture)."""
+        if self.plans_sections and self.planned_end_s is not None:
+            return self.planned_end_s
+        if self.choreographies and self.end_s > 0:
+            return self.end_s
+        return self.planned_end_s or None
 
     @property
     def end_s(self) -> float:

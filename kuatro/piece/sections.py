@@ -12,7 +12,7 @@ from kuatro.music.clock import MusicalClock
 from kuatro.piece.gestures import Fire, Motion
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play, Section
-from kuatro.piece.status import Status
+from kuatro.piece.status import CueLine, Status
 from kuatro.sound import ControlEvent
 
 log = logging.getLogger("kuatro.perform")
@@ -80,6 +80,11 @@ class Sections:
             g.prime(m)
         index = self.piece.sections.index(section)
         self.status.section, self.status.section_index = section.name, index
+        self.status.cues = [
+            CueLine(str(k + 1), cue.gesture.name, ", ".join(a.phrase_name for a in cue.actions))
+            for k, cue in enumerate(section.cues)
+        ]
+        self.status.until = describe_until(section)
         log.info("section %d/%d: %s (t=%.1f s)", index + 1, len(self.piece.sections), section.name, m.t)
         self.emit(m.t, "section", section=section.name, index=index)
 
@@ -107,10 +112,10 @@ class Sections:
         name, entered, _ = self.played[-1]
         self.played[-1] = (name, entered, f"ended {how} after {m.t - entered:.1f} s")
         nxt = self.piece.next_section(section)
-        self.emit(
-            m.t, "transition", section=section.name, to=nxt.name if nxt else None,
-            gesture=fire.name if fire else "timeout",
-        )  # fmt: skip
+        # A transition made with the ``n`` key is recorded as such, not as its gesture.
+        gesture = "key n" if by_hand else (fire.name if fire else "timeout")
+        marks = {"by_hand": True} if by_hand else {}
+        self.emit(m.t, "transition", section=section.name, to=nxt.name if nxt else None, gesture=gesture, **marks)
         if until is not None and until.play is not None:
             self.trigger(fire or Fire(until.gesture or TIMEOUT, m.t, None, None, 0.0), until.play)
         if nxt is not None and self.reload is not None:
@@ -137,3 +142,16 @@ class Sections:
         if nxt.name in names:
             return piece.section(nxt.name)
         return piece.sections[min(len(piece.sections) - 1, max(0, self.status.section_index + 1))]
+
+
+def describe_until(section: Section) -> str:
+    """How ``section`` ends, in a few words (the display's ``n`` line)."""
+    until = section.until
+    if until is None:
+        return "the end of the piece"
+    parts = []
+    if until.gesture is not None:
+        parts.append(until.gesture.name + (f" after {until.after_s:g} s" if until.after_s else ""))
+    if until.timeout_s is not None:
+        parts.append(f"at {until.timeout_s:g} s")
+    return " or ".join(parts)

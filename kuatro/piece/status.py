@@ -18,6 +18,16 @@ class Trigger:
     user_id: int | None
     position: tuple[float, float, float] | None
     dynamics: float  # the velocity scale from the movement
+    by_hand: bool = False  # fired by a key, not by the gesture
+
+
+@dataclass(frozen=True, slots=True)
+class CueLine:
+    """One cue of the section as the display numbers it: key ``1`` fires cue 1."""
+
+    key: str
+    gesture: str
+    actions: str
 
 
 @dataclass
@@ -37,3 +47,12 @@ class Status:
     ended: str = ""
     #: gesture name -> how close it is to holding now (1 at its threshold), for ``--debug``
     near: dict[str, float] = field(default_factory=dict)
+    #: the tempo now (beats per minute)
+    tempo: float = 0.0
+    #: how long the piece is planned to last (seconds), None when the plan cannot say
+    planned_s: float | None = None
+    #: the section's cues, numbered as their keys, and how the section ends
+    cues: list[CueLine] = field(default_factory=list)
+    until: str = ""
+    #: mapping name -> (level 0..1, the value it last sent, None before one) of the active mappings
+    mappings: dict[str, tuple[float, float | None]] = field(default_factory=dict)

@@ -19,13 +19,16 @@ class Fired(Protocol):
 class Fire:
     """A gesture firing: who did it (server user id, None when ``who="all"``), where (the
     gesture's focus joint, stage metres, None when not seen), and how fast that joint moved
-    (m/s: what movement-driven dynamics read)."""
+    (m/s: what movement-driven dynamics read). ``part``: for a gesture made of parts
+    (``any_of``), the name of the part that fired; ``by_hand``: made by a key, not a dancer."""
 
     gesture: Fired
     t: float
     user_id: int | None
     position: tuple[float, float, float] | None
     speed_m_s: float
+    part: str | None = None
+    by_hand: bool = False
 
     @property
     def name(self) -> str:
