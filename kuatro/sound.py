@@ -29,7 +29,11 @@ class NoteEvent:
 #: minute: the MIDI file's tempo map), ``"marker"`` (``name`` is a section's name: the file's
 #: markers), ``"metre"`` (``value``/``control``: the time signature's numerator/denominator) and
 #: ``"osc"`` (no MIDI at all: only ``/kuatro/control [s name, f level]``, SPEC §7).
-CONTROL_KINDS = ("midi", "bend", "aftertouch", "tempo", "marker", "metre", "osc")
+#: ``"release"`` ends a note early (a held note, a stopped loop): ``value`` is its pitch,
+#: ``channel`` its channel; a view that sounds notes ends the one sounding on that key at ``t``
+#: (``released`` gives the notes as they really sounded).
+CONTROL_KINDS = ("midi", "bend", "aftertouch", "tempo", "marker", "metre", "osc", "release")
+RELEASE = "release"
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,3 +67,29 @@ class ControlEvent:
 
 
 SoundEvent = NoteEvent | ControlEvent
+
+
+def release_of(note: NoteEvent, t: float) -> ControlEvent:
+    """The event that ends ``note`` at ``t``."""
+    return ControlEvent(t=t, value=note.pitch, channel=note.channel, kind=RELEASE, name=note.source)
+
+
+def released(events: list[SoundEvent]) -> list[SoundEvent]:
+    """``events`` with each ``release`` applied: the note sounding on its key (channel, pitch)
+    when it comes ends there, and the release itself is left out. Events in the order played."""
+    out: list[SoundEvent] = []
+    sounding: dict[tuple[int, int], int] = {}  # key -> index in out of the note struck last
+    for e in events:
+        if isinstance(e, NoteEvent):
+            sounding[(e.channel, e.pitch)] = len(out)
+            out.append(e)
+        elif e.kind == RELEASE:
+            k = sounding.pop((e.channel, e.value), None)
+            if k is not None:
+                note = out[k]
+                assert isinstance(note, NoteEvent)
+                if note.t <= e.t < note.t + note.duration_s:
+                    out[k] = NoteEvent(note.t, note.pitch, note.velocity, e.t - note.t, note.channel, note.position, note.source)
+        else:
+            out.append(e)
+    return out

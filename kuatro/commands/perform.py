@@ -34,6 +34,7 @@ from kuatro.registry import Plugins
 from kuatro.sensor import Sensor
 from kuatro.server.pipeline import Pipeline
 from kuatro.server.server import FusionServer
+from kuatro.sound import released
 from kuatro.support.config import Installation, load_installation
 from kuatro.support.validate import destination, host_port, installation_key, output_file, require_module, seed
 from kuatro.view import View
@@ -288,7 +289,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
 
             # A hosted spatial view over the same speakers lends its law (and its options).
             pan = next((v.pan for v in views if v.name == "spatial" and getattr(v, "layout", None) == speakers), None)
-            rendered = render_speakers(recorder.events, speakers, args.audio, pan=pan)
+            rendered = render_speakers(released(recorder.events), speakers, args.audio, pan=pan)
             shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(rendered.channels, rendered.shares()))
             log.info("audio rendered to %s: %d channels, one per speaker of %s (energy: %s)", args.audio, len(speakers), args.speakers, shares)
         elif args.audio:

@@ -34,6 +34,7 @@ from __future__ import annotations
 from typing import Any
 
 from kuatro.music import Note, Phrase, parse_pitch, phrase, pitch_name
+from kuatro.piece.actions import Moment, call, disable, enable, every, fade, hold, loop, nth, stop
 from kuatro.piece.controls import Control, Follow, control, follow
 from kuatro.piece.gestures import (
     Above,
@@ -126,6 +127,9 @@ __all__ = [
     "control", "follow", "Control", "Follow", "Source", "Point", "person", "joint", "position", "height", "speed",
     "quantity_of_motion", "contraction", "hand_closure",
 ]  # fmt: skip
+
+# Cue logic and sounds that last (kuatro.piece.actions).
+__all__ += ["hold", "loop", "stop", "fade", "enable", "disable", "every", "nth", "call", "Moment"]
 
 
 def _offer_vocabularies() -> None:

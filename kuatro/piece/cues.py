@@ -1,15 +1,19 @@
-"""Cues made sound: a gesture's firing and a cue's ``play`` become notes on the schedule.
+"""Cues made sound: a gesture's firing and a cue's actions become notes on the schedule.
 
-The phrase is realised from the performance's generator (chance material draws here),
-transposed, placed on the musical clock (quantised, scaled by the movement's dynamics), and the
-instrument of its channel is changed first when the play asks for another. Each firing is
-recorded as a ``Trigger`` (the status) and a ``trigger`` event.
+``CuePlayer`` is the ``actions.Runtime`` of a performance. A ``play`` is realised from the
+performance's generator (chance material draws here), transposed, placed on the musical clock
+(quantised, scaled by the movement's dynamics), and the instrument of its channel is changed
+first when the play asks for another. Each firing is recorded as a ``Trigger`` (the status) and
+a ``trigger`` event. Held notes, loops and fades live on between frames (``update``) and end
+with their section (``end_section``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -17,14 +21,54 @@ import numpy as np
 from kuatro.errors import PieceError
 from kuatro.music.clock import MusicalClock
 from kuatro.music.phrase import Phrase
-from kuatro.piece.gestures import Fire
+from kuatro.piece.actions import Call, Hold, Loop, Moment, as_action
+from kuatro.piece.controls import Control
+from kuatro.piece.gestures import Fire, Motion
 from kuatro.piece.material import realise
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play
 from kuatro.piece.status import Status, Trigger
-from kuatro.sound import ControlEvent
+from kuatro.sound import ControlEvent, NoteEvent
 
 log = logging.getLogger("kuatro.perform")
+
+# A loop's next turn is queued in the frame it falls due (its notes keep their exact times, so
+# the MIDI file is exact; live they sound within that frame), never ahead: a section that ends
+# at that frame then ends the loop before the turn begins.
+LOOKAHEAD_S = 0.0
+HAND_HOLD_S = 2.0  # a hold fired by a key (no dancer holds it) lasts this long
+
+
+@dataclass
+class _Held:
+    action: Hold
+    fire: Fire
+    notes: list[NoteEvent]
+    ends_at: float | None = None  # by hand: a fixed end
+
+
+@dataclass
+class _Looping:
+    action: Loop
+    fire: Fire
+    section: str
+    next_at: float
+    turns: int = 0
+    first: bool = True
+    last_start: float = 0.0  # the latest turn queued: when it starts, and its notes
+    last_notes: list[NoteEvent] = field(default_factory=list)
+
+
+@dataclass
+class _Fading:
+    start: float
+    seconds: float
+
+
+@dataclass
+class _Cue:
+    count: int = 0
+    vars: dict[str, Any] = field(default_factory=dict)
 
 
 class CuePlayer:
@@ -50,20 +94,154 @@ class CuePlayer:
         self.strict = strict
         self.programs: dict[int, int] = {}  # channel -> the program it plays now
         self._named: dict[str, Phrase] = {}
+        self.section = ""
+        self.held: list[_Held] = []
+        self.loops: dict[str, _Looping] = {}
+        self.fades: dict[str, _Fading] = {}
+        self.disabled: set[int] = set()  # ids of the mappings switched off
+        self.vars: dict[str, Any] = {}  # the composer's variables (``Moment.vars``)
+        self._count = 0
+        schedule.shape = self._shape
 
-    def trigger(self, fire: Fire, action: Play, section: str) -> None:
-        """Play ``action`` for ``fire`` in ``section``; material that cannot sound this time (a
-        transposition out of range) is logged and the show goes on (raised when ``strict``)."""
+    # ------------------------------------------------------------------ from the performance
+
+    def fire_cue(self, fire: Fire, actions: tuple[Any, ...], count: int, section: str) -> None:
+        """A cue fired (its ``count``-th time): do each of its actions in order."""
+        self._count = count
+        for action in actions:
+            self.trigger(fire, action, section)
+
+    def trigger(self, fire: Fire, action: Any, section: str) -> None:
+        """Do ``action`` for ``fire`` in ``section``; material that cannot sound this time (a
+        transposition out of range) or a composer's function that fails is logged and the show
+        goes on (raised when ``strict``)."""
+        self.section = section
         try:
-            self._play(fire, action, section)
-        except (PieceError, ValueError, TypeError) as e:
+            action.run(self, fire)
+        except (PieceError, ValueError, TypeError, ArithmeticError, LookupError) as e:
             # Chance can draw material that cannot sound (a transposition out of range): that
             # cue stays silent this time, the show goes on.
             if self.strict:
                 raise
-            log.error("%s: %s → %s failed: %s", action.where, fire.name, action.phrase_name, e)
+            what = getattr(action, "phrase_name", None) or type(action).__name__.lower()
+            log.error("%s: %s → %s failed: %s", action.where, fire.name, what, e)
 
-    def _play(self, fire: Fire, action: Play, section: str) -> None:
+    def start_section(self, section: Any, m: Motion) -> None:
+        """The loops given to the section itself start with it."""
+        start = Fire(_SectionStart(section.name), m.t, None, None, 0.0)
+        for lp in section.loops:
+            self.trigger(start, lp, section.name)
+
+    def end_section(self, t: float) -> None:
+        """The section ends at ``t``: held notes are released, loops play no further turn (a
+        turn queued ahead that has not begun is dropped; one under way plays to its end)."""
+        for h in self.held:
+            self._release(h, t)
+        self.held.clear()
+        ahead = {id(e) for lp in self.loops.values() if lp.last_start >= t - 1e-9 for e in lp.last_notes}
+        if ahead:
+            self.schedule.drop(lambda ev: id(ev) not in ahead)
+        self.loops.clear()
+
+    def update(self, m: Motion) -> None:
+        """Once per frame: held notes whose gesture was let go end; loops queue their next
+        turn; fades that are done stop their notes."""
+        t = m.t
+        still: list[_Held] = []
+        for h in self.held:
+            if self._still_held(h, m):
+                still.append(h)
+            else:
+                self._release(h, t)
+        self.held = still
+        for name, lp in list(self.loops.items()):
+            until = lp.action.until
+            if until is not None and until.fires(m):
+                log.info("loop %r ends on %r", name, until.name)
+                del self.loops[name]
+                continue
+            while name in self.loops and lp.next_at <= t + LOOKAHEAD_S:
+                self._turn(name, lp)
+        for name, fading in list(self.fades.items()):
+            if t >= fading.start + fading.seconds - 1e-9:
+                del self.fades[name]
+                self._stop(name, t)
+
+    def end_performance(self, t: float) -> None:
+        """The performance stops at ``t``: every held or looping note ends there at once."""
+        for h in self.held:
+            for ev in h.notes:
+                self.schedule.release_now(ev, t, h.action.voice)
+        self.held.clear()
+        self.loops.clear()
+
+    def forget_phrases(self) -> None:
+        """The piece was reloaded: names may now mean other phrases."""
+        self._named.clear()
+
+    def enabled(self, control: Control) -> bool:
+        return id(control) not in self.disabled
+
+    # ------------------------------------------------------------------ the runtime
+
+    def count(self) -> int:
+        return self._count
+
+    def play(self, fire: Fire, action: Play) -> None:
+        self._play(fire, action, self.section)
+
+    def hold(self, fire: Fire, action: Hold) -> None:
+        events, _ = self._play(fire, action.play, self.section, hold_s=action.max_s)
+        ends_at = fire.t + HAND_HOLD_S if fire.by_hand else None
+        self.held.append(_Held(action, fire, events, ends_at))
+
+    def loop(self, fire: Fire, action: Loop) -> None:
+        name = action.voice
+        if name in self.loops:
+            log.debug("loop %r is already running", name)
+            return
+        lp = _Looping(action, fire, self.section, fire.t)
+        self.loops[name] = lp
+        self._turn(name, lp)
+
+    def stop(self, name: str, fire: Fire) -> None:
+        log.info("stop %r (t=%.1f s)", name, fire.t)
+        self._stop(name, fire.t)
+
+    def fade(self, name: str, seconds: float, fire: Fire) -> None:
+        log.info("fade %r over %g s (t=%.1f s)", name, seconds, fire.t)
+        self.fades[name] = _Fading(fire.t, seconds)
+
+    def set_enabled(self, mapping: Control | str, on: bool) -> None:
+        controls = self.piece.all_controls()
+        chosen = [c for c in controls if c is mapping or (isinstance(mapping, str) and c.name == mapping)]
+        for c in chosen:
+            if on:
+                self.disabled.discard(id(c))
+            else:
+                self.disabled.add(id(c))
+        log.info("mapping %s %s", ", ".join(repr(c.name) for c in chosen) or repr(mapping), "on" if on else "off")
+
+    def call(self, action: Call, fire: Fire) -> None:
+        closeness = getattr(fire.gesture, "closeness", None)
+        level = float(closeness()) if callable(closeness) else 1.0
+        moment = Moment(
+            t=fire.t, section=self.section, gesture=fire.name, person=fire.user_id, part=fire.part,
+            position=fire.position, speed=fire.speed_m_s, level=1.0 if level != level else level, count=self._count,
+            by_hand=fire.by_hand, vars=self.vars,
+        )  # fmt: skip
+        result = action.f(moment) if action.takes_moment else action.f()
+        if result is None:
+            return
+        for a in result if isinstance(result, (list, tuple)) else [result]:
+            self.trigger(fire, as_action(a, action.where, f"the result of {action.label}()"), self.section)
+
+    # ------------------------------------------------------------------ notes
+
+    def _play(self, fire: Fire, action: Play, section: str, *, hold_s: float | None = None, at: float | None = None,
+              quantise: Any = "play", voice: str | None = None) -> tuple[list[NoteEvent], Phrase]:  # fmt: skip
+        """Queue ``action``'s phrase for ``fire`` (at ``at`` instead of the firing's time, on
+        ``quantise`` instead of the play's grid); returns its notes and the phrase realised."""
         scale = action.velocity_scale(fire.speed_m_s)
         phrase = realise(action.phrase, self.rng, self.lookup)
         semitones = action.semitones()
@@ -71,9 +249,12 @@ class CuePlayer:
             phrase = phrase.transpose(semitones)
         name = phrase.name or action.phrase_name
         events = self.clock.schedule(
-            phrase, fire.t, velocity_scale=scale, channel=action.channel, position=fire.position,
-            source=f"{section}/{fire.name}/{name}", quantise=action.quantise,
+            phrase, fire.t if at is None else at, velocity_scale=scale, channel=action.channel, position=fire.position,
+            source=f"{section}/{fire.name}/{name}", quantise=action.quantise if quantise == "play" else quantise,
         )  # fmt: skip
+        if hold_s is not None:  # held: each note lasts until the release (at most hold_s)
+            events = [dataclasses.replace(e, duration_s=hold_s) for e in events]
+        voice = voice or action.voice
         if action.program is not None and events:
             ch = events[0].channel
             if self.programs.get(ch) != action.program:
@@ -83,7 +264,14 @@ class CuePlayer:
                     ControlEvent(t=min(e.t for e in events), value=action.program, control=None, channel=ch)
                 )
         for ev in events:
-            self.schedule.queue(ev)
+            if hold_s is not None:
+                self.schedule.held.add(id(ev))
+            self.schedule.queue(ev, voice)
+        if at is None:  # a loop's later turns are not new triggers
+            self._record(fire, section, name, scale, len(events))
+        return events, phrase
+
+    def _record(self, fire: Fire, section: str, name: str, scale: float, notes: int) -> None:
         trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, scale, by_hand=fire.by_hand)
         self.status.triggers.appendleft(trigger)
         log.debug("trigger %s → %s (person %s, dynamics %.2f)", fire.name, name, fire.user_id, scale)
@@ -92,9 +280,34 @@ class CuePlayer:
             marks["part"] = fire.part
         self.emit(
             fire.t, "trigger", section=section, gesture=fire.name, phrase=name, person=fire.user_id,
-            position=list(fire.position) if fire.position else None, dynamics=round(scale, 4), notes=len(events),
-            **marks,
+            position=list(fire.position) if fire.position else None, dynamics=round(scale, 4), notes=notes, **marks,
         )  # fmt: skip
+
+    def _turn(self, name: str, lp: _Looping) -> None:
+        """Queue the loop's next turn (the first on the play's grid, the others end to end)."""
+        action = lp.action
+        times = action.times
+        if times is not None and lp.turns >= times:
+            del self.loops[name]
+            return
+        grid = action.play.quantise if lp.first else None
+        if grid == "default":
+            grid = self.clock.quantise_default
+        start = self.clock.quantise(lp.next_at, grid) if grid is not None else lp.next_at
+        if lp.first:
+            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid)
+        else:
+            notes, phrase = self._play(lp.fire, action.play, lp.section, at=start, quantise=None)
+        lp.last_start, lp.last_notes = start, notes
+        lp.first = False
+        lp.turns += 1
+        # The phrase's own length (its rests count), and the gap: the next turn starts there.
+        length = self.clock.seconds_at(self.clock.beats_at(start) + phrase.length_beats + action.gap_beats) - start
+        if length <= 1e-6:
+            log.error("%s: loop %r has nothing to repeat (a phrase of no length): it stops", action.where, name)
+            del self.loops[name]
+            return
+        lp.next_at = start + length
 
     def lookup(self, name: str) -> Phrase:
         """The phrase the score names ``name`` (material realised now)."""
@@ -106,3 +319,48 @@ class CuePlayer:
             return self._named[name]
         p = realise(value, self.rng, self.lookup)
         return p if p.name else p.named(name)
+
+    def _shape(self, ev: NoteEvent, voice: str) -> NoteEvent | None:
+        """A note of a voice that fades: quieter the later it starts; None once faded out."""
+        fading = self.fades.get(voice)
+        if fading is None or ev.t < fading.start:
+            return ev
+        left = 1.0 - (ev.t - fading.start) / fading.seconds
+        if left <= 0:
+            return None
+        return dataclasses.replace(ev, velocity=max(1, round(ev.velocity * left)))
+
+    def _still_held(self, h: _Held, m: Motion) -> bool:
+        if h.ends_at is not None:
+            return m.t < h.ends_at - 1e-9
+        gesture = h.fire.gesture
+        held = gesture.held(m) if hasattr(gesture, "held") else np.zeros(len(m), bool)
+        if h.fire.user_id is None:  # who="all"
+            return bool(len(m) and held.all())
+        rows = np.flatnonzero(m.user_ids == h.fire.user_id)
+        return bool(len(rows) and held[rows[0]])
+
+    def _release(self, h: _Held, t: float) -> None:
+        for ev in h.notes:
+            self.schedule.release(ev, t, h.action.voice)
+
+    def _stop(self, name: str, t: float) -> None:
+        self.loops.pop(name, None)
+        self.fades.pop(name, None)
+        keep = []
+        for h in self.held:
+            if h.action.voice == name:
+                self._release(h, t)
+            else:
+                keep.append(h)
+        self.held = keep
+        self.schedule.drop_voice(name)
+        for ev, voice in self.schedule.sounding_now(t, name):
+            self.schedule.release(ev, t, voice)
+
+
+class _SectionStart:
+    """What a section's own loops are fired by."""
+
+    def __init__(self, section: str) -> None:
+        self.name = f"start of {section}"

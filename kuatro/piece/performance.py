@@ -117,7 +117,9 @@ class Performance:
         self.sections = Sections(
             piece, clock=self.clock, schedule=self.schedule, status=self.status, emit=self._emit,
             trigger=self._trigger, hand_fire=self.hand.fire, reload=reload, on_piece=self._reloaded,
+            on_enter=self.cues.start_section, on_leave=self.cues.end_section,
         )  # fmt: skip
+        self._fired: dict[int, int] = {}  # cue (by id) -> how many times it has fired
 
     # ------------------------------------------------------------------ what others read
 
@@ -270,8 +272,9 @@ class Performance:
                 if str(k + 1) in by_hand and not fires:
                     fires = [self.hand.fire(cue.gesture, m)]
                 for fire in fires:
-                    for action in cue.actions:
-                        self._trigger(fire, action)
+                    count = self._fired[id(cue)] = self._fired.get(id(cue), 0) + 1
+                    self.cues.fire_cue(fire, cue.actions, count, section.name)
+            self.cues.update(m)
             self._continuous(m, section)
             self.near_misses.update(section.gestures(), m, self.status.near)
         self.schedule.deliver(t)
@@ -296,6 +299,7 @@ class Performance:
         """``--watch`` gave a new piece at a section boundary."""
         self.piece = piece
         self.cues.piece = piece
+        self.cues.forget_phrases()
         self._followers = piece.followers()
         self.status.planned_s = piece.planned_length_s
 
@@ -305,6 +309,8 @@ class Performance:
         for f in self._followers:
             f.update(m)
         for c in [*self.piece.controls, *section.controls]:
+            if not self.cues.enabled(c):
+                continue  # switched off by disable(...): it sends nothing
             ev = c.step(m)
             if ev is None:
                 continue
@@ -340,6 +346,7 @@ class Performance:
             return
         self._closed = True
         t = max(self.now(now), self.status.t)
+        self.cues.end_performance(t)
         self.host.tick(t)
         self.host.close()
         self.sections.ended = self.sections.ended or reason

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 from kuatro.clock import Clock
-from kuatro.sound import NoteEvent, SoundEvent
+from kuatro.sound import RELEASE, NoteEvent, SoundEvent, release_of
 from kuatro.viewhost import ViewHost
 
 
@@ -40,36 +40,75 @@ class Schedule:
     def __init__(self, host: ViewHost, emit: Emit) -> None:
         self.host = host
         self.emit = emit
-        self._pending: list[tuple[float, int, SoundEvent]] = []
+        # (time, order, event, voice): the voice (a play's, a loop's or a hold's name) lets
+        # ``stop`` and ``fade`` find the notes it made
+        self._pending: list[tuple[float, int, SoundEvent, str]] = []
         self._seq = itertools.count()
         self.notes_played = 0  # notes that sound: a unison is not one more
         self.notes_merged = 0
         self.sounding_until = 0.0  # when the last note delivered ends
-        self.on_note: Callable[[NoteEvent], None] | None = None
+        #: Notes delivered that may still sound: (end time, note, voice).
+        self.sounding: list[tuple[float, NoteEvent, str]] = []
+        #: Held notes (``hold``) announced without a duration: they end with a release.
+        self.held: set[int] = set()
+        #: Applied to every note as it falls due: the note to play (changed), or None to drop
+        #: it (``fade``).
+        self.shape: Callable[[NoteEvent, str], NoteEvent | None] | None = None
 
     def __len__(self) -> int:
         return len(self._pending)
 
-    def queue(self, ev: SoundEvent) -> None:
-        """Play ``ev`` at its time ``ev.t``."""
-        heapq.heappush(self._pending, (ev.t, next(self._seq), ev))
+    def queue(self, ev: SoundEvent, voice: str = "") -> None:
+        """Play ``ev`` at its time ``ev.t``; ``voice`` names what made it (for ``stop``)."""
+        heapq.heappush(self._pending, (ev.t, next(self._seq), ev, voice))
+
+    def release(self, note: NoteEvent, t: float, voice: str = "") -> None:
+        """End ``note`` at ``t``: a queued one is dropped, a sounding one gets a ``release``
+        event at ``t`` (``kuatro.sound``: the MIDI view sends its note-off then, and the MIDI
+        file's note ends there); one that already ended is left alone."""
+        if note.t > t + 1e-9:
+            self.drop(lambda ev: ev is not note)
+            return
+        if note.t + note.duration_s <= t + 1e-9:
+            return
+        self.sounding = [item for item in self.sounding if item[1] is not note]
+        self.queue(release_of(note, t), voice)
 
     def next_t(self) -> float | None:
         """When the next queued event is due (None when nothing is queued)."""
         return self._pending[0][0] if self._pending else None
 
-    def drop(self, keep: Callable[[SoundEvent], bool]) -> int:
-        """Forget the queued events for which ``keep`` is false; returns how many."""
-        kept = [item for item in self._pending if keep(item[2])]
+    def release_now(self, note: NoteEvent, t: float, voice: str = "") -> None:
+        """``release`` played at once (the performance is stopping: nothing more is delivered)."""
+        if note.t > t + 1e-9:
+            self.drop(lambda ev: ev is not note)
+            return
+        if note.t + note.duration_s <= t + 1e-9:
+            return
+        self.sounding = [item for item in self.sounding if item[1] is not note]
+        ev = release_of(note, t)
+        self.host.play(ev)
+        self.emit(t, "release", pitch=ev.value, channel=ev.channel, source=ev.name)
+
+    def drop_voice(self, voice: str) -> int:
+        """Forget the queued notes of ``voice``; returns how many."""
+        return self._drop_items(lambda item: not (item[3] == voice and isinstance(item[2], NoteEvent)))
+
+    def _drop_items(self, keep: Callable[[tuple[float, int, SoundEvent, str]], bool]) -> int:
+        kept = [item for item in self._pending if keep(item)]
         dropped = len(self._pending) - len(kept)
         if dropped:
             heapq.heapify(kept)
             self._pending = kept
         return dropped
 
+    def drop(self, keep: Callable[[SoundEvent], bool]) -> int:
+        """Forget the queued events for which ``keep`` is false; returns how many."""
+        return self._drop_items(lambda item: keep(item[2]))
+
     def pending(self) -> list[SoundEvent]:
         """The queued events, in time order (a copy)."""
-        return [ev for _, _, ev in sorted(self._pending)]
+        return [item[2] for item in sorted(self._pending, key=lambda item: item[:2])]
 
     def _mergers(self) -> list[Any]:
         return [v for v in self.host.views if isinstance(v, MergesUnisons) and v not in self.host.failed]
@@ -77,19 +116,34 @@ class Schedule:
     def deliver(self, t: float) -> None:
         """Every queued sound event due by ``t``, in time order, to the sound views."""
         while self._pending and self._pending[0][0] <= t + 1e-9:
-            _, _, ev = heapq.heappop(self._pending)
-            if isinstance(ev, NoteEvent) and self._unison(ev):
+            _, _, ev, voice = heapq.heappop(self._pending)
+            if isinstance(ev, NoteEvent):
+                held = id(ev) in self.held
+                if self.shape is not None:
+                    shaped = self.shape(ev, voice)
+                    if shaped is None:
+                        self.held.discard(id(ev))
+                        continue
+                    ev = shaped
+                if self._unison(ev):
+                    continue
+                self.host.play(ev)
+                self.notes_played += 1
+                self.sounding.append((ev.t + ev.duration_s, ev, voice))
+                if not held:
+                    self.sounding_until = max(self.sounding_until, ev.t + ev.duration_s)
+                marks = {"held": True} if held else {}
+                self.emit(
+                    ev.t, "note", pitch=ev.pitch, velocity=ev.velocity, duration=None if held else ev.duration_s,
+                    channel=ev.channel, source=ev.source, **marks,
+                )  # fmt: skip
                 continue
             self.host.play(ev)
-            if isinstance(ev, NoteEvent):
-                self.notes_played += 1
-                self.sounding_until = max(self.sounding_until, ev.t + ev.duration_s)
-                if self.on_note is not None:
-                    self.on_note(ev)
-                self.emit(
-                    ev.t, "note", pitch=ev.pitch, velocity=ev.velocity, duration=ev.duration_s,
-                    channel=ev.channel, source=ev.source,
-                )  # fmt: skip
+            if ev.kind == RELEASE:
+                self.sounding_until = max(self.sounding_until, ev.t)
+                self.emit(ev.t, "release", pitch=ev.value, channel=ev.channel, source=ev.name)
+        if len(self.sounding) > 256:
+            self.sounding = [item for item in self.sounding if item[0] > t]  # now and then, not every note
 
     def _unison(self, ev: NoteEvent) -> bool:
         """Whether a view that merges unisons takes ``ev`` as part of a note already struck;
@@ -103,6 +157,10 @@ class Schedule:
             self.host.play(instead)
             self.sounding_until = max(self.sounding_until, instead.t + instead.duration_s)
         return True
+
+    def sounding_now(self, t: float, voice: str | None = None) -> list[tuple[NoteEvent, str]]:
+        """The notes delivered that still sound at ``t`` (of ``voice`` only, when given)."""
+        return [(ev, v) for end, ev, v in self.sounding if end > t + 1e-9 and (voice is None or v == voice)]
 
     def ring_out(self, clock: Clock, start_t: float) -> None:
         """After the last section: play what is still queued, each at its time, and wait for the

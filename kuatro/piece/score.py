@@ -17,121 +17,27 @@ of the script where it was written.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from kuatro.errors import PieceError
-from kuatro.music.clock import velocity_from_speed
 from kuatro.music.phrase import Phrase
+from kuatro.piece.actions import Action, Loop, actions_in, as_action
 from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture
 from kuatro.piece.material import Material
+from kuatro.piece.play import Play, _check_grid
 from kuatro.piece.rehearsal import plan
 from kuatro.piece.where import Where, caller, did_you_mean
-
-_GRID_WORDS = ("beat", "bar")
-
-
-def _check_grid(value: Any, where: Where) -> None:
-    if value is None or value in _GRID_WORDS:
-        return
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise where.error(f"quantise is 'beat', 'bar', a positive number of beats, or None, got {value!r}")
-
-
-class Play:
-    """Play a phrase when a cue fires: by name (from ``Piece.phrases``) or a phrase object
-    (a ``Phrase``, or stochastic material such as a choice or a Markov chain).
-
-    ``dynamics``: ``"movement"`` takes the loudness from the speed of the gesture's joint
-    (``kuatro.music.velocity_from_speed`` between ``slow_m_s`` and ``fast_m_s``); a number is a
-    fixed scale of the written velocities (1.0 as written); ``follow(source, to=(lo, hi))``
-    reads a continuous source as the phrase starts (the scale it gives, within 0.05..4).
-    ``quantise``: the grid the phrase starts on (``"beat"``, ``"bar"``, beats, or None for at
-    once); by default the piece's. ``channel`` replaces the notes' MIDI channel; ``transpose``
-    moves them by semitones: a whole number, or ``follow(source, to=(lo, hi))`` read as the
-    phrase starts (rounded to a semitone: a register that follows the dancers). ``program``
-    (General MIDI, 0-based) sets the instrument of the phrase's channel before it sounds.
-    """
-
-    def __init__(
-        self,
-        phrase: Any,
-        *,
-        dynamics: str | float = "movement",
-        slow_m_s: float = 0.2,
-        fast_m_s: float = 2.5,
-        channel: int | None = None,
-        transpose: int | Follow = 0,
-        quantise: Any = "default",
-        program: int | None = None,
-        where: Where | None = None,
-    ) -> None:
-        self.where = where or caller()
-        if phrase is None or (isinstance(phrase, str) and not phrase):
-            raise self.where.error("play() needs a phrase (a name from the piece's phrases, or a phrase)")
-        self.phrase = phrase
-        if isinstance(dynamics, str) and dynamics != "movement":
-            raise self.where.error(f"dynamics is 'movement', a velocity scale or follow(...), got {dynamics!r}{did_you_mean(dynamics, ['movement'])}")
-        if dynamics != "movement" and not isinstance(dynamics, Follow) and (
-            isinstance(dynamics, bool) or not (isinstance(dynamics, (int, float)) and 0 < dynamics <= 4)
-        ):
-            raise self.where.error(f"dynamics is 'movement' or a velocity scale (0 < scale ≤ 4), got {dynamics!r}")
-        self.dynamics = dynamics
-        if not (isinstance(slow_m_s, (int, float)) and isinstance(fast_m_s, (int, float)) and 0 <= slow_m_s < fast_m_s):
-            raise self.where.error(f"need 0 <= slow_m_s < fast_m_s, got {slow_m_s!r}, {fast_m_s!r}")
-        self.slow_m_s, self.fast_m_s = float(slow_m_s), float(fast_m_s)
-        if channel is not None and not (isinstance(channel, int) and 0 <= channel <= 15):
-            raise self.where.error(f"channel is 0..15, got {channel!r}")
-        self.channel = channel
-        if isinstance(transpose, Follow):
-            if not all(abs(v) <= 48 for v in transpose.to):
-                raise self.where.error(f"transpose=follow(...): to= is semitones within ±48, got {transpose.to!r}")
-        elif isinstance(transpose, bool) or not isinstance(transpose, int) or abs(transpose) > 48:
-            raise self.where.error(f"transpose is a whole number of semitones (within ±48) or follow(...), got {transpose!r}")
-        self.transpose = transpose
-        if program is not None and (isinstance(program, bool) or not isinstance(program, int) or not 0 <= program <= 127):
-            raise self.where.error(f"program is a General MIDI program number 0..127, got {program!r}")
-        self.program = program
-        if quantise != "default":
-            _check_grid(quantise, self.where)
-        self.quantise = quantise
-
-    @property
-    def phrase_name(self) -> str:
-        if isinstance(self.phrase, str):
-            return self.phrase
-        return str(getattr(self.phrase, "name", "") or type(self.phrase).__name__)
-
-    def followers(self) -> list[Follow]:
-        """The continuous sources this play reads when it starts."""
-        return [f for f in (self.dynamics, self.transpose) if isinstance(f, Follow)]
-
-    def semitones(self) -> int:
-        """The transposition now (a ``follow`` read at its current level; 0 before it has one)."""
-        if isinstance(self.transpose, Follow):
-            v = self.transpose.value()
-            return 0 if math.isnan(v) else int(round(v))
-        return self.transpose
-
-    def velocity_scale(self, speed_m_s: float) -> float:
-        """How loud, as a scale of the written velocities, for a gesture of this speed."""
-        if isinstance(self.dynamics, Follow):
-            v = self.dynamics.value()
-            return 1.0 if math.isnan(v) else float(min(4.0, max(0.05, v)))
-        if self.dynamics != "movement":
-            return float(self.dynamics)
-        return float(velocity_from_speed(speed_m_s, slow_m_s=self.slow_m_s, fast_m_s=self.fast_m_s))
 
 
 @dataclass(frozen=True, eq=False)
 class Cue:
-    """When ``gesture`` fires, do ``actions`` (each a ``Play``)."""
+    """When ``gesture`` fires, do ``actions`` (each a ``Play`` or an ``actions.Action``)."""
 
     gesture: Gesture
-    actions: tuple[Play, ...]
+    actions: tuple[Play | Action, ...]
     where: Where
 
 
@@ -175,12 +81,12 @@ class Section:
     or a gesture as shorthand for ``Transition(gesture)``; ``None``: the piece's last section
     ends when the choreography or ``--duration`` does). ``tempo`` (beats per minute) overrides
     the piece's. ``controls``: continuous mappings (``control(...)``) active in this section
-    only."""
+    only. A ``loop(...)`` given among the cues runs from the section's start."""
 
     def __init__(
         self,
         name: str,
-        *cues: Cue,
+        *cues: Cue | Loop,
         until: Transition | Gesture | None = None,
         tempo: float | None = None,
         controls: Sequence[Control] = (),
@@ -192,10 +98,14 @@ class Section:
         if not isinstance(name, str) or not name:
             raise self.where.error(f"a section's name is non-empty text, got {name!r}")
         for c in cues:
-            if not isinstance(c, Cue):
-                raise self.where.error(f"section {name!r}: expected cues made with when(gesture, play(...)), got {c!r}")
+            if not isinstance(c, (Cue, Loop)):
+                raise self.where.error(
+                    f"section {name!r}: expected cues made with when(gesture, play(...)) or a loop(...), got {c!r}"
+                )
         self.name = name
-        self.cues = tuple(cues)
+        self.cues = tuple(c for c in cues if isinstance(c, Cue))
+        #: Loops that run from the section's start.
+        self.loops = tuple(c for c in cues if isinstance(c, Loop))
         if isinstance(until, Gesture):
             until = Transition(until, where=self.where)
         if until is not None and not isinstance(until, Transition):
@@ -207,15 +117,23 @@ class Section:
         self.notes = notes
 
     def gestures(self) -> list[Gesture]:
-        """The top-level gestures of this section: its cues' and its transition's, once each."""
+        """The top-level gestures of this section: its cues', its transition's and those its
+        actions watch (``loop(until=...)``), once each."""
         out: list[Gesture] = []
-        for g in [c.gesture for c in self.cues] + ([self.until.gesture] if self.until and self.until.gesture else []):
+        watched = [g for a in self.actions() for g in a.gestures()]
+        for g in [c.gesture for c in self.cues] + ([self.until.gesture] if self.until and self.until.gesture else []) + watched:
             if all(g is not o for o in out):
                 out.append(g)
         return out
 
+    def actions(self) -> list[Play | Action]:
+        """Every action of the section: its loops, its cues' (and those inside ``every``/``nth``)."""
+        return actions_in([*self.loops, *(a for c in self.cues for a in c.actions)])
+
     def plays(self) -> list[Play]:
-        out = [a for c in self.cues for a in c.actions]
+        out: list[Play] = []
+        for a in self.actions():
+            out += [p for p in a.plays() if all(p is not o for o in out)]
         if self.until is not None and self.until.play is not None:
             out.append(self.until.play)
         return out
@@ -235,21 +153,16 @@ def _controls(controls: Any, where: Where) -> tuple[Control, ...]:
     return tuple(controls)
 
 
-def when(gesture: Gesture, *actions: Play | str) -> Cue:
-    """A cue: when ``gesture`` fires, play each action (a ``Play``, or a phrase name)."""
+def when(gesture: Gesture, *actions: Any) -> Cue:
+    """A cue: when ``gesture`` fires, do each action in order: ``play``, ``hold``, ``loop``,
+    ``stop``, ``fade``, ``enable``/``disable``, ``every``/``nth``, ``call`` (``actions``), a
+    phrase name (``play(name)``) or the composer's own function (``call(f)``)."""
     where = caller()
     if not isinstance(gesture, Gesture):
         raise where.error(f"when() takes a gesture first, got {gesture!r}")
     if not actions:
-        raise where.error(f"when({gesture.name!r}) has nothing to play")
-    plays = []
-    for a in actions:
-        if isinstance(a, str):
-            a = Play(a, where=where)
-        if not isinstance(a, Play):
-            raise where.error(f"when({gesture.name!r}): expected play(...) or a phrase name, got {a!r}")
-        plays.append(a)
-    return Cue(gesture, tuple(plays), where)
+        raise where.error(f"when({gesture.name!r}) has nothing to do")
+    return Cue(gesture, tuple(as_action(a, where, f"when({gesture.name!r})") for a in actions), where)
 
 
 def play(phrase: Any, **kw: Any) -> Play:
@@ -347,6 +260,7 @@ class Piece:
                 raise self.where.error(f"programs= maps a channel 0..15 to a program 0..127, got {ch!r}: {prog!r}")
             self.programs[ch] = prog
         self.controls = _controls(controls, self.where)
+        _check_actions(sections, self.controls)
         self.choreographies = _parts(choreography, self.where)
         self.title = title
         self.sections = sections
@@ -444,6 +358,9 @@ class Piece:
             c.reset()
         for f in self.followers():
             f.reset()
+        for s in self.sections:
+            for a in s.actions():
+                a.reset()
 
     def resolve(self, p: Play) -> Any:
         """The phrase object a ``Play`` refers to."""
@@ -451,6 +368,28 @@ class Piece:
 
     def __repr__(self) -> str:
         return f"<Piece {self.title!r}: {', '.join(s.name for s in self.sections)}>"
+
+
+def _check_actions(sections: Sequence[Section], piece_controls: Sequence[Control]) -> None:
+    """What ``stop``/``fade`` name must be a voice of the piece (a loop's, a hold's or a play's
+    name), and what ``enable``/``disable`` switch must be one of its mappings."""
+    voices = sorted({str(getattr(a, "voice", "")) for s in sections for a in s.actions()} - {""})
+    controls = list(piece_controls) + [c for s in sections for c in s.controls]
+    names = sorted({c.name for c in controls})
+    for s in sections:
+        for a in s.actions():
+            if not isinstance(a, Action):
+                continue
+            for name in a.names():
+                if name not in voices:
+                    raise a.where.error(
+                        f"no loop, hold or play is called {name!r}{did_you_mean(name, voices)} (names: {', '.join(voices) or 'none'})"
+                    )
+            for m in a.mappings():
+                if isinstance(m, str) and m not in names:
+                    raise a.where.error(f"no mapping is called {m!r}{did_you_mean(m, names)} (mappings: {', '.join(names) or 'none'})")
+                if isinstance(m, Control) and all(m is not c for c in controls):
+                    raise a.where.error(f"{m.name!r} is not one of the piece's mappings: give it to Piece(controls=...) or a Section's controls=")
 
 
 def _parts(choreography: Any, where: Where) -> list[Any]:

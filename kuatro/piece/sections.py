@@ -48,6 +48,8 @@ class Sections:
         hand_fire: Callable[[Any, Motion], Fire],
         reload: Callable[[], Piece | None] | None = None,
         on_piece: Callable[[Piece], None] | None = None,
+        on_enter: Callable[[Section, Motion], None] | None = None,
+        on_leave: Callable[[float], None] | None = None,
     ) -> None:
         self.piece = piece
         self.clock = clock
@@ -58,6 +60,8 @@ class Sections:
         self.hand_fire = hand_fire
         self.reload = reload
         self.on_piece = on_piece
+        self.on_enter = on_enter
+        self.on_leave = on_leave
         self.section: Section | None = None
         self.section_start = 0.0
         self.played: list[tuple[str, float, str]] = []  # (section, entered at, how it ended)
@@ -81,12 +85,14 @@ class Sections:
         index = self.piece.sections.index(section)
         self.status.section, self.status.section_index = section.name, index
         self.status.cues = [
-            CueLine(str(k + 1), cue.gesture.name, ", ".join(a.phrase_name for a in cue.actions))
+            CueLine(str(k + 1), cue.gesture.name, ", ".join(a.describe() for a in cue.actions))
             for k, cue in enumerate(section.cues)
         ]
         self.status.until = describe_until(section)
         log.info("section %d/%d: %s (t=%.1f s)", index + 1, len(self.piece.sections), section.name, m.t)
         self.emit(m.t, "section", section=section.name, index=index)
+        if self.on_enter is not None:
+            self.on_enter(section, m)
 
     def transition(self, m: Motion, *, by_hand: bool = False) -> None:
         """The section's transition, if it happens at ``m`` (``by_hand``: the ``n`` key)."""
@@ -118,6 +124,8 @@ class Sections:
         self.emit(m.t, "transition", section=section.name, to=nxt.name if nxt else None, gesture=gesture, **marks)
         if until is not None and until.play is not None:
             self.trigger(fire or Fire(until.gesture or TIMEOUT, m.t, None, None, 0.0), until.play)
+        if self.on_leave is not None:
+            self.on_leave(m.t)  # held notes end with their section, loops play no further turn
         if nxt is not None and self.reload is not None:
             nxt = self._reloaded(nxt)
         if nxt is None:

@@ -54,7 +54,7 @@ import mido
 from kuatro import hookimpl
 from kuatro.errors import KuatroError
 from kuatro.music.midifile import MIDI_KINDS, control_message, note_schedule, performance_midi, seconds_to_tick
-from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
+from kuatro.sound import RELEASE, ControlEvent, NoteEvent, SoundEvent, released
 from kuatro.view import View
 
 CLOSE_DRAIN_S = 0.1  # time for the MIDI system to take the last messages before the port closes
@@ -412,6 +412,12 @@ class MidiView(View):
             self.events.append(event)
         self._tick(event.t)  # earlier notes end before this one starts
         if isinstance(event, ControlEvent):
+            if event.kind == RELEASE:  # a held note let go, a loop stopped: its note-off now
+                key = (min(15, max(0, event.channel)), min(127, max(0, event.value)))
+                if key in self._sounding and self._sounding[key][1] <= event.t:
+                    del self._sounding[key]
+                    self._note_off(*key)
+                return
             if event.kind in MIDI_KINDS:
                 if event.is_program:
                     self._programmed.add(event.channel)
@@ -486,6 +492,8 @@ class MidiView(View):
             piece = self._piece()
             programs = {ch: self._default_program(ch) for ch in range(16)}
             title = piece.title if piece is not None else "Kuatro performance"
+            # Held notes end where their release came (a note of the file has one length).
+            self.events = released(self.events)
             data = performance_midi(self.events, program=self._default_program(0), programs=programs, title=title)
             try:
                 self.file.parent.mkdir(parents=True, exist_ok=True)

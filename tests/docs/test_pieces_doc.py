@@ -26,6 +26,7 @@ NO_SIGNATURE = {
     "Motion": "made by the performance for every frame; its fields are documented",
     "Stage": "a protocol the simulated scene provides",
     "Zone": "the base class of Box and Cylinder",
+    "Moment": "made by the performance for call(f) at each firing; its fields are documented",
 }
 
 

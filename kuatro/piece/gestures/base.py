@@ -246,9 +246,21 @@ class Gesture:
         pts = self._focus_points(m)
         out = []
         for r in rows.tolist():
-            speed = float(m.speed[r, self.focus])
-            out.append(Fire(self, t, int(m.user_ids[r]), point(pts[r]), 0.0 if math.isnan(speed) else speed))
+            part = self._part_at(m, r)
+            if part is None:
+                speed = float(m.speed[r, self.focus])
+                out.append(Fire(self, t, int(m.user_ids[r]), point(pts[r]), 0.0 if math.isnan(speed) else speed))
+                continue
+            # A gesture of parts reports the part that fired: its place and its speed.
+            speed = float(m.speed[r, part.focus])
+            where_r = point(part._focus_points(m)[r])
+            out.append(Fire(self, t, int(m.user_ids[r]), where_r, 0.0 if math.isnan(speed) else speed, part=part.name))
         return out
+
+    def _part_at(self, m: Motion, row: int) -> Gesture | None:
+        """For a gesture made of parts: the part that made it fire for person ``row`` (its
+        position and speed are the firing's); None for the gesture itself."""
+        return None
 
     # -- composition ----------------------------------------------------------------------------
 

@@ -36,8 +36,24 @@ class Composite(Gesture):
         return self.parts[0]._focus_points(m)
 
 
+def _fired_part(parts: tuple[Gesture, ...], m: Motion, row: int, *, held_too: bool) -> Gesture | None:
+    """The part that rose at ``m`` for person ``row`` (else, with ``held_too``, one that is held),
+    the fastest first: the part a firing reports."""
+    risen = [p for p in parts if p.rise(m)[row]]
+    if not risen and held_too:
+        risen = [p for p in parts if p.held(m)[row]]
+    if not risen:
+        return None
+
+    def speed(p: Gesture) -> float:
+        v = float(m.speed[row, p.focus])
+        return -1.0 if math.isnan(v) else v
+
+    return max(risen, key=speed)  # the first of equals: max keeps the first
+
+
 class AllOf(Composite, operator="&"):
-    """Held while every part is held."""
+    """Held while every part is held (a firing is placed at the first part's focus joint)."""
 
     def _default_name(self) -> str:
         return "+".join(p.name for p in self.parts)
@@ -50,7 +66,11 @@ class AllOf(Composite, operator="&"):
 
 
 class AnyOf(Composite, operator="|"):
-    """Held while at least one part is held."""
+    """Held while at least one part is held: a raise of both hands at once fires once. A firing
+    reports the part that fired (its person, position and speed), not the first part's."""
+
+    def _part_at(self, m: Motion, row: int) -> Gesture | None:
+        return _fired_part(self.parts, m, row, held_too=True)
 
     def _default_name(self) -> str:
         return "|".join(p.name for p in self.parts)
