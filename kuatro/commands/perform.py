@@ -146,7 +146,9 @@ def build_views(
 
 
 class _Watcher:
-    """``--watch``: reload the script when it changes (checked at section boundaries)."""
+    """``--watch``: the script again when it has changed since the last look (the performance
+    looks twice a second and at each section boundary); None when unchanged or broken (a broken
+    edit is logged in one line and the running version plays on)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -392,7 +394,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--key", metavar="SECRET", help="with --listen: the installation key that registrations must carry (SPEC §9)")
     p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
     p.add_argument("--speakers", metavar="LAYOUT", help="with --audio: one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened")
-    p.add_argument("--watch", action="store_true", help="reload the piece script when it changes, at the next section boundary")
+    p.add_argument("--watch", action="store_true", help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running version")
     p.add_argument("--from-section", metavar="NAME", help="begin at this section (the simulated dancers begin where the plan puts it)")
     p.set_defaults(handler=run_perform)
     q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")

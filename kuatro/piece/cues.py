@@ -167,6 +167,22 @@ class CuePlayer:
                 del self.fades[name]
                 self._stop(name, t)
 
+    def adopt(self, section: Any, m: Motion) -> None:
+        """An edited script took over ``section`` mid-way: running loops take the new loop of
+        their name (from their next turn), the section's own new loops start, and those the
+        edit removed stop."""
+        loops = {a.voice: a for a in section.actions() if isinstance(a, Loop)}
+        own = {lp.voice for lp in section.loops}
+        for name, running in list(self.loops.items()):
+            if name in loops:
+                running.action = loops[name]
+            elif isinstance(running.fire.gesture, _SectionStart):
+                self._stop(name, m.t)
+        start = Fire(_SectionStart(section.name), m.t, None, None, 0.0)
+        for lp in section.loops:
+            if lp.voice in own and lp.voice not in self.loops:
+                self.trigger(start, lp, section.name)
+
     def end_performance(self, t: float) -> None:
         """The performance stops at ``t``: every held or looping note ends there at once."""
         for h in self.held:

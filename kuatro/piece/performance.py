@@ -31,6 +31,7 @@ from kuatro.piece.byhand import HandKeys
 from kuatro.piece.cues import CuePlayer
 from kuatro.piece.gestures import Fire, Motion, MotionTracker
 from kuatro.piece.listeners import Listener, Listeners
+from kuatro.piece.live_edit import changes, graft
 from kuatro.piece.near_misses import NearMisses
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play, Section
@@ -44,6 +45,8 @@ from kuatro.view import View
 from kuatro.viewhost import Show, ViewHost
 
 log = logging.getLogger("kuatro.perform")
+
+WATCH_S = 0.5  # --watch looks at the script this often (performance seconds) during a section
 
 __all__ = ["Listener", "Performance", "Status", "Trigger"]
 
@@ -120,6 +123,7 @@ class Performance:
             on_enter=self.cues.start_section, on_leave=self.cues.end_section,
         )  # fmt: skip
         self._fired: dict[int, int] = {}  # cue (by id) -> how many times it has fired
+        self._watched_at = 0.0
 
     # ------------------------------------------------------------------ what others read
 
@@ -262,6 +266,11 @@ class Performance:
             sections.enter(first, m)
         elif sections.section is not None:
             sections.transition(m, by_hand="n" in self.hand.now(m))
+        if self.reload is not None and sections.section is not None and t - self._watched_at >= WATCH_S - 1e-9:
+            self._watched_at = t
+            edited = self.reload()
+            if edited is not None:
+                self.live_edit(edited, m)
         section = sections.section
         if section is not None and not sections.ended:
             by_hand = self.hand.now(m)
@@ -302,6 +311,34 @@ class Performance:
         self.cues.forget_phrases()
         self._followers = piece.followers()
         self.status.planned_s = piece.planned_length_s
+
+    def live_edit(self, piece: Piece, m: Motion) -> None:
+        """``--watch`` gave an edited script in the middle of a section: its phrases, mappings,
+        loops and cue actions take over now; the section's gestures keep their state
+        (``kuatro.piece.live_edit``). Without the playing section the edit waits for the boundary."""
+        old_piece, old = self.piece, self.section
+        assert old is not None
+        names = [s.name for s in piece.sections]
+        if old.name not in names:
+            log.warning(
+                "--watch: section %r is gone from the edited script: it plays on, the edit applies at its end", old.name
+            )
+            self.sections.pending = piece
+            return
+        piece.reset()
+        new = piece.section(old.name)
+        what = changes(old_piece, piece, old, new)
+        graft(old, new, m)
+        off = {c.name for c in old_piece.all_controls() if not self.cues.enabled(c)}
+        self.sections.piece = piece
+        self.sections.section = new
+        self._reloaded(piece)
+        self.cues.disabled = {id(c) for c in piece.all_controls() if c.name in off}
+        self.cues.adopt(new, m)
+        self.sections.show(new)
+        said = "; ".join(what) or "nothing that plays changed"
+        log.info("--watch: %r now plays the edit (t=%.1f s): %s", new.name, m.t, said)
+        self._emit(m.t, "edit", section=new.name, changed=what)
 
     def _continuous(self, m: Motion, section: Section) -> None:
         """The piece's and the section's continuous mappings, and every ``follow`` of a play:

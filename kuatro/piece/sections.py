@@ -66,6 +66,8 @@ class Sections:
         self.section_start = 0.0
         self.played: list[tuple[str, float, str]] = []  # (section, entered at, how it ended)
         self.ended = ""
+        #: An edit that could not apply mid-section (its section is gone): for the boundary.
+        self.pending: Piece | None = None
 
     def enter(self, section: Section, m: Motion) -> None:
         """``section`` begins at ``m``: its tempo and marker, its mappings and gestures afresh."""
@@ -82,6 +84,14 @@ class Sections:
             c.reset()  # a section's mapping starts afresh each time it is active
         for g in section.gestures():
             g.prime(m)
+        index = self.show(section)
+        log.info("section %d/%d: %s (t=%.1f s)", index + 1, len(self.piece.sections), section.name, m.t)
+        self.emit(m.t, "section", section=section.name, index=index)
+        if self.on_enter is not None:
+            self.on_enter(section, m)
+
+    def show(self, section: Section) -> int:
+        """Put ``section`` in the status (its index, cues and ending); returns its index."""
         index = self.piece.sections.index(section)
         self.status.section, self.status.section_index = section.name, index
         self.status.cues = [
@@ -89,10 +99,7 @@ class Sections:
             for k, cue in enumerate(section.cues)
         ]
         self.status.until = describe_until(section)
-        log.info("section %d/%d: %s (t=%.1f s)", index + 1, len(self.piece.sections), section.name, m.t)
-        self.emit(m.t, "section", section=section.name, index=index)
-        if self.on_enter is not None:
-            self.on_enter(section, m)
+        return index
 
     def transition(self, m: Motion, *, by_hand: bool = False) -> None:
         """The section's transition, if it happens at ``m`` (``by_hand``: the ``n`` key)."""
@@ -137,7 +144,8 @@ class Sections:
 
     def _reloaded(self, nxt: Section) -> Section:
         assert self.reload is not None
-        piece = self.reload()
+        piece, self.pending = self.pending, None
+        piece = self.reload() or piece
         if piece is None:
             return nxt
         log.info("piece reloaded from %s", piece.path)
