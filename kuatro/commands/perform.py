@@ -30,6 +30,7 @@ from kuatro.piece.keys import key_source
 from kuatro.piece.loader import load_piece
 from kuatro.piece.performance import Performance
 from kuatro.piece.score import Piece
+from kuatro.piece.timeline import TimelineRecorder, draw_timeline
 from kuatro.registry import Plugins
 from kuatro.sensor import Sensor
 from kuatro.server.pipeline import Pipeline
@@ -185,6 +186,9 @@ def check_outputs(args: argparse.Namespace) -> None:
         output_file(args.midi_file, "--midi-file")
     if args.events:
         output_file(args.events, "--events")
+    if getattr(args, "timeline", None):
+        output_file(args.timeline, "--timeline")
+        require_module("matplotlib", "--timeline", "plot")
     if args.midi_port:
         require_module("rtmidi", "--midi-port", "midi")
     if args.audio:
@@ -251,6 +255,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         )  # fmt: skip
         display = display_for(performance, core, live=live, debug=args.debug)
         performance.subscribe(display)
+        timeline = TimelineRecorder() if getattr(args, "timeline", None) else None
+        if timeline is not None:
+            performance.subscribe(timeline)
         log.info(
             "performing %s (%s) — %s%s", piece.title, piece.path, source,
             f"; virtual clock, seed {args.seed}" if args.fast else "",
@@ -282,6 +289,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         log.info("%s: %.1f s of performance in %.1f s of wall time", piece.title, performance.status.t, time.perf_counter() - wall)
         # What played, in words, and where the music went: always said, whatever the log level.
         print(performance.summary)
+        if timeline is not None:
+            offset = piece.planned_starts.get(args.from_section, 0.0) if getattr(args, "from_section", None) else 0.0
+            print(f"timeline: {draw_timeline(performance.piece, timeline, args.timeline, offset_s=offset)}")
         for view in views:
             path = getattr(view, "file", None)
             if view.name == "midi" and path is not None and str(path) != temp_midi and Path(path).exists():
@@ -394,6 +404,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--key", metavar="SECRET", help="with --listen: the installation key that registrations must carry (SPEC §9)")
     p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
     p.add_argument("--speakers", metavar="LAYOUT", help="with --audio: one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened")
+    p.add_argument("--timeline", metavar="PATH.png", help="afterwards, draw the performance against its plan: the parts' moves, the planned and the actual section times, the triggers and the mappings' values (needs matplotlib: the plot extra)")
     p.add_argument("--watch", action="store_true", help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running version")
     p.add_argument("--from-section", metavar="NAME", help="begin at this section (the simulated dancers begin where the plan puts it)")
     p.set_defaults(handler=run_perform)

@@ -353,7 +353,11 @@ class Performance:
                 continue
             if ev.kind == "tempo":
                 self.clock.set_tempo(ev.level, at_s=m.t)
-            self.schedule.queue(ev)  # the views have it (the MIDI file, /kuatro/control); not the events file
+            self.schedule.queue(ev)  # the views have it (the MIDI file, /kuatro/control)
+            self._emit(
+                ev.t, "control", name=ev.name, kind=ev.kind, value=ev.value, level=round(c.follow.level, 4),
+                channel=ev.channel, **({"control": ev.control} if ev.control is not None else {}),
+            )  # fmt: skip
 
     def _status(self, t: float, m: Motion) -> None:
         s = self.status

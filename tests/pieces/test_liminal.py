@@ -58,7 +58,8 @@ def test_the_events_are_in_time_order(performance):
     events, _ = performance
     times = [e["t"] for e in events]
     assert times == sorted(times)
-    assert {e["event"] for e in events} == {"start", "section", "trigger", "transition", "note", "end"}
+    # "control": the mappings' changes (issue 22: the events file carries them too)
+    assert {e["event"] for e in events} == {"start", "section", "trigger", "transition", "note", "control", "end"}
 
 
 def test_triggers_from_the_left_hand_the_head_and_the_right_foot_in_every_section(performance):
