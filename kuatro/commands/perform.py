@@ -215,6 +215,8 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     if args.fast and args.listen and not args.sensor:
         raise ConfigError("--fast runs on a virtual clock and cannot wait for network clients (--listen); drop one")
     piece = load_piece(args.piece, plugins)
+    if getattr(args, "from_section", None):
+        args.from_section = piece.find_section(args.from_section).name  # II or 2 as well as the name
     clock: Clock = VirtualClock(0.0) if args.fast else RealClock()
     sensors, calibration, source = build_sensors(args, plugins, piece, clock)
     grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
@@ -406,7 +408,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--speakers", metavar="LAYOUT", help="with --audio: one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened")
     p.add_argument("--timeline", metavar="PATH.png", help="afterwards, draw the performance against its plan: the parts' moves, the planned and the actual section times, the triggers and the mappings' values (needs matplotlib: the plot extra)")
     p.add_argument("--watch", action="store_true", help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running version")
-    p.add_argument("--from-section", metavar="NAME", help="begin at this section (the simulated dancers begin where the plan puts it)")
+    p.add_argument("--from-section", metavar="NAME", help="begin at this section: its name, its number (2) or its numeral (II); the simulated dancers begin where the plan puts it")
     p.set_defaults(handler=run_perform)
     q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")
     q.set_defaults(handler=run_pieces)

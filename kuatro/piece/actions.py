@@ -43,6 +43,29 @@ from kuatro.piece.gestures import Fire, Gesture
 from kuatro.piece.play import Play
 from kuatro.piece.where import Where, caller
 
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = [
+    "Action",
+    "Call",
+    "Counted",
+    "Fade",
+    "Hold",
+    "Loop",
+    "Moment",
+    "Runtime",
+    "Stop",
+    "Switch",
+    "call",
+    "disable",
+    "enable",
+    "every",
+    "fade",
+    "hold",
+    "loop",
+    "nth",
+    "stop",
+]
+
 DEFAULT_HOLD_MAX_S = 600.0  # a held note that never hears its release still ends
 
 

@@ -56,6 +56,7 @@ from kuatro.piece.gestures import (
     PersonState,
     Still,
 )  # fmt: skip
+from kuatro.piece.gestures.checks import nonnegative
 from kuatro.piece.material import Humanized, Markov, OneOf
 from kuatro.piece.score import Piece, Play, Section, Transition, play, when
 from kuatro.piece.sources import Distance as _DistanceSource
@@ -109,12 +110,14 @@ humanized = Humanized
 def people_near(within: float, **options: Any) -> Gesture:
     """A person within ``within`` metres of the nearest other person (``joint=`` and
     ``hysteresis=`` as ``PeopleDistance``, and the common options)."""
+    nonnegative(within, "people_near(within)", caller(), unit="metres")
     return PeopleDistance(below=within, **options)
 
 
 def people_apart(beyond: float, **options: Any) -> Gesture:
     """A person farther than ``beyond`` metres from everyone else (``joint=`` and
     ``hysteresis=`` as ``PeopleDistance``, and the common options)."""
+    nonnegative(beyond, "people_apart(beyond)", caller(), unit="metres")
     return PeopleDistance(above=beyond, **options)
 
 

@@ -32,6 +32,9 @@ from kuatro.piece.sources import Source
 from kuatro.piece.where import Where, caller
 from kuatro.sound import ControlEvent
 
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = ["CURVES", "Control", "Follow", "control", "follow", "shape"]
+
 CURVES = ("linear", "exponential", "logarithmic", "s-curve")
 DEFAULT_RATE_HZ = 30.0
 TEMPO_STEP_BPM = 1.0  # a tempo mapping changes the tempo in whole beats per minute
@@ -57,7 +60,9 @@ def _curve(curve: Any, where: Where) -> float | str:
         if curve not in CURVES:
             from kuatro.piece.where import did_you_mean
 
-            raise where.error(f"curve is one of {', '.join(CURVES)} or an exponent, got {curve!r}{did_you_mean(curve, CURVES)}")
+            raise where.error(
+                f"curve is one of {', '.join(CURVES)} or an exponent, got {curve!r}{did_you_mean(curve, CURVES)}"
+            )
         return curve
     exponent = _number(curve, "curve", where)
     if exponent <= 0:
@@ -109,8 +114,10 @@ class Follow:
     ) -> None:
         self.where = where or caller()
         if not isinstance(source, Source):
-            hint = " (call it: e.g. height(\"HandRight\"))" if callable(source) else ""
-            raise self.where.error(f"source= takes a source such as height(...), distance(...), speed(...), got {source!r}{hint}")
+            hint = ' (call it: e.g. height("HandRight"))' if callable(source) else ""
+            raise self.where.error(
+                f"source= takes a source such as height(...), distance(...), speed(...), got {source!r}{hint}"
+            )
         self.source = source
         self.range = _pair(range, "range", self.where)
         self.to = _pair(to, "to", self.where)
@@ -194,7 +201,9 @@ class Control:
             raise self.where.error(
                 f"control() sends to exactly one of cc=, bend=, aftertouch=True, tempo=(low, high) or osc='name', got {chosen or 'none'}"
             )
-        self.kind = {"cc": "midi", "bend": "bend", "aftertouch": "aftertouch", "tempo": "tempo", "osc": "osc"}[chosen[0]]
+        self.kind = {"cc": "midi", "bend": "bend", "aftertouch": "aftertouch", "tempo": "tempo", "osc": "osc"}[
+            chosen[0]
+        ]
         if cc is not None and (isinstance(cc, bool) or not isinstance(cc, int) or not 0 <= cc <= 127):
             raise self.where.error(f"cc is a controller number 0..127, got {cc!r}")
         if bend is not None and not (_number(bend, "bend", self.where) > 0):
@@ -214,7 +223,9 @@ class Control:
         if isinstance(channel, bool) or not isinstance(channel, int) or not 0 <= channel <= 15:
             raise self.where.error(f"channel is 0..15, got {channel!r}")
         self.channel = channel
-        default = {"midi": f"cc{cc}", "bend": "pitch-bend", "aftertouch": "aftertouch", "tempo": "tempo"}.get(self.kind, osc)
+        default = {"midi": f"cc{cc}", "bend": "pitch-bend", "aftertouch": "aftertouch", "tempo": "tempo"}.get(
+            self.kind, osc
+        )
         self.name = name if name is not None else str(default)
         if not isinstance(self.name, str) or not self.name:
             raise self.where.error(f"a control's name is non-empty text, got {name!r}")

@@ -24,7 +24,7 @@ from kuatro.music.phrase import Phrase
 from kuatro.piece.actions import Call, Hold, Loop, Moment, as_action
 from kuatro.piece.controls import Control
 from kuatro.piece.gestures import Fire, Motion
-from kuatro.piece.material import realise
+from kuatro.piece.material import Markov, realise
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play
 from kuatro.piece.status import Status, Trigger
@@ -264,6 +264,8 @@ class CuePlayer:
         if semitones:
             phrase = phrase.transpose(semitones)
         name = phrase.name or action.phrase_name
+        if _generic(action.phrase, phrase):  # markov(...) written in the cue: say where
+            name = f"{phrase.name} (line {action.phrase.where.line})"
         events = self.clock.schedule(
             phrase, fire.t if at is None else at, velocity_scale=scale, channel=action.channel, position=fire.position,
             source=f"{section}/{fire.name}/{name}", quantise=action.quantise if quantise == "play" else quantise,
@@ -334,7 +336,7 @@ class CuePlayer:
                 self._named[name] = value if value.name == name else value.named(name)
             return self._named[name]
         p = realise(value, self.rng, self.lookup)
-        return p if p.name else p.named(name)
+        return p if p.name and not _generic(value, p) else p.named(name)
 
     def _shape(self, ev: NoteEvent, voice: str) -> NoteEvent | None:
         """A note of a voice that fades: quieter the later it starts; None once faded out."""
@@ -373,6 +375,12 @@ class CuePlayer:
         self.schedule.drop_voice(name)
         for ev, voice in self.schedule.sounding_now(t, name):
             self.schedule.release(ev, t, voice)
+
+
+def _generic(material: Any, phrase: Phrase) -> bool:
+    """Whether ``phrase`` carries only its material's default name (``markov`` for every
+    ``markov(...)`` not given a ``name=``): the log and the events then name it better."""
+    return isinstance(material, Markov) and material.name == "markov" and phrase.name == "markov"
 
 
 class _SectionStart:

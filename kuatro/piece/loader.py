@@ -88,10 +88,10 @@ def load_piece_file(path: Path) -> Piece:
     except TypeError as e:
         hint = _keyword_hint(e, module.__dict__)
         if hint:
-            raise PieceError(f"{_script_line(e, filename)}: TypeError: {hint}") from e
-        raise PieceError(f"{_script_line(e, filename)}: {type(e).__name__}: {e}") from e
+            raise PieceError(f"{_script_line(e, filename)}: {hint}") from e
+        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
     except Exception as e:
-        raise PieceError(f"{_script_line(e, filename)}: {type(e).__name__}: {e}") from e
+        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
     finally:
         sys.modules.pop(name, None)
     piece = module.__dict__.get("piece")
@@ -102,6 +102,20 @@ def load_piece_file(path: Path) -> Piece:
     for warning in piece.warnings:
         log.warning("%s", warning)
     return piece
+
+
+# Errors whose message is the whole story (the choreography's and the music's checks raise
+# them with a sentence for the composer): said without their class name, like a PieceError.
+_PLAIN = (ValueError, TypeError)
+
+
+def _what(error: Exception) -> str:
+    """An exception in a composer's words: the message alone for ``ValueError``/``TypeError``
+    (one style for every mistake), the class too for the rest (``NameError: name 'x' is not
+    defined`` says what kind of slip it was)."""
+    if isinstance(error, _PLAIN) and str(error):
+        return str(error)
+    return f"{type(error).__name__}: {error}"
 
 
 _UNEXPECTED = re.compile(r"^([\w.]+)\(\) got an unexpected keyword argument '(\w+)'")

@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from kuatro.clock import Clock
-from kuatro.errors import PieceError
 from kuatro.music.clock import MusicalClock
 from kuatro.piece.byhand import HandKeys
 from kuatro.piece.cues import CuePlayer
@@ -38,7 +37,6 @@ from kuatro.piece.score import Piece, Play, Section
 from kuatro.piece.sections import Sections
 from kuatro.piece.status import Status, Trigger
 from kuatro.piece.summary import summarise
-from kuatro.piece.where import did_you_mean
 from kuatro.scene import SceneFrame
 from kuatro.sound import ControlEvent
 from kuatro.view import View
@@ -83,12 +81,8 @@ class Performance:
     ) -> None:
         self.piece = piece
         if from_section is not None:
-            names = [s.name for s in piece.sections]
-            if from_section not in names:
-                raise PieceError(
-                    f"--from-section {from_section!r}: no such section{did_you_mean(from_section, names)} "
-                    f"(sections: {', '.join(names)})"
-                )
+            # A name, a number (2) or the numeral a name begins with (II): the full name from here on.
+            from_section = piece.find_section(from_section).name
         self.from_section = from_section
         self.keys = keys
         piece.reset()  # a piece object may be performed more than once in a process
@@ -285,7 +279,7 @@ class Performance:
                     self.cues.fire_cue(fire, cue.actions, count, section.name)
             self.cues.update(m)
             self._continuous(m, section)
-            self.near_misses.update(section.gestures(), m, self.status.near)
+            self.near_misses.update(section.gestures(), m, self.status.near, section.name)
         self.schedule.deliver(t)
         self.host.update(frame if frame.t == t else _at(frame, t))
         self.host.tick(t)

@@ -10,6 +10,9 @@ from kuatro.music.clock import velocity_from_speed
 from kuatro.piece.controls import Follow
 from kuatro.piece.where import Where, caller, did_you_mean
 
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = ["Play"]
+
 _GRID_WORDS = ("beat", "bar")
 
 

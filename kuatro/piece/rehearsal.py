@@ -24,6 +24,9 @@ from typing import Any, Protocol
 from kuatro.piece.where import Where, did_you_mean
 
 SETTLE_S = 1.5  # after a section's last move: for its transition gesture to be held and seen
+# The simulated dancers are watched by sensors on a circle this far round the stage centre
+# (``kuatro perform``'s simulated scene): a walk beyond it leaves every sensor's view.
+STAGE_RADIUS_M = 3.0
 TURN_S = 1.0  # a walk turns the dancer towards its target first
 
 
@@ -64,6 +67,29 @@ class PlannedSection(Protocol):
 
     name: str
     until: Ending | None
+
+
+def check_reach(parts: Iterable[Any], where: Where, radius_m: float = STAGE_RADIUS_M) -> None:
+    """Every walk of the choreography stays on the simulated stage (within ``radius_m`` of its
+    centre), so that the sensors see it and the plan is not pushed back by a long walk.
+
+    :raises PieceError: at ``where``, naming the walk, how far it goes and how long it takes.
+    """
+    for k, part in enumerate(parts):
+        moves = [*getattr(part, "moves", ()), *getattr(part, "pending", ())]
+        for m in moves:
+            point = getattr(m, "point", None)
+            if point is None or not getattr(m, "moves_the_body", False):
+                continue
+            far = math.hypot(float(point[0]), float(point[1]))
+            if far > radius_m + 1e-9:
+                speed = max(float(getattr(m, "speed", 1.0)), 1e-3)
+                who = f"part {k} of the choreography" if k else "the choreography"
+                raise where.error(
+                    f"{who}: walk_to(({point[0]:g}, {point[1]:g})) goes {far:.1f} m from the stage centre, beyond the "
+                    f"simulated stage ({radius_m:g} m round it, where the sensors stand); at {speed:g} m/s the walk "
+                    f"alone takes {far / speed:.0f} s"
+                )
 
 
 @dataclass(frozen=True)

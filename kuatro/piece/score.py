@@ -28,8 +28,11 @@ from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture
 from kuatro.piece.material import Material
 from kuatro.piece.play import Play, _check_grid
-from kuatro.piece.rehearsal import plan
+from kuatro.piece.rehearsal import check_reach, plan
 from kuatro.piece.where import Where, caller, did_you_mean
+
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = ["Cue", "Piece", "Play", "Section", "Transition", "play", "score_warnings", "when"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,7 +68,12 @@ class Transition:
             raise self.where.error("a transition needs a gesture or a timeout_s (or both)")
         if isinstance(after_s, bool) or not (isinstance(after_s, (int, float)) and after_s >= 0):
             raise self.where.error(f"after_s is seconds, zero or more, got {after_s!r}")
-        if timeout_s is not None and not (not isinstance(timeout_s, bool) and isinstance(timeout_s, (int, float)) and timeout_s > 0 and timeout_s >= after_s):
+        if timeout_s is not None and not (
+            not isinstance(timeout_s, bool)
+            and isinstance(timeout_s, (int, float))
+            and timeout_s > 0
+            and timeout_s >= after_s
+        ):
             raise self.where.error(f"timeout_s is seconds, more than zero and not before after_s, got {timeout_s!r}")
         self.gesture = gesture
         self.after_s = float(after_s)
@@ -111,7 +119,9 @@ class Section:
         if until is not None and not isinstance(until, Transition):
             raise self.where.error(f"section {name!r}: until= takes a Transition or a gesture, got {until!r}")
         self.until = until
-        if tempo is not None and (isinstance(tempo, bool) or not (isinstance(tempo, (int, float)) and 10 <= tempo <= 400)):
+        if tempo is not None and (
+            isinstance(tempo, bool) or not (isinstance(tempo, (int, float)) and 10 <= tempo <= 400)
+        ):
             raise self.where.error(f"section {name!r}: tempo is beats per minute (10..400), got {tempo!r}")
         self.tempo = None if tempo is None else float(tempo)
         self.notes = notes
@@ -121,7 +131,11 @@ class Section:
         actions watch (``loop(until=...)``), once each."""
         out: list[Gesture] = []
         watched = [g for a in self.actions() for g in a.gestures()]
-        for g in [c.gesture for c in self.cues] + ([self.until.gesture] if self.until and self.until.gesture else []) + watched:
+        for g in (
+            [c.gesture for c in self.cues]
+            + ([self.until.gesture] if self.until and self.until.gesture else [])
+            + watched
+        ):
             if all(g is not o for o in out):
                 out.append(g)
         return out
@@ -252,7 +266,9 @@ class Piece:
         _check_grid(quantise, self.where)
         if not (isinstance(beats_per_bar, (int, float)) and beats_per_bar > 0):
             raise self.where.error(f"beats_per_bar is a positive number, got {beats_per_bar!r}")
-        if program is not None and (isinstance(program, bool) or not (isinstance(program, int) and 0 <= program <= 127)):
+        if program is not None and (
+            isinstance(program, bool) or not (isinstance(program, int) and 0 <= program <= 127)
+        ):
             raise self.where.error(f"program is a General MIDI program number 0..127, got {program!r}")
         self.programs: dict[int, int] = {}
         for ch, prog in dict(programs or {}).items():
@@ -262,6 +278,7 @@ class Piece:
         self.controls = _controls(controls, self.where)
         _check_actions(sections, self.controls)
         self.choreographies = _parts(choreography, self.where)
+        check_reach(self.choreographies, self.where)
         self.title = title
         self.sections = sections
         self.choreography = self.choreographies[0] if len(self.choreographies) == 1 else (self.choreographies or None)
@@ -274,7 +291,9 @@ class Piece:
             the_plan = plan(sections, self.next_section, self.choreographies, self.where)
             self.planned_starts = the_plan.starts
             self.planned_end_s = the_plan.end_s
-            self.choreographies = [c.resolved(self.planned_starts) if hasattr(c, "resolved") else c for c in self.choreographies]
+            self.choreographies = [
+                c.resolved(self.planned_starts) if hasattr(c, "resolved") else c for c in self.choreographies
+            ]
             if len(self.choreographies) == 1:
                 self.choreography = self.choreographies[0]
             else:
@@ -296,6 +315,24 @@ class Piece:
             if s.name == name:
                 return s
         raise KeyError(name)
+
+    def find_section(self, spec: str, what: str = "--from-section") -> Section:
+        """The section ``spec`` names: its full name, its number from 1 (``"2"``), or the
+        numeral its name begins with (``"II"`` for ``"II. Memory"``), case aside.
+
+        :raises PieceError: no section, or more than one, answers to ``spec``.
+        """
+        names = [s.name for s in self.sections]
+        text = str(spec).strip()
+        if text in names:
+            return self.section(text)
+        if text.isdigit() and 1 <= int(text) <= len(self.sections):
+            return self.sections[int(text) - 1]
+        lead = [s for s in self.sections if _leading_word(s.name).lower() == text.lower().rstrip(".")]
+        if len(lead) == 1:
+            return lead[0]
+        listed = ", ".join(f"{k + 1}: {n}" for k, n in enumerate(names))
+        raise PieceError(f"{what} {spec!r}: no such section{did_you_mean(text, names)} (sections: {listed})")
 
     def next_section(self, current: Section) -> Section | None:
         """Where ``current``'s transition leads: its ``to``, else the following section, else
@@ -370,6 +407,12 @@ class Piece:
         return f"<Piece {self.title!r}: {', '.join(s.name for s in self.sections)}>"
 
 
+def _leading_word(name: str) -> str:
+    """The first word of a section's name without its full stop (``"II"`` of ``"II. Memory"``)."""
+    first = name.split()[0] if name.split() else name
+    return first.rstrip(".")
+
+
 def _check_actions(sections: Sequence[Section], piece_controls: Sequence[Control]) -> None:
     """What ``stop``/``fade`` name must be a voice of the piece (a loop's, a hold's or a play's
     name), and what ``enable``/``disable`` switch must be one of its mappings."""
@@ -387,9 +430,13 @@ def _check_actions(sections: Sequence[Section], piece_controls: Sequence[Control
                     )
             for m in a.mappings():
                 if isinstance(m, str) and m not in names:
-                    raise a.where.error(f"no mapping is called {m!r}{did_you_mean(m, names)} (mappings: {', '.join(names) or 'none'})")
+                    raise a.where.error(
+                        f"no mapping is called {m!r}{did_you_mean(m, names)} (mappings: {', '.join(names) or 'none'})"
+                    )
                 if isinstance(m, Control) and all(m is not c for c in controls):
-                    raise a.where.error(f"{m.name!r} is not one of the piece's mappings: give it to Piece(controls=...) or a Section's controls=")
+                    raise a.where.error(
+                        f"{m.name!r} is not one of the piece's mappings: give it to Piece(controls=...) or a Section's controls="
+                    )
 
 
 def _parts(choreography: Any, where: Where) -> list[Any]:

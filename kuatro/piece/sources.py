@@ -29,6 +29,26 @@ from kuatro.piece.gestures.motion import Motion
 from kuatro.piece.where import Where, caller
 from kuatro.skeleton import JOINT_INDEX, HandState
 
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = [
+    "Contraction",
+    "Distance",
+    "HandStateSource",
+    "Point",
+    "Position",
+    "QuantityOfMotion",
+    "Source",
+    "Speed",
+    "contraction",
+    "hand_closure",
+    "height",
+    "joint",
+    "person",
+    "position",
+    "quantity_of_motion",
+    "speed",
+]
+
 AXES = {"x": 0, "y": 1, "z": 2}
 # The extremities whose spread from the spine says how open a body is (contraction index).
 _EXTREMITIES = np.array([JOINT_INDEX[j] for j in ("Head", "HandLeft", "HandRight", "FootLeft", "FootRight")])

@@ -10,6 +10,9 @@ from pathlib import Path
 
 from kuatro.errors import PieceError
 
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = ["Where", "caller", "did_you_mean"]
+
 _PACKAGE_DIR = str(Path(__file__).resolve().parent) + os.sep
 
 

@@ -14,6 +14,9 @@ import numpy as np
 
 from kuatro.piece.where import Where, caller
 
+# What `from ... import *` gives: the names a composer uses, not this module's imports.
+__all__ = ["Box", "Cylinder", "Zone"]
+
 
 def _finite(values: Sequence[float], what: str, where: Where) -> tuple[float, ...]:
     try:
@@ -52,7 +55,9 @@ class Box(Zone):
         lo = np.array(_finite(low, "Box corners", self.where))
         hi = np.array(_finite(high, "Box corners", self.where))
         if np.any(hi <= lo):
-            raise self.where.error(f"bad zone: Box high corner {tuple(high)} must exceed low corner {tuple(low)} on every axis")
+            raise self.where.error(
+                f"bad zone: Box high corner {tuple(high)} must exceed low corner {tuple(low)} on every axis"
+            )
         self.low, self.high = lo, hi
         self.centre = (lo + hi) / 2
         self.half = (hi - lo) / 2

@@ -54,8 +54,18 @@ def test_without_a_port_or_file_the_midi_goes_to_the_data_directory_named_after_
 
 
 def test_from_section_with_an_unknown_name_is_one_line(capsys):
-    assert main(["--no-entry-points", "perform", "duet", "--fast", "--from-section", "IV"]) == 2
-    assert "--from-section 'IV': no such section" in capsys.readouterr().err
+    # "IV" now names "IV. Close" (issue 22): a section the duet does not have is refused
+    assert main(["--no-entry-points", "perform", "duet", "--fast", "--from-section", "VI"]) == 2
+    assert "--from-section 'VI': no such section" in capsys.readouterr().err
+
+
+def test_from_section_takes_the_numeral_or_the_number():
+    from kuatro.piece.loader import load_piece
+    from kuatro.registry import load_plugins
+
+    piece = load_piece("duet", load_plugins(entry_points=False))
+    assert piece.find_section("IV").name == piece.find_section("4").name == piece.find_section("IV. Close").name == "IV. Close"
+    assert piece.find_section("ii").name == "II. Apart"
 
 
 def test_the_live_display_shows_the_stage_near_misses_and_keys(tmp_path):
