@@ -221,7 +221,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     sensors, calibration, source = build_sensors(args, plugins, piece, clock)
     grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
     # Live re-calibration stays a server feature: a rehearsal must not rewrite the room's file.
-    core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate=False, **grace)
+    core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **grace)
     network = (
         FusionServer(core, host_port(args.listen, "--listen", listen=True), clock=clock, hook=plugins.pm.hook,
                      key=installation_key(getattr(args, "key", None)) or (inst.key if inst is not None else None))
