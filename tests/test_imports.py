@@ -48,10 +48,6 @@ EXCEPTIONS: dict[tuple[str, str], str] = {
 # Being removed by the split of the performance (issue 16, "the performance in parts", the
 # piece package's own work): its cycles and its use of the simulator. The checks below are
 # strict xfails, so that they fail, and are to be unmarked, once that work is merged.
-PIECE_SPLIT = (
-    "kuatro.piece's own cycles (score <-> rehearsal, gestures.base <-> gestures.firing) and its "
-    "import of kuatro.sim are removed by the split of the performance (issue 16, the piece package's part)"
-)
 # Being removed by the re-layout of the core (issue 16, the core's part): kuatro.fusion.core
 # imports kuatro.server.trust (the server is above the core), and kuatro.support.config imports
 # kuatro.fusion.smoothing (the helpers are below the core).
@@ -311,7 +307,6 @@ def test_no_import_cycles_counting_late_and_type_checking_imports() -> None:
     assert not found, f"import cycles (counting imports inside functions and for type checking): {found}"
 
 
-@pytest.mark.xfail(strict=True, reason=PIECE_SPLIT)
 def test_no_import_cycles_in_the_piece_package() -> None:
     found = [sorted(c) for c in cycles(graph(module_level_only=False)) if _in_piece(c)]
     assert not found, f"import cycles in kuatro.piece: {found}"
@@ -333,7 +328,6 @@ def test_no_cycles_among_packages_but_the_one_the_core_layout_removes() -> None:
     assert not found, f"packages that import each other: {found}"
 
 
-@pytest.mark.xfail(strict=True, reason=PIECE_SPLIT)
 def test_the_piece_package_imports_nothing_from_the_simulator() -> None:
     """What a composer's runtime runs on does not depend on the simulator (the piece defines what
     it needs of a dancer, e.g. a protocol for ``in_section``)."""

@@ -88,7 +88,7 @@ def load_piece_file(path: Path) -> Piece:
     except TypeError as e:
         hint = _keyword_hint(e, module.__dict__)
         if hint:
-            raise PieceError(f"{_script_line(e, filename)}: {hint}") from e
+            raise PieceError(f"{_script_line(e, filename)}: TypeError: {hint}") from e
         raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
     except Exception as e:
         raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
@@ -106,13 +106,13 @@ def load_piece_file(path: Path) -> Piece:
 
 # Errors whose message is the whole story (the choreography's and the music's checks raise
 # them with a sentence for the composer): said without their class name, like a PieceError.
-_PLAIN = (ValueError, TypeError)
+_PLAIN = (ValueError,)
 
 
 def _what(error: Exception) -> str:
-    """An exception in a composer's words: the message alone for ``ValueError``/``TypeError``
-    (one style for every mistake), the class too for the rest (``NameError: name 'x' is not
-    defined`` says what kind of slip it was)."""
+    """An exception in a composer's words: the message alone for a ``ValueError`` (the checks'
+    sentences read like every other mistake), the class too for the rest (``NameError: name 'x'
+    is not defined``, ``TypeError: ...`` say what kind of slip it was)."""
     if isinstance(error, _PLAIN) and str(error):
         return str(error)
     return f"{type(error).__name__}: {error}"
