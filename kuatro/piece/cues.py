@@ -223,12 +223,19 @@ class CuePlayer:
     def stop(self, name: str, fire: Fire) -> None:
         log.info("stop %r (t=%.1f s)", name, fire.t)
         self._stop(name, fire.t)
+        self._action(fire, f"stop {name}")
 
     def fade(self, name: str, seconds: float, fire: Fire) -> None:
         log.info("fade %r over %g s (t=%.1f s)", name, seconds, fire.t)
         self.fades[name] = _Fading(fire.t, seconds)
+        self._action(fire, f"fade {name} {seconds:g} s")
 
-    def set_enabled(self, mapping: Control | str, on: bool) -> None:
+    def _action(self, fire: Fire, what: str) -> None:
+        """A cue's action that plays nothing itself, in the events (``action``)."""
+        marks: dict[str, Any] = {"by_hand": True} if fire.by_hand else {}
+        self.emit(fire.t, "action", section=self.section, gesture=fire.name, action=what, person=fire.user_id, **marks)
+
+    def set_enabled(self, mapping: Control | str, on: bool, fire: Fire | None = None) -> None:
         controls = self.piece.all_controls()
         chosen = [c for c in controls if c is mapping or (isinstance(mapping, str) and c.name == mapping)]
         for c in chosen:
@@ -236,7 +243,10 @@ class CuePlayer:
                 self.disabled.discard(id(c))
             else:
                 self.disabled.add(id(c))
-        log.info("mapping %s %s", ", ".join(repr(c.name) for c in chosen) or repr(mapping), "on" if on else "off")
+        names = ", ".join(c.name for c in chosen) or str(mapping)
+        log.info("mapping %s %s", names, "on" if on else "off")
+        if fire is not None:
+            self._action(fire, f"{'enable' if on else 'disable'} {names}")
 
     def call(self, action: Call, fire: Fire) -> None:
         closeness = getattr(fire.gesture, "closeness", None)

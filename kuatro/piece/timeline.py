@@ -32,7 +32,7 @@ class TimelineRecorder:
     def __call__(self, t: float, event: str, fields: dict[str, Any]) -> None:
         if event == "section":
             self.sections.append((t, fields["section"]))
-        elif event == "trigger":
+        elif event in ("trigger", "action"):  # what a cue did: a phrase, or a stop, fade, switch
             self.triggers.append((t, fields["section"], fields["gesture"], fields.get("person")))
         elif event == "control":
             self.controls.setdefault(fields["name"], []).append((t, float(fields["level"])))
