@@ -1,4 +1,4 @@
-"""examples/tides.py, the composer's language of issue 22 in one piece: a drone held as long as
+"""examples/tides_piece.py, the composer's language of issue 22 in one piece: a drone held as long as
 the arms stay up, a Euclidean ostinato in D dorian through a section (faded out by a gesture),
 and a cadence on every third kick."""
 
@@ -13,7 +13,7 @@ from kuatro.cli import main
 from kuatro.music.scales import scale
 from kuatro.piece.events import read_events
 
-TIDES = Path(__file__).resolve().parents[2] / "examples" / "tides.py"
+TIDES = Path(__file__).resolve().parents[2] / "examples" / "tides_piece.py"
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,8 @@
 A held drone that lasts as long as the arms stay up, a Euclidean ostinato in D dorian that runs
 through the second section, and a cadence that answers every third kick.
 
-    kuatro perform examples/tides.py --fast --timeline tides.png --midi-file tides.mid
-    kuatro perform examples/tides.py --watch          # edit the phrases while it plays
+    kuatro perform examples/tides_piece.py --fast --timeline tides.png --midi-file tides.mid
+    kuatro perform examples/tides_piece.py --watch          # edit the phrases while it plays
 """
 
 from kuatro.piece.api import *  # noqa: F403
