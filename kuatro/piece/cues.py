@@ -57,6 +57,11 @@ class _Looping:
     first: bool = True
     last_start: float = 0.0  # the latest turn queued: when it starts, and its notes
     last_notes: list[NoteEvent] = field(default_factory=list)
+    # An endless note pattern plays on from where it was, a bar a turn: its stream, the beat of
+    # the stream the next turn starts at, and the event that crossed into the next bar.
+    stream: Any = None
+    base_beats: float = 0.0
+    carry: Any = None
 
 
 @dataclass
@@ -265,11 +270,14 @@ class CuePlayer:
     # ------------------------------------------------------------------ notes
 
     def _play(self, fire: Fire, action: Play, section: str, *, hold_s: float | None = None, at: float | None = None,
-              quantise: Any = "play", voice: str | None = None) -> tuple[list[NoteEvent], Phrase]:  # fmt: skip
-        """Queue ``action``'s phrase for ``fire`` (at ``at`` instead of the firing's time, on
-        ``quantise`` instead of the play's grid); returns its notes and the phrase realised."""
+              quantise: Any = "play", voice: str | None = None, phrase: Phrase | None = None,
+              ) -> tuple[list[NoteEvent], Phrase]:  # fmt: skip
+        """Queue ``action``'s phrase (or ``phrase``, already made) for ``fire`` (at ``at`` instead
+        of the firing's time, on ``quantise`` instead of the play's grid); returns its notes and
+        the phrase realised."""
         scale = action.velocity_scale(fire.speed_m_s)
-        phrase = realise(action.phrase, self.rng, self.lookup)
+        if phrase is None:
+            phrase = realise(action.phrase, self.rng, self.lookup)
         semitones = action.semitones()
         if semitones:
             phrase = phrase.transpose(semitones)
@@ -322,10 +330,14 @@ class CuePlayer:
         if grid == "default":
             grid = self.clock.quantise_default
         start = self.clock.quantise(lp.next_at, grid) if grid is not None else lp.next_at
+        made = self._next_bar(lp) if _endless(self._material(action.play)) else None
+        if made is not None and not made.notes and lp.stream is None:
+            del self.loops[name]  # an endless pattern that ran dry
+            return
         if lp.first:
-            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid)
+            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid, phrase=made)
         else:
-            notes, phrase = self._play(lp.fire, action.play, lp.section, at=start, quantise=None)
+            notes, phrase = self._play(lp.fire, action.play, lp.section, at=start, quantise=None, phrase=made)
         lp.last_start, lp.last_notes = start, notes
         lp.first = False
         lp.turns += 1
@@ -336,6 +348,33 @@ class CuePlayer:
             del self.loops[name]
             return
         lp.next_at = start + length
+
+    def _material(self, action: Play) -> Any:
+        return self.piece.phrases.get(action.phrase) if isinstance(action.phrase, str) else action.phrase
+
+    def _next_bar(self, lp: _Looping) -> Phrase:
+        """The next bar of an endless note pattern (``kuatro.music.patterns``' protocol: events
+        with ``onset_beats`` from the stream's start and ``notes()``), from where the last turn
+        left it; an event that starts in a bar belongs to it (it may sound into the next)."""
+        material = self._material(lp.action.play)
+        if lp.stream is None and lp.turns == 0:
+            lp.stream = material.stream(self.rng)
+        bar = self.clock.beats_per_bar
+        start, end = lp.base_beats, lp.base_beats + bar
+        notes = []
+        while lp.stream is not None:
+            ev, lp.carry = lp.carry, None
+            if ev is None:
+                ev = next(lp.stream, None)
+            if ev is None:
+                lp.stream = None  # it ended after all
+                break
+            if ev.onset_beats >= end - 1e-9:
+                lp.carry = ev
+                break
+            notes += [n._replace(onset_beats=n.onset_beats - start) for n in ev.notes()]
+        lp.base_beats = end
+        return Phrase(notes, bar, getattr(material, "name", "") or lp.action.voice)
 
     def lookup(self, name: str) -> Phrase:
         """The phrase the score names ``name`` (material realised now)."""
@@ -385,6 +424,12 @@ class CuePlayer:
         self.schedule.drop_voice(name)
         for ev, voice in self.schedule.sounding_now(t, name):
             self.schedule.release(ev, t, voice)
+
+
+def _endless(material: Any) -> bool:
+    """A note pattern whose stream never ends (``kuatro.music.patterns.NotePattern``): a loop
+    plays it on, a bar a turn, instead of restarting it."""
+    return hasattr(material, "stream") and hasattr(material, "phrase") and getattr(material, "finite", True) is False
 
 
 def _generic(material: Any, phrase: Phrase) -> bool:

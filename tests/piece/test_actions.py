@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import mido
+import numpy as np
 import pytest
 
 from kuatro.clock import VirtualClock
@@ -205,3 +206,22 @@ def test_any_of_reports_the_part_that_fired_and_a_two_hand_raise_fires_once() ->
     triggers = [f for _, e, f in events if e == "trigger"]
     assert len(triggers) == 2  # the right hand alone, then both hands at once: once
     assert triggers[0]["part"] == "right" and triggers[0]["position"][0] > 0.2  # where the right hand is
+
+
+def test_a_loop_plays_an_endless_pattern_on_a_bar_a_turn_without_restarting() -> None:
+    from kuatro.piece.api import notes, walk
+
+    drift = notes(pitch=walk(60, step=1, low=48, high=72), duration=1.0, name="drift")  # endless: one note a beat
+    piece = Piece(title="Drift", tempo=120, beats_per_bar=4, phrases={"drift": drift},
+                  sections=[Section("one", loop("drift", dynamics=1.0), until=Transition(timeout_s=6.0)), Section("two")])  # fmt: skip
+    rec = Recorder()
+    events, _ = run(piece, frames(8.0), views=[rec])
+    played = [e for e in rec.played if isinstance(e, NoteEvent)]
+    t0 = 1 / HZ
+    assert [round(n.t - t0, 3) for n in played] == [
+        round(0.5 * k, 3) for k in range(12)
+    ]  # 3 bars of 4 beats, end to end
+    # One walk, not restarted at each bar: the stream's first twelve events under the seed (0).
+    stream = drift.stream(np.random.default_rng(0))
+    assert [n.pitch for n in played] == [next(stream).pitch for _ in range(12)]
+    assert [f["phrase"] for _, e, f in events if e == "trigger"] == ["drift"]
