@@ -1,8 +1,9 @@
 """*Duet* — for two dancers, a string pad and a solo voice.
 
 The space between the dancers is the timbre: their distance opens and closes the pad's
-brightness (MIDI CC 74, "brightness" in General MIDI synths). The second dancer's right hand is
-the solo voice's pitch: raised, it bends the note up; lowered, down. Four sections: the
+brightness (MIDI CC 74, for synths that map it: General MIDI ones ignore it). The second
+dancer's right hand is the solo voice's pitch: raised, it bends the note up; lowered, down. In
+the second section the voice is held: it sounds as long as the first dancer keeps her hand up. Four sections: the
 dancers meet, part, reach, and close again; each ends on their own gesture (or a time limit).
 
 Dancer 0 (``person(0)``, ``who=0``) travels; dancer 1 stays near the centre and sings with her
@@ -44,7 +45,7 @@ piece = Piece(
     sections=[
         Section("I. Meeting", when(first_rises, play("pad", dynamics=breath)), when(kicks, play("call", channel=1)),
                 until=Transition(apart, after_s=6, timeout_s=30), controls=[brightness]),
-        Section("II. Apart", when(first_rises, play("voice", channel=1, dynamics=1.0)),
+        Section("II. Apart", when(first_rises, hold("voice", channel=1, dynamics=1.0)),
                 until=Transition(both_reach, after_s=4, timeout_s=30), controls=[brightness, bend]),
         Section("III. Reach", when(first_rises, play("pad", transpose=follow(height("HandRight", who=1), range=(0.9, 2.1), to=(-5, 7)))),
                 until=Transition(together, after_s=4, timeout_s=30), controls=[bend], tempo=60),
@@ -56,7 +57,7 @@ piece = Piece(
             walk_to(MEET, at=0.0, speed=0.8, face_deg=180),
             raise_hand("left", at=in_section("I. Meeting", 2.0), hold=1.0), kick("right", at=in_section("I. Meeting", 5.0)),
             walk_to(FAR, at=in_section("I. Meeting", 7.0), speed=0.7),
-            raise_hand("left", at=in_section("II. Apart", 1.0), hold=1.0),
+            raise_hand("left", at=in_section("II. Apart", 1.0), hold=3.0),  # the voice sounds while it is up
             walk_to(AWAY, at=in_section("II. Apart", 3.0), speed=0.4),
             raise_hand("left", at=in_section("III. Reach", 1.0), hold=1.0),
             walk_to(CLOSE, at=in_section("III. Reach", 6.0), speed=0.6),
