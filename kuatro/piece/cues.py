@@ -200,6 +200,15 @@ class CuePlayer:
         """The piece was reloaded: names may now mean other phrases."""
         self._named.clear()
 
+    def lasting(self) -> list[str]:
+        """What sounds on between frames, for the display: ``drone (held)``, ``ostinato (loop,
+        fading)``, or a mapping switched off."""
+        out = [f"{h.action.voice} (held)" for h in self.held]
+        for name in self.loops:
+            out.append(f"{name} (loop{', fading' if name in self.fades else ''})")
+        out += [f"{c.name} (off)" for c in self.piece.all_controls() if id(c) in self.disabled]
+        return list(dict.fromkeys(out))
+
     def enabled(self, control: Control) -> bool:
         return id(control) not in self.disabled
 

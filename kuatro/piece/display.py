@@ -4,7 +4,8 @@ a terminal.
 The live display, top to bottom: the piece, the section (``k/n``) and how long it has played,
 the time against the piece's planned length with a progress bar, the people, notes and tempo,
 the sensors and their rates, the section's cues numbered as the keys that fire them (``1`` fires
-cue 1; ``n`` its transition), the mappings' values, the last triggers (oldest first, as on the
+cue 1; ``n`` its transition), what lasts (held notes, loops, mappings switched off), the
+mappings' values, the last triggers (oldest first, as on the
 monitor page), the stage seen from above and from the front, and under ``--debug`` how close
 each gesture is to holding. It fits the terminal: when rows run short the stick figures drop out
 first, then the oldest triggers and gestures. Log lines print above it and are never
@@ -100,6 +101,8 @@ class LiveDisplay:
         if s.section:
             cues = "  ".join(f"[{c.key}] {c.gesture} → {c.actions}" for c in s.cues) or "none"
             head.add_row("cues", Text(cues + f"  [n] {s.until}"))
+        if s.voices:
+            head.add_row("lasting", Text("  ".join(s.voices)))
         if s.mappings:
             maps = "  ".join(f"{name} {bar(level, 5)} {_value(v)}" for name, (level, v) in s.mappings.items())
             head.add_row("mappings", maps)

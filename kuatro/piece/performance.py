@@ -360,6 +360,7 @@ class Performance:
         s.people = len(m)
         s.notes = self.notes_played
         s.tempo = self.clock.tempo_at(t)
+        s.voices = self.cues.lasting()
         section = self.section
         s.mappings = {
             c.name: (c.follow.level, c.last_value)

@@ -56,3 +56,5 @@ class Status:
     until: str = ""
     #: mapping name -> (level 0..1, the value it last sent, None before one) of the active mappings
     mappings: dict[str, tuple[float, float | None]] = field(default_factory=dict)
+    #: what lasts now: held voices, loops (and whether each is fading), by name
+    voices: list[str] = field(default_factory=list)

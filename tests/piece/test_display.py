@@ -104,3 +104,16 @@ def test_no_plan_no_progress_bar() -> None:
     text = "\n".join(render(perf, height=200))
     assert "planned" not in text and "0:00.3" in text
     assert np.isfinite(perf.status.tempo)
+
+
+def test_what_lasts_is_shown_held_notes_and_loops() -> None:
+    from kuatro.piece.api import hold, loop
+
+    left = above("HandLeft", "Head", name="left-up")
+    lasting = Piece(title="Lasting", tempo=120, phrases={"drone": phrase("D2"), "ost": phrase("D3 A3")},
+                    sections=[Section("one", loop("ost"), when(left, hold("drone")))])  # fmt: skip
+    perf = Performance(lasting)
+    hands = [frame(k / 30, {0: body(HandLeft=(-0.3, 1.95, 2.0) if k > 10 else (-0.3, 0.9, 2.0))}) for k in range(1, 40)]
+    perf.run(hands, VirtualClock(0.0))
+    assert perf.status.voices == ["drone (held)", "ost (loop)"]
+    assert "drone (held)  ost (loop)" in "\n".join(render(perf, height=200))
