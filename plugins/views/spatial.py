@@ -24,7 +24,7 @@ import numpy as np
 from kuatro import hookimpl, parse_address
 from kuatro.errors import ConfigError
 from kuatro.scene import SceneFrame
-from kuatro.sound import NoteEvent, SoundEvent
+from kuatro.sound import ControlEvent, NoteEvent, SoundEvent
 from kuatro.spatial import VBAP, SpeakerLayout, dbap_gains, load_layout
 from kuatro.spatial.outputs import AdmOsc, IemEncoders, Output, RawGains
 from kuatro.view import View
@@ -189,6 +189,12 @@ class SpatialView(View):
         self._flush(t)
 
     def _play(self, event: SoundEvent) -> None:
+        if isinstance(event, ControlEvent) and event.kind == "release":
+            # A held note let go: its source fades as any note's does, from now.
+            for key, source in self.notes.items():
+                if key[0] == event.name:
+                    source.until = min(source.until, event.t + self.options.note_hold_s)
+            return
         if self.options.sources == "people" or not isinstance(event, NoteEvent) or event.position is None:
             return
         t = event.t

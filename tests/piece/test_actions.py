@@ -225,3 +225,14 @@ def test_a_loop_plays_an_endless_pattern_on_a_bar_a_turn_without_restarting() ->
     stream = drift.stream(np.random.default_rng(0))
     assert [n.pitch for n in played] == [next(stream).pitch for _ in range(12)]
     assert [f["phrase"] for _, e, f in events if e == "trigger"] == ["drift"]
+
+
+def test_a_release_reaches_osc_as_its_own_message_and_ends_the_note_in_a_file() -> None:
+    from kuatro.plugins.views.osc.events import sound_message
+    from kuatro.sound import release_of, released
+
+    note = NoteEvent(1.0, 62, 90, 600.0, channel=2, source="one/up/drone")
+    message = sound_message(release_of(note, 3.5))
+    assert message is not None and message.startswith(b"/kuatro/release\x00")
+    (shortened,) = released([note, release_of(note, 3.5)])
+    assert isinstance(shortened, NoteEvent) and shortened.duration_s == 2.5 and shortened.pitch == 62

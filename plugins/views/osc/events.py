@@ -49,6 +49,8 @@ def sound_message(event: SoundEvent) -> bytes | None:
     if isinstance(event, ControlEvent):
         if event.kind in ("marker", "metre"):
             return None
+        if event.kind == "release":  # a held note let go, a loop stopped: that note ends now
+            return encode_typed("/kuatro/release", "ii", [int(event.value), int(event.channel)])
         if event.continuous:  # a piece's mapping: its name and its level (docs/pieces.md)
             return encode_typed("/kuatro/control", "sf", [event.name, float(event.level)])
         if event.is_program:
