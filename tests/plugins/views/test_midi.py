@@ -337,3 +337,31 @@ def test_by_default_the_view_makes_a_virtual_port_named_kuatro(monkeypatch):
         assert "'Kuatro'" in view.port_description and "virtual" in view.port_description
     finally:
         view.close()
+
+
+def test_a_release_sends_the_note_off_then_and_the_file_holds_the_note_as_it_sounded(tmp_path):
+    from kuatro.sound import release_of
+
+    port = RecordingPort()
+    path = tmp_path / "held.mid"
+    view = MidiView(options={"file": str(path)}, output=port)
+    view.open()
+    held = NoteEvent(1.0, 50, 90, 600.0, channel=1)  # a held note: its duration is only its bound
+    view.play(held)
+    view.tick(2.0)
+    assert [k for k in kinds(port) if k[0].startswith("note")] == [("note_on", 1, 50)]
+    view.play(release_of(held, 3.5))  # let go
+    assert [k for k in kinds(port) if k[0].startswith("note")] == [("note_on", 1, 50), ("note_off", 1, 50)]
+    view.play(release_of(held, 4.0))  # a second release of a key no longer sounding changes nothing
+    view.tick(700.0)
+    view.close()
+    assert_no_stuck_notes(port.sent)
+    mid = mido.MidiFile(path)
+    t, on, lengths = 0.0, {}, []
+    for msg in mido.merge_tracks(mid.tracks):
+        t += mido.tick2second(msg.time, mid.ticks_per_beat, 500_000)  # 120 bpm, the file's default
+        if msg.type == "note_on" and msg.velocity > 0:
+            on[msg.note] = t
+        elif msg.type in ("note_on", "note_off") and msg.note in on:
+            lengths.append(t - on.pop(msg.note))
+    assert lengths == [pytest.approx(2.5, abs=1e-3)]
