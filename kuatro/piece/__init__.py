@@ -24,7 +24,9 @@ Modules:
   vectorised over people, each with hysteresis, a refractory time and ``who`` (any, each, all,
   the k-th person); ``gestures.base.Gesture`` is the public base class of a piece's own
   gesture (override ``level``). ``zones``: ``Box`` and ``Cylinder``.
-- ``score``: ``Piece``, ``Section``, ``Transition``, ``when``/``play`` (cues).
+- ``score``: ``Piece``, ``Section``, ``Transition``, ``when`` (cues); ``play``: the ``Play``
+  action; ``actions``: the other things a cue does (``hold``, ``loop``, ``stop``, ``fade``,
+  ``enable``/``disable``, ``every``/``nth``, ``call`` with its ``Moment``).
 - ``material``: chance drawn from the performance's seed (``one_of``, ``markov``, ``humanized``).
 - ``sources`` and ``controls``: continuous mappings (``control``, ``follow``) from numbers read
   off the dancers each frame to CC, pitch bend, aftertouch, tempo, OSC, a phrase's dynamics or
@@ -36,6 +38,8 @@ Modules:
   ``schedule`` (sound events in time order, delivered to the views), ``byhand`` (cues fired by
   key) and ``near_misses`` (``--debug``), ``summary`` (the end in words), ``status`` (what the
   displays read), ``listeners``.
+- ``live_edit``: ``--watch`` in the middle of a section; ``timeline``: ``--timeline``, the
+  performance against its plan.
 - ``events``: the JSON Lines events; ``display``: the live display, with ``stageview`` (stick
   figures and zones) and ``keys`` (cues and transitions by hand).
 

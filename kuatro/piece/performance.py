@@ -92,8 +92,6 @@ class Performance:
         show.performance = self
         self.host = ViewHost(views, strict=strict, show=show)
         self._listeners = Listeners(listeners)
-        #: The listeners, in order: read it; add and remove with ``subscribe``.
-        self.listeners = self._listeners.entries
         self.strict = strict
         self.tracker = MotionTracker()
         self.clock = MusicalClock(piece.tempo, beats_per_bar=piece.beats_per_bar, quantise=piece.quantise)
@@ -156,6 +154,11 @@ class Performance:
     def near(self) -> dict[str, float]:
         """Per gesture of the section: how close it is to holding (``--debug``)."""
         return self.status.near
+
+    @property
+    def listeners(self) -> tuple[Listener, ...]:
+        """The listeners, in order (read only: ``subscribe`` adds one and gives its removal)."""
+        return tuple(self._listeners.entries)
 
     @property
     def _last_motion(self) -> Motion | None:  # the name the display read before ``last_motion``

@@ -115,3 +115,31 @@ def test_every_example_runs(line: int, code: str, tmp_path: Path) -> None:
         # Padding keeps tracebacks on the doc's own line numbers.
         padding = "\n" * (line - 1 - prelude.count("\n"))
         exec(compile(padding + script, str(DOC), "exec"), {"__name__": f"pieces_md_{line}"})
+
+
+@pytest.mark.parametrize("option", ["--watch", "--timeline", "--from-section", "--debug", "--events", "--fast"])
+def test_every_rehearsal_option_of_perform_is_described(option: str) -> None:
+    """The options a composer rehearses with are in the Rehearsal chapter, as `kuatro perform
+    --help` has them."""
+    from kuatro.cli import build_parser
+    from kuatro.registry import load_plugins
+
+    rehearsal = TEXT[TEXT.index("## Rehearsal") : TEXT.index("## Units")]
+    assert f"`{option}" in rehearsal, f"docs/pieces.md's Rehearsal says nothing of {option}"
+    parser = build_parser(load_plugins(entry_points=False))
+    assert option in parser.format_help() or option in _perform_help(parser)
+
+
+def _perform_help(parser: Any) -> str:
+    for action in parser._actions:
+        choices = getattr(action, "choices", None)
+        if isinstance(choices, dict) and "perform" in choices:
+            return choices["perform"].format_help()
+    return ""
+
+
+def test_every_kind_of_event_is_described() -> None:
+    """Every ``"event"`` a performance writes to its events file is named in the docs."""
+    flat = " ".join(TEXT.split())  # a mention may break across lines
+    for kind in ("control", "release", "edit", "action", "near-miss"):
+        assert f"`{kind}`" in flat or f'"event": "{kind}"' in flat, kind
