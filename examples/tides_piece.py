@@ -19,8 +19,12 @@ close = people_near(1.0, name="close")
 apart = people_apart(2.5, name="apart")
 still_now = still(for_s=3.0, name="stillness")
 
-ostinato = notes(pitch=euclid(3, 8, on=seq(["D3", "A3", "F3"])), duration=0.5, scale=D_DORIAN, events=8, name="ostinato")
-swell = notes(degree=walk(0, low=-2, high=7), scale=D_DORIAN, duration=0.5, velocity=white(60, 90), events=8, name="swell")
+ostinato = notes(
+    pitch=euclid(3, 8, on=seq(["D3", "A3", "F3"])), duration=0.5, scale=D_DORIAN, events=8, name="ostinato"
+)
+swell = notes(
+    degree=walk(0, low=-2, high=7), scale=D_DORIAN, duration=0.5, velocity=white(60, 90), events=8, name="swell"
+)
 
 
 def answer(moment):
@@ -63,24 +67,28 @@ piece = Piece(
         ),
     ],
     choreography=[
-        Choreography([
-            walk_to((-1.0, 0.0), at=0.5),
-            raise_hand("both", at=in_section("I. Ebb", 2.0), hold=3.0),
-            raise_hand("left", at=in_section("I. Ebb", 7.0)),
-            walk_to((-0.4, 0.0), at=in_section("I. Ebb", 10.0)),
-            *[kick("right", at=in_section("II. Flow", 2.0 + 2.5 * k)) for k in range(6)],
-            raise_hand("both", at=in_section("II. Flow", 17.0), hold=2.5),
-            walk_to((-1.8, 0.5), at=in_section("II. Flow", 20.0)),
-            raise_hand("both", at=in_section("III. Slack", 2.0), hold=4.0),
-            keep_still(at=in_section("III. Slack", 8.0), duration=6.0),
-        ]),
-        Choreography([
-            walk_to((1.0, 0.0), at=0.5),
-            raise_hand("left", at=in_section("I. Ebb", 5.0)),
-            walk_to((0.4, 0.0), at=in_section("I. Ebb", 10.0)),
-            walk_to((1.8, 0.5), at=in_section("II. Flow", 20.0)),
-            raise_hand("left", at=in_section("III. Slack", 4.0)),
-            keep_still(at=in_section("III. Slack", 8.0), duration=6.0),
-        ]),
+        Choreography(
+            [
+                walk_to((-1.0, 0.0), at=0.5),
+                raise_hand("both", at=in_section("I. Ebb", 2.0), hold=3.0),
+                raise_hand("left", at=in_section("I. Ebb", 7.0)),
+                walk_to((-0.4, 0.0), at=in_section("I. Ebb", 10.0)),
+                *[kick("right", at=in_section("II. Flow", 2.0 + 2.5 * k)) for k in range(6)],
+                raise_hand("both", at=in_section("II. Flow", 17.0), hold=2.5),
+                walk_to((-1.8, 0.5), at=in_section("II. Flow", 20.0)),
+                raise_hand("both", at=in_section("III. Slack", 2.0), hold=4.0),
+                keep_still(at=in_section("III. Slack", 8.0), duration=6.0),
+            ]
+        ),
+        Choreography(
+            [
+                walk_to((1.0, 0.0), at=0.5),
+                raise_hand("left", at=in_section("I. Ebb", 5.0)),
+                walk_to((0.4, 0.0), at=in_section("I. Ebb", 10.0)),
+                walk_to((1.8, 0.5), at=in_section("II. Flow", 20.0)),
+                raise_hand("left", at=in_section("III. Slack", 4.0)),
+                keep_still(at=in_section("III. Slack", 8.0), duration=6.0),
+            ]
+        ),
     ],
 )

@@ -48,7 +48,9 @@ def piece_path(spec: str, plugins: Plugins | None) -> Path:
     if Path(spec).is_file():
         return Path(spec)
     known = ", ".join(sorted(pieces)) or "none"
-    raise PieceError(f"unknown piece {spec!r}{did_you_mean(spec, list(pieces))} (known: {known}; or give a path to a script)")
+    raise PieceError(
+        f"unknown piece {spec!r}{did_you_mean(spec, list(pieces))} (known: {known}; or give a path to a script)"
+    )
 
 
 def load_piece(spec: str | Path, plugins: Plugins | None = None) -> Piece:
@@ -153,7 +155,11 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
             params = inspect.signature(target).parameters.values()  # type: ignore[arg-type]
         except (TypeError, ValueError):
             continue
-        candidates += [p.name for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and p.name not in ("self", "where")]
+        candidates += [
+            p.name
+            for p in params
+            if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and p.name not in ("self", "where")
+        ]
     builder = next((n for n in getattr(api, "__all__", ()) if getattr(api, n, None) is found and n != owner), None)
     what = builder or owner
     known = ", ".join(dict.fromkeys(candidates))
@@ -161,7 +167,7 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
 
 
 def _script_line(error: BaseException, filename: str) -> str:
-    """"file:line" of the deepest frame of ``error``'s traceback that is in the script."""
+    """ "file:line" of the deepest frame of ``error``'s traceback that is in the script."""
     line = 0
     for frame in traceback.extract_tb(error.__traceback__):
         if frame.filename == filename:
