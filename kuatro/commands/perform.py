@@ -24,16 +24,18 @@ from kuatro.calibration.file import CalibrationSet, load_calibration
 from kuatro.clock import Clock, RealClock, VirtualClock
 from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
 from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
-from kuatro.piece.display import LiveDisplay, display_for
+from kuatro.piece.display import display_for
 from kuatro.piece.events import EventWriter
 from kuatro.piece.keys import key_source
 from kuatro.piece.loader import load_piece
 from kuatro.piece.performance import Performance
 from kuatro.piece.score import Piece
+from kuatro.piece.timeline import TimelineRecorder, draw_timeline
 from kuatro.registry import Plugins
 from kuatro.sensor import Sensor
 from kuatro.server.pipeline import Pipeline
 from kuatro.server.server import FusionServer
+from kuatro.sound import released
 from kuatro.support.config import Installation, load_installation
 from kuatro.support.validate import destination, host_port, installation_key, output_file, require_module, seed
 from kuatro.view import View
@@ -214,7 +216,9 @@ def sound_view(args: argparse.Namespace, plugins: Plugins, views: list[View]) ->
 
 
 class _Watcher:
-    """``--watch``: reload the script when it changes (checked at section boundaries)."""
+    """``--watch``: the script again when it has changed since the last look (the performance
+    looks twice a second and at each section boundary); None when unchanged or broken (a broken
+    edit is logged in one line and the running version plays on)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -251,6 +255,9 @@ def check_outputs(args: argparse.Namespace) -> None:
         output_file(args.midi_file, "--midi-file")
     if args.events:
         output_file(args.events, "--events")
+    if getattr(args, "timeline", None):
+        output_file(args.timeline, "--timeline")
+        require_module("matplotlib", "--timeline", "plot")
     if args.midi_port:
         require_module("rtmidi", "--midi-port", "midi")
     if args.soundfont is not None and args.sound == "off":
@@ -281,6 +288,8 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     if args.fast and args.listen and not args.sensor:
         raise ConfigError("--fast runs on a virtual clock and cannot wait for network clients (--listen); drop one")
     piece = load_piece(args.piece, plugins)
+    if getattr(args, "from_section", None):
+        args.from_section = piece.find_section(args.from_section).name  # II or 2 as well as the name
     clock: Clock = VirtualClock(0.0) if args.fast else RealClock()
     sensors, calibration, source = build_sensors(args, plugins, piece, clock)
     grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
@@ -326,6 +335,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         )  # fmt: skip
         display = display_for(performance, core, live=live, debug=args.debug)
         performance.subscribe(display)
+        timeline = TimelineRecorder() if getattr(args, "timeline", None) else None
+        if timeline is not None:
+            performance.subscribe(timeline)
         log.info(
             "performing %s (%s) — %s%s", piece.title, piece.path, source,
             f"; virtual clock, seed {args.seed}" if args.fast else "",
@@ -335,17 +347,12 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         if _in_main_thread():
             signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         wall = time.perf_counter()
-        quiet = logging.getLogger("kuatro.perform")
-        level = quiet.level
         completed = False
         try:
-            with display:
-                if isinstance(display, LiveDisplay):
-                    quiet.setLevel(logging.WARNING)  # the display says it; log lines would tear it
+            with display:  # the live display prints log lines above itself, never over them
                 reason = performance.run(pipeline.frames(args.duration), clock, duration_s=args.duration)
             completed = True
         finally:
-            quiet.setLevel(level)
             if _in_main_thread():
                 signal.signal(signal.SIGTERM, previous)
             if writer is not None:
@@ -363,6 +370,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         # What played, in words, and where the music went: always said, whatever the log level,
         # after the display has ended; the MIDI file's place is the last line.
         print(performance.summary)
+        if timeline is not None:
+            offset = piece.planned_starts.get(args.from_section, 0.0) if getattr(args, "from_section", None) else 0.0
+            print(f"timeline: {draw_timeline(performance.piece, timeline, args.timeline, offset_s=offset)}")
         for view in views:
             if view.name == "sound" and hasattr(view, "stats"):
                 print(_sound_words(view))
@@ -371,7 +381,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
 
             # A hosted spatial view over the same speakers lends its law (and its options).
             pan = next((v.pan for v in views if v.name == "spatial" and getattr(v, "layout", None) == speakers), None)
-            rendered = render_speakers(recorder.events, speakers, args.audio, pan=pan)
+            rendered = render_speakers(released(recorder.events), speakers, args.audio, pan=pan)
             shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(rendered.channels, rendered.shares()))
             log.info("audio rendered to %s: %d channels, one per speaker of %s (energy: %s)", args.audio, len(speakers), args.speakers, shares)
         elif args.audio:
@@ -505,8 +515,9 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--sound", default="auto", type=_sound_mode, metavar="auto|off|DRIVER", help="play the piece as it happens through FluidSynth: auto (default: where FluidSynth and a soundfont are found and no --midi-port is named), off, or an audio driver: jack, pulseaudio, alsa, coreaudio, dsound (docs/spec.md §11)")
     p.add_argument("--soundfont", metavar="PATH.sf2", help="the live sound's General MIDI soundfont (default: $KUATRO_SOUNDFONT, then the system's, e.g. Debian's fluid-soundfont-gm)")
     p.add_argument("--connect", action="store_true", help="with --sound jack: join Kuatro's JACK outputs to the system's playback ports, in order")
-    p.add_argument("--watch", action="store_true", help="reload the piece script when it changes, at the next section boundary")
-    p.add_argument("--from-section", metavar="NAME", help="begin at this section (the simulated dancers begin where the plan puts it)")
+    p.add_argument("--timeline", metavar="PATH.png", help="afterwards, draw the performance against its plan: the parts' moves, the planned and the actual section times, the triggers and the mappings' values (needs matplotlib: the plot extra)")
+    p.add_argument("--watch", action="store_true", help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running version")
+    p.add_argument("--from-section", metavar="NAME", help="begin at this section: its name, its number (2) or its numeral (II); the simulated dancers begin where the plan puts it")
     p.set_defaults(handler=run_perform)
     q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")
     q.set_defaults(handler=run_pieces)

@@ -54,6 +54,7 @@ from kuatro.music.patterns import (
     white,
 )
 from kuatro.music.scales import Chord, Scale, chord, scale
+from kuatro.piece.actions import Moment, call, disable, enable, every, fade, hold, loop, nth, stop
 from kuatro.piece.controls import Control, Follow, control, follow
 from kuatro.piece.gestures import (
     Above,
@@ -75,6 +76,7 @@ from kuatro.piece.gestures import (
     PersonState,
     Still,
 )  # fmt: skip
+from kuatro.piece.gestures.checks import nonnegative as _nonnegative
 from kuatro.piece.material import Humanized, Markov, OneOf
 from kuatro.piece.score import Piece, Play, Section, Transition, play, when
 from kuatro.piece.sources import Distance as _DistanceSource
@@ -131,12 +133,14 @@ humanized = Humanized
 def people_near(within: float, **options: Any) -> Gesture:
     """A person within ``within`` metres of the nearest other person (``joint=`` and
     ``hysteresis=`` as ``PeopleDistance``, and the common options)."""
+    _nonnegative(within, "people_near(within)", _caller(), unit="metres")
     return PeopleDistance(below=within, **options)
 
 
 def people_apart(beyond: float, **options: Any) -> Gesture:
     """A person farther than ``beyond`` metres from everyone else (``joint=`` and
     ``hysteresis=`` as ``PeopleDistance``, and the common options)."""
+    _nonnegative(beyond, "people_apart(beyond)", _caller(), unit="metres")
     return PeopleDistance(above=beyond, **options)
 
 
@@ -153,18 +157,34 @@ __all__ = [
     "quantity_of_motion", "contraction", "hand_closure",
 ]  # fmt: skip
 
+# Cue logic and sounds that last (kuatro.piece.actions).
+__all__ += ["hold", "loop", "stop", "fade", "enable", "disable", "every", "nth", "call", "Moment"]
+
 # The module's own helpers stay out of a composer's namespace (``dir``, ``help``, completion):
 # ``annotations`` is the __future__ feature (already applied when the module was compiled).
 del annotations, TYPE_CHECKING
 
-try:  # choreography for the simulated dancer
-    from kuatro.sim import choreography as _choreography
 
-    for _name in getattr(_choreography, "__all__", ()):
-        if _name not in globals():
-            globals()[_name] = getattr(_choreography, _name)
-            __all__.append(_name)
-    choreography = _choreography
-    __all__.append("choreography")
-except ImportError:
-    pass
+def _offer_vocabularies() -> None:
+    """Offer the names of every installed composer's vocabulary (the ``kuatro.vocabulary``
+    entry points: ``choreography`` is the simulator's ``kuatro.sim.choreography``) to
+    ``import *``, and each module under its entry point's name. The piece package itself never
+    imports the simulator: whatever provides a vocabulary registers it, as a plugin would."""
+    from importlib.metadata import entry_points
+
+    for ep in sorted(entry_points(group=_VOCABULARY_GROUP), key=lambda e: e.name):
+        try:
+            module = ep.load()
+        except ImportError:
+            continue  # not installed here (an optional part): its names are simply not offered
+        for name in getattr(module, "__all__", ()):
+            if name not in globals():
+                globals()[name] = getattr(module, name)
+                __all__.append(name)
+        if ep.name not in globals():
+            globals()[ep.name] = module
+            __all__.append(ep.name)
+
+
+_VOCABULARY_GROUP = "kuatro.vocabulary"
+_offer_vocabularies()

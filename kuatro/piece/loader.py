@@ -48,7 +48,9 @@ def piece_path(spec: str, plugins: Plugins | None) -> Path:
     if Path(spec).is_file():
         return Path(spec)
     known = ", ".join(sorted(pieces)) or "none"
-    raise PieceError(f"unknown piece {spec!r}{did_you_mean(spec, list(pieces))} (known: {known}; or give a path to a script)")
+    raise PieceError(
+        f"unknown piece {spec!r}{did_you_mean(spec, list(pieces))} (known: {known}; or give a path to a script)"
+    )
 
 
 def load_piece(spec: str | Path, plugins: Plugins | None = None) -> Piece:
@@ -89,9 +91,9 @@ def load_piece_file(path: Path) -> Piece:
         hint = _keyword_hint(e, module.__dict__)
         if hint:
             raise PieceError(f"{_script_line(e, filename)}: TypeError: {hint}") from e
-        raise PieceError(f"{_script_line(e, filename)}: {type(e).__name__}: {e}") from e
+        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
     except Exception as e:
-        raise PieceError(f"{_script_line(e, filename)}: {type(e).__name__}: {e}") from e
+        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
     finally:
         sys.modules.pop(name, None)
     piece = module.__dict__.get("piece")
@@ -102,6 +104,20 @@ def load_piece_file(path: Path) -> Piece:
     for warning in piece.warnings:
         log.warning("%s", warning)
     return piece
+
+
+# Errors whose message is the whole story (the choreography's and the music's checks raise
+# them with a sentence for the composer): said without their class name, like a PieceError.
+_PLAIN = (ValueError,)
+
+
+def _what(error: Exception) -> str:
+    """An exception in a composer's words: the message alone for a ``ValueError`` (the checks'
+    sentences read like every other mistake), the class too for the rest (``NameError: name 'x'
+    is not defined``, ``TypeError: ...`` say what kind of slip it was)."""
+    if isinstance(error, _PLAIN) and str(error):
+        return str(error)
+    return f"{type(error).__name__}: {error}"
 
 
 _UNEXPECTED = re.compile(r"^([\w.]+)\(\) got an unexpected keyword argument '(\w+)'")
@@ -139,7 +155,11 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
             params = inspect.signature(target).parameters.values()  # type: ignore[arg-type]
         except (TypeError, ValueError):
             continue
-        candidates += [p.name for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and p.name not in ("self", "where")]
+        candidates += [
+            p.name
+            for p in params
+            if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and p.name not in ("self", "where")
+        ]
     builder = next((n for n in getattr(api, "__all__", ()) if getattr(api, n, None) is found and n != owner), None)
     what = builder or owner
     known = ", ".join(dict.fromkeys(candidates))
@@ -147,7 +167,7 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
 
 
 def _script_line(error: BaseException, filename: str) -> str:
-    """"file:line" of the deepest frame of ``error``'s traceback that is in the script."""
+    """ "file:line" of the deepest frame of ``error``'s traceback that is in the script."""
     line = 0
     for frame in traceback.extract_tb(error.__traceback__):
         if frame.filename == filename:

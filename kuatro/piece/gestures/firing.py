@@ -3,25 +3,32 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # for the annotation only: a Fire names the gesture that made it
-    from kuatro.piece.gestures.base import Gesture
+
+class Fired(Protocol):
+    """What a firing needs of the gesture that made it: its name (a ``Gesture``, or a stand-in
+    such as a timeout). Named here so that this module does not import ``base``, which imports it."""
+
+    name: str
 
 
 @dataclass(frozen=True, slots=True)
 class Fire:
     """A gesture firing: who did it (server user id, None when ``who="all"``), where (the
     gesture's focus joint, stage metres, None when not seen), and how fast that joint moved
-    (m/s: what movement-driven dynamics read)."""
+    (m/s: what movement-driven dynamics read). ``part``: for a gesture made of parts
+    (``any_of``), the name of the part that fired; ``by_hand``: made by a key, not a dancer."""
 
-    gesture: Gesture
+    gesture: Fired
     t: float
     user_id: int | None
     position: tuple[float, float, float] | None
     speed_m_s: float
+    part: str | None = None
+    by_hand: bool = False
 
     @property
     def name(self) -> str:

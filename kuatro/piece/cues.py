@@ -1,0 +1,454 @@
+"""Cues made sound: a gesture's firing and a cue's actions become notes on the schedule.
+
+``CuePlayer`` is the ``actions.Runtime`` of a performance. A ``play`` is realised from the
+performance's generator (chance material draws here), transposed, placed on the musical clock
+(quantised, scaled by the movement's dynamics), and the instrument of its channel is changed
+first when the play asks for another. Each firing is recorded as a ``Trigger`` (the status) and
+a ``trigger`` event. Held notes, loops and fades live on between frames (``update``) and end
+with their section (``end_section``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from kuatro.errors import PieceError
+from kuatro.music.clock import MusicalClock
+from kuatro.music.phrase import Phrase
+from kuatro.piece.actions import Call, Hold, Loop, Moment, as_action
+from kuatro.piece.controls import Control
+from kuatro.piece.gestures import Fire, Motion
+from kuatro.piece.material import Markov, realise
+from kuatro.piece.schedule import Schedule
+from kuatro.piece.score import Piece, Play
+from kuatro.piece.status import Status, Trigger
+from kuatro.sound import ControlEvent, NoteEvent
+
+log = logging.getLogger("kuatro.perform")
+
+# A loop's next turn is queued in the frame it falls due (its notes keep their exact times, so
+# the MIDI file is exact; live they sound within that frame), never ahead: a section that ends
+# at that frame then ends the loop before the turn begins.
+LOOKAHEAD_S = 0.0
+HAND_HOLD_S = 2.0  # a hold fired by a key (no dancer holds it) lasts this long
+
+
+@dataclass
+class _Held:
+    action: Hold
+    fire: Fire
+    notes: list[NoteEvent]
+    ends_at: float | None = None  # by hand: a fixed end
+
+
+@dataclass
+class _Looping:
+    action: Loop
+    fire: Fire
+    section: str
+    next_at: float
+    turns: int = 0
+    first: bool = True
+    last_start: float = 0.0  # the latest turn queued: when it starts, and its notes
+    last_notes: list[NoteEvent] = field(default_factory=list)
+    # An endless note pattern plays on from where it was, a bar a turn: its stream, the beat of
+    # the stream the next turn starts at, and the event that crossed into the next bar.
+    stream: Any = None
+    base_beats: float = 0.0
+    carry: Any = None
+
+
+@dataclass
+class _Fading:
+    start: float
+    seconds: float
+
+
+@dataclass
+class _Cue:
+    count: int = 0
+    vars: dict[str, Any] = field(default_factory=dict)
+
+
+class CuePlayer:
+    """Plays the actions of the cues that fire, for one performance."""
+
+    def __init__(
+        self,
+        piece: Piece,
+        *,
+        rng: np.random.Generator,
+        clock: MusicalClock,
+        schedule: Schedule,
+        status: Status,
+        emit: Callable[..., None],
+        strict: bool = False,
+    ) -> None:
+        self.piece = piece
+        self.rng = rng
+        self.clock = clock
+        self.schedule = schedule
+        self.status = status
+        self.emit = emit
+        self.strict = strict
+        self.programs: dict[int, int] = {}  # channel -> the program it plays now
+        self._named: dict[str, Phrase] = {}
+        self.section = ""
+        self.held: list[_Held] = []
+        self.loops: dict[str, _Looping] = {}
+        self.fades: dict[str, _Fading] = {}
+        self.disabled: set[int] = set()  # ids of the mappings switched off
+        self.vars: dict[str, Any] = {}  # the composer's variables (``Moment.vars``)
+        self._count = 0
+        schedule.shape = self._shape
+
+    # ------------------------------------------------------------------ from the performance
+
+    def fire_cue(self, fire: Fire, actions: tuple[Any, ...], count: int, section: str) -> None:
+        """A cue fired (its ``count``-th time): do each of its actions in order."""
+        self._count = count
+        for action in actions:
+            self.trigger(fire, action, section)
+
+    def trigger(self, fire: Fire, action: Any, section: str) -> None:
+        """Do ``action`` for ``fire`` in ``section``; material that cannot sound this time (a
+        transposition out of range) or a composer's function that fails is logged and the show
+        goes on (raised when ``strict``)."""
+        self.section = section
+        try:
+            action.run(self, fire)
+        except (PieceError, ValueError, TypeError, ArithmeticError, LookupError) as e:
+            # Chance can draw material that cannot sound (a transposition out of range): that
+            # cue stays silent this time, the show goes on.
+            if self.strict:
+                raise
+            what = getattr(action, "phrase_name", None) or type(action).__name__.lower()
+            log.error("%s: %s → %s failed: %s", action.where, fire.name, what, e)
+
+    def start_section(self, section: Any, m: Motion) -> None:
+        """The loops given to the section itself start with it."""
+        start = Fire(_SectionStart(section.name), m.t, None, None, 0.0)
+        for lp in section.loops:
+            self.trigger(start, lp, section.name)
+
+    def end_section(self, t: float) -> None:
+        """The section ends at ``t``: held notes are released, loops play no further turn (a
+        turn queued ahead that has not begun is dropped; one under way plays to its end)."""
+        for h in self.held:
+            self._release(h, t)
+        self.held.clear()
+        ahead = {id(e) for lp in self.loops.values() if lp.last_start >= t - 1e-9 for e in lp.last_notes}
+        if ahead:
+            self.schedule.drop(lambda ev: id(ev) not in ahead)
+        self.loops.clear()
+
+    def update(self, m: Motion) -> None:
+        """Once per frame: held notes whose gesture was let go end; loops queue their next
+        turn; fades that are done stop their notes."""
+        t = m.t
+        still: list[_Held] = []
+        for h in self.held:
+            if self._still_held(h, m):
+                still.append(h)
+            else:
+                self._release(h, t)
+        self.held = still
+        for name, lp in list(self.loops.items()):
+            until = lp.action.until
+            if until is not None and until.fires(m):
+                log.info("loop %r ends on %r", name, until.name)
+                del self.loops[name]
+                continue
+            while name in self.loops and lp.next_at <= t + LOOKAHEAD_S:
+                self._turn(name, lp)
+        for name, fading in list(self.fades.items()):
+            if t >= fading.start + fading.seconds - 1e-9:
+                del self.fades[name]
+                self._stop(name, t)
+
+    def adopt(self, section: Any, m: Motion) -> None:
+        """An edited script took over ``section`` mid-way: running loops take the new loop of
+        their name (from their next turn), the section's own new loops start, and those the
+        edit removed stop."""
+        loops = {a.voice: a for a in section.actions() if isinstance(a, Loop)}
+        own = {lp.voice for lp in section.loops}
+        for name, running in list(self.loops.items()):
+            if name in loops:
+                running.action = loops[name]
+            elif isinstance(running.fire.gesture, _SectionStart):
+                self._stop(name, m.t)
+        start = Fire(_SectionStart(section.name), m.t, None, None, 0.0)
+        for lp in section.loops:
+            if lp.voice in own and lp.voice not in self.loops:
+                self.trigger(start, lp, section.name)
+
+    def end_performance(self, t: float) -> None:
+        """The performance stops at ``t``: every held or looping note ends there at once."""
+        for h in self.held:
+            for ev in h.notes:
+                self.schedule.release_now(ev, t, h.action.voice)
+        self.held.clear()
+        self.loops.clear()
+
+    def forget_phrases(self) -> None:
+        """The piece was reloaded: names may now mean other phrases."""
+        self._named.clear()
+
+    def lasting(self) -> list[str]:
+        """What sounds on between frames, for the display: ``drone (held)``, ``ostinato (loop,
+        fading)``, or a mapping switched off."""
+        out = [f"{h.action.voice} (held)" for h in self.held]
+        for name in self.loops:
+            out.append(f"{name} (loop{', fading' if name in self.fades else ''})")
+        out += [f"{c.name} (off)" for c in self.piece.all_controls() if id(c) in self.disabled]
+        return list(dict.fromkeys(out))
+
+    def enabled(self, control: Control) -> bool:
+        return id(control) not in self.disabled
+
+    # ------------------------------------------------------------------ the runtime
+
+    def count(self) -> int:
+        return self._count
+
+    def play(self, fire: Fire, action: Play) -> None:
+        self._play(fire, action, self.section)
+
+    def hold(self, fire: Fire, action: Hold) -> None:
+        events, _ = self._play(fire, action.play, self.section, hold_s=action.max_s)
+        ends_at = fire.t + HAND_HOLD_S if fire.by_hand else None
+        self.held.append(_Held(action, fire, events, ends_at))
+
+    def loop(self, fire: Fire, action: Loop) -> None:
+        name = action.voice
+        if name in self.loops:
+            log.debug("loop %r is already running", name)
+            return
+        lp = _Looping(action, fire, self.section, fire.t)
+        self.loops[name] = lp
+        self._turn(name, lp)
+
+    def stop(self, name: str, fire: Fire) -> None:
+        log.info("stop %r (t=%.1f s)", name, fire.t)
+        self._stop(name, fire.t)
+        self._action(fire, f"stop {name}")
+
+    def fade(self, name: str, seconds: float, fire: Fire) -> None:
+        log.info("fade %r over %g s (t=%.1f s)", name, seconds, fire.t)
+        self.fades[name] = _Fading(fire.t, seconds)
+        self._action(fire, f"fade {name} {seconds:g} s")
+
+    def _action(self, fire: Fire, what: str) -> None:
+        """A cue's action that plays nothing itself, in the events (``action``)."""
+        marks: dict[str, Any] = {"by_hand": True} if fire.by_hand else {}
+        self.emit(fire.t, "action", section=self.section, gesture=fire.name, action=what, person=fire.user_id, **marks)
+
+    def set_enabled(self, mapping: Control | str, on: bool, fire: Fire | None = None) -> None:
+        controls = self.piece.all_controls()
+        chosen = [c for c in controls if c is mapping or (isinstance(mapping, str) and c.name == mapping)]
+        for c in chosen:
+            if on:
+                self.disabled.discard(id(c))
+            else:
+                self.disabled.add(id(c))
+        names = ", ".join(c.name for c in chosen) or str(mapping)
+        log.info("mapping %s %s", names, "on" if on else "off")
+        if fire is not None:
+            self._action(fire, f"{'enable' if on else 'disable'} {names}")
+
+    def call(self, action: Call, fire: Fire) -> None:
+        closeness = getattr(fire.gesture, "closeness", None)
+        level = float(closeness()) if callable(closeness) else 1.0
+        moment = Moment(
+            t=fire.t, section=self.section, gesture=fire.name, person=fire.user_id, part=fire.part,
+            position=fire.position, speed=fire.speed_m_s, level=1.0 if level != level else level, count=self._count,
+            by_hand=fire.by_hand, vars=self.vars,
+        )  # fmt: skip
+        result = action.f(moment) if action.takes_moment else action.f()
+        if result is None:
+            return
+        for a in result if isinstance(result, (list, tuple)) else [result]:
+            self.trigger(fire, as_action(a, action.where, f"the result of {action.label}()"), self.section)
+
+    # ------------------------------------------------------------------ notes
+
+    def _play(self, fire: Fire, action: Play, section: str, *, hold_s: float | None = None, at: float | None = None,
+              quantise: Any = "play", voice: str | None = None, phrase: Phrase | None = None,
+              ) -> tuple[list[NoteEvent], Phrase]:  # fmt: skip
+        """Queue ``action``'s phrase (or ``phrase``, already made) for ``fire`` (at ``at`` instead
+        of the firing's time, on ``quantise`` instead of the play's grid); returns its notes and
+        the phrase realised."""
+        scale = action.velocity_scale(fire.speed_m_s)
+        if phrase is None:
+            phrase = realise(action.phrase, self.rng, self.lookup)
+        semitones = action.semitones()
+        if semitones:
+            phrase = phrase.transpose(semitones)
+        name = phrase.name or action.phrase_name
+        if _generic(action.phrase, phrase):  # markov(...) written in the cue: say where
+            name = f"{phrase.name} (line {action.phrase.where.line})"
+        events = self.clock.schedule(
+            phrase, fire.t if at is None else at, velocity_scale=scale, channel=action.channel, position=fire.position,
+            source=f"{section}/{fire.name}/{name}", quantise=action.quantise if quantise == "play" else quantise,
+        )  # fmt: skip
+        if hold_s is not None:  # held: each note lasts until the release (at most hold_s)
+            events = [dataclasses.replace(e, duration_s=hold_s) for e in events]
+        voice = voice or action.voice
+        if action.program is not None and events:
+            ch = events[0].channel
+            if self.programs.get(ch) != action.program:
+                # Before the phrase's first note (the queue keeps equal times in order).
+                self.programs[ch] = action.program
+                self.schedule.queue(
+                    ControlEvent(t=min(e.t for e in events), value=action.program, control=None, channel=ch)
+                )
+        for ev in events:
+            if hold_s is not None:
+                self.schedule.held.add(id(ev))
+            self.schedule.queue(ev, voice)
+        if at is None:  # a loop's later turns are not new triggers
+            self._record(fire, section, name, scale, len(events))
+        return events, phrase
+
+    def _record(self, fire: Fire, section: str, name: str, scale: float, notes: int) -> None:
+        trigger = Trigger(fire.t, section, fire.name, name, fire.user_id, fire.position, scale, by_hand=fire.by_hand)
+        self.status.triggers.appendleft(trigger)
+        log.debug("trigger %s → %s (person %s, dynamics %.2f)", fire.name, name, fire.user_id, scale)
+        marks: dict[str, Any] = {"by_hand": True} if fire.by_hand else {}
+        if fire.part is not None:
+            marks["part"] = fire.part
+        self.emit(
+            fire.t, "trigger", section=section, gesture=fire.name, phrase=name, person=fire.user_id,
+            position=list(fire.position) if fire.position else None, dynamics=round(scale, 4), notes=notes, **marks,
+        )  # fmt: skip
+
+    def _turn(self, name: str, lp: _Looping) -> None:
+        """Queue the loop's next turn (the first on the play's grid, the others end to end)."""
+        action = lp.action
+        times = action.times
+        if times is not None and lp.turns >= times:
+            del self.loops[name]
+            return
+        grid = action.play.quantise if lp.first else None
+        if grid == "default":
+            grid = self.clock.quantise_default
+        start = self.clock.quantise(lp.next_at, grid) if grid is not None else lp.next_at
+        made = self._next_bar(lp) if _endless(self._material(action.play)) else None
+        if made is not None and not made.notes and lp.stream is None:
+            del self.loops[name]  # an endless pattern that ran dry
+            return
+        if lp.first:
+            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid, phrase=made)
+        else:
+            notes, phrase = self._play(lp.fire, action.play, lp.section, at=start, quantise=None, phrase=made)
+        lp.last_start, lp.last_notes = start, notes
+        lp.first = False
+        lp.turns += 1
+        # The phrase's own length (its rests count), and the gap: the next turn starts there.
+        length = self.clock.seconds_at(self.clock.beats_at(start) + phrase.length_beats + action.gap_beats) - start
+        if length <= 1e-6:
+            log.error("%s: loop %r has nothing to repeat (a phrase of no length): it stops", action.where, name)
+            del self.loops[name]
+            return
+        lp.next_at = start + length
+
+    def _material(self, action: Play) -> Any:
+        return self.piece.phrases.get(action.phrase) if isinstance(action.phrase, str) else action.phrase
+
+    def _next_bar(self, lp: _Looping) -> Phrase:
+        """The next bar of an endless note pattern (``kuatro.music.patterns``' protocol: events
+        with ``onset_beats`` from the stream's start and ``notes()``), from where the last turn
+        left it; an event that starts in a bar belongs to it (it may sound into the next)."""
+        material = self._material(lp.action.play)
+        if lp.stream is None and lp.turns == 0:
+            lp.stream = material.stream(self.rng)
+        bar = self.clock.beats_per_bar
+        start, end = lp.base_beats, lp.base_beats + bar
+        notes = []
+        while lp.stream is not None:
+            ev, lp.carry = lp.carry, None
+            if ev is None:
+                ev = next(lp.stream, None)
+            if ev is None:
+                lp.stream = None  # it ended after all
+                break
+            if ev.onset_beats >= end - 1e-9:
+                lp.carry = ev
+                break
+            notes += [n._replace(onset_beats=n.onset_beats - start) for n in ev.notes()]
+        lp.base_beats = end
+        return Phrase(notes, bar, getattr(material, "name", "") or lp.action.voice)
+
+    def lookup(self, name: str) -> Phrase:
+        """The phrase the score names ``name`` (material realised now)."""
+        value: Any = self.piece.phrases[name]
+        if isinstance(value, Phrase):
+            # The events name a phrase by its key in the score.
+            if name not in self._named:
+                self._named[name] = value if value.name == name else value.named(name)
+            return self._named[name]
+        p = realise(value, self.rng, self.lookup)
+        return p if p.name and not _generic(value, p) else p.named(name)
+
+    def _shape(self, ev: NoteEvent, voice: str) -> NoteEvent | None:
+        """A note of a voice that fades: quieter the later it starts; None once faded out."""
+        fading = self.fades.get(voice)
+        if fading is None or ev.t < fading.start:
+            return ev
+        left = 1.0 - (ev.t - fading.start) / fading.seconds
+        if left <= 0:
+            return None
+        return dataclasses.replace(ev, velocity=max(1, round(ev.velocity * left)))
+
+    def _still_held(self, h: _Held, m: Motion) -> bool:
+        if h.ends_at is not None:
+            return m.t < h.ends_at - 1e-9
+        gesture = h.fire.gesture
+        held = gesture.held(m) if hasattr(gesture, "held") else np.zeros(len(m), bool)
+        if h.fire.user_id is None:  # who="all"
+            return bool(len(m) and held.all())
+        rows = np.flatnonzero(m.user_ids == h.fire.user_id)
+        return bool(len(rows) and held[rows[0]])
+
+    def _release(self, h: _Held, t: float) -> None:
+        for ev in h.notes:
+            self.schedule.release(ev, t, h.action.voice)
+
+    def _stop(self, name: str, t: float) -> None:
+        self.loops.pop(name, None)
+        self.fades.pop(name, None)
+        keep = []
+        for h in self.held:
+            if h.action.voice == name:
+                self._release(h, t)
+            else:
+                keep.append(h)
+        self.held = keep
+        self.schedule.drop_voice(name)
+        for ev, voice in self.schedule.sounding_now(t, name):
+            self.schedule.release(ev, t, voice)
+
+
+def _endless(material: Any) -> bool:
+    """A note pattern whose stream never ends (``kuatro.music.patterns.NotePattern``): a loop
+    plays it on, a bar a turn, instead of restarting it."""
+    return hasattr(material, "stream") and hasattr(material, "phrase") and getattr(material, "finite", True) is False
+
+
+def _generic(material: Any, phrase: Phrase) -> bool:
+    """Whether ``phrase`` carries only its material's default name (``markov`` for every
+    ``markov(...)`` not given a ``name=``): the log and the events then name it better."""
+    return isinstance(material, Markov) and material.name == "markov" and phrase.name == "markov"
+
+
+class _SectionStart:
+    """What a section's own loops are fired by."""
+
+    def __init__(self, section: str) -> None:
+        self.name = f"start of {section}"
