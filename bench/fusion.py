@@ -74,7 +74,7 @@ def play(core, steps: list[tuple[float, list, np.ndarray]], *, errors: bool) -> 
     times, errs = [], []
     for t, messages, truth in steps:
         for address, args, timetag, arrival in messages:
-            core.receive_message(address, args, timetag=timetag, arrival_t=arrival)
+            core.receive(address, args, timetag=timetag, arrival_t=arrival)
         frame, dt = timed(core.step, t)
         if t > 1.0:  # once every dancer is in
             times.append(dt)

@@ -1,6 +1,6 @@
 """The in-process path (``kuatro perform``, the Pipeline): time per skeleton from a sensor's body
-frame into the fusion core, with arrays (``FusionCore.receive_frame``) against the OSC-shaped
-round trip it replaced (frame → SPEC §2 messages → ``receive_message`` parsing them back).
+frame into the fusion core, with arrays (``kuatro.server.pipeline.deliver``) against the OSC-shaped
+round trip it replaced (frame → SPEC §2 messages → ``FusionCore.receive`` parsing them back).
 
     python bench/inprocess.py [--seconds 20] [--dancers 2] [--sensors 3] [--repeat 5]
 
@@ -19,6 +19,7 @@ import numpy as np
 from kuatro.bodyframe import BodyFrame
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import FusionCore
+from kuatro.server.pipeline import deliver, register
 from kuatro.sim import SimScene, scene_sensors
 from kuatro.wire.client import ClientEncoder
 
@@ -35,7 +36,7 @@ def simulate(scene: SimScene, seconds: float) -> list[tuple[str, BodyFrame]]:
 def new_core(scene: SimScene) -> FusionCore:
     core = FusionCore(scene.true_calibration())
     for pose in scene.poses:
-        core.register_client(pose.client_id, "simulated")
+        register(core, pose.client_id, "simulated")
     return core
 
 
@@ -43,7 +44,7 @@ def arrays(scene: SimScene, frames: list[tuple[str, BodyFrame]]) -> float:
     core = new_core(scene)
     t0 = time.perf_counter()
     for client_id, frame in frames:
-        core.receive_frame(client_id, frame)
+        deliver(core, client_id, frame)
     return time.perf_counter() - t0
 
 
@@ -55,7 +56,7 @@ def messages(scene: SimScene, frames: list[tuple[str, BodyFrame]]) -> float:
     t0 = time.perf_counter()
     for client_id, frame in frames:
         for address, args in encoder.messages(frame, client_id):
-            core.receive_message(address, args, timetag=frame.timetag, arrival_t=frame.t)
+            core.receive(address, args, timetag=frame.timetag, arrival_t=frame.t)
     return time.perf_counter() - t0
 
 
@@ -69,7 +70,7 @@ def steps(scene: SimScene, frames: list[tuple[str, BodyFrame]]) -> tuple[float, 
             spent += time.perf_counter() - t0
             n += 1
             next_step += 1 / 30
-        core.receive_frame(client_id, frame)
+        deliver(core, client_id, frame)
     return spent, n
 
 
@@ -88,8 +89,8 @@ def main() -> None:
     step_s, n_steps = steps(scene, frames)
     per = 1e6 / skeletons
     print(f"{args.sensors} sensors, {args.dancers} dancers, {args.seconds:g} s: {len(frames)} frames, {skeletons} skeletons")
-    print(f"messages (baseline: frame → SPEC §2 messages → receive_message)  {old * per:8.1f} us/skeleton")
-    print(f"arrays   (receive_frame)                                         {new * per:8.1f} us/skeleton  ({old / new:.1f}x faster)")
+    print(f"messages (baseline: frame → SPEC §2 messages → receive)  {old * per:8.1f} us/skeleton")
+    print(f"arrays   (deliver)                                         {new * per:8.1f} us/skeleton  ({old / new:.1f}x faster)")
     print(f"for scale, one fused step (core.step)                            {1e6 * step_s / max(n_steps, 1):8.1f} us/step")
 
 

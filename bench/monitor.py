@@ -52,7 +52,7 @@ class Loop:
             while self.i < len(self.records) and self.records[self.i][0] <= self.t:
                 stamp, address, args = self.records[self.i]
                 self.i += 1
-                self.core.receive_message(address, args, timetag=stamp, arrival_t=self.t)
+                self.core.receive(address, args, timetag=stamp, arrival_t=self.t)
             frame = self.core.step(self.t)
             if host is not None:
                 t1 = time.perf_counter()

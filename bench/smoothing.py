@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> dict[str, dict[str, float]]:
         for capture in merger.pop_due(t):
             for address, args_ in capture.messages:
                 for core in cores.values():
-                    core.receive_message(address, args_, timetag=capture.timetag, arrival_t=capture.t)
+                    core.receive(address, args_, timetag=capture.timetag, arrival_t=capture.t)
         frames = {name: core.step(t) for name, core in cores.items()}
         if t > 1.0 and all(len(f) == 1 for f in frames.values()):
             times.append(t)

@@ -35,7 +35,7 @@ def fused_frames(sensors: int, people: int, frames: int) -> tuple[list, np.ndarr
     sensors_ = scene_sensors(scene)
     for sensor in sensors_:
         address, register = sensor.register_message()
-        core.receive_message(address, tuple(register), timetag=None, arrival_t=0.0)
+        core.receive(address, tuple(register), timetag=None, arrival_t=0.0)
     streams = [s.captures(VirtualClock(0.0)) for s in sensors_]
     out, spent = [], []
     for i in range(frames):
@@ -43,7 +43,7 @@ def fused_frames(sensors: int, people: int, frames: int) -> tuple[list, np.ndarr
         for stream in streams:
             capture = next(stream)
             for address, args in capture.messages:
-                core.receive_message(address, tuple(args), timetag=capture.t, arrival_t=capture.t)
+                core.receive(address, tuple(args), timetag=capture.t, arrival_t=capture.t)
         t0 = time.perf_counter()
         frame = core.step(t)
         spent.append(time.perf_counter() - t0)

@@ -4,7 +4,7 @@ A frame is the sensor's whole view at ``t``: a body id that was in an earlier fr
 absent now has been lost; a body with no reported joint (all NaN) is still tracked but has
 nothing to say this frame. From frames, ``kuatro.wire.client`` makes the Client→Server messages
 of SPEC.md §2 (``/newUser`` when an id first reports, ``/lostUser`` when it goes), and the
-fusion core takes them as they are in-process (``FusionCore.receive_frame``).
+fusion core takes them as they are in-process (``kuatro.server.pipeline.deliver``).
 """
 
 from __future__ import annotations

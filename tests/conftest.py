@@ -116,7 +116,7 @@ def step_side_by_side(scene, cores, steps: int) -> Iterator[list]:
         for capture in merger.pop_due(k / 30):
             for address, args in capture.messages:
                 for core in cores:
-                    core.receive_message(address, args, timetag=capture.timetag, arrival_t=capture.t)
+                    core.receive(address, args, timetag=capture.timetag, arrival_t=capture.t)
         yield [core.step(k / 30) for core in cores]
 
 

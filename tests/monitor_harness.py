@@ -69,7 +69,7 @@ class LiveShow:
                     i += 1
                     if args and args[0] in self.silenced:
                         continue
-                    self.core.receive_message(address, args, timetag=stamp, arrival_t=stamp, sender="127.0.0.1:9")
+                    self.core.receive(address, args, timetag=stamp, arrival_t=stamp, sender="127.0.0.1:9")
                 self.clock.sleep_until(t)
                 self.t = t
                 self.server.step()  # the core's frame to every view, then a tick

@@ -16,7 +16,7 @@ from kuatro.bodyframe import BodyFrame
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import FusionCore
 from kuatro.sensor import Sensor
-from kuatro.server.pipeline import Pipeline, TimeMerger
+from kuatro.server.pipeline import Pipeline, TimeMerger, deliver, register
 from kuatro.sim import SimScene, scene_sensors
 from kuatro.skeleton import JOINT_INDEX, N_JOINTS, HandState, body_centre
 from kuatro.wire.client import ClientEncoder
@@ -96,18 +96,18 @@ def test_a_frame_naming_its_client_speaks_for_it() -> None:
 def core_with(*clients: str) -> FusionCore:
     core = FusionCore()
     for c in clients:
-        core.register_client(c, "test")
+        register(core, c, "test")
     return core
 
 
 def test_frames_reach_the_core_as_tracks_and_absent_ids_are_lost() -> None:
     core = core_with("k1")
-    core.receive_frame("k1", frame(0.0, (0, body_at(0, 2)), (1, body_at(1, 2))))
+    deliver(core, "k1", frame(0.0, (0, body_at(0, 2)), (1, body_at(1, 2))))
     assert set(core.tracks) == {("k1", 0), ("k1", 1)}
     np.testing.assert_array_equal(core.tracks[("k1", 1)].hands, [OPEN, CLOSED])
-    core.receive_frame("k1", frame(1 / 30, (1, body_at(1.1, 2)), (0, NOTHING)))
+    deliver(core, "k1", frame(1 / 30, (1, body_at(1.1, 2)), (0, NOTHING)))
     np.testing.assert_allclose(core.tracks[("k1", 0)].positions, body_at(0, 2))  # no joint: kept as it was
-    core.receive_frame("k1", frame(2 / 30, (1, body_at(1.2, 2))))
+    deliver(core, "k1", frame(2 / 30, (1, body_at(1.2, 2))))
     assert set(core.tracks) == {("k1", 1)}
     assert core.clients["k1"].frames == 4
     assert list(core.step(2 / 30).user_ids) == [0]
@@ -127,16 +127,16 @@ BAD = [
 @pytest.mark.parametrize(("kind", "spoil"), BAD)
 def test_bad_frames_are_counted_by_kind_and_dropped(kind, spoil) -> None:
     core = core_with("k1")
-    core.receive_frame("k1", spoil(frame(0.0, (0, body_at(0, 2)))))
+    deliver(core, "k1", spoil(frame(0.0, (0, body_at(0, 2)))))
     assert core.stats.bad[kind] == 1 and not core.tracks
-    core.receive_frame("k1", frame(0.1, (0, body_at(0, 2))))  # good input keeps flowing
+    deliver(core, "k1", frame(0.1, (0, body_at(0, 2))))  # good input keeps flowing
     assert ("k1", 0) in core.tracks
 
 
 def test_duplicate_ids_and_unregistered_clients_are_refused() -> None:
     core = core_with("k1")
-    core.receive_frame("k1", frame(0.0, (0, body_at(0, 2)), (0, body_at(1, 2))))
-    core.receive_frame("k9", frame(0.0, (0, body_at(0, 2))))
+    deliver(core, "k1", frame(0.0, (0, body_at(0, 2)), (0, body_at(1, 2))))
+    deliver(core, "k9", frame(0.0, (0, body_at(0, 2))))
     assert core.stats.bad["bad-user-id"] == 1 and core.stats.bad["unregistered-client"] == 1
     assert not core.tracks
 
@@ -149,7 +149,7 @@ def test_duplicate_ids_and_unregistered_clients_are_refused() -> None:
     hands=st.tuples(st.sampled_from(list(HandState)), st.sampled_from(list(HandState))),
 )
 def test_a_frame_does_to_the_core_what_its_messages_do(ids, shifts, hidden, hands) -> None:
-    """``receive_frame`` ≡ the encoder's messages through ``receive_message``."""
+    """``deliver`` ≡ the encoder's messages through ``receive``."""
     direct, wire = core_with("k1"), core_with("k1")
     encoder = ClientEncoder(lambda cid: "test")
     for k in range(3):
@@ -159,9 +159,9 @@ def test_a_frame_does_to_the_core_what_its_messages_do(ids, shifts, hidden, hand
             p[np.array(hidden) & (np.arange(N_JOINTS) != 0)] = np.nan
             bodies.append((uid, p))
         f = frame(k / 30, *bodies, hands=(int(hands[0]), int(hands[1])))
-        direct.receive_frame("k1", f)
+        deliver(direct, "k1", f)
         for address, args in encoder.messages(f, "k1"):
-            wire.receive_message(address, args, timetag=f.timetag, arrival_t=f.t)
+            wire.receive(address, args, timetag=f.timetag, arrival_t=f.t)
         assert set(direct.tracks) == set(wire.tracks)
         for key, track in direct.tracks.items():
             other = wire.tracks[key]
@@ -176,7 +176,7 @@ def test_a_frame_does_to_the_core_what_its_messages_do(ids, shifts, hidden, hand
 
 def run_old_way(core: FusionCore, sensors: list[Sensor], seconds: float) -> list:
     """The pipeline as it was before body frames: each capture's messages into
-    ``receive_message`` (numpy → list → parse → numpy)."""
+    ``receive`` (numpy → list → parse → numpy)."""
     clock = VirtualClock(0.0)
     merger = TimeMerger([s.captures(clock) for s in sensors])
     out = []
@@ -185,7 +185,7 @@ def run_old_way(core: FusionCore, sensors: list[Sensor], seconds: float) -> list
         clock.sleep_until(t)
         for capture in merger.pop_due(t):
             for address, args in capture.messages:
-                core.receive_message(address, args, timetag=capture.timetag, arrival_t=capture.t)
+                core.receive(address, args, timetag=capture.timetag, arrival_t=capture.t)
         out.append(core.step(t))
     return out
 

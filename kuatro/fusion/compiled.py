@@ -1,11 +1,18 @@
-"""The fusion step compiled with Numba: the mirror check and the fusion of ``kuatro.fusion.fuse`` in
-one pass over people × views × joints, when Numba is installed (``pip install kuatro[fast]``).
+"""The fusion step compiled with Numba (``pip install kuatro[fast]``): ``CompiledKernel``, the
+``StepKernel`` (``kuatro.fusion.kernel``) a core uses when Numba is installed.
 
-Why compiled: the numpy form (``unswap_many`` then ``fuse_many``) is about 150 numpy calls on
-arrays of a few thousand numbers; at 1–3 µs of fixed cost per call it cannot come under 100 µs
-at 8 sensors × 6 users (issue 10), whereas the arithmetic itself takes a few µs. The numpy form
-stays the reference: ``tests/fusion/test_compiled.py`` checks that both give the same result, and
-the core falls back on it when Numba is absent.
+Why compiled: the numpy form (``NumpyKernel``: ``unswap_many`` then ``fuse_many``, and the
+gathers around them) is about 150 numpy calls on arrays of a few thousand numbers; at 1–3 µs of
+fixed cost per call it cannot come under 100 µs at 8 sensors × 6 users (issue 10), whereas the
+arithmetic itself takes a few µs. The numpy form stays the reference: ``tests/fusion/test_compiled.py``
+checks that both kernels give the same results, and a core falls back on it without Numba.
+
+Each call into Numba costs several µs once the step's other work has left the caches, so a step
+makes as few as it can: ``begin`` is one call (the arrivals noted, the fresh rows' centres, the
+identity's steady-state test and, when it holds, the fusion of the last step's people); ``fuse``
+another when the people changed. Both read the views from the track table as they are, each
+joint taken into the output frame on the way (the same operations as gathering them first, the
+same bits).
 """
 
 from __future__ import annotations
@@ -14,9 +21,10 @@ import math
 
 import numpy as np
 
-from kuatro.fusion.fuse import _LEFT, _RIGHT, OUTLIER_M, SWAP_GAIN_M, fuse_many, unswap_many, vote_hands_many
+from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
+from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
+from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import TRUNK, HandState
-from kuatro.skeleton import body_centres as skeleton_centres
 
 try:
     from numba import njit
@@ -24,9 +32,6 @@ except ImportError:  # the numpy form is used instead
     njit = None
 
 AVAILABLE = njit is not None
-
-_GROUP = np.array([0] * 6 + [1] * 4, dtype=np.int64)  # limb group of each entry of _LEFT
-assert len(_GROUP) == len(_LEFT)
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -44,8 +49,18 @@ def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
     if count <= 8 and len(values) >= 8:
         for i in range(count, 8):
             values[i] = math.inf
-        # _NETWORK8, written out: a loop over it would not compile to straight min/max
-        v0, v1, v2, v3, v4, v5, v6, v7 = values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7]
+        # An optimal sorting network for eight values (Knuth, TAOCP vol. 3, §5.3.4), 19 comparators,
+        # written out: a loop over a table of them would not compile to straight min and max.
+        v0, v1, v2, v3, v4, v5, v6, v7 = (
+            values[0],
+            values[1],
+            values[2],
+            values[3],
+            values[4],
+            values[5],
+            values[6],
+            values[7],
+        )
         v0, v2 = min(v0, v2), max(v0, v2)
         v1, v3 = min(v1, v3), max(v1, v3)
         v4, v6 = min(v4, v6), max(v4, v6)
@@ -65,7 +80,16 @@ def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
         v1, v2 = min(v1, v2), max(v1, v2)
         v3, v4 = min(v3, v4), max(v3, v4)
         v5, v6 = min(v5, v6), max(v5, v6)
-        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7] = v0, v1, v2, v3, v4, v5, v6, v7
+        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7] = (
+            v0,
+            v1,
+            v2,
+            v3,
+            v4,
+            v5,
+            v6,
+            v7,
+        )
         return 0.5 * (values[lo] + values[hi])
     a = b = 0.0
     for i in range(count):
@@ -79,13 +103,6 @@ def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
     return 0.5 * (a + b)
 
 
-# An optimal sorting network for eight values (Knuth, TAOCP vol. 3, §5.3.4): 19 comparators.
-_NETWORK8 = (
-    (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7), (0, 1), (2, 3), (4, 5), (6, 7),
-    (2, 4), (3, 5), (1, 4), (3, 6), (1, 2), (3, 4), (5, 6),
-)  # fmt: skip
-
-
 def _dist(a: np.ndarray, i: int, b: np.ndarray, k: int) -> float:
     """``|a[i] − b[k]|`` of rows of two ``(n, 3)`` arrays (NaN propagates). Indices, not row
     slices: a slice in a compiled loop costs a reference count, and these run a thousand
@@ -93,7 +110,9 @@ def _dist(a: np.ndarray, i: int, b: np.ndarray, k: int) -> float:
     return math.sqrt((a[i, 0] - b[k, 0]) ** 2 + (a[i, 1] - b[k, 1]) ** 2 + (a[i, 2] - b[k, 2]) ** 2)
 
 
-def _gain(pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
+def _gain(
+    pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray, group: np.ndarray, out: np.ndarray
+) -> None:
     """``fusion._mirror_gain`` of one view ``(25, 3)`` against one reference → ``out (2,)``."""
     s0 = s1 = c0 = c1 = 0.0
     for i in range(len(left)):
@@ -111,21 +130,29 @@ def _gain(pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray,
 
 
 def _fuse_rows(
-    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
-    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
-    group: np.ndarray, table_rows: np.ndarray, matrix: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """``fuse_many(unswap_many(positions[gather], views, previous), confidence[gather],
-    weight[gather], previous=previous)`` without gathering: person ``p``'s view ``v`` is row
-    ``gather[p, v]`` of ``positions`` ``(rows, 25, 3)``, ``confidence`` ``(rows, 25)`` and
-    ``weight`` ``(rows,)``. With ``table_rows`` not empty, ``positions``, ``confidence`` and
-    ``matrix`` are a track table's and view row ``g`` is table row ``table_rows[g]`` taken into
-    the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding view):
-    the fresh rows are not gathered first (issue 10: on a busy machine the step's time follows
-    the memory it touches)."""
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    weight: np.ndarray,
+    gather: np.ndarray,
+    views: np.ndarray,
+    previous: np.ndarray,
+    outlier_m: float,
+    swap_gain_m: float,
+    left: np.ndarray,
+    right: np.ndarray,
+    group: np.ndarray,
+    table_rows: np.ndarray,
+    matrix: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``fuse_many(unswap_many(views[gather], views, previous), ...)`` of a track table's
+    ``positions``, ``confidence`` and ``matrix`` without gathering: person ``p``'s view ``v`` is
+    row ``g = gather[p, v]`` of the fresh rows ``table_rows``, table row ``table_rows[g]`` taken
+    into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
+    view), with fusion weight ``weight[g]``. The fresh rows are not gathered first (issue 10: on
+    a busy machine the step's time follows the memory it touches)."""
     n_people, n_views = gather.shape
     n_joints = positions.shape[1]
-    direct, n_rows = len(table_rows) > 0, len(table_rows)
+    n_rows = len(table_rows)
     out_pos = np.full((n_people, n_joints, 3), np.nan)
     out_conf = np.zeros((n_people, n_joints))
     # scratch, allocated once: allocations in the loops would cost most
@@ -151,13 +178,7 @@ def _fuse_rows(
         k = views[p]
         for v in range(n_views):
             r = gather[p, v]
-            if not direct:
-                for j in range(n_joints):
-                    x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
-                    pos[v, j, 0], pos[v, j, 1], pos[v, j, 2] = x, y, z
-                    finite[v, j] = math.isfinite(x + y + z)
-                    seen_conf[v, j] = confidence[r, j]
-            elif r >= n_rows:  # the padding view: NaN, confidence 0
+            if r >= n_rows:  # the padding view: NaN, confidence 0
                 for j in range(n_joints):
                     pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
                     finite[v, j] = False
@@ -167,7 +188,9 @@ def _fuse_rows(
                 for j in range(n_joints):
                     a, b, c = positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2]
                     for d in range(3):  # as _gather_tracks: the same operations, the same bits
-                        pos[v, j, d] = a * matrix[tr, d, 0] + b * matrix[tr, d, 1] + c * matrix[tr, d, 2] + matrix[tr, d, 3]
+                        pos[v, j, d] = (
+                            a * matrix[tr, d, 0] + b * matrix[tr, d, 1] + c * matrix[tr, d, 2] + matrix[tr, d, 3]
+                        )
                     finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
                     seen_conf[v, j] = confidence[tr, j]
         # --- the mirror check (unswap_many)
@@ -260,8 +283,11 @@ def _fuse_rows(
                 fade[v] = 0.0
                 keep[v] = False
                 if valid[v, j]:
-                    dist = math.sqrt((pos[v, j, 0] - consensus[0]) ** 2 + (pos[v, j, 1] - consensus[1]) ** 2
-                                     + (pos[v, j, 2] - consensus[2]) ** 2)  # fmt: skip
+                    dist = math.sqrt(
+                        (pos[v, j, 0] - consensus[0]) ** 2
+                        + (pos[v, j, 1] - consensus[1]) ** 2
+                        + (pos[v, j, 2] - consensus[2]) ** 2
+                    )
                     fade[v] = min(max((2 * outlier_m - dist) / outlier_m, 0.0), 1.0)
                     keep[v] = fade[v] > 0
                     kept |= keep[v]
@@ -288,21 +314,6 @@ def _fuse_rows(
                 out_pos[p, j, 2] = x2 / total
                 out_conf[p, j] = conf
     return out_pos, out_conf
-
-
-def _fuse_people(
-    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, views: np.ndarray, previous: np.ndarray,
-    outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """``fuse_many(unswap_many(positions, views, previous), confidence, weight, previous=previous)``
-    of ``(people, views, 25, 3)`` arrays: ``_fuse_rows`` of them flattened."""
-    n_people, n_views, n_joints = confidence.shape
-    gather = np.arange(n_people * n_views).reshape(n_people, n_views)
-    return _fuse_rows(
-        positions.reshape(n_people * n_views, n_joints, 3), confidence.reshape(n_people * n_views, n_joints),
-        weight.reshape(n_people * n_views), gather, views, previous, outlier_m, swap_gain_m, left, right, group,
-        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
-    )  # fmt: skip
 
 
 def _centres(positions: np.ndarray, confidence: np.ndarray, trunk: np.ndarray) -> np.ndarray:
@@ -338,9 +349,15 @@ def _votes(states: np.ndarray, present: np.ndarray, n_states: int) -> np.ndarray
 
 
 def _note_rows(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
-    now: float, stale_s: float, expire_s: float,
-) -> np.ndarray:  # fmt: skip
+    rows: np.ndarray,
+    t: np.ndarray,
+    seen_t: np.ndarray,
+    arrived: np.ndarray,
+    confidence: np.ndarray,
+    now: float,
+    stale_s: float,
+    expire_s: float,
+) -> np.ndarray:
     """Note the arrivals of ``rows`` of a track table (a capture time that changed since the
     last step arrived by ``now``: ``seen_t``, ``arrived`` updated in place) and sort them:
     ``(n,)`` int8, 2 where the track expired (nothing arrived for ``expire_s``), 1 where it is
@@ -363,23 +380,14 @@ def _note_rows(
     return out
 
 
-def _note_rows_numpy(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
-    now: float, stale_s: float, expire_s: float,
-) -> np.ndarray:  # fmt: skip
-    """``_note_rows`` with numpy."""
-    changed = rows[~(t[rows] == seen_t[rows])]
-    seen_t[changed] = t[changed]
-    arrived[changed] = now
-    age = now - arrived[rows]
-    fresh = (age <= stale_s) & (confidence[rows] > 0).any(axis=1)
-    return np.where(age > expire_s, 2, fresh.astype(np.int8)).astype(np.int8)
-
-
 def _gather_tracks(
-    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, rows: np.ndarray,
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    matrix: np.ndarray,
+    hands: np.ndarray,
+    rows: np.ndarray,
     trunk: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Rows of a track table in the output frame: ``(n + 1, 25, 3)`` positions (each row's
     ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
     confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
@@ -419,54 +427,24 @@ def _fresh_rows(rows: np.ndarray, state: np.ndarray, last_state: np.ndarray) -> 
     return fresh, same
 
 
-def _step_in(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
-    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
-    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
-    cols: np.ndarray, sticky_m: float, match_m: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
-    """``_note_rows``, then ``_gather_tracks`` of the fresh rows, then — when the fresh rows
-    are those ``last_state`` had fresh and a layout is given — ``_steady`` of their centres
-    (1 steady, 0 not, -1 not tested): the step's input in one call."""
-    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
-    fresh, same = _fresh_rows(rows, state, last_state)
-    n = len(fresh)
-    pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
-    steady = -1
-    if same and len(sens) == n and n > 0:
-        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
-    return state, pos, conf, out_hands, centres, steady
-
-
-def _fuse_gathered(
-    pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray, views: np.ndarray,
-    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
-    group: np.ndarray, trunk: np.ndarray, n_states: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """Each person's views gathered (``gather`` ``(people, slots)`` rows of ``pos``, the last
-    row padding), fused (``_fuse_people``), their hands voted (``_votes``) and the fused
-    centres (``_centres``), in one call."""
-    n_people, slots = gather.shape
-    n = pos.shape[0] - 1
-    seen_hands = np.empty((n_people, slots, 2), dtype=np.int8)
-    present = np.empty((n_people, slots), dtype=np.bool_)
-    for p in range(n_people):
-        for s in range(slots):
-            r = gather[p, s]
-            seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[r, 0], hands[r, 1]
-            present[p, s] = r < n
-    out_pos, out_conf = _fuse_rows(
-        pos, conf, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group,
-        np.zeros(0, dtype=np.intp), np.zeros((0, 4, 4)),
-    )  # fmt: skip
-    return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
-
-
 def _fuse_table(
-    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
-    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, outlier_m: float,
-    swap_gain_m: float, left: np.ndarray, right: np.ndarray, group: np.ndarray, trunk: np.ndarray, n_states: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    matrix: np.ndarray,
+    hands: np.ndarray,
+    fresh: np.ndarray,
+    weight: np.ndarray,
+    gather: np.ndarray,
+    views: np.ndarray,
+    previous: np.ndarray,
+    outlier_m: float,
+    swap_gain_m: float,
+    left: np.ndarray,
+    right: np.ndarray,
+    group: np.ndarray,
+    trunk: np.ndarray,
+    n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``_fuse_gathered`` of ``_gather_tracks(positions, confidence, matrix, hands, fresh)``
     (a track table's arrays and its fresh rows), read from the table as it is."""
     n_people, slots = gather.shape
@@ -480,12 +458,26 @@ def _fuse_table(
             if r < n:
                 seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[fresh[r], 0], hands[fresh[r], 1]
     out_pos, out_conf = _fuse_rows(
-        positions, confidence, weight, gather, views, previous, outlier_m, swap_gain_m, left, right, group, fresh, matrix
-    )  # fmt: skip
+        positions,
+        confidence,
+        weight,
+        gather,
+        views,
+        previous,
+        outlier_m,
+        swap_gain_m,
+        left,
+        right,
+        group,
+        fresh,
+        matrix,
+    )
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
 
 
-def _table_centres(positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, fresh: np.ndarray, trunk: np.ndarray) -> np.ndarray:
+def _table_centres(
+    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, fresh: np.ndarray, trunk: np.ndarray
+) -> np.ndarray:
     """The body centres (``skeleton.body_centres``: the mean of the reported trunk joints, else
     of all reported) of the table's ``fresh`` rows, each joint taken into the output frame as
     ``_gather_tracks`` does: only the joints it reads (the same operations, the same bits)."""
@@ -518,13 +510,39 @@ def _table_centres(positions: np.ndarray, confidence: np.ndarray, matrix: np.nda
 
 
 def _step_fused(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
-    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
-    trunk: np.ndarray, last_state: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray,
-    cols: np.ndarray, sticky_m: float, match_m: float, weight: np.ndarray, gather: np.ndarray, views: np.ndarray,
-    previous: np.ndarray, outlier_m: float, swap_gain_m: float, left: np.ndarray, right: np.ndarray,
-    group: np.ndarray, n_states: int, gather_rows: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    rows: np.ndarray,
+    t: np.ndarray,
+    seen_t: np.ndarray,
+    arrived: np.ndarray,
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    matrix: np.ndarray,
+    hands: np.ndarray,
+    now: float,
+    stale_s: float,
+    expire_s: float,
+    trunk: np.ndarray,
+    last_state: np.ndarray,
+    start: np.ndarray,
+    source: np.ndarray,
+    sens: np.ndarray,
+    cols: np.ndarray,
+    sticky_m: float,
+    match_m: float,
+    weight: np.ndarray,
+    gather: np.ndarray,
+    views: np.ndarray,
+    previous: np.ndarray,
+    outlier_m: float,
+    swap_gain_m: float,
+    left: np.ndarray,
+    right: np.ndarray,
+    group: np.ndarray,
+    n_states: int,
+    gather_rows: bool,
+) -> tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]:
     """``_step_in``, then — when the identity is steady, so that the last step's gather of
     people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. A
     steady step reads its views from the table as they are: its positions, confidences and
@@ -540,13 +558,35 @@ def _step_fused(
         steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
         if steady == 1 and len(weight) == n + 1:
             f_pos, f_conf, f_hands, f_centres = _fuse_table(
-                positions, confidence, matrix, hands, fresh, weight, gather, views, previous, outlier_m,
-                swap_gain_m, left, right, group, trunk, n_states,
-            )  # fmt: skip
+                positions,
+                confidence,
+                matrix,
+                hands,
+                fresh,
+                weight,
+                gather,
+                views,
+                previous,
+                outlier_m,
+                swap_gain_m,
+                left,
+                right,
+                group,
+                trunk,
+                n_states,
+            )
             return (
-                state, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8), centres,
-                steady, f_pos, f_conf, f_hands, f_centres,
-            )  # fmt: skip
+                state,
+                np.zeros((0, n_joints, 3)),
+                np.zeros((0, n_joints)),
+                np.zeros((0, 2), dtype=np.int8),
+                centres,
+                steady,
+                f_pos,
+                f_conf,
+                f_hands,
+                f_centres,
+            )
     else:
         steady = -1
         centres = _table_centres(positions, confidence, matrix, fresh, trunk)
@@ -555,15 +595,28 @@ def _step_fused(
     else:
         pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
     return (
-        state, pos, conf, out_hands, centres, steady, np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)),
-        np.zeros((0, 2), dtype=np.int8), np.zeros((0, 3)),
-    )  # fmt: skip
+        state,
+        pos,
+        conf,
+        out_hands,
+        centres,
+        steady,
+        np.zeros((0, n_joints, 3)),
+        np.zeros((0, n_joints)),
+        np.zeros((0, 2), dtype=np.int8),
+        np.zeros((0, 3)),
+    )
 
 
 def _steady(
-    centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
-    sticky_m: float, match_m: float,
-) -> bool:  # fmt: skip
+    centres: np.ndarray,
+    start: np.ndarray,
+    source: np.ndarray,
+    sens: np.ndarray,
+    cols: np.ndarray,
+    sticky_m: float,
+    match_m: float,
+) -> bool:
     """``IdentityTracker._unchanged``'s test: every track's own person, ahead by ``sticky_m``,
     is within ``match_m`` and nearer than any other person (the centre each person has for the
     track's sensor: track ``source[sensor, person]``'s, or ``start`` where -1)."""
@@ -594,7 +647,7 @@ def _nearest_own(d: np.ndarray, own: int, sticky_m: float, match_m: float) -> bo
 
 def _sensor_steady(
     centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
-) -> bool:  # fmt: skip
+) -> bool:
     """``IdentityTracker._sensor_steady``: each of one sensor's tracks (``rows`` of
     ``centres``) has its own person (column ``own`` of ``pc``), ahead by ``sticky_m``, within
     ``match_m`` and nearer than any other; no two tracks have the same one. When so, the
@@ -617,9 +670,16 @@ def _sensor_steady(
 
 
 def _sensors_steady(
-    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
-    follow: np.ndarray, sticky_m: float, match_m: float,
-) -> int:  # fmt: skip
+    centres: np.ndarray,
+    order: np.ndarray,
+    starts: np.ndarray,
+    s0: int,
+    own: np.ndarray,
+    pc: np.ndarray,
+    follow: np.ndarray,
+    sticky_m: float,
+    match_m: float,
+) -> int:
     """``IdentityTracker._sensors_steady``: ``_sensor_steady`` of each sensor from ``s0`` on
     (tracks ``order[starts[s]:starts[s + 1]]``, persons ``own`` at the same places) up to the
     first that fails or has a track with no person (returned; ``len(starts) - 1``: none);
@@ -653,211 +713,137 @@ def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons
 
 
 if njit is not None:
-    _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
-    _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
-    _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
-    _centres = njit(cache=True, error_model="numpy")(_centres)
-    _votes = njit(cache=True, error_model="numpy")(_votes)
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
     _median = njit(cache=True, inline="always", error_model="numpy")(_median)
     _dist = njit(cache=True, inline="always", error_model="numpy")(_dist)
     _gain = njit(cache=True, inline="always", error_model="numpy")(_gain)
-    _fuse_rows = njit(cache=True, error_model="numpy")(_fuse_rows)
-    _fuse_people = njit(cache=True, error_model="numpy")(_fuse_people)
-    _note_rows = njit(cache=True, error_model="numpy")(_note_rows)
     _fresh_rows = njit(cache=True, inline="always", error_model="numpy")(_fresh_rows)
-    _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
-    _fuse_gathered = njit(cache=True, error_model="numpy")(_fuse_gathered)
     _nearest_own = njit(cache=True, inline="always", error_model="numpy")(_nearest_own)
-    _steady = njit(cache=True, error_model="numpy")(_steady)
-    _step_in = njit(cache=True, error_model="numpy")(_step_in)
+    _fuse_rows = njit(cache=True, error_model="numpy")(_fuse_rows)
+    _centres = njit(cache=True, error_model="numpy")(_centres)
+    _votes = njit(cache=True, error_model="numpy")(_votes)
+    _note_rows = njit(cache=True, error_model="numpy")(_note_rows)
+    _gather_tracks = njit(cache=True, error_model="numpy")(_gather_tracks)
     _fuse_table = njit(cache=True, error_model="numpy")(_fuse_table)
     _table_centres = njit(cache=True, error_model="numpy")(_table_centres)
     _step_fused = njit(cache=True, error_model="numpy")(_step_fused)
+    _steady = njit(cache=True, error_model="numpy")(_steady)
+    _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
+    _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
+    _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
 
-
-def fuse_people(
-    positions: np.ndarray, confidence: np.ndarray, weight: np.ndarray, views: np.ndarray, previous: np.ndarray,
-    *, outlier_m: float = OUTLIER_M,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """The mirror check and the fusion of ``p`` people at once, compiled: the same result as
-    ``fuse_many(unswap_many(positions, views, previous), confidence, weight, previous=previous)``
-    (``previous`` NaN for someone new). Raises ``RuntimeError`` without Numba."""
-    if njit is None:
-        raise RuntimeError("the compiled fusion needs Numba (pip install kuatro[fast])")
-    return _fuse_people(
-        _f64(positions), _f64(confidence), _f64(weight), np.asarray(views, dtype=np.int64), _f64(previous),
-        float(outlier_m), SWAP_GAIN_M, _LEFT64, _RIGHT64, _GROUP,
-    )  # fmt: skip
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    return a if a.dtype == np.float64 and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.float64)
-
-
-_LEFT64, _RIGHT64 = _LEFT.astype(np.int64), _RIGHT.astype(np.int64)
-
-def body_centres(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
-    """``skeleton.body_centres``, compiled."""
-    return _centres(_f64(positions), _f64(confidence), _TRUNK64)
-
-
-def vote_hands(states: np.ndarray, present: np.ndarray) -> np.ndarray:
-    """``fusion.vote_hands_many(states, present)``, compiled."""
-    return _votes(np.ascontiguousarray(states, dtype=np.int8), np.ascontiguousarray(present, dtype=np.bool_), len(HandState))
-
-
-_TRUNK64 = TRUNK.astype(np.int64)
+_LEFT64, _RIGHT64, _GROUP64, _TRUNK64 = (a.astype(np.int64) for a in (LEFT, RIGHT, LIMB_GROUP, TRUNK))
+_N_STATES = len(HandState)
 _NO_STATE = np.zeros(0, dtype=np.int8)
-_NO_LAYOUT = (np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
-_NO_WEIGHT, _NO_GATHER, _NO_VIEWS = np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp)
-_NO_PREVIOUS = np.zeros((0, 25, 3))
+_NO_LAYOUT = SteadyLayout(
+    np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+)
+_NO_PEOPLE = People(np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 25, 3)))
 _warm = False
 
 
-def note_rows(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, confidence: np.ndarray,
-    now: float, stale_s: float, expire_s: float, compiled: bool = AVAILABLE,
-) -> np.ndarray:  # fmt: skip
-    """Note which track-table ``rows`` have a new frame (``seen_t``/``arrived`` updated in
-    place) → ``(n,)`` int8: 2 expired (no frame arrived for ``expire_s``), 1 fresh (one arrived
-    within ``stale_s`` and it reports a joint), 0 neither. ``compiled`` False: numpy."""
-    fn = _note_rows if compiled else _note_rows_numpy
-    return fn(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+class CompiledKernel:
+    """The step compiled (see the module docstring): ``StepKernel`` with ``NumpyKernel``'s results.
+    Building one loads (or, the first time after an install or a change, compiles) the kernels."""
+
+    compiled = True
+
+    def __init__(self) -> None:
+        if njit is None:
+            raise RuntimeError("the compiled fusion needs Numba (pip install kuatro[fast])")
+        warm_up()
+
+    def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
+        last_state, layout = step.last_state, step.layout
+        if last_state is None or layout is None:
+            last_state, layout = _NO_STATE, _NO_LAYOUT
+        people = _NO_PEOPLE if step.people is None else step.people
+        (state, pos, conf, hands, centres, steady, f_pos, f_conf, f_hands, f_centres) = _step_fused(
+            rows,
+            table.t,
+            table.seen_t,
+            table.arrived,
+            table.positions,
+            table.confidence,
+            table.matrix,
+            table.hands,
+            step.now,
+            step.stale_s,
+            step.expire_s,
+            _TRUNK64,
+            last_state,
+            layout.start,
+            layout.source,
+            layout.sens,
+            layout.cols,
+            step.sticky_m,
+            step.match_m,
+            people.weight,
+            people.gather,
+            people.views,
+            people.previous,
+            OUTLIER_M,
+            SWAP_GAIN_M,
+            _LEFT64,
+            _RIGHT64,
+            _GROUP64,
+            _N_STATES,
+            step.gather_views,
+        )
+        # the kernel fuses exactly when steady with a weight for every fresh row and the padding
+        fused = (
+            Fused(f_pos, f_conf, f_hands, f_centres) if steady == 1 and len(people.weight) == len(centres) + 1 else None
+        )
+        views = Views(pos, conf, hands) if step.gather_views and fused is None else None
+        return StepStart(state, centres, steady, views, fused)
+
+    def fuse(self, table: TrackTable, fresh: np.ndarray, people: People, views: Views | None) -> Fused:
+        return Fused(
+            *_fuse_table(
+                table.positions,
+                table.confidence,
+                table.matrix,
+                table.hands,
+                fresh,
+                people.weight,
+                people.gather,
+                people.views,
+                people.previous,
+                OUTLIER_M,
+                SWAP_GAIN_M,
+                _LEFT64,
+                _RIGHT64,
+                _GROUP64,
+                _TRUNK64,
+                _N_STATES,
+            )
+        )
+
+    def steady(self, centres: np.ndarray, layout: SteadyLayout, sticky_m: float, match_m: float) -> bool:
+        return _steady(centres, layout.start, layout.source, layout.sens, layout.cols, sticky_m, match_m)
+
+    def sensors_steady(
+        self,
+        centres: np.ndarray,
+        order: np.ndarray,
+        starts: np.ndarray,
+        s0: int,
+        own: np.ndarray,
+        pc: np.ndarray,
+        follow: np.ndarray,
+        sticky_m: float,
+        match_m: float,
+    ) -> int:
+        return _sensors_steady(centres, order, starts, s0, own, pc, follow, sticky_m, match_m)
+
+    def layout_source(self, sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray | None:
+        source = _layout_source(sens, cols, n_sensors, n_persons)
+        return None if source[0, 0] == -2 else source
 
 
-def gather_tracks(
-    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, rows: np.ndarray,
-    compiled: bool = AVAILABLE,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """Track-table ``rows`` in the output frame: ``(n + 1, 25, 3)`` positions (each row's
-    ``(4, 4)`` ``matrix`` applied), ``(n + 1, 25)`` confidences, ``(n + 1, 2)`` hands — the
-    last row padding: NaN, confidence 0, unknown — and the ``(n, 3)`` body centres."""
-    if compiled:
-        return _gather_tracks(positions, confidence, matrix, hands, rows, _TRUNK64)
-    n = len(rows)
-    m = matrix[rows]
-    pos = np.full((n + 1, positions.shape[1], 3), np.nan)
-    pos[:n] = positions[rows] @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
-    conf = np.zeros((n + 1, confidence.shape[1]))
-    conf[:n] = confidence[rows]
-    out_hands = np.zeros((n + 1, 2), dtype=np.int8)
-    out_hands[:n] = hands[rows]
-    return pos, conf, out_hands, skeleton_centres(pos[:n], conf[:n])
-
-
-def fuse_gathered(
-    pos: np.ndarray, conf: np.ndarray, weight: np.ndarray, hands: np.ndarray, gather: np.ndarray,
-    views: np.ndarray, previous: np.ndarray, compiled: bool = AVAILABLE, *, outlier_m: float = OUTLIER_M,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """``gather_tracks``' output fused per person: ``gather`` ``(people, slots)`` int64 rows of
-    ``pos`` (the last, padding row in empty slots; person ``i``'s ``views[i]`` views first) →
-    fused ``(people, 25, 3)`` positions, ``(people, 25)`` confidences, ``(people, 2)`` hand
-    votes and ``(people, 3)`` centres: ``fuse_many(unswap_many(...))``, ``vote_hands_many``
-    and ``body_centres`` of the gathered views, in one compiled call."""
-    if compiled:
-        return _fuse_gathered(
-            pos, conf, weight, hands, gather, views, previous, float(outlier_m), SWAP_GAIN_M, _LEFT64, _RIGHT64,
-            _GROUP, _TRUNK64, len(HandState),
-        )  # fmt: skip
-    seen_pos, seen_conf, seen_weight = pos[gather], conf[gather], weight[gather]
-    out_pos, out_conf = fuse_many(unswap_many(seen_pos, views, previous), seen_conf, seen_weight, previous=previous, outlier_m=outlier_m)
-    out_hands = vote_hands_many(hands[gather], gather < len(pos) - 1)
-    return out_pos, out_conf, out_hands, skeleton_centres(out_pos, out_conf)
-
-
-def step_in(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
-    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
-    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
-    sticky_m: float, match_m: float, compiled: bool = AVAILABLE,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
-    """``note_rows`` of a track table's ``rows``, then ``gather_tracks`` of the fresh ones →
-    ``(state, positions, confidence, hands, centres, steady)``. When the fresh rows are the
-    ones ``last_state`` had fresh, ``steady`` is the identity's steady-state test of their
-    centres against ``layout`` (``(start, source, sens, cols)``, see ``IdentityTracker``):
-    1 or 0; -1 when not tested (numpy: never). Compiled, it is one call: a call into Numba
-    costs several µs once the step's other work has left the caches."""
-    if not compiled:
-        state = _note_rows_numpy(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
-        return (state, *gather_tracks(positions, confidence, matrix, hands, np.ascontiguousarray(rows[state == 1]), False), -1)
-    if last_state is None or layout is None:
-        last_state, layout = _NO_STATE, _NO_LAYOUT
-    return _step_in(
-        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
-        last_state, *layout, sticky_m, match_m,
-    )  # fmt: skip
-
-
-def step_fused(
-    rows: np.ndarray, t: np.ndarray, seen_t: np.ndarray, arrived: np.ndarray, positions: np.ndarray,
-    confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, now: float, stale_s: float, expire_s: float,
-    last_state: np.ndarray | None, layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
-    sticky_m: float, match_m: float, weight: np.ndarray | None = None, gather: np.ndarray | None = None,
-    views: np.ndarray | None = None, previous: np.ndarray | None = None, *, gather_rows: bool = False,
-    outlier_m: float = OUTLIER_M,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:  # fmt: skip
-    """``step_in`` (compiled) and, when its ``steady`` is 1 and the last step's ``gather``,
-    ``views``, ``previous`` and ``weight`` are given (for the fresh rows ``last_state`` had, and
-    the padding row), their fusion: ``(*step_in's, fused or None)``. One call for a steady
-    step (issue 10: each call into Numba costs several µs once the step's other work has left
-    the caches). The views are read from the table as they are: the positions, confidences and
-    hands come back empty unless ``gather_rows`` and not fused; ``fuse_table`` fuses from the
-    table when the people changed."""
-    if last_state is None or layout is None:
-        last_state, layout = _NO_STATE, _NO_LAYOUT
-    if weight is None or gather is None or views is None or previous is None:
-        weight, gather, views, previous = _NO_WEIGHT, _NO_GATHER, _NO_VIEWS, _NO_PREVIOUS
-    out = _step_fused(
-        rows, t, seen_t, arrived, positions, confidence, matrix, hands, now, stale_s, expire_s, _TRUNK64,
-        last_state, *layout, sticky_m, match_m, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
-        _LEFT64, _RIGHT64, _GROUP, len(HandState), gather_rows,
-    )  # fmt: skip
-    # the kernel fuses exactly when steady with a weight for every fresh row and the padding
-    return (*out[:6], out[6:] if out[5] == 1 and len(weight) == len(out[4]) + 1 else None)
-
-
-def fuse_table(
-    positions: np.ndarray, confidence: np.ndarray, matrix: np.ndarray, hands: np.ndarray, fresh: np.ndarray,
-    weight: np.ndarray, gather: np.ndarray, views: np.ndarray, previous: np.ndarray, *, outlier_m: float = OUTLIER_M,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """``fuse_gathered(*gather_tracks(positions, confidence, matrix, hands, fresh)[:3], ...)`` of a
-    track table's arrays and its ``fresh`` rows, compiled, reading the rows as they are."""
-    return _fuse_table(
-        positions, confidence, matrix, hands, fresh, weight, gather, views, previous, float(outlier_m), SWAP_GAIN_M,
-        _LEFT64, _RIGHT64, _GROUP, _TRUNK64, len(HandState),
-    )  # fmt: skip
-
-
-def steady(
-    centres: np.ndarray, start: np.ndarray, source: np.ndarray, sens: np.ndarray, cols: np.ndarray,
-    sticky_m: float, match_m: float,
-) -> bool:  # fmt: skip
-    """``IdentityTracker``'s steady-state test, compiled (``_steady``)."""
-    return _steady(centres, start, source, sens, cols, sticky_m, match_m)
-
-
-def sensor_steady(
-    centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray, sticky_m: float, match_m: float
-) -> bool:  # fmt: skip
-    """One sensor's part of ``IdentityTracker``'s full update holds as it is (compiled,
-    ``_sensor_steady``); then ``pc``'s rows of its persons take its tracks' centres."""
-    return _sensor_steady(centres, rows, pc, own, sticky_m, match_m)
-
-
-def sensors_steady(
-    centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s0: int, own: np.ndarray, pc: np.ndarray,
-    follow: np.ndarray, sticky_m: float, match_m: float,
-) -> int:  # fmt: skip
-    """The sensors from ``s0`` on whose part of ``IdentityTracker``'s full update holds as it
-    is, up to the first that does not (compiled, ``_sensors_steady``)."""
-    return _sensors_steady(centres, order, starts, s0, own, pc, follow, sticky_m, match_m)
-
-
-def layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray:
-    """``IdentityTracker._source``'s table, compiled (``_layout_source``); ``[[-2]]`` when two
-    tracks of one sensor are on one person."""
-    return _layout_source(sens, cols, n_sensors, n_persons)
+def make_kernel(compiled: bool = True) -> StepKernel:
+    """The compiled kernel when ``compiled`` and Numba is installed, else the numpy one."""
+    return CompiledKernel() if compiled and AVAILABLE else NumpyKernel()
 
 
 def warm_up() -> None:
@@ -867,27 +853,22 @@ def warm_up() -> None:
     global _warm
     if _warm or njit is None:
         return
-    body = np.zeros((1, 1, 25, 3))
-    fuse_people(body, np.ones((1, 1, 25)), np.ones((1, 1)), np.ones(1, dtype=np.int64), np.full((1, 25, 3), np.nan))
-    body_centres(body[0], np.ones((1, 25)))
-    vote_hands(np.zeros((1, 1, 2), dtype=np.int8), np.ones((1, 1), dtype=np.bool_))
-    # the step's kernels, with the track table's types (kuatro.fusion.tracks)
-    rows = np.zeros(1, dtype=np.intp)
-    table = (np.zeros((1, 25, 3)), np.ones((1, 25)))
-    note_rows(rows, np.zeros(1), np.zeros(1), np.zeros(1), table[1], 0.0, 0.25, 5.0)
-    pos, conf, hands, centres = gather_tracks(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows)
-    fuse_gathered(pos, conf, np.ones(2), hands, np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
-    steady(centres, centres, np.zeros((2, 1), dtype=np.intp), rows, rows, 0.3, 0.6)
-    sensor_steady(centres, rows, centres, rows, 0.3, 0.6)
-    sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
-    layout_source(rows, rows, 1, 1)
-    step_fused(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
-               0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
-    fuse_table(*table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8), rows, np.ones(2), np.zeros((1, 1), dtype=np.intp),
-               np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))  # fmt: skip
-    step_in(rows, np.zeros(1), np.zeros(1), np.zeros(1), *table, np.eye(4)[None], np.zeros((1, 2), dtype=np.int8),
-            0.0, 0.25, 5.0, None, None, 0.3, 0.6)  # fmt: skip
     _warm = True
+    kernel = CompiledKernel()
+    # every entry point, with the track table's types (kuatro.fusion.tracks)
+    table = TrackTable(2)
+    table.add(("warm", 0), np.eye(4))
+    table.positions[0], table.confidence[0], table.t[0] = 0.0, 1.0, 0.0
+    rows = np.zeros(1, dtype=np.intp)
+    layout = SteadyLayout(np.zeros((1, 3)), np.array([[-1], [0]], dtype=np.intp), rows, rows)
+    people = People(np.ones(2), np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
+    step = StepInput(0.0, 0.25, 5.0, 0.3, 0.6)
+    kernel.begin(table, rows, step)
+    kernel.begin(table, rows, StepInput(0.0, 0.25, 5.0, 0.3, 0.6, np.ones(1, dtype=np.int8), layout, people, True))
+    kernel.fuse(table, rows, people, None)
+    centres = np.zeros((1, 3))
+    kernel.sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
+    kernel.layout_source(rows, rows, 1, 1)
 
 
-__all__ = ["AVAILABLE", "body_centres", "fuse_gathered", "fuse_people", "fuse_table", "gather_tracks", "layout_source", "note_rows", "sensor_steady", "sensors_steady", "steady", "step_fused", "step_in", "vote_hands", "warm_up"]
+__all__ = ["AVAILABLE", "CompiledKernel", "make_kernel", "warm_up"]

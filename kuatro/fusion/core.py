@@ -1,9 +1,14 @@
 """The fusion core: everything the server does between receiving messages and sending the scene,
 with no sockets, so that it runs the same on stage, in tests and under a virtual clock.
 
-receive → (per client) map capture time onto the server clock → keep each sensor body as a
-*track* in sensor space → on ``step``: transform tracks into the output frame, assign them to
-persons (``identity``), fuse each person (``fusion``), vote hand states → ``SceneFrame``.
+Two doors take input: ``receive_skeleton`` for a body's skeleton whose message checks are done
+(the server's intake, an in-process sensor's frame, a parsed message), ``receive`` for any
+Client→Server message as (address, arguments); ``refuse`` counts and logs what is bad. A
+skeleton is kept in its *track*'s row (``kuatro.fusion.tracks``) in sensor space, its capture
+time mapped onto the server clock. ``step`` then reads like docs/architecture.md's "Fusion, in
+order": the fresh tracks taken into the output frame, assigned to persons (``identity``), each
+person fused (``fuse``, mirror check, fusion, hand votes: one ``StepKernel`` call or two), then
+live re-calibration and the optional smoothing → ``SceneFrame``.
 """
 
 from __future__ import annotations
@@ -11,34 +16,25 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
-from kuatro.bodyframe import BodyFrame
 from kuatro.calibration.file import CalibrationSet
 from kuatro.errors import BadInput
 from kuatro.fusion.fuse import fuse_many
-from kuatro.fusion.identity import IdentityTracker, TrackKey
+from kuatro.fusion.identity import IdentityTracker
+from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, Views
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
-from kuatro.fusion.tracks import Track, TrackTable, TrackView
+from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
 from kuatro.server.trust import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
 from kuatro.skeleton import N_JOINTS
-from kuatro.wire.protocol import (
-    Hand,
-    Joints,
-    LostUser,
-    NewUser,
-    RegisterDevice,
-    ViewRegistration,
-    check_body_frame,
-    joints_from_values,
-    parse_client_message,
-)
+from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
-log = logging.getLogger("kuatro.server.server")
+log = logging.getLogger(__name__)
 
 STALE_S = 0.25  # a track none of whose frames *arrived* for this long no longer sees its body
 MAX_CLIENTS = 64
@@ -53,6 +49,7 @@ FALL_BEHIND_S = 2.0
 CLOCK_JUMP_S = 60.0
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
+_VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
 
 
 class DriftMonitorLike(Protocol):
@@ -102,6 +99,55 @@ class Stats:
     bad: Counter[str] = field(default_factory=Counter)
 
 
+@dataclass(slots=True)
+class SkeletonIn:
+    """One body's skeleton for ``FusionCore.receive_skeleton``, its message checks done (types,
+    ranges, finite numbers, confidences: ``wire.protocol.joints_from_values``, the server's batch
+    in ``kuatro.server.intake``, ``check_body_frame``); the sender's checks are the core's."""
+
+    client_id: str
+    user_id: int
+    positions: np.ndarray  # (25, 3) in the client's camera space, NaN where not reported
+    confidence: np.ndarray  # (25,) 0 where not reported
+    timetag: float | None  # capture time on the client's clock; None: none came with it
+    arrival_t: float  # when it arrived, server clock
+    sender: str = "local"  # "host:port"; in-process sensors are "local"
+    hands: np.ndarray | None = None  # (2,) the hand states sent with it (in-process); kept even when it is late
+    superseded: bool = False  # a newer frame of its track came in the same batch: counted, not used
+
+
+@dataclass(slots=True)
+class Selection:
+    """A step's fresh tracks, kept while the table's rows and which of them are fresh stay the same."""
+
+    version: int  # the table's
+    mask: bytes  # the step's states, as bytes
+    keys: list[TrackKey]
+    rows: np.ndarray  # (fresh,) their table rows
+    name: int  # a number naming this selection (the identity's token for ``keys``)
+
+
+@dataclass(slots=True)
+class Gathering:
+    """Each person's views as rows of a selection, kept while the identity and the selection stay."""
+
+    identity_version: int
+    selection: int  # ``Selection.name``
+    ids: np.ndarray  # (people,) by id
+    id_tuple: tuple[int, ...]  # the same (the last output is of these people when its ids are this object)
+    person_keys: list[list[TrackKey]]  # each one's track keys, sorted
+    views: np.ndarray  # (people,) view counts
+    gather: np.ndarray  # (people, slots) rows of the selection; ``len(keys)`` (the padding row) in empty slots
+
+
+@dataclass(slots=True)
+class LastOutput:
+    """The last step's fused skeletons, not yet in the by-id store (see ``FusionCore._flush_previous``)."""
+
+    ids: tuple[int, ...]
+    positions: np.ndarray  # (people, 25, 3)
+
+
 class FusionCore:
     """Calibrate, align, identify and fuse. Not thread-safe: one loop drives it."""
 
@@ -130,18 +176,17 @@ class FusionCore:
         :param compiled: False: the numpy step even with Numba installed (the reference the
             compiled one is tested against)."""
         self.calibration = calibration or CalibrationSet()
-        # The compiled step (kuatro.fusion.compiled) when Numba is installed; imported here, not
+        # The compiled kernel (kuatro.fusion.compiled) when Numba is installed; imported here, not
         # with the module, so that commands that build no core do not pay for Numba.
-        from kuatro.fusion import compiled as fusion_kernel
+        from kuatro.fusion.compiled import make_kernel
 
-        self._kernel = fusion_kernel
-        self.compiled = compiled and fusion_kernel.AVAILABLE
-        if self.compiled:
-            fusion_kernel.warm_up()
-        self.identity = IdentityTracker(grace_s, first_id=first_id, reserve=reserve_ids, compiled=self.compiled)
+        self.kernel: StepKernel = make_kernel(compiled)
+        self.compiled = self.kernel.compiled
+        self.identity = IdentityTracker(grace_s, first_id=first_id, reserve=reserve_ids, kernel=self.kernel)
         self.max_bodies = dict(max_bodies or {})
         self.stale_s = stale_s
         self.monitor = monitor
+        self._stashed_monitor: DriftMonitorLike | None = None  # while live re-calibration is off
         self.monitor_every_s = monitor_every_s
         self.on_recalibration = on_recalibration
         self.smoother = None if smoothing is None else OneEuro(smoothing)
@@ -153,187 +198,124 @@ class FusionCore:
         self.stats = Stats()
         self._logged: set[str] = set()
         self._previous_by_id: dict[int, np.ndarray] = {}  # each person's last fused skeleton ...
-        self._last: tuple[tuple[int, ...], np.ndarray] = ((), np.zeros((0, N_JOINTS, 3)))  # ... the last step's not yet in it
+        self._last = LastOutput((), np.zeros((0, N_JOINTS, 3)))  # ... the last step's not yet in it
         self._matrices: dict[str, np.ndarray] = {}
         self._matrices_changed = False  # the table's row matrices need refreshing
-        # the last step's selection (table version, fresh rows → keys, rows, a name for them)
-        self._selection: tuple[int, bytes, list[TrackKey], np.ndarray, int] | None = None
+        self._selection: Selection | None = None  # the last step's
         self._selections = 0
         self._last_state = np.zeros(0, dtype=np.int8)
-        self._ones = np.ones(1)
-        # the last step's gather of people (identity version, selection name → ids, ...)
-        # (and the ids as a tuple: the last step's output is of these people when its ids are it)
-        self._people: tuple[int, int, np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray, tuple[int, ...]] | None = None
+        self._ones = np.ones(1)  # the fusion weights without a drift monitor (read only)
+        self._gathering: Gathering | None = None  # the last step's gather of people
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
 
+    @property
+    def live_recalibration(self) -> bool:
+        """Whether a drift monitor (live re-calibration) is active. Setting False stashes it,
+        True brings the stashed one back (nothing when there is none)."""
+        return self.monitor is not None
+
+    @live_recalibration.setter
+    def live_recalibration(self, on: bool) -> None:
+        if on and self.monitor is None:
+            self.monitor, self._stashed_monitor = self._stashed_monitor, None
+        elif not on and self.monitor is not None:
+            self._stashed_monitor, self.monitor = self.monitor, None
+
     # ------------------------------------------------------------------ input
 
-    def bad_input(self, error: BadInput, sender: str) -> None:
-        """Count a bad message; log the first of each kind with its sender."""
+    def refuse(self, error: BadInput, sender: str) -> None:
+        """Count a bad message (a message, and bad input of its kind); log the first of each
+        kind with its sender."""
+        self.stats.messages += 1
         self.stats.bad[error.kind] += 1
         if error.kind not in self._logged:
             self._logged.add(error.kind)
             log.warning("bad input from %s: %s (further %s input is counted, not logged)", sender, error, error.kind)
 
-    def receive_message(
+    def receive(
         self, address: str, args: tuple[Any, ...], *, timetag: float | None, arrival_t: float, sender: str = "local",
-        keyed: bool = False,
+        keyed: bool = False, views: Callable[[ViewRegistration, str], None] | None = None,
     ) -> None:  # fmt: skip
-        """Take one Client→Server message. Bad input is counted and dropped.
-        ``keyed``: a registration that carried the installation key (SPEC.md §9)."""
-        self.stats.messages += 1
+        """Take one Client→Server message (SPEC §2); bad input is refused (``refuse``). A
+        skeleton goes on as ``receive_skeleton``'s. ``keyed``: a registration that carried the
+        installation key (SPEC.md §9). ``views``: where ``/registerView`` and
+        ``/unregisterView`` go (the server's; without it they are bad input)."""
         try:
-            if args and isinstance(args[0], str) and len(args[0]) > MAX_CLIENT_ID and address != "/registerView":
+            if args and isinstance(args[0], str) and len(args[0]) > MAX_CLIENT_ID and address not in _VIEW_ADDRESSES:
                 raise BadInput("long-client-id", f"{address}: client id {short(args[0])} is longer than {MAX_CLIENT_ID} characters")
             record = parse_client_message(address, args)
-            self._receive(record, timetag, arrival_t, sender, keyed)
+            if isinstance(record, Joints):
+                self._skeleton(SkeletonIn(record.client_id, record.user_id, record.positions, record.confidence, timetag, arrival_t, sender))
+            elif isinstance(record, ViewRegistration):
+                if views is None:
+                    raise BadInput("view-message", f"{address} is for a server, not the fusion core")
+                views(record, sender)
+            else:
+                self._record(record, timetag, arrival_t, sender, keyed)
         except BadInput as e:
-            self.bad_input(e, sender)
-
-    def receive_joints(
-        self, client_id: str, user_id: int, values: np.ndarray, *, timetag: float | None, arrival_t: float, sender: str = "local"
-    ) -> None:
-        """A full skeleton from the fast decoder; the same checks and path as a message."""
+            self.refuse(e, sender)
+            return
         self.stats.messages += 1
-        try:
-            if len(client_id) > MAX_CLIENT_ID:
-                raise BadInput("long-client-id", f"/jointCoordinates: client id {short(client_id)} is longer than {MAX_CLIENT_ID} characters")
-            self._receive(joints_from_values(client_id, user_id, values), timetag, arrival_t, sender)
-        except BadInput as e:
-            self.bad_input(e, sender)
 
-    def register_client(self, client_id: str, sensor_type: str, *, sender: str = "local") -> None:
-        """What ``/registerDevice`` does, for an in-process sensor. Bad input is counted."""
+    def receive_skeleton(self, skeleton: SkeletonIn) -> None:
+        """Take one checked skeleton: its sender's checks (registered, from the address it
+        registered from, SPEC.md §9), then its track's row, unless it is late (older than the
+        row's, dropped: the newest data wins) or superseded. Bad input is refused."""
         try:
-            self._receive(RegisterDevice(client_id, sensor_type), None, float("nan"), sender)
+            self._skeleton(skeleton)
         except BadInput as e:
-            self.bad_input(e, sender)
-
-    def receive_frame(self, client_id: str, frame: BodyFrame, *, sender: str = "local") -> None:
-        """One body frame of an in-process sensor, with no OSC round trip: the same checks as
-        the wire (``check_body_frame``) and the same effect as the messages ``kuatro.wire.client``
-        makes of it — a track of ``client_id`` whose id is absent (or reassigned) is lost; each body that
-        reports a joint updates its track (a late frame only its hands). Bad input is counted
-        and the frame dropped."""
+            self.refuse(e, skeleton.sender)
+            return
         self.stats.messages += 1
-        try:
-            self._receive_frame(client_id, frame, sender)
-        except BadInput as e:
-            self.bad_input(e, sender)
 
-    def _receive_frame(self, client_id: str, frame: BodyFrame, sender: str) -> None:
+    def _client(self, client_id: str, sender: str, arrival_t: float) -> ClientState:
+        """The registered client that may send data from ``sender`` (its data arrived now)."""
         client = self.clients.get(client_id)
         if client is None:
-            raise BadInput("unregistered-client", f"{client_id!r} sent data before /registerDevice")
-        reported = check_body_frame(frame)
-        ids = frame.ids.tolist()
-        present = set(ids)
-        table = self._table
-        lost = [k for k in table.row if k[0] == client_id and (k[1] not in present or k[1] in frame.reassigned)]
-        rows = np.flatnonzero(reported.any(axis=1)).tolist()
-        if not lost and not rows:
-            return  # nothing the wire would have sent
-        t = self._server_time(client, frame.timetag, frame.t)
-        for key in lost:
-            table.remove(key)
-        if reported.all():  # as the wire has them: unreported joints NaN with confidence 0
-            positions, confidence = frame.positions, frame.confidence
-        else:
-            positions = np.where(reported[..., None], frame.positions, np.nan)
-            confidence = np.where(reported, frame.confidence, 0.0)
-        hands = frame.hands.tolist()
-        for i in rows:
-            key = (client_id, ids[i])
-            r = table.row.get(key)
-            if r is None:
-                r = table.add(key, self._output_matrix(client_id))
-            elif self._late(r, t, frame.timetag):
-                table.hands[r] = hands[i]  # a late skeleton is dropped, its hands are not
-                continue
-            table.positions[r], table.confidence[r], table.t[r] = positions[i], confidence[i], t
-            table.stamp[r] = math.nan if frame.timetag is None else frame.timetag
-            table.hands[r] = hands[i]
-            client.frames += 1
-            self.stats.frames_in += 1
-
-    def receive_checked_joints(
-        self, client_id: str, user_id: int, positions: np.ndarray, confidence: np.ndarray, *,
-        timetag: float | None, arrival_t: float, sender: str = "local",
-    ) -> None:  # fmt: skip
-        """A full skeleton whose message checks (types, range, finite, confidence) were done
-        already, in a batch (``kuatro.server.intake``); the sender's checks and the track as for any."""
-        self.stats.messages += 1
-        client = self.clients.get(client_id)
-        if client is None or client.host != host_of(sender):
-            try:
-                self._receive(Joints(client_id, user_id, positions, confidence), timetag, arrival_t, sender)
-            except BadInput as e:
-                self.bad_input(e, sender)
-            return
-        # what _receive does for a Joints record of a known sender, without building one
+            raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
+        if client.host != host_of(sender):  # SPEC.md §9: a client id belongs to its address
+            raise BadInput("wrong-sender", f"data for client {short(client_id)} from {sender}; it registered from {client.sender}")
         client.last_data = arrival_t
-        t = self._server_time(client, timetag, arrival_t)
+        return client
+
+    def _skeleton(self, s: SkeletonIn) -> None:
+        """The one write of a skeleton into its track's row."""
+        client = self._client(s.client_id, s.sender, s.arrival_t)
         table = self._table
-        r = table.row.get((client_id, user_id))
+        key = (s.client_id, s.user_id)
+        r = table.row.get(key)
+        if s.superseded and r is not None:
+            return  # a newer one of its track came with it (a track's first frame is kept: what follows finds it)
+        t = self._server_time(client, s.timetag, s.arrival_t)
         if r is None:
             limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
-            if table.per_client.get(client_id, 0) >= limit:
-                self.bad_input(BadInput("too-many-bodies", f"client {short(client_id)} reports more than {limit} bodies ({client.sensor_type})"), sender)
-                return
-            r = table.add((client_id, user_id), self._output_matrix(client_id))
-        elif self._late(r, t, timetag):
+            if table.per_client.get(s.client_id, 0) >= limit:
+                raise BadInput("too-many-bodies", f"client {short(s.client_id)} reports more than {limit} bodies ({client.sensor_type})")
+            r = table.add(key, self._output_matrix(s.client_id))
+        elif self._late(r, t, s.timetag):
             self.stats.late += 1
-            return  # a late frame: the newest data wins (STYLE.md, time)
-        table.positions[r], table.confidence[r], table.t[r] = positions, confidence, t
-        table.stamp[r] = math.nan if timetag is None else timetag
+            if s.hands is not None:
+                table.hands[r] = s.hands  # a late skeleton is dropped, its hands are not
+            return  # the newest data wins (STYLE.md, time)
+        table.positions[r], table.confidence[r], table.t[r] = s.positions, s.confidence, t
+        table.stamp[r] = math.nan if s.timetag is None else s.timetag
+        if s.hands is not None:
+            table.hands[r] = s.hands
         client.frames += 1
         self.stats.frames_in += 1
 
-    def superseded_joints(self, client_id: str, sender: str, arrival_t: float) -> None:
-        """A good skeleton that a newer one of its track replaced before any step used it:
-        counted, and refused as the track's own would be if the sender may not send it."""
-        self.stats.messages += 1
-        client = self.clients.get(client_id)
-        if client is not None and client.host == host_of(sender):
-            client.last_data = arrival_t
-            return
-        if client is None:
-            self.bad_input(BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice"), sender)
-        elif client.host != host_of(sender):  # SPEC.md §9: a client id belongs to its address
-            self.bad_input(BadInput("wrong-sender", f"data for client {short(client_id)} from {sender}; it registered from {client.sender}"), sender)
-
-    def _receive(self, record: Any, timetag: float | None, arrival_t: float, sender: str, keyed: bool = False) -> None:
-        if isinstance(record, ViewRegistration):  # the server handles these before the core
-            raise BadInput("view-message", f"{'/registerView' if record.register else '/unregisterView'} is for a server, not the fusion core")
+    def _record(self, record: Any, timetag: float | None, arrival_t: float, sender: str, keyed: bool) -> None:
+        """A message other than a skeleton."""
         if isinstance(record, RegisterDevice):
             self._register(record, arrival_t, sender, keyed)
             return
-        client = self.clients.get(record.client_id)
-        if client is None:
-            raise BadInput("unregistered-client", f"{short(record.client_id)} sent data before /registerDevice")
-        if client.host != host_of(sender):  # SPEC.md §9: a client id belongs to its address
-            raise BadInput("wrong-sender", f"data for client {short(record.client_id)} from {sender}; it registered from {client.sender}")
-        client.last_data = arrival_t
-        t = self._server_time(client, timetag, arrival_t)
+        client = self._client(record.client_id, sender, arrival_t)
+        self._server_time(client, timetag, arrival_t)
         key = (record.client_id, record.user_id)
         table = self._table
-        if isinstance(record, Joints):
-            r = table.row.get(key)
-            if r is None:
-                limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
-                if table.per_client.get(record.client_id, 0) >= limit:
-                    raise BadInput("too-many-bodies", f"client {short(record.client_id)} reports more than {limit} bodies ({client.sensor_type})")
-                r = table.add(key, self._output_matrix(record.client_id))
-            elif self._late(r, t, timetag):
-                self.stats.late += 1
-                return  # a late frame: the newest data wins (STYLE.md, time)
-            table.positions[r], table.confidence[r], table.t[r] = record.positions, record.confidence, t
-            table.stamp[r] = math.nan if timetag is None else timetag
-            client.frames += 1
-            self.stats.frames_in += 1
-        elif isinstance(record, Hand):
+        if isinstance(record, Hand):
             r = table.row.get(key)
             if r is not None:
                 table.hands[r, record.hand] = int(record.state)
@@ -441,127 +423,118 @@ class FusionCore:
 
     def step(self, now: float) -> SceneFrame:
         """The fused scene at ``now``: every person seen within the grace period, with the
-        users that appeared or were lost since the last step."""
+        users that appeared or were lost since the last step. In order (docs/architecture.md):"""
         self.last_step_t = now
-        kernel, compiled, table = self._kernel, self.compiled, self._table
+        kernel, table, identity, monitor = self.kernel, self._table, self.identity, self.monitor
         if self._matrices_changed:
             self._refresh_matrices()
+        # 1. Each client's newest skeleton per body, transformed into the output frame: the fresh
+        # tracks (stale by arrival, not by capture time: frames that come late still see the
+        # body, issue 10), their centres, and the identity's steady-state test when the same
+        # tracks are fresh again. The views are the newest frames as they are: carrying them
+        # forward by their velocity amplifies tracking noise more than it removes lag.
         all_keys, all_rows = table.order()
-        # The last step's fresh rows, and what the identity needs to test whether its
-        # assignment holds, go into the same compiled call (kuatro.fusion.compiled.step_in).
         last = self._selection
-        same_rows = last is not None and last[0] == table.version
-        layout = self.identity.steady_layout(last[4]) if same_rows and compiled else None  # type: ignore[index]
-        # Stale by arrival, not by capture time: frames that come late still see the body
-        # (issue 10: half a second of network delay ended every person).
-        # The newest frame of each sensor, as it is: carrying views forward by their velocity
-        # amplifies tracking noise more than it removes lag (measured on the simulator).
-        # One padding row (NaN, confidence 0) at the end, for the empty view slots below.
-        # Compiled (and with no drift monitor, which wants the gathered views), the step reads
-        # the views from the table as they are; when the identity may be steady, the last
-        # step's gather of people and its output (the mirror check's previous) go in too, and a
-        # steady step's fusion comes out of the same call.
-        from_table = compiled and self.monitor is None
-        people = self._people
-        fused = None
-        if from_table:
-            ready = layout is not None and people is not None and people[0] == self.identity.version \
-                and people[1] == last[4] and self._last[0] is people[6] and len(self._ones) == len(last[2]) + 1  # type: ignore[index]
-            state, pos, conf, hands, centres, steady, fused = kernel.step_fused(
-                all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
-                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
-                layout, self.identity.sticky_m, self.identity.match_m,
-                *((self._ones, people[5], people[4], self._last[1]) if ready else ()),  # type: ignore[index]
-            )  # fmt: skip
-        else:
-            state, pos, conf, hands, centres, steady = kernel.step_in(
-                all_rows, table.t, table.seen_t, table.arrived, table.positions, table.confidence, table.matrix,
-                table.hands, now, self.stale_s, max(self.identity.grace_s, 5.0), self._last_state if same_rows else None,
-                layout, self.identity.sticky_m, self.identity.match_m, compiled,
-            )  # fmt: skip
-        self._last_state = state
-        keys, rows, selection = self._select(table.version, state, all_keys, all_rows)
-        if state.max(initial=0) == 2:  # a body whose client went silent without /lostUser
-            for i in np.flatnonzero(state == 2).tolist():
+        same_rows = last is not None and last.version == table.version
+        step = StepInput(now, self.stale_s, max(identity.grace_s, 5.0), identity.sticky_m, identity.match_m)
+        if last is not None and same_rows:
+            step.last_state, step.layout = self._last_state, identity.steady_layout(last.name)
+        # A steady step fuses the last step's people in the same pass (issue 10: each call into
+        # Numba costs several µs); the drift monitor weighs the views and reads them instead.
+        step.gather_views = monitor is not None
+        gathering = self._gathering
+        if monitor is None and step.layout is not None and gathering is not None and last is not None:
+            if (gathering.identity_version, gathering.selection) == (identity.version, last.name) \
+                    and self._last.ids is gathering.id_tuple and len(self._ones) == len(last.keys) + 1:  # fmt: skip
+                step.people = People(self._ones, gathering.gather, gathering.views, self._last.positions)
+        start = kernel.begin(table, all_rows, step)
+        self._last_state = state = start.state
+        selection = self._select(table.version, state, all_keys, all_rows)
+        if state.max(initial=0) == EXPIRED:  # a body whose client went silent without /lostUser
+            for i in np.flatnonzero(state == EXPIRED).tolist():
                 table.remove(all_keys[i])  # (never fresh: the selection stands)
-        n = len(keys)
+        # 2. Identity: the fresh tracks assigned to persons; new and lost persons.
+        keys, centres = selection.keys, start.centres
         if np.isfinite(centres).all():
-            new, lost = self.identity.update(now, keys, centres, selection, steady)
+            new, lost = identity.update(now, keys, centres, selection.name, start.steady)
         else:
             ok = np.isfinite(centres).all(axis=1)
-            new, lost = self.identity.update(now, [k for k, good in zip(keys, ok.tolist()) if good], centres[ok])
+            new, lost = identity.update(now, [k for k, good in zip(keys, ok.tolist()) if good], centres[ok])
         if lost:
             self._flush_previous()
             for pid in lost:
                 self._previous_by_id.pop(pid, None)
-
-        # Every person's views in one padded (people, views, 25, 3) array: one mirror check,
-        # one fusion, one hand vote for all (issue 10).
-        ids, person_keys, views, gather = self._gather(keys, selection)
-        people_now = self._people
-        assert people_now is not None
-        if fused is not None and people_now is people:  # the gather that went in stands
-            out_pos, out_conf, out_hands, out_centres = fused
-        elif from_table:
-            weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
-            self._ones = weight
-            out_pos, out_conf, out_hands, out_centres = kernel.fuse_table(
-                table.positions, table.confidence, table.matrix, table.hands, rows, weight, gather, views, self._previous_of(ids)
-            )  # fmt: skip
-        else:
-            weight = self._ones if len(self._ones) == n + 1 else np.ones(n + 1)  # read only
-            self._ones = weight
-            if self.monitor is not None:
-                weight = np.ones(n + 1)
-                weight[:n] = [self.monitor.weight(k[0]) for k in keys]
-            previous = self._previous_of(ids)
-            out_pos, out_conf, out_hands, out_centres = kernel.fuse_gathered(pos, conf, weight, hands, gather, views, previous, compiled)
-        self.identity.set_centres(ids, out_centres)
-        self._last = (people_now[6], out_pos)
-        if self.monitor is not None:
-            if now - self._last_observe >= self.monitor_every_s:
-                self._last_observe = now
-                self._observe(person_keys, views, pos[gather], conf[gather], weight[gather])
-            for change in self.monitor.poll(now):
-                self._matrices.pop(change.client_id, None)
-                self._matrices_changed = True
-                if self.on_recalibration is not None:
-                    self.on_recalibration(change)
-        persons = self.identity.persons
+        # 3.–5. Every person's views in one padded (people, views, 25, 3) array: one mirror check,
+        # one fusion, one hand vote for all (issue 10) — done already when the step was steady.
+        gathering_now = self._gather(selection)
+        fused = start.fused if start.fused is not None and gathering_now is gathering else None
+        people = People(self._weights(keys), gathering_now.gather, gathering_now.views, self._previous_of(gathering_now))
+        if fused is None:
+            fused = kernel.fuse(table, selection.rows, people, start.views)
+        ids = gathering_now.ids
+        identity.set_centres(ids, fused.centres)
+        self._last = LastOutput(gathering_now.id_tuple, fused.positions)
+        # Live re-calibration: each sensor beside the others' fusion; its changes from the next step.
+        if monitor is not None:
+            self._recalibrate(now, monitor, gathering_now, start.views, people.weight)
+        persons = identity.persons
         new_users = tuple(pid for pid in new if pid in persons)
         new_centres = tuple(tuple(float(v) for v in persons[pid].centre) for pid in new_users)
         self.stats.frames_out += 1
-        if self.smoother is not None:
-            out_pos = self.smoother(now, ids, out_pos)
+        # 6. Optionally, the One Euro filter on the output only.
+        positions = fused.positions if self.smoother is None else self.smoother(now, ids, fused.positions)
         return SceneFrame(
-            t=now, user_ids=ids, positions=out_pos, confidence=out_conf, hands=out_hands,
+            t=now, user_ids=ids, positions=positions, confidence=fused.confidence, hands=fused.hands,
             new_users=new_users, lost_users=tuple(lost), new_user_centres=new_centres,
         )  # fmt: skip
 
-    def _select(
-        self, version: int, state: np.ndarray, all_keys: list[TrackKey], all_rows: np.ndarray
-    ) -> tuple[list[TrackKey], np.ndarray, int]:
-        """The fresh tracks (``state`` 1): their keys, table rows and a number naming this
-        selection, kept while the tracks and which of them are fresh stay the same."""
+    def _weights(self, keys: list[TrackKey]) -> np.ndarray:
+        """Each fresh track's fusion weight and the padding row's: ones (one array kept, read
+        only) unless the drift monitor weighs a suspect sensor down."""
+        n = len(keys)
+        if len(self._ones) != n + 1:
+            self._ones = np.ones(n + 1)
+        if self.monitor is None:
+            return self._ones
+        weight = np.ones(n + 1)
+        weight[:n] = [self.monitor.weight(k[0]) for k in keys]
+        return weight
+
+    def _recalibrate(
+        self, now: float, monitor: DriftMonitorLike, gathering: Gathering, views: Views | None, weight: np.ndarray
+    ) -> None:
+        """Give the drift monitor its data every ``monitor_every_s``; take up its re-calibrations."""
+        if now - self._last_observe >= self.monitor_every_s and views is not None:
+            self._last_observe = now
+            gather = gathering.gather
+            self._observe(gathering.person_keys, gathering.views, views.positions[gather], views.confidence[gather], weight[gather])
+        for change in monitor.poll(now):
+            self._matrices.pop(change.client_id, None)
+            self._matrices_changed = True
+            if self.on_recalibration is not None:
+                self.on_recalibration(change)
+
+    def _select(self, version: int, state: np.ndarray, all_keys: list[TrackKey], all_rows: np.ndarray) -> Selection:
+        """The fresh tracks (``state`` FRESH), kept while the tracks and which of them are fresh
+        stay the same."""
         mask = state.tobytes()  # (an expired row changes the version too)
         cached = self._selection
-        if cached is not None and cached[0] == version and cached[1] == mask:
-            return cached[2], cached[3], cached[4]
-        fresh = state == 1
+        if cached is not None and cached.version == version and cached.mask == mask:
+            return cached
+        fresh = state == FRESH
         self._selections += 1
         keys = [k for k, f in zip(all_keys, fresh.tolist()) if f]
-        rows = np.ascontiguousarray(all_rows[fresh])
-        self._selection = (version, mask, keys, rows, self._selections)
-        return keys, rows, self._selections
+        self._selection = Selection(version, mask, keys, np.ascontiguousarray(all_rows[fresh]), self._selections)
+        return self._selection
 
-    def _gather(self, keys: list[TrackKey], selection: int) -> tuple[np.ndarray, list[list[TrackKey]], np.ndarray, np.ndarray]:
-        """The persons with tracks, by id: ``(people,)`` ids, each one's track keys (sorted),
-        ``(people,)`` view counts and ``(people, slots)`` rows of the selection (``len(keys)``,
-        the padding row, in empty slots); kept while the identity and the selection stay."""
+    def _gather(self, selection: Selection) -> Gathering:
+        """The persons with tracks, by id, and each one's views as rows of ``selection``; kept
+        while the identity and the selection stay."""
         identity = self.identity
-        cached = self._people
-        if cached is not None and cached[0] == identity.version and cached[1] == selection:
-            return cached[2], cached[3], cached[4], cached[5]
+        cached = self._gathering
+        if cached is not None and cached.identity_version == identity.version and cached.selection == selection.name:
+            return cached
+        keys = selection.keys
         people = sorted((p for p in identity.persons.values() if p.tracks), key=lambda p: p.id)
         ids = np.array([p.id for p in people], dtype=np.int64)
         row_of = {k: i for i, k in enumerate(keys)}
@@ -571,18 +544,16 @@ class FusionCore:
         gather = np.full((len(people), slots), len(keys), dtype=np.intp)
         for j, tk in enumerate(person_keys):
             gather[j, : len(tk)] = [row_of[k] for k in tk]
-        self._people = (identity.version, selection, ids, person_keys, views, gather, tuple(ids.tolist()))
-        return ids, person_keys, views, gather
+        self._gathering = Gathering(identity.version, selection.name, ids, tuple(ids.tolist()), person_keys, views, gather)
+        return self._gathering
 
-    def _previous_of(self, ids: np.ndarray) -> np.ndarray:
-        """The last fused skeleton of each of ``ids`` (NaN for someone new) ``(people, 25, 3)``:
-        the last step's output as it is when the people are the same."""
-        last_ids, last_pos = self._last
-        people = self._people
-        if people is not None and people[2] is ids and last_ids is people[6]:
-            return last_pos
-        if len(ids) == len(last_ids) and tuple(ids.tolist()) == last_ids:
-            return last_pos
+    def _previous_of(self, gathering: Gathering) -> np.ndarray:
+        """The last fused skeleton of each of the gathering's people (NaN for someone new)
+        ``(people, 25, 3)``: the last step's output as it is when the people are the same."""
+        last = self._last
+        ids = gathering.ids
+        if last.ids is gathering.id_tuple or (len(ids) == len(last.ids) and gathering.id_tuple == last.ids):
+            return last.positions
         self._flush_previous()
         return np.array([self._previous_by_id.get(pid, _NAN_BODY) for pid in ids.tolist()]).reshape(len(ids), N_JOINTS, 3)
 
@@ -596,10 +567,10 @@ class FusionCore:
     def _flush_previous(self) -> None:
         """Keep the last step's fused skeletons in ``_previous`` (they are held apart from it
         while the people stay the same, to spare a dict update per person and step)."""
-        last_ids, last_pos = self._last
-        for j, pid in enumerate(last_ids):
-            self._previous_by_id[pid] = last_pos[j]
-        self._last = ((), last_pos[:0])
+        last = self._last
+        for j, pid in enumerate(last.ids):
+            self._previous_by_id[pid] = last.positions[j]
+        self._last = LastOutput((), last.positions[:0])
 
     def _observe(
         self, person_keys: list[list[TrackKey]], views: np.ndarray, pos: np.ndarray, conf: np.ndarray, weight: np.ndarray

@@ -14,17 +14,19 @@ import numpy as np
 from kuatro.skeleton import JOINT_INDEX, HandState
 
 # Sensors that see a person from behind often report the skeleton mirrored: left and right
-# limbs swapped, at full confidence. Arms and legs are checked as groups.
+# limbs swapped, at full confidence. Arms and legs are checked as groups: LEFT[i] and RIGHT[i]
+# are one pair of joints, of group LIMB_GROUP[i].
 _LIMBS = {
     "arms": ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb"),
     "legs": ("Hip", "Knee", "Ankle", "Foot"),
 }
-_LEFT = np.array([JOINT_INDEX[j + "Left"] for group in _LIMBS.values() for j in group])
-_RIGHT = np.array([JOINT_INDEX[j + "Right"] for group in _LIMBS.values() for j in group])
-_SIDES = np.concatenate([_LEFT, _RIGHT])
-_SWAPPED = np.concatenate([_RIGHT, _LEFT])
-_GROUP_START = np.cumsum([0] + [len(g) for g in _LIMBS.values()])[:-1]  # of each group in _LEFT
+LEFT = np.array([JOINT_INDEX[j + "Left"] for group in _LIMBS.values() for j in group])
+RIGHT = np.array([JOINT_INDEX[j + "Right"] for group in _LIMBS.values() for j in group])
+_SIDES = np.concatenate([LEFT, RIGHT])
+_SWAPPED = np.concatenate([RIGHT, LEFT])
+_GROUP_START = np.cumsum([0] + [len(g) for g in _LIMBS.values()])[:-1]  # of each group in LEFT
 _GROUP_SIZE = np.array([len(g) for g in _LIMBS.values()])
+LIMB_GROUP = np.repeat(np.arange(len(_LIMBS)), _GROUP_SIZE)  # the limb group of each entry of LEFT and RIGHT
 SWAP_GAIN_M = 0.10  # mean distance per joint that a swap must save before it is believed
 
 _ONES3 = np.ones(3)
@@ -132,7 +134,7 @@ def _mirror_gain(views: np.ndarray, reference: np.ndarray) -> np.ndarray:
     kept = limbs - reference[..., _SIDES, :]
     swapped = limbs - reference[..., _SWAPPED, :]
     gain = _norm(kept) - _norm(swapped)
-    gain = gain[..., : len(_LEFT)] + gain[..., len(_LEFT) :]  # (p, k, limb joints)
+    gain = gain[..., : len(LEFT)] + gain[..., len(LEFT) :]  # (p, k, limb joints)
     seen = ~np.isnan(gain)
     sums = np.add.reduceat(np.where(seen, gain, 0.0), _GROUP_START, axis=-1)
     counts = np.add.reduceat(seen, _GROUP_START, axis=-1)
@@ -179,9 +181,9 @@ def unswap_many(positions: np.ndarray, views: np.ndarray, previous: np.ndarray |
         return positions
     swap = np.repeat(flip, _GROUP_SIZE, axis=2)[..., None]  # (p, k, limb joints, 1)
     out = positions.copy()
-    left, right = positions[:, :, _LEFT], positions[:, :, _RIGHT]
-    out[:, :, _LEFT] = np.where(swap, right, left)
-    out[:, :, _RIGHT] = np.where(swap, left, right)
+    left, right = positions[:, :, LEFT], positions[:, :, RIGHT]
+    out[:, :, LEFT] = np.where(swap, right, left)
+    out[:, :, RIGHT] = np.where(swap, left, right)
     return out
 
 

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-TrackKey = tuple[str, int]  # (client_id, client user id)
+from kuatro.fusion.kernel import SteadyLayout, StepKernel
+from kuatro.fusion.tracks import TrackKey
 
 MATCH_M = 0.6  # a body farther than this from every person is someone new
 STICKY_M = 0.3  # an existing assignment wins unless another person is this much closer
@@ -44,11 +45,13 @@ class IdentityTracker:
     def __init__(
         self, grace_s: float = 1.0, *, match_m: float = MATCH_M, sticky_m: float = STICKY_M,
         first_id: int = 0, reserve: Callable[[int], int] | None = None, compiled: bool = True,
+        kernel: StepKernel | None = None,
     ) -> None:  # fmt: skip
         """:param first_id: the first person's id. :param reserve: called with the next id when
         it reaches the reserved limit; returns the new limit (``kuatro.server.trust.IdBlocks``), so
-        that a restarted server never repeats ids. :param compiled: False: numpy only, even
-        with Numba installed."""
+        that a restarted server never repeats ids. :param kernel: the steady-state tests'
+        (``kuatro.fusion.kernel``; the core passes its own); by default the compiled one when
+        Numba is installed and ``compiled``, else numpy."""
         # scipy.optimize takes a third of a second to import: pay it when a server starts, not
         # on every `kuatro` command.
         from scipy.optimize import linear_sum_assignment
@@ -64,12 +67,11 @@ class IdentityTracker:
         self._limit = first_id if reserve is not None else None
         self.version = 0  # counts changes of the assignment or the persons
         self._cached: tuple[Hashable, int, _Layout | None] | None = None
-        # The steady-state test compiled (kuatro.fusion.compiled) when Numba is installed.
-        from kuatro.fusion import compiled as fusion_kernel
+        if kernel is None:
+            from kuatro.fusion.compiled import make_kernel  # Numba loads with the first tracker
 
-        self._steady = fusion_kernel.steady if compiled and fusion_kernel.AVAILABLE else None
-        self._sensors_steady_kernel = fusion_kernel.sensors_steady if compiled and fusion_kernel.AVAILABLE else None
-        self._source_kernel = fusion_kernel.layout_source if compiled and fusion_kernel.AVAILABLE else None
+            kernel = make_kernel(compiled)
+        self.kernel = kernel
 
     def update(
         self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
@@ -79,7 +81,7 @@ class IdentityTracker:
         :param token: the caller's name for ``keys``: equal (non-None) tokens promise equal keys,
             which spares comparing them in the steady state.
         :param steady: the steady-state test already made of ``steady_layout(token)`` (1 or 0,
-            by ``kuatro.fusion.compiled.step_in``); -1: make it here.
+            in the step's ``StepKernel.begin``); -1: make it here.
         :returns: ``(new_person_ids, lost_person_ids)`` since the last update.
         """
         if len(self.assignment) > len(keys):
@@ -158,37 +160,9 @@ class IdentityTracker:
     def _sensors_steady(
         self, centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s: int, own: np.ndarray, pc: np.ndarray,
         follow: np.ndarray,
-    ) -> int:  # fmt: skip
-        """``_sensor_steady`` of sensor ``s`` (its tracks ``order[starts[s]:starts[s + 1]]`` on the
-        persons ``own`` at the same places, -1: none) and the ones after it, up to the first that
-        does not hold; returns that sensor (``len(starts) - 1``: none). ``follow`` takes, for
-        each person that kept a track, the last such track."""
-        if self._sensors_steady_kernel is not None:
-            return self._sensors_steady_kernel(centres, order, starts, s, own, pc, follow, self.sticky_m, self.match_m)
-        for sensor in range(s, len(starts) - 1):
-            rows, cols = order[starts[sensor] : starts[sensor + 1]], own[starts[sensor] : starts[sensor + 1]]
-            if cols.min(initial=0) < 0 or not self._sensor_steady(centres, rows, pc, cols):
-                return sensor
-            follow[cols] = rows
-        return len(starts) - 1
-
-    def _sensor_steady(self, centres: np.ndarray, rows: np.ndarray, pc: np.ndarray, own: np.ndarray) -> bool:
-        """(numpy) Whether one sensor's assignment (its tracks ``rows`` of ``centres`` on the persons
-        ``own`` columns of ``pc``) is the one the optimal assignment would give: each track's own
-        person, ahead by ``sticky_m``, within ``match_m`` and strictly nearer than any other,
-        no two tracks on one person (then the sum of the rows' minima is reached only so).
-        When it holds, those persons' rows of ``pc`` take their tracks' centres."""
-        if len(np.unique(own)) != len(own):
-            return False
-        gap = centres[rows][:, None, :] - pc[None, :, :]
-        cost = np.sqrt(np.einsum("tpd,tpd->tp", gap, gap))
-        at = np.arange(len(rows))
-        current = cost[at, own] - self.sticky_m
-        cost[at, own] = np.inf
-        if not ((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all():
-            return False
-        pc[own] = centres[rows]
-        return True
+    ) -> int:
+        """The sensors from ``s`` on whose part of the update holds as it is (``StepKernel.sensors_steady``)."""
+        return self.kernel.sensors_steady(centres, order, starts, s, own, pc, follow, self.sticky_m, self.match_m)
 
     def _forget_ended(self, live: set[TrackKey]) -> None:
         """Unassign every track not in ``live``."""
@@ -201,14 +175,17 @@ class IdentityTracker:
             del self.assignment[track]
         self.version += 1
 
-    def steady_layout(self, token: Hashable) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-        """What the steady-state test of the tracks named ``token`` needs — the persons'
-        centres, ``source``, ``sens``, ``cols`` — when their layout is known; else None."""
+    def steady_layout(self, token: Hashable) -> SteadyLayout | None:
+        """What the steady-state test of the tracks named ``token`` needs, when their layout is
+        known; else None."""
         cached = self._cached
         if cached is None or cached[2] is None or cached[1] != self.version or cached[0] != ("token", token):
             return None
-        layout = cached[2]
-        return np.array([self.persons[p].centre for p in layout.pids]), layout.source, layout.sens, layout.cols
+        return self._steady_layout(cached[2])
+
+    def _steady_layout(self, layout: _Layout) -> SteadyLayout:
+        start = np.array([self.persons[p].centre for p in layout.pids])
+        return SteadyLayout(start, layout.source, layout.sens, layout.cols)
 
     def _unchanged(
         self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
@@ -221,24 +198,10 @@ class IdentityTracker:
         if layout is None:
             return False
         persons = self.persons
-        if steady >= 0:
-            if not steady:
-                return False
-        elif self._steady is not None:
-            start = np.array([persons[p].centre for p in layout.pids])
-            if not self._steady(centres, start, layout.source, layout.sens, layout.cols, self.sticky_m, self.match_m):
-                return False
-        else:
-            start = np.array([persons[p].centre for p in layout.pids])
-            source, cols = layout.source, layout.cols
-            ahead = np.where((source >= 0)[..., None], centres[np.maximum(source, 0)], start[None])
-            gap = centres[:, None, :] - ahead[layout.sens]
-            cost = np.sqrt(np.einsum("tpd,tpd->tp", gap, gap))  # (tracks, persons)
-            rows = np.arange(len(keys))
-            current = cost[rows, cols] - self.sticky_m
-            cost[rows, cols] = np.inf
-            if not ((current <= self.match_m) & (current < cost.min(axis=1, initial=np.inf))).all():
-                return False
+        if steady < 0:
+            steady = self.kernel.steady(centres, self._steady_layout(layout), self.sticky_m, self.match_m)
+        if not steady:
+            return False
         for pid, i in layout.followed:
             person = persons[pid]
             person.last_seen = now
@@ -261,30 +224,12 @@ class IdentityTracker:
             sensors = sorted({k[0] for k in keys})
             sensor_of = {s: i for i, s in enumerate(sensors)}
             sens = np.array([sensor_of[k[0]] for k in keys], dtype=np.intp)
-            source = self._source(sens, cols, len(sensors), len(pids))
+            source = self.kernel.layout_source(sens, cols, len(sensors), len(pids))
             if source is not None:
                 followed = [(pid, int(i)) for pid, i in zip(pids, source[-1].tolist()) if i >= 0]
                 layout = _Layout(pids, cols, sens, source, followed)
         self._cached = (name, self.version, layout)
         return layout
-
-    def _source(self, sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons: int) -> np.ndarray | None:
-        """For tracks on sensor rows ``sens`` and person columns ``cols``: ``(sensors + 1,
-        persons)`` the track whose centre the full update uses for each sensor and person (-1:
-        the person's own), or None when two tracks of one sensor are on one person."""
-        if self._source_kernel is not None:
-            source = self._source_kernel(sens, cols, n_sensors, n_persons)
-            return None if source[0, 0] == -2 else source
-        # The full update matches one sensor after the other, each against the centres the
-        # sensors before it left: person c's centre for sensor s is that of its track from
-        # the last sensor before s that sees it, or its centre now.
-        track_of = np.full((n_sensors + 1, n_persons), -1, dtype=np.intp)
-        track_of[sens + 1, cols] = np.arange(len(sens))
-        # two tracks of one sensor on one person: let the assignment sort it out
-        if (np.bincount(sens * n_persons + cols, minlength=n_sensors * n_persons) > 1).any():
-            return None
-        last = np.maximum.accumulate(np.where(track_of >= 0, np.arange(n_sensors + 1)[:, None], 0), axis=0)
-        return np.ascontiguousarray(track_of[last, np.arange(n_persons)])
 
     def _drop_lost(self, now: float) -> list[int]:
         lost = [p.id for p in self.persons.values() if now - p.last_seen > self.grace_s]

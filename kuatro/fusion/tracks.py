@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kuatro.fusion.identity import TrackKey
 from kuatro.skeleton import N_JOINTS
+
+TrackKey = tuple[str, int]  # (client_id, client user id)
 
 
 @dataclass
@@ -124,4 +125,4 @@ class TrackView(Mapping[TrackKey, Track]):
         return len(self._table.row)
 
 
-__all__ = ["Track", "TrackTable", "TrackView"]
+__all__ = ["Track", "TrackKey", "TrackTable", "TrackView"]

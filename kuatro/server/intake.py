@@ -15,21 +15,27 @@ so that the order of a sender's messages never changes.
 skeletons, messages decoded the ordinary way, or whole packets left for ``decode_packet`` (which
 names what is wrong with them).
 
-The checks and the kinds of bad input are exactly ``FusionCore.receive_joints``'s (the client
-id's length, then ``wire.protocol.joints_from_values``).
+The checks and the kinds of bad input are exactly ``checked_joints``' (the client id's length,
+then ``wire.protocol.joints_from_values``), which checks a skeleton of the fast decoder. What the
+core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
+``FusionCore.receive_skeleton``). ``frame_input`` does the same for an in-process sensor's frame.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
+from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
+from kuatro.fusion.core import SkeletonIn
+from kuatro.fusion.tracks import TrackKey
 from kuatro.server.trust import MAX_CLIENT_ID, short
 from kuatro.skeleton import JOINTS
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
-from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID
+from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID, check_body_frame, joints_from_values
 
 ADDRESS = encode_string("/jointCoordinates")
 HEAD = ADDRESS + encode_string(",si" + "sffff" * len(JOINTS))
@@ -68,6 +74,56 @@ class Skeleton:
     def message(self) -> bytes:
         """The ``/jointCoordinates`` message's own bytes."""
         return self.element[self.start : self.stop] if self.start or self.stop is not None else self.element
+
+    @property
+    def good(self) -> bool:
+        """Checked and good (``"new"`` or ``"old"``): ``checked`` is the core's input."""
+        return self.status == "new" or self.status == "old"
+
+    def checked(self) -> SkeletonIn:
+        """What the core takes of a good skeleton (an ``"old"`` one marked superseded)."""
+        v = self.values
+        assert v is not None and self.good
+        return SkeletonIn(
+            self.client_id, self.user_id, v[:, :3], v[:, 3], self.timetag, self.arrival, self.sender,
+            superseded=self.status == "old",
+        )  # fmt: skip
+
+
+def checked_joints(
+    client_id: str, user_id: int, values: np.ndarray, timetag: float | None, arrival: float, sender: str
+) -> SkeletonIn:
+    """A skeleton of the fast decoder (``wire.osc.FastJoints``: ``(25, 4)`` values) checked as the
+    batch checks them. Raises ``BadInput``."""
+    if len(client_id) > MAX_CLIENT_ID:
+        raise BadInput("long-client-id", f"/jointCoordinates: client id {short(client_id)} is longer than {MAX_CLIENT_ID} characters")
+    joints = joints_from_values(client_id, user_id, values)
+    return SkeletonIn(client_id, user_id, joints.positions, joints.confidence, timetag, arrival, sender)
+
+
+def frame_input(client_id: str, frame: BodyFrame, tracked: Iterable[TrackKey]) -> tuple[list[int], list[SkeletonIn]]:
+    """An in-process sensor's body frame as what its messages would be (``kuatro.wire.client``):
+    the user ids of ``client_id``'s ``tracked`` bodies that it ends (absent, or reassigned: lost
+    first), and each body that reports a joint as a checked skeleton with its hands (unreported
+    joints NaN with confidence 0, as the wire has them). The checks are the wire's
+    (``check_body_frame``); raises ``BadInput``."""
+    reported = check_body_frame(frame)
+    ids = frame.ids.tolist()
+    present = set(ids)
+    lost = [k[1] for k in tracked if k[0] == client_id and (k[1] not in present or k[1] in frame.reassigned)]
+    rows = np.flatnonzero(reported.any(axis=1)).tolist()
+    if not rows:
+        return lost, []
+    if reported.all():
+        positions, confidence = frame.positions, frame.confidence
+    else:
+        positions = np.where(reported[..., None], frame.positions, np.nan)
+        confidence = np.where(reported, frame.confidence, 0.0)
+    skeletons = [
+        SkeletonIn(client_id, ids[i], positions[i], confidence[i], frame.timetag, frame.t, hands=frame.hands[i])
+        for i in rows
+    ]
+    return lost, skeletons
 
 
 class JointIntake:
@@ -171,7 +227,7 @@ class JointIntake:
         return kept
 
 
-__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton"]
+__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton", "checked_joints", "frame_input"]
 
 
 @dataclass(slots=True)

@@ -1,8 +1,8 @@
 """The in-process pipeline: sensors → fusion core → scene frames, under any clock.
 
-Used by ``kuatro perform`` and by tests. Sensors' body frames go straight to the core as arrays
-(``FusionCore.receive_frame``: the same checks as network input, no OSC round trip); under a
-``VirtualClock`` nothing sleeps.
+Used by ``kuatro perform`` and by tests. Sensors' body frames go straight to the core as arrays,
+through the doors network input takes (``deliver``: the wire's checks and its messages' effect,
+no OSC round trip); under a ``VirtualClock`` nothing sleeps.
 """
 
 from __future__ import annotations
@@ -17,15 +17,17 @@ from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
 from kuatro.bodyframe import BodyFrame
 from kuatro.clock import Clock, RealClock
+from kuatro.errors import BadInput
 from kuatro.fusion.core import FusionCore
 from kuatro.scene import SceneFrame
 from kuatro.sensor import Sensor
+from kuatro.server.intake import frame_input
 from kuatro.server.stepping import StepTrigger
 
 if TYPE_CHECKING:
     from kuatro.server.server import FusionServer
 
-log = logging.getLogger("kuatro.server.pipeline")
+log = logging.getLogger(__name__)
 
 
 class Timed(Protocol):
@@ -70,6 +72,30 @@ class TimeMerger(Generic[T]):
     @property
     def exhausted(self) -> bool:
         return not self._heap
+
+
+def register(core: FusionCore, client_id: str, sensor_type: str) -> None:
+    """What an in-process sensor's first ``/registerDevice`` does."""
+    core.receive("/registerDevice", (client_id, sensor_type), timetag=None, arrival_t=math.nan)
+
+
+def deliver(core: FusionCore, client_id: str, frame: BodyFrame) -> None:
+    """One body frame of an in-process sensor (registered as ``client_id``) into ``core``, with the
+    effect of the messages ``kuatro.wire.client`` makes of it: a track of ``client_id`` whose id
+    is absent (or reassigned) is lost; each body that reports a joint updates its track (a late
+    frame only its hands). A bad frame is refused whole (the wire's checks: ``check_body_frame``)."""
+    if client_id not in core.clients:  # refused once, as its /registerDevice-less messages would be
+        core.refuse(BadInput("unregistered-client", f"{client_id!r} sent data before /registerDevice"), "local")
+        return
+    try:
+        lost, skeletons = frame_input(client_id, frame, core.tracks)
+    except BadInput as e:
+        core.refuse(e, "local")
+        return
+    for user_id in lost:
+        core.receive("/lostUser", (client_id, user_id), timetag=frame.timetag, arrival_t=frame.t)
+    for skeleton in skeletons:
+        core.receive_skeleton(skeleton)
 
 
 class Pipeline:
@@ -129,8 +155,8 @@ class Pipeline:
                     client_id = body_frame.client_id or sensor.client_id
                     if client_id not in registered:  # what the first /registerDevice does
                         registered.add(client_id)
-                        self.core.register_client(client_id, sensor.device_type(client_id))
-                    self.core.receive_frame(client_id, body_frame)
+                        register(self.core, client_id, sensor.device_type(client_id))
+                    deliver(self.core, client_id, body_frame)
                 if self.network is not None:
                     self.network.drain(now=t)
                 frame = self.core.step(t)

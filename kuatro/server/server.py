@@ -27,7 +27,7 @@ from kuatro.clock import Clock, RealClock
 from kuatro.errors import BadInput, ConfigError
 from kuatro.fusion.core import FusionCore
 from kuatro.scene import SceneFrame
-from kuatro.server.intake import Datagrams, Skeleton
+from kuatro.server.intake import Datagrams, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
 from kuatro.server.trust import IDLE_S, Gate, host_of, ip_of, is_loopback
 from kuatro.skeleton import JOINTS, body_centre
@@ -42,10 +42,10 @@ from kuatro.wire.osc import (
     encode_message,
     pack_bundles,
 )
-from kuatro.wire.protocol import ViewRegistration, parse_client_message
+from kuatro.wire.protocol import ViewRegistration
 from kuatro.wire.scene import SceneEncoder
 
-log = logging.getLogger("kuatro.server.server")
+log = logging.getLogger(__name__)
 
 MAX_VIEWS = 64
 HELLO_EVERY_S = 1.0  # a view re-registering gets /newUser for everyone at most this often
@@ -66,7 +66,6 @@ MAX_BUNDLE = 8192
 #: skipped as superseded. Faster senders (a flood, a bench) keep the batch.
 EARLY_INPUT_HZ = 240.0
 VIEW_REGISTRATION = ("any", "same-host", "off")
-VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))
 
 
 @dataclass
@@ -220,18 +219,9 @@ class FusionServer:
         if self.views.pop(address, None) is not None:
             log.info("view %s:%d removed%s", address[0], address[1], f" ({why})" if why else "")
 
-    def _view_message(self, address: str, args: tuple[object, ...], sender: str) -> None:
-        """``/registerView`` or ``/unregisterView`` (SPEC.md §2): the server's own business, so
-        the fusion core never sees them. Bad ones are counted with the core's bad input."""
-        self.core.stats.messages += 1
-        try:
-            record = parse_client_message(address, args)
-            assert isinstance(record, ViewRegistration)
-            self._on_view_registration(record, sender)
-        except BadInput as e:
-            self.core.bad_input(e, sender)
-
     def _on_view_registration(self, reg: ViewRegistration, sender: str) -> None:
+        """``/registerView`` or ``/unregisterView`` (SPEC.md §2), which the core's ``receive``
+        hands over: the server's own business. Raises ``BadInput`` (the core refuses it)."""
         if self.view_registration == "off":
             raise BadInput("view-registration-refused", f"/registerView from {sender}: registration is off")
         if self.view_registration == "same-host" and reg.register:
@@ -311,7 +301,7 @@ class FusionServer:
             known = senders.get(peer)
             host, sender, allowed = self._sender(peer) if known is None else known
             if not allowed:
-                self.core.bad_input(BadInput("not-allowed", f"sender {sender} is outside the allowed networks"), sender)
+                self.core.refuse(BadInput("not-allowed", f"sender {sender} is outside the allowed networks"), sender)
                 continue
             # An untrusted host's skeletons go the ordinary way, refused one by one (SPEC §9).
             add(bytes(view[:size]), clock.now() if now is None else now, sender, skeletons=keyless or trusts(host))
@@ -319,27 +309,19 @@ class FusionServer:
         return n
 
     def _take_input(self) -> int:
-        """Hand the step's input to the core in arrival order: of each track's skeletons the
-        newest good one (a track's first frame too, so that what follows it finds it), the
-        others counted; bad input counted by kind. Returns how many skeletons the core took."""
+        """Hand the step's input to the core in arrival order: every good skeleton checked (of
+        each track's, the ones a newer one superseded marked so: the core counts them), bad
+        input refused by kind. Returns how many skeletons the core took."""
         core = self.core
         before = core.stats.frames_in
         for item in self._input.take():
             if isinstance(item, Skeleton):
-                status = item.status
-                if status == "new" or (status == "old" and (item.client_id, item.user_id) not in core.tracks):
-                    v = item.values
-                    assert v is not None
-                    core.receive_checked_joints(
-                        item.client_id, item.user_id, v[:, :3], v[:, 3], timetag=item.timetag, arrival_t=item.arrival, sender=item.sender
-                    )  # fmt: skip
-                elif status == "old":
-                    core.superseded_joints(item.client_id, item.sender, item.arrival)
-                elif status == "layout":  # names not in SPEC order: the ordinary decoder
+                if item.good:
+                    core.receive_skeleton(item.checked())
+                elif item.status == "layout":  # names not in SPEC order: the ordinary decoder
                     self._packet(item.message, item.timetag, item.arrival, item.sender)
                 else:
-                    core.stats.messages += 1
-                    core.bad_input(BadInput(status, item.reason), item.sender)
+                    core.refuse(BadInput(item.status, item.reason), item.sender)
             elif item.message is not None:
                 self._message(item.message, item.arrival, item.sender)
             elif item.packet is not None:
@@ -351,16 +333,18 @@ class FusionServer:
         try:
             messages = decode_packet(data, self._joint_decoder) if timetag is None else [decode_message(data, timetag)]
         except BadInput as e:
-            self.core.stats.messages += 1
-            self.core.bad_input(e, sender)
+            self.core.refuse(e, sender)
             return
         for m in messages:
             if isinstance(m, FastJoints):
-                if not self.gate.trusts(host_of(sender)):
-                    self.core.stats.messages += 1
-                    self.core.bad_input(BadInput("untrusted-sender", "/jointCoordinates from a host that has not registered with the installation key"), sender)
+                try:
+                    if not self.gate.trusts(host_of(sender)):
+                        raise BadInput("untrusted-sender", "/jointCoordinates from a host that has not registered with the installation key")
+                    skeleton = checked_joints(m.client_id, m.user_id, m.values, m.timetag, arrival, sender)
+                except BadInput as e:
+                    self.core.refuse(e, sender)
                     continue
-                self.core.receive_joints(m.client_id, m.user_id, m.values, timetag=m.timetag, arrival_t=arrival, sender=sender)
+                self.core.receive_skeleton(skeleton)
             else:
                 self._message(m, arrival, sender)
 
@@ -370,13 +354,11 @@ class FusionServer:
         try:
             args, keyed = self.gate.check(m.address, m.args, host_of(sender))
         except BadInput as e:
-            self.core.stats.messages += 1
-            self.core.bad_input(e, sender)
+            self.core.refuse(e, sender)
             return
-        if m.address in VIEW_ADDRESSES:
-            self._view_message(m.address, args, sender)
-        else:
-            self.core.receive_message(m.address, args, timetag=m.timetag, arrival_t=arrival, sender=sender, keyed=keyed)
+        self.core.receive(
+            m.address, args, timetag=m.timetag, arrival_t=arrival, sender=sender, keyed=keyed, views=self._on_view_registration
+        )
 
     # ------------------------------------------------------------------ output
 

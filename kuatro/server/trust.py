@@ -32,7 +32,7 @@ from typing import Any
 from kuatro.errors import BadInput
 from kuatro.support.atomic import write_atomic
 
-log = logging.getLogger("kuatro.server.server")
+log = logging.getLogger(__name__)
 
 MAX_CLIENT_ID = 64  # characters (SPEC.md §9)
 IDLE_S = 30.0  # a registration silent this long makes room when the server is full

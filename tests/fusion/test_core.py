@@ -10,12 +10,12 @@ from kuatro.fusion.core import CLOCK_DRIFT_ALLOWANCE, FusionCore
 
 
 def feed(core: FusionCore, t: float, client: str, user: int, positions: np.ndarray, timetag: float | None = None) -> None:
-    core.receive_message(*joints(client, user, positions), timetag=timetag, arrival_t=t, sender="test")
+    core.receive(*joints(client, user, positions), timetag=timetag, arrival_t=t, sender="test")
 
 
 def register(core: FusionCore, *clients: str) -> None:
     for c in clients:
-        core.receive_message("/registerDevice", (c, "test"), timetag=None, arrival_t=0.0, sender="test")
+        core.receive("/registerDevice", (c, "test"), timetag=None, arrival_t=0.0, sender="test")
 
 
 def test_one_person_seen_by_two_sensors_is_one_user():
@@ -113,8 +113,8 @@ def test_skewed_client_clocks_are_aligned_to_the_server_clock():
 def test_unregistered_clients_and_bad_input_are_counted_not_fatal():
     core = FusionCore()
     feed(core, 0.0, "ghost", 0, body_at(0, 2))
-    core.receive_message("/jointCoordinates", ("k1", 0, "Head", float("nan"), 0, 0, 1), timetag=None, arrival_t=0, sender="x")
-    core.receive_message("/nonsense", (), timetag=None, arrival_t=0, sender="x")
+    core.receive("/jointCoordinates", ("k1", 0, "Head", float("nan"), 0, 0, 1), timetag=None, arrival_t=0, sender="x")
+    core.receive("/nonsense", (), timetag=None, arrival_t=0, sender="x")
     assert core.stats.bad == {"unregistered-client": 1, "non-finite": 1, "unknown-address": 1}
     register(core, "k1")
     feed(core, 0.0, "k1", 0, body_at(0, 2))
@@ -123,7 +123,7 @@ def test_unregistered_clients_and_bad_input_are_counted_not_fatal():
 
 def test_view_registration_is_the_servers_business_not_the_cores():
     core = FusionCore()
-    core.receive_message("/registerView", ("127.0.0.1", 9000), timetag=None, arrival_t=0.0, sender="127.0.0.1:5")
+    core.receive("/registerView", ("127.0.0.1", 9000), timetag=None, arrival_t=0.0, sender="127.0.0.1:5")
     assert core.stats.bad["view-message"] == 1
     assert not hasattr(core, "on_view_registration")
 

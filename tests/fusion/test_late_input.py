@@ -33,7 +33,7 @@ def perform(delay_s: float, late_from: float, late_until: float, seconds: float 
         while queue and queue[0][0] <= t:
             arrival, _, capture = heapq.heappop(queue)
             for address, args in capture.messages:
-                core.receive_message(address, args, timetag=capture.timetag, arrival_t=arrival)
+                core.receive(address, args, timetag=capture.timetag, arrival_t=arrival)
         frames.append(core.step(t))
     return core, frames
 

@@ -69,12 +69,12 @@ def test_the_core_smooths_its_output_not_its_fusion():
     rng = np.random.default_rng(1)
     plain, smoothed = FusionCore(), FusionCore(smoothing=SmoothingSettings())
     for core in (plain, smoothed):
-        core.receive_message("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0)
+        core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0)
     frames = {"plain": [], "smoothed": []}
     for k in range(90):
         body = STANDING + rng.normal(0, 0.01, STANDING.shape)
         for name, core in (("plain", plain), ("smoothed", smoothed)):
-            core.receive_message(*joints("k1", 0, body), timetag=None, arrival_t=k * DT)
+            core.receive(*joints("k1", 0, body), timetag=None, arrival_t=k * DT)
             frames[name].append(core.step(k * DT).positions[0])
     jitter = {name: np.sqrt(np.mean(np.diff(np.stack(f)[30:], axis=0) ** 2)) for name, f in frames.items()}
     assert jitter["smoothed"] < 0.5 * jitter["plain"]

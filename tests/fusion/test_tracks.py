@@ -7,7 +7,7 @@ import numpy as np
 
 from bodies import body_at
 from kuatro.calibration.file import CalibrationSet, SensorCalibration
-from kuatro.fusion.core import FusionCore
+from kuatro.fusion.core import FusionCore, SkeletonIn
 from kuatro.fusion.tracks import TrackTable
 
 SENDER = "127.0.0.1:9000"
@@ -17,7 +17,7 @@ def _core(clients: int = 3) -> FusionCore:
     cal = CalibrationSet("k0", {f"k{c}": SensorCalibration(np.eye(4)) for c in range(clients)})
     core = FusionCore(cal, max_bodies={"test": 3})
     for c in range(clients):
-        core.register_client(f"k{c}", "test", sender=SENDER)
+        core.receive("/registerDevice", (f"k{c}", "test"), timetag=None, arrival_t=float("nan"), sender=SENDER)
     return core
 
 
@@ -41,11 +41,11 @@ def test_more_tracks_than_the_first_capacity_are_all_fused():
     cal = {f"k{c}": SensorCalibration(np.eye(4)) for c in range(30)}
     core.set_calibration(CalibrationSet("k0", cal))
     for c in range(30):
-        core.register_client(f"k{c}", "test", sender=SENDER)
+        core.receive("/registerDevice", (f"k{c}", "test"), timetag=None, arrival_t=float("nan"), sender=SENDER)
     for c in range(30):
         for u in range(3):  # 90 tracks of 3 people far apart
             body = body_at(3.0 * u, 2.0)
-            core.receive_checked_joints(f"k{c}", u, body, np.ones(25), timetag=None, arrival_t=0.0, sender=SENDER)
+            core.receive_skeleton(SkeletonIn(f"k{c}", u, body, np.ones(25), None, 0.0, SENDER))
     frame = core.step(0.0)
     assert len(core.tracks) == 90 and len(frame) == 3
     for u in range(3):

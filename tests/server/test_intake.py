@@ -26,7 +26,7 @@ def ordinary(data: bytes) -> tuple[str, object]:
     """What the ordinary path makes of a message: ("ok", Joints) or (kind of bad input, None)."""
     fast = JointMessageDecoder(JOINTS).decode(data)
     try:
-        if fast is not None and len(fast[0]) > MAX_CLIENT_ID:  # FusionCore.receive_joints' first check
+        if fast is not None and len(fast[0]) > MAX_CLIENT_ID:  # intake.checked_joints' first check
             raise BadInput("long-client-id", "")
         if fast is not None:
             return "ok", joints_from_values(*fast)

@@ -164,7 +164,7 @@ def test_a_restarted_client_on_a_new_port_keeps_its_id(make_server):
 def test_a_long_client_id_is_refused_and_not_logged_whole(make_server, caplog):
     srv = make_server()
     long_id = "x" * 65_000
-    with caplog.at_level(logging.WARNING, logger="kuatro.server.server"):
+    with caplog.at_level(logging.WARNING, logger="kuatro.fusion.core"):
         Sender(srv).send("/registerDevice", [long_id, "kinect2"])
         pump(srv)
     assert srv.core.clients == {} and srv.core.stats.bad["long-client-id"] == 1

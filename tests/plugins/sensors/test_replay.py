@@ -339,7 +339,7 @@ def _fused(sensor_factory, through_messages: bool, seconds: float) -> list:
         clock.sleep_until(t)
         for capture in merger.pop_due(t):
             for address, args in capture.messages:
-                core.receive_message(address, args, timetag=capture.timetag, arrival_t=capture.t)
+                core.receive(address, args, timetag=capture.timetag, arrival_t=capture.t)
         out.append(core.step(t))
     return out
 
