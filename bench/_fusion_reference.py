@@ -147,8 +147,9 @@ def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
 
 def _nan_median(masked: np.ndarray, n_valid: np.ndarray) -> np.ndarray:
     """``(m, n, 3)`` → ``(n, 3)``: per row, per axis, the median over the first axis ignoring
-    NaN (NaN where nothing is valid; a row is valid or NaN as a whole). Sorting puts NaN last, so the median sits at ``(n-1)//2`` and ``n//2``: much cheaper
-    than ``np.nanmedian``, which goes through masked arrays."""
+    NaN (NaN where nothing is valid; a row is valid or NaN as a whole). Sorting puts NaN last,
+    so the median sits at ``(n-1)//2`` and ``n//2``: much cheaper than ``np.nanmedian``, which
+    goes through masked arrays."""
     ordered = np.sort(masked, axis=0)
     lo = np.maximum((n_valid - 1) // 2, 0)[None, :, None]
     hi = np.maximum(n_valid // 2, 0)[None, :, None]
@@ -233,10 +234,15 @@ class ReferenceCore(FusionCore):
         )
         self.stats.frames_out += 1
         return SceneFrame(
-            t=now, user_ids=ids, positions=out_pos, confidence=out_conf, hands=out_hands,
+            t=now,
+            user_ids=ids,
+            positions=out_pos,
+            confidence=out_conf,
+            hands=out_hands,
             new_users=tuple(pid for pid in new if pid in self.identity.persons),
-            lost_users=tuple(lost), new_user_centres=new_centres,
-        )  # fmt: skip
+            lost_users=tuple(lost),
+            new_user_centres=new_centres,
+        )
 
     def _observe(
         self, now: float, pid: int, keys: list[TrackKey], pos: np.ndarray, conf: np.ndarray, weights: np.ndarray

@@ -54,7 +54,9 @@ def timed(fn, *args):  # type: ignore[no-untyped-def]
     return out, time.perf_counter() - t0
 
 
-def simulate(sensors: int, dancers: int, seconds: float, seed: int) -> tuple[SimScene, list[tuple[float, list, np.ndarray]]]:
+def simulate(
+    sensors: int, dancers: int, seconds: float, seed: int
+) -> tuple[SimScene, list[tuple[float, list, np.ndarray]]]:
     """The performance as the cores will get it: for each step, its time, the messages that
     came since the step before, and the dancers' true joints."""
     scene = SimScene.around(sensors, 3.0, dancers, seed)
@@ -69,7 +71,9 @@ def simulate(sensors: int, dancers: int, seconds: float, seed: int) -> tuple[Sim
     return scene, steps
 
 
-def play(core, steps: list[tuple[float, list, np.ndarray]], *, errors: bool) -> tuple[list[float], list[np.ndarray]]:  # type: ignore[no-untyped-def]
+def play(  # type: ignore[no-untyped-def]
+    core, steps: list[tuple[float, list, np.ndarray]], *, errors: bool
+) -> tuple[list[float], list[np.ndarray]]:
     """Feed ``core`` the whole performance; each step is timed with its input already received."""
     times, errs = [], []
     for t, messages, truth in steps:
@@ -120,14 +124,22 @@ def main() -> None:
     args = ap.parse_args()
     figures = run(args.sensors, args.dancers, args.seconds, args.seed, args.rounds)
     new, old, floor = (float(np.median(figures[n]["time"])) for n in ("vectorised", "per person", "numpy mean"))
-    print(f"{args.sensors} sensors × {args.dancers} dancers, {len(figures['vectorised']['time'])} steps ({args.rounds} rounds), seed {args.seed}")
-    print(f"| {'step':<12} | {'median µs':>9} | {'p90 µs':>8} | {'÷ numpy mean':>12} | {'error median cm':>15} | {'p90 cm':>6} |")
+    print(
+        f"{args.sensors} sensors × {args.dancers} dancers, {len(figures['vectorised']['time'])} steps "
+        f"({args.rounds} rounds), seed {args.seed}"
+    )
+    print(
+        f"| {'step':<12} | {'median µs':>9} | {'p90 µs':>8} | {'÷ numpy mean':>12} "
+        f"| {'error median cm':>15} | {'p90 cm':>6} |"
+    )
     print(f"|{'-' * 14}|{'-' * 11}|{'-' * 10}|{'-' * 14}|{'-' * 17}|{'-' * 8}|")
     for name, f in figures.items():
         err = f["error"]
         e50, e90 = (f"{np.percentile(err, q) * 100:.2f}" if len(err) else "-" for q in (50, 90))
-        print(f"| {name:<12} | {np.median(f['time']) * 1e6:>9.0f} | {np.percentile(f['time'], 90) * 1e6:>8.0f} | "
-              f"{np.median(f['time']) / floor:>12.1f} | {e50:>15} | {e90:>6} |")  # fmt: skip
+        print(
+            f"| {name:<12} | {np.median(f['time']) * 1e6:>9.0f} | {np.percentile(f['time'], 90) * 1e6:>8.0f} | "
+            f"{np.median(f['time']) / floor:>12.1f} | {e50:>15} | {e90:>6} |"
+        )
     print(f"per person / vectorised = {old / new:.1f}× (the issue's target, 2.9 ms → 100 µs, is 29×)")
 
 

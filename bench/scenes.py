@@ -87,7 +87,14 @@ def record(name: str, compiled: bool) -> dict[str, np.ndarray]:
         ids[i, :m], pos[i, :m], conf[i, :m], hands[i, :m] = f.user_ids, f.positions, f.confidence, f.hands
         centres[i, : len(f.new_users)] = np.reshape(f.new_user_centres, (-1, 3))
         events.append(f"{f.new_users}|{f.lost_users}")
-    return {"ids": ids, "positions": pos, "confidence": conf, "hands": hands, "events": np.array(events), "centres": centres}
+    return {
+        "ids": ids,
+        "positions": pos,
+        "confidence": conf,
+        "hands": hands,
+        "events": np.array(events),
+        "centres": centres,
+    }
 
 
 def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray], exact: bool) -> str | None:

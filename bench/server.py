@@ -66,7 +66,11 @@ class Target:
     """One target process, serving one run at a time."""
 
     def __init__(self, kind: str, view_port: int | None = None, *, phases: bool = False) -> None:
-        cmd = [sys.executable, str(HERE / "_relay.py"), kind] + ([str(view_port)] if view_port else []) + (["--phases"] if phases else [])
+        cmd = (
+            [sys.executable, str(HERE / "_relay.py"), kind]
+            + ([str(view_port)] if view_port else [])
+            + (["--phases"] if phases else [])
+        )
         env = dict(os.environ, PYTHONPATH=str(HERE.parent))
         self.kind = kind
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
@@ -394,7 +398,9 @@ def latency_run(target: Target, view: View, seconds: float, synchronised: bool) 
     return np.array(lat) * 1e3, counts
 
 
-def latency(seconds: float, synchronised: bool, blocks: int, phases: bool = False) -> tuple[dict[str, np.ndarray], list[dict]]:
+def latency(
+    seconds: float, synchronised: bool, blocks: int, phases: bool = False
+) -> tuple[dict[str, np.ndarray], list[dict]]:
     """The relay's and Kuatro's latencies (ms), measured in ``blocks`` alternating runs of
     ``seconds / blocks`` each (the one that goes first alternating too), so that both see the
     same load from the rest of the machine rather than one of them a quiet minute and the other
@@ -426,45 +432,73 @@ def main() -> None:
     ap.add_argument("--python-osc", action="store_true", help="also bisect python-osc's own server")
     ap.add_argument("--cpu-rate", type=float, default=20_000.0, help="the common rate for CPU per message")
     ap.add_argument("--only", choices=("throughput", "cpu", "latency"), action="append", help="run only these parts")
-    ap.add_argument("--phases", action="store_true", help="latency: also time the server's steps inside it, phase by phase")
+    ap.add_argument(
+        "--phases", action="store_true", help="latency: also time the server's steps inside it, phase by phase"
+    )
     args = ap.parse_args()
     parts = set(args.only or ("throughput", "cpu", "latency"))
     seconds = 1.0 if args.quick else 2.0
     lat_seconds = 4.0 if args.quick else 12.0
-    print(f"== throughput: 8 clients × 6 users, highest lossless rate ({args.tries} tries a rate, {seconds:g} s each) ==")
+    print(
+        f"== throughput: 8 clients × 6 users, highest lossless rate ({args.tries} tries a rate, {seconds:g} s each) =="
+    )
     rates: dict[str, float] = {}
-    for kind in () if "throughput" not in parts else ("ceiling", *(("python-osc",) if args.python_osc else ()), "kuatro"):
+    for kind in (
+        () if "throughput" not in parts else ("ceiling", *(("python-osc",) if args.python_osc else ()), "kuatro")
+    ):
         r, note = max_rate(kind, seconds, args.tries)
         rates[kind] = r
-        print(f"{kind:>11}: {r:>8.0f} msgs/s  ({r / rates['ceiling']:.2f} × ceiling){'  ' + note if note else ''}", flush=True)
+        print(
+            f"{kind:>11}: {r:>8.0f} msgs/s  ({r / rates['ceiling']:.2f} × ceiling){'  ' + note if note else ''}",
+            flush=True,
+        )
     print(f"== CPU per input message at {args.cpu_rate:.0f} msgs/s (utime + stime from /proc) ==")
     cpu = {}
     for kind in ("ceiling", "kuatro") if "cpu" in parts else ():
         cpu[kind] = cpu_per_message(kind, args.cpu_rate, max(seconds, 3.0))
         print(f"{kind:>11}: {cpu[kind] * 1e6:6.2f} µs/msg  ({cpu[kind] / cpu['ceiling']:.2f} × ceiling)", flush=True)
     blocks = 2 if args.quick else 4
-    print(f"== latency at {SENSORS} × {USERS} × {FPS:g} fps = {SENSORS * USERS * FPS:.0f} msgs/s: last sensor's datagram → view "
-          f"(relay and kuatro alternating, {blocks} runs of {lat_seconds / blocks:g} s each) ==")  # fmt: skip
+    print(
+        f"== latency at {SENSORS} × {USERS} × {FPS:g} fps = {SENSORS * USERS * FPS:.0f} msgs/s: "
+        "last sensor's datagram → view "
+        f"(relay and kuatro alternating, {blocks} runs of {lat_seconds / blocks:g} s each) =="
+    )
     lat: dict[tuple[str, bool], np.ndarray] = {}
     for synchronised in (False, True) if "latency" in parts else ():
         both, timings = latency(lat_seconds, synchronised, blocks, args.phases)
         mode = "synchronised" if synchronised else "staggered"
         for kind in ("relay", "kuatro"):
             x = lat[kind, synchronised] = both[kind]
-            print(f"{kind:>11} {mode:>12}: p50 {np.percentile(x, 50):6.2f} ms  p99 {np.percentile(x, 99):6.2f} ms  ({len(x)} instants)", flush=True)
+            print(
+                f"{kind:>11} {mode:>12}: p50 {np.percentile(x, 50):6.2f} ms  "
+                f"p99 {np.percentile(x, 99):6.2f} ms  ({len(x)} instants)",
+                flush=True,
+            )
         for phase in timings[0] if timings else ():
             x = np.concatenate([t[phase] for t in timings])
-            print(f"{'':>11} {'':>12}  {phase:>18}: p50 {np.percentile(x, 50):6.3f} ms  p99 {np.percentile(x, 99):6.3f} ms  ({len(x)} steps)")
+            print(
+                f"{'':>11} {'':>12}  {phase:>18}: p50 {np.percentile(x, 50):6.3f} ms  "
+                f"p99 {np.percentile(x, 99):6.3f} ms  ({len(x)} steps)"
+            )
     print("== issue 10 targets (ratios in this run) ==")
     if "throughput" in parts:
         share = rates["kuatro"] / max(rates["ceiling"], 1.0)
-        print(f"lossless input, view fed:  {rates['kuatro']:.0f} msgs/s = {share:.0%} of the ceiling's {rates['ceiling']:.0f}  (target ≥ 60 %, ≥ 90 k where the ceiling allows)")
+        print(
+            f"lossless input, view fed:  {rates['kuatro']:.0f} msgs/s = {share:.0%} of the ceiling's "
+            f"{rates['ceiling']:.0f}  (target ≥ 60 %, ≥ 90 k where the ceiling allows)"
+        )
     if "cpu" in parts:
-        print(f"CPU per input message:     {cpu['kuatro'] * 1e6:.2f} µs = {cpu['kuatro'] / cpu['ceiling']:.2f} × the ceiling's {cpu['ceiling'] * 1e6:.2f} µs  (target ≤ 3×)")
+        print(
+            f"CPU per input message:     {cpu['kuatro'] * 1e6:.2f} µs = {cpu['kuatro'] / cpu['ceiling']:.2f} × "
+            f"the ceiling's {cpu['ceiling'] * 1e6:.2f} µs  (target ≤ 3×)"
+        )
     for synchronised, limit in ((False, 1.0), (True, 2.0)) if "latency" in parts else ():
         k99, r99 = np.percentile(lat["kuatro", synchronised], 99), np.percentile(lat["relay", synchronised], 99)
         mode = "synchronised" if synchronised else "staggered"
-        print(f"latency p99 over relay, {mode:>12}: {k99 - r99:+.2f} ms ({k99:.2f} vs {r99:.2f} ms, {k99 / max(r99, 1e-6):.1f}×)  (target ≤ {limit:g} ms)")
+        print(
+            f"latency p99 over relay, {mode:>12}: {k99 - r99:+.2f} ms ({k99:.2f} vs {r99:.2f} ms, "
+            f"{k99 / max(r99, 1e-6):.1f}×)  (target ≤ {limit:g} ms)"
+        )
 
 
 if __name__ == "__main__":

@@ -54,9 +54,14 @@ _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server'
 
 class DriftMonitorLike(Protocol):
     def observe(
-        self, t: float, client_id: str, sensor_positions: np.ndarray, confidence: np.ndarray,
-        others_positions: np.ndarray, others_confidence: np.ndarray,
-    ) -> None: ...  # fmt: skip
+        self,
+        t: float,
+        client_id: str,
+        sensor_positions: np.ndarray,
+        confidence: np.ndarray,
+        others_positions: np.ndarray,
+        others_confidence: np.ndarray,
+    ) -> None: ...
 
     def weight(self, client_id: str) -> float: ...
 
@@ -235,19 +240,38 @@ class FusionCore:
             log.warning("bad input from %s: %s (further %s input is counted, not logged)", sender, error, error.kind)
 
     def receive(
-        self, address: str, args: tuple[Any, ...], *, timetag: float | None, arrival_t: float, sender: str = "local",
-        keyed: bool = False, views: Callable[[ViewRegistration, str], None] | None = None,
-    ) -> None:  # fmt: skip
+        self,
+        address: str,
+        args: tuple[Any, ...],
+        *,
+        timetag: float | None,
+        arrival_t: float,
+        sender: str = "local",
+        keyed: bool = False,
+        views: Callable[[ViewRegistration, str], None] | None = None,
+    ) -> None:
         """Take one Client→Server message (SPEC §2); bad input is refused (``refuse``). A
         skeleton goes on as ``receive_skeleton``'s. ``keyed``: a registration that carried the
         installation key (SPEC.md §9). ``views``: where ``/registerView`` and
         ``/unregisterView`` go (the server's; without it they are bad input)."""
         try:
             if args and isinstance(args[0], str) and len(args[0]) > MAX_CLIENT_ID and address not in _VIEW_ADDRESSES:
-                raise BadInput("long-client-id", f"{address}: client id {short(args[0])} is longer than {MAX_CLIENT_ID} characters")
+                raise BadInput(
+                    "long-client-id", f"{address}: client id {short(args[0])} is longer than {MAX_CLIENT_ID} characters"
+                )
             record = parse_client_message(address, args)
             if isinstance(record, Joints):
-                self._skeleton(SkeletonIn(record.client_id, record.user_id, record.positions, record.confidence, timetag, arrival_t, sender))
+                self._skeleton(
+                    SkeletonIn(
+                        record.client_id,
+                        record.user_id,
+                        record.positions,
+                        record.confidence,
+                        timetag,
+                        arrival_t,
+                        sender,
+                    )
+                )
             elif isinstance(record, ViewRegistration):
                 if views is None:
                     raise BadInput("view-message", f"{address} is for a server, not the fusion core")
@@ -276,7 +300,9 @@ class FusionCore:
         if client is None:
             raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
         if client.host != host_of(sender):  # SPEC.md §9: a client id belongs to its address
-            raise BadInput("wrong-sender", f"data for client {short(client_id)} from {sender}; it registered from {client.sender}")
+            raise BadInput(
+                "wrong-sender", f"data for client {short(client_id)} from {sender}; it registered from {client.sender}"
+            )
         client.last_data = arrival_t
         return client
 
@@ -292,7 +318,10 @@ class FusionCore:
         if r is None:
             limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
             if table.per_client.get(s.client_id, 0) >= limit:
-                raise BadInput("too-many-bodies", f"client {short(s.client_id)} reports more than {limit} bodies ({client.sensor_type})")
+                raise BadInput(
+                    "too-many-bodies",
+                    f"client {short(s.client_id)} reports more than {limit} bodies ({client.sensor_type})",
+                )
             r = table.add(key, self._output_matrix(s.client_id))
         elif self._late(r, t, s.timetag):
             self.stats.late += 1
@@ -332,7 +361,10 @@ class FusionCore:
         if client is not None:
             if client.host != host_of(sender):
                 if not (keyed or client.idle(arrival_t)):
-                    raise BadInput("client-id-taken", f"/registerDevice {short(record.client_id)} from {sender}: registered from {client.sender}")
+                    raise BadInput(
+                        "client-id-taken",
+                        f"/registerDevice {short(record.client_id)} from {sender}: registered from {client.sender}",
+                    )
                 log.info("client %s now registered from %s (was %s)", short(record.client_id), sender, client.sender)
             client.sender = sender
             client.registered_at = arrival_t
@@ -340,11 +372,15 @@ class FusionCore:
         if len(self.clients) >= MAX_CLIENTS:
             idle = [c for c in self.clients.values() if c.idle(arrival_t)]
             if not idle:
-                raise BadInput("too-many-clients", f"client {short(record.client_id)} refused: {MAX_CLIENTS} clients, none idle")
+                raise BadInput(
+                    "too-many-clients", f"client {short(record.client_id)} refused: {MAX_CLIENTS} clients, none idle"
+                )
             oldest = min(idle, key=lambda c: c.last_data if c.last_data == c.last_data else c.registered_at)
             self.forget_client(oldest.client_id, f"idle for {IDLE_S:g} s, making room for {short(record.client_id)}")
         log.info("client %s (%s) registered from %s", short(record.client_id), short(record.sensor_type), sender)
-        self.clients[record.client_id] = ClientState(record.client_id, record.sensor_type, sender, registered_at=arrival_t)
+        self.clients[record.client_id] = ClientState(
+            record.client_id, record.sensor_type, sender, registered_at=arrival_t
+        )
 
     def forget_client(self, client_id: str, why: str) -> None:
         """Drop a client and its bodies."""
@@ -435,17 +471,19 @@ class FusionCore:
         # forward by their velocity amplifies tracking noise more than it removes lag.
         all_keys, all_rows = table.order()
         last = self._selection
-        same_rows = last is not None and last.version == table.version
         step = StepInput(now, self.stale_s, max(identity.grace_s, 5.0), identity.sticky_m, identity.match_m)
-        if last is not None and same_rows:
+        if last is not None and last.version == table.version:  # the same rows: the same tracks may be fresh
             step.last_state, step.layout = self._last_state, identity.steady_layout(last.name)
         # A steady step fuses the last step's people in the same pass (issue 10: each call into
         # Numba costs several µs); the drift monitor weighs the views and reads them instead.
         step.gather_views = monitor is not None
         gathering = self._gathering
         if monitor is None and step.layout is not None and gathering is not None and last is not None:
-            if (gathering.identity_version, gathering.selection) == (identity.version, last.name) \
-                    and self._last.ids is gathering.id_tuple and len(self._ones) == len(last.keys) + 1:  # fmt: skip
+            if (
+                (gathering.identity_version, gathering.selection) == (identity.version, last.name)
+                and self._last.ids is gathering.id_tuple
+                and len(self._ones) == len(last.keys) + 1
+            ):
                 step.people = People(self._ones, gathering.gather, gathering.views, self._last.positions)
         start = kernel.begin(table, all_rows, step)
         self._last_state = state = start.state
@@ -468,7 +506,9 @@ class FusionCore:
         # one fusion, one hand vote for all (issue 10) — done already when the step was steady.
         gathering_now = self._gather(selection)
         fused = start.fused if start.fused is not None and gathering_now is gathering else None
-        people = People(self._weights(keys), gathering_now.gather, gathering_now.views, self._previous_of(gathering_now))
+        people = People(
+            self._weights(keys), gathering_now.gather, gathering_now.views, self._previous_of(gathering_now)
+        )
         if fused is None:
             fused = kernel.fuse(table, selection.rows, people, start.views)
         ids = gathering_now.ids
@@ -484,9 +524,15 @@ class FusionCore:
         # 6. Optionally, the One Euro filter on the output only.
         positions = fused.positions if self.smoother is None else self.smoother(now, ids, fused.positions)
         return SceneFrame(
-            t=now, user_ids=ids, positions=positions, confidence=fused.confidence, hands=fused.hands,
-            new_users=new_users, lost_users=tuple(lost), new_user_centres=new_centres,
-        )  # fmt: skip
+            t=now,
+            user_ids=ids,
+            positions=positions,
+            confidence=fused.confidence,
+            hands=fused.hands,
+            new_users=new_users,
+            lost_users=tuple(lost),
+            new_user_centres=new_centres,
+        )
 
     def _weights(self, keys: list[TrackKey]) -> np.ndarray:
         """Each fresh track's fusion weight and the padding row's: ones (one array kept, read
@@ -507,7 +553,13 @@ class FusionCore:
         if now - self._last_observe >= self.monitor_every_s and views is not None:
             self._last_observe = now
             gather = gathering.gather
-            self._observe(gathering.person_keys, gathering.views, views.positions[gather], views.confidence[gather], weight[gather])
+            self._observe(
+                gathering.person_keys,
+                gathering.views,
+                views.positions[gather],
+                views.confidence[gather],
+                weight[gather],
+            )
         for change in monitor.poll(now):
             self._matrices.pop(change.client_id, None)
             self._matrices_changed = True
@@ -544,7 +596,9 @@ class FusionCore:
         gather = np.full((len(people), slots), len(keys), dtype=np.intp)
         for j, tk in enumerate(person_keys):
             gather[j, : len(tk)] = [row_of[k] for k in tk]
-        self._gathering = Gathering(identity.version, selection.name, ids, tuple(ids.tolist()), person_keys, views, gather)
+        self._gathering = Gathering(
+            identity.version, selection.name, ids, tuple(ids.tolist()), person_keys, views, gather
+        )
         return self._gathering
 
     def _previous_of(self, gathering: Gathering) -> np.ndarray:
@@ -555,7 +609,9 @@ class FusionCore:
         if last.ids is gathering.id_tuple or (len(ids) == len(last.ids) and gathering.id_tuple == last.ids):
             return last.positions
         self._flush_previous()
-        return np.array([self._previous_by_id.get(pid, _NAN_BODY) for pid in ids.tolist()]).reshape(len(ids), N_JOINTS, 3)
+        return np.array([self._previous_by_id.get(pid, _NAN_BODY) for pid in ids.tolist()]).reshape(
+            len(ids), N_JOINTS, 3
+        )
 
     @property
     def _previous(self) -> dict[int, np.ndarray]:
@@ -573,7 +629,12 @@ class FusionCore:
         self._last = LastOutput((), last.positions[:0])
 
     def _observe(
-        self, person_keys: list[list[TrackKey]], views: np.ndarray, pos: np.ndarray, conf: np.ndarray, weight: np.ndarray
+        self,
+        person_keys: list[list[TrackKey]],
+        views: np.ndarray,
+        pos: np.ndarray,
+        conf: np.ndarray,
+        weight: np.ndarray,
     ) -> None:
         """Give the drift monitor each sensor's raw view beside the fusion of the *other*
         sensors (leave-one-out, so a drifted sensor cannot pull its own reference): every
@@ -593,7 +654,9 @@ class FusionCore:
         for q, (j, i) in enumerate(zip(person.tolist(), left_out.tolist())):
             key = person_keys[j][i]
             r = table.row[key]
-            self.monitor.observe(float(table.t[r]), key[0], table.positions[r].copy(), table.confidence[r].copy(), o_pos[q], o_conf[q])
+            self.monitor.observe(
+                float(table.t[r]), key[0], table.positions[r].copy(), table.confidence[r].copy(), o_pos[q], o_conf[q]
+            )
 
 
 __all__ = ["FusionCore", "Stats", "Track"]

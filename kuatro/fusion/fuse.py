@@ -120,9 +120,12 @@ def fuse(
     """``fuse_many`` for one person: ``(k, 25, 3)`` views, ``(k, 25)`` confidences, ``(k,)``
     weights, ``(25, 3)`` previous → ``(25, 3)`` positions and ``(25,)`` confidences."""
     fused, conf = fuse_many(
-        positions[None], confidence[None], None if sensor_weight is None else np.asarray(sensor_weight)[None],
-        outlier_m=outlier_m, previous=None if previous is None else previous[None],
-    )  # fmt: skip
+        positions[None],
+        confidence[None],
+        None if sensor_weight is None else np.asarray(sensor_weight)[None],
+        outlier_m=outlier_m,
+        previous=None if previous is None else previous[None],
+    )
     return fused[0], conf[0]
 
 

@@ -43,10 +43,16 @@ class IdentityTracker:
     """Assigns tracks to persons; reports persons that appear and that are lost."""
 
     def __init__(
-        self, grace_s: float = 1.0, *, match_m: float = MATCH_M, sticky_m: float = STICKY_M,
-        first_id: int = 0, reserve: Callable[[int], int] | None = None, compiled: bool = True,
+        self,
+        grace_s: float = 1.0,
+        *,
+        match_m: float = MATCH_M,
+        sticky_m: float = STICKY_M,
+        first_id: int = 0,
+        reserve: Callable[[int], int] | None = None,
+        compiled: bool = True,
         kernel: StepKernel | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """:param first_id: the first person's id. :param reserve: called with the next id when
         it reaches the reserved limit; returns the new limit (``kuatro.server.trust.IdBlocks``), so
         that a restarted server never repeats ids. :param kernel: the steady-state tests'
@@ -158,7 +164,13 @@ class IdentityTracker:
         return new, self._drop_lost(now)
 
     def _sensors_steady(
-        self, centres: np.ndarray, order: np.ndarray, starts: np.ndarray, s: int, own: np.ndarray, pc: np.ndarray,
+        self,
+        centres: np.ndarray,
+        order: np.ndarray,
+        starts: np.ndarray,
+        s: int,
+        own: np.ndarray,
+        pc: np.ndarray,
         follow: np.ndarray,
     ) -> int:
         """The sensors from ``s`` on whose part of the update holds as it is (``StepKernel.sensors_steady``)."""

@@ -39,10 +39,16 @@ class SmoothingSettings:
     def __post_init__(self) -> None:
         for name in ("min_cutoff", "d_cutoff"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+            ):
                 raise ConfigError(f"smoothing: {name}: expected a positive number of Hz, got {value!r}")
-        if not (isinstance(self.beta, (int, float)) and not isinstance(self.beta, bool) and math.isfinite(self.beta)
-                and self.beta >= 0):  # fmt: skip
+        if not (
+            isinstance(self.beta, (int, float))
+            and not isinstance(self.beta, bool)
+            and math.isfinite(self.beta)
+            and self.beta >= 0
+        ):
             raise ConfigError(f"smoothing: beta: expected a number ≥ 0, got {self.beta!r}")
 
     @classmethod
@@ -85,7 +91,11 @@ class OneEuro:
             at = np.minimum(np.searchsorted(self._ids, ids, sorter=order), len(order) - 1)
             row = order[at]
             known = self._ids[row] == ids
-            x_prev[known], dx_prev[known], t_prev[known] = self._x[row[known]], self._dx[row[known]], self._t[row[known]]
+            x_prev[known], dx_prev[known], t_prev[known] = (
+                self._x[row[known]],
+                self._dx[row[known]],
+                self._t[row[known]],
+            )
         dt = (t - t_prev)[:, None, None]  # (n, 1, 1): inf for someone new
         fresh = ~np.isfinite(x_prev) | ~(dt > 0)  # nothing to filter against: take the sample
         with np.errstate(invalid="ignore"):

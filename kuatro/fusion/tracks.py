@@ -54,10 +54,20 @@ class TrackTable:
 
     def _grow(self) -> None:
         old = self.positions.shape[0]
-        arrays = (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix)
+        arrays = (
+            self.positions,
+            self.confidence,
+            self.t,
+            self.stamp,
+            self.seen_t,
+            self.arrived,
+            self.hands,
+            self.matrix,
+        )
         self._allocate(2 * old)
         for new, kept in zip(
-            (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix), arrays
+            (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix),
+            arrays,
         ):
             new[:old] = kept
         self._free = list(range(2 * old - 1, old - 1, -1))

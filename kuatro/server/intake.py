@@ -85,9 +85,15 @@ class Skeleton:
         v = self.values
         assert v is not None and self.good
         return SkeletonIn(
-            self.client_id, self.user_id, v[:, :3], v[:, 3], self.timetag, self.arrival, self.sender,
+            self.client_id,
+            self.user_id,
+            v[:, :3],
+            v[:, 3],
+            self.timetag,
+            self.arrival,
+            self.sender,
             superseded=self.status == "old",
-        )  # fmt: skip
+        )
 
 
 def checked_joints(
@@ -96,7 +102,10 @@ def checked_joints(
     """A skeleton of the fast decoder (``wire.osc.FastJoints``: ``(25, 4)`` values) checked as the
     batch checks them. Raises ``BadInput``."""
     if len(client_id) > MAX_CLIENT_ID:
-        raise BadInput("long-client-id", f"/jointCoordinates: client id {short(client_id)} is longer than {MAX_CLIENT_ID} characters")
+        raise BadInput(
+            "long-client-id",
+            f"/jointCoordinates: client id {short(client_id)} is longer than {MAX_CLIENT_ID} characters",
+        )
     joints = joints_from_values(client_id, user_id, values)
     return SkeletonIn(client_id, user_id, joints.positions, joints.confidence, timetag, arrival, sender)
 
@@ -165,9 +174,15 @@ class JointIntake:
         return client_id, int.from_bytes(data[j : j + 4], "big", signed=True), j + 4
 
     def keep(
-        self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str,
-        start: int = 0, stop: int | None = None,
-    ) -> Skeleton:  # fmt: skip
+        self,
+        data: bytes,
+        checked: tuple[str, int, int],
+        timetag: float | None,
+        arrival: float,
+        sender: str,
+        start: int = 0,
+        stop: int | None = None,
+    ) -> Skeleton:
         """Keep a skeleton that ``check`` recognised (``data[start:stop]``)."""
         client_id, user_id, at = checked
         kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop)
@@ -196,7 +211,12 @@ class JointIntake:
         raw = b"".join([memoryview(s.element)[o : o + BLOCK_LEN] for s, o in zip(kept, offsets)])
         words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
         names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
-        values = np.frombuffer(raw, dtype=">f4").reshape(n, _WORDS)[:, FLOAT_WORDS].reshape(n, len(JOINTS), 4).astype(np.float64)
+        values = (
+            np.frombuffer(raw, dtype=">f4")
+            .reshape(n, _WORDS)[:, FLOAT_WORDS]
+            .reshape(n, len(JOINTS), 4)
+            .astype(np.float64)
+        )
         # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
         finite = np.isfinite(values.sum(axis=(1, 2)))
         conf = values[:, :, 3]
@@ -213,11 +233,17 @@ class JointIntake:
             elif not names_ok[k]:
                 s.status = "layout"
             elif len(s.client_id) > MAX_CLIENT_ID:
-                s.status, s.reason = "long-client-id", f"/jointCoordinates: client id {short(s.client_id)} is longer than {MAX_CLIENT_ID} characters"
+                s.status, s.reason = (
+                    "long-client-id",
+                    f"/jointCoordinates: client id {short(s.client_id)} is longer than {MAX_CLIENT_ID} characters",
+                )
             elif not s.client_id:
                 s.status, s.reason = "wrong-types", "/jointCoordinates: empty client_id"
             elif not 0 <= s.user_id <= MAX_CLIENT_USER_ID:
-                s.status, s.reason = "bad-user-id", f"/jointCoordinates: user_id {s.user_id} out of range 0..{MAX_CLIENT_USER_ID}"
+                s.status, s.reason = (
+                    "bad-user-id",
+                    f"/jointCoordinates: user_id {s.user_id} out of range 0..{MAX_CLIENT_USER_ID}",
+                )
             elif not finite[k]:
                 s.status, s.reason = "non-finite", "/jointCoordinates: NaN or infinite number"
             else:
@@ -263,12 +289,18 @@ class Datagrams:
         items = self._items
         if skeletons and len(data) <= MAX_PACKET:
             intake = self.skeletons
-            if data.startswith(HEAD, 20) and data.startswith(_BUNDLE) and int.from_bytes(data[16:20], "big", signed=True) == len(data) - 20:
+            if (
+                data.startswith(HEAD, 20)
+                and data.startswith(_BUNDLE)
+                and int.from_bytes(data[16:20], "big", signed=True) == len(data) - 20
+            ):
                 # The usual datagram: one skeleton in a bundle that says when it was captured.
                 # Its client, user and timetag read at fixed offsets, the datagram kept whole.
                 checked = intake.check(data, 20)
                 if checked is not None:
-                    items.append(intake.keep(data, checked, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender, 20))
+                    items.append(
+                        intake.keep(data, checked, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender, 20)
+                    )
                     return
             elif data.startswith(HEAD):
                 kept = intake.offer(data, None, arrival, sender)

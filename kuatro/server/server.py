@@ -118,16 +118,20 @@ class FusionServer:
         view_bundles: bool = False,
     ) -> None:
         if view_registration not in VIEW_REGISTRATION:
-            raise ConfigError(f"view_registration: expected one of {', '.join(VIEW_REGISTRATION)}, got {view_registration!r}")
+            raise ConfigError(
+                f"view_registration: expected one of {', '.join(VIEW_REGISTRATION)}, got {view_registration!r}"
+            )
         self.gate = Gate(key)
         if key is not None:
             log.info("registrations must carry the installation key (SPEC §9)")
         if key is None and not is_loopback(listen[0]):
             log.warning(
                 "listening on %s:%d beyond loopback with no installation key: anyone on the network may send; "
-                "/registerView is accepted only for the sender's own address (set key: in the installation file, or --key)",
-                listen[0], listen[1],
-            )  # fmt: skip
+                "/registerView is accepted only for the sender's own address "
+                "(set key: in the installation file, or --key)",
+                listen[0],
+                listen[1],
+            )
             if view_registration == "any":
                 view_registration = "same-host"
         self.view_registration = view_registration
@@ -193,9 +197,15 @@ class FusionServer:
         target = self.views.get(address)
         if target is None:
             if len(self.views) >= MAX_VIEWS:
-                idle = [(t.registered_at, a) for a, t in self.views.items() if t.source != "config" and now - t.registered_at >= IDLE_S]
+                idle = [
+                    (t.registered_at, a)
+                    for a, t in self.views.items()
+                    if t.source != "config" and now - t.registered_at >= IDLE_S
+                ]
                 if not idle:
-                    raise BadInput("too-many-views", f"view {address[0]}:{address[1]} refused: {MAX_VIEWS} views, none idle")
+                    raise BadInput(
+                        "too-many-views", f"view {address[0]}:{address[1]} refused: {MAX_VIEWS} views, none idle"
+                    )
                 _, oldest = min(idle)
                 self.remove_view(oldest, f"not re-registered for {IDLE_S:g} s, making room")
             target = ViewTarget(self._resolve(address, numeric), source=source)
@@ -227,7 +237,11 @@ class FusionServer:
         if self.view_registration == "same-host" and reg.register:
             target = ip_of(reg.host) if reg.host != "localhost" else ip_of("127.0.0.1")
             if target is None or str(target) != host_of(sender):
-                raise BadInput("view-registration-refused", f"/registerView from {sender} for {reg.host[:64]}:{reg.port}: only the sender's own address may register")
+                raise BadInput(
+                    "view-registration-refused",
+                    f"/registerView from {sender} for {reg.host[:64]}:{reg.port}: "
+                    "only the sender's own address may register",
+                )
         if reg.register:
             self.add_view((reg.host, reg.port), source=f"/registerView from {sender}", numeric=True)
         else:
@@ -247,7 +261,10 @@ class FusionServer:
                 continue
             where = (str(offender[0]), int(offender[1]))
             for address, target in list(self.views.items()):
-                if target.address[:2] == where or (host_of(f"{target.address[0]}:0"), target.address[1]) == (host_of(f"{where[0]}:0"), where[1]):
+                if target.address[:2] == where or (host_of(f"{target.address[0]}:0"), target.address[1]) == (
+                    host_of(f"{where[0]}:0"),
+                    where[1],
+                ):
                     self.remove_view(address, "the network reports it unreachable")
                     self.core.stats.bad["view-unreachable"] += 1
 
@@ -281,7 +298,14 @@ class FusionServer:
     def _read(self, now: float | None, max_datagrams: int, until: float) -> int:
         """Read waiting datagrams into the step's input (``kuatro.server.intake``) until none waits,
         ``max_datagrams`` were read or the clock passes ``until``; returns how many."""
-        sock, buf, view, clock, add, trusts = self.sock, self._buf, self._view, self.clock, self._input.add, self.gate.trusts
+        sock, buf, view, clock, add, trusts = (
+            self.sock,
+            self._buf,
+            self._view,
+            self.clock,
+            self._input.add,
+            self.gate.trusts,
+        )
         senders, keyless = self._senders, self.gate.key is None
         n = 0
         while n < max_datagrams:
@@ -339,7 +363,10 @@ class FusionServer:
             if isinstance(m, FastJoints):
                 try:
                     if not self.gate.trusts(host_of(sender)):
-                        raise BadInput("untrusted-sender", "/jointCoordinates from a host that has not registered with the installation key")
+                        raise BadInput(
+                            "untrusted-sender",
+                            "/jointCoordinates from a host that has not registered with the installation key",
+                        )
                     skeleton = checked_joints(m.client_id, m.user_id, m.values, m.timetag, arrival, sender)
                 except BadInput as e:
                     self.core.refuse(e, sender)
@@ -357,7 +384,13 @@ class FusionServer:
             self.core.refuse(e, sender)
             return
         self.core.receive(
-            m.address, args, timetag=m.timetag, arrival_t=arrival, sender=sender, keyed=keyed, views=self._on_view_registration
+            m.address,
+            args,
+            timetag=m.timetag,
+            arrival_t=arrival,
+            sender=sender,
+            keyed=keyed,
+            views=self._on_view_registration,
         )
 
     # ------------------------------------------------------------------ output
@@ -452,14 +485,22 @@ class FusionServer:
                     if selector.select(min(due - now, 0.1)):
                         self._read(None, 100_000, clock.now() + READ_BUDGET_S)
                         trigger.arrived(clock.now())
-                        if len(self._input) and trigger.frames_at_most(EARLY_INPUT_HZ, now) and clock.now() < self._due(min_gap):
+                        if (
+                            len(self._input)
+                            and trigger.frames_at_most(EARLY_INPUT_HZ, now)
+                            and clock.now() < self._due(min_gap)
+                        ):
                             # The rest of an instant's frames are on their way: hand the core
                             # what came meanwhile, so that the step that follows the last one
                             # has only that one to take in (issue 10: the 48 skeletons of a
                             # synchronised burst took 0.3–0.5 ms after the burst).
                             self._early += self._take_input()
                     continue
-                if trigger.has_data and not (self._early + self._take_input()) and now - trigger.last_step < trigger.idle_s:
+                if (
+                    trigger.has_data
+                    and not (self._early + self._take_input())
+                    and now - trigger.last_step < trigger.idle_s
+                ):
                     # What came was no sensor's frame after all (refused, bad, a late copy):
                     # junk never makes the server send more (SPEC §9).
                     trigger.first_new = None
@@ -494,4 +535,3 @@ class FusionServer:
                 self.hook.server_stopped(server=self)
         finally:
             self.sock.close()
-

@@ -47,11 +47,16 @@ class StepTrigger:
     """
 
     def __init__(
-        self, core: _Core, *, coalesce_s: float = 0.001, idle_s: float = 1 / 30, active_s: float = ACTIVE_S,
+        self,
+        core: _Core,
+        *,
+        coalesce_s: float = 0.001,
+        idle_s: float = 1 / 30,
+        active_s: float = ACTIVE_S,
         pending: Mapping[str, float] | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """:param pending: client id → arrival of its newest frame that the core has not been
-            handed yet (the server's kept skeletons); only registered clients count."""
+        handed yet (the server's kept skeletons); only registered clients count."""
         self.core = core
         self.pending = pending
         self.coalesce_s = coalesce_s
@@ -60,7 +65,8 @@ class StepTrigger:
         self.last_step = -math.inf
         self.first_new: float | None = None  # when the first frame since the last step was noticed
         self._all_in = False
-        self._frames: dict[str, tuple[float, float]] = {}  # client → (latest arrival seen, frame period; NaN: unknown)
+        # client → (latest arrival seen, frame period; NaN: unknown)
+        self._frames: dict[str, tuple[float, float]] = {}
 
     def arrived(self, now: float) -> None:
         """New input was handed to the core by ``now``: note whether a sensor's frame came, and

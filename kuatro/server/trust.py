@@ -104,7 +104,9 @@ class Gate:
             return args, False
         if address in KEYED:
             given = args[-1] if args else None
-            if not isinstance(given, str) or not hmac.compare_digest(given.encode("utf-8", "replace"), self.key.encode()):
+            if not isinstance(given, str) or not hmac.compare_digest(
+                given.encode("utf-8", "replace"), self.key.encode()
+            ):
                 raise BadInput("bad-key", f"{address} without the installation key")
             self.trusted[host] = self._clock()
             self.trusted.move_to_end(host)
@@ -116,7 +118,9 @@ class Gate:
                 raise BadInput("bad-key", f"{address} with a wrong installation key")
             return args[:-1], True  # the key may come along, as on /registerView
         if host not in self.trusted:
-            raise BadInput("untrusted-sender", f"{address} from a host that has not registered with the installation key")
+            raise BadInput(
+                "untrusted-sender", f"{address} from a host that has not registered with the installation key"
+            )
         return args, False
 
     def trusts(self, host: str) -> bool:
@@ -159,4 +163,13 @@ class IdBlocks:
         return self.limit
 
 
-__all__ = ["DEFAULT_MAX_BODIES", "Gate", "IDLE_S", "IdBlocks", "MAX_CLIENT_ID", "host_of", "is_loopback", "normalise_host"]
+__all__ = [
+    "DEFAULT_MAX_BODIES",
+    "Gate",
+    "IDLE_S",
+    "IdBlocks",
+    "MAX_CLIENT_ID",
+    "host_of",
+    "is_loopback",
+    "normalise_host",
+]

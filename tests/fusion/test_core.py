@@ -9,7 +9,9 @@ from kuatro.calibration.file import CalibrationSet, SensorCalibration
 from kuatro.fusion.core import CLOCK_DRIFT_ALLOWANCE, FusionCore
 
 
-def feed(core: FusionCore, t: float, client: str, user: int, positions: np.ndarray, timetag: float | None = None) -> None:
+def feed(
+    core: FusionCore, t: float, client: str, user: int, positions: np.ndarray, timetag: float | None = None
+) -> None:
     core.receive(*joints(client, user, positions), timetag=timetag, arrival_t=t, sender="test")
 
 

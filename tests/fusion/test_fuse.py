@@ -64,7 +64,8 @@ def test_weights_follow_confidence_and_sensor_weight():
 
 
 def test_hand_state_majority_with_ties_to_the_higher_state():
-    O, C, L, U = HandState.OPEN, HandState.CLOSED, HandState.LASSO, HandState.UNKNOWN  # noqa: E741 (initials, as in a truth table)
+    # initials, as in a truth table
+    O, C, L, U = HandState.OPEN, HandState.CLOSED, HandState.LASSO, HandState.UNKNOWN  # noqa: E741
     assert list(vote_hands(np.array([[O, C], [O, L], [C, U]]))) == [O, L]
     assert list(vote_hands(np.array([[U, U]]))) == [U, U]
     assert list(vote_hands(np.array([[O, U], [U, U], [U, U]]))) == [O, U]
@@ -80,7 +81,10 @@ def test_a_mirrored_view_is_swapped_back():
     previous[JOINT_INDEX["HandLeft"]] += [0, 0.9, 0]
     mirrored = previous.copy()
     for j in ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb"):
-        mirrored[JOINT_INDEX[j + "Left"]], mirrored[JOINT_INDEX[j + "Right"]] = previous[JOINT_INDEX[j + "Right"]], previous[JOINT_INDEX[j + "Left"]]
+        mirrored[JOINT_INDEX[j + "Left"]], mirrored[JOINT_INDEX[j + "Right"]] = (
+            previous[JOINT_INDEX[j + "Right"]],
+            previous[JOINT_INDEX[j + "Left"]],
+        )
     views = np.stack([previous, mirrored])
     fixed = unswap(views, previous)
     np.testing.assert_allclose(fixed[1], previous)

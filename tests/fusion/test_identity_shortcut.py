@@ -45,6 +45,7 @@ def test_assigning_only_the_sensors_that_changed_changes_nothing():
         full.identity._sensors_steady = lambda centres, order, starts, s, *args: s  # none holds
         calls = {partial: 0, full: 0}
         for core in calls:
+
             def counted(cost, core=core, assign=core.identity._assign, calls=calls):
                 calls[core] += 1
                 return assign(cost)

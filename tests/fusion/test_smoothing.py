@@ -105,8 +105,16 @@ def test_kuatro_server_builds_its_core_with_the_file_s_smoothing(tmp_path: Path)
 
     path = tmp_path / "room.yaml"
     path.write_text("listen: 127.0.0.1:0\nsmoothing: {beta: 3}\n")
-    args = argparse.Namespace(config=str(path), listen=None, calibration=None, grace=None, recalibrate=True,
-                              view=[], debug=True, duration=None)  # fmt: skip
+    args = argparse.Namespace(
+        config=str(path),
+        listen=None,
+        calibration=None,
+        grace=None,
+        recalibrate=True,
+        view=[],
+        debug=True,
+        duration=None,
+    )
     server, _ = build_server(args, load_plugins(entry_points=False))
     try:
         assert server.core.smoother is not None and server.core.smoother.settings.beta == 3.0

@@ -50,4 +50,3 @@ def test_more_tracks_than_the_first_capacity_are_all_fused():
     assert len(core.tracks) == 90 and len(frame) == 3
     for u in range(3):
         np.testing.assert_allclose(frame.positions[u], body_at(3.0 * u, 2.0), atol=1e-12)
-

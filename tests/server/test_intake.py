@@ -104,8 +104,19 @@ def test_datagrams_keep_the_order_of_a_bundle_and_take_a_bad_bundle_whole():
     d.add(encode_bundle(5.0, [encode_bundle(6.0, [skeleton("k1", 0, v)])]), 1.3, "a:1")  # nested
     d.add(skeleton("k1", 2, v), 1.4, "a:1", skeletons=False)
     items = d.take()
-    kinds = [type(i).__name__ + (":" + (i.message.address if i.message else "packet") if isinstance(i, Other) else "") for i in items]
-    assert kinds == ["Other:packet", "Skeleton", "Other:/handState", "Skeleton", "Other:packet", "Other:packet", "Other:packet"]
+    kinds = [
+        type(i).__name__ + (":" + (i.message.address if i.message else "packet") if isinstance(i, Other) else "")
+        for i in items
+    ]
+    assert kinds == [
+        "Other:packet",
+        "Skeleton",
+        "Other:/handState",
+        "Skeleton",
+        "Other:packet",
+        "Other:packet",
+        "Other:packet",
+    ]
     assert [i.status for i in items if isinstance(i, Skeleton)] == ["new", "new"]
     assert items[2].message.timetag == 5.0 and items[1].timetag == 5.0
     assert len(d) == 0
@@ -136,7 +147,12 @@ def test_a_skeleton_alone_in_a_bundle_reads_as_the_bare_message_does(client, use
     bare.offer(message, None, 2.0, "a:1")
     (want,) = bare.take()
     assert isinstance(item, Skeleton)
-    assert (item.client_id, item.user_id, item.status, item.reason) == (want.client_id, want.user_id, want.status, want.reason)
+    assert (item.client_id, item.user_id, item.status, item.reason) == (
+        want.client_id,
+        want.user_id,
+        want.status,
+        want.reason,
+    )
     assert item.message == message
     assert item.timetag == ntp_to_unix(unix_to_ntp(stamp))
     if want.values is not None:

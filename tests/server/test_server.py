@@ -47,7 +47,11 @@ def server():
 
 def _send_frame(client: Client, cid: str = "k1", x: float = 0.0, stamp: float | None = None) -> None:
     address, args = joints(cid, 0, body_at(x, 2.0))
-    client.raw(encode_bundle(stamp, [encode_message(address, list(args)), encode_message("/handState", [cid, 0, "left", "open"])]))
+    client.raw(
+        encode_bundle(
+            stamp, [encode_message(address, list(args)), encode_message("/handState", [cid, 0, "left", "open"])]
+        )
+    )
 
 
 def test_views_register_and_receive_the_scene(server, udp_peer):
@@ -110,11 +114,22 @@ def test_an_unreachable_view_does_not_delay_the_others(server, udp_peer):
 
 hostile = st.one_of(
     st.binary(max_size=300),
-    st.builds(lambda a, args: encode_message(a, args), st.sampled_from(["/jointCoordinates", "/handState", "/newUser", "/registerView", "/x"]),
-              st.lists(st.one_of(st.integers(-5, 100), st.floats(), st.text(max_size=8)), max_size=12)),
-    st.builds(lambda n: encode_message("/jointCoordinates", ["k1", 0, "Head", n, 0.0, 1.0, 1.0]), st.sampled_from([float("nan"), float("inf")])),
-    st.builds(lambda cut: encode_message("/jointCoordinates", ["k1", 0, "Head", 0.0, 0.0, 1.0, 1.0])[:cut], st.integers(1, 40)),
-    st.builds(lambda cid: encode_message("/jointCoordinates", [cid, 0, "Head", 0.0, 0.0, 1.0, 1.0]), st.text(min_size=1, max_size=5)),
+    st.builds(
+        lambda a, args: encode_message(a, args),
+        st.sampled_from(["/jointCoordinates", "/handState", "/newUser", "/registerView", "/x"]),
+        st.lists(st.one_of(st.integers(-5, 100), st.floats(), st.text(max_size=8)), max_size=12),
+    ),
+    st.builds(
+        lambda n: encode_message("/jointCoordinates", ["k1", 0, "Head", n, 0.0, 1.0, 1.0]),
+        st.sampled_from([float("nan"), float("inf")]),
+    ),
+    st.builds(
+        lambda cut: encode_message("/jointCoordinates", ["k1", 0, "Head", 0.0, 0.0, 1.0, 1.0])[:cut], st.integers(1, 40)
+    ),
+    st.builds(
+        lambda cid: encode_message("/jointCoordinates", [cid, 0, "Head", 0.0, 0.0, 1.0, 1.0]),
+        st.text(min_size=1, max_size=5),
+    ),
     st.just(b"#bundle\x00" + b"\xff" * 8 + b"\x00\x00\x00\x40"),
 )
 
@@ -143,23 +158,52 @@ def test_huge_packets_are_refused_and_counted(server):
     assert sum(server.core.stats.bad.values()) == 1
 
 
-@pytest.mark.skipif(not (shutil.which("oscsend") and shutil.which("oscdump")), reason="liblo-tools (oscsend, oscdump) not installed")
+@pytest.mark.skipif(
+    not (shutil.which("oscsend") and shutil.which("oscdump")), reason="liblo-tools (oscsend, oscdump) not installed"
+)
 def test_liblo_peers_talk_to_the_kuatro_server_command(tmp_path):
     """A third-party OSC implementation as client and as view, against `kuatro server`."""
     server_port, view_port = free_udp_port(), free_udp_port()
     dumped = tmp_path / "oscdump.txt"
     dump = start_oscdump(view_port, dumped)
     srv = subprocess.Popen(
-        [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{server_port}", "--view", f"127.0.0.1:{view_port}", "--duration", "6"],
-        stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "server",
+            "--listen",
+            f"127.0.0.1:{server_port}",
+            "--view",
+            f"127.0.0.1:{view_port}",
+            "--duration",
+            "6",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.time() + 10
         while "listening on" not in (line := srv.stderr.readline()):
             assert time.time() < deadline and line, "server did not start"
         send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
         send("/registerDevice", "ss", "k1", "kinect2")
-        send("/jointCoordinates", "sisffffsffff", "k1", "0", "SpineBase", "0.1", "0.9", "2.0", "1.0", "Head", "0.1", "1.6", "2.0", "0.5")
+        send(
+            "/jointCoordinates",
+            "sisffffsffff",
+            "k1",
+            "0",
+            "SpineBase",
+            "0.1",
+            "0.9",
+            "2.0",
+            "1.0",
+            "Head",
+            "0.1",
+            "1.6",
+            "2.0",
+            "0.5",
+        )
         send("/handState", "siss", "k1", "0", "right", "lasso")
         send("/jointCoordinates", "sisffff", "ghost", "0", "Head", "0", "0", "0", "1")
         time.sleep(0.5)
@@ -170,7 +214,10 @@ def test_liblo_peers_talk_to_the_kuatro_server_command(tmp_path):
         dump.wait(timeout=5)
     out = dumped.read_text()
     assert "/newUser ifff 0 0.100000 0.900000 2.000000" in out
-    assert '/jointCoordinates isffffsffff 0 "SpineBase" 0.100000 0.900000 2.000000 1.000000 "Head" 0.100000 1.600000 2.000000 0.500000' in out
+    assert (
+        '/jointCoordinates isffffsffff 0 "SpineBase" 0.100000 0.900000 2.000000 1.000000 '
+        '"Head" 0.100000 1.600000 2.000000 0.500000' in out
+    )
     assert '/handState iss 0 "right" "lasso"' in out
     assert srv.returncode == 0
 
@@ -344,8 +391,14 @@ def test_a_fast_sender_keeps_the_batch_and_only_its_newest_frames_are_taken_in()
 )
 # A frame with less network delay lowers the clock offset between two frames of one track: the
 # later-captured frame must still win (compared on the client's clock, not the server's).
-@example(plan=[("k1", 1, "skeleton", False, True), ("k1", 1, "skeleton", False, True),
-               ("k1", 0, "skeleton", False, False), ("k1", 1, "skeleton", False, True)])  # fmt: skip
+@example(
+    plan=[
+        ("k1", 1, "skeleton", False, True),
+        ("k1", 1, "skeleton", False, True),
+        ("k1", 0, "skeleton", False, False),
+        ("k1", 1, "skeleton", False, True),
+    ]
+)
 def test_the_cheap_path_leaves_the_core_as_the_ordinary_one_does(plan):
     """The cheap path (kept skeletons checked in a batch, of each track only the newest handed
     to the core) leaves the same tracks, hand states and counts of bad input as the ordinary
@@ -372,7 +425,11 @@ def test_the_cheap_path_leaves_the_core_as_the_ordinary_one_does(plan):
                     args[4] = float("nan")
                     m = encode_message(address, args)
                 stamp = 1.0 + (k - 3 * late) / 100
-                data = encode_bundle(stamp, [m, encode_message("/handState", [cid, user, "right", "lasso"])]) if bundled else encode_bundle(stamp, [m])
+                data = (
+                    encode_bundle(stamp, [m, encode_message("/handState", [cid, user, "right", "lasso"])])
+                    if bundled
+                    else encode_bundle(stamp, [m])
+                )
                 srv._input.add(data, 1.0 + k / 100, "127.0.0.1:9", skeletons=fast)
             srv._take_input()
         fast, ordinary = (s.core for s in servers)

@@ -39,8 +39,19 @@ def spoof(source: str, dest: tuple[str, int], payload: bytes, sport: int = 40000
     try:
         udp = struct.pack("!HHHH", sport, dest[1], 8 + len(payload), 0) + payload  # checksum 0: none (IPv4)
         total = 20 + len(udp)
-        ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, total, 0, 0, 64, socket.IPPROTO_UDP, 0,
-                         socket.inet_aton(source), socket.inet_aton(dest[0]))  # fmt: skip
+        ip = struct.pack(
+            "!BBHHHBBH4s4s",
+            0x45,
+            0,
+            total,
+            0,
+            0,
+            64,
+            socket.IPPROTO_UDP,
+            0,
+            socket.inet_aton(source),
+            socket.inet_aton(dest[0]),
+        )
         raw.sendto(ip + udp, (dest[0], 0))
     finally:
         raw.close()
@@ -116,7 +127,11 @@ def test_a_forged_source_cannot_register_a_view_or_send_data_without_the_key(mak
     pump(srv)
     victim = UdpPeer()
     try:
-        spoof("127.0.0.9", ("127.0.0.1", srv.address[1]), encode_message("/registerView", ["127.0.0.1", victim.address[1]]))
+        spoof(
+            "127.0.0.9",
+            ("127.0.0.1", srv.address[1]),
+            encode_message("/registerView", ["127.0.0.1", victim.address[1]]),
+        )
         address, args = joints("k1", 3, body_at(1.0, 2.0))
         spoof("127.0.0.9", ("127.0.0.1", srv.address[1]), encode_message(address, list(args)))
         pump(srv)
@@ -345,7 +360,10 @@ def test_server_ids_never_repeat_across_restarts(tmp_path: Path):
     assert seen[:6] == list(range(6))  # the first run of an installation starts at 0
 
 
-@pytest.mark.skipif(shutil.which("oscsend") is None or shutil.which("oscdump") is None, reason="liblo-tools (oscsend, oscdump) not installed")
+@pytest.mark.skipif(
+    shutil.which("oscsend") is None or shutil.which("oscdump") is None,
+    reason="liblo-tools (oscsend, oscdump) not installed",
+)
 def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Path):
     """oscsend sends each message from a new port: the host that registered with the key is
     trusted; a registration without it is not."""
@@ -353,9 +371,21 @@ def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Pa
     dumped = tmp_path / "oscdump.txt"
     dump = start_oscdump(view_port, dumped)
     srv = subprocess.Popen(
-        [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{server_port}", "--key", KEY, "--duration", "6"],
-        stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "server",
+            "--listen",
+            f"127.0.0.1:{server_port}",
+            "--key",
+            KEY,
+            "--duration",
+            "6",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.time() + 20
         while "listening on" not in (line := srv.stderr.readline()):
@@ -364,7 +394,22 @@ def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Pa
         send("/registerView", "si", "127.0.0.1", str(view_port))  # no key: refused
         send("/registerView", "sis", "127.0.0.1", str(view_port), KEY)
         send("/registerDevice", "sss", "k1", "kinect2", KEY)
-        send("/jointCoordinates", "sisffffsffff", "k1", "0", "SpineBase", "0.1", "0.9", "2.0", "1.0", "Head", "0.1", "1.6", "2.0", "0.5")
+        send(
+            "/jointCoordinates",
+            "sisffffsffff",
+            "k1",
+            "0",
+            "SpineBase",
+            "0.1",
+            "0.9",
+            "2.0",
+            "1.0",
+            "Head",
+            "0.1",
+            "1.6",
+            "2.0",
+            "0.5",
+        )
         time.sleep(0.5)
     finally:
         srv.send_signal(signal.SIGINT)
