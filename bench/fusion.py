@@ -2,8 +2,9 @@
 
     python bench/fusion.py [--sensors 8] [--dancers 6] [--seconds 6] [--seed 1] [--rounds 5]
 
-A simulated performance of ``sensors`` × ``dancers`` is played to two cores, the same messages
-to each: ``FusionCore`` and the per-person step it replaced (``bench/_fusion_reference.py``).
+A simulated performance of ``sensors`` × ``dancers`` is played to three cores, the same messages
+to each: ``FusionCore`` (compiled when Numba is installed), ``FusionCore(compiled=False)`` (the
+numpy kernel) and the per-person step it replaced (``bench/_fusion_reference.py``).
 Each step (transform, identity, mirror check, fusion, hand votes, the scene frame) is timed with
 its input already received. The cores take turns playing the whole performance, ``rounds``
 times each, so that they share the machine's load; beside them, as a floor, a numpy
@@ -76,9 +77,12 @@ def play(  # type: ignore[no-untyped-def]
 ) -> tuple[list[float], list[np.ndarray]]:
     """Feed ``core`` the whole performance; each step is timed with its input already received."""
     times, errs = [], []
+    # The core's message door (``receive_message`` before it was ``receive``: this script also
+    # times the core of an older checkout, PYTHONPATH=that checkout, beside the current one).
+    receive = getattr(core, "receive", None) or core.receive_message
     for t, messages, truth in steps:
         for address, args, timetag, arrival in messages:
-            core.receive(address, args, timetag=timetag, arrival_t=arrival)
+            receive(address, args, timetag=timetag, arrival_t=arrival)
         frame, dt = timed(core.step, t)
         if t > 1.0:  # once every dancer is in
             times.append(dt)
@@ -87,13 +91,19 @@ def play(  # type: ignore[no-untyped-def]
     return times, errs
 
 
-def run(sensors: int, dancers: int, seconds: float, seed: int, rounds: int = 5) -> dict[str, dict[str, np.ndarray]]:
+def run(
+    sensors: int, dancers: int, seconds: float, seed: int, rounds: int = 5, *, reference: bool = True
+) -> dict[str, dict[str, np.ndarray]]:
     """Each core plays the whole performance ``rounds`` times, a fresh core each time, the
     cores taking turns (and the floor between them), so that all share the machine's load
     while each step runs as it does in a server: after the previous step of the same core,
     not after another core's (which would leave the caches full of the other's data)."""
     scene, steps = simulate(sensors, dancers, seconds, seed)
-    makers = {"vectorised": FusionCore, "per person": ReferenceCore}
+    makers = {
+        "vectorised": FusionCore,
+        "numpy": lambda calibration: FusionCore(calibration, compiled=False),
+        **({"per person": ReferenceCore} if reference else {}),
+    }
     figures: dict[str, dict[str, list]] = {name: {"time": [], "error": []} for name in [*makers, "numpy mean"]}
     rng = np.random.default_rng(0)
     pos = rng.normal(size=(dancers, sensors, N_JOINTS, 3))
@@ -121,9 +131,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rounds", type=int, default=5, help="times each core plays the performance")
+    ap.add_argument("--no-reference", action="store_true", help="leave out the per-person core (the slowest)")
     args = ap.parse_args()
-    figures = run(args.sensors, args.dancers, args.seconds, args.seed, args.rounds)
-    new, old, floor = (float(np.median(figures[n]["time"])) for n in ("vectorised", "per person", "numpy mean"))
+    figures = run(args.sensors, args.dancers, args.seconds, args.seed, args.rounds, reference=not args.no_reference)
+    new, floor = (float(np.median(figures[n]["time"])) for n in ("vectorised", "numpy mean"))
     print(
         f"{args.sensors} sensors × {args.dancers} dancers, {len(figures['vectorised']['time'])} steps "
         f"({args.rounds} rounds), seed {args.seed}"
@@ -140,7 +151,9 @@ def main() -> None:
             f"| {name:<12} | {np.median(f['time']) * 1e6:>9.0f} | {np.percentile(f['time'], 90) * 1e6:>8.0f} | "
             f"{np.median(f['time']) / floor:>12.1f} | {e50:>15} | {e90:>6} |"
         )
-    print(f"per person / vectorised = {old / new:.1f}× (the issue's target, 2.9 ms → 100 µs, is 29×)")
+    if "per person" in figures:
+        old = float(np.median(figures["per person"]["time"]))
+        print(f"per person / vectorised = {old / new:.1f}× (the issue's target, 2.9 ms → 100 µs, is 29×)")
 
 
 if __name__ == "__main__":

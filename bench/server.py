@@ -3,6 +3,7 @@
 
     python bench/server.py            # full run (a few minutes)
     python bench/server.py --quick
+    python bench/server.py --baseline /tmp/base   # and a checkout of an earlier commit, in the same run
 
 Every target runs in its own process (bench/_relay.py) and is fed the same packets by this one:
 8 clients × 6 users, each skeleton a 25-joint ``/jointCoordinates`` in a bundle stamped with its
@@ -53,6 +54,9 @@ SENSORS, USERS, FPS = 8, 6, 30.0
 VIEW_HZ = 120.0
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 MARK = SENSORS - 1  # joint index whose confidence carries the last sensor's frame number
+#: The Kuatro targets and the tree each runs from: this one, and with ``--baseline TREE`` another
+#: checkout (a commit before a change) measured in the same run.
+TREES: dict[str, Path] = {"kuatro": HERE.parent}
 
 
 def cpu_s(pid: int) -> float:
@@ -67,11 +71,11 @@ class Target:
 
     def __init__(self, kind: str, view_port: int | None = None, *, phases: bool = False) -> None:
         cmd = (
-            [sys.executable, str(HERE / "_relay.py"), kind]
+            [sys.executable, str(HERE / "_relay.py"), "kuatro" if kind in TREES else kind]
             + ([str(view_port)] if view_port else [])
             + (["--phases"] if phases else [])
         )
-        env = dict(os.environ, PYTHONPATH=str(HERE.parent))
+        env = dict(os.environ, PYTHONPATH=str(TREES.get(kind, HERE.parent)))
         self.kind = kind
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
         assert self.proc.stdout is not None and self.proc.stdin is not None
@@ -192,7 +196,7 @@ class Try:
     def lossless(self, kind: str) -> bool:
         if self.received < self.sent or self.counts.get("bad", 0):
             return False
-        if kind != "kuatro":
+        if kind not in TREES:
             return True
         # The view must have kept receiving every user at the sensors' rate (or the cap).
         need = 0.9 * self.seconds * min(self.rate / (SENSORS * USERS), VIEW_HZ)
@@ -205,7 +209,7 @@ class Try:
 
 def register(kind: str, port: int, clients: list[socket.socket], view: View | None) -> int:
     """The registrations a target needs; returns how many messages they are."""
-    if kind != "kuatro":
+    if kind not in TREES:
         return 0
     for s, c in enumerate(clients):
         c.sendto(osc_message("/registerDevice", [f"k{s}", "bench"]), ("127.0.0.1", port))
@@ -274,7 +278,7 @@ def max_rate(kind: str, seconds: float, tries: int, lo: float = 2000.0, top: flo
     """The highest lossless rate, to within 5 %: doubling until a rate fails (every try), then
     bisecting. Returns the rate and a note (``sender-limited`` when the sender could not go
     faster than the target)."""
-    view = View() if kind == "kuatro" else None
+    view = View() if kind in TREES else None
     target = Target(kind)
     note = ""
 
@@ -321,7 +325,7 @@ def max_rate(kind: str, seconds: float, tries: int, lo: float = 2000.0, top: flo
 def cpu_per_message(kind: str, rate: float, seconds: float) -> float:
     """CPU seconds per input message at ``rate``, best of two runs (the other engineers' load
     only ever adds)."""
-    view = View() if kind == "kuatro" else None
+    view = View() if kind in TREES else None
     target = Target(kind)
     try:
         best = float("inf")
@@ -382,7 +386,7 @@ def latency_run(target: Target, view: View, seconds: float, synchronised: bool) 
     seen: dict[int, float] = {}
     for t, data in got:
         for user, c in joint_users(data):
-            if user != 0 and kind == "kuatro":
+            if user != 0 and kind in TREES:
                 continue
             if not np.isfinite(c) or c < 0.04:
                 continue
@@ -405,16 +409,17 @@ def latency(
     ``seconds / blocks`` each (the one that goes first alternating too), so that both see the
     same load from the rest of the machine rather than one of them a quiet minute and the other
     a busy one. Returns both, and Kuatro's per-run phase timings (``--phases``)."""
-    views = {kind: View() for kind in ("relay", "kuatro")}
-    targets = {"relay": Target("relay", views["relay"].port), "kuatro": Target("kuatro", phases=phases)}
-    out: dict[str, list[np.ndarray]] = {"relay": [], "kuatro": []}
+    kinds = ("relay", *TREES)
+    views = {kind: View() for kind in kinds}
+    targets = {kind: Target(kind, views[kind].port if kind == "relay" else None, phases=phases) for kind in kinds}
+    out: dict[str, list[np.ndarray]] = {kind: [] for kind in kinds}
     timings = []
     try:
         for block in range(blocks):
-            for kind in ("relay", "kuatro") if block % 2 == 0 else ("kuatro", "relay"):
+            for kind in kinds[block % len(kinds) :] + kinds[: block % len(kinds)]:  # each goes first in turn
                 lat, counts = latency_run(targets[kind], views[kind], seconds / blocks, synchronised)
                 out[kind].append(lat)
-                if "phases" in counts:
+                if "phases" in counts and kind == "kuatro":
                     timings.append(counts["phases"])
     finally:
         for target in targets.values():
@@ -435,7 +440,10 @@ def main() -> None:
     ap.add_argument(
         "--phases", action="store_true", help="latency: also time the server's steps inside it, phase by phase"
     )
+    ap.add_argument("--baseline", type=Path, help="also measure the Kuatro of this checkout (a commit before a change)")
     args = ap.parse_args()
+    if args.baseline is not None:
+        TREES["baseline"] = args.baseline.resolve()
     parts = set(args.only or ("throughput", "cpu", "latency"))
     seconds = 1.0 if args.quick else 2.0
     lat_seconds = 4.0 if args.quick else 12.0
@@ -443,9 +451,7 @@ def main() -> None:
         f"== throughput: 8 clients × 6 users, highest lossless rate ({args.tries} tries a rate, {seconds:g} s each) =="
     )
     rates: dict[str, float] = {}
-    for kind in (
-        () if "throughput" not in parts else ("ceiling", *(("python-osc",) if args.python_osc else ()), "kuatro")
-    ):
+    for kind in () if "throughput" not in parts else ("ceiling", *(("python-osc",) if args.python_osc else ()), *TREES):
         r, note = max_rate(kind, seconds, args.tries)
         rates[kind] = r
         print(
@@ -454,7 +460,7 @@ def main() -> None:
         )
     print(f"== CPU per input message at {args.cpu_rate:.0f} msgs/s (utime + stime from /proc) ==")
     cpu = {}
-    for kind in ("ceiling", "kuatro") if "cpu" in parts else ():
+    for kind in ("ceiling", *TREES) if "cpu" in parts else ():
         cpu[kind] = cpu_per_message(kind, args.cpu_rate, max(seconds, 3.0))
         print(f"{kind:>11}: {cpu[kind] * 1e6:6.2f} µs/msg  ({cpu[kind] / cpu['ceiling']:.2f} × ceiling)", flush=True)
     blocks = 2 if args.quick else 4
@@ -467,7 +473,7 @@ def main() -> None:
     for synchronised in (False, True) if "latency" in parts else ():
         both, timings = latency(lat_seconds, synchronised, blocks, args.phases)
         mode = "synchronised" if synchronised else "staggered"
-        for kind in ("relay", "kuatro"):
+        for kind in ("relay", *TREES):
             x = lat[kind, synchronised] = both[kind]
             print(
                 f"{kind:>11} {mode:>12}: p50 {np.percentile(x, 50):6.2f} ms  "
@@ -480,25 +486,26 @@ def main() -> None:
                 f"{'':>11} {'':>12}  {phase:>18}: p50 {np.percentile(x, 50):6.3f} ms  "
                 f"p99 {np.percentile(x, 99):6.3f} ms  ({len(x)} steps)"
             )
-    print("== issue 10 targets (ratios in this run) ==")
-    if "throughput" in parts:
-        share = rates["kuatro"] / max(rates["ceiling"], 1.0)
-        print(
-            f"lossless input, view fed:  {rates['kuatro']:.0f} msgs/s = {share:.0%} of the ceiling's "
-            f"{rates['ceiling']:.0f}  (target ≥ 60 %, ≥ 90 k where the ceiling allows)"
-        )
-    if "cpu" in parts:
-        print(
-            f"CPU per input message:     {cpu['kuatro'] * 1e6:.2f} µs = {cpu['kuatro'] / cpu['ceiling']:.2f} × "
-            f"the ceiling's {cpu['ceiling'] * 1e6:.2f} µs  (target ≤ 3×)"
-        )
-    for synchronised, limit in ((False, 1.0), (True, 2.0)) if "latency" in parts else ():
-        k99, r99 = np.percentile(lat["kuatro", synchronised], 99), np.percentile(lat["relay", synchronised], 99)
-        mode = "synchronised" if synchronised else "staggered"
-        print(
-            f"latency p99 over relay, {mode:>12}: {k99 - r99:+.2f} ms ({k99:.2f} vs {r99:.2f} ms, "
-            f"{k99 / max(r99, 1e-6):.1f}×)  (target ≤ {limit:g} ms)"
-        )
+    for name in TREES:
+        print(f"== issue 10 targets (ratios in this run): {name} ({TREES[name]}) ==")
+        if "throughput" in parts:
+            share = rates[name] / max(rates["ceiling"], 1.0)
+            print(
+                f"lossless input, view fed:  {rates[name]:.0f} msgs/s = {share:.0%} of the ceiling's "
+                f"{rates['ceiling']:.0f}  (target ≥ 60 %, ≥ 90 k where the ceiling allows)"
+            )
+        if "cpu" in parts:
+            print(
+                f"CPU per input message:     {cpu[name] * 1e6:.2f} µs = {cpu[name] / cpu['ceiling']:.2f} × "
+                f"the ceiling's {cpu['ceiling'] * 1e6:.2f} µs  (target ≤ 3×)"
+            )
+        for synchronised, limit in ((False, 1.0), (True, 2.0)) if "latency" in parts else ():
+            k99, r99 = np.percentile(lat[name, synchronised], 99), np.percentile(lat["relay", synchronised], 99)
+            mode = "synchronised" if synchronised else "staggered"
+            print(
+                f"latency p99 over relay, {mode:>12}: {k99 - r99:+.2f} ms ({k99:.2f} vs {r99:.2f} ms, "
+                f"{k99 / max(r99, 1e-6):.1f}×)  (target ≤ {limit:g} ms)"
+            )
 
 
 if __name__ == "__main__":

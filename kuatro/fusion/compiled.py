@@ -33,6 +33,18 @@ except ImportError:  # the numpy form is used instead
 
 AVAILABLE = njit is not None
 
+# The compiled functions take the step's arrays in tuples, as they are grouped in the seam's
+# records (Numba passes a tuple of arrays as cheaply as the arrays one by one).
+TableArrays = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, confidence, matrix, hands
+Arrivals = tuple[np.ndarray, np.ndarray, np.ndarray]  # a TrackTable's t, seen_t, arrived
+Timing = tuple[float, float, float, float, float]  # StepInput's now, stale_s, expire_s, sticky_m, match_m
+LayoutArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # SteadyLayout's start, source, sens, cols
+PeopleArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # People's weight, gather, views, previous
+Shape = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # LEFT, RIGHT, LIMB_GROUP, TRUNK (int64)
+Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand states
+
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
     """The median as ``fusion._nan_median`` takes it: of the sorted non-NaN values (the first
@@ -130,19 +142,7 @@ def _gain(
 
 
 def _fuse_rows(
-    positions: np.ndarray,
-    confidence: np.ndarray,
-    weight: np.ndarray,
-    gather: np.ndarray,
-    views: np.ndarray,
-    previous: np.ndarray,
-    outlier_m: float,
-    swap_gain_m: float,
-    left: np.ndarray,
-    right: np.ndarray,
-    group: np.ndarray,
-    table_rows: np.ndarray,
-    matrix: np.ndarray,
+    tab: TableArrays, table_rows: np.ndarray, people: PeopleArrays, shape: Shape, limits: Limits
 ) -> tuple[np.ndarray, np.ndarray]:
     """``fuse_many(unswap_many(views[gather], views, previous), ...)`` of a track table's
     ``positions``, ``confidence`` and ``matrix`` without gathering: person ``p``'s view ``v`` is
@@ -150,6 +150,10 @@ def _fuse_rows(
     into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
     view), with fusion weight ``weight[g]``. The fresh rows are not gathered first (issue 10: on
     a busy machine the step's time follows the memory it touches)."""
+    positions, confidence, matrix, _ = tab
+    weight, gather, views, previous = people
+    left, right, group, _ = shape
+    outlier_m, swap_gain_m, _ = limits
     n_people, n_views = gather.shape
     n_joints = positions.shape[1]
     n_rows = len(table_rows)
@@ -348,20 +352,13 @@ def _votes(states: np.ndarray, present: np.ndarray, n_states: int) -> np.ndarray
     return out
 
 
-def _note_rows(
-    rows: np.ndarray,
-    t: np.ndarray,
-    seen_t: np.ndarray,
-    arrived: np.ndarray,
-    confidence: np.ndarray,
-    now: float,
-    stale_s: float,
-    expire_s: float,
-) -> np.ndarray:
+def _note_rows(rows: np.ndarray, arrivals: Arrivals, confidence: np.ndarray, timing: Timing) -> np.ndarray:
     """Note the arrivals of ``rows`` of a track table (a capture time that changed since the
     last step arrived by ``now``: ``seen_t``, ``arrived`` updated in place) and sort them:
     ``(n,)`` int8, 2 where the track expired (nothing arrived for ``expire_s``), 1 where it is
     fresh (a frame arrived within ``stale_s`` and it reports a joint), 0 otherwise."""
+    t, seen_t, arrived = arrivals
+    now, stale_s, expire_s, _, _ = timing
     n, n_joints = len(rows), confidence.shape[1]
     out = np.zeros(n, dtype=np.int8)
     for i in range(n):
@@ -381,16 +378,12 @@ def _note_rows(
 
 
 def _gather_tracks(
-    positions: np.ndarray,
-    confidence: np.ndarray,
-    matrix: np.ndarray,
-    hands: np.ndarray,
-    rows: np.ndarray,
-    trunk: np.ndarray,
+    tab: TableArrays, rows: np.ndarray, trunk: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Rows of a track table in the output frame: ``(n + 1, 25, 3)`` positions (each row's
     ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
     confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
+    positions, confidence, matrix, hands = tab
     n, n_joints = len(rows), positions.shape[1]
     pos = np.empty((n + 1, n_joints, 3))  # every row written once: the rows, then the padding
     conf = np.empty((n + 1, n_joints))
@@ -428,25 +421,15 @@ def _fresh_rows(rows: np.ndarray, state: np.ndarray, last_state: np.ndarray) -> 
 
 
 def _fuse_table(
-    positions: np.ndarray,
-    confidence: np.ndarray,
-    matrix: np.ndarray,
-    hands: np.ndarray,
-    fresh: np.ndarray,
-    weight: np.ndarray,
-    gather: np.ndarray,
-    views: np.ndarray,
-    previous: np.ndarray,
-    outlier_m: float,
-    swap_gain_m: float,
-    left: np.ndarray,
-    right: np.ndarray,
-    group: np.ndarray,
-    trunk: np.ndarray,
-    n_states: int,
+    tab: TableArrays, fresh: np.ndarray, people: PeopleArrays, shape: Shape, limits: Limits
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``_fuse_gathered`` of ``_gather_tracks(positions, confidence, matrix, hands, fresh)``
-    (a track table's arrays and its fresh rows), read from the table as it is."""
+    """The fresh rows of a track table fused per person (``_fuse_rows``), their hands voted
+    (``_votes``) and the fused centres (``_centres``), read from the table as it is: the same
+    as gathering them (``_gather_tracks``) first."""
+    hands = tab[3]
+    gather = people[1]
+    trunk = shape[3]
+    n_states = limits[2]
     n_people, slots = gather.shape
     n = len(fresh)
     seen_hands = np.zeros((n_people, slots, 2), dtype=np.int8)
@@ -457,21 +440,7 @@ def _fuse_table(
             present[p, s] = r < n
             if r < n:
                 seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[fresh[r], 0], hands[fresh[r], 1]
-    out_pos, out_conf = _fuse_rows(
-        positions,
-        confidence,
-        weight,
-        gather,
-        views,
-        previous,
-        outlier_m,
-        swap_gain_m,
-        left,
-        right,
-        group,
-        fresh,
-        matrix,
-    )
+    out_pos, out_conf = _fuse_rows(tab, fresh, people, shape, limits)
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
 
 
@@ -511,70 +480,35 @@ def _table_centres(
 
 def _step_fused(
     rows: np.ndarray,
-    t: np.ndarray,
-    seen_t: np.ndarray,
-    arrived: np.ndarray,
-    positions: np.ndarray,
-    confidence: np.ndarray,
-    matrix: np.ndarray,
-    hands: np.ndarray,
-    now: float,
-    stale_s: float,
-    expire_s: float,
-    trunk: np.ndarray,
+    arrivals: Arrivals,
+    tab: TableArrays,
+    timing: Timing,
     last_state: np.ndarray,
-    start: np.ndarray,
-    source: np.ndarray,
-    sens: np.ndarray,
-    cols: np.ndarray,
-    sticky_m: float,
-    match_m: float,
-    weight: np.ndarray,
-    gather: np.ndarray,
-    views: np.ndarray,
-    previous: np.ndarray,
-    outlier_m: float,
-    swap_gain_m: float,
-    left: np.ndarray,
-    right: np.ndarray,
-    group: np.ndarray,
-    n_states: int,
+    layout: LayoutArrays,
+    people: PeopleArrays,
+    shape: Shape,
+    limits: Limits,
     gather_rows: bool,
 ) -> tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]:
-    """``_step_in``, then — when the identity is steady, so that the last step's gather of
-    people stands — ``_fuse_gathered`` of it: the steady step's compiled work in one call. A
-    steady step reads its views from the table as they are: its positions, confidences and
-    hands come back empty, the fused arrays filled; otherwise the fused arrays are empty, and
-    the positions, confidences and hands are ``_gather_tracks``' when ``gather_rows``, else
-    empty too (the caller fuses from the table: ``_fuse_table``)."""
-    state = _note_rows(rows, t, seen_t, arrived, confidence, now, stale_s, expire_s)
+    """The start of a step (``StepKernel.begin``) in one call: ``_note_rows``, the fresh rows'
+    centres (``_table_centres``) and — when the same rows are fresh again and a layout is given
+    — the steady-state test (``_steady``: 1 holds, 0 not, -1 not made); when it holds and the
+    last step's ``people`` have a weight for every fresh row and the padding, their fusion
+    (``_fuse_table``). Returns ``(state, positions, confidences, hands, centres, steady, fused
+    positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
+    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused."""
+    state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
-    n_joints = positions.shape[1]
-    if same and len(sens) == n and n > 0:
-        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
-        steady = 1 if _steady(centres, start, source, sens, cols, sticky_m, match_m) else 0
-        if steady == 1 and len(weight) == n + 1:
-            f_pos, f_conf, f_hands, f_centres = _fuse_table(
-                positions,
-                confidence,
-                matrix,
-                hands,
-                fresh,
-                weight,
-                gather,
-                views,
-                previous,
-                outlier_m,
-                swap_gain_m,
-                left,
-                right,
-                group,
-                trunk,
-                n_states,
-            )
+    n_joints = tab[0].shape[1]
+    trunk = shape[3]
+    if same and len(layout[2]) == n and n > 0:
+        centres = _table_centres(tab[0], tab[1], tab[2], fresh, trunk)
+        steady = 1 if _steady(centres, layout, timing[3], timing[4]) else 0
+        if steady == 1 and len(people[0]) == n + 1:
+            f_pos, f_conf, f_hands, f_centres = _fuse_table(tab, fresh, people, shape, limits)
             return (
                 state,
                 np.zeros((0, n_joints, 3)),
@@ -589,9 +523,9 @@ def _step_fused(
             )
     else:
         steady = -1
-        centres = _table_centres(positions, confidence, matrix, fresh, trunk)
+        centres = _table_centres(tab[0], tab[1], tab[2], fresh, trunk)
     if gather_rows:
-        pos, conf, out_hands, centres = _gather_tracks(positions, confidence, matrix, hands, fresh, trunk)
+        pos, conf, out_hands, centres = _gather_tracks(tab, fresh, trunk)
     else:
         pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
     return (
@@ -608,18 +542,11 @@ def _step_fused(
     )
 
 
-def _steady(
-    centres: np.ndarray,
-    start: np.ndarray,
-    source: np.ndarray,
-    sens: np.ndarray,
-    cols: np.ndarray,
-    sticky_m: float,
-    match_m: float,
-) -> bool:
+def _steady(centres: np.ndarray, layout: LayoutArrays, sticky_m: float, match_m: float) -> bool:
     """``IdentityTracker._unchanged``'s test: every track's own person, ahead by ``sticky_m``,
     is within ``match_m`` and nearer than any other person (the centre each person has for the
     track's sensor: track ``source[sensor, person]``'s, or ``start`` where -1)."""
+    start, source, sens, cols = layout
     d = np.empty(start.shape[0])
     for i in range(len(sens)):
         s = sens[i]
@@ -732,14 +659,26 @@ if njit is not None:
     _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
     _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
 
-_LEFT64, _RIGHT64, _GROUP64, _TRUNK64 = (a.astype(np.int64) for a in (LEFT, RIGHT, LIMB_GROUP, TRUNK))
-_N_STATES = len(HandState)
+_SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
+_LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
 _NO_STATE = np.zeros(0, dtype=np.int8)
 _NO_LAYOUT = SteadyLayout(
     np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
 )
 _NO_PEOPLE = People(np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 25, 3)))
 _warm = False
+
+
+def _arrays(table: TrackTable) -> TableArrays:
+    return table.positions, table.confidence, table.matrix, table.hands
+
+
+def _people(people: People) -> PeopleArrays:
+    return people.weight, people.gather, people.views, people.previous
+
+
+def _layout(layout: SteadyLayout) -> LayoutArrays:
+    return layout.start, layout.source, layout.sens, layout.cols
 
 
 class CompiledKernel:
@@ -758,36 +697,18 @@ class CompiledKernel:
         if last_state is None or layout is None:
             last_state, layout = _NO_STATE, _NO_LAYOUT
         people = _NO_PEOPLE if step.people is None else step.people
-        (state, pos, conf, hands, centres, steady, f_pos, f_conf, f_hands, f_centres) = _step_fused(
+        timing = (float(step.now), float(step.stale_s), float(step.expire_s), float(step.sticky_m), float(step.match_m))
+        arrivals = (table.t, table.seen_t, table.arrived)
+        state, pos, conf, hands, centres, steady, f_pos, f_conf, f_hands, f_centres = _step_fused(
             rows,
-            table.t,
-            table.seen_t,
-            table.arrived,
-            table.positions,
-            table.confidence,
-            table.matrix,
-            table.hands,
-            step.now,
-            step.stale_s,
-            step.expire_s,
-            _TRUNK64,
+            arrivals,
+            _arrays(table),
+            timing,
             last_state,
-            layout.start,
-            layout.source,
-            layout.sens,
-            layout.cols,
-            step.sticky_m,
-            step.match_m,
-            people.weight,
-            people.gather,
-            people.views,
-            people.previous,
-            OUTLIER_M,
-            SWAP_GAIN_M,
-            _LEFT64,
-            _RIGHT64,
-            _GROUP64,
-            _N_STATES,
+            _layout(layout),
+            _people(people),
+            _SHAPE,
+            _LIMITS,
             step.gather_views,
         )
         # the kernel fuses exactly when steady with a weight for every fresh row and the padding
@@ -798,29 +719,10 @@ class CompiledKernel:
         return StepStart(state, centres, steady, views, fused)
 
     def fuse(self, table: TrackTable, fresh: np.ndarray, people: People, views: Views | None) -> Fused:
-        return Fused(
-            *_fuse_table(
-                table.positions,
-                table.confidence,
-                table.matrix,
-                table.hands,
-                fresh,
-                people.weight,
-                people.gather,
-                people.views,
-                people.previous,
-                OUTLIER_M,
-                SWAP_GAIN_M,
-                _LEFT64,
-                _RIGHT64,
-                _GROUP64,
-                _TRUNK64,
-                _N_STATES,
-            )
-        )
+        return Fused(*_fuse_table(_arrays(table), fresh, _people(people), _SHAPE, _LIMITS))
 
     def steady(self, centres: np.ndarray, layout: SteadyLayout, sticky_m: float, match_m: float) -> bool:
-        return _steady(centres, layout.start, layout.source, layout.sens, layout.cols, sticky_m, match_m)
+        return _steady(centres, _layout(layout), sticky_m, match_m)
 
     def sensors_steady(
         self,
