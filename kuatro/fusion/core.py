@@ -217,14 +217,23 @@ class FusionCore:
 
     @property
     def live_recalibration(self) -> bool:
-        """Whether a drift monitor (live re-calibration) is active. Setting False stashes it,
-        True brings the stashed one back (nothing when there is none)."""
+        """Whether a drift monitor (live re-calibration) is active. Setting False stashes it;
+        True brings the stashed one back, started over against the calibration in use (with none
+        stashed, a ``DriftMonitor`` of it, its refits in a worker thread)."""
         return self.monitor is not None
 
     @live_recalibration.setter
     def live_recalibration(self, on: bool) -> None:
         if on and self.monitor is None:
-            self.monitor, self._stashed_monitor = self._stashed_monitor, None
+            monitor = self._stashed_monitor
+            if monitor is None:
+                from kuatro.calibration.live import DriftMonitor, worker_thread
+
+                monitor = DriftMonitor(self.calibration, executor=worker_thread())
+            use = getattr(monitor, "use", None)
+            if use is not None:
+                use(self.calibration)
+            self.monitor, self._stashed_monitor = monitor, None
         elif not on and self.monitor is not None:
             self._stashed_monitor, self.monitor = self.monitor, None
 

@@ -83,7 +83,7 @@ class Skeleton:
     def checked(self) -> SkeletonIn:
         """What the core takes of a good skeleton (an ``"old"`` one marked superseded)."""
         v = self.values
-        assert v is not None and self.good
+        assert v is not None
         return SkeletonIn(
             self.client_id,
             self.user_id,

@@ -340,9 +340,10 @@ class FusionServer:
         before = core.stats.frames_in
         for item in self._input.take():
             if isinstance(item, Skeleton):
-                if item.good:
+                status = item.status
+                if status == "new" or status == "old":  # good
                     core.receive_skeleton(item.checked())
-                elif item.status == "layout":  # names not in SPEC order: the ordinary decoder
+                elif status == "layout":  # names not in SPEC order: the ordinary decoder
                     self._packet(item.message, item.timetag, item.arrival, item.sender)
                 else:
                     core.refuse(BadInput(item.status, item.reason), item.sender)

@@ -142,3 +142,29 @@ def test_the_clock_drift_allowance_is_per_second_not_per_skeleton():
             feed(core, t + 0.003, "k1", user, body_at(user, 2), timetag=t * (1 - 2e-3) - 1000.0)
     offset = core.clients["k1"].offset_s
     assert abs(offset - (1000.003 + CLOCK_DRIFT_ALLOWANCE * 8.0)) < 2e-4
+
+
+def test_live_recalibration_is_stashed_and_restored():
+    from kuatro.calibration.live import DriftMonitor
+
+    calibration = CalibrationSet(sensors={"k1": SensorCalibration(np.eye(4))})
+    monitor = DriftMonitor(calibration)
+    core = FusionCore(calibration, monitor=monitor)
+    register(core, "k1", "k2")
+    assert core.live_recalibration
+    core.live_recalibration = False
+    assert not core.live_recalibration and core.monitor is None
+    feed(core, 0.0, "k1", 0, body_at(0.0, 2.0))
+    feed(core, 0.0, "k2", 0, body_at(0.0, 2.0))
+    assert len(core.step(0.0)) == 1  # the step goes on without it
+    moved = CalibrationSet(sensors={"k1": SensorCalibration(yaw_matrix(1.0, (0.0, 0.0, 0.0)))})
+    core.set_calibration(moved)
+    core.live_recalibration = True
+    assert core.monitor is monitor and monitor.calibration is moved  # the same one, against what is in use
+    assert len(core.step(0.1)) == 1
+    bare = FusionCore(calibration)
+    assert not bare.live_recalibration
+    bare.live_recalibration = True  # none to restore: one of its own
+    assert isinstance(bare.monitor, DriftMonitor) and bare.live_recalibration
+    bare.live_recalibration = False
+    assert bare.monitor is None
