@@ -53,8 +53,8 @@ def test_every_face_promises_something_and_is_exported():
 
 def live_core(clock: VirtualClock) -> FusionCore:
     core = FusionCore()
-    core.receive_message("/registerDevice", ("k1", "test"), timetag=None, arrival_t=clock.now(), sender="127.0.0.1:9")
-    core.receive_message(
+    core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=clock.now(), sender="127.0.0.1:9")
+    core.receive(
         *joints("k1", 3, STANDING + (0.0, 0.0, 2.0)), timetag=None, arrival_t=clock.now(), sender="127.0.0.1:9"
     )
     return core
@@ -170,7 +170,7 @@ def test_a_server_shows_its_views_time_from_zero_and_osc_carries_no_unix_time():
         seen = []
         for _ in range(3):
             clock.advance(0.25)
-            core.receive_message(
+            core.receive(
                 *joints("k1", 3, STANDING + (0.0, 0.0, 2.0)), timetag=None, arrival_t=clock.now(), sender="127.0.0.1:9"
             )
             server.step()

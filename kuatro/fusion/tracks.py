@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kuatro.fusion.identity import TrackKey
 from kuatro.skeleton import N_JOINTS
+
+TrackKey = tuple[str, int]  # (client_id, client user id)
 
 
 @dataclass
@@ -53,10 +54,20 @@ class TrackTable:
 
     def _grow(self) -> None:
         old = self.positions.shape[0]
-        arrays = (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix)
+        arrays = (
+            self.positions,
+            self.confidence,
+            self.t,
+            self.stamp,
+            self.seen_t,
+            self.arrived,
+            self.hands,
+            self.matrix,
+        )
         self._allocate(2 * old)
         for new, kept in zip(
-            (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix), arrays
+            (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix),
+            arrays,
         ):
             new[:old] = kept
         self._free = list(range(2 * old - 1, old - 1, -1))
@@ -124,4 +135,4 @@ class TrackView(Mapping[TrackKey, Track]):
         return len(self._table.row)
 
 
-__all__ = ["Track", "TrackTable", "TrackView"]
+__all__ = ["Track", "TrackKey", "TrackTable", "TrackView"]

@@ -15,21 +15,27 @@ so that the order of a sender's messages never changes.
 skeletons, messages decoded the ordinary way, or whole packets left for ``decode_packet`` (which
 names what is wrong with them).
 
-The checks and the kinds of bad input are exactly ``FusionCore.receive_joints``'s (the client
-id's length, then ``wire.protocol.joints_from_values``).
+The checks and the kinds of bad input are exactly ``checked_joints``' (the client id's length,
+then ``wire.protocol.joints_from_values``), which checks a skeleton of the fast decoder. What the
+core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
+``FusionCore.receive_skeleton``). ``frame_input`` does the same for an in-process sensor's frame.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
+from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
+from kuatro.fusion.core import SkeletonIn
+from kuatro.fusion.tracks import TrackKey
 from kuatro.server.trust import MAX_CLIENT_ID, short
 from kuatro.skeleton import JOINTS
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
-from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID
+from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID, check_body_frame, joints_from_values
 
 ADDRESS = encode_string("/jointCoordinates")
 HEAD = ADDRESS + encode_string(",si" + "sffff" * len(JOINTS))
@@ -68,6 +74,65 @@ class Skeleton:
     def message(self) -> bytes:
         """The ``/jointCoordinates`` message's own bytes."""
         return self.element[self.start : self.stop] if self.start or self.stop is not None else self.element
+
+    @property
+    def good(self) -> bool:
+        """Checked and good (``"new"`` or ``"old"``): ``checked`` is the core's input."""
+        return self.status == "new" or self.status == "old"
+
+    def checked(self) -> SkeletonIn:
+        """What the core takes of a good skeleton (an ``"old"`` one marked superseded)."""
+        v = self.values
+        assert v is not None
+        return SkeletonIn(
+            self.client_id,
+            self.user_id,
+            v[:, :3],
+            v[:, 3],
+            self.timetag,
+            self.arrival,
+            self.sender,
+            superseded=self.status == "old",
+        )
+
+
+def checked_joints(
+    client_id: str, user_id: int, values: np.ndarray, timetag: float | None, arrival: float, sender: str
+) -> SkeletonIn:
+    """A skeleton of the fast decoder (``wire.osc.FastJoints``: ``(25, 4)`` values) checked as the
+    batch checks them. Raises ``BadInput``."""
+    if len(client_id) > MAX_CLIENT_ID:
+        raise BadInput(
+            "long-client-id",
+            f"/jointCoordinates: client id {short(client_id)} is longer than {MAX_CLIENT_ID} characters",
+        )
+    joints = joints_from_values(client_id, user_id, values)
+    return SkeletonIn(client_id, user_id, joints.positions, joints.confidence, timetag, arrival, sender)
+
+
+def frame_input(client_id: str, frame: BodyFrame, tracked: Iterable[TrackKey]) -> tuple[list[int], list[SkeletonIn]]:
+    """An in-process sensor's body frame as what its messages would be (``kuatro.wire.client``):
+    the user ids of ``client_id``'s ``tracked`` bodies that it ends (absent, or reassigned: lost
+    first), and each body that reports a joint as a checked skeleton with its hands (unreported
+    joints NaN with confidence 0, as the wire has them). The checks are the wire's
+    (``check_body_frame``); raises ``BadInput``."""
+    reported = check_body_frame(frame)
+    ids = frame.ids.tolist()
+    present = set(ids)
+    lost = [k[1] for k in tracked if k[0] == client_id and (k[1] not in present or k[1] in frame.reassigned)]
+    rows = np.flatnonzero(reported.any(axis=1)).tolist()
+    if not rows:
+        return lost, []
+    if reported.all():
+        positions, confidence = frame.positions, frame.confidence
+    else:
+        positions = np.where(reported[..., None], frame.positions, np.nan)
+        confidence = np.where(reported, frame.confidence, 0.0)
+    skeletons = [
+        SkeletonIn(client_id, ids[i], positions[i], confidence[i], frame.timetag, frame.t, hands=frame.hands[i])
+        for i in rows
+    ]
+    return lost, skeletons
 
 
 class JointIntake:
@@ -109,9 +174,15 @@ class JointIntake:
         return client_id, int.from_bytes(data[j : j + 4], "big", signed=True), j + 4
 
     def keep(
-        self, data: bytes, checked: tuple[str, int, int], timetag: float | None, arrival: float, sender: str,
-        start: int = 0, stop: int | None = None,
-    ) -> Skeleton:  # fmt: skip
+        self,
+        data: bytes,
+        checked: tuple[str, int, int],
+        timetag: float | None,
+        arrival: float,
+        sender: str,
+        start: int = 0,
+        stop: int | None = None,
+    ) -> Skeleton:
         """Keep a skeleton that ``check`` recognised (``data[start:stop]``)."""
         client_id, user_id, at = checked
         kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop)
@@ -140,7 +211,12 @@ class JointIntake:
         raw = b"".join([memoryview(s.element)[o : o + BLOCK_LEN] for s, o in zip(kept, offsets)])
         words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
         names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
-        values = np.frombuffer(raw, dtype=">f4").reshape(n, _WORDS)[:, FLOAT_WORDS].reshape(n, len(JOINTS), 4).astype(np.float64)
+        values = (
+            np.frombuffer(raw, dtype=">f4")
+            .reshape(n, _WORDS)[:, FLOAT_WORDS]
+            .reshape(n, len(JOINTS), 4)
+            .astype(np.float64)
+        )
         # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
         finite = np.isfinite(values.sum(axis=(1, 2)))
         conf = values[:, :, 3]
@@ -157,11 +233,17 @@ class JointIntake:
             elif not names_ok[k]:
                 s.status = "layout"
             elif len(s.client_id) > MAX_CLIENT_ID:
-                s.status, s.reason = "long-client-id", f"/jointCoordinates: client id {short(s.client_id)} is longer than {MAX_CLIENT_ID} characters"
+                s.status, s.reason = (
+                    "long-client-id",
+                    f"/jointCoordinates: client id {short(s.client_id)} is longer than {MAX_CLIENT_ID} characters",
+                )
             elif not s.client_id:
                 s.status, s.reason = "wrong-types", "/jointCoordinates: empty client_id"
             elif not 0 <= s.user_id <= MAX_CLIENT_USER_ID:
-                s.status, s.reason = "bad-user-id", f"/jointCoordinates: user_id {s.user_id} out of range 0..{MAX_CLIENT_USER_ID}"
+                s.status, s.reason = (
+                    "bad-user-id",
+                    f"/jointCoordinates: user_id {s.user_id} out of range 0..{MAX_CLIENT_USER_ID}",
+                )
             elif not finite[k]:
                 s.status, s.reason = "non-finite", "/jointCoordinates: NaN or infinite number"
             else:
@@ -171,7 +253,7 @@ class JointIntake:
         return kept
 
 
-__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton"]
+__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton", "checked_joints", "frame_input"]
 
 
 @dataclass(slots=True)
@@ -207,12 +289,18 @@ class Datagrams:
         items = self._items
         if skeletons and len(data) <= MAX_PACKET:
             intake = self.skeletons
-            if data.startswith(HEAD, 20) and data.startswith(_BUNDLE) and int.from_bytes(data[16:20], "big", signed=True) == len(data) - 20:
+            if (
+                data.startswith(HEAD, 20)
+                and data.startswith(_BUNDLE)
+                and int.from_bytes(data[16:20], "big", signed=True) == len(data) - 20
+            ):
                 # The usual datagram: one skeleton in a bundle that says when it was captured.
                 # Its client, user and timetag read at fixed offsets, the datagram kept whole.
                 checked = intake.check(data, 20)
                 if checked is not None:
-                    items.append(intake.keep(data, checked, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender, 20))
+                    items.append(
+                        intake.keep(data, checked, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender, 20)
+                    )
                     return
             elif data.startswith(HEAD):
                 kept = intake.offer(data, None, arrival, sender)

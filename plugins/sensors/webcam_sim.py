@@ -93,15 +93,16 @@ def fused_joint_error(
     """The fusion core's output from ``client_ids``' frames against the truth, in the reference
     camera's space (the calibration's ``stage`` is dropped): per frame and joint, metres."""
     from kuatro.fusion.core import FusionCore
+    from kuatro.server.pipeline import deliver, register
 
     cal = CalibrationSet(reference=calibration.reference, sensors=calibration.sensors)
     core = FusionCore(cal, compiled=False)
     for cid in client_ids:
-        core.register_client(cid, "webcam")
+        register(core, cid, "webcam")
     errors = []
     for i, t in enumerate(run.times):
         for cid in client_ids:
-            core.receive_frame(cid, run.frames[cid][i])
+            deliver(core, cid, run.frames[cid][i])
         out = core.step(float(t))
         if len(out.user_ids) != 1:
             errors.append(np.full(25, np.nan))

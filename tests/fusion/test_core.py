@@ -9,13 +9,15 @@ from kuatro.calibration.file import CalibrationSet, SensorCalibration
 from kuatro.fusion.core import CLOCK_DRIFT_ALLOWANCE, FusionCore
 
 
-def feed(core: FusionCore, t: float, client: str, user: int, positions: np.ndarray, timetag: float | None = None) -> None:
-    core.receive_message(*joints(client, user, positions), timetag=timetag, arrival_t=t, sender="test")
+def feed(
+    core: FusionCore, t: float, client: str, user: int, positions: np.ndarray, timetag: float | None = None
+) -> None:
+    core.receive(*joints(client, user, positions), timetag=timetag, arrival_t=t, sender="test")
 
 
 def register(core: FusionCore, *clients: str) -> None:
     for c in clients:
-        core.receive_message("/registerDevice", (c, "test"), timetag=None, arrival_t=0.0, sender="test")
+        core.receive("/registerDevice", (c, "test"), timetag=None, arrival_t=0.0, sender="test")
 
 
 def test_one_person_seen_by_two_sensors_is_one_user():
@@ -113,8 +115,8 @@ def test_skewed_client_clocks_are_aligned_to_the_server_clock():
 def test_unregistered_clients_and_bad_input_are_counted_not_fatal():
     core = FusionCore()
     feed(core, 0.0, "ghost", 0, body_at(0, 2))
-    core.receive_message("/jointCoordinates", ("k1", 0, "Head", float("nan"), 0, 0, 1), timetag=None, arrival_t=0, sender="x")
-    core.receive_message("/nonsense", (), timetag=None, arrival_t=0, sender="x")
+    core.receive("/jointCoordinates", ("k1", 0, "Head", float("nan"), 0, 0, 1), timetag=None, arrival_t=0, sender="x")
+    core.receive("/nonsense", (), timetag=None, arrival_t=0, sender="x")
     assert core.stats.bad == {"unregistered-client": 1, "non-finite": 1, "unknown-address": 1}
     register(core, "k1")
     feed(core, 0.0, "k1", 0, body_at(0, 2))
@@ -123,7 +125,7 @@ def test_unregistered_clients_and_bad_input_are_counted_not_fatal():
 
 def test_view_registration_is_the_servers_business_not_the_cores():
     core = FusionCore()
-    core.receive_message("/registerView", ("127.0.0.1", 9000), timetag=None, arrival_t=0.0, sender="127.0.0.1:5")
+    core.receive("/registerView", ("127.0.0.1", 9000), timetag=None, arrival_t=0.0, sender="127.0.0.1:5")
     assert core.stats.bad["view-message"] == 1
     assert not hasattr(core, "on_view_registration")
 
@@ -140,3 +142,29 @@ def test_the_clock_drift_allowance_is_per_second_not_per_skeleton():
             feed(core, t + 0.003, "k1", user, body_at(user, 2), timetag=t * (1 - 2e-3) - 1000.0)
     offset = core.clients["k1"].offset_s
     assert abs(offset - (1000.003 + CLOCK_DRIFT_ALLOWANCE * 8.0)) < 2e-4
+
+
+def test_live_recalibration_is_stashed_and_restored():
+    from kuatro.calibration.live import DriftMonitor
+
+    calibration = CalibrationSet(sensors={"k1": SensorCalibration(np.eye(4))})
+    monitor = DriftMonitor(calibration)
+    core = FusionCore(calibration, monitor=monitor)
+    register(core, "k1", "k2")
+    assert core.live_recalibration
+    core.live_recalibration = False
+    assert not core.live_recalibration and core.monitor is None
+    feed(core, 0.0, "k1", 0, body_at(0.0, 2.0))
+    feed(core, 0.0, "k2", 0, body_at(0.0, 2.0))
+    assert len(core.step(0.0)) == 1  # the step goes on without it
+    moved = CalibrationSet(sensors={"k1": SensorCalibration(yaw_matrix(1.0, (0.0, 0.0, 0.0)))})
+    core.set_calibration(moved)
+    core.live_recalibration = True
+    assert core.monitor is monitor and monitor.calibration is moved  # the same one, against what is in use
+    assert len(core.step(0.1)) == 1
+    bare = FusionCore(calibration)
+    assert not bare.live_recalibration
+    bare.live_recalibration = True  # none to restore: one of its own
+    assert isinstance(bare.monitor, DriftMonitor) and bare.live_recalibration
+    bare.live_recalibration = False
+    assert bare.monitor is None
