@@ -32,6 +32,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "kuatro.plugins.views.midi",
     "kuatro.plugins.views.spatial",
     "kuatro.plugins.views.monitor",
+    "kuatro.plugins.views.lights.artnet",
+    "kuatro.plugins.views.lights.sacn",
     "kuatro.plugins.builtin_pieces",
     "kuatro.commands.server",
     "kuatro.commands.client",

@@ -28,8 +28,10 @@ class NoteEvent:
 #: ``"aftertouch"`` (channel pressure, ``value`` 0..127), ``"tempo"`` (``level`` beats per
 #: minute: the MIDI file's tempo map), ``"marker"`` (``name`` is a section's name: the file's
 #: markers), ``"metre"`` (``value``/``control``: the time signature's numerator/denominator) and
-#: ``"osc"`` (no MIDI at all: only ``/kuatro/control [s name, f level]``, SPEC §7).
-CONTROL_KINDS = ("midi", "bend", "aftertouch", "tempo", "marker", "metre", "osc")
+#: ``"osc"`` (no MIDI at all: only ``/kuatro/control [s name, f level]``, SPEC §7) and ``"dmx"``
+#: (a light: ``control`` the DMX channel 1…512, ``channel`` the universe, ``value`` 0…255; the
+#: lights views of SPEC §12 play it).
+CONTROL_KINDS = ("midi", "bend", "aftertouch", "tempo", "marker", "metre", "osc", "dmx")
 
 
 @dataclass(frozen=True, slots=True)

@@ -65,6 +65,28 @@ def views_from_specs(specs: Iterable[PluginSpec], plugins: Plugins) -> list[View
     return views
 
 
+def with_mappings(inst: Any, views: list[View], plugins: Plugins, *, add_midi: bool = True) -> Any:
+    """The installation's ``mappings:`` (SPEC §12) as a ``MappingView`` appended to ``views``
+    (the caller sets its ``emit`` to the host's ``play``), or None. cc/bend mappings with no
+    ``midi`` view get one (its default port, as under ``perform``) when ``add_midi``.
+
+    :raises ConfigError: a kind of mapping with no view to go to (dmx, osc).
+    """
+    from kuatro.mappings import mapping_view
+
+    specs = getattr(inst, "mappings", None) or []
+    if not specs:
+        return None
+    mapper = mapping_view(specs, views)
+    if mapper is None:
+        return None
+    if add_midi and mapper.kinds() & {"midi", "bend", "aftertouch"} and not any(v.name == "midi" for v in views):
+        log.info("mappings: cc/bend go to a midi view with its default port (name one: --view midi:PORT)")
+        views.append(plugins.view("midi")())
+    views.insert(0, mapper)  # first: its changes reach the other views in the same step
+    return mapper
+
+
 def monitor_views(args: Any, plugins: Plugins, inst: Any = None) -> list[View]:
     """The monitor (SPEC §8) that ``--monitor [HOST:]PORT`` asks for, with the installation's key
     (SPEC §9: ``--key`` or ``key:`` in the installation file), or nothing."""
@@ -117,4 +139,4 @@ def build_core(
     return FusionCore(calibration, monitor=monitor, on_recalibration=recalibrated, **options)
 
 
-__all__ = ["add_monitor_option", "build_core", "monitor_views", "parse_view_option", "views_from_options", "views_from_specs"]
+__all__ = ["add_monitor_option", "build_core", "monitor_views", "parse_view_option", "views_from_options", "views_from_specs", "with_mappings"]

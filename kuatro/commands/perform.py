@@ -22,8 +22,16 @@ from typing import Any
 from kuatro import hookimpl
 from kuatro.calibration.file import CalibrationSet, load_calibration
 from kuatro.clock import Clock, RealClock, VirtualClock
-from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro.commands.hosting import (
+    add_monitor_option,
+    build_core,
+    monitor_views,
+    views_from_options,
+    views_from_specs,
+    with_mappings,
+)
 from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
+from kuatro.mappings import MappingView
 from kuatro.piece.display import LiveDisplay, display_for
 from kuatro.piece.events import EventWriter
 from kuatro.piece.keys import key_source
@@ -137,6 +145,7 @@ def build_views(
     views += listed + named
     views += [plugins.view("osc")(argument=f"{host}:{port}") for host, port in addresses]
     views += monitor_views(args, plugins, inst)
+    with_mappings(inst, views, plugins, add_midi=False)  # perform has its midi view already
     return views
 
 
@@ -246,6 +255,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             show=Show(core=core, server=network, clock=clock, calibration_path=args.calibration, hook=plugins.pm.hook),
             from_section=getattr(args, "from_section", None), keys=keys,
         )  # fmt: skip
+        mapper = next((v for v in views if isinstance(v, MappingView)), None)
+        if mapper is not None:
+            mapper.emit = performance.host.play
         display = display_for(performance, core, live=live, debug=args.debug)
         performance.listeners.append(display)
         log.info(

@@ -11,7 +11,14 @@ from typing import Any
 from kuatro import hookimpl
 from kuatro.calibration.file import CalibrationSet, load_calibration
 from kuatro.clock import RealClock
-from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro.commands.hosting import (
+    add_monitor_option,
+    build_core,
+    monitor_views,
+    views_from_options,
+    views_from_specs,
+    with_mappings,
+)
 from kuatro.errors import ConfigError
 from kuatro.registry import Plugins
 from kuatro.server.pipeline import Pipeline
@@ -41,10 +48,13 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
         smoothing=inst.smoothing, first_id=ids.first(), reserve_ids=ids.reserve, max_bodies=max_bodies,
     )  # fmt: skip
     named, addresses = views_from_options(args.view, plugins)
+    views = [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)]
+    mapper = with_mappings(inst, views, plugins)
     host = ViewHost(
-        [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)],
-        strict=args.debug, show=Show(calibration_path=str(cal_path) if cal_path else None, hook=plugins.pm.hook),
+        views, strict=args.debug, show=Show(calibration_path=str(cal_path) if cal_path else None, hook=plugins.pm.hook),
     )  # fmt: skip
+    if mapper is not None:
+        mapper.emit = host.play
     sensors = []
     for i, spec in enumerate(inst.sensors):
         try:

@@ -15,6 +15,9 @@ sensors:                           # sensors run inside the server process
 views:                             # view plugins and their options
   - osc: {host: 192.168.1.20, port: 9001}
 smoothing: {min_cutoff: 1.0, beta: 10.0, d_cutoff: 1.0}  # One Euro filter on the output (off when absent)
+mappings:                          # the dancers to MIDI, OSC and DMX, no piece needed (SPEC §12)
+  - {source: "height(HandRight, who=0)", range: [0.8, 2.1], cc: 1, channel: 0}
+  - {source: "quantity_of_motion(who=0)", range: [0.05, 0.8], dmx: 1, universe: 0}
 ```
 
 Command-line options override the file. Errors name the file, the line, the key and what is
@@ -36,7 +39,7 @@ from kuatro.support.options import _did_you_mean
 from kuatro.support.validate import destination, host_port
 from kuatro.support.yamlfile import compose_yaml, construct, yaml_error_message
 
-KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing")
+KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "mappings")
 
 
 @dataclass
@@ -70,6 +73,7 @@ class Installation:
     sensors: list[PluginSpec] = field(default_factory=list)
     views: list[PluginSpec] = field(default_factory=list)
     smoothing: SmoothingSettings | None = None
+    mappings: list[Any] = field(default_factory=list)  # kuatro.mappings.MappingSpec, checked on load
 
 
 def _plain(node: yaml.Node, path: Path) -> Any:
@@ -153,9 +157,31 @@ def load_installation(path: str | Path) -> Installation:
                 inst.smoothing = SmoothingSettings.from_mapping(value)
             except (ConfigError, TypeError) as e:
                 raise ConfigError(f"{where}: {e}") from e
+        elif key == "mappings":
+            inst.mappings = _mapping_specs(value_node, at, path)
         else:  # sensors, views
             setattr(inst, key, _plugin_specs(value_node, key, at, path))
     return inst
+
+
+def _mapping_specs(node: yaml.Node, at: Any, path: Path) -> list[Any]:
+    """``mappings:``: a list of mappings, each checked here (source, keys, ranges), so that a
+    mistake is one line with the file and line before anything starts."""
+    from kuatro.mappings import MappingSpec, build_mapping
+    from kuatro.piece.where import Where
+
+    if not isinstance(node, yaml.SequenceNode):
+        raise ConfigError(f"{at(node)}: mappings: expected a list of `- {{source: ..., cc: N}}`")
+    specs = []
+    for item in node.value:
+        if not isinstance(item, yaml.MappingNode):
+            raise ConfigError(f"{at(item)}: mappings: each item is a mapping like {{source: \"height(HandRight)\", cc: 1}}")
+        values = _plain(item, path)
+        lines = {str(k.value): k.start_mark.line + 1 for k, _ in item.value}
+        spec = MappingSpec(values, Where(str(path), item.start_mark.line + 1), lines)
+        build_mapping(spec)
+        specs.append(spec)
+    return specs
 
 
 def _plugin_specs(node: yaml.Node, key: str, at: Any, path: Path) -> list[PluginSpec]:

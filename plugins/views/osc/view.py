@@ -18,6 +18,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
+from kuatro.mappings import MappedControl
 from kuatro.plugins.views.osc.events import performance_message, sound_message
 from kuatro.plugins.views.osc.presets import PRESETS, Preset
 from kuatro.plugins.views.osc.templates import Templates, parse_templates
@@ -100,6 +101,7 @@ class OscView(View):
         self._sender: UdpSender | None = None
         self._sent = self._dropped = 0  # kept after close
         self._listening: list[Any] | None = None
+        self._mapped = False
 
     @property
     def address(self) -> tuple[str, int]:
@@ -130,6 +132,10 @@ class OscView(View):
 
     def open(self) -> None:
         self._sender = UdpSender((self.options.host, self.port))
+        # The installation's osc mappings (SPEC §12) go to every osc view, events or not.
+        self._mapped = any(callable(getattr(v, "osc_names", None)) and v.osc_names() for v in getattr(self.show, "views", None) or [])
+        if self._mapped:
+            self.accepts_sound = True
         performance = getattr(self.show, "performance", None)
         if self.options.events and performance is not None:
             # Sections and triggers are the performance's events, not sound: listen to them.
@@ -150,7 +156,7 @@ class OscView(View):
             self._send(encoder.encode(frame))
 
     def _play(self, event: SoundEvent) -> None:
-        if self.options.events:
+        if self.options.events or (self._mapped and isinstance(event, MappedControl) and event.kind == "osc"):
             data = sound_message(event)
             if data is not None:
                 self._send([data])
