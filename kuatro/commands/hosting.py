@@ -32,7 +32,9 @@ def parse_view_option(text: str, plugins: Plugins) -> tuple[type[View], str | No
         if "out of range" in str(e):  # an address, with a port 0 or past 65535
             raise
         known = ", ".join(sorted(plugins.views)) or "none"
-        raise ConfigError(f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT") from None
+        raise ConfigError(
+            f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT"
+        ) from None
     return destination(text, "--view")
 
 
@@ -139,4 +141,12 @@ def build_core(
     return FusionCore(calibration, monitor=monitor, on_recalibration=recalibrated, **options)
 
 
-__all__ = ["add_monitor_option", "build_core", "monitor_views", "parse_view_option", "views_from_options", "views_from_specs", "with_mappings"]
+__all__ = [
+    "add_monitor_option",
+    "build_core",
+    "monitor_views",
+    "parse_view_option",
+    "views_from_options",
+    "views_from_specs",
+    "with_mappings",
+]

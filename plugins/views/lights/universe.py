@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import threading
 import time
 from collections.abc import Iterable
@@ -107,6 +108,12 @@ class Universes:
                 self._changed.discard(universe)
         return out
 
+    def pending(self) -> list[int]:
+        """The universes changed since they were last sent (marks them sent)."""
+        out = sorted(self._changed)
+        self._changed.clear()
+        return out
+
     def frame(self, universe: int) -> bytes:
         """The bytes of ``universe`` to send (its length)."""
         return self.data[universe][: self.length[universe]].tobytes()
@@ -123,12 +130,18 @@ def check_universe(universe: Any) -> int:
 class LightsOptions:
     #: HOST or HOST:PORT to send to (the view's default port when none)
     target: str | None = None
-    #: universes to send besides those the mappings use (e.g. [0, 1])
-    universes: list[int] = field(default_factory=list)
+    #: universes to send besides those the mappings use: [0, 1] (on the command line 0+1)
+    universes: list[int] | str = field(default_factory=list)
     #: refreshes a second at most (1…44)
     max_rate_hz: float = MAX_RATE_HZ
 
     def __post_init__(self) -> None:
+        if isinstance(self.universes, str):
+            try:
+                numbers = [int(u) for u in re.split(r"[+;\s]+", self.universes.strip()) if u]
+            except ValueError:
+                raise ValueError(f"universes: numbers such as 0+1, got {self.universes!r}") from None
+            object.__setattr__(self, "universes", numbers)
         for u in self.universes:
             check_universe(u)
         if not 1 <= self.max_rate_hz <= MAX_RATE_HZ:
@@ -254,6 +267,11 @@ class LightsView(View):
             self._keepalive.join(timeout=2.0)
             self._keepalive = None
         with self._lock:
+            # The last look goes out: a change held back by the rate limit is not lost.
+            for universe in sorted(self.universes.pending()):
+                self._send(
+                    universe, self.packet(universe, self.universes.frame(universe), self.next_sequence(universe))
+                )
             for sender in self._senders.values():
                 sender.close()
             self._senders.clear()
