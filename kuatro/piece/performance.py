@@ -507,15 +507,16 @@ class Performance:
         self._closed = True
         t = max(self.now(now), self.status.t)
         self.host.tick(t)
-        self.host.close()
         self.ended = self.ended or reason
         self.status.ended = reason
         self.status.t = t
         self.status.notes = self.notes_played
+        # Before the views close: an osc view sends /kuatro/end, so a patch can release its voices.
+        self._emit(t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played)
+        self.host.close()
         merged = f" ({self.notes_merged} more merged into unisons)" if self.notes_merged else ""
         log.info("end (%s) at t=%.1f s: %d notes%s", reason, t, self.notes_played, merged)
         self.summary = self.summarise(reason, t)
-        self._emit(t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played)
 
 
     def summarise(self, reason: str, t: float) -> str:

@@ -4,6 +4,7 @@
     --view spatial:speakers=ring8,output=adm-osc,target=127.0.0.1:4001
     --view spatial:speakers=room.yaml,law=vbap,output=iem,target=127.0.0.1:9000
     --view spatial:speakers=quad,output=gains,target=127.0.0.1:9100
+    --view spatial:speakers=quad,output=gains,announce=1   # + /kuatro/gains/note, /person, /gone
 
 Sources are the people (their fused SpineBase, from the scene frames) and, under ``perform``, the
 piece's notes at the position of the gesture that caused them. The notes of one phrase from one
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from kuatro import hookimpl, parse_address
+from kuatro import encode_typed, hookimpl, parse_address
 from kuatro.errors import ConfigError
 from kuatro.scene import SceneFrame
 from kuatro.sound import NoteEvent, SoundEvent
@@ -66,6 +67,9 @@ class SpatialOptions:
     room_m: float = 5.0  # ADM-OSC: the room's half-extent, metres
     encoder: str = "multi"  # iem: multi (MultiEncoder, one input per object) | stereo (object 1)
     note_hold_s: float = 0.5  # a note source lasts this long after its last note ends
+    #: gains only: also say what each object is and when it goes (/kuatro/gains/note,
+    #: /kuatro/gains/person, /kuatro/gains/gone), so that a patch can release a note's voice
+    announce: bool = False
 
     def __post_init__(self) -> None:
         choices = {"law": ("dbap", "vbap"), "sources": ("people", "notes", "both"), "output": tuple(DEFAULT_TARGETS), "encoder": ("multi", "stereo")}
@@ -77,6 +81,8 @@ class SpatialOptions:
                 raise ValueError(f"{key}: expected a positive number, got {getattr(self, key)!r}")
         if not self.blur_m >= 0 or not self.note_hold_s >= 0:
             raise ValueError("blur_m and note_hold_s: expected numbers >= 0")
+        if self.announce and self.output != "gains":
+            raise ValueError(f"announce: only output=gains announces its objects (output={self.output} has its own mute)")
 
 
 @dataclass
@@ -181,6 +187,7 @@ class SpatialView(View):
                 if obj is None:
                     continue
                 source = self.people[uid] = _Source(obj, spine[row], gains[k], seen=t)
+                self._announce(obj, "person", uid, t)
                 self._appear(source, t)
                 continue
             source.position, source.gains, source.seen = spine[row], gains[k], t
@@ -198,6 +205,7 @@ class SpatialView(View):
         source = self.notes.get(key)
         if source is not None:
             source.until = max(source.until, end)
+            self._announce(source.obj, "note", event, t)
             return
         position = np.asarray(event.position, dtype=np.float64)
         if not np.isfinite(position).all():
@@ -206,6 +214,7 @@ class SpatialView(View):
         if obj is None:
             return
         source = self.notes[key] = _Source(obj, position, self.pan(position[None, :])[0], until=end)
+        self._announce(obj, "note", event, t)
         self._appear(source, t)
 
     def _tick(self, t: float) -> None:
@@ -235,7 +244,19 @@ class SpatialView(View):
         source.sent_position = source.position.copy()
         source.pending = False
 
+    def _announce(self, obj: int, kind: str, what: Any, t: float) -> None:
+        """``announce=1``: which note (or person) object ``obj`` carries, before its gains."""
+        if not self.options.announce:
+            return
+        if kind == "note":
+            e = what
+            self._send(obj, [encode_typed("/kuatro/gains/note", "iiifi", [obj, e.pitch, e.velocity, float(e.duration_s), e.channel])], t)
+        else:
+            self._send(obj, [encode_typed("/kuatro/gains/person", "ii", [obj, int(what)])], t)
+
     def _go(self, source: _Source, t: float) -> None:
+        if self.options.announce:
+            self._send(source.obj, [encode_typed("/kuatro/gains/gone", "i", [source.obj])], t)
         self._send(source.obj, self.output.go(source.obj), t)
         self._free.append(source.obj)
 

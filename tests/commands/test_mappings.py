@@ -72,7 +72,6 @@ def test_a_mapping_reads_the_hand_and_sends_the_pieces_control_semantics(frame_b
         'mappings:\n  - {source: "height(HandRight, who=0)", range: [0.8, 2.1], cc: 1, smooth_s: 0}\n'
     )
     from kuatro.mappings import build_mappings
-
     from kuatro.skeleton import JOINT_INDEX
 
     events: list[MappedControl] = []

@@ -6,6 +6,10 @@ make the sound and the spatialisation themselves:
   triggers a phrase (person −1 and position 0, 0, 0 when the gesture has no person or place);
 - ``/kuatro/note [i pitch, i velocity, f duration_s, i channel, f x, f y, f z]`` when a note
   starts (channel 0…15; position 0, 0, 0 when the note has none);
+- ``/kuatro/transition [s section, s to, s gesture]`` when a transition fires (``to`` and
+  ``gesture`` empty when the piece ends there or nothing moved);
+- ``/kuatro/end [s reason, s section, i notes]`` once, when the performance ends (``reason``:
+  ``completed``, ``duration``, ``interrupted``, …), so that a patch can release what sounds;
 - ``/kuatro/control [s name, f value]``: a piece's continuous mapping (``control(...)`` in
   docs/pieces.md) sends its name and its level (0…1 for a control, bend or aftertouch, bpm for
   a tempo); any other control change is ``ccN`` (control change N), ``program``, ``bend``,
@@ -64,8 +68,8 @@ def sound_message(event: SoundEvent) -> bytes | None:
 
 
 def performance_message(event: str, fields: dict[str, Any]) -> bytes | None:
-    """The message for one event of a ``Performance``'s listeners (``section`` and ``trigger``;
-    None for the others, whose sound reaches the view through ``play``)."""
+    """The message for one event of a ``Performance``'s listeners (``section``, ``trigger``,
+    ``transition`` and ``end``; None for the others, whose sound reaches the view through ``play``)."""
     if event == "section":
         return section_message(fields.get("section", ""))
     if event == "trigger":
@@ -73,4 +77,13 @@ def performance_message(event: str, fields: dict[str, Any]) -> bytes | None:
             fields.get("section", ""), fields.get("gesture", ""), fields.get("phrase", ""),
             fields.get("person"), fields.get("position"),
         )  # fmt: skip
+    if event == "transition":
+        return encode_typed(
+            "/kuatro/transition", "sss",
+            [str(fields.get("section") or ""), str(fields.get("to") or ""), str(fields.get("gesture") or fields.get("trigger") or "")],
+        )  # fmt: skip
+    if event == "end":
+        return encode_typed(
+            "/kuatro/end", "ssi", [str(fields.get("reason") or ""), str(fields.get("section") or ""), int(fields.get("notes") or 0)]
+        )
     return None

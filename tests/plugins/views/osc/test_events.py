@@ -24,7 +24,7 @@ from kuatro.skeleton import JOINT_INDEX
 from kuatro.sound import ControlEvent, NoteEvent
 from kuatro.viewhost import Show
 
-TAGS = {"/kuatro/section": "s", "/kuatro/trigger": "sssifff", "/kuatro/note": "iififff", "/kuatro/control": "sf"}
+TAGS = {"/kuatro/section": "s", "/kuatro/trigger": "sssifff", "/kuatro/note": "iififff", "/kuatro/control": "sf", "/kuatro/transition": "sss", "/kuatro/end": "ssi"}
 
 
 def parsed(data: bytes) -> tuple[str, str, list]:

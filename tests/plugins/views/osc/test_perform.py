@@ -78,4 +78,8 @@ def test_perform_events_reach_oscdump_as_the_events_file_says(tmp_path):
     assert len(triggers) == sum(e["event"] == "trigger" for e in expected) > 0
     notes = [line for line in lines if line.startswith("/kuatro/note iififff ")]
     assert len(notes) == sum(e["event"] == "note" for e in expected) > 0
-    assert all(line.split()[0] in ("/kuatro/section", "/kuatro/trigger", "/kuatro/note", "/kuatro/control") for line in lines)
+    assert all(line.split()[0] in ("/kuatro/section", "/kuatro/trigger", "/kuatro/note", "/kuatro/control", "/kuatro/transition", "/kuatro/end") for line in lines)
+    transitions = [line for line in lines if line.startswith("/kuatro/transition sss ")]
+    assert len(transitions) == sum(e["event"] == "transition" for e in expected)
+    ends = [line for line in lines if line.startswith("/kuatro/end ssi ")]
+    assert len(ends) == 1 and lines[-1] == ends[0]  # the last word: a patch releases its voices
