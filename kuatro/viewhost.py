@@ -19,6 +19,7 @@ are closed.
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -66,6 +67,8 @@ class ViewHost:
         self.strict = strict
         self.show = show if show is not None else Show()
         self.failed: list[View] = []
+        #: one line per disabled view, "NAME in WHAT: Error: message", for the end-of-run summary
+        self.failures: list[str] = []
         self._opened = False
         self._closed = False
         self._open_views: list[View] = []
@@ -157,8 +160,14 @@ class ViewHost:
     def _failed(self, view: View, what: str) -> None:
         if self.strict:
             raise
-        log.exception("view %s failed in %s and is disabled for the rest of the run", view.name, what)
+        error = sys.exc_info()[1]
+        reason = f"{type(error).__name__}: {error}" if error is not None else "failed"
+        # One line where it happened (the traceback with --debug's logging); the commands list
+        # the failures again at the end, where they are seen.
+        log.error("view %s failed in %s and is disabled for the rest of the run: %s", view.name, what, reason)
+        log.debug("view %s failed in %s", view.name, what, exc_info=True)
         self.failed.append(view)
+        self.failures.append(f"{view.name} in {what}: {reason}")
         if view in self._open_views:
             self._open_views.remove(view)
         try:

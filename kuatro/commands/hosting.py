@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import difflib
 import logging
 from collections.abc import Iterable
 from pathlib import Path
@@ -32,9 +33,10 @@ def parse_view_option(text: str, plugins: Plugins) -> tuple[type[View], str | No
         if "out of range" in str(e):  # an address, with a port 0 or past 65535
             raise
         known = ", ".join(sorted(plugins.views)) or "none"
-        raise ConfigError(
-            f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT"
-        ) from None
+        close = difflib.get_close_matches(name, sorted(plugins.views), n=1)
+        if close:
+            raise ConfigError(f"--view {text!r}: no view named {name!r} (did you mean {close[0]!r}?); installed: {known}") from None
+        raise ConfigError(f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT") from None
     return destination(text, "--view")
 
 

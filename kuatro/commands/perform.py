@@ -296,6 +296,11 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         log.info("%s: %.1f s of performance in %.1f s of wall time", piece.title, performance.status.t, time.perf_counter() - wall)
         # What played, in words, and where the music went: always said, whatever the log level.
         print(performance.summary)
+        # Views that failed were disabled mid-show with one log line each: said again here,
+        # where it is read, and (with --strict) in the exit status.
+        args.view_failures = list(performance.host.failures)
+        for failure in args.view_failures:
+            print(f"view disabled during the show: {failure}")
         for view in views:
             path = getattr(view, "file", None)
             if view.name == "midi" and path is not None and str(path) != temp_midi and Path(path).exists():
@@ -353,7 +358,11 @@ def _in_main_thread() -> bool:
 
 def run_perform(args: argparse.Namespace, plugins: Plugins) -> int:
     reason = perform(args, plugins)
-    return 130 if reason == "interrupted" else 0
+    if reason == "interrupted":
+        return 130
+    if getattr(args, "strict", False) and getattr(args, "view_failures", None):
+        return 1  # the show ran to its end, but not as asked: a view failed (listed above)
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -409,6 +418,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
     p.add_argument("--speakers", metavar="LAYOUT", help="with --audio: one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened")
     p.add_argument("--watch", action="store_true", help="reload the piece script when it changes, at the next section boundary")
+    p.add_argument("--strict", action="store_true", help="exit with status 1 when a view failed during the show (it is disabled and the show goes on either way)")
     p.add_argument("--from-section", metavar="NAME", help="begin at this section (the simulated dancers begin where the plan puts it)")
     p.set_defaults(handler=run_perform)
     q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")

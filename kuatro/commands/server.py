@@ -71,10 +71,20 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     return server, sensors
 
 
+def _describe_view(view: Any) -> str:
+    """``osc 127.0.0.1:9000``, ``handspan``: a hosted view as the start line names it."""
+    address = getattr(view, "address", None) or getattr(view, "target", None)
+    if isinstance(address, tuple) and len(address) == 2:
+        return f"{view.name} {address[0]}:{address[1]}"
+    return view.name
+
+
 def run(args: argparse.Namespace, plugins: Plugins) -> int:
     server, sensors = build_server(args, plugins)
     host, port = server.address
-    log.info("listening on %s:%d; views: %s", host, port, ", ".join(f"{h}:{p}" for h, p in server.views) or "none yet")
+    named = [_describe_view(v) for v in server.host.views if v.name != "mappings"] if server.host is not None else []
+    targets = [f"{h}:{p}" for h, p in server.views]
+    log.info("listening on %s:%d; views: %s", host, port, ", ".join(named + targets) or "none yet (views can register: /registerView)")
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -96,6 +106,8 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
         stats = server.core.stats
         bad = ", ".join(f"{k} {v}" for k, v in sorted(stats.bad.items())) or "none"
         log.info("stopped: %d messages in, %d frames out, bad input: %s", stats.messages, stats.frames_out, bad)
+        for failure in server.host.failures if server.host is not None else []:
+            log.warning("view disabled during the run: %s", failure)
     return 0
 
 

@@ -19,6 +19,7 @@ A YAML file names its own, in channel order::
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,7 +106,9 @@ def load_layout(spec: str, base: Path | None = None) -> SpeakerLayout:
     if base is not None and not path.is_absolute():
         path = base / path
     if path.suffix.lower() not in (".yaml", ".yml") and not path.exists():
-        raise ConfigError(f"speakers {spec!r}: not a preset ({', '.join(PRESETS)}) nor a .yaml file")
+        close = difflib.get_close_matches(spec, list(PRESETS), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"speakers {spec!r}: not a preset ({', '.join(PRESETS)}) nor a .yaml file{hint}")
     return read_layout_file(path)
 
 

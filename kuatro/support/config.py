@@ -27,6 +27,7 @@ expected.
 from __future__ import annotations
 
 import ipaddress
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,13 +50,23 @@ class PluginSpec:
     name: str
     options: dict[str, Any]
     where: str  # "file:line" for messages
+    #: the line of each option (``templates``) and of each item of a list (``templates[1]``)
+    lines: dict[str, int] = field(default_factory=dict)
 
     def build(self, cls: type, **kwargs: Any) -> Any:
-        """Instantiate ``cls`` with these options; errors point at the file and line."""
+        """Instantiate ``cls`` with these options; errors point at the file and line — of the
+        option (or the list item, e.g. one template) the message names, when it names one."""
         try:
             return cls(options=self.options, **kwargs)
         except KuatroError as e:
-            raise ConfigError(f"{self.where}: {e}") from e
+            raise ConfigError(f"{self.at(str(e))}: {e}") from e
+
+    def at(self, message: str) -> str:
+        """``file:line`` of the most precise option that ``message`` names, else the entry's."""
+        for key in sorted(self.lines, key=len, reverse=True):
+            if re.search(rf"(^|[\s.:]){re.escape(key)}($|[\s:])", message):
+                return f"{self.where.rsplit(':', 1)[0]}:{self.lines[key]}"
+        return self.where
 
 
 @dataclass
@@ -206,5 +217,12 @@ def _plugin_specs(node: yaml.Node, key: str, at: Any, path: Path) -> list[Plugin
             opts = {}
         if not isinstance(opts, dict):
             raise ConfigError(f"{at(opts_node)}: {key}.{name_node.value}: options must be a mapping")
-        specs.append(PluginSpec(str(name_node.value), opts, at(name_node)))
+        lines: dict[str, int] = {}
+        if isinstance(opts_node, yaml.MappingNode):
+            for k, v in opts_node.value:
+                lines[str(k.value)] = k.start_mark.line + 1
+                if isinstance(v, yaml.SequenceNode):
+                    for i, item in enumerate(v.value):
+                        lines[f"{k.value}[{i}]"] = item.start_mark.line + 1
+        specs.append(PluginSpec(str(name_node.value), opts, at(name_node), lines))
     return specs

@@ -122,7 +122,11 @@ def parse_argument_options(argument: str | None) -> dict[str, str]:
     for part in argument.split(","):
         key, sep, value = part.partition("=")
         if not sep or not key.strip():
-            raise ConfigError(f"expected key=value in {argument!r}, got {part!r}")
+            if ":" in part or part.replace(".", "").isdigit():
+                raise ConfigError(
+                    f"{part!r} is not an option: this takes key=value options (e.g. target={part}), not a bare HOST:PORT"
+                )
+            raise ConfigError(f"{part!r} is not an option: expected key=value, as in {argument.replace(part, part + '=VALUE', 1)!r}")
         out[key.strip()] = value.strip()
     return out
 

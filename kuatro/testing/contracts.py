@@ -62,7 +62,13 @@ def check_view(cls: type[View], argument: str | None = None, options: Mapping[st
     view after its run, for the caller's own checks of what it produced."""
     _check_identity(cls, View, "view")
     _check_unknown_option(lambda extra: cls(argument, {**(options or {}), **extra}), "view", cls.name)
-    cls(argument, options).close()  # a host closes a view whose open failed
+    try:
+        cls(argument, options).close()  # a host closes a view whose open failed
+    except Exception as e:
+        raise AssertionError(
+            f"view {cls.name}: close() raised on a view that never opened ({type(e).__name__}: {e}); "
+            "a host calls close() after a failed open(), so close() must not assume open() ran"
+        ) from e
 
     view = cls(argument, options)
     clock = VirtualClock(0.0)
@@ -73,7 +79,15 @@ def check_view(cls: type[View], argument: str | None = None, options: Mapping[st
         assert view.show is show, f"view {cls.name}: the host's show was not kept"
         for k, frame in enumerate(frames):
             clock.sleep_until(frame.t)
-            host.update(_frozen(frame))
+            try:
+                host.update(_frozen(frame))
+            except ValueError as e:
+                if "read-only" not in str(e):
+                    raise
+                raise AssertionError(
+                    f"view {cls.name}: _update() wrote into the frame ({e}); frames are shared by every view: "
+                    "copy what you change (frame.positions.copy())"
+                ) from e
             if cls.accepts_sound and k % 10 == 0:
                 where = None if k % 20 else (0.5, 1.2, -0.5)
                 host.play(NoteEvent(t=frame.t, pitch=48 + k % 24, velocity=90, duration_s=0.25, channel=k % 2, position=where))

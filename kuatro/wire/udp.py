@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import socket
 
+from kuatro.errors import ConfigError
 from kuatro.wire.address import Address
 
 log = logging.getLogger("kuatro.wire")
@@ -12,10 +13,17 @@ log = logging.getLogger("kuatro.wire")
 
 class UdpSender:
     """Sends datagrams to one address, never blocking the caller: a full buffer or a peer that
-    is not up yet loses that datagram (counted in ``dropped``, the first loss logged)."""
+    is not up yet loses that datagram (counted in ``dropped``, the first loss logged).
+
+    :raises ConfigError: the host does not resolve (one line, not a ``socket.gaierror``).
+    """
 
     def __init__(self, address: Address) -> None:
-        info = socket.getaddrinfo(address[0], address[1], 0, socket.SOCK_DGRAM)[0]
+        try:
+            info = socket.getaddrinfo(address[0], address[1], 0, socket.SOCK_DGRAM)[0]
+        except (socket.gaierror, UnicodeError) as e:
+            reason = getattr(e, "strerror", None) or str(e)
+            raise ConfigError(f"cannot send to {address[0]}:{address[1]}: cannot resolve host {address[0]!r}: {reason}") from None
         self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.address = info[4]

@@ -80,6 +80,8 @@ ALL_NOTES_OFF = 123
 # APIs that can create virtual ports (Windows MM cannot).
 VIRTUAL_APIS = ("LINUX_ALSA", "UNIX_JACK", "MACOSX_CORE")
 INSTALL_HINT = "no MIDI backend: install python-rtmidi (pip install 'kuatro[midi]')"
+#: Windows cannot make virtual ports: a loopback driver makes one that Kuatro opens by name.
+LOOPMIDI = "install a loopback MIDI driver such as loopMIDI, add a port and name it with --midi-port NAME"
 
 
 @dataclass(frozen=True)
@@ -191,9 +193,9 @@ def midi_backend(name: str | None = None) -> mido.Backend:
         if api_usable(api):
             return mido.Backend(f"{RTMIDI}/{api}", load=True)
     raise KuatroError(
-        f"no MIDI system works here (rtmidi has {', '.join(apis) or 'no API'}; ALSA needs /dev/snd/seq, "
-        "JACK a running server: jackd -d dummy): write a MIDI file instead (--midi-file PATH, or file: in the "
-        "midi view's options)"
+        f"no MIDI system works here: rtmidi has {', '.join(apis) or 'no API'}; ALSA needs /dev/snd/seq, JACK a "
+        f"running server, e.g. jackd -d dummy; on Windows, {LOOPMIDI}. Or write a MIDI file: --midi-file PATH, or "
+        "file: in the midi view's options"
     )
 
 
@@ -256,7 +258,8 @@ def open_output(name: str, backend: mido.Backend, *, where: str = "views.midi") 
                 return backend.open_output(match), f"MIDI port {match!r} ({backend.name})"
             api = _backend_api(backend)
             if api is not None and api not in VIRTUAL_APIS:
-                raise OSError(f"{api} cannot create virtual ports")
+                hint = f"; {LOOPMIDI}" if api == "WINDOWS_MM" else ""
+                raise OSError(f"{api} cannot create virtual ports{hint}")
             # client_name: the port shows up under its own name (JACK "Name:Name").
             return backend.open_output(name, virtual=True, client_name=name), f"virtual MIDI port {name!r} ({backend.name})"
     except (OSError, SystemError, RuntimeError, ValueError) as e:
@@ -327,7 +330,7 @@ class MidiView(View):
                 self.port, self.port_description = open_output(DEFAULT_PORT, midi_backend(o.backend))
             except KuatroError as e:
                 self.file = self._default_file()
-                log.warning("views.midi: no MIDI port (%s); writing the performance to %s", e, self.file)
+                log.warning("views.midi: no MIDI port, so the performance goes to the file %s. %s", self.file, e)
         if self.port is not None:
             log.info("views.midi: playing on %s", self.port_description)
             self._program(o.channel if o.channel is not None else 0)

@@ -250,15 +250,24 @@ class Osceleton(Preset):
 
     ``coordinates=osceleton`` (the default) applies OSCeleton's own scaling, so that its
     patches work unchanged: x = (1.28 − x_m) / 2.56 and y = (1.28 − y_m) / 2.56 (about 0…1 across
-    the view, mirrored), z = 0.78125 · z_m. ``coordinates=metres`` sends the output frame as is.
+    the view, mirrored), z = 0.78125 · z_m. That scaling is for a Kinect's camera space; when
+    the output is a stage frame (``stage`` true: the calibration has one; y is the height above
+    the floor), the positions are first seen from a virtual Kinect on the audience's side,
+    ``VIRTUAL_KINECT`` (1 m up, 3 m in front of the stage's origin, looking along +z, so its axes
+    are the stage's), so the ranges stay OSCeleton's 0…1 whatever the frame.
+    ``coordinates=metres`` sends the output frame as is.
     """
 
     name = "osceleton"
     default_port = 7110
     _ROWS = np.array([JOINT_INDEX[j] for j in OSCELETON_JOINTS])
 
-    def __init__(self, *, coordinates: str = "osceleton") -> None:
+    #: Where the virtual Kinect of a stage frame is: (x, y, z) metres in the stage frame.
+    VIRTUAL_KINECT = np.array([0.0, 1.0, -3.0])
+
+    def __init__(self, *, coordinates: str = "osceleton", stage: bool = False) -> None:
         super().__init__(coordinates=coordinates)
+        self.stage = stage
 
     @staticmethod
     def messages(pid: int) -> list[Message]:
@@ -270,6 +279,8 @@ class Osceleton(Preset):
     def scale(self, positions: np.ndarray) -> np.ndarray:
         if self.coordinates == "metres":
             return positions
+        if self.stage:
+            positions = positions - self.VIRTUAL_KINECT
         out = np.empty_like(positions)
         out[..., 0] = (1.28 - positions[..., 0]) / 2.56
         out[..., 1] = (1.28 - positions[..., 1]) / 2.56

@@ -44,8 +44,9 @@ class OscOptions:
     port: int | None = None
     #: wekinator, touchdesigner, kinectv2-osc or osceleton (SPEC.md §7); none: SPEC.md §2
     preset: str | None = None
-    #: the user's own messages (see ``osc_templates``), sent besides any preset
-    templates: list[str] = field(default_factory=list)
+    #: the user's own messages (see ``osc_templates``), sent besides any preset; on the command
+    #: line ``templates=/a {x:f};/b {y:f}`` (``;`` between templates)
+    templates: list[str] | str = field(default_factory=list)
     #: send the piece's events (``/kuatro/section``, ``/trigger``, ``/note``, ``/control``)
     events: bool = False
     #: send the scene at all (``scene: false`` with ``events: true``: only the piece's events)
@@ -67,6 +68,8 @@ class OscOptions:
                 raise ValueError("coordinates: only the osceleton preset has a choice of coordinates")
             if self.coordinates not in COORDINATES:
                 raise ValueError(f"coordinates: expected {' or '.join(COORDINATES)}, got {self.coordinates!r}")
+        if isinstance(self.templates, str):
+            object.__setattr__(self, "templates", [t.strip() for t in self.templates.split(";") if t.strip()])
         parse_templates(self.templates)  # raises TemplateError (a ValueError) naming the template
         # Checked when the view is configured, before the show: a port of 99999 must not
         # become 34463, nor a mistyped host a failure at the first frame (issue 11).
@@ -132,6 +135,11 @@ class OscView(View):
 
     def open(self) -> None:
         self._sender = UdpSender((self.options.host, self.port))
+        # OSCeleton's 0…1 hold in a stage frame too (presets.Osceleton says how).
+        calibration = getattr(getattr(self.show, "core", None), "calibration", None)
+        for encoder in self._encoders:
+            if hasattr(encoder, "stage"):
+                encoder.stage = getattr(calibration, "stage", None) is not None
         # The installation's osc mappings (SPEC §12) go to every osc view, events or not.
         self._mapped = any(callable(getattr(v, "osc_names", None)) and v.osc_names() for v in getattr(self.show, "views", None) or [])
         if self._mapped:
