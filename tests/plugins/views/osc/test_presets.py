@@ -260,7 +260,7 @@ def test_a_bad_template_is_one_clear_error_with_file_and_line(tmp_path, template
     spec = load_installation(path).views[1]
     with pytest.raises(ConfigError, match=message) as e:
         spec.build(OscView)
-    assert str(e.value).startswith(f"{path}:3: views.osc: templates[0] ")
+    assert str(e.value).startswith(f"{path}:5: views.osc: templates[0] ")  # the template's line (issue 21)
     assert "\n" not in str(e.value)
 
 
