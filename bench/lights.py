@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from fusion import simulate  # noqa: E402
 from kuatro.fusion.core import FusionCore  # noqa: E402
-from kuatro.mappings import MappingSpec, MappingView, build_mappings  # noqa: E402
+from kuatro.piece.mappings import MappingSpec, MappingView, build_mappings  # noqa: E402
 from kuatro.piece.where import Where  # noqa: E402
 from kuatro.plugins.views.lights.artnet import ArtNetView  # noqa: E402
 from kuatro.viewhost import Show, ViewHost  # noqa: E402

@@ -76,7 +76,7 @@ def with_mappings(inst: Any, views: list[View], plugins: Plugins, *, add_midi: b
 
     :raises ConfigError: a kind of mapping with no view to go to (dmx, osc).
     """
-    from kuatro.mappings import mapping_view
+    from kuatro.piece.mappings import mapping_view
 
     specs = getattr(inst, "mappings", None) or []
     if not specs:

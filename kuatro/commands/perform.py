@@ -31,11 +31,11 @@ from kuatro.commands.hosting import (
     with_mappings,
 )
 from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
-from kuatro.mappings import MappingView
 from kuatro.piece.display import LiveDisplay, display_for
 from kuatro.piece.events import EventWriter
 from kuatro.piece.keys import key_source
 from kuatro.piece.loader import load_piece
+from kuatro.piece.mappings import MappingView
 from kuatro.piece.performance import Performance
 from kuatro.piece.score import Piece
 from kuatro.registry import Plugins

@@ -70,6 +70,17 @@ class PluginSpec:
 
 
 @dataclass
+class MappingEntry:
+    """One item of ``mappings:`` as written (``kuatro.piece.mappings`` reads it): its values,
+    the file, the item's line and each key's line."""
+
+    values: dict[str, Any]
+    file: str
+    line: int
+    lines: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
 class Installation:
     source: Path | None = None
     listen: str | None = None
@@ -84,7 +95,7 @@ class Installation:
     sensors: list[PluginSpec] = field(default_factory=list)
     views: list[PluginSpec] = field(default_factory=list)
     smoothing: SmoothingSettings | None = None
-    mappings: list[Any] = field(default_factory=list)  # kuatro.mappings.MappingSpec, checked on load
+    mappings: list[MappingEntry] = field(default_factory=list)  # checked by the commands (kuatro.piece.mappings)
 
 
 def _plain(node: yaml.Node, path: Path) -> Any:
@@ -175,24 +186,18 @@ def load_installation(path: str | Path) -> Installation:
     return inst
 
 
-def _mapping_specs(node: yaml.Node, at: Any, path: Path) -> list[Any]:
-    """``mappings:``: a list of mappings, each checked here (source, keys, ranges), so that a
-    mistake is one line with the file and line before anything starts."""
-    from kuatro.mappings import MappingSpec, build_mapping
-    from kuatro.piece.where import Where
-
+def _mapping_specs(node: yaml.Node, at: Any, path: Path) -> list[MappingEntry]:
+    """``mappings:``: a list of mappings, kept with the line of each (and of each key). The
+    commands check them (``kuatro.piece.mappings``) before anything starts."""
     if not isinstance(node, yaml.SequenceNode):
         raise ConfigError(f"{at(node)}: mappings: expected a list of `- {{source: ..., cc: N}}`")
-    specs = []
+    entries = []
     for item in node.value:
         if not isinstance(item, yaml.MappingNode):
             raise ConfigError(f"{at(item)}: mappings: each item is a mapping like {{source: \"height(HandRight)\", cc: 1}}")
-        values = _plain(item, path)
         lines = {str(k.value): k.start_mark.line + 1 for k, _ in item.value}
-        spec = MappingSpec(values, Where(str(path), item.start_mark.line + 1), lines)
-        build_mapping(spec)
-        specs.append(spec)
-    return specs
+        entries.append(MappingEntry(_plain(item, path), str(path), item.start_mark.line + 1, lines))
+    return entries
 
 
 def _plugin_specs(node: yaml.Node, key: str, at: Any, path: Path) -> list[PluginSpec]:

@@ -54,6 +54,11 @@ def _frozen(frame: SceneFrame) -> SceneFrame:
     return frame
 
 
+class FrameWritten(AssertionError, ValueError):
+    """A view wrote into a shared frame: a broken promise of the contract (an AssertionError),
+    and still the ``ValueError`` numpy raised, for callers that caught that."""
+
+
 def check_view(cls: type[View], argument: str | None = None, options: Mapping[str, Any] | None = None) -> View:
     """Host ``cls(argument, options)`` as ``kuatro server`` and ``kuatro perform`` do, strictly:
     open, two seconds of frames (people arriving and leaving, an empty stage), the piece's notes
@@ -84,7 +89,7 @@ def check_view(cls: type[View], argument: str | None = None, options: Mapping[st
             except ValueError as e:
                 if "read-only" not in str(e):
                     raise
-                raise AssertionError(
+                raise FrameWritten(
                     f"view {cls.name}: _update() wrote into the frame ({e}); frames are shared by every view: "
                     "copy what you change (frame.positions.copy())"
                 ) from e

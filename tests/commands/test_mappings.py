@@ -13,7 +13,7 @@ import pytest
 
 from kuatro.cli import main
 from kuatro.errors import ConfigError
-from kuatro.mappings import MappedControl, MappingView
+from kuatro.piece.mappings import MappedControl, MappingView
 from kuatro.plugins.views.midi import MidiView, jack_running
 from kuatro.support.config import load_installation
 from kuatro.testing.frames import FrameBuilder
@@ -27,8 +27,10 @@ def write(tmp_path: Path, text: str) -> Path:
 
 
 def error_of(tmp_path: Path, text: str) -> str:
+    from kuatro.piece.mappings import build_mappings
+
     with pytest.raises(ConfigError) as e:
-        load_installation(write(tmp_path, text))
+        build_mappings(load_installation(write(tmp_path, text)).mappings)
     return str(e.value)
 
 
@@ -71,7 +73,7 @@ def test_a_mapping_reads_the_hand_and_sends_the_pieces_control_semantics(frame_b
     specs = load_installation_text(
         'mappings:\n  - {source: "height(HandRight, who=0)", range: [0.8, 2.1], cc: 1, smooth_s: 0}\n'
     )
-    from kuatro.mappings import build_mappings
+    from kuatro.piece.mappings import build_mappings
     from kuatro.skeleton import JOINT_INDEX
 
     events: list[MappedControl] = []
@@ -96,7 +98,7 @@ def load_installation_text(text: str) -> list:
 
 def test_mapping_changes_become_midi_messages_on_the_midi_view(tmp_path: Path) -> None:
     """The mapping → MIDI message step without a MIDI system: the midi view's file."""
-    from kuatro.mappings import build_mappings
+    from kuatro.piece.mappings import build_mappings
     from kuatro.viewhost import ViewHost
 
     specs = load_installation_text(

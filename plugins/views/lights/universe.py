@@ -1,7 +1,7 @@
 """What the two lights views share: the universes' channel buffers, when each universe is due
 to go out (on change, at least once a second, at most 44 a second) and the view around them.
 
-A DMX value reaches a lights view as a ``ControlEvent`` of kind ``"dmx"`` (``kuatro.mappings``
+A DMX value reaches a lights view as a ``ControlEvent`` of kind ``"dmx"`` (``kuatro.piece.mappings``
 makes them from ``mappings:``): ``control`` is the channel 1…512, ``channel`` the universe (0
 first), ``value`` the byte 0…255. Sending happens in ``tick``, so a frame's changes to one
 universe leave in one packet.

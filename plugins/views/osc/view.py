@@ -18,7 +18,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
-from kuatro.mappings import MappedControl
+from kuatro.piece.mappings import MappedControl
 from kuatro.plugins.views.osc.events import performance_message, sound_message
 from kuatro.plugins.views.osc.presets import PRESETS, Preset
 from kuatro.plugins.views.osc.templates import Templates, parse_templates

@@ -223,6 +223,13 @@ class MappingSpec:
     where: Where
     lines: dict[str, int] = field(default_factory=dict)
 
+    @classmethod
+    def of(cls, entry: Any) -> MappingSpec:
+        """From an installation file's ``MappingEntry`` (``kuatro.support.config``)."""
+        if isinstance(entry, MappingSpec):
+            return entry
+        return cls(dict(entry.values), Where(entry.file, entry.line), dict(entry.lines))
+
     def at(self, key: str) -> Where:
         line = self.lines.get(key)
         return Where(self.where.file, line) if line else self.where
@@ -288,9 +295,10 @@ def build_mapping(spec: MappingSpec) -> Control:
         raise ConfigError(f"{where}: mappings: {str(e).removeprefix(f'{where}: ')}") from None
 
 
-def build_mappings(specs: Iterable[MappingSpec]) -> list[Control]:
-    """Every mapping of ``specs`` (the first error raises)."""
-    return [build_mapping(s) for s in specs]
+def build_mappings(specs: Iterable[Any]) -> list[Control]:
+    """Every mapping of ``specs`` (``MappingSpec``s or the installation's entries; the first
+    error raises)."""
+    return [build_mapping(MappingSpec.of(s)) for s in specs]
 
 
 # -- running them -----------------------------------------------------------------------------
@@ -352,7 +360,7 @@ def _destination(c: Control) -> str:
     return f"{c.kind} channel {c.channel}"
 
 
-def mapping_view(specs: Sequence[MappingSpec], views: Sequence[View], *, where: str = "mappings") -> MappingView | None:
+def mapping_view(specs: Sequence[Any], views: Sequence[View]) -> MappingView | None:
     """The view that runs ``specs`` among ``views`` (None without mappings). Checks that each
     kind of destination has a view to go to.
 
@@ -360,6 +368,7 @@ def mapping_view(specs: Sequence[MappingSpec], views: Sequence[View], *, where: 
     """
     if not specs:
         return None
+    specs = [MappingSpec.of(s) for s in specs]
     view = MappingView(build_mappings(specs))
     names = {v.name for v in views}
     kinds = view.kinds()
