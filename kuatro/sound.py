@@ -28,11 +28,13 @@ class NoteEvent:
 #: ``"aftertouch"`` (channel pressure, ``value`` 0..127), ``"tempo"`` (``level`` beats per
 #: minute: the MIDI file's tempo map), ``"marker"`` (``name`` is a section's name: the file's
 #: markers), ``"metre"`` (``value``/``control``: the time signature's numerator/denominator) and
-#: ``"osc"`` (no MIDI at all: only ``/kuatro/control [s name, f level]``, SPEC §7).
+#: ``"osc"`` (no MIDI at all: only ``/kuatro/control [s name, f level]``, SPEC §7), ``"dmx"``
+#: (a light: ``control`` the DMX channel 1…512, ``channel`` the universe, ``value`` 0…255; the
+#: lights views of SPEC §12 play it).
 #: ``"release"`` ends a note early (a held note, a stopped loop): ``value`` is its pitch,
 #: ``channel`` its channel; a view that sounds notes ends the one sounding on that key at ``t``
 #: (``released`` gives the notes as they really sounded).
-CONTROL_KINDS = ("midi", "bend", "aftertouch", "tempo", "marker", "metre", "osc", "release")
+CONTROL_KINDS = ("midi", "bend", "aftertouch", "tempo", "marker", "metre", "osc", "dmx", "release")
 RELEASE = "release"
 
 

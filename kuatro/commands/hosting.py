@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import difflib
 import logging
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, Future
@@ -33,6 +34,9 @@ def parse_view_option(text: str, plugins: Plugins) -> tuple[type[View], str | No
         if "out of range" in str(e):  # an address, with a port 0 or past 65535
             raise
         known = ", ".join(sorted(plugins.views)) or "none"
+        close = difflib.get_close_matches(name, sorted(plugins.views), n=1)
+        if close:
+            raise ConfigError(f"--view {text!r}: no view named {name!r} (did you mean {close[0]!r}?); installed: {known}") from None
         raise ConfigError(f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT") from None
     return destination(text, "--view")
 
@@ -64,6 +68,28 @@ def views_from_specs(specs: Iterable[PluginSpec], plugins: Plugins) -> list[View
             raise ConfigError(f"{spec.where}: {e}") from e
         views.append(spec.build(cls))
     return views
+
+
+def with_mappings(inst: Any, views: list[View], plugins: Plugins, *, add_midi: bool = True) -> Any:
+    """The installation's ``mappings:`` (SPEC §12) as a ``MappingView`` appended to ``views``
+    (the caller sets its ``emit`` to the host's ``play``), or None. cc/bend mappings with no
+    ``midi`` view get one (its default port, as under ``perform``) when ``add_midi``.
+
+    :raises ConfigError: a kind of mapping with no view to go to (dmx, osc).
+    """
+    from kuatro.piece.mappings import mapping_view
+
+    specs = getattr(inst, "mappings", None) or []
+    if not specs:
+        return None
+    mapper = mapping_view(specs, views)
+    if mapper is None:
+        return None
+    if add_midi and mapper.kinds() & {"midi", "bend", "aftertouch"} and not any(v.name == "midi" for v in views):
+        log.info("mappings: cc/bend go to a midi view with its default port (name one: --view midi:PORT)")
+        views.append(plugins.view("midi")())
+    views.insert(0, mapper)  # first: its changes reach the other views in the same step
+    return mapper
 
 
 def monitor_views(args: Any, plugins: Plugins, inst: Any = None) -> list[View]:
@@ -145,4 +171,12 @@ class _WorkerOnFirstFit(Executor):
             self._worker.shutdown(wait, cancel_futures=cancel_futures)
 
 
-__all__ = ["add_monitor_option", "build_core", "monitor_views", "parse_view_option", "views_from_options", "views_from_specs"]
+__all__ = [
+    "add_monitor_option",
+    "build_core",
+    "monitor_views",
+    "parse_view_option",
+    "views_from_options",
+    "views_from_specs",
+    "with_mappings",
+]

@@ -22,12 +22,20 @@ from typing import Any
 from kuatro import hookimpl
 from kuatro.calibration.file import CalibrationSet, load_calibration
 from kuatro.clock import Clock, RealClock, VirtualClock
-from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro.commands.hosting import (
+    add_monitor_option,
+    build_core,
+    monitor_views,
+    views_from_options,
+    views_from_specs,
+    with_mappings,
+)
 from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
 from kuatro.piece.display import display_for
 from kuatro.piece.events import EventWriter
 from kuatro.piece.keys import key_source
 from kuatro.piece.loader import load_piece
+from kuatro.piece.mappings import MappingView
 from kuatro.piece.performance import Performance
 from kuatro.piece.score import Piece
 from kuatro.piece.timeline import TimelineRecorder, draw_timeline
@@ -145,6 +153,7 @@ def build_views(
     views += listed + named
     views += [plugins.view("osc")(argument=f"{host}:{port}") for host, port in addresses]
     views += monitor_views(args, plugins, inst)
+    with_mappings(inst, views, plugins, add_midi=False)  # perform has its midi view already
     return views
 
 
@@ -333,6 +342,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             show=Show(core=core, server=network, clock=clock, calibration_path=args.calibration, hook=plugins.pm.hook),
             from_section=getattr(args, "from_section", None), keys=keys,
         )  # fmt: skip
+        mapper = next((v for v in views if isinstance(v, MappingView)), None)
+        if mapper is not None:
+            mapper.emit = performance.host.play
         display = display_for(performance, core, live=live, debug=args.debug)
         performance.subscribe(display)
         timeline = TimelineRecorder() if getattr(args, "timeline", None) else None
@@ -370,6 +382,11 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         # What played, in words, and where the music went: always said, whatever the log level,
         # after the display has ended; the MIDI file's place is the last line.
         print(performance.summary)
+        # Views that failed were disabled mid-show with one log line each: said again here,
+        # where it is read, and (with --strict) in the exit status.
+        args.view_failures = list(performance.host.failures)
+        for failure in args.view_failures:
+            print(f"view disabled during the show: {failure}")
         if timeline is not None:
             offset = piece.planned_starts.get(args.from_section, 0.0) if getattr(args, "from_section", None) else 0.0
             print(f"timeline: {draw_timeline(performance.piece, timeline, args.timeline, offset_s=offset)}")
@@ -447,7 +464,11 @@ def _in_main_thread() -> bool:
 
 def run_perform(args: argparse.Namespace, plugins: Plugins) -> int:
     reason = perform(args, plugins)
-    return 130 if reason == "interrupted" else 0
+    if reason == "interrupted":
+        return 130
+    if getattr(args, "strict", False) and getattr(args, "view_failures", None):
+        return 1  # the show ran to its end, but not as asked: a view failed (listed above)
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,6 +539,7 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--timeline", metavar="PATH.png", help="afterwards, draw the performance against its plan: the parts' moves, the planned and the actual section times, the triggers and the mappings' values (needs matplotlib: the plot extra)")
     p.add_argument("--watch", action="store_true", help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running version")
     p.add_argument("--from-section", metavar="NAME", help="begin at this section: its name, its number (2) or its numeral (II); the simulated dancers begin where the plan puts it")
+    p.add_argument("--strict", action="store_true", help="exit with status 1 when a view failed during the show (it is disabled and the show goes on either way)")
     p.set_defaults(handler=run_perform)
     q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")
     q.set_defaults(handler=run_pieces)

@@ -12,7 +12,14 @@ from kuatro import hookimpl
 from kuatro.calibration.file import CalibrationSet, load_calibration
 from kuatro.calibration.live import RECALIBRATE_MODES
 from kuatro.clock import RealClock
-from kuatro.commands.hosting import add_monitor_option, build_core, monitor_views, views_from_options, views_from_specs
+from kuatro.commands.hosting import (
+    add_monitor_option,
+    build_core,
+    monitor_views,
+    views_from_options,
+    views_from_specs,
+    with_mappings,
+)
 from kuatro.errors import ConfigError
 from kuatro.registry import Plugins
 from kuatro.server.pipeline import Pipeline
@@ -43,10 +50,13 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
         smoothing=inst.smoothing, first_id=ids.first(), reserve_ids=ids.reserve, max_bodies=max_bodies,
     )  # fmt: skip
     named, addresses = views_from_options(args.view, plugins)
+    views = [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)]
+    mapper = with_mappings(inst, views, plugins)
     host = ViewHost(
-        [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)],
-        strict=args.debug, show=Show(calibration_path=str(cal_path) if cal_path else None, hook=plugins.pm.hook),
+        views, strict=args.debug, show=Show(calibration_path=str(cal_path) if cal_path else None, hook=plugins.pm.hook),
     )  # fmt: skip
+    if mapper is not None:
+        mapper.emit = host.play
     sensors = []
     for i, spec in enumerate(inst.sensors):
         try:
@@ -63,10 +73,20 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     return server, sensors
 
 
+def _describe_view(view: Any) -> str:
+    """``osc 127.0.0.1:9000``, ``handspan``: a hosted view as the start line names it."""
+    address = getattr(view, "address", None) or getattr(view, "target", None)
+    if isinstance(address, tuple) and len(address) == 2:
+        return f"{view.name} {address[0]}:{address[1]}"
+    return view.name
+
+
 def run(args: argparse.Namespace, plugins: Plugins) -> int:
     server, sensors = build_server(args, plugins)
     host, port = server.address
-    log.info("listening on %s:%d; views: %s", host, port, ", ".join(f"{h}:{p}" for h, p in server.views) or "none yet")
+    named = [_describe_view(v) for v in server.host.views if v.name != "mappings"] if server.host is not None else []
+    targets = [f"{h}:{p}" for h, p in server.views]
+    log.info("listening on %s:%d; views: %s", host, port, ", ".join(named + targets) or "none yet (views can register: /registerView)")
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -88,6 +108,8 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
         stats = server.core.stats
         bad = ", ".join(f"{k} {v}" for k, v in sorted(stats.bad.items())) or "none"
         log.info("stopped: %d messages in, %d frames out, bad input: %s", stats.messages, stats.frames_out, bad)
+        for failure in server.host.failures if server.host is not None else []:
+            log.warning("view disabled during the run: %s", failure)
     return 0
 
 

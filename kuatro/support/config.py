@@ -15,6 +15,9 @@ sensors:                           # sensors run inside the server process
 views:                             # view plugins and their options
   - osc: {host: 192.168.1.20, port: 9001}
 smoothing: {min_cutoff: 1.0, beta: 10.0, d_cutoff: 1.0}  # One Euro filter on the output (off when absent)
+mappings:                          # the dancers to MIDI, OSC and DMX, no piece needed (SPEC §12)
+  - {source: "height(HandRight, who=0)", range: [0.8, 2.1], cc: 1, channel: 0}
+  - {source: "quantity_of_motion(who=0)", range: [0.05, 0.8], dmx: 1, universe: 0}
 ```
 
 Command-line options override the file. Errors name the file, the line, the key and what is
@@ -24,6 +27,7 @@ expected.
 from __future__ import annotations
 
 import ipaddress
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,7 +40,7 @@ from kuatro.support.options import _did_you_mean
 from kuatro.support.validate import destination, host_port
 from kuatro.support.yamlfile import compose_yaml, construct, yaml_error_message
 
-KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "recalibrate")
+KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "recalibrate", "mappings")
 
 
 @dataclass
@@ -46,13 +50,34 @@ class PluginSpec:
     name: str
     options: dict[str, Any]
     where: str  # "file:line" for messages
+    #: the line of each option (``templates``) and of each item of a list (``templates[1]``)
+    lines: dict[str, int] = field(default_factory=dict)
 
     def build(self, cls: type, **kwargs: Any) -> Any:
-        """Instantiate ``cls`` with these options; errors point at the file and line."""
+        """Instantiate ``cls`` with these options; errors point at the file and line — of the
+        option (or the list item, e.g. one template) the message names, when it names one."""
         try:
             return cls(options=self.options, **kwargs)
         except KuatroError as e:
-            raise ConfigError(f"{self.where}: {e}") from e
+            raise ConfigError(f"{self.at(str(e))}: {e}") from e
+
+    def at(self, message: str) -> str:
+        """``file:line`` of the most precise option that ``message`` names, else the entry's."""
+        for key in sorted(self.lines, key=len, reverse=True):
+            if re.search(rf"(^|[\s.:]){re.escape(key)}($|[\s:])", message):
+                return f"{self.where.rsplit(':', 1)[0]}:{self.lines[key]}"
+        return self.where
+
+
+@dataclass
+class MappingEntry:
+    """One item of ``mappings:`` as written (``kuatro.piece.mappings`` reads it): its values,
+    the file, the item's line and each key's line."""
+
+    values: dict[str, Any]
+    file: str
+    line: int
+    lines: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -71,6 +96,7 @@ class Installation:
     views: list[PluginSpec] = field(default_factory=list)
     smoothing: SmoothingSettings | None = None
     recalibrate: str = "propose"
+    mappings: list[MappingEntry] = field(default_factory=list)  # checked by the commands (kuatro.piece.mappings)
 
 
 def _plain(node: yaml.Node, path: Path) -> Any:
@@ -160,9 +186,25 @@ def load_installation(path: str | Path) -> Installation:
                 inst.smoothing = SmoothingSettings.from_mapping(value)
             except (ConfigError, TypeError) as e:
                 raise ConfigError(f"{where}: {e}") from e
+        elif key == "mappings":
+            inst.mappings = _mapping_specs(value_node, at, path)
         else:  # sensors, views
             setattr(inst, key, _plugin_specs(value_node, key, at, path))
     return inst
+
+
+def _mapping_specs(node: yaml.Node, at: Any, path: Path) -> list[MappingEntry]:
+    """``mappings:``: a list of mappings, kept with the line of each (and of each key). The
+    commands check them (``kuatro.piece.mappings``) before anything starts."""
+    if not isinstance(node, yaml.SequenceNode):
+        raise ConfigError(f"{at(node)}: mappings: expected a list of `- {{source: ..., cc: N}}`")
+    entries = []
+    for item in node.value:
+        if not isinstance(item, yaml.MappingNode):
+            raise ConfigError(f"{at(item)}: mappings: each item is a mapping like {{source: \"height(HandRight)\", cc: 1}}")
+        lines = {str(k.value): k.start_mark.line + 1 for k, _ in item.value}
+        entries.append(MappingEntry(_plain(item, path), str(path), item.start_mark.line + 1, lines))
+    return entries
 
 
 def _plugin_specs(node: yaml.Node, key: str, at: Any, path: Path) -> list[PluginSpec]:
@@ -187,5 +229,12 @@ def _plugin_specs(node: yaml.Node, key: str, at: Any, path: Path) -> list[Plugin
             opts = {}
         if not isinstance(opts, dict):
             raise ConfigError(f"{at(opts_node)}: {key}.{name_node.value}: options must be a mapping")
-        specs.append(PluginSpec(str(name_node.value), opts, at(name_node)))
+        lines: dict[str, int] = {}
+        if isinstance(opts_node, yaml.MappingNode):
+            for k, v in opts_node.value:
+                lines[str(k.value)] = k.start_mark.line + 1
+                if isinstance(v, yaml.SequenceNode):
+                    for i, item in enumerate(v.value):
+                        lines[f"{k.value}[{i}]"] = item.start_mark.line + 1
+        specs.append(PluginSpec(str(name_node.value), opts, at(name_node), lines))
     return specs

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from kuatro.piece.mappings import MappedControl
 from kuatro.plugins.views.osc.events import performance_message, sound_message
 from kuatro.plugins.views.osc.presets import PRESETS, Preset
 from kuatro.plugins.views.osc.templates import Templates, parse_templates
@@ -44,8 +45,9 @@ class OscOptions:
     port: int | None = None
     #: wekinator, touchdesigner, kinectv2-osc or osceleton (SPEC.md §7); none: SPEC.md §2
     preset: str | None = None
-    #: the user's own messages (see ``osc_templates``), sent besides any preset
-    templates: list[str] = field(default_factory=list)
+    #: the user's own messages (see ``osc_templates``), sent besides any preset; on the command
+    #: line ``templates=/a {x:f};/b {y:f}`` (``;`` between templates)
+    templates: list[str] | str = field(default_factory=list)
     #: send the piece's events (``/kuatro/section``, ``/trigger``, ``/note``, ``/control``)
     events: bool = False
     #: send the scene at all (``scene: false`` with ``events: true``: only the piece's events)
@@ -67,6 +69,8 @@ class OscOptions:
                 raise ValueError("coordinates: only the osceleton preset has a choice of coordinates")
             if self.coordinates not in COORDINATES:
                 raise ValueError(f"coordinates: expected {' or '.join(COORDINATES)}, got {self.coordinates!r}")
+        if isinstance(self.templates, str):
+            object.__setattr__(self, "templates", [t.strip() for t in self.templates.split(";") if t.strip()])
         parse_templates(self.templates)  # raises TemplateError (a ValueError) naming the template
         # Checked when the view is configured, before the show: a port of 99999 must not
         # become 34463, nor a mistyped host a failure at the first frame (issue 11).
@@ -101,6 +105,7 @@ class OscView(View):
         self._sender: UdpSender | None = None
         self._sent = self._dropped = 0  # kept after close
         self._unsubscribe: Callable[[], None] | None = None  # from the performance, while subscribed
+        self._mapped = False
 
     @property
     def address(self) -> tuple[str, int]:
@@ -131,6 +136,15 @@ class OscView(View):
 
     def open(self) -> None:
         self._sender = UdpSender((self.options.host, self.port))
+        # OSCeleton's 0…1 hold in a stage frame too (presets.Osceleton says how).
+        calibration = getattr(getattr(self.show, "core", None), "calibration", None)
+        for encoder in self._encoders:
+            if hasattr(encoder, "stage"):
+                encoder.stage = getattr(calibration, "stage", None) is not None
+        # The installation's osc mappings (SPEC §12) go to every osc view, events or not.
+        self._mapped = any(callable(getattr(v, "osc_names", None)) and v.osc_names() for v in getattr(self.show, "views", None) or [])
+        if self._mapped:
+            self.accepts_sound = True
         performance = self.show.performance if self.show is not None else None
         if self.options.events and performance is not None:
             # Sections and triggers are the performance's events, not sound: subscribe to them.
@@ -153,7 +167,7 @@ class OscView(View):
             self._send(encoder.encode(frame))
 
     def _play(self, event: SoundEvent) -> None:
-        if self.options.events:
+        if self.options.events or (self._mapped and isinstance(event, MappedControl) and event.kind == "osc"):
             data = sound_message(event)
             if data is not None:
                 self._send([data])
