@@ -45,21 +45,6 @@ EXCEPTIONS: dict[tuple[str, str], str] = {
     "its caller (a command) to look pieces up by name, and never imports it",
 }
 
-# Being removed by the split of the performance (issue 16, "the performance in parts", the
-# piece package's own work): its cycles and its use of the simulator. The checks below are
-# strict xfails, so that they fail, and are to be unmarked, once that work is merged.
-# Being removed by the re-layout of the core (issue 16, the core's part): kuatro.fusion.core
-# imports kuatro.server.trust (the server is above the core), and kuatro.support.config imports
-# kuatro.fusion.smoothing (the helpers are below the core).
-CORE_LAYOUT = (
-    "kuatro.fusion <-> kuatro.server (fusion.core imports server.trust) and kuatro.support -> kuatro.fusion "
-    "(support.config imports fusion.smoothing) are removed by the re-layout of the core (issue 16, the core's part)"
-)
-CORE_LAYOUT_EDGES = (
-    ("kuatro.fusion.core", "kuatro.server.trust"),
-    ("kuatro.support.config", "kuatro.fusion.smoothing"),
-)
-
 
 def _within(name: str, prefixes: tuple[str, ...]) -> bool:
     return any(name == p or name.startswith(p + ".") for p in prefixes)
@@ -312,19 +297,8 @@ def test_no_import_cycles_in_the_piece_package() -> None:
     assert not found, f"import cycles in kuatro.piece: {found}"
 
 
-@pytest.mark.xfail(strict=True, reason=CORE_LAYOUT)
 def test_no_cycles_among_packages() -> None:
     found = [sorted(c) for c in cycles(package_graph(graph(module_level_only=False)))]
-    assert not found, f"packages that import each other: {found}"
-
-
-def test_no_cycles_among_packages_but_the_one_the_core_layout_removes() -> None:
-    """Until the core's re-layout lands (``CORE_LAYOUT``), the packages make no cycle without its
-    two imports: none is added meanwhile."""
-    edges = graph(module_level_only=False)
-    for importer, imported in CORE_LAYOUT_EDGES:
-        edges[importer].discard(imported)
-    found = [sorted(c) for c in cycles(package_graph(edges))]
     assert not found, f"packages that import each other: {found}"
 
 

@@ -14,7 +14,7 @@ from kuatro.calibration.file import CalibrationSet
 from kuatro.errors import ConfigError, KuatroError
 from kuatro.fusion.core import FusionCore
 from kuatro.registry import Plugins
-from kuatro.support.config import PluginSpec
+from kuatro.server.installation import PluginSpec
 from kuatro.support.validate import destination, host_port
 from kuatro.view import View
 from kuatro.wire.address import Address

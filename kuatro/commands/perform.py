@@ -41,10 +41,10 @@ from kuatro.piece.score import Piece
 from kuatro.piece.timeline import TimelineRecorder, draw_timeline
 from kuatro.registry import Plugins
 from kuatro.sensor import Sensor
+from kuatro.server.installation import Installation, load_installation
 from kuatro.server.pipeline import Pipeline
 from kuatro.server.server import FusionServer
 from kuatro.sound import released
-from kuatro.support.config import Installation, load_installation
 from kuatro.support.validate import destination, host_port, installation_key, output_file, require_module, seed
 from kuatro.view import View
 from kuatro.viewhost import Show

@@ -22,12 +22,13 @@ from kuatro.commands.hosting import (
 )
 from kuatro.errors import ConfigError
 from kuatro.registry import Plugins
+from kuatro.server.installation import Installation, load_installation
 from kuatro.server.pipeline import Pipeline
 from kuatro.server.server import FusionServer
-from kuatro.server.trust import DEFAULT_MAX_BODIES, IdBlocks
-from kuatro.support.config import Installation, load_installation
+from kuatro.server.trust import IdBlocks
 from kuatro.support.validate import destination, host_port, installation_key, positive_arg
 from kuatro.viewhost import Show, ViewHost
+from kuatro.wire.peers import DEFAULT_MAX_BODIES
 
 log = logging.getLogger("kuatro.server.server")
 

@@ -30,8 +30,8 @@ from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, 
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
-from kuatro.server.trust import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
 from kuatro.skeleton import N_JOINTS
+from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
 from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
 log = logging.getLogger(__name__)

@@ -225,7 +225,7 @@ class MappingSpec:
 
     @classmethod
     def of(cls, entry: Any) -> MappingSpec:
-        """From an installation file's ``MappingEntry`` (``kuatro.support.config``)."""
+        """From an installation file's ``MappingEntry`` (``kuatro.server.installation``)."""
         if isinstance(entry, MappingSpec):
             return entry
         return cls(dict(entry.values), Where(entry.file, entry.line), dict(entry.lines))

@@ -32,9 +32,9 @@ from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
 from kuatro.fusion.core import SkeletonIn
 from kuatro.fusion.tracks import TrackKey
-from kuatro.server.trust import MAX_CLIENT_ID, short
 from kuatro.skeleton import JOINTS
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
+from kuatro.wire.peers import MAX_CLIENT_ID, short
 from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID, check_body_frame, joints_from_values
 
 ADDRESS = encode_string("/jointCoordinates")

@@ -29,7 +29,7 @@ from kuatro.fusion.core import FusionCore
 from kuatro.scene import SceneFrame
 from kuatro.server.intake import Datagrams, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
-from kuatro.server.trust import IDLE_S, Gate, host_of, ip_of, is_loopback
+from kuatro.server.trust import Gate, ip_of, is_loopback
 from kuatro.skeleton import JOINTS, body_centre
 from kuatro.viewhost import ViewHost
 from kuatro.wire.address import Address
@@ -42,6 +42,7 @@ from kuatro.wire.osc import (
     encode_message,
     pack_bundles,
 )
+from kuatro.wire.peers import IDLE_S, host_of
 from kuatro.wire.protocol import ViewRegistration
 from kuatro.wire.scene import SceneEncoder
 

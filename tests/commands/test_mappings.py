@@ -15,7 +15,7 @@ from kuatro.cli import main
 from kuatro.errors import ConfigError
 from kuatro.piece.mappings import MappedControl, MappingView
 from kuatro.plugins.views.midi import MidiView, jack_running
-from kuatro.support.config import load_installation
+from kuatro.server.installation import load_installation
 from kuatro.testing.frames import FrameBuilder
 from kuatro.wire.osc import decode_message
 

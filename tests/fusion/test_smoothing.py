@@ -15,7 +15,7 @@ from bodies import STANDING, joints
 from kuatro.errors import ConfigError
 from kuatro.fusion.core import FusionCore
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
-from kuatro.support.config import load_installation
+from kuatro.server.installation import load_installation
 
 DT = 1 / 30
 

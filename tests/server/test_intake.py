@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 from kuatro.errors import BadInput
 from kuatro.server.intake import JointIntake
-from kuatro.server.trust import MAX_CLIENT_ID
 from kuatro.skeleton import JOINTS
 from kuatro.wire.osc import JointMessageDecoder, decode_message, encode_message
+from kuatro.wire.peers import MAX_CLIENT_ID
 from kuatro.wire.protocol import joints_from_values, parse_client_message
 
 

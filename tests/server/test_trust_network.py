@@ -24,8 +24,9 @@ from conftest import UdpPeer, free_udp_port, start_oscdump
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import MAX_CLIENTS, FusionCore
 from kuatro.server.server import MAX_VIEWS, FusionServer
-from kuatro.server.trust import IdBlocks, host_of
+from kuatro.server.trust import IdBlocks
 from kuatro.wire.osc import encode_bundle, encode_message
+from kuatro.wire.peers import host_of
 
 KEY = "open-sesame"
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from kuatro.calibration.file import load_calibration
 from kuatro.errors import CalibrationError, ConfigError
-from kuatro.support.config import load_installation
+from kuatro.server.installation import load_installation
 from kuatro.support.yamlfile import MAX_YAML_BYTES, load_yaml
 
 

@@ -29,8 +29,8 @@ from kuatro.plugins.views.osc.presets import OSCELETON_JOINTS, OSCELETON_UNMAPPE
 from kuatro.plugins.views.osc.table import INT, Arg, Message, MessageTable
 from kuatro.plugins.views.osc.templates import VALUE_TAGS, TemplateError, parse_template
 from kuatro.scene import SceneFrame
+from kuatro.server.installation import load_installation
 from kuatro.skeleton import JOINT_INDEX, JOINTS, HandState
-from kuatro.support.config import load_installation
 
 GOLDEN = Path(__file__).parent / "golden"
 PRESETS = ("wekinator", "touchdesigner", "kinectv2-osc", "osceleton")

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from kuatro.errors import ConfigError
-from kuatro.support.config import load_installation
+from kuatro.server.installation import load_installation
 
 
 def write(tmp_path: Path, text: str) -> Path:
