@@ -172,6 +172,15 @@ class CoreFace(Protocol):
     def set_calibration(self, calibration: CalibrationSet) -> None:
         """Use ``calibration`` from the next step on (a control: the monitor's Accept)."""
 
+    @property
+    def recalibration_proposals(self) -> Mapping[str, Any]:
+        """The re-calibrations that live re-calibration proposes, by sensor (``recalibrate:
+        propose``): each with ``matrix``, ``before_rms_m`` and ``after_rms_m``."""
+
+    def accept_recalibration(self, client_id: str) -> None:
+        """Apply the re-calibration proposed for ``client_id`` (a control: the monitor's
+        Accept); ``KeyError`` when none is."""
+
 
 # ---------------------------------------------------------------------- the server
 

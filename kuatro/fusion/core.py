@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -66,6 +66,11 @@ class DriftMonitorLike(Protocol):
     def weight(self, client_id: str) -> float: ...
 
     def poll(self, t: float) -> list[Any]: ...
+
+    @property
+    def proposals(self) -> Mapping[str, Any]: ...
+
+    def accept(self, client_id: str) -> Any: ...
 
 
 @dataclass
@@ -236,6 +241,21 @@ class FusionCore:
             self.monitor, self._stashed_monitor = monitor, None
         elif not on and self.monitor is not None:
             self._stashed_monitor, self.monitor = self.monitor, None
+
+    @property
+    def recalibration_proposals(self) -> Mapping[str, Any]:
+        """The re-calibrations live re-calibration proposes (``recalibrate: propose``), by
+        sensor: each a ``Recalibration`` (new matrix, residuals before and after); empty when
+        it is off or applies its refits itself."""
+        return self.monitor.proposals if self.monitor is not None else {}
+
+    def accept_recalibration(self, client_id: str) -> None:
+        """Apply the re-calibration proposed for ``client_id``: saved (the previous file kept
+        beside it) and used from the next step, announced as any re-calibration is. Raises
+        ``KeyError`` when none is proposed."""
+        if self.monitor is None:
+            raise KeyError(client_id)
+        self.monitor.accept(client_id)
 
     # ------------------------------------------------------------------ input
 

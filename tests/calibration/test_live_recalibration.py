@@ -160,3 +160,33 @@ def test_a_refit_from_far_fewer_pairs_than_the_calibration_is_refused(tmp_path, 
     assert changes == [] and monitor.pairs_needed("sim2") == 20_000
     refused = [r.getMessage() for r in caplog.records if "at least 20000 needed" in r.getMessage()]
     assert refused and refused[0].startswith("sensor sim2: refit rejected:")
+
+
+@pytest.mark.slow
+def test_the_monitor_lists_a_proposal_and_its_accept_applies_it(tmp_path):
+    """The monitor page's side of ``recalibrate: propose``: the proposal is in the page's state,
+    and ``POST /api/recalibration/accept`` (the loop's request) applies and saves it."""
+    from concurrent.futures import Future
+
+    from kuatro.plugins.views.monitor import MonitorView
+    from kuatro.plugins.views.monitor.http import Request
+    from kuatro.view import Show
+
+    bump = yaw_matrix(7.0, (0.15, 0.0, 0.1))
+    scene, calibration, path, changes, monitor, pipeline = monitored(
+        tmp_path, 3, bump, BUMP_AT, mode="propose", now=lambda: NOON
+    )
+    for _ in pipeline.frames(26.0):
+        pass
+    core = pipeline.core
+    view = MonitorView()
+    view.show = Show(core=core, calibration_path=str(path))
+    state = view._calibration_state()["recalibrations"]
+    assert list(state) == ["sim2"] and state["sim2"]["after_rms_m"] < state["sim2"]["before_rms_m"] / 2
+    status, answer = view._handle(Request("accept-recalibration", {"sensor": "sim2"}, Future()))
+    assert status == 200 and answer["accepted"] == "sim2" and answer["calibration"]["recalibrations"] == {}
+    assert (tmp_path / "room.2026-12-24T12-00-00.yaml").exists()
+    status, answer = view._handle(Request("accept-recalibration", {"sensor": "sim2"}, Future()))
+    assert status == 409 and "no re-calibration is proposed for 'sim2'" in answer["error"]
+    pipeline.core.step(26.1)  # the core hears of it at its next step, as of any re-calibration
+    assert [c.client_id for c in changes] == ["sim2"]

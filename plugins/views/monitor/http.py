@@ -4,7 +4,8 @@
 - ``GET /api/state``: the newest snapshot (SPEC.md §8). ``GET /events``: Server-Sent Events, one
   ``data:`` line per new snapshot; a slow reader skips snapshots instead of queueing them.
 - ``POST /api/calibrate {"seconds": N}``, ``POST /api/calibration/save``,
-  ``POST /api/calibration/discard``, ``POST /api/recalibration {"enabled": BOOL}``: requests for
+  ``POST /api/calibration/discard``, ``POST /api/recalibration {"enabled": BOOL}``,
+  ``POST /api/recalibration/accept {"sensor": ID}`` (a proposed re-calibration): requests for
   the loop (the fusion core is not thread-safe), answered when the loop has done them.
 
 Every request is checked (size, JSON types, ranges) and bad ones get a 4xx JSON error; with a
@@ -184,6 +185,12 @@ def check_recalibration(body: Any) -> dict[str, Any]:
     if not isinstance(body, dict) or set(body) != {"enabled"} or not isinstance(body["enabled"], bool):
         raise HttpError(400, 'expected {"enabled": true} or {"enabled": false}')
     return {"enabled": body["enabled"]}
+
+
+def check_accept(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) != {"sensor"} or not isinstance(body["sensor"], str):
+        raise HttpError(400, 'expected {"sensor": "ID"}')
+    return {"sensor": body["sensor"]}
 
 
 class MonitorHttpServer(ThreadingHTTPServer):
@@ -373,7 +380,8 @@ class MonitorHandler(BaseHTTPRequestHandler):
         if check is None:
             raise HttpError(405 if path in ("/", "/api/state", "/events") else 404, f"no such endpoint {path[:100]}")
         payload = check(self._body(), self.server.max_seconds)
-        future = self.server.hub.ask(path.rsplit("/", 1)[-1] if path != "/api/calibration/save" else "save", payload)
+        kinds = {"/api/calibration/save": "save", "/api/recalibration/accept": "accept-recalibration"}
+        future = self.server.hub.ask(kinds.get(path, path.rsplit("/", 1)[-1]), payload)
         wait = CALIBRATE_WAIT_S if path == "/api/calibrate" else LOOP_WAIT_S
         try:
             status, body = future.result(timeout=wait)
@@ -392,6 +400,7 @@ POSTS: dict[str, Callable[[Any, float], dict[str, Any]]] = {
     "/api/calibration/save": lambda body, _: check_empty(body),
     "/api/calibration/discard": lambda body, _: check_empty(body),
     "/api/recalibration": lambda body, _: check_recalibration(body),
+    "/api/recalibration/accept": lambda body, _: check_accept(body),
 }
 
 

@@ -243,6 +243,16 @@ class MonitorView(View):
             return 200, {"discarded": True}
         if request.kind == "recalibration":
             return 200, {"live_recalibration": self._set_live(core, request.payload["enabled"])}
+        if request.kind == "accept-recalibration":
+            sensor = request.payload["sensor"]
+            try:
+                core.accept_recalibration(sensor)
+            except KeyError:
+                return 409, {"error": f"no re-calibration is proposed for {sensor!r}"}
+            except OSError as e:
+                return 500, {"error": f"cannot write the calibration: {e.strerror or e}"}
+            log.info("monitor: the proposed re-calibration of %s accepted", sensor)
+            return 200, {"accepted": sensor, "calibration": self._calibration_state()}
         return 404, {"error": f"unknown request {request.kind}"}
 
     def _job_answer(self, job: CalibrationJob) -> tuple[int, dict[str, Any]]:
@@ -277,6 +287,10 @@ class MonitorView(View):
             "sensors": sensors,
             "method": self.options.method,
             "live_recalibration": core is not None and core.live_recalibration,
+            "recalibrations": {} if core is None else {
+                cid: {"before_rms_m": round(float(r.before_rms_m), 6), "after_rms_m": round(float(r.after_rms_m), 6)}
+                for cid, r in core.recalibration_proposals.items()
+            },
             "history_s": self.options.history_s,
             "job": None if self.job is None else self.job.to_json(),
             "proposal": None if self.proposal is None else self.proposal.to_json(),

@@ -111,6 +111,18 @@ function renderCalibration(s) {
   const live = document.getElementById("live-recal");
   if (document.activeElement !== live && !busy) live.checked = c.live_recalibration;
   document.getElementById("calibrate-seconds").max = c.history_s;
+  // A sensor that moved: live re-calibration proposes a refit (recalibrate: propose), to accept.
+  const recals = document.getElementById("recalibrations");
+  recals.replaceChildren();
+  for (const [id, r] of Object.entries(c.recalibrations || {})) {
+    const item = el("li", `sensor ${id} moved: a re-calibration is proposed, residual ` +
+                          `${fmt(r.before_rms_m * 100, 1, " cm")} → ${fmt(r.after_rms_m * 100, 1, " cm")} `);
+    const accept = el("button", "Accept");
+    accept.dataset.sensor = id;
+    accept.addEventListener("click", e => control(e.target, "api/recalibration/accept", {sensor: id}));
+    item.appendChild(accept);
+    recals.appendChild(item);
+  }
   const status = document.getElementById("cal-status");
   const job = c.job;
   if (job && job.state === "running") status.textContent = `calibrating from the last ${job.seconds} s…`;
