@@ -27,11 +27,32 @@ import threading
 
 NTP_UNIX_OFFSET_S = 2_208_988_800
 JOINTS = (
-    "SpineBase", "SpineMid", "Neck", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
-    "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft", "AnkleLeft",
-    "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight", "SpineShoulder", "HandTipLeft",
-    "ThumbLeft", "HandTipRight", "ThumbRight",
-)  # fmt: skip
+    "SpineBase",
+    "SpineMid",
+    "Neck",
+    "Head",
+    "ShoulderLeft",
+    "ElbowLeft",
+    "WristLeft",
+    "HandLeft",
+    "ShoulderRight",
+    "ElbowRight",
+    "WristRight",
+    "HandRight",
+    "HipLeft",
+    "KneeLeft",
+    "AnkleLeft",
+    "FootLeft",
+    "HipRight",
+    "KneeRight",
+    "AnkleRight",
+    "FootRight",
+    "SpineShoulder",
+    "HandTipLeft",
+    "ThumbLeft",
+    "HandTipRight",
+    "ThumbRight",
+)
 
 
 # ------------------------------------------------------------------ OSC bytes
@@ -196,8 +217,12 @@ def timed_server_class() -> type:
         def __init__(self, *args: object, **kwargs: object) -> None:
             super().__init__(*args, **kwargs)  # type: ignore[arg-type]
             self.phases: dict[str, list[float]] = {
-                "input → core": [], "(earlier, waiting)": [], "fusion step": [], "encode + send": [], "last read → sent": [],
-            }  # fmt: skip
+                "input → core": [],
+                "(earlier, waiting)": [],
+                "fusion step": [],
+                "encode + send": [],
+                "last read → sent": [],
+            }
             self._input_s = self._early_s = self._send_s = 0.0
             self._read_at = self._stepped_at = 0.0
 
@@ -264,7 +289,11 @@ class KuatroTarget:
         finally:
             server.close()
         stats = server.core.stats
-        out: dict[str, object] = {"messages": stats.messages, "bad": sum(stats.bad.values()), "frames_out": stats.frames_out}
+        out: dict[str, object] = {
+            "messages": stats.messages,
+            "bad": sum(stats.bad.values()),
+            "frames_out": stats.frames_out,
+        }
         if self.phases:
             out["phases"] = {k: v[15:] for k, v in server.phases.items()}  # past the warm-up
         return out

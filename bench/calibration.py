@@ -53,9 +53,13 @@ def synthetic_scene(seconds: float, seed: int) -> tuple[Observations, dict[str, 
     """Three sensors at 3 m around two dancers walking loops; 1.5 cm noise, 3 % outliers."""
     rng = np.random.default_rng(seed)
     times = np.arange(0, seconds, 1 / 30)
-    poses = {f"k{i + 1}": to_matrix(rotation_y(np.radians(180 + 120 * i + rng.uniform(-10, 10))),
-                                    rotation_y(np.radians(120 * i)) @ np.array([0.0, 0.9 + 0.1 * i, 3.0]))
-             for i in range(3)}  # fmt: skip
+    poses = {
+        f"k{i + 1}": to_matrix(
+            rotation_y(np.radians(180 + 120 * i + rng.uniform(-10, 10))),
+            rotation_y(np.radians(120 * i)) @ np.array([0.0, 0.9 + 0.1 * i, 3.0]),
+        )
+        for i in range(3)
+    }
     body = rng.normal(0, 0.25, (N_JOINTS, 3)) + [0, 1.0, 0]
     dancers = []
     for k, (cx, cz) in enumerate([(-0.7, 0.0), (0.8, 0.3)]):
@@ -136,22 +140,39 @@ def main(argv: list[str] | None = None) -> int:
         dt = time.perf_counter() - t0
         rot, trans = transform_error(matrix, truth)
         res = make_result(matrix, name, pairs)
-        rows.append({"method": name, "time_s": dt, "rot_deg": rot, "trans_cm": trans * 100, "rms_cm": res.rms_m * 100,
-                     "median_cm": res.extra["median_tracked_m"] * 100})  # fmt: skip
+        rows.append(
+            {
+                "method": name,
+                "time_s": dt,
+                "rot_deg": rot,
+                "trans_cm": trans * 100,
+                "rms_cm": res.rms_m * 100,
+                "median_cm": res.extra["median_tracked_m"] * 100,
+            }
+        )
     naive = next((r["time_s"] for r in rows if r["method"] == "ga 3d naive"), None)
-    print(f"scene: {scene}, {args.seconds:.0f} s, sensors {', '.join(sensors)}; pair {source} → {target}: "
-          f"{len(pairs)} joint pairs from {pairing.bodies} skeleton pairs")  # fmt: skip
-    print(f"| {'method':<20} | {'time s':>8} | {'rot err °':>9} | {'trans err cm':>12} | {'RMS cm':>7} | {'median cm':>9} | {'time / naive GA':>15} |")
+    print(
+        f"scene: {scene}, {args.seconds:.0f} s, sensors {', '.join(sensors)}; pair {source} → {target}: "
+        f"{len(pairs)} joint pairs from {pairing.bodies} skeleton pairs"
+    )
+    print(
+        f"| {'method':<20} | {'time s':>8} | {'rot err °':>9} | {'trans err cm':>12} | {'RMS cm':>7} | "
+        f"{'median cm':>9} | {'time / naive GA':>15} |"
+    )
     print(f"|{'-' * 22}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 9}|{'-' * 11}|{'-' * 17}|")
     for r in rows:
         ratio = "—" if naive is None else f"{r['time_s'] / naive:.4f}"
-        print(f"| {r['method']:<20} | {r['time_s']:>8.3f} | {r['rot_deg']:>9.3f} | {r['trans_cm']:>12.2f} | "
-              f"{r['rms_cm']:>7.2f} | {r['median_cm']:>9.2f} | {ratio:>15} |")  # fmt: skip
+        print(
+            f"| {r['method']:<20} | {r['time_s']:>8.3f} | {r['rot_deg']:>9.3f} | {r['trans_cm']:>12.2f} | "
+            f"{r['rms_cm']:>7.2f} | {r['median_cm']:>9.2f} | {ratio:>15} |"
+        )
     kabsch = next(r["time_s"] for r in rows if r["method"] == "kabsch (auto)")
     ga = next(r["time_s"] for r in rows if r["method"] == "ga 3d (moments)")
     if naive is not None:
-        print(f"kabsch / naive GA = {kabsch / naive:.4f};  GA (moments) / naive GA = {ga / naive:.4f} "
-              f"({naive / ga:.0f}× faster)")  # fmt: skip
+        print(
+            f"kabsch / naive GA = {kabsch / naive:.4f};  GA (moments) / naive GA = {ga / naive:.4f} "
+            f"({naive / ga:.0f}× faster)"
+        )
     if scene == "sim":
         pairing_included(args.seed)
     return 0
@@ -194,11 +215,15 @@ def pairing_included(seed: int, seconds: float = 30.0, repeats: int = 3) -> None
     rot, trans = transform_error(result.matrix, truth)
     total = min(a + b for a, b in zip(pair_s, fit_s))
     base = min(base_s)
-    print(f"\nkabsch (auto) with pairing, {seconds:.0f} s × 2 sensors, {len(pairing.pairs)} joint pairs: "
-          f"{total * 1000:.0f} ms CPU (pairing {min(pair_s) * 1000:.0f} ms, fit {min(fit_s) * 1000:.0f} ms); "
-          f"error {rot:.3f}°, {trans * 100:.2f} cm; model {result.extra.get('model')}")  # fmt: skip
-    print(f"baseline: one weighted Kabsch over the same pairs {base * 1000:.2f} ms; "
-          f"kabsch with pairing / baseline = {total / base:.0f}")  # fmt: skip
+    print(
+        f"\nkabsch (auto) with pairing, {seconds:.0f} s × 2 sensors, {len(pairing.pairs)} joint pairs: "
+        f"{total * 1000:.0f} ms CPU (pairing {min(pair_s) * 1000:.0f} ms, fit {min(fit_s) * 1000:.0f} ms); "
+        f"error {rot:.3f}°, {trans * 100:.2f} cm; model {result.extra.get('model')}"
+    )
+    print(
+        f"baseline: one weighted Kabsch over the same pairs {base * 1000:.2f} ms; "
+        f"kabsch with pairing / baseline = {total / base:.0f}"
+    )
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from kuatro.piece.api import (
     position,
     quantity_of_motion,
     speed,
-)  # fmt: skip
+)
 from kuatro.piece.gestures import MotionTracker
 from kuatro.scene import SceneFrame
 from kuatro.sim.scene import SimScene
@@ -42,10 +42,16 @@ def frames(n_people: int) -> list[SceneFrame]:
     truth = scene.truth_many(np.arange(FRAMES) / 30)
     ids = np.arange(n_people)
     return [
-        SceneFrame(t=k / 30, user_ids=ids, positions=truth[k], confidence=np.ones((n_people, 25)),
-                   hands=np.ones((n_people, 2), dtype=np.int8), new_users=tuple(ids) if k == 0 else ())
+        SceneFrame(
+            t=k / 30,
+            user_ids=ids,
+            positions=truth[k],
+            confidence=np.ones((n_people, 25)),
+            hands=np.ones((n_people, 2), dtype=np.int8),
+            new_users=tuple(ids) if k == 0 else (),
+        )
         for k in range(FRAMES)
-    ]  # fmt: skip
+    ]
 
 
 def timed(step, motions) -> float:  # type: ignore[no-untyped-def]
@@ -60,22 +66,29 @@ def main() -> None:
         tracker = MotionTracker()
         motions = [tracker.update(f) for f in frames(n)]
         gestures = [
-            above("HandLeft", "Head", by=0.08), above("FootRight", 0.35),
+            above("HandLeft", "Head", by=0.08),
+            above("FootRight", 0.35),
             all_of(above("HandLeft", "Head"), above("HandRight", "Head")),
-        ]  # fmt: skip
+        ]
         k = min(1, n - 1)
         controls = [
             control(cc=74, source=distance(person(0), person(k)), range=(0.5, 3.0)),
             control(bend=2, source=height("HandRight", who=k), range=(0.9, 2.1)),
-            control(cc=1, source=position("SpineBase", "x")), control(cc=2, source=speed("HandLeft")),
-            control(cc=3, source=quantity_of_motion()), control(cc=4, source=contraction()),
-            control(cc=5, source=hand_closure("left")), control(osc="reach", source=distance(joint("HandLeft"), joint("HandRight"))),
-        ]  # fmt: skip
+            control(cc=1, source=position("SpineBase", "x")),
+            control(cc=2, source=speed("HandLeft")),
+            control(cc=3, source=quantity_of_motion()),
+            control(cc=4, source=contraction()),
+            control(cc=5, source=hand_closure("left")),
+            control(osc="reach", source=distance(joint("HandLeft"), joint("HandRight"))),
+        ]
         follows = [follow(quantity_of_motion(), to=(0.5, 1.3))]
         g_us = timed(lambda m, gs=gestures: [g.fires(m) for g in gs], motions)
         c_us = timed(lambda m, cs=controls, fs=follows: [c.step(m) for c in cs] + [f.update(m) for f in fs], motions)
         per = (c_us / (len(controls) + len(follows))) / (g_us / len(gestures))
-        print(f"{n} people: 3 gestures {g_us:6.1f} µs/frame, 8 mappings + 1 follow {c_us:6.1f} µs/frame; one mapping / one gesture = {per:.2f}")
+        print(
+            f"{n} people: 3 gestures {g_us:6.1f} µs/frame, 8 mappings + 1 follow {c_us:6.1f} µs/frame; one mapping / "
+            f"one gesture = {per:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -88,10 +88,19 @@ def main() -> None:
     new = min(arrays(scene, frames) for _ in range(args.repeat))
     step_s, n_steps = steps(scene, frames)
     per = 1e6 / skeletons
-    print(f"{args.sensors} sensors, {args.dancers} dancers, {args.seconds:g} s: {len(frames)} frames, {skeletons} skeletons")
+    print(
+        f"{args.sensors} sensors, {args.dancers} dancers, {args.seconds:g} s: {len(frames)} frames, {skeletons} "
+        "skeletons"
+    )
     print(f"messages (baseline: frame → SPEC §2 messages → receive)  {old * per:8.1f} us/skeleton")
-    print(f"arrays   (deliver)                                         {new * per:8.1f} us/skeleton  ({old / new:.1f}x faster)")
-    print(f"for scale, one fused step (core.step)                            {1e6 * step_s / max(n_steps, 1):8.1f} us/step")
+    print(
+        f"arrays   (deliver)                                         {new * per:8.1f} us/skeleton  ({old / new:.1f}x "
+        "faster)"
+    )
+    print(
+        f"for scale, one fused step (core.step)                            {1e6 * step_s / max(n_steps, 1):8.1f} "
+        "us/step"
+    )
 
 
 if __name__ == "__main__":

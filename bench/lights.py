@@ -98,7 +98,8 @@ def main() -> None:
     duration = steps[-1][0] - steps[0][0]
     fusion = float(np.median(times["fusion step"]))
     print(
-        f"{args.sensors} sensors × {args.dancers} dancers, {len(times['fusion step'])} frames at 30/s, {len(mapper.controls)} mappings, {UNIVERSES} universes × 512"
+        f"{args.sensors} sensors × {args.dancers} dancers, {len(times['fusion step'])} frames at 30/s, "
+        f"{len(mapper.controls)} mappings, {UNIVERSES} universes × 512"
     )
     print(f"| {'part':<18} | {'median µs':>9} | {'p90 µs':>7} | {'÷ fusion step':>13} |")
     print(f"|{'-' * 20}|{'-' * 11}|{'-' * 9}|{'-' * 15}|")

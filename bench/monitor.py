@@ -87,9 +87,17 @@ def open_chromium(url: str) -> object:
 
     options = webdriver.ChromeOptions()
     options.binary_location = "/usr/bin/chromium"
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                f"--user-data-dir={tempfile.mkdtemp(prefix='kuatro-bench-')}"):  # fmt: skip
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tempfile.mkdtemp(prefix='kuatro-bench-')}",
+    ):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=options)
     driver.get(url)
@@ -101,8 +109,10 @@ def summary(name: str, times: list[float], base: list[float]) -> str:
     ordinary frame."""
     median, mean = statistics.median(times), statistics.fmean(times)
     p99 = sorted(times)[int(0.99 * (len(times) - 1))]
-    return (f"{name:<20} mean {mean * 1e3:6.3f} ms (x{mean / statistics.fmean(base):4.2f})  "
-            f"median {median * 1e3:6.3f} ms (x{median / statistics.median(base):4.2f})  p99 {p99 * 1e3:6.3f} ms")  # fmt: skip
+    return (
+        f"{name:<20} mean {mean * 1e3:6.3f} ms (x{mean / statistics.fmean(base):4.2f})  "
+        f"median {median * 1e3:6.3f} ms (x{median / statistics.median(base):4.2f})  p99 {p99 * 1e3:6.3f} ms"
+    )
 
 
 def main() -> None:
@@ -136,8 +146,10 @@ def main() -> None:
             loops[1].run(2.0, hosts[1])
             results[phases[1]] += loops[1].run(args.seconds, hosts[1])
             stop = threading.Event()
-            threads = [threading.Thread(target=reader, args=(address, stop, delivered), daemon=True)
-                       for _ in range(args.readers)]  # fmt: skip
+            threads = [
+                threading.Thread(target=reader, args=(address, stop, delivered), daemon=True)
+                for _ in range(args.readers)
+            ]
             for th in threads:
                 th.start()
             if args.chromium:
@@ -154,16 +166,22 @@ def main() -> None:
         for h in hosts[1:]:
             h.close()
     base = results[phases[0]]
-    print(f"fusion loop at {STEP_HZ:g} Hz, 3 simulated sensors, 2 dancers; {args.rounds} rounds of {args.seconds:g} s "
-          f"per phase; page = {args.readers} event stream(s){' + headless Chromium' if args.chromium else ''}")  # fmt: skip
+    print(
+        f"fusion loop at {STEP_HZ:g} Hz, 3 simulated sensors, 2 dancers; {args.rounds} rounds of {args.seconds:g} s "
+        f"per phase; page = {args.readers} event stream(s){' + headless Chromium' if args.chromium else ''}"
+    )
     for p in phases:
         print(summary(p, results[p], base))
     own = loops[1].view_time + loops[2].view_time
     share = statistics.fmean(own) if own else 0.0
-    print(f"the monitor's own work: mean {share * 1e3:.3f} ms a step "
-          f"({share / statistics.fmean(base):.2f} of a step without it)")
-    print(f"snapshots published {monitors[1].published} + {monitors[2].published}, delivered to readers {delivered[0]}; "
-          f"ratios against 'without monitor' in the same run")
+    print(
+        f"the monitor's own work: mean {share * 1e3:.3f} ms a step "
+        f"({share / statistics.fmean(base):.2f} of a step without it)"
+    )
+    print(
+        f"snapshots published {monitors[1].published} + {monitors[2].published}, delivered to readers {delivered[0]}; "
+        f"ratios against 'without monitor' in the same run"
+    )
 
 
 if __name__ == "__main__":

@@ -34,11 +34,17 @@ def frames(n: int, people: int = 6) -> list[SceneFrame]:
     out = []
     for k in range(n):
         pos = base + 0.01 * k
-        out.append(SceneFrame(
-            t=k / 30, user_ids=np.arange(people), positions=pos, confidence=np.ones((people, 25)),
-            hands=np.zeros((people, 2), dtype=np.int8),
-            new_users=tuple(range(people)) if k == 0 else (), new_user_centres=((0.0, 0.0, 0.0),) * people if k == 0 else (),
-        ))  # fmt: skip
+        out.append(
+            SceneFrame(
+                t=k / 30,
+                user_ids=np.arange(people),
+                positions=pos,
+                confidence=np.ones((people, 25)),
+                hands=np.zeros((people, 2), dtype=np.int8),
+                new_users=tuple(range(people)) if k == 0 else (),
+                new_user_centres=((0.0, 0.0, 0.0),) * people if k == 0 else (),
+            )
+        )
     return out
 
 
@@ -84,8 +90,10 @@ def main() -> None:
         # python-osc's figure includes decoding Kuatro's bytes first; it is an upper bound of
         # what building them one by one costs, so only its order of magnitude matters.
         p, _ = timed(python_osc_like(preset), frames(min(args.frames, 60)))
-        print(f"{preset:14s} {s * 1e6:7.0f} µs/frame  {n:4d} datagrams  {s / base_s:5.2f}× the §2 encoder  "
-              f"(one by one via python-osc: {p / s:5.1f}× slower)")
+        print(
+            f"{preset:14s} {s * 1e6:7.0f} µs/frame  {n:4d} datagrams  {s / base_s:5.2f}× the §2 encoder  "
+            f"(one by one via python-osc: {p / s:5.1f}× slower)"
+        )
 
 
 if __name__ == "__main__":

@@ -149,7 +149,11 @@ def measure(seconds: float, frame_hz: float) -> tuple[np.ndarray, np.ndarray]:
     piece = Piece(
         title="latency",
         phrases={"note": phrase("C4/4")},
-        sections=[Section("only", when(above("HandLeft", "Head", hysteresis=0.1, refractory_s=0.0), play("note", quantise=None)))],
+        sections=[
+            Section(
+                "only", when(above("HandLeft", "Head", hysteresis=0.1, refractory_s=0.0), play("note", quantise=None))
+            )
+        ],
     )
     midi = MidiView(output=port)
     perf = Performance(piece, views=[midi], strict=True)
@@ -204,7 +208,8 @@ def time_liminal() -> None:
         reason = perf.run(pipeline.frames(), clock)
         wall = time.perf_counter() - t0
     print(
-        f"liminal --fast --seed 1 ({SIM_RADIUS_M:g} m stage, {len(scene.poses)} simulated sensors): {perf.status.t:.1f} s of"
+        f"liminal --fast --seed 1 ({SIM_RADIUS_M:g} m stage, {len(scene.poses)} simulated sensors): "
+        f"{perf.status.t:.1f} s of"
         f" performance in {wall:.1f} s wall = {perf.status.t / wall:.1f}× real time (ended: {reason});"
         f" the performance's own share {spent[0] / wall:.1%} of the wall time"
     )
@@ -229,7 +234,10 @@ def main() -> None:
             f" = {p50 / period:.2f} / {p99 / period:.2f} frame periods ({period:.1f} ms);"
             f" the performance's own step p50 {s50:.3f} ms, p99 {s99:.3f} ms"
         )
-        print(f"  p99 above the relay's: {p99 - r99:+.2f} ms ({p99 / max(r99, 1e-6):.1f}× the relay's p99)  (target ≤ 5 ms)")
+        print(
+            f"  p99 above the relay's: {p99 - r99:+.2f} ms ({p99 / max(r99, 1e-6):.1f}× the relay's p99)  (target ≤ 5 "
+            "ms)"
+        )
     if args.liminal:
         time_liminal()
 

@@ -93,14 +93,24 @@ def run(seed: int, mode: str, dancers: int = 1) -> dict[str, float]:
         return frame
 
     core.step = timed_step  # type: ignore[method-assign]
-    errors = [(f.t, fused_error(f, scene.truth(f.t))) for f in Pipeline(core, sensors, PacedClock(0.0)).frames(BUMP_AT + 9)]
+    errors = [
+        (f.t, fused_error(f, scene.truth(f.t))) for f in Pipeline(core, sensors, PacedClock(0.0)).frames(BUMP_AT + 9)
+    ]
     t, e = np.array(errors).T
     before = float(np.nanmedian(e[(t > BUMP_AT - 6) & (t < BUMP_AT)]))
     after = float(np.nanmedian(e[(t > BUMP_AT + 7.5) & (t < BUMP_AT + 8.5)]))
     rot, trans = transform_error(calibration.matrix("sim1"), scene.true_calibration("sim0").matrix("sim1") @ bump)
     s = np.array(steps) * 1000
-    return {"before": before, "after": after, "rot": rot, "trans": trans, "monitor_max_ms": max(per_step) * 1000,
-            "step_p99_ms": float(np.percentile(s, 99)), "step_max_ms": float(s.max()), "step_p50_ms": float(np.median(s))}  # fmt: skip
+    return {
+        "before": before,
+        "after": after,
+        "rot": rot,
+        "trans": trans,
+        "monitor_max_ms": max(per_step) * 1000,
+        "step_p99_ms": float(np.percentile(s, 99)),
+        "step_max_ms": float(s.max()),
+        "step_p50_ms": float(np.median(s)),
+    }
 
 
 def main() -> None:
@@ -109,20 +119,29 @@ def main() -> None:
     ap.add_argument("--dancers", type=int, default=1, help="more dancers: longer windows, bigger refits")
     args = ap.parse_args()
     logging.disable(logging.WARNING)
-    print(f"| {'seed':>4} | {'monitor':>8} | {'before cm':>9} | {'8 s after cm':>12} | {'after / before':>14} | {'matrix off °':>12} "
-          f"| {'cm':>5} | {'worst monitor ms':>16} | {'step p50 ms':>11} | {'step p99 ms':>11} | {'step max ms':>11} |")  # fmt: skip
-    print(f"|{'-' * 6}|{'-' * 10}|{'-' * 11}|{'-' * 14}|{'-' * 16}|{'-' * 14}|{'-' * 7}|{'-' * 18}|{'-' * 13}|{'-' * 13}|{'-' * 13}|")
+    print(
+        f"| {'seed':>4} | {'monitor':>8} | {'before cm':>9} | {'8 s after cm':>12} | {'after / before':>14} | "
+        f"{'matrix off °':>12} "
+        f"| {'cm':>5} | {'worst monitor ms':>16} | {'step p50 ms':>11} | {'step p99 ms':>11} | {'step max ms':>11} |"
+    )
+    print("|" + "|".join("-" * width for width in (6, 10, 11, 14, 16, 14, 7, 18, 13, 13, 13)) + "|")
     ratios: dict[str, list[float]] = {"worst": [], "p99": []}
     for seed in args.seeds:
         rows = {mode: run(seed, mode, args.dancers) for mode in ("blocking", "worker")}
         for mode, r in rows.items():
-            print(f"| {seed:>4} | {mode:>8} | {r['before'] * 100:>9.2f} | {r['after'] * 100:>12.2f} | {r['after'] / r['before']:>14.2f} "
-                  f"| {r['rot']:>12.2f} | {r['trans'] * 100:>5.1f} | {r['monitor_max_ms']:>16.2f} | {r['step_p50_ms']:>11.3f} "
-                  f"| {r['step_p99_ms']:>11.3f} | {r['step_max_ms']:>11.2f} |")  # fmt: skip
+            print(
+                f"| {seed:>4} | {mode:>8} | {r['before'] * 100:>9.2f} | {r['after'] * 100:>12.2f} | "
+                f"{r['after'] / r['before']:>14.2f} "
+                f"| {r['rot']:>12.2f} | {r['trans'] * 100:>5.1f} | {r['monitor_max_ms']:>16.2f} | "
+                f"{r['step_p50_ms']:>11.3f} "
+                f"| {r['step_p99_ms']:>11.3f} | {r['step_max_ms']:>11.2f} |"
+            )
         ratios["worst"].append(rows["worker"]["monitor_max_ms"] / rows["blocking"]["monitor_max_ms"])
         ratios["p99"].append(rows["worker"]["step_p99_ms"] / rows["blocking"]["step_p99_ms"])
-    print(f"worker / blocking: worst time in the monitor per step {', '.join(f'{r:.2f}' for r in ratios['worst'])}; "
-          f"step p99 {', '.join(f'{r:.2f}' for r in ratios['p99'])}")  # fmt: skip
+    print(
+        f"worker / blocking: worst time in the monitor per step {', '.join(f'{r:.2f}' for r in ratios['worst'])}; "
+        f"step p99 {', '.join(f'{r:.2f}' for r in ratios['p99'])}"
+    )
 
 
 if __name__ == "__main__":

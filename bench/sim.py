@@ -48,10 +48,22 @@ def main() -> None:
     all_s = time.perf_counter() - t0
     print(f"scene: {args.sensors} sensors, {args.dancers} dancers, {args.seconds:g} s at 30 fps")
     print(f"baseline numpy add         {baseline:12.0f} /s")
-    print(f"truth(t)                   {truth:12.0f} frames/s  {1e6 / truth:7.0f} us/frame  ({baseline / truth:.0f}x baseline)")
-    print(f"truth_many, {block} at once    {many:12.0f} frames/s  {1e6 / many:7.0f} us/frame  ({baseline / many:.0f}x baseline)")
-    print(f"one sensor's captures      {sensor:12.0f} frames/s  {1e6 / sensor:7.0f} us/frame  ({baseline / sensor:.0f}x baseline)")
-    print(f"all sensors, real time x   {args.seconds / all_s:12.1f}  ({all_s:.2f} s for {args.seconds:g} s of performance)")
+    print(
+        f"truth(t)                   {truth:12.0f} frames/s  {1e6 / truth:7.0f} us/frame  ({baseline / truth:.0f}x "
+        "baseline)"
+    )
+    print(
+        f"truth_many, {block} at once    {many:12.0f} frames/s  {1e6 / many:7.0f} us/frame  ({baseline / many:.0f}x "
+        "baseline)"
+    )
+    print(
+        f"one sensor's captures      {sensor:12.0f} frames/s  {1e6 / sensor:7.0f} us/frame  ({baseline / sensor:.0f}x "
+        "baseline)"
+    )
+    print(
+        f"all sensors, real time x   {args.seconds / all_s:12.1f}  ({all_s:.2f} s for {args.seconds:g} s of "
+        "performance)"
+    )
 
 
 if __name__ == "__main__":

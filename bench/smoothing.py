@@ -31,8 +31,10 @@ LAGS_MS = np.arange(0, 151, 5)
 def run(args: argparse.Namespace) -> dict[str, dict[str, float]]:
     scene = SimScene.around(3, 3.0, 1, args.seed)
     settings = SmoothingSettings(args.min_cutoff, args.beta, args.d_cutoff)
-    cores = {"raw": FusionCore(scene.true_calibration("sim0")),
-             "one euro": FusionCore(scene.true_calibration("sim0"), smoothing=settings)}  # fmt: skip
+    cores = {
+        "raw": FusionCore(scene.true_calibration("sim0")),
+        "one euro": FusionCore(scene.true_calibration("sim0"), smoothing=settings),
+    }
     clock = VirtualClock(0.0)
     merger = TimeMerger([s.captures(clock) for s in scene_sensors(scene)])
     times, out = [], {name: [] for name in cores}
@@ -60,8 +62,12 @@ def run(args: argparse.Namespace) -> dict[str, dict[str, float]]:
         step = np.diff(err, axis=0)
         jitter = np.sqrt(np.nanmean(np.sum(step**2, axis=2)))
         by_lag = [np.nanmean(np.linalg.norm(x - truth_at[lag], axis=2)[fast]) for lag in LAGS_MS]
-        figures[name] = {"jitter_mm": jitter * 1000, "lag_ms": float(LAGS_MS[int(np.nanargmin(by_lag))]),
-                         "median_cm": np.nanmedian(dist) * 100, "p90_cm": np.nanpercentile(dist, 90) * 100}  # fmt: skip
+        figures[name] = {
+            "jitter_mm": jitter * 1000,
+            "lag_ms": float(LAGS_MS[int(np.nanargmin(by_lag))]),
+            "median_cm": np.nanmedian(dist) * 100,
+            "p90_cm": np.nanpercentile(dist, 90) * 100,
+        }
     return figures
 
 
@@ -75,15 +81,24 @@ def main() -> None:
     ap.add_argument("--d-cutoff", type=float, default=defaults.d_cutoff)
     args = ap.parse_args()
     figures = run(args)
-    print(f"3 sensors, 1 dancer, {args.seconds:.0f} s, seed {args.seed}; min_cutoff {args.min_cutoff}, "
-          f"beta {args.beta}, d_cutoff {args.d_cutoff}")  # fmt: skip
-    print(f"| {'output':<8} | {'jitter mm':>9} | {'lag ms (fast joints)':>20} | {'error median cm':>15} | {'p90 cm':>6} |")
+    print(
+        f"3 sensors, 1 dancer, {args.seconds:.0f} s, seed {args.seed}; min_cutoff {args.min_cutoff}, "
+        f"beta {args.beta}, d_cutoff {args.d_cutoff}"
+    )
+    print(
+        f"| {'output':<8} | {'jitter mm':>9} | {'lag ms (fast joints)':>20} | {'error median cm':>15} | {'p90 cm':>6} |"
+    )
     print(f"|{'-' * 10}|{'-' * 11}|{'-' * 22}|{'-' * 17}|{'-' * 8}|")
     for name, f in figures.items():
-        print(f"| {name:<8} | {f['jitter_mm']:>9.2f} | {f['lag_ms']:>20.0f} | {f['median_cm']:>15.2f} | {f['p90_cm']:>6.2f} |")
+        print(
+            f"| {name:<8} | {f['jitter_mm']:>9.2f} | {f['lag_ms']:>20.0f} | {f['median_cm']:>15.2f} | "
+            f"{f['p90_cm']:>6.2f} |"
+        )
     raw, smooth = figures["raw"], figures["one euro"]
-    print(f"jitter one euro / raw = {smooth['jitter_mm'] / raw['jitter_mm']:.2f}; "
-          f"lag one euro − raw = {smooth['lag_ms'] - raw['lag_ms']:.0f} ms")  # fmt: skip
+    print(
+        f"jitter one euro / raw = {smooth['jitter_mm'] / raw['jitter_mm']:.2f}; "
+        f"lag one euro − raw = {smooth['lag_ms'] - raw['lag_ms']:.0f} ms"
+    )
 
 
 if __name__ == "__main__":

@@ -54,8 +54,9 @@ def start_jack() -> subprocess.Popen[bytes] | None:
     os.environ["JACK_DEFAULT_SERVER"] = name
     proc = subprocess.Popen(
         ["jackd", "-n", name, "--no-realtime", "-d", "dummy", "-r", str(RATE), "-p", str(PERIOD)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     for _ in range(50):
         time.sleep(0.2)  # never a busy loop beside jackd
         if jack_running():
@@ -72,8 +73,21 @@ def run_piece(seconds: float, speakers: str | None) -> dict[str, object]:
         tempfile.TemporaryDirectory(prefix="kuatro-bench-") as tmp,
         JackRecorder(ports, seconds + 30, name="kuatro-bench") as rec,
     ):
-        cmd = [sys.executable, "-m", "kuatro", "perform", "liminal", "--sound", "jack", "--duration", f"{seconds:g}",
-               "--seed", "0", "--midi-file", str(Path(tmp) / "bench.mid")] + (["--speakers", speakers] if speakers else [])  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "perform",
+            "liminal",
+            "--sound",
+            "jack",
+            "--duration",
+            f"{seconds:g}",
+            "--seed",
+            "0",
+            "--midi-file",
+            str(Path(tmp) / "bench.mid"),
+        ] + (["--speakers", speakers] if speakers else [])
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if not rec.wait_joined(60):
             proc.kill()
@@ -84,15 +98,21 @@ def run_piece(seconds: float, speakers: str | None) -> dict[str, object]:
             time.sleep(0.5)
             if rec.client is not None:
                 loads.append(float(rec.client.cpu_load()))
-        out, err = proc.stdout.read() if proc.stdout else "", proc.stderr.read() if proc.stderr else ""  # type: ignore[union-attr]
+        out = proc.stdout.read() if proc.stdout else ""  # type: ignore[union-attr]
+        err = proc.stderr.read() if proc.stderr else ""  # type: ignore[union-attr]
         if proc.returncode != 0:
             sys.exit(f"bench/sound.py: perform failed: {err[-800:]}")
         xruns = rec.xruns - xruns0
         audio = rec.audio.copy()
     line = next((x for x in out.splitlines() if x.startswith("Sound:")), "")
-    figures: dict[str, object] = {"sound_line": line, "xruns": xruns, "dsp_median": float(np.median(loads)) / 100 if loads else float("nan"),
-                                  "dsp_p99": float(np.percentile(loads, 99)) / 100 if loads else float("nan"),
-                                  "shares": energy_shares(audio), "peak": float(np.abs(audio).max())}  # fmt: skip
+    figures: dict[str, object] = {
+        "sound_line": line,
+        "xruns": xruns,
+        "dsp_median": float(np.median(loads)) / 100 if loads else float("nan"),
+        "dsp_p99": float(np.percentile(loads, 99)) / 100 if loads else float("nan"),
+        "shares": energy_shares(audio),
+        "peak": float(np.abs(audio).max()),
+    }
     return figures
 
 
@@ -170,7 +190,8 @@ def main() -> int:
         rate, period = probe.samplerate, probe.blocksize
         probe.close()
         print(
-            f"JACK: {rate} Hz, {period}-frame periods ({period / rate * 1000:.2f} ms){'' if jackd is None else ', started by the bench'}"
+            f"JACK: {rate} Hz, {period}-frame periods ({period / rate * 1000:.2f} "
+            f"ms){'' if jackd is None else ', started by the bench'}"
         )
         if (rate, period) != (RATE, PERIOD):
             print(f"  (the figures are for {RATE} Hz / {PERIOD} frames: this server differs)")
@@ -182,9 +203,11 @@ def main() -> int:
         print(f"   kuatro, {args.speakers}: {spatial['sound_line'].removeprefix('Sound: ')}")
         for name, f in (("kuatro " + args.speakers, spatial), ("FluidSynth stereo", stereo)):
             print(
-                f"   {name:20s} JACK DSP load median {f['dsp_median']:.1%}, p99 {f['dsp_p99']:.1%}; xruns {f['xruns']}; peak {f['peak']:.2f}"
+                f"   {name:20s} JACK DSP load median {f['dsp_median']:.1%}, p99 {f['dsp_p99']:.1%}; xruns "
+                f"{f['xruns']}; peak {f['peak']:.2f}"
             )
-        print("   per-speaker shares (live): " + " ".join(f"{s:.1%}" for s in spatial["shares"]))  # type: ignore[union-attr]
+        shares = spatial["shares"]  # type: ignore[index]
+        print("   per-speaker shares (live): " + " ".join(f"{s:.1%}" for s in shares))  # type: ignore[union-attr]
         lat_k = latency(args.speakers)
         lat_f = latency(None)
         budget = period / rate + 0.005
@@ -192,7 +215,8 @@ def main() -> int:
         for name, lat in (("kuatro " + args.speakers, lat_k), ("FluidSynth stereo", lat_f)):
             ms = lat * 1000
             print(
-                f"   {name:20s} median {np.nanmedian(ms):.1f} ms, max {np.nanmax(ms):.1f} ms (new voices {np.nanmedian(ms[: len(ms) // 2]):.1f}, heard before {np.nanmedian(ms[len(ms) // 2 :]):.1f})"
+                f"   {name:20s} median {np.nanmedian(ms):.1f} ms, max {np.nanmax(ms):.1f} ms (new voices "
+                f"{np.nanmedian(ms[: len(ms) // 2]):.1f}, heard before {np.nanmedian(ms[len(ms) // 2 :]):.1f})"
             )
         print(f"   kuatro − FluidSynth, medians: {(np.nanmedian(lat_k) - np.nanmedian(lat_f)) * 1000:+.1f} ms")
     finally:

@@ -81,14 +81,18 @@ def main() -> None:
         speakers = Path(tmp) / "ring.yaml"
         speakers.write_text(yaml.safe_dump(ring(args.speakers, 4.0).to_dict()))
         f50 = np.median(fusion) * 1e3
-        print(f"fusion step ({args.sensors} sensors × {args.people} users, {seen:.1f} people per frame): median {f50:.3f} ms per frame")
+        print(
+            f"fusion step ({args.sensors} sensors × {args.people} users, {seen:.1f} people per frame): median "
+            f"{f50:.3f} ms per frame"
+        )
         for law in ("dbap", "vbap"):
             for output in ("gains", "adm-osc", "iem"):
                 spent = time_view(f"speakers={speakers},law={law},output={output},target={target}", frames)
                 s50, s99 = np.median(spent) * 1e3, np.percentile(spent, 99) * 1e3
                 verdict = "ok" if s50 < 0.2 else "OVER the 0.2 ms target"
                 print(
-                    f"spatial {law:4s} {output:7s} {args.speakers} speakers: median {s50:.3f} ms, p99 {s99:.3f} ms per frame"
+                    f"spatial {law:4s} {output:7s} {args.speakers} speakers: median {s50:.3f} ms, p99 {s99:.3f} ms "
+                    "per frame"
                     f" = {s50 / f50:.2f}× the fusion step ({verdict})"
                 )
     sink.close()

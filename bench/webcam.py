@@ -96,10 +96,12 @@ def bench_video() -> None:
         wait_ms = np.median(timings[:, 1] - timings[:, 0]) * 1000
         live_infer_ms = np.median(timings[:, 2] - timings[:, 1]) * 1000
         own_ms = np.median(np.array(yielded[: len(timings)]) - timings[:, 2]) * 1000
-        print(f"video 640x480 ({len(images)} frames at 30 fps): MediaPipe inference {infer_ms:.1f} ms/frame; "
-              f"sensor {fps:.1f} fps, capture→datagram median {med:.1f} ms (p90 {np.percentile(latencies, 90):.1f}); "
-              f"of which waiting for the worker {wait_ms:.1f}, inference {live_infer_ms:.1f}, the sensor's own work "
-              f"(placement, mapping, encoding) {own_ms:.2f} ms; dropped {sensor.dropped}, inferred {sensor.inferred}")  # fmt: skip
+        print(
+            f"video 640x480 ({len(images)} frames at 30 fps): MediaPipe inference {infer_ms:.1f} ms/frame; "
+            f"sensor {fps:.1f} fps, capture→datagram median {med:.1f} ms (p90 {np.percentile(latencies, 90):.1f}); "
+            f"of which waiting for the worker {wait_ms:.1f}, inference {live_infer_ms:.1f}, the sensor's own work "
+            f"(placement, mapping, encoding) {own_ms:.2f} ms; dropped {sensor.dropped}, inferred {sensor.inferred}"
+        )
 
 
 def bench_synthetic() -> None:
@@ -121,8 +123,10 @@ def bench_synthetic() -> None:
         print(f"synthetic: calibration {cid}→sim0 error {angle:.2f}° {offset * 100:.1f} cm")
     for ids in (["sim0"], ["sim0", "sim1"], ["sim0", "sim1", "sim2"]):
         e = fused_joint_error(run, cal, "sim0", ids)
-        print(f"synthetic: {len(ids)} camera(s) fused: per-joint error mean {np.nanmean(e) * 100:.1f} cm, "
-              f"median {np.nanmedian(e) * 100:.1f} cm")  # fmt: skip
+        print(
+            f"synthetic: {len(ids)} camera(s) fused: per-joint error mean {np.nanmean(e) * 100:.1f} cm, "
+            f"median {np.nanmedian(e) * 100:.1f} cm"
+        )
 
 
 def bench_osc_in() -> None:
@@ -199,8 +203,10 @@ def bench_osc_in() -> None:
     thread.join(2)
     sensor.close()
     tx.close()
-    print(f"osc-in: last joint datagram → body frame median {statistics.median(sensor_ms):.2f} ms "
-          f"(bare relay receive {statistics.median(bare_ms):.2f} ms)")  # fmt: skip
+    print(
+        f"osc-in: last joint datagram → body frame median {statistics.median(sensor_ms):.2f} ms "
+        f"(bare relay receive {statistics.median(bare_ms):.2f} ms)"
+    )
 
 
 if __name__ == "__main__":

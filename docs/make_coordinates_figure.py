@@ -17,11 +17,24 @@ from kuatro.skeleton import JOINT_INDEX  # noqa: E402
 from kuatro.testing.frames import STANDING  # noqa: E402
 
 OUT = Path(__file__).with_name("coordinates.png")
-BONES = [("Head", "Neck"), ("Neck", "SpineShoulder"), ("SpineShoulder", "SpineMid"), ("SpineMid", "SpineBase"),
-         ("SpineShoulder", "ShoulderLeft"), ("ShoulderLeft", "ElbowLeft"), ("ElbowLeft", "HandLeft"),
-         ("SpineShoulder", "ShoulderRight"), ("ShoulderRight", "ElbowRight"), ("ElbowRight", "HandRight"),
-         ("SpineBase", "HipLeft"), ("HipLeft", "KneeLeft"), ("KneeLeft", "FootLeft"),
-         ("SpineBase", "HipRight"), ("HipRight", "KneeRight"), ("KneeRight", "FootRight")]  # fmt: skip
+BONES = [
+    ("Head", "Neck"),
+    ("Neck", "SpineShoulder"),
+    ("SpineShoulder", "SpineMid"),
+    ("SpineMid", "SpineBase"),
+    ("SpineShoulder", "ShoulderLeft"),
+    ("ShoulderLeft", "ElbowLeft"),
+    ("ElbowLeft", "HandLeft"),
+    ("SpineShoulder", "ShoulderRight"),
+    ("ShoulderRight", "ElbowRight"),
+    ("ElbowRight", "HandRight"),
+    ("SpineBase", "HipLeft"),
+    ("HipLeft", "KneeLeft"),
+    ("KneeLeft", "FootLeft"),
+    ("SpineBase", "HipRight"),
+    ("HipRight", "KneeRight"),
+    ("KneeRight", "FootRight"),
+]
 
 
 def arrow(ax, origin, d, text, colour):  # noqa: ANN001
@@ -75,10 +88,13 @@ def main() -> None:
     arrow(front, (0, 0), (0, 1.0), "", "tab:purple")
     front.text(-1.5, 2.2, "stage +y (up, from the floor)", color="tab:purple", fontsize=10)
     front.text(
-        1.0, 1.1,
-        "ADM-OSC (spatial view):\n  adm x = stage x\n  adm y = −stage z (front +)\n  adm z = stage y\n  each ÷ room_m, clipped to −1…1",
-        fontsize=10, family="monospace",
-    )  # fmt: skip
+        1.0,
+        1.1,
+        "ADM-OSC (spatial view):\n  adm x = stage x\n  adm y = −stage z (front +)\n  adm z = stage y\n"
+        "  each ÷ room_m, clipped to −1…1",
+        fontsize=10,
+        family="monospace",
+    )
     front.set_xlim(-1.6, 3.6)
     front.set_ylim(-0.3, 2.4)
     front.set_aspect("equal")

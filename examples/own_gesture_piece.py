@@ -42,9 +42,11 @@ piece = Piece(
     sections=[
         Section("only", when(crouches, play("answer")), when(crouches_holding_on, play("chord", dynamics=1.0))),
     ],
-    choreography=Choreography([
-        squat(at=2.0, depth_m=0.4, hold=1.0),
-        hand_state("right", "closed", at=5.5, hold=2.5),
-        squat(at=6.0, depth_m=0.4, hold=1.0),
-    ]),
-)  # fmt: skip
+    choreography=Choreography(
+        [
+            squat(at=2.0, depth_m=0.4, hold=1.0),
+            hand_state("right", "closed", at=5.5, hold=2.5),
+            squat(at=6.0, depth_m=0.4, hold=1.0),
+        ]
+    ),
+)

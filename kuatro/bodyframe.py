@@ -59,7 +59,11 @@ class BodyFrame:
         n = len(ids_a)
         pos = np.asarray(positions, dtype=np.float64).reshape(n, N_JOINTS, 3)
         conf = np.asarray(confidence, dtype=np.float64).reshape(n, N_JOINTS)
-        hands_a = np.full((n, 2), int(HandState.UNKNOWN), dtype=np.int8) if hands is None else np.asarray(hands, dtype=np.int8).reshape(n, 2)
+        hands_a = (
+            np.full((n, 2), int(HandState.UNKNOWN), dtype=np.int8)
+            if hands is None
+            else np.asarray(hands, dtype=np.int8).reshape(n, 2)
+        )
         return cls(float(t), ids_a, pos, conf, hands_a, float(stamp), client_id, tuple(int(u) for u in reassigned))
 
     @classmethod

@@ -34,13 +34,19 @@ class _Parser(argparse.ArgumentParser):
 def _global_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
     parser.add_argument(
-        "--plugins-dir", type=Path, action="append", default=[], metavar="DIR",
+        "--plugins-dir",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="DIR",
         help="load every *.py in DIR as a plugin (repeatable)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--log-file", type=Path, metavar="PATH",
+        "--log-file",
+        type=Path,
+        metavar="PATH",
         help="also write the log to PATH, rotated at 10 MiB (5 older files kept)",
-    )  # fmt: skip
+    )
     parser.add_argument("--no-entry-points", action="store_true", help=argparse.SUPPRESS)
 
 

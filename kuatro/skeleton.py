@@ -12,13 +12,32 @@ from enum import IntEnum
 import numpy as np
 
 JOINTS: tuple[str, ...] = (
-    "SpineBase", "SpineMid", "Neck", "Head",
-    "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
-    "ShoulderRight", "ElbowRight", "WristRight", "HandRight",
-    "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
-    "HipRight", "KneeRight", "AnkleRight", "FootRight",
-    "SpineShoulder", "HandTipLeft", "ThumbLeft", "HandTipRight", "ThumbRight",
-)  # fmt: skip
+    "SpineBase",
+    "SpineMid",
+    "Neck",
+    "Head",
+    "ShoulderLeft",
+    "ElbowLeft",
+    "WristLeft",
+    "HandLeft",
+    "ShoulderRight",
+    "ElbowRight",
+    "WristRight",
+    "HandRight",
+    "HipLeft",
+    "KneeLeft",
+    "AnkleLeft",
+    "FootLeft",
+    "HipRight",
+    "KneeRight",
+    "AnkleRight",
+    "FootRight",
+    "SpineShoulder",
+    "HandTipLeft",
+    "ThumbLeft",
+    "HandTipRight",
+    "ThumbRight",
+)
 N_JOINTS = len(JOINTS)
 JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINTS)}
 
@@ -26,20 +45,32 @@ JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINTS)}
 BONES: tuple[tuple[int, int], ...] = tuple(
     (JOINT_INDEX[a], JOINT_INDEX[b])
     for a, b in (
-        ("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"), ("SpineShoulder", "Neck"),
+        ("SpineBase", "SpineMid"),
+        ("SpineMid", "SpineShoulder"),
+        ("SpineShoulder", "Neck"),
         ("Neck", "Head"),
-        ("SpineShoulder", "ShoulderLeft"), ("ShoulderLeft", "ElbowLeft"),
-        ("ElbowLeft", "WristLeft"), ("WristLeft", "HandLeft"), ("HandLeft", "HandTipLeft"),
+        ("SpineShoulder", "ShoulderLeft"),
+        ("ShoulderLeft", "ElbowLeft"),
+        ("ElbowLeft", "WristLeft"),
+        ("WristLeft", "HandLeft"),
+        ("HandLeft", "HandTipLeft"),
         ("WristLeft", "ThumbLeft"),
-        ("SpineShoulder", "ShoulderRight"), ("ShoulderRight", "ElbowRight"),
-        ("ElbowRight", "WristRight"), ("WristRight", "HandRight"), ("HandRight", "HandTipRight"),
+        ("SpineShoulder", "ShoulderRight"),
+        ("ShoulderRight", "ElbowRight"),
+        ("ElbowRight", "WristRight"),
+        ("WristRight", "HandRight"),
+        ("HandRight", "HandTipRight"),
         ("WristRight", "ThumbRight"),
-        ("SpineBase", "HipLeft"), ("HipLeft", "KneeLeft"), ("KneeLeft", "AnkleLeft"),
+        ("SpineBase", "HipLeft"),
+        ("HipLeft", "KneeLeft"),
+        ("KneeLeft", "AnkleLeft"),
         ("AnkleLeft", "FootLeft"),
-        ("SpineBase", "HipRight"), ("HipRight", "KneeRight"), ("KneeRight", "AnkleRight"),
+        ("SpineBase", "HipRight"),
+        ("HipRight", "KneeRight"),
+        ("KneeRight", "AnkleRight"),
         ("AnkleRight", "FootRight"),
     )
-)  # fmt: skip
+)
 
 # The trunk joints give a body's position for identity: they are the most stable ones.
 TRUNK = np.array([JOINT_INDEX[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck")])

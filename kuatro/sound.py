@@ -91,7 +91,9 @@ def released(events: list[SoundEvent]) -> list[SoundEvent]:
                 note = out[k]
                 assert isinstance(note, NoteEvent)
                 if note.t <= e.t < note.t + note.duration_s:
-                    out[k] = NoteEvent(note.t, note.pitch, note.velocity, e.t - note.t, note.channel, note.position, note.source)
+                    out[k] = NoteEvent(
+                        note.t, note.pitch, note.velocity, e.t - note.t, note.channel, note.position, note.source
+                    )
         else:
             out.append(e)
     return out

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kuatro.testing.frames import STANDING, standing_at  # noqa: F401  (STANDING: re-exported, tests import it from here)
+# STANDING is re-exported: tests import it from here.
+from kuatro.testing.frames import STANDING, standing_at  # noqa: F401
 from kuatro.wire.protocol import client_joint_message
 from kuatro.wire.take import TakeWriter
 

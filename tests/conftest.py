@@ -24,8 +24,10 @@ def shared_data(relative: str) -> Path:
     the simulator) so that it runs from a bare clone."""
     path = SHARED_DATA / relative
     if not path.exists():
-        pytest.skip(f"cross-check against a real recording: {path} is absent (the real recordings live in "
-                    "../shared/data beside the checkout)")  # fmt: skip
+        pytest.skip(
+            f"cross-check against a real recording: {path} is absent (the real recordings live in "
+            "../shared/data beside the checkout)"
+        )
     return path
 
 

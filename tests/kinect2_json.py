@@ -59,10 +59,18 @@ def _joint(p: np.ndarray) -> dict[str, float]:
     x, y, z = (float(v) for v in p)
     u, v = 0.5 + _FX * x / z / 2, 0.5 - _FY * y / z / 2
     return {
-        "depthX": u, "depthY": v, "colorX": u, "colorY": v,
-        "cameraX": x, "cameraY": y, "cameraZ": z,
-        "orientationX": 0.0, "orientationY": 1.0, "orientationZ": 0.0, "orientationW": 0.0,
-    }  # fmt: skip
+        "depthX": u,
+        "depthY": v,
+        "colorX": u,
+        "colorY": v,
+        "cameraX": x,
+        "cameraY": y,
+        "cameraZ": z,
+        "orientationX": 0.0,
+        "orientationY": 1.0,
+        "orientationZ": 0.0,
+        "orientationW": 0.0,
+    }
 
 
 def write_kinect2_json(path: Path, frames: list[dict[str, Any]]) -> Path:

@@ -28,8 +28,16 @@ class LiveShow:
 
     ``stop_client`` makes a sensor fall silent from then on, as a killed client does."""
 
-    def __init__(self, seconds: float = 40.0, *, speed: float = 4.0, seed: int = 3, monitor: str = "127.0.0.1:0",
-                 options: dict[str, Any] | None = None, tmp_path: Any = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        seconds: float = 40.0,
+        *,
+        speed: float = 4.0,
+        seed: int = 3,
+        monitor: str = "127.0.0.1:0",
+        options: dict[str, Any] | None = None,
+        tmp_path: Any = None,
+    ) -> None:
         scene = SimScene.around(2, radius_m=2.5, dancers=1, seed=seed)
         self.records = scene_records(scene, seconds)
         self.core = FusionCore()
@@ -93,8 +101,15 @@ class LiveShow:
                 raise AssertionError(f"the show did not reach t={t} (at {self.t}; errors {self.errors})")
             time.sleep(0.02)
 
-    def request(self, method: str, path: str, body: Any = None, headers: dict[str, str] | None = None,
-                raw: bytes | None = None, timeout: float = 120.0) -> tuple[int, Any]:  # fmt: skip
+    def request(
+        self,
+        method: str,
+        path: str,
+        body: Any = None,
+        headers: dict[str, str] | None = None,
+        raw: bytes | None = None,
+        timeout: float = 120.0,
+    ) -> tuple[int, Any]:
         conn = http.client.HTTPConnection(*self.address, timeout=timeout)
         try:
             data = raw if raw is not None else (None if body is None else json.dumps(body).encode())

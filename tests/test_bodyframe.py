@@ -25,11 +25,15 @@ from kuatro.wire.protocol import Joints, LostUser, NewUser, RegisterDevice, pars
 OPEN, CLOSED = int(HandState.OPEN), int(HandState.CLOSED)
 
 
-def frame(t: float, *bodies: tuple[int, np.ndarray], reassigned: tuple[int, ...] = (), hands: tuple[int, int] = (OPEN, CLOSED)) -> BodyFrame:
+def frame(
+    t: float, *bodies: tuple[int, np.ndarray], reassigned: tuple[int, ...] = (), hands: tuple[int, int] = (OPEN, CLOSED)
+) -> BodyFrame:
     """A frame of the given ``(id, positions)`` bodies, every reported joint tracked."""
     positions = np.array([p for _, p in bodies]).reshape(-1, N_JOINTS, 3)
     confidence = np.where(np.isfinite(positions).all(axis=2), 1.0, 0.0)
-    return BodyFrame.of(t, [u for u, _ in bodies], positions, confidence, [hands] * len(bodies), stamp=100.0 + t, reassigned=reassigned)
+    return BodyFrame.of(
+        t, [u for u, _ in bodies], positions, confidence, [hands] * len(bodies), stamp=100.0 + t, reassigned=reassigned
+    )
 
 
 def records(messages: list) -> list:
@@ -63,7 +67,12 @@ def test_the_first_frame_registers_then_bodies_are_announced_reported_and_lost()
 def test_a_body_reporting_no_joint_is_neither_announced_nor_lost() -> None:
     encoder = ClientEncoder(lambda cid: "depth")
     assert [a for a, _ in encoder.messages(frame(0.0, (1, NOTHING)), "k1")] == ["/registerDevice"]
-    assert [a for a, _ in encoder.messages(frame(0.1, (1, body_at(0, 2))), "k1")] == ["/newUser", "/jointCoordinates", "/handState", "/handState"]
+    assert [a for a, _ in encoder.messages(frame(0.1, (1, body_at(0, 2))), "k1")] == [
+        "/newUser",
+        "/jointCoordinates",
+        "/handState",
+        "/handState",
+    ]
     assert encoder.messages(frame(0.2, (1, NOTHING)), "k1") == []  # still there, nothing to say
     assert encoder.announced("k1") == [1]
 
@@ -114,14 +123,19 @@ def test_frames_reach_the_core_as_tracks_and_absent_ids_are_lost() -> None:
 
 
 BAD = [
-    ("non-finite", lambda f: dataclasses.replace(f, positions=np.where(np.arange(N_JOINTS)[None, :, None] == 3, np.inf, f.positions))),
+    (
+        "non-finite",
+        lambda f: dataclasses.replace(
+            f, positions=np.where(np.arange(N_JOINTS)[None, :, None] == 3, np.inf, f.positions)
+        ),
+    ),
     ("non-finite", lambda f: dataclasses.replace(f, confidence=np.full_like(f.confidence, np.nan))),
     ("bad-confidence", lambda f: dataclasses.replace(f, confidence=f.confidence * 1.5)),
     ("bad-user-id", lambda f: dataclasses.replace(f, ids=np.array([64]))),
     ("bad-user-id", lambda f: dataclasses.replace(f, ids=np.array([-1]))),
     ("bad-hand-state", lambda f: dataclasses.replace(f, hands=np.array([[7, 0]], dtype=np.int8))),
     ("wrong-types", lambda f: dataclasses.replace(f, positions=f.positions[:, :20])),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(("kind", "spoil"), BAD)
@@ -193,7 +207,11 @@ def run_old_way(core: FusionCore, sensors: list[Sensor], seconds: float) -> list
 def test_the_pipeline_fuses_arrays_as_it_fused_messages() -> None:
     scene = SimScene.around(3, radius_m=3.0, dancers=2, seed=6)
     seconds = 8.0
-    new = list(Pipeline(FusionCore(scene.true_calibration()), scene_sensors(scene, duration_s=seconds), VirtualClock(0.0)).frames(seconds))
+    new = list(
+        Pipeline(
+            FusionCore(scene.true_calibration()), scene_sensors(scene, duration_s=seconds), VirtualClock(0.0)
+        ).frames(seconds)
+    )
     old = run_old_way(FusionCore(scene.true_calibration()), scene_sensors(scene, duration_s=seconds), seconds)
     assert len(new) == len(old) == 240
     assert sum(len(f) for f in new) > 300

@@ -19,10 +19,23 @@ from kuatro.sim.scene import SimScene
 
 def _server(port: int, calibration, view_port: int, seconds: float) -> subprocess.Popen[str]:
     p = subprocess.Popen(
-        [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{port}", "--calibration", str(calibration),
-         "--view", f"127.0.0.1:{view_port}", "--duration", str(seconds)],
-        stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "server",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--calibration",
+            str(calibration),
+            "--view",
+            f"127.0.0.1:{view_port}",
+            "--duration",
+            str(seconds),
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert p.stderr is not None
     while "listening on" not in p.stderr.readline():
         assert p.poll() is None, "a server did not start"
@@ -40,8 +53,10 @@ def test_one_dancer_is_one_building_person_across_two_rooms(tmp_path):
         CalibrationSet(reference=sensor, sensors={sensor: SensorCalibration(np.eye(4))}).save(path)
         rooms[room] = path
     building = tmp_path / "building.yaml"
-    CalibrationSet(reference="room-a", sensors={"room-a": SensorCalibration(np.eye(4)),
-                                                "room-b": SensorCalibration(truth.matrix("sim1"))}).save(building)  # fmt: skip
+    CalibrationSet(
+        reference="room-a",
+        sensors={"room-a": SensorCalibration(np.eye(4)), "room-b": SensorCalibration(truth.matrix("sim1"))},
+    ).save(building)
     view = UdpPeer()
     b_port, a_port, r_port = free_udp_port(), free_udp_port(), free_udp_port()
     bridge = {"room-a": free_udp_port(), "room-b": free_udp_port()}
@@ -49,11 +64,25 @@ def test_one_dancer_is_one_building_person_across_two_rooms(tmp_path):
     try:
         procs.append(_server(b_port, building, view.address[1], 60))
         for room, port in (("room-a", a_port), ("room-b", r_port)):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "kuatro", "client", "--id", room, "--server", f"127.0.0.1:{b_port}", "--duration", "50",
-                 "--sensor", f"osc-in:format=kuatro,listen=127.0.0.1:{bridge[room]}"],
-                stderr=subprocess.DEVNULL,
-            ))  # fmt: skip
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "kuatro",
+                        "client",
+                        "--id",
+                        room,
+                        "--server",
+                        f"127.0.0.1:{b_port}",
+                        "--duration",
+                        "50",
+                        "--sensor",
+                        f"osc-in:format=kuatro,listen=127.0.0.1:{bridge[room]}",
+                    ],
+                    stderr=subprocess.DEVNULL,
+                )
+            )
             procs.append(_server(port, rooms[room], bridge[room], 50))
         time.sleep(1.0)  # the bridges listen
         start = time.time() + 1.0
@@ -70,7 +99,7 @@ def test_one_dancer_is_one_building_person_across_two_rooms(tmp_path):
                     f"simulated:sensors=2,index={i},layout=corridor,dancers=1,seed={seed},start={start},duration_s=8",
                 ],
                 stderr=subprocess.DEVNULL,
-            )  # fmt: skip
+            )
             for i, port in enumerate((a_port, r_port))
         ]
         messages = []

@@ -121,20 +121,41 @@ def test_kuatro_client_processes_and_server_process(tmp_path):
     port = free_udp_port()
     view = UdpPeer()
     server = subprocess.Popen(
-        [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{port}", "--calibration", str(calibration),
-         "--view", f"127.0.0.1:{view.address[1]}", "--duration", "9"],
-        stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "server",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--calibration",
+            str(calibration),
+            "--view",
+            f"127.0.0.1:{view.address[1]}",
+            "--duration",
+            "9",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         while "listening on" not in server.stderr.readline():
             assert server.poll() is None, "the server did not start"
         start = time.time() + 1.5  # scene time 0 for both clients, once they have started
         clients = [
             subprocess.Popen(
-                [sys.executable, "-m", "kuatro", "client", "--server", f"127.0.0.1:{port}",
-                 "--sensor", f"simulated:sensors=2,index={i},dancers=2,seed=5,start={start},duration_s=4"],
+                [
+                    sys.executable,
+                    "-m",
+                    "kuatro",
+                    "client",
+                    "--server",
+                    f"127.0.0.1:{port}",
+                    "--sensor",
+                    f"simulated:sensors=2,index={i},dancers=2,seed=5,start={start},duration_s=4",
+                ],
                 stderr=subprocess.DEVNULL,
-            )  # fmt: skip
+            )
             for i in range(2)
         ]
         for c in clients:

@@ -206,8 +206,16 @@ def cycles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
 
 def test_the_scan_sees_the_package() -> None:
     known = modules()
-    assert {"kuatro", "kuatro.fusion.core", "kuatro.calibration.session", "kuatro.music.phrase", "kuatro.registry",
-            "kuatro.commands.calibrate", "kuatro.plugins.views.midi", "kuatro.pieces.liminal"} <= set(known)  # fmt: skip
+    assert {
+        "kuatro",
+        "kuatro.fusion.core",
+        "kuatro.calibration.session",
+        "kuatro.music.phrase",
+        "kuatro.registry",
+        "kuatro.commands.calibrate",
+        "kuatro.plugins.views.midi",
+        "kuatro.pieces.liminal",
+    } <= set(known)
     edges = graph(module_level_only=False)
     # Relative, absolute, late and package imports are all seen.
     assert "kuatro.music.notation" in edges["kuatro.music.phrase"]
@@ -223,8 +231,11 @@ def test_the_public_face_exports_only_the_core() -> None:
         ast.literal_eval(node.value)
         for node in ast.walk(tree)
         if isinstance(node, (ast.Assign, ast.AnnAssign))
-        and any(isinstance(t, ast.Name) and t.id == "_EXPORTS" for t in getattr(node, "targets", [getattr(node, "target", None)]))
-    )  # fmt: skip
+        and any(
+            isinstance(t, ast.Name) and t.id == "_EXPORTS"
+            for t in getattr(node, "targets", [getattr(node, "target", None)])
+        )
+    )
     known = modules()
     assert set(exports.values()) <= set(known), set(exports.values()) - set(known)
     assert {name: module for name, module in exports.items() if layer(module) != "core"} == {}
@@ -234,12 +245,14 @@ def test_the_public_face_exports_only_the_core() -> None:
 def test_no_layer_imports_one_above_it(lower: str) -> None:
     known = modules()
     wrong = [
-        f"{name} imports {target}" + (" (inside a function)" if not top else "") + (" (for type checking)" if typing_only else "")
+        f"{name} imports {target}"
+        + (" (inside a function)" if not top else "")
+        + (" (for type checking)" if typing_only else "")
         for name, path in known.items()
         if layer(name) == lower
         for target, top, typing_only in imports(name, path, known)
         if _within(target, FORBIDDEN[lower]) and (name, target) not in EXCEPTIONS
-    ]  # fmt: skip
+    ]
     assert not wrong, f"the {lower} layer reaches up:\n" + "\n".join(wrong)
 
 

@@ -36,8 +36,10 @@ def test_the_wheel_carries_plugins_and_pieces(tmp_path):
     wheels = tmp_path / "wheels"
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", *_build_isolation(), "-q", "-w", str(wheels), str(REPO)],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if build.returncode != 0:
         pytest.fail(f"building the wheel failed:\n{build.stderr[-2000:]}")
     (wheel,) = wheels.glob("kuatro-*.whl")
@@ -49,13 +51,19 @@ def test_the_wheel_carries_plugins_and_pieces(tmp_path):
     # outside the checkout with -I keeps the working directory off the path.
     venv.EnvBuilder(with_pip=False).create(env_dir)
     python = env_dir / "bin" / "python"
-    own_site = subprocess.run([str(python), "-I", "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                              capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+    own_site = subprocess.run(
+        [str(python), "-I", "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     Path(own_site, "_kuatro_test_dependencies.pth").write_text("".join(f"{p}\n" for p in _dependency_paths()))
     install = subprocess.run(
         [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-index", "-q", str(wheel)],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if install.returncode != 0:
         pytest.fail(f"installing the wheel failed:\n{install.stderr[-2000:]}")
     outside = tmp_path / "elsewhere"
@@ -63,7 +71,9 @@ def test_the_wheel_carries_plugins_and_pieces(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
 
     def run(*args: str) -> str:
-        out = subprocess.run([str(python), "-I", *args], capture_output=True, text=True, cwd=outside, env=env, timeout=120)
+        out = subprocess.run(
+            [str(python), "-I", *args], capture_output=True, text=True, cwd=outside, env=env, timeout=120
+        )
         assert out.returncode == 0, out.stderr
         return out.stdout
 
@@ -76,24 +86,31 @@ def test_the_wheel_carries_plugins_and_pieces(tmp_path):
     assert Path(where.split()[1]).parent.joinpath("liminal.py").exists()
     # The reference piece plays from the wheel: its Sarabande ships as notation, not as a file.
     midi = outside / "liminal.mid"
-    run("-m", "kuatro", "--no-entry-points", "perform", "liminal", "--fast", "--duration", "6", "--midi-file", str(midi))
+    run(
+        "-m", "kuatro", "--no-entry-points", "perform", "liminal", "--fast", "--duration", "6", "--midi-file", str(midi)
+    )
     pitches = {m.note for m in mido.MidiFile(midi) if m.type == "note_on" and m.velocity > 0}
     assert {43, 50, 59} <= pitches  # G2 D3 B3: the Sarabande's opening chord
     assert "view monitor" in plugins
     # the monitor's page is package data: served from the wheel by a real server on loopback
-    page = run("-c", "\n".join([
-        "import http.client",
-        "from kuatro.fusion.core import FusionCore",
-        "from kuatro.plugins.views.monitor import MonitorView",
-        "from kuatro.viewhost import Show, ViewHost",
-        "view = MonitorView('127.0.0.1:0')",
-        "with ViewHost([view], strict=True, show=Show(core=FusionCore())):",
-        "    for path in ('/', '/static/monitor.js', '/static/monitor.css'):",
-        "        conn = http.client.HTTPConnection(*view.httpd.server_address[:2], timeout=10)",
-        "        conn.request('GET', path)",
-        "        r = conn.getresponse()",
-        "        print(path, r.status, len(r.read()))",
-    ]))
+    page = run(
+        "-c",
+        "\n".join(
+            [
+                "import http.client",
+                "from kuatro.fusion.core import FusionCore",
+                "from kuatro.plugins.views.monitor import MonitorView",
+                "from kuatro.viewhost import Show, ViewHost",
+                "view = MonitorView('127.0.0.1:0')",
+                "with ViewHost([view], strict=True, show=Show(core=FusionCore())):",
+                "    for path in ('/', '/static/monitor.js', '/static/monitor.css'):",
+                "        conn = http.client.HTTPConnection(*view.httpd.server_address[:2], timeout=10)",
+                "        conn.request('GET', path)",
+                "        r = conn.getresponse()",
+                "        print(path, r.status, len(r.read()))",
+            ]
+        ),
+    )
     for path in ("/", "/static/monitor.js", "/static/monitor.css"):
         line = next(ln for ln in page.splitlines() if ln.startswith(path + " "))
         status, size = line.split()[1:]

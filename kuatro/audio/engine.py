@@ -67,11 +67,17 @@ def _engine(conn: Connection, clock: Any, names: list[str], soundfont: str, opti
     def stats() -> dict[str, Any]:
         shares = jack_out.cpu_shares()
         return {
-            "xruns": jack_out.xruns, "periods": jack_out.periods, "cpu": shares.copy(),
-            "dropped": mixer.dropped, "starved": mixer.starved, "peak_voices": mixer.peak_voices,
-            "rendered": bank.rendered, "reused": bank.reused, "render_errors": list(bank.errors),
+            "xruns": jack_out.xruns,
+            "periods": jack_out.periods,
+            "cpu": shares.copy(),
+            "dropped": mixer.dropped,
+            "starved": mixer.starved,
+            "peak_voices": mixer.peak_voices,
+            "rendered": bank.rendered,
+            "reused": bank.reused,
+            "render_errors": list(bank.errors),
             "scheduling": jack_out.scheduling,
-        }  # fmt: skip
+        }
 
     try:
         while True:
@@ -125,9 +131,15 @@ class SpeakerEngine:
     """
 
     def __init__(
-        self, names: Sequence[str], soundfont: Path, *, client: str = "kuatro", connect: bool = False,
-        workers: int = 2, gain: float = 0.6,
-    ) -> None:  # fmt: skip
+        self,
+        names: Sequence[str],
+        soundfont: Path,
+        *,
+        client: str = "kuatro",
+        connect: bool = False,
+        workers: int = 2,
+        gain: float = 0.6,
+    ) -> None:
         # A fresh interpreter (`python -m kuatro.audio.engine`): no copy of the performance's
         # threads, and nothing of its main module re-run. A socket pair carries the messages.
         ours, theirs = socket.socketpair()
@@ -142,8 +154,9 @@ class SpeakerEngine:
         ours.close()
         self._process = subprocess.Popen(
             [sys.executable, "-m", "kuatro.audio.engine", str(theirs.fileno()), str(self._clock_file.fileno())],
-            pass_fds=(theirs.fileno(), self._clock_file.fileno()), stdin=subprocess.DEVNULL,
-        )  # fmt: skip
+            pass_fds=(theirs.fileno(), self._clock_file.fileno()),
+            stdin=subprocess.DEVNULL,
+        )
         theirs.close()
         self._conn.send((list(names), str(soundfont), options))
         if not self._conn.poll(START_TIMEOUT_S):

@@ -326,7 +326,10 @@ def realtime_thread() -> str:
         return "normal"
 
 
-JACK_HINT = "install the JACK client binding: pip install '.[sound]' from the checkout (or pip install JACK-Client), and JACK (Debian/Ubuntu: apt install jackd2)"
+JACK_HINT = (
+    "install the JACK client binding: pip install '.[sound]' from the checkout (or pip install JACK-Client), "
+    "and JACK (Debian/Ubuntu: apt install jackd2)"
+)
 
 
 def jack_module() -> Any:
@@ -350,16 +353,24 @@ class JackSpeakers:
     """
 
     def __init__(
-        self, mixer: SpatialMixer, names: Sequence[str], *, client_name: str = "kuatro", connect: bool = False,
-        periods: int = 1 << 16, clock: Any = None, activate: bool = True,
-    ) -> None:  # fmt: skip
+        self,
+        mixer: SpatialMixer,
+        names: Sequence[str],
+        *,
+        client_name: str = "kuatro",
+        connect: bool = False,
+        periods: int = 1 << 16,
+        clock: Any = None,
+        activate: bool = True,
+    ) -> None:
         jack = jack_module()
         try:
             with _quiet():
                 self.client = jack.Client(client_name, no_start_server=True)
         except jack.JackError as e:
             raise KuatroError(
-                f"no JACK server answers ({e}): start one (qjackctl, or jackd -d alsa; jackd --no-realtime -d dummy without a sound card)"
+                f"no JACK server answers ({e}): start one (qjackctl, or jackd -d alsa; jackd --no-realtime -d dummy "
+                "without a sound card)"
             ) from None
         self.mixer = mixer
         self.names = list(names)

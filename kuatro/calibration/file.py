@@ -126,12 +126,16 @@ def _parse_matrix(value: Any, where: str, *, affine: bool = False) -> np.ndarray
         raise CalibrationError(f"{where}: the last row of the matrix must be [0, 0, 0, 1]")
     linear = m[:3, :3]
     if np.abs(linear).max() > 1e3:  # before any product of them can overflow
-        raise CalibrationError(f"{where}: the matrix's rotation part holds {np.abs(linear).max():.3g}; a calibration's are about 1")
+        raise CalibrationError(
+            f"{where}: the matrix's rotation part holds {np.abs(linear).max():.3g}; a calibration's are about 1"
+        )
     det = float(np.linalg.det(linear))
     if abs(det) < 1e-9:
         raise CalibrationError(f"{where}: the matrix is singular")
     if det < 0:
-        raise CalibrationError(f"{where}: the matrix mirrors space (determinant {det:.3g} < 0); a sensor's view is never a mirror image")
+        raise CalibrationError(
+            f"{where}: the matrix mirrors space (determinant {det:.3g} < 0); a sensor's view is never a mirror image"
+        )
     stretch = np.linalg.svd(linear, compute_uv=False)
     if affine:
         low, high = AFFINE_LIMITS
@@ -148,7 +152,9 @@ def _parse_matrix(value: Any, where: str, *, affine: bool = False) -> np.ndarray
         )
     shift = float(np.abs(m[:3, 3]).max())  # no squares: 1e300 must not overflow
     if shift > MAX_TRANSLATION_M:
-        raise CalibrationError(f"{where}: the matrix moves points by {shift:.3g} m; expected at most {MAX_TRANSLATION_M:g} m")
+        raise CalibrationError(
+            f"{where}: the matrix moves points by {shift:.3g} m; expected at most {MAX_TRANSLATION_M:g} m"
+        )
     return m
 
 

@@ -95,8 +95,12 @@ def evolve(genome: Genome, score: Score, params: GAParams, rng: np.random.Genera
     p, na = params.population, genome.n_angles
     genes = genome.random(p, rng)
     history = np.empty(params.epochs)
-    steps0 = np.r_[np.full(na, np.radians(params.angle_step_deg[0])), np.full(genome.n_genes - na, params.translation_step_m[0])]
-    steps1 = np.r_[np.full(na, np.radians(params.angle_step_deg[1])), np.full(genome.n_genes - na, params.translation_step_m[1])]
+    steps0 = np.r_[
+        np.full(na, np.radians(params.angle_step_deg[0])), np.full(genome.n_genes - na, params.translation_step_m[0])
+    ]
+    steps1 = np.r_[
+        np.full(na, np.radians(params.angle_step_deg[1])), np.full(genome.n_genes - na, params.translation_step_m[1])
+    ]
     fit = score(*genome.decode(genes))
     for epoch in range(params.epochs):
         frac = epoch / max(params.epochs - 1, 1)

@@ -65,6 +65,7 @@ def shortest_paths(reference: str, edges: list[Edge]) -> dict[str, tuple[float, 
 def choose_reference(sensors: list[str], edges: list[Edge]) -> str:
     """The graph's centre: the sensor whose worst chain is cheapest (fewest errors accumulate);
     ties go to the sensor with more direct pairs, then to the first one seen."""
+
     def key(s: str) -> tuple[int, float, int, int]:
         paths = shortest_paths(s, edges)
         direct = sum(len(e.pairs) for e in edges if s in (e.source, e.target))
@@ -100,7 +101,9 @@ def edge_quality(e: Edge) -> float:
     return len(np.unique(e.pairs.body)) / max(med, 1e-3) ** 2
 
 
-def prune_inconsistent(edges: list[Edge], *, factor: float = 1.5, margin_m: float = 0.03) -> tuple[list[Edge], list[Edge]]:
+def prune_inconsistent(
+    edges: list[Edge], *, factor: float = 1.5, margin_m: float = 0.03
+) -> tuple[list[Edge], list[Edge]]:
     """Drop edges that contradict the others: ``(kept, dropped)``.
 
     With two or more dancers, two sensors that never share a view may still each see *someone*
@@ -145,8 +148,15 @@ def prune_inconsistent(edges: list[Edge], *, factor: float = 1.5, margin_m: floa
 # ------------------------------------------------------------------ joint refinement
 
 
-def refine_jointly(matrices: Mapping[str, np.ndarray], reference: str, edges: list[Edge], *, k: float = 3.0,
-                   floor_m: float = 0.06, iterations: int = 2) -> dict[str, np.ndarray]:  # fmt: skip
+def refine_jointly(
+    matrices: Mapping[str, np.ndarray],
+    reference: str,
+    edges: list[Edge],
+    *,
+    k: float = 3.0,
+    floor_m: float = 0.06,
+    iterations: int = 2,
+) -> dict[str, np.ndarray]:
     """Adjust every non-reference sensor's rigid transform over all overlapping pairs at once.
 
     Each edge (a, b) contributes ``Σ w |Δa·x − Δb·y|²`` where ``x = Ma·p`` and ``y = Mb·q`` are
@@ -175,8 +185,14 @@ def refine_jointly(matrices: Mapping[str, np.ndarray], reference: str, edges: li
             if keep.sum() < 12:
                 continue
             origin = y[keep].mean(axis=0)  # the corrections act about the data, for conditioning
-            terms.append((index.get(e.source), index.get(e.target),
-                          Moments.of(x[keep] - origin, y[keep] - origin, e.pairs.weight[keep]), origin))  # fmt: skip
+            terms.append(
+                (
+                    index.get(e.source),
+                    index.get(e.target),
+                    Moments.of(x[keep] - origin, y[keep] - origin, e.pairs.weight[keep]),
+                    origin,
+                )
+            )
         if not terms:
             break
         total_w = sum(t[2].w for t in terms)

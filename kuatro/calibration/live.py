@@ -49,7 +49,9 @@ RECALIBRATE_MODES = ("off", "propose", "on")
 
 # Left ↔ right: a sensor that sees someone's back may report them mirrored for a second or so;
 # that is a tracking error, not drift, so each frame is also scored with the sides swapped.
-MIRROR = np.array([JOINT_INDEX[n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")] for n in JOINTS])
+MIRROR = np.array(
+    [JOINT_INDEX[n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")] for n in JOINTS]
+)
 
 
 class InlineExecutor(Executor):
@@ -155,14 +157,16 @@ def frame_residuals(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, w: np.
     return np.where(mirrored.sum(axis=1) < 6, plain, np.minimum(plain, swapped))
 
 
-def _robust_refit(src: np.ndarray, dst: np.ndarray, w: np.ndarray, current: np.ndarray, ransac: int,
-                  seed: int) -> _Fitted:  # fmt: skip
+def _robust_refit(
+    src: np.ndarray, dst: np.ndarray, w: np.ndarray, current: np.ndarray, ransac: int, seed: int
+) -> _Fitted:
     """The robust fit (``kuatro calibrate``'s kabsch: RANSAC over skeletons, trimmed refits) of
     frames ``(F, 25, 3)`` and their residuals under it and under ``current``. Runs on the
     executor: it reads only its arguments."""
     frame, joint = np.nonzero(w > 0)
-    fit = robust_fit(src[frame, joint], dst[frame, joint], w[frame, joint], model="rigid", body=frame,
-                     ransac=ransac, seed=seed)  # fmt: skip
+    fit = robust_fit(
+        src[frame, joint], dst[frame, joint], w[frame, joint], model="rigid", body=frame, ransac=ransac, seed=seed
+    )
     after = float(np.median(frame_residuals(fit.matrix, src, dst, w)))
     before = float(np.median(frame_residuals(current, src, dst, w)))
     return _Fitted(fit.matrix, int(fit.inliers.sum()), after, before)
@@ -263,13 +267,23 @@ class DriftMonitor:
 
     # ----------------------------------------------------------------- the server's side
 
-    def observe(self, t: float, client_id: str, sensor_positions: np.ndarray, confidence: np.ndarray,
-                others_positions: np.ndarray, others_confidence: np.ndarray) -> None:  # fmt: skip
+    def observe(
+        self,
+        t: float,
+        client_id: str,
+        sensor_positions: np.ndarray,
+        confidence: np.ndarray,
+        others_positions: np.ndarray,
+        others_confidence: np.ndarray,
+    ) -> None:
         """One skeleton of ``client_id`` (its own space) beside the same person fused from the
         other sensors (reference frame). Frames with fewer than ``min_joints`` joints seen by
         both are ignored."""
-        w = np.where(np.isfinite(sensor_positions).all(axis=1) & np.isfinite(others_positions).all(axis=1),
-                     np.asarray(confidence) * np.asarray(others_confidence), 0.0)  # fmt: skip
+        w = np.where(
+            np.isfinite(sensor_positions).all(axis=1) & np.isfinite(others_positions).all(axis=1),
+            np.asarray(confidence) * np.asarray(others_confidence),
+            0.0,
+        )
         if (w > 0).sum() < self.min_joints:
             self._maybe_check(t)
             return
@@ -357,8 +371,12 @@ class DriftMonitor:
         threshold = self.threshold_m(s.baseline_m)
         if level <= threshold:
             if s.suspect_since is not None:
-                log.info("sensor %s: residual back to %.1f cm (baseline %.1f cm); no longer suspect",
-                         cid, level * 100, s.baseline_m * 100)  # fmt: skip
+                log.info(
+                    "sensor %s: residual back to %.1f cm (baseline %.1f cm); no longer suspect",
+                    cid,
+                    level * 100,
+                    s.baseline_m * 100,
+                )
             s.suspect_since = s.high_since = None
             if self._proposed.pop(cid, None) is not None:  # what it proposed no longer applies
                 del self.proposals[cid]
@@ -376,8 +394,13 @@ class DriftMonitor:
             low = np.flatnonzero(res <= threshold)
             onset = times[low[-1] + 1] if len(low) and low[-1] + 1 < len(times) else times[0]
             s.suspect_since = float(min(onset, s.high_since))
-            log.warning("sensor %s: residual %.1f cm, above %.1f cm (baseline %.1f cm); weighting it down",
-                        cid, level * 100, threshold * 100, s.baseline_m * 100)  # fmt: skip
+            log.warning(
+                "sensor %s: residual %.1f cm, above %.1f cm (baseline %.1f cm); weighting it down",
+                cid,
+                level * 100,
+                threshold * 100,
+                s.baseline_m * 100,
+            )
             return
         if t - s.suspect_since >= self.persist_s and t - s.last_refit_t >= self.min_refit_s and s.job is None:
             if cid == self.calibration.reference and any(
@@ -401,7 +424,9 @@ class DriftMonitor:
         dst = np.stack([s.target[i] for i in idx])
         w = np.stack([s.weight[i] for i in idx])
         before = float(np.median(np.fromiter(s.residual, float, len(s.residual))[use]))
-        future = self.executor.submit(_robust_refit, src, dst, w, self.calibration.matrix(cid).copy(), self.ransac, self.seed)
+        future = self.executor.submit(
+            _robust_refit, src, dst, w, self.calibration.matrix(cid).copy(), self.ransac, self.seed
+        )
         s.job = _Job(kind, t + self.publish_after_s, since, len(idx), threshold, before, future)
         return True
 
@@ -426,13 +451,24 @@ class DriftMonitor:
         if s.suspect_since is None:  # back to normal meanwhile: nothing to re-calibrate
             return
         if not (after * self.min_gain <= before and after <= job.threshold):
-            log.info("sensor %s: refit from %d frames rejected (residual %.1f cm → %.1f cm)",
-                     cid, job.frames, before * 100, after * 100)  # fmt: skip
+            log.info(
+                "sensor %s: refit from %d frames rejected (residual %.1f cm → %.1f cm)",
+                cid,
+                job.frames,
+                before * 100,
+                after * 100,
+            )
             return
         needed = self.pairs_needed(cid)
         if fitted.inliers < needed:
-            log.info("sensor %s: refit rejected: %d joint pairs, at least %d needed (residual %.1f cm → %.1f cm)",
-                     cid, fitted.inliers, needed, before * 100, after * 100)  # fmt: skip
+            log.info(
+                "sensor %s: refit rejected: %d joint pairs, at least %d needed (residual %.1f cm → %.1f cm)",
+                cid,
+                fitted.inliers,
+                needed,
+                before * 100,
+                after * 100,
+            )
             return
         if self.mode == "propose":
             first = cid not in self.proposals
@@ -443,8 +479,11 @@ class DriftMonitor:
                     "sensor %s moved: a re-calibration from %d joint pairs is proposed (residual %.1f cm → %.1f cm), "
                     "not applied (recalibrate: propose); the sensor is weighted down until it is accepted on the "
                     "monitor",
-                    cid, fitted.inliers, before * 100, after * 100,
-                )  # fmt: skip
+                    cid,
+                    fitted.inliers,
+                    before * 100,
+                    after * 100,
+                )
             return
         self._adopt(cid, s, job, fitted)
 
@@ -470,7 +509,9 @@ class DriftMonitor:
         s.suspect_since = s.high_since = None
         s.recalibrations += 1
         s.levels.clear()
-        self._apply(cid, s, fitted.matrix, fitted.inliers, job.before, fitted.after, f"re-calibrated from {job.frames} frames")
+        self._apply(
+            cid, s, fitted.matrix, fitted.inliers, job.before, fitted.after, f"re-calibrated from {job.frames} frames"
+        )
         # The others' references since the drift began were fused with this sensor's old
         # matrix: they say nothing about the others, so they go, and the others start calm.
         for other_id, other in self._sensors.items():
@@ -499,7 +540,9 @@ class DriftMonitor:
         if after <= before * (1.0 - self.refine_gain):  # not for noise: each change is saved and announced
             self._apply(cid, s, fitted.matrix, fitted.inliers, before, after, f"refined from {job.frames} frames")
 
-    def _apply(self, cid: str, s: _Sensor, matrix: np.ndarray, pairs: int, before: float, after: float, how: str) -> None:
+    def _apply(
+        self, cid: str, s: _Sensor, matrix: np.ndarray, pairs: int, before: float, after: float, how: str
+    ) -> None:
         """Make ``matrix`` the sensor's, re-score its window under it, save and report."""
         entry = self.calibration.sensors.get(cid)
         if entry is None:
@@ -511,7 +554,9 @@ class DriftMonitor:
         entry.via = []
         entry.extra = dict(entry.extra, live=True)
         if s.t:  # the window re-scored in one batch
-            s.residual = deque(frame_residuals(matrix, np.stack(s.source), np.stack(s.target), np.stack(s.weight)).tolist())
+            s.residual = deque(
+                frame_residuals(matrix, np.stack(s.source), np.stack(s.target), np.stack(s.weight)).tolist()
+            )
         self._pending.append(Recalibration(cid, matrix.copy(), before, after))
         where = ""
         if self.save_path is not None:

@@ -17,9 +17,13 @@ def subset(pairs: PointPairs, mask: np.ndarray) -> PointPairs:
     if mask.dtype == bool:
         mask = np.flatnonzero(mask)  # (indices gather rows several times faster than a mask)
     return PointPairs(
-        source=pairs.source.take(mask, axis=0), target=pairs.target.take(mask, axis=0), weight=pairs.weight.take(mask),
-        t=pairs.t.take(mask), joint=pairs.joint.take(mask), body=pairs.body.take(mask),
-    )  # fmt: skip
+        source=pairs.source.take(mask, axis=0),
+        target=pairs.target.take(mask, axis=0),
+        weight=pairs.weight.take(mask),
+        t=pairs.t.take(mask),
+        joint=pairs.joint.take(mask),
+        body=pairs.body.take(mask),
+    )
 
 
 def tracked_in_both(pairs: PointPairs) -> np.ndarray:
@@ -57,8 +61,14 @@ def residual_summary(matrix: np.ndarray, pairs: PointPairs) -> dict[str, float]:
     }
 
 
-def make_result(matrix: np.ndarray, method: str, pairs: PointPairs, extra: dict[str, Any] | None = None,
-                *, summary: dict[str, float] | None = None) -> CalibrationResult:  # fmt: skip
+def make_result(
+    matrix: np.ndarray,
+    method: str,
+    pairs: PointPairs,
+    extra: dict[str, Any] | None = None,
+    *,
+    summary: dict[str, float] | None = None,
+) -> CalibrationResult:
     """A ``CalibrationResult`` whose residuals are measured over the pairs given to the method
     (``residual_summary``), so methods compare on equal terms whatever each rejected inside.
     ``summary``: ``residual_summary(matrix, pairs)`` when the caller has it already."""

@@ -101,6 +101,7 @@ class Track:
             c = np.zeros((len(a) + 1,) + a.shape[1:])  # a running sum from 0
             np.cumsum(a, axis=0, out=c[1:])
             return c.take(hi, axis=0) - c.take(lo, axis=0)
+
         n = run(ok.astype(float))
         pos = run(x) / np.maximum(n, 1)[..., None]
         np.copyto(pos, np.nan, where=(n == 0)[..., None])
@@ -217,8 +218,9 @@ class Candidate:
     target_conf: np.ndarray  # (m, 25)
 
 
-def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float, offset_s: float = 0.0,
-                stride: int = 1) -> list[Candidate]:  # fmt: skip
+def _candidates(
+    src: list[Track], dst: list[Track], max_interp_gap_s: float, offset_s: float = 0.0, stride: int = 1
+) -> list[Candidate]:
     """Every overlapping (source track, target track), the target read at source time +
     ``offset_s`` (the target clock's lead). With ``stride`` > 1, only the source captures on a
     grid of ``stride`` frames (the same instants for every track of the source sensor, so that
@@ -247,8 +249,15 @@ def _candidates(src: list[Track], dst: list[Track], max_interp_gap_s: float, off
             if good.sum() < 3:
                 continue
             a, idx = src[i], sel[good]
-            found[i, j] = Candidate(i, j, a.t[idx], a.positions.take(idx, axis=0), a.confidence.take(idx, axis=0),
-                                    rows_where(pos, good), rows_where(conf, good))  # fmt: skip
+            found[i, j] = Candidate(
+                i,
+                j,
+                a.t[idx],
+                a.positions.take(idx, axis=0),
+                a.confidence.take(idx, axis=0),
+                rows_where(pos, good),
+                rows_where(conf, good),
+            )
     return [found[key] for key in sorted(found)]  # by source track, then target track
 
 
@@ -276,8 +285,14 @@ def _flatten(c: Candidate, frames: np.ndarray | None = None) -> tuple[np.ndarray
     ok = (w > 0) & _finite(source) & _finite(target)
     fi, ji = np.nonzero(ok)
     flat = ok.ravel()  # (a mask over flattened rows gathers faster than two index arrays; same order)
-    return (rows_where(source.reshape(-1, 3), flat), rows_where(target.reshape(-1, 3), flat),
-            rows_where(w.ravel(), flat), c.t[f][fi], ji, f[fi])  # fmt: skip
+    return (
+        rows_where(source.reshape(-1, 3), flat),
+        rows_where(target.reshape(-1, 3), flat),
+        rows_where(w.ravel(), flat),
+        c.t[f][fi],
+        ji,
+        f[fi],
+    )
 
 
 @dataclass(frozen=True)
@@ -324,8 +339,17 @@ class _Rows:
             orders.append(order)
             group_of.append(np.cumsum(new) - 1)
             group_start.append(np.flatnonzero(new))
-        return cls(cands, source, target, weight, cand, frame, np.stack(orders) if cands else np.zeros((2, 0), np.intp),
-                   (group_of[0], group_of[1]), (group_start[0], group_start[1]))  # fmt: skip
+        return cls(
+            cands,
+            source,
+            target,
+            weight,
+            cand,
+            frame,
+            np.stack(orders) if cands else np.zeros((2, 0), np.intp),
+            (group_of[0], group_of[1]),
+            (group_start[0], group_start[1]),
+        )
 
     def __len__(self) -> int:
         return len(self.cand)
@@ -382,8 +406,14 @@ def _pairs_of(rows: _Rows, keep: np.ndarray) -> tuple[np.ndarray, ...]:
     fi, ji = np.nonzero(w > 0)
     flat = (w > 0).ravel()
     t = np.concatenate([c.t for c in rows.cands])[r] if len(r) else np.zeros(0)
-    return (rows_where(rows.source[r].reshape(-1, 3), flat), rows_where(rows.target[r].reshape(-1, 3), flat),
-            rows_where(w.ravel(), flat), t[fi], ji, fi)  # fmt: skip
+    return (
+        rows_where(rows.source[r].reshape(-1, 3), flat),
+        rows_where(rows.target[r].reshape(-1, 3), flat),
+        rows_where(w.ravel(), flat),
+        t[fi],
+        ji,
+        fi,
+    )
 
 
 @dataclass(frozen=True)
@@ -444,9 +474,16 @@ def pair_sensors(
     matrix = matrices[best]
     offset = 0.0
     if max_offset_s > 0:
-        offset, matrix = estimate_offset(src_tracks, dst_tracks, matrix, max_offset_s=max_offset_s,
-                                         max_interp_gap_s=max_interp_gap_s, gate_m=gate_m,
-                                         rows=_Rows.of(_thin(cands, OFFSET_FRAMES)), with_matrix=True)  # fmt: skip
+        offset, matrix = estimate_offset(
+            src_tracks,
+            dst_tracks,
+            matrix,
+            max_offset_s=max_offset_s,
+            max_interp_gap_s=max_interp_gap_s,
+            gate_m=gate_m,
+            rows=_Rows.of(_thin(cands, OFFSET_FRAMES)),
+            with_matrix=True,
+        )
         if offset != 0.0:
             cands = [c for c in _candidates(src_tracks, dst_tracks, max_interp_gap_s, offset) if len(c.t) >= min_frames]
             judge = _Rows.of(_thin(cands, SCORE_FRAMES))
@@ -466,9 +503,13 @@ def pair_sensors(
     track_pairs = [(cands[k].source_track, cands[k].target_track) for k in contributed]
     order = np.lexsort((j, tt))  # by time, then joint
     pairs = PointPairs(
-        source=s[order], target=t[order], weight=w[order],
-        t=tt[order], joint=j[order].astype(np.intp), body=body[order].astype(np.intp),
-    )  # fmt: skip
+        source=s[order],
+        target=t[order],
+        weight=w[order],
+        t=tt[order],
+        joint=j[order].astype(np.intp),
+        body=body[order].astype(np.intp),
+    )
     return SensorPairing(source, target, pairs, int(kept.sum()), track_pairs, offset)
 
 
@@ -501,8 +542,9 @@ def _offset_frames(rows: _Rows, matrix: np.ndarray, gate_m: float) -> _OffsetFra
     return _OffsetFrames(track, t, rows.source[r], src_conf)
 
 
-def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, offset_s: float,
-                 max_interp_gap_s: float) -> tuple[np.ndarray, float, float] | None:  # fmt: skip
+def _offset_step(
+    frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, offset_s: float, max_interp_gap_s: float
+) -> tuple[np.ndarray, float, float] | None:
     """One step of the offset estimate: ``(refitted matrix, correction s, its standard error s)``.
 
     Reading the target ``ε`` seconds late shifts each joint by ``v·ε`` (``v`` its velocity), so
@@ -547,16 +589,40 @@ def _offset_step(frames: _OffsetFrames, dst: list[Track], matrix: np.ndarray, of
 
 
 @overload
-def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = ...,
-                    max_interp_gap_s: float = ..., gate_m: float = ..., rows: _Rows | None = ...,
-                    with_matrix: Literal[False] = ...) -> float: ...  # fmt: skip
+def estimate_offset(
+    src: list[Track],
+    dst: list[Track],
+    matrix: np.ndarray,
+    *,
+    max_offset_s: float = ...,
+    max_interp_gap_s: float = ...,
+    gate_m: float = ...,
+    rows: _Rows | None = ...,
+    with_matrix: Literal[False] = ...,
+) -> float: ...
 @overload
-def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = ...,
-                    max_interp_gap_s: float = ..., gate_m: float = ..., rows: _Rows | None = ...,
-                    with_matrix: Literal[True]) -> tuple[float, np.ndarray]: ...  # fmt: skip
-def estimate_offset(src: list[Track], dst: list[Track], matrix: np.ndarray, *, max_offset_s: float = 0.04,
-                    max_interp_gap_s: float = 0.1, gate_m: float = 0.12, rows: _Rows | None = None,
-                    with_matrix: bool = False) -> float | tuple[float, np.ndarray]:  # fmt: skip
+def estimate_offset(
+    src: list[Track],
+    dst: list[Track],
+    matrix: np.ndarray,
+    *,
+    max_offset_s: float = ...,
+    max_interp_gap_s: float = ...,
+    gate_m: float = ...,
+    rows: _Rows | None = ...,
+    with_matrix: Literal[True],
+) -> tuple[float, np.ndarray]: ...
+def estimate_offset(
+    src: list[Track],
+    dst: list[Track],
+    matrix: np.ndarray,
+    *,
+    max_offset_s: float = 0.04,
+    max_interp_gap_s: float = 0.1,
+    gate_m: float = 0.12,
+    rows: _Rows | None = None,
+    with_matrix: bool = False,
+) -> float | tuple[float, np.ndarray]:
     """The constant clock offset between two sensors, seconds (``0.0`` unless it is clear).
 
     Sensors' clocks may differ by a few milliseconds; a moving body then looks displaced by

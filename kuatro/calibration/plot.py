@@ -21,11 +21,19 @@ if TYPE_CHECKING:
 
 def ga_convergence(pairs: PointPairs, params: GAParams, runs: int = 20, seed: int = 0) -> np.ndarray:
     """Best fitness per epoch of ``runs`` seeded GA runs: ``(runs, epochs)``."""
-    return np.stack([run_ga(pairs.source, pairs.target, pairs.weight, params, seed=seed + k).history for k in range(runs)])
+    return np.stack(
+        [run_ga(pairs.source, pairs.target, pairs.weight, params, seed=seed + k).history for k in range(runs)]
+    )
 
 
-def plot_report(report: CalibrationReport, methods: Mapping[str, Callable[[], Calibration]], path: str | Path,
-                *, seed: int = 0, runs: int = 20) -> None:  # fmt: skip
+def plot_report(
+    report: CalibrationReport,
+    methods: Mapping[str, Callable[[], Calibration]],
+    path: str | Path,
+    *,
+    seed: int = 0,
+    runs: int = 20,
+) -> None:
     """Write a PNG: Fig. 5 for every direct sensor pair and method (``methods`` maps a name to
     a factory of the configured method); Fig. 4 when ``ga`` is among them."""
     import matplotlib

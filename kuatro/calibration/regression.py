@@ -103,7 +103,9 @@ def combine(est: PerBody, select: np.ndarray | None = None) -> RegressionFit:
     a_mean /= np.cbrt(np.linalg.det(a_mean))
     b_mean = weight @ (est.cp - est.c @ a_mean.T) / weight.sum()
     used = weight > 0
-    return RegressionFit(matrix=to_matrix(a_mean, b_mean), skeletons=int(used.sum()), joints_used=int(est.joints[used].sum()))
+    return RegressionFit(
+        matrix=to_matrix(a_mean, b_mean), skeletons=int(used.sum()), joints_used=int(est.joints[used].sum())
+    )
 
 
 def fit_regression(pairs: PointPairs, *, outlier_m: float = 0.10, min_joints: int = 6) -> RegressionFit:

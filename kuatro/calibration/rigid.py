@@ -38,14 +38,18 @@ def apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
-def _weighted_centres(source: np.ndarray, target: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _weighted_centres(
+    source: np.ndarray, target: np.ndarray, weight: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
     w_sum = float(weight.sum())
     if w_sum <= 0:
         raise ValueError("all weights are zero")
     return weight @ source / w_sum, weight @ target / w_sum, w_sum
 
 
-def fit_rigid(source: np.ndarray, target: np.ndarray, weight: np.ndarray | None = None, *, scale: bool = False) -> np.ndarray:
+def fit_rigid(
+    source: np.ndarray, target: np.ndarray, weight: np.ndarray | None = None, *, scale: bool = False
+) -> np.ndarray:
     """Weighted Kabsch (``scale=False``) or Umeyama similarity (``scale=True``) fit.
 
     The reflection guard flips the axis of the smallest singular value when the best orthogonal
@@ -117,7 +121,9 @@ def fit_affine(
     return to_matrix(a, ct - a @ cs)
 
 
-def fit_model(model: str, source: np.ndarray, target: np.ndarray, weight: np.ndarray | None = None, *, max_strain: float = 0.1) -> np.ndarray:
+def fit_model(
+    model: str, source: np.ndarray, target: np.ndarray, weight: np.ndarray | None = None, *, max_strain: float = 0.1
+) -> np.ndarray:
     """Dispatch on ``model`` (one of ``MODELS``)."""
     if model == "rigid":
         return fit_rigid(source, target, weight)
@@ -233,9 +239,13 @@ class Moments:
         rm = np.einsum("...ij,j->...i", r, self.mp)
         tr = np.einsum("...ij,ji->...", r, self.m)
         return (
-            self.spp + self.sqq + self.w * np.einsum("...i,...i->...", t, t)
-            + 2.0 * np.einsum("...i,...i->...", t, rm) - 2.0 * (t @ self.mq) - 2.0 * tr
-        )  # fmt: skip
+            self.spp
+            + self.sqq
+            + self.w * np.einsum("...i,...i->...", t, t)
+            + 2.0 * np.einsum("...i,...i->...", t, rm)
+            - 2.0 * (t @ self.mq)
+            - 2.0 * tr
+        )
 
     def mse(self, r: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Weighted mean squared error, m² (never below 0: rounding can make the sum dip)."""

@@ -80,8 +80,15 @@ def robust_fit(
 
 
 def _ransac_bodies(
-    source: np.ndarray, target: np.ndarray, weight: np.ndarray, body: np.ndarray, bodies: np.ndarray, tries: int, seed: int,
-    *, score_pairs: int = SCORE_PAIRS,
+    source: np.ndarray,
+    target: np.ndarray,
+    weight: np.ndarray,
+    body: np.ndarray,
+    bodies: np.ndarray,
+    tries: int,
+    seed: int,
+    *,
+    score_pairs: int = SCORE_PAIRS,
 ) -> np.ndarray:
     """The inliers (within 10 cm) of the best of ``tries`` one-skeleton hypotheses. Each is
     scored on an evenly spread subsample of ``score_pairs`` pairs (issue 10: scoring every pair

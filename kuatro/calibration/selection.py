@@ -80,8 +80,15 @@ def _fit_rows(fit: Fitter | RowsFitter, pairs: PointPairs, rows: np.ndarray) -> 
     return np.stack([fit(subset(pairs, r)) for r in rows])  # type: ignore[operator]
 
 
-def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], evaluate_mask: np.ndarray | None = None,
-             *, time_folds: int = 5, region_folds: int = 3, max_bodies: int = 150) -> dict[str, HeldOut]:  # fmt: skip
+def evaluate(
+    pairs: PointPairs,
+    fitters: Mapping[str, Fitter | RowsFitter],
+    evaluate_mask: np.ndarray | None = None,
+    *,
+    time_folds: int = 5,
+    region_folds: int = 3,
+    max_bodies: int = 150,
+) -> dict[str, HeldOut]:
     """Held-out residuals of each fitter. Residuals are measured on joints tracked in both views
     and within ``evaluate_mask`` (e.g. not outliers of a robust fit), the same set for every model
     so that they compare fairly. Beyond ``max_bodies`` skeleton pairs, an evenly spread subset is
@@ -137,8 +144,9 @@ def evaluate(pairs: PointPairs, fitters: Mapping[str, Fitter | RowsFitter], eval
     return out
 
 
-def choose(scores: Mapping[str, HeldOut], candidates: tuple[str, ...], *, tolerance: float = 0.02,
-           bound: str | None = None) -> str:  # fmt: skip
+def choose(
+    scores: Mapping[str, HeldOut], candidates: tuple[str, ...], *, tolerance: float = 0.02, bound: str | None = None
+) -> str:
     """The simplest candidate (earliest in ``candidates``) whose held-out residual is within
     ``tolerance`` (relative) of the best one: a more flexible model must earn its keep. When
     that candidate is worse than the model named ``bound`` (e.g. the paper's regression), the

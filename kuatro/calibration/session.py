@@ -69,8 +69,10 @@ def _method(method: Calibration | type[Calibration], seed: int, options: dict[st
         return method
     if isinstance(method, type) and issubclass(method, Calibration):
         return method(options, seed=seed)
-    raise TypeError(f"method must be a Calibration or a Calibration class, got {method!r} "
-                    "(look a method up by name with the plugin registry: load_plugins().calibration(name))")  # fmt: skip
+    raise TypeError(
+        f"method must be a Calibration or a Calibration class, got {method!r} "
+        "(look a method up by name with the plugin registry: load_plugins().calibration(name))"
+    )
 
 
 def calibrate_takes(
@@ -88,8 +90,9 @@ def calibrate_takes(
     ``CalibrationError`` when a sensor cannot be reached."""
     paths = [Path(p) for p in paths]
     obs = read_observations(paths)
-    return calibrate_observations(obs, method, reference, seed, options=options, refine=refine, stage=stage,
-                                  source=", ".join(map(str, paths)))  # fmt: skip
+    return calibrate_observations(
+        obs, method, reference, seed, options=options, refine=refine, stage=stage, source=", ".join(map(str, paths))
+    )
 
 
 def calibrate_observations(
@@ -112,8 +115,10 @@ def calibrate_observations(
         raise CalibrationError(f"{source}: no skeletons in the take")
     blind = [s for s in obs.sensors if obs.frames(s) == 0]
     if blind:
-        raise CalibrationError(f"{source}: sensor(s) {', '.join(blind)} saw nobody, so they cannot be calibrated; "
-                               "record a take where someone walks through every sensor's view")  # fmt: skip
+        raise CalibrationError(
+            f"{source}: sensor(s) {', '.join(blind)} saw nobody, so they cannot be calibrated; "
+            "record a take where someone walks through every sensor's view"
+        )
     if reference is not None and reference not in sensors:
         known = ", ".join(sensors) or "none"
         raise CalibrationError(f"{source}: reference {reference!r} is not a sensor of the take (sensors: {known})")
@@ -133,8 +138,12 @@ def calibrate_observations(
             progress(f"{a} → {b}: {result.rms_m * 100:.2f} cm over {len(pairing.pairs)} pairs")
     edges, dropped = prune_inconsistent(edges)
     for e in dropped:
-        log.info("%s: pairs %s–%s contradict the other sensors' chains; left out (two dancers mistaken "
-                 "for one?)", source, e.source, e.target)  # fmt: skip
+        log.info(
+            "%s: pairs %s–%s contradict the other sensors' chains; left out (two dancers mistaken for one?)",
+            source,
+            e.source,
+            e.target,
+        )
     if reference is None:
         reference = choose_reference(sensors, edges)
     paths = shortest_paths(reference, edges)
@@ -166,14 +175,26 @@ def calibrate_observations(
         via = path[1:-1]
         res: CalibrationResult = edge.result
         cal.sensors[s] = SensorCalibration(
-            matrix=matrices[s], method=res.method, rms_m=summary["rms_m"], pairs=len(pairs), via=via,
+            matrix=matrices[s],
+            method=res.method,
+            rms_m=summary["rms_m"],
+            pairs=len(pairs),
+            via=via,
             extra=_file_extra(res, summary),
-        )  # fmt: skip
-        reports.append(SensorReport(
-            client_id=s, method=res.method, rms_m=summary["rms_m"], fitness=1.0 / (1.0 + summary["mse_m2"]),
-            pairs=len(pairs), time_s=times[(edge.source, edge.target)], via=via,
-            median_m=summary["median_tracked_m"], extra=dict(res.extra, rms_tracked_m=summary["rms_tracked_m"]),
-        ))  # fmt: skip
+        )
+        reports.append(
+            SensorReport(
+                client_id=s,
+                method=res.method,
+                rms_m=summary["rms_m"],
+                fitness=1.0 / (1.0 + summary["mse_m2"]),
+                pairs=len(pairs),
+                time_s=times[(edge.source, edge.target)],
+                via=via,
+                median_m=summary["median_tracked_m"],
+                extra=dict(res.extra, rms_tracked_m=summary["rms_tracked_m"]),
+            )
+        )
     has_stage = False
     if stage:
         try:
@@ -185,10 +206,13 @@ def calibrate_observations(
     return cal, report
 
 
-def _summary(m_s: np.ndarray, m_other: np.ndarray, p_s: np.ndarray, p_other: np.ndarray, pairs: PointPairs) -> dict[str, float]:
+def _summary(
+    m_s: np.ndarray, m_other: np.ndarray, p_s: np.ndarray, p_other: np.ndarray, pairs: PointPairs
+) -> dict[str, float]:
     """Residual summary in the reference frame: ``M_s·p_s`` against ``M_other·p_other``."""
-    mapped = PointPairs(source=p_s, target=apply(m_other, p_other), weight=pairs.weight, t=pairs.t,
-                        joint=pairs.joint, body=pairs.body)  # fmt: skip
+    mapped = PointPairs(
+        source=p_s, target=apply(m_other, p_other), weight=pairs.weight, t=pairs.t, joint=pairs.joint, body=pairs.body
+    )
     return residual_summary(m_s, mapped)
 
 

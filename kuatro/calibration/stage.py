@@ -21,8 +21,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def estimate_stage(positions: np.ndarray, confidence: np.ndarray, *, contact_fraction: float = 0.4,
-                   min_spread_m: float = 0.6) -> np.ndarray:  # fmt: skip
+def estimate_stage(
+    positions: np.ndarray, confidence: np.ndarray, *, contact_fraction: float = 0.4, min_spread_m: float = 0.6
+) -> np.ndarray:
     """The stage matrix ``S`` (``p_stage = S · [p_ref, 1]``) from skeletons ``(n, 25, 3)`` in the
     reference frame with confidences ``(n, 25)``. Raises ``ValueError`` without enough feet."""
     ok = confidence > 0

@@ -17,8 +17,9 @@ import numpy as np
 from kuatro.calibration.rigid import MODELS
 
 
-def fit_weighted(model: str, source: np.ndarray, target: np.ndarray, weights: np.ndarray, *,
-                 max_strain: float = 0.1) -> np.ndarray:  # fmt: skip
+def fit_weighted(
+    model: str, source: np.ndarray, target: np.ndarray, weights: np.ndarray, *, max_strain: float = 0.1
+) -> np.ndarray:
     """``rigid.fit_model`` for every row of ``weights (F, n)`` (zero: the pair is left out):
     ``(F, 4, 4)``. ``yaw`` is not batched (the selection never tries it)."""
     if model not in MODELS or model == "yaw":
@@ -53,8 +54,9 @@ def fit_weighted(model: str, source: np.ndarray, target: np.ndarray, weights: np
     return out
 
 
-def _rigid(cov: np.ndarray, source: np.ndarray, weights: np.ndarray, w_sum: np.ndarray, cs: np.ndarray, *,
-           scale: bool) -> np.ndarray:  # fmt: skip
+def _rigid(
+    cov: np.ndarray, source: np.ndarray, weights: np.ndarray, w_sum: np.ndarray, cs: np.ndarray, *, scale: bool
+) -> np.ndarray:
     """Kabsch (or Umeyama with ``scale``) rotations of the covariances ``cov (F, 3, 3)``."""
     u, s, vt = np.linalg.svd(cov)
     d = np.ones((len(cov), 3))
@@ -68,9 +70,18 @@ def _rigid(cov: np.ndarray, source: np.ndarray, weights: np.ndarray, w_sum: np.n
     return r * c[:, None, None]
 
 
-def robust_fit_rows(source: np.ndarray, target: np.ndarray, weight: np.ndarray, rows: np.ndarray, *,
-                    model: str = "rigid", refits: int = 6, k: float = 3.0, floor_m: float = 0.06,
-                    max_strain: float = 0.1) -> np.ndarray:  # fmt: skip
+def robust_fit_rows(
+    source: np.ndarray,
+    target: np.ndarray,
+    weight: np.ndarray,
+    rows: np.ndarray,
+    *,
+    model: str = "rigid",
+    refits: int = 6,
+    k: float = 3.0,
+    floor_m: float = 0.06,
+    max_strain: float = 0.1,
+) -> np.ndarray:
     """``robust_fit(source[row], target[row], weight[row], model=model, ransac=0, ...)`` for
     every row of the boolean ``rows (F, n)``: ``(F, 4, 4)``."""
     rows = np.asarray(rows, dtype=bool)
@@ -88,7 +99,9 @@ def robust_fit_rows(source: np.ndarray, target: np.ndarray, weight: np.ndarray, 
         m = matrices[idx]
         d = residuals_many(m, source, target)
         ranked = np.sort(np.where(valid[idx], d, np.inf), axis=1)
-        med = (np.take_along_axis(ranked, lo_i[idx, None], 1)[:, 0] + np.take_along_axis(ranked, hi_i[idx, None], 1)[:, 0]) / 2
+        med = (
+            np.take_along_axis(ranked, lo_i[idx, None], 1)[:, 0] + np.take_along_axis(ranked, hi_i[idx, None], 1)[:, 0]
+        ) / 2
         threshold = np.maximum(floor_m, k * med)
         new_keep = (d <= threshold[:, None]) & valid[idx]
         too_few = new_keep.sum(axis=1) < np.maximum(12, n_row[idx] // 10)

@@ -40,7 +40,9 @@ class MusicalClock:
     :param quantise: the default grid for ``schedule`` (None: start exactly when asked).
     """
 
-    def __init__(self, bpm: float = 60.0, *, start_s: float = 0.0, beats_per_bar: float = 4.0, quantise: Grid = None) -> None:
+    def __init__(
+        self, bpm: float = 60.0, *, start_s: float = 0.0, beats_per_bar: float = 4.0, quantise: Grid = None
+    ) -> None:
         _check_bpm(bpm)
         if not beats_per_bar > 0:
             raise PieceError(f"beats_per_bar must be positive, got {beats_per_bar!r}")
@@ -174,9 +176,13 @@ def _check_bpm(bpm: float) -> None:
 
 
 @overload
-def velocity_from_speed(speed_m_s: float, *, slow_m_s: float = ..., fast_m_s: float = ..., quiet: float = ..., loud: float = ...) -> float: ...
+def velocity_from_speed(
+    speed_m_s: float, *, slow_m_s: float = ..., fast_m_s: float = ..., quiet: float = ..., loud: float = ...
+) -> float: ...
 @overload
-def velocity_from_speed(speed_m_s: npt.ArrayLike, *, slow_m_s: float = ..., fast_m_s: float = ..., quiet: float = ..., loud: float = ...) -> npt.NDArray[np.float64]: ...
+def velocity_from_speed(
+    speed_m_s: npt.ArrayLike, *, slow_m_s: float = ..., fast_m_s: float = ..., quiet: float = ..., loud: float = ...
+) -> npt.NDArray[np.float64]: ...
 def velocity_from_speed(
     speed_m_s: npt.ArrayLike,
     *,
@@ -193,6 +199,8 @@ def velocity_from_speed(
         raise PieceError(f"velocity_from_speed: need 0 ≤ slow_m_s < fast_m_s, got {slow_m_s}, {fast_m_s}")
     s = np.asarray(speed_m_s, dtype=float)
     s = np.where(np.isfinite(s), s, 0.0)
-    x = np.clip((np.sqrt(np.clip(s, 0.0, None)) - np.sqrt(slow_m_s)) / (np.sqrt(fast_m_s) - np.sqrt(slow_m_s)), 0.0, 1.0)
+    x = np.clip(
+        (np.sqrt(np.clip(s, 0.0, None)) - np.sqrt(slow_m_s)) / (np.sqrt(fast_m_s) - np.sqrt(slow_m_s)), 0.0, 1.0
+    )
     out = quiet + (loud - quiet) * x
     return float(out) if out.ndim == 0 else out

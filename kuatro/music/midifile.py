@@ -182,7 +182,9 @@ def _clamp(x: int, lo: int, hi: int) -> int:
     return min(hi, max(lo, int(x)))
 
 
-def note_schedule(notes: Iterable[NoteEvent], tick: Callable[[float], int] = seconds_to_tick) -> list[tuple[int, mido.Message]]:
+def note_schedule(
+    notes: Iterable[NoteEvent], tick: Callable[[float], int] = seconds_to_tick
+) -> list[tuple[int, mido.Message]]:
     """Note events → ``(tick, message)`` in playing order (note-offs before note-ons at a tick).
 
     A note that starts while the same key still sounds on its channel first ends the sounding
@@ -239,7 +241,9 @@ def control_message(e: ControlEvent) -> mido.Message:
         return mido.Message("aftertouch", channel=channel, value=_clamp(e.value, 0, 127))
     if e.control is None:
         return mido.Message("program_change", channel=channel, program=_clamp(e.value, 0, 127))
-    return mido.Message("control_change", channel=channel, control=_clamp(e.control, 0, 127), value=_clamp(e.value, 0, 127))
+    return mido.Message(
+        "control_change", channel=channel, control=_clamp(e.control, 0, 127), value=_clamp(e.value, 0, 127)
+    )
 
 
 def performance_midi(
@@ -266,11 +270,24 @@ def performance_midi(
     channels = sorted({_clamp(e.channel, 0, 15) for e in notes})
     programs = programs or {}
     first_note = {ch: min(e.t for e in notes if _clamp(e.channel, 0, 15) == ch) for ch in channels}
-    own = {_clamp(e.channel, 0, 15) for e in controls if e.is_program and e.t <= first_note.get(_clamp(e.channel, 0, 15), math.inf)}
+    own = {
+        _clamp(e.channel, 0, 15)
+        for e in controls
+        if e.is_program and e.t <= first_note.get(_clamp(e.channel, 0, 15), math.inf)
+    }
     items: list[tuple[int, int, int, mido.Message]] = []
     for channel in channels:
         if channel != DRUM_CHANNEL and channel not in own:
-            items.append((0, 1, len(items), mido.Message("program_change", channel=channel, program=_clamp(programs.get(channel, program), 0, 127))))
+            items.append(
+                (
+                    0,
+                    1,
+                    len(items),
+                    mido.Message(
+                        "program_change", channel=channel, program=_clamp(programs.get(channel, program), 0, 127)
+                    ),
+                )
+            )
     # At one tick: the tempo, metre and markers, then programs and controls, then the notes in
     # playing order.
     for tick, msg in tempo.meta():
@@ -287,7 +304,9 @@ def performance_midi(
     items.sort(key=lambda x: (x[0], x[1], x[2]))
     last = items[-1][0] if items else 0
     for channel in channels:
-        items.append((last, 3, len(items), mido.Message("control_change", channel=channel, control=ALL_NOTES_OFF, value=0)))
+        items.append(
+            (last, 3, len(items), mido.Message("control_change", channel=channel, control=ALL_NOTES_OFF, value=0))
+        )
 
     track = mido.MidiTrack()
     track.append(mido.MetaMessage("track_name", name=title, time=0))

@@ -61,7 +61,9 @@ def _where(text: str, pos: int) -> str:
     return f"line {line}, column {column}"
 
 
-def parse_notes(text: str, *, name: str = "", channel: int = 0, velocity: int = DEFAULT_VELOCITY) -> tuple[list[Note], float]:
+def parse_notes(
+    text: str, *, name: str = "", channel: int = 0, velocity: int = DEFAULT_VELOCITY
+) -> tuple[list[Note], float]:
     """Parse ``text`` (see the module docstring) into its notes on ``channel`` and its length in
     beats: what ``Phrase.from_notation`` / ``phrase(text)`` build a phrase from.
 
@@ -211,4 +213,3 @@ def to_notation(notes: Iterable[Note], length_beats: float) -> str:
     if length > cursor:
         rest(length - cursor)
     return " ".join(out)
-

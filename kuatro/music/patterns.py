@@ -879,9 +879,15 @@ def notes(
     given here amend (``notes("d4 f4 a4", velocity=white(50, 90))``).
     """
     given = {
-        "pitch": pitch, "degree": degree, "scale": scale, "transpose": transpose, "duration": duration,
-        "length": length, "velocity": velocity, "channel": channel,
-    }  # fmt: skip
+        "pitch": pitch,
+        "degree": degree,
+        "scale": scale,
+        "transpose": transpose,
+        "duration": duration,
+        "length": length,
+        "velocity": velocity,
+        "channel": channel,
+    }
     base_pattern: Pattern[Any] | None = None
     if isinstance(base, str):
         base = mini(base)
@@ -916,7 +922,9 @@ def _event_values(e: Event) -> dict[str, Any]:
 # -- mini-notation ----------------------------------------------------------------------
 
 _TOKEN = re.compile(
-    r"\s*(\[|\]|<|>|\||\(|\)|,|!|@|\?|\*|~|[A-Ga-g](?:##|bb|#|b|♯|♭)?-?\d+(?:\+[A-Ga-g](?:##|bb|#|b|♯|♭)?-?\d+)*|\d+(?:\.\d+)?)"
+    r"\s*(\[|\]|<|>|\||\(|\)|,|!|@|\?|\*|~"  # brackets and operators
+    r"|[A-Ga-g](?:##|bb|#|b|♯|♭)?-?\d+(?:\+[A-Ga-g](?:##|bb|#|b|♯|♭)?-?\d+)*"  # a pitch, or a chord of them
+    r"|\d+(?:\.\d+)?)"  # a number
 )
 
 

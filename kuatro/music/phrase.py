@@ -59,7 +59,9 @@ def _check_note(raw: Iterable[object], where: str) -> Note:
     except TypeError as e:
         raise PieceError(f"{where}: a note is (pitch, onset_beats, duration_beats[, velocity, channel]): {e}") from e
     pitch, onset, duration, velocity, channel = n
-    pitch, velocity, channel = (_whole(v, label, where) for label, v in (("pitch", pitch), ("velocity", velocity), ("channel", channel)))
+    pitch, velocity, channel = (
+        _whole(v, label, where) for label, v in (("pitch", pitch), ("velocity", velocity), ("channel", channel))
+    )
     if not 0 <= pitch <= 127:
         raise PieceError(f"{where}: pitch {pitch} is outside MIDI's 0..127")
     if not 1 <= velocity <= 127:
@@ -97,7 +99,9 @@ class Phrase:
     length_beats: float
     name: str = field(default="", compare=False)
 
-    def __init__(self, notes: Iterable[Iterable[object]] = (), length_beats: float | None = None, name: str = "") -> None:
+    def __init__(
+        self, notes: Iterable[Iterable[object]] = (), length_beats: float | None = None, name: str = ""
+    ) -> None:
         where = f"phrase {name!r}" if name else "phrase"
         checked = [_check_note(n, f"{where}, note {i}") for i, n in enumerate(notes)]
         checked.sort(key=lambda n: (n.onset_beats, n.pitch, n.duration_beats, n.velocity, n.channel))
@@ -159,7 +163,11 @@ class Phrase:
         return self.notes[index]
 
     def __repr__(self) -> str:
-        text = self.to_notation() if len(self.notes) <= 24 and len({n.channel for n in self.notes}) <= 1 else f"{len(self.notes)} notes"
+        text = (
+            self.to_notation()
+            if len(self.notes) <= 24 and len({n.channel for n in self.notes}) <= 1
+            else f"{len(self.notes)} notes"
+        )
         label = f"{self.name!r}, " if self.name else ""
         return f"Phrase({label}{text!r}, length_beats={self.length_beats:g})"
 
@@ -177,8 +185,12 @@ class Phrase:
         """Where the last note ends (≤ ``length_beats``)."""
         return max((n.end_beats for n in self.notes), default=0.0)
 
-    def _with(self, notes: Iterable[Iterable[object]], length_beats: float | None = None, name: str | None = None) -> Phrase:
-        return Phrase(notes, self.length_beats if length_beats is None else length_beats, self.name if name is None else name)
+    def _with(
+        self, notes: Iterable[Iterable[object]], length_beats: float | None = None, name: str | None = None
+    ) -> Phrase:
+        return Phrase(
+            notes, self.length_beats if length_beats is None else length_beats, self.name if name is None else name
+        )
 
     # -- transformations (each returns a new phrase; the name is kept) --------------------
 
@@ -219,7 +231,10 @@ class Phrase:
         if not (math.isfinite(factor) and factor > 0):
             raise PieceError(f"augment/diminish: the factor must be a positive number, got {factor!r}")
         return self._with(
-            (n._replace(onset_beats=n.onset_beats * factor, duration_beats=n.duration_beats * factor) for n in self.notes),
+            (
+                n._replace(onset_beats=n.onset_beats * factor, duration_beats=n.duration_beats * factor)
+                for n in self.notes
+            ),
             length_beats=self.length_beats * factor,
         )
 
@@ -250,7 +265,10 @@ class Phrase:
             if not kept:
                 return Phrase((), 0.0, self.name)
             t0 = kept[0].onset_beats
-            return self._with((n._replace(onset_beats=n.onset_beats - t0) for n in kept), length_beats=max(n.end_beats for n in kept) - t0)
+            return self._with(
+                (n._replace(onset_beats=n.onset_beats - t0) for n in kept),
+                length_beats=max(n.end_beats for n in kept) - t0,
+            )
         start = _beats(start_beat)
         end = self.length_beats if end_beat is None else _beats(end_beat)
         if not (0 <= start <= end):
@@ -275,7 +293,9 @@ class Phrase:
 
     def shift(self, beats: float) -> Phrase:
         """Notes moved later by ``beats`` ≥ 0 (the length grows by as much)."""
-        return self._with((n._replace(onset_beats=n.onset_beats + beats) for n in self.notes), length_beats=self.length_beats + beats)
+        return self._with(
+            (n._replace(onset_beats=n.onset_beats + beats) for n in self.notes), length_beats=self.length_beats + beats
+        )
 
     def then(self, other: Phrase, gap_beats: float = 0.0) -> Phrase:
         """This phrase, ``gap_beats`` of silence, then ``other`` (also ``self + other``)."""

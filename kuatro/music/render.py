@@ -48,7 +48,9 @@ def find_soundfont(soundfont: str | os.PathLike[str] | None = None) -> Path:
     for place in SOUNDFONT_PLACES:
         if Path(place).is_file():
             return Path(place)
-    raise KuatroError(f"no General MIDI soundfont found (looked in {', '.join(SOUNDFONT_PLACES[:3])}, ...): {SOUNDFONT_HINT}")
+    raise KuatroError(
+        f"no General MIDI soundfont found (looked in {', '.join(SOUNDFONT_PLACES[:3])}, ...): {SOUNDFONT_HINT}"
+    )
 
 
 def find_fluidsynth() -> str:
@@ -92,7 +94,22 @@ def render_wav(
     tmp = Path(tmp_name)
     # -n no MIDI input driver, -i no shell, -F render to file (no audio driver: works headless),
     # -T wav so the temporary name's suffix does not matter, -q quiet.
-    cmd = [exe, "-n", "-i", "-q", "-F", str(tmp), "-T", "wav", "-r", str(sample_rate), "-g", f"{gain:g}", str(sf2), str(midi)]
+    cmd = [
+        exe,
+        "-n",
+        "-i",
+        "-q",
+        "-F",
+        str(tmp),
+        "-T",
+        "wav",
+        "-r",
+        str(sample_rate),
+        "-g",
+        f"{gain:g}",
+        str(sf2),
+        str(midi),
+    ]
     try:
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
@@ -106,7 +123,9 @@ def render_wav(
         if done.returncode != 0 or font_failed or not tmp.is_file() or tmp.stat().st_size <= 44:
             lines = [line for line in output.strip().splitlines() if line.strip()]
             words = [line for line in lines if "Failed to load" in line][-1:] if font_failed else lines[-3:]
-            raise KuatroError(f"fluidsynth failed rendering {midi} (exit {done.returncode}): {' / '.join(words) or 'no output'}")
+            raise KuatroError(
+                f"fluidsynth failed rendering {midi} (exit {done.returncode}): {' / '.join(words) or 'no output'}"
+            )
         # mkstemp makes the file private (0600); a rendered WAV is an ordinary user file.
         mask = os.umask(0)
         os.umask(mask)

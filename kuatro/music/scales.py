@@ -362,4 +362,3 @@ def chord(symbol: str, *, octave: int = 4) -> Chord:
     if not all(0 <= p <= 127 for p in pitches):
         raise PieceError(f"chord {symbol!r} in octave {octave} leaves MIDI's 0..127")
     return Chord(tuple(pitches), symbol.strip())
-

@@ -65,7 +65,9 @@ class Choice(Generic[T]):
     previous item is the only one with weight, it is drawn again (nothing else is possible).
     """
 
-    def __init__(self, weights: Mapping[T, float] | Iterable[T], rng: np.random.Generator | None = None, *, repeat: bool = False) -> None:
+    def __init__(
+        self, weights: Mapping[T, float] | Iterable[T], rng: np.random.Generator | None = None, *, repeat: bool = False
+    ) -> None:
         table = dict(weights) if isinstance(weights, Mapping) else {item: 1.0 for item in weights}
         if not table:
             raise PieceError("Choice: nothing to choose from")
@@ -122,7 +124,9 @@ class MarkovChain(Generic[S]):
         self._served = 0
 
     @classmethod
-    def train(cls, sequences: Iterable[Sequence[S]], order: int = 1, rng: np.random.Generator | None = None) -> MarkovChain[S]:
+    def train(
+        cls, sequences: Iterable[Sequence[S]], order: int = 1, rng: np.random.Generator | None = None
+    ) -> MarkovChain[S]:
         """A chain counted from ``sequences``. :raises PieceError: none is long enough."""
         chain: MarkovChain[S] = cls(order, rng)
         for sequence in sequences:
@@ -211,7 +215,14 @@ def phrase_steps(p: Phrase, *, intervals: bool = True, scale: Scale | None = Non
         top = key(notes[0].pitch)
         nxt = onsets[i + 1] if i + 1 < len(onsets) else p.length_beats
         move: int | None = top if not intervals else (None if previous_top is None else top - previous_top)
-        steps.append((move, tuple(key(n.pitch) - top for n in notes[1:]), _beats(nxt - onset), tuple(n.duration_beats for n in notes)))
+        steps.append(
+            (
+                move,
+                tuple(key(n.pitch) - top for n in notes[1:]),
+                _beats(nxt - onset),
+                tuple(n.duration_beats for n in notes),
+            )
+        )
         previous_top = top
     return steps
 
@@ -263,7 +274,9 @@ class PhraseMarkov:
         first = phrases[0]
         self.defaults = {
             "n": notes,
-            "start_pitch": start_pitch if start_pitch is not None else max(n.pitch for n in first.notes if n.onset_beats == first.notes[0].onset_beats),
+            "start_pitch": start_pitch
+            if start_pitch is not None
+            else max(n.pitch for n in first.notes if n.onset_beats == first.notes[0].onset_beats),
             "low": low,
             "high": high,
             "velocity": velocity,
@@ -336,7 +349,9 @@ def humanize(p: Phrase, rng: np.random.Generator, *, timing_beats: float = 0.02,
     dt = rng.normal(0.0, timing_beats, k) if timing_beats > 0 else np.zeros(k)
     dv = rng.normal(0.0, velocity, k) if velocity > 0 else np.zeros(k)
     notes = [
-        n._replace(onset_beats=max(0.0, n.onset_beats + float(a)), velocity=int(min(127, max(1, round(n.velocity + float(b))))))
+        n._replace(
+            onset_beats=max(0.0, n.onset_beats + float(a)), velocity=int(min(127, max(1, round(n.velocity + float(b)))))
+        )
         for n, a, b in zip(p.notes, dt, dv)
     ]
     end = max([p.length_beats, *(n.onset_beats + n.duration_beats for n in notes)])

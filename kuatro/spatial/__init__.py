@@ -7,4 +7,13 @@ from kuatro.spatial.dbap import dbap_gains, rolloff_exponent
 from kuatro.spatial.layouts import PRESETS, SpeakerLayout, load_layout, read_layout_file, ring
 from kuatro.spatial.vbap import VBAP
 
-__all__ = ["PRESETS", "SpeakerLayout", "VBAP", "dbap_gains", "load_layout", "read_layout_file", "ring", "rolloff_exponent"]
+__all__ = [
+    "PRESETS",
+    "SpeakerLayout",
+    "VBAP",
+    "dbap_gains",
+    "load_layout",
+    "read_layout_file",
+    "ring",
+    "rolloff_exponent",
+]

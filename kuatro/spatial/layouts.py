@@ -68,10 +68,14 @@ class SpeakerLayout:
 
     def to_dict(self) -> dict[str, object]:
         """The layout as the YAML file would hold it (and the monitor draws it)."""
-        return {"speakers": [{"name": n, "position": [float(c) for c in p]} for n, p in zip(self.names, self.positions)]}
+        return {
+            "speakers": [{"name": n, "position": [float(c) for c in p]} for n, p in zip(self.names, self.positions)]
+        }
 
 
-def ring(n: int, radius_m: float, height_m: float = EAR_HEIGHT_M, *, first_deg: float | None = None, source: str = "") -> SpeakerLayout:
+def ring(
+    n: int, radius_m: float, height_m: float = EAR_HEIGHT_M, *, first_deg: float | None = None, source: str = ""
+) -> SpeakerLayout:
     """``n`` speakers evenly on a circle round (0, 0), clockwise seen from above, the first at
     ``first_deg`` clockwise from front (default: half a step left of front)."""
     step = 360.0 / n
@@ -130,7 +134,9 @@ def read_layout_file(path: Path) -> SpeakerLayout:
     if other:
         raise ConfigError(f"{at(other[0])}: unknown key {other[0].value!r} (a speakers file holds only `speakers:`)")
     if not found or not isinstance(found[0][1], yaml.SequenceNode):
-        raise ConfigError(f"{at(found[0][1] if found else root)}: `speakers:` must be a list of {{name, position: [x, y, z]}}")
+        raise ConfigError(
+            f"{at(found[0][1] if found else root)}: `speakers:` must be a list of {{name, position: [x, y, z]}}"
+        )
     names: list[str] = []
     positions: list[list[float]] = []
     for item in found[0][1].value:
@@ -138,8 +144,10 @@ def read_layout_file(path: Path) -> SpeakerLayout:
         if not isinstance(value, dict) or set(value) - {"name", "position"} or "position" not in value:
             raise ConfigError(f"{at(item)}: each speaker is {{name: NAME, position: [x, y, z]}}, got {value!r}")
         position = value["position"]
-        ok = isinstance(position, list) and len(position) == 3 and all(
-            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in position
+        ok = (
+            isinstance(position, list)
+            and len(position) == 3
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in position)
         )
         if not ok:
             raise ConfigError(f"{at(item)}: position must be three numbers [x, y, z] in metres, got {position!r}")

@@ -19,6 +19,7 @@ def _head(address: str, args: list[object]) -> bytes:
     data = encode_message(address, args)
     return data[: len(data) - 4 * len(args)]  # every argument here is 4 bytes (i or f)
 
+
 # Stage → ADM axes (ADM-OSC v1.0: x right, y front, z up): ADM x = x, ADM y = −z, ADM z = y.
 # A proper rotation (det +1): the sound's left and right are not mirrored.
 STAGE_TO_ADM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -75,9 +76,10 @@ class AdmOsc(Output):
 
     def appear(self, obj: int, position: np.ndarray, gains: np.ndarray) -> list[bytes]:
         return [
-            encode_message(f"/adm/obj/{obj}/gain", [1.0]), encode_message(f"/adm/obj/{obj}/mute", [0]),
+            encode_message(f"/adm/obj/{obj}/gain", [1.0]),
+            encode_message(f"/adm/obj/{obj}/mute", [0]),
             *self.move(obj, position, gains),
-        ]  # fmt: skip
+        ]
 
     def move(self, obj: int, position: np.ndarray, gains: np.ndarray) -> list[bytes]:
         x, y, z = adm_xyz(position[None, :], self.room_m)[0].tolist()
@@ -131,4 +133,3 @@ class RawGains(Output):
 
     def move(self, obj: int, position: np.ndarray, gains: np.ndarray) -> list[bytes]:
         return [self._prefix + self._format.pack(obj, *gains.tolist())]
-

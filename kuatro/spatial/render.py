@@ -62,6 +62,8 @@ def channel_gains(events: Iterable[SoundEvent]) -> dict[int, tuple[np.ndarray, n
         times.append(ev.t)
         gains.append(gain)
     return {ch: (np.asarray(t), np.asarray(g, dtype=np.float32)) for ch, (t, g) in out.items()}
+
+
 HEADROOM = 0.9  # the mix is scaled so that its peak is at most this (no clipping)
 
 
@@ -181,7 +183,9 @@ def render_speakers(
     def samples(ticks: int) -> int:
         return round(ticks * sample_rate / TICKS_PER_SECOND)
 
-    placed = np.array([ev.position if ev.position is not None else (np.nan,) * 3 for ev, _ in notes], dtype=np.float64).reshape(-1, 3)
+    placed = np.array(
+        [ev.position if ev.position is not None else (np.nan,) * 3 for ev, _ in notes], dtype=np.float64
+    ).reshape(-1, 3)
     gains = np.full((len(notes), n_speakers), 1.0 / np.sqrt(n_speakers))
     has_place = np.isfinite(placed).all(axis=1)
     if has_place.any():

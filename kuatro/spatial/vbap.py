@@ -55,7 +55,9 @@ class VBAP:
             try:
                 self.bases = ConvexHull(vectors).simplices
             except Exception as e:  # qhull: degenerate input
-                raise ConfigError(f"law=vbap: the speakers' directions from the listener have no convex hull: {e}") from e
+                raise ConfigError(
+                    f"law=vbap: the speakers' directions from the listener have no convex hull: {e}"
+                ) from e
         self._vectors = vectors
         # L[b] has the unit vectors of base b's speakers as rows; keep the invertible ones.
         matrices = vectors[self.bases]  # (B, D, D)

@@ -104,10 +104,10 @@ def build_options(cls: type[T], values: Mapping[str, Any] | None, where: str) ->
         return cls(**kwargs)
     except TypeError as e:
         missing = [
-            n for n, f in fields.items()
-            if n not in kwargs and f.default is dataclasses.MISSING
-            and f.default_factory is dataclasses.MISSING
-        ]  # fmt: skip
+            n
+            for n, f in fields.items()
+            if n not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        ]
         raise ConfigError(f"{where}: missing option {', '.join(map(repr, missing))}") from e
     except (ValueError, ConfigError) as e:  # __post_init__ validation in the options class
         raise ConfigError(f"{where}: {e}") from e
@@ -124,9 +124,12 @@ def parse_argument_options(argument: str | None) -> dict[str, str]:
         if not sep or not key.strip():
             if ":" in part or part.replace(".", "").isdigit():
                 raise ConfigError(
-                    f"{part!r} is not an option: this takes key=value options (e.g. target={part}), not a bare HOST:PORT"
+                    f"{part!r} is not an option: this takes key=value options (e.g. target={part}), not a bare "
+                    "HOST:PORT"
                 )
-            raise ConfigError(f"{part!r} is not an option: expected key=value, as in {argument.replace(part, part + '=VALUE', 1)!r}")
+            raise ConfigError(
+                f"{part!r} is not an option: expected key=value, as in {argument.replace(part, part + '=VALUE', 1)!r}"
+            )
         out[key.strip()] = value.strip()
     return out
 

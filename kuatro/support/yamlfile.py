@@ -30,7 +30,10 @@ class _PlainLoader(yaml.SafeLoader):
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             raise yaml.composer.ComposerError(
-                None, None, f"YAML aliases (*{event.anchor}) are not accepted in Kuatro files: write the value out", event.start_mark
+                None,
+                None,
+                f"YAML aliases (*{event.anchor}) are not accepted in Kuatro files: write the value out",
+                event.start_mark,
             )
         return super().compose_node(parent, index)  # type: ignore[no-any-return]
 

@@ -18,6 +18,12 @@ from kuatro.testing.frames import STANDING, FrameBuilder, standing_at
 from kuatro.testing.views import RecordingView
 
 __all__ = [
-    "STANDING", "FrameBuilder", "RecordingView", "VirtualClock", "check_calibration", "check_sensor", "check_view",
+    "STANDING",
+    "FrameBuilder",
+    "RecordingView",
+    "VirtualClock",
+    "check_calibration",
+    "check_sensor",
+    "check_view",
     "standing_at",
-]  # fmt: skip
+]

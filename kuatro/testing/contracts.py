@@ -32,8 +32,12 @@ _UNKNOWN = "no_such_option_kuatro"
 
 def _check_identity(cls: type, base: type, kind: str) -> None:
     assert isinstance(cls, type) and issubclass(cls, base), f"{cls!r} is not a {base.__name__} subclass"
-    assert isinstance(cls.name, str) and cls.name and cls.name == cls.name.strip(), f"{kind} {cls.__name__}: name must be set"
-    assert ":" not in cls.name and "," not in cls.name, f"{kind} {cls.name}: ':' and ',' cannot be in a name used on the command line"
+    assert isinstance(cls.name, str) and cls.name and cls.name == cls.name.strip(), (
+        f"{kind} {cls.__name__}: name must be set"
+    )
+    assert ":" not in cls.name and "," not in cls.name, (
+        f"{kind} {cls.name}: ':' and ',' cannot be in a name used on the command line"
+    )
     assert cls.description, f"{kind} {cls.name}: description is empty (`kuatro plugins` shows it)"
     assert dataclasses.is_dataclass(cls.Options), f"{kind} {cls.name}: Options must be a dataclass"
 
@@ -95,7 +99,9 @@ def check_view(cls: type[View], argument: str | None = None, options: Mapping[st
                 ) from e
             if cls.accepts_sound and k % 10 == 0:
                 where = None if k % 20 else (0.5, 1.2, -0.5)
-                host.play(NoteEvent(t=frame.t, pitch=48 + k % 24, velocity=90, duration_s=0.25, channel=k % 2, position=where))
+                host.play(
+                    NoteEvent(t=frame.t, pitch=48 + k % 24, velocity=90, duration_s=0.25, channel=k % 2, position=where)
+                )
                 host.play(ControlEvent(t=frame.t, value=64, control=7))
             host.tick(frame.t)
     return view
@@ -136,7 +142,9 @@ def check_sensor(
         return captures
     assert captures, f"sensor {cls.name}: nothing captured in {seconds} s"
     times = np.array([c.t for c in captures])
-    assert np.isfinite(times).all() and (np.diff(times) >= 0).all(), f"sensor {cls.name}: capture times must be finite and never go back"
+    assert np.isfinite(times).all() and (np.diff(times) >= 0).all(), (
+        f"sensor {cls.name}: capture times must be finite and never go back"
+    )
     for capture in captures:
         _check_capture(cls.name, capture)
     again = run()
@@ -150,9 +158,13 @@ def check_sensor(
 
 
 def _check_frame(name: str, frame: Any) -> None:
-    assert isinstance(frame, BodyFrame), f"sensor {name}: _frames must yield kuatro.BodyFrame, got {type(frame).__name__}"
+    assert isinstance(frame, BodyFrame), (
+        f"sensor {name}: _frames must yield kuatro.BodyFrame, got {type(frame).__name__}"
+    )
     check_body_frame(frame)  # raises BadInput naming what is wrong, as the core would count it
-    assert math.isfinite(frame.t) and math.isfinite(frame.timetag), f"sensor {name}: a frame's t and stamp must be finite"
+    assert math.isfinite(frame.t) and math.isfinite(frame.timetag), (
+        f"sensor {name}: a frame's t and stamp must be finite"
+    )
 
 
 def _check_capture(name: str, capture: Any) -> None:
@@ -181,7 +193,11 @@ def _calibration_pairs(seed: int) -> tuple[PointPairs, np.ndarray]:
 
 
 def check_calibration(
-    cls: type[Calibration], options: Mapping[str, Any] | None = None, *, max_rotation_deg: float = 1.0, max_translation_m: float = 0.02
+    cls: type[Calibration],
+    options: Mapping[str, Any] | None = None,
+    *,
+    max_rotation_deg: float = 1.0,
+    max_translation_m: float = 0.02,
 ) -> CalibrationResult:
     """Fit ``cls(options)`` to pairs with a known rigid transform and 1 cm noise: the result is a
     finite 4×4 transform with ``[0, 0, 0, 1]`` below, within the given error of the truth, reports
@@ -205,11 +221,18 @@ def check_calibration(
     assert math.isfinite(result.rms_m) and 0.0 <= result.rms_m < 0.1, f"calibration {cls.name}: rms_m {result.rms_m}"
     again = cls(options, seed=0).fit(pairs)
     assert np.allclose(again.matrix, result.matrix), f"calibration {cls.name}: the same seed gave another transform"
-    few = PointPairs(*(np.asarray(getattr(pairs, f))[: cls.min_pairs - 1] for f in ("source", "target", "weight", "t", "joint", "body")))
+    few = PointPairs(
+        *(
+            np.asarray(getattr(pairs, f))[: cls.min_pairs - 1]
+            for f in ("source", "target", "weight", "t", "joint", "body")
+        )
+    )
     try:
         cls(options, seed=0).fit(few)
     except CalibrationError:
         pass
     else:
-        raise AssertionError(f"calibration {cls.name}: {len(few)} pairs (below min_pairs) did not raise CalibrationError")
+        raise AssertionError(
+            f"calibration {cls.name}: {len(few)} pairs (below min_pairs) did not raise CalibrationError"
+        )
     return result

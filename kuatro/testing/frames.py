@@ -12,15 +12,32 @@ from kuatro.skeleton import JOINT_INDEX, N_JOINTS, HandState
 # A standing adult, metres, feet at y = 0, facing the audience: towards −z of the stage frame
 # (docs/coordinates.md), so the right hand is at +x, the toes and thumbs point to −z.
 _STANDING = {
-    "SpineBase": (0, 1.0, 0), "SpineMid": (0, 1.25, 0), "Neck": (0, 1.55, 0), "Head": (0, 1.7, 0),
-    "ShoulderLeft": (-0.18, 1.45, 0), "ElbowLeft": (-0.2, 1.18, 0), "WristLeft": (-0.22, 0.93, 0),
-    "HandLeft": (-0.22, 0.86, 0), "ShoulderRight": (0.18, 1.45, 0), "ElbowRight": (0.2, 1.18, 0),
-    "WristRight": (0.22, 0.93, 0), "HandRight": (0.22, 0.86, 0), "HipLeft": (-0.09, 0.95, 0),
-    "KneeLeft": (-0.1, 0.5, 0), "AnkleLeft": (-0.1, 0.08, 0), "FootLeft": (-0.1, 0.02, -0.1),
-    "HipRight": (0.09, 0.95, 0), "KneeRight": (0.1, 0.5, 0), "AnkleRight": (0.1, 0.08, 0),
-    "FootRight": (0.1, 0.02, -0.1), "SpineShoulder": (0, 1.47, 0), "HandTipLeft": (-0.22, 0.78, 0),
-    "ThumbLeft": (-0.2, 0.85, -0.03), "HandTipRight": (0.22, 0.78, 0), "ThumbRight": (0.2, 0.85, -0.03),
-}  # fmt: skip
+    "SpineBase": (0, 1.0, 0),
+    "SpineMid": (0, 1.25, 0),
+    "Neck": (0, 1.55, 0),
+    "Head": (0, 1.7, 0),
+    "ShoulderLeft": (-0.18, 1.45, 0),
+    "ElbowLeft": (-0.2, 1.18, 0),
+    "WristLeft": (-0.22, 0.93, 0),
+    "HandLeft": (-0.22, 0.86, 0),
+    "ShoulderRight": (0.18, 1.45, 0),
+    "ElbowRight": (0.2, 1.18, 0),
+    "WristRight": (0.22, 0.93, 0),
+    "HandRight": (0.22, 0.86, 0),
+    "HipLeft": (-0.09, 0.95, 0),
+    "KneeLeft": (-0.1, 0.5, 0),
+    "AnkleLeft": (-0.1, 0.08, 0),
+    "FootLeft": (-0.1, 0.02, -0.1),
+    "HipRight": (0.09, 0.95, 0),
+    "KneeRight": (0.1, 0.5, 0),
+    "AnkleRight": (0.1, 0.08, 0),
+    "FootRight": (0.1, 0.02, -0.1),
+    "SpineShoulder": (0, 1.47, 0),
+    "HandTipLeft": (-0.22, 0.78, 0),
+    "ThumbLeft": (-0.2, 0.85, -0.03),
+    "HandTipRight": (0.22, 0.78, 0),
+    "ThumbRight": (0.2, 0.85, -0.03),
+}
 STANDING = np.zeros((N_JOINTS, 3))
 for _name, _p in _STANDING.items():
     STANDING[JOINT_INDEX[_name]] = _p
@@ -59,10 +76,15 @@ class FrameBuilder:
         self._present = set(people)
         centres = tuple(tuple(float(v) for v in positions[list(ids).index(i), JOINT_INDEX["SpineBase"]]) for i in new)
         return SceneFrame(
-            t=t, user_ids=ids, positions=positions, confidence=np.ones((len(ids), N_JOINTS)),
+            t=t,
+            user_ids=ids,
+            positions=positions,
+            confidence=np.ones((len(ids), N_JOINTS)),
             hands=np.tile(np.array(state, dtype=np.int8), (len(ids), 1)),
-            new_users=new, lost_users=lost, new_user_centres=centres,
-        )  # fmt: skip
+            new_users=new,
+            lost_users=lost,
+            new_user_centres=centres,
+        )
 
     def scene(self, seconds: float = 2.0, *, fps: float = 30.0, people: int = 2) -> list[SceneFrame]:
         """A little scene: ``people`` walk across the stage, the last leaves half-way."""

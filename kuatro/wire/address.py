@@ -9,7 +9,9 @@ from kuatro.errors import ConfigError
 Address = tuple[str, int]
 
 
-def parse_address(text: str, *, default_host: str = "127.0.0.1", what: str = "address", resolve: bool = True) -> Address:
+def parse_address(
+    text: str, *, default_host: str = "127.0.0.1", what: str = "address", resolve: bool = True
+) -> Address:
     """``"HOST:PORT"`` or ``":PORT"`` or ``"PORT"`` → ``(host, port)``; raises ``ConfigError``
     for a malformed address and, with ``resolve`` (the default), for a host name that does not
     resolve (``cannot resolve host 'nosuchhost.invalid'``), so that a view finds out while it is

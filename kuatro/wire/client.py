@@ -5,8 +5,9 @@ This is the one place where frames become the wire, used by ``kuatro client`` (t
 announced with ``/registerDevice`` on its first frame; a body id gets ``/newUser`` (with its
 centre) on the first frame where it reports a joint, ``/jointCoordinates`` and both
 ``/handState`` on every frame where it reports one, and ``/lostUser`` on the first frame it is
-absent from (or ``reassigned`` in: the id's new body is then announced afresh). ``/lostUser`` comes first in a frame, so an id that is lost and handed to someone
-else at the same instant is never mistaken for the same person.
+absent from (or ``reassigned`` in: the id's new body is then announced afresh). ``/lostUser``
+comes first in a frame, so an id that is lost and handed to someone else at the same instant is
+never mistaken for the same person.
 """
 
 from __future__ import annotations

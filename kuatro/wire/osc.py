@@ -191,7 +191,8 @@ def encode_string(s: str) -> bytes:
 
 
 def encode_message(address: str, args: Sequence[Any] = ()) -> bytes:
-    """Encode one message: str → s, int → i (h beyond 32 bits), float → f (d beyond float32), bool → T/F, bytes → b, None → N."""
+    """Encode one message: str → s, int → i (h beyond 32 bits), float → f (d beyond float32),
+    bool → T/F, bytes → b, None → N."""
     tags = [","]
     payload: list[bytes] = []
     for a in args:

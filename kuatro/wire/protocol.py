@@ -122,7 +122,9 @@ def parse_joint_args(address: str, args: tuple[Any, ...]) -> tuple[np.ndarray, n
     ``(positions (25, 3), confidence (25,))``. Raises ``BadInput``."""
     body = args
     if not body or len(body) % 5:
-        raise BadInput("wrong-types", f"{address}: joints come as 1 to 25 groups of [s name, f x, f y, f z, f confidence]")
+        raise BadInput(
+            "wrong-types", f"{address}: joints come as 1 to 25 groups of [s name, f x, f y, f z, f confidence]"
+        )
     names = body[0::5]
     numbers = body[1::5] + body[2::5] + body[3::5] + body[4::5]
     if len(names) > N_JOINTS:
@@ -173,7 +175,9 @@ def check_body_frame(frame: BodyFrame) -> np.ndarray:
     ids, pos, conf, hands = frame.ids, frame.positions, frame.confidence, frame.hands
     n = len(ids)
     if ids.ndim != 1 or pos.shape != (n, N_JOINTS, 3) or conf.shape != (n, N_JOINTS) or hands.shape != (n, 2):
-        raise BadInput("wrong-types", f"{what}: expected ids (n,), positions (n, 25, 3), confidence (n, 25), hands (n, 2)")
+        raise BadInput(
+            "wrong-types", f"{what}: expected ids (n,), positions (n, 25, 3), confidence (n, 25), hands (n, 2)"
+        )
     if n == 0:
         return np.zeros((0, N_JOINTS), dtype=bool)
     # A frame holds a handful of bodies: their ids and hands are checked as Python ints, the
@@ -212,7 +216,9 @@ def parse_client_message(address: str, args: tuple[Any, ...]) -> Record:
         try:
             state = HandState.parse(args[3])
         except ValueError:
-            raise BadInput("bad-hand-state", f"/handState: state {args[3]!r} is not one of {', '.join(HAND_STATE_NAMES)}") from None
+            raise BadInput(
+                "bad-hand-state", f"/handState: state {args[3]!r} is not one of {', '.join(HAND_STATE_NAMES)}"
+            ) from None
         return Hand(client_id, user_id, HANDS.index(args[2]), state)
     if address == "/newUser":
         client_id, user_id = _client_and_user(address, args)

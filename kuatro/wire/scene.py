@@ -47,7 +47,9 @@ class SceneEncoder:
 
     def _hand_rows(self, frame: SceneFrame) -> list[int]:
         rows = []
-        for i, (pid, left, right) in enumerate(zip(frame.user_ids.tolist(), frame.hands[:, 0].tolist(), frame.hands[:, 1].tolist())):
+        for i, (pid, left, right) in enumerate(
+            zip(frame.user_ids.tolist(), frame.hands[:, 0].tolist(), frame.hands[:, 1].tolist())
+        ):
             sent = self._hands_sent.get(pid)
             if sent is None or sent[0] != left or sent[1] != right or frame.t - sent[2] >= self.hand_refresh_s:
                 self._hands_sent[pid] = (left, right, frame.t)
@@ -74,7 +76,11 @@ class SceneEncoder:
             index = self._index.get(k)
             if index is None:
                 base = (np.arange(k) * self._words)[:, None]
-                index = self._index[k] = ((base + self._id_word).ravel(), (base + self._xyz_words).ravel(), (base + self._conf_words).ravel())
+                index = self._index[k] = (
+                    (base + self._id_word).ravel(),
+                    (base + self._xyz_words).ravel(),
+                    (base + self._conf_words).ravel(),
+                )
             if len(self._buffer) < k * self._words:
                 self._buffer = np.empty(k * self._words, dtype=">u4")
             words = self._buffer[: k * self._words]
@@ -91,7 +97,9 @@ class SceneEncoder:
                 return out
         encoded = iter(out)
         return [
-            next(encoded) if ok else self._joints.encode(_JOINTS_ADDRESS, [pid], frame.positions[i], frame.confidence[i])
+            next(encoded)
+            if ok
+            else self._joints.encode(_JOINTS_ADDRESS, [pid], frame.positions[i], frame.confidence[i])
             for i, (ok, pid) in enumerate(zip(full.tolist(), ids.tolist()))
         ]
 

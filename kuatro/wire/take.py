@@ -96,7 +96,9 @@ def _chunks(f: IO[bytes], gz: bool, where: str, status: ReadStatus) -> Iterator[
         yield chunk
 
 
-def raw_lines(path: str | os.PathLike[str], status: ReadStatus | None = None) -> Generator[tuple[int, bytes, bool], None, None]:
+def raw_lines(
+    path: str | os.PathLike[str], status: ReadStatus | None = None
+) -> Generator[tuple[int, bytes, bool], None, None]:
     """``(line_number, bytes, complete)`` for each line of a plain or gzip file; ``complete``
     is False only for a last line without its newline. Raises ``TakeError`` for I/O errors."""
     where = str(path)
@@ -147,9 +149,11 @@ def _json(text: bytes, where: str) -> Any:
 def check_header(header: Any, where: str) -> dict[str, Any]:
     """The header object, checked: ``format`` is ``kuatro-take`` and ``version`` is 1."""
     if not isinstance(header, dict):
-        raise TakeError(f"{where}: the first line must be the take header, a JSON object with \"format\": \"{TAKE_FORMAT}\"")
+        raise TakeError(
+            f'{where}: the first line must be the take header, a JSON object with "format": "{TAKE_FORMAT}"'
+        )
     if header.get("format") != TAKE_FORMAT:
-        raise TakeError(f"{where}: not a take (header \"format\" is {header.get('format')!r}, expected {TAKE_FORMAT!r})")
+        raise TakeError(f'{where}: not a take (header "format" is {header.get("format")!r}, expected {TAKE_FORMAT!r})')
     version = header.get("version")
     if version != TAKE_VERSION or isinstance(version, bool):
         raise TakeError(f"{where}: unsupported take version {version!r} (this Kuatro reads version {TAKE_VERSION})")
@@ -180,25 +184,25 @@ def check_line(obj: Any, where: str, previous_t: float = -math.inf) -> TakeLine:
     """One take line (a decoded JSON value), checked: ``t`` finite, ≥ 0 and not before
     ``previous_t``; ``address`` and ``args`` a Client→Server message of SPEC.md §2."""
     if not isinstance(obj, dict):
-        raise TakeError(f"{where}: expected an object {{\"t\", \"address\", \"args\"}}, got {type(obj).__name__}")
+        raise TakeError(f'{where}: expected an object {{"t", "address", "args"}}, got {type(obj).__name__}')
     missing = [key for key in ("t", "address", "args") if key not in obj]
     if missing:
         raise TakeError(f"{where}: missing {', '.join(map(repr, missing))}")
     t, address, args = obj["t"], obj["address"], obj["args"]
     if not isinstance(t, (int, float)) or isinstance(t, bool):
-        raise TakeError(f"{where}: \"t\" must be a number of seconds, got {t!r}")
+        raise TakeError(f'{where}: "t" must be a number of seconds, got {t!r}')
     try:
         t = float(t)
     except OverflowError:
         t = math.inf
     if not math.isfinite(t) or t < 0:
-        raise TakeError(f"{where}: \"t\" must be a finite number of seconds ≥ 0, got {obj['t']!r}")
+        raise TakeError(f'{where}: "t" must be a finite number of seconds ≥ 0, got {obj["t"]!r}')
     if t < previous_t:
-        raise TakeError(f"{where}: \"t\" goes backwards ({t} after {previous_t}); lines must be in time order")
+        raise TakeError(f'{where}: "t" goes backwards ({t} after {previous_t}); lines must be in time order')
     if not isinstance(address, str):
-        raise TakeError(f"{where}: \"address\" must be a string, got {address!r}")
+        raise TakeError(f'{where}: "address" must be a string, got {address!r}')
     if not isinstance(args, list):
-        raise TakeError(f"{where}: \"args\" must be a list, got {type(args).__name__}")
+        raise TakeError(f'{where}: "args" must be a list, got {type(args).__name__}')
     try:
         record = parse_client_message(address, tuple(args))
     except BadInput as e:
@@ -284,9 +288,14 @@ def read_take(path: str | os.PathLike[str]) -> Take:
             if not raw.strip():
                 raise TakeError(f"{path}:{number}: expected the take header, found a blank line")
             if raw.lstrip()[:1] == b"[":
-                raise TakeError(f"{path}:1: not a take: it starts with a list, like Kinect v2 JSON body frames (those play with --sensor replay:PATH)")
+                raise TakeError(
+                    f"{path}:1: not a take: it starts with a list, like Kinect v2 JSON body frames (those play with "
+                    "--sensor replay:PATH)"
+                )
             return Take(path, check_header(_json(raw, f"{path}:1"), f"{path}:1"))
-    raise TakeError(f"{path}: empty file, expected a take header {{\"format\": \"{TAKE_FORMAT}\", \"version\": {TAKE_VERSION}}}")
+    raise TakeError(
+        f'{path}: empty file, expected a take header {{"format": "{TAKE_FORMAT}", "version": {TAKE_VERSION}}}'
+    )
 
 
 # ---------------------------------------------------------------------------------- writing
@@ -413,7 +422,9 @@ class TakeWriter:
     def __enter__(self) -> TakeWriter:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is None:
             self.close()
         else:

@@ -23,7 +23,9 @@ class UdpSender:
             info = socket.getaddrinfo(address[0], address[1], 0, socket.SOCK_DGRAM)[0]
         except (socket.gaierror, UnicodeError) as e:
             reason = getattr(e, "strerror", None) or str(e)
-            raise ConfigError(f"cannot send to {address[0]}:{address[1]}: cannot resolve host {address[0]!r}: {reason}") from None
+            raise ConfigError(
+                f"cannot send to {address[0]}:{address[1]}: cannot resolve host {address[0]!r}: {reason}"
+            ) from None
         self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.address = info[4]

@@ -50,8 +50,16 @@ class _RobustRows:
     max_strain: float
 
     def fit_rows(self, pairs: PointPairs, rows: np.ndarray) -> np.ndarray:
-        return robust_fit_rows(pairs.source, pairs.target, pairs.weight, rows, model=self.model, k=self.k,
-                               floor_m=self.floor_m, max_strain=self.max_strain)  # fmt: skip
+        return robust_fit_rows(
+            pairs.source,
+            pairs.target,
+            pairs.weight,
+            rows,
+            model=self.model,
+            k=self.k,
+            floor_m=self.floor_m,
+            max_strain=self.max_strain,
+        )
 
 
 class _RegressionRows:
@@ -79,9 +87,17 @@ class Kabsch(Calibration):
 
         def fit(p: PointPairs) -> np.ndarray:
             return robust_fit(
-                p.source, p.target, p.weight, model=model, body=p.body, ransac=o.ransac if ransac is None else ransac,
-                k=o.trim_k, floor_m=o.trim_floor_m, max_strain=o.max_strain, seed=self.seed,
-            ).matrix  # fmt: skip
+                p.source,
+                p.target,
+                p.weight,
+                model=model,
+                body=p.body,
+                ransac=o.ransac if ransac is None else ransac,
+                k=o.trim_k,
+                floor_m=o.trim_floor_m,
+                max_strain=o.max_strain,
+                seed=self.seed,
+            ).matrix
 
         return fit
 
@@ -91,10 +107,21 @@ class Kabsch(Calibration):
 
     def _fit(self, pairs: PointPairs) -> CalibrationResult:
         o = self.options
-        rigid = robust_fit(pairs.source, pairs.target, pairs.weight, model="rigid", body=pairs.body, ransac=o.ransac,
-                           k=o.trim_k, floor_m=o.trim_floor_m, seed=self.seed)  # fmt: skip
+        rigid = robust_fit(
+            pairs.source,
+            pairs.target,
+            pairs.weight,
+            model="rigid",
+            body=pairs.body,
+            ransac=o.ransac,
+            k=o.trim_k,
+            floor_m=o.trim_floor_m,
+            seed=self.seed,
+        )
         rigid_summary = residual_summary(rigid.matrix, pairs)
-        extra: dict[str, object] = {f"rigid_{k}": rigid_summary[k] for k in ("rms_m", "rms_tracked_m", "median_tracked_m")}
+        extra: dict[str, object] = {
+            f"rigid_{k}": rigid_summary[k] for k in ("rms_m", "rms_tracked_m", "median_tracked_m")
+        }
         if o.model == "auto":
             # Folds refit from the trimmed start only: RANSAC's one job (a sane start) is done.
             # (every fold at once: the same fits as self._fitter(m, ransac=0) one by one)
@@ -108,8 +135,16 @@ class Kabsch(Calibration):
         if model == "rigid":
             matrix = rigid.matrix
         else:  # from the rigid fit's RANSAC inliers: the same RANSAC would find them again
-            matrix = robust_fit(pairs.source, pairs.target, pairs.weight, model=model, k=o.trim_k, floor_m=o.trim_floor_m,
-                                max_strain=o.max_strain, start=rigid.start).matrix  # fmt: skip
+            matrix = robust_fit(
+                pairs.source,
+                pairs.target,
+                pairs.weight,
+                model=model,
+                k=o.trim_k,
+                floor_m=o.trim_floor_m,
+                max_strain=o.max_strain,
+                start=rigid.start,
+            ).matrix
         extra["model"] = model
         extra["inliers"] = int(rigid.inliers.sum())
         return make_result(matrix, self.name, pairs, extra, summary=rigid_summary if model == "rigid" else None)

@@ -30,12 +30,40 @@ from kuatro.errors import ConfigError
 from kuatro.skeleton import JOINT_INDEX, N_JOINTS
 
 LANDMARKS: tuple[str, ...] = (
-    "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye", "right_eye_outer",
-    "left_ear", "right_ear", "mouth_left", "mouth_right", "left_shoulder", "right_shoulder", "left_elbow",
-    "right_elbow", "left_wrist", "right_wrist", "left_pinky", "right_pinky", "left_index", "right_index",
-    "left_thumb", "right_thumb", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
-    "left_heel", "right_heel", "left_foot_index", "right_foot_index",
-)  # fmt: skip
+    "nose",
+    "left_eye_inner",
+    "left_eye",
+    "left_eye_outer",
+    "right_eye_inner",
+    "right_eye",
+    "right_eye_outer",
+    "left_ear",
+    "right_ear",
+    "mouth_left",
+    "mouth_right",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_pinky",
+    "right_pinky",
+    "left_index",
+    "right_index",
+    "left_thumb",
+    "right_thumb",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_heel",
+    "right_heel",
+    "left_foot_index",
+    "right_foot_index",
+)
 N_LANDMARKS = len(LANDMARKS)
 LM: dict[str, int] = {name: i for i, name in enumerate(LANDMARKS)}
 
@@ -67,18 +95,20 @@ JOINT_LANDMARKS: dict[str, dict[str, float]] = {
     "SpineShoulder": _MID_SHOULDER,
 }
 for _side, _s in (("Left", "left"), ("Right", "right")):
-    JOINT_LANDMARKS.update({
-        f"Shoulder{_side}": {f"{_s}_shoulder": 1.0},
-        f"Elbow{_side}": {f"{_s}_elbow": 1.0},
-        f"Wrist{_side}": {f"{_s}_wrist": 1.0},
-        f"Hand{_side}": {f"{_s}_wrist": 1 / 3, f"{_s}_index": 1 / 3, f"{_s}_pinky": 1 / 3},
-        f"HandTip{_side}": {f"{_s}_index": 1.0},
-        f"Thumb{_side}": {f"{_s}_thumb": 1.0},
-        f"Hip{_side}": {f"{_s}_hip": 1.0},
-        f"Knee{_side}": {f"{_s}_knee": 1.0},
-        f"Ankle{_side}": {f"{_s}_ankle": 1.0},
-        f"Foot{_side}": {f"{_s}_foot_index": 1.0},
-    })  # fmt: skip
+    JOINT_LANDMARKS.update(
+        {
+            f"Shoulder{_side}": {f"{_s}_shoulder": 1.0},
+            f"Elbow{_side}": {f"{_s}_elbow": 1.0},
+            f"Wrist{_side}": {f"{_s}_wrist": 1.0},
+            f"Hand{_side}": {f"{_s}_wrist": 1 / 3, f"{_s}_index": 1 / 3, f"{_s}_pinky": 1 / 3},
+            f"HandTip{_side}": {f"{_s}_index": 1.0},
+            f"Thumb{_side}": {f"{_s}_thumb": 1.0},
+            f"Hip{_side}": {f"{_s}_hip": 1.0},
+            f"Knee{_side}": {f"{_s}_knee": 1.0},
+            f"Ankle{_side}": {f"{_s}_ankle": 1.0},
+            f"Foot{_side}": {f"{_s}_foot_index": 1.0},
+        }
+    )
 
 # (25, 33): joints = MAP @ landmarks. USED (25, 33): the landmarks each joint depends on; a
 # joint's confidence is the least visibility among them.
@@ -126,7 +156,8 @@ class Intrinsics:
             value = getattr(self, name)
             if not math.isfinite(value) or (name in ("fx", "fy") and value <= 0):
                 raise ConfigError(
-                    f"camera intrinsics: {name} must be a finite number{' > 0' if name in ('fx', 'fy') else ''}, got {value}"
+                    f"camera intrinsics: {name} must be a finite number{' > 0' if name in ('fx', 'fy') else ''}, got "
+                    f"{value}"
                 )
         if self.width <= 0 or self.height <= 0:
             raise ConfigError(f"camera intrinsics: image size must be positive, got {self.width}x{self.height}")
@@ -351,6 +382,15 @@ def place_landmarks(
 
 
 __all__ = [
-    "FEET", "Intrinsics", "JOINT_LANDMARKS", "LANDMARKS", "LM", "MAP", "N_LANDMARKS", "Placement",
-    "landmarks_to_joints", "place_landmarks", "stature_m",
-]  # fmt: skip
+    "FEET",
+    "Intrinsics",
+    "JOINT_LANDMARKS",
+    "LANDMARKS",
+    "LM",
+    "MAP",
+    "N_LANDMARKS",
+    "Placement",
+    "landmarks_to_joints",
+    "place_landmarks",
+    "stature_m",
+]

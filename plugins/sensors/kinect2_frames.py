@@ -28,8 +28,12 @@ TRACKING_CONFIDENCE = np.array([0.0, 0.5, 1.0])
 # Kinect HandState (Unknown 0, NotTracked 1, Open 2, Closed 3, Lasso 4) → HandState. SPEC has no
 # "not tracked" hand: a hand the sensor cannot see is as good as unknown.
 KINECT_HAND_STATES: tuple[HandState, ...] = (
-    HandState.UNKNOWN, HandState.UNKNOWN, HandState.OPEN, HandState.CLOSED, HandState.LASSO,
-)  # fmt: skip
+    HandState.UNKNOWN,
+    HandState.UNKNOWN,
+    HandState.OPEN,
+    HandState.CLOSED,
+    HandState.LASSO,
+)
 
 TICKS_PER_S = 10_000_000  # Kinect RelativeTime is a TimeSpan in 100 ns ticks
 

@@ -53,19 +53,40 @@ FORMATS = tuple(DEFAULT_PORTS)
 MAX_IDS = 64  # BodyFrame ids are 0..63
 
 _TRACKING = {"Tracked": 1.0, "Inferred": 0.5, "NotTracked": 0.0}
-_KINECT_HANDS = {"Unknown": HandState.UNKNOWN, "NotTracked": HandState.UNKNOWN, "Open": HandState.OPEN,
-                 "Closed": HandState.CLOSED, "Lasso": HandState.LASSO}  # fmt: skip
+_KINECT_HANDS = {
+    "Unknown": HandState.UNKNOWN,
+    "NotTracked": HandState.UNKNOWN,
+    "Open": HandState.OPEN,
+    "Closed": HandState.CLOSED,
+    "Lasso": HandState.LASSO,
+}
 
 # OSCeleton (OpenNI/NITE) joint names → SPEC §1. OpenNI's "neck" sits where the Kinect v2's
 # SpineShoulder is, its "torso" at SpineMid, its "waist" at SpineBase.
 OSCELETON_JOINTS = {
-    "head": "Head", "neck": "SpineShoulder", "torso": "SpineMid", "waist": "SpineBase",
-    "l_shoulder": "ShoulderLeft", "l_elbow": "ElbowLeft", "l_wrist": "WristLeft", "l_hand": "HandLeft",
-    "l_fingertip": "HandTipLeft", "r_shoulder": "ShoulderRight", "r_elbow": "ElbowRight", "r_wrist": "WristRight",
-    "r_hand": "HandRight", "r_fingertip": "HandTipRight", "l_hip": "HipLeft", "l_knee": "KneeLeft",
-    "l_ankle": "AnkleLeft", "l_foot": "FootLeft", "r_hip": "HipRight", "r_knee": "KneeRight",
-    "r_ankle": "AnkleRight", "r_foot": "FootRight",
-}  # fmt: skip
+    "head": "Head",
+    "neck": "SpineShoulder",
+    "torso": "SpineMid",
+    "waist": "SpineBase",
+    "l_shoulder": "ShoulderLeft",
+    "l_elbow": "ElbowLeft",
+    "l_wrist": "WristLeft",
+    "l_hand": "HandLeft",
+    "l_fingertip": "HandTipLeft",
+    "r_shoulder": "ShoulderRight",
+    "r_elbow": "ElbowRight",
+    "r_wrist": "WristRight",
+    "r_hand": "HandRight",
+    "r_fingertip": "HandTipRight",
+    "l_hip": "HipLeft",
+    "l_knee": "KneeLeft",
+    "l_ankle": "AnkleLeft",
+    "l_foot": "FootLeft",
+    "r_hip": "HipRight",
+    "r_knee": "KneeRight",
+    "r_ankle": "AnkleRight",
+    "r_foot": "FootRight",
+}
 # OSCeleton sends these names too, for joints NITE does not track and Kuatro has no place for.
 OSCELETON_IGNORED = frozenset({"l_collar", "r_collar", "l_finger", "r_finger"})
 OSCELETON2_LAST = "r_foot"  # TrackingInformation.cs sends a body's joints in a fixed order, r_foot last
@@ -111,8 +132,13 @@ def _args(msg: OscMessage, tags: str, kind: str) -> tuple[Any, ...]:
     if len(args) != len(tags):
         raise BadInput(kind, f"{msg.address} needs {len(tags)} arguments, got {len(args)}")
     for value, tag in zip(args, tags):
-        ok = (isinstance(value, str) if tag == "s" else isinstance(value, int) and not isinstance(value, bool)
-              if tag == "i" else isinstance(value, (int, float)) and not isinstance(value, bool))  # fmt: skip
+        ok = (
+            isinstance(value, str)
+            if tag == "s"
+            else isinstance(value, int) and not isinstance(value, bool)
+            if tag == "i"
+            else isinstance(value, (int, float)) and not isinstance(value, bool)
+        )
         if not ok:
             raise BadInput(kind, f"{msg.address}: wrong argument types {[type(a).__name__ for a in args]}")
         if tag == "f" and not math.isfinite(value):
@@ -174,8 +200,9 @@ def decode_osceleton2(msg: OscMessage) -> Update | None:
         raise BadInput("unknown-joint", name)
     # TrackingInformation.cs: x·1000, −y·1000, z·1000 (pointScale); NotTracked is sent as 0.1.
     conf = 0.0 if confidence < 0.25 else min(float(confidence), 1.0)
-    return _one((sensor, user), OSCELETON_JOINTS[name], (x / 1000.0, -y / 1000.0, z / 1000.0), conf,
-                end=name == OSCELETON2_LAST)  # fmt: skip
+    return _one(
+        (sensor, user), OSCELETON_JOINTS[name], (x / 1000.0, -y / 1000.0, z / 1000.0), conf, end=name == OSCELETON2_LAST
+    )
 
 
 def decode_kuatro(msg: OscMessage) -> Update | None:
@@ -215,8 +242,12 @@ def decode_kuatro(msg: OscMessage) -> Update | None:
     raise BadInput("unknown-address", msg.address)
 
 
-DECODERS = {"kinectv2-osc": decode_kinectv2_osc, "osceleton": decode_osceleton, "osceleton2": decode_osceleton2,
-            "kuatro": decode_kuatro}  # fmt: skip
+DECODERS = {
+    "kinectv2-osc": decode_kinectv2_osc,
+    "osceleton": decode_osceleton,
+    "osceleton2": decode_osceleton2,
+    "kuatro": decode_kuatro,
+}
 BUNDLE_FRAMES = {"osceleton"}  # formats whose tool sends one bundle per body and frame
 
 

@@ -148,8 +148,14 @@ class Skeletons:
         intr = self.intrinsics.scaled_to(*size)
         px = np.asarray(found.image, dtype=float)[:, :2] * np.array(size, dtype=float)
         settled = self._measures_scale and self._scale_frames >= self.settle_frames
-        points, scale = place_landmarks(px, found.world, found.visibility, intr, self.placement,
-                                        scale=math.exp(self._log_scale) if settled else None)  # fmt: skip
+        points, scale = place_landmarks(
+            px,
+            found.world,
+            found.visibility,
+            intr,
+            self.placement,
+            scale=math.exp(self._log_scale) if settled else None,
+        )
         if self._measures_scale and not settled and math.isfinite(scale) and scale > 0:
             # The running mean of the first frames' sizes becomes the person's size.
             self._scale_frames += 1
@@ -354,8 +360,10 @@ class _CameraSensor(Sensor):
             finally:
                 out.put(None)
 
-        self._threads = (threading.Thread(target=reader, name=f"kuatro-{self.name}-read", daemon=True),
-                         threading.Thread(target=infer, name=f"kuatro-{self.name}-pose", daemon=True))  # fmt: skip
+        self._threads = (
+            threading.Thread(target=reader, name=f"kuatro-{self.name}-read", daemon=True),
+            threading.Thread(target=infer, name=f"kuatro-{self.name}-pose", daemon=True),
+        )
         for thread in self._threads:
             thread.start()
         last_t = -math.inf

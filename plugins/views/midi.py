@@ -87,6 +87,8 @@ def slug(title: str) -> str:
     """A file name made of a title: ``"Liminal Space"`` → ``liminal-space``."""
     out = "".join(ch.lower() if ch.isalnum() else "-" for ch in title)
     return "-".join(part for part in out.split("-") if part) or "performance"
+
+
 DRUM_CHANNEL = 9
 ALL_NOTES_OFF = 123
 # APIs that can create virtual ports (Windows MM cannot).
@@ -275,7 +277,9 @@ def open_output(name: str, backend: mido.Backend, *, where: str = "views.midi") 
                 hint = f"; {LOOPMIDI}" if api == "WINDOWS_MM" else ""
                 raise OSError(f"{api} cannot create virtual ports{hint}")
             # client_name: the port shows up under its own name (JACK "Name:Name").
-            return backend.open_output(name, virtual=True, client_name=name), f"virtual MIDI port {name!r} ({backend.name})"
+            return backend.open_output(
+                name, virtual=True, client_name=name
+            ), f"virtual MIDI port {name!r} ({backend.name})"
     except (OSError, SystemError, RuntimeError, ValueError) as e:
         available = ", ".join(map(repr, names)) or "none"
         raise KuatroError(f"{where}: cannot open or create MIDI port {name!r}: {e} (outputs: {available})") from e
@@ -397,9 +401,13 @@ class MidiView(View):
         first = struck[1]
         log.info(
             "t=%.3f s: pitch %d on channel %d struck twice at once (%s and %s): one note, %.3f s long",
-            event.t, event.pitch, event.channel, first.source or "?", event.source or "?",
+            event.t,
+            event.pitch,
+            event.channel,
+            first.source or "?",
+            event.source or "?",
             max(first.duration_s, event.duration_s),
-        )  # fmt: skip
+        )
         if event.duration_s > first.duration_s:
             return True, dataclasses.replace(event, t=first.t)
         return True, None
@@ -522,7 +530,9 @@ class MidiView(View):
             except OSError as e:
                 raise KuatroError(f"views.midi: cannot write the MIDI file {self.file}: {e}") from e
             # The file's note-ons: unisons are one note there, as in the performance's count.
-            notes = sum(m.type == "note_on" for _, m in note_schedule(e for e in self.events if isinstance(e, NoteEvent)))
+            notes = sum(
+                m.type == "note_on" for _, m in note_schedule(e for e in self.events if isinstance(e, NoteEvent))
+            )
             (log.debug if self.temporary else log.info)("views.midi: wrote %s (%d notes)", self.file, notes)
 
 

@@ -155,9 +155,15 @@ class SoundView(View):
             from kuatro.audio.fluid import FluidOutput
 
             self._out = FluidOutput(
-                self.soundfont, o.driver, sample_rate=float(o.sample_rate), gain=o.gain, period=o.period,
-                file=o.file, client_name=o.client, connect=o.connect,
-            )  # fmt: skip
+                self.soundfont,
+                o.driver,
+                sample_rate=float(o.sample_rate),
+                gain=o.gain,
+                period=o.period,
+                file=o.file,
+                client_name=o.client,
+                connect=o.connect,
+            )
             where = (
                 f"{o.file or 'kuatro-live.wav'} (FluidSynth's file driver)"
                 if o.driver == "file"
@@ -179,7 +185,8 @@ class SoundView(View):
             joined = f", joined to {', '.join(t for _, t in self._engine.connected)}" if self._engine.connected else ""
             name = self._engine.client_name
             self.description_line = (
-                f"sound: JACK {name}:out_1…out_{len(self.layout)} for the speakers of {self.layout.source or o.speakers} "
+                f"sound: JACK {name}:out_1…out_{len(self.layout)} for the speakers of "
+                f"{self.layout.source or o.speakers} "
                 f"({self.options.law}){joined}, {self.soundfont.name}"
             )
         self._opened = True
@@ -322,10 +329,16 @@ class SoundView(View):
         else:
             gains = np.full(n, 1.0 / np.sqrt(n))
         engine.note(
-            0 if drum else self._programs.get(event.channel, 0), drum, min(127, max(0, event.pitch)),
-            min(127, max(1, event.velocity)), round(ticks * rate / TICKS_PER_SECOND),
-            round((ticks + tail) * rate / TICKS_PER_SECOND), round(self._audio_time(event.t) * rate), gains, event.channel,
-        )  # fmt: skip
+            0 if drum else self._programs.get(event.channel, 0),
+            drum,
+            min(127, max(0, event.pitch)),
+            min(127, max(1, event.velocity)),
+            round(ticks * rate / TICKS_PER_SECOND),
+            round((ticks + tail) * rate / TICKS_PER_SECOND),
+            round(self._audio_time(event.t) * rate),
+            gains,
+            event.channel,
+        )
         self.notes += 1
 
     # ------------------------------------------------------------------ for the display, bench

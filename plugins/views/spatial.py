@@ -72,7 +72,12 @@ class SpatialOptions:
     announce: bool = False
 
     def __post_init__(self) -> None:
-        choices = {"law": ("dbap", "vbap"), "sources": ("people", "notes", "both"), "output": tuple(DEFAULT_TARGETS), "encoder": ("multi", "stereo")}
+        choices = {
+            "law": ("dbap", "vbap"),
+            "sources": ("people", "notes", "both"),
+            "output": tuple(DEFAULT_TARGETS),
+            "encoder": ("multi", "stereo"),
+        }
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{key}: expected one of {', '.join(allowed)}, got {getattr(self, key)!r}")
@@ -82,7 +87,9 @@ class SpatialOptions:
         if not self.blur_m >= 0 or not self.note_hold_s >= 0:
             raise ValueError("blur_m and note_hold_s: expected numbers >= 0")
         if self.announce and self.output != "gains":
-            raise ValueError(f"announce: only output=gains announces its objects (output={self.output} has its own mute)")
+            raise ValueError(
+                f"announce: only output=gains announces its objects (output={self.output} has its own mute)"
+            )
 
 
 @dataclass
@@ -115,10 +122,12 @@ class SpatialView(View):
         self.target = parse_address(o.target or DEFAULT_TARGETS[o.output], what="views.spatial.target")
         listener = self.listener if self.listener is not None else self.layout.centroid
         self.output: Output = (
-            AdmOsc(o.room_m) if o.output == "adm-osc"
-            else IemEncoders(listener, o.encoder) if o.output == "iem"
+            AdmOsc(o.room_m)
+            if o.output == "adm-osc"
+            else IemEncoders(listener, o.encoder)
+            if o.output == "iem"
             else RawGains(len(self.layout))
-        )  # fmt: skip
+        )
         self.people: dict[int, _Source] = {}
         self.notes: dict[tuple[str, tuple[float, float, float]], _Source] = {}
         self._free: list[int] = []
@@ -133,19 +142,38 @@ class SpatialView(View):
         """Gains ``(S, N)`` of positions ``(S, 3)`` over the layout's speakers, by the law."""
         if self._vbap is not None:
             return self._vbap.gains(positions)
-        return dbap_gains(positions, self.layout.positions, rolloff_db=self.options.rolloff_db, blur_m=self.options.blur_m)
+        return dbap_gains(
+            positions, self.layout.positions, rolloff_db=self.options.rolloff_db, blur_m=self.options.blur_m
+        )
 
     def snapshot(self) -> dict[str, Any]:
         """What the view is doing, as JSON-ready data (the monitor draws it): the speakers and
         every source with its object number, place and gains."""
         sources = [
-            {"object": s.obj, "kind": "person", "person": uid, "position": s.position.tolist(), "gains": s.gains.tolist()}
+            {
+                "object": s.obj,
+                "kind": "person",
+                "person": uid,
+                "position": s.position.tolist(),
+                "gains": s.gains.tolist(),
+            }
             for uid, s in self.people.items()
         ] + [
-            {"object": s.obj, "kind": "note", "source": key[0], "position": s.position.tolist(), "gains": s.gains.tolist()}
+            {
+                "object": s.obj,
+                "kind": "note",
+                "source": key[0],
+                "position": s.position.tolist(),
+                "gains": s.gains.tolist(),
+            }
             for key, s in self.notes.items()
-        ]  # fmt: skip
-        return {**self.layout.to_dict(), "law": self.options.law, "output": self.options.output, "sources": sorted(sources, key=lambda d: d["object"])}
+        ]
+        return {
+            **self.layout.to_dict(),
+            "law": self.options.law,
+            "output": self.options.output,
+            "sources": sorted(sources, key=lambda d: d["object"]),
+        }
 
     # ------------------------------------------------------------------ life
 
@@ -169,7 +197,9 @@ class SpatialView(View):
         ids = frame.user_ids.tolist()
         # A person hidden from every sensor for a moment keeps their object (no mute, no new
         # number): they go when the core reports them lost, or after ABSENT_S unseen.
-        for uid in [u for u, s in self.people.items() if u in frame.lost_users or (u not in ids and t - s.seen > ABSENT_S)]:
+        for uid in [
+            u for u, s in self.people.items() if u in frame.lost_users or (u not in ids and t - s.seen > ABSENT_S)
+        ]:
             self._go(self.people.pop(uid), t)
         if not ids:
             return
@@ -240,7 +270,9 @@ class SpatialView(View):
         if self._next > MAX_OBJECTS:
             self.dropped_sources += 1
             if self.dropped_sources == 1:
-                log.warning("spatial: more than %d sources at once; the newest go unplaced (counting them)", MAX_OBJECTS)
+                log.warning(
+                    "spatial: more than %d sources at once; the newest go unplaced (counting them)", MAX_OBJECTS
+                )
             return None
         self._next += 1
         return self._next - 1
@@ -256,7 +288,15 @@ class SpatialView(View):
             return
         if kind == "note":
             e = what
-            self._send(obj, [encode_typed("/kuatro/gains/note", "iiifi", [obj, e.pitch, e.velocity, float(e.duration_s), e.channel])], t)
+            self._send(
+                obj,
+                [
+                    encode_typed(
+                        "/kuatro/gains/note", "iiifi", [obj, e.pitch, e.velocity, float(e.duration_s), e.channel]
+                    )
+                ],
+                t,
+            )
         else:
             self._send(obj, [encode_typed("/kuatro/gains/person", "ii", [obj, int(what)])], t)
 

@@ -72,8 +72,19 @@ def test_stereo_sound_plays_the_notes_of_the_events_file_at_their_times(tmp_path
     from kuatro.audio.record import onsets
 
     wav, events = tmp_path / "live.wav", tmp_path / "events.jsonl"
-    argv = ["--no-entry-points", "perform", str(ONSET_PIECE), "--duration", "7.5", "--events", str(events),
-            "--midi-file", str(tmp_path / "live.mid"), "--view", f"sound:driver=file,file={wav}"]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "perform",
+        str(ONSET_PIECE),
+        "--duration",
+        "7.5",
+        "--events",
+        str(events),
+        "--midi-file",
+        str(tmp_path / "live.mid"),
+        "--view",
+        f"sound:driver=file,file={wav}",
+    ]
     assert main(argv) == 0
     notes = np.array([e["t"] for e in _events(events) if e["event"] == "note"])
     assert len(notes) == 14  # the line, twice
@@ -157,8 +168,26 @@ def test_live_speakers_follow_the_gestures_and_agree_with_the_offline_render(tmp
     events, seconds = tmp_path / "events.jsonl", 20
     ports = [f"kuatro:out_{i + 1}" for i in range(len(layout))]
     with JackRecorder(ports, seconds=seconds + 30) as rec:
-        cmd = [sys.executable, "-m", "kuatro", "--no-entry-points", "perform", "liminal", "--sound", "jack", "--speakers", "ring8",
-               "--duration", str(seconds), "--seed", "0", "--events", str(events), "--midi-file", str(tmp_path / "live.mid")]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "--no-entry-points",
+            "perform",
+            "liminal",
+            "--sound",
+            "jack",
+            "--speakers",
+            "ring8",
+            "--duration",
+            str(seconds),
+            "--seed",
+            "0",
+            "--events",
+            str(events),
+            "--midi-file",
+            str(tmp_path / "live.mid"),
+        ]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             assert rec.wait_joined(60), "kuatro:out_1..8 never appeared"
@@ -186,8 +215,20 @@ def test_live_speakers_follow_the_gestures_and_agree_with_the_offline_render(tmp
 
     # The offline render of the same seed: the same share of energy per speaker, within 5 points.
     offline_wav = tmp_path / "offline.wav"
-    argv = ["--no-entry-points", "perform", "liminal", "--fast", "--duration", str(seconds), "--seed", "0",
-            "--audio", str(offline_wav), "--speakers", "ring8"]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "perform",
+        "liminal",
+        "--fast",
+        "--duration",
+        str(seconds),
+        "--seed",
+        "0",
+        "--audio",
+        str(offline_wav),
+        "--speakers",
+        "ring8",
+    ]
     assert main(argv) == 0
     offline, _ = _read_wav(offline_wav)
     offline_shares = energy_shares(offline)

@@ -31,7 +31,11 @@ def write(tmp_path: Path, matrix: str, extra: str = "") -> Path:
         ("[[1,0,0,1e300],[0,1,0,0],[0,0,1,0],[0,0,0,1]]", "", "moves points by 1e\\+300 m"),
         ("[[1,0,0,.nan],[0,1,0,0],[0,0,1,0],[0,0,0,1]]", "", "NaN or infinite"),
         ("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,2]]", "", "last row"),
-        ("[[5,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]", "    method: regression\n", "affine matrix scales space by 1 to 5"),
+        (
+            "[[5,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]",
+            "    method: regression\n",
+            "affine matrix scales space by 1 to 5",
+        ),
     ],
 )
 def test_a_broken_matrix_is_one_error_with_file_and_line(tmp_path: Path, matrix: str, extra: str, message: str) -> None:
@@ -64,7 +68,11 @@ def test_a_mirrored_stage_is_refused_on_its_line(tmp_path: Path) -> None:
 
 def test_what_kuatro_writes_it_reads(tmp_path: Path) -> None:
     angle = 0.7
-    rot = np.array([[np.cos(angle), 0, np.sin(angle), 1.5], [0, 1, 0, 0.2], [-np.sin(angle), 0, np.cos(angle), 2.0], [0, 0, 0, 1]])
-    cal = CalibrationSet("k1", {"k1": SensorCalibration(np.eye(4)), "k2": SensorCalibration(rot, method="kabsch", rms_m=0.02, pairs=10)})
+    rot = np.array(
+        [[np.cos(angle), 0, np.sin(angle), 1.5], [0, 1, 0, 0.2], [-np.sin(angle), 0, np.cos(angle), 2.0], [0, 0, 0, 1]]
+    )
+    cal = CalibrationSet(
+        "k1", {"k1": SensorCalibration(np.eye(4)), "k2": SensorCalibration(rot, method="kabsch", rms_m=0.02, pairs=10)}
+    )
     cal.save(tmp_path / "c.yaml")
     np.testing.assert_allclose(load_calibration(tmp_path / "c.yaml").matrix("k2"), rot, atol=1e-8)

@@ -21,8 +21,9 @@ def test_fast_fitness_equals_naive_fitness(rng: np.random.Generator) -> None:
     assert np.allclose(fast_score(moments)(r, t), naive_score(p, q, w)(r, t), rtol=1e-12, atol=1e-14)
 
 
-def test_ga_3d_finds_a_rigid_transform(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray],
-                                       make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_ga_3d_finds_a_rigid_transform(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray]
+) -> None:
     truth = make_rigid(rng)
     p = make_dancer(rng, 60).reshape(-1, 3)
     q = apply(truth, p) + rng.normal(0, 0.015, p.shape)
@@ -33,7 +34,9 @@ def test_ga_3d_finds_a_rigid_transform(rng: np.random.Generator, make_dancer: Ca
     assert len(out.history) == 250
 
 
-def test_ga_2d_is_the_papers_yaw_and_floor_translation(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray]) -> None:
+def test_ga_2d_is_the_papers_yaw_and_floor_translation(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray]
+) -> None:
     truth = to_matrix(rotation_y(np.radians(130)), np.array([2.0, 0.3, -1.0]))
     p = make_dancer(rng, 60).reshape(-1, 3)
     q = apply(truth, p) + rng.normal(0, 0.015, p.shape)

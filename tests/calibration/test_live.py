@@ -17,8 +17,15 @@ from kuatro.calibration.rigid import apply, rotation_y, to_matrix, transform_err
 FPS = 30.0
 
 
-def _performance(make_dancer: Callable[..., np.ndarray], seconds: float, *, bump_at: float | None = None,
-                 bump: np.ndarray | None = None, gap: tuple[float, float] | None = None, seed: int = 0):  # fmt: skip
+def _performance(
+    make_dancer: Callable[..., np.ndarray],
+    seconds: float,
+    *,
+    bump_at: float | None = None,
+    bump: np.ndarray | None = None,
+    gap: tuple[float, float] | None = None,
+    seed: int = 0,
+):
     """Frames ``(t, sensor view, confidence, others' fused view, confidence, true pose)`` of one
     dancer seen by sensor ``k2``; at ``bump_at`` the sensor is knocked by ``bump`` (a motion in its
     own frame: it turns about itself), and the calibration is not told.
@@ -56,9 +63,13 @@ def _run(monitor: DriftMonitor, frames) -> tuple[list, list[float], np.ndarray]:
 
 
 @pytest.mark.parametrize("bump_deg, move_m", [(7.0, 0.0), (0.0, 0.2), (5.0, 0.2)])
-def test_a_bumped_sensor_is_detected_and_recalibrated(tmp_path: Path, make_dancer: Callable[..., np.ndarray],
-                                                      caplog: pytest.LogCaptureFixture, bump_deg: float,
-                                                      move_m: float) -> None:  # fmt: skip
+def test_a_bumped_sensor_is_detected_and_recalibrated(
+    tmp_path: Path,
+    make_dancer: Callable[..., np.ndarray],
+    caplog: pytest.LogCaptureFixture,
+    bump_deg: float,
+    move_m: float,
+) -> None:
     bump = to_matrix(rotation_y(np.radians(bump_deg)), np.array([move_m, 0.0, 0.0]))
     cal = _calibration()
     path = tmp_path / "live.yaml"
@@ -78,8 +89,9 @@ def test_a_bumped_sensor_is_detected_and_recalibrated(tmp_path: Path, make_dance
     assert any("re-calibrated" in r.message and "→" in r.message for r in caplog.records)
 
 
-def test_a_clean_sensor_never_fires_even_when_the_dancer_walks_out(tmp_path: Path,
-                                                                   make_dancer: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_a_clean_sensor_never_fires_even_when_the_dancer_walks_out(
+    tmp_path: Path, make_dancer: Callable[..., np.ndarray]
+) -> None:
     cal = _calibration()
     path = tmp_path / "live.yaml"
     monitor = DriftMonitor(cal, save_path=path)
@@ -204,7 +216,9 @@ def test_frame_residuals_is_the_median_of_each_frame_as_reported_or_mirrored() -
         ok = w[k] > 0
         plain = np.median(np.linalg.norm(src[k] - dst[k], axis=1)[ok])
         both = ok & ok[MIRROR]
-        expect = plain if both.sum() < 6 else min(plain, np.median(np.linalg.norm(src[k, MIRROR] - dst[k], axis=1)[both]))
+        expect = (
+            plain if both.sum() < 6 else min(plain, np.median(np.linalg.norm(src[k, MIRROR] - dst[k], axis=1)[both]))
+        )
         assert got[k] == pytest.approx(expect, abs=1e-12)
 
 

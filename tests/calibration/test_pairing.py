@@ -39,8 +39,15 @@ def test_a_read_with_a_gap_per_time_is_the_reads_with_each_gap() -> None:
     np.testing.assert_array_equal(c_both, np.concatenate([ca, cb]))
 
 
-def _records(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], pose_a: np.ndarray, pose_b: np.ndarray,
-             *, offset_s: float = 0.016, seconds: float = 12.0) -> list[tuple[float, str, tuple]]:  # fmt: skip
+def _records(
+    rng: np.random.Generator,
+    make_dancer: Callable[..., np.ndarray],
+    pose_a: np.ndarray,
+    pose_b: np.ndarray,
+    *,
+    offset_s: float = 0.016,
+    seconds: float = 12.0,
+) -> list[tuple[float, str, tuple]]:
     """Sensor a sees two dancers and a bystander; sensor b (frames ``offset_s`` later, other user
     ids) sees the two dancers only. Poses map each sensor's space into the world."""
     ta = np.arange(0, seconds, 1 / 30)

@@ -14,12 +14,19 @@ from kuatro.calibration.rigid import apply, transform_error
 def skeleton_pairs(source: np.ndarray, target: np.ndarray) -> PointPairs:
     frames = len(source)
     body, joint = np.divmod(np.arange(frames * 25), 25)
-    return PointPairs(source=source.reshape(-1, 3), target=target.reshape(-1, 3), weight=np.ones(frames * 25),
-                      t=body / 30.0, joint=joint, body=body)  # fmt: skip
+    return PointPairs(
+        source=source.reshape(-1, 3),
+        target=target.reshape(-1, 3),
+        weight=np.ones(frames * 25),
+        t=body / 30.0,
+        joint=joint,
+        body=body,
+    )
 
 
-def test_exact_for_noise_free_rigid_data(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray],
-                                         make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_exact_for_noise_free_rigid_data(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray]
+) -> None:
     truth = make_rigid(rng)
     bodies = make_dancer(rng, 40)
     fit = fit_regression(skeleton_pairs(bodies, apply(truth, bodies) + rng.normal(0, 1e-6, bodies.shape)))
@@ -29,9 +36,9 @@ def test_exact_for_noise_free_rigid_data(rng: np.random.Generator, make_dancer: 
     assert fit.skeletons == 40
 
 
-def test_outlier_rule_drops_joints_whose_distances_disagree(rng: np.random.Generator,
-                                                            make_dancer: Callable[..., np.ndarray],
-                                                            make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_outlier_rule_drops_joints_whose_distances_disagree(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray]
+) -> None:
     truth = make_rigid(rng)
     bodies = make_dancer(rng, 40)
     target = apply(truth, bodies) + rng.normal(0, 0.01, bodies.shape)

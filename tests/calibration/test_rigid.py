@@ -16,12 +16,13 @@ from kuatro.calibration.rigid import (
     rotation_y,
     to_matrix,
     transform_error,
-)  # fmt: skip
+)
 
 
 def random_rigid(rng: np.random.Generator) -> np.ndarray:
     angles = rng.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi])
     return to_matrix(euler_xyz(angles[None])[0], rng.uniform(-4, 4, 3))
+
 
 seeds = st.integers(0, 2**32 - 1)
 

@@ -32,8 +32,12 @@ def test_kabsch_around_two_dancers_is_within_half_a_degree_and_a_centimetre(n_se
 
 def _zone_walk(x: float, z: tuple[float, float], at: float) -> list:
     """Walk a small loop in the overlap of two neighbouring corridor sensors."""
-    return [walk_to((x - 0.35, z[0]), at=at), walk_to((x + 0.35, z[1]), at=at + 0.1),
-            walk_to((x - 0.35, z[1]), at=at + 0.2), walk_to((x + 0.35, z[0]), at=at + 0.3)]  # fmt: skip
+    return [
+        walk_to((x - 0.35, z[0]), at=at),
+        walk_to((x + 0.35, z[1]), at=at + 0.1),
+        walk_to((x - 0.35, z[1]), at=at + 0.2),
+        walk_to((x + 0.35, z[0]), at=at + 0.3),
+    ]
 
 
 def test_a_corridor_of_four_is_calibrated_through_chains() -> None:

@@ -41,8 +41,9 @@ def test_a_real_anisotropic_difference_chooses_the_affine_model(
     assert held["affine"]["held_out_rms_m"] < held["rigid"]["held_out_rms_m"]
 
 
-def test_folds_keep_skeletons_whole_and_split_time_and_space(rng: np.random.Generator,
-                                                            make_dancer: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_folds_keep_skeletons_whole_and_split_time_and_space(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray]
+) -> None:
     pairs = _pairs(make_dancer(rng, 100), np.eye(4), rng)
     by_time, by_region = folds(pairs)
     for fold_of in (by_time, by_region):
@@ -57,8 +58,12 @@ def test_choice_prefers_the_simpler_model_within_tolerance_but_never_loses_to_th
     def h(name: str, score: float) -> HeldOut:
         return HeldOut(name, score, score, score, score)
 
-    scores = {"rigid": h("rigid", 0.0300), "similarity": h("similarity", 0.0299), "affine": h("affine", 0.0296),
-              "regression": h("regression", 0.0310)}  # fmt: skip
+    scores = {
+        "rigid": h("rigid", 0.0300),
+        "similarity": h("similarity", 0.0299),
+        "affine": h("affine", 0.0296),
+        "regression": h("regression", 0.0310),
+    }
     assert choose(scores, ("rigid", "similarity", "affine"), bound="regression") == "rigid"
     scores["regression"] = h("regression", 0.0298)
     assert choose(scores, ("rigid", "similarity", "affine"), bound="regression") == "affine"

@@ -34,8 +34,10 @@ def _corridor(make_dancer: Callable[..., np.ndarray]) -> tuple[list, dict[str, n
     times = np.arange(0, 40, 1 / 30)
     walk = make_dancer(np.random.default_rng(3), times, start=(0.0, 0.0), walk_m=0.4, period_s=6.0)
     walk[..., 0] += 12.0 * (0.5 - 0.5 * np.cos(2 * np.pi * times / 40))[:, None]  # along x and back
-    poses = {f"k{i + 1}": to_matrix(rotation_y(np.radians(180 + 10 * i)), np.array([4.0 * i, 0.2 * i, 3.0]))
-             for i in range(4)}  # fmt: skip
+    poses = {
+        f"k{i + 1}": to_matrix(rotation_y(np.radians(180 + 10 * i)), np.array([4.0 * i, 0.2 * i, 3.0]))
+        for i in range(4)
+    }
     return _scene(walk, times, poses, reach_m=4.6), poses, walk
 
 
@@ -57,9 +59,12 @@ def test_around_an_area_every_sensor_pairs_directly_and_refinement_keeps_it_tigh
 ) -> None:
     times = np.arange(0, 20, 1 / 30)
     world = make_dancer(np.random.default_rng(1), times, start=(0.0, 0.0), walk_m=1.0, period_s=10.0)
-    poses = {f"k{i + 1}": to_matrix(rotation_y(np.radians(180 + 120 * i)),
-                                    rotation_y(np.radians(120 * i)) @ np.array([0.0, 0.8, 3.2]))
-             for i in range(3)}  # fmt: skip
+    poses = {
+        f"k{i + 1}": to_matrix(
+            rotation_y(np.radians(180 + 120 * i)), rotation_y(np.radians(120 * i)) @ np.array([0.0, 0.8, 3.2])
+        )
+        for i in range(3)
+    }
     obs = observations_from_records(_scene(world, times, poses, reach_m=10.0))
     cal, report = calibrate_observations(obs, Kabsch({"model": "rigid"}), reference="k1", refine=True)
     assert len(report.edges) == 3
@@ -92,8 +97,9 @@ def test_the_path_of_lowest_residual_wins() -> None:
 def test_stage_floor_from_feet_on_a_tilted_sensor(make_dancer: Callable[..., np.ndarray]) -> None:
     times = np.arange(0, 20, 1 / 30)
     world = make_dancer(np.random.default_rng(1), times, start=(1.0, 2.0), walk_m=1.5, period_s=10.0)
-    tilt = to_matrix(np.array([[1, 0, 0], [0, np.cos(0.3), -np.sin(0.3)], [0, np.sin(0.3), np.cos(0.3)]]),
-                     np.array([0.0, 1.2, 0.0]))  # fmt: skip
+    tilt = to_matrix(
+        np.array([[1, 0, 0], [0, np.cos(0.3), -np.sin(0.3)], [0, np.sin(0.3), np.cos(0.3)]]), np.array([0.0, 1.2, 0.0])
+    )
     seen = apply(np.linalg.inv(tilt), world)
     stage = estimate_stage(seen, np.ones(seen.shape[:2]))
     back = apply(stage, seen)

@@ -22,8 +22,9 @@ from kuatro.calibration.subsets import fit_rigid_groups, robust_fit_rows
 from kuatro.plugins.calibrations.kabsch import AUTO_CANDIDATES, Kabsch, _RegressionRows
 
 
-def _noisy_pairs(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], truth: np.ndarray,
-                 frames: int = 120) -> PointPairs:  # fmt: skip
+def _noisy_pairs(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], truth: np.ndarray, frames: int = 120
+) -> PointPairs:
     bodies = make_dancer(rng, frames, walk_m=2.0)
     target = apply(truth, bodies) + rng.normal(0, 0.015, bodies.shape)
     bad = rng.random(bodies.shape[:2]) < 0.05
@@ -35,21 +36,24 @@ def _noisy_pairs(rng: np.random.Generator, make_dancer: Callable[..., np.ndarray
 
 
 @pytest.mark.parametrize("model", ["rigid", "similarity", "affine"])
-def test_every_row_is_the_robust_fit_of_its_subset(model: str, rng: np.random.Generator,
-                                                    make_dancer: Callable[..., np.ndarray],
-                                                    make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_every_row_is_the_robust_fit_of_its_subset(
+    model: str, rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray]
+) -> None:
     pairs = _noisy_pairs(rng, make_dancer, make_rigid(rng))
-    rows = np.stack([np.ones(len(pairs), bool)] + [(pairs.body * 7 // 120) % 5 != f for f in range(5)]
-                    + [rng.random(len(pairs)) < 0.6])  # fmt: skip
+    rows = np.stack(
+        [np.ones(len(pairs), bool)]
+        + [(pairs.body * 7 // 120) % 5 != f for f in range(5)]
+        + [rng.random(len(pairs)) < 0.6]
+    )
     got = robust_fit_rows(pairs.source, pairs.target, pairs.weight, rows, model=model)
     for row, matrix in zip(rows, got):
         expect = robust_fit(pairs.source[row], pairs.target[row], pairs.weight[row], model=model, ransac=0).matrix
         np.testing.assert_allclose(matrix, expect, atol=1e-9)
 
 
-def test_the_regression_of_whole_skeletons_is_the_average_of_theirs(rng: np.random.Generator,
-                                                                    make_dancer: Callable[..., np.ndarray],
-                                                                    make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_the_regression_of_whole_skeletons_is_the_average_of_theirs(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray]
+) -> None:
     pairs = _noisy_pairs(rng, make_dancer, make_rigid(rng))
     rows = np.stack([np.ones(len(pairs), bool), pairs.body < 80, pairs.body % 3 != 0])
     got = _RegressionRows().fit_rows(pairs, rows)
@@ -57,13 +61,15 @@ def test_the_regression_of_whole_skeletons_is_the_average_of_theirs(rng: np.rand
         np.testing.assert_allclose(matrix, fit_regression(subset(pairs, row)).matrix, atol=1e-12)
 
 
-def test_model_selection_scores_are_those_of_the_fits_one_by_one(rng: np.random.Generator,
-                                                                 make_dancer: Callable[..., np.ndarray],
-                                                                 make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_model_selection_scores_are_those_of_the_fits_one_by_one(
+    rng: np.random.Generator, make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray]
+) -> None:
     pairs = _noisy_pairs(rng, make_dancer, make_rigid(rng), frames=200)
     kabsch = Kabsch()
     inliers = robust_fit(pairs.source, pairs.target, pairs.weight, body=pairs.body).inliers
-    one_by_one: dict[str, Callable[[PointPairs], np.ndarray]] = {m: kabsch._fitter(m, ransac=0) for m in AUTO_CANDIDATES}
+    one_by_one: dict[str, Callable[[PointPairs], np.ndarray]] = {
+        m: kabsch._fitter(m, ransac=0) for m in AUTO_CANDIDATES
+    }
     one_by_one["regression"] = lambda p: fit_regression(p).matrix
     batched = {m: kabsch._rows_fitter(m) for m in AUTO_CANDIDATES} | {"regression": _RegressionRows()}
     slow, fast = evaluate(pairs, one_by_one, inliers), evaluate(pairs, batched, inliers)
@@ -72,8 +78,9 @@ def test_model_selection_scores_are_those_of_the_fits_one_by_one(rng: np.random.
             assert fast[name].as_dict()[key] == pytest.approx(value, abs=1e-9), (name, key)
 
 
-def test_ransac_hypotheses_in_one_batch_are_the_rigid_fits_of_each_skeleton(rng: np.random.Generator,
-                                                                            make_rigid: Callable[..., np.ndarray]) -> None:  # fmt: skip
+def test_ransac_hypotheses_in_one_batch_are_the_rigid_fits_of_each_skeleton(
+    rng: np.random.Generator, make_rigid: Callable[..., np.ndarray]
+) -> None:
     lengths = rng.integers(6, 26, 12)
     p = rng.normal(0, 0.5, (lengths.sum(), 3))
     q = apply(make_rigid(rng), p) + rng.normal(0, 0.02, p.shape)
@@ -152,15 +159,17 @@ def _assign_reference(matrix: np.ndarray, rows: _Rows, gate_m: float) -> np.ndar
     return np.array(keep)
 
 
-def test_proposals_judged_in_one_batch_keep_the_frames_each_would_alone(make_dancer: Callable[..., np.ndarray],
-                                                                         make_rigid: Callable[..., np.ndarray],
-                                                                         rng: np.random.Generator) -> None:  # fmt: skip
+def test_proposals_judged_in_one_batch_keep_the_frames_each_would_alone(
+    make_dancer: Callable[..., np.ndarray], make_rigid: Callable[..., np.ndarray], rng: np.random.Generator
+) -> None:
     times = np.arange(0, 4, 1 / 30)
     truth = make_rigid(rng)
     dancers = [make_dancer(np.random.default_rng(k), times, start=(0.8 * k, 2.5), period_s=8.0 + k) for k in range(2)]
     src = [Track("s", k, times, d + rng.normal(0, 0.01, d.shape), np.ones(d.shape[:2])) for k, d in enumerate(dancers)]
-    dst = [Track("d", k, times[5:] + 0.004, apply(truth, d[5:]), np.ones((len(times) - 5, N_JOINTS)))
-           for k, d in enumerate(dancers[::-1])]  # fmt: skip
+    dst = [
+        Track("d", k, times[5:] + 0.004, apply(truth, d[5:]), np.ones((len(times) - 5, N_JOINTS)))
+        for k, d in enumerate(dancers[::-1])
+    ]
     rows = _Rows.of(_candidates(src, dst, 0.1))
     matrices = np.stack([truth, make_rigid(rng), truth @ make_rigid(rng, max_t_m=0.05)])
     keep, _ = _assign_many(matrices, rows, 0.12)

@@ -90,7 +90,10 @@ def test_every_phrase_transformation_has_a_section(method: str) -> None:
 
 def examples() -> list[tuple[int, str]]:
     """``(line, code)`` of every python block."""
-    return [(TEXT[: m.start()].count("\n") + 2, m.group(1)) for m in re.finditer(r"^```python\n(.*?)^```", TEXT, flags=re.M | re.S)]
+    return [
+        (TEXT[: m.start()].count("\n") + 2, m.group(1))
+        for m in re.finditer(r"^```python\n(.*?)^```", TEXT, flags=re.M | re.S)
+    ]
 
 
 EXAMPLES = examples()

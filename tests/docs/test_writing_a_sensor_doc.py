@@ -52,11 +52,26 @@ def test_the_documented_commands_run(tmp_path):
     poses = write_poses(tmp_path / "poses.jsonl")
     take = tmp_path / "poses.take.jsonl"
     base = ["--no-entry-points", "--plugins-dir", str(tmp_path)]
-    assert main([*base, "record", "--sensor", f"posefile:path={poses}", "--fast", "--duration", "5", "--out", str(take)]) == 0
+    assert (
+        main([*base, "record", "--sensor", f"posefile:path={poses}", "--fast", "--duration", "5", "--out", str(take)])
+        == 0
+    )
     addresses = [line.address for line in read_take(take)]
     assert addresses.count("/newUser") == 2  # the file ends with both still in view: nobody is lost
     skeletons = sum(len(json.loads(line)["bodies"]) for line in poses.read_text().splitlines())
     assert addresses.count("/jointCoordinates") == skeletons
-    argv = [*base, "perform", "liminal", "--sensor", f"posefile:path={poses}", "--calibration", "none", "--fast",
-            "--duration", "2.5", "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        *base,
+        "perform",
+        "liminal",
+        "--sensor",
+        f"posefile:path={poses}",
+        "--calibration",
+        "none",
+        "--fast",
+        "--duration",
+        "2.5",
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     assert main(argv) == 0

@@ -33,8 +33,20 @@ def test_the_documented_view_keeps_the_contract(tmp_path):
 
 def test_the_documented_command_runs(tmp_path):
     write_example(tmp_path)
-    argv = ["--no-entry-points", "--plugins-dir", str(tmp_path), "perform", "liminal", "--fast", "--duration", "2",
-            "--view", "lights:target=127.0.0.1:9", "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "--plugins-dir",
+        str(tmp_path),
+        "perform",
+        "liminal",
+        "--fast",
+        "--duration",
+        "2",
+        "--view",
+        "lights:target=127.0.0.1:9",
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     assert main(argv) == 0
 
 

@@ -61,7 +61,10 @@ def test_the_view_plugs_into_a_performance(example_module, tmp_path):
 def test_the_packages_own_tests_pass():
     result = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(PACKAGE / "tests")],
-        cwd=PACKAGE, capture_output=True, text=True, timeout=120,
+        cwd=PACKAGE,
+        capture_output=True,
+        text=True,
+        timeout=120,
         env={**__import__("os").environ, "PYTHONPATH": str(PACKAGE)},
-    )  # fmt: skip
+    )
     assert result.returncode == 0, result.stdout + result.stderr

@@ -53,9 +53,20 @@ def test_the_pd_patch_receives_the_preset_and_the_mappings_control(tmp_path: Pat
     out = tmp_path / "pd.txt"
     with out.open("wb") as sink:
         pd = subprocess.Popen(
-            ["pd", "-nogui", "-nosound", "-nomidi", "-stderr", "-open", str(PATCHES / "kuatro-receive.pd"), "-send", f"kuatro-port {port}"],
-            stdout=sink, stderr=subprocess.STDOUT,
-        )  # fmt: skip
+            [
+                "pd",
+                "-nogui",
+                "-nosound",
+                "-nomidi",
+                "-stderr",
+                "-open",
+                str(PATCHES / "kuatro-receive.pd"),
+                "-send",
+                f"kuatro-port {port}",
+            ],
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+        )
     try:
         time.sleep(1.0)  # pd loads the patch and listens (no output says when)
         assert pd.poll() is None, out.read_text()
@@ -88,9 +99,15 @@ def test_the_supercollider_file_plays_the_notes_through_the_spatial_gains(tmp_pa
     port = free_port()
     wav, log, out = tmp_path / "sc.wav", tmp_path / "sc.log", tmp_path / "sclang.txt"
     env = dict(
-        os.environ, QT_QPA_PLATFORM="offscreen", QTWEBENGINE_DISABLE_SANDBOX="1", KUATRO_SC_PORT=str(port),
-        KUATRO_SC_NRT=str(wav), KUATRO_SC_LOG=str(log), KUATRO_SC_SECONDS="90", KUATRO_SC_SPEAKERS="4",
-    )  # fmt: skip
+        os.environ,
+        QT_QPA_PLATFORM="offscreen",
+        QTWEBENGINE_DISABLE_SANDBOX="1",
+        KUATRO_SC_PORT=str(port),
+        KUATRO_SC_NRT=str(wav),
+        KUATRO_SC_LOG=str(log),
+        KUATRO_SC_SECONDS="90",
+        KUATRO_SC_SPEAKERS="4",
+    )
     with out.open("wb") as sink:
         sclang = subprocess.Popen(
             ["sclang", "-D", str(PATCHES / "kuatro-events.scd")],
@@ -102,10 +119,18 @@ def test_the_supercollider_file_plays_the_notes_through_the_spatial_gains(tmp_pa
     try:
         assert wait_for(out, "kuatro-events: listening"), out.read_text(errors="replace")[-2000:]
         argv = [
-            "perform", "liminal", "--fast", "--duration", "40", "--midi-file", str(tmp_path / "m.mid"),
-            "--view", f"spatial:speakers=quad,output=gains,announce=1,target=127.0.0.1:{port}",
-            "--view", f"osc:127.0.0.1:{port},events=1,scene=0",
-        ]  # fmt: skip
+            "perform",
+            "liminal",
+            "--fast",
+            "--duration",
+            "40",
+            "--midi-file",
+            str(tmp_path / "m.mid"),
+            "--view",
+            f"spatial:speakers=quad,output=gains,announce=1,target=127.0.0.1:{port}",
+            "--view",
+            f"osc:127.0.0.1:{port},events=1,scene=0",
+        ]
         assert main(argv) == 0
         # /kuatro/end makes the file render what it heard and exit.
         sclang.wait(timeout=60)

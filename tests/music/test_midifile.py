@@ -52,7 +52,10 @@ def test_seconds_map_exactly_onto_ticks():
 
 
 def test_programs_and_all_notes_off_per_channel():
-    data = performance_midi([NoteEvent(0, 60, 90, 1), NoteEvent(0, 36, 90, 1, channel=9), NoteEvent(0, 48, 90, 1, channel=2)], programs={2: 32})
+    data = performance_midi(
+        [NoteEvent(0, 60, 90, 1), NoteEvent(0, 36, 90, 1, channel=9), NoteEvent(0, 48, 90, 1, channel=2)],
+        programs={2: 32},
+    )
     msgs = [m for _, m in absolute(data)]
     programs = {m.channel: m.program for m in msgs if m.type == "program_change"}
     assert programs == {0: 42, 2: 32}  # none on the drum channel
@@ -110,9 +113,14 @@ def test_a_scheduled_phrase_is_exact_in_the_file(tmp_path):
     events = clock.schedule(phrase("G2+D3+B3 C4*3/2+G2*2+E3*2 B3/2"), at_s=0.25)
     path = write_performance(tmp_path / "p.mid", events)
     assert [(on, off, pitch) for on, off, _, pitch in notes_of(path.read_bytes())] == [
-        (240, 1200, 43), (240, 1200, 50), (240, 1200, 59),
-        (1200, 2640, 60), (1200, 3120, 43), (1200, 3120, 52), (2640, 3120, 59),
-    ]  # fmt: skip
+        (240, 1200, 43),
+        (240, 1200, 50),
+        (240, 1200, 59),
+        (1200, 2640, 60),
+        (1200, 3120, 43),
+        (1200, 3120, 52),
+        (2640, 3120, 59),
+    ]
     assert seconds_to_tick(-1.0) == 0
 
 
@@ -129,7 +137,10 @@ def write_score(path, tpq: int = 96, meters=((0, 3, 4),), notes=()) -> None:
         now = tick
     events = []
     for pitch, on, off in notes:
-        events += [(on, 1, mido.Message("note_on", note=pitch, velocity=70)), (off, 0, mido.Message("note_off", note=pitch))]
+        events += [
+            (on, 1, mido.Message("note_on", note=pitch, velocity=70)),
+            (off, 0, mido.Message("note_off", note=pitch)),
+        ]
     track = mido.MidiTrack([mido.MetaMessage("track_name", name="cello")])
     now = 0
     for tick, _, msg in sorted(events, key=lambda e: (e[0], e[1])):
@@ -142,7 +153,11 @@ def write_score(path, tpq: int = 96, meters=((0, 3, 4),), notes=()) -> None:
 def test_bars_follow_the_time_signatures(tmp_path):
     path = tmp_path / "s.mid"
     # 3/4 for two bars, then 6/8 (3 quarters too) and 2/4: bars start at 0, 3, 6, 9, 11
-    write_score(path, meters=((0, 3, 4), (6 * 96, 6, 8), (9 * 96, 2, 4)), notes=[(60, 0, 96), (62, 3 * 96, 4 * 96), (64, 9 * 96, 10 * 96), (65, 11 * 96, 12 * 96)])
+    write_score(
+        path,
+        meters=((0, 3, 4), (6 * 96, 6, 8), (9 * 96, 2, 4)),
+        notes=[(60, 0, 96), (62, 3 * 96, 4 * 96), (64, 9 * 96, 10 * 96), (65, 11 * 96, 12 * 96)],
+    )
     score = read_score(path)
     assert score.bar_starts()[:5] == [0, 3, 6, 9, 11]
     assert Phrase.from_midi(path, bars=(2, 2)).notes[0][:3] == (62, 0, 1)

@@ -62,7 +62,9 @@ def test_quantise_to_the_next_beat_or_bar():
 def test_schedule_places_notes_in_performance_seconds():
     clock = MusicalClock(bpm=120, beats_per_bar=3)
     p = phrase("G2+D3 A3/2@100 B3")
-    events = clock.schedule(p, at_s=2.2, velocity_scale=0.5, channel=2, position=(1.0, 0.0, 2.0), source="intro/rise/x", quantise="beat")
+    events = clock.schedule(
+        p, at_s=2.2, velocity_scale=0.5, channel=2, position=(1.0, 0.0, 2.0), source="intro/rise/x", quantise="beat"
+    )
     assert events == [
         NoteEvent(2.5, 43, 40, 0.5, 2, (1.0, 0.0, 2.0), "intro/rise/x"),
         NoteEvent(2.5, 50, 40, 0.5, 2, (1.0, 0.0, 2.0), "intro/rise/x"),

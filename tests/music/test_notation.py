@@ -27,10 +27,14 @@ def test_pitch_names_follow_scientific_pitch_notation():
 def test_the_opening_of_the_sarabande():
     p = phrase("G2+D3+B3 C4*3/2+G2*2+E3*2 B3/2", name="bar 1")
     assert p.notes == (
-        Note(43, 0, 1), Note(50, 0, 1), Note(59, 0, 1),
-        Note(43, 1, 2), Note(52, 1, 2), Note(60, 1, 1.5),
+        Note(43, 0, 1),
+        Note(50, 0, 1),
+        Note(59, 0, 1),
+        Note(43, 1, 2),
+        Note(52, 1, 2),
+        Note(60, 1, 1.5),
         Note(59, 2.5, 0.5),
-    )  # fmt: skip
+    )
     assert p.length_beats == 3
     assert p.name == "bar 1"
 
@@ -102,7 +106,21 @@ def test_an_empty_text_is_an_empty_phrase():
 # -- round trips and robustness ---------------------------------------------------------------
 
 grid_beats = st.fractions(min_value=0, max_value=8, max_denominator=24).map(float)
-durations = st.sampled_from([Fraction(1, 12), Fraction(1, 8), Fraction(1, 4), Fraction(1, 3), Fraction(1, 2), Fraction(3, 4), 1, Fraction(3, 2), 2, Fraction(5, 4), 3])
+durations = st.sampled_from(
+    [
+        Fraction(1, 12),
+        Fraction(1, 8),
+        Fraction(1, 4),
+        Fraction(1, 3),
+        Fraction(1, 2),
+        Fraction(3, 4),
+        1,
+        Fraction(3, 2),
+        2,
+        Fraction(5, 4),
+        3,
+    ]
+)
 notes = st.builds(
     lambda pitch, onset, duration, velocity: Note(pitch, onset, float(duration), velocity),
     st.integers(0, 127),

@@ -236,9 +236,11 @@ def test_the_same_seed_gives_the_same_music():
     def melody(seed):
         s = scale("E", "phrygian")
         return notes(
-            pitch=snap(walk("E4", step=3, low="B3", high="E5"), s), duration=choose({0.5: 3, 1.0: 1}),
-            velocity=white(50, 100), events=32,
-        ).phrase(seed)  # fmt: skip
+            pitch=snap(walk("E4", step=3, low="B3", high="E5"), s),
+            duration=choose({0.5: 3, 1.0: 1}),
+            velocity=white(50, 100),
+            events=32,
+        ).phrase(seed)
 
     assert melody(3) == melody(3)
     assert melody(3) != melody(4)
@@ -286,9 +288,11 @@ def test_a_pattern_of_period_n_repeats_after_n_events(p: Pattern):
 
 @settings(max_examples=150, deadline=None)
 @given(
-    st.sampled_from(sorted(SCALES)), st.integers(0, 11), st.integers(0, 2**32 - 1),
+    st.sampled_from(sorted(SCALES)),
+    st.integers(0, 11),
+    st.integers(0, 2**32 - 1),
     st.sampled_from(["walk", "white", "choose", "chords"]),
-)  # fmt: skip
+)
 def test_every_note_of_a_scale_snapped_pattern_is_in_the_scale(mode, tonic, seed, kind):
     s = scale(60 + tonic, mode)
     source = {

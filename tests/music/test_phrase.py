@@ -20,7 +20,11 @@ notes = st.builds(
     st.integers(1, 127),
     st.integers(0, 3),
 )
-phrases = st.builds(lambda ns, extra: Phrase(ns, Phrase(ns).length_beats + extra), st.lists(notes, max_size=10), st.sampled_from([0, 0.5, 1]))
+phrases = st.builds(
+    lambda ns, extra: Phrase(ns, Phrase(ns).length_beats + extra),
+    st.lists(notes, max_size=10),
+    st.sampled_from([0, 0.5, 1]),
+)
 
 
 @settings(max_examples=200, deadline=None)
@@ -67,13 +71,22 @@ def test_invert_mirrors_around_the_axis():
 
 def test_retrograde_keeps_held_voices_in_place():
     r = phrase("C4*2+G3/2 A3").retrograde()
-    assert sorted((n.pitch, n.onset_beats, n.duration_beats) for n in r) == [(55, 1.5, 0.5), (57, 1.0, 0.5), (60, 0.0, 2.0)]
+    assert sorted((n.pitch, n.onset_beats, n.duration_beats) for n in r) == [
+        (55, 1.5, 0.5),
+        (57, 1.0, 0.5),
+        (60, 0.0, 2.0),
+    ]
 
 
 def test_fragment_by_beats_and_by_notes():
     f = motif.fragment(1, 3)
     assert f.length_beats == 2
-    assert [(n.pitch, n.onset_beats, n.duration_beats) for n in f] == [(43, 0, 2), (52, 0, 2), (60, 0, 1.5), (59, 1.5, 0.5)]
+    assert [(n.pitch, n.onset_beats, n.duration_beats) for n in f] == [
+        (43, 0, 2),
+        (52, 0, 2),
+        (60, 0, 1.5),
+        (59, 1.5, 0.5),
+    ]
     silent = motif.fragment(2, 2.5)  # G2 and E3 hold through it, but start before
     assert len(silent) == 0 and silent.length_beats == 0.5
     cut = motif.fragment(1, 2)
@@ -118,7 +131,16 @@ def test_names_are_labels_not_identity():
 
 
 def test_invalid_notes_are_piece_errors():
-    for bad in [(128, 0, 1), (60, -1, 1), (60, 0, 0), (60, 0, 1, 0), (60, 0, 1, 80, 16), (60.5, 0, 1), (60, float("nan"), 1), ("C4", 0, 1)]:
+    for bad in [
+        (128, 0, 1),
+        (60, -1, 1),
+        (60, 0, 0),
+        (60, 0, 1, 0),
+        (60, 0, 1, 80, 16),
+        (60.5, 0, 1),
+        (60, float("nan"), 1),
+        ("C4", 0, 1),
+    ]:
         with pytest.raises(PieceError):
             Phrase([bad])
     with pytest.raises(PieceError, match="shorter than its notes"):

@@ -51,12 +51,14 @@ def rendering(tmp_path_factory: pytest.TempPathFactory) -> Path:
             off = on + round(note.duration_beats * TICKS_PER_QUARTER)
             events.append((on, 1, mido.Message("note_on", note=note.pitch, velocity=79)))
             events.append((off, 0, mido.Message("note_off", note=note.pitch, velocity=0)))
-    track = mido.MidiTrack([
-        mido.MetaMessage("track_name", name="Sarabande"),
-        mido.MetaMessage("time_signature", numerator=3, denominator=4),
-        mido.MetaMessage("set_tempo", tempo=1_000_000),
-        mido.Message("program_change", program=PROGRAM),
-    ])  # fmt: skip
+    track = mido.MidiTrack(
+        [
+            mido.MetaMessage("track_name", name="Sarabande"),
+            mido.MetaMessage("time_signature", numerator=3, denominator=4),
+            mido.MetaMessage("set_tempo", tempo=1_000_000),
+            mido.Message("program_change", program=PROGRAM),
+        ]
+    )
     tick = 0
     for at, _, msg in sorted(events, key=lambda e: (e[0], e[1], e[2].note)):
         track.append(msg.copy(time=at - tick))

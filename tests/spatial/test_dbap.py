@@ -70,8 +70,9 @@ coordinate = st.floats(-20, 20, allow_nan=False)
 @given(
     st.lists(st.tuples(coordinate, coordinate, coordinate), min_size=1, max_size=8),
     st.lists(st.tuples(coordinate, coordinate, coordinate), min_size=2, max_size=16, unique=True),
-    st.floats(0.5, 12), st.floats(0, 3),
-)  # fmt: skip
+    st.floats(0.5, 12),
+    st.floats(0, 3),
+)
 def test_the_squares_of_the_gains_sum_to_one(sources, speakers, rolloff_db, blur_m):
     g = dbap_gains(np.array(sources), np.array(speakers), rolloff_db=rolloff_db, blur_m=blur_m)
     assert g.shape == (len(sources), len(speakers))

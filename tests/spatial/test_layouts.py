@@ -38,15 +38,24 @@ def test_a_speakers_file_in_channel_order(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("speakers:\n  - {name: A, position: [1, 2, 3]}\n  - {name: B, position: [1, 2]}\n", r"room.yaml:3: position must be three numbers"),
-        ("speakers:\n  - {name: A, position: [1, 2, 3]}\n  - {name: A, position: [1, 2, 4]}\n", r"room.yaml:3: speaker name 'A' is used twice"),
+        (
+            "speakers:\n  - {name: A, position: [1, 2, 3]}\n  - {name: B, position: [1, 2]}\n",
+            r"room.yaml:3: position must be three numbers",
+        ),
+        (
+            "speakers:\n  - {name: A, position: [1, 2, 3]}\n  - {name: A, position: [1, 2, 4]}\n",
+            r"room.yaml:3: speaker name 'A' is used twice",
+        ),
         ("speakers:\n  - {name: A, position: [1, 2, 3]}\n", r"room.yaml:2: a layout needs at least two speakers"),
         ("speaker:\n  - {name: A, position: [1, 2, 3]}\n", r"room.yaml:1: unknown key 'speaker'"),
         ("speakers:\n  - {name: A, postion: [1, 2, 3]}\n", r"room.yaml:2: each speaker is"),
         ("speakers: [\n", r"room.yaml:2: not valid YAML"),
-        ("speakers:\n  - {name: A, position: [1, .nan, 3]}\n  - {name: B, position: [1, 2, 3]}\n", r"room.yaml:2: position must be"),
+        (
+            "speakers:\n  - {name: A, position: [1, .nan, 3]}\n  - {name: B, position: [1, 2, 3]}\n",
+            r"room.yaml:2: position must be",
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_bad_speakers_file_names_the_line(tmp_path, text, message):
     path = tmp_path / "room.yaml"
     path.write_text(text)

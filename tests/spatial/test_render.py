@@ -27,7 +27,10 @@ def test_a_note_at_a_place_sounds_by_the_dbap_gains_there(tmp_path):
     needs_fluidsynth()
     # One cello note at (−3, 1.5, 0), on the left wall: d = 3 m to FL and RL, √45 to FR and RR;
     # by hand, g = 0.645200 near and 0.289338 far (R = 6 dB), so the energy ratio is g² ratio.
-    events = [ControlEvent(t=0.0, value=42), NoteEvent(t=0.2, pitch=50, velocity=100, duration_s=1.0, position=(-3.0, 1.5, 0.0))]
+    events = [
+        ControlEvent(t=0.0, value=42),
+        NoteEvent(t=0.2, pitch=50, velocity=100, duration_s=1.0, position=(-3.0, 1.5, 0.0)),
+    ]
     result = render_speakers(events, QUAD, tmp_path / "one.wav")
     e = energies(tmp_path / "one.wav")
     assert e.shape == (4,) and e.min() > 0

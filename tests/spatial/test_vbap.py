@@ -30,7 +30,9 @@ def test_the_tangent_law_for_a_symmetric_pair(half_angle, source_deg):
     vbap = VBAP(speakers, listener=np.array([0.0, EAR, 0.0]))
     g_left, g_right = vbap.gains(at_azimuth(source_deg, radius=5.0))
     phi = math.radians(-source_deg)  # positive to the left
-    assert (g_left - g_right) / (g_left + g_right) == pytest.approx(math.tan(phi) / math.tan(math.radians(half_angle)), abs=1e-9)
+    assert (g_left - g_right) / (g_left + g_right) == pytest.approx(
+        math.tan(phi) / math.tan(math.radians(half_angle)), abs=1e-9
+    )
     assert g_left**2 + g_right**2 == pytest.approx(1.0)
 
 
@@ -115,16 +117,22 @@ def test_a_stereo_pair_needs_a_listener_off_its_line():
 
 def sphere(azimuths: np.ndarray, elevation_deg: float, centre: np.ndarray, radius: float = 3.0) -> np.ndarray:
     az, el = np.radians(azimuths), math.radians(elevation_deg)
-    return centre + radius * np.stack([np.cos(el) * np.sin(az), np.full(len(az), math.sin(el)), -np.cos(el) * np.cos(az)], axis=1)
+    return centre + radius * np.stack(
+        [np.cos(el) * np.sin(az), np.full(len(az), math.sin(el)), -np.cos(el) * np.cos(az)], axis=1
+    )
 
 
 def test_agrees_with_spaudiopy_on_a_spherical_layout():
     spa = pytest.importorskip("spaudiopy", reason="spaudiopy (the test-only VBAP oracle) is not installed")
     listener = np.array([0.0, 1.5, 0.0])
-    speakers = np.vstack([
-        sphere(np.arange(0, 360, 45.0), 0.0, listener), sphere(np.arange(45, 360, 90.0), 45.0, listener),
-        sphere(np.array([0.0]), 90.0, listener), sphere(np.arange(0, 360, 90.0), -30.0, listener),
-    ])  # fmt: skip
+    speakers = np.vstack(
+        [
+            sphere(np.arange(0, 360, 45.0), 0.0, listener),
+            sphere(np.arange(45, 360, 90.0), 45.0, listener),
+            sphere(np.array([0.0]), 90.0, listener),
+            sphere(np.arange(0, 360, 90.0), -30.0, listener),
+        ]
+    )
     setup = spa.decoder.LoudspeakerSetup(*speakers.T, listener_position=listener)
     setup.pop_triangles(normal_limit=85, aperture_limit=90, opening_limit=150)
     rng = np.random.default_rng(1)

@@ -40,7 +40,9 @@ def test_a_merge_key_is_an_alias_too(tmp_path: Path) -> None:
         load_installation(path)
 
 
-@pytest.mark.parametrize(("loader", "what"), [(load_calibration, "calibration file"), (load_installation, "installation file")])
+@pytest.mark.parametrize(
+    ("loader", "what"), [(load_calibration, "calibration file"), (load_installation, "installation file")]
+)
 def test_a_non_utf8_file_names_its_line(tmp_path: Path, loader, what: str) -> None:
     path = tmp_path / "latin1.yaml"
     path.write_bytes("reference: k1\n# café\n".encode("latin-1"))

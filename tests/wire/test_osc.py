@@ -36,7 +36,11 @@ def test_messages_round_trip_and_python_osc_reads_them(addr, args):
     assert list(PyOscMessage(data).params) == args
 
 
-@given(st.lists(st.one_of(st.integers(-(2**31), 2**31 - 1), st.text(max_size=10).filter(lambda s: "\x00" not in s)), max_size=8))
+@given(
+    st.lists(
+        st.one_of(st.integers(-(2**31), 2**31 - 1), st.text(max_size=10).filter(lambda s: "\x00" not in s)), max_size=8
+    )
+)
 def test_we_read_what_python_osc_writes(args):
     builder = OscMessageBuilder("/jointCoordinates")
     for a in args:
@@ -105,7 +109,9 @@ def test_fast_joint_decoder_agrees_with_the_generic_decoder(seed, client_id, use
     cid, uid, values = JointMessageDecoder(JOINTS).decode(data)
     (generic,) = decode_packet(data)
     assert (cid, uid) == generic.args[:2]
-    np.testing.assert_array_equal(values.ravel(), np.array(generic.args[2:]).reshape(25, 5)[:, 1:].astype(float).ravel())
+    np.testing.assert_array_equal(
+        values.ravel(), np.array(generic.args[2:]).reshape(25, 5)[:, 1:].astype(float).ravel()
+    )
 
 
 def test_fast_joint_decoder_declines_other_layouts():

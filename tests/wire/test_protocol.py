@@ -30,7 +30,9 @@ def test_a_full_skeleton_parses_into_joint_order():
 
 
 def test_joints_in_any_order_and_subset():
-    record = parse_client_message("/jointCoordinates", ("k1", 0, "Head", 1.0, 2.0, 3.0, 0.5, "SpineBase", 0.0, 0.0, 1.0, 1.0))
+    record = parse_client_message(
+        "/jointCoordinates", ("k1", 0, "Head", 1.0, 2.0, 3.0, 0.5, "SpineBase", 0.0, 0.0, 1.0, 1.0)
+    )
     assert record.confidence[JOINTS.index("Head")] == 0.5
     assert np.isnan(record.positions[JOINTS.index("Neck")]).all()
     assert record.confidence[JOINTS.index("Neck")] == 0.0

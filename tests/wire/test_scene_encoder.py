@@ -17,12 +17,16 @@ from kuatro.wire.scene import SceneEncoder
 
 def reference(frame: SceneFrame, hand_rows: list[int]) -> list[bytes]:
     """SPEC §2's messages for ``frame``, encoded argument by argument."""
-    out = [encode_message("/newUser", [int(p), *map(float, c)]) for p, c in zip(frame.new_users, frame.new_user_centres)]
+    out = [
+        encode_message("/newUser", [int(p), *map(float, c)]) for p, c in zip(frame.new_users, frame.new_user_centres)
+    ]
     for i, pid in enumerate(frame.user_ids.tolist()):
         out.append(encode_message("/jointCoordinates", [pid, *joint_args(frame.positions[i], frame.confidence[i])]))
     for i in hand_rows:
         for hand, name in enumerate(("left", "right")):
-            out.append(encode_message("/handState", [int(frame.user_ids[i]), name, HandState(int(frame.hands[i, hand])).label]))
+            out.append(
+                encode_message("/handState", [int(frame.user_ids[i]), name, HandState(int(frame.hands[i, hand])).label])
+            )
     out += [encode_message("/lostUser", [int(p)]) for p in frame.lost_users]
     return out
 
@@ -33,10 +37,15 @@ def frame_of(seed: int, n: int, missing: float, ids: list[int], t: float = 0.0) 
     positions[rng.random((n, 25)) < missing] = np.nan
     confidence = rng.random((n, 25))
     return SceneFrame(
-        t=t, user_ids=np.array(ids[:n], dtype=np.int64), positions=positions, confidence=confidence,
-        hands=rng.integers(0, 4, size=(n, 2)).astype(np.int8), new_users=tuple(ids[:1]), new_user_centres=((0.5, 1.0, 2.0),)[: min(n, 1)],
+        t=t,
+        user_ids=np.array(ids[:n], dtype=np.int64),
+        positions=positions,
+        confidence=confidence,
+        hands=rng.integers(0, 4, size=(n, 2)).astype(np.int8),
+        new_users=tuple(ids[:1]),
+        new_user_centres=((0.5, 1.0, 2.0),)[: min(n, 1)],
         lost_users=(999,),
-    )  # fmt: skip
+    )
 
 
 @settings(max_examples=80, deadline=None)
@@ -44,7 +53,9 @@ def frame_of(seed: int, n: int, missing: float, ids: list[int], t: float = 0.0) 
     seed=st.integers(0, 2**16),
     n=st.integers(0, 9),
     missing=st.sampled_from([0.0, 0.0, 0.05, 0.5]),
-    ids=st.lists(st.one_of(st.integers(0, 200), st.integers(2**31 - 2, 2**31 + 2)), min_size=9, max_size=9, unique=True),
+    ids=st.lists(
+        st.one_of(st.integers(0, 200), st.integers(2**31 - 2, 2**31 + 2)), min_size=9, max_size=9, unique=True
+    ),
 )
 def test_the_scene_encodes_as_the_generic_encoder_does(seed, n, missing, ids):
     frame = frame_of(seed, n, missing, ids)
@@ -72,6 +83,8 @@ def test_hand_states_go_out_on_change_and_every_refresh():
     assert not any(m.startswith(b"/handState") for m in enc.encode(later))
     hands = later.hands.copy()
     hands[1, 0] = (hands[1, 0] + 1) % 4
-    changed = SceneFrame(t=0.6, user_ids=later.user_ids, positions=later.positions, confidence=later.confidence, hands=hands)
+    changed = SceneFrame(
+        t=0.6, user_ids=later.user_ids, positions=later.positions, confidence=later.confidence, hands=hands
+    )
     assert sum(m.startswith(b"/handState") for m in enc.encode(changed)) == 2
     assert sum(m.startswith(b"/handState") for m in enc.encode(frame_of(1, 2, 0.0, [5, 6], t=1.7))) == 4

@@ -128,7 +128,9 @@ os._exit(1)  # no close, no gzip trailer, Python's buffers lost
 
 
 @pytest.mark.parametrize("name", ["crash.take.jsonl", "crash.take.jsonl.gz"])
-def test_a_crashed_recording_reads_up_to_its_last_flush(tmp_path: Path, name: str, caplog: pytest.LogCaptureFixture) -> None:
+def test_a_crashed_recording_reads_up_to_its_last_flush(
+    tmp_path: Path, name: str, caplog: pytest.LogCaptureFixture
+) -> None:
     path = tmp_path / name
     with TakeWriter(path, {"source": "the old take"}) as old:
         old.write(0.0, "/lostUser", ("k0", 0))
@@ -190,7 +192,10 @@ GOOD = '{"t": 0.5, "address": "/lostUser", "args": ["k1", 0]}'
         ('{"t": 1, "address": "/lostUser", "args": "k1"}', "must be a list"),
         ('{"t": 1, "address": "/hello", "args": []}', "unknown address"),
         ('{"t": 1, "address": "/jointCoordinates", "args": ["k1", 0, "Nose", 0, 0, 1, 1]}', "unknown joint"),
-        ('{"t": 1, "address": "/jointCoordinates", "args": ["k1", 0, "Head", 0, 0, 1, 1e999]}', "not valid JSON|NaN or infinite"),
+        (
+            '{"t": 1, "address": "/jointCoordinates", "args": ["k1", 0, "Head", 0, 0, 1, 1e999]}',
+            "not valid JSON|NaN or infinite",
+        ),
         ('{"t": 1, "address": "/handState", "args": ["k1", 0, "left", "waving"]}', "waving"),
         ('{"t": 1, "address": "/registerView", "args": ["127.0.0.1", 9000]}', "View→Server"),
         ('{"t": 1, "address": "/newUser", "args": ["k1", 99999999999999999999999, 0, 0, 0]}', "user_id|too large"),
@@ -269,16 +274,27 @@ json_values = st.recursive(
     lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
     max_leaves=20,
 )
-addresses = st.sampled_from(["/jointCoordinates", "/handState", "/newUser", "/lostUser", "/registerDevice", "/registerView", "/x"])
+addresses = st.sampled_from(
+    ["/jointCoordinates", "/handState", "/newUser", "/lostUser", "/registerDevice", "/registerView", "/x"]
+)
 joint_names = st.sampled_from(["Head", "SpineBase", "HandLeft", "Nose", ""])
 plausible_args = st.lists(
     st.one_of(st.sampled_from(["k1", "left", "open", "x"]), joint_names, st.integers(-2, 70), st.floats(), json_values),
     max_size=14,
 )
 plausible_lines = st.fixed_dictionaries(
-    {"t": st.one_of(st.floats(-1, 100), st.integers(-1, 10**30), json_values), "address": st.one_of(addresses, json_values), "args": st.one_of(plausible_args, json_values)}
+    {
+        "t": st.one_of(st.floats(-1, 100), st.integers(-1, 10**30), json_values),
+        "address": st.one_of(addresses, json_values),
+        "args": st.one_of(plausible_args, json_values),
+    }
 ).map(lambda d: json.dumps(d, allow_nan=True))
-any_line = st.one_of(plausible_lines, json_values.map(json.dumps), st.text(max_size=40), st.binary(max_size=40).map(lambda b: b.decode("latin-1")))
+any_line = st.one_of(
+    plausible_lines,
+    json_values.map(json.dumps),
+    st.text(max_size=40),
+    st.binary(max_size=40).map(lambda b: b.decode("latin-1")),
+)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -80,9 +80,15 @@ class TraceView(kuatro.View):
         if isinstance(event, kuatro.NoteEvent):
             pos = None if event.position is None or any(math.isnan(v) for v in event.position) else list(event.position)
             self._write(
-                {"t": round(event.t, 6), "kind": "note", "pitch": event.pitch, "velocity": event.velocity,
-                 "duration": round(event.duration_s, 6), "position": pos}
-            )  # fmt: skip
+                {
+                    "t": round(event.t, 6),
+                    "kind": "note",
+                    "pitch": event.pitch,
+                    "velocity": event.velocity,
+                    "duration": round(event.duration_s, 6),
+                    "position": pos,
+                }
+            )
 
     def close(self) -> None:
         if self._file is not None:

@@ -23,7 +23,9 @@ def test_writes_people_and_notes(tmp_path, frame_builder):
     view = kuatro_view_example.TraceView(options={"path": str(path), "every": 2})
     with kuatro.ViewHost([view], strict=True) as host:
         for k in range(4):
-            host.update(frame_builder.frame(k / 30, {4: (0.0, 2.0)}, hands=(kuatro.HandState.CLOSED, kuatro.HandState.OPEN)))
+            host.update(
+                frame_builder.frame(k / 30, {4: (0.0, 2.0)}, hands=(kuatro.HandState.CLOSED, kuatro.HandState.OPEN))
+            )
         host.play(kuatro.NoteEvent(t=0.1, pitch=43, velocity=80, duration_s=1.0, position=(-0.22, 0.86, 2.0)))
     lines = [json.loads(line) for line in path.read_text().splitlines()]
     assert [line["kind"] for line in lines] == ["people", "people", "note"]

@@ -7,8 +7,9 @@ is sACN universe 1 (so that one ``mappings:`` block drives an Art-Net and an sAC
 as consoles number them).
 
 The packet is built here (``e131_data``): the ``sacn`` library (1.11, February 2025: kept) is
-used as the tests' independent receiver, but its sender runs on its own thread and clock, and this view follows the show's clock and the shared refresh rule. The tests
-receive it with the ``sacn`` library, an independent implementation.
+used as the tests' independent receiver, but its sender runs on its own thread and clock, and
+this view follows the show's clock and the shared refresh rule. The tests receive it with the
+``sacn`` library, an independent implementation.
 """
 
 from __future__ import annotations

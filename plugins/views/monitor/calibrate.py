@@ -34,14 +34,20 @@ class Proposal:
     took_s: float
 
     def to_json(self) -> dict[str, Any]:
-        return {"seconds": self.seconds, "reference": self.reference, "sensors": self.sensors,
-                "stage": self.calibration.stage is not None, "took_s": round(self.took_s, 3)}  # fmt: skip
+        return {
+            "seconds": self.seconds,
+            "reference": self.reference,
+            "sensors": self.sensors,
+            "stage": self.calibration.stage is not None,
+            "took_s": round(self.took_s, 3),
+        }
 
 
 def _rms(m_s: np.ndarray, m_other: np.ndarray, p_s: np.ndarray, p_other: np.ndarray, pairs: PointPairs) -> float:
     """RMS residual (metres) of ``M_s·p_s`` against ``M_other·p_other``: frame-independent."""
-    mapped = PointPairs(source=p_s, target=apply(m_other, p_other), weight=pairs.weight, t=pairs.t,
-                        joint=pairs.joint, body=pairs.body)  # fmt: skip
+    mapped = PointPairs(
+        source=p_s, target=apply(m_other, p_other), weight=pairs.weight, t=pairs.t, joint=pairs.joint, body=pairs.body
+    )
     return residual_summary(m_s, mapped)["rms_m"]
 
 
@@ -49,7 +55,9 @@ def _finite_or_none(x: float) -> float | None:
     return round(float(x), 6) if np.isfinite(x) else None
 
 
-def propose(obs: Observations, current: CalibrationSet, seconds: float, method: type[Calibration], seed: int = 0) -> Proposal:
+def propose(
+    obs: Observations, current: CalibrationSet, seconds: float, method: type[Calibration], seed: int = 0
+) -> Proposal:
     """Run the calibration session on ``obs`` (keeping the current reference sensor when it
     took part) and compare with ``current``. Raises ``KuatroError`` when it cannot calibrate."""
     from kuatro.calibration.session import calibrate_observations  # late: scipy.optimize
@@ -58,17 +66,41 @@ def propose(obs: Observations, current: CalibrationSet, seconds: float, method: 
     reference = current.reference if current.reference in obs.sensors else None
     source = f"the last {seconds:g} s of live data"
     if len(obs.sensors) < 2:
-        raise KuatroError(f"{source}: {len(obs.sensors)} sensor(s) saw anybody; calibration needs two that see the same person")
+        raise KuatroError(
+            f"{source}: {len(obs.sensors)} sensor(s) saw anybody; calibration needs two that see the same person"
+        )
     cal, report = calibrate_observations(obs, method, reference, seed, source=source)
-    sensors: list[dict[str, Any]] = [{"id": report.reference, "method": None, "before_rms_m": None, "after_rms_m": None,
-                                      "pairs": None, "via": [], "reference": True}]  # fmt: skip
+    sensors: list[dict[str, Any]] = [
+        {
+            "id": report.reference,
+            "method": None,
+            "before_rms_m": None,
+            "after_rms_m": None,
+            "pairs": None,
+            "via": [],
+            "reference": True,
+        }
+    ]
     for s in report.sensors:
         near = s.via[-1] if s.via else report.reference
         edge = next(e for e in report.edges if {e.source, e.target} == {s.client_id, near})
-        p_s, p_near = (edge.pairs.source, edge.pairs.target) if edge.source == s.client_id else (edge.pairs.target, edge.pairs.source)
+        p_s, p_near = (
+            (edge.pairs.source, edge.pairs.target)
+            if edge.source == s.client_id
+            else (edge.pairs.target, edge.pairs.source)
+        )
         before = _rms(current.matrix(s.client_id), current.matrix(near), p_s, p_near, edge.pairs)
-        sensors.append({"id": s.client_id, "method": s.method, "before_rms_m": _finite_or_none(before),
-                        "after_rms_m": _finite_or_none(s.rms_m), "pairs": s.pairs, "via": s.via, "reference": False})  # fmt: skip
+        sensors.append(
+            {
+                "id": s.client_id,
+                "method": s.method,
+                "before_rms_m": _finite_or_none(before),
+                "after_rms_m": _finite_or_none(s.rms_m),
+                "pairs": s.pairs,
+                "via": s.via,
+                "reference": False,
+            }
+        )
     return Proposal(cal, seconds, report.reference, sensors, time.perf_counter() - start)
 
 

@@ -41,8 +41,11 @@ MAX_STREAMS = 16  # open event streams (each holds a thread)
 LOOP_WAIT_S = 10.0  # how long a control request waits for the loop to take it
 CALIBRATE_WAIT_S = 300.0  # how long POST /api/calibrate waits for the calibration itself
 KEEPALIVE_S = 15.0
-STATIC = {"index.html": "text/html; charset=utf-8", "monitor.js": "text/javascript; charset=utf-8",
-          "monitor.css": "text/css; charset=utf-8"}  # fmt: skip
+STATIC = {
+    "index.html": "text/html; charset=utf-8",
+    "monitor.js": "text/javascript; charset=utf-8",
+    "monitor.css": "text/css; charset=utf-8",
+}
 
 
 def is_loopback(host: str) -> bool:
@@ -244,7 +247,7 @@ class MonitorHandler(BaseHTTPRequestHandler):
         given = self.headers.get("X-Kuatro-Key")
         auth = self.headers.get("Authorization", "")
         if given is None and auth.startswith("Bearer "):
-            given = auth[len("Bearer "):]
+            given = auth[len("Bearer ") :]
         if given is None and query.get("key"):
             given = query["key"][0]
         return given is not None and hmac.compare_digest(given.encode(), key.encode())
@@ -300,14 +303,16 @@ class MonitorHandler(BaseHTTPRequestHandler):
         if path in ("/", "/index.html"):
             return self._static("index.html")
         if path.startswith("/static/"):
-            return self._static(path[len("/static/"):])
+            return self._static(path[len("/static/") :])
         if path == "/api/state":
             _, body = self.server.hub.latest()
             return self._send(200, body, "application/json")
         if path == "/events":
             return self._events()
         if path.startswith("/api/"):
-            raise HttpError(405 if path in POSTS else 404, f"{path}: use POST" if path in POSTS else f"no such endpoint {path}")
+            raise HttpError(
+                405 if path in POSTS else 404, f"{path}: use POST" if path in POSTS else f"no such endpoint {path}"
+            )
         raise HttpError(404, f"no such page {path[:100]}")
 
     def _static(self, name: str) -> None:
@@ -407,12 +412,15 @@ POSTS: dict[str, Callable[[Any, float], dict[str, Any]]] = {
 def start_server(host: str, port: int, hub: Hub, *, key: str | None, max_seconds: float) -> MonitorHttpServer:
     """Bind and serve in a daemon thread. Beyond loopback a key is required (SPEC §9)."""
     if not is_loopback(host) and not key:
-        raise ConfigError(f"--monitor {host}:{port} listens beyond loopback: give the installation's key "
-                          "(key: in the installation file, or --key)")  # fmt: skip
+        raise ConfigError(
+            f"--monitor {host}:{port} listens beyond loopback: give the installation's key "
+            "(key: in the installation file, or --key)"
+        )
     try:
         httpd = MonitorHttpServer((host, port), hub, key=key or None, max_seconds=max_seconds)
     except OSError as e:
         raise ConfigError(f"--monitor {host}:{port}: cannot listen: {e.strerror or e}") from e
-    threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.2}, name="kuatro-monitor-http",
-                     daemon=True).start()  # fmt: skip
+    threading.Thread(
+        target=httpd.serve_forever, kwargs={"poll_interval": 0.2}, name="kuatro-monitor-http", daemon=True
+    ).start()
     return httpd

@@ -64,8 +64,12 @@ class WarningLog(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
-            entry = {"t": record.created, "level": record.levelname.lower(), "name": record.name,
-                     "message": record.getMessage()[:500]}  # fmt: skip
+            entry = {
+                "t": record.created,
+                "level": record.levelname.lower(),
+                "name": record.name,
+                "message": record.getMessage()[:500],
+            }
         except Exception:  # a bad format string in someone's log call must not break logging
             return
         with self._lock:
@@ -93,11 +97,25 @@ def zones_of(piece: PieceFace | None) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     for z in seen:  # by shape (kuatro.piece.zones: Box, Cylinder), not by class: no layer above
         if hasattr(z, "low") and hasattr(z, "high"):
-            out.append({"kind": "box", "name": names[id(z)], "low": np.round(np.asarray(z.low, float), 3).tolist(),
-                        "high": np.round(np.asarray(z.high, float), 3).tolist()})  # fmt: skip
+            out.append(
+                {
+                    "kind": "box",
+                    "name": names[id(z)],
+                    "low": np.round(np.asarray(z.low, float), 3).tolist(),
+                    "high": np.round(np.asarray(z.high, float), 3).tolist(),
+                }
+            )
         elif all(hasattr(z, a) for a in ("centre", "radius", "bottom", "top")):
-            out.append({"kind": "cylinder", "name": names[id(z)], "centre": [round(float(v), 3) for v in z.centre],
-                        "radius": round(float(z.radius), 3), "bottom": float(z.bottom), "top": float(z.top)})  # fmt: skip
+            out.append(
+                {
+                    "kind": "cylinder",
+                    "name": names[id(z)],
+                    "centre": [round(float(v), 3) for v in z.centre],
+                    "radius": round(float(z.radius), 3),
+                    "bottom": float(z.bottom),
+                    "top": float(z.top),
+                }
+            )
     return out
 
 
@@ -139,8 +157,13 @@ def sound_sources_of(views: Iterable[Any]) -> list[dict[str, Any]]:
         for src in view.snapshot().get("sources", []):
             p = np.asarray(src.get("position", ()), dtype=float).reshape(-1)
             if p.shape == (3,) and np.isfinite(p).all():
-                out.append({"object": int(src.get("object", 0)), "kind": str(src.get("kind", "")),
-                            "position": p.round(3).tolist()})  # fmt: skip
+                out.append(
+                    {
+                        "object": int(src.get("object", 0)),
+                        "kind": str(src.get("kind", "")),
+                        "position": p.round(3).tolist(),
+                    }
+                )
         return out
     return []
 
@@ -204,15 +227,24 @@ def build_state(
             fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 2 and times[-1] > times[0] else c.rate_hz
             entry = cal.sensors.get(cid)
             origin = cal.output_matrix(cid)[:3, 3]
-            clients.append({
-                "id": cid, "type": c.sensor_type, "state": st, "fps": _num(fps if st == "receiving" else 0.0, 1),
-                "last_frame_age_s": _num(age, 3), "rms_m": _num(entry.rms_m if entry else None, 5),
-                "method": entry.method if entry else None, "frames": c.frames, "sender": c.sender,
-                "loss": _num(loss_fraction(recent.times(cid, now - 5.0)), 3),
-                "reference": cid == cal.reference, "calibrated": entry is not None,
-                "origin": np.round(origin, 3).tolist(),
-                **residual_words(entry.method if entry else None, before.get(cid)),
-            })  # fmt: skip
+            clients.append(
+                {
+                    "id": cid,
+                    "type": c.sensor_type,
+                    "state": st,
+                    "fps": _num(fps if st == "receiving" else 0.0, 1),
+                    "last_frame_age_s": _num(age, 3),
+                    "rms_m": _num(entry.rms_m if entry else None, 5),
+                    "method": entry.method if entry else None,
+                    "frames": c.frames,
+                    "sender": c.sender,
+                    "loss": _num(loss_fraction(recent.times(cid, now - 5.0)), 3),
+                    "reference": cid == cal.reference,
+                    "calibrated": entry is not None,
+                    "origin": np.round(origin, 3).tolist(),
+                    **residual_words(entry.method if entry else None, before.get(cid)),
+                }
+            )
         keys = [k for k, tr in core.tracks.items() if now - tr.t <= 0.5]
         if keys:
             raw = np.array([core.tracks[k].positions for k in keys])
@@ -247,13 +279,26 @@ def build_state(
     if server is not None:
         for target in list(server.views.values()):
             host, port = target.address[:2]
-            views.append({"address": f"{host}:{port}", "sent": target.sent, "dropped": target.dropped,
-                          "source": getattr(target, "source", "")})  # fmt: skip
+            views.append(
+                {
+                    "address": f"{host}:{port}",
+                    "sent": target.sent,
+                    "dropped": target.dropped,
+                    "source": getattr(target, "source", ""),
+                }
+            )
     # The views in this process too (the page lists them), with where each one sends.
     in_process = [v for v in list(show.views) if getattr(v, "name", "") != "monitor"]
     for v in in_process:
-        views.append({"address": "in-process", "name": getattr(v, "name", type(v).__name__), "sent": None,
-                      "dropped": None, "destination": destination_of(v)})  # fmt: skip
+        views.append(
+            {
+                "address": "in-process",
+                "name": getattr(v, "name", type(v).__name__),
+                "sent": None,
+                "dropped": None,
+                "destination": destination_of(v),
+            }
+        )
     state["views"] = views
     state["plugins"] = [
         {"name": getattr(v, "name", type(v).__name__), "destination": destination_of(v)} for v in list(show.views)
@@ -275,14 +320,25 @@ def piece_state(performance: PerformanceFace | None, notes: Iterable[Any] = ()) 
     if performance is None:
         return None
     status = performance.status
-    triggers = [{"t": _num(tr.t, 2), "section": tr.section, "gesture": tr.gesture, "phrase": tr.phrase,
-                 "user": tr.user_id} for tr in list(status.triggers)]  # fmt: skip
+    triggers = [
+        {"t": _num(tr.t, 2), "section": tr.section, "gesture": tr.gesture, "phrase": tr.phrase, "user": tr.user_id}
+        for tr in list(status.triggers)
+    ]
     return {
-        "title": status.title, "section": status.section or None, "t": _num(status.t, 2),
-        "section_index": status.section_index, "sections": status.sections, "section_t": _num(status.section_t, 2),
-        "notes": status.notes, "ended": status.ended or None, "triggers": triggers[::-1],
-        "last_notes": [{"t": _num(n.t, 2), "pitch": n.pitch, "name": pitch_name(n.pitch), "velocity": n.velocity} for n in list(notes)][::-1],
-    }  # fmt: skip
+        "title": status.title,
+        "section": status.section or None,
+        "t": _num(status.t, 2),
+        "section_index": status.section_index,
+        "sections": status.sections,
+        "section_t": _num(status.section_t, 2),
+        "notes": status.notes,
+        "ended": status.ended or None,
+        "triggers": triggers[::-1],
+        "last_notes": [
+            {"t": _num(n.t, 2), "pitch": n.pitch, "name": pitch_name(n.pitch), "velocity": n.velocity}
+            for n in list(notes)
+        ][::-1],
+    }
 
 
 def static_state(show: Show) -> dict[str, Any]:

@@ -71,8 +71,13 @@ class MonitorView(View):
     accepts_sound = True  # to show the notes the piece plays
     accepts_scene = True
 
-    def __init__(self, argument: str | None = None, options: dict[str, Any] | None = None, *,
-                 monotonic: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
+    def __init__(
+        self,
+        argument: str | None = None,
+        options: dict[str, Any] | None = None,
+        *,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
         super().__init__(argument, options)
         self._monotonic = monotonic
         self.hub = Hub()
@@ -219,8 +224,11 @@ class MonitorView(View):
             self._job_taken = False
             self.job.start(obs, copy.deepcopy(core.calibration), self._method)
             self._job_waiters.append(request)
-            log.info("monitor: calibrating from the last %g s of live data (%s)", seconds,
-                     ", ".join(f"{s} {obs.frames(s)} frames" for s in obs.sensors) or "nobody seen")  # fmt: skip
+            log.info(
+                "monitor: calibrating from the last %g s of live data (%s)",
+                seconds,
+                ", ".join(f"{s} {obs.frames(s)} frames" for s in obs.sensors) or "nobody seen",
+            )
             return None  # answered when the job is done
         if request.kind == "save":
             if self.proposal is None:
@@ -276,8 +284,12 @@ class MonitorView(View):
         sensors = {}
         if cal is not None:
             for cid, s in cal.sensors.items():
-                sensors[cid] = {"method": s.method, "rms_m": None if s.rms_m is None else round(float(s.rms_m), 6),
-                                "pairs": s.pairs, "live": bool(s.extra.get("live", False))}  # fmt: skip
+                sensors[cid] = {
+                    "method": s.method,
+                    "rms_m": None if s.rms_m is None else round(float(s.rms_m), 6),
+                    "pairs": s.pairs,
+                    "live": bool(s.extra.get("live", False)),
+                }
         in_use = self.saved["path"] if self.saved else (self.show.calibration_path if self.show else None)
         return {
             "path": in_use,
@@ -287,7 +299,9 @@ class MonitorView(View):
             "sensors": sensors,
             "method": self.options.method,
             "live_recalibration": core is not None and core.live_recalibration,
-            "recalibrations": {} if core is None else {
+            "recalibrations": {}
+            if core is None
+            else {
                 cid: {"before_rms_m": round(float(r.before_rms_m), 6), "after_rms_m": round(float(r.after_rms_m), 6)}
                 for cid, r in core.recalibration_proposals.items()
             },
@@ -306,10 +320,19 @@ class MonitorView(View):
         assert show is not None
         core = show.core
         gone_s = self.options.gone_s or (max(core.identity.grace_s, 5.0) if core is not None else 5.0)
-        self.hub.publish(build_state(
-            now=self.now, show=show, frame=self.frame, recent=self.recent, warnings=self.warnings, gone_s=gone_s,
-            calibration=self._calibration_state(), notes=self.notes, static=self._static,
-        ))  # fmt: skip
+        self.hub.publish(
+            build_state(
+                now=self.now,
+                show=show,
+                frame=self.frame,
+                recent=self.recent,
+                warnings=self.warnings,
+                gone_s=gone_s,
+                calibration=self._calibration_state(),
+                notes=self.notes,
+                static=self._static,
+            )
+        )
         self.published += 1
 
 

@@ -39,7 +39,9 @@ def section_message(name: str) -> bytes:
     return encode_typed("/kuatro/section", "s", [str(name)])
 
 
-def trigger_message(section: str, gesture: str, phrase: str, person: int | None, position: Sequence[float] | None) -> bytes:
+def trigger_message(
+    section: str, gesture: str, phrase: str, person: int | None, position: Sequence[float] | None
+) -> bytes:
     who = -1 if person is None else int(person)
     return encode_typed("/kuatro/trigger", "sssifff", [str(section), str(gesture), str(phrase), who, *_xyz(position)])
 
@@ -76,16 +78,26 @@ def performance_message(event: str, fields: dict[str, Any]) -> bytes | None:
         return section_message(fields.get("section", ""))
     if event == "trigger":
         return trigger_message(
-            fields.get("section", ""), fields.get("gesture", ""), fields.get("phrase", ""),
-            fields.get("person"), fields.get("position"),
-        )  # fmt: skip
+            fields.get("section", ""),
+            fields.get("gesture", ""),
+            fields.get("phrase", ""),
+            fields.get("person"),
+            fields.get("position"),
+        )
     if event == "transition":
         return encode_typed(
-            "/kuatro/transition", "sss",
-            [str(fields.get("section") or ""), str(fields.get("to") or ""), str(fields.get("gesture") or fields.get("trigger") or "")],
-        )  # fmt: skip
+            "/kuatro/transition",
+            "sss",
+            [
+                str(fields.get("section") or ""),
+                str(fields.get("to") or ""),
+                str(fields.get("gesture") or fields.get("trigger") or ""),
+            ],
+        )
     if event == "end":
         return encode_typed(
-            "/kuatro/end", "ssi", [str(fields.get("reason") or ""), str(fields.get("section") or ""), int(fields.get("notes") or 0)]
+            "/kuatro/end",
+            "ssi",
+            [str(fields.get("reason") or ""), str(fields.get("section") or ""), int(fields.get("notes") or 0)],
         )
     return None

@@ -29,13 +29,32 @@ from kuatro.skeleton import JOINT_INDEX, JOINTS, N_JOINTS
 #: CHOP writes them (``p1/hip:tx`` ... ``p1/thumb_r:tz``; a recorded CHOP export lists exactly
 #: these 25, with SpineBase as ``hip``, SpineMid as ``spine``, SpineShoulder as ``shoulder_c``).
 TOUCHDESIGNER_JOINTS: tuple[str, ...] = (
-    "hip", "spine", "neck", "head",
-    "shoulder_l", "elbow_l", "wrist_l", "hand_l",
-    "shoulder_r", "elbow_r", "wrist_r", "hand_r",
-    "hip_l", "knee_l", "ankle_l", "foot_l",
-    "hip_r", "knee_r", "ankle_r", "foot_r",
-    "shoulder_c", "handtip_l", "thumb_l", "handtip_r", "thumb_r",
-)  # fmt: skip
+    "hip",
+    "spine",
+    "neck",
+    "head",
+    "shoulder_l",
+    "elbow_l",
+    "wrist_l",
+    "hand_l",
+    "shoulder_r",
+    "elbow_r",
+    "wrist_r",
+    "hand_r",
+    "hip_l",
+    "knee_l",
+    "ankle_l",
+    "foot_l",
+    "hip_r",
+    "knee_r",
+    "ankle_r",
+    "foot_r",
+    "shoulder_c",
+    "handtip_l",
+    "thumb_l",
+    "handtip_r",
+    "thumb_r",
+)
 
 #: OSCeleton's (OpenNI/NITE) joint names for the Kinect v2 joints that have one: the names both
 #: its README lists and its code sends (Sensebloom/OSCeleton). OpenNI has no thumbs, no pelvis
@@ -45,12 +64,26 @@ TOUCHDESIGNER_JOINTS: tuple[str, ...] = (
 #: hand tips and the thumbs are not sent. SpineMid is NITE's ``torso``. Sides are the person's
 #: own, as in Kinect v2 (OSCeleton's mirror mode is a display choice, not a renaming).
 OSCELETON_JOINTS: dict[str, str] = {
-    "Head": "head", "Neck": "neck", "SpineMid": "torso",
-    "ShoulderLeft": "l_shoulder", "ElbowLeft": "l_elbow", "WristLeft": "l_wrist", "HandLeft": "l_hand",
-    "ShoulderRight": "r_shoulder", "ElbowRight": "r_elbow", "WristRight": "r_wrist", "HandRight": "r_hand",
-    "HipLeft": "l_hip", "KneeLeft": "l_knee", "AnkleLeft": "l_ankle", "FootLeft": "l_foot",
-    "HipRight": "r_hip", "KneeRight": "r_knee", "AnkleRight": "r_ankle", "FootRight": "r_foot",
-}  # fmt: skip
+    "Head": "head",
+    "Neck": "neck",
+    "SpineMid": "torso",
+    "ShoulderLeft": "l_shoulder",
+    "ElbowLeft": "l_elbow",
+    "WristLeft": "l_wrist",
+    "HandLeft": "l_hand",
+    "ShoulderRight": "r_shoulder",
+    "ElbowRight": "r_elbow",
+    "WristRight": "r_wrist",
+    "HandRight": "r_hand",
+    "HipLeft": "l_hip",
+    "KneeLeft": "l_knee",
+    "AnkleLeft": "l_ankle",
+    "FootLeft": "l_foot",
+    "HipRight": "r_hip",
+    "KneeRight": "r_knee",
+    "AnkleRight": "r_ankle",
+    "FootRight": "r_foot",
+}
 OSCELETON_UNMAPPED: tuple[str, ...] = tuple(j for j in JOINTS if j not in OSCELETON_JOINTS)
 
 #: KinectV2-OSC sends ``TrackingState.ToString()`` and ``HandState``/``TrackingConfidence``
@@ -139,7 +172,9 @@ class Preset:
             table = self._tables[key] = MessageTable(list(build()))
         return table
 
-    def _people(self, keys: list[object], build: Callable[[object], Iterable[Message]], float_stride: int, int_stride: int = 0) -> MessageTable:
+    def _people(
+        self, keys: list[object], build: Callable[[object], Iterable[Message]], float_stride: int, int_stride: int = 0
+    ) -> MessageTable:
         """One table for the people ``keys`` of a frame, in order, each reading ``float_stride``
         floats and ``int_stride`` ints; rebuilt (from the cached per-person tables) only when
         who is there changes."""
@@ -148,7 +183,9 @@ class Preset:
             tables = [self._table(k, lambda k=k: build(k)) for k in keys]  # type: ignore[misc]
             n = len(tables)
             stacked = MessageTable.stack(tables, [float_stride] * n, [int_stride] * n)
-            self._tables = {k: v for k, v in self._tables.items() if not (isinstance(k, tuple) and k and k[0] == "stack")}
+            self._tables = {
+                k: v for k, v in self._tables.items() if not (isinstance(k, tuple) and k and k[0] == "stack")
+            }
             self._tables[("stack", tuple(keys))] = stacked
         return stacked
 
@@ -195,10 +232,13 @@ class TouchDesigner(Preset):
         rows = [i for i, pid in enumerate(frame.user_ids.tolist()) if self.arrivals.slot[pid] <= self.PLAYERS]
         if rows:
             slots = [self.arrivals.slot[int(frame.user_ids[i])] for i in rows]
-            table = self._people([("p", n) for n in slots], lambda key: self.messages(key[1]), 3 * N_JOINTS + 1)  # type: ignore[index]
+            keys = [("p", n) for n in slots]
+            table = self._people(keys, lambda key: self.messages(key[1]), 3 * N_JOINTS + 1)  # type: ignore[index]
             ids = frame.user_ids[rows].astype(float) + 1.0
             values = np.concatenate([frame.positions[rows].reshape(len(rows), -1), ids[:, None]], axis=1)
-            send = np.concatenate([np.ones((len(rows), 1), dtype=bool), np.isfinite(frame.positions[rows]).reshape(len(rows), -1)], axis=1)
+            send = np.concatenate(
+                [np.ones((len(rows), 1), dtype=bool), np.isfinite(frame.positions[rows]).reshape(len(rows), -1)], axis=1
+            )
             out.extend(table.datagrams(values.reshape(-1), send=send.reshape(-1)))
         for pid in frame.lost_users:
             n = self.lost_slots.get(pid)
@@ -239,7 +279,8 @@ class KinectV2Osc(Preset):
         state = np.where(codes[:, self._HAND_JOINTS] == 2, 1, _HAND_TO_KINECT[np.clip(hands, 0, 3)])
         confidence = np.where(hands == 0, 1, 0)
         ints = np.concatenate([codes, state, confidence], axis=1)
-        table = self._people(frame.user_ids.tolist(), self.messages, 3 * N_JOINTS, ints.shape[1])  # type: ignore[arg-type]
+        ids = frame.user_ids.tolist()
+        table = self._people(ids, self.messages, 3 * N_JOINTS, ints.shape[1])  # type: ignore[arg-type]
         return table.datagrams(frame.positions.reshape(-1), ints.reshape(-1))
 
 
@@ -272,7 +313,9 @@ class Osceleton(Preset):
     @staticmethod
     def messages(pid: int) -> list[Message]:
         return [
-            Message("/joint", (Arg("s", value=name), Arg("i", value=pid), *(Arg("f", slot=3 * k + a) for a in range(3))))
+            Message(
+                "/joint", (Arg("s", value=name), Arg("i", value=pid), *(Arg("f", slot=3 * k + a) for a in range(3)))
+            )
             for k, name in enumerate(OSCELETON_JOINTS.values())
         ]
 

@@ -121,7 +121,9 @@ class MessageTable:
         self._word_mask = np.arange(w) < self._nw[:, None]
 
     @classmethod
-    def stack(cls, tables: Sequence[MessageTable], float_strides: Sequence[int], int_strides: Sequence[int]) -> MessageTable:
+    def stack(
+        cls, tables: Sequence[MessageTable], float_strides: Sequence[int], int_strides: Sequence[int]
+    ) -> MessageTable:
         """One table rendering ``tables`` one after the other, from one float vector and one int
         vector: table ``k`` reads its slots shifted by the sum of the strides before it. Used to
         render every person of a frame in one call; built from the compiled arrays, no
@@ -152,7 +154,10 @@ class MessageTable:
         new._word_float = np.concatenate([pad(t._word_float, w, False) for t in tables])
         new._word_from_int = np.concatenate([pad(t._word_from_int, w, False) for t in tables])
         new._word_slot = np.concatenate(
-            [pad(t._word_slot, w, 0) + np.where(pad(t._word_from_int, w, False), i, f) for t, f, i in zip(tables, fo, io)]
+            [
+                pad(t._word_slot, w, 0) + np.where(pad(t._word_from_int, w, False), i, f)
+                for t, f, i in zip(tables, fo, io)
+            ]
         )
         new._word_mask = np.arange(w) < new._nw[:, None]
         return new
@@ -186,7 +191,9 @@ class MessageTable:
             buf[pos[:, None] + np.arange(4)] = words
         return buf, starts, lens
 
-    def datagrams(self, floats: np.ndarray, ints: np.ndarray | None = None, send: np.ndarray | None = None) -> list[bytes]:
+    def datagrams(
+        self, floats: np.ndarray, ints: np.ndarray | None = None, send: np.ndarray | None = None
+    ) -> list[bytes]:
         """The messages as datagrams; ``send`` (bool per message) leaves some out."""
         buf, starts, lens = self.render(floats, ints)
         data = buf.tobytes()

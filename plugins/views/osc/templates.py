@@ -46,9 +46,17 @@ from kuatro.skeleton import HAND_STATE_NAMES, HANDS, JOINT_INDEX, JOINTS, N_JOIN
 ADDRESS_PLACEHOLDERS = ("user", "index", "joint", "hand")
 #: each argument value and the type tags it may be sent as
 VALUE_TAGS: dict[str, str] = {
-    "x": "f", "y": "f", "z": "f", "confidence": "f", "t": "f",
-    "user": "ifs", "index": "ifs", "joint": "s", "hand": "s", "state": "sif",
-}  # fmt: skip
+    "x": "f",
+    "y": "f",
+    "z": "f",
+    "confidence": "f",
+    "t": "f",
+    "user": "ifs",
+    "index": "ifs",
+    "joint": "s",
+    "hand": "s",
+    "state": "sif",
+}
 _PLACEHOLDER = re.compile(r"\{([^{}]*)\}")
 _ARG = re.compile(r"^\{([A-Za-z_]+):([A-Za-z]+)\}$")
 
@@ -106,7 +114,9 @@ def parse_template(text: str, where: str = "template") -> Template:
                 f"known: {', '.join(VALUE_TAGS)}"
             )
         if len(tag) != 1 or tag not in VALUE_TAGS[value]:
-            raise TemplateError(f"{where} {text!r}: {value} cannot be sent as type tag {tag!r}; use {' or '.join(VALUE_TAGS[value])}")
+            raise TemplateError(
+                f"{where} {text!r}: {value} cannot be sent as type tag {tag!r}; use {' or '.join(VALUE_TAGS[value])}"
+            )
         if value == "joint" and kind != "joint":
             raise TemplateError(f"{where} {text!r}: {{joint:s}} needs {{joint}} in the address")
         if value in ("hand", "state") and kind != "hand":
@@ -182,7 +192,8 @@ class Templates(Preset):
         n = len(frame)
         reported = np.isfinite(frame.positions).all(axis=-1)  # (n, 25)
         ids = frame.user_ids.tolist()
-        table = self._people(ids, lambda pid: self.messages(pid, self.arrivals.slot[pid]), _T + 1, 2)  # type: ignore[arg-type]
+        slot = self.arrivals.slot
+        table = self._people(ids, lambda pid: self.messages(pid, slot[pid]), _T + 1, 2)  # type: ignore[arg-type]
         floats = np.concatenate([frame.positions.reshape(n, -1), frame.confidence, np.full((n, 1), frame.t)], axis=1)
         ints = frame.hands.astype(np.int64)
         send = np.where(self._rows >= 0, reported[:, np.maximum(self._rows, 0)], True)  # (n, messages)

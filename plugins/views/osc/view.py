@@ -83,7 +83,10 @@ class OscView(View):
     """Sends the scene (and, with ``events``, the piece's events) to one OSC receiver."""
 
     name = "osc"
-    description = "sends the fused skeletons to HOST:PORT as OSC (Max/Pd, TouchDesigner, SuperCollider, Wekinator; preset=, templates, events=1)"
+    description = (
+        "sends the fused skeletons to HOST:PORT as OSC (Max/Pd, TouchDesigner, SuperCollider, Wekinator; "
+        "preset=, templates, events=1)"
+    )
     Options = OscOptions
 
     def __init__(self, argument: str | None = None, options: dict[str, Any] | None = None) -> None:
@@ -142,7 +145,9 @@ class OscView(View):
             if hasattr(encoder, "stage"):
                 encoder.stage = getattr(calibration, "stage", None) is not None
         # The installation's osc mappings (SPEC §12) go to every osc view, events or not.
-        self._mapped = any(callable(getattr(v, "osc_names", None)) and v.osc_names() for v in getattr(self.show, "views", None) or [])
+        self._mapped = any(
+            callable(getattr(v, "osc_names", None)) and v.osc_names() for v in getattr(self.show, "views", None) or []
+        )
         if self._mapped:
             self.accepts_sound = True
         performance = self.show.performance if self.show is not None else None

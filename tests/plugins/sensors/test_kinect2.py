@@ -46,7 +46,9 @@ class Joint(ctypes.Structure):
     _fields_ = [("JointType", ctypes.c_int), ("Position", CameraSpacePoint), ("TrackingState", ctypes.c_int)]
 
 
-def pykinect_body(tracking_id: int, positions: np.ndarray, states: np.ndarray, left: int = OPEN, right: int = CLOSED) -> SimpleNamespace:
+def pykinect_body(
+    tracking_id: int, positions: np.ndarray, states: np.ndarray, left: int = OPEN, right: int = CLOSED
+) -> SimpleNamespace:
     """A tracked body shaped like PyKinectRuntime.KinectBody."""
     array = (Joint * N_JOINTS)()
     for j in range(N_JOINTS):
@@ -55,14 +57,26 @@ def pykinect_body(tracking_id: int, positions: np.ndarray, states: np.ndarray, l
         array[j].TrackingState = int(states[j])
     joints = ctypes.cast(array, ctypes.POINTER(Joint))  # as PyKinect2 does
     return SimpleNamespace(
-        is_tracked=True, tracking_id=tracking_id, hand_left_state=left, hand_right_state=right, joints=joints, _keep=array
+        is_tracked=True,
+        tracking_id=tracking_id,
+        hand_left_state=left,
+        hand_right_state=right,
+        joints=joints,
+        _keep=array,
     )
 
 
 UNTRACKED = SimpleNamespace(is_tracked=False, tracking_id=0)
 
 
-def body(tracking_id: int | str, slot: int, x: float = 0.0, states: np.ndarray | None = None, left: int = OPEN, right: int = CLOSED) -> KinectBody:
+def body(
+    tracking_id: int | str,
+    slot: int,
+    x: float = 0.0,
+    states: np.ndarray | None = None,
+    left: int = OPEN,
+    right: int = CLOSED,
+) -> KinectBody:
     states = np.full(N_JOINTS, TRACKED) if states is None else states
     return KinectBody.from_arrays(tracking_id, slot, body_at(x, 2.5), states, left, right)
 
@@ -112,7 +126,10 @@ def test_tracking_states_become_confidences_and_untracked_joints_are_omitted() -
     assert len(message[1]) == 2 + 5 * 24
 
 
-@pytest.mark.parametrize(("kinect", "state"), [(0, HandState.UNKNOWN), (1, HandState.UNKNOWN), (2, HandState.OPEN), (3, HandState.CLOSED), (4, HandState.LASSO)])
+@pytest.mark.parametrize(
+    ("kinect", "state"),
+    [(0, HandState.UNKNOWN), (1, HandState.UNKNOWN), (2, HandState.OPEN), (3, HandState.CLOSED), (4, HandState.LASSO)],
+)
 def test_kinect_hand_states(kinect: int, state: HandState) -> None:
     assert hand_state(kinect) is state
     messages = Kinect2Converter("k1").convert([body(5, 0, left=kinect, right=OPEN)])
@@ -157,7 +174,12 @@ def test_tracking_ids_get_user_ids_with_new_and_lost_users() -> None:
 def test_a_body_without_tracked_joints_sends_nothing_until_it_has_one() -> None:
     converter = Kinect2Converter("k1")
     assert converter.convert([body(9, 2, states=np.zeros(N_JOINTS, dtype=int))]) == []
-    assert [a for a, _ in converter.convert([body(9, 2)])] == ["/newUser", "/jointCoordinates", "/handState", "/handState"]
+    assert [a for a, _ in converter.convert([body(9, 2)])] == [
+        "/newUser",
+        "/jointCoordinates",
+        "/handState",
+        "/handState",
+    ]
     assert converter.lose_all() == [("/lostUser", ("k1", 2))]
 
 
@@ -183,7 +205,9 @@ def test_pykinect_bodies_are_read_from_their_ctypes_joints() -> None:
     positions = body_at(0.3, 2.2)
     states = np.full(N_JOINTS, TRACKED)
     states[[4, 9]] = [INFERRED, NOT_TRACKED]
-    b = body_from_pykinect(pykinect_body(72057594037945757, positions, states, left=LASSO, right=HAND_NOT_TRACKED), slot=4)
+    b = body_from_pykinect(
+        pykinect_body(72057594037945757, positions, states, left=LASSO, right=HAND_NOT_TRACKED), slot=4
+    )
     assert b.tracking_id == "72057594037945757" and b.slot == 4
     expected = positions.astype(np.float32).astype(np.float64)
     tracked = states > 0
@@ -195,7 +219,9 @@ def test_pykinect_bodies_are_read_from_their_ctypes_joints() -> None:
 
 def test_joint_objects_without_ctypes_are_read_too() -> None:
     positions = body_at(-0.5, 3.0)
-    joints = [SimpleNamespace(Position=SimpleNamespace(x=p[0], y=p[1], z=p[2]), TrackingState=TRACKED) for p in positions]
+    joints = [
+        SimpleNamespace(Position=SimpleNamespace(x=p[0], y=p[1], z=p[2]), TrackingState=TRACKED) for p in positions
+    ]
     fake = SimpleNamespace(tracking_id=7, hand_left_state=0, hand_right_state=2, joints=joints)
     b = body_from_pykinect(fake, slot=1)
     np.testing.assert_allclose(b.positions, positions)
@@ -204,14 +230,25 @@ def test_joint_objects_without_ctypes_are_read_too() -> None:
 
 def test_json_bodies() -> None:
     joints = [{"cameraX": x, "cameraY": y, "cameraZ": z, "depthX": 0.5} for x, y, z in body_at(0, 2)]
-    b = body_from_json({"bodyIndex": 2, "tracked": True, "trackingId": "72057594037945757", "leftHandState": 3, "rightHandState": 1, "joints": joints})
+    b = body_from_json(
+        {
+            "bodyIndex": 2,
+            "tracked": True,
+            "trackingId": "72057594037945757",
+            "leftHandState": 3,
+            "rightHandState": 1,
+            "joints": joints,
+        }
+    )
     assert b is not None and b.slot == 2 and (b.confidence == 1.0).all()
     assert (b.hand_left, b.hand_right) == (HandState.CLOSED, HandState.UNKNOWN)
     assert body_from_json({"bodyIndex": 1, "tracked": False}) is None
     with pytest.raises(ValueError, match="bodyIndex"):
         body_from_json({"bodyIndex": 9, "tracked": True})
     with pytest.raises(ValueError, match="cameraZ"):
-        body_from_json({"bodyIndex": 0, "tracked": True, "trackingId": 1, "joints": [{"cameraX": 0, "cameraY": 0}] * 25})
+        body_from_json(
+            {"bodyIndex": 0, "tracked": True, "trackingId": 1, "joints": [{"cameraX": 0, "cameraY": 0}] * 25}
+        )
     with pytest.raises(ValueError, match="hand state 7"):
         body_from_json({"bodyIndex": 0, "tracked": True, "trackingId": 1, "leftHandState": 7, "joints": joints})
 
@@ -245,7 +282,9 @@ def test_kinect2_is_unavailable_here_with_a_clear_message() -> None:
     with pytest.raises(SensorUnavailable) as info:
         next(sensor.captures(VirtualClock()))
     assert NEEDS in str(info.value)
-    assert "kinect2 needs Windows with the Kinect for Windows SDK 2.0 and `pip install kuatro[kinect2]`" in str(info.value)
+    assert "kinect2 needs Windows with the Kinect for Windows SDK 2.0 and `pip install kuatro[kinect2]`" in str(
+        info.value
+    )
     sensor.close()  # safe when never started
 
 
@@ -276,7 +315,11 @@ class FakeRuntime:
 
     def get_last_body_frame(self) -> Any:
         k = self.read = self._newest()
-        return SimpleNamespace(bodies=np.array(self.frames[k], dtype=object), relative_time=self.origin_ticks + k * TICKS_PER_S // 30, floor_clip_plane=None)
+        return SimpleNamespace(
+            bodies=np.array(self.frames[k], dtype=object),
+            relative_time=self.origin_ticks + k * TICKS_PER_S // 30,
+            floor_clip_plane=None,
+        )
 
     def close(self) -> None:
         self.closed = True

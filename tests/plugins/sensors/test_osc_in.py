@@ -132,8 +132,28 @@ def _osceleton_joint(name: str, user: int, x_mm: float, y_mm: float, z_mm: float
 
 
 def test_osceleton2_millimetres_with_y_down_and_its_double_time():
-    names = ["head", "neck", "torso", "waist", "l_shoulder", "l_elbow", "l_wrist", "l_hand", "r_shoulder", "r_elbow",
-             "r_wrist", "r_hand", "l_hip", "l_knee", "l_ankle", "l_foot", "r_hip", "r_knee", "r_ankle", "r_foot"]  # fmt: skip
+    names = [
+        "head",
+        "neck",
+        "torso",
+        "waist",
+        "l_shoulder",
+        "l_elbow",
+        "l_wrist",
+        "l_hand",
+        "r_shoulder",
+        "r_elbow",
+        "r_wrist",
+        "r_hand",
+        "l_hip",
+        "l_knee",
+        "l_ankle",
+        "l_foot",
+        "r_hip",
+        "r_knee",
+        "r_ankle",
+        "r_foot",
+    ]
     asm = Assembler("osceleton2")
     for name in names:  # TrackingInformation.cs: (float)(x*1000), (float)(-y*1000), (float)(z*1000), confidence, time
         asm.feed(_osceleton2(name, 0, 2, 0.1, 1.2, 2.5, 0.1 if name == "l_foot" else 1.0), 0.0)

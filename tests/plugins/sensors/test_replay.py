@@ -116,7 +116,11 @@ def test_a_bad_take_fails_at_construction_or_names_its_line(tmp_path: Path) -> N
     path.write_text('{"format": "kuatro-take", "version": 3}\n')
     with pytest.raises(TakeError, match="version 3"):
         ReplaySensor(str(path))
-    path.write_text('{"format": "kuatro-take", "version": 1}\n{"t": 0, "address": "/lostUser", "args": ["k1", 0]}\n{"t": 1, "address": "/nope", "args": []}\n')
+    path.write_text(
+        '{"format": "kuatro-take", "version": 1}\n'
+        '{"t": 0, "address": "/lostUser", "args": ["k1", 0]}\n'
+        '{"t": 1, "address": "/nope", "args": []}\n'
+    )
     with pytest.raises(TakeError, match=rf"{path}:3: unknown address"):
         play(ReplaySensor(str(path)), VirtualClock())
 
@@ -160,14 +164,19 @@ def play_two_cameras(sensor: ReplaySensor) -> tuple[list[Capture], VirtualClock]
 
 
 def joint_lines_per_client(captures: list[Capture]) -> dict[str, int]:
-    return {client: sum(1 for c in captures for a, args in c.messages if a == "/jointCoordinates" and args[0] == client) for client in ("master", "sub")}
+    return {
+        client: sum(1 for c in captures for a, args in c.messages if a == "/jointCoordinates" and args[0] == client)
+        for client in ("master", "sub")
+    }
 
 
 def test_a_two_camera_take_replays_as_two_clients_that_re_register(tmp_path: Path) -> None:
     """As the real take below, made here: two hardware-synchronised cameras (the second fires
     1 ms after the first), each registered once at the start, each missing some frames."""
-    lines: list[tuple[float, str, tuple]] = [(0.0, "/registerDevice", ("master", "azure-kinect")),
-                                             (0.001, "/registerDevice", ("sub", "azure-kinect"))]  # fmt: skip
+    lines: list[tuple[float, str, tuple]] = [
+        (0.0, "/registerDevice", ("master", "azure-kinect")),
+        (0.001, "/registerDevice", ("sub", "azure-kinect")),
+    ]
     written = {"master": 0, "sub": 0}
     for k in range(7 * 30):
         for client, delay, missing in (("master", 0.0, 11), ("sub", 0.001, 7)):
@@ -319,8 +328,12 @@ def test_take_frames_are_one_per_client_and_instant_with_every_active_user(tmp_p
     clock = VirtualClock(START)
     frames = list(sensor.frames(clock))
     assert [(f.client_id, f.t - START, f.ids.tolist()) for f in frames] == [
-        ("a", 0.0, [0]), ("b", 0.0, [0]), ("b", 0.5, [0, 1]), ("a", 0.5, []), ("b", 0.5, []),
-    ]  # fmt: skip
+        ("a", 0.0, [0]),
+        ("b", 0.0, [0]),
+        ("b", 0.5, [0, 1]),
+        ("a", 0.5, []),
+        ("b", 0.5, []),
+    ]
     np.testing.assert_allclose(frames[0].positions[0], body_at(0.0, 2.0))
     assert frames[0].hands.tolist() == [[int(HandState.CLOSED), int(HandState.UNKNOWN)]]
     assert np.isnan(frames[2].positions[0]).all()  # b's user 0 is still there, with nothing new
@@ -365,12 +378,16 @@ def test_a_take_fuses_the_same_as_frames_or_as_its_messages(tmp_path: Path) -> N
         for t, address, args in sorted(lines, key=lambda line: line[0]):
             writer.write(t, address, args)
     path = tmp_path / "sim.take.jsonl"
-    _assert_same_scenes(_fused(lambda: ReplaySensor(str(path)), False, 7.0), _fused(lambda: ReplaySensor(str(path)), True, 7.0))
+    _assert_same_scenes(
+        _fused(lambda: ReplaySensor(str(path)), False, 7.0), _fused(lambda: ReplaySensor(str(path)), True, 7.0)
+    )
 
 
 def test_kinect_json_fuses_the_same_as_frames_or_as_messages(tmp_path: Path) -> None:
     path = write_kinect2_json(tmp_path / "k.json", kinect2_frames(75))
-    _assert_same_scenes(_fused(lambda: ReplaySensor(str(path)), False, 3.0), _fused(lambda: ReplaySensor(str(path)), True, 3.0))
+    _assert_same_scenes(
+        _fused(lambda: ReplaySensor(str(path)), False, 3.0), _fused(lambda: ReplaySensor(str(path)), True, 3.0)
+    )
 
 
 def test_the_real_takes_fuse_the_same_as_frames_or_as_messages() -> None:

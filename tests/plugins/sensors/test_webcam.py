@@ -223,8 +223,12 @@ def test_mediapipe_finds_a_standing_person_in_a_real_photo():
     # Standing: head over the hips over the ankles (SPEC §1: +y up).
     assert pos[J["Head"], 1] > pos[J["SpineBase"], 1] + 0.3 > pos[J["AnkleLeft"], 1] + 0.3
     # Plausible bones for an adult (metres).
-    for a, b, lo, hi in (("ShoulderLeft", "ElbowLeft", 0.15, 0.45), ("HipLeft", "KneeLeft", 0.25, 0.6),
-                         ("KneeRight", "AnkleRight", 0.25, 0.6), ("ShoulderLeft", "ShoulderRight", 0.2, 0.55)):  # fmt: skip
+    for a, b, lo, hi in (
+        ("ShoulderLeft", "ElbowLeft", 0.15, 0.45),
+        ("HipLeft", "KneeLeft", 0.25, 0.6),
+        ("KneeRight", "AnkleRight", 0.25, 0.6),
+        ("ShoulderLeft", "ShoulderRight", 0.2, 0.55),
+    ):
         length = np.linalg.norm(pos[J[a]] - pos[J[b]])
         assert lo < length < hi, (a, b, length)
     assert all(np.linalg.norm(pos[i] - pos[j]) < 0.8 for i, j in BONES), "a bone longer than 0.8 m"

@@ -253,7 +253,9 @@ def test_describe_midi_lists_the_apis():
 
 # -- through a real JACK server (jackd -d dummy, started by .ci/services.sh) ---------------------
 
-needs_jack = pytest.mark.skipif(not jack_running(), reason="no JACK server is running (start one: jackd --no-realtime -d dummy)")
+needs_jack = pytest.mark.skipif(
+    not jack_running(), reason="no JACK server is running (start one: jackd --no-realtime -d dummy)"
+)
 
 
 def receive(midi_in, count: int, timeout_s: float = 5.0) -> list[list[int]]:

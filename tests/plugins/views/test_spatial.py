@@ -68,9 +68,13 @@ def frame(t: float, people: dict[int, tuple[float, float, float]], lost: tuple[i
     for row, uid in enumerate(ids):
         positions[row, :, :] = people[uid]  # every joint at the SpineBase: only it matters here
     return SceneFrame(
-        t=t, user_ids=np.array(ids, dtype=np.int64), positions=positions,
-        confidence=np.ones((len(ids), N_JOINTS)), hands=np.zeros((len(ids), 2), dtype=np.int8), lost_users=lost,
-    )  # fmt: skip
+        t=t,
+        user_ids=np.array(ids, dtype=np.int64),
+        positions=positions,
+        confidence=np.ones((len(ids), N_JOINTS)),
+        hands=np.zeros((len(ids), 2), dtype=np.int8),
+        lost_users=lost,
+    )
 
 
 def dbap_by_hand(x: tuple[float, float, float], rolloff_db: float = 6.0, blur_m: float = 0.0) -> list[float]:
@@ -119,13 +123,17 @@ def test_adm_osc_objects_appear_move_and_go(receiver):
         host.update(frame(0.2, {5: (12.0, 0.9, 9.0)}, lost=(3,)))
     got = receiver.messages()
     assert got == [
-        ("/adm/obj/1/gain", "f", [1.0]), ("/adm/obj/1/mute", "i", [0]),
+        ("/adm/obj/1/gain", "f", [1.0]),
+        ("/adm/obj/1/mute", "i", [0]),
         ("/adm/obj/1/xyz", "fff", pytest.approx([0.4, 0.6, 0.2])),  # (x, −z, y) / 5
-        ("/adm/obj/2/gain", "f", [1.0]), ("/adm/obj/2/mute", "i", [0]),
+        ("/adm/obj/2/gain", "f", [1.0]),
+        ("/adm/obj/2/mute", "i", [0]),
         ("/adm/obj/2/xyz", "fff", pytest.approx([1.0, -1.0, 0.18])),  # clipped to −1…1
-        ("/adm/obj/1/gain", "f", [0.0]), ("/adm/obj/1/mute", "i", [1]),
-        ("/adm/obj/2/gain", "f", [0.0]), ("/adm/obj/2/mute", "i", [1]),  # closing mutes every object
-    ]  # fmt: skip
+        ("/adm/obj/1/gain", "f", [0.0]),
+        ("/adm/obj/1/mute", "i", [1]),
+        ("/adm/obj/2/gain", "f", [0.0]),
+        ("/adm/obj/2/mute", "i", [1]),  # closing mutes every object
+    ]
     assert view.dropped_sources == 0
     assert view.snapshot()["sources"] == []  # closed: every object went
 
@@ -139,7 +147,13 @@ def test_a_snapshot_for_the_monitor(receiver):
     assert [s["name"] for s in snap["speakers"]] == ["FL", "FR", "RL", "RR"]
     assert snap["sources"] == [
         {"object": 1, "kind": "person", "person": 3, "position": [0.0, 1.5, 0.0], "gains": pytest.approx([0.5] * 4)},
-        {"object": 2, "kind": "note", "source": "I/x/y", "position": [-3.0, 1.5, -3.0], "gains": pytest.approx([1, 0, 0, 0])},
+        {
+            "object": 2,
+            "kind": "note",
+            "source": "I/x/y",
+            "position": [-3.0, 1.5, -3.0],
+            "gains": pytest.approx([1, 0, 0, 0]),
+        },
     ]
 
 
@@ -150,9 +164,14 @@ def test_a_person_hidden_for_a_moment_keeps_their_object(receiver):
         host.update(frame(0.5, {}))  # no sensor sees her, the core still holds her id
         host.update(frame(1.0, {4: (1.5, 1.0, 1.0), 6: (0.0, 1.0, 0.0)}))
         assert [a for a, _, _ in receiver.messages()] == [
-            "/adm/obj/1/gain", "/adm/obj/1/mute", "/adm/obj/1/xyz",
-            "/adm/obj/2/gain", "/adm/obj/2/mute", "/adm/obj/2/xyz", "/adm/obj/1/xyz",  # she is back, moved
-        ]  # fmt: skip
+            "/adm/obj/1/gain",
+            "/adm/obj/1/mute",
+            "/adm/obj/1/xyz",
+            "/adm/obj/2/gain",
+            "/adm/obj/2/mute",
+            "/adm/obj/2/xyz",
+            "/adm/obj/1/xyz",  # she is back, moved
+        ]
         host.update(frame(7.0, {6: (0.0, 1.0, 0.1)}))  # person 4 unseen for 6 s: gone
         assert [a for a, _, _ in receiver.messages()] == ["/adm/obj/1/gain", "/adm/obj/1/mute", "/adm/obj/2/xyz"]
 
@@ -198,7 +217,9 @@ def test_at_most_fifty_messages_per_second_per_object(receiver):
 
 def test_a_note_is_a_source_at_its_gesture_while_it_sounds(receiver):
     view = spatial(f"speakers=quad,target=127.0.0.1:{receiver.port},sources=notes,note_hold_s=0.5")
-    note = NoteEvent(t=1.0, pitch=60, velocity=90, duration_s=1.0, position=(-2.5, 1.8, 0.5), source="I/left-hand-rises/answer")
+    note = NoteEvent(
+        t=1.0, pitch=60, velocity=90, duration_s=1.0, position=(-2.5, 1.8, 0.5), source="I/left-hand-rises/answer"
+    )
     with ViewHost([view], strict=True) as host:
         host.update(frame(1.0, {1: (0.0, 1.0, 0.0)}))  # people are not sources here
         host.play(ControlEvent(t=1.0, value=42))
@@ -218,11 +239,14 @@ def test_iem_directions_are_degrees_positive_to_the_left(receiver):
     got = receiver.messages()
     assert got == [
         ("/MultiEncoder/mute0", "f", [0.0]),
-        ("/MultiEncoder/azimuth0", "f", pytest.approx([90.0])), ("/MultiEncoder/elevation0", "f", pytest.approx([0.0])),
+        ("/MultiEncoder/azimuth0", "f", pytest.approx([90.0])),
+        ("/MultiEncoder/elevation0", "f", pytest.approx([0.0])),
         ("/MultiEncoder/mute1", "f", [0.0]),
-        ("/MultiEncoder/azimuth1", "f", pytest.approx([0.0])), ("/MultiEncoder/elevation1", "f", pytest.approx([45.0])),
-        ("/MultiEncoder/mute0", "f", [1.0]), ("/MultiEncoder/mute1", "f", [1.0]),  # closing
-    ]  # fmt: skip
+        ("/MultiEncoder/azimuth1", "f", pytest.approx([0.0])),
+        ("/MultiEncoder/elevation1", "f", pytest.approx([45.0])),
+        ("/MultiEncoder/mute0", "f", [1.0]),
+        ("/MultiEncoder/mute1", "f", [1.0]),  # closing
+    ]
 
 
 def test_iem_stereo_encoder_follows_the_first_object(receiver):
@@ -230,8 +254,9 @@ def test_iem_stereo_encoder_follows_the_first_object(receiver):
     with ViewHost([view], strict=True) as host:
         host.update(frame(0.0, {1: (1.0, 1.5, -1.0), 2: (-1.0, 1.5, 0.0)}))
     assert receiver.messages() == [
-        ("/StereoEncoder/azimuth", "f", pytest.approx([-45.0])), ("/StereoEncoder/elevation", "f", pytest.approx([0.0])),
-    ]  # fmt: skip
+        ("/StereoEncoder/azimuth", "f", pytest.approx([-45.0])),
+        ("/StereoEncoder/elevation", "f", pytest.approx([0.0])),
+    ]
 
 
 def test_vbap_gains_with_a_listener(receiver):
@@ -253,7 +278,7 @@ def test_vbap_gains_with_a_listener(receiver):
         ("speakers=stereo,law=vbap", r"listener"),
         ("speaker=quad", r"unknown option 'speaker' \(did you mean 'speakers'\?\)"),
     ],
-)  # fmt: skip
+)
 def test_bad_options_are_one_clear_error(argument, message):
     with pytest.raises(ConfigError, match=message):
         spatial(argument)
@@ -276,16 +301,26 @@ def test_oscdump_receives_adm_osc(tmp_path):
     # oscdump stamps each line with its arrival time (NTP seconds.fraction, in hex).
     out = [re.sub(r"^[0-9a-f]{8}\.[0-9a-f]{8} ", "", line) for line in dumped.read_text().splitlines()]
     assert out == [
-        "/adm/obj/1/gain f 1.000000", "/adm/obj/1/mute i 0",
+        "/adm/obj/1/gain f 1.000000",
+        "/adm/obj/1/mute i 0",
         "/adm/obj/1/xyz fff 0.400000 0.600000 0.200000",
-        "/adm/obj/1/gain f 0.000000", "/adm/obj/1/mute i 1",
-    ]  # fmt: skip
+        "/adm/obj/1/gain f 0.000000",
+        "/adm/obj/1/mute i 1",
+    ]
 
 
 def test_options_from_an_installation_file_block(receiver):
     cls = load_plugins(entry_points=False).view("spatial")
-    view = cls(options={"speakers": "stereo", "law": "vbap", "listener": [0, 1.5, 0], "output": "gains",
-                        "target": f"127.0.0.1:{receiver.port}", "sources": "people"})  # fmt: skip
+    view = cls(
+        options={
+            "speakers": "stereo",
+            "law": "vbap",
+            "listener": [0, 1.5, 0],
+            "output": "gains",
+            "target": f"127.0.0.1:{receiver.port}",
+            "sources": "people",
+        }
+    )
     assert view.listener.tolist() == [0, 1.5, 0]
     with ViewHost([view], strict=True) as host:
         host.play(NoteEvent(t=0.0, pitch=60, velocity=90, duration_s=1.0, position=(-3.0, 1.5, -3.0)))  # not a source

@@ -26,10 +26,16 @@ def parse_artdmx(packet: bytes) -> dict[str, object]:
     data = packet[18:]
     assert len(data) == length, "Length is the data's length"
     return {
-        "opcode": opcode, "version": prot_hi << 8 | prot_lo, "sequence": sequence, "physical": physical,
-        "port_address": (net & 0x7F) << 8 | sub_uni, "net": net, "subnet": sub_uni >> 4, "universe": sub_uni & 0x0F,
+        "opcode": opcode,
+        "version": prot_hi << 8 | prot_lo,
+        "sequence": sequence,
+        "physical": physical,
+        "port_address": (net & 0x7F) << 8 | sub_uni,
+        "net": net,
+        "subnet": sub_uni >> 4,
+        "universe": sub_uni & 0x0F,
         "data": data,
-    }  # fmt: skip
+    }
 
 
 @given(
@@ -137,7 +143,11 @@ def test_the_default_port_is_6454() -> None:
 def test_struct_layout_matches_a_second_reading() -> None:
     # The same packet read with struct, as a node's firmware would: one more independent check.
     packet = artdmx(0x1234, bytes(range(10)), 7)
-    ident, op, ver, seq, phys, subuni, net, length = struct.unpack("<8sHxBBBBBH", packet[:18])[:1] + struct.unpack(
-        "<H", packet[8:10]
-    ) + struct.unpack(">H", packet[10:12]) + tuple(packet[12:16]) + struct.unpack(">H", packet[16:18])  # fmt: skip
+    ident, op, ver, seq, phys, subuni, net, length = (
+        struct.unpack("<8sHxBBBBBH", packet[:18])[:1]
+        + struct.unpack("<H", packet[8:10])
+        + struct.unpack(">H", packet[10:12])
+        + tuple(packet[12:16])
+        + struct.unpack(">H", packet[16:18])
+    )
     assert (ident, op, ver, seq, phys, subuni, net, length) == (b"Art-Net\x00", 0x5000, 14, 7, 0, 0x34, 0x12, 10)

@@ -28,8 +28,10 @@ pytestmark = pytest.mark.slow
 
 webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install -e '.[test]')")
 if not CHROMIUM.exists() or not CHROMEDRIVER.exists():
-    pytest.skip("Debian's chromium and chromium-driver are not installed (apt-get install chromium chromium-driver)",
-                allow_module_level=True)  # fmt: skip
+    pytest.skip(
+        "Debian's chromium and chromium-driver are not installed (apt-get install chromium chromium-driver)",
+        allow_module_level=True,
+    )
 
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
@@ -46,9 +48,18 @@ def free_port(kind: int) -> int:
 def browser(tmp_path):
     options = webdriver.ChromeOptions()
     options.binary_location = str(CHROMIUM)
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                f"--user-data-dir={tmp_path / 'chromium'}", "--window-size=1400,1200"):  # fmt: skip
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp_path / 'chromium'}",
+        "--window-size=1400,1200",
+    ):
         options.add_argument(arg)
     # An explicit driver: Selenium Manager never looks for (or downloads) one.
     driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
@@ -64,7 +75,9 @@ class Processes:
 
     def start(self, *args: str) -> subprocess.Popen:
         log = open(self.cwd / f"{len(self.running)}-{args[0]}.log", "wb")
-        p = subprocess.Popen([sys.executable, "-m", "kuatro", *args], cwd=self.cwd, stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "kuatro", *args], cwd=self.cwd, stdout=log, stderr=subprocess.STDOUT
+        )
         self.running.append(p)
         return p
 
@@ -80,7 +93,9 @@ class Processes:
                 p.wait()
 
     def logs(self) -> str:
-        return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}" for f in sorted(self.cwd.glob("*.log")))
+        return "\n".join(
+            f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}" for f in sorted(self.cwd.glob("*.log"))
+        )
 
 
 @pytest.fixture
@@ -103,8 +118,10 @@ def read(driver, selector: str, attribute: str | None = None) -> str | None:
     the page redraws its tables on every update, so element handles go stale."""
     return driver.execute_script(
         "const e = document.querySelector(arguments[0]); if (!e) return null;"
-        "return arguments[1] ? e.getAttribute(arguments[1]) : e.textContent;", selector, attribute,
-    )  # fmt: skip
+        "return arguments[1] ? e.getAttribute(arguments[1]) : e.textContent;",
+        selector,
+        attribute,
+    )
 
 
 def client_state(driver, client_id: str) -> str | None:
@@ -128,13 +145,25 @@ def test_two_clients_a_killed_one_and_calibration_in_the_browser(browser, proces
     processes.start("server", "--listen", f"127.0.0.1:{udp}", "--monitor", f"127.0.0.1:{http_port}")
     start = time.time() + 3.0  # both simulated sensors watch the same dancer from then on
     clients = [
-        processes.start("client", "--sensor", f"simulated:sensors=2,index={i},radius_m=2.5,start={start:.3f}",
-                        "--server", f"127.0.0.1:{udp}", "--seed", "4")  # fmt: skip
+        processes.start(
+            "client",
+            "--sensor",
+            f"simulated:sensors=2,index={i},radius_m=2.5,start={start:.3f}",
+            "--server",
+            f"127.0.0.1:{udp}",
+            "--seed",
+            "4",
+        )
         for i in range(2)
     ]
     open_page(browser, f"http://127.0.0.1:{http_port}/", processes)
-    wait_for(browser, lambda d: client_state(d, "sim0") == "receiving" and client_state(d, "sim1") == "receiving",
-             40, "both clients receiving", processes)  # fmt: skip
+    wait_for(
+        browser,
+        lambda d: client_state(d, "sim0") == "receiving" and client_state(d, "sim1") == "receiving",
+        40,
+        "both clients receiving",
+        processes,
+    )
     time.sleep(2.5)  # let the rates settle
     for cid in ("sim0", "sim1"):
         fps = float(read(browser, f'#clients tr[data-client="{cid}"] .fps'))
@@ -154,7 +183,9 @@ def test_two_clients_a_killed_one_and_calibration_in_the_browser(browser, proces
     seconds.clear()
     seconds.send_keys("30")
     browser.find_element(By.ID, "calibrate").click()
-    wait_for(browser, lambda d: d.find_element(By.ID, "accept").is_displayed(), 120, "a proposed calibration", processes)
+    wait_for(
+        browser, lambda d: d.find_element(By.ID, "accept").is_displayed(), 120, "a proposed calibration", processes
+    )
     before_mm = float(read(browser, '#proposal tr[data-sensor="sim1"] .before').split()[0])
     after_mm = float(read(browser, '#proposal tr[data-sensor="sim1"] .after').split()[0])
     assert after_mm < before_mm  # uncalibrated sensors disagree by metres
@@ -165,8 +196,13 @@ def test_two_clients_a_killed_one_and_calibration_in_the_browser(browser, proces
     cal = load_calibration(written)
     assert set(cal.sensors) == {"sim0", "sim1"}
     # shown: the residual of the new calibration in sim1's row, the proposal gone
-    wait_for(browser, lambda d: read(d, '#clients tr[data-client="sim1"] .method') == "kabsch",
-             10, "sim1 calibrated with kabsch", processes)  # fmt: skip
+    wait_for(
+        browser,
+        lambda d: read(d, '#clients tr[data-client="sim1"] .method') == "kabsch",
+        10,
+        "sim1 calibrated with kabsch",
+        processes,
+    )
     assert not browser.find_element(By.ID, "accept").is_displayed()
     browser.save_screenshot(str(tmp_path / "server.png"))
     logs = browser.get_log("browser")
@@ -175,13 +211,31 @@ def test_two_clients_a_killed_one_and_calibration_in_the_browser(browser, proces
 
 def test_the_rehearsal_of_liminal_in_the_browser(browser, processes, tmp_path):
     http_port = free_port(socket.SOCK_STREAM)
-    processes.start("perform", "liminal", "--monitor", str(http_port), "--duration", "60",
-                    "--midi-file", str(tmp_path / "liminal.mid"))  # fmt: skip
+    processes.start(
+        "perform",
+        "liminal",
+        "--monitor",
+        str(http_port),
+        "--duration",
+        "60",
+        "--midi-file",
+        str(tmp_path / "liminal.mid"),
+    )
     open_page(browser, f"http://127.0.0.1:{http_port}/", processes)
-    wait_for(browser, lambda d: read(d, "#headline").startswith("3/3 sensors online · 1 person"),
-             40, "three sensors and the dancer", processes)  # fmt: skip
-    wait_for(browser, lambda d: len(d.find_elements(By.CSS_SELECTOR, "#triggers li:not(.dim)")) >= 2,
-             40, "two triggers", processes)  # fmt: skip
+    wait_for(
+        browser,
+        lambda d: read(d, "#headline").startswith("3/3 sensors online · 1 person"),
+        40,
+        "three sensors and the dancer",
+        processes,
+    )
+    wait_for(
+        browser,
+        lambda d: len(d.find_elements(By.CSS_SELECTOR, "#triggers li:not(.dim)")) >= 2,
+        40,
+        "two triggers",
+        processes,
+    )
     assert read(browser, "#piece-title") == "Liminal Space"
     assert read(browser, "#piece-section").startswith("section ")
     for cid in ("sim0", "sim1", "sim2"):

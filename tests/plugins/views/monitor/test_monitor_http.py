@@ -142,11 +142,18 @@ def test_live_recalibration_turns_on_and_off(show):
 @pytest.mark.parametrize(
     "body, status",
     [
-        ({"seconds": 0}, 422), ({"seconds": 100000}, 422), ({"seconds": -5}, 422),
-        ({"seconds": "20"}, 400), ({"seconds": True}, 400), ({"seconds": None}, 400), ({}, 400),
-        ({"seconds": 5, "method": "ga"}, 400), ([20], 400), ("20", 400),
+        ({"seconds": 0}, 422),
+        ({"seconds": 100000}, 422),
+        ({"seconds": -5}, 422),
+        ({"seconds": "20"}, 400),
+        ({"seconds": True}, 400),
+        ({"seconds": None}, 400),
+        ({}, 400),
+        ({"seconds": 5, "method": "ga"}, 400),
+        ([20], 400),
+        ("20", 400),
     ],
-)  # fmt: skip
+)
 def test_calibrate_rejects_bad_bodies(show, body, status):
     code, answer = show.request("POST", "/api/calibrate", body)
     assert code == status and isinstance(answer["error"], str) and answer["error"]
@@ -155,11 +162,14 @@ def test_calibrate_rejects_bad_bodies(show, body, status):
 @pytest.mark.parametrize(
     "raw, headers, status",
     [
-        (b"{not json", {}, 400), (b'{"seconds": NaN}', {}, 400), (b"\xff\xfe", {}, 400),
-        (b"x" * 5000, {}, 413), (b'{"seconds": 5}', {"Content-Type": "text/html"}, 415),
+        (b"{not json", {}, 400),
+        (b'{"seconds": NaN}', {}, 400),
+        (b"\xff\xfe", {}, 400),
+        (b"x" * 5000, {}, 413),
+        (b'{"seconds": 5}', {"Content-Type": "text/html"}, 415),
         (b"[" * 2000 + b"]" * 2000, {}, 400),
     ],
-)  # fmt: skip
+)
 def test_bad_raw_bodies_get_json_errors(show, raw, headers, status):
     code, answer = show.request("POST", "/api/calibrate", raw=raw, headers=headers)
     assert code == status and "error" in answer
@@ -179,9 +189,13 @@ def test_unknown_paths_and_methods(show):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(st.recursive(st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=20),
-                    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
-                    max_leaves=12))  # fmt: skip
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=20),
+        lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+        max_leaves=12,
+    )
+)
 def test_no_json_body_crashes_the_monitor(show, body):
     for path in ("/api/calibrate", "/api/recalibration", "/api/calibration/discard"):
         code, answer = show.request("POST", path, raw=json.dumps(body).encode())
@@ -220,8 +234,14 @@ def test_a_silent_client_turns_silent_then_gone(tmp_path):
 def test_key_is_required_for_every_request(tmp_path):
     with LiveShow(10.0, speed=8.0, tmp_path=tmp_path, options={"key": "s3cret"}) as s:
         s.wait_until(1.0)
-        for method, path in [("GET", "/"), ("GET", "/api/state"), ("GET", "/events"), ("GET", "/static/monitor.js"),
-                             ("POST", "/api/calibrate"), ("POST", "/api/calibration/save")]:  # fmt: skip
+        for method, path in [
+            ("GET", "/"),
+            ("GET", "/api/state"),
+            ("GET", "/events"),
+            ("GET", "/static/monitor.js"),
+            ("POST", "/api/calibrate"),
+            ("POST", "/api/calibration/save"),
+        ]:
             code, answer = s.request(method, path, {"seconds": 5} if method == "POST" else None)
             assert code == 401 and "key" in answer["error"]
             code, _ = s.request(method, path + "?key=wrong", {"seconds": 5} if method == "POST" else None)
@@ -283,7 +303,10 @@ def test_a_number_that_is_not_finite_is_sent_as_null():
     from kuatro.plugins.views.monitor.http import encode_state
 
     assert json.loads(encode_state({"a": [1.0, float("nan")], "b": {"c": float("inf")}, "d": "NaN"})) == {
-        "a": [1.0, None], "b": {"c": None}, "d": "NaN"}
+        "a": [1.0, None],
+        "b": {"c": None},
+        "d": "NaN",
+    }
 
 
 def test_an_unknown_calibration_method_is_a_config_error():

@@ -47,8 +47,9 @@ def test_the_rehearsal_of_liminal_on_the_monitor():
             states.append(get_state(monitor))
 
     sensors = scene_sensors(scene, duration_s=40.0)
-    performance = Performance(piece, views=[monitor], listeners=[on_event], strict=True,
-                              show=Show(core=core, clock=clock))  # fmt: skip
+    performance = Performance(
+        piece, views=[monitor], listeners=[on_event], strict=True, show=Show(core=core, clock=clock)
+    )
     performance.run(Pipeline(core, sensors, clock, frame_hz=30.0).frames(40.0), clock, duration_s=40.0)
     assert len(states) >= 3
     last = states[-1]
@@ -75,9 +76,14 @@ def test_server_with_the_monitor_runs_and_stops(caplog):
     assert "monitor on http://127.0.0.1:" in caplog.text
 
 
-@pytest.mark.parametrize("address, message", [
-    ("0.0.0.0:0", "beyond loopback"), ("127.0.0.1:http", "expected HOST:PORT"), ("70000", "port out of range"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "address, message",
+    [
+        ("0.0.0.0:0", "beyond loopback"),
+        ("127.0.0.1:http", "expected HOST:PORT"),
+        ("70000", "port out of range"),
+    ],
+)
 def test_bad_monitor_options_are_one_line(capsys, address, message):
     assert main(["server", "--listen", "127.0.0.1:0", "--duration", "0.2", "--monitor", address]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -85,8 +91,17 @@ def test_bad_monitor_options_are_one_line(capsys, address, message):
 
 
 def test_perform_with_the_monitor(tmp_path, caplog):
-    argv = ["perform", "liminal", "--fast", "--duration", "3", "--monitor", "127.0.0.1:0",
-            "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        "perform",
+        "liminal",
+        "--fast",
+        "--duration",
+        "3",
+        "--monitor",
+        "127.0.0.1:0",
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     with caplog.at_level(logging.INFO, logger="kuatro.plugins.views.monitor"):
         assert main(argv) == 0
     assert "monitor on http://127.0.0.1:" in caplog.text
@@ -96,8 +111,9 @@ def test_a_spatial_views_speakers_and_sources_reach_the_monitor(udp_peer):
     from kuatro.testing.frames import FrameBuilder
 
     plugins = load_plugins(entry_points=False)
-    spatial = plugins.view("spatial")(options={"speakers": "quad", "output": "gains",
-                                               "target": f"127.0.0.1:{udp_peer.address[1]}"})  # fmt: skip
+    spatial = plugins.view("spatial")(
+        options={"speakers": "quad", "output": "gains", "target": f"127.0.0.1:{udp_peer.address[1]}"}
+    )
     clock = VirtualClock(0.0)
     monitor = MonitorView("127.0.0.1:0", monotonic=clock.now)
     with ViewHost([spatial, monitor], strict=True, show=Show(core=FusionCore(), clock=clock)) as host:
@@ -129,8 +145,13 @@ def test_the_monitor_names_the_views_in_process_where_they_send_the_notes_and_a_
     midi = MidiView(options={"file": "unused.mid"})
     midi.close = lambda: None  # type: ignore[method-assign]  # nothing to write for this test
     states: list[dict] = []
-    performance = Performance(piece, views=[midi, monitor], strict=True, show=Show(core=core, clock=clock),
-                              listeners=[lambda t, kind, f: states.append(get_state(monitor)) if kind == "trigger" else None])  # fmt: skip
+    performance = Performance(
+        piece,
+        views=[midi, monitor],
+        strict=True,
+        show=Show(core=core, clock=clock),
+        listeners=[lambda t, kind, f: states.append(get_state(monitor)) if kind == "trigger" else None],
+    )
     performance.run(
         Pipeline(core, scene_sensors(scene, duration_s=12.0), clock, frame_hz=30.0).frames(12.0), clock, duration_s=12.0
     )

@@ -24,7 +24,14 @@ from kuatro.skeleton import JOINT_INDEX
 from kuatro.sound import ControlEvent, NoteEvent
 from kuatro.viewhost import Show
 
-TAGS = {"/kuatro/section": "s", "/kuatro/trigger": "sssifff", "/kuatro/note": "iififff", "/kuatro/control": "sf", "/kuatro/transition": "sss", "/kuatro/end": "ssi"}
+TAGS = {
+    "/kuatro/section": "s",
+    "/kuatro/trigger": "sssifff",
+    "/kuatro/note": "iififff",
+    "/kuatro/control": "sf",
+    "/kuatro/transition": "sss",
+    "/kuatro/end": "ssi",
+}
 
 
 def parsed(data: bytes) -> tuple[str, str, list]:
@@ -36,17 +43,37 @@ def parsed(data: bytes) -> tuple[str, str, list]:
 def test_each_event_has_its_type_tags_whatever_the_python_types():
     note = NoteEvent(t=1.0, pitch=60, velocity=90, duration_s=1, channel=2, position=(1, 2, 3))
     assert parsed(sound_message(note)) == ("/kuatro/note", "iififff", [60, 90, 1.0, 2, 1.0, 2.0, 3.0])
-    assert parsed(sound_message(NoteEvent(t=0, pitch=61, velocity=1, duration_s=0.5))) == ("/kuatro/note", "iififff", [61, 1, 0.5, 0, 0.0, 0.0, 0.0])
+    assert parsed(sound_message(NoteEvent(t=0, pitch=61, velocity=1, duration_s=0.5))) == (
+        "/kuatro/note",
+        "iififff",
+        [61, 1, 0.5, 0, 0.0, 0.0, 0.0],
+    )
     assert parsed(sound_message(ControlEvent(t=0, value=64, control=7))) == ("/kuatro/control", "sf", ["cc7", 64.0])
-    assert parsed(sound_message(ControlEvent(t=0, value=42, control=None, channel=3))) == ("/kuatro/control", "sf", ["program/3", 42.0])
+    assert parsed(sound_message(ControlEvent(t=0, value=42, control=None, channel=3))) == (
+        "/kuatro/control",
+        "sf",
+        ["program/3", 42.0],
+    )
     mapped = ControlEvent(t=0, value=94, control=74, name="brightness", level=0.74)
     assert parsed(sound_message(mapped)) == ("/kuatro/control", "sf", ["brightness", pytest.approx(0.74)])
-    assert parsed(sound_message(ControlEvent(t=0, value=-100, kind="bend", channel=1))) == ("/kuatro/control", "sf", ["bend/1", -100.0])
+    assert parsed(sound_message(ControlEvent(t=0, value=-100, kind="bend", channel=1))) == (
+        "/kuatro/control",
+        "sf",
+        ["bend/1", -100.0],
+    )
     assert sound_message(ControlEvent(t=0, value=0, kind="marker", name="I. Threshold")) is None
     assert sound_message(ControlEvent(t=0, value=3, control=4, kind="metre", name="metre")) is None
-    assert parsed(performance_message("section", {"section": "I. Threshold", "index": 0})) == ("/kuatro/section", "s", ["I. Threshold"])
+    assert parsed(performance_message("section", {"section": "I. Threshold", "index": 0})) == (
+        "/kuatro/section",
+        "s",
+        ["I. Threshold"],
+    )
     trig = {"section": "one", "gesture": "left-hand-rises", "phrase": "call", "person": 4, "position": [0.5, 1, 2]}
-    assert parsed(performance_message("trigger", trig)) == ("/kuatro/trigger", "sssifff", ["one", "left-hand-rises", "call", 4, 0.5, 1.0, 2.0])
+    assert parsed(performance_message("trigger", trig)) == (
+        "/kuatro/trigger",
+        "sssifff",
+        ["one", "left-hand-rises", "call", 4, 0.5, 1.0, 2.0],
+    )
     nobody = dict(trig, person=None, position=None)
     assert parsed(performance_message("trigger", nobody))[2][3:] == [-1, 0.0, 0.0, 0.0]
     assert performance_message("note", {}) is None  # notes come through play()
@@ -55,13 +82,15 @@ def test_each_event_has_its_type_tags_whatever_the_python_types():
 def study() -> Piece:
     hand_up = above("HandLeft", "Head", name="left-hand-rises")
     return Piece(
-        title="Study", tempo=120, program=5,
+        title="Study",
+        tempo=120,
+        program=5,
         phrases={"call": phrase("G3 B3 D4")},
         sections=[
             Section("one", when(hand_up, play("call")), until=Transition(timeout_s=1.5)),
             Section("two", when(hand_up, play("call", channel=1)), until=Transition(timeout_s=1.5)),
         ],
-    )  # fmt: skip
+    )
 
 
 def frames(seconds: float = 4.0, hz: float = 30.0):
@@ -72,9 +101,14 @@ def frames(seconds: float = 4.0, hz: float = 30.0):
             p = p.copy()
             p[JOINT_INDEX["HandLeft"]] = (0.2, 1.95, 2.0)
         yield SceneFrame(
-            t=100.0 + t, user_ids=np.array([0]), positions=p[None], confidence=np.ones((1, 25)),
-            hands=np.zeros((1, 2), dtype=np.int8), new_users=(0,) if k == 1 else (), new_user_centres=((0.5, 1.0, 2.0),) if k == 1 else (),
-        )  # fmt: skip
+            t=100.0 + t,
+            user_ids=np.array([0]),
+            positions=p[None],
+            confidence=np.ones((1, 25)),
+            hands=np.zeros((1, 2), dtype=np.int8),
+            new_users=(0,) if k == 1 else (),
+            new_user_centres=((0.5, 1.0, 2.0),) if k == 1 else (),
+        )
 
 
 def perform_into(argument: str) -> list[dict]:
@@ -82,7 +116,9 @@ def perform_into(argument: str) -> list[dict]:
     ``open``). Returns the performance's own events, to compare with what went out."""
     view = OscView(argument)
     events: list[dict] = []
-    perf = Performance(study(), seed=1, views=[view], listeners=[lambda t, e, f: events.append(dict(f, event=e, t=t))], strict=True)
+    perf = Performance(
+        study(), seed=1, views=[view], listeners=[lambda t, e, f: events.append(dict(f, event=e, t=t))], strict=True
+    )
     perf.run(frames(), VirtualClock(100.0))
     return events
 
@@ -124,7 +160,9 @@ def test_the_view_stops_listening_when_closed():
     assert not OscView("127.0.0.1:9").accepts_sound and OscView("127.0.0.1:9,events=1").accepts_sound
 
 
-@pytest.mark.skipif(shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)")
+@pytest.mark.skipif(
+    shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)"
+)
 def test_oscdump_receives_the_events_with_their_type_tags(tmp_path):
     """liblo as the independent receiver, standing in for sclang: scsynth alone (no sclang here)
     answers only its own server commands, so it cannot be the peer of /kuatro/* messages."""

@@ -42,8 +42,18 @@ def test_perform_liminal_sends_wekinator_75_floats_every_frame(tmp_path):
     rx = receiver()
     try:
         port = rx.getsockname()[1]
-        argv = ["--no-entry-points", "perform", "liminal", "--fast", "--duration", "20",
-                "--view", f"osc:127.0.0.1:{port},preset=wekinator", "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+        argv = [
+            "--no-entry-points",
+            "perform",
+            "liminal",
+            "--fast",
+            "--duration",
+            "20",
+            "--view",
+            f"osc:127.0.0.1:{port},preset=wekinator",
+            "--midi-file",
+            str(tmp_path / "m.mid"),
+        ]
         assert main(argv) == 0
         got = drain(rx)
     finally:
@@ -56,15 +66,29 @@ def test_perform_liminal_sends_wekinator_75_floats_every_frame(tmp_path):
     assert sum(v[10] > v[1] for v in moving) > 0.9 * len(moving)
 
 
-@pytest.mark.skipif(shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)")
+@pytest.mark.skipif(
+    shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)"
+)
 def test_perform_events_reach_oscdump_as_the_events_file_says(tmp_path):
     port = free_udp_port()
     events = tmp_path / "ev.jsonl"
     dumped = tmp_path / "oscdump.txt"
     dump = start_oscdump(port, dumped)
     try:
-        argv = ["--no-entry-points", "perform", "liminal", "--fast", "--duration", "60", "--events", str(events),
-                "--view", f"osc:127.0.0.1:{port},events=1,scene=0", "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+        argv = [
+            "--no-entry-points",
+            "perform",
+            "liminal",
+            "--fast",
+            "--duration",
+            "60",
+            "--events",
+            str(events),
+            "--view",
+            f"osc:127.0.0.1:{port},events=1,scene=0",
+            "--midi-file",
+            str(tmp_path / "m.mid"),
+        ]
         assert main(argv) == 0
         time.sleep(0.5)
     finally:
@@ -78,7 +102,18 @@ def test_perform_events_reach_oscdump_as_the_events_file_says(tmp_path):
     assert len(triggers) == sum(e["event"] == "trigger" for e in expected) > 0
     notes = [line for line in lines if line.startswith("/kuatro/note iififff ")]
     assert len(notes) == sum(e["event"] == "note" for e in expected) > 0
-    assert all(line.split()[0] in ("/kuatro/section", "/kuatro/trigger", "/kuatro/note", "/kuatro/control", "/kuatro/transition", "/kuatro/end") for line in lines)
+    assert all(
+        line.split()[0]
+        in (
+            "/kuatro/section",
+            "/kuatro/trigger",
+            "/kuatro/note",
+            "/kuatro/control",
+            "/kuatro/transition",
+            "/kuatro/end",
+        )
+        for line in lines
+    )
     transitions = [line for line in lines if line.startswith("/kuatro/transition sss ")]
     assert len(transitions) == sum(e["event"] == "transition" for e in expected)
     ends = [line for line in lines if line.startswith("/kuatro/end ssi ")]

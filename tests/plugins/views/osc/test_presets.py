@@ -51,10 +51,17 @@ def golden_frames() -> list[SceneFrame]:
     conf[1, JOINT_INDEX["ThumbLeft"]] = 0.25
     hands = np.array([[HandState.OPEN, HandState.LASSO], [HandState.UNKNOWN, HandState.CLOSED]], dtype=np.int8)
     first = SceneFrame(
-        t=1.0, user_ids=np.array([3, 8]), positions=pos, confidence=conf, hands=hands,
-        new_users=(3, 8), new_user_centres=((-1.5, 1.0, 2.5), (-1.0, 0.75, 3.5)),
-    )  # fmt: skip
-    second = SceneFrame(t=1.03125, user_ids=np.array([8]), positions=pos[1:], confidence=conf[1:], hands=hands[1:], lost_users=(3,))
+        t=1.0,
+        user_ids=np.array([3, 8]),
+        positions=pos,
+        confidence=conf,
+        hands=hands,
+        new_users=(3, 8),
+        new_user_centres=((-1.5, 1.0, 2.5), (-1.0, 0.75, 3.5)),
+    )
+    second = SceneFrame(
+        t=1.03125, user_ids=np.array([8]), positions=pos[1:], confidence=conf[1:], hands=hands[1:], lost_users=(3,)
+    )
     return [first, second]
 
 
@@ -118,7 +125,15 @@ def test_wekinator_sends_75_floats_of_the_first_arrival_and_zeros_for_nobody():
 
 def test_wekinator_keeps_following_the_earliest_arrival_when_a_lower_id_comes():
     a, b = golden_frames()
-    late = SceneFrame(t=2.0, user_ids=np.array([1, 8]), positions=a.positions[::-1], confidence=a.confidence, hands=a.hands, new_users=(1,), new_user_centres=((0, 0, 0),))
+    late = SceneFrame(
+        t=2.0,
+        user_ids=np.array([1, 8]),
+        positions=a.positions[::-1],
+        confidence=a.confidence,
+        hands=a.hands,
+        new_users=(1,),
+        new_user_centres=((0, 0, 0),),
+    )
     msgs = [parsed(d) for d in encode("127.0.0.1:9,preset=wekinator", [b, late])]
     assert msgs[1][2] == list(np.nan_to_num(late.positions[1].reshape(-1)))  # person 8 (row 1), not the newcomer 1
 
@@ -161,7 +176,12 @@ def test_kinectv2_osc_sends_joints_with_tracking_states_and_hands():
 def test_osceleton_sends_its_joint_names_scaled_as_osceleton_does():
     frames = golden_frames()
     msgs = [parsed(d) for d in encode("127.0.0.1:9,preset=osceleton")]
-    assert msgs[:4] == [("/new_user", "i", [3]), ("/new_skel", "i", [3]), ("/new_user", "i", [8]), ("/new_skel", "i", [8])]
+    assert msgs[:4] == [
+        ("/new_user", "i", [3]),
+        ("/new_skel", "i", [3]),
+        ("/new_user", "i", [8]),
+        ("/new_skel", "i", [8]),
+    ]
     assert msgs[-1] == ("/lost_user", "i", [3])
     joints = [(v[0], v[1]) for a, t, v in msgs if a == "/joint" and t == "sifff"]
     assert len(joints) == sum(1 for a, _, _ in msgs if a == "/joint")
@@ -171,9 +191,20 @@ def test_osceleton_sends_its_joint_names_scaled_as_osceleton_does():
     head = next(v for a, _, v in msgs if a == "/joint" and v[:2] == ["head", 3])
     x, y, z = frames[0].positions[0, JOINT_INDEX["Head"]]
     assert head[2:] == pytest.approx([(1.28 - x) / 2.56, (1.28 - y) / 2.56, z * 0.78125], abs=1e-6)
-    assert set(OSCELETON_UNMAPPED) == {"SpineBase", "SpineShoulder", "HandTipLeft", "HandTipRight", "ThumbLeft", "ThumbRight"}
+    assert set(OSCELETON_UNMAPPED) == {
+        "SpineBase",
+        "SpineShoulder",
+        "HandTipLeft",
+        "HandTipRight",
+        "ThumbLeft",
+        "ThumbRight",
+    }
     # Only names OSCeleton documents (its README's list).
-    documented = {"head", "neck", "torso"} | {f"{s}_{j}" for s in "lr" for j in ("collar", "shoulder", "elbow", "wrist", "hand", "finger", "hip", "knee", "ankle", "foot")}
+    documented = {"head", "neck", "torso"} | {
+        f"{s}_{j}"
+        for s in "lr"
+        for j in ("collar", "shoulder", "elbow", "wrist", "hand", "finger", "hip", "knee", "ankle", "foot")
+    }
     assert set(OSCELETON_JOINTS.values()) <= documented
 
 
@@ -205,10 +236,22 @@ def test_type_tags_never_change_with_the_values(people, data):
     """Whole-number, NaN or missing values: every preset keeps its own type tags."""
     n = len(people)
     pos = np.array(people, dtype=float).reshape(n, 25, 3)
-    conf = np.array(data.draw(st.lists(st.sampled_from([0.0, 0.5, 1.0]), min_size=25 * n, max_size=25 * n))).reshape(n, 25)
-    hands = np.array(data.draw(st.lists(st.integers(0, 3), min_size=2 * n, max_size=2 * n)), dtype=np.int8).reshape(n, 2)
+    conf = np.array(data.draw(st.lists(st.sampled_from([0.0, 0.5, 1.0]), min_size=25 * n, max_size=25 * n))).reshape(
+        n, 25
+    )
+    hands = np.array(data.draw(st.lists(st.integers(0, 3), min_size=2 * n, max_size=2 * n)), dtype=np.int8).reshape(
+        n, 2
+    )
     ids = np.arange(n) * 7
-    frame = SceneFrame(t=0.0, user_ids=ids, positions=pos, confidence=conf, hands=hands, new_users=tuple(ids.tolist()), new_user_centres=((0.0, 0.0, 0.0),) * n)
+    frame = SceneFrame(
+        t=0.0,
+        user_ids=ids,
+        positions=pos,
+        confidence=conf,
+        hands=hands,
+        new_users=tuple(ids.tolist()),
+        new_user_centres=((0.0, 0.0, 0.0),) * n,
+    )
     expected = {
         "wekinator": lambda a: "f" * 75,
         "touchdesigner": lambda a: "f",
@@ -220,7 +263,9 @@ def test_type_tags_never_change_with_the_values(people, data):
             address, got, args = parsed(d)
             assert got == tags(address), (preset, address)
             assert all(np.isfinite(v) for v in args if isinstance(v, float))
-    assert sum(1 for d in encode("127.0.0.1:9,preset=touchdesigner", [frame]) if parsed(d)[0].endswith("/id")) == min(n, 6)
+    assert sum(1 for d in encode("127.0.0.1:9,preset=touchdesigner", [frame]) if parsed(d)[0].endswith("/id")) == min(
+        n, 6
+    )
 
 
 # ----------------------------------------------------------------------- options and errors
@@ -244,7 +289,11 @@ def test_unknown_preset_and_bad_options_are_named():
 @pytest.mark.parametrize(
     ("template", "message"),
     [
-        ("/{usr}/{joint} {x:f}", r"templates\[0\] '/\{usr\}/\{joint\} \{x:f\}': unknown placeholder \{usr\} in the address \(did you mean \{user\}\?\)"),
+        (
+            "/{usr}/{joint} {x:f}",
+            r"templates\[0\] '/\{usr\}/\{joint\} \{x:f\}': unknown placeholder \{usr\} in the address \(did you mean "
+            r"\{user\}\?\)",
+        ),
         ("/{user}/{joint} {x:q}", r"x cannot be sent as type tag 'q'; use f$"),
         ("/{user}/{joint} {x:i}", r"x cannot be sent as type tag 'i'"),
         ("/{user} {state:s}", r"\{state:s\} needs \{hand\} in the address"),
@@ -266,7 +315,9 @@ def test_a_bad_template_is_one_clear_error_with_file_and_line(tmp_path, template
 
 def test_an_installation_file_configures_presets_and_templates(tmp_path):
     path = tmp_path / "room.yaml"
-    path.write_text("views:\n  - osc: {host: 127.0.0.1, port: 6449, preset: wekinator}\n  - osc: {templates: ['/{user} {x:f}']}\n")
+    path.write_text(
+        "views:\n  - osc: {host: 127.0.0.1, port: 6449, preset: wekinator}\n  - osc: {templates: ['/{user} {x:f}']}\n"
+    )
     a, b = (spec.build(OscView) for spec in load_installation(path).views)
     assert (a.port, a.options.preset) == (6449, "wekinator")
     assert b.options.templates == ["/{user} {x:f}"]
@@ -289,14 +340,19 @@ def oscdump(port: int, send, out: Path) -> list[str]:
     return [re.sub(r"^[0-9a-f]{8}\.[0-9a-f]{8} ", "", line) for line in out.read_text().splitlines()]
 
 
-@pytest.mark.skipif(shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)")
+@pytest.mark.skipif(
+    shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)"
+)
 def test_oscdump_receives_every_preset_with_the_type_tags_of_spec_section_7(tmp_path):
     """The real view, on a real socket, to a third-party receiver; each line of oscdump names the
     address and the type tags it decoded."""
     expected = {
         "wekinator": ["/wek/inputs " + "f" * 75 + " -1.500000 1.000000 2.500000"],
         "touchdesigner": ["/p1/hand_l:tx f -0.625000", "/p1/head:ty f 1.046875", "/p2/id f 9.000000"],
-        "kinectv2-osc": ['/bodies/3/joints/Head fffs -1.125000 1.046875 2.593750 "Tracked"', '/bodies/8/hands/Right ss "Closed" "High"'],
+        "kinectv2-osc": [
+            '/bodies/3/joints/Head fffs -1.125000 1.046875 2.593750 "Tracked"',
+            '/bodies/8/hands/Right ss "Closed" "High"',
+        ],
         "osceleton": ['/joint sifff "head" 3 0.939453 0.091064 2.026367', "/new_user i 8", "/lost_user i 3"],
     }
     for preset, lines in expected.items():
@@ -311,7 +367,9 @@ def test_oscdump_receives_every_preset_with_the_type_tags_of_spec_section_7(tmp_
 
         out = oscdump(port, send, tmp_path / f"{preset}.oscdump.txt")
         for line in lines:
-            assert any(o.startswith(line) for o in out), f"{preset}: oscdump did not print {line!r}; it printed {out[:4]}"
+            assert any(o.startswith(line) for o in out), (
+                f"{preset}: oscdump did not print {line!r}; it printed {out[:4]}"
+            )
         # Every datagram arrived, each with the preset's type tags.
         assert len(out) == len(encode(f"127.0.0.1:9,preset={preset}")), preset
 
@@ -322,10 +380,16 @@ _values = st.sampled_from(sorted(VALUE_TAGS))
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.sampled_from(["/a/{user}/{joint}", "/b{index}/{hand}", "/c/{user}", "/{joint}"]), st.lists(_values, max_size=6), st.data())
+@given(
+    st.sampled_from(["/a/{user}/{joint}", "/b{index}/{hand}", "/c/{user}", "/{joint}"]),
+    st.lists(_values, max_size=6),
+    st.data(),
+)
 def test_any_valid_template_sends_exactly_its_type_tags(address, values, data):
     kind = "joint" if "{joint}" in address else "hand" if "{hand}" in address else "person"
-    values = [v for v in values if not (v == "joint" and kind != "joint") and not (v in ("hand", "state") and kind != "hand")]
+    values = [
+        v for v in values if not (v == "joint" and kind != "joint") and not (v in ("hand", "state") and kind != "hand")
+    ]
     tags = [data.draw(st.sampled_from(VALUE_TAGS[v])) for v in values]
     text = " ".join([address, *(f"{{{v}:{t}}}" for v, t in zip(values, tags))])
     for d in encode("127.0.0.1:9", golden_frames()[:1], options={"templates": [text]}):
@@ -342,13 +406,26 @@ def test_the_template_parser_accepts_or_names_the_problem(text):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 20), st.sampled_from([(), ("A", "BB"), ("ccccc", "d", "eeeeeeee")])), min_size=1, max_size=4), st.data())
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 20), st.sampled_from([(), ("A", "BB"), ("ccccc", "d", "eeeeeeee")])),
+        min_size=1,
+        max_size=4,
+    ),
+    st.data(),
+)
 def test_a_stacked_table_renders_what_its_tables_render_one_by_one(specs, data):
     """Per person (a table each, its own slots), or every person at once: the same bytes."""
     tables, floats, ints = [], [], []
     for n_words, options in specs:
-        args = [Arg("f", slot=i) for i in range(n_words)] + ([Arg("s", slot=0, options=options)] if options else []) + [Arg("i", slot=1, source=INT)]
-        tables.append(MessageTable([Message(f"/m{len(tables)}", tuple(args)), Message("/const", (Arg("s", value="x"),))]))
+        args = (
+            [Arg("f", slot=i) for i in range(n_words)]
+            + ([Arg("s", slot=0, options=options)] if options else [])
+            + [Arg("i", slot=1, source=INT)]
+        )
+        tables.append(
+            MessageTable([Message(f"/m{len(tables)}", tuple(args)), Message("/const", (Arg("s", value="x"),))])
+        )
         floats.append(np.array(data.draw(st.lists(st.floats(-1e3, 1e3, width=32), min_size=20, max_size=20))))
         ints.append(np.array(data.draw(st.lists(st.integers(0, 2), min_size=2, max_size=2))))
     one_by_one = [d for t, f, i in zip(tables, floats, ints) for d in t.datagrams(f, i)]
