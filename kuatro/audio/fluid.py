@@ -17,10 +17,8 @@ pyfluidsynth itself loaded (``fluidsynth._fl``), so there is one libfluidsynth i
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import os
-from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -29,6 +27,7 @@ import mido
 import numpy as np
 
 from kuatro.errors import KuatroError
+from kuatro.support.logs import quiet_stderr
 
 INSTALL_HINT = (
     "install FluidSynth's library and its Python binding: pip install '.[sound]' from the checkout "
@@ -38,25 +37,6 @@ INSTALL_HINT = (
 DRIVERS = ("jack", "pulseaudio", "alsa", "coreaudio", "dsound", "file", "oss", "sdl2", "pipewire", "portaudio")
 TICKS_PER_S = 1000  # the sequencer's time scale: milliseconds
 DRUM_CHANNEL = 9
-
-
-@contextlib.contextmanager
-def quiet_stderr() -> Iterator[None]:
-    """Silence file descriptor 2 while FluidSynth probes drivers: ALSA's and JACK's C libraries
-    print their failures straight to it, which would tear the stage display for an answer that
-    is simply "not here"."""
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
 
 
 _LIB: _Lib | None = None

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from kuatro.errors import KuatroError
+from kuatro.support.logs import quiet_stderr
 
 log = logging.getLogger("kuatro.audio")
 
@@ -365,7 +366,7 @@ class JackSpeakers:
     ) -> None:
         jack = jack_module()
         try:
-            with _quiet():
+            with quiet_stderr():
                 self.client = jack.Client(client_name, no_start_server=True)
         except jack.JackError as e:
             raise KuatroError(
@@ -454,10 +455,6 @@ class JackSpeakers:
             self.client = None
 
 
-def _quiet() -> Any:
-    from kuatro.audio.fluid import quiet_stderr
-
-    return quiet_stderr()
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.01) -> bool:

@@ -6,11 +6,13 @@ terminal or journal; ``--debug`` adds the logger's name and the level."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import logging
 import logging.handlers
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TextIO
 
@@ -60,3 +62,22 @@ def setup_logging(
         handler.close()
 
     return close
+
+
+@contextlib.contextmanager
+def quiet_stderr() -> Iterator[None]:
+    """Silence file descriptor 2 while a C library probes (FluidSynth's drivers, rtmidi's MIDI
+    APIs): ALSA's and JACK's print their failures straight to it ("Cannot connect to server
+    socket"), which would tear the stage display for an answer that is simply "not here"."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)

@@ -39,13 +39,12 @@ same events.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import heapq
 import logging
 import os
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,6 +55,7 @@ from kuatro import hookimpl
 from kuatro.errors import KuatroError
 from kuatro.music.midifile import MIDI_KINDS, control_message, note_schedule, performance_midi, seconds_to_tick
 from kuatro.sound import RELEASE, ControlEvent, NoteEvent, SoundEvent, released
+from kuatro.support.logs import quiet_stderr
 from kuatro.view import View
 
 CLOSE_DRAIN_S = 0.1  # time for the MIDI system to take the last messages before the port closes
@@ -133,25 +133,6 @@ class MidiOptions:
 # -- backends and ports -----------------------------------------------------------------------
 
 
-@contextlib.contextmanager
-def _quiet_stderr() -> Iterator[None]:
-    """Silence file descriptor 2 while probing: ALSA's and JACK's C libraries print their
-    failures straight to it ("Cannot connect to server socket"), which would litter the stage
-    display for an answer that is simply "not here"."""
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
 def _rtmidi_apis() -> list[str]:
     """The rtmidi APIs compiled in (mido's names: LINUX_ALSA, UNIX_JACK, ...)."""
     try:
@@ -170,7 +151,7 @@ def api_usable(api: str) -> bool:
     rtapi = getattr(rtmidi, f"API_{api}", None)
     if rtapi is None:
         return False
-    with _quiet_stderr():
+    with quiet_stderr():
         try:
             probe = rtmidi.MidiOut(rtapi=rtapi, name="kuatro-probe")
         except Exception:  # rtmidi raises SystemError/RuntimeError subclasses per API
@@ -221,7 +202,7 @@ def _backend_api(backend: mido.Backend) -> str | None:
 
 def output_names(backend: mido.Backend) -> list[str]:
     """The output ports the backend sees (empty when it cannot list them)."""
-    with _quiet_stderr():
+    with quiet_stderr():
         try:
             return list(backend.get_output_names())
         except Exception as e:
@@ -269,7 +250,7 @@ def open_output(name: str, backend: mido.Backend, *, where: str = "views.midi") 
     names = output_names(backend)
     match = _match_port(name, names)
     try:
-        with _quiet_stderr():
+        with quiet_stderr():
             if match is not None:
                 return backend.open_output(match), f"MIDI port {match!r} ({backend.name})"
             api = _backend_api(backend)
