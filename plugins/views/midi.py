@@ -39,13 +39,12 @@ same events.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import heapq
 import logging
 import os
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,6 +55,7 @@ from kuatro import hookimpl
 from kuatro.errors import KuatroError
 from kuatro.music.midifile import MIDI_KINDS, control_message, note_schedule, performance_midi, seconds_to_tick
 from kuatro.sound import RELEASE, ControlEvent, NoteEvent, SoundEvent, released
+from kuatro.support.logs import quiet_stderr
 from kuatro.view import View
 
 CLOSE_DRAIN_S = 0.1  # time for the MIDI system to take the last messages before the port closes
@@ -87,6 +87,8 @@ def slug(title: str) -> str:
     """A file name made of a title: ``"Liminal Space"`` → ``liminal-space``."""
     out = "".join(ch.lower() if ch.isalnum() else "-" for ch in title)
     return "-".join(part for part in out.split("-") if part) or "performance"
+
+
 DRUM_CHANNEL = 9
 ALL_NOTES_OFF = 123
 # APIs that can create virtual ports (Windows MM cannot).
@@ -131,25 +133,6 @@ class MidiOptions:
 # -- backends and ports -----------------------------------------------------------------------
 
 
-@contextlib.contextmanager
-def _quiet_stderr() -> Iterator[None]:
-    """Silence file descriptor 2 while probing: ALSA's and JACK's C libraries print their
-    failures straight to it ("Cannot connect to server socket"), which would litter the stage
-    display for an answer that is simply "not here"."""
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
 def _rtmidi_apis() -> list[str]:
     """The rtmidi APIs compiled in (mido's names: LINUX_ALSA, UNIX_JACK, ...)."""
     try:
@@ -168,7 +151,7 @@ def api_usable(api: str) -> bool:
     rtapi = getattr(rtmidi, f"API_{api}", None)
     if rtapi is None:
         return False
-    with _quiet_stderr():
+    with quiet_stderr():
         try:
             probe = rtmidi.MidiOut(rtapi=rtapi, name="kuatro-probe")
         except Exception:  # rtmidi raises SystemError/RuntimeError subclasses per API
@@ -219,7 +202,7 @@ def _backend_api(backend: mido.Backend) -> str | None:
 
 def output_names(backend: mido.Backend) -> list[str]:
     """The output ports the backend sees (empty when it cannot list them)."""
-    with _quiet_stderr():
+    with quiet_stderr():
         try:
             return list(backend.get_output_names())
         except Exception as e:
@@ -267,7 +250,7 @@ def open_output(name: str, backend: mido.Backend, *, where: str = "views.midi") 
     names = output_names(backend)
     match = _match_port(name, names)
     try:
-        with _quiet_stderr():
+        with quiet_stderr():
             if match is not None:
                 return backend.open_output(match), f"MIDI port {match!r} ({backend.name})"
             api = _backend_api(backend)
@@ -275,7 +258,9 @@ def open_output(name: str, backend: mido.Backend, *, where: str = "views.midi") 
                 hint = f"; {LOOPMIDI}" if api == "WINDOWS_MM" else ""
                 raise OSError(f"{api} cannot create virtual ports{hint}")
             # client_name: the port shows up under its own name (JACK "Name:Name").
-            return backend.open_output(name, virtual=True, client_name=name), f"virtual MIDI port {name!r} ({backend.name})"
+            return backend.open_output(
+                name, virtual=True, client_name=name
+            ), f"virtual MIDI port {name!r} ({backend.name})"
     except (OSError, SystemError, RuntimeError, ValueError) as e:
         available = ", ".join(map(repr, names)) or "none"
         raise KuatroError(f"{where}: cannot open or create MIDI port {name!r}: {e} (outputs: {available})") from e
@@ -397,9 +382,13 @@ class MidiView(View):
         first = struck[1]
         log.info(
             "t=%.3f s: pitch %d on channel %d struck twice at once (%s and %s): one note, %.3f s long",
-            event.t, event.pitch, event.channel, first.source or "?", event.source or "?",
+            event.t,
+            event.pitch,
+            event.channel,
+            first.source or "?",
+            event.source or "?",
             max(first.duration_s, event.duration_s),
-        )  # fmt: skip
+        )
         if event.duration_s > first.duration_s:
             return True, dataclasses.replace(event, t=first.t)
         return True, None
@@ -522,7 +511,9 @@ class MidiView(View):
             except OSError as e:
                 raise KuatroError(f"views.midi: cannot write the MIDI file {self.file}: {e}") from e
             # The file's note-ons: unisons are one note there, as in the performance's count.
-            notes = sum(m.type == "note_on" for _, m in note_schedule(e for e in self.events if isinstance(e, NoteEvent)))
+            notes = sum(
+                m.type == "note_on" for _, m in note_schedule(e for e in self.events if isinstance(e, NoteEvent))
+            )
             (log.debug if self.temporary else log.info)("views.midi: wrote %s (%d notes)", self.file, notes)
 
 

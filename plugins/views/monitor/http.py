@@ -4,7 +4,8 @@
 - ``GET /api/state``: the newest snapshot (SPEC.md §8). ``GET /events``: Server-Sent Events, one
   ``data:`` line per new snapshot; a slow reader skips snapshots instead of queueing them.
 - ``POST /api/calibrate {"seconds": N}``, ``POST /api/calibration/save``,
-  ``POST /api/calibration/discard``, ``POST /api/recalibration {"enabled": BOOL}``: requests for
+  ``POST /api/calibration/discard``, ``POST /api/recalibration {"enabled": BOOL}``,
+  ``POST /api/recalibration/accept {"sensor": ID}`` (a proposed re-calibration): requests for
   the loop (the fusion core is not thread-safe), answered when the loop has done them.
 
 Every request is checked (size, JSON types, ranges) and bad ones get a 4xx JSON error; with a
@@ -40,8 +41,11 @@ MAX_STREAMS = 16  # open event streams (each holds a thread)
 LOOP_WAIT_S = 10.0  # how long a control request waits for the loop to take it
 CALIBRATE_WAIT_S = 300.0  # how long POST /api/calibrate waits for the calibration itself
 KEEPALIVE_S = 15.0
-STATIC = {"index.html": "text/html; charset=utf-8", "monitor.js": "text/javascript; charset=utf-8",
-          "monitor.css": "text/css; charset=utf-8"}  # fmt: skip
+STATIC = {
+    "index.html": "text/html; charset=utf-8",
+    "monitor.js": "text/javascript; charset=utf-8",
+    "monitor.css": "text/css; charset=utf-8",
+}
 
 
 def is_loopback(host: str) -> bool:
@@ -186,6 +190,12 @@ def check_recalibration(body: Any) -> dict[str, Any]:
     return {"enabled": body["enabled"]}
 
 
+def check_accept(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) != {"sensor"} or not isinstance(body["sensor"], str):
+        raise HttpError(400, 'expected {"sensor": "ID"}')
+    return {"sensor": body["sensor"]}
+
+
 class MonitorHttpServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
@@ -237,7 +247,7 @@ class MonitorHandler(BaseHTTPRequestHandler):
         given = self.headers.get("X-Kuatro-Key")
         auth = self.headers.get("Authorization", "")
         if given is None and auth.startswith("Bearer "):
-            given = auth[len("Bearer "):]
+            given = auth[len("Bearer ") :]
         if given is None and query.get("key"):
             given = query["key"][0]
         return given is not None and hmac.compare_digest(given.encode(), key.encode())
@@ -293,14 +303,16 @@ class MonitorHandler(BaseHTTPRequestHandler):
         if path in ("/", "/index.html"):
             return self._static("index.html")
         if path.startswith("/static/"):
-            return self._static(path[len("/static/"):])
+            return self._static(path[len("/static/") :])
         if path == "/api/state":
             _, body = self.server.hub.latest()
             return self._send(200, body, "application/json")
         if path == "/events":
             return self._events()
         if path.startswith("/api/"):
-            raise HttpError(405 if path in POSTS else 404, f"{path}: use POST" if path in POSTS else f"no such endpoint {path}")
+            raise HttpError(
+                405 if path in POSTS else 404, f"{path}: use POST" if path in POSTS else f"no such endpoint {path}"
+            )
         raise HttpError(404, f"no such page {path[:100]}")
 
     def _static(self, name: str) -> None:
@@ -373,7 +385,8 @@ class MonitorHandler(BaseHTTPRequestHandler):
         if check is None:
             raise HttpError(405 if path in ("/", "/api/state", "/events") else 404, f"no such endpoint {path[:100]}")
         payload = check(self._body(), self.server.max_seconds)
-        future = self.server.hub.ask(path.rsplit("/", 1)[-1] if path != "/api/calibration/save" else "save", payload)
+        kinds = {"/api/calibration/save": "save", "/api/recalibration/accept": "accept-recalibration"}
+        future = self.server.hub.ask(kinds.get(path, path.rsplit("/", 1)[-1]), payload)
         wait = CALIBRATE_WAIT_S if path == "/api/calibrate" else LOOP_WAIT_S
         try:
             status, body = future.result(timeout=wait)
@@ -392,18 +405,22 @@ POSTS: dict[str, Callable[[Any, float], dict[str, Any]]] = {
     "/api/calibration/save": lambda body, _: check_empty(body),
     "/api/calibration/discard": lambda body, _: check_empty(body),
     "/api/recalibration": lambda body, _: check_recalibration(body),
+    "/api/recalibration/accept": lambda body, _: check_accept(body),
 }
 
 
 def start_server(host: str, port: int, hub: Hub, *, key: str | None, max_seconds: float) -> MonitorHttpServer:
     """Bind and serve in a daemon thread. Beyond loopback a key is required (SPEC §9)."""
     if not is_loopback(host) and not key:
-        raise ConfigError(f"--monitor {host}:{port} listens beyond loopback: give the installation's key "
-                          "(key: in the installation file, or --key)")  # fmt: skip
+        raise ConfigError(
+            f"--monitor {host}:{port} listens beyond loopback: give the installation's key "
+            "(key: in the installation file, or --key)"
+        )
     try:
         httpd = MonitorHttpServer((host, port), hub, key=key or None, max_seconds=max_seconds)
     except OSError as e:
         raise ConfigError(f"--monitor {host}:{port}: cannot listen: {e.strerror or e}") from e
-    threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.2}, name="kuatro-monitor-http",
-                     daemon=True).start()  # fmt: skip
+    threading.Thread(
+        target=httpd.serve_forever, kwargs={"poll_interval": 0.2}, name="kuatro-monitor-http", daemon=True
+    ).start()
     return httpd
