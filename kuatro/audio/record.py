@@ -18,8 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from kuatro.audio.mixer import _quiet, jack_module, realtime_thread
+from kuatro.audio.mixer import jack_module, realtime_thread
 from kuatro.errors import KuatroError
+from kuatro.support.logs import quiet_stderr
 
 
 class JackRecorder:
@@ -31,7 +32,7 @@ class JackRecorder:
     def __init__(self, sources: Sequence[str], seconds: float, *, name: str = "kuatro-recorder") -> None:
         jack = jack_module()
         try:
-            with _quiet():
+            with quiet_stderr():
                 self.client = jack.Client(name, no_start_server=True)
         except jack.JackError as e:
             raise KuatroError(f"no JACK server answers ({e})") from None
