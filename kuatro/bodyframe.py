@@ -30,6 +30,9 @@ class BodyFrame:
     (a replayed take of many cameras) names the one this frame is from. ``reassigned`` names the
     ids of this frame that the sensor handed to a new body at this very instant (a Kinect reuses
     a slot at once): the body that had the id is lost, and the one that has it now is new.
+    ``parts`` ``(n,)``: which part of a choreography each body dances, when the sensor knows it
+    (a simulation does; a real sensor does not: None). Under ``kuatro perform`` part k is cast
+    as ``person(k)`` (``IdentityTracker.cast``).
     """
 
     t: float
@@ -40,6 +43,7 @@ class BodyFrame:
     stamp: float = field(default=math.nan)
     client_id: str | None = None
     reassigned: tuple[int, ...] = ()
+    parts: np.ndarray | None = None
 
     @classmethod
     def of(

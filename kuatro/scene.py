@@ -27,6 +27,9 @@ class SceneFrame:
     lost_users: tuple[int, ...] = ()
     #: centre of each new user, in the same order as ``new_users``
     new_user_centres: tuple[tuple[float, float, float], ...] = field(default=())
+    #: users lost for the grace period who came back within ``reenter_s`` and have their id
+    #: again (no ``/newUser``: receivers see her joints under her old id once more)
+    returned_users: tuple[int, ...] = ()
 
     @classmethod
     def empty(cls, t: float) -> SceneFrame:

@@ -304,6 +304,10 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
     # Live re-calibration stays a server feature: a rehearsal must not rewrite the room's file.
     core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **grace)
+    if not args.sensor and not args.listen:
+        # The piece's own choreography: the simulation knows which part each body dances, so
+        # part k is person(k) however the dancers enter (docs/pieces.md, "Choreography").
+        core.identity.cast(len(piece.choreographies))
     network = (
         FusionServer(core, host_port(args.listen, "--listen", listen=True), clock=clock, hook=plugins.pm.hook,
                      key=installation_key(getattr(args, "key", None)) or (inst.key if inst is not None else None))
@@ -342,6 +346,8 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             show=Show(core=core, server=network, clock=clock, calibration_path=args.calibration, hook=plugins.pm.hook),
             from_section=getattr(args, "from_section", None), keys=keys,
         )  # fmt: skip
+        if not args.sensor and not args.listen:
+            performance.tracker.cast(len(piece.choreographies))  # as the identity casts them (above)
         mapper = next((v for v in views if isinstance(v, MappingView)), None)
         if mapper is not None:
             mapper.emit = performance.host.play

@@ -119,6 +119,7 @@ class SkeletonIn:
     sender: str = "local"  # "host:port"; in-process sensors are "local"
     hands: np.ndarray | None = None  # (2,) the hand states sent with it (in-process); kept even when it is late
     superseded: bool = False  # a newer frame of its track came in the same batch: counted, not used
+    part: int = -1  # the part of the choreography this body dances, when a simulation knows it; -1: unknown
 
 
 @dataclass(slots=True)
@@ -188,6 +189,7 @@ class FusionCore:
         self.kernel: StepKernel = make_kernel(compiled)
         self.compiled = self.kernel.compiled
         self.identity = IdentityTracker(grace_s, first_id=first_id, reserve=reserve_ids, kernel=self.kernel)
+        self.identity.left_to_right = self.calibration.stage is not None  # an audience to see them from
         self.max_bodies = dict(max_bodies or {})
         self.stale_s = stale_s
         self.monitor = monitor
@@ -338,6 +340,8 @@ class FusionCore:
                 table.hands[r] = s.hands  # a late skeleton is dropped, its hands are not
             return  # the newest data wins (STYLE.md, time)
         table.positions[r], table.confidence[r], table.t[r] = s.positions, s.confidence, t
+        if s.part >= 0:
+            self.identity.track_parts[key] = s.part  # (a simulated sensor's bodies only)
         table.stamp[r] = math.nan if s.timetag is None else s.timetag
         if s.hands is not None:
             table.hands[r] = s.hands
@@ -445,6 +449,7 @@ class FusionCore:
         """Use ``calibration`` from the next ``step`` on (the monitor's Accept); the live
         re-calibration, if any, starts over against it."""
         self.calibration = calibration
+        self.identity.left_to_right = calibration.stage is not None
         self._matrices.clear()
         self._matrices_changed = True
         use = getattr(self.monitor, "use", None)

@@ -3,7 +3,13 @@
 Every sensor's body (a *track*: one client's user id) is assigned to a person by position in the
 common frame, one sensor at a time, with an optimal assignment (Hungarian, not greedy) that
 prefers the assignment a track already has. A person outlives a short loss of tracking (the grace
-period), and ids are never reused within a run.
+period), and an id is never given to another person.
+
+Casting (docs/pieces.md, "Choreography"): in a stage frame, people who appear in the same step
+are numbered left to right as the audience sees them (the stage frame's +x is the audience's
+left: larger x first); in a sensor's camera space, in the order their tracks arrive. Under ``cast(parts)`` the first ``parts`` ids are kept for the parts of a choreography:
+a body whose sensor knows its part k (a simulation: ``BodyFrame.parts``) is ``person(k)``
+whenever she enters, and the others' ids follow them.
 """
 
 from __future__ import annotations
@@ -68,6 +74,13 @@ class IdentityTracker:
         self.sticky_m = sticky_m
         self.persons: dict[int, Person] = {}
         self.assignment: dict[TrackKey, int] = {}
+        #: the part each track's body dances, when its sensor says (the core writes it; ``cast``)
+        self.track_parts: dict[TrackKey, int] = {}
+        self.parts = 0  # ids kept for the parts of a choreography (``cast``)
+        #: the common frame is a stage frame (the calibration has a stage): people who appear
+        #: together are numbered left to right as the audience sees them; else in arrival order
+        self.left_to_right = False
+        self._part_base = first_id
         self._next_id = first_id
         self._reserve = reserve
         self._limit = first_id if reserve is not None else None
@@ -150,7 +163,7 @@ class IdentityTracker:
                 key = keys[i]
                 pid = matched.get(i)
                 if pid is None:
-                    pid = self._new_person(now, centres[i])
+                    pid = self._new_person(now, centres[i], key)
                     new.append(pid)
                 old = self.assignment.get(key)
                 if old is not None and old != pid and old in self.persons:
@@ -161,7 +174,40 @@ class IdentityTracker:
                 person.last_seen = now
                 person.centre = centres[i]  # refined to the fused centre by the caller
         self.version += 1
+        if len(new) > 1 and self.left_to_right:
+            new = self._left_to_right(new)
         return new, self._drop_lost(now)
+
+    def cast(self, parts: int) -> None:
+        """Keep the next ``parts`` ids for the parts of a choreography: a body known to dance
+        part k (``track_parts``) becomes ``person(base + k)`` whenever she enters, ``base`` the
+        next id now (0 in a performance). Call before anyone is seen."""
+        if parts <= 0:
+            return
+        self._part_base, self.parts = self._next_id, parts
+        self._next_id += parts
+        if self._reserve is not None and self._limit is not None and self._next_id > self._limit:
+            self._limit = self._reserve(self._next_id - 1)
+
+    def _left_to_right(self, new: list[int]) -> list[int]:
+        """The ids of persons that appeared in one update, given again left to right as the
+        audience sees them (larger x first; the stage frame's +x is the audience's left), so
+        that the order of people entering together does not depend on which sensor saw whom
+        first. A part's kept id stays as it is."""
+        counted = [pid for pid in new if not self._part_base <= pid < self._part_base + self.parts]
+        if len(counted) < 2:
+            return new
+        order = sorted(counted, key=lambda pid: (-float(self.persons[pid].centre[0]), pid))
+        renamed = dict(zip(order, sorted(counted)))
+        old = {pid: self.persons.pop(pid) for pid in counted}
+        for pid, person in old.items():
+            person.id = renamed[pid]
+            self.persons[person.id] = person
+        for track, pid in self.assignment.items():
+            if pid in renamed:
+                self.assignment[track] = renamed[pid]
+        self.version += 1
+        return sorted(renamed[pid] if pid in renamed else pid for pid in new)
 
     def _sensors_steady(
         self,
@@ -265,10 +311,15 @@ class IdentityTracker:
             if good and person is not None:
                 person.centre = centre
 
-    def _new_person(self, now: float, centre: np.ndarray) -> int:
-        pid = self._next_id
-        if self._reserve is not None and self._limit is not None and pid >= self._limit:
-            self._limit = self._reserve(pid)
-        self._next_id += 1
+    def _new_person(self, now: float, centre: np.ndarray, key: TrackKey | None = None) -> int:
+        """A person for a body no one matched: her part's kept id when her sensor knows her part
+        (and no one has it now), else the next id."""
+        part = self.track_parts.get(key, -1) if self.parts and key is not None else -1
+        pid = self._part_base + part
+        if not (0 <= part < self.parts) or pid in self.persons:
+            pid = self._next_id
+            if self._reserve is not None and self._limit is not None and pid >= self._limit:
+                self._limit = self._reserve(pid)
+            self._next_id += 1
         self.persons[pid] = Person(pid, centre.copy(), now)
         return pid

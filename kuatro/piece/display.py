@@ -93,7 +93,9 @@ class LiveDisplay:
             time = _clock(s.t)
         head.add_row("time", time + (f"  ended: {s.ended}" if s.ended else ""))
         tempo = f"  tempo {s.tempo:.0f} bpm" if s.tempo else ""
-        head.add_row("people", f"{s.people}  notes {s.notes}{tempo}")
+        # Left to right as the audience sees them: the order people who enter together are numbered in.
+        order = f" (left to right: {' '.join(map(str, s.left_to_right))})" if s.left_to_right else ""
+        head.add_row("people", f"{s.people}{order}  notes {s.notes}{tempo}")
         clients = getattr(self.core, "clients", None)
         if clients:
             rates = "  ".join(f"{cid} {c.rate_hz:.0f} Hz" for cid, c in sorted(clients.items()))

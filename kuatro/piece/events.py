@@ -1,7 +1,8 @@
 """The events of a performance as JSON Lines (SPEC.md §5 ``--events``).
 
 One object per line, ``t`` first (performance seconds, virtual under ``--fast``), then
-``event``: ``start``, ``section``, ``trigger``, ``transition``, ``note``, ``end``. Numbers are
+``event``: ``start``, ``section``, ``trigger``, ``transition``, ``note``, ``enter``, ``leave``,
+``return`` (the people, ``kuatro.piece.people``), ``end``. Numbers are
 rounded (times to a microsecond, metres to a tenth of a millimetre) so that the file is the
 same for the same seed on any machine.
 """

@@ -32,6 +32,7 @@ from kuatro.piece.gestures import Fire, Motion, MotionTracker
 from kuatro.piece.listeners import Listener, Listeners
 from kuatro.piece.live_edit import changes, graft
 from kuatro.piece.near_misses import NearMisses
+from kuatro.piece.people import People
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play, Section
 from kuatro.piece.sections import Sections
@@ -109,6 +110,7 @@ class Performance:
         )  # fmt: skip
         self.hand = HandKeys(keys)
         self.near_misses = NearMisses(self._emit)
+        self.people = People(self._emit, _minutes)
         self.sections = Sections(
             piece, clock=self.clock, schedule=self.schedule, status=self.status, emit=self._emit,
             trigger=self._trigger, hand_fire=self.hand.fire, reload=reload, on_piece=self._reloaded,
@@ -254,6 +256,7 @@ class Performance:
         t = self.now(frame.t)
         m = self.tracker.update(_at(frame, t))
         self.last_motion = m
+        self.people.update(frame, m)
         # Notes that fell due since the last frame go first, so that the events stay in time
         # order; the notes of this frame's triggers that are due at once follow below.
         self.schedule.deliver(t)
@@ -361,6 +364,8 @@ class Performance:
         s.t = t
         s.section_t = t - self.section_start
         s.people = len(m)
+        # The order the identity gives people who enter together (docs/pieces.md, "Choreography").
+        s.left_to_right = m.user_ids[np.argsort(-m.centres[:, 0], kind="stable")].tolist() if len(m) else []
         s.notes = self.notes_played
         s.tempo = self.clock.tempo_at(t)
         s.voices = self.cues.lasting()
@@ -402,10 +407,16 @@ class Performance:
         """In words: why the performance ended, which sections played (and how each ended),
         and which never did."""
         piece = self.piece
-        return summarise(
+        words = summarise(
             piece.title, reason, t, self.notes_played, self.played, [s.name for s in piece.sections],
             planned=piece.planned_starts if piece.plans_sections else None, from_section=self.from_section,
         )  # fmt: skip
+        return "\n".join([words, *self.people.losses()])
+
+
+def _minutes(t: float) -> str:
+    m, s = divmod(max(0.0, t), 60)
+    return f"{int(m)}:{s:04.1f}"
 
 
 def _at(frame: SceneFrame, t: float) -> SceneFrame:
@@ -413,4 +424,5 @@ def _at(frame: SceneFrame, t: float) -> SceneFrame:
     return SceneFrame(
         t=t, user_ids=frame.user_ids, positions=frame.positions, confidence=frame.confidence, hands=frame.hands,
         new_users=frame.new_users, lost_users=frame.lost_users, new_user_centres=frame.new_user_centres,
+        returned_users=frame.returned_users,
     )  # fmt: skip

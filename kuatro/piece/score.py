@@ -27,6 +27,7 @@ from kuatro.piece.actions import Action, Loop, actions_in, as_action
 from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture
 from kuatro.piece.material import Material
+from kuatro.piece.people import unknown_people
 from kuatro.piece.play import Play, _check_grid
 from kuatro.piece.rehearsal import check_reach, plan
 from kuatro.piece.where import Where, caller, did_you_mean
@@ -298,6 +299,7 @@ class Piece:
                 self.choreography = self.choreographies[0]
             else:
                 self.choreography = list(self.choreographies)
+            self.warnings += unknown_people([sections, self.controls], len(self.choreographies))
         else:
             self.planned_starts = {}
             self.planned_end_s = plan(sections, self.next_section, [], self.where).end_s

@@ -42,6 +42,8 @@ class Status:
     t: float = 0.0
     section_t: float = 0.0
     people: int = 0
+    #: the people's ids left to right as the audience sees them (the stage frame's +x is its left)
+    left_to_right: list[int] = field(default_factory=list)
     notes: int = 0
     triggers: deque[Trigger] = field(default_factory=lambda: deque(maxlen=8))
     ended: str = ""

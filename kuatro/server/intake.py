@@ -128,8 +128,11 @@ def frame_input(client_id: str, frame: BodyFrame, tracked: Iterable[TrackKey]) -
     else:
         positions = np.where(reported[..., None], frame.positions, np.nan)
         confidence = np.where(reported, frame.confidence, 0.0)
+    parts = [-1] * len(ids) if frame.parts is None else frame.parts.tolist()  # a simulation's casting
     skeletons = [
-        SkeletonIn(client_id, ids[i], positions[i], confidence[i], frame.timetag, frame.t, hands=frame.hands[i])
+        SkeletonIn(
+            client_id, ids[i], positions[i], confidence[i], frame.timetag, frame.t, hands=frame.hands[i], part=parts[i]
+        )
         for i in rows
     ]
     return lost, skeletons

@@ -365,12 +365,13 @@ class VirtualSensor:
 
 def observation_frame(obs: Observation, t: float, stamp: float) -> BodyFrame:
     """What the sensor reports of one observation: its tracked bodies in user-id order (the
-    Client→Server messages of SPEC §2 follow from the frames, ``kuatro.wire.client``)."""
+    Client→Server messages of SPEC §2 follow from the frames, ``kuatro.wire.client``), with the
+    dancer (the part) each body is."""
     tracked = np.flatnonzero(obs.user_id >= 0)
     rows = tracked[np.argsort(obs.user_id[tracked], kind="stable")]
     reassigned = tuple(sorted(set(obs.lost) & {int(obs.user_id[i]) for i in obs.new}))  # an id lost and given out again
     return BodyFrame(t, obs.user_id[rows].astype(np.int64), obs.positions[rows], obs.confidence[rows],
-                     obs.hands[rows].astype(np.int8), stamp, reassigned=reassigned)  # fmt: skip
+                     obs.hands[rows].astype(np.int8), stamp, reassigned=reassigned, parts=rows)  # fmt: skip
 
 
 __all__ = [

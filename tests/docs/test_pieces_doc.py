@@ -141,5 +141,5 @@ def _perform_help(parser: Any) -> str:
 def test_every_kind_of_event_is_described() -> None:
     """Every ``"event"`` a performance writes to its events file is named in the docs."""
     flat = " ".join(TEXT.split())  # a mention may break across lines
-    for kind in ("control", "release", "edit", "action", "near-miss"):
+    for kind in ("control", "release", "edit", "action", "near-miss", "enter", "leave", "return"):
         assert f"`{kind}`" in flat or f'"event": "{kind}"' in flat, kind

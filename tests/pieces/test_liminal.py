@@ -59,7 +59,10 @@ def test_the_events_are_in_time_order(performance):
     times = [e["t"] for e in events]
     assert times == sorted(times)
     # "control": the mappings' changes (issue 22: the events file carries them too)
-    assert {e["event"] for e in events} == {"start", "section", "trigger", "transition", "note", "control", "end"}
+    # (and the people: issue 19, each dancer's "enter")
+    people = {"enter", "leave", "return"}
+    assert {e["event"] for e in events} - people == {"start", "section", "trigger", "transition", "note", "control", "end"}
+    assert "enter" in {e["event"] for e in events}
 
 
 def test_triggers_from_the_left_hand_the_head_and_the_right_foot_in_every_section(performance):

@@ -81,8 +81,15 @@ class MotionTracker:
         self._vel: dict[int, np.ndarray] = {}
         self._centre: dict[int, np.ndarray] = {}
         self._order: dict[int, int] = {}
+        self._parts = 0
         self._last_t: float | None = None
         self._step = 0
+
+    def cast(self, parts: int) -> None:
+        """User ids ``0..parts-1`` are the parts of the choreography (the identity's ``cast``):
+        person ``k`` is part ``k`` whenever she enters; everyone else is numbered after them in
+        order of entry."""
+        self._parts = max(0, int(parts))
 
     def update(self, frame: SceneFrame) -> Motion:
         ids = np.asarray(frame.user_ids, dtype=np.int64)
@@ -107,7 +114,8 @@ class MotionTracker:
         for i, k in enumerate(keys):
             self._pos[k], self._vel[k] = pos[i], vel[i]
             if k not in self._order:
-                self._order[k] = len(self._order)
+                cast = 0 <= k < self._parts
+                self._order[k] = k if cast else self._parts + sum(1 for o in self._order.values() if o >= self._parts)
         centres = _centres(pos, conf) if n else np.zeros((0, 3))
         for i, k in enumerate(keys):
             if not np.isnan(centres[i]).any():
