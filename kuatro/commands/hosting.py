@@ -13,6 +13,7 @@ from typing import Any
 from kuatro.calibration.file import CalibrationSet
 from kuatro.errors import ConfigError, KuatroError
 from kuatro.fusion.core import FusionCore
+from kuatro.fusion.identity import REENTER_S
 from kuatro.registry import Plugins
 from kuatro.support.config import PluginSpec
 from kuatro.support.validate import destination, host_port
@@ -146,6 +147,9 @@ def build_core(
             path=calibration_path,
         )  # fmt: skip
 
+    # A performer who steps out for a moment comes back as herself (issue 19): the installation
+    # file's reenter_s, 10 s unless it says otherwise.
+    options.setdefault("reenter_s", REENTER_S)
     core = FusionCore(calibration, monitor=monitor, on_recalibration=recalibrated, **options)
     core.live_recalibration = bool(calibration_path and recalibrate != "off" and len(calibration.sensors) > 1)
     return core

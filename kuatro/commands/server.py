@@ -48,6 +48,7 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     core = build_core(
         calibration, plugins, calibration_path=cal_path, recalibrate=recalibrate, grace_s=grace_s,
         smoothing=inst.smoothing, first_id=ids.first(), reserve_ids=ids.reserve, max_bodies=max_bodies,
+        **({} if inst.reenter_s is None else {"reenter_s": inst.reenter_s}),
     )  # fmt: skip
     named, addresses = views_from_options(args.view, plugins)
     views = [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)]

@@ -171,8 +171,12 @@ class FusionCore:
         first_id: int = 0,
         reserve_ids: Any = None,
         compiled: bool = True,
+        reenter_s: float = 0.0,
     ) -> None:
-        """:param monitor: live re-calibration (``kuatro.calibration.live.DriftMonitor``); it
+        """:param reenter_s: a person lost for less than this who comes back has her id again
+            (``IdentityTracker.resolve``); 0, the library's default: never. The commands use
+            the installation file's ``reenter_s`` (``REENTER_S``, 10 s, by default).
+        :param monitor: live re-calibration (``kuatro.calibration.live.DriftMonitor``); it
             sees each sensor beside the others' fusion every ``monitor_every_s``.
         :param on_recalibration: called with each ``Recalibration`` the monitor makes.
         :param smoothing: the One Euro filter's settings for the output (``kuatro.fusion.smoothing``);
@@ -188,7 +192,9 @@ class FusionCore:
 
         self.kernel: StepKernel = make_kernel(compiled)
         self.compiled = self.kernel.compiled
-        self.identity = IdentityTracker(grace_s, first_id=first_id, reserve=reserve_ids, kernel=self.kernel)
+        self.identity = IdentityTracker(
+            grace_s, first_id=first_id, reserve=reserve_ids, kernel=self.kernel, reenter_s=reenter_s
+        )
         self.identity.left_to_right = self.calibration.stage is not None  # an audience to see them from
         self.max_bodies = dict(max_bodies or {})
         self.stale_s = stale_s
@@ -516,6 +522,16 @@ class FusionCore:
             self._flush_previous()
             for pid in lost:
                 self._previous_by_id.pop(pid, None)
+        # Newcomers watched long enough: someone who left and came back has her id again.
+        settled, returned, renames = identity.resolve(now)
+        if renames:
+            self._flush_previous()
+            for pid, back in renames:
+                previous = self._previous_by_id.pop(pid, None)
+                if previous is not None:
+                    self._previous_by_id[back] = previous
+        if settled:
+            new = [*new, *settled]
         # 3.–5. Every person's views in one padded (people, views, 25, 3) array: one mirror check,
         # one fusion, one hand vote for all (issue 10) — done already when the step was steady.
         gathering_now = self._gather(selection)
@@ -527,6 +543,7 @@ class FusionCore:
             fused = kernel.fuse(table, selection.rows, people, start.views)
         ids = gathering_now.ids
         identity.set_centres(ids, fused.centres)
+        identity.observe(gathering_now.id_tuple, fused.positions)  # the signatures for re-entry
         self._last = LastOutput(gathering_now.id_tuple, fused.positions)
         # Live re-calibration: each sensor beside the others' fusion; its changes from the next step.
         if monitor is not None:
@@ -535,17 +552,25 @@ class FusionCore:
         new_users = tuple(pid for pid in new if pid in persons)
         new_centres = tuple(tuple(float(v) for v in persons[pid].centre) for pid in new_users)
         self.stats.frames_out += 1
+        positions, confidence, hands = fused.positions, fused.confidence, fused.hands
+        if identity.provisional:
+            # A newcomer who may be someone coming back is not shown until she is known (at most
+            # SETTLE_S): views never see an id that would be taken back.
+            shown = ~np.isin(ids, list(identity.provisional))
+            ids, positions, confidence, hands = ids[shown], positions[shown], confidence[shown], hands[shown]
         # 6. Optionally, the One Euro filter on the output only.
-        positions = fused.positions if self.smoother is None else self.smoother(now, ids, fused.positions)
+        if self.smoother is not None:
+            positions = self.smoother(now, ids, positions)
         return SceneFrame(
             t=now,
             user_ids=ids,
             positions=positions,
-            confidence=fused.confidence,
-            hands=fused.hands,
+            confidence=confidence,
+            hands=hands,
             new_users=new_users,
             lost_users=tuple(lost),
             new_user_centres=new_centres,
+            returned_users=tuple(returned),
         )
 
     def _weights(self, keys: list[TrackKey]) -> np.ndarray:

@@ -21,9 +21,34 @@ import numpy as np
 
 from kuatro.fusion.kernel import SteadyLayout, StepKernel
 from kuatro.fusion.tracks import TrackKey
+from kuatro.skeleton import BONES
 
 MATCH_M = 0.6  # a body farther than this from every person is someone new
 STICKY_M = 0.3  # an existing assignment wins unless another person is this much closer
+REENTER_S = 10.0  # a person lost for less than this who comes back has her id again
+SETTLE_S = 1.0  # a newcomer who may be someone coming back is watched this long first
+SIGNATURE_EVERY = 4  # the bone lengths are sampled every this many steps (every step for a newcomer)
+# A newcomer is the person who left when the lengths of their long bones differ by less than
+# this share, as a median over the bones (the same dancer: 1–1.5 % in the simulator, noise
+# and outliers on; dancers' sizes differ by several per cent). Hands, feet, the neck and the
+# head are left out: their joints are the noisiest and their bones the shortest.
+BONE_TOLERANCE = 0.03
+_LONG = np.array([0, 1, 4, 5, 6, 10, 11, 12, 16, 17, 18, 20, 21, 22], dtype=np.intp)  # of BONES
+# Between two absent people who both fit: this much farther from where she left weighs as much
+# as the whole bone tolerance.
+WHERE_SCALE_M = 4.0
+_A = np.array([a for a, _ in BONES], dtype=np.intp)
+_B = np.array([b for _, b in BONES], dtype=np.intp)
+
+
+@dataclass
+class Absent:
+    """A person lost for the grace period, who may come back within ``reenter_s``."""
+
+    id: int
+    signature: np.ndarray  # (bones,) mean bone lengths, NaN where never seen
+    centre: np.ndarray  # (3,) where she was last seen
+    last_seen: float
 
 
 @dataclass
@@ -58,12 +83,15 @@ class IdentityTracker:
         reserve: Callable[[int], int] | None = None,
         compiled: bool = True,
         kernel: StepKernel | None = None,
+        reenter_s: float = 0.0,
     ) -> None:
         """:param first_id: the first person's id. :param reserve: called with the next id when
         it reaches the reserved limit; returns the new limit (``kuatro.server.trust.IdBlocks``), so
         that a restarted server never repeats ids. :param kernel: the steady-state tests'
         (``kuatro.fusion.kernel``; the core passes its own); by default the compiled one when
-        Numba is installed and ``compiled``, else numpy."""
+        Numba is installed and ``compiled``, else numpy. :param reenter_s: a person lost for less
+        than this who comes back has her id again (``resolve``); 0 (the default): never —
+        the commands give the installation file's ``reenter_s``, ``REENTER_S`` by default."""
         # scipy.optimize takes a third of a second to import: pay it when a server starts, not
         # on every `kuatro` command.
         from scipy.optimize import linear_sum_assignment
@@ -80,6 +108,17 @@ class IdentityTracker:
         #: the common frame is a stage frame (the calibration has a stage): people who appear
         #: together are numbered left to right as the audience sees them; else in arrival order
         self.left_to_right = False
+        #: a person lost for less than this (seconds) who comes back has her id again (0: never)
+        self.reenter_s = reenter_s
+        self.absent: dict[int, Absent] = {}
+        #: newcomers watched before they are said (id → since when): views do not see them yet
+        self.provisional: dict[int, float] = {}
+        self._sums: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id → bone length sums, counts
+        self._sig_ids: tuple[int, ...] = ()  # the ids of the stacked arrays below
+        self._sig_sum = np.zeros((0, len(BONES)))
+        self._sig_n = np.zeros((0, len(BONES)))
+        self._sig_step = 0
+        self._returned: list[int] = []  # parts that came back in this update (``cast``)
         self._part_base = first_id
         self._next_id = first_id
         self._reserve = reserve
@@ -163,8 +202,9 @@ class IdentityTracker:
                 key = keys[i]
                 pid = matched.get(i)
                 if pid is None:
-                    pid = self._new_person(now, centres[i], key)
-                    new.append(pid)
+                    pid, said = self._new_person(now, centres[i], key)
+                    if said:
+                        new.append(pid)
                 old = self.assignment.get(key)
                 if old is not None and old != pid and old in self.persons:
                     self.persons[old].tracks.discard(key)
@@ -290,14 +330,26 @@ class IdentityTracker:
         return layout
 
     def _drop_lost(self, now: float) -> list[int]:
+        """Persons unseen for the grace period leave (their ids; a newcomer still watched leaves
+        unsaid); each may come back within ``reenter_s``."""
         lost = [p.id for p in self.persons.values() if now - p.last_seen > self.grace_s]
+        if not lost:
+            return lost
+        self._unstack()
+        said = []
         for pid in lost:
-            for track in self.persons[pid].tracks:
+            person = self.persons[pid]
+            for track in person.tracks:
                 self.assignment.pop(track, None)
+            if self.provisional.pop(pid, None) is not None:
+                self._sums.pop(pid, None)
+            else:
+                said.append(pid)
+                if self.reenter_s > 0:
+                    self.absent[pid] = Absent(pid, self.signature(pid), person.centre.copy(), person.last_seen)
             del self.persons[pid]
-        if lost:
-            self.version += 1
-        return lost
+        self.version += 1
+        return said
 
     def set_centre(self, person_id: int, centre: np.ndarray) -> None:
         if person_id in self.persons and np.isfinite(centre).all():
@@ -311,15 +363,141 @@ class IdentityTracker:
             if good and person is not None:
                 person.centre = centre
 
-    def _new_person(self, now: float, centre: np.ndarray, key: TrackKey | None = None) -> int:
-        """A person for a body no one matched: her part's kept id when her sensor knows her part
-        (and no one has it now), else the next id."""
+    def _new_person(self, now: float, centre: np.ndarray, key: TrackKey | None = None) -> tuple[int, bool]:
+        """A person for a body no one matched, and whether she is said now (``/newUser``): her
+        part's kept id when her sensor knows her part (and no one has it now; a part that comes
+        back is ``returned``), else the next id — provisional while someone who left may be
+        coming back (``resolve``)."""
         part = self.track_parts.get(key, -1) if self.parts and key is not None else -1
         pid = self._part_base + part
-        if not (0 <= part < self.parts) or pid in self.persons:
+        said = True
+        if 0 <= part < self.parts and pid not in self.persons:
+            if pid in self.absent or pid in self._sums:
+                self.absent.pop(pid, None)
+                self._returned.append(pid)
+                said = False
+        else:
             pid = self._next_id
             if self._reserve is not None and self._limit is not None and pid >= self._limit:
                 self._limit = self._reserve(pid)
             self._next_id += 1
+            if self.absent:
+                self.provisional[pid] = now
+                said = False
         self.persons[pid] = Person(pid, centre.copy(), now)
-        return pid
+        return pid, said
+
+    # ------------------------------------------------------------------ re-entry
+
+    def observe(self, ids: tuple[int, ...], positions: np.ndarray) -> None:
+        """Take the bone lengths of the fused ``(people, 25, 3)`` skeletons of ``ids`` into each
+        person's signature: every ``SIGNATURE_EVERY`` steps, every step while a newcomer is
+        watched; a length far from the mean so far (an outlier, a swapped limb) is left out."""
+        if self.reenter_s <= 0 or not ids:
+            return
+        self._sig_step += 1
+        if not self.provisional and self._sig_step % SIGNATURE_EVERY:
+            return
+        if ids != self._sig_ids:
+            self._unstack()
+            zero = np.zeros(len(BONES))
+            got = [self._sums.get(pid, (zero, zero)) for pid in ids]
+            self._sig_sum = np.array([g[0] for g in got])
+            self._sig_n = np.array([g[1] for g in got])
+            self._sig_ids = ids
+        lengths = np.linalg.norm(positions[:, _A] - positions[:, _B], axis=-1)
+        n = self._sig_n
+        mean = self._sig_sum / np.maximum(n, 1)
+        ok = np.isfinite(lengths) & ((n < 5) | (np.abs(lengths - mean) <= 0.15 * mean))
+        self._sig_sum += np.where(ok, lengths, 0.0)
+        n += ok
+
+    def _unstack(self) -> None:
+        """The stacked signatures back into ``_sums`` (by id)."""
+        for j, pid in enumerate(self._sig_ids):
+            if pid in self.persons:
+                self._sums[pid] = (self._sig_sum[j].copy(), self._sig_n[j].copy())
+        self._sig_ids = ()
+
+    def signature(self, pid: int) -> np.ndarray:
+        """Person ``pid``'s mean bone lengths ``(bones,)``, NaN where none was seen."""
+        if pid in self._sig_ids:
+            j = self._sig_ids.index(pid)
+            total, n = self._sig_sum[j], self._sig_n[j]
+        else:
+            zero = np.zeros(len(BONES))
+            total, n = self._sums.get(pid, (zero, zero))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n >= 2, total / n, np.nan)
+
+    def resolve(self, now: float) -> tuple[list[int], list[int], list[tuple[int, int]]]:
+        """Newcomers watched for ``SETTLE_S``: each is the absent person whose signature she
+        matches (within ``BONE_TOLERANCE``, the nearest to where that one left among several) and
+        has her id again, or a new person. Absences older than ``reenter_s`` are forgotten.
+
+        :returns: ``(new ids, returned ids, renames (provisional id, id given back))``."""
+        returned, self._returned = self._returned, []
+        if self.absent:
+            # (within reenter_s of being seen again: a newcomer may still be watched SETTLE_S)
+            old = [
+                pid for pid, a in self.absent.items() if now - a.last_seen - self.grace_s > self.reenter_s + SETTLE_S
+            ]
+            for pid in old:
+                del self.absent[pid]
+                self._sums.pop(pid, None)
+        if not self.provisional:
+            return [], returned, []
+        since_of = self.provisional
+        ready = [pid for pid, since in since_of.items() if now - since >= SETTLE_S - 1e-9]
+        if not ready:
+            return [], returned, []
+        self._unstack()
+        pairs: list[tuple[float, int, int]] = []
+        for pid in ready:
+            mine = self.signature(pid)
+            for a in self.absent.values():
+                if since_of[pid] - a.last_seen - self.grace_s > self.reenter_s:
+                    continue  # lost (her /lostUser) longer than reenter_s before she was seen again
+                ratio = np.abs(mine[_LONG] - a.signature[_LONG]) / a.signature[_LONG]
+                ratio = ratio[np.isfinite(ratio)]
+                if len(ratio) < len(_LONG) // 2:
+                    continue  # too little of one of them was seen to tell
+                bone = float(np.median(ratio))
+                if bone < BONE_TOLERANCE:
+                    where = float(np.linalg.norm(self.persons[pid].centre - a.centre))
+                    pairs.append((bone / BONE_TOLERANCE + where / WHERE_SCALE_M, pid, a.id))
+        new: list[int] = []
+        renames: list[tuple[int, int]] = []
+        taken: set[int] = set()
+        given: set[int] = set()
+        for _, pid, aid in sorted(pairs):
+            if pid in taken or aid in given:
+                continue
+            taken.add(pid)
+            given.add(aid)
+            self._rename(pid, aid)
+            renames.append((pid, aid))
+            returned.append(aid)
+        for pid in ready:
+            self.provisional.pop(pid, None)
+            if pid not in taken:
+                new.append(pid)
+        self.version += 1
+        return sorted(new), returned, renames
+
+    def _rename(self, pid: int, aid: int) -> None:
+        """Provisional person ``pid`` is ``aid`` coming back: her tracks, signature and id."""
+        absent = self.absent.pop(aid)
+        person = self.persons.pop(pid)
+        person.id = aid
+        self.persons[aid] = person
+        for track, owner in self.assignment.items():
+            if owner == pid:
+                self.assignment[track] = aid
+        total, n = self._sums.pop(pid, (np.zeros(len(BONES)), np.zeros(len(BONES))))
+        known = np.isfinite(absent.signature)
+        before = self._sums.get(aid)
+        if before is not None:
+            self._sums[aid] = (before[0] + total, before[1] + n)
+        else:
+            self._sums[aid] = (np.where(known, absent.signature, 0.0) + total, known + n)

@@ -6,6 +6,7 @@ key: a-long-random-word            # registrations must carry it (SPEC.md §9)
 allowed_networks: [192.168.1.0/24] # senders outside these are dropped (empty: everyone)
 calibration: room.calibration.yaml # relative to this file
 grace_s: 1.0                       # keep a person's id through this much loss of tracking
+reenter_s: 10.0                    # lost for less than this and back: her id again (0: never)
 max_output_hz: 1000                # at most this many frames a second (the server steps on the sensors' frames)
 view_bundles: false                # true: each view gets one OSC bundle per step instead of bare messages
 view_registration: same-host      # any (default) | same-host | off: who may /registerView
@@ -40,7 +41,7 @@ from kuatro.support.options import _did_you_mean
 from kuatro.support.validate import destination, host_port
 from kuatro.support.yamlfile import compose_yaml, construct, yaml_error_message
 
-KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "recalibrate", "mappings")
+KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "reenter_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "recalibrate", "mappings")
 
 
 @dataclass
@@ -89,6 +90,7 @@ class Installation:
     view_registration: str = "any"
     calibration: Path | None = None
     grace_s: float | None = None
+    reenter_s: float | None = None
     max_output_hz: float | None = None
     view_bundles: bool = False
     view_targets: list[str] = field(default_factory=list)
@@ -168,6 +170,10 @@ def load_installation(path: str | Path) -> Installation:
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 < value < float("inf"):
                 raise ConfigError(f"{where}: {key}: expected a positive number, got {value!r}")
             setattr(inst, key, float(value))
+        elif key == "reenter_s":
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 <= value < float("inf"):
+                raise ConfigError(f"{where}: reenter_s: expected a number of seconds ≥ 0 (0: never), got {value!r}")
+            inst.reenter_s = float(value)
         elif key == "view_targets":
             if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
                 raise ConfigError(f"{where}: view_targets: expected a list of HOST:PORT")

@@ -65,3 +65,11 @@ def test_recalibrate_is_off_propose_or_on_and_proposes_by_default(tmp_path):
         assert load_installation(write(tmp_path, f"recalibrate: {text}\n")).recalibrate == text.strip('"')
     with pytest.raises(ConfigError, match=r"room\.yaml:1: recalibrate: expected off, propose or on, got 'always'"):
         load_installation(write(tmp_path, "recalibrate: always\n"))
+
+
+def test_reenter_s_is_seconds_and_zero_turns_it_off(tmp_path):
+    assert load_installation(write(tmp_path, "reenter_s: 4\n")).reenter_s == 4.0
+    assert load_installation(write(tmp_path, "reenter_s: 0\n")).reenter_s == 0.0
+    assert load_installation(write(tmp_path, "listen: 0.0.0.0:7000\n")).reenter_s is None  # the commands' 10 s
+    with pytest.raises(ConfigError, match=r"room.yaml:1: reenter_s: expected a number of seconds ≥ 0"):
+        load_installation(write(tmp_path, "reenter_s: -1\n"))
