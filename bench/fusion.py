@@ -4,7 +4,8 @@
 
 A simulated performance of ``sensors`` × ``dancers`` is played to three cores, the same messages
 to each: ``FusionCore`` (compiled when Numba is installed), ``FusionCore(compiled=False)`` (the
-numpy kernel) and the per-person step it replaced (``bench/_fusion_reference.py``).
+numpy kernel), the compiled one with re-entry on (``reenter_s``, as the commands run it) and
+the per-person step it replaced (``bench/_fusion_reference.py``).
 Each step (transform, identity, mirror check, fusion, hand votes, the scene frame) is timed with
 its input already received. The cores take turns playing the whole performance, ``rounds``
 times each, so that they share the machine's load; beside them, as a floor, a numpy
@@ -28,6 +29,7 @@ from _fusion_reference import ReferenceCore  # noqa: E402
 
 from kuatro.clock import VirtualClock  # noqa: E402
 from kuatro.fusion.core import FusionCore  # noqa: E402
+from kuatro.fusion.identity import REENTER_S  # noqa: E402
 from kuatro.scene import SceneFrame  # noqa: E402
 from kuatro.server.pipeline import TimeMerger  # noqa: E402
 from kuatro.sim import (
@@ -101,6 +103,8 @@ def run(
     scene, steps = simulate(sensors, dancers, seconds, seed)
     makers = {
         "vectorised": FusionCore,
+        # as the commands run it: re-entry on, the signatures sampled (issue 19)
+        "re-entry on": lambda calibration: FusionCore(calibration, reenter_s=REENTER_S),
         "numpy": lambda calibration: FusionCore(calibration, compiled=False),
         **({"per person": ReferenceCore} if reference else {}),
     }

@@ -27,18 +27,22 @@ MATCH_M = 0.6  # a body farther than this from every person is someone new
 STICKY_M = 0.3  # an existing assignment wins unless another person is this much closer
 REENTER_S = 10.0  # a person lost for less than this who comes back has her id again
 SETTLE_S = 1.0  # a newcomer who may be someone coming back is watched this long first
-SIGNATURE_EVERY = 4  # the bone lengths are sampled every this many steps (every step for a newcomer)
+# The bone lengths are sampled every step until everyone has SIGNATURE_RIPE samples (and while a
+# newcomer is watched), then every SIGNATURE_EVERY steps: the step's cost stays what it was.
+SIGNATURE_EVERY = 8
+SIGNATURE_RIPE = 60
 # A newcomer is the person who left when the lengths of their long bones differ by less than
 # this share, as a median over the bones (the same dancer: 1–1.5 % in the simulator, noise
 # and outliers on; dancers' sizes differ by several per cent). Hands, feet, the neck and the
 # head are left out: their joints are the noisiest and their bones the shortest.
 BONE_TOLERANCE = 0.03
 _LONG = np.array([0, 1, 4, 5, 6, 10, 11, 12, 16, 17, 18, 20, 21, 22], dtype=np.intp)  # of BONES
+_A = np.array([BONES[i][0] for i in _LONG], dtype=np.intp)
+_B = np.array([BONES[i][1] for i in _LONG], dtype=np.intp)
+N_SIGNATURE = len(_LONG)
 # Between two absent people who both fit: this much farther from where she left weighs as much
 # as the whole bone tolerance.
 WHERE_SCALE_M = 4.0
-_A = np.array([a for a, _ in BONES], dtype=np.intp)
-_B = np.array([b for _, b in BONES], dtype=np.intp)
 
 
 @dataclass
@@ -46,7 +50,7 @@ class Absent:
     """A person lost for the grace period, who may come back within ``reenter_s``."""
 
     id: int
-    signature: np.ndarray  # (bones,) mean bone lengths, NaN where never seen
+    signature: np.ndarray  # (N_SIGNATURE,) mean lengths of the long bones, NaN where never seen
     centre: np.ndarray  # (3,) where she was last seen
     last_seen: float
 
@@ -115,9 +119,10 @@ class IdentityTracker:
         self.provisional: dict[int, float] = {}
         self._sums: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id → bone length sums, counts
         self._sig_ids: tuple[int, ...] = ()  # the ids of the stacked arrays below
-        self._sig_sum = np.zeros((0, len(BONES)))
-        self._sig_n = np.zeros((0, len(BONES)))
+        self._sig_sum = np.zeros((0, N_SIGNATURE))
+        self._sig_n = np.zeros((0, N_SIGNATURE))
         self._sig_step = 0
+        self._sig_ripe = False
         self._returned: list[int] = []  # parts that came back in this update (``cast``)
         self._part_base = first_id
         self._next_id = first_id
@@ -396,21 +401,26 @@ class IdentityTracker:
         if self.reenter_s <= 0 or not ids:
             return
         self._sig_step += 1
-        if not self.provisional and self._sig_step % SIGNATURE_EVERY:
+        if not self.provisional and self._sig_ripe and ids == self._sig_ids and self._sig_step % SIGNATURE_EVERY:
             return
         if ids != self._sig_ids:
             self._unstack()
-            zero = np.zeros(len(BONES))
+            zero = np.zeros(N_SIGNATURE)
             got = [self._sums.get(pid, (zero, zero)) for pid in ids]
             self._sig_sum = np.array([g[0] for g in got])
             self._sig_n = np.array([g[1] for g in got])
             self._sig_ids = ids
-        lengths = np.linalg.norm(positions[:, _A] - positions[:, _B], axis=-1)
+        d = positions[:, _A] - positions[:, _B]
+        lengths = np.sqrt(np.einsum("pbk,pbk->pb", d, d))
         n = self._sig_n
         mean = self._sig_sum / np.maximum(n, 1)
-        ok = np.isfinite(lengths) & ((n < 5) | (np.abs(lengths - mean) <= 0.15 * mean))
-        self._sig_sum += np.where(ok, lengths, 0.0)
+        # (a NaN length, a joint not seen, compares False: left out)
+        ok = (lengths == lengths) & ((n < 5) | (np.abs(lengths - mean) <= 0.15 * mean))
+        lengths[~ok] = 0.0
+        self._sig_sum += lengths
         n += ok
+        # Everyone's trunk measured SIGNATURE_RIPE times: from now on a sample every few steps.
+        self._sig_ripe = bool(n[:, 0].min() >= SIGNATURE_RIPE)
 
     def _unstack(self) -> None:
         """The stacked signatures back into ``_sums`` (by id)."""
@@ -420,12 +430,12 @@ class IdentityTracker:
         self._sig_ids = ()
 
     def signature(self, pid: int) -> np.ndarray:
-        """Person ``pid``'s mean bone lengths ``(bones,)``, NaN where none was seen."""
+        """Person ``pid``'s mean lengths of the long bones ``(N_SIGNATURE,)``, NaN where none was seen."""
         if pid in self._sig_ids:
             j = self._sig_ids.index(pid)
             total, n = self._sig_sum[j], self._sig_n[j]
         else:
-            zero = np.zeros(len(BONES))
+            zero = np.zeros(N_SIGNATURE)
             total, n = self._sums.get(pid, (zero, zero))
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(n >= 2, total / n, np.nan)
@@ -458,9 +468,9 @@ class IdentityTracker:
             for a in self.absent.values():
                 if since_of[pid] - a.last_seen - self.grace_s > self.reenter_s:
                     continue  # lost (her /lostUser) longer than reenter_s before she was seen again
-                ratio = np.abs(mine[_LONG] - a.signature[_LONG]) / a.signature[_LONG]
+                ratio = np.abs(mine - a.signature) / a.signature
                 ratio = ratio[np.isfinite(ratio)]
-                if len(ratio) < len(_LONG) // 2:
+                if len(ratio) < N_SIGNATURE // 2:
                     continue  # too little of one of them was seen to tell
                 bone = float(np.median(ratio))
                 if bone < BONE_TOLERANCE:
@@ -494,7 +504,7 @@ class IdentityTracker:
         for track, owner in self.assignment.items():
             if owner == pid:
                 self.assignment[track] = aid
-        total, n = self._sums.pop(pid, (np.zeros(len(BONES)), np.zeros(len(BONES))))
+        total, n = self._sums.pop(pid, (np.zeros(N_SIGNATURE), np.zeros(N_SIGNATURE)))
         known = np.isfinite(absent.signature)
         before = self._sums.get(aid)
         if before is not None:
