@@ -30,7 +30,7 @@ SETTLE_S = 1.0  # a newcomer who may be someone coming back is watched this long
 # The bone lengths are sampled every step until everyone has SIGNATURE_RIPE samples (and while a
 # newcomer is watched), then every SIGNATURE_EVERY steps: the step's cost stays what it was.
 SIGNATURE_EVERY = 8
-SIGNATURE_RIPE = 60
+SIGNATURE_RIPE = 30
 # A newcomer is the person who left when the lengths of their long bones differ by less than
 # this share, as a median over the bones (the same dancer: 1–1.5 % in the simulator, noise
 # and outliers on; dancers' sizes differ by several per cent). Hands, feet, the neck and the

@@ -125,3 +125,21 @@ def test_a_second_reader_midicsv_reads_the_same_file(duet, tmp_path):
     assert [(r[3], r[4]) for r in rows if r[2] == "Program_c"] == [("0", "48"), ("1", "73")]
     assert kind.count("Control_c") == sum(m.type == "control_change" for m in mid.tracks[0])
     assert kind.count("Pitch_bend_c") == sum(m.type == "pitchwheel" for m in mid.tracks[0]) > 50
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_each_part_is_her_person_with_the_seeds_that_swapped_them(tmp_path, seed):
+    # Issue 19: with these seeds part 1 became person(0) and the last section never came.
+    ev = tmp_path / "ev.jsonl"
+    args = ["--no-entry-points", "perform", "duet", "--fast", "--seed", str(seed), "--events", str(ev)]
+    assert main([*args, "--midi-file", str(tmp_path / "duet.mid")]) == 0
+    events = [json.loads(line) for line in ev.read_text().splitlines()]
+    assert [e["section"] for e in events if e["event"] == "section"] == SECTIONS
+    entered = [e for e in events if e["event"] == "enter"]
+    assert sorted(e["person"] for e in entered) == [0, 1]
+    piece = load_piece(Path(__file__).resolve().parents[2] / "pieces" / "duet.py")
+    scene = simulated_scene(piece, seed)
+    for e in entered:  # where each person entered is where her part's dancer was
+        truth = scene.truth(e["t"])[:, JOINT_INDEX["SpineBase"], :]
+        nearest = int(np.argmin(np.hypot(truth[:, 0] - e["x"], truth[:, 2] - e["z"])))
+        assert nearest == e["person"]
