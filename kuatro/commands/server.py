@@ -69,6 +69,7 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
         core, listen, views=targets, host=host, hook=plugins.pm.hook,
         max_output_hz=inst.max_output_hz or 1000.0, allowed_networks=inst.allowed_networks, view_bundles=inst.view_bundles,
         view_registration=inst.view_registration, key=installation_key(getattr(args, "key", None)) or inst.key,
+        views_path=f"{cal_path}.views" if cal_path else None,  # views registered with the key, like the ids
     )  # fmt: skip
     return server, sensors
 

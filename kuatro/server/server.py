@@ -21,6 +21,7 @@ import socket
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from kuatro.clock import Clock, RealClock
@@ -31,6 +32,7 @@ from kuatro.server.intake import Datagrams, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
 from kuatro.server.trust import IDLE_S, Gate, host_of, ip_of, is_loopback
 from kuatro.skeleton import JOINTS, body_centre
+from kuatro.support.atomic import write_atomic
 from kuatro.viewhost import ViewHost
 from kuatro.wire.address import Address
 from kuatro.wire.osc import (
@@ -49,7 +51,14 @@ log = logging.getLogger(__name__)
 
 MAX_VIEWS = 64
 HELLO_EVERY_S = 1.0  # a view re-registering gets /newUser for everyone at most this often
-# The network's "no one listens there" (ICMP port/host unreachable): such a view is dropped.
+# The network's "no one listens there" (ICMP port/host unreachable). A view registered without the
+# key is dropped (no reflection towards a third party); a configured one (``--view``,
+# ``view_targets:``) or one registered with the key is retried, the wait doubling from
+# RETRY_FIRST_S to RETRY_MAX_S: a receiver that starts after the server (boot order) gets the stream.
+RETRY_FIRST_S = 0.5
+RETRY_MAX_S = 8.0
+#: A retried view is reachable again once this long has passed after a send with no error back.
+REACHABLE_AFTER_S = 0.25
 UNREACHABLE = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH)
 IP_RECVERR = getattr(socket, "IP_RECVERR", 11)  # Linux; Python does not export the name
 IPV6_RECVERR = getattr(socket, "IPV6_RECVERR", 25)
@@ -77,6 +86,20 @@ class ViewTarget:
     registered_at: float = 0.0  # when it last (re-)registered (server clock)
     hello_due: bool = False  # send /newUser for everyone present with the next frame
     hello_at: float = -1e18
+    registered_by: str = ""  # the sender of its latest /registerView ("host:port")
+    kept: bool = False  # configured, or registered with the key: retried when unreachable, never dropped
+    down_since: float | None = None  # the network reported it unreachable (server clock)
+    backoff_s: float = RETRY_FIRST_S
+    retry_at: float = 0.0  # while down: when to try again
+    tried_at: float | None = None  # a send while down, no error back yet
+
+    def sending(self, now: float) -> bool:
+        """Whether to send to it now: always while reachable; while down, once the wait is over."""
+        if self.down_since is None:
+            return True
+        if self.tried_at is not None and now - self.tried_at >= REACHABLE_AFTER_S:
+            return True
+        return now >= self.retry_at
 
 
 class FusionServer:
@@ -95,6 +118,8 @@ class FusionServer:
     :param view_registration: who may add views with ``/registerView``: ``"any"`` (SPEC.md §2),
         ``"same-host"`` (only the sender's own address, so that a spoofed packet cannot turn
         the server into a reflector towards a third party) or ``"off"``.
+    :param views_path: where the views registered with the key are kept across restarts (beside
+        the calibration, ``FILE.views``, written atomically); they are added again at start.
     :param key: the installation key (SPEC.md §9): registrations must carry it, and other
         messages are accepted only from hosts that registered with it. Listening beyond
         loopback without one, the server warns and takes ``/registerView`` only for the
@@ -116,6 +141,7 @@ class FusionServer:
         view_registration: str = "any",
         key: str | None = None,
         view_bundles: bool = False,
+        views_path: str | Path | None = None,
     ) -> None:
         if view_registration not in VIEW_REGISTRATION:
             raise ConfigError(
@@ -165,6 +191,12 @@ class FusionServer:
         self.address: Address = self.sock.getsockname()[:2]
         for address in views:
             self.add_view(address, source="config")
+        self.views_path = Path(views_path) if views_path is not None else None
+        for address in self._remembered():
+            try:
+                self.add_view(address, source="remembered", keyed=True, numeric=True)
+            except BadInput as e:
+                log.warning("%s: %s (not added)", self.views_path, e)
         self.datagrams = 0  # received, good or bad
         self._last_frame: SceneFrame | None = None
         self._buf = bytearray(65536)  # every datagram is read into this one buffer
@@ -190,11 +222,17 @@ class FusionServer:
 
     # ------------------------------------------------------------------ views
 
-    def add_view(self, address: Address, source: str = "config", *, numeric: bool = False) -> None:
-        """Start sending to ``address``; a view that is there already registers again (and gets
-        ``/newUser`` for everyone present). When ``MAX_VIEWS`` are registered, one that has not
-        re-registered for ``IDLE_S`` makes room. ``numeric``: the host must be an IP address
-        (network registrations: no name lookup may stall the server)."""
+    def add_view(
+        self, address: Address, source: str = "config", *, numeric: bool = False, keyed: bool = False, by: str = ""
+    ) -> None:
+        """Start sending to ``address``, which gets ``/newUser`` for everyone present. A view that
+        is there already registers again: from the sender of its last registration (a patch
+        repeating itself) it gets no repeated ``/newUser``; from a new sender (``by``: a restarted
+        patch opens a new socket) it is greeted again, at most once every ``HELLO_EVERY_S``. When
+        ``MAX_VIEWS`` are registered, one that has not re-registered for ``IDLE_S`` makes room.
+        ``numeric``: the host must be an IP address (network registrations: no name lookup may
+        stall the server). ``keyed``: registered with the installation key: kept across restarts
+        (``views_path``) and retried when unreachable, as a configured view is."""
         now = self.clock.now()
         target = self.views.get(address)
         if target is None:
@@ -210,11 +248,52 @@ class FusionServer:
                     )
                 _, oldest = min(idle)
                 self.remove_view(oldest, f"not re-registered for {IDLE_S:g} s, making room")
-            target = ViewTarget(self._resolve(address, numeric), source=source)
+            target = ViewTarget(self._resolve(address, numeric), source=source, kept=keyed or source == "config")
             log.info("view %s:%d added (%s)", address[0], address[1], source)
             self.views[address] = target
-        target.registered_at = now
-        target.hello_due = True
+            target.hello_due = True
+            if keyed and source != "remembered":
+                self._remember()
+        else:
+            if by != target.registered_by:
+                target.hello_due = True
+            if keyed and not target.kept:
+                target.kept = True
+                self._remember()
+        target.registered_at, target.registered_by = now, by
+
+    def _remembered(self) -> list[Address]:
+        """The views kept in ``views_path`` (one ``HOST:PORT`` a line); a bad line is skipped."""
+        if self.views_path is None:
+            return []
+        try:
+            text = self.views_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return []
+        except (OSError, UnicodeError) as e:
+            log.warning("cannot read the remembered views in %s: %s", self.views_path, e)
+            return []
+        out: list[Address] = []
+        for n, line in enumerate(text.splitlines()[:MAX_VIEWS], 1):
+            host, _, port = line.strip().rpartition(":")
+            if host and port.isdigit() and 0 < int(port) < 65536:
+                out.append((host.strip("[]"), int(port)))
+            elif line.strip():
+                log.warning("%s:%d: not HOST:PORT, skipped: %r", self.views_path, n, line[:64])
+        return out
+
+    def _remember(self) -> None:
+        """Write the views registered with the key to ``views_path`` (atomically)."""
+        if self.views_path is None:
+            return
+        kept = [a for a, t in self.views.items() if t.kept and t.source != "config"]
+        try:
+            write_atomic(self.views_path, "".join(f"{h}:{p}\n" for h, p in kept))
+        except (OSError, ConfigError) as e:
+            log.warning(
+                "cannot keep the registered views in %s (%s): they are forgotten at a restart", self.views_path, e
+            )
+            self.views_path = None
 
     def _resolve(self, address: Address, numeric: bool) -> Address:
         host = address[0]
@@ -228,8 +307,11 @@ class FusionServer:
         return str(resolved[0]), int(resolved[1])
 
     def remove_view(self, address: Address, why: str = "") -> None:
-        if self.views.pop(address, None) is not None:
+        target = self.views.pop(address, None)
+        if target is not None:
             log.info("view %s:%d removed%s", address[0], address[1], f" ({why})" if why else "")
+            if target.kept and target.source != "config":
+                self._remember()
 
     def _on_view_registration(self, reg: ViewRegistration, sender: str) -> None:
         """``/registerView`` or ``/unregisterView`` (SPEC.md §2), which the core's ``receive``
@@ -245,12 +327,16 @@ class FusionServer:
                     "only the sender's own address may register",
                 )
         if reg.register:
-            self.add_view((reg.host, reg.port), source=f"/registerView from {sender}", numeric=True)
+            keyed = self.gate.key is not None  # the gate let it through: it carried the key
+            self.add_view(
+                (reg.host, reg.port), source=f"/registerView from {sender}", numeric=True, keyed=keyed, by=sender
+            )
         else:
             self.remove_view((reg.host, reg.port))
 
     def _network_errors(self) -> None:
-        """Read the socket's error queue: a view the network reports unreachable is dropped."""
+        """Read the socket's error queue: a view the network reports unreachable is dropped, or,
+        when kept (configured, or registered with the key), retried with a growing wait."""
         flag = getattr(socket, "MSG_ERRQUEUE", 0x2000)
         for _ in range(1024):
             try:
@@ -267,8 +353,26 @@ class FusionServer:
                     host_of(f"{where[0]}:0"),
                     where[1],
                 ):
-                    self.remove_view(address, "the network reports it unreachable")
                     self.core.stats.bad["view-unreachable"] += 1
+                    if not target.kept:
+                        self.remove_view(address, "the network reports it unreachable")
+                        continue
+                    now = self.clock.now()
+                    if target.down_since is None:
+                        target.down_since, target.backoff_s = now, RETRY_FIRST_S
+                        log.warning("view %s:%d unreachable; retrying", address[0], address[1])
+                    elif target.tried_at is not None:
+                        target.backoff_s = min(RETRY_MAX_S, target.backoff_s * 2)
+                    target.tried_at = None
+                    target.retry_at = now + target.backoff_s
+
+    def _view_states(self, now: float) -> None:
+        """A retried view whose try brought no error back is reachable again: said once."""
+        for address, target in self.views.items():
+            if target.tried_at is not None and now - target.tried_at >= REACHABLE_AFTER_S:
+                log.info("view %s:%d reachable again", address[0], address[1])
+                target.down_since = target.tried_at = None
+                target.backoff_s = RETRY_FIRST_S
 
     # ------------------------------------------------------------------ input
 
@@ -408,7 +512,15 @@ class FusionServer:
             pack = (lambda ms: pack_bundles(ms, MAX_BUNDLE)) if self.view_bundles else list
             datagrams = pack(messages)
             unreachable = False
+            now = self.clock.now()
+            self._view_states(now)
             for target in list(self.views.values()):
+                if not target.sending(now):
+                    continue
+                if target.down_since is not None and target.tried_at is None:
+                    # A try: it carries /newUser for everyone present, since a receiver that
+                    # has just started (boot order, a restart) knows nobody yet.
+                    target.tried_at, target.hello_due, target.hello_at = now, True, -1e18
                 hello = self._hello(target, frame)
                 for data in pack(hello + messages) if hello else datagrams:
                     for attempt in range(2):
