@@ -13,6 +13,7 @@ live re-calibration and the optional smoothing → ``SceneFrame``.
 
 from __future__ import annotations
 
+import difflib
 import logging
 import math
 from collections import Counter
@@ -47,6 +48,11 @@ FALL_BEHIND_MARGIN_S = 0.02
 FALL_BEHIND_S = 2.0
 # A capture-time offset that changes by more than this at once is the client's clock jumping.
 CLOCK_JUMP_S = 60.0
+# Said out loud for a builder reading the log of an unattended show (issue 18):
+SILENT_S = 1.0  # a client that sent no data this long is logged as silent, once
+REGISTER_GRACE_S = 5.0  # after the first step, calibration entries not registered yet are named
+PEOPLE_LOG_EVERY_S = 1.0  # the people count is logged at most once a second, summarising
+STATES_EVERY_S = 0.1  # how often the clients' states are looked at (not at every step)
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
 _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
@@ -82,6 +88,13 @@ class ClientState:
     behind_min: float = 0.0  # the least delay in that spell
     registered_at: float = float("nan")  # arrival time of the (latest) /registerDevice
     last_data: float = float("nan")  # arrival time of its latest data message
+    previous: str | None = None  # the address it was registered from before the latest takeover
+    previous_data: float = float("nan")  # that address's latest data
+    owner_data: int = 0  # data messages from ``sender`` since it became the client's address
+    owner_last: float = float("nan")  # the latest of them
+    rival: str | None = None  # a second address claiming the id while the first still sends
+    silent: bool = False  # logged as silent; its next data is logged as back
+    gone: bool = False  # logged as gone (silent for IDLE_S)
 
     @property
     def host(self) -> str:
@@ -202,6 +215,10 @@ class FusionCore:
         self.tracks = TrackView(self._table)
         self.stats = Stats()
         self._logged: set[str] = set()
+        self._first_step = math.nan
+        self._named_missing = False  # the calibration's entries that never registered: logged once
+        self._states_at = -math.inf
+        self._people_logged, self._people_at, self._people_changes, self._people_now = 0, -math.inf, 0, 0
         self._previous_by_id: dict[int, np.ndarray] = {}  # each person's last fused skeleton ...
         self._last = LastOutput((), np.zeros((0, N_JOINTS, 3)))  # ... the last step's not yet in it
         self._matrices: dict[str, np.ndarray] = {}
@@ -308,12 +325,48 @@ class FusionCore:
         client = self.clients.get(client_id)
         if client is None:
             raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
-        if client.host != host_of(sender):  # SPEC.md §9: a client id belongs to its address
-            raise BadInput(
-                "wrong-sender", f"data for client {short(client_id)} from {sender}; it registered from {client.sender}"
-            )
+        if sender == client.sender:
+            client.owner_data += 1
+            client.owner_last = arrival_t
+        else:
+            self._other_address(client, sender, arrival_t)
+        if client.silent:
+            client.silent = client.gone = False
+            log.info("client %s sending again after %.1f s", short(client_id), arrival_t - client.last_data)
         client.last_data = arrival_t
         return client
+
+    def _other_address(self, client: ClientState, sender: str, arrival_t: float) -> None:
+        """Data for ``client`` from an address other than the one that registered it (SPEC.md §9:
+        a client id belongs to its address, host and port). The address it was taken over from,
+        still sending, is a second process with the same id: the id goes back to it and the
+        newcomer is refused until the first has been silent for the stale time. Another port of
+        the registered host may go on with the id once its owner is that silent, or when the
+        owner is no stream (one message from its port: liblo's ``oscsend`` sends each message
+        from a new port); anything else is refused: a same-host sender cannot feed data under
+        a streaming client's id."""
+        if sender == client.previous and arrival_t - client.previous_data < self.stale_s:
+            log.warning(
+                "client %s sends from two addresses at once (%s and %s: a second process with the same id?): "
+                "%s refused until %s has been silent for %g s",
+                short(client.client_id),
+                sender,
+                client.sender,
+                client.sender,
+                sender,
+                self.stale_s,
+            )
+            client.rival, client.sender, client.previous = client.sender, sender, None
+            client.owner_last, client.owner_data = arrival_t, 2
+            return
+        if client.host == host_of(sender) and (
+            client.owner_data < 2 or not arrival_t - client.owner_last < self.stale_s
+        ):
+            return  # its owner is no stream, or silent (False while owner_last is NaN)
+        raise BadInput(
+            "wrong-sender",
+            f"data for client {short(client.client_id)} from {sender}; it registered from {client.sender}",
+        )
 
     def _skeleton(self, s: SkeletonIn) -> None:
         """The one write of a skeleton into its track's row."""
@@ -368,14 +421,22 @@ class FusionCore:
         makes room by dropping the registration idle longest (SPEC.md §9)."""
         client = self.clients.get(record.client_id)
         if client is not None:
-            if client.host != host_of(sender):
-                if not (keyed or client.idle(arrival_t)):
+            if sender != client.sender:
+                owner_sends = arrival_t - client.owner_last < self.stale_s
+                if (client.host != host_of(sender) and not (keyed or client.idle(arrival_t))) or (
+                    sender == client.rival and owner_sends
+                ):
                     raise BadInput(
                         "client-id-taken",
                         f"/registerDevice {short(record.client_id)} from {sender}: registered from {client.sender}",
                     )
+                # A restarted client (a new port), or one moved with the key. Should the old
+                # address go on sending, the id goes back to it (``_other_address``).
                 log.info("client %s now registered from %s (was %s)", short(record.client_id), sender, client.sender)
-            client.sender = sender
+                client.previous, client.previous_data = client.sender, client.owner_last
+                client.sender, client.owner_last, client.owner_data = sender, math.nan, 0
+                if client.rival == sender:
+                    client.rival = None
             client.registered_at = arrival_t
             return
         if len(self.clients) >= MAX_CLIENTS:
@@ -387,9 +448,58 @@ class FusionCore:
             oldest = min(idle, key=lambda c: c.last_data if c.last_data == c.last_data else c.registered_at)
             self.forget_client(oldest.client_id, f"idle for {IDLE_S:g} s, making room for {short(record.client_id)}")
         log.info("client %s (%s) registered from %s", short(record.client_id), short(record.sensor_type), sender)
+        named = self._calibrated_ids()
+        if named and record.client_id not in named:
+            close = difflib.get_close_matches(record.client_id, sorted(named), n=1, cutoff=0.5)
+            log.warning(
+                "client %s is not in the calibration (which names %s)%s: its skeletons are used uncalibrated, "
+                "and one dancer may become two people",
+                short(record.client_id),
+                ", ".join(sorted(named)),
+                f"; did you mean {close[0]!r}?" if close else "",
+            )
         self.clients[record.client_id] = ClientState(
             record.client_id, record.sensor_type, sender, registered_at=arrival_t
         )
+
+    def _calibrated_ids(self) -> set[str]:
+        """The client ids the calibration names (its reference among them)."""
+        cal = self.calibration
+        return set(cal.sensors) | ({cal.reference} if cal.reference else set())
+
+    def _log_states(self, now: float, people: int) -> None:
+        """One line per state change an unattended show's log should tell: a client goes
+        silent, goes (dropped when idle: ``forget_client``), comes back (``_client``); the people
+        count, at most once a second; after a few seconds, calibration entries that never registered."""
+        if now - self._states_at >= STATES_EVERY_S:
+            self._states_at = now
+            for client in self.clients.values():
+                if not client.silent and now - client.last_data >= SILENT_S:  # False while NaN
+                    client.silent = True
+                    log.warning("client %s silent for %g s (from %s)", short(client.client_id), SILENT_S, client.sender)
+                elif client.silent and not client.gone and now - client.last_data >= IDLE_S:
+                    client.gone = True
+                    log.warning(
+                        "client %s gone: silent for %g s (its id is free for another address)",
+                        short(client.client_id),
+                        IDLE_S,
+                    )
+            if not self._named_missing and now - self._first_step >= REGISTER_GRACE_S:
+                self._named_missing = True
+                missing = sorted(self._calibrated_ids() - set(self.clients))
+                if missing:
+                    log.warning(
+                        "the calibration names %s, not registered after %g s (is its client running, with that --id?)",
+                        ", ".join(map(repr, missing)),
+                        REGISTER_GRACE_S,
+                    )
+        if people != self._people_now:
+            self._people_now = people
+            self._people_changes += 1
+        if people != self._people_logged and now - self._people_at >= PEOPLE_LOG_EVERY_S:
+            more = f", {self._people_changes} changes since the last line" if self._people_changes > 1 else ""
+            log.info("people: %d (was %d%s)", people, self._people_logged, more)
+            self._people_logged, self._people_at, self._people_changes = people, now, 0
 
     def forget_client(self, client_id: str, why: str) -> None:
         """Drop a client and its bodies."""
@@ -470,6 +580,8 @@ class FusionCore:
         """The fused scene at ``now``: every person seen within the grace period, with the
         users that appeared or were lost since the last step. In order (docs/architecture.md):"""
         self.last_step_t = now
+        if self._first_step != self._first_step:
+            self._first_step = now
         kernel, table, identity, monitor = self.kernel, self._table, self.identity, self.monitor
         if self._matrices_changed:
             self._refresh_matrices()
@@ -530,6 +642,7 @@ class FusionCore:
         new_users = tuple(pid for pid in new if pid in persons)
         new_centres = tuple(tuple(float(v) for v in persons[pid].centre) for pid in new_users)
         self.stats.frames_out += 1
+        self._log_states(now, len(ids))
         # 6. Optionally, the One Euro filter on the output only.
         positions = fused.positions if self.smoother is None else self.smoother(now, ids, fused.positions)
         return SceneFrame(
