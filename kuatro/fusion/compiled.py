@@ -17,6 +17,7 @@ same bits).
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -25,6 +26,8 @@ from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import TRUNK, HandState
+
+log = logging.getLogger(__name__)
 
 try:
     from numba import njit
@@ -748,14 +751,33 @@ def make_kernel(compiled: bool = True) -> StepKernel:
     return CompiledKernel() if compiled and AVAILABLE else NumpyKernel()
 
 
+def cache_is_cold() -> bool:
+    """Whether Numba's on-disk cache (``__pycache__`` beside this module, or ``NUMBA_CACHE_DIR``)
+    lacks a current entry for a kernel: the first start after an install or an upgrade, when
+    building a core compiles for tens of seconds. An index that does not match the source (a
+    changed file) counts as missing, as Numba itself treats it. False when it cannot tell."""
+    if njit is None:
+        return False
+    try:
+        for kernel in (_step_fused, _steady, _sensors_steady, _fuse_table, _layout_source):
+            if not kernel._cache._cache_file._load_index():  # {} when missing or stale
+                return True
+    except Exception:  # Numba's cache internals moved: say nothing rather than fail the start
+        return False
+    return False
+
+
 def warm_up() -> None:
     """Load (or, the first time after an install or a change, compile) the kernels now, once per
     process: when a core is built, not in the first step of a show, where it would stall the
-    output for a fraction of a second (or seconds, when compiling)."""
+    output for a fraction of a second (or seconds, when compiling). A compile is logged before
+    it starts: the server's port is not open yet, and a builder must not see a silent hang."""
     global _warm
     if _warm or njit is None:
         return
     _warm = True
+    if cache_is_cold():
+        log.warning("compiling the fusion kernel (first start after install, about 30 s)")
     kernel = CompiledKernel()
     # every entry point, with the track table's types (kuatro.fusion.tracks)
     table = TrackTable(2)
@@ -773,4 +795,4 @@ def warm_up() -> None:
     kernel.layout_source(rows, rows, 1, 1)
 
 
-__all__ = ["AVAILABLE", "CompiledKernel", "make_kernel", "warm_up"]
+__all__ = ["AVAILABLE", "CompiledKernel", "cache_is_cold", "make_kernel", "warm_up"]
