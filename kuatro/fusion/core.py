@@ -92,6 +92,7 @@ class ClientState:
     previous_data: float = float("nan")  # that address's latest data
     owner_data: int = 0  # data messages from ``sender`` since it became the client's address
     owner_last: float = float("nan")  # the latest of them
+    strays: set[str] = field(default_factory=set)  # other ports of its host that sent one message
     rival: str | None = None  # a second address claiming the id while the first still sends
     silent: bool = False  # logged as silent; its next data is logged as back
     gone: bool = False  # logged as gone (silent for IDLE_S)
@@ -341,10 +342,10 @@ class FusionCore:
         a client id belongs to its address, host and port). The address it was taken over from,
         still sending, is a second process with the same id: the id goes back to it and the
         newcomer is refused until the first has been silent for the stale time. Another port of
-        the registered host may go on with the id once its owner is that silent, or when the
-        owner is no stream (one message from its port: liblo's ``oscsend`` sends each message
-        from a new port); anything else is refused: a same-host sender cannot feed data under
-        a streaming client's id."""
+        the registered host may send one message for the id while the owner streams nothing
+        (liblo's ``oscsend`` sends each message from a new port); anything else is refused: a
+        same-host sender cannot feed data under a client's id (a client that restarted on a
+        new port registers again first)."""
         if sender == client.previous and arrival_t - client.previous_data < self.stale_s:
             log.warning(
                 "client %s sends from two addresses at once (%s and %s: a second process with the same id?): "
@@ -359,10 +360,11 @@ class FusionCore:
             client.rival, client.sender, client.previous = client.sender, sender, None
             client.owner_last, client.owner_data = arrival_t, 2
             return
-        if client.host == host_of(sender) and (
-            client.owner_data < 2 or not arrival_t - client.owner_last < self.stale_s
-        ):
-            return  # its owner is no stream, or silent (False while owner_last is NaN)
+        if client.host == host_of(sender) and client.owner_data < 2 and sender not in client.strays:
+            if len(client.strays) >= 256:  # bounded: a flood of ports must not grow it
+                client.strays.clear()
+            client.strays.add(sender)
+            return
         raise BadInput(
             "wrong-sender",
             f"data for client {short(client.client_id)} from {sender}; it registered from {client.sender}",

@@ -611,11 +611,7 @@ class FusionServer:
                             # synchronised burst took 0.3–0.5 ms after the burst).
                             self._early += self._take_input()
                     continue
-                if (
-                    trigger.has_data
-                    and not (self._early + self._take_input())
-                    and now - trigger.last_step < trigger.idle_s
-                ):
+                if trigger.has_data and not (self._early + self._take_input()) and now < trigger.idle_due():
                     # What came was no sensor's frame after all (refused, bad, a late copy):
                     # junk never makes the server send more (SPEC §9).
                     trigger.first_new = None
@@ -630,10 +626,9 @@ class FusionServer:
     def _due(self, min_gap: float) -> float:
         """When the next step is due: the trigger's time, but data steps at most
         ``max_output_hz``. An idle step never delays the next frame's data."""
-        due = self.trigger.due()
         if self.trigger.has_data:
-            return max(due, self._last_data_step + min_gap)
-        return due
+            return max(self.trigger.due(), self._last_data_step + min_gap)
+        return self.trigger.idle_due()  # while a sensor is active, its frames make the steps
 
     def stop(self) -> None:
         self._stop.set()

@@ -65,6 +65,7 @@ class StepTrigger:
         self.last_step = -math.inf
         self.first_new: float | None = None  # when the first frame since the last step was noticed
         self._all_in = False
+        self._latest = -math.inf  # the latest arrival of a registered client's accepted data
         # client → (latest arrival seen, frame period; NaN: unknown)
         self._frames: dict[str, tuple[float, float]] = {}
 
@@ -77,8 +78,11 @@ class StepTrigger:
         pending = self.pending
         frames = self._frames
         clients = self.core.clients
+        latest = -math.inf
         for cid, client in clients.items():
             t = client.last_arrival
+            if t > latest:  # (the core's own: accepted data only, not what a forger claims)
+                latest = t
             if pending:
                 t = max(t, pending.get(cid, -math.inf)) if t == t else pending.get(cid, t)
             seen = frames.get(cid)
@@ -98,6 +102,7 @@ class StepTrigger:
         if len(frames) > 2 * len(clients) + 16:  # clients that were dropped
             for cid in [c for c in frames if c not in clients]:
                 del frames[cid]
+        self._latest = latest
         if fresh and self.first_new is None:
             self.first_new = now
         self._all_in = fresh and not waiting
@@ -131,6 +136,17 @@ class StepTrigger:
         if self._all_in:
             return self.first_new
         return self.first_new + self.coalesce_s
+
+    def idle_due(self) -> float:
+        """When a step with no sensor's frame is due for a server that follows its sensors
+        (SPEC §9): ``idle_s`` after the last step, but ``active_s`` while a sensor is active. An
+        idle step due about when a sensor's next frame is (a 30 fps sensor, a 30 Hz idle rate)
+        comes first whenever the loop is late (a flood of junk keeping it reading), and the
+        frame's own step right after it (issue 18: 29.5 → 38.3 messages a second)."""
+        idle = self.idle_s
+        if self.last_step - self._latest < self.active_s:
+            idle = max(idle, self.active_s)
+        return self.last_step + idle
 
     @property
     def has_data(self) -> bool:
