@@ -18,6 +18,10 @@ from kuatro.fusion.tracks import TrackKey
 
 MATCH_M = 0.6  # a body farther than this from every person is someone new
 STICKY_M = 0.3  # an existing assignment wins unless another person is this much closer
+# Two persons whose centres are this close, seen by different sensors only (no sensor sees both),
+# are one body: joined (issue 18, the frozen-client split). Looked at every JOIN_EVERY_S.
+JOIN_M = 0.15
+JOIN_EVERY_S = 0.1
 
 
 @dataclass
@@ -78,6 +82,7 @@ class IdentityTracker:
 
             kernel = make_kernel(compiled)
         self.kernel = kernel
+        self._join_at = -np.inf
 
     def update(
         self, now: float, keys: Sequence[TrackKey], centres: np.ndarray, token: Hashable = None, steady: int = -1
@@ -98,7 +103,7 @@ class IdentityTracker:
             if self.version != version:
                 steady = -1  # it was made against the assignment before
         if self._unchanged(now, keys, centres, token, steady):
-            return [], self._drop_lost(now)
+            return [], self._join(now, []) + self._drop_lost(now)
         new: list[int] = []
         by_sensor: dict[Hashable, list[int]] = {}
         for i, key in enumerate(keys):
@@ -161,7 +166,42 @@ class IdentityTracker:
                 person.last_seen = now
                 person.centre = centres[i]  # refined to the fused centre by the caller
         self.version += 1
-        return new, self._drop_lost(now)
+        return new, self._join(now, new) + self._drop_lost(now)
+
+    def _join(self, now: float, new: list[int]) -> list[int]:
+        """Join persons that are one body: centres within ``JOIN_M``, and no sensor seeing both
+        (two dancers in a hug are each seen by the same sensors). A sensor that catches up
+        after a freeze (old frames, replayed) starts a second person away from the first and
+        follows it back onto the body, where its assignment sticks: 1 cm apart for good. The
+        younger person's tracks go to the older (the id the views have known longer); it is
+        returned as lost (unless it is in ``new``, never announced, which loses it)."""
+        if len(self.persons) < 2 or now - self._join_at < JOIN_EVERY_S:
+            return []
+        self._join_at = now
+        persons = [p for p in self.persons.values() if p.tracks]
+        if len(persons) < 2:
+            return []
+        c = np.array([p.centre for p in persons])
+        d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=2)
+        close = np.argwhere(np.triu(d < JOIN_M, 1))
+        lost: list[int] = []
+        for i, j in close.tolist():
+            a, b = sorted((persons[i], persons[j]), key=lambda p: p.id)
+            if a.id not in self.persons or b.id not in self.persons:
+                continue  # joined already in this pass
+            if {k[0] for k in a.tracks} & {k[0] for k in b.tracks}:
+                continue  # a sensor sees both: two bodies
+            for key in b.tracks:
+                self.assignment[key] = a.id
+            a.tracks |= b.tracks
+            a.last_seen = max(a.last_seen, b.last_seen)
+            del self.persons[b.id]
+            if b.id in new:
+                new.remove(b.id)
+            else:
+                lost.append(b.id)
+            self.version += 1
+        return lost
 
     def _sensors_steady(
         self,
