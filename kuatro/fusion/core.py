@@ -333,7 +333,8 @@ class FusionCore:
             self._other_address(client, sender, arrival_t)
         if client.silent:
             client.silent = client.gone = False
-            log.info("client %s sending again after %.1f s", short(client_id), arrival_t - client.last_data)
+            since = client.last_data if client.last_data == client.last_data else client.registered_at
+            log.info("client %s sending again after %.1f s", short(client_id), arrival_t - since)
         client.last_data = arrival_t
         return client
 
@@ -476,10 +477,11 @@ class FusionCore:
         if now - self._states_at >= STATES_EVERY_S:
             self._states_at = now
             for client in self.clients.values():
-                if not client.silent and now - client.last_data >= SILENT_S:  # False while NaN
+                last = client.last_data if client.last_data == client.last_data else client.registered_at
+                if not client.silent and now - last >= SILENT_S:
                     client.silent = True
                     log.warning("client %s silent for %g s (from %s)", short(client.client_id), SILENT_S, client.sender)
-                elif client.silent and not client.gone and now - client.last_data >= IDLE_S:
+                elif client.silent and not client.gone and now - last >= IDLE_S:
                     client.gone = True
                     log.warning(
                         "client %s gone: silent for %g s (its id is free for another address)",

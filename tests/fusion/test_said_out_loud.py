@@ -48,7 +48,7 @@ def test_no_calibration_means_no_warning(caplog):
         register(core, "left", 0.0)
         for k in range(200):
             core.step(k * 0.05)
-    assert lines(caplog) == []
+    assert not any("calibration" in line for line in lines(caplog))
 
 
 def test_calibration_entries_that_never_register_are_named_once_after_the_grace(caplog):

@@ -1,0 +1,258 @@
+"""The installation builder's scenarios (issue 18), with the real commands as processes on
+loopback: ``kuatro server`` with a calibration and a key, two ``kuatro client --sensor
+simulated`` watching one dancer, and a view (a socket here). Each fault is made as a builder
+meets it (kill -9, SIGSTOP/SIGCONT, restarts, a view started after the server, a second client
+with the same id) and the test asserts what the builder expects: output resumes within 3 s,
+ids continue, no ghost (one dancer: one id), one log line per event. No fixed sleeps: every wait
+is for a condition, with a deadline."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import free_udp_port
+from kuatro.sim.sensor import SimulatedSensor
+from kuatro.wire.osc import decode_packet, encode_message
+
+pytestmark = pytest.mark.slow
+
+KEY = "gallery-key"
+SEED = 7
+
+
+class Collector:
+    """A view: every message received, with its arrival (monotonic)."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self.got: list[tuple[float, object]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65536)
+            except (TimeoutError, OSError):
+                continue
+            now = time.monotonic()
+            self.got.extend((now, m) for m in decode_packet(data))
+
+    def joints_since(self, t: float) -> list[tuple[float, int]]:
+        return [(at, m.args[0]) for at, m in list(self.got) if at >= t and m.address == "/jointCoordinates"]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+        self.sock.close()
+
+
+def wait_for(condition, timeout: float, what: str) -> float:
+    """Poll ``condition`` until true; returns when (monotonic). Fails with ``what`` at the deadline."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"not within {timeout:g} s: {what}"
+        time.sleep(0.05)
+    return time.monotonic()
+
+
+class Show:
+    """One installation on loopback: its files, its processes, its view."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.port = free_udp_port()
+        self.view_port = free_udp_port()
+        self.calibration = tmp / "room.yaml"
+        SimulatedSensor("sensors=2,index=0,dancers=1", seed=SEED).scene.true_calibration("sim0").save(self.calibration)
+        self.start = time.time() + 2.0  # the scene's time 0, the same for every client (and restart)
+        self.log = tmp / "server.log"
+        self.server_proc: subprocess.Popen | None = None
+        self.clients: dict[str, subprocess.Popen] = {}
+        self.view: Collector | None = None
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+    def server(self, *extra: str) -> None:
+        mark = self.log.read_text().count("listening on") if self.log.exists() else 0
+        with open(self.log, "a") as err:
+            self.server_proc = subprocess.Popen(
+                [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{self.port}"]
+                + ["--calibration", str(self.calibration), "--key", KEY, "--view", f"127.0.0.1:{self.view_port}"]
+                + list(extra),
+                stderr=err,
+                env=self.env,
+            )
+        wait_for(lambda: self.text().count("listening on") > mark, 120, "the server listens")
+
+    def client(self, index: int, name: str | None = None, client_id: str | None = None) -> None:
+        argv = [sys.executable, "-m", "kuatro", "client", "--server", f"127.0.0.1:{self.port}", "--key", KEY]
+        argv += ["--sensor", f"simulated:sensors=2,index={index},dancers=1,start={self.start}", "--seed", str(SEED)]
+        if client_id is not None:
+            argv += ["--id", client_id]
+        self.clients[name or f"sim{index}"] = subprocess.Popen(
+            argv, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=self.env
+        )
+
+    def open_view(self) -> Collector:
+        self.view = Collector(self.view_port)
+        return self.view
+
+    def text(self) -> str:
+        return self.log.read_text() if self.log.exists() else ""
+
+    def count(self, line: str) -> int:
+        return self.text().count(line)
+
+    def streaming(self, since: float) -> float:
+        """When the view got a skeleton after ``since`` (waits up to 3 s: the builder's limit)."""
+        assert self.view is not None
+        return wait_for(lambda: self.view.joints_since(since), 3.0, "output resumes")
+
+    def people(self, seconds: float = 1.0) -> set[int]:
+        """The ids the view heard in the last ``seconds``."""
+        assert self.view is not None
+        return {pid for _, pid in self.view.joints_since(time.monotonic() - seconds)}
+
+    def one_dancer(self, within: float = 3.0) -> None:
+        wait_for(lambda: len(self.people()) == 1, within, f"one id for the one dancer (heard {self.people()})")
+
+    def kill_server(self, sig: int = signal.SIGKILL) -> None:
+        assert self.server_proc is not None
+        self.server_proc.send_signal(sig)
+        self.server_proc.wait(10)
+
+    def close(self) -> None:
+        for proc in [*self.clients.values(), self.server_proc]:
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+                proc.wait(10)
+        if self.view is not None:
+            self.view.close()
+
+
+@pytest.fixture
+def show(tmp_path: Path):
+    s = Show(tmp_path)
+    yield s
+    s.close()
+
+
+def running(show: Show) -> None:
+    """Server, both clients, the view: the dancer is seen as one person."""
+    show.open_view()
+    show.server()
+    show.client(0)
+    show.client(1)
+    for cid in ("sim0", "sim1"):
+        wait_for(lambda cid=cid: f"client '{cid}' ('simulated') registered" in show.text(), 30, f"{cid} registers")
+    wait_for(lambda: show.view.joints_since(0), 30, "the first skeletons reach the view")
+    show.one_dancer(10)
+    settled = time.monotonic()
+    wait_for(lambda: time.monotonic() - settled > 1.0, 2, "a second of the show")
+
+
+def test_server_restart_output_resumes_ids_continue(show: Show):
+    running(show)
+    before = max(show.people(2.0))
+    show.kill_server()
+    killed = time.monotonic()
+    show.server()
+    listening = time.monotonic()
+    resumed = show.streaming(killed)
+    show.one_dancer()
+    after = min(show.people())
+    assert before < after <= before + 17  # ids continue: no repeat, no jump of 4096
+    assert resumed - listening < 3.0  # the clients re-register by themselves within 2 s
+    for cid in ("sim0", "sim1"):  # each run, once
+        wait_for(
+            lambda cid=cid: show.count(f"client '{cid}' ('simulated') registered") == 2, 3, f"{cid} registers again"
+        )
+
+
+def test_client_kill_and_restart_no_ghost(show: Show):
+    running(show)
+    pid = next(iter(show.people()))
+    show.clients["sim1"].kill()
+    show.clients["sim1"].wait(10)
+    wait_for(lambda: show.count("client 'sim1' silent for 1 s") == 1, 5, "silence logged")
+    show.client(1)
+    wait_for(lambda: show.count("client 'sim1' now registered from") == 1, 20, "the restart logged")
+    show.one_dancer()
+    assert show.people() == {pid}  # the other sensor kept seeing the dancer: the same id
+    assert show.count("client 'sim1' silent for 1 s") == 1
+    assert show.count("client 'sim1' sending again") <= 1
+
+
+def test_a_second_client_with_the_same_id_is_refused_and_makes_no_ghost(show: Show):
+    running(show)
+    show.client(0, name="copy", client_id="sim1")  # a copy-pasted launch line: sim0's view, sim1's id
+    wait_for(lambda: "sends from two addresses at once" in show.text(), 20, "the duplicate logged")
+    t = time.monotonic()
+    wait_for(lambda: time.monotonic() - t > 2.0, 3, "two seconds of both")
+    assert len(show.people(2.0)) == 1  # no ghost
+    assert show.count("sends from two addresses at once") == 1
+
+
+def test_both_clients_frozen_and_resumed_make_one_person(show: Show):
+    running(show)
+    for proc in show.clients.values():
+        proc.send_signal(signal.SIGSTOP)
+    wait_for(lambda: show.count("silent for 1 s") == 2, 5, "both silences logged")
+    t = time.monotonic()
+    wait_for(lambda: time.monotonic() - t > 2.0, 3, "frozen a while")
+    for proc in show.clients.values():
+        proc.send_signal(signal.SIGCONT)
+    resumed = time.monotonic()
+    show.streaming(resumed)
+    show.one_dancer()
+    t = time.monotonic()
+    wait_for(lambda: time.monotonic() - t > 3.0, 4, "three seconds after")
+    assert len(show.people(2.0)) == 1  # and it stays one
+    assert show.count("sending again after") == 2
+
+
+def test_a_view_started_after_the_server_gets_the_stream(show: Show):
+    show.server()
+    show.client(0)
+    show.client(1)
+    wait_for(lambda: "unreachable; retrying" in show.text(), 30, "the unreachable view logged")
+    view = show.open_view()  # boot order: the receiver comes up last
+    opened = time.monotonic()
+    got = wait_for(lambda: view.joints_since(opened), 9.0, "the view gets the stream")
+    assert got - opened < 9.0  # at most the longest wait between tries (8 s)
+    wait_for(lambda: "reachable again" in show.text(), 3, "the change logged")
+    assert any(m.address == "/newUser" for _, m in view.got)  # it learns who is there
+    assert show.count(f"view 127.0.0.1:{show.view_port} unreachable; retrying") == 1
+    assert show.count(f"view 127.0.0.1:{show.view_port} reachable again") == 1
+
+
+def test_a_view_registered_with_the_key_is_remembered_across_a_server_restart(show: Show):
+    running(show)
+    other = Collector(free_udp_port())
+    try:
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sender.sendto(
+            encode_message("/registerView", ["127.0.0.1", other.sock.getsockname()[1], KEY]), ("127.0.0.1", show.port)
+        )
+        sender.close()
+        wait_for(lambda: other.joints_since(0), 3, "the registered view hears the stream")
+        show.kill_server(signal.SIGTERM)
+        stopped = time.monotonic()
+        show.server()
+        wait_for(lambda: other.joints_since(stopped), 30, "the remembered view hears the restarted server")
+        assert any(at >= stopped and m.address == "/newUser" for at, m in list(other.got))
+    finally:
+        other.close()
