@@ -17,11 +17,25 @@ Figures: the server's RSS (from /proc) over time and its growth after the warm-u
 client the frames sent and the frames the server accepted (lost = sent − accepted); per view
 the frames per second it received (median and lowest one-second window), against the sensors'
 30 fps measured in the same run; the hostile datagrams sent and the bad input counted.
+
+With restarts (issue 18: weeks unattended), the commands a builder runs, as processes:
+
+    python bench/soak.py --minutes 10 --restart-every 120
+
+``kuatro server`` (calibration, key, ``--view``), two ``kuatro client --sensor simulated`` on one
+dancer, and a view (a socket in this process). Every ``--restart-every`` seconds one of them is
+restarted in turn — the server (kill -9), one client (kill -9), the view (closed, reopened a
+second later) — and the figures are, per restart, the seconds of output the view lost (from the
+fault, or the view's reopening, to its next skeleton, less one normal frame gap), whether the
+dancer's id was kept (client, view) or continued (server: a new id just past the old one), the
+ghost seconds (one-second windows in which the view heard two ids that each had most of its
+frames: one dancer is one id), and the server's RSS slope per run of the server.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import multiprocessing as mp
 import os
 import socket
@@ -195,12 +209,198 @@ def view(port_q: mp.Queue, stop: mp.Event, out: mp.Queue) -> None:
 # ----------------------------------------------------------------------------------- run
 
 
+class _View:
+    """A view in this process: the arrival (monotonic) and user id of every skeleton."""
+
+    def __init__(self, port: int) -> None:
+        import threading
+
+        from kuatro.wire.osc import decode_packet
+
+        self.port, self.got, self._decode = port, [], decode_packet
+        self._stop = threading.Event()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65536)
+            except (TimeoutError, OSError):
+                continue
+            now = time.monotonic()
+            for m in self._decode(data):
+                if m.address == "/jointCoordinates":
+                    self.got.append((now, int(m.args[0])))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+        self.sock.close()
+
+
+def restart_soak(minutes: float, every: float) -> None:
+    """The restart soak (module doc): the real commands as processes, a fault every ``every`` s."""
+    import subprocess
+    import tempfile
+
+    from kuatro.sim.sensor import SimulatedSensor
+
+    def free_port() -> int:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    tmp = Path(tempfile.mkdtemp(prefix="kuatro-soak-"))
+    calibration = tmp / "room.yaml"
+    SimulatedSensor("sensors=2,index=0,dancers=1", seed=7).scene.true_calibration("sim0").save(calibration)
+    port, view_port = free_port(), free_port()
+    log_path = tmp / "server.log"
+    start_at = time.time() + 3.0
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    procs: dict[str, subprocess.Popen] = {}
+
+    def server() -> None:
+        mark = log_path.read_text().count("listening on") if log_path.exists() else 0
+        with open(log_path, "a") as err:
+            procs["server"] = subprocess.Popen(
+                [sys.executable, "-m", "kuatro", "server", "--listen", f"127.0.0.1:{port}", "--key", KEY]
+                + ["--calibration", str(calibration), "--view", f"127.0.0.1:{view_port}"],
+                stderr=err,
+                env=env,
+            )
+        while log_path.read_text().count("listening on") <= mark:
+            time.sleep(0.05)
+
+    def client(i: int) -> None:
+        procs[f"sim{i}"] = subprocess.Popen(
+            [sys.executable, "-m", "kuatro", "client", "--server", f"127.0.0.1:{port}", "--key", KEY, "--seed", "7"]
+            + ["--sensor", f"simulated:sensors=2,index={i},dancers=1,start={start_at}"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+
+    def kill(name: str) -> None:
+        procs[name].kill()
+        procs[name].wait(10)
+
+    def next_skeleton(view: _View, since: float, limit: float = 30.0) -> float:
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            after = [t for t, _ in view.got if t > since]
+            if after:
+                return after[0]
+            time.sleep(0.02)
+        return math.inf
+
+    views = [_View(view_port)]
+    rss: list[list[tuple[float, float]]] = [[]]
+    events: list[dict] = []
+    print(f"restart soak: {minutes:g} min, a restart every {every:g} s (server, a client, the view in turn); "
+          f"files in {tmp}", flush=True)  # fmt: skip
+    try:
+        server()
+        client(0)
+        client(1)
+        t0 = time.monotonic()
+        next_skeleton(views[-1], 0.0, 60.0)
+        end = t0 + minutes * 60
+        k = 0
+        while time.monotonic() < end:
+            due = t0 + (k + 1) * every
+            while time.monotonic() < min(due, end):
+                rss[-1].append((time.monotonic(), rss_mb(procs["server"].pid)))
+                time.sleep(1.0)
+            if time.monotonic() >= end:
+                break
+            what = ("server", "client", "view")[k % 3]
+            view = views[-1]
+            ids_before = {i for t, i in view.got if t > time.monotonic() - 1.0}
+            fault = time.monotonic()
+            if what == "server":
+                kill("server")
+                server()
+                rss.append([])
+            elif what == "client":
+                kill("sim1")
+                client(1)
+            else:
+                view.close()
+                time.sleep(1.0)
+                views.append(_View(view_port))
+                fault = time.monotonic()  # the view's own reopening: from here it waits for the server's retry
+            first = next_skeleton(views[-1], fault)
+            time.sleep(3.0)
+            ids_after = {i for t, i in views[-1].got if t > time.monotonic() - 1.0}
+            events.append(
+                {"what": what, "lost_s": max(0.0, first - fault - 1 / FPS), "before": ids_before, "after": ids_after}
+            )
+            e = events[-1]
+            print(f"  restart {k + 1} ({what}): output lost {e['lost_s']:.2f} s; ids {sorted(ids_before)} -> "
+                  f"{sorted(ids_after)}", flush=True)  # fmt: skip
+            k += 1
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+        for view in views:
+            if not view._stop.is_set():
+                view.close()
+    # Ghost seconds: windows in which two ids each had at least a third of a second's frames.
+    got = sorted(x for view in views for x in view.got)
+    ghosts = 0
+    if got:
+        first_t, last_t = got[0][0], got[-1][0]
+        counts: dict[int, Counter] = {}
+        for t, pid in got:
+            counts.setdefault(int(t - first_t), Counter())[pid] += 1
+        ghosts = sum(1 for c in counts.values() if sum(n >= FPS / 3 for n in c.values()) >= 2)
+        print(f"\nview heard {len(got)} skeletons over {last_t - first_t:.0f} s")
+    for what in ("server", "client", "view"):
+        lost = [e["lost_s"] for e in events if e["what"] == what]
+        if lost:
+            print(
+                f"{what} restarts: {len(lost)}; output lost per restart: mean {np.mean(lost):.2f} s, max {max(lost):.2f} s"
+            )
+    kept = [e["before"] == e["after"] and len(e["after"]) == 1 for e in events if e["what"] != "server"]
+    cont = [
+        len(e["after"]) == 1 and len(e["before"]) == 1 and 0 < min(e["after"]) - max(e["before"]) <= 17
+        for e in events
+        if e["what"] == "server"
+    ]
+    print(f"ids kept across client/view restarts: {sum(kept)} of {len(kept)}; "
+          f"continued (+1..+17) across server restarts: {sum(cont)} of {len(cont)}")  # fmt: skip
+    print(f"ghost seconds (two ids, one dancer): {ghosts}")
+    for i, run in enumerate(rss):
+        if len(run) > 10:
+            t, m = np.array(run).T
+            print(f"server run {i + 1}: RSS {m[0]:.1f} -> {m[-1]:.1f} MB, slope {np.polyfit(t, m, 1)[0] * 60:+.2f} MB/min "
+                  f"over {t[-1] - t[0]:.0f} s")  # fmt: skip
+    log = log_path.read_text()
+    for line in ("unreachable; retrying", "reachable again", "silent for 1 s", "now registered from", "people:"):
+        print(f"server log lines with {line!r}: {log.count(line)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--hostile-rate", type=float, default=2000.0, help="hostile datagrams per second")
     parser.add_argument("--views", type=int, default=2)
+    parser.add_argument(
+        "--restart-every",
+        type=float,
+        metavar="SECONDS",
+        help="the restart soak: the commands as processes (module doc)",
+    )
     args = parser.parse_args()
+    if args.restart_every:
+        restart_soak(args.minutes, args.restart_every)
+        return
     seconds = args.minutes * 60
     # The baseline: the same load without the hostile sender, first, in the same run (a shared
     # machine's own slowness is in both phases; the ratio is the hostile sender's effect).
@@ -236,7 +436,10 @@ def main() -> None:
 
     try:
         while sensors.is_alive() or enemy.is_alive():
-            server.serve(duration_s=min(5.0, max(0.1, baseline_s - (time.monotonic() - start))) if at_boundary is None else 5.0, on_frame=count)
+            server.serve(
+                duration_s=min(5.0, max(0.1, baseline_s - (time.monotonic() - start))) if at_boundary is None else 5.0,
+                on_frame=count,
+            )
             t = time.monotonic() - start
             if at_boundary is None and t >= baseline_s:
                 at_boundary = {cid: c.frames for cid, c in server.core.clients.items()}
@@ -266,23 +469,31 @@ def main() -> None:
     times = [t for t, _ in samples if t >= min(60.0, seconds / 5)]
     slope = float(np.polyfit(times, warm, 1)[0]) * 60 if len(warm) > 2 else float("nan")
     print(f"\nran {elapsed:.0f} s; server steps {steps} ({steps / elapsed:.1f}/s)")
-    print(f"memory: RSS after warm-up {warm[0]:.1f} MB, max {max(warm):.1f} MB, end {warm[-1]:.1f} MB; "
-          f"growth {warm[-1] - warm[0]:+.1f} MB ({slope:+.2f} MB/min by least squares)")
+    print(
+        f"memory: RSS after warm-up {warm[0]:.1f} MB, max {max(warm):.1f} MB, end {warm[-1]:.1f} MB; "
+        f"growth {warm[-1] - warm[0]:+.1f} MB ({slope:+.2f} MB/min by least squares)"
+    )
     total_sent = sum(sent.values())
     accepted_total = sum(accepted.get(c, 0) for c in sent)
     print(f"real frames: sent {total_sent} bundles ({total_sent * USERS} skeletons); accepted {accepted_total} skeletons; "
           f"lost {total_sent * USERS - accepted_total} ({(1 - accepted_total / max(1, total_sent * USERS)) * 100:.3f} %)")  # fmt: skip
-    print(f"  of the skeletons not accepted, dropped as late (older than the body's newest): {stats.late}; "
-          f"datagrams (real or hostile) the kernel dropped for a full receive buffer: {drops}")
+    print(
+        f"  of the skeletons not accepted, dropped as late (older than the body's newest): {stats.late}; "
+        f"datagrams (real or hostile) the kernel dropped for a full receive buffer: {drops}"
+    )
     assert at_boundary is not None
     expected_base = SENSORS * USERS * int(boundary_t * FPS)  # the sender keeps a fixed 30 fps schedule
     base_acc = sum(at_boundary.values())
     hostile_acc = accepted_total - base_acc
     expected_hostile = total_sent * USERS - expected_base
-    print(f"  baseline phase ({boundary_t:.0f} s, no hostile sender): accepted {base_acc} of about {expected_base} skeletons "
-          f"({base_acc / max(1, expected_base) * 100:.2f} %); server steps {boundary_steps / boundary_t:.1f}/s")
-    print(f"  hostile phase ({elapsed - boundary_t:.0f} s): accepted {hostile_acc} of about {expected_hostile} "
-          f"({hostile_acc / max(1, expected_hostile) * 100:.2f} %); server steps {(steps - boundary_steps) / (elapsed - boundary_t):.1f}/s")
+    print(
+        f"  baseline phase ({boundary_t:.0f} s, no hostile sender): accepted {base_acc} of about {expected_base} skeletons "
+        f"({base_acc / max(1, expected_base) * 100:.2f} %); server steps {boundary_steps / boundary_t:.1f}/s"
+    )
+    print(
+        f"  hostile phase ({elapsed - boundary_t:.0f} s): accepted {hostile_acc} of about {expected_hostile} "
+        f"({hostile_acc / max(1, expected_hostile) * 100:.2f} %); server steps {(steps - boundary_steps) / (elapsed - boundary_t):.1f}/s"
+    )
     for cid in sorted(sent):
         print(f"  {cid}: sent {sent[cid]} frames, accepted {accepted.get(cid, 0) / USERS:.0f}")
     sensor_rate = total_sent / SENSORS / seconds
@@ -297,8 +508,12 @@ def main() -> None:
                   f"{np.median(base) / sensor_rate:.2f} and {np.median(rest) / sensor_rate:.2f}")  # fmt: skip
         else:
             print(f"view {i + 1}: too few windows ({len(fps)})")
-    print(f"hostile datagrams sent: {sum(hostile_sent.values())} ({', '.join(f'{k} {v}' for k, v in sorted(hostile_sent.items()))})")
-    print(f"bad input counted: {sum(stats.bad.values())} ({', '.join(f'{k} {v}' for k, v in sorted(stats.bad.items()))})")
+    print(
+        f"hostile datagrams sent: {sum(hostile_sent.values())} ({', '.join(f'{k} {v}' for k, v in sorted(hostile_sent.items()))})"
+    )
+    print(
+        f"bad input counted: {sum(stats.bad.values())} ({', '.join(f'{k} {v}' for k, v in sorted(stats.bad.items()))})"
+    )
     print(f"clients registered at the end: {sorted(accepted)}")
 
 
