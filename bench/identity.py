@@ -60,14 +60,19 @@ def main() -> None:
     given = right + wrong
     precision = right / given if given else float("nan")
     print(f"re-entry over {returns} absences of 2–9 s and {strangers} strangers entering where she left:")
-    print(f"  recall {right}/{returns} = {right / returns:.0%}, precision {right}/{given} = {precision:.0%} "
-          f"({wrong} strangers given someone's id)")  # fmt: skip
+    print(
+        f"  recall {right}/{returns} = {right / returns:.0%}, precision {right}/{given} = {precision:.0%} "
+        f"({wrong} strangers given someone's id)"
+    )
     total = Switches()
     for seed in range(args.crossings):
         scene = crossing(seed)
         total.count(scene, _frames(scene, CROSSING_S))
-    print(f"6 dancers crossing, 4 sensors, outliers on, {args.crossings} runs of {CROSSING_S:g} s ({total.frames} frames): "
-          f"{total.switches} identity switches, {total.duplicates} duplicate-person frames")  # fmt: skip
+    print(
+        f"6 dancers crossing, 4 sensors, outliers on, {args.crossings} runs of {CROSSING_S:g} s ({total.frames} "
+        "frames): "
+        f"{total.switches} identity switches, {total.duplicates} duplicate-person frames"
+    )
     print(f"({time.perf_counter() - wall:.0f} s)")
 
 

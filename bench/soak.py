@@ -135,8 +135,19 @@ def _spoofer():
 
 def _forged(raw: socket.socket, source: str, port: int, payload: bytes) -> None:
     udp = struct.pack("!HHHH", 40000, port, 8 + len(payload), 0) + payload
-    ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, 20 + len(udp), 0, 0, 64, socket.IPPROTO_UDP, 0,
-                     socket.inet_aton(source), socket.inet_aton("127.0.0.1"))  # fmt: skip
+    ip = struct.pack(
+        "!BBHHHBBH4s4s",
+        0x45,
+        0,
+        20 + len(udp),
+        0,
+        0,
+        64,
+        socket.IPPROTO_UDP,
+        0,
+        socket.inet_aton(source),
+        socket.inet_aton("127.0.0.1"),
+    )
     raw.sendto(ip + udp, ("127.0.0.1", 0))
 
 
@@ -151,7 +162,11 @@ def hostile(port: int, delay: float, seconds: float, rate: float, out: mp.Queue)
     rng = np.random.default_rng(11)
     body = standing_at(0.0, 2.0)
     ones = np.ones(25)
-    joint = lambda cid, u: encode_message(*(lambda a: (a[0], list(a[1])))(client_joint_message(cid, u, body, ones)))  # noqa: E731
+
+    def joint(cid: str, u: int) -> bytes:
+        address, args = client_joint_message(cid, u, body, ones)
+        return encode_message(address, list(args))
+
     kinds = [
         ("junk", lambda n: rng.bytes(int(rng.integers(1, 600)))),
         ("register-no-key", lambda n: encode_message("/registerDevice", [f"fake{n % 5000}", "kinect2"])),
@@ -300,8 +315,11 @@ def restart_soak(minutes: float, every: float) -> None:
     views = [_View(view_port)]
     rss: list[list[tuple[float, float]]] = [[]]
     events: list[dict] = []
-    print(f"restart soak: {minutes:g} min, a restart every {every:g} s (server, a client, the view in turn); "
-          f"files in {tmp}", flush=True)  # fmt: skip
+    print(
+        f"restart soak: {minutes:g} min, a restart every {every:g} s (server, a client, the view in turn); "
+        f"files in {tmp}",
+        flush=True,
+    )
     try:
         server()
         client(0)
@@ -340,8 +358,11 @@ def restart_soak(minutes: float, every: float) -> None:
                 {"what": what, "lost_s": max(0.0, first - fault - 1 / FPS), "before": ids_before, "after": ids_after}
             )
             e = events[-1]
-            print(f"  restart {k + 1} ({what}): output lost {e['lost_s']:.2f} s; ids {sorted(ids_before)} -> "
-                  f"{sorted(ids_after)}", flush=True)  # fmt: skip
+            print(
+                f"  restart {k + 1} ({what}): output lost {e['lost_s']:.2f} s; ids {sorted(ids_before)} -> "
+                f"{sorted(ids_after)}",
+                flush=True,
+            )
             k += 1
     finally:
         for proc in procs.values():
@@ -365,7 +386,8 @@ def restart_soak(minutes: float, every: float) -> None:
         lost = [e["lost_s"] for e in events if e["what"] == what]
         if lost:
             print(
-                f"{what} restarts: {len(lost)}; output lost per restart: mean {np.mean(lost):.2f} s, max {max(lost):.2f} s"
+                f"{what} restarts: {len(lost)}; output lost per restart: mean {np.mean(lost):.2f} s, max "
+                f"{max(lost):.2f} s"
             )
     kept = [e["before"] == e["after"] and len(e["after"]) == 1 for e in events if e["what"] != "server"]
     cont = [
@@ -373,14 +395,19 @@ def restart_soak(minutes: float, every: float) -> None:
         for e in events
         if e["what"] == "server"
     ]
-    print(f"ids kept across client/view restarts: {sum(kept)} of {len(kept)}; "
-          f"continued (+1..+17) across server restarts: {sum(cont)} of {len(cont)}")  # fmt: skip
+    print(
+        f"ids kept across client/view restarts: {sum(kept)} of {len(kept)}; "
+        f"continued (+1..+17) across server restarts: {sum(cont)} of {len(cont)}"
+    )
     print(f"ghost seconds (two ids, one dancer): {ghosts}")
     for i, run in enumerate(rss):
         if len(run) > 10:
             t, m = np.array(run).T
-            print(f"server run {i + 1}: RSS {m[0]:.1f} -> {m[-1]:.1f} MB, slope {np.polyfit(t, m, 1)[0] * 60:+.2f} MB/min "
-                  f"over {t[-1] - t[0]:.0f} s")  # fmt: skip
+            print(
+                f"server run {i + 1}: RSS {m[0]:.1f} -> {m[-1]:.1f} MB, slope {np.polyfit(t, m, 1)[0] * 60:+.2f} "
+                "MB/min "
+                f"over {t[-1] - t[0]:.0f} s"
+            )
     log = log_path.read_text()
     for line in ("unreachable; retrying", "reachable again", "silent for 1 s", "now registered from", "people:"):
         print(f"server log lines with {line!r}: {log.count(line)}")
@@ -421,8 +448,12 @@ def main() -> None:
     sensors = ctx.Process(target=real_sensors, args=(port, seconds, results))
     enemy_out: mp.Queue = ctx.Queue()
     enemy = ctx.Process(target=hostile, args=(port, baseline_s, seconds - baseline_s, args.hostile_rate, enemy_out))
-    print(f"soak: {args.minutes:g} min, {SENSORS} sensors x {USERS} users x {FPS:g} fps, hostile {args.hostile_rate:g} datagrams/s, "
-          f"{args.views} views, server pid {os.getpid()}", flush=True)  # fmt: skip
+    print(
+        f"soak: {args.minutes:g} min, {SENSORS} sensors x {USERS} users x {FPS:g} fps, hostile {args.hostile_rate:g} "
+        "datagrams/s, "
+        f"{args.views} views, server pid {os.getpid()}",
+        flush=True,
+    )
     sensors.start()
     enemy.start()
     samples: list[tuple[float, float]] = []
@@ -446,8 +477,11 @@ def main() -> None:
                 boundary_t, boundary_steps = t, steps
             samples.append((t, rss_mb()))
             if len(samples) % 12 == 0:
-                print(f"  t={t:6.0f} s  RSS {samples[-1][1]:6.1f} MB  people {len(server.core.identity.persons)}  "
-                      f"bad {sum(server.core.stats.bad.values())}", flush=True)  # fmt: skip
+                print(
+                    f"  t={t:6.0f} s  RSS {samples[-1][1]:6.1f} MB  people {len(server.core.identity.persons)}  "
+                    f"bad {sum(server.core.stats.bad.values())}",
+                    flush=True,
+                )
         server.serve(duration_s=1.0, on_frame=count)  # what is still in flight
     finally:
         sent = results.get(timeout=30)
@@ -475,8 +509,11 @@ def main() -> None:
     )
     total_sent = sum(sent.values())
     accepted_total = sum(accepted.get(c, 0) for c in sent)
-    print(f"real frames: sent {total_sent} bundles ({total_sent * USERS} skeletons); accepted {accepted_total} skeletons; "
-          f"lost {total_sent * USERS - accepted_total} ({(1 - accepted_total / max(1, total_sent * USERS)) * 100:.3f} %)")  # fmt: skip
+    print(
+        f"real frames: sent {total_sent} bundles ({total_sent * USERS} skeletons); accepted {accepted_total} "
+        "skeletons; "
+        f"lost {total_sent * USERS - accepted_total} ({(1 - accepted_total / max(1, total_sent * USERS)) * 100:.3f} %)"
+    )
     print(
         f"  of the skeletons not accepted, dropped as late (older than the body's newest): {stats.late}; "
         f"datagrams (real or hostile) the kernel dropped for a full receive buffer: {drops}"
@@ -487,12 +524,14 @@ def main() -> None:
     hostile_acc = accepted_total - base_acc
     expected_hostile = total_sent * USERS - expected_base
     print(
-        f"  baseline phase ({boundary_t:.0f} s, no hostile sender): accepted {base_acc} of about {expected_base} skeletons "
+        f"  baseline phase ({boundary_t:.0f} s, no hostile sender): accepted {base_acc} of about {expected_base} "
+        "skeletons "
         f"({base_acc / max(1, expected_base) * 100:.2f} %); server steps {boundary_steps / boundary_t:.1f}/s"
     )
     print(
         f"  hostile phase ({elapsed - boundary_t:.0f} s): accepted {hostile_acc} of about {expected_hostile} "
-        f"({hostile_acc / max(1, expected_hostile) * 100:.2f} %); server steps {(steps - boundary_steps) / (elapsed - boundary_t):.1f}/s"
+        f"({hostile_acc / max(1, expected_hostile) * 100:.2f} %); server steps "
+        f"{(steps - boundary_steps) / (elapsed - boundary_t):.1f}/s"
     )
     for cid in sorted(sent):
         print(f"  {cid}: sent {sent[cid]} frames, accepted {accepted.get(cid, 0) / USERS:.0f}")
@@ -502,14 +541,17 @@ def main() -> None:
         fps = np.array(windows, dtype=float) / USERS
         base, rest = fps[3 : b - 1], fps[b + 2 : int(seconds) - 2]  # not the edges of the phases
         if len(base) and len(rest):
-            print(f"view {i + 1}: frames/s baseline median {np.median(base):.1f} (lowest 1-s window {base.min():.1f}); "
-                  f"hostile median {np.median(rest):.1f} (lowest {rest.min():.1f}); "
-                  f"hostile/baseline {np.median(rest) / np.median(base):.2f}; median/sensor rate ({sensor_rate:.1f}/s) "
-                  f"{np.median(base) / sensor_rate:.2f} and {np.median(rest) / sensor_rate:.2f}")  # fmt: skip
+            print(
+                f"view {i + 1}: frames/s baseline median {np.median(base):.1f} (lowest 1-s window {base.min():.1f}); "
+                f"hostile median {np.median(rest):.1f} (lowest {rest.min():.1f}); "
+                f"hostile/baseline {np.median(rest) / np.median(base):.2f}; median/sensor rate ({sensor_rate:.1f}/s) "
+                f"{np.median(base) / sensor_rate:.2f} and {np.median(rest) / sensor_rate:.2f}"
+            )
         else:
             print(f"view {i + 1}: too few windows ({len(fps)})")
     print(
-        f"hostile datagrams sent: {sum(hostile_sent.values())} ({', '.join(f'{k} {v}' for k, v in sorted(hostile_sent.items()))})"
+        f"hostile datagrams sent: {sum(hostile_sent.values())} "
+        f"({', '.join(f'{k} {v}' for k, v in sorted(hostile_sent.items()))})"
     )
     print(
         f"bad input counted: {sum(stats.bad.values())} ({', '.join(f'{k} {v}' for k, v in sorted(stats.bad.items()))})"

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from kuatro.piece.api import *  # noqa: F403
 from kuatro.pieces._sarabande import BEATS_PER_BAR, BPM, MELODIC, PHRASES, PROGRAM
-from kuatro.sim.choreography import Choreography, keep_still, kick, raise_hand, squat, turn_head, walk_to  # fmt: skip
+from kuatro.sim.choreography import Choreography, keep_still, kick, raise_hand, squat, turn_head, walk_to
 
 # ------------------------------------------------------------------------------ the stage
 
@@ -39,20 +39,32 @@ WANDER = [(1.2, -0.6), (0.9, 1.1), (-1.3, 0.9)]  # IV: where chance finds her, o
 # wide, the refractory times long, so that dancing between the gestures stays silent.
 
 left_hand_rises = all_of(
-    above("HandLeft", "Head", by=0.08, hysteresis=0.25), not_(above("HandRight", "Head")),
-    hold_s=0.2, refractory_s=2.0, name="left-hand-rises",
-)  # fmt: skip
+    above("HandLeft", "Head", by=0.08, hysteresis=0.25),
+    not_(above("HandRight", "Head")),
+    hold_s=0.2,
+    refractory_s=2.0,
+    name="left-hand-rises",
+)
 
 # The Kinect sees the head as one point: a turn shows as the Head leaving the Neck's vertical
 # along the shoulders (either way). Turning back through the middle must not count again.
 head_turns = offset(
-    "Head", "Neck", along=("ShoulderRight", "ShoulderLeft"), beyond=0.05, either_way=True,
-    hysteresis=0.03, hold_s=0.25, refractory_s=3.0, name="head-turns",
-)  # fmt: skip
+    "Head",
+    "Neck",
+    along=("ShoulderRight", "ShoulderLeft"),
+    beyond=0.05,
+    either_way=True,
+    hysteresis=0.03,
+    hold_s=0.25,
+    refractory_s=3.0,
+    name="head-turns",
+)
 
 right_foot_kicks = above("FootRight", 0.35, hysteresis=0.2, hold_s=0.1, refractory_s=1.5, name="right-foot-kicks")
 
-arms_open = all_of(above("HandLeft", "Head", by=0.05), above("HandRight", "Head", by=0.05), hold_s=1.0, name="both-arms-raised")
+arms_open = all_of(
+    above("HandLeft", "Head", by=0.05), above("HandRight", "Head", by=0.05), hold_s=1.0, name="both-arms-raised"
+)
 
 crosses_threshold = inside("SpineBase", Cylinder(THRESHOLD, 0.45), name="walks-to-the-threshold")
 returns_to_centre = inside("SpineBase", Cylinder(CENTRE, 0.35), hold_s=0.5, name="returns-to-the-centre")
@@ -61,7 +73,15 @@ stillness = still(for_s=4.0, name="stillness")
 
 # Between the cues the cello breathes with the dancer: its expression (CC 11) swells with how
 # much her whole body moves, and falls back as she stills.
-expression = control(cc=11, source=quantity_of_motion(), range=(0.03, 0.6), curve="logarithmic", smooth_s=0.6, rate_hz=10, name="expression")
+expression = control(
+    cc=11,
+    source=quantity_of_motion(),
+    range=(0.03, 0.6),
+    curve="logarithmic",
+    smooth_s=0.6,
+    rate_hz=10,
+    name="expression",
+)
 
 # ------------------------------------------------------------------------------ phrases
 # I: the Sarabande as written. II: its melodic fragments. III: the fragments transformed.
@@ -88,9 +108,13 @@ phrases = {
     "answer-inverted": S["answer"].invert("A3").retrograde(),
     "mirror": one_of({"chromatic-reversed": 2, "answer-inverted": 1}),
     # IV. Chance
-    "chance-melody": markov([S[name] for name in MELODIC], notes=12, start_pitch=62, low=54, high=74, name="chance-melody"),
+    "chance-melody": markov(
+        [S[name] for name in MELODIC], notes=12, start_pitch=62, low=54, high=74, name="chance-melody"
+    ),
     "chance-low": markov([S[name] for name in MELODIC], notes=6, start_pitch=55, low=53, high=65, name="chance-low"),
-    "chance-fragment": humanized(one_of(["descent", "turn", "chromatic-reversed", "answer-inverted"]), timing_beats=0.05),
+    "chance-fragment": humanized(
+        one_of(["descent", "turn", "chromatic-reversed", "answer-inverted"]), timing_beats=0.05
+    ),
     # V. Return
     "opening-slow": S["opening-chords"].augment(2),
     "d-major": S["d-major-chords"],
@@ -157,26 +181,47 @@ piece = Piece(
         [
             walk_to(CENTRE, at=0.0, speed=0.8, face_deg=180),  # wherever she stands, she comes to the centre
             # I. Threshold
-            raise_hand("left", at=3.0, hold=1.5), turn_head(at=8.0, yaw_deg=60), kick("right", at=12.5),
-            raise_hand("left", at=16.0, hold=1.5), turn_head(at=21.0, yaw_deg=-60), kick("right", at=25.5),
+            raise_hand("left", at=3.0, hold=1.5),
+            turn_head(at=8.0, yaw_deg=60),
+            kick("right", at=12.5),
+            raise_hand("left", at=16.0, hold=1.5),
+            turn_head(at=21.0, yaw_deg=-60),
+            kick("right", at=25.5),
             raise_hand("both", at=29.0, hold=2.5),
             # II. Memory
-            raise_hand("left", at=36.0, hold=1.5), kick("right", at=40.5), turn_head(at=44.0, yaw_deg=60),
-            raise_hand("left", at=48.5, hold=1.5), turn_head(at=53.0, yaw_deg=-60), kick("right", at=57.0),
+            raise_hand("left", at=36.0, hold=1.5),
+            kick("right", at=40.5),
+            turn_head(at=44.0, yaw_deg=60),
+            raise_hand("left", at=48.5, hold=1.5),
+            turn_head(at=53.0, yaw_deg=-60),
+            kick("right", at=57.0),
             walk_to(THRESHOLD, at=59.0, speed=0.7),
             # III. Mirror
-            raise_hand("left", at=68.5, hold=1.5), turn_head(at=73.0, yaw_deg=-60), kick("right", at=77.0),
-            raise_hand("left", at=81.0, hold=1.5), kick("right", at=85.5), turn_head(at=89.0, yaw_deg=60),
+            raise_hand("left", at=68.5, hold=1.5),
+            turn_head(at=73.0, yaw_deg=-60),
+            kick("right", at=77.0),
+            raise_hand("left", at=81.0, hold=1.5),
+            kick("right", at=85.5),
+            turn_head(at=89.0, yaw_deg=60),
             squat(at=93.0, depth_m=0.35, hold=2.0),
             # IV. Chance: she roams, and each chance phrase sounds where she is
-            walk_to(WANDER[0], at=97.0, speed=1.0), raise_hand("left", at=101.0, hold=1.5),
-            walk_to(WANDER[1], at=103.0, speed=1.0), kick("right", at=106.8), turn_head(at=108.5, yaw_deg=60),
-            walk_to(WANDER[2], at=111.0, speed=1.0), raise_hand("left", at=115.0, hold=1.5),
-            turn_head(at=118.5, yaw_deg=-60), kick("right", at=121.5),
+            walk_to(WANDER[0], at=97.0, speed=1.0),
+            raise_hand("left", at=101.0, hold=1.5),
+            walk_to(WANDER[1], at=103.0, speed=1.0),
+            kick("right", at=106.8),
+            turn_head(at=108.5, yaw_deg=60),
+            walk_to(WANDER[2], at=111.0, speed=1.0),
+            raise_hand("left", at=115.0, hold=1.5),
+            turn_head(at=118.5, yaw_deg=-60),
+            kick("right", at=121.5),
             walk_to(CENTRE, at=123.5, speed=0.7, face_deg=180),
             # V. Return
-            raise_hand("left", at=133.0, hold=2.0), turn_head(at=137.5, yaw_deg=-60), kick("right", at=141.5),
-            raise_hand("left", at=144.5, hold=2.0), turn_head(at=149.0, yaw_deg=60), kick("right", at=153.0),
+            raise_hand("left", at=133.0, hold=2.0),
+            turn_head(at=137.5, yaw_deg=-60),
+            kick("right", at=141.5),
+            raise_hand("left", at=144.5, hold=2.0),
+            turn_head(at=149.0, yaw_deg=60),
+            kick("right", at=153.0),
             keep_still(at=155.0, duration=8.0),
         ],
         energy=0.35,

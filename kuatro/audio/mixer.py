@@ -455,8 +455,6 @@ class JackSpeakers:
             self.client = None
 
 
-
-
 def wait_until(predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.01) -> bool:
     """Poll ``predicate`` with sleeps in between (never a busy loop beside jackd)."""
     deadline = time.monotonic() + timeout_s

@@ -43,7 +43,8 @@ def format_report(report: CalibrationReport) -> list[str]:
         if "rigid_rms_m" in s.extra and s.extra.get("model") != "rigid":
             lines.append(
                 f"{'':<{width}}  rigid fit: residual {s.extra['rigid_rms_m'] * 100:.2f} cm; over joints tracked in both"
-                f" views {s.extra['rigid_rms_tracked_m'] * 100:.2f} cm RMS, {s.extra['rigid_median_tracked_m'] * 100:.2f} cm median"
+                f" views {s.extra['rigid_rms_tracked_m'] * 100:.2f} cm RMS, "
+                f"{s.extra['rigid_median_tracked_m'] * 100:.2f} cm median"
             )
     return lines
 
@@ -59,7 +60,8 @@ def compare_lines(report: CalibrationReport, plugins: Plugins, seed: int) -> lis
             r = make_result(res.matrix, name, edge.pairs)
             lines.append(
                 f"compare {edge.source} → {edge.target}  {name:<10}  residual {r.rms_m * 100:.2f} cm"
-                f"  tracked RMS {r.extra['rms_tracked_m'] * 100:.2f} cm  median {r.extra['median_tracked_m'] * 100:.2f} cm"
+                f"  tracked RMS {r.extra['rms_tracked_m'] * 100:.2f} cm  median "
+                f"{r.extra['median_tracked_m'] * 100:.2f} cm"
                 f"  fitness {r.fitness:.6f}  time {dt:.3f} s"
             )
     return lines
@@ -79,16 +81,19 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
         require_module("matplotlib", "--plot", "plot")
     from kuatro.calibration.session import calibrate_takes
 
-    cal, report = calibrate_takes(args.takes, method, reference=args.reference, seed=args.seed,
-                                  refine=args.refine, stage=not args.no_stage)  # fmt: skip
+    cal, report = calibrate_takes(
+        args.takes, method, reference=args.reference, seed=args.seed, refine=args.refine, stage=not args.no_stage
+    )
     for line in format_report(report):
         print(line)
     if args.compare:
         for line in compare_lines(report, plugins, args.seed):
             print(line)
     cal.save(args.out)
-    print(f"wrote {args.out} ({len(cal.sensors)} sensors{', with stage' if cal.stage is not None else ''}) "
-          f"in {report.total_s:.2f} s")  # fmt: skip
+    print(
+        f"wrote {args.out} ({len(cal.sensors)} sensors{', with stage' if cal.stage is not None else ''}) "
+        f"in {report.total_s:.2f} s"
+    )
     if args.plot:
         from kuatro.calibration.plot import plot_report
 
@@ -111,11 +116,17 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--out", required=True, type=Path, metavar="FILE", help="calibration file to write (YAML)")
     p.add_argument("--reference", metavar="ID", help="the sensor whose space is the common frame")
     p.add_argument("--plot", type=Path, metavar="PNG", help="draw the fitness per frame (and GA convergence)")
-    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="a method option, e.g. model=rigid (repeatable)")  # fmt: skip
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a method option, e.g. model=rigid (repeatable)",
+    )
     p.add_argument("--compare", action="store_true", help="also fit every other method on the same pairs")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed for the randomised methods")
-    p.add_argument("--refine", action="store_true",
-                   help="adjust all transforms jointly over every overlapping pair (closes loops)")  # fmt: skip
+    p.add_argument(
+        "--refine", action="store_true", help="adjust all transforms jointly over every overlapping pair (closes loops)"
+    )
     p.add_argument("--no-stage", action="store_true", help="do not estimate the floor-aligned stage frame")
     p.set_defaults(handler=run)

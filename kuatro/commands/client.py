@@ -37,7 +37,9 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
 def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser("client", help="run one sensor and send its skeletons to a server")
     p.add_argument("--sensor", required=True, metavar="SPEC", help="simulated, replay:PATH, kinect2, or NAME:ARGUMENT")
-    p.add_argument("--server", default="127.0.0.1:7000", metavar="HOST:PORT", help="the server (default 127.0.0.1:7000)")
+    p.add_argument(
+        "--server", default="127.0.0.1:7000", metavar="HOST:PORT", help="the server (default 127.0.0.1:7000)"
+    )
     p.add_argument("--key", metavar="SECRET", help="the installation key, when the server has one (docs/spec.md §9)")
     p.add_argument("--id", metavar="CLIENT_ID", help="client id (default: the sensor's name)")
     p.add_argument("--seed", type=seed_arg, default=0, help="random seed for simulated sensors")

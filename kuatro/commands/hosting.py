@@ -37,8 +37,12 @@ def parse_view_option(text: str, plugins: Plugins) -> tuple[type[View], str | No
         known = ", ".join(sorted(plugins.views)) or "none"
         close = difflib.get_close_matches(name, sorted(plugins.views), n=1)
         if close:
-            raise ConfigError(f"--view {text!r}: no view named {name!r} (did you mean {close[0]!r}?); installed: {known}") from None
-        raise ConfigError(f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT") from None
+            raise ConfigError(
+                f"--view {text!r}: no view named {name!r} (did you mean {close[0]!r}?); installed: {known}"
+            ) from None
+        raise ConfigError(
+            f"--view {text!r}: expected NAME[:ARGUMENT] with an installed view ({known}) or HOST:PORT"
+        ) from None
     return destination(text, "--view")
 
 
@@ -108,10 +112,11 @@ def monitor_views(args: Any, plugins: Plugins, inst: Any = None) -> list[View]:
 
 def add_monitor_option(parser: Any) -> None:
     parser.add_argument(
-        "--monitor", metavar="[HOST:]PORT",
+        "--monitor",
+        metavar="[HOST:]PORT",
         help="serve the monitor page (docs/spec.md §8) at http://HOST:PORT/ (host 127.0.0.1 unless given; "
-             "beyond loopback it needs the installation's key)",
-    )  # fmt: skip
+        "beyond loopback it needs the installation's key)",
+    )
 
 
 def build_core(
@@ -140,12 +145,17 @@ def build_core(
     def recalibrated(change: Any) -> None:
         log.warning(
             "sensor %s moved: re-calibrated, residual %.1f cm → %.1f cm; saved %s",
-            change.client_id, change.before_rms_m * 100, change.after_rms_m * 100, calibration_path,
-        )  # fmt: skip
+            change.client_id,
+            change.before_rms_m * 100,
+            change.after_rms_m * 100,
+            calibration_path,
+        )
         plugins.pm.hook.calibration_changed(
-            client_id=change.client_id, before_rms_m=change.before_rms_m, after_rms_m=change.after_rms_m,
+            client_id=change.client_id,
+            before_rms_m=change.before_rms_m,
+            after_rms_m=change.after_rms_m,
             path=calibration_path,
-        )  # fmt: skip
+        )
 
     # A performer who steps out for a moment comes back as herself (issue 19): the installation
     # file's reenter_s, 10 s unless it says otherwise.

@@ -105,7 +105,9 @@ def build_sensors(
     if args.listen:
         return [], calibration or CalibrationSet(), f"network clients on {args.listen}"
     if piece.choreography is None:
-        raise PieceError(f"{piece.path}: the piece has no choreography for the simulated dancer; give --sensor or --listen")
+        raise PieceError(
+            f"{piece.path}: the piece has no choreography for the simulated dancer; give --sensor or --listen"
+        )
     from kuatro.sim.sensor import scene_sensors  # the simulator loads only when it is used
 
     scene = simulated_scene(piece, args.seed)
@@ -311,15 +313,22 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         # part k is person(k) however the dancers enter (docs/pieces.md, "Choreography").
         core.identity.cast(len(piece.choreographies))
     network = (
-        FusionServer(core, host_port(args.listen, "--listen", listen=True), clock=clock, hook=plugins.pm.hook,
-                     key=installation_key(getattr(args, "key", None)) or (inst.key if inst is not None else None))
-        if args.listen else None
-    )  # fmt: skip
+        FusionServer(
+            core,
+            host_port(args.listen, "--listen", listen=True),
+            clock=clock,
+            hook=plugins.pm.hook,
+            key=installation_key(getattr(args, "key", None)) or (inst.key if inst is not None else None),
+        )
+        if args.listen
+        else None
+    )
     speakers = None
     if args.speakers and not live_speakers(args):
         if not args.audio:
             raise ConfigError(
-                "--speakers: one channel per speaker of --audio OUT.wav (with --fast), or live: --sound jack --speakers LAYOUT"
+                "--speakers: one channel per speaker of --audio OUT.wav (with --fast), or live: --sound jack "
+                "--speakers LAYOUT"
             )
         from kuatro.spatial import load_layout
         from kuatro.spatial.render import SoundRecorder
@@ -344,10 +353,16 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         watcher = _Watcher(Path(piece.path or args.piece)) if args.watch else None
         keys = key_source() if live is not False and sys.stderr.isatty() else None
         performance = Performance(
-            piece, seed=args.seed, views=views, listeners=listeners, strict=args.debug, reload=watcher,
+            piece,
+            seed=args.seed,
+            views=views,
+            listeners=listeners,
+            strict=args.debug,
+            reload=watcher,
             show=Show(core=core, server=network, clock=clock, calibration_path=args.calibration, hook=plugins.pm.hook),
-            from_section=getattr(args, "from_section", None), keys=keys,
-        )  # fmt: skip
+            from_section=getattr(args, "from_section", None),
+            keys=keys,
+        )
         if not args.sensor and not args.listen:
             performance.tracker.cast(len(piece.choreographies))  # as the identity casts them (above)
         mapper = next((v for v in views if isinstance(v, MappingView)), None)
@@ -359,9 +374,12 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         if timeline is not None:
             performance.subscribe(timeline)
         log.info(
-            "performing %s (%s) — %s%s", piece.title, piece.path, source,
+            "performing %s (%s) — %s%s",
+            piece.title,
+            piece.path,
+            source,
             f"; virtual clock, seed {args.seed}" if args.fast else "",
-        )  # fmt: skip
+        )
         pipeline = Pipeline(core, sensors, clock, frame_hz=FRAME_HZ, network=network)
         previous = signal.getsignal(signal.SIGTERM)
         if _in_main_thread():
@@ -385,8 +403,15 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             if network is not None:
                 network.close()
         if args.midi_file and not Path(args.midi_file).is_file():
-            raise KuatroError(f"--midi-file {args.midi_file}: the MIDI file was not written (the error is logged above)")
-        log.info("%s: %.1f s of performance in %.1f s of wall time", piece.title, performance.status.t, time.perf_counter() - wall)
+            raise KuatroError(
+                f"--midi-file {args.midi_file}: the MIDI file was not written (the error is logged above)"
+            )
+        log.info(
+            "%s: %.1f s of performance in %.1f s of wall time",
+            piece.title,
+            performance.status.t,
+            time.perf_counter() - wall,
+        )
         # What played, in words, and where the music went: always said, whatever the log level,
         # after the display has ended; the MIDI file's place is the last line.
         print(performance.summary)
@@ -408,7 +433,13 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             pan = next((v.pan for v in views if v.name == "spatial" and getattr(v, "layout", None) == speakers), None)
             rendered = render_speakers(released(recorder.events), speakers, args.audio, pan=pan)
             shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(rendered.channels, rendered.shares()))
-            log.info("audio rendered to %s: %d channels, one per speaker of %s (energy: %s)", args.audio, len(speakers), args.speakers, shares)
+            log.info(
+                "audio rendered to %s: %d channels, one per speaker of %s (energy: %s)",
+                args.audio,
+                len(speakers),
+                args.speakers,
+                shares,
+            )
         elif args.audio:
             from kuatro.music.render import render_wav
 
@@ -525,30 +556,121 @@ def _seconds(text: str) -> float:
 def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser("perform", help="perform a piece (a name from `kuatro pieces`, or a script)")
     p.add_argument("piece", metavar="PIECE", help="a piece name (see `kuatro pieces`) or the path of a piece script")
-    p.add_argument("--sensor", action="append", default=[], metavar="SPEC", help="a sensor (simulated, replay:TAKE, kinect2, NAME:ARG); repeatable. Default: simulated sensors watching the piece's choreography")
-    p.add_argument("--calibration", metavar="FILE", help="calibration file (docs/spec.md §4), or 'none' for camera space; default: the simulated scene's true calibration (required with --sensor unless the sensor carries its own)")
-    p.add_argument("--duration", type=_seconds, metavar="SECONDS", help="stop after this much performance time (default: when the piece ends)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the simulation and of every chance operation (default 0)")
-    p.add_argument("--fast", action="store_true", help="virtual clock: as fast as the machine allows, deterministic for a seed")
+    p.add_argument(
+        "--sensor",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="a sensor (simulated, replay:TAKE, kinect2, NAME:ARG); repeatable. Default: simulated sensors watching "
+        "the piece's choreography",
+    )
+    p.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help="calibration file (docs/spec.md §4), or 'none' for camera space; default: the simulated scene's true "
+        "calibration (required with --sensor unless the sensor carries its own)",
+    )
+    p.add_argument(
+        "--duration",
+        type=_seconds,
+        metavar="SECONDS",
+        help="stop after this much performance time (default: when the piece ends)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="seed of the simulation and of every chance operation (default 0)",
+    )
+    p.add_argument(
+        "--fast", action="store_true", help="virtual clock: as fast as the machine allows, deterministic for a seed"
+    )
     p.add_argument("--midi-port", metavar="NAME", help="send MIDI to this port (or create a virtual one)")
     p.add_argument("--midi-file", metavar="PATH", help="write the performance as a Standard MIDI File")
-    p.add_argument("--view", action="append", default=[], metavar="NAME[:ARGUMENT]", help="a view plugin (see `kuatro plugins`), e.g. osc:127.0.0.1:9000; repeatable")
-    p.add_argument("--osc-view", action="append", default=[], metavar="HOST:PORT", help="send the fused scene as OSC to HOST:PORT (short for --view osc:HOST:PORT); repeatable")
-    p.add_argument("--config", metavar="FILE", help="installation file (YAML): its views:, calibration, listen and grace_s")
+    p.add_argument(
+        "--view",
+        action="append",
+        default=[],
+        metavar="NAME[:ARGUMENT]",
+        help="a view plugin (see `kuatro plugins`), e.g. osc:127.0.0.1:9000; repeatable",
+    )
+    p.add_argument(
+        "--osc-view",
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        help="send the fused scene as OSC to HOST:PORT (short for --view osc:HOST:PORT); repeatable",
+    )
+    p.add_argument(
+        "--config", metavar="FILE", help="installation file (YAML): its views:, calibration, listen and grace_s"
+    )
     add_monitor_option(p)
     p.add_argument("--events", metavar="PATH", help="write the events (sections, triggers, notes) as JSON Lines")
-    p.add_argument("--listen", metavar="HOST:PORT", help="accept real sensor clients (kuatro client, other programs) over the network here; without --sensor they replace the simulated dancer")
-    p.add_argument("--key", metavar="SECRET", help="with --listen: the installation key that registrations must carry (docs/spec.md §9)")
-    p.add_argument("--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards")
-    p.add_argument("--speakers", metavar="LAYOUT", help="one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where its gesture happened: of --audio's WAV, or live with --sound jack (JACK ports kuatro:out_1..N)")
-    p.add_argument("--sound", default="auto", type=_sound_mode, metavar="auto|off|DRIVER", help="play the piece as it happens through FluidSynth: auto (default: where FluidSynth and a soundfont are found and no --midi-port is named), off, or an audio driver: jack, pulseaudio, alsa, coreaudio, dsound (docs/spec.md §11)")
-    p.add_argument("--soundfont", metavar="PATH.sf2", help="the live sound's General MIDI soundfont (default: $KUATRO_SOUNDFONT, then the system's, e.g. Debian's fluid-soundfont-gm)")
-    p.add_argument("--connect", action="store_true", help="with --sound jack: join Kuatro's JACK outputs to the system's playback ports, in order")
-    p.add_argument("--timeline", metavar="PATH.png", help="afterwards, draw the performance against its plan: the parts' moves, the planned and the actual section times, the triggers and the mappings' values (needs matplotlib: the plot extra)")
-    p.add_argument("--watch", action="store_true", help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running version")
-    p.add_argument("--from-section", metavar="NAME", help="begin at this section: its name, its number (2) or its numeral (II); the simulated dancers begin where the plan puts it")
-    p.add_argument("--strict", action="store_true", help="exit with status 1 when a view failed during the show (it is disabled and the show goes on either way)")
+    p.add_argument(
+        "--listen",
+        metavar="HOST:PORT",
+        help="accept real sensor clients (kuatro client, other programs) over the network here; without --sensor they "
+        "replace the simulated dancer",
+    )
+    p.add_argument(
+        "--key",
+        metavar="SECRET",
+        help="with --listen: the installation key that registrations must carry (docs/spec.md §9)",
+    )
+    p.add_argument(
+        "--audio", metavar="PATH.wav", help="render the performance to a WAV file with FluidSynth afterwards"
+    )
+    p.add_argument(
+        "--speakers",
+        metavar="LAYOUT",
+        help="one channel per speaker of LAYOUT (stereo, quad, ring8 or a speakers .yaml), each note panned to where "
+        "its gesture happened: of --audio's WAV, or live with --sound jack (JACK ports kuatro:out_1..N)",
+    )
+    p.add_argument(
+        "--sound",
+        default="auto",
+        type=_sound_mode,
+        metavar="auto|off|DRIVER",
+        help="play the piece as it happens through FluidSynth: auto (default: where FluidSynth and a soundfont are "
+        "found and no --midi-port is named), off, or an audio driver: jack, pulseaudio, alsa, coreaudio, dsound "
+        "(docs/spec.md §11)",
+    )
+    p.add_argument(
+        "--soundfont",
+        metavar="PATH.sf2",
+        help="the live sound's General MIDI soundfont (default: $KUATRO_SOUNDFONT, then the system's, e.g. Debian's "
+        "fluid-soundfont-gm)",
+    )
+    p.add_argument(
+        "--connect",
+        action="store_true",
+        help="with --sound jack: join Kuatro's JACK outputs to the system's playback ports, in order",
+    )
+    p.add_argument(
+        "--timeline",
+        metavar="PATH.png",
+        help="afterwards, draw the performance against its plan: the parts' moves, the planned and the actual section "
+        "times, the triggers and the mappings' values (needs matplotlib: the plot extra)",
+    )
+    p.add_argument(
+        "--watch",
+        action="store_true",
+        help="reload the piece script when it changes: the playing section takes the edited phrases, patterns, "
+        "mappings and cue actions at once (its gestures keep their state); a broken edit keeps the running "
+        "version",
+    )
+    p.add_argument(
+        "--from-section",
+        metavar="NAME",
+        help="begin at this section: its name, its number (2) or its numeral (II); the simulated dancers begin where "
+        "the plan puts it",
+    )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 1 when a view failed during the show (it is disabled and the show goes on either way)",
+    )
     p.set_defaults(handler=run_perform)
     q = subparsers.add_parser("pieces", help="list the pieces that `kuatro perform` can find")
     q.set_defaults(handler=run_pieces)
-

@@ -44,19 +44,30 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     # Ids that never repeat across restarts: kept beside the calibration file when there is one,
     # else they start at 0 (kuatro.server.trust.IdBlocks says why).
     ids = IdBlocks(f"{cal_path}.ids" if cal_path else None)
-    max_bodies = {cls.sensor_type or name: getattr(cls, "max_bodies", DEFAULT_MAX_BODIES) for name, cls in plugins.sensors.items()}
+    max_bodies = {
+        cls.sensor_type or name: getattr(cls, "max_bodies", DEFAULT_MAX_BODIES) for name, cls in plugins.sensors.items()
+    }
     recalibrate = args.recalibrate or inst.recalibrate
     core = build_core(
-        calibration, plugins, calibration_path=cal_path, recalibrate=recalibrate, grace_s=grace_s,
-        smoothing=inst.smoothing, first_id=ids.first(), reserve_ids=ids.reserve, max_bodies=max_bodies,
+        calibration,
+        plugins,
+        calibration_path=cal_path,
+        recalibrate=recalibrate,
+        grace_s=grace_s,
+        smoothing=inst.smoothing,
+        first_id=ids.first(),
+        reserve_ids=ids.reserve,
+        max_bodies=max_bodies,
         **({} if inst.reenter_s is None else {"reenter_s": inst.reenter_s}),
-    )  # fmt: skip
+    )
     named, addresses = views_from_options(args.view, plugins)
     views = [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)]
     mapper = with_mappings(inst, views, plugins)
     host = ViewHost(
-        views, strict=args.debug, show=Show(calibration_path=str(cal_path) if cal_path else None, hook=plugins.pm.hook),
-    )  # fmt: skip
+        views,
+        strict=args.debug,
+        show=Show(calibration_path=str(cal_path) if cal_path else None, hook=plugins.pm.hook),
+    )
     if mapper is not None:
         mapper.emit = host.play
     sensors = []
@@ -68,11 +79,18 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
         sensors.append(spec.build(cls, client_id=spec.options.pop("client_id", None) or f"{spec.name}{i}"))
     targets = [destination(v, "view_targets") for v in inst.view_targets] + addresses
     server = FusionServer(
-        core, listen, views=targets, host=host, hook=plugins.pm.hook,
-        max_output_hz=inst.max_output_hz or 1000.0, allowed_networks=inst.allowed_networks, view_bundles=inst.view_bundles,
-        view_registration=inst.view_registration, key=installation_key(getattr(args, "key", None)) or inst.key,
+        core,
+        listen,
+        views=targets,
+        host=host,
+        hook=plugins.pm.hook,
+        max_output_hz=inst.max_output_hz or 1000.0,
+        allowed_networks=inst.allowed_networks,
+        view_bundles=inst.view_bundles,
+        view_registration=inst.view_registration,
+        key=installation_key(getattr(args, "key", None)) or inst.key,
         views_path=f"{cal_path}.views" if cal_path else None,  # views registered with the key, like the ids
-    )  # fmt: skip
+    )
     return server, sensors
 
 
@@ -89,7 +107,12 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
     host, port = server.address
     named = [_describe_view(v) for v in server.host.views if v.name != "mappings"] if server.host is not None else []
     targets = [f"{h}:{p}" for h, p in server.views]
-    log.info("listening on %s:%d; views: %s", host, port, ", ".join(named + targets) or "none yet (views can register: /registerView)")
+    log.info(
+        "listening on %s:%d; views: %s",
+        host,
+        port,
+        ", ".join(named + targets) or "none yet (views can register: /registerView)",
+    )
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -119,18 +142,35 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
 @hookimpl
 def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser("server", help="run the fusion server")
-    p.add_argument("--listen", metavar="HOST:PORT", help="where clients and views reach the server (default 127.0.0.1:7000)")
+    p.add_argument(
+        "--listen", metavar="HOST:PORT", help="where clients and views reach the server (default 127.0.0.1:7000)"
+    )
     p.add_argument("--calibration", metavar="FILE", help="calibration file (docs/spec.md §4); identity when none")
-    p.add_argument("--view", metavar="NAME[:ARGUMENT]", action="append", default=[], help="a view plugin (see `kuatro plugins`), e.g. osc:HOST:PORT,preset=wekinator, or HOST:PORT for the OSC stream of docs/spec.md §2; repeatable")
+    p.add_argument(
+        "--view",
+        metavar="NAME[:ARGUMENT]",
+        action="append",
+        default=[],
+        help="a view plugin (see `kuatro plugins`), e.g. osc:HOST:PORT,preset=wekinator, or HOST:PORT for the OSC "
+        "stream of docs/spec.md §2; repeatable",
+    )
     p.add_argument("--config", metavar="FILE", help="installation file (YAML)")
-    p.add_argument("--key", metavar="SECRET", help="installation key that registrations must carry (docs/spec.md §9); overrides key: in --config")
-    p.add_argument("--grace", type=positive_arg, metavar="SECONDS", help="keep ids through this much loss of tracking (default 1)")
+    p.add_argument(
+        "--key",
+        metavar="SECRET",
+        help="installation key that registrations must carry (docs/spec.md §9); overrides key: in --config",
+    )
+    p.add_argument(
+        "--grace", type=positive_arg, metavar="SECONDS", help="keep ids through this much loss of tracking (default 1)"
+    )
     p.add_argument("--duration", type=positive_arg, metavar="SECONDS", help="stop after this long")
     add_monitor_option(p)
     p.add_argument(
-        "--recalibrate", choices=RECALIBRATE_MODES, default=None,
+        "--recalibrate",
+        choices=RECALIBRATE_MODES,
+        default=None,
         help="a sensor that was bumped: off, propose a refit to accept on the monitor (the default), or "
-             "on (refit, save, keep the previous file beside it); overrides recalibrate: in --config",
-    )  # fmt: skip
+        "on (refit, save, keep the previous file beside it); overrides recalibrate: in --config",
+    )
     p.add_argument("--no-recalibrate", dest="recalibrate", action="store_const", const="off", help="--recalibrate off")
     p.set_defaults(handler=run)

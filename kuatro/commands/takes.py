@@ -3,8 +3,9 @@
 ``record`` listens where a server would, checks every message like the server does (bad input
 is counted, logged once per kind with its sender, and dropped) and writes the Client→Server
 messages to a take, stamped with their capture time; with ``--sensor`` it records in-process
-sensors instead, their frames made into the messages ``kuatro client`` would send. ``replay`` sends a take to a server with
-its original timing, through the ``replay`` sensor and the ordinary client.
+sensors instead, their frames made into the messages ``kuatro client`` would send. ``replay``
+sends a take to a server with its original timing, through the ``replay`` sensor and the
+ordinary client.
 """
 
 from __future__ import annotations
@@ -117,7 +118,9 @@ class Recorder:
     def _bad(self, error: BadInput, sender: str) -> None:
         self.stats.bad[error.kind] += 1
         if self.stats.bad[error.kind] == 1:
-            log.warning("bad input from %s: %s (dropped; further %s input is counted, not logged)", sender, error, error.kind)
+            log.warning(
+                "bad input from %s: %s (dropped; further %s input is counted, not logged)", sender, error, error.kind
+            )
 
 
 def record(
@@ -240,7 +243,10 @@ def run_record(args: argparse.Namespace, plugins: Plugins) -> int:
         if args.listen is not None:
             raise ConfigError("record: give --sensor (in-process sensors) or --listen (network clients), not both")
         if args.fast and args.duration is None:
-            raise ConfigError("record --fast needs --duration: on a virtual clock a sensor that never ends (like simulated) would record as fast as the machine allows, forever")
+            raise ConfigError(
+                "record --fast needs --duration: on a virtual clock a sensor that never ends (like simulated) would "
+                "record as fast as the machine allows, forever"
+            )
         return _record_sensors(args, plugins)
     if args.fast:
         raise ConfigError("record --fast is for --sensor: network clients send in real time")
@@ -256,7 +262,11 @@ def run_record(args: argparse.Namespace, plugins: Plugins) -> int:
         with _stop_on_signals() as stop, TakeWriter(args.out, header, check=False) as writer:
             log.info("recording on %s:%d to %s (Ctrl-C to stop)", bound[0], bound[1], args.out)
             if writer.replaces:
-                log.warning("%s exists: it is kept until this recording is complete, then replaced (meanwhile: %s)", args.out, writer.temp_path)
+                log.warning(
+                    "%s exists: it is kept until this recording is complete, then replaced (meanwhile: %s)",
+                    args.out,
+                    writer.temp_path,
+                )
             stats = record(sock, writer, RealClock(), duration_s=args.duration, should_stop=stop.is_set)
             if writer.replaces and stats.messages == 0:
                 writer.abort()  # an empty recording does not replace a take
@@ -297,15 +307,22 @@ def register_commands(subparsers: argparse._SubParsersAction) -> None:  # type: 
     p.add_argument("--out", required=True, metavar="TAKE", help="the take to write (*.take.jsonl, or .gz to compress)")
     p.add_argument("--listen", metavar="HOST:PORT", help=f"where clients send (default {DEFAULT_LISTEN})")
     p.add_argument("--duration", type=positive_arg, metavar="SECONDS", help="stop after this long (default: at Ctrl-C)")
-    p.add_argument("--sensor", action="append", default=[], metavar="SPEC",
-                   help="record this sensor in-process instead of listening (repeatable), e.g. simulated:sensors=2,index=0")
+    p.add_argument(
+        "--sensor",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="record this sensor in-process instead of listening (repeatable), e.g. simulated:sensors=2,index=0",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed for simulated sensors")
     p.add_argument("--fast", action="store_true", help="with --sensor: a virtual clock, as fast as the machine allows")
     p.set_defaults(handler=run_record)
 
     p = subparsers.add_parser("replay", help="send a take to a server with its original timing")
     p.add_argument("take", metavar="TAKE", help="a take, or Kinect v2 JSON body frames")
-    p.add_argument("--server", default=DEFAULT_LISTEN, metavar="HOST:PORT", help=f"the server (default {DEFAULT_LISTEN})")
+    p.add_argument(
+        "--server", default=DEFAULT_LISTEN, metavar="HOST:PORT", help=f"the server (default {DEFAULT_LISTEN})"
+    )
     p.add_argument("--speed", type=positive_arg, default=1.0, metavar="X", help="play X times as fast (default 1)")
     p.add_argument("--key", metavar="SECRET", help="the installation key, when the server has one (docs/spec.md §9)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until stopped")

@@ -7,8 +7,9 @@ period), and an id is never given to another person.
 
 Casting (docs/pieces.md, "Choreography"): in a stage frame, people who appear in the same step
 are numbered left to right as the audience sees them (the stage frame's +x is the audience's
-left: larger x first); in a sensor's camera space, in the order their tracks arrive. Under ``cast(parts)`` the first ``parts`` ids are kept for the parts of a choreography:
-a body whose sensor knows its part k (a simulation: ``BodyFrame.parts``) is ``person(k)``
+left: larger x first); in a sensor's camera space, in the order their tracks arrive. Under
+``cast(parts)`` the first ``parts`` ids are kept for the parts of a choreography: a body whose
+sensor knows its part k (a simulation: ``BodyFrame.parts``) is ``person(k)``
 whenever she enters, and the others' ids follow them.
 """
 
@@ -53,6 +54,8 @@ class Absent:
     signature: np.ndarray  # (N_SIGNATURE,) mean lengths of the long bones, NaN where never seen
     centre: np.ndarray  # (3,) where she was last seen
     last_seen: float
+
+
 # Two persons whose centres are this close, seen by different sensors only (no sensor sees both),
 # are one body: joined (issue 18, the frozen-client split). Looked at every JOIN_EVERY_S.
 JOIN_M = 0.15

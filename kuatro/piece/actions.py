@@ -125,7 +125,8 @@ def as_action(value: Any, where: Where, what: str) -> Action | Play:
     if callable(value) and not hasattr(value, "realise"):
         return Call(value, where=where)
     raise where.error(
-        f"{what}: expected an action (play(...), hold(...), loop(...), stop(...), ...), a phrase name or a function, got {value!r}"
+        f"{what}: expected an action (play(...), hold(...), loop(...), stop(...), ...), a phrase name or a function, "
+        f"got {value!r}"
     )
 
 
@@ -356,7 +357,8 @@ def _takes_moment(f: Callable[..., Any], where: Where) -> bool:
             continue
     name = getattr(f, "__name__", repr(f))
     raise where.error(
-        f"call({name}): the function must take one argument (the moment: person, level, section, ...) or none, it takes {signature}"
+        f"call({name}): the function must take one argument (the moment: person, level, section, ...) or none, it "
+        f"takes {signature}"
     )
 
 

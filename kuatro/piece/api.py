@@ -75,7 +75,7 @@ from kuatro.piece.gestures import (
     PeopleDistance,
     PersonState,
     Still,
-)  # fmt: skip
+)
 from kuatro.piece.gestures.checks import nonnegative as _nonnegative
 from kuatro.piece.material import Humanized, Markov, OneOf
 from kuatro.piece.score import Piece, Play, Section, Transition, play, when
@@ -116,9 +116,12 @@ def distance(a: Any, b: Any, **options: Any) -> Any:
     joint("HandLeft", who=1))``, it is a continuous source (metres) for ``control``/``follow``."""
     if isinstance(a, Point) or isinstance(b, Point):
         if options:
-            raise _caller().error(f"distance(person(...), person(...)) is a source and takes no options, got {', '.join(options)}")
+            raise _caller().error(
+                f"distance(person(...), person(...)) is a source and takes no options, got {', '.join(options)}"
+            )
         return _DistanceSource(a, b, where=_caller())
     return Distance(a, b, where=_caller(), **options)
+
 
 all_of = AllOf
 any_of = AnyOf
@@ -145,17 +148,75 @@ def people_apart(beyond: float, **options: Any) -> Gesture:
 
 
 __all__ = [
-    "Piece", "Section", "Transition", "Play", "when", "play",
-    "Phrase", "Note", "phrase", "pitch_name", "parse_pitch", "one_of", "markov", "humanized",
-    "scale", "chord", "Scale", "Chord",
-    "notes", "mini", "seq", "choose", "shuffle", "walk", "white", "series", "euclid", "stutter", "snap",
-    "Pattern", "NotePattern", "Event",
-    "Gesture", "Motion", "PersonState", "Box", "Cylinder", "Zone",
-    "above", "below", "inside", "moves", "still", "offset", "hand", "enters", "leaves", "distance",
-    "people_near", "people_apart", "all_of", "any_of", "not_", "sequence",
-    "control", "follow", "Control", "Follow", "Source", "Point", "person", "joint", "position", "height", "speed",
-    "quantity_of_motion", "contraction", "hand_closure",
-]  # fmt: skip
+    "Piece",
+    "Section",
+    "Transition",
+    "Play",
+    "when",
+    "play",
+    "Phrase",
+    "Note",
+    "phrase",
+    "pitch_name",
+    "parse_pitch",
+    "one_of",
+    "markov",
+    "humanized",
+    "scale",
+    "chord",
+    "Scale",
+    "Chord",
+    "notes",
+    "mini",
+    "seq",
+    "choose",
+    "shuffle",
+    "walk",
+    "white",
+    "series",
+    "euclid",
+    "stutter",
+    "snap",
+    "Pattern",
+    "NotePattern",
+    "Event",
+    "Gesture",
+    "Motion",
+    "PersonState",
+    "Box",
+    "Cylinder",
+    "Zone",
+    "above",
+    "below",
+    "inside",
+    "moves",
+    "still",
+    "offset",
+    "hand",
+    "enters",
+    "leaves",
+    "distance",
+    "people_near",
+    "people_apart",
+    "all_of",
+    "any_of",
+    "not_",
+    "sequence",
+    "control",
+    "follow",
+    "Control",
+    "Follow",
+    "Source",
+    "Point",
+    "person",
+    "joint",
+    "position",
+    "height",
+    "speed",
+    "quantity_of_motion",
+    "contraction",
+    "hand_closure",
+]
 
 # Cue logic and sounds that last (kuatro.piece.actions).
 __all__ += ["hold", "loop", "stop", "fade", "enable", "disable", "every", "nth", "call", "Moment"]

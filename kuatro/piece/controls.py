@@ -199,7 +199,8 @@ class Control:
             chosen.append("aftertouch")
         if len(chosen) != 1:
             raise self.where.error(
-                f"control() sends to exactly one of cc=, bend=, aftertouch=True, tempo=(low, high) or osc='name', got {chosen or 'none'}"
+                "control() sends to exactly one of cc=, bend=, aftertouch=True, tempo=(low, high) or osc='name', got "
+                f"{chosen or 'none'}"
             )
         self.kind = {"cc": "midi", "bend": "bend", "aftertouch": "aftertouch", "tempo": "tempo", "osc": "osc"}[
             chosen[0]
@@ -264,9 +265,14 @@ class Control:
             return None
         self._sent, self._sent_t = key, m.t
         return ControlEvent(
-            t=m.t, value=value, control=self.cc, channel=self.channel, name=self.name, kind=self.kind,
+            t=m.t,
+            value=value,
+            control=self.cc,
+            channel=self.channel,
+            name=self.name,
+            kind=self.kind,
             level=float(sent_level),
-        )  # fmt: skip
+        )
 
     def __repr__(self) -> str:
         return f"<Control {self.name!r} ← {self.follow.source.describe()} at {self.where}>"
@@ -289,6 +295,17 @@ def control(
 ) -> Control:
     """A continuous mapping from ``source`` to one destination (see ``Control``)."""
     return Control(
-        source=source, cc=cc, bend=bend, aftertouch=aftertouch, tempo=tempo, osc=osc, range=range, curve=curve,
-        smooth_s=smooth_s, rate_hz=rate_hz, channel=channel, name=name, where=caller(),
-    )  # fmt: skip
+        source=source,
+        cc=cc,
+        bend=bend,
+        aftertouch=aftertouch,
+        tempo=tempo,
+        osc=osc,
+        range=range,
+        curve=curve,
+        smooth_s=smooth_s,
+        rate_hz=rate_hz,
+        channel=channel,
+        name=name,
+        where=caller(),
+    )

@@ -266,10 +266,18 @@ class CuePlayer:
         closeness = getattr(fire.gesture, "closeness", None)
         level = float(closeness()) if callable(closeness) else 1.0
         moment = Moment(
-            t=fire.t, section=self.section, gesture=fire.name, person=fire.user_id, part=fire.part,
-            position=fire.position, speed=fire.speed_m_s, level=1.0 if level != level else level, count=self._count,
-            by_hand=fire.by_hand, vars=self.vars,
-        )  # fmt: skip
+            t=fire.t,
+            section=self.section,
+            gesture=fire.name,
+            person=fire.user_id,
+            part=fire.part,
+            position=fire.position,
+            speed=fire.speed_m_s,
+            level=1.0 if level != level else level,
+            count=self._count,
+            by_hand=fire.by_hand,
+            vars=self.vars,
+        )
         result = action.f(moment) if action.takes_moment else action.f()
         if result is None:
             return
@@ -278,9 +286,18 @@ class CuePlayer:
 
     # ------------------------------------------------------------------ notes
 
-    def _play(self, fire: Fire, action: Play, section: str, *, hold_s: float | None = None, at: float | None = None,
-              quantise: Any = "play", voice: str | None = None, phrase: Phrase | None = None,
-              ) -> tuple[list[NoteEvent], Phrase]:  # fmt: skip
+    def _play(
+        self,
+        fire: Fire,
+        action: Play,
+        section: str,
+        *,
+        hold_s: float | None = None,
+        at: float | None = None,
+        quantise: Any = "play",
+        voice: str | None = None,
+        phrase: Phrase | None = None,
+    ) -> tuple[list[NoteEvent], Phrase]:
         """Queue ``action``'s phrase (or ``phrase``, already made) for ``fire`` (at ``at`` instead
         of the firing's time, on ``quantise`` instead of the play's grid); returns its notes and
         the phrase realised."""
@@ -294,9 +311,14 @@ class CuePlayer:
         if _generic(action.phrase, phrase):  # markov(...) written in the cue: say where
             name = f"{phrase.name} (line {action.phrase.where.line})"
         events = self.clock.schedule(
-            phrase, fire.t if at is None else at, velocity_scale=scale, channel=action.channel, position=fire.position,
-            source=f"{section}/{fire.name}/{name}", quantise=action.quantise if quantise == "play" else quantise,
-        )  # fmt: skip
+            phrase,
+            fire.t if at is None else at,
+            velocity_scale=scale,
+            channel=action.channel,
+            position=fire.position,
+            source=f"{section}/{fire.name}/{name}",
+            quantise=action.quantise if quantise == "play" else quantise,
+        )
         if hold_s is not None:  # held: each note lasts until the release (at most hold_s)
             events = [dataclasses.replace(e, duration_s=hold_s) for e in events]
         voice = voice or action.voice
@@ -324,9 +346,17 @@ class CuePlayer:
         if fire.part is not None:
             marks["part"] = fire.part
         self.emit(
-            fire.t, "trigger", section=section, gesture=fire.name, phrase=name, person=fire.user_id,
-            position=list(fire.position) if fire.position else None, dynamics=round(scale, 4), notes=notes, **marks,
-        )  # fmt: skip
+            fire.t,
+            "trigger",
+            section=section,
+            gesture=fire.name,
+            phrase=name,
+            person=fire.user_id,
+            position=list(fire.position) if fire.position else None,
+            dynamics=round(scale, 4),
+            notes=notes,
+            **marks,
+        )
 
     def _turn(self, name: str, lp: _Looping) -> None:
         """Queue the loop's next turn (the first on the play's grid, the others end to end)."""

@@ -114,8 +114,18 @@ class LiveDisplay:
         s = self.performance.status
         if not s.triggers:
             return Text("no triggers yet", style="dim")
-        table = Table("t", "section", "gesture", "phrase", "person", box=None, title="last triggers (oldest first)",
-                      title_justify="left", padding=(0, 1), pad_edge=False)  # fmt: skip
+        table = Table(
+            "t",
+            "section",
+            "gesture",
+            "phrase",
+            "person",
+            box=None,
+            title="last triggers (oldest first)",
+            title_justify="left",
+            padding=(0, 1),
+            pad_edge=False,
+        )
         for tr in list(reversed(s.triggers))[-rows:]:  # the status keeps the newest first
             who = "all" if tr.user_id is None else str(tr.user_id)
             table.add_row(_clock(tr.t), tr.section, tr.gesture + (" (key)" if tr.by_hand else ""), tr.phrase, who)
@@ -133,8 +143,15 @@ class LiveDisplay:
         s = self.performance.status
         if not (self.debug and s.near):
             return None
-        near = Table("gesture", "level / threshold", box=None, title="how close each gesture is (--debug)",
-                     title_justify="left", padding=(0, 1), pad_edge=False)  # fmt: skip
+        near = Table(
+            "gesture",
+            "level / threshold",
+            box=None,
+            title="how close each gesture is (--debug)",
+            title_justify="left",
+            padding=(0, 1),
+            pad_edge=False,
+        )
         near.columns[1].no_wrap = True
         for name, c in sorted(s.near.items())[:rows]:
             near.add_row(name, f"{bar(c)} {percent(c)}" + ("  held" if c >= 1 else ""))
@@ -167,9 +184,13 @@ class LiveDisplay:
             return sum(len(console.render_lines(p, options, pad=False)) for p in parts)
 
         for stage, triggers, near in [
-            (True, TRIGGERS_SHOWN, n_near), (False, TRIGGERS_SHOWN, n_near), (False, 3, n_near),
-            (False, 3, min(n_near, 3)), (False, 1, min(n_near, 1)), (False, 1, 0),
-        ]:  # fmt: skip
+            (True, TRIGGERS_SHOWN, n_near),
+            (False, TRIGGERS_SHOWN, n_near),
+            (False, 3, n_near),
+            (False, 3, min(n_near, 3)),
+            (False, 1, min(n_near, 1)),
+            (False, 1, 0),
+        ]:
             parts = build(stage, triggers, near)
             if rows(parts) <= height:
                 return parts

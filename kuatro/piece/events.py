@@ -103,7 +103,9 @@ class EventWriter:
                 atomic.commit()
             except OSError as e:
                 kept = atomic.abort(keep=True)
-                raise ConfigError(f"--events {self.path}: cannot write: {e.strerror or e} (the events are in {kept})") from e
+                raise ConfigError(
+                    f"--events {self.path}: cannot write: {e.strerror or e} (the events are in {kept})"
+                ) from e
 
     def abort(self) -> Path | None:
         """Leave ``path`` as it was; returns the partial file kept (None if it was empty)."""

@@ -265,7 +265,8 @@ def build_mapping(spec: MappingSpec) -> Control:
     if isinstance(shaping.get("curve"), str) and shaping["curve"] not in CURVES:
         curve = shaping["curve"]
         raise ConfigError(
-            f"{spec.at('curve')}: mappings: curve is one of {', '.join(CURVES)} or an exponent, got {curve!r}{did_you_mean(curve, CURVES)}"
+            f"{spec.at('curve')}: mappings: curve is one of {', '.join(CURVES)} or an exponent, got "
+            f"{curve!r}{did_you_mean(curve, CURVES)}"
         )
     destination = chosen[0]
     misplaced = [k for k in ("channel",) if k in v and destination in ("osc", "dmx")] + [
@@ -273,7 +274,8 @@ def build_mapping(spec: MappingSpec) -> Control:
     ]
     if misplaced:
         raise ConfigError(
-            f"{spec.at(misplaced[0])}: mappings: {misplaced[0]}: is for {'dmx' if misplaced[0] == 'universe' else 'cc, bend and aftertouch'} mappings"
+            f"{spec.at(misplaced[0])}: mappings: {misplaced[0]}: is for "
+            f"{'dmx' if misplaced[0] == 'universe' else 'cc, bend and aftertouch'} mappings"
         )
     where = spec.at(destination)
     try:
@@ -374,11 +376,13 @@ def mapping_view(specs: Sequence[Any], views: Sequence[View]) -> MappingView | N
     kinds = view.kinds()
     if "dmx" in kinds and not names & {"artnet", "sacn"}:
         raise ConfigError(
-            f"{specs[0].where.file}: mappings: dmx needs a lights view: add `- artnet: {{target: HOST}}` (or sacn) to views:, or --view artnet:target=HOST"
+            f"{specs[0].where.file}: mappings: dmx needs a lights view: add `- artnet: {{target: HOST}}` (or sacn) to "
+            "views:, or --view artnet:target=HOST"
         )
     if "osc" in kinds and "osc" not in names:
         raise ConfigError(
-            f"{specs[0].where.file}: mappings: osc needs an osc view: add `- osc: {{host: HOST, port: PORT}}` to views:, or --view osc:HOST:PORT"
+            f"{specs[0].where.file}: mappings: osc needs an osc view: add `- osc: {{host: HOST, port: PORT}}` to "
+            "views:, or --view osc:HOST:PORT"
         )
     log.info("mappings: %s", view.describe())
     return view

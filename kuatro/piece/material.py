@@ -57,7 +57,14 @@ class OneOf(Material):
     """A weighted choice among phrases (or phrase names, or other material), never the same
     twice running unless ``repeat`` (``kuatro.music.Choice``)."""
 
-    def __init__(self, items: Mapping[Any, float] | Iterable[Any], *, repeat: bool = False, name: str = "", where: Where | None = None) -> None:
+    def __init__(
+        self,
+        items: Mapping[Any, float] | Iterable[Any],
+        *,
+        repeat: bool = False,
+        name: str = "",
+        where: Where | None = None,
+    ) -> None:
         self.where = where or caller()
         table = dict(items) if isinstance(items, Mapping) else {item: 1.0 for item in items}
         if not table:
@@ -96,10 +103,18 @@ class Markov(Material):
     every note is in it."""
 
     def __init__(
-        self, phrases: Iterable[Phrase], *, notes: int = 8, start_pitch: int | None = None, low: int = 36,
-        high: int = 84, order: int = 1, scale: Scale | str | None = None, name: str = "markov",
+        self,
+        phrases: Iterable[Phrase],
+        *,
+        notes: int = 8,
+        start_pitch: int | None = None,
+        low: int = 36,
+        high: int = 84,
+        order: int = 1,
+        scale: Scale | str | None = None,
+        name: str = "markov",
         where: Where | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self.where = where or caller()
         phrases = list(phrases)
         if not phrases or not all(isinstance(p, Phrase) for p in phrases):
@@ -111,7 +126,9 @@ class Markov(Material):
         try:
             if isinstance(scale, str):
                 scale = make_scale(scale)
-            self.model = PhraseMarkov(phrases, order=order, notes=notes, start_pitch=start_pitch, low=low, high=high, name=name, scale=scale)
+            self.model = PhraseMarkov(
+                phrases, order=order, notes=notes, start_pitch=start_pitch, low=low, high=high, name=name, scale=scale
+            )
         except Exception as e:
             raise self.where.error(f"markov(): {e}") from None
         self.scale = scale
@@ -132,7 +149,9 @@ class Markov(Material):
 class Humanized(Material):
     """``material`` with small random deviations of timing and loudness each time it plays."""
 
-    def __init__(self, material: Any, *, timing_beats: float = 0.02, velocity: float = 6.0, where: Where | None = None) -> None:
+    def __init__(
+        self, material: Any, *, timing_beats: float = 0.02, velocity: float = 6.0, where: Where | None = None
+    ) -> None:
         self.where = where or caller()
         self.material, self.timing_beats, self.velocity = material, timing_beats, velocity
         self.name = material if isinstance(material, str) else getattr(material, "name", "")

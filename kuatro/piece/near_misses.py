@@ -51,8 +51,12 @@ class NearMisses:
                         person = "" if who is None else f" (person {who})"
                         log.debug(
                             "near miss at %.1f s in %r: %s reached %.0f%% of its threshold%s",
-                            m.t, section, g.name, 100 * peak, person,
-                        )  # fmt: skip
+                            m.t,
+                            section,
+                            g.name,
+                            100 * peak,
+                            person,
+                        )
                         self.emit(
                             m.t, "near-miss", gesture=g.name, closeness=round(peak, 3), person=who, section=section
                         )

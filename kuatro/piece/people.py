@@ -112,9 +112,12 @@ def unknown_people(roots: Iterable[object], parts: int) -> list[str]:
             what = f"person({who})" if point else f"who={who}"
             name = getattr(obj, "name", None)
             label = f"{what} of {name!r}" if isinstance(obj, Gesture) and name else what
-            found.setdefault((str(where), who), f"{where}: {label} names person {who}, but the choreography has "
-                             f"{parts} part{'s' if parts != 1 else ''} (persons 0..{parts - 1}): in the simulated "
-                             "performance nobody is that person")  # fmt: skip
+            found.setdefault(
+                (str(where), who),
+                f"{where}: {label} names person {who}, but the choreography has "
+                f"{parts} part{'s' if parts != 1 else ''} (persons 0..{parts - 1}): in the simulated "
+                "performance nobody is that person",
+            )
         attrs = getattr(obj, "__dict__", None)
         if attrs is not None:
             stack.extend(v for k, v in attrs.items() if k != "where")

@@ -105,17 +105,30 @@ class Performance:
         self.summary = ""
         self.schedule = Schedule(self.host, self._emit)
         self.cues = CuePlayer(
-            piece, rng=self.rng, clock=self.clock, schedule=self.schedule, status=self.status, emit=self._emit,
+            piece,
+            rng=self.rng,
+            clock=self.clock,
+            schedule=self.schedule,
+            status=self.status,
+            emit=self._emit,
             strict=strict,
-        )  # fmt: skip
+        )
         self.hand = HandKeys(keys)
         self.near_misses = NearMisses(self._emit)
         self.people = People(self._emit, _minutes)
         self.sections = Sections(
-            piece, clock=self.clock, schedule=self.schedule, status=self.status, emit=self._emit,
-            trigger=self._trigger, hand_fire=self.hand.fire, reload=reload, on_piece=self._reloaded,
-            on_enter=self.cues.start_section, on_leave=self.cues.end_section,
-        )  # fmt: skip
+            piece,
+            clock=self.clock,
+            schedule=self.schedule,
+            status=self.status,
+            emit=self._emit,
+            trigger=self._trigger,
+            hand_fire=self.hand.fire,
+            reload=reload,
+            on_piece=self._reloaded,
+            on_enter=self.cues.start_section,
+            on_leave=self.cues.end_section,
+        )
         self._fired: dict[int, int] = {}  # cue (by id) -> how many times it has fired
         self._watched_at = 0.0
 
@@ -355,9 +368,15 @@ class Performance:
                 self.clock.set_tempo(ev.level, at_s=m.t)
             self.schedule.queue(ev)  # the views have it (the MIDI file, /kuatro/control)
             self._emit(
-                ev.t, "control", name=ev.name, kind=ev.kind, value=ev.value, level=round(c.follow.level, 4),
-                channel=ev.channel, **({"control": ev.control} if ev.control is not None else {}),
-            )  # fmt: skip
+                ev.t,
+                "control",
+                name=ev.name,
+                kind=ev.kind,
+                value=ev.value,
+                level=round(c.follow.level, 4),
+                channel=ev.channel,
+                **({"control": ev.control} if ev.control is not None else {}),
+            )
 
     def _status(self, t: float, m: Motion) -> None:
         s = self.status
@@ -397,7 +416,9 @@ class Performance:
         self.status.t = t
         self.status.notes = self.notes_played
         # Before the views close: an osc view sends /kuatro/end, so a patch can release its voices.
-        self._emit(t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played)
+        self._emit(
+            t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played
+        )
         self.host.close()
         merged = f" ({self.notes_merged} more merged into unisons)" if self.notes_merged else ""
         log.info("end (%s) at t=%.1f s: %d notes%s", reason, t, self.notes_played, merged)
@@ -408,9 +429,15 @@ class Performance:
         and which never did."""
         piece = self.piece
         words = summarise(
-            piece.title, reason, t, self.notes_played, self.played, [s.name for s in piece.sections],
-            planned=piece.planned_starts if piece.plans_sections else None, from_section=self.from_section,
-        )  # fmt: skip
+            piece.title,
+            reason,
+            t,
+            self.notes_played,
+            self.played,
+            [s.name for s in piece.sections],
+            planned=piece.planned_starts if piece.plans_sections else None,
+            from_section=self.from_section,
+        )
         return "\n".join([words, *self.people.losses()])
 
 
@@ -422,7 +449,13 @@ def _minutes(t: float) -> str:
 def _at(frame: SceneFrame, t: float) -> SceneFrame:
     """The frame with its time replaced by performance time."""
     return SceneFrame(
-        t=t, user_ids=frame.user_ids, positions=frame.positions, confidence=frame.confidence, hands=frame.hands,
-        new_users=frame.new_users, lost_users=frame.lost_users, new_user_centres=frame.new_user_centres,
+        t=t,
+        user_ids=frame.user_ids,
+        positions=frame.positions,
+        confidence=frame.confidence,
+        hands=frame.hands,
+        new_users=frame.new_users,
+        lost_users=frame.lost_users,
+        new_user_centres=frame.new_user_centres,
         returned_users=frame.returned_users,
-    )  # fmt: skip
+    )

@@ -63,7 +63,8 @@ class Play:
         self.phrase = phrase
         if isinstance(dynamics, str) and dynamics != "movement":
             raise self.where.error(
-                f"dynamics is 'movement', a velocity scale or follow(...), got {dynamics!r}{did_you_mean(dynamics, ['movement'])}"
+                "dynamics is 'movement', a velocity scale or follow(...), got "
+                f"{dynamics!r}{did_you_mean(dynamics, ['movement'])}"
             )
         if (
             dynamics != "movement"

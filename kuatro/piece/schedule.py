@@ -134,9 +134,15 @@ class Schedule:
                     self.sounding_until = max(self.sounding_until, ev.t + ev.duration_s)
                 marks = {"held": True} if held else {}
                 self.emit(
-                    ev.t, "note", pitch=ev.pitch, velocity=ev.velocity, duration=None if held else ev.duration_s,
-                    channel=ev.channel, source=ev.source, **marks,
-                )  # fmt: skip
+                    ev.t,
+                    "note",
+                    pitch=ev.pitch,
+                    velocity=ev.velocity,
+                    duration=None if held else ev.duration_s,
+                    channel=ev.channel,
+                    source=ev.source,
+                    **marks,
+                )
                 continue
             self.host.play(ev)
             if ev.kind == RELEASE:

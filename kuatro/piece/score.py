@@ -428,7 +428,8 @@ def _check_actions(sections: Sequence[Section], piece_controls: Sequence[Control
             for name in a.names():
                 if name not in voices:
                     raise a.where.error(
-                        f"no loop, hold or play is called {name!r}{did_you_mean(name, voices)} (names: {', '.join(voices) or 'none'})"
+                        f"no loop, hold or play is called {name!r}{did_you_mean(name, voices)} (names: "
+                        f"{', '.join(voices) or 'none'})"
                     )
             for m in a.mappings():
                 if isinstance(m, str) and m not in names:
@@ -437,7 +438,8 @@ def _check_actions(sections: Sequence[Section], piece_controls: Sequence[Control
                     )
                 if isinstance(m, Control) and all(m is not c for c in controls):
                     raise a.where.error(
-                        f"{m.name!r} is not one of the piece's mappings: give it to Piece(controls=...) or a Section's controls="
+                        f"{m.name!r} is not one of the piece's mappings: give it to Piece(controls=...) or a "
+                        "Section's controls="
                     )
 
 

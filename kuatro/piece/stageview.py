@@ -60,13 +60,23 @@ def _outline(zone: Zone, view: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _rectangle(xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t = np.linspace(0, 1, 16)
-    px = np.concatenate([xs[0] + (xs[1] - xs[0]) * t, np.full(16, xs[1]), xs[1] - (xs[1] - xs[0]) * t, np.full(16, xs[0])])
-    py = np.concatenate([np.full(16, ys[0]), ys[0] + (ys[1] - ys[0]) * t, np.full(16, ys[1]), ys[1] - (ys[1] - ys[0]) * t])
+    px = np.concatenate(
+        [xs[0] + (xs[1] - xs[0]) * t, np.full(16, xs[1]), xs[1] - (xs[1] - xs[0]) * t, np.full(16, xs[0])]
+    )
+    py = np.concatenate(
+        [np.full(16, ys[0]), ys[0] + (ys[1] - ys[0]) * t, np.full(16, ys[1]), ys[1] - (ys[1] - ys[0]) * t]
+    )
     return px, py
 
 
 def stage_view(
-    positions: np.ndarray, order: np.ndarray, zones: list[Zone], *, half_width_m: float = 2.5, width: int = 31, height: int = 11
+    positions: np.ndarray,
+    order: np.ndarray,
+    zones: list[Zone],
+    *,
+    half_width_m: float = 2.5,
+    width: int = 31,
+    height: int = 11,
 ) -> list[str]:
     """Top and front views side by side: ``height`` lines of text. ``positions`` is
     ``(n, 25, 3)`` stage metres (NaN where not seen), ``order`` each person's order of entry."""

@@ -81,10 +81,13 @@ def draw_timeline(piece: Piece, record: TimelineRecorder, path: str | Path, *, o
     has_controls = bool(record.controls)
     rows = len(parts) + 3  # moves per part, planned, played, triggers
     fig, axes = plt.subplots(
-        2 if has_controls else 1, 1, sharex=True, squeeze=False,
+        2 if has_controls else 1,
+        1,
+        sharex=True,
+        squeeze=False,
         figsize=(12, 1.0 + 0.55 * rows + (2.2 if has_controls else 0)),
         gridspec_kw={"height_ratios": [rows, 3] if has_controls else [rows]},
-    )  # fmt: skip
+    )
     ax = axes[0][0]
     colours = plt.get_cmap("tab10")
     names = [s.name for s in piece.sections]

@@ -41,7 +41,23 @@ from kuatro.support.options import _did_you_mean
 from kuatro.support.validate import destination, host_port
 from kuatro.support.yamlfile import compose_yaml, construct, yaml_error_message
 
-KEYS = ("key", "listen", "allowed_networks", "view_registration", "calibration", "grace_s", "reenter_s", "max_output_hz", "view_bundles", "view_targets", "sensors", "views", "smoothing", "recalibrate", "mappings")
+KEYS = (
+    "key",
+    "listen",
+    "allowed_networks",
+    "view_registration",
+    "calibration",
+    "grace_s",
+    "reenter_s",
+    "max_output_hz",
+    "view_bundles",
+    "view_targets",
+    "sensors",
+    "views",
+    "smoothing",
+    "recalibrate",
+    "mappings",
+)
 
 
 @dataclass
@@ -146,7 +162,9 @@ def load_installation(path: str | Path) -> Installation:
                 try:
                     ipaddress.ip_network(str(net), strict=False)
                 except ValueError:
-                    raise ConfigError(f"{where}: allowed_networks: {net!r} is not a network like 192.168.1.0/24") from None
+                    raise ConfigError(
+                        f"{where}: allowed_networks: {net!r} is not a network like 192.168.1.0/24"
+                    ) from None
             inst.allowed_networks = [str(n) for n in value]
         elif key == "view_bundles":
             if not isinstance(value, bool):
@@ -207,7 +225,9 @@ def _mapping_specs(node: yaml.Node, at: Any, path: Path) -> list[MappingEntry]:
     entries = []
     for item in node.value:
         if not isinstance(item, yaml.MappingNode):
-            raise ConfigError(f"{at(item)}: mappings: each item is a mapping like {{source: \"height(HandRight)\", cc: 1}}")
+            raise ConfigError(
+                f'{at(item)}: mappings: each item is a mapping like {{source: "height(HandRight)", cc: 1}}'
+            )
         lines = {str(k.value): k.start_mark.line + 1 for k, _ in item.value}
         entries.append(MappingEntry(_plain(item, path), str(path), item.start_mark.line + 1, lines))
     return entries

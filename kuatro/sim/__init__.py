@@ -26,4 +26,13 @@ from kuatro.sim.choreography import Choreography
 from kuatro.sim.scene import Area, Dancer, SimScene
 from kuatro.sim.sensor import SimulatedSensor, scene_sensors
 
-__all__ = ["Area", "Choreography", "Dancer", "SensorFaults", "SensorPose", "SimScene", "SimulatedSensor", "scene_sensors"]
+__all__ = [
+    "Area",
+    "Choreography",
+    "Dancer",
+    "SensorFaults",
+    "SensorPose",
+    "SimScene",
+    "SimulatedSensor",
+    "scene_sensors",
+]

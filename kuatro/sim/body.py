@@ -209,10 +209,16 @@ def euler_zxy(angles: np.ndarray) -> np.ndarray:
     cz, cx, cy = c[..., 0], c[..., 1], c[..., 2]
     sxsy, sxcy = sx * sy, sx * cy
     entries = (
-        cz * cy - sz * sxsy, -sz * cx, cz * sy + sz * sxcy,
-        sz * cy + cz * sxsy, cz * cx, sz * sy - cz * sxcy,
-        -cx * sy, sx, cx * cy,
-    )  # fmt: skip
+        cz * cy - sz * sxsy,
+        -sz * cx,
+        cz * sy + sz * sxcy,
+        sz * cy + cz * sxsy,
+        cz * cx,
+        sz * sy - cz * sxcy,
+        -cx * sy,
+        sx,
+        cx * cy,
+    )
     return np.stack(entries, axis=-1).reshape(angles.shape[:-1] + (3, 3))
 
 
@@ -232,9 +238,17 @@ def _swing(elev: np.ndarray, az: np.ndarray, side: np.ndarray) -> np.ndarray:
 
 
 ANGLES: tuple[str, ...] = (
-    "heading", "tilt_fwd", "tilt_side", "bend", "side", "twist", "head_yaw", "head_pitch", "head_roll",
+    "heading",
+    "tilt_fwd",
+    "tilt_side",
+    "bend",
+    "side",
+    "twist",
+    "head_yaw",
+    "head_pitch",
+    "head_roll",
     *(f"{s}_{k}" for s in "lr" for k in ("swing", "elev", "az", "twist", "elbow", "wrist", "curl")),
-)  # fmt: skip
+)
 """The pose angles of ``PoseBatch.angles``, radians. ``heading``: world facing (0 faces +z);
 ``tilt_*``: pelvis; ``bend``/``side``/``twist``: the spine in total; ``head_yaw`` (+ looks left),
 ``head_pitch`` (+ down), ``head_roll`` (+ tilts right); per arm: ``swing`` forward, ``elev``
@@ -298,8 +312,19 @@ def pose_joints(lengths: np.ndarray, pose: PoseBatch) -> np.ndarray:
     r_hand = r_fore @ r[:, 11:13]
     r_tip = r_hand @ r[:, 13:15]
     segments = np.concatenate(
-        [r_spine1[:, None], r_spine2[:, None], r_neck[:, None], r_head[:, None], r_pelvis[:, None],
-         r_upper, r_fore, r_hand, r_tip], axis=1)  # fmt: skip
+        [
+            r_spine1[:, None],
+            r_spine2[:, None],
+            r_neck[:, None],
+            r_head[:, None],
+            r_pelvis[:, None],
+            r_upper,
+            r_fore,
+            r_hand,
+            r_tip,
+        ],
+        axis=1,
+    )
     direction = np.einsum("nbij,bj->nbi", segments[:, _SEGMENT_OF_BONE], REST_DIRECTIONS)
 
     # Legs: two-bone IK from each hip to its ankle target, knee towards the pelvis' front.
@@ -346,6 +371,16 @@ def bone_lengths(joints: np.ndarray) -> np.ndarray:
 
 
 __all__ = [
-    "ANCESTORS", "ANGLES", "BONE_RATIOS", "Body", "PoseBatch", "bone_lengths", "euler_zxy", "pose_joints",
-    "rot_x", "rot_y", "rot_z", "rot_zxy",
-]  # fmt: skip
+    "ANCESTORS",
+    "ANGLES",
+    "BONE_RATIOS",
+    "Body",
+    "PoseBatch",
+    "bone_lengths",
+    "euler_zxy",
+    "pose_joints",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rot_zxy",
+]

@@ -44,7 +44,9 @@ class SensorPose:
         if not self.client_id:
             raise ValueError("a sensor pose needs a client_id")
         if not 0.0 < self.height_m < 5.0 or not -60 <= self.pitch_deg <= 60:
-            raise ValueError(f"sensor {self.client_id}: height_m {self.height_m} or pitch_deg {self.pitch_deg} out of range")
+            raise ValueError(
+                f"sensor {self.client_id}: height_m {self.height_m} or pitch_deg {self.pitch_deg} out of range"
+            )
 
     @classmethod
     def looking_at(
@@ -134,8 +136,16 @@ class SensorFaults:
     def perfect(cls, **changes: Any) -> SensorFaults:
         """No noise, outliers, swaps, dropped limbs, unknown hands or clock errors (the view,
         occlusion and tracking delays stay)."""
-        base = cls(noise_m=0.0, inferred_noise_m=0.0, outlier_rate=0.0, lost_limb_rate=0.0, swap_rate_hz=0.0,
-                   hand_unknown_rate=0.0, clock_offset_s=0.0, clock_drift=0.0)  # fmt: skip
+        base = cls(
+            noise_m=0.0,
+            inferred_noise_m=0.0,
+            outlier_rate=0.0,
+            lost_limb_rate=0.0,
+            swap_rate_hz=0.0,
+            hand_unknown_rate=0.0,
+            clock_offset_s=0.0,
+            clock_drift=0.0,
+        )
         return replace(base, **changes)
 
 
@@ -154,8 +164,16 @@ def _in_view_cam(cam: np.ndarray, faults: SensorFaults) -> np.ndarray:
 _J = JOINT_INDEX
 # Per-joint noise relative to the trunk: hands, feet and their tips jitter most on a Kinect.
 JOINT_NOISE_SCALE = np.ones(N_JOINTS)
-for _name, _scale in {"Elbow": 1.3, "Knee": 1.3, "Wrist": 1.6, "Ankle": 1.6, "Hand": 2.0, "Foot": 2.0,
-                      "HandTip": 2.5, "Thumb": 2.5}.items():  # fmt: skip
+for _name, _scale in {
+    "Elbow": 1.3,
+    "Knee": 1.3,
+    "Wrist": 1.6,
+    "Ankle": 1.6,
+    "Hand": 2.0,
+    "Foot": 2.0,
+    "HandTip": 2.5,
+    "Thumb": 2.5,
+}.items():
     for _side in ("Left", "Right"):
         JOINT_NOISE_SCALE[_J[_name + _side]] = _scale
 # Limbs that are dropped together: 0 trunk and head (never dropped), 1/2 arms, 3/4 legs.
@@ -172,8 +190,22 @@ AWAY_FACING = -0.6  # a body turned more than ~127° from the sensor faces away 
 AWAY_HIDDEN = np.zeros(N_JOINTS, dtype=bool)
 for _name in ("Wrist", "Hand", "HandTip", "Thumb", "Foot"):
     AWAY_HIDDEN[[_J[_name + "Left"], _J[_name + "Right"]]] = True
-_TRUNK_VIEW = np.array([_J[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck", "Head", "ShoulderLeft",
-                                        "ShoulderRight", "HipLeft", "HipRight")])  # fmt: skip
+_TRUNK_VIEW = np.array(
+    [
+        _J[n]
+        for n in (
+            "SpineBase",
+            "SpineMid",
+            "SpineShoulder",
+            "Neck",
+            "Head",
+            "ShoulderLeft",
+            "ShoulderRight",
+            "HipLeft",
+            "HipRight",
+        )
+    ]
+)
 _SELF_SAFE = np.zeros(N_JOINTS, dtype=bool)  # joints on the torso's axis: never behind it
 _SELF_SAFE[[_J[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck", "Head")]] = True
 TORSO_RADIUS_M = 0.15
@@ -216,16 +248,23 @@ def facing(cam: np.ndarray) -> np.ndarray:
     j = cam[:, _FACING_JOINTS]  # ShoulderLeft, ShoulderRight, HipLeft, HipRight, SpineShoulder, SpineBase, SpineMid
     left = j[:, 0] - j[:, 1] + j[:, 2] - j[:, 3]
     up = j[:, 4] - j[:, 5]
-    forward = np.stack([left[:, 1] * up[:, 2] - left[:, 2] * up[:, 1], left[:, 2] * up[:, 0] - left[:, 0] * up[:, 2],
-                        left[:, 0] * up[:, 1] - left[:, 1] * up[:, 0]], axis=-1)  # fmt: skip
+    forward = np.stack(
+        [
+            left[:, 1] * up[:, 2] - left[:, 2] * up[:, 1],
+            left[:, 2] * up[:, 0] - left[:, 0] * up[:, 2],
+            left[:, 0] * up[:, 1] - left[:, 1] * up[:, 0],
+        ],
+        axis=-1,
+    )
     to_camera = -j[:, 6]
     dot = (forward * to_camera).sum(-1)
     norms = np.sqrt((forward * forward).sum(-1) * (to_camera * to_camera).sum(-1))
     return dot / np.maximum(norms, 1e-12)
 
 
-_FACING_JOINTS = np.array([_J[n] for n in ("ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight", "SpineShoulder",
-                                           "SpineBase", "SpineMid")])  # fmt: skip
+_FACING_JOINTS = np.array(
+    [_J[n] for n in ("ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight", "SpineShoulder", "SpineBase", "SpineMid")]
+)
 
 
 @dataclass
@@ -288,10 +327,10 @@ class VirtualSensor:
         noise, outlier_dir = normal[..., :3], normal[..., 3:]
         u = rng.random((n, 2 * N_JOINTS + 16))
         outlier_draw = u[:, :N_JOINTS]
-        outlier_len = f.outlier_m[0] + (f.outlier_m[1] - f.outlier_m[0]) * u[:, N_JOINTS:2 * N_JOINTS]
+        outlier_len = f.outlier_m[0] + (f.outlier_m[1] - f.outlier_m[0]) * u[:, N_JOINTS : 2 * N_JOINTS]
         k = 2 * N_JOINTS
-        limb_draw, limb_next = u[:, k:k + 5], 0.5 + u[:, k + 5:k + 10]
-        hand_draw, hand_next = u[:, k + 10:k + 12], 0.3 + 0.7 * u[:, k + 12:k + 14]
+        limb_draw, limb_next = u[:, k : k + 5], 0.5 + u[:, k + 5 : k + 10]
+        hand_draw, hand_next = u[:, k + 10 : k + 12], 0.3 + 0.7 * u[:, k + 12 : k + 14]
         swap_draw, swap_len = u[:, k + 14], 0.3 + 1.2 * u[:, k + 15]
 
         self._seen = np.where(visible, self._seen + 1, 0)
@@ -370,11 +409,27 @@ def observation_frame(obs: Observation, t: float, stamp: float) -> BodyFrame:
     tracked = np.flatnonzero(obs.user_id >= 0)
     rows = tracked[np.argsort(obs.user_id[tracked], kind="stable")]
     reassigned = tuple(sorted(set(obs.lost) & {int(obs.user_id[i]) for i in obs.new}))  # an id lost and given out again
-    return BodyFrame(t, obs.user_id[rows].astype(np.int64), obs.positions[rows], obs.confidence[rows],
-                     obs.hands[rows].astype(np.int8), stamp, reassigned=reassigned, parts=rows)  # fmt: skip
+    return BodyFrame(
+        t,
+        obs.user_id[rows].astype(np.int64),
+        obs.positions[rows],
+        obs.confidence[rows],
+        obs.hands[rows].astype(np.int8),
+        stamp,
+        reassigned=reassigned,
+        parts=rows,
+    )
 
 
 __all__ = [
-    "JOINT_NOISE_SCALE", "MIRROR", "Observation", "SensorFaults", "SensorPose", "VirtualSensor", "facing",
-    "in_view", "observation_frame", "occluded",
-]  # fmt: skip
+    "JOINT_NOISE_SCALE",
+    "MIRROR",
+    "Observation",
+    "SensorFaults",
+    "SensorPose",
+    "VirtualSensor",
+    "facing",
+    "in_view",
+    "observation_frame",
+    "occluded",
+]

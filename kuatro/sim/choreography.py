@@ -214,8 +214,16 @@ class RaiseHand(Move):
     def _compile(self, c: _Compiler) -> None:
         targets: dict[str, float] = {}
         for s in _sides(self.hand):
-            targets.update({f"{s}_swing": 0.0, f"{s}_elev": 2.95, f"{s}_az": 0.55, f"{s}_twist": 0.0,
-                            f"{s}_elbow": 0.2, f"{s}_wrist": 0.15})  # fmt: skip
+            targets.update(
+                {
+                    f"{s}_swing": 0.0,
+                    f"{s}_elev": 2.95,
+                    f"{s}_az": 0.55,
+                    f"{s}_twist": 0.0,
+                    f"{s}_elbow": 0.2,
+                    f"{s}_wrist": 0.15,
+                }
+            )
         c.moves.append(_blend(self.at, self.ramp, self.hold, targets))
 
 
@@ -235,8 +243,16 @@ class Kick(Move):
         c.moves.append(_KickTrajectory(self.at, self.at + self.duration_s, s, rise, 0.55 * scale))
         standing_side = 1.0 if s == "r" else -1.0  # + shifts the pelvis to the dancer's left
         ramp = min(0.25, self.duration_s / 3)
-        balance = {"shift": 0.05 * standing_side, "bend": -0.15, "l_elev": 0.9, "l_az": 1.4, "r_elev": 0.9,
-                   "r_az": 1.4, "l_swing": 0.0, "r_swing": 0.0}  # fmt: skip
+        balance = {
+            "shift": 0.05 * standing_side,
+            "bend": -0.15,
+            "l_elev": 0.9,
+            "l_az": 1.4,
+            "r_elev": 0.9,
+            "r_az": 1.4,
+            "l_swing": 0.0,
+            "r_swing": 0.0,
+        }
         c.moves.append(_blend(self.at - ramp / 2, ramp, self.duration_s - ramp, balance))
 
 
@@ -355,8 +371,16 @@ class Spin(Move):
     def _compile(self, c: _Compiler) -> None:
         start = c.plan.begin(self.at)
         c.plan.spin(start, self.turns, self.duration_s)
-        arms = {"l_elev": 1.35, "l_az": 1.5, "l_elbow": 0.2, "r_elev": 1.35, "r_az": 1.5, "r_elbow": 0.2,
-                "l_swing": 0.0, "r_swing": 0.0}  # fmt: skip
+        arms = {
+            "l_elev": 1.35,
+            "l_az": 1.5,
+            "l_elbow": 0.2,
+            "r_elev": 1.35,
+            "r_az": 1.5,
+            "r_elbow": 0.2,
+            "l_swing": 0.0,
+            "r_swing": 0.0,
+        }
         ramp = min(0.4, self.duration_s / 3)
         c.moves.append(_blend(start, ramp, self.duration_s - ramp, arms))
 
@@ -421,8 +445,10 @@ class Wander(Move):
 
     @staticmethod
     def _gesture(rng: np.random.Generator, at: float) -> Move | None:
-        kind = rng.choice(["none", "raise", "both", "head", "spin", "hand", "squat", "kick"],
-                          p=[0.3, 0.2, 0.1, 0.12, 0.08, 0.1, 0.05, 0.05])  # fmt: skip
+        kind = rng.choice(
+            ["none", "raise", "both", "head", "spin", "hand", "squat", "kick"],
+            p=[0.3, 0.2, 0.1, 0.12, 0.08, 0.1, 0.05, 0.05],
+        )
         side = str(rng.choice(["left", "right"]))
         if kind == "raise":
             return RaiseHand(at, side, hold=float(rng.uniform(0.5, 2.0)))
@@ -495,7 +521,9 @@ def free_dance(at: float = 0.0, duration: float = 10.0, *, energy: float = 1.0) 
     return FreeDance(_check_time("at", at), _check_positive("duration", duration), float(energy))
 
 
-def walk_to(point: tuple[float, float], at: float = 0.0, speed: float = 0.8, *, face_deg: float | None = None) -> WalkTo:
+def walk_to(
+    point: tuple[float, float], at: float = 0.0, speed: float = 0.8, *, face_deg: float | None = None
+) -> WalkTo:
     """Walk to the world floor ``point`` (x, z) at ``speed`` m/s (0.2–2), then optionally face
     ``face_deg`` (0 faces world +z, 90 faces +x)."""
     if not 0.2 <= speed <= 2.0:
@@ -543,10 +571,12 @@ class Choreography:
             if not isinstance(m, Move):
                 if callable(m) and getattr(m, "__name__", "") in __all__:
                     raise TypeError(f"{m.__name__} is a move maker: call it, e.g. {m.__name__}(at=3.0)")
-                raise TypeError(f"a choreography holds moves such as raise_hand(\"left\", at=3.0), got {m!r}")
+                raise TypeError(f'a choreography holds moves such as raise_hand("left", at=3.0), got {m!r}')
         #: Moves timed from a section's start (``in_section``), until the piece resolves them.
         self.pending: tuple[Move, ...] = tuple(m for m in moves if isinstance(m.at, InSection))
-        self.moves: tuple[Move, ...] = tuple(sorted((m for m in moves if not isinstance(m.at, InSection)), key=lambda m: m.at))
+        self.moves: tuple[Move, ...] = tuple(
+            sorted((m for m in moves if not isinstance(m.at, InSection)), key=lambda m: m.at)
+        )
         self.energy = float(energy)
 
     def resolved(self, starts: dict[str, float]) -> Choreography:
@@ -615,6 +645,21 @@ class Choreography:
 
 
 __all__ = [
-    "Choreography", "Move", "Stage", "enter", "in_section", "face", "free_dance", "hand_state", "keep_still",
-    "kick", "leave", "raise_hand", "spin", "squat", "turn_head", "walk_to", "wander",
-]  # fmt: skip
+    "Choreography",
+    "Move",
+    "Stage",
+    "enter",
+    "in_section",
+    "face",
+    "free_dance",
+    "hand_state",
+    "keep_still",
+    "kick",
+    "leave",
+    "raise_hand",
+    "spin",
+    "squat",
+    "turn_head",
+    "walk_to",
+    "wander",
+]

@@ -85,8 +85,11 @@ def absence(seed: int, gap_s: float, *, stranger: bool) -> SimScene:
     rng = np.random.default_rng([seed, 19])
     heights = rng.uniform(1.6, 1.9, size=3)
     goes = Choreography([leave(at=1.0, speed=1.6)] + ([] if stranger else [enter(at=1.0 + gap_s, speed=1.6)]))
-    dancers = [Dancer(goes, height_m=float(heights[0]), start=(0.9, 0.2)), Dancer(height_m=float(heights[1])),
-               Dancer(height_m=float(heights[2]))]  # fmt: skip
+    dancers = [
+        Dancer(goes, height_m=float(heights[0]), start=(0.9, 0.2)),
+        Dancer(height_m=float(heights[1])),
+        Dancer(height_m=float(heights[2])),
+    ]
     if stranger:
         h = heights[0] * (1.1 if heights[0] < 1.75 else 0.9)
         dancers.append(Dancer(Choreography([enter(at=1.0 + gap_s, to=(0.9, 0.2), speed=1.6)]), height_m=float(h)))

@@ -23,14 +23,40 @@ from kuatro.sim.body import Body
 from kuatro.skeleton import HandState
 
 CHANNELS: tuple[str, ...] = (
-    "drop", "shift", "tilt_fwd", "tilt_side", "bend", "side", "twist",
-    "head_yaw", "head_pitch", "head_roll",
-    "l_swing", "l_elev", "l_az", "l_twist", "l_elbow", "l_wrist", "l_curl",
-    "r_swing", "r_elev", "r_az", "r_twist", "r_elbow", "r_wrist", "r_curl",
-    "l_foot_x", "l_foot_y", "l_foot_z", "l_toe",
-    "r_foot_x", "r_foot_y", "r_foot_z", "r_toe",
+    "drop",
+    "shift",
+    "tilt_fwd",
+    "tilt_side",
+    "bend",
+    "side",
+    "twist",
+    "head_yaw",
+    "head_pitch",
+    "head_roll",
+    "l_swing",
+    "l_elev",
+    "l_az",
+    "l_twist",
+    "l_elbow",
+    "l_wrist",
+    "l_curl",
+    "r_swing",
+    "r_elev",
+    "r_az",
+    "r_twist",
+    "r_elbow",
+    "r_wrist",
+    "r_curl",
+    "l_foot_x",
+    "l_foot_y",
+    "l_foot_z",
+    "l_toe",
+    "r_foot_x",
+    "r_foot_y",
+    "r_foot_z",
+    "r_toe",
     "turn",
-)  # fmt: skip
+)
 CH: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
 N_CHANNELS = len(CHANNELS)
 
@@ -44,16 +70,34 @@ for _s in "lr":
 
 # Idle dance at energy 1: (offset, amplitude, lowest Hz, highest Hz) per channel.
 _IDLE: dict[str, tuple[float, float, float, float]] = {
-    "drop": (0.03, 0.025, 0.7, 1.1), "shift": (0.0, 0.04, 0.12, 0.3),
-    "tilt_fwd": (0.0, 0.04, 0.1, 0.3), "tilt_side": (0.0, 0.05, 0.12, 0.3),
-    "bend": (0.05, 0.1, 0.1, 0.3), "side": (0.0, 0.12, 0.1, 0.3), "twist": (0.0, 0.25, 0.08, 0.25),
-    "head_yaw": (0.0, 0.3, 0.05, 0.2), "head_pitch": (0.0, 0.12, 0.1, 0.3), "head_roll": (0.0, 0.1, 0.1, 0.3),
-    "swing": (0.2, 0.45, 0.2, 0.5), "elev": (0.5, 0.5, 0.15, 0.45), "az": (-0.3, 0.35, 0.1, 0.3),
-    "arm_twist": (0.0, 0.3, 0.1, 0.3), "elbow": (0.5, 0.45, 0.2, 0.5), "wrist": (0.1, 0.3, 0.2, 0.5),
-    "curl": (0.0, 0.1, 0.2, 0.5), "turn": (0.0, 0.35, 0.02, 0.06),
-}  # fmt: skip
-_IDLE_CHANNEL = {"swing": "swing", "elev": "elev", "az": "az", "twist": "arm_twist", "elbow": "elbow",
-                 "wrist": "wrist", "curl": "curl"}  # fmt: skip
+    "drop": (0.03, 0.025, 0.7, 1.1),
+    "shift": (0.0, 0.04, 0.12, 0.3),
+    "tilt_fwd": (0.0, 0.04, 0.1, 0.3),
+    "tilt_side": (0.0, 0.05, 0.12, 0.3),
+    "bend": (0.05, 0.1, 0.1, 0.3),
+    "side": (0.0, 0.12, 0.1, 0.3),
+    "twist": (0.0, 0.25, 0.08, 0.25),
+    "head_yaw": (0.0, 0.3, 0.05, 0.2),
+    "head_pitch": (0.0, 0.12, 0.1, 0.3),
+    "head_roll": (0.0, 0.1, 0.1, 0.3),
+    "swing": (0.2, 0.45, 0.2, 0.5),
+    "elev": (0.5, 0.5, 0.15, 0.45),
+    "az": (-0.3, 0.35, 0.1, 0.3),
+    "arm_twist": (0.0, 0.3, 0.1, 0.3),
+    "elbow": (0.5, 0.45, 0.2, 0.5),
+    "wrist": (0.1, 0.3, 0.2, 0.5),
+    "curl": (0.0, 0.1, 0.2, 0.5),
+    "turn": (0.0, 0.35, 0.02, 0.06),
+}
+_IDLE_CHANNEL = {
+    "swing": "swing",
+    "elev": "elev",
+    "az": "az",
+    "twist": "arm_twist",
+    "elbow": "elbow",
+    "wrist": "wrist",
+    "curl": "curl",
+}
 # How much of each channel's idle motion stops while walking (1: all of it).
 WALK_FADE = np.full(N_CHANNELS, 0.75)
 for _name in ("drop", "shift", "tilt_side", "turn", "l_swing", "r_swing"):
@@ -329,8 +373,17 @@ class PathPlan:
         heading = math.atan2(delta[0], delta[1])
         t0 = self.face(at, heading, approach=True)
         ramp = min(RAMP_S, distance / speed)
-        seg = _Walk(t0, t0 + distance / speed + ramp, self.position.copy(), target_xz, self.heading,
-                    distance, speed, ramp, self.body.step_m)  # fmt: skip
+        seg = _Walk(
+            t0,
+            t0 + distance / speed + ramp,
+            self.position.copy(),
+            target_xz,
+            self.heading,
+            distance,
+            speed,
+            ramp,
+            self.body.step_m,
+        )
         seg.plan_steps()
         self._add(seg)
         self.position = target_xz.copy()
@@ -455,6 +508,18 @@ class Performer:
 
 
 __all__ = [
-    "CH", "CHANNELS", "ChannelMove", "EnergySpan", "Ground", "HandSpan", "Idle", "NEUTRAL",
-    "PathPlan", "Performer", "envelope", "idle_channels", "smoothstep", "wrap_angle",
-]  # fmt: skip
+    "CH",
+    "CHANNELS",
+    "ChannelMove",
+    "EnergySpan",
+    "Ground",
+    "HandSpan",
+    "Idle",
+    "NEUTRAL",
+    "PathPlan",
+    "Performer",
+    "envelope",
+    "idle_channels",
+    "smoothstep",
+    "wrap_angle",
+]

@@ -26,23 +26,64 @@ _J = JOINT_INDEX
 N_LANDMARKS = 33
 
 # For each landmark, the joint whose occlusion it shares.
-_NEAREST = np.array([_J[n] for n in (
-    "Head", "Head", "Head", "Head", "Head", "Head", "Head", "Head", "Head", "Head", "Head",
-    "ShoulderLeft", "ShoulderRight", "ElbowLeft", "ElbowRight", "WristLeft", "WristRight",
-    "HandTipLeft", "HandTipRight", "HandTipLeft", "HandTipRight", "ThumbLeft", "ThumbRight",
-    "HipLeft", "HipRight", "KneeLeft", "KneeRight", "AnkleLeft", "AnkleRight",
-    "AnkleLeft", "AnkleRight", "FootLeft", "FootRight",
-)])  # fmt: skip
+_NEAREST = np.array(
+    [
+        _J[n]
+        for n in (
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "Head",
+            "ShoulderLeft",
+            "ShoulderRight",
+            "ElbowLeft",
+            "ElbowRight",
+            "WristLeft",
+            "WristRight",
+            "HandTipLeft",
+            "HandTipRight",
+            "HandTipLeft",
+            "HandTipRight",
+            "ThumbLeft",
+            "ThumbRight",
+            "HipLeft",
+            "HipRight",
+            "KneeLeft",
+            "KneeRight",
+            "AnkleLeft",
+            "AnkleRight",
+            "AnkleLeft",
+            "AnkleRight",
+            "FootLeft",
+            "FootRight",
+        )
+    ]
+)
 
 # Face landmarks around the Head joint, (left, up, forward) metres in the head's frame; the
 # ears (7, 8) are symmetric about it, so mid-ear is the Head joint.
-_FACE = np.array([
-    (0.0, -0.01, 0.10),  # nose
-    (0.015, 0.03, 0.085), (0.032, 0.03, 0.083), (0.047, 0.03, 0.078),  # left eye inner, eye, outer
-    (-0.015, 0.03, 0.085), (-0.032, 0.03, 0.083), (-0.047, 0.03, 0.078),  # right eye
-    (0.075, 0.0, 0.0), (-0.075, 0.0, 0.0),  # left ear, right ear
-    (0.025, -0.05, 0.085), (-0.025, -0.05, 0.085),  # mouth left, right
-])  # fmt: skip
+_FACE = np.array(
+    [
+        (0.0, -0.01, 0.10),  # nose
+        (0.015, 0.03, 0.085),
+        (0.032, 0.03, 0.083),
+        (0.047, 0.03, 0.078),  # left eye inner, eye, outer
+        (-0.015, 0.03, 0.085),
+        (-0.032, 0.03, 0.083),
+        (-0.047, 0.03, 0.078),  # right eye
+        (0.075, 0.0, 0.0),
+        (-0.075, 0.0, 0.0),  # left ear, right ear
+        (0.025, -0.05, 0.085),
+        (-0.025, -0.05, 0.085),  # mouth left, right
+    ]
+)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -209,7 +209,9 @@ class SimScene:
         if self._exit_cache is None:
             c = np.asarray(self.area.centre, dtype=float)
             r = self.area.extent_m + _EXIT_RING_M
-            pts = c + np.stack([np.outer(r, np.sin(_EXIT_ANGLES)), np.outer(r, np.cos(_EXIT_ANGLES))], -1).reshape(-1, 2)
+            pts = c + np.stack([np.outer(r, np.sin(_EXIT_ANGLES)), np.outer(r, np.cos(_EXIT_ANGLES))], -1).reshape(
+                -1, 2
+            )
             a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
             ring = np.concatenate([[[0.0, 0.0]], 0.8 * np.stack([np.sin(a), np.cos(a)], -1)])
             heights = np.array([0.0, 0.6, 1.2, 1.7, 2.2])
@@ -270,7 +272,7 @@ class SimScene:
         pelvis_y = pelvis_h - q[:, CH["drop"]] - WALK_DROP_M * walking
         pelvis = np.stack([pelvis_xz[:, 0], pelvis_y, pelvis_xz[:, 1]], -1)
         side = np.array([1.0, -1.0])
-        foot = q[:, CH["l_foot_x"]:CH["r_toe"] + 1].reshape(n, 2, 4)  # x out, y up, z forward, toe
+        foot = q[:, CH["l_foot_x"] : CH["r_toe"] + 1].reshape(n, 2, 4)  # x out, y up, z forward, toe
         # Feet stand on the path's heading: the idle turn twists the body above planted feet.
         pc, ps = np.cos(path_heading)[:, None], np.sin(path_heading)[:, None]
 

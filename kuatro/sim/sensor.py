@@ -146,6 +146,7 @@ class SimulatedSensor(Sensor):
             yield observation_frame(obs, t, stamp)
             k += 1
 
+
 def scene_sensors(scene: SimScene, **kwargs: Any) -> list[SimulatedSensor]:
     """One sensor per pose of ``scene``, in pose order (``start=``, ``duration_s=`` allowed)."""
     return [SimulatedSensor.from_scene(scene, p.client_id, **kwargs) for p in scene.poses]

@@ -65,11 +65,15 @@ def test_calibrates_a_take_and_writes_the_file(tmp_path: Path, capsys: pytest.Ca
 
 
 @pytest.mark.parametrize("method", ["regression", "ga"])
-def test_the_papers_methods_run_from_the_command_line(tmp_path: Path, method: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_papers_methods_run_from_the_command_line(
+    tmp_path: Path, method: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     take = tmp_path / "three.take.jsonl"
     _write_take(take, seconds=6.0)
     out = tmp_path / "cal.yaml"
-    assert main(["calibrate", str(take), "--method", method, "--out", str(out), "--no-stage", "--reference", "left"]) == 0
+    assert (
+        main(["calibrate", str(take), "--method", method, "--out", str(out), "--no-stage", "--reference", "left"]) == 0
+    )
     assert yaml.safe_load(out.read_text())["sensors"]["back"]["method"] == method
 
 
@@ -96,7 +100,9 @@ def test_compare_fits_every_method_on_the_same_pairs(tmp_path: Path, capsys: pyt
     take = tmp_path / "three.take.jsonl"
     _write_take(take, seconds=6.0)
     out = tmp_path / "cal.yaml"
-    assert main(["calibrate", str(take), "--method", "kabsch", "--out", str(out), "--reference", "left", "--compare"]) == 0
+    assert (
+        main(["calibrate", str(take), "--method", "kabsch", "--out", str(out), "--reference", "left", "--compare"]) == 0
+    )
     text = capsys.readouterr().out
     assert "held-out RMS cm" in text and "compare" in text
     compared = [line for line in text.splitlines() if line.startswith("compare ")]
@@ -108,7 +114,10 @@ def test_compare_fits_every_method_on_the_same_pairs(tmp_path: Path, capsys: pyt
 def test_the_real_take(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     take = shared_data("takes/azure-dual-squats.take.jsonl")
     out = tmp_path / "cal.yaml"
-    assert main(["calibrate", str(take), "--method", "kabsch", "--out", str(out), "--reference", "master", "--compare"]) == 0
+    assert (
+        main(["calibrate", str(take), "--method", "kabsch", "--out", str(out), "--reference", "master", "--compare"])
+        == 0
+    )
     text = capsys.readouterr().out
     assert "held-out RMS cm" in text and "compare" in text
     entry = load_calibration(out).sensors["sub"]
@@ -119,8 +128,21 @@ def test_ga_plot_has_the_convergence_panel(tmp_path: Path, capsys: pytest.Captur
     take = tmp_path / "three.take.jsonl"
     _write_take(take, seconds=4.0)
     png = tmp_path / "ga.png"
-    args = ["calibrate", str(take), "--method", "ga", "--option", "epochs=40", "--out", str(tmp_path / "c.yaml"),
-            "--reference", "left", "--plot", str(png), "--no-stage"]  # fmt: skip
+    args = [
+        "calibrate",
+        str(take),
+        "--method",
+        "ga",
+        "--option",
+        "epochs=40",
+        "--out",
+        str(tmp_path / "c.yaml"),
+        "--reference",
+        "left",
+        "--plot",
+        str(png),
+        "--no-stage",
+    ]
     assert main(args) == 0
     import matplotlib.image
 

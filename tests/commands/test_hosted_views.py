@@ -97,8 +97,22 @@ def test_perform_hosts_an_outside_view_from_view_option_and_config(tmp_path, plu
     from_option, from_config = tmp_path / "option.json", tmp_path / "config.json"
     config = tmp_path / "room.yaml"
     config.write_text(f"views:\n  - calls: {{path: {str(from_config)!r}}}\n")
-    argv = ["--no-entry-points", "--plugins-dir", str(plugin_dir), "perform", str(MINIMAL), "--fast", "--duration", "4",
-            "--view", f"calls:path={from_option}", "--config", str(config), "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "--plugins-dir",
+        str(plugin_dir),
+        "perform",
+        str(MINIMAL),
+        "--fast",
+        "--duration",
+        "4",
+        "--view",
+        f"calls:path={from_option}",
+        "--config",
+        str(config),
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     assert main(argv) == 0
     for path in (from_option, from_config):
         (calls,) = calls_of(path)
@@ -107,8 +121,18 @@ def test_perform_hosts_an_outside_view_from_view_option_and_config(tmp_path, plu
 
 def test_server_hosts_an_outside_view_and_fires_the_lifecycle_hooks(tmp_path, plugin_dir):
     out = tmp_path / "server.json"
-    argv = ["--no-entry-points", "--plugins-dir", str(plugin_dir), "server", "--listen", "127.0.0.1:0",
-            "--duration", "0.6", "--view", f"calls:path={out}"]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "--plugins-dir",
+        str(plugin_dir),
+        "server",
+        "--listen",
+        "127.0.0.1:0",
+        "--duration",
+        "0.6",
+        "--view",
+        f"calls:path={out}",
+    ]
     assert main(argv) == 0
     (calls,) = calls_of(out)
     check_order(calls, sound=False)  # idle steps still reach the view; no piece, no sound
@@ -116,8 +140,19 @@ def test_server_hosts_an_outside_view_and_fires_the_lifecycle_hooks(tmp_path, pl
 
 
 def test_perform_listening_on_the_network_fires_the_lifecycle_hooks(tmp_path, plugin_dir):
-    argv = ["--no-entry-points", "--plugins-dir", str(plugin_dir), "perform", str(MINIMAL), "--listen", "127.0.0.1:0",
-            "--duration", "0.3", "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "--plugins-dir",
+        str(plugin_dir),
+        "perform",
+        str(MINIMAL),
+        "--listen",
+        "127.0.0.1:0",
+        "--duration",
+        "0.3",
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     assert main(argv) == 0
     assert (tmp_path / "hooks.txt").read_text().split() == ["started", "stopped"]
 
@@ -126,7 +161,16 @@ def test_view_option_errors_are_one_line(capsys, plugin_dir):
     assert main(["--no-entry-points", "server", "--view", "nosuchview:x=1", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("kuatro: error: --view 'nosuchview:x=1': expected NAME[:ARGUMENT]") and "\n" not in err
-    argv = ["--no-entry-points", "--plugins-dir", str(plugin_dir), "server", "--view", "calls:colour=red", "--duration", "0.1"]
+    argv = [
+        "--no-entry-points",
+        "--plugins-dir",
+        str(plugin_dir),
+        "server",
+        "--view",
+        "calls:colour=red",
+        "--duration",
+        "0.1",
+    ]
     assert main(argv) == 2
     assert "unknown option 'colour'" in capsys.readouterr().err
 

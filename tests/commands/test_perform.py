@@ -35,10 +35,28 @@ def test_pieces_lists_liminal_with_its_sections(capsys):
 
 def test_a_piece_by_path_with_duration_events_and_midi_file(tmp_path):
     ev, mid = tmp_path / "ev.jsonl", tmp_path / "out.mid"
-    argv = ["--no-entry-points", "perform", str(MINIMAL), "--fast", "--seed", "2", "--duration", "8", "--events", str(ev), "--midi-file", str(mid)]
+    argv = [
+        "--no-entry-points",
+        "perform",
+        str(MINIMAL),
+        "--fast",
+        "--seed",
+        "2",
+        "--duration",
+        "8",
+        "--events",
+        str(ev),
+        "--midi-file",
+        str(mid),
+    ]
     assert main(argv) == 0
     lines = events(ev)
-    assert lines[0]["event"] == "start" and lines[1] == {"t": lines[1]["t"], "event": "section", "section": "only", "index": 0}
+    assert lines[0]["event"] == "start" and lines[1] == {
+        "t": lines[1]["t"],
+        "event": "section",
+        "section": "only",
+        "index": 0,
+    }
     triggers = [e for e in lines if e["event"] == "trigger"]
     # The hand begins to rise at 2 s and 6 s and passes the head during its 0.5 s ramp.
     assert [int(e["t"]) for e in triggers] == [2, 6]
@@ -54,8 +72,18 @@ def test_a_piece_by_path_with_duration_events_and_midi_file(tmp_path):
 @pytest.mark.parametrize(
     "script, line, what",
     [
-        ("from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('a', when(above('Hed', 1.0), play('p')))])\n", 2, "unknown joint 'Hed'"),
-        ("from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('a', when(above('Head', 1.0), play('p')))])\n", 2, "unknown phrase 'p'"),
+        (
+            "from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('a', when(above('Hed', 1.0), "
+            "play('p')))])\n",
+            2,
+            "unknown joint 'Hed'",
+        ),
+        (
+            "from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('a', when(above('Head', 1.0), "
+            "play('p')))])\n",
+            2,
+            "unknown phrase 'p'",
+        ),
         ("from kuatro.piece.api import *\n\nz = Box((0, 0, 0), (1, 1))\n", 3, "bad zone"),
         ("piece = (\n", 1, "syntax error"),
     ],
@@ -85,7 +113,18 @@ def test_osc_views_receive_the_fused_scene(tmp_path):
     rx.settimeout(0.2)
     port = rx.getsockname()[1]
     try:
-        argv = ["--no-entry-points", "perform", str(MINIMAL), "--fast", "--duration", "3", "--osc-view", f"127.0.0.1:{port}", "--midi-file", str(tmp_path / "m.mid")]
+        argv = [
+            "--no-entry-points",
+            "perform",
+            str(MINIMAL),
+            "--fast",
+            "--duration",
+            "3",
+            "--osc-view",
+            f"127.0.0.1:{port}",
+            "--midi-file",
+            str(tmp_path / "m.mid"),
+        ]
         assert main(argv) == 0
         addresses = []
         while True:
@@ -113,8 +152,19 @@ def test_real_clients_over_the_network_drive_the_piece(tmp_path):
     the hand rise. Real clock, a few seconds."""
     port = free_udp_port()
     ev = tmp_path / "ev.jsonl"
-    argv = ["--no-entry-points", "perform", str(MINIMAL), "--listen", f"127.0.0.1:{port}", "--duration", "2.5",
-            "--events", str(ev), "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "perform",
+        str(MINIMAL),
+        "--listen",
+        f"127.0.0.1:{port}",
+        "--duration",
+        "2.5",
+        "--events",
+        str(ev),
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     result: list[int] = []
     runner = threading.Thread(target=lambda: result.append(main(argv)))
     runner.start()
@@ -123,7 +173,9 @@ def test_real_clients_over_the_network_drive_the_piece(tmp_path):
         deadline = time.monotonic() + 2.0
         k = 0
         while time.monotonic() < deadline and runner.is_alive():
-            tx.sendto(encode_message("/registerDevice", ["k1", "kinect2"]), ("127.0.0.1", port)) if k % 30 == 0 else None
+            tx.sendto(
+                encode_message("/registerDevice", ["k1", "kinect2"]), ("127.0.0.1", port)
+            ) if k % 30 == 0 else None
             up = (k // 15) % 2 == 1  # half a second down, half a second up
             tx.sendto(_skeleton_message("k1", 1.95 if up else 0.9), ("127.0.0.1", port))
             k += 1
@@ -172,7 +224,12 @@ piece = Piece(title="w", phrases={"a": phrase("C4"), "b": phrase("E4")}, section
         for k in range(1, 61):
             t = k / 30
             if k == 10:  # the composer saves a change during section one
-                path.write_text(text.replace('when(up, play("a")), until=Transition(timeout_s=1.0)),\n])', 'when(up, play("b")), until=Transition(timeout_s=1.0)),\n])'))
+                path.write_text(
+                    text.replace(
+                        'when(up, play("a")), until=Transition(timeout_s=1.0)),\n])',
+                        'when(up, play("b")), until=Transition(timeout_s=1.0)),\n])',
+                    )
+                )
                 os.utime(path, ns=(path.stat().st_mtime_ns + 10**9,) * 2)
             hand = (-0.3, 1.9, 2.0) if (k // 5) % 2 else (-0.3, 0.9, 2.0)
             yield frame(t, {0: body(HandLeft=hand)})
@@ -219,8 +276,20 @@ def _squats(tmp_path: Path, take: Path) -> list[dict]:
     piece = tmp_path / "squats.py"
     piece.write_text(SQUATS_PIECE)
     ev = tmp_path / "ev.jsonl"
-    argv = ["--no-entry-points", "perform", str(piece), "--fast", "--sensor", f"replay:{take}",
-            "--calibration", str(calibration), "--events", str(ev), "--midi-file", str(tmp_path / "m.mid")]  # fmt: skip
+    argv = [
+        "--no-entry-points",
+        "perform",
+        str(piece),
+        "--fast",
+        "--sensor",
+        f"replay:{take}",
+        "--calibration",
+        str(calibration),
+        "--events",
+        str(ev),
+        "--midi-file",
+        str(tmp_path / "m.mid"),
+    ]
     assert main(argv) == 0
     return events(ev)
 
@@ -234,8 +303,10 @@ def _two_camera_squats(path: Path, squats: int, period_s: float = 3.0) -> Path:
     from kuatro.wire.take import TakeWriter
 
     rng = np.random.default_rng(5)
-    poses = {"front": to_matrix(rotation_y(np.radians(160)), np.array([-1.2, 1.1, 2.5])),
-             "side": to_matrix(rotation_y(np.radians(200)), np.array([1.2, 1.1, 2.5]))}  # fmt: skip
+    poses = {
+        "front": to_matrix(rotation_y(np.radians(160)), np.array([-1.2, 1.1, 2.5])),
+        "side": to_matrix(rotation_y(np.radians(200)), np.array([1.2, 1.1, 2.5])),
+    }
     times = np.arange(0, squats * period_s + 1.0, 1 / 30)
     sink = 0.55 * (0.5 - 0.5 * np.cos(2 * np.pi * np.minimum(times, squats * period_s) / period_s))
     world = np.repeat(STANDING[None], len(times), axis=0)

@@ -17,7 +17,16 @@ MINIMAL = ROOT / "examples" / "minimal_piece.py"
 
 def test_a_sensor_without_calibration_is_an_error_unless_camera_space_is_meant(tmp_path, capsys):
     take = small_take(tmp_path / "t.take.jsonl")
-    args = ["--no-entry-points", "perform", str(MINIMAL), "--fast", "--sensor", f"replay:{take}", "--midi-file", str(tmp_path / "a.mid")]
+    args = [
+        "--no-entry-points",
+        "perform",
+        str(MINIMAL),
+        "--fast",
+        "--sensor",
+        f"replay:{take}",
+        "--midi-file",
+        str(tmp_path / "a.mid"),
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "no calibration" in err and "--calibration none" in err and len(err.strip().splitlines()) == 1
@@ -25,20 +34,55 @@ def test_a_sensor_without_calibration_is_an_error_unless_camera_space_is_meant(t
 
 
 def test_the_simulated_sensor_carries_its_own_calibration(tmp_path):
-    assert main(["--no-entry-points", "perform", str(MINIMAL), "--fast", "--sensor", "simulated:sensors=2,index=0",
-                 "--sensor", "simulated:sensors=2,index=1", "--duration", "2", "--midi-file", str(tmp_path / "a.mid")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "--no-entry-points",
+                "perform",
+                str(MINIMAL),
+                "--fast",
+                "--sensor",
+                "simulated:sensors=2,index=0",
+                "--sensor",
+                "simulated:sensors=2,index=1",
+                "--duration",
+                "2",
+                "--midi-file",
+                str(tmp_path / "a.mid"),
+            ]
+        )
+        == 0
+    )
 
 
 def test_the_end_is_said_in_words_and_the_midi_file_named(tmp_path, capsys):
     mid = tmp_path / "d.mid"
-    assert main(["--no-entry-points", "perform", "duet", "--fast", "--seed", "1", "--from-section", "IV. Close", "--midi-file", str(mid)]) == 0
+    assert (
+        main(
+            [
+                "--no-entry-points",
+                "perform",
+                "duet",
+                "--fast",
+                "--seed",
+                "1",
+                "--from-section",
+                "IV. Close",
+                "--midi-file",
+                str(mid),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "played 'IV. Close' from 0.0 s (planned 0.0 s), ended on 'body-still'" in out
     assert "never played: 'I. Meeting', 'II. Apart', 'III. Reach'" in out
     assert f"MIDI file: {mid}" in out
 
 
-def test_without_a_port_or_file_the_midi_goes_to_the_data_directory_named_after_the_piece(tmp_path, monkeypatch, capsys):
+def test_without_a_port_or_file_the_midi_goes_to_the_data_directory_named_after_the_piece(
+    tmp_path, monkeypatch, capsys
+):
     import kuatro.plugins.views.midi as midi_view
     from kuatro.errors import KuatroError
 
@@ -69,7 +113,12 @@ def test_from_section_takes_the_numeral_or_the_number():
     from kuatro.registry import load_plugins
 
     piece = load_piece("duet", load_plugins(entry_points=False))
-    assert piece.find_section("IV").name == piece.find_section("4").name == piece.find_section("IV. Close").name == "IV. Close"
+    assert (
+        piece.find_section("IV").name
+        == piece.find_section("4").name
+        == piece.find_section("IV. Close").name
+        == "IV. Close"
+    )
     assert piece.find_section("ii").name == "II. Apart"
 
 

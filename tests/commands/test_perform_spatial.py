@@ -21,7 +21,7 @@ from kuatro.cli import main
 
 QUAD = np.array([(-3.0, 1.5, -3.0), (3.0, 1.5, -3.0), (-3.0, 1.5, 3.0), (3.0, 1.5, 3.0)])  # the documented preset
 
-LEFT_PIECE = '''
+LEFT_PIECE = """
 from kuatro.piece.api import *  # noqa: F403
 from kuatro.sim.choreography import Choreography, raise_hand, walk_to
 
@@ -31,9 +31,11 @@ piece = Piece(
     phrases={"chord": phrase("G2+D3+B3*2", name="chord")},
     sections=[Section("only", when(left_hand_rises, play("chord")))],
     # She walks to the left of the stage and raises her hand there, three times.
-    choreography=Choreography([walk_to((-2.0, 0.3), at=0.0, speed=1.0)] + [raise_hand("left", at=t, hold=1.0) for t in (3.5, 6.0, 8.5)]),
+    choreography=Choreography(
+        [walk_to((-2.0, 0.3), at=0.0, speed=1.0)] + [raise_hand("left", at=t, hold=1.0) for t in (3.5, 6.0, 8.5)]
+    ),
 )
-'''
+"""
 
 
 class Collector:
@@ -89,10 +91,25 @@ def perform(tmp_path: Path, view: str, *extra: str) -> tuple[list, list, list[di
     spatial, scene = Collector(), Collector()
     events = tmp_path / "events.jsonl"
     try:
-        code = main([
-            "--no-entry-points", "perform", "liminal", "--fast", "--duration", "40", "--midi-file", str(tmp_path / "x.mid"),
-            "--events", str(events), "--view", f"{view},target=127.0.0.1:{spatial.port}", "--osc-view", f"127.0.0.1:{scene.port}", *extra,
-        ])  # fmt: skip
+        code = main(
+            [
+                "--no-entry-points",
+                "perform",
+                "liminal",
+                "--fast",
+                "--duration",
+                "40",
+                "--midi-file",
+                str(tmp_path / "x.mid"),
+                "--events",
+                str(events),
+                "--view",
+                f"{view},target=127.0.0.1:{spatial.port}",
+                "--osc-view",
+                f"127.0.0.1:{scene.port}",
+                *extra,
+            ]
+        )
     finally:
         got, people = spatial.stop(), scene.stop()
     assert code == 0
@@ -149,10 +166,27 @@ def test_a_piece_played_on_the_left_renders_louder_on_the_left_speakers(tmp_path
     script.write_text(LEFT_PIECE)
     out = tmp_path / "left.wav"
     done = subprocess.run(
-        [sys.executable, "-m", "kuatro", "--no-entry-points", "perform", str(script), "--fast", "--duration", "12",
-         "--speakers", "quad", "--audio", str(out), "--events", str(tmp_path / "ev.jsonl")],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "kuatro",
+            "--no-entry-points",
+            "perform",
+            str(script),
+            "--fast",
+            "--duration",
+            "12",
+            "--speakers",
+            "quad",
+            "--audio",
+            str(out),
+            "--events",
+            str(tmp_path / "ev.jsonl"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     triggers = [json.loads(line) for line in (tmp_path / "ev.jsonl").read_text().splitlines() if '"trigger"' in line]
     assert len(triggers) >= 2 and all(t["position"][0] < -1.5 for t in triggers)
@@ -173,9 +207,14 @@ def test_speakers_without_audio_is_a_clear_error(capsys):
 def test_the_server_hosts_the_spatial_view_from_an_installation_file(tmp_path):
     spatial = Collector()
     config = tmp_path / "room.yaml"
-    config.write_text(f'sensors:\n  - simulated: {{}}\nviews:\n  - spatial: {{speakers: ring8, output: gains, target: "127.0.0.1:{spatial.port}"}}\n')
+    config.write_text(
+        f"sensors:\n  - simulated: {{}}\nviews:\n  - spatial: "
+        f'{{speakers: ring8, output: gains, target: "127.0.0.1:{spatial.port}"}}\n'
+    )
     try:
-        code = main(["--no-entry-points", "server", "--listen", "127.0.0.1:0", "--config", str(config), "--duration", "1.5"])
+        code = main(
+            ["--no-entry-points", "server", "--listen", "127.0.0.1:0", "--config", str(config), "--duration", "1.5"]
+        )
     finally:
         got = spatial.stop()
     assert code == 0

@@ -25,8 +25,11 @@ piece = Piece(
         Section("one", when(up, "a"), until=Transition(up, after_s=3.0, timeout_s=8)),
         Section("two", when(up, "a")),
     ],
-    choreography=Choreography([raise_hand("left", at=in_section("one", 1.0)), raise_hand("left", at=in_section("one", 4.0)),
-                               raise_hand("left", at=in_section("two", 1.0))]),
+    choreography=Choreography([
+        raise_hand("left", at=in_section("one", 1.0)),
+        raise_hand("left", at=in_section("one", 4.0)),
+        raise_hand("left", at=in_section("two", 1.0)),
+    ]),
 )
 """
 

@@ -84,11 +84,11 @@ def test_an_edit_swaps_cue_actions_mappings_and_loops_and_keeps_the_gestures(tmp
         'Section("one", when(up, play("a", quantise=None))',
         'Section("one", loop(phrase("D2*2"), name="bass"), when(up, play("a", quantise=None))',
     )
-    second = (
-        SCRIPT.replace('phrases={"a": phrase("C4")}', 'phrases={"a": phrase("C4"), "b": phrase("G4")}, '
-                       'controls=[control(cc=74, source=height("HandLeft"), range=(0.8, 2.0), smooth_s=0, name="reach")]')
-        .replace('when(up, play("a", quantise=None))', 'when(up, play("b", quantise=None))')
-    )  # fmt: skip
+    second = SCRIPT.replace(
+        'phrases={"a": phrase("C4")}',
+        'phrases={"a": phrase("C4"), "b": phrase("G4")}, '
+        'controls=[control(cc=74, source=height("HandLeft"), range=(0.8, 2.0), smooth_s=0, name="reach")]',
+    ).replace('when(up, play("a", quantise=None))', 'when(up, play("b", quantise=None))')
     path = tmp_path / "live.py"
     path.write_text(first)
     edited = tmp_path / "edited.py"

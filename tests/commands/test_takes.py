@@ -68,7 +68,9 @@ def test_record_writes_client_messages_at_their_capture_times(tmp_path: Path, ca
     path = tmp_path / "rec.take.jsonl"
     with TakeWriter(path, {"source": "test"}, check=False) as writer:
         result: dict = {}
-        thread = threading.Thread(target=lambda: result.update(stats=record(sock, writer, RealClock(), should_stop=stop.is_set)))
+        thread = threading.Thread(
+            target=lambda: result.update(stats=record(sock, writer, RealClock(), should_stop=stop.is_set))
+        )
         thread.start()
         sender = Sender(sock.getsockname())
         sender.send(frame_bundle("a", T0, register=True))
@@ -89,11 +91,21 @@ def test_record_writes_client_messages_at_their_capture_times(tmp_path: Path, ca
     stats = result["stats"]
     assert stats.messages == 11
     assert list(stats.clients) == ["a", "b"]
-    assert stats.bad == {"malformed-packet": 1, "unknown-address": 2, "non-finite": 1, "wrong-types": 1, "view-message": 1}
+    assert stats.bad == {
+        "malformed-packet": 1,
+        "unknown-address": 2,
+        "non-finite": 1,
+        "wrong-types": 1,
+        "view-message": 1,
+    }
     assert caplog.text.count("unknown address") == 1 and "127.0.0.1:" in caplog.text
 
     lines = list(read_take(path))
-    assert [(line.address, line.client_id) for line in lines[:3]] == [("/registerDevice", "a"), ("/jointCoordinates", "a"), ("/handState", "a")]
+    assert [(line.address, line.client_id) for line in lines[:3]] == [
+        ("/registerDevice", "a"),
+        ("/jointCoordinates", "a"),
+        ("/handState", "a"),
+    ]
     times = [line.t for line in lines]
     assert times[:3] == [0.0, 0.0, 0.0]
     assert times[3:6] == pytest.approx([0.001] * 3, abs=1e-6)  # takes keep microseconds
@@ -109,8 +121,10 @@ def start_recording(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, int,
     path = tmp_path / "cli.take.jsonl.gz"
     proc = subprocess.Popen(
         [sys.executable, "-m", "kuatro", "record", "--out", str(path), "--listen", "127.0.0.1:0", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert proc.stderr is not None
     line = proc.stderr.readline()
     found = re.search(r"recording on 127\.0\.0\.1:(\d+)", line)
@@ -146,12 +160,29 @@ def test_kuatro_record_stops_after_its_duration(tmp_path: Path) -> None:
     assert list(read_take(path)) == []
 
 
-@pytest.mark.skipif(shutil.which("oscsend") is None, reason="liblo's oscsend is not installed (apt install liblo-tools)")
+@pytest.mark.skipif(
+    shutil.which("oscsend") is None, reason="liblo's oscsend is not installed (apt install liblo-tools)"
+)
 def test_kuatro_record_takes_what_oscsend_sends(tmp_path: Path) -> None:
     proc, port, path = start_recording(tmp_path)
     sends = [
         ["/registerDevice", "ss", "max", "oscsend"],
-        ["/jointCoordinates", "sisffffsffff", "max", "0", "Head", "0.1", "1.6", "2.0", "1.0", "Neck", "0.1", "1.45", "2.0", "0.5"],
+        [
+            "/jointCoordinates",
+            "sisffffsffff",
+            "max",
+            "0",
+            "Head",
+            "0.1",
+            "1.6",
+            "2.0",
+            "1.0",
+            "Neck",
+            "0.1",
+            "1.45",
+            "2.0",
+            "0.5",
+        ],
         ["/jointCoordinates", "sisffff", "max", "0", "Nose", "0", "0", "0", "1"],  # unknown joint: dropped
         ["/handState", "siss", "max", "0", "right", "lasso"],
     ]
@@ -177,9 +208,21 @@ def test_kuatro_replay_sends_the_take_with_its_timing(tmp_path: Path) -> None:
     peer = UdpPeer()
     try:
         done = subprocess.run(
-            [sys.executable, "-m", "kuatro", "replay", str(take), "--server", f"127.0.0.1:{peer.address[1]}", "--speed", "2"],
-            capture_output=True, text=True, timeout=20,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "kuatro",
+                "replay",
+                str(take),
+                "--server",
+                f"127.0.0.1:{peer.address[1]}",
+                "--speed",
+                "2",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=20,
+        )
         received = peer.messages(timeout=1.0)
     finally:
         peer.close()
@@ -215,7 +258,9 @@ def test_record_then_replay_round_trips(tmp_path: Path) -> None:
         assert all(abs(x - y) < 1e-6 for x, y in floats)  # through 32-bit OSC floats
 
 
-@pytest.mark.skipif(shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)")
+@pytest.mark.skipif(
+    shutil.which("oscdump") is None, reason="liblo's oscdump is not installed (apt install liblo-tools)"
+)
 def test_oscdump_sees_what_kuatro_replay_sends(tmp_path: Path) -> None:
     take = small_take(tmp_path / "small.take.jsonl")
     port = free_udp_port()
@@ -250,7 +295,9 @@ def test_oscdump_sees_what_kuatro_replay_sends(tmp_path: Path) -> None:
         (["replay", "{tmp}/x.take.jsonl", "--server", "a:b"], "--server 'a:b': expected HOST:PORT"),
     ],
 )
-def test_user_errors_are_one_line_and_status_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], what: str) -> None:
+def test_user_errors_are_one_line_and_status_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], what: str
+) -> None:
     # argparse rejects a bad number itself (SystemExit 2); the rest returns 2 from main.
     with pytest.raises(SystemExit) if "expected a number" in what else contextlib.nullcontext():
         status = main([a.format(tmp=tmp_path) for a in argv])
@@ -263,7 +310,9 @@ def test_a_busy_port_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixt
     busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     busy.bind(("127.0.0.1", 0))
     try:
-        status = main(["record", "--out", str(tmp_path / "x.take.jsonl"), "--listen", f"127.0.0.1:{busy.getsockname()[1]}"])
+        status = main(
+            ["record", "--out", str(tmp_path / "x.take.jsonl"), "--listen", f"127.0.0.1:{busy.getsockname()[1]}"]
+        )
     finally:
         busy.close()
     assert status == 2
@@ -292,7 +341,9 @@ def test_record_of_in_process_sensors_holds_what_their_clients_would_send(tmp_pa
         for capture in sensor.captures(clock):
             if capture.t - 50.0 > 3.0:
                 break
-            expected += [(capture.t, capture.timetag, a, typed_args(a, args, FLOAT_DIGITS)) for a, args in capture.messages]
+            expected += [
+                (capture.t, capture.timetag, a, typed_args(a, args, FLOAT_DIGITS)) for a, args in capture.messages
+            ]
     expected.sort(key=lambda e: e[0])  # as they happen (stable: ties in sensor order)
     lines = list(read_take(path))
     assert [(line.address, line.args) for line in lines] == [(a, args) for _, _, a, args in expected]
@@ -304,7 +355,23 @@ def test_record_of_in_process_sensors_holds_what_their_clients_would_send(tmp_pa
 
 def test_record_cli_with_sensors_and_its_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "cli.take.jsonl"
-    assert main(["record", "--out", str(out), "--sensor", "simulated:sensors=2,index=1", "--fast", "--duration", "1", "--seed", "2"]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--out",
+                str(out),
+                "--sensor",
+                "simulated:sensors=2,index=1",
+                "--fast",
+                "--duration",
+                "1",
+                "--seed",
+                "2",
+            ]
+        )
+        == 0
+    )
     assert "from 1 client(s) (sim1)" in capsys.readouterr().out
     assert {line.client_id for line in read_take(out)} == {"sim1"}
     for argv, message in [

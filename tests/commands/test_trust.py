@@ -54,28 +54,58 @@ FILES: dict[str, bytes | str] = {
 CASES = [
     (["server", "--calibration", "{d}/latin1.yaml"], "{d}/latin1.yaml:2: calibration file is not UTF-8 text"),
     (["server", "--config", "{d}/latin1.yaml"], "{d}/latin1.yaml:2: installation file is not UTF-8 text"),
-    (["perform", "liminal", "--fast", "--calibration", "{d}/latin1.yaml"], "latin1.yaml:2: calibration file is not UTF-8"),
-    (["server", "--calibration", "{d}/bomb.yaml"], "{d}/bomb.yaml:2: not valid YAML: YAML aliases (*a) are not accepted"),
+    (
+        ["perform", "liminal", "--fast", "--calibration", "{d}/latin1.yaml"],
+        "latin1.yaml:2: calibration file is not UTF-8",
+    ),
+    (
+        ["server", "--calibration", "{d}/bomb.yaml"],
+        "{d}/bomb.yaml:2: not valid YAML: YAML aliases (*a) are not accepted",
+    ),
     (["server", "--calibration", "{d}/scale.yaml"], "{d}/scale.yaml:4: sensors.k2: the matrix is not a rotation"),
     (["server", "--calibration", "{d}/mirror.yaml"], "{d}/mirror.yaml:4: sensors.k2: the matrix mirrors space"),
-    (["server", "--calibration", "{d}/huge.yaml"], "{d}/huge.yaml:4: sensors.k2: the matrix's rotation part holds 1e+300"),
-    (["server", "--config", "{d}/nohost.yaml"], "{d}/nohost.yaml:2: views.osc: host no.such.host.invalid: cannot resolve"),
-    (["server", "--config", "{d}/minus5.yaml"], "{d}/minus5.yaml:2: views.osc: port -5: expected a port from 1 to 65535"),
+    (
+        ["server", "--calibration", "{d}/huge.yaml"],
+        "{d}/huge.yaml:4: sensors.k2: the matrix's rotation part holds 1e+300",
+    ),
+    (
+        ["server", "--config", "{d}/nohost.yaml"],
+        "{d}/nohost.yaml:2: views.osc: host no.such.host.invalid: cannot resolve",
+    ),
+    (
+        ["server", "--config", "{d}/minus5.yaml"],
+        "{d}/minus5.yaml:2: views.osc: port -5: expected a port from 1 to 65535",
+    ),
     (["server", "--config", "{d}/port99999.yaml"], "views.osc: port 99999: expected a port from 1 to 65535"),
     (["server", "--config", "{d}/listen.yaml"], "{d}/listen.yaml:1: listen '127.0.0.1:-5'"),
     (["server", "--config", "{d}/targets.yaml"], "cannot resolve host 'no.such.host.invalid'"),
     (["server", "--config", "{d}/grace.yaml"], "grace_s: expected a positive number"),
-    (["client", "--sensor", "simulated", "--server", "no.such.host.invalid:7000"], "--server no.such.host.invalid:7000: cannot resolve host"),
-    (["replay", "{d}/scale.yaml", "--server", "no.such.host.invalid:7000"], "--server no.such.host.invalid:7000: cannot resolve host"),
+    (
+        ["client", "--sensor", "simulated", "--server", "no.such.host.invalid:7000"],
+        "--server no.such.host.invalid:7000: cannot resolve host",
+    ),
+    (
+        ["replay", "{d}/scale.yaml", "--server", "no.such.host.invalid:7000"],
+        "--server no.such.host.invalid:7000: cannot resolve host",
+    ),
     (["client", "--sensor", "simulated", "--server", "127.0.0.1:0"], "--server '127.0.0.1:0': port 0 out of range"),
     (["perform", "liminal", "--fast", "--seed", "-1"], "--seed -1: expected a whole number from 0"),
     (["client", "--sensor", "simulated", "--seed", "-1"], "'-1': expected a whole number from 0"),
     (["calibrate", "{d}/t.take.jsonl", "--out", "{d}/adir"], "--out {d}/adir: cannot write: is a folder"),
-    (["calibrate", "{d}/t.take.jsonl", "--out", "{d}/missing/c.yaml"], "--out {d}/missing/c.yaml: cannot write: folder"),
-    (["calibrate", "{d}/t.take.jsonl", "--out", "{d}/c.yaml", "--plot", "{d}/adir"], "--plot {d}/adir: cannot write: is a folder"),
+    (
+        ["calibrate", "{d}/t.take.jsonl", "--out", "{d}/missing/c.yaml"],
+        "--out {d}/missing/c.yaml: cannot write: folder",
+    ),
+    (
+        ["calibrate", "{d}/t.take.jsonl", "--out", "{d}/c.yaml", "--plot", "{d}/adir"],
+        "--plot {d}/adir: cannot write: is a folder",
+    ),
     (["perform", "liminal", "--fast", "--audio", "{d}/adir"], "--audio {d}/adir: cannot write: is a folder"),
     (["perform", "liminal", "--fast", "--midi-file", "{d}/adir"], "--midi-file {d}/adir: cannot write: is a folder"),
-    (["perform", "liminal", "--fast", "--midi-file", "{d}/missing/m.mid"], "--midi-file {d}/missing/m.mid: cannot write: folder"),
+    (
+        ["perform", "liminal", "--fast", "--midi-file", "{d}/missing/m.mid"],
+        "--midi-file {d}/missing/m.mid: cannot write: folder",
+    ),
     (["perform", "liminal", "--fast", "--events", "{d}/adir"], "--events {d}/adir: cannot write: is a folder"),
     (["record", "--out", "{d}/adir", "--listen", "127.0.0.1:0"], "--out {d}/adir: cannot write: is a folder"),
     (["server", "--grace", "-1"], "argument --grace: '-1': expected a number > 0"),
@@ -119,22 +149,37 @@ def test_a_mistake_is_one_line_and_exit_2_before_any_work(folder: Path, argv: li
     assert sorted(p.name for p in folder.iterdir()) == before  # nothing written, nothing made
 
 
-def test_calibrate_plot_without_matplotlib_says_which_extra(folder: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+def test_calibrate_plot_without_matplotlib_says_which_extra(
+    folder: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # as after `pip install kuatro`
-    status = main(["calibrate", str(folder / "t.take.jsonl"), "--out", str(folder / "c.yaml"), "--plot", str(folder / "fit.png")])
+    status = main(
+        ["calibrate", str(folder / "t.take.jsonl"), "--out", str(folder / "c.yaml"), "--plot", str(folder / "fit.png")]
+    )
     assert status == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["kuatro: error: --plot needs matplotlib, which is not installed: pip install '.[plot]' in Kuatro's checkout (or pip install matplotlib)"]
+    assert err == [
+        "kuatro: error: --plot needs matplotlib, which is not installed: pip install '.[plot]' in Kuatro's checkout "
+        "(or pip install matplotlib)"
+    ]
     assert not (folder / "c.yaml").exists()
 
 
-def test_midi_port_without_rtmidi_says_which_extra(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+def test_midi_port_without_rtmidi_says_which_extra(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setitem(sys.modules, "rtmidi", None)
     assert main(["perform", "liminal", "--fast", "--midi-port", "Synth"]) == 2
-    assert capsys.readouterr().err.strip() == "kuatro: error: --midi-port needs rtmidi, which is not installed: pip install '.[midi]' in Kuatro's checkout (or pip install python-rtmidi)"
+    assert (
+        capsys.readouterr().err.strip()
+        == "kuatro: error: --midi-port needs rtmidi, which is not installed: pip install '.[midi]' in Kuatro's "
+        "checkout (or pip install python-rtmidi)"
+    )
 
 
-def test_audio_without_fluidsynth_says_how_to_install_it(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+def test_audio_without_fluidsynth_says_how_to_install_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("PATH", str(tmp_path))  # no fluidsynth here
     assert main(["perform", "liminal", "--fast", "--audio", str(tmp_path / "a.wav")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -149,8 +194,10 @@ def test_record_over_an_existing_take_keeps_it_until_the_new_one_is_complete(tmp
     before = path.read_bytes()
     proc = subprocess.Popen(
         [sys.executable, "-m", "kuatro", "record", "--out", str(path), "--listen", "127.0.0.1:0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while not list(tmp_path.glob("keep.take.jsonl.*.partial")):  # the new take is under way

@@ -96,7 +96,8 @@ def test_an_address_given_to_a_key_value_view_says_so() -> None:
 def test_a_template_error_points_at_the_templates_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     room = tmp_path / "room.yaml"
     room.write_text(
-        'views:\n  - osc:\n      port: 9000\n      templates:\n        - "/{user}/{joint} {x:f}"\n        - "/{user}/{joitn} {x:f}"\n'
+        'views:\n  - osc:\n      port: 9000\n      templates:\n        - "/{user}/{joint} {x:f}"\n        - '
+        '"/{user}/{joitn} {x:f}"\n'
     )
     assert main(["server", "--config", str(room), "--listen", "127.0.0.1:0", "--duration", "0.1"]) == 2
     assert f"{room}:6: views.osc: templates[1]" in capsys.readouterr().err

@@ -32,7 +32,7 @@ from kuatro.piece.api import (
     play,
     stop,
     when,
-)  # fmt: skip
+)
 from kuatro.piece.performance import Performance
 from kuatro.plugins.views.midi import MidiView
 from kuatro.scene import SceneFrame
@@ -73,8 +73,12 @@ def left_up(name: str = "left-up", **kw) -> object:
 
 
 def test_a_held_gesture_of_2_5_s_gives_a_note_of_2_5_s_in_the_midi_file(tmp_path: Path) -> None:
-    piece = Piece(title="Drone", tempo=60, phrases={"drone": phrase("D2+A2")},
-                  sections=[Section("one", when(left_up(), hold("drone")))])  # fmt: skip
+    piece = Piece(
+        title="Drone",
+        tempo=60,
+        phrases={"drone": phrase("D2+A2")},
+        sections=[Section("one", when(left_up(), hold("drone")))],
+    )
     path = tmp_path / "drone.mid"
     events, perf = run(piece, frames(5.0, left=[(1.0, 3.5)]), views=[MidiView(options={"file": str(path)})])
     mid = mido.MidiFile(path)
@@ -95,8 +99,12 @@ def test_a_held_gesture_of_2_5_s_gives_a_note_of_2_5_s_in_the_midi_file(tmp_path
 
 
 def test_a_loop_runs_through_its_section_end_to_end_and_stops_with_it() -> None:
-    piece = Piece(title="Loop", tempo=120, phrases={"ost": phrase("D3 A3")},  # one second a turn
-                  sections=[Section("one", loop("ost"), until=Transition(timeout_s=4.0)), Section("two")])  # fmt: skip
+    piece = Piece(
+        title="Loop",
+        tempo=120,
+        phrases={"ost": phrase("D3 A3")},  # one second a turn
+        sections=[Section("one", loop("ost"), until=Transition(timeout_s=4.0)), Section("two")],
+    )
     rec = Recorder()
     run(piece, frames(6.0), views=[rec])
     notes = [e for e in rec.played if isinstance(e, NoteEvent)]
@@ -106,9 +114,16 @@ def test_a_loop_runs_through_its_section_end_to_end_and_stops_with_it() -> None:
 
 
 def test_a_loop_until_a_gesture_and_one_stopped_by_name() -> None:
-    piece = Piece(title="Loops", tempo=120, phrases={"ost": phrase("D3 A3"), "bass": phrase("D2*2")},
-                  sections=[Section("one", loop("ost", until=left_up()), when(left_up(name="stopper", by=0.1), stop("bass")),
-                                    loop("bass"))])  # fmt: skip
+    piece = Piece(
+        title="Loops",
+        tempo=120,
+        phrases={"ost": phrase("D3 A3"), "bass": phrase("D2*2")},
+        sections=[
+            Section(
+                "one", loop("ost", until=left_up()), when(left_up(name="stopper", by=0.1), stop("bass")), loop("bass")
+            )
+        ],
+    )
     rec = Recorder()
     run(piece, frames(5.0, left=[(2.2, 2.6)]), views=[rec])
     notes = [e for e in rec.played if isinstance(e, NoteEvent)]
@@ -121,8 +136,12 @@ def test_a_loop_until_a_gesture_and_one_stopped_by_name() -> None:
 
 
 def test_fade_lowers_the_velocities_then_stops() -> None:
-    piece = Piece(title="Fade", tempo=240, phrases={"pulse": phrase("D4 D4 D4 D4", velocity=100)},
-                  sections=[Section("one", loop("pulse", dynamics=1.0), when(left_up(), fade("pulse", 2.0)))])  # fmt: skip
+    piece = Piece(
+        title="Fade",
+        tempo=240,
+        phrases={"pulse": phrase("D4 D4 D4 D4", velocity=100)},
+        sections=[Section("one", loop("pulse", dynamics=1.0), when(left_up(), fade("pulse", 2.0)))],
+    )
     rec = Recorder()
     run(piece, frames(6.0, left=[(1.0, 1.3)]), views=[rec])
     notes = [e for e in rec.played if isinstance(e, NoteEvent)]
@@ -136,9 +155,18 @@ def test_fade_lowers_the_velocities_then_stops() -> None:
 
 def test_a_mapping_switched_off_and_on_sends_nothing_meanwhile() -> None:
     cc = control(cc=74, source=height("HandRight"), range=(0.8, 2.0), smooth_s=0.0, name="bright")
-    piece = Piece(title="Switch", phrases={"a": phrase("G3")}, controls=[cc], sections=[
-        Section("one", when(left_up(), disable("bright")), when(above("HandLeft", 0.5, name="low", refractory_s=0) & ~left_up(), "a")),
-    ])  # fmt: skip
+    piece = Piece(
+        title="Switch",
+        phrases={"a": phrase("G3")},
+        controls=[cc],
+        sections=[
+            Section(
+                "one",
+                when(left_up(), disable("bright")),
+                when(above("HandLeft", 0.5, name="low", refractory_s=0) & ~left_up(), "a"),
+            ),
+        ],
+    )
 
     def fr() -> Iterator[SceneFrame]:
         for k in range(1, 121):
@@ -152,17 +180,25 @@ def test_a_mapping_switched_off_and_on_sends_nothing_meanwhile() -> None:
     run(piece, fr(), views=[rec])
     sent = [e.t for e in rec.played if isinstance(e, ControlEvent) and e.kind == "midi" and e.control == 74]
     assert sent and max(sent) < 1.05  # off from the raise on
-    piece2 = Piece(title="Switch", phrases={"a": phrase("G3")}, controls=[cc], sections=[
-        Section("one", when(left_up(), disable(cc)), when(left_up(name="again", hold_s=1.0), enable("bright"))),
-    ])  # fmt: skip
+    piece2 = Piece(
+        title="Switch",
+        phrases={"a": phrase("G3")},
+        controls=[cc],
+        sections=[
+            Section("one", when(left_up(), disable(cc)), when(left_up(name="again", hold_s=1.0), enable("bright"))),
+        ],
+    )
     with pytest.raises(PieceError, match="no mapping is called 'brite'"):
         Piece(title="x", controls=[cc], sections=[Section("one", when(left_up(), disable("brite")))])
     assert piece2.sections[0].cues[1].actions[0].on
 
 
 def test_every_and_nth_count_the_cue_s_firings() -> None:
-    piece = Piece(title="Count", phrases={"a": phrase("G3"), "b": phrase("B3"), "c": phrase("D4")},
-                  sections=[Section("one", when(left_up(), "a", every(2, play("b")), nth(3, play("c"))))])  # fmt: skip
+    piece = Piece(
+        title="Count",
+        phrases={"a": phrase("G3"), "b": phrase("B3"), "c": phrase("D4")},
+        sections=[Section("one", when(left_up(), "a", every(2, play("b")), nth(3, play("c"))))],
+    )
     rec = Recorder()
     run(piece, frames(8.0, left=[(k + 0.5, k + 0.8) for k in range(6)]), views=[rec])
     pitches = [e.pitch for e in rec.played if isinstance(e, NoteEvent)]
@@ -177,8 +213,11 @@ def test_the_composers_function_gets_the_moment_and_may_return_an_action() -> No
         moment.vars["n"] = moment.vars.get("n", 0) + 1
         return play("high") if moment.vars["n"] == 2 else None
 
-    piece = Piece(title="Call", phrases={"high": phrase("G5")},
-                  sections=[Section("one", when(left_up(), decide, call(lambda: seen.append("no argument"))))])  # fmt: skip
+    piece = Piece(
+        title="Call",
+        phrases={"high": phrase("G5")},
+        sections=[Section("one", when(left_up(), decide, call(lambda: seen.append("no argument"))))],
+    )
     rec = Recorder()
     run(piece, frames(4.0, left=[(0.5, 0.8), (1.5, 1.8), (2.5, 2.8)]), views=[rec])
     assert seen[0] == ("one", 0, 1, "left-up") and seen[1] == "no argument" and seen[4] == ("one", 0, 3, "left-up")
@@ -193,8 +232,11 @@ def test_the_composers_function_gets_the_moment_and_may_return_an_action() -> No
 
 def test_stop_names_are_checked_when_the_piece_is_made() -> None:
     with pytest.raises(PieceError, match="no loop, hold or play is called 'ostinat' \\(did you mean 'ostinato'"):
-        Piece(title="x", phrases={"ostinato": phrase("D3")},
-              sections=[Section("one", loop("ostinato"), when(left_up(), stop("ostinat")))])  # fmt: skip
+        Piece(
+            title="x",
+            phrases={"ostinato": phrase("D3")},
+            sections=[Section("one", loop("ostinato"), when(left_up(), stop("ostinat")))],
+        )
 
 
 def test_any_of_reports_the_part_that_fired_and_a_two_hand_raise_fires_once() -> None:
@@ -212,8 +254,13 @@ def test_a_loop_plays_an_endless_pattern_on_a_bar_a_turn_without_restarting() ->
     from kuatro.piece.api import notes, walk
 
     drift = notes(pitch=walk(60, step=1, low=48, high=72), duration=1.0, name="drift")  # endless: one note a beat
-    piece = Piece(title="Drift", tempo=120, beats_per_bar=4, phrases={"drift": drift},
-                  sections=[Section("one", loop("drift", dynamics=1.0), until=Transition(timeout_s=6.0)), Section("two")])  # fmt: skip
+    piece = Piece(
+        title="Drift",
+        tempo=120,
+        beats_per_bar=4,
+        phrases={"drift": drift},
+        sections=[Section("one", loop("drift", dynamics=1.0), until=Transition(timeout_s=6.0)), Section("two")],
+    )
     rec = Recorder()
     events, _ = run(piece, frames(8.0), views=[rec])
     played = [e for e in rec.played if isinstance(e, NoteEvent)]

@@ -41,7 +41,7 @@ from kuatro.piece.api import (
     speed,
     walk_to,
     when,
-)  # fmt: skip
+)
 from kuatro.piece.controls import CURVES, shape
 from kuatro.piece.keys import ScriptedKeys
 from kuatro.piece.performance import Performance
@@ -78,13 +78,19 @@ def two_people(seconds: float, hz: float = 30.0, *, gap: float = 0.0) -> Iterato
 
 def perform(piece: Piece, frames: Iterator[SceneFrame], **kw: object) -> tuple[Recorder, list, Performance]:
     rec, events = Recorder(), []
-    perf = Performance(piece, views=[rec], listeners=[lambda t, e, f: events.append((t, e, f))], strict=True, **kw)  # type: ignore[arg-type]
+    listeners = [lambda t, e, f: events.append((t, e, f))]
+    perf = Performance(piece, views=[rec], listeners=listeners, strict=True, **kw)  # type: ignore[arg-type]
     perf.run(frames, VirtualClock(0.0))
     return rec, events, perf
 
 
 def only(piece_sections: list[Section], **kw: object) -> Piece:
-    return Piece(title="Study", phrases={"call": phrase("G3 B3 D4"), "end": phrase("G2*2", velocity=90)}, sections=piece_sections, **kw)  # type: ignore[arg-type]
+    return Piece(
+        title="Study",
+        phrases={"call": phrase("G3 B3 D4"), "end": phrase("G2*2", velocity=90)},
+        sections=piece_sections,
+        **kw,
+    )  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------------- continuous control
@@ -183,12 +189,14 @@ def test_a_transition_phrase_by_name_plays_as_written():
 
 
 def test_sections_that_never_end_or_are_never_reached_are_warned_at_load_time():
-    piece = only([
-        Section("one", until=Transition(timeout_s=1.0, to="three")),
-        Section("two", until=Transition(timeout_s=1.0)),
-        Section("three"),
-        Section("four"),
-    ])  # fmt: skip
+    piece = only(
+        [
+            Section("one", until=Transition(timeout_s=1.0, to="three")),
+            Section("two", until=Transition(timeout_s=1.0)),
+            Section("three"),
+            Section("four"),
+        ]
+    )
     text = "\n".join(piece.warnings)
     assert "'two' can never be reached" in text and "'four' can never be reached" in text
     assert "'three' can never end" in text
@@ -196,7 +204,11 @@ def test_sections_that_never_end_or_are_never_reached_are_warned_at_load_time():
 
 
 def test_the_end_says_which_sections_played_in_words():
-    sections = [Section("one", until=Transition(timeout_s=1.0)), Section("two", until=above("Head", 3.0)), Section("three")]
+    sections = [
+        Section("one", until=Transition(timeout_s=1.0)),
+        Section("two", until=above("Head", 3.0)),
+        Section("three"),
+    ]
     _, _, perf = perform(only(sections), two_people(2.0))
     assert "played 'one' from 0.0 s, ended at its timeout (1 s)" in perf.summary
     assert "played 'two'" in perf.summary and "never played: 'three'" in perf.summary
@@ -256,7 +268,9 @@ def test_the_stage_view_draws_each_person_and_the_zones():
 def test_moves_timed_in_a_section_follow_the_sections_plan():
     sections = [Section("one", until=Transition(timeout_s=30)), Section("two", until=Transition(timeout_s=5))]
     parts = [
-        Choreography([raise_hand("left", at=in_section("one", 2.0), hold=1.0), kick("right", at=in_section("two", 1.0))]),
+        Choreography(
+            [raise_hand("left", at=in_section("one", 2.0), hold=1.0), kick("right", at=in_section("two", 1.0))]
+        ),
         Choreography([walk_to((1.0, 0.0), at=0.0), raise_hand("right", at=in_section("two", 0.5))]),
     ]
     piece = only(sections, choreography=parts)
@@ -323,7 +337,11 @@ def test_a_port_gets_the_pieces_own_program_first_then_the_bends_and_ccs():
     port = Port()
     bend = control(bend=2, source=height("HandRight", who=1), range=(0.9, 2.1), smooth_s=0.0, channel=1)
     cue = above("Head", 3.0, name="never")  # fired by hand below
-    piece = only([Section("one", when(cue, play("call", channel=1, quantise=None)), controls=[bend])], program=48, programs={1: 73})
+    piece = only(
+        [Section("one", when(cue, play("call", channel=1, quantise=None)), controls=[bend])],
+        program=48,
+        programs={1: 73},
+    )
     perf = Performance(piece, views=[MidiView(output=port)], strict=True, keys=ScriptedKeys({10: "1"}))
     perf.run(two_people(3.5), VirtualClock(0.0))
     programs = [(m.channel, m.program) for m in port.sent if m.type == "program_change"]
@@ -335,6 +353,7 @@ def test_a_port_gets_the_pieces_own_program_first_then_the_bends_and_ccs():
 
 
 # ---------------------------------------------------------------------------- the mapping's maths
+
 
 @given(
     st.lists(st.floats(-10, 10), min_size=2, max_size=40),

@@ -30,11 +30,16 @@ def piece() -> Piece:
         tempo=90,
         phrases={"a": phrase("G3"), "b": phrase("D4")},
         sections=[
-            Section("one", when(left, play("a", quantise=None)), when(right, play("b", quantise=None)),
-                    until=Transition(timeout_s=30), controls=[cc]),
+            Section(
+                "one",
+                when(left, play("a", quantise=None)),
+                when(right, play("b", quantise=None)),
+                until=Transition(timeout_s=30),
+                controls=[cc],
+            ),
             Section("two", until=Transition(timeout_s=30)),
         ],
-    )  # fmt: skip
+    )
 
 
 def frames(seconds: float = 6.0) -> Iterator[SceneFrame]:
@@ -110,8 +115,12 @@ def test_what_lasts_is_shown_held_notes_and_loops() -> None:
     from kuatro.piece.api import hold, loop
 
     left = above("HandLeft", "Head", name="left-up")
-    lasting = Piece(title="Lasting", tempo=120, phrases={"drone": phrase("D2"), "ost": phrase("D3 A3")},
-                    sections=[Section("one", loop("ost"), when(left, hold("drone")))])  # fmt: skip
+    lasting = Piece(
+        title="Lasting",
+        tempo=120,
+        phrases={"drone": phrase("D2"), "ost": phrase("D3 A3")},
+        sections=[Section("one", loop("ost"), when(left, hold("drone")))],
+    )
     perf = Performance(lasting)
     hands = [frame(k / 30, {0: body(HandLeft=(-0.3, 1.95, 2.0) if k > 10 else (-0.3, 0.9, 2.0))}) for k in range(1, 40)]
     perf.run(hands, VirtualClock(0.0))

@@ -22,7 +22,7 @@ from kuatro.piece.api import (
     people_near,
     sequence,
     still,
-)  # fmt: skip
+)
 from kuatro.skeleton import HandState
 
 from .conftest import body
@@ -130,8 +130,18 @@ def test_stillness_of_the_whole_body_ignores_jitter_not_steps(stage):
 def test_a_limb_that_glitches_for_a_moment_does_not_break_stillness(stage):
     g = still(for_s=2.0)
     calm = [{1: body()}] * 30
-    legs_jump = [{1: body(KneeLeft=(-0.1, 0.5, 2.12), KneeRight=(0.1, 0.5, 2.12), AnkleLeft=(-0.1, 0.08, 2.12),
-                         AnkleRight=(0.1, 0.08, 2.12), FootLeft=(-0.1, 0.03, 2.22), FootRight=(0.1, 0.03, 2.22))}] * 20
+    legs_jump = [
+        {
+            1: body(
+                KneeLeft=(-0.1, 0.5, 2.12),
+                KneeRight=(0.1, 0.5, 2.12),
+                AnkleLeft=(-0.1, 0.08, 2.12),
+                AnkleRight=(0.1, 0.08, 2.12),
+                FootLeft=(-0.1, 0.03, 2.22),
+                FootRight=(0.1, 0.03, 2.22),
+            )
+        }
+    ] * 20
     fired = stage.run(g, calm + legs_jump + calm)
     assert len(fired) == 1 and fired[0].t == pytest.approx(2.0, abs=0.05)
 
@@ -218,7 +228,9 @@ def test_sequence_operator_flattens():
 
 def test_priming_at_a_section_start_ignores_what_is_already_held(stage):
     g = above("HandLeft", 1.5)
-    ms = list(stage.motions([{1: hand_at(1.0)}, {1: hand_at(1.8)}, {1: hand_at(1.8)}, {1: hand_at(1.0)}, {1: hand_at(1.8)}]))
+    ms = list(
+        stage.motions([{1: hand_at(1.0)}, {1: hand_at(1.8)}, {1: hand_at(1.8)}, {1: hand_at(1.0)}, {1: hand_at(1.8)}])
+    )
     g.prime(ms[1])
     assert g.fires(ms[1]) == [] and g.fires(ms[2]) == [] and g.fires(ms[3]) == []
     assert len(g.fires(ms[4])) == 1

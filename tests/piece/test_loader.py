@@ -39,12 +39,12 @@ def test_a_good_piece_loads_by_path(tmp_path):
 @pytest.mark.parametrize(
     "change, line, message",
     [
-        (("play(\"call\")))]", "play(\"call\"))]"), 7, "syntax error"),
-        (("\"HandLeft\", \"Head\"", "\"HandLeftt\", \"Head\""), 3, "unknown joint 'HandLeftt' (did you mean 'HandLeft'?)"),
-        (("play(\"call\")", "play(\"cal\")"), 7, "unknown phrase 'cal' (did you mean 'call'?)"),
-        (("rises = above(\"HandLeft\", \"Head\"", "rises = inside(\"HandLeft\", Cylinder((0, 0), 0)"), 3, "bad zone"),
-        (("phrase(\"G3 B3 D4\")", "phrase(\"G3 B3 Q4\")"), 6, ""),
-        (("title=\"Good\",", "title=\"Good\", sections_=[],"), 4, "TypeError"),
+        (('play("call")))]', 'play("call"))]'), 7, "syntax error"),
+        (('"HandLeft", "Head"', '"HandLeftt", "Head"'), 3, "unknown joint 'HandLeftt' (did you mean 'HandLeft'?)"),
+        (('play("call")', 'play("cal")'), 7, "unknown phrase 'cal' (did you mean 'call'?)"),
+        (('rises = above("HandLeft", "Head"', 'rises = inside("HandLeft", Cylinder((0, 0), 0)'), 3, "bad zone"),
+        (('phrase("G3 B3 D4")', 'phrase("G3 B3 Q4")'), 6, ""),
+        (('title="Good",', 'title="Good", sections_=[],'), 4, "TypeError"),
     ],
 )
 def test_a_broken_piece_names_file_line_and_what(tmp_path, change, line, message):
@@ -75,7 +75,8 @@ def test_unknown_names_and_missing_files():
 def test_a_duplicate_section_and_an_unknown_transition_target(tmp_path):
     text = GOOD.replace(
         'sections=[Section("only", when(rises, play("call")))],',
-        'sections=[\n        Section("a", when(rises, play("call")), until=Transition(rises, to="c")),\n        Section("b"),\n    ],',
+        'sections=[\n        Section("a", when(rises, play("call")), until=Transition(rises, to="c")),\n        '
+        'Section("b"),\n    ],',
     )
     path = write(tmp_path, text)
     with pytest.raises(PieceError) as e:

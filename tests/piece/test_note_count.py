@@ -23,19 +23,25 @@ from .conftest import body, frame
 def test_unisons_are_counted_once_everywhere(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     hand_up = above("HandLeft", "Head", name="left-hand-rises", refractory_s=0.5)
     piece = Piece(
-        title="Unisons", tempo=120, program=42,
+        title="Unisons",
+        tempo=120,
+        program=42,
         # G3 struck twice at once (the second longer), then a tail that sounds after the frames end
         phrases={"double": phrase("G3+G3*2 B3 D4 G4 B4 D5")},
         sections=[Section("one", when(hand_up, play("double")))],
-    )  # fmt: skip
+    )
     midi_path, events_path = tmp_path / "m.mid", tmp_path / "e.jsonl"
     writer = EventWriter(events_path)
-    perf = Performance(piece, seed=0, views=[MidiView(options={"file": str(midi_path)})], listeners=[writer], strict=True)
+    perf = Performance(
+        piece, seed=0, views=[MidiView(options={"file": str(midi_path)})], listeners=[writer], strict=True
+    )
 
     def frames():
         for k in range(1, 121):  # four seconds: the hand rises once, the phrase (3 s) is played whole
             up = 5 <= k < 12
-            yield frame(100 + k / 30, {0: body(**({"HandLeft": (-0.3, 1.95, 2.0)} if up else {}))}, new=(0,) if k == 1 else ())
+            yield frame(
+                100 + k / 30, {0: body(**({"HandLeft": (-0.3, 1.95, 2.0)} if up else {}))}, new=(0,) if k == 1 else ()
+            )
 
     with caplog.at_level(logging.INFO):
         perf.run(frames(), VirtualClock(100.0))

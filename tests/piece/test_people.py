@@ -50,13 +50,19 @@ def test_entering_leaving_and_returning_are_events_log_lines_and_in_the_summary(
         perf.run(iter(_frames()), VirtualClock(100.0))
     people = [(t, e, f) for t, e, f in events if e in ("enter", "leave", "return")]
     assert [(t, e, f["person"]) for t, e, f in people] == [
-        (0.033, "enter", 0), (1.0, "enter", 1), (2.0, "leave", 1), (3.0, "return", 1),
-    ]  # fmt: skip
+        (0.033, "enter", 0),
+        (1.0, "enter", 1),
+        (2.0, "leave", 1),
+        (3.0, "return", 1),
+    ]
     assert people[1][2]["x"] == pytest.approx(1.5, abs=0.05) and people[1][2]["z"] == pytest.approx(2.5, abs=0.05)
     assert people[2][2]["x"] == pytest.approx(1.5, abs=0.05)  # where she was last seen
     lines = [r.getMessage() for r in caplog.records if "person 1" in r.getMessage()]
-    assert lines == ["0:01.0  person 1 enters at (+1.50, +2.50)", "0:02.0  person 1 is lost at (+1.50, +2.50)",
-                     "0:03.0  person 1 is back at (+1.50, +2.50)"]  # fmt: skip
+    assert lines == [
+        "0:01.0  person 1 enters at (+1.50, +2.50)",
+        "0:02.0  person 1 is lost at (+1.50, +2.50)",
+        "0:03.0  person 1 is back at (+1.50, +2.50)",
+    ]
     assert "  person 1 was lost at 2.0 s (+1.50, +2.50), back at 3.0 s as person 1" in perf.summary.splitlines()
 
 
@@ -71,9 +77,12 @@ def test_a_person_the_choreography_does_not_have_is_warned_of_with_its_line() ->
     line = reach.where.line
     apart = control(cc=74, source=distance(person(0), person(3)), range=(0.5, 3.0), name="apart")
     piece = Piece(
-        title="Duet", phrases={"call": phrase("G3")}, sections=[Section("one", when(reach, play("call")))],
-        controls=[apart], choreography=[Choreography(), Choreography()],
-    )  # fmt: skip
+        title="Duet",
+        phrases={"call": phrase("G3")},
+        sections=[Section("one", when(reach, play("call")))],
+        controls=[apart],
+        choreography=[Choreography(), Choreography()],
+    )
     warned = [w for w in piece.warnings if "names person" in w]
     assert len(warned) == 2
     assert warned[0].startswith(f"{__file__}:{line}: who=2 of 'reach' names person 2")

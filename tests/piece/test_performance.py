@@ -87,7 +87,13 @@ def frames(seconds: float = 6.0, hz: float = 30.0, start: float = 100.0) -> Iter
 
 def perform(seed: int = 1, views: list[View] | None = None, strict: bool = True) -> tuple[list, Performance]:
     events: list = []
-    perf = Performance(make_piece(), seed=seed, views=views or [], listeners=[lambda t, e, f: events.append((round(t, 6), e, f))], strict=strict)
+    perf = Performance(
+        make_piece(),
+        seed=seed,
+        views=views or [],
+        listeners=[lambda t, e, f: events.append((round(t, 6), e, f))],
+        strict=strict,
+    )
     clock = VirtualClock(100.0)
     perf.run(frames(), clock)
     return events, perf
@@ -96,7 +102,13 @@ def perform(seed: int = 1, views: list[View] | None = None, strict: bool = True)
 def test_sections_follow_the_dancer_and_the_clock():
     events, perf = perform()
     kinds = [(e, f.get("section")) for _, e, f in events if e in ("section", "transition", "end")]
-    assert kinds == [("section", "one"), ("transition", "one"), ("section", "two"), ("transition", "two"), ("end", None)]
+    assert kinds == [
+        ("section", "one"),
+        ("transition", "one"),
+        ("section", "two"),
+        ("transition", "two"),
+        ("end", None),
+    ]
     t_two = next(t for t, e, f in events if e == "section" and f["section"] == "two")
     # The bow at 0.8 s is before after_s; the one at 2.2 s moves on.
     assert 2.2 <= t_two <= 2.3
@@ -108,7 +120,12 @@ def test_sections_follow_the_dancer_and_the_clock():
 def test_triggers_carry_gesture_phrase_person_and_place():
     events, _ = perform()
     triggers = [(round(t, 1), f["section"], f["gesture"], f["phrase"]) for t, e, f in events if e == "trigger"]
-    assert [tr[:3] for tr in triggers] == [(0.5, "one", "left-hand-rises"), (1.5, "one", "left-hand-rises"), (3.0, "two", "left-hand-rises"), (3.6, "two", "left-hand-rises")]
+    assert [tr[:3] for tr in triggers] == [
+        (0.5, "one", "left-hand-rises"),
+        (1.5, "one", "left-hand-rises"),
+        (3.0, "two", "left-hand-rises"),
+        (3.6, "two", "left-hand-rises"),
+    ]
     assert [tr[3] for tr in triggers[:2]] == ["call", "call"]
     assert {tr[3] for tr in triggers[2:]} <= {"call", "answer"}
     assert triggers[2][3] != triggers[3][3]  # one_of never repeats

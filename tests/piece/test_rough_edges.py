@@ -29,7 +29,8 @@ def test_people_near_with_text_says_metres_and_how_to_write_it() -> None:
 def test_no_message_carries_a_python_class_prefix(tmp_path: Path) -> None:
     script = tmp_path / "bad.py"
     script.write_text(
-        "from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('one')], choreography=Choreography([walk_to((1, 2), at='soon')]))\n"
+        "from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('one')], "
+        "choreography=Choreography([walk_to((1, 2), at='soon')]))\n"
     )
     with pytest.raises(PieceError) as e:
         load_piece(str(script))
@@ -51,8 +52,11 @@ def test_a_walk_off_the_stage_is_refused_when_the_piece_loads() -> None:
 def test_markov_is_named_by_its_phrase_name_or_its_line() -> None:
     up = above("HandLeft", "Head", name="up")
     source = [phrase("D4 E4 F4 G4 A4 F4 D4")]
-    piece = Piece(title="m", phrases={"wander": markov(source, notes=4)},
-                  sections=[Section("one", when(up, "wander", play(markov(source, notes=3))))])  # fmt: skip
+    piece = Piece(
+        title="m",
+        phrases={"wander": markov(source, notes=4)},
+        sections=[Section("one", when(up, "wander", play(markov(source, notes=3))))],
+    )
     events: list = []
     perf = Performance(piece, strict=True)
     perf.subscribe(lambda t, e, f: events.append((e, f)))

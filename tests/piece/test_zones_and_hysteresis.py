@@ -16,7 +16,11 @@ coord = st.floats(-5, 5, allow_nan=False)
 size = st.floats(0.05, 3, allow_nan=False)
 
 
-@given(st.tuples(coord, coord, coord), st.tuples(size, size, size), st.lists(st.tuples(coord, coord, coord), min_size=1, max_size=20))
+@given(
+    st.tuples(coord, coord, coord),
+    st.tuples(size, size, size),
+    st.lists(st.tuples(coord, coord, coord), min_size=1, max_size=20),
+)
 def test_box_signed_distance_is_negative_exactly_inside(low, extent, points):
     high = tuple(a + e for a, e in zip(low, extent))
     box = Box(low, high)
@@ -30,7 +34,13 @@ def test_box_signed_distance_is_negative_exactly_inside(low, extent, points):
     assert np.allclose(d[~inside], np.linalg.norm(p - nearest, axis=1)[~inside])
 
 
-@given(st.tuples(coord, coord), size, st.floats(0, 1), size, st.lists(st.tuples(coord, coord, coord), min_size=1, max_size=20))
+@given(
+    st.tuples(coord, coord),
+    size,
+    st.floats(0, 1),
+    size,
+    st.lists(st.tuples(coord, coord, coord), min_size=1, max_size=20),
+)
 def test_cylinder_signed_distance_is_negative_exactly_inside(centre, radius, bottom, height, points):
     cyl = Cylinder(centre, radius, bottom=bottom, top=bottom + height)
     p = np.array(points)

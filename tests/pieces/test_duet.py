@@ -27,7 +27,23 @@ pytestmark = pytest.mark.slow  # one whole performance (a few seconds under --fa
 def duet(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], mido.MidiFile]:
     tmp = tmp_path_factory.mktemp("duet")
     ev, mid = tmp / "ev.jsonl", tmp / "duet.mid"
-    assert main(["--no-entry-points", "perform", "duet", "--fast", "--seed", "1", "--midi-file", str(mid), "--events", str(ev)]) == 0
+    assert (
+        main(
+            [
+                "--no-entry-points",
+                "perform",
+                "duet",
+                "--fast",
+                "--seed",
+                "1",
+                "--midi-file",
+                str(mid),
+                "--events",
+                str(ev),
+            ]
+        )
+        == 0
+    )
     return [json.loads(line) for line in ev.read_text().splitlines()], mido.MidiFile(mid)
 
 
@@ -50,8 +66,11 @@ def test_every_section_plays_driven_by_the_two_dancers(duet):
     events, _ = duet
     assert [e["section"] for e in events if e["event"] == "section"] == SECTIONS
     assert [e["gesture"] for e in events if e["event"] == "transition"] == [
-        "dancers-apart", "reaches-up", "dancers-together", "body-still",
-    ]  # fmt: skip
+        "dancers-apart",
+        "reaches-up",
+        "dancers-together",
+        "body-still",
+    ]
     assert events[-1]["reason"] == "piece"
     # Each dancer is the person her part says: dancer 0 travels and raises her left hand,
     # dancer 1 (person 1) reaches up to end section II.
@@ -115,8 +134,12 @@ def test_a_second_reader_midicsv_reads_the_same_file(duet, tmp_path):
     _, mid = duet
     path = tmp_path / "duet.mid"
     mid.save(path)
-    rows = [[c.strip().strip('"') for c in line.split(",")] for line in subprocess.run(
-        ["midicsv", str(path)], check=True, capture_output=True, text=True).stdout.splitlines()]  # fmt: skip
+    rows = [
+        [c.strip().strip('"') for c in line.split(",")]
+        for line in subprocess.run(
+            ["midicsv", str(path)], check=True, capture_output=True, text=True
+        ).stdout.splitlines()
+    ]
     kind = [r[2] for r in rows]
     assert [r[3] for r in rows if r[2] == "Marker_t"] == SECTIONS
     assert [round(60_000_000 / int(r[3])) for r in rows if r[2] == "Tempo"] == [72, 60, 72]

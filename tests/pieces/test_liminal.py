@@ -22,7 +22,24 @@ MOVERS = {"left-hand-rises", "head-turns", "right-foot-kicks"}
 
 def run(tmp: Path, seed: int, *extra: str) -> tuple[list[dict], bytes]:
     ev, mid = tmp / f"ev{seed}.jsonl", tmp / f"out{seed}.mid"
-    assert main(["--no-entry-points", "perform", "liminal", "--fast", "--seed", str(seed), "--midi-file", str(mid), "--events", str(ev), *extra]) == 0
+    assert (
+        main(
+            [
+                "--no-entry-points",
+                "perform",
+                "liminal",
+                "--fast",
+                "--seed",
+                str(seed),
+                "--midi-file",
+                str(mid),
+                "--events",
+                str(ev),
+                *extra,
+            ]
+        )
+        == 0
+    )
     return [json.loads(line) for line in ev.read_text().splitlines()], mid.read_bytes()
 
 
@@ -48,7 +65,13 @@ def test_all_five_sections_in_order_driven_by_the_dancer(performance):
     events, _ = performance
     assert [e["section"] for e in events if e["event"] == "section"] == SECTIONS
     transitions = [e["gesture"] for e in events if e["event"] == "transition"]
-    assert transitions == ["both-arms-raised", "walks-to-the-threshold", "sinks-low", "returns-to-the-centre", "stillness"]
+    assert transitions == [
+        "both-arms-raised",
+        "walks-to-the-threshold",
+        "sinks-low",
+        "returns-to-the-centre",
+        "stillness",
+    ]
     assert events[-1]["event"] == "end" and events[-1]["reason"] == "piece"
     # "passes through all five sections in a few minutes"
     assert events[-1]["t"] < 240
@@ -61,7 +84,15 @@ def test_the_events_are_in_time_order(performance):
     # "control": the mappings' changes (issue 22: the events file carries them too)
     # (and the people: issue 19, each dancer's "enter")
     people = {"enter", "leave", "return"}
-    assert {e["event"] for e in events} - people == {"start", "section", "trigger", "transition", "note", "control", "end"}
+    assert {e["event"] for e in events} - people == {
+        "start",
+        "section",
+        "trigger",
+        "transition",
+        "note",
+        "control",
+        "end",
+    }
     assert "enter" in {e["event"] for e in events}
 
 
@@ -71,7 +102,10 @@ def test_triggers_from_the_left_hand_the_head_and_the_right_foot_in_every_sectio
     for section in SECTIONS:
         assert {g for (s, g) in by_section if s == section} >= MOVERS, section
     # A different set of phrases in each section.
-    phrases = {s: {e["phrase"] for e in events if e["event"] == "trigger" and e["section"] == s and e["gesture"] in MOVERS} for s in SECTIONS}
+    phrases = {
+        s: {e["phrase"] for e in events if e["event"] == "trigger" and e["section"] == s and e["gesture"] in MOVERS}
+        for s in SECTIONS
+    }
     for a in SECTIONS:
         for b in SECTIONS:
             if a < b:

@@ -17,7 +17,10 @@ def write(tmp_path: Path, text: str) -> Path:
 
 
 def test_a_complete_installation(tmp_path):
-    inst = load_installation(write(tmp_path, """
+    inst = load_installation(
+        write(
+            tmp_path,
+            """
 listen: 0.0.0.0:7000
 allowed_networks: [127.0.0.0/8, 192.168.1.0/24]
 calibration: room.calibration.yaml
@@ -27,7 +30,9 @@ sensors:
   - simulated: {dancers: 2}
 views:
   - osc: {host: 127.0.0.1, port: 9001}
-"""))
+""",
+        )
+    )
     assert inst.listen == "0.0.0.0:7000" and inst.grace_s == 1.5
     assert inst.calibration == tmp_path / "room.calibration.yaml"
     assert [(s.name, s.options) for s in inst.sensors] == [("simulated", {"dancers": 2})]

@@ -18,7 +18,9 @@ from sim.sim_helpers import J, solo
 def _run(scene: SimScene, client_id: str, t0: float, t1: float):
     """Observations of one sensor at 30 fps from t0 to t1 (a fresh tracker)."""
     index = scene.index(client_id)
-    view = VirtualSensor(scene.pose(client_id), scene.faults, np.random.default_rng([scene.seed, index]), scene.n_dancers)
+    view = VirtualSensor(
+        scene.pose(client_id), scene.faults, np.random.default_rng([scene.seed, index]), scene.n_dancers
+    )
     out = []
     for t in np.arange(t0, t1, 1 / 30):
         out.append((view.observe(float(t), scene.truth(float(t)), scene.hand_states(float(t))), scene.truth(float(t))))
@@ -49,8 +51,12 @@ def test_looking_at_aims_the_lens():
 
 @settings(max_examples=25, deadline=None)
 @given(
-    x=st.floats(-4, 4), z=st.floats(-4, 4), height=st.floats(0.6, 2.2), yaw_jitter=st.floats(-15, 15),
-    pitch=st.floats(-20, 10), ref_yaw=st.floats(-180, 180),
+    x=st.floats(-4, 4),
+    z=st.floats(-4, 4),
+    height=st.floats(0.6, 2.2),
+    yaw_jitter=st.floats(-15, 15),
+    pitch=st.floats(-20, 10),
+    ref_yaw=st.floats(-180, 180),
 )
 def test_reported_joints_map_through_the_true_calibration_onto_the_truth(x, z, height, yaw_jitter, pitch, ref_yaw):
     if math.hypot(x, z) < 2.0:
@@ -70,8 +76,11 @@ def test_reported_joints_map_through_the_true_calibration_onto_the_truth(x, z, h
 
 
 def test_noise_has_the_configured_size():
-    scene = solo([keep_still(at=0.0, duration=60.0)], energy=0.0,
-                 faults=SensorFaults(noise_m=0.015, outlier_rate=0.0, swap_rate_hz=0.0))  # fmt: skip
+    scene = solo(
+        [keep_still(at=0.0, duration=60.0)],
+        energy=0.0,
+        faults=SensorFaults(noise_m=0.015, outlier_rate=0.0, swap_rate_hz=0.0),
+    )
     errors = []
     trunk = [J[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck")]
     for obs, truth in _run(scene, "sim0", 0.0, 5.0):
@@ -84,8 +93,11 @@ def test_noise_has_the_configured_size():
 
 
 def test_outliers_are_rare_and_gross():
-    scene = solo([keep_still(at=0.0, duration=60.0)], energy=0.0,
-                 faults=SensorFaults(noise_m=0.005, outlier_rate=0.05, swap_rate_hz=0.0))  # fmt: skip
+    scene = solo(
+        [keep_still(at=0.0, duration=60.0)],
+        energy=0.0,
+        faults=SensorFaults(noise_m=0.005, outlier_rate=0.05, swap_rate_hz=0.0),
+    )
     big = total = 0
     for obs, truth in _run(scene, "sim0", 0.0, 5.0):
         if obs.user_id[0] >= 0:
@@ -100,12 +112,19 @@ def test_outliers_are_rare_and_gross():
 def test_field_of_view_and_depth_range():
     pose = SensorPose("k", (0.0, 0.0), 1.0)
     f = SensorFaults()
-    points = np.array([
-        [0.0, 1.0, 0.4], [0.0, 1.0, 0.6], [0.0, 1.0, 4.4], [0.0, 1.0, 4.6],  # depth 0.5–4.5 m
-        [2.0 * math.tan(math.radians(34)), 1.0, 2.0], [2.0 * math.tan(math.radians(36)), 1.0, 2.0],  # ±35.3°
-        [0.0, 1.0 + 2.0 * math.tan(math.radians(29)), 2.0], [0.0, 1.0 - 2.0 * math.tan(math.radians(31)), 2.0],
-        [0.0, 1.0, -2.0],  # behind
-    ])  # fmt: skip
+    points = np.array(
+        [
+            [0.0, 1.0, 0.4],
+            [0.0, 1.0, 0.6],
+            [0.0, 1.0, 4.4],
+            [0.0, 1.0, 4.6],  # depth 0.5–4.5 m
+            [2.0 * math.tan(math.radians(34)), 1.0, 2.0],
+            [2.0 * math.tan(math.radians(36)), 1.0, 2.0],  # ±35.3°
+            [0.0, 1.0 + 2.0 * math.tan(math.radians(29)), 2.0],
+            [0.0, 1.0 - 2.0 * math.tan(math.radians(31)), 2.0],
+            [0.0, 1.0, -2.0],  # behind
+        ]
+    )
     assert in_view(pose, f, points).tolist() == [False, True, True, False, True, False, True, False, False]
 
 
@@ -122,8 +141,12 @@ def test_a_dancer_out_of_range_is_not_tracked_and_one_walking_in_is():
 def test_facing_away_hides_limbs_and_swaps_sides():
     faults = SensorFaults(swap_rate_hz=2.0, outlier_rate=0.0, lost_limb_rate=0.5)
     towards = solo([keep_still(at=0.0, duration=99.0)], faults=faults, n_sensors=1)
-    away = SimScene.around(1, dancers=[Dancer(Choreography([keep_still(at=0.0, duration=99.0)]), 1.75, (0.0, 0.0), 0.0)],
-                           seed=5, faults=faults)  # fmt: skip
+    away = SimScene.around(
+        1,
+        dancers=[Dancer(Choreography([keep_still(at=0.0, duration=99.0)]), 1.75, (0.0, 0.0), 0.0)],
+        seed=5,
+        faults=faults,
+    )
     front = _run(towards, "sim0", 0.0, 10.0)[15:]
     back = _run(away, "sim0", 0.0, 10.0)[15:]
     assert all(obs.facing[0] > 0.8 for obs, _ in front) and all(obs.facing[0] < -0.8 for obs, _ in back)
@@ -149,8 +172,18 @@ def test_another_body_in_front_hides_joints():
 
 
 def test_user_ids_rotate_and_a_returning_body_gets_another():
-    dancer = Dancer(Choreography([face(at=1.0, heading_deg=0.0), walk_to((0.0, 8.0), at=1.0, speed=1.5),
-                                 walk_to((0.0, 2.0), at=8.0, speed=1.5)]), 1.75, (0.0, 2.0), 180.0)  # fmt: skip
+    dancer = Dancer(
+        Choreography(
+            [
+                face(at=1.0, heading_deg=0.0),
+                walk_to((0.0, 8.0), at=1.0, speed=1.5),
+                walk_to((0.0, 2.0), at=8.0, speed=1.5),
+            ]
+        ),
+        1.75,
+        (0.0, 2.0),
+        180.0,
+    )
     scene = SimScene([SensorPose("k", (0.0, 0.0), 1.2)], [dancer], faults=SensorFaults.perfect())
     frames = _run(scene, "k", 0.0, 16.0)
     new = [obs.user_id[0] for obs, _ in frames if obs.new]

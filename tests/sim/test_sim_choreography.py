@@ -24,7 +24,7 @@ from kuatro.sim.choreography import (
     turn_head,
     walk_to,
     wander,
-)  # fmt: skip
+)
 from kuatro.skeleton import HandState
 from kuatro.wire.protocol import Joints, parse_client_message
 from sim.sim_helpers import J, solo, trajectory
@@ -107,7 +107,9 @@ def test_hand_states_over_time():
     assert scene.hand_states(5.5).tolist() == [[HandState.LASSO, HandState.LASSO]]
     assert scene.hand_states(7.0).tolist() == [[HandState.OPEN, HandState.OPEN]]
     # A closed hand curls its fingers: the tip comes closer to the wrist.
-    tip = [np.linalg.norm(scene.truth(t)[0, J["HandTipRight"]] - scene.truth(t)[0, J["WristRight"]]) for t in (1.0, 2.5)]
+    tip = [
+        np.linalg.norm(scene.truth(t)[0, J["HandTipRight"]] - scene.truth(t)[0, J["WristRight"]]) for t in (1.0, 2.5)
+    ]
     assert tip[1] < tip[0] - 0.03
 
 
@@ -121,8 +123,17 @@ def test_keep_still_stops_the_idle_dance():
 
 
 def test_moves_blend_without_jumps():
-    scene = solo([raise_hand("right", at=1.0, hold=0.5), kick("left", at=2.5), turn_head(at=3.0, yaw_deg=-70),
-                  squat(at=4.0), hand_state("left", "closed", at=4.5), spin(at=6.0), walk_to((1, 1), at=7.0)])  # fmt: skip
+    scene = solo(
+        [
+            raise_hand("right", at=1.0, hold=0.5),
+            kick("left", at=2.5),
+            turn_head(at=3.0, yaw_deg=-70),
+            squat(at=4.0),
+            hand_state("left", "closed", at=4.5),
+            spin(at=6.0),
+            walk_to((1, 1), at=7.0),
+        ]
+    )
     _, joints = trajectory(scene, 0.0, 15.0)
     step = np.linalg.norm(np.diff(joints, axis=0), axis=-1)
     assert step.max() < 0.25  # < 7.5 m/s anywhere

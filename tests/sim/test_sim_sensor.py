@@ -40,9 +40,14 @@ def test_options_from_the_command_line():
 
 @pytest.mark.parametrize(
     "argument, message",
-    [("sensor=2", "did you mean 'sensors'"), ("sensors=2,index=2", "index 2"), ("dancers=many", "whole number"),
-     ("layout=ring", "layout"), ("sensors", "key=value")],
-)  # fmt: skip
+    [
+        ("sensor=2", "did you mean 'sensors'"),
+        ("sensors=2,index=2", "index 2"),
+        ("dancers=many", "whole number"),
+        ("layout=ring", "layout"),
+        ("sensors", "key=value"),
+    ],
+)
 def test_bad_options_name_the_problem(argument, message):
     with pytest.raises(ConfigError, match=message):
         SimulatedSensor(argument)
@@ -98,7 +103,9 @@ def test_separate_clients_see_the_same_dancers():
                 record = parse_client_message(address, args)
                 if isinstance(record, Joints) and record.confidence[J["SpineMid"]] == 1.0:
                     m = calibration.output_matrix(record.client_id)
-                    spots.setdefault(record.client_id, []).append(m[:3, :3] @ record.positions[J["SpineMid"]] + m[:3, 3])
+                    spots.setdefault(record.client_id, []).append(
+                        m[:3, :3] @ record.positions[J["SpineMid"]] + m[:3, 3]
+                    )
     assert set(spots) == {"sim0", "sim2"}
     truth = a.scene.truth(1.5)[:, J["SpineMid"]]
     for points in spots.values():
@@ -107,7 +114,10 @@ def test_separate_clients_see_the_same_dancers():
 
 def test_thirty_frames_a_second_with_skew_and_phase():
     scene = SimScene.around(3, dancers=1, seed=2)
-    runs = {p.client_id: _take(SimulatedSensor.from_scene(scene, p.client_id), 300, VirtualClock(100.0)) for p in scene.poses}
+    runs = {
+        p.client_id: _take(SimulatedSensor.from_scene(scene, p.client_id), 300, VirtualClock(100.0))
+        for p in scene.poses
+    }
     phases = []
     for cid, caps in runs.items():
         sensor = SimulatedSensor.from_scene(scene, cid)

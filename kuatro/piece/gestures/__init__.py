@@ -40,7 +40,28 @@ from kuatro.piece.gestures.stillness import Still
 from kuatro.piece.gestures.thresholds import Threshold
 
 __all__ = [
-    "Above", "AllOf", "AnyOf", "Below", "Composite", "Distance", "Enters", "Fire", "Gesture", "Hand",
-    "InSequence", "Inside", "Leaves", "Motion", "MotionTracker", "Moves", "Not", "Offset",
-    "PeopleDistance", "PersonState", "Still", "Threshold", "Who", "resolve_joint",
-]  # fmt: skip
+    "Above",
+    "AllOf",
+    "AnyOf",
+    "Below",
+    "Composite",
+    "Distance",
+    "Enters",
+    "Fire",
+    "Gesture",
+    "Hand",
+    "InSequence",
+    "Inside",
+    "Leaves",
+    "Motion",
+    "MotionTracker",
+    "Moves",
+    "Not",
+    "Offset",
+    "PeopleDistance",
+    "PersonState",
+    "Still",
+    "Threshold",
+    "Who",
+    "resolve_joint",
+]

@@ -4,6 +4,10 @@ unit vectors for ``moves(direction=...)`` and ``offset(along=...)``."""
 from __future__ import annotations
 
 DIRECTIONS: dict[str, tuple[float, float, float]] = {
-    "up": (0.0, 1.0, 0.0), "down": (0.0, -1.0, 0.0),
-    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
-}  # fmt: skip
+    "up": (0.0, 1.0, 0.0),
+    "down": (0.0, -1.0, 0.0),
+    "+x": (1.0, 0.0, 0.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "+z": (0.0, 0.0, 1.0),
+    "-z": (0.0, 0.0, -1.0),
+}

@@ -18,9 +18,15 @@ class Distance(Threshold):
     released ``hysteresis`` metres beyond."""
 
     def __init__(
-        self, a: str, b: str, *, below: float | None = None, above: float | None = None,
-        hysteresis: float = 0.05, **common: Any,
-    ) -> None:  # fmt: skip
+        self,
+        a: str,
+        b: str,
+        *,
+        below: float | None = None,
+        above: float | None = None,
+        hysteresis: float = 0.05,
+        **common: Any,
+    ) -> None:
         where = origin(common)
         self.a, self.b = resolve_joint(a, where), resolve_joint(b, where)
         self.focus = self.a
@@ -42,9 +48,14 @@ class PeopleDistance(Threshold):
     metres beyond."""
 
     def __init__(
-        self, *, below: float | None = None, above: float | None = None, joint: str | None = None,
-        hysteresis: float = 0.1, **common: Any,
-    ) -> None:  # fmt: skip
+        self,
+        *,
+        below: float | None = None,
+        above: float | None = None,
+        joint: str | None = None,
+        hysteresis: float = 0.1,
+        **common: Any,
+    ) -> None:
         where = origin(common)
         self.joint = resolve_joint(joint, where) if joint is not None else None
         if self.joint is not None:

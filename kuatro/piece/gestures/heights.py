@@ -37,7 +37,9 @@ class Above(Threshold):
     """``joint`` higher than ``ref`` (another joint or a height, metres) by ``by``; released
     when it is ``hysteresis`` lower again."""
 
-    def __init__(self, joint: str, ref: str | float, *, by: float = 0.0, hysteresis: float = 0.05, **common: Any) -> None:
+    def __init__(
+        self, joint: str, ref: str | float, *, by: float = 0.0, hysteresis: float = 0.05, **common: Any
+    ) -> None:
         where = origin(common)
         self.joint_name, self.ref_name = joint, _ref_name(ref)
         self.focus = resolve_joint(joint, where)

@@ -127,10 +127,19 @@ class MotionTracker:
             self._vel.pop(int(k), None)
             lost.append((int(k), tuple(float(v) for v in c) if c is not None else (math.nan,) * 3))
         motion = Motion(
-            step=self._step, t=float(frame.t), dt=dt, user_ids=ids, positions=pos, confidence=conf,
-            velocity=vel, speed=np.linalg.norm(vel, axis=-1), hands=np.asarray(frame.hands).reshape(n, 2),
-            centres=centres, order=np.array([self._order[k] for k in keys], dtype=np.int64),
-            new_users=frozenset(int(u) for u in frame.new_users), lost=tuple(lost),
-        )  # fmt: skip
+            step=self._step,
+            t=float(frame.t),
+            dt=dt,
+            user_ids=ids,
+            positions=pos,
+            confidence=conf,
+            velocity=vel,
+            speed=np.linalg.norm(vel, axis=-1),
+            hands=np.asarray(frame.hands).reshape(n, 2),
+            centres=centres,
+            order=np.array([self._order[k] for k in keys], dtype=np.int64),
+            new_users=frozenset(int(u) for u in frame.new_users),
+            lost=tuple(lost),
+        )
         self._step += 1
         return motion

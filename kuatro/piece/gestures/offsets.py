@@ -24,9 +24,16 @@ class Offset(Threshold):
     reports the head as one point, which moves sideways as the head turns and tilts)."""
 
     def __init__(
-        self, joint: str, ref: str, *, along: tuple[str, str] | str | Sequence[float], beyond: float,
-        either_way: bool = False, hysteresis: float = 0.02, **common: Any,
-    ) -> None:  # fmt: skip
+        self,
+        joint: str,
+        ref: str,
+        *,
+        along: tuple[str, str] | str | Sequence[float],
+        beyond: float,
+        either_way: bool = False,
+        hysteresis: float = 0.02,
+        **common: Any,
+    ) -> None:
         where = origin(common)
         self.joint_name, self.ref_name = joint, ref
         self.focus, self.ref = resolve_joint(joint, where), resolve_joint(ref, where)
@@ -36,7 +43,9 @@ class Offset(Threshold):
             self.axis_joints = (resolve_joint(along[0], where), resolve_joint(along[1], where))
         elif isinstance(along, str):
             if along not in DIRECTIONS:
-                raise where.error(f"unknown direction {along!r} (use one of {', '.join(DIRECTIONS)}, two joints, or a vector)")
+                raise where.error(
+                    f"unknown direction {along!r} (use one of {', '.join(DIRECTIONS)}, two joints, or a vector)"
+                )
             self.axis = np.array(DIRECTIONS[along])
         else:
             d = np.asarray(along, dtype=np.float64)

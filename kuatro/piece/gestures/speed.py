@@ -21,9 +21,14 @@ class Moves(Threshold):
     ``(1 - hysteresis)`` of it."""
 
     def __init__(
-        self, joint: str, faster_than: float, *, direction: str | Sequence[float] | None = None,
-        hysteresis: float = 0.4, **common: Any,
-    ) -> None:  # fmt: skip
+        self,
+        joint: str,
+        faster_than: float,
+        *,
+        direction: str | Sequence[float] | None = None,
+        hysteresis: float = 0.4,
+        **common: Any,
+    ) -> None:
         where = origin(common)
         self.joint_name = joint
         self.focus = resolve_joint(joint, where)
@@ -38,7 +43,9 @@ class Moves(Threshold):
         self.direction: np.ndarray | None = None
         if isinstance(direction, str) and not self.horizontal:
             if direction not in DIRECTIONS:
-                raise where.error(f"unknown direction {direction!r} (use one of {', '.join(DIRECTIONS)}, horizontal, or a vector)")
+                raise where.error(
+                    f"unknown direction {direction!r} (use one of {', '.join(DIRECTIONS)}, horizontal, or a vector)"
+                )
             self.direction = np.array(DIRECTIONS[direction])
         elif direction is not None and not self.horizontal:
             d = np.asarray(direction, dtype=np.float64)

@@ -28,9 +28,15 @@ class Still(Gesture):
     """
 
     def __init__(
-        self, joint: str | None = None, *, for_s: float = 2.0, within_m: float = 0.08, median_s: float = 0.25,
-        ignore: int = 6, **common: Any,
-    ) -> None:  # fmt: skip
+        self,
+        joint: str | None = None,
+        *,
+        for_s: float = 2.0,
+        within_m: float = 0.08,
+        median_s: float = 0.25,
+        ignore: int = 6,
+        **common: Any,
+    ) -> None:
         where = origin(common)
         self.joint_name = joint
         self.joint = resolve_joint(joint, where) if joint is not None else None
