@@ -64,6 +64,20 @@ def deep_receive_buffer(sock: socket.socket, size: int = 64 << 20) -> None:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
 
 
+def wait_until_listening(proc: subprocess.Popen[str], what: str = "the server") -> str:
+    """Read ``proc``'s stderr up to its "listening on" line and return that line. No time limit
+    of its own: the first start after an install compiles the fusion kernel before it listens
+    (tens of seconds on a loaded machine), and a guess of that time made these tests flaky. A
+    process that exits first fails the test with its exit status and what it said."""
+    assert proc.stderr is not None
+    said: list[str] = []
+    while "listening on" not in (line := proc.stderr.readline()):
+        if not line:
+            raise AssertionError(f"{what} exited ({proc.wait()}) before listening: {''.join(said)}")
+        said.append(line)
+    return line
+
+
 def free_udp_port() -> int:
     """A loopback UDP port that was free a moment ago (for a peer that binds it itself)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import UdpPeer, free_udp_port
+from conftest import UdpPeer, free_udp_port, wait_until_listening
 from kuatro.calibration.file import CalibrationSet, SensorCalibration
 from kuatro.sim.scene import SimScene
 
@@ -36,9 +36,7 @@ def _server(port: int, calibration, view_port: int, seconds: float) -> subproces
         stderr=subprocess.PIPE,
         text=True,
     )
-    assert p.stderr is not None
-    while "listening on" not in p.stderr.readline():
-        assert p.poll() is None, "a server did not start"
+    wait_until_listening(p, "a server")
     return p
 
 

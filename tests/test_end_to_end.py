@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import UdpPeer, free_udp_port
+from conftest import UdpPeer, free_udp_port, wait_until_listening
 from kuatro.calibration.file import CalibrationSet
 from kuatro.client import SensorClient
 from kuatro.clock import VirtualClock
@@ -139,8 +139,7 @@ def test_kuatro_client_processes_and_server_process(tmp_path):
         text=True,
     )
     try:
-        while "listening on" not in server.stderr.readline():
-            assert server.poll() is None, "the server did not start"
+        wait_until_listening(server)
         start = time.time() + 1.5  # scene time 0 for both clients, once they have started
         clients = [
             subprocess.Popen(

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from bodies import body_at, joints
-from conftest import free_udp_port, start_oscdump
+from conftest import free_udp_port, start_oscdump, wait_until_listening
 from kuatro.fusion.core import FusionCore
 from kuatro.server.server import FusionServer
 from kuatro.viewhost import ViewHost
@@ -183,9 +183,7 @@ def test_liblo_peers_talk_to_the_kuatro_server_command(tmp_path):
         text=True,
     )
     try:
-        deadline = time.time() + 10
-        while "listening on" not in (line := srv.stderr.readline()):
-            assert time.time() < deadline and line, "server did not start"
+        wait_until_listening(srv)
         send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
         send("/registerDevice", "ss", "k1", "kinect2")
         send(

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from bodies import body_at, joints
-from conftest import UdpPeer, free_udp_port, start_oscdump
+from conftest import UdpPeer, free_udp_port, start_oscdump, wait_until_listening
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import MAX_CLIENTS, FusionCore
 from kuatro.server.server import MAX_VIEWS, FusionServer
@@ -400,12 +400,7 @@ def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Pa
         text=True,
     )
     try:
-        # The first start after an install compiles the fusion kernel before it listens (tens of
-        # seconds on a loaded machine): wait for the line, not for a guess of the time it takes.
-        deadline = time.time() + 300
-        while "listening on" not in (line := srv.stderr.readline()):
-            assert line, f"the server exited ({srv.wait()}) before listening: {srv.stderr.read()}"
-            assert time.time() < deadline, "the server did not listen within 300 s"
+        wait_until_listening(srv)
         send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
         send("/registerView", "si", "127.0.0.1", str(view_port))  # no key: refused
         send("/registerView", "sis", "127.0.0.1", str(view_port), KEY)
