@@ -615,7 +615,7 @@ class FusionCore:
         """The fused scene at ``now``: every person seen within the grace period, with the
         users that appeared or were lost since the last step. In order (docs/architecture.md):"""
         self.last_step_t = now
-        if self._first_step != self._first_step:
+        if math.isnan(self._first_step):
             self._first_step = now
         kernel, table, identity, monitor = self.kernel, self._table, self.identity, self.monitor
         if self._matrices_changed:
