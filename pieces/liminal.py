@@ -107,11 +107,14 @@ phrases = {
     "sequence-stretched": S["sequence"].augment(2),
     "answer-inverted": S["answer"].invert("A3").retrograde(),
     "mirror": one_of({"chromatic-reversed": 2, "answer-inverted": 1}),
-    # IV. Chance
+    # IV. Chance, kept in the Sarabande's key: the chains walk G major's degrees, so chance never
+    # draws a note the suite would not (before, a chain of semitone steps could land on G#4).
     "chance-melody": markov(
-        [S[name] for name in MELODIC], notes=12, start_pitch=62, low=54, high=74, name="chance-melody"
+        [S[name] for name in MELODIC], notes=12, start_pitch=62, low=54, high=74, scale="G major", name="chance-melody"
     ),
-    "chance-low": markov([S[name] for name in MELODIC], notes=6, start_pitch=55, low=53, high=65, name="chance-low"),
+    "chance-low": markov(
+        [S[name] for name in MELODIC], notes=6, start_pitch=55, low=53, high=65, scale="G major", name="chance-low"
+    ),
     "chance-fragment": humanized(
         one_of(["descent", "turn", "chromatic-reversed", "answer-inverted"]), timing_beats=0.05
     ),
