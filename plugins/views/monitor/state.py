@@ -208,8 +208,10 @@ def build_state(
     calibration: dict[str, Any],
     notes: Iterable[Any] = (),
     static: dict[str, Any] | None = None,
+    timeline: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The snapshot of SPEC §8 and what the page draws. Reads the core; call it in the loop."""
+    """The snapshot of SPEC §8 and what the page draws. Reads the core; call it in the loop.
+    ``timeline``: the performance against its plan (``monitor.timeline``), None without one."""
     core = show.core
     state: dict[str, Any] = {"t": _num(now, 3)}
     clients: list[dict[str, Any]] = []
@@ -305,6 +307,7 @@ def build_state(
     ]
     state["calibration"] = calibration
     state["piece"] = piece_state(show.performance, notes)
+    state["timeline"] = timeline
     state["skeletons"] = {"fused": fused, "sensors": sensors}
     state["sound_sources"] = sound_sources_of(list(show.views))
     state["bad"] = bad

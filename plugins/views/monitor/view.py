@@ -25,6 +25,7 @@ from kuatro.plugins.views.monitor.calibrate import CalibrationJob, Proposal
 from kuatro.plugins.views.monitor.http import Hub, MonitorHttpServer, Request, start_server
 from kuatro.plugins.views.monitor.recent import RecentTracks
 from kuatro.plugins.views.monitor.state import WarningLog, build_state, static_state
+from kuatro.plugins.views.monitor.timeline import LiveTimeline, plan_state, timeline_state
 from kuatro.scene import SceneFrame
 from kuatro.sound import SoundEvent
 from kuatro.support.options import parse_argument_options
@@ -52,6 +53,8 @@ class MonitorOptions:
     method: str = "kabsch"
     #: where Accept writes the calibration (default: the file in use, else calibration.yaml)
     save: str | None = None
+    #: how many seconds of the mappings' values the timeline shows (under ``kuatro perform``)
+    timeline_s: float = 60.0
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.hz <= 20.0:
@@ -60,6 +63,8 @@ class MonitorOptions:
             raise ValueError(f"history_s: between 5 and 600 seconds, got {self.history_s:g}")
         if self.gone_s is not None and not 1.0 < self.gone_s <= 3600.0:
             raise ValueError(f"gone_s: more than 1 and at most 3600 seconds, got {self.gone_s:g}")
+        if not 5.0 <= self.timeline_s <= 600.0:
+            raise ValueError(f"timeline_s: between 5 and 600 seconds, got {self.timeline_s:g}")
 
 
 class MonitorView(View):
@@ -96,6 +101,9 @@ class MonitorView(View):
         self._static: dict[str, Any] = {}
         self._next_publish = -float("inf")
         self.published = 0
+        self.timeline: LiveTimeline | None = None  # under kuatro perform: what the timeline panel draws
+        self._plan: dict[str, Any] = {}
+        self._unsubscribe: Callable[[], None] | None = None
 
     def _parse_argument(self, argument: str | None) -> dict[str, Any]:
         if not argument:
@@ -127,6 +135,11 @@ class MonitorView(View):
         self.httpd = start_server(o.host, o.port, self.hub, key=o.key, max_seconds=o.history_s)
         logging.getLogger("kuatro").addHandler(self.warnings)
         self._static = static_state(self.show)
+        performance = self.show.performance
+        if performance is not None:
+            self.timeline = LiveTimeline(o.timeline_s)
+            self._plan = plan_state(performance)
+            self._unsubscribe = performance.subscribe(self.timeline)
         self._publish(force=True)
         log.info("monitor on %s", self.url)
 
@@ -146,6 +159,9 @@ class MonitorView(View):
         return found[self.options.method]
 
     def close(self) -> None:
+        if self._unsubscribe is not None:
+            self._unsubscribe()
+            self._unsubscribe = None
         logging.getLogger("kuatro").removeHandler(self.warnings)
         self.hub.close()
         for request in self.hub.take_requests() + self._job_waiters:
@@ -311,6 +327,13 @@ class MonitorView(View):
             "saved": self.saved,
         }
 
+    def _timeline_state(self) -> dict[str, Any] | None:
+        """The timeline panel's data on performance time (None under ``kuatro server``)."""
+        performance = self.show.performance if self.show else None
+        if self.timeline is None or performance is None:
+            return None
+        return timeline_state(self.timeline, self._plan, float(performance.status.t))
+
     def _publish(self, force: bool = False) -> None:
         wall = self._monotonic()
         if not force and wall < self._next_publish:
@@ -331,6 +354,7 @@ class MonitorView(View):
                 calibration=self._calibration_state(),
                 notes=self.notes,
                 static=self._static,
+                timeline=self._timeline_state(),
             )
         )
         self.published += 1
