@@ -316,9 +316,119 @@ function renderLegend(s) {
   legend.appendChild(fused);
 }
 
+// ------------------------------------------------------------------------------- the timeline
+
+const SVG_NS = "http://www.w3.org/2000/svg";
+
+function svg(tag, attrs, tip) {
+  const e = document.createElementNS(SVG_NS, tag);
+  for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, String(v));
+  if (tip) { const t = document.createElementNS(SVG_NS, "title"); t.textContent = tip; e.appendChild(t); }
+  return e;
+}
+
+// Spans [start, length, name] of a list of {t, section} starts, the last one ending at `end`.
+function spans(starts, end) {
+  return starts.map((s, k) => [s.t, Math.max((k + 1 < starts.length ? starts[k + 1].t : end) - s.t, 0), s.section]);
+}
+
+// The performance against its plan (as `kuatro perform --timeline` draws it after the show):
+// the planned and the played sections, the triggers, the parts' moves and the mappings' values
+// of the last seconds, on one time axis from 0 to now (or to the planned end, if later).
+function renderTimeline(s) {
+  const panel = document.getElementById("timeline-panel");
+  const tl = s.timeline;
+  panel.hidden = !tl;
+  if (!tl) return;
+  const root = document.getElementById("timeline");
+  const width = Math.max(root.clientWidth || 0, 400);
+  const left = 90, right = 12, rowH = 22, moveH = 14, plotH = 70;
+  const lastPlanned = tl.planned.length ? tl.planned[tl.planned.length - 1].t : 0;
+  const end = Math.max(tl.t, tl.planned_end || 0, lastPlanned, 1);
+  const x = t => left + (Math.min(Math.max(t, 0), end) / end) * (width - left - right);
+  const colour = name => PALETTE[Math.max(tl.sections.indexOf(name), 0) % PALETTE.length];
+  const names = Object.keys(tl.controls);
+  let y = 18;
+  const height = y + rowH * 3 + moveH * tl.parts.length + (names.length ? plotH + 10 : 0) + 8;
+  root.setAttribute("height", height);
+  root.setAttribute("viewBox", `0 0 ${width} ${height}`);
+  const out = [];
+  // The time axis: a tick every "nice" number of seconds.
+  const step = [1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 1800].find(v => end / v <= 12) || 3600;
+  const axis = svg("g", {class: "axis"});
+  for (let t = 0; t <= end + 1e-9; t += step) {
+    axis.appendChild(svg("line", {x1: x(t), x2: x(t), y1: 12, y2: height - 4, class: "grid"}));
+    const label = svg("text", {x: x(t) + 2, y: 10});
+    label.textContent = `${t} s`;
+    axis.appendChild(label);
+  }
+  out.push(axis);
+  const rowLabel = (text, at) => { const e = svg("text", {x: 4, y: at + 14}); e.textContent = text; out.push(e); };
+  const bars = (starts, stop, cls, at, how) => {
+    for (const [t, length, name] of spans(starts, stop)) {
+      const g = svg("g", {class: cls, "data-section": name});
+      const tip = `${name}: ${how} at ${t.toFixed(1)} s` + (length ? `, ${length.toFixed(1)} s` : "");
+      g.appendChild(svg("rect", {x: x(t), y: at + 2, width: Math.max(x(t + length) - x(t), 2), height: rowH - 5,
+        fill: cls === "planned-section" ? "none" : colour(name), stroke: colour(name), "fill-opacity": 0.75}, tip));
+      const label = svg("text", {x: x(t) + 3, y: at + 15, class: "section-label"});
+      label.textContent = name;
+      g.appendChild(label);
+      out.push(g);
+    }
+  };
+  rowLabel("planned", y);
+  bars(tl.planned, tl.planned_end != null ? Math.max(tl.planned_end, lastPlanned) : end, "planned-section", y, "planned");
+  y += rowH;
+  rowLabel("played", y);
+  bars(tl.played, tl.end != null ? tl.end : tl.t, "played-section", y, "began");
+  y += rowH;
+  rowLabel("triggers", y);
+  const gestures = [...new Set(tl.triggers.map(tr => tr.gesture))].sort();
+  for (const tr of tl.triggers) {
+    const who = tr.person === null ? "everyone" : `person ${tr.person}`;
+    out.push(svg("line", {x1: x(tr.t), x2: x(tr.t), y1: y + 2, y2: y + rowH - 3, class: "trigger",
+      stroke: PALETTE[gestures.indexOf(tr.gesture) % PALETTE.length], "data-gesture": tr.gesture},
+      `${tr.t.toFixed(2)} s  ${tr.section}: ${tr.gesture} → ${tr.phrase} (${who})`));
+  }
+  y += rowH;
+  tl.parts.forEach((moves, k) => {
+    const e = svg("text", {x: 4, y: y + 11}); e.textContent = `dancer ${k}`; out.push(e);
+    for (const m of moves) {
+      if (m.at > end) continue;
+      out.push(svg("rect", {x: x(m.at), y: y + 2, width: Math.max(x(m.at + m.length) - x(m.at), 2), height: moveH - 4,
+        class: "move"}, `dancer ${k}: ${m.move} at ${m.at.toFixed(1)} s (${m.length.toFixed(1)} s)`));
+    }
+    y += moveH;
+  });
+  if (names.length) {
+    y += 6;
+    rowLabel("mappings", y + plotH / 2 - 14);
+    out.push(svg("rect", {x: left, y, width: width - left - right, height: plotH, fill: "none", class: "grid"}));
+    names.forEach((name, k) => {
+      const points = tl.controls[name].map(([t, level]) => `${x(t).toFixed(1)},${(y + plotH - level * plotH).toFixed(1)}`);
+      out.push(svg("polyline", {points: points.join(" "), class: "mapping", stroke: PALETTE[(k + 3) % PALETTE.length],
+        "data-mapping": name}, `${name} (the last ${tl.window_s} s)`));
+    });
+  }
+  out.push(svg("line", {x1: x(tl.t), x2: x(tl.t), y1: 12, y2: height - 4, class: "now"}, `now: ${tl.t.toFixed(1)} s`));
+  root.replaceChildren(...out);
+  const legend = document.getElementById("timeline-legend");
+  legend.replaceChildren();
+  gestures.forEach((g, k) => {
+    const span = el("span", g);
+    span.style.cssText = `margin-right:1em;border-left:3px solid ${PALETTE[k % PALETTE.length]};padding-left:.3em`;
+    legend.appendChild(span);
+  });
+  names.forEach((name, k) => {
+    const span = el("span", `${name} (last ${tl.window_s} s)`);
+    span.style.cssText = `margin-right:1em;border-bottom:2px solid ${PALETTE[(k + 3) % PALETTE.length]}`;
+    legend.appendChild(span);
+  });
+}
+
 function render() {
   if (!state) return;
-  for (const f of [renderHeadline, renderClients, renderViews, renderPiece, renderCalibration, renderLog, renderLegend]) {
+  for (const f of [renderHeadline, renderClients, renderViews, renderPiece, renderTimeline, renderCalibration, renderLog, renderLegend]) {
     try { f(state); } catch (e) { console.error(f.name, e); }
   }
   for (const name of Object.keys(VIEWS)) {

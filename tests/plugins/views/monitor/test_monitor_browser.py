@@ -204,6 +204,7 @@ def test_two_clients_a_killed_one_and_calibration_in_the_browser(browser, proces
         processes,
     )
     assert not browser.find_element(By.ID, "accept").is_displayed()
+    assert not browser.find_element(By.ID, "timeline-panel").is_displayed()  # no performance, no timeline
     browser.save_screenshot(str(tmp_path / "server.png"))
     logs = browser.get_log("browser")
     assert not [e for e in logs if e["level"] == "SEVERE"], logs
@@ -249,6 +250,23 @@ def test_the_rehearsal_of_liminal_in_the_browser(browser, processes, tmp_path):
             canvas,
         )  # white pixels: the fused skeleton
         assert painted > 50, f"{canvas}: {painted} white pixels"
+    # the timeline: the plan's five sections, the one being played, the triggers with their tooltips
+    wait_for(
+        browser,
+        lambda d: len(d.find_elements(By.CSS_SELECTOR, "#timeline line.trigger")) >= 2,
+        10,
+        "two triggers on the timeline",
+        processes,
+    )
+    assert browser.find_element(By.ID, "timeline-panel").is_displayed()
+    planned = browser.execute_script(
+        "return [...document.querySelectorAll('#timeline g.planned-section')].map(g => g.dataset.section)"
+    )
+    assert planned == ["I. Threshold", "II. Memory", "III. Mirror", "IV. Chance", "V. Return"]
+    assert read(browser, "#timeline g.played-section", "data-section") == "I. Threshold"
+    tip = read(browser, "#timeline line.trigger title")
+    assert tip and " s  I. Threshold: " in tip and " → " in tip
+    assert browser.find_elements(By.CSS_SELECTOR, "#timeline rect.move"), "the dancer's planned moves"
     shot = tmp_path / "monitor.png"
     browser.save_screenshot(str(shot))
     if os.environ.get("KUATRO_SCREENSHOT"):
