@@ -358,6 +358,7 @@ function renderTimeline(s) {
   const axis = svg("g", {class: "axis"});
   for (let t = 0; t <= end + 1e-9; t += step) {
     axis.appendChild(svg("line", {x1: x(t), x2: x(t), y1: 12, y2: height - 4, class: "grid"}));
+    if (x(t) > width - 40) continue;  // no label cut off at the right edge
     const label = svg("text", {x: x(t) + 2, y: 10});
     label.textContent = `${t} s`;
     axis.appendChild(label);

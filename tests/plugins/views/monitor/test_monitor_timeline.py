@@ -113,3 +113,12 @@ def test_the_live_timeline_keeps_bounded_memory() -> None:
     assert len(line) <= MAX_POINTS + 1 and line[0][0] >= values[-1][0] - 10.0 - 0.1
     assert line[-1] == [round(values[-1][0], 2), round(values[-1][1], 3)]
     assert len(state["triggers"]) == len(record.triggers) and state["triggers"][-1]["phrase"] == record.phrases[-1]
+
+
+def test_a_bad_timeline_window_is_named() -> None:
+    import pytest
+
+    from kuatro.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="timeline_s: between 5 and 600 seconds"):
+        MonitorView("127.0.0.1:0,timeline_s=1")
