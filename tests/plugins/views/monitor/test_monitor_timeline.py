@@ -40,7 +40,8 @@ piece = Piece(
 
 
 def perform_with_the_monitor(script: Path, seconds: float, **options) -> list[dict]:
-    """A ``--fast`` rehearsal of ``script`` with the monitor hosted; the page's state at every trigger and at the end."""
+    """A ``--fast`` rehearsal of ``script`` with the monitor hosted; the page's state at every
+    trigger and at the end."""
     plugins = load_plugins(entry_points=False)
     piece = load_piece(str(script), plugins)
     scene = simulated_scene(piece, seed=0)
