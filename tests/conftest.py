@@ -78,6 +78,31 @@ def wait_until_listening(proc: subprocess.Popen[str], what: str = "the server") 
     return line
 
 
+#: Two joints of body 0 of client k1 as liblo's ``oscsend`` takes them: SpineBase at
+#: (0.1, 0.9, 2.0) with confidence 1, Head at (0.1, 1.6, 2.0) with confidence 0.5.
+LIBLO_JOINTS = (
+    "/jointCoordinates",
+    "sisffffsffff",
+    "k1",
+    "0",
+    "SpineBase",
+    "0.1",
+    "0.9",
+    "2.0",
+    "1.0",
+    "Head",
+    "0.1",
+    "1.6",
+    "2.0",
+    "0.5",
+)
+
+
+def oscsend(port: int, address: str, types: str, *args: str) -> None:
+    """One message by liblo's ``oscsend`` to 127.0.0.1:PORT (from a new source port each time)."""
+    subprocess.run(["oscsend", "127.0.0.1", str(port), address, types, *args], check=True)
+
+
 def free_udp_port() -> int:
     """A loopback UDP port that was free a moment ago (for a peer that binds it itself)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import shutil
 import socket
 import subprocess
@@ -13,7 +14,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from bodies import body_at, joints
-from conftest import free_udp_port, start_oscdump, wait_until_listening
+from conftest import LIBLO_JOINTS, free_udp_port, oscsend, start_oscdump, wait_until_listening
 from kuatro.fusion.core import FusionCore
 from kuatro.server.server import FusionServer
 from kuatro.viewhost import ViewHost
@@ -184,24 +185,9 @@ def test_liblo_peers_talk_to_the_kuatro_server_command(tmp_path):
     )
     try:
         wait_until_listening(srv)
-        send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
+        send = functools.partial(oscsend, server_port)
         send("/registerDevice", "ss", "k1", "kinect2")
-        send(
-            "/jointCoordinates",
-            "sisffffsffff",
-            "k1",
-            "0",
-            "SpineBase",
-            "0.1",
-            "0.9",
-            "2.0",
-            "1.0",
-            "Head",
-            "0.1",
-            "1.6",
-            "2.0",
-            "0.5",
-        )
+        send(*LIBLO_JOINTS)
         send("/handState", "siss", "k1", "0", "right", "lasso")
         send("/jointCoordinates", "sisffff", "ghost", "0", "Head", "0", "0", "0", "1")
         time.sleep(0.5)

@@ -7,6 +7,7 @@ reason otherwise). Every datagram goes to loopback."""
 
 from __future__ import annotations
 
+import functools
 import logging
 import shutil
 import signal
@@ -20,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from bodies import body_at, joints
-from conftest import UdpPeer, free_udp_port, start_oscdump, wait_until_listening
+from conftest import LIBLO_JOINTS, UdpPeer, free_udp_port, oscsend, start_oscdump, wait_until_listening
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import MAX_CLIENTS, FusionCore
 from kuatro.server.server import MAX_VIEWS, FusionServer
@@ -401,26 +402,11 @@ def test_liblo_peers_with_the_key_against_the_kuatro_server_command(tmp_path: Pa
     )
     try:
         wait_until_listening(srv)
-        send = lambda *a: subprocess.run(["oscsend", "127.0.0.1", str(server_port), *a], check=True)  # noqa: E731
+        send = functools.partial(oscsend, server_port)
         send("/registerView", "si", "127.0.0.1", str(view_port))  # no key: refused
         send("/registerView", "sis", "127.0.0.1", str(view_port), KEY)
         send("/registerDevice", "sss", "k1", "kinect2", KEY)
-        send(
-            "/jointCoordinates",
-            "sisffffsffff",
-            "k1",
-            "0",
-            "SpineBase",
-            "0.1",
-            "0.9",
-            "2.0",
-            "1.0",
-            "Head",
-            "0.1",
-            "1.6",
-            "2.0",
-            "0.5",
-        )
+        send(*LIBLO_JOINTS)
         time.sleep(0.5)
     finally:
         srv.send_signal(signal.SIGINT)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from commands.test_perform_timeline import PLANNED
 from kuatro.clock import VirtualClock
 from kuatro.commands.perform import simulated_scene
 from kuatro.fusion.core import FusionCore
@@ -17,26 +18,6 @@ from kuatro.server.pipeline import Pipeline
 from kuatro.sim.sensor import scene_sensors
 from kuatro.viewhost import Show
 from tests.plugins.views.monitor.test_monitor_perform import get_state
-
-PLANNED = """\
-from kuatro.piece.api import *
-up = above("HandLeft", "Head", hysteresis=0.15, name="left-up")
-reach = control(cc=74, source=height("HandLeft"), range=(0.8, 2.0), name="reach")
-piece = Piece(
-    title="Planned",
-    phrases={"a": phrase("G3")},
-    controls=[reach],
-    sections=[
-        Section("one", when(up, "a"), until=Transition(up, after_s=3.0, timeout_s=8)),
-        Section("two", when(up, "a")),
-    ],
-    choreography=Choreography([
-        raise_hand("left", at=in_section("one", 1.0)),
-        raise_hand("left", at=in_section("one", 4.0)),
-        raise_hand("left", at=in_section("two", 1.0)),
-    ]),
-)
-"""
 
 
 def perform_with_the_monitor(script: Path, seconds: float, **options) -> list[dict]:
