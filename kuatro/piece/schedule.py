@@ -66,13 +66,19 @@ class Schedule:
         """End ``note`` at ``t``: a queued one is dropped, a sounding one gets a ``release``
         event at ``t`` (``kuatro.sound``: the MIDI view sends its note-off then, and the MIDI
         file's note ends there); one that already ended is left alone."""
+        if self._still_sounding(note, t):
+            self.queue(release_of(note, t), voice)
+
+    def _still_sounding(self, note: NoteEvent, t: float) -> bool:
+        """Whether ``note`` sounds at ``t`` and so needs a ``release`` (it leaves ``sounding``);
+        a note still queued is dropped instead, and one that already ended is left alone."""
         if note.t > t + 1e-9:
             self.drop(lambda ev: ev is not note)
-            return
+            return False
         if note.t + note.duration_s <= t + 1e-9:
-            return
+            return False
         self.sounding = [item for item in self.sounding if item[1] is not note]
-        self.queue(release_of(note, t), voice)
+        return True
 
     def next_t(self) -> float | None:
         """When the next queued event is due (None when nothing is queued)."""
@@ -80,12 +86,8 @@ class Schedule:
 
     def release_now(self, note: NoteEvent, t: float, voice: str = "") -> None:
         """``release`` played at once (the performance is stopping: nothing more is delivered)."""
-        if note.t > t + 1e-9:
-            self.drop(lambda ev: ev is not note)
+        if not self._still_sounding(note, t):
             return
-        if note.t + note.duration_s <= t + 1e-9:
-            return
-        self.sounding = [item for item in self.sounding if item[1] is not note]
         ev = release_of(note, t)
         self.host.play(ev)
         self.emit(t, "release", pitch=ev.value, channel=ev.channel, source=ev.name)
