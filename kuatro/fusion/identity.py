@@ -57,9 +57,10 @@ class Absent:
 
 
 # Two persons whose centres are this close, seen by different sensors only (no sensor sees both),
-# are one body: joined (issue 18, the frozen-client split). Looked at every JOIN_EVERY_S.
+# are one body: joined (issue 18, the frozen-client split). Looked at every JOIN_EVERY_S: a split
+# lasts that much longer, where a look every 0.1 s cost the steady step a fifth of its time.
 JOIN_M = 0.15
-JOIN_EVERY_S = 0.1
+JOIN_EVERY_S = 0.5
 
 
 @dataclass
@@ -246,10 +247,12 @@ class IdentityTracker:
         if len(persons) < 2:
             return []
         c = np.array([p.centre for p in persons])
-        d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=2)
-        close = np.argwhere(np.triu(d < JOIN_M, 1))
+        d2 = np.square(c[:, None, :] - c[None, :, :]).sum(axis=2)
+        near_i, near_j = np.nonzero(d2 < JOIN_M * JOIN_M)
         lost: list[int] = []
-        for i, j in close.tolist():
+        for i, j in zip(near_i.tolist(), near_j.tolist()):
+            if i >= j:
+                continue  # each pair once, and not a person with herself
             a, b = sorted((persons[i], persons[j]), key=lambda p: p.id)
             if a.id not in self.persons or b.id not in self.persons:
                 continue  # joined already in this pass
