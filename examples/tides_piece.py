@@ -12,7 +12,12 @@ from kuatro.piece.api import *  # noqa: F403
 D_DORIAN = scale("D", "dorian")
 
 # The dancers' moves (person 0 and person 1 by order of entry).
-arms_up = all_of(above("HandLeft", "Head", by=0.05), above("HandRight", "Head", by=0.05), name="arms-up")
+# Hysteresis: one jittery frame of an inferred hand must not end the drone.
+arms_up = all_of(
+    above("HandLeft", "Head", by=0.05, hysteresis=0.1),
+    above("HandRight", "Head", by=0.05, hysteresis=0.1),
+    name="arms-up",
+)
 left_rises = above("HandLeft", "Head", hysteresis=0.15, name="left-rises", who=0)
 kicks = above("FootRight", 0.45, hysteresis=0.1, name="kick", refractory_s=0.8)
 close = people_near(1.0, name="close")

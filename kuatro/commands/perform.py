@@ -61,12 +61,31 @@ CHOREOGRAPHY_TAIL_S = 5.0
 # Sensors
 
 
-def simulated_scene(piece: Piece, seed: int) -> Any:
+def simulated_scene(piece: Piece, seed: int, *, begun: list[str] | None = None) -> Any:
     """The simulated stage for ``piece``: each part of its choreography danced by a simulated
-    dancer of its own (part k is person k), seen by the simulator's default sensors."""
+    dancer of its own (part k is person k), seen by the simulator's default sensors. Moves timed
+    ``in_section`` are placed at the sections' planned starts; with ``begun`` (the sections
+    begun so far) only those sections' moves are, and the others wait for the performance to
+    reach them (``kuatro.sim.follow``)."""
     from kuatro.sim.scene import SimScene
 
-    return SimScene.around(SIM_SENSORS, radius_m=SIM_RADIUS_M, dancers=list(piece.choreographies), seed=seed)
+    return SimScene.around(
+        SIM_SENSORS,
+        radius_m=SIM_RADIUS_M,
+        dancers=list(piece.written_choreographies),
+        seed=seed,
+        sections=piece.planned_starts,
+        begun=begun,
+    )
+
+
+def begun_sections(piece: Piece, from_section: str | None) -> list[str]:
+    """The sections whose moves the simulated dancers know at the start: the plan's sections up
+    to the first one performed (``from_section``, else the first); the rest wait for the
+    performance to begin them."""
+    first = from_section or piece.sections[0].name
+    names = list(piece.planned_starts)
+    return names[: names.index(first) + 1] if first in names else []
 
 
 def _calibration(args: argparse.Namespace) -> CalibrationSet | None:
@@ -110,7 +129,10 @@ def build_sensors(
         )
     from kuatro.sim.sensor import scene_sensors  # the simulator loads only when it is used
 
-    scene = simulated_scene(piece, args.seed)
+    # Moves timed in a section begin when the performance really begins it (the dancers follow
+    # it: the perform command subscribes kuatro.sim.follow), not at its planned time.
+    begun = begun_sections(piece, getattr(args, "from_section", None)) if piece.plans_sections else None
+    scene = simulated_scene(piece, args.seed, begun=begun)
     # The simulation ends a little after the choreography, so a piece whose last gesture
     # never comes still ends ("or when the choreography ends"). From a section on, the dancers
     # begin where the plan puts that section (kuatro.piece.rehearsal).
@@ -123,6 +145,19 @@ def build_sensors(
     if calibration is None:
         calibration = scene.true_calibration()
     return sensors, calibration, f"{len(sensors)} simulated sensors watching the piece's choreography"
+
+
+def _follower(performance: Performance, sensors: list[Sensor]) -> Any:
+    """The listener that moves the simulated dancers with ``performance``'s sections."""
+    from kuatro.sim.follow import SectionFollower
+
+    scene = sensors[0].scene  # type: ignore[attr-defined]  # the simulated sensors of one scene
+    return SectionFollower(
+        scene,
+        sensors,  # type: ignore[arg-type]
+        lambda t: (performance.start_t or 0.0) + t,
+        tail_s=CHOREOGRAPHY_TAIL_S,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -365,6 +400,8 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         )
         if not args.sensor and not args.listen:
             performance.tracker.cast(len(piece.choreographies))  # as the identity casts them (above)
+            if piece.plans_sections:
+                performance.subscribe(_follower(performance, sensors))
         mapper = next((v for v in views if isinstance(v, MappingView)), None)
         if mapper is not None:
             mapper.emit = performance.host.play

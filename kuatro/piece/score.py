@@ -279,6 +279,10 @@ class Piece:
         self.controls = _controls(controls, self.where)
         _check_actions(sections, self.controls)
         self.choreographies = _parts(choreography, self.where)
+        #: The parts as written, moves still timed ``in_section``: the simulation places them
+        #: when the performance really reaches their section (``kuatro.sim.follow``), while
+        #: ``choreographies`` holds them placed at the planned starts.
+        self.written_choreographies = list(self.choreographies)
         check_reach(self.choreographies, self.where)
         self.title = title
         self.sections = sections

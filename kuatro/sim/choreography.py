@@ -39,7 +39,7 @@ curls its fingers (HandTip moves towards the palm). ``SimScene.hand_states(t)`` 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from typing import Protocol
 
@@ -71,9 +71,11 @@ class Stage(Protocol):
 @dataclass(frozen=True)
 class InSection:
     """A time counted from the start of a section of the piece: ``in_section("III", at=2.0)``
-    is two seconds after section III begins. The piece resolves it against its planned
-    section starts (``kuatro.piece.rehearsal.plan_sections``), so that changing one
-    section's length re-times every later move."""
+    is two seconds after section III begins. The piece plans it against its planned section
+    starts (``kuatro.piece.rehearsal.plan_sections``), so that changing one section's length
+    re-times every later move; under ``kuatro perform`` the simulated dancers then follow the
+    performance: the move begins that long after the section *really* begins
+    (``SimScene.begin_section``)."""
 
     section: str
     at: float = 0.0
@@ -198,6 +200,10 @@ class Move:
         """How long the move lasts once begun (0 when it depends on where the dancer is)."""
         return 0.0
 
+    def lead_s(self) -> float:
+        """How long before ``at`` the move already shows (a blend that eases in ahead of it)."""
+        return 0.0
+
     def _compile(self, c: _Compiler) -> None:
         raise NotImplementedError
 
@@ -235,6 +241,9 @@ class Kick(Move):
 
     def length_s(self) -> float:
         return self.duration_s
+
+    def lead_s(self) -> float:
+        return min(0.25, self.duration_s / 3) / 2  # the balance blend below
 
     def _compile(self, c: _Compiler) -> None:
         s = self.leg[0]
@@ -297,6 +306,9 @@ class HandStateMove(Move):
     def length_s(self) -> float:
         return self.hold
 
+    def lead_s(self) -> float:
+        return min(0.12, self.hold / 2)  # the fingers curl ahead of the state
+
     def _compile(self, c: _Compiler) -> None:
         state = HandState.parse(self.state)
         curl = {HandState.CLOSED: 1.9, HandState.LASSO: 0.9}.get(state, 0.15)
@@ -312,6 +324,9 @@ class KeepStill(Move):
 
     def length_s(self) -> float:
         return self.duration
+
+    def lead_s(self) -> float:
+        return 0.3  # the idle dance fades out ahead of the stillness
 
     def _compile(self, c: _Compiler) -> None:
         c.energies.append(EnergySpan(self.at - 0.3, self.at + self.duration, 0.0))
@@ -579,19 +594,39 @@ class Choreography:
         )
         self.energy = float(energy)
 
-    def resolved(self, starts: dict[str, float]) -> Choreography:
+    def resolved(
+        self,
+        starts: Mapping[str, float],
+        *,
+        waiting: bool = False,
+        floors: Mapping[str, float] | None = None,
+    ) -> Choreography:
         """This choreography with every ``in_section`` time made absolute by ``starts`` (a
-        section's planned start in seconds); ``ValueError`` for a section it does not know."""
+        section's start in seconds); ``ValueError`` for a section it does not know, unless
+        ``waiting``: then the moves of a section not in ``starts`` are left out (they wait for
+        their section to begin). ``floors``: per section, a time before which none of its moves
+        may show (lead-in included); a move that would is put off until then."""
         if not self.pending:
             return self
         out = list(self.moves)
+        floors = floors or {}
         for m in self.pending:
             ref: InSection = m.at  # type: ignore[assignment]
             if ref.section not in starts:
+                if waiting:
+                    continue
                 known = ", ".join(starts) or "none"
                 raise ValueError(f"{ref!r}: no section {ref.section!r} starts at a planned time (planned: {known})")
-            out.append(replace(m, at=starts[ref.section] + ref.at))
+            at = starts[ref.section] + ref.at
+            if ref.section in floors:
+                at = max(at, floors[ref.section] + m.lead_s())
+            out.append(replace(m, at=at))
         return Choreography(out, energy=self.energy)
+
+    @property
+    def sections(self) -> frozenset[str]:
+        """The sections some move is timed in (``in_section``)."""
+        return frozenset(m.at.section for m in self.pending)  # type: ignore[union-attr]
 
     @classmethod
     def free(cls, seed: int = 0, duration_s: float = 3600.0) -> Choreography:
@@ -621,14 +656,22 @@ class Choreography:
         heading: float,
         stage: Stage,
         rng: np.random.Generator,
+        *,
+        opening: Choreography | None = None,
     ) -> Performer:
-        """The dancer's ``Performer``: everything precomputed, pure in ``t`` from here on."""
+        """The dancer's ``Performer``: everything precomputed, pure in ``t`` from here on.
+
+        ``opening``: the choreography whose first path move says whether the dancer starts
+        outside every view (default: this one). A scene that places a section's moves only once
+        the section begins passes the whole planned choreography, so that the dancer starts
+        where she always would and the past stays the same when moves are added later."""
         if self.pending:
             raise ValueError("the choreography has moves timed in_section(...): perform it as part of its piece")
+        lead = opening if opening is not None else self
         start_xz = np.asarray(start, dtype=float)
         home = start_xz.copy()
-        if self.starts_outside:
-            first = next(m for m in self.moves if m.moves_the_body)
+        if lead.starts_outside:
+            first = next(m for m in lead.moves if m.moves_the_body)
             assert isinstance(first, Enter)
             target = np.asarray(first.to, dtype=float) if first.to is not None else start_xz
             home = target

@@ -7,7 +7,11 @@ scene.hand_states(t)            # (n_dancers, 2) HandState values, left and righ
 scene.true_calibration("sim0")  # CalibrationSet: camera_k → camera_sim0, stage = sim0 → world
 ```
 
-``truth(t)`` is a pure function of scene time ``t`` (any ``t``, any order). Sensors are
+``truth(t)`` is a pure function of scene time ``t`` (any ``t``, any order). Moves timed
+``in_section`` are placed at ``sections`` (each section's planned start); a scene that follows a
+performance (``begun=``: the sections begun so far) places a section's moves when
+``begin_section(name, at_s)`` says it really began, compiling the dancers again: ``truth`` stays a
+pure function of time, the same as before up to the last frame produced (``produced_s``). Sensors are
 stateful (tracking, fault episodes) but replay identically from the same seed; they live in
 ``kuatro.sim.sensor`` (``scene_sensors(scene)``), which imports this module and not the reverse.
 """
@@ -15,7 +19,7 @@ stateful (tracking, fault episodes) but replay identically from the same seed; t
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -26,7 +30,7 @@ from kuatro.errors import ConfigError
 from kuatro.sim.body import ANGLES, FOOT_PITCH0, Body, PoseBatch, pose_joints
 from kuatro.sim.camera import SensorFaults, SensorPose, in_view
 from kuatro.sim.choreography import Choreography
-from kuatro.sim.motion import CH, N_CHANNELS, NEUTRAL, WALK_DROP_M, WALK_FADE, Idle, clamp_channels
+from kuatro.sim.motion import CH, N_CHANNELS, NEUTRAL, WALK_DROP_M, WALK_FADE, Idle, Performer, clamp_channels
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,8 @@ class SimScene:
         seed: int = 0,
         faults: SensorFaults | None = None,
         area: Area | None = None,
+        sections: Mapping[str, float] | None = None,
+        begun: Iterable[str] | None = None,
     ) -> None:
         self.poses: tuple[SensorPose, ...] = tuple(poses)
         if not self.poses:
@@ -106,18 +112,85 @@ class SimScene:
         self._exit_cache: tuple[np.ndarray, np.ndarray] | None = None
         self.dancers: tuple[Dancer, ...] = tuple(self._resolve(specs))
         self.bodies = tuple(Body(float(d.height_m)) for d in self.dancers)  # type: ignore[arg-type]
-        self.performers = []
-        for i, (d, body) in enumerate(zip(self.dancers, self.bodies)):
-            rng = np.random.default_rng([self.seed, 1, i])
-            choreo = d.choreography or Choreography.free(seed=int(rng.integers(2**31)))
-            start = d.start if d.start is not None else (0.0, 0.0)
-            stage = _DancerStage(self, i, len(self.dancers))
-            self.performers.append(choreo.compile(body, start, math.radians(d.heading_deg or 0.0), stage, rng))
+        #: The planned start of every section (scene seconds): where ``in_section`` moves go.
+        self.planned: dict[str, float] = dict(sections or {})
+        #: Where each begun section's moves are placed (scene seconds); every planned section
+        #: unless ``begun`` names the ones begun so far (``begin_section`` adds the others).
+        begun = None if begun is None else list(begun)
+        unplanned = [name for name in begun or () if name not in self.planned]
+        if unplanned:
+            raise ConfigError(f"begun: no planned start for section {unplanned[0]!r} (planned: {list(self.planned)})")
+        self.section_starts: dict[str, float] = (
+            dict(self.planned) if begun is None else {name: self.planned[name] for name in begun}
+        )
+        #: Bumped whenever a dancer's performer is compiled again: sensors drop the truth they
+        #: read ahead. ``produced_s``: the scene time of the last frame a sensor has produced.
+        self.revision = 0
+        self.produced_s = -math.inf
+        #: True when the scene follows a performance (``begun`` given): the sections not begun
+        #: yet wait, and ``begin_section`` places them.
+        self.following = begun is not None
+        #: Per section begun during the performance: the last frame produced then; none of its
+        #: moves shows before it (the frames made already stay as they were).
+        self.floors: dict[str, float] = {}
+        self.performers = [self._compile(i) for i in range(len(self.dancers))]
         self._lengths = np.stack([b.lengths for b in self.bodies]) if self.bodies else np.zeros((0, 24))
         self._pelvis_h = np.array([b.pelvis_height_m for b in self.bodies])
         self._lateral = np.array([b.foot_lateral_m for b in self.bodies])
         self._ankle_h = np.array([b.ankle_height_m for b in self.bodies])
         self._idle = Idle.stack([p.idle for p in self.performers])
+
+    def _compile(self, i: int) -> Performer:
+        """Dancer ``i``'s performer, from her choreography with the sections begun so far.
+        Pure in the scene's seed, the dancer and ``section_starts``: the rng is seeded afresh
+        each time, so a performer compiled again is the same up to the moves added since."""
+        d, body = self.dancers[i], self.bodies[i]
+        rng = np.random.default_rng([self.seed, 1, i])
+        choreo = d.choreography or Choreography.free(seed=int(rng.integers(2**31)))
+        opening = None
+        if choreo.pending:
+            try:
+                opening = choreo.resolved(self.planned, waiting=True)
+                choreo = choreo.resolved(self.section_starts, waiting=self.following, floors=self.floors)
+            except ValueError as e:
+                raise ConfigError(f"dancer {i}: {e}") from None
+        start = d.start if d.start is not None else (0.0, 0.0)
+        stage = _DancerStage(self, i, len(self.dancers))
+        heading = math.radians(d.heading_deg or 0.0)
+        return choreo.compile(body, start, heading, stage, rng, opening=opening)
+
+    def begin_section(self, name: str, at_s: float) -> float | None:
+        """Section ``name`` of the piece really begins at scene time ``at_s``: the dancers whose
+        parts have moves timed in it are compiled again with those moves placed from there,
+        each ``at`` seconds after ``at_s`` but none showing before the last frame a sensor has
+        produced (so that no body jumps: such a move begins just after it). Returns the
+        section's start as placed, or None when nothing changed (no such moves, or the section
+        began before: its moves are danced once, at its first start, as the plan has them)."""
+        if name in self.section_starts:
+            return None
+        placed = max(float(at_s), self.produced_s)
+        self.section_starts[name] = float(at_s)
+        self.floors[name] = self.produced_s + 1e-6  # strictly after the frame made last
+        changed = [
+            i for i, d in enumerate(self.dancers) if d.choreography is not None and name in d.choreography.sections
+        ]
+        if not changed:
+            return None
+        for i in changed:
+            self.performers[i] = self._compile(i)
+        self._idle = Idle.stack([p.idle for p in self.performers])
+        self.revision += 1
+        return placed
+
+    @property
+    def end_s(self) -> float:
+        """When the last move placed so far ends (scene seconds, walks counted as instant)."""
+        ends = [
+            d.choreography.resolved(self.section_starts, waiting=True, floors=self.floors).end_s
+            for d in self.dancers
+            if d.choreography is not None
+        ]
+        return max(ends, default=0.0)
 
     # ------------------------------------------------------------------------ presets
 
@@ -130,6 +203,8 @@ class SimScene:
         seed: int = 0,
         *,
         faults: SensorFaults | None = None,
+        sections: Mapping[str, float] | None = None,
+        begun: Iterable[str] | None = None,
         **fault_changes: Any,
     ) -> SimScene:
         """Sensors ``sim0``… on a circle of ``radius_m`` round the centre, looking at it from
@@ -146,7 +221,8 @@ class SimScene:
             aim = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)))
             poses.append(SensorPose.looking_at(f"sim{k}", pos, aim, height_m=height, target_height_m=0.9))
         faults = replace(faults or SensorFaults(), **fault_changes)
-        return cls(poses, dancers, seed=seed, faults=faults, area=Area((0.0, 0.0), 0.35 * radius_m))
+        area = Area((0.0, 0.0), 0.35 * radius_m)
+        return cls(poses, dancers, seed=seed, faults=faults, area=area, sections=sections, begun=begun)
 
     @classmethod
     def corridor(
@@ -157,6 +233,8 @@ class SimScene:
         seed: int = 0,
         *,
         faults: SensorFaults | None = None,
+        sections: Mapping[str, float] | None = None,
+        begun: Iterable[str] | None = None,
         **fault_changes: Any,
     ) -> SimScene:
         """Sensors ``sim0``… in a line along x (``spacing_m`` apart, on the wall z = 0) looking
@@ -173,7 +251,7 @@ class SimScene:
         length = (n_sensors - 1) * spacing_m
         area = Area((length / 2, 3.2), half_size_m=(length / 2 + 0.5, 0.8))
         faults = replace(faults or SensorFaults(), **fault_changes)
-        return cls(poses, dancers, seed=seed, faults=faults, area=area)
+        return cls(poses, dancers, seed=seed, faults=faults, area=area, sections=sections, begun=begun)
 
     # --------------------------------------------------------------------- dancers
 

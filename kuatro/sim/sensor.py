@@ -104,6 +104,7 @@ class SimulatedSensor(Sensor):
         self.clock_drift = float(clock_rng.uniform(-1, 1) * f.clock_drift)
         self.phase_s = float(clock_rng.uniform(0, 1 / f.fps))
         self.view: VirtualSensor | None = None  # the running fault model (for evaluation)
+        self.started_at: float | None = None  # the clock time of scene time 0, once frames begin
 
     @classmethod
     def from_scene(
@@ -124,25 +125,29 @@ class SimulatedSensor(Sensor):
         first = max(0, math.ceil((now - start - self.phase_s) / period - 1e-9))
         rng = np.random.default_rng([self.scene.seed, 13, self.index])
         self.view = view = VirtualSensor(self.pose, f, rng, self.scene.n_dancers)
+        self.started_at = start
         stamp0 = self.sensor_clock(start + self.phase_s, start)
-        end = math.inf if self.duration_s is None else start + self.duration_s
         k = first
         block: np.ndarray = np.zeros((0, self.scene.n_dancers, 25, 3))
-        block_start = first
+        block_start, revision = first, self.scene.revision
         while True:
             scene_t = self.phase_s + k * period  # not t − start: the same bits under any clock
             t = start + scene_t
-            if k - block_start >= len(block):
+            if k - block_start >= len(block) or revision != self.scene.revision:
                 # Read the truth ahead in blocks (it is a pure function of time): the kinematics
-                # of many frames cost little more than one.
-                block_start = k
+                # of many frames cost little more than one. A scene compiled again since (a
+                # section began) is read afresh from this frame on.
+                block_start, revision = k, self.scene.revision
                 block = self.scene.truth_many(self.phase_s + np.arange(k, k + READ_AHEAD) * period)
             stamp = stamp0 + k / f.fps
-            if t > end:
+            # Read each frame: a scene that follows a performance may lengthen the run.
+            if self.duration_s is not None and t > start + self.duration_s:
                 if view.drop_all():  # say goodbye to whoever is still tracked
                     yield BodyFrame.empty(t, stamp=stamp)
                 return
             obs = view.observe(scene_t, block[k - block_start], self.scene.hand_states(scene_t))
+            # This frame is made: what the scene changes from now on begins after it.
+            self.scene.produced_s = max(self.scene.produced_s, scene_t)
             yield observation_frame(obs, t, stamp)
             k += 1
 

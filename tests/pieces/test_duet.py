@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from kuatro.cli import main
-from kuatro.commands.perform import simulated_scene
+from kuatro.commands.perform import begun_sections, simulated_scene
 from kuatro.piece.loader import load_piece
 from kuatro.skeleton import JOINT_INDEX, TRUNK
 
@@ -56,10 +56,20 @@ def timed(mid: mido.MidiFile) -> list[tuple[float, mido.Message]]:
     return out
 
 
-def truth_at(times: np.ndarray) -> np.ndarray:
+def performed_scene(piece, seed: int, events: list[dict]):
+    """The simulated scene as the performance ``events`` drove it: each section's moves from
+    when it really began (under ``--fast`` scene time is performance time)."""
+    scene = simulated_scene(piece, seed, begun=begun_sections(piece, None))
+    for e in events:
+        if e["event"] == "section":
+            scene.begin_section(e["section"], e["t"])
+    return scene
+
+
+def truth_at(times: np.ndarray, events: list[dict]) -> np.ndarray:
     """The simulated dancers' joints ``(len(times), 2, 25, 3)`` in the world (stage) frame."""
     piece = load_piece(Path(__file__).resolve().parents[2] / "pieces" / "duet.py")
-    return simulated_scene(piece, 1).truth_many(times)
+    return performed_scene(piece, 1, events).truth_many(times)
 
 
 def test_every_section_plays_driven_by_the_two_dancers(duet):
@@ -79,12 +89,12 @@ def test_every_section_plays_driven_by_the_two_dancers(duet):
 
 
 def test_the_cc_follows_the_distance_between_the_dancers(duet):
-    _, mid = duet
+    events, mid = duet
     cc = [(t, m.value) for t, m in timed(mid) if m.type == "control_change" and m.control == 74]
     assert len(cc) > 50
     t = np.array([c[0] for c in cc])
     value = np.array([c[1] for c in cc], dtype=float)
-    joints = truth_at(t)
+    joints = truth_at(t, events)
     centres = joints[:, :, TRUNK].mean(axis=2)
     d = np.hypot(centres[:, 0, 0] - centres[:, 1, 0], centres[:, 0, 2] - centres[:, 1, 2])
     expected = np.clip((d - 0.5) / 2.5, 0, 1) * 127
@@ -97,12 +107,12 @@ def test_the_cc_follows_the_distance_between_the_dancers(duet):
 
 
 def test_the_pitch_bend_follows_the_second_dancers_hand(duet):
-    _, mid = duet
+    events, mid = duet
     bends = [(t, m.pitch) for t, m in timed(mid) if m.type == "pitchwheel"]
     assert len(bends) > 50 and {m.channel for _, m in timed(mid) if m.type == "pitchwheel"} == {1}
     t = np.array([b[0] for b in bends])
     value = np.array([b[1] for b in bends], dtype=float)
-    hand = truth_at(t)[:, 1, JOINT_INDEX["HandRight"], 1]
+    hand = truth_at(t, events)[:, 1, JOINT_INDEX["HandRight"], 1]
     expected = -8192 + np.clip((hand - 0.9) / 1.2, 0, 1) * 16383
     r = np.corrcoef(value, expected)[0, 1]
     print(f"pitch bend vs dancer 1's true right-hand height: r = {r:.4f} over {len(bends)} changes")
@@ -150,9 +160,10 @@ def test_a_second_reader_midicsv_reads_the_same_file(duet, tmp_path):
     assert kind.count("Pitch_bend_c") == sum(m.type == "pitchwheel" for m in mid.tracks[0]) > 50
 
 
-@pytest.mark.parametrize("seed", [2, 3])
+@pytest.mark.parametrize("seed", range(20))
 def test_each_part_is_her_person_with_the_seeds_that_swapped_them(tmp_path, seed):
-    # Issue 19: with these seeds part 1 became person(0) and the last section never came.
+    # Issue 19: with seeds 2 and 3 part 1 became person(0) and the last section never came;
+    # every seed from 0 to 19 casts both parts and plays every section.
     ev = tmp_path / "ev.jsonl"
     args = ["--no-entry-points", "perform", "duet", "--fast", "--seed", str(seed), "--events", str(ev)]
     assert main([*args, "--midi-file", str(tmp_path / "duet.mid")]) == 0
@@ -161,7 +172,7 @@ def test_each_part_is_her_person_with_the_seeds_that_swapped_them(tmp_path, seed
     entered = [e for e in events if e["event"] == "enter"]
     assert sorted(e["person"] for e in entered) == [0, 1]
     piece = load_piece(Path(__file__).resolve().parents[2] / "pieces" / "duet.py")
-    scene = simulated_scene(piece, seed)
+    scene = performed_scene(piece, seed, events)
     for e in entered:  # where each person entered is where her part's dancer was
         truth = scene.truth(e["t"])[:, JOINT_INDEX["SpineBase"], :]
         nearest = int(np.argmin(np.hypot(truth[:, 0] - e["x"], truth[:, 2] - e["z"])))

@@ -34,7 +34,8 @@ def test_it_is_under_a_hundred_lines() -> None:
 def test_the_drone_lasts_as_long_as_the_arms_are_up(performance) -> None:
     events, mid = performance
     held = [e for e in events if e["event"] == "note" and e.get("held")]
-    releases = [e for e in events if e["event"] == "release"]
+    # The drone's releases (the ostinato faded out in II may end a note of its own with one).
+    releases = [e for e in events if e["event"] == "release" and e["source"].endswith("/drone")]
     assert len(held) == len(releases) == 4  # two notes, held twice
     lengths = sorted(r["t"] - n["t"] for n, r in zip(held, releases))
     # raise_hand("both", hold=3.0) and (hold=4.0): the hands are above the head a little less

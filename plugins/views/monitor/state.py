@@ -276,6 +276,7 @@ def build_state(
             people.append({"id": int(pid), "position": position})
             fused.append({"id": int(pid), "joints": joints[i]})
     state["people"] = people
+    state["left_to_right"] = left_to_right(people)
     server = show.server
     views: list[dict[str, Any]] = []
     if server is not None:
@@ -316,6 +317,15 @@ def build_state(
     state["headline"] = {"online": online, "registered": len(clients), "people": len(people)}
     state.update(static or {})
     return state
+
+
+def left_to_right(people: list[dict[str, Any]]) -> list[int]:
+    """The people's ids left to right as the audience sees them (larger x first: the stage
+    frame's +x is the audience's left), the order people who appear together are numbered in
+    (``kuatro.fusion.identity``) and the one the terminal display shows; ties keep the frame's
+    order, and a person without a position is left out."""
+    placed = [(-float(p["position"][0]), k, int(p["id"])) for k, p in enumerate(people) if p["position"] is not None]
+    return [pid for _, _, pid in sorted(placed)]
 
 
 def piece_state(performance: PerformanceFace | None, notes: Iterable[Any] = ()) -> dict[str, Any] | None:

@@ -30,7 +30,11 @@ function mm(metres) { return metres === null || metres === undefined ? "–" : (
 function renderHeadline(s) {
   const h = s.headline;
   const people = h.people === 1 ? "1 person tracked" : `${h.people} people tracked`;
-  document.getElementById("headline").textContent = `${h.online}/${h.registered} sensors online · ${people}`;
+  // Left to right as the audience sees them: the order people who appear together are numbered in.
+  const order = s.left_to_right && s.left_to_right.length ? ` (left to right: ${s.left_to_right.join(" ")})` : "";
+  const headline = document.getElementById("headline");
+  headline.textContent = `${h.online}/${h.registered} sensors online · ${people}${order}`;
+  headline.dataset.leftToRight = (s.left_to_right || []).join(" ");
 }
 
 function renderClients(s) {
