@@ -273,3 +273,29 @@ def test_the_rehearsal_of_liminal_in_the_browser(browser, processes, tmp_path):
         shutil.copyfile(shot, os.environ["KUATRO_SCREENSHOT"])
     logs = browser.get_log("browser")
     assert not [e for e in logs if e["level"] == "SEVERE"], logs
+
+
+def test_people_are_numbered_left_to_right_on_the_page(browser, processes, tmp_path):
+    """Issue 19: the headline gives the people's ids left to right as the audience sees them,
+    as the terminal display does, and follows two dancers who change sides."""
+    http_port = free_port(socket.SOCK_STREAM)
+    sides = Path(__file__).with_name("sides_piece.py")
+    processes.start(
+        "perform", str(sides), "--monitor", str(http_port), "--duration", "20", "--midi-file", str(tmp_path / "s.mid")
+    )
+    open_page(browser, f"http://127.0.0.1:{http_port}/", processes)
+
+    def shown(order: str):
+        def check(d) -> bool:
+            text = read(d, "#headline") or ""
+            return (
+                f"2 people tracked (left to right: {order})" in text
+                and read(d, "#headline", "data-left-to-right") == order
+            )
+
+        return check
+
+    wait_for(browser, shown("1 0"), 40, "dancer 1 on the audience's left", processes)
+    wait_for(browser, shown("0 1"), 30, "dancer 0 on the audience's left once they crossed", processes)
+    logs = browser.get_log("browser")
+    assert not [e for e in logs if e["level"] == "SEVERE"], logs
