@@ -65,11 +65,11 @@ class SectionFollower:
         self.placed.append((name, t, placed))
         planned = self.scene.planned.get(name)
         log.info(
-            "section %r began at %.1f s of the choreography (planned: %s): its moves from %.2f s",
+            "section %r began at %.1f s of the choreography (planned: %s): its moves from then, none before %.2f s",
             name,
             began,
             "none" if planned is None else f"{planned:.1f} s",
-            placed,
+            placed,  # the frames the sensors have made already stay as they are
         )
         end = self.scene.end_s + self.tail_s
         for s in self.sensors:
