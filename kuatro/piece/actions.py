@@ -143,7 +143,13 @@ def _seconds(value: Any, what: str, where: Where, *, positive: bool = True) -> f
 
 
 class Hold(Action):
-    """Notes that last while the gesture is held (see the module docstring); ``play``'s options."""
+    """Notes that last while the gesture is held (see the module docstring); ``play``'s options.
+    An endless note pattern plays on (a bar a turn, as a loop) while the gesture is held."""
+
+    # What a loop asks of its action, for a hold of an endless pattern (``CuePlayer.hold``).
+    until: Gesture | None = None
+    times: int | None = None
+    gap_beats: float = 0.0
 
     def __init__(
         self, phrase: Any, *, max_s: float = DEFAULT_HOLD_MAX_S, where: Where | None = None, **options: Any

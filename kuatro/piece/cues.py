@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ from kuatro.piece.material import Markov, realise
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play
 from kuatro.piece.status import Status, Trigger
+from kuatro.piece.where import Where
 from kuatro.sound import ControlEvent, NoteEvent
 
 log = logging.getLogger("kuatro.perform")
@@ -37,6 +39,7 @@ log = logging.getLogger("kuatro.perform")
 # at that frame then ends the loop before the turn begins.
 LOOKAHEAD_S = 0.0
 HAND_HOLD_S = 2.0  # a hold fired by a key (no dancer holds it) lasts this long
+_END = object()
 
 
 @dataclass
@@ -49,7 +52,7 @@ class _Held:
 
 @dataclass
 class _Looping:
-    action: Loop
+    action: Loop | Hold  # a hold of an endless note pattern plays on as a loop while held
     fire: Fire
     section: str
     next_at: float
@@ -62,6 +65,17 @@ class _Looping:
     stream: Any = None
     base_beats: float = 0.0
     carry: Any = None
+    held: _Held | None = None  # a hold's: the loop ends when the gesture is let go
+
+
+@dataclass
+class _Stream:
+    """The stream a play's parameter pattern draws from, for one cue (``CuePlayer._drawn``)."""
+
+    owner: Any  # kept, so that the ids of the key stay this cue's and this pattern's
+    pattern: Any
+    rng: np.random.Generator
+    values: Any
 
 
 @dataclass
@@ -106,6 +120,13 @@ class CuePlayer:
         self.disabled: set[int] = set()  # ids of the mappings switched off
         self.vars: dict[str, Any] = {}  # the composer's variables (``Moment.vars``)
         self._count = 0
+        # The parameters' patterns (``play(transpose=seq(...))``): a stream per cue, pattern and
+        # parameter, each seeded from the performance's seed and where it was written (never
+        # from the shared generator: a pattern added to one cue changes no other cue's chance).
+        self._streams: dict[tuple[int, int, str, int], _Stream] = {}
+        self._labels: dict[str, int] = {}
+        self._entropy = rng.bit_generator.seed_seq.entropy  # type: ignore[attr-defined]
+        self._owner: Any = None  # the cue (its actions) whose firing is being done
         schedule.shape = self._shape
 
     # ------------------------------------------------------------------ from the performance
@@ -114,13 +135,15 @@ class CuePlayer:
         """A cue fired (its ``count``-th time): do each of its actions in order."""
         self._count = count
         for action in actions:
-            self.trigger(fire, action, section)
+            self.trigger(fire, action, section, owner=actions)
 
-    def trigger(self, fire: Fire, action: Any, section: str) -> None:
-        """Do ``action`` for ``fire`` in ``section``; material that cannot sound this time (a
-        transposition out of range) or a composer's function that fails is logged and the show
-        goes on (raised when ``strict``)."""
+    def trigger(self, fire: Fire, action: Any, section: str, *, owner: Any = None) -> None:
+        """Do ``action`` for ``fire`` in ``section`` (for the cue ``owner``: its actions, whose
+        patterns draw from streams of its own; None: the action's own); material that cannot
+        sound this time (a transposition out of range) or a composer's function that fails is
+        logged and the show goes on (raised when ``strict``)."""
         self.section = section
+        self._owner = owner
         try:
             action.run(self, fire)
         except (PieceError, ValueError, TypeError, ArithmeticError, LookupError) as e:
@@ -160,6 +183,10 @@ class CuePlayer:
                 self._release(h, t)
         self.held = still
         for name, lp in list(self.loops.items()):
+            if lp.held is not None and not self._still_held(lp.held, m, by_dancer=not lp.held.fire.by_hand):
+                log.info("hold %r ends: released", name)
+                self._stop(name, t)
+                continue
             until = lp.action.until
             if until is not None and until.fires(m):
                 log.info("loop %r ends on %r", name, until.name)
@@ -221,8 +248,19 @@ class CuePlayer:
         self._play(fire, action, self.section)
 
     def hold(self, fire: Fire, action: Hold) -> None:
-        events, _ = self._play(fire, action.play, self.section, hold_s=action.max_s)
         ends_at = fire.t + HAND_HOLD_S if fire.by_hand else None
+        if _endless(self._material(action.play)):
+            # An endless note pattern plays on, a bar a turn, while the gesture is held.
+            name = action.voice
+            if name in self.loops:
+                log.debug("hold %r is already playing", name)
+                return
+            held = _Held(action, fire, [], fire.t + action.max_s if ends_at is None else ends_at)
+            lp = _Looping(action, fire, self.section, fire.t, held=held)
+            self.loops[name] = lp
+            self._turn(name, lp)
+            return
+        events, _ = self._play(fire, action.play, self.section, hold_s=action.max_s)
         self.held.append(_Held(action, fire, events, ends_at))
 
     def loop(self, fire: Fire, action: Loop) -> None:
@@ -281,8 +319,9 @@ class CuePlayer:
         result = action.f(moment) if action.takes_moment else action.f()
         if result is None:
             return
+        owner = self._owner  # the actions it returns draw their patterns as the cue's
         for a in result if isinstance(result, (list, tuple)) else [result]:
-            self.trigger(fire, as_action(a, action.where, f"the result of {action.label}()"), self.section)
+            self.trigger(fire, as_action(a, action.where, f"the result of {action.label}()"), self.section, owner=owner)
 
     # ------------------------------------------------------------------ notes
 
@@ -297,10 +336,13 @@ class CuePlayer:
         quantise: Any = "play",
         voice: str | None = None,
         phrase: Phrase | None = None,
+        owner: Any = None,
     ) -> tuple[list[NoteEvent], Phrase]:
         """Queue ``action``'s phrase (or ``phrase``, already made) for ``fire`` (at ``at`` instead
-        of the firing's time, on ``quantise`` instead of the play's grid); returns its notes and
-        the phrase realised."""
+        of the firing's time, on ``quantise`` instead of the play's grid), its parameters'
+        patterns drawn for ``owner`` (default: the cue firing); returns its notes and the phrase
+        realised."""
+        action = self._drawn(action, owner if owner is not None else self._owner)
         scale = action.velocity_scale(fire.speed_m_s)
         if phrase is None:
             phrase = realise(action.phrase, self.rng, self.lookup)
@@ -373,10 +415,13 @@ class CuePlayer:
         if made is not None and not made.notes and lp.stream is None:
             del self.loops[name]  # an endless pattern that ran dry
             return
+        # Each turn draws the play's parameter patterns afresh, from the loop's own streams.
         if lp.first:
-            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid, phrase=made)
+            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid, phrase=made, owner=action)
         else:
-            notes, phrase = self._play(lp.fire, action.play, lp.section, at=start, quantise=None, phrase=made)
+            notes, phrase = self._play(
+                lp.fire, action.play, lp.section, at=start, quantise=None, phrase=made, owner=action
+            )
         lp.last_start, lp.last_notes = start, notes
         lp.first = False
         lp.turns += 1
@@ -388,18 +433,54 @@ class CuePlayer:
             return
         lp.next_at = start + length
 
+    def _drawn(self, action: Play, owner: Any) -> Play:
+        """``action`` with the next value of each of its parameters' patterns (as is without)."""
+        if not action.patterns:
+            return action
+        owner = action if owner is None else owner
+        values = {}
+        for param, pattern in action.patterns.items():
+            # A play returned by call(f) is made afresh at each firing: its line, not the object,
+            # tells it apart, so that its pattern goes on where it was.
+            key = (id(owner), id(pattern), param, action.where.line)
+            stream = self._streams.get(key)
+            if stream is None:
+                rng = self._stream_rng(owner, action, param)
+                stream = self._streams[key] = _Stream(owner, pattern, rng, pattern.stream(rng))
+            value = next(stream.values, _END)
+            if value is _END:  # a finite pattern comes round again
+                stream.values = pattern.stream(stream.rng)
+                value = next(stream.values, None)
+            values[param] = value
+        return action.drawn(values)
+
+    def _stream_rng(self, owner: Any, action: Play, param: str) -> np.random.Generator:
+        """A generator of its own for a parameter's pattern: from the performance's seed and
+        the lines the cue and the play were written on (not the script's path: the same piece
+        run by name or by path draws the same)."""
+        lines = owner if isinstance(owner, tuple) else (owner,)
+        label = "|".join([self.section, *(str(getattr(a, "where", Where()).line) for a in lines)])
+        label += f"|{action.where.line}|{param}"
+        n = self._labels[label] = self._labels.get(label, -1) + 1
+        seq = np.random.SeedSequence(self._entropy, spawn_key=(zlib.crc32(f"{label}#{n}".encode()),))
+        return np.random.default_rng(seq)
+
     def _material(self, action: Play) -> Any:
         return self.piece.phrases.get(action.phrase) if isinstance(action.phrase, str) else action.phrase
 
     def _next_bar(self, lp: _Looping) -> Phrase:
         """The next bar of an endless note pattern (``kuatro.music.patterns``' protocol: events
         with ``onset_beats`` from the stream's start and ``notes()``), from where the last turn
-        left it; an event that starts in a bar belongs to it (it may sound into the next)."""
+        left it; an event that starts in a bar belongs to it (it may sound into the next). A
+        held pattern's turn is its next event."""
         material = self._material(lp.action.play)
         if lp.stream is None and lp.turns == 0:
             lp.stream = material.stream(self.rng)
         bar = self.clock.beats_per_bar
         start, end = lp.base_beats, lp.base_beats + bar
+        # A held pattern takes one event a turn, queued in the frame it falls due: none is
+        # queued beyond the frame its gesture is let go in.
+        one = lp.held is not None
         notes = []
         while lp.stream is not None:
             ev, lp.carry = lp.carry, None
@@ -412,8 +493,11 @@ class CuePlayer:
                 lp.carry = ev
                 break
             notes += [n._replace(onset_beats=n.onset_beats - start) for n in ev.notes()]
+            if one:
+                end = ev.onset_beats + ev.duration_beats
+                break
         lp.base_beats = end
-        return Phrase(notes, bar, getattr(material, "name", "") or lp.action.voice)
+        return Phrase(notes, end - start, getattr(material, "name", "") or lp.action.voice)
 
     def lookup(self, name: str) -> Phrase:
         """The phrase the score names ``name`` (material realised now)."""
@@ -436,9 +520,13 @@ class CuePlayer:
             return None
         return dataclasses.replace(ev, velocity=max(1, round(ev.velocity * left)))
 
-    def _still_held(self, h: _Held, m: Motion) -> bool:
-        if h.ends_at is not None:
-            return m.t < h.ends_at - 1e-9
+    def _still_held(self, h: _Held, m: Motion, *, by_dancer: bool = False) -> bool:
+        """Whether ``h`` sounds on at ``m``: until its fixed end (a key's hold, or
+        ``max_s``), and, ``by_dancer``, while the person who made the gesture holds it."""
+        if h.ends_at is not None and m.t >= h.ends_at - 1e-9:
+            return False
+        if h.ends_at is not None and not by_dancer:
+            return True
         gesture = h.fire.gesture
         held = gesture.held(m) if hasattr(gesture, "held") else np.zeros(len(m), bool)
         if h.fire.user_id is None:  # who="all"

@@ -89,11 +89,9 @@ def load_piece_file(path: Path) -> Piece:
         raise PieceError(f"{_script_line(e, filename)}: {e}") from e
     except TypeError as e:
         hint = _keyword_hint(e, module.__dict__)
-        if hint:
-            raise PieceError(f"{_script_line(e, filename)}: TypeError: {hint}") from e
-        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
+        raise PieceError(f"{_script_line(e, filename)}: {hint or _what(e, module.__dict__)}") from e
     except Exception as e:
-        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
+        raise PieceError(f"{_script_line(e, filename)}: {_what(e, module.__dict__)}") from e
     finally:
         sys.modules.pop(name, None)
     piece = module.__dict__.get("piece")
@@ -106,18 +104,33 @@ def load_piece_file(path: Path) -> Piece:
     return piece
 
 
-# Errors whose message is the whole story (the choreography's and the music's checks raise
-# them with a sentence for the composer): said without their class name, like a PieceError.
-_PLAIN = (ValueError,)
+_NAME = re.compile(r"^name '(\w+)' is not defined")
 
 
-def _what(error: Exception) -> str:
-    """An exception in a composer's words: the message alone for a ``ValueError`` (the checks'
-    sentences read like every other mistake), the class too for the rest (``NameError: name 'x'
-    is not defined``, ``TypeError: ...`` say what kind of slip it was)."""
-    if isinstance(error, _PLAIN) and str(error):
-        return str(error)
-    return f"{type(error).__name__}: {error}"
+def _what(error: Exception, namespace: dict[str, object] | None = None) -> str:
+    """An exception in a composer's words, without Python's class name (``TypeError: ``,
+    ``NameError: ``): its message, which says what went wrong (``name 'x' is not defined``,
+    ``Section.__init__() missing 1 required positional argument: 'name'``), made whole where
+    the bare message is not (a ``KeyError``'s is only the key; an ``assert``'s may be empty)."""
+    message = str(error)
+    if isinstance(error, NameError):
+        match = _NAME.match(message)
+        if match:
+            from kuatro.piece import api
+
+            names = sorted({*(namespace or {}), *api.__all__} - {match.group(1)})
+            return f"name {match.group(1)!r} is not defined{did_you_mean(match.group(1), names)}"
+    if isinstance(error, KeyError):
+        return f"no such key: {message}" if message else "a key is missing"
+    if isinstance(error, AssertionError):
+        return f"an assert failed: {message}" if message else "an assert failed"
+    # Anything else says its own story; without a message, its kind in words is all there is.
+    return message or f"{_words(type(error).__name__)} (no message)"
+
+
+def _words(class_name: str) -> str:
+    """``RuntimeError`` → ``runtime error``: an exception's kind said, not spelt as code."""
+    return re.sub(r"(?<!^)(?=[A-Z])", " ", class_name).lower()
 
 
 _UNEXPECTED = re.compile(r"^([\w.]+)\(\) got an unexpected keyword argument '(\w+)'")

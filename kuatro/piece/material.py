@@ -20,6 +20,15 @@ from kuatro.music.stochastic import Choice, PhraseMarkov, humanize
 from kuatro.piece.where import Where, caller
 
 Lookup = Callable[[str], Phrase]
+_ENDLESS = (
+    "{verb}(): a note pattern in it never ends, and what it chooses plays to its end: give it events=N "
+    "(notes(..., events=16))"
+)
+
+
+def _endless(material: Any) -> bool:
+    """A note pattern that never ends by itself (``kuatro.music.patterns.NotePattern.endless``)."""
+    return getattr(material, "endless", False) is True and hasattr(material, "stream")
 
 
 class Material:
@@ -69,6 +78,9 @@ class OneOf(Material):
         table = dict(items) if isinstance(items, Mapping) else {item: 1.0 for item in items}
         if not table:
             raise self.where.error("one_of() needs something to choose from")
+        for item in table:
+            if _endless(item):
+                raise self.where.error(_ENDLESS.format(verb="one_of"))
         try:
             self._choice: Choice[Any] = Choice(table, repeat=repeat)  # validates the weights now
         except Exception as e:
@@ -153,6 +165,8 @@ class Humanized(Material):
         self, material: Any, *, timing_beats: float = 0.02, velocity: float = 6.0, where: Where | None = None
     ) -> None:
         self.where = where or caller()
+        if _endless(material):
+            raise self.where.error(_ENDLESS.format(verb="humanized"))
         self.material, self.timing_beats, self.velocity = material, timing_beats, velocity
         self.name = material if isinstance(material, str) else getattr(material, "name", "")
 

@@ -3,15 +3,42 @@ which channel and grid, transposed, with which instrument)."""
 
 from __future__ import annotations
 
+import copy
 import math
+from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
+from kuatro.errors import KuatroError
 from kuatro.music.clock import velocity_from_speed
+from kuatro.music.patterns import NotePattern, Pattern
 from kuatro.piece.controls import Follow
 from kuatro.piece.where import Where, caller, did_you_mean
 
 # What `from ... import *` gives: the names a composer uses, not this module's imports.
 __all__ = ["Play"]
+
+
+def endless(material: Any) -> bool:
+    """Whether ``material`` is a note pattern that never ends by itself (``NotePattern.endless``)."""
+    return isinstance(material, NotePattern) and material.endless
+
+
+def endless_error(phrase: Any, material: Any, where: Where, verb: str = "play") -> KuatroError:
+    """The mistake of playing an endless note pattern once: what to write instead."""
+    label = repr(phrase) if isinstance(phrase, str) else "notes(...)"
+    what = (
+        f"the pattern {phrase!r}"
+        if isinstance(phrase, str)
+        else (f"the pattern {material.name!r}" if material.name else "this note pattern")
+    )
+    return where.error(
+        f"{verb}({label}): {what} never ends, and a cue plays a phrase to its end: give it events=N "
+        f"(notes(..., events=16)), or write loop({label}) to play it on through the section, or hold({label}) to "
+        "play it while the gesture is held"
+    )
+
 
 _GRID_WORDS = ("beat", "bar")
 
@@ -23,9 +50,98 @@ def _check_grid(value: Any, where: Where) -> None:
         raise where.error(f"quantise is 'beat', 'bar', a positive number of beats, or None, got {value!r}")
 
 
+def _dynamics(value: Any, where: Where, prefix: str) -> Any:
+    if isinstance(value, str) and value != "movement":
+        raise where.error(
+            f"{prefix}dynamics is 'movement', a velocity scale or follow(...), got "
+            f"{value!r}{did_you_mean(value, ['movement'])}"
+        )
+    if (
+        value != "movement"
+        and not isinstance(value, Follow)
+        and (isinstance(value, bool) or not (isinstance(value, (int, float)) and 0 < value <= 4))
+    ):
+        raise where.error(f"{prefix}dynamics is 'movement' or a velocity scale (0 < scale ≤ 4), got {value!r}")
+    return value
+
+
+def _speed(what: str) -> Any:
+    def check(value: Any, where: Where, prefix: str) -> float:
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise where.error(f"{prefix}{what} is a speed in m/s, zero or more, got {value!r}")
+        return float(value)
+
+    return check
+
+
+def _check_speeds(slow: Any, fast: Any, where: Where, prefix: str) -> None:
+    if isinstance(slow, Pattern) or isinstance(fast, Pattern):
+        return  # drawn at each firing, checked then
+    if not (isinstance(slow, (int, float)) and isinstance(fast, (int, float)) and 0 <= slow < fast):
+        raise where.error(f"{prefix}need 0 <= slow_m_s < fast_m_s, got {slow!r}, {fast!r}")
+
+
+def _channel(value: Any, where: Where, prefix: str) -> int | None:
+    if value is not None and (isinstance(value, bool) or not (isinstance(value, int) and 0 <= value <= 15)):
+        raise where.error(f"{prefix}channel is 0..15, got {value!r}")
+    return value
+
+
+def _transpose(value: Any, where: Where, prefix: str) -> int | Follow:
+    if isinstance(value, Follow):
+        if not all(abs(v) <= 48 for v in value.to):
+            raise where.error(f"{prefix}transpose=follow(...): to= is semitones within ±48, got {value.to!r}")
+    elif isinstance(value, bool) or not isinstance(value, int) or abs(value) > 48:
+        raise where.error(
+            f"{prefix}transpose is a whole number of semitones (within ±48) or follow(...), got {value!r}"
+        )
+    return value
+
+
+def _program(value: Any, where: Where, prefix: str) -> int | None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 127):
+        raise where.error(f"{prefix}program is a General MIDI program number 0..127, got {value!r}")
+    return value
+
+
+def _quantise(value: Any, where: Where, prefix: str) -> Any:
+    if value != "default":
+        if prefix:
+            try:
+                _check_grid(value, where)
+            except KuatroError as e:
+                raise where.error(prefix + str(e).removeprefix(f"{where}: ")) from None
+        else:
+            _check_grid(value, where)
+    return value
+
+
+_CHECKS: dict[str, Callable[[Any, Where, str], Any]] = {
+    "dynamics": _dynamics,
+    "slow_m_s": _speed("slow_m_s"),
+    "fast_m_s": _speed("fast_m_s"),
+    "channel": _channel,
+    "transpose": _transpose,
+    "quantise": _quantise,
+    "program": _program,
+}
+#: What a rest (None, "~") drawn from a parameter's pattern gives: the parameter's default.
+PATTERN_DEFAULTS: dict[str, Any] = {
+    "dynamics": "movement",
+    "slow_m_s": 0.2,
+    "fast_m_s": 2.5,
+    "channel": None,
+    "transpose": 0,
+    "quantise": None,  # at once, as quantise=None
+    "program": None,
+}
+_REST_WORDS = ("~", "r", "rest")
+
+
 class Play:
     """Play a phrase when a cue fires: by name (from ``Piece.phrases``) or a phrase object
-    (a ``Phrase``, or stochastic material such as a choice or a Markov chain).
+    (a ``Phrase``, a note pattern with ``events=``, or stochastic material such as a choice or
+    a Markov chain).
 
     ``dynamics``: ``"movement"`` takes the loudness from the speed of the gesture's joint
     (``kuatro.music.velocity_from_speed`` between ``slow_m_s`` and ``fast_m_s``); a number is a
@@ -38,19 +154,29 @@ class Play:
     (General MIDI, 0-based) sets the instrument of the phrase's channel before it sounds.
     ``name`` is what ``stop(name)`` and ``fade(name, s)`` call its notes (default: the phrase's
     name).
+
+    Every parameter of ``PATTERNED`` may instead be a value pattern (``seq``, ``choose``,
+    ``walk``, ...): the performance draws its next value at each firing (a loop: at each turn),
+    from a stream of the cue's own seeded from the performance's seed; a finite pattern starts
+    again when it ends, and a rest (None, ``"~"``) is the parameter's default. ``patterns``
+    holds them; ``drawn(values)`` is the play with drawn values in their place. The values a
+    pattern without chance gives are checked when the script loads.
     """
+
+    #: The parameters that take a pattern (``PATTERN_DEFAULTS``: what a rest in it gives).
+    PATTERNED = ("dynamics", "slow_m_s", "fast_m_s", "channel", "transpose", "quantise", "program")
 
     def __init__(
         self,
         phrase: Any,
         *,
-        dynamics: str | float = "movement",
-        slow_m_s: float = 0.2,
-        fast_m_s: float = 2.5,
-        channel: int | None = None,
-        transpose: int | Follow = 0,
+        dynamics: str | float | Follow | Pattern[Any] = "movement",
+        slow_m_s: float | Pattern[Any] = 0.2,
+        fast_m_s: float | Pattern[Any] = 2.5,
+        channel: int | Pattern[Any] | None = None,
+        transpose: int | Follow | Pattern[Any] = 0,
         quantise: Any = "default",
-        program: int | None = None,
+        program: int | Pattern[Any] | None = None,
         name: str | None = None,
         where: Where | None = None,
     ) -> None:
@@ -61,40 +187,68 @@ class Play:
         if phrase is None or (isinstance(phrase, str) and not phrase):
             raise self.where.error("play() needs a phrase (a name from the piece's phrases, or a phrase)")
         self.phrase = phrase
-        if isinstance(dynamics, str) and dynamics != "movement":
-            raise self.where.error(
-                "dynamics is 'movement', a velocity scale or follow(...), got "
-                f"{dynamics!r}{did_you_mean(dynamics, ['movement'])}"
-            )
-        if (
-            dynamics != "movement"
-            and not isinstance(dynamics, Follow)
-            and (isinstance(dynamics, bool) or not (isinstance(dynamics, (int, float)) and 0 < dynamics <= 4))
-        ):
-            raise self.where.error(f"dynamics is 'movement' or a velocity scale (0 < scale ≤ 4), got {dynamics!r}")
-        self.dynamics = dynamics
-        if not (isinstance(slow_m_s, (int, float)) and isinstance(fast_m_s, (int, float)) and 0 <= slow_m_s < fast_m_s):
-            raise self.where.error(f"need 0 <= slow_m_s < fast_m_s, got {slow_m_s!r}, {fast_m_s!r}")
-        self.slow_m_s, self.fast_m_s = float(slow_m_s), float(fast_m_s)
-        if channel is not None and not (isinstance(channel, int) and 0 <= channel <= 15):
-            raise self.where.error(f"channel is 0..15, got {channel!r}")
-        self.channel = channel
-        if isinstance(transpose, Follow):
-            if not all(abs(v) <= 48 for v in transpose.to):
-                raise self.where.error(f"transpose=follow(...): to= is semitones within ±48, got {transpose.to!r}")
-        elif isinstance(transpose, bool) or not isinstance(transpose, int) or abs(transpose) > 48:
-            raise self.where.error(
-                f"transpose is a whole number of semitones (within ±48) or follow(...), got {transpose!r}"
-            )
-        self.transpose = transpose
-        if program is not None and (
-            isinstance(program, bool) or not isinstance(program, int) or not 0 <= program <= 127
-        ):
-            raise self.where.error(f"program is a General MIDI program number 0..127, got {program!r}")
-        self.program = program
-        if quantise != "default":
-            _check_grid(quantise, self.where)
-        self.quantise = quantise
+        given = {
+            "dynamics": dynamics,
+            "slow_m_s": slow_m_s,
+            "fast_m_s": fast_m_s,
+            "channel": channel,
+            "transpose": transpose,
+            "quantise": quantise,
+            "program": program,
+        }
+        #: The parameters given as patterns, drawn at each firing (``drawn``).
+        self.patterns: dict[str, Pattern[Any]] = {k: v for k, v in given.items() if isinstance(v, Pattern)}
+        for param, pattern in self.patterns.items():
+            if isinstance(pattern, NotePattern):
+                raise self.where.error(
+                    f"{param}= takes a value pattern (seq, choose, walk, ...), not a note pattern: notes(...) and "
+                    "mini(...) are phrases to play"
+                )
+        for param, value in given.items():
+            if param not in self.patterns:
+                setattr(self, param, _CHECKS[param](value, self.where, ""))
+            else:
+                setattr(self, param, value)
+        _check_speeds(self.slow_m_s, self.fast_m_s, self.where, "")
+        self._check_patterns()
+
+    def _check_patterns(self) -> None:
+        """The values of the patterns that involve no chance, checked now (the first turn of
+        each: a period, a finite pattern's length, else the first 64), kept in ``known``."""
+        #: parameter → the values its chance-free pattern gives, as checked (``drawn``).
+        self.known: dict[str, list[Any]] = {}
+        for param, pattern in self.patterns.items():
+            if not pattern.deterministic:
+                continue
+            n = min(256, pattern.period or pattern.length or 64)
+            try:
+                values = pattern.take(n)
+            except KuatroError as e:
+                raise self.where.error(f"{param}=: {e}") from None
+            self.known[param] = [
+                getattr(self.drawn({param: value}, what=f"{param}=: value {k + 1} of the pattern, {value!r}: "), param)
+                for k, value in enumerate(values)
+            ]
+
+    def drawn(self, values: dict[str, Any], *, what: str = "") -> Play:
+        """This play with ``values`` (drawn from its patterns) in their place, each checked as
+        a written value would be (a rest is the parameter's default; a real number of
+        semitones is rounded). :raises PieceError: a value the parameter cannot take."""
+        out = copy.copy(self)
+        out.patterns, out.known = {}, {}
+        for param, value in values.items():
+            if isinstance(value, np.generic):
+                value = value.item()
+            if value is None or (isinstance(value, str) and value in _REST_WORDS):
+                value = PATTERN_DEFAULTS[param]
+            prefix = what or f"{param}= drew {value!r}: "
+            if isinstance(value, Follow):
+                raise self.where.error(f"{prefix}a pattern gives numbers (a follow(...) is given to {param}= itself)")
+            if param == "transpose" and isinstance(value, float) and math.isfinite(value):
+                value = int(round(value))
+            setattr(out, param, _CHECKS[param](value, self.where, prefix))
+        _check_speeds(out.slow_m_s, out.fast_m_s, self.where, what)
+        return out
 
     @property
     def voice(self) -> str:

@@ -28,7 +28,7 @@ from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture
 from kuatro.piece.material import Material
 from kuatro.piece.people import unknown_people
-from kuatro.piece.play import Play, _check_grid
+from kuatro.piece.play import Play, _check_grid, endless, endless_error
 from kuatro.piece.rehearsal import check_reach, plan
 from kuatro.piece.where import Where, caller, did_you_mean
 
@@ -181,8 +181,12 @@ def when(gesture: Gesture, *actions: Any) -> Cue:
 
 
 def play(phrase: Any, **kw: Any) -> Play:
-    """``Play(phrase, ...)``, as a verb in a cue."""
-    return Play(phrase, where=caller(), **kw)
+    """``Play(phrase, ...)``, as a verb in a cue; a note pattern that never ends is refused here
+    (a cue plays its phrase to its end: ``events=``, ``loop`` or ``hold``)."""
+    where = caller()
+    if endless(phrase):
+        raise endless_error(phrase, phrase, where)
+    return Play(phrase, where=where, **kw)
 
 
 class Piece:
@@ -256,12 +260,18 @@ class Piece:
                 elif not (isinstance(p.phrase, Phrase) or callable(p.phrase)):
                     raise p.where.error(f"play() takes a phrase, a phrase name or material, got {p.phrase!r}")
                 material = self.resolve(p)
-                shifts = [p.transpose] if isinstance(p.transpose, int) else [round(v) for v in p.transpose.to]
+                if isinstance(p.transpose, int):
+                    shifts = [p.transpose]
+                elif isinstance(p.transpose, Follow):
+                    shifts = [round(v) for v in p.transpose.to]
+                else:  # a pattern: the values it is known to give (one with chance: checked as drawn)
+                    shifts = list(dict.fromkeys(p.known.get("transpose", [])))
                 for shift in [x for x in shifts if x] if isinstance(material, Phrase) else []:
                     try:
                         material.transpose(shift)
                     except PieceError as e:
                         raise p.where.error(str(e)) from None
+        _check_bounded(sections, self.resolve)
         if not (isinstance(tempo, (int, float)) and 10 <= tempo <= 400):
             raise self.where.error(f"tempo is beats per minute (10..400), got {tempo!r}")
         _check_grid(quantise, self.where)
@@ -413,6 +423,18 @@ def _leading_word(name: str) -> str:
     """The first word of a section's name without its full stop (``"II"`` of ``"II. Memory"``)."""
     first = name.split()[0] if name.split() else name
     return first.rstrip(".")
+
+
+def _check_bounded(sections: Sequence[Section], resolve: Any) -> None:
+    """A play that sounds its phrase once (a cue's, a transition's) cannot play a note pattern
+    that never ends; a ``loop`` or a ``hold`` can (it plays on until stopped or released)."""
+    for s in sections:
+        once = [a for a in s.actions() if isinstance(a, Play)]
+        if s.until is not None and s.until.play is not None:
+            once.append(s.until.play)
+        for p in once:
+            if endless(resolve(p)):
+                raise endless_error(p.phrase, resolve(p), p.where)
 
 
 def _check_actions(sections: Sequence[Section], piece_controls: Sequence[Control]) -> None:

@@ -44,7 +44,11 @@ def test_a_good_piece_loads_by_path(tmp_path):
         (('play("call")', 'play("cal")'), 7, "unknown phrase 'cal' (did you mean 'call'?)"),
         (('rises = above("HandLeft", "Head"', 'rises = inside("HandLeft", Cylinder((0, 0), 0)'), 3, "bad zone"),
         (('phrase("G3 B3 D4")', 'phrase("G3 B3 Q4")'), 6, ""),
-        (('title="Good",', 'title="Good", sections_=[],'), 4, "TypeError"),
+        (
+            ('title="Good",', 'title="Good", sections_=[],'),
+            4,
+            "Piece() has no keyword sections_= (did you mean 'sections'?); it takes title, sections",
+        ),
     ],
 )
 def test_a_broken_piece_names_file_line_and_what(tmp_path, change, line, message):
@@ -54,6 +58,7 @@ def test_a_broken_piece_names_file_line_and_what(tmp_path, change, line, message
     text = str(e.value)
     assert text.startswith(f"{path}:{line}:"), text
     assert message in text
+    assert "Error:" not in text  # no Python class name before the composer's message
 
 
 def test_a_script_without_a_piece(tmp_path):

@@ -38,10 +38,10 @@ def test_no_message_carries_a_python_class_prefix(tmp_path: Path) -> None:
     script.write_text(
         "from kuatro.piece.api import *\npiece = Piece(title='x', sections=[Section('one')], tempo=nope)\n"
     )
-    with pytest.raises(
-        PieceError, match="NameError: name 'nope' is not defined"
-    ):  # a slip of another kind keeps its kind
+    with pytest.raises(PieceError) as e:
         load_piece(str(script))
+    # A slip of another kind is said in its own words, without the class name either.
+    assert str(e.value) == f"{script}:2: name 'nope' is not defined (did you mean 'notes'?)"
 
 
 def test_a_walk_off_the_stage_is_refused_when_the_piece_loads() -> None:

@@ -44,25 +44,52 @@ def _fired_part(parts: tuple[Gesture, ...], m: Motion, row: int, *, held_too: bo
         risen = [p for p in parts if p.held(m)[row]]
     if not risen:
         return None
+    return _fastest(risen, m, row)
+
+
+def _fastest(parts: list[Gesture], m: Motion, row: int) -> Gesture:
+    """The part whose focus joint moves fastest for person ``row`` (the first of equals)."""
 
     def speed(p: Gesture) -> float:
         v = float(m.speed[row, p.focus])
         return -1.0 if math.isnan(v) else v
 
-    return max(risen, key=speed)  # the first of equals: max keeps the first
+    return max(parts, key=speed)  # the first of equals: max keeps the first
 
 
 class AllOf(Composite, operator="&"):
-    """Held while every part is held (a firing is placed at the first part's focus joint)."""
+    """Held while every part is held. A firing reports the part whose condition completed last
+    (the one that made the whole true): its person, position and speed, as ``any_of`` does."""
+
+    def __init__(self, *parts: Gesture, **common: Any) -> None:
+        where = origin(common)
+        super().__init__(*parts, where=where, **common)
+        # Per part, when it last became held, per person: the latest is the part that fired.
+        self._rose = [PersonState(-math.inf) for _ in self.parts]
 
     def _default_name(self) -> str:
         return "+".join(p.name for p in self.parts)
 
+    def _reset(self) -> None:
+        for rose in self._rose:
+            rose.clear()
+
     def level(self, m: Motion) -> np.ndarray:
         out = np.ones(len(m), dtype=bool)
-        for p in self.parts:
+        for p, rose in zip(self.parts, self._rose, strict=True):
             out &= p.held(m)
+            risen = p.rise(m)
+            if risen.any():
+                rose.set(m.user_ids[risen], np.full(int(risen.sum()), m.t))
         return out
+
+    def _part_at(self, m: Motion, row: int) -> Gesture | None:
+        ids = m.user_ids[row : row + 1]
+        times = [float(rose.get(ids)[0]) for rose in self._rose]
+        latest = max(times)
+        if latest == -math.inf:  # every part was held before the section began: the first's
+            return None
+        return _fastest([p for p, t in zip(self.parts, times, strict=True) if t == latest], m, row)
 
 
 class AnyOf(Composite, operator="|"):
