@@ -10,6 +10,7 @@ when(turn, call(lambda s: play("high") if s.level > 0.8 else None))
 
 - ``hold(phrase, ...)``: the phrase's notes start as ``play`` would start them, and each lasts
   until the gesture is released by the person who made it (at most ``max_s``): a drone, a swell.
+  An endless note pattern plays on, event after event, until the release.
 - ``loop(phrase, ...)``: the phrase (or a pattern, or chance material drawn afresh each time)
   again and again, from the firing (or, given to a ``Section`` directly, from the section's
   start) until the section ends, ``until=`` a gesture fires, or ``times=`` repeats are done.
@@ -38,6 +39,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from kuatro.music.patterns import Pattern
+from kuatro.music.phrase import Phrase
 from kuatro.piece.controls import Control
 from kuatro.piece.gestures import Fire, Gesture
 from kuatro.piece.play import Play
@@ -116,13 +119,14 @@ class Action:
 
 
 def as_action(value: Any, where: Where, what: str) -> Action | Play:
-    """``value`` as an action: a ``Play`` or ``Action`` as is, a phrase name as ``play(name)``,
-    a function as ``call(f)``."""
+    """``value`` as an action: a ``Play`` or ``Action`` as is, a phrase name, a phrase, a note
+    pattern or chance material as ``play(value)``, a function as ``call(f)``."""
     if isinstance(value, (Play, Action)):
         return value
-    if isinstance(value, str):
+    # A note pattern is callable (``pattern(rng)`` is its phrase): it is played, not called.
+    if isinstance(value, (str, Phrase, Pattern)) or hasattr(value, "realise"):
         return Play(value, where=where)
-    if callable(value) and not hasattr(value, "realise"):
+    if callable(value):
         return Call(value, where=where)
     raise where.error(
         f"{what}: expected an action (play(...), hold(...), loop(...), stop(...), ...), a phrase name or a function, "

@@ -1,7 +1,9 @@
 """Cues made sound: a gesture's firing and a cue's actions become notes on the schedule.
 
-``CuePlayer`` is the ``actions.Runtime`` of a performance. A ``play`` is realised from the
-performance's generator (chance material draws here), transposed, placed on the musical clock
+``CuePlayer`` is the ``actions.Runtime`` of a performance. A ``play``'s parameter patterns
+draw their next values (a stream per cue, seeded from the seed and the script's lines), its
+phrase is realised from the performance's generator (chance material draws here), transposed,
+placed on the musical clock
 (quantised, scaled by the movement's dynamics), and the instrument of its channel is changed
 first when the play asks for another. Each firing is recorded as a ``Trigger`` (the status) and
 a ``trigger`` event. Held notes, loops and fades live on between frames (``update``) and end
@@ -66,6 +68,7 @@ class _Looping:
     base_beats: float = 0.0
     carry: Any = None
     held: _Held | None = None  # a hold's: the loop ends when the gesture is let go
+    play: Play | None = None  # a hold's play, its patterns drawn once at the firing
 
 
 @dataclass
@@ -256,7 +259,7 @@ class CuePlayer:
                 log.debug("hold %r is already playing", name)
                 return
             held = _Held(action, fire, [], fire.t + action.max_s if ends_at is None else ends_at)
-            lp = _Looping(action, fire, self.section, fire.t, held=held)
+            lp = _Looping(action, fire, self.section, fire.t, held=held, play=self._drawn(action.play, self._owner))
             self.loops[name] = lp
             self._turn(name, lp)
             return
@@ -415,13 +418,13 @@ class CuePlayer:
         if made is not None and not made.notes and lp.stream is None:
             del self.loops[name]  # an endless pattern that ran dry
             return
-        # Each turn draws the play's parameter patterns afresh, from the loop's own streams.
+        # Each turn of a loop draws the play's parameter patterns afresh, from the loop's own
+        # streams; a held pattern keeps what its firing drew.
+        play = lp.play or action.play
         if lp.first:
-            notes, phrase = self._play(lp.fire, action.play, lp.section, quantise=grid, phrase=made, owner=action)
+            notes, phrase = self._play(lp.fire, play, lp.section, quantise=grid, phrase=made, owner=action)
         else:
-            notes, phrase = self._play(
-                lp.fire, action.play, lp.section, at=start, quantise=None, phrase=made, owner=action
-            )
+            notes, phrase = self._play(lp.fire, play, lp.section, at=start, quantise=None, phrase=made, owner=action)
         lp.last_start, lp.last_notes = start, notes
         lp.first = False
         lp.turns += 1

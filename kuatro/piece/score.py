@@ -171,7 +171,8 @@ def _controls(controls: Any, where: Where) -> tuple[Control, ...]:
 def when(gesture: Gesture, *actions: Any) -> Cue:
     """A cue: when ``gesture`` fires, do each action in order: ``play``, ``hold``, ``loop``,
     ``stop``, ``fade``, ``enable``/``disable``, ``every``/``nth``, ``call`` (``actions``), a
-    phrase name (``play(name)``) or the composer's own function (``call(f)``)."""
+    phrase name, a phrase, a note pattern or material (``play(...)`` of it) or the composer's
+    own function (``call(f)``)."""
     where = caller()
     if not isinstance(gesture, Gesture):
         raise where.error(f"when() takes a gesture first, got {gesture!r}")

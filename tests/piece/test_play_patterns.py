@@ -195,6 +195,7 @@ piece = Piece(
         ('when(up, play("drift"))', 8, "play('drift'): the pattern 'drift' never ends"),
         ("when(up, play(drift))", 8, "play(notes(...)): the pattern 'drift' never ends"),
         ('when(up, "drift")', 8, "play('drift'): the pattern 'drift' never ends"),
+        ("when(up, drift)", 8, "play(notes(...)): the pattern 'drift' never ends"),
         ('until=Transition(up, play="drift")', 8, "play('drift'): the pattern 'drift' never ends"),
         ("when(up, play(one_of([drift, phrase('D4')])))", 8, "one_of(): a note pattern in it never ends"),
         ("when(up, play(humanized(drift)))", 8, "humanized(): a note pattern in it never ends"),
@@ -213,7 +214,15 @@ def test_an_endless_pattern_played_once_is_refused_when_the_script_loads(
         assert "events=N" in text and "loop(" in text and "hold(" in text  # what to write instead
 
 
-@pytest.mark.parametrize("cue", ['when(up, loop("drift"))', 'loop("drift")', 'when(up, hold("drift"))'])
+@pytest.mark.parametrize(
+    "cue",
+    [
+        'when(up, loop("drift"))',
+        'loop("drift")',
+        'when(up, hold("drift"))',
+        "when(up, notes(pitch=['D4', 'F4'], events=2), phrase('A4'))",  # a pattern or a phrase: played
+    ],
+)
 def test_an_endless_pattern_loops_and_holds(tmp_path: Path, cue: str) -> None:
     path = tmp_path / "drift.py"
     path.write_text(SCRIPT.format(cue=cue))
@@ -226,7 +235,7 @@ def test_a_held_endless_pattern_plays_on_while_the_gesture_is_held_and_stops_at_
         title="Held drift",
         tempo=120,
         phrases={"drift": drift},
-        sections=[Section("one", when(left_up(), hold("drift", dynamics=1.0)))],
+        sections=[Section("one", when(left_up(), hold("drift", dynamics=1.0, transpose=seq([12, 0]))))],
     )
     rec = Recorder()
     events, _ = run(piece, frames(6.0, left=[(1.0, 3.5)]), views=[rec])
@@ -236,7 +245,8 @@ def test_a_held_endless_pattern_plays_on_while_the_gesture_is_held_and_stops_at_
     assert len(ns) == 10  # 2.5 s of quarter seconds: the walk went on past its first bar (2 s)
     assert all(n.t + n.duration_s <= end for n in ns)  # the note sounding at the release ends there
     stream = drift.stream(np.random.default_rng(0))
-    assert [n.pitch for n in ns] == [next(stream).pitch for _ in ns]  # one walk, on from bar to bar
+    # One walk, on from event to event, transposed as its firing drew (once: 12 throughout).
+    assert [n.pitch for n in ns] == [next(stream).pitch + 12 for _ in ns]
     assert [f["phrase"] for _, e, f in events if e == "trigger"] == ["drift"]
 
 
