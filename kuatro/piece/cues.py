@@ -410,17 +410,17 @@ class CuePlayer:
         if times is not None and lp.turns >= times:
             del self.loops[name]
             return
-        grid = action.play.quantise if lp.first else None
+        # Each turn of a loop draws the play's parameter patterns afresh, from the loop's own
+        # streams; a held pattern keeps what its firing drew.
+        play = lp.play or self._drawn(action.play, action)
+        grid = play.quantise if lp.first else None
         if grid == "default":
             grid = self.clock.quantise_default
         start = self.clock.quantise(lp.next_at, grid) if grid is not None else lp.next_at
-        made = self._next_bar(lp) if _endless(self._material(action.play)) else None
+        made = self._next_bar(lp) if _endless(self._material(play)) else None
         if made is not None and not made.notes and lp.stream is None:
             del self.loops[name]  # an endless pattern that ran dry
             return
-        # Each turn of a loop draws the play's parameter patterns afresh, from the loop's own
-        # streams; a held pattern keeps what its firing drew.
-        play = lp.play or action.play
         if lp.first:
             notes, phrase = self._play(lp.fire, play, lp.section, quantise=grid, phrase=made, owner=action)
         else:

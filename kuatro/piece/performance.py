@@ -255,7 +255,9 @@ class Performance:
         bpb = piece.beats_per_bar
         num, den = (int(bpb), 4) if float(bpb).is_integer() else (int(round(bpb * 2)), 8)
         self.schedule.queue(ControlEvent(t=0.0, value=num, control=den, kind="metre", name="metre"))
-        channels = sorted({p.channel or 0 for s in piece.sections for p in s.plays()} | set(piece.programs) or {0})
+        channels = sorted(
+            {c for s in piece.sections for p in s.plays() for c in p.channels()} | set(piece.programs) or {0}
+        )
         for ch in channels:
             program = piece.programs.get(ch, piece.program)
             if program is not None:

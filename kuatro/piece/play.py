@@ -250,6 +250,18 @@ class Play:
         _check_speeds(out.slow_m_s, out.fast_m_s, self.where, what)
         return out
 
+    def channels(self) -> set[int]:
+        """The MIDI channels this play may set its notes on (the phrase's own counts as 0): a
+        pattern's known values, or, with chance in it, those a fixed draw of 256 gives (what
+        the performance sends each channel's program to before the first note)."""
+        if "channel" not in self.patterns:
+            return {self.channel or 0}
+        values = self.known.get("channel")
+        if values is None:
+            drawn = self.patterns["channel"].take(256, np.random.default_rng(0))
+            values = [v for v in drawn if isinstance(v, (int, np.integer)) and not isinstance(v, bool)]
+        return {int(v or 0) for v in values if v is None or 0 <= v <= 15} or {0}
+
     @property
     def voice(self) -> str:
         """What its notes are called for ``stop``/``fade``: ``name``, else the phrase's name."""

@@ -262,3 +262,31 @@ def test_all_of_reports_the_part_that_completed_it() -> None:
     triggers = [f for _, e, f in events if e == "trigger"]
     assert [f["part"] for f in triggers] == ["right", "left"]
     assert triggers[0]["position"][0] > 0.2 and triggers[1]["position"][0] < -0.2  # where that hand is
+
+
+def test_a_loop_s_grid_may_be_a_pattern_and_each_channel_a_pattern_draws_gets_the_piece_s_program() -> None:
+    from kuatro.sound import ControlEvent
+
+    piece = Piece(
+        title="Grid",
+        tempo=60,
+        program=40,
+        phrases={"ost": phrase("D3 A3"), "a": phrase("D4")},
+        sections=[
+            Section(
+                "one",
+                loop("ost", quantise=seq([2.0])),
+                when(left_up(), play("a", quantise=None, channel=choose([3, 5]))),
+                until=Transition(timeout_s=4.0),
+            ),
+            Section("two"),
+        ],
+    )
+    rec = Recorder()
+    run(piece, frames(5.0, left=RAISES), views=[rec])
+    ost = [n for n in rec.played if isinstance(n, NoteEvent) and n.source.endswith("/ost")]
+    assert ost and abs(ost[0].t - 2.0) < 1e-6  # the first turn waited for beat 2 (a second a beat)
+    programs = {
+        e.channel: e.value for e in rec.played if isinstance(e, ControlEvent) and e.t == 0.0 and e.control is None
+    }
+    assert programs.get(3) == 40 and programs.get(5) == 40  # before any note, on every channel it may draw
