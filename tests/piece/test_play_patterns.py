@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from kuatro.errors import PieceError
 from kuatro.piece.api import (
@@ -290,3 +292,11 @@ def test_a_loop_s_grid_may_be_a_pattern_and_each_channel_a_pattern_draws_gets_th
         e.channel: e.value for e in rec.played if isinstance(e, ControlEvent) and e.t == 0.0 and e.control is None
     }
     assert programs.get(3) == 40 and programs.get(5) == 40  # before any note, on every channel it may draw
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shifts=st.lists(st.integers(-12, 12), min_size=1, max_size=4), channels=st.lists(st.integers(0, 15), min_size=1))
+def test_the_k_th_firing_plays_the_k_th_value_of_a_pattern_round_its_period(shifts, channels) -> None:
+    ns = played(one_cue(transpose=seq(shifts), channel=seq(channels)))
+    assert [n.pitch - 62 for n in ns] == [shifts[k % len(shifts)] for k in range(5)]
+    assert [n.channel for n in ns] == [channels[k % len(channels)] for k in range(5)]
