@@ -31,7 +31,7 @@ from kuatro.piece.material import Markov, realise
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play
 from kuatro.piece.status import Status, Trigger
-from kuatro.piece.where import Where
+from kuatro.piece.where import Where, in_words, script_line
 from kuatro.sound import ControlEvent, NoteEvent
 
 log = logging.getLogger("kuatro.perform")
@@ -42,6 +42,9 @@ log = logging.getLogger("kuatro.perform")
 LOOKAHEAD_S = 0.0
 HAND_HOLD_S = 2.0  # a hold fired by a key (no dancer holds it) lasts this long
 _END = object()
+# What material that cannot sound this time raises (a transposition out of range, a value a
+# parameter cannot take): that cue stays silent this time.
+_MATERIAL_ERRORS = (PieceError, ValueError, TypeError, ArithmeticError, LookupError)
 
 
 @dataclass
@@ -147,15 +150,24 @@ class CuePlayer:
         logged and the show goes on (raised when ``strict``)."""
         self.section = section
         self._owner = owner
+        # The composer's own function may fail in any way (a NameError, an AttributeError): it
+        # is isolated as a failing plugin is.
+        caught = Exception if isinstance(action, Call) else _MATERIAL_ERRORS
         try:
             action.run(self, fire)
-        except (PieceError, ValueError, TypeError, ArithmeticError, LookupError) as e:
+        except caught as e:
             # Chance can draw material that cannot sound (a transposition out of range): that
             # cue stays silent this time, the show goes on.
             if self.strict:
                 raise
             what = getattr(action, "phrase_name", None) or type(action).__name__.lower()
-            log.error("%s: %s → %s failed: %s", action.where, fire.name, what, e)
+            # The line of the composer's function that failed, when it is in the script; said
+            # in words, as the loader says a script's mistakes.
+            line = script_line(e, action.where.file) if action.where.line else str(action.where)
+            if line == action.where.file:
+                line = str(action.where)
+            namespace = getattr(getattr(action, "f", None), "__globals__", None)
+            log.error("%s: %s → %s failed: %s", line, fire.name, what, in_words(e, namespace))
 
     def start_section(self, section: Any, m: Motion) -> None:
         """The loops given to the section itself start with it."""

@@ -13,14 +13,13 @@ import inspect
 import logging
 import re
 import sys
-import traceback
 import types
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from kuatro.errors import KuatroError, PieceError
 from kuatro.piece.score import Piece
-from kuatro.piece.where import did_you_mean
+from kuatro.piece.where import did_you_mean, in_words, script_line
 
 if TYPE_CHECKING:
     from kuatro.registry import Plugins
@@ -86,12 +85,12 @@ def load_piece_file(path: Path) -> Piece:
     except KuatroError as e:
         if isinstance(e, PieceError) and str(e).startswith(filename):
             raise
-        raise PieceError(f"{_script_line(e, filename)}: {e}") from e
+        raise PieceError(f"{script_line(e, filename)}: {e}") from e
     except TypeError as e:
         hint = _keyword_hint(e, module.__dict__)
-        raise PieceError(f"{_script_line(e, filename)}: {hint or _what(e, module.__dict__)}") from e
+        raise PieceError(f"{script_line(e, filename)}: {hint or in_words(e, module.__dict__)}") from e
     except Exception as e:
-        raise PieceError(f"{_script_line(e, filename)}: {_what(e, module.__dict__)}") from e
+        raise PieceError(f"{script_line(e, filename)}: {in_words(e, module.__dict__)}") from e
     finally:
         sys.modules.pop(name, None)
     piece = module.__dict__.get("piece")
@@ -102,35 +101,6 @@ def load_piece_file(path: Path) -> Piece:
     for warning in piece.warnings:
         log.warning("%s", warning)
     return piece
-
-
-_NAME = re.compile(r"^name '(\w+)' is not defined")
-
-
-def _what(error: Exception, namespace: dict[str, object] | None = None) -> str:
-    """An exception in a composer's words, without Python's class name (``TypeError: ``,
-    ``NameError: ``): its message, which says what went wrong (``name 'x' is not defined``,
-    ``Section.__init__() missing 1 required positional argument: 'name'``), made whole where
-    the bare message is not (a ``KeyError``'s is only the key; an ``assert``'s may be empty)."""
-    message = str(error)
-    if isinstance(error, NameError):
-        match = _NAME.match(message)
-        if match:
-            from kuatro.piece import api
-
-            names = sorted({*(namespace or {}), *api.__all__} - {match.group(1)})
-            return f"name {match.group(1)!r} is not defined{did_you_mean(match.group(1), names)}"
-    if isinstance(error, KeyError):
-        return f"no such key: {message}" if message else "a key is missing"
-    if isinstance(error, AssertionError):
-        return f"an assert failed: {message}" if message else "an assert failed"
-    # Anything else says its own story; without a message, its kind in words is all there is.
-    return message or f"{_words(type(error).__name__)} (no message)"
-
-
-def _words(class_name: str) -> str:
-    """``RuntimeError`` → ``runtime error``: an exception's kind said, not spelt as code."""
-    return re.sub(r"(?<!^)(?=[A-Z])", " ", class_name).lower()
 
 
 _UNEXPECTED = re.compile(r"^([\w.]+)\(\) got an unexpected keyword argument '(\w+)'")
@@ -177,12 +147,3 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
     what = builder or owner
     known = ", ".join(dict.fromkeys(candidates))
     return f"{what}() has no keyword {word}={did_you_mean(word, candidates)}" + (f"; it takes {known}" if known else "")
-
-
-def _script_line(error: BaseException, filename: str) -> str:
-    """ "file:line" of the deepest frame of ``error``'s traceback that is in the script."""
-    line = 0
-    for frame in traceback.extract_tb(error.__traceback__):
-        if frame.filename == filename:
-            line = frame.lineno or 0
-    return f"{filename}:{line}" if line else filename

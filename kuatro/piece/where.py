@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import difflib
 import os
+import re
 import sys
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
 from kuatro.errors import PieceError
 
 # What `from ... import *` gives: the names a composer uses, not this module's imports.
-__all__ = ["Where", "caller", "did_you_mean"]
+__all__ = ["Where", "caller", "did_you_mean"]  # in_words, script_line: for the loader and the cues
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent) + os.sep
 
@@ -46,3 +48,41 @@ def caller() -> Where:
 def did_you_mean(word: str, choices: list[str] | tuple[str, ...]) -> str:
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+_NAME = re.compile(r"^name '(\w+)' is not defined")
+
+
+def in_words(error: BaseException, namespace: dict[str, object] | None = None) -> str:
+    """An exception in a composer's words, without Python's class name (``TypeError: ``,
+    ``NameError: ``): its message, which says what went wrong (``name 'x' is not defined``,
+    ``Section.__init__() missing 1 required positional argument: 'name'``), made whole where
+    the bare message is not (a ``KeyError``'s is only the key; an ``assert``'s may be empty)."""
+    message = str(error)
+    if isinstance(error, NameError):
+        match = _NAME.match(message)
+        if match:
+            from kuatro.piece import api
+
+            names = sorted({*(namespace or {}), *api.__all__} - {match.group(1)})
+            return f"name {match.group(1)!r} is not defined{did_you_mean(match.group(1), names)}"
+    if isinstance(error, KeyError):
+        return f"no such key: {message}" if message else "a key is missing"
+    if isinstance(error, AssertionError):
+        return f"an assert failed: {message}" if message else "an assert failed"
+    # Anything else says its own story; without a message, its kind in words is all there is.
+    return message or f"{_words(type(error).__name__)} (no message)"
+
+
+def _words(class_name: str) -> str:
+    """``RuntimeError`` → ``runtime error``: an exception's kind said, not spelt as code."""
+    return re.sub(r"(?<!^)(?=[A-Z])", " ", class_name).lower()
+
+
+def script_line(error: BaseException, filename: str) -> str:
+    """ "file:line" of the deepest frame of ``error``'s traceback that is in the script."""
+    line = 0
+    for frame in traceback.extract_tb(error.__traceback__):
+        if frame.filename == filename:
+            line = frame.lineno or 0
+    return f"{filename}:{line}" if line else filename

@@ -300,3 +300,22 @@ def test_the_k_th_firing_plays_the_k_th_value_of_a_pattern_round_its_period(shif
     ns = played(one_cue(transpose=seq(shifts), channel=seq(channels)))
     assert [n.pitch - 62 for n in ns] == [shifts[k % len(shifts)] for k in range(5)]
     assert [n.channel for n in ns] == [channels[k % len(channels)] for k in range(5)]
+
+
+def test_a_failing_function_of_the_composer_is_logged_in_words_with_its_line_and_the_show_goes_on(caplog) -> None:
+    from kuatro.clock import VirtualClock
+
+    def answer(moment):
+        return play(undefined_phrase)  # noqa: F821 - the composer's slip
+
+    piece = Piece(
+        title="Slip", phrases={"a": phrase("D4")}, sections=[Section("one", when(left_up(), answer, play("a")))]
+    )
+    rec = Recorder()
+    with caplog.at_level("ERROR", logger="kuatro.perform"):
+        Performance(piece, views=[rec], strict=False).run(frames(5.5, left=RAISES), VirtualClock(0.0))
+    assert len([n for n in rec.played if isinstance(n, NoteEvent)]) == 5  # the cue's play sounds each time
+    line = answer.__code__.co_firstlineno + 1
+    messages = [r.getMessage() for r in caplog.records]
+    assert len(messages) == 5 and all(f"test_play_patterns.py:{line}: left-up → call failed: " in m for m in messages)
+    assert "name 'undefined_phrase' is not defined" in messages[0] and "NameError" not in messages[0]
