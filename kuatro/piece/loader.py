@@ -13,14 +13,13 @@ import inspect
 import logging
 import re
 import sys
-import traceback
 import types
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from kuatro.errors import KuatroError, PieceError
 from kuatro.piece.score import Piece
-from kuatro.piece.where import did_you_mean
+from kuatro.piece.where import did_you_mean, in_words, script_line
 
 if TYPE_CHECKING:
     from kuatro.registry import Plugins
@@ -86,14 +85,12 @@ def load_piece_file(path: Path) -> Piece:
     except KuatroError as e:
         if isinstance(e, PieceError) and str(e).startswith(filename):
             raise
-        raise PieceError(f"{_script_line(e, filename)}: {e}") from e
+        raise PieceError(f"{script_line(e, filename)}: {e}") from e
     except TypeError as e:
         hint = _keyword_hint(e, module.__dict__)
-        if hint:
-            raise PieceError(f"{_script_line(e, filename)}: TypeError: {hint}") from e
-        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
+        raise PieceError(f"{script_line(e, filename)}: {hint or in_words(e, module.__dict__)}") from e
     except Exception as e:
-        raise PieceError(f"{_script_line(e, filename)}: {_what(e)}") from e
+        raise PieceError(f"{script_line(e, filename)}: {in_words(e, module.__dict__)}") from e
     finally:
         sys.modules.pop(name, None)
     piece = module.__dict__.get("piece")
@@ -104,20 +101,6 @@ def load_piece_file(path: Path) -> Piece:
     for warning in piece.warnings:
         log.warning("%s", warning)
     return piece
-
-
-# Errors whose message is the whole story (the choreography's and the music's checks raise
-# them with a sentence for the composer): said without their class name, like a PieceError.
-_PLAIN = (ValueError,)
-
-
-def _what(error: Exception) -> str:
-    """An exception in a composer's words: the message alone for a ``ValueError`` (the checks'
-    sentences read like every other mistake), the class too for the rest (``NameError: name 'x'
-    is not defined``, ``TypeError: ...`` say what kind of slip it was)."""
-    if isinstance(error, _PLAIN) and str(error):
-        return str(error)
-    return f"{type(error).__name__}: {error}"
 
 
 _UNEXPECTED = re.compile(r"^([\w.]+)\(\) got an unexpected keyword argument '(\w+)'")
@@ -164,12 +147,3 @@ def _keyword_hint(error: TypeError, namespace: dict[str, object]) -> str:
     what = builder or owner
     known = ", ".join(dict.fromkeys(candidates))
     return f"{what}() has no keyword {word}={did_you_mean(word, candidates)}" + (f"; it takes {known}" if known else "")
-
-
-def _script_line(error: BaseException, filename: str) -> str:
-    """ "file:line" of the deepest frame of ``error``'s traceback that is in the script."""
-    line = 0
-    for frame in traceback.extract_tb(error.__traceback__):
-        if frame.filename == filename:
-            line = frame.lineno or 0
-    return f"{filename}:{line}" if line else filename
