@@ -14,9 +14,10 @@ from __future__ import annotations
 from typing import Any
 
 from kuatro.music.phrase import Phrase
-from kuatro.piece.controls import Control
+from kuatro.piece.controls import Control, Follow
 from kuatro.piece.gestures import Gesture, Motion
 from kuatro.piece.material import Material
+from kuatro.piece.play import PARAMETERS, Play
 from kuatro.piece.score import Cue, Piece, Section
 
 
@@ -51,9 +52,32 @@ def _fingerprint(value: Any) -> Any:
     return (type(value).__name__, getattr(value, "__name__", ""), repr(getattr(value, "where", "")))
 
 
+def _following(f: Follow) -> Any:
+    return (f.range, f.to, f.curve, f.smooth_s, f.source.describe())
+
+
 def _mapping(c: Control) -> Any:
-    f = c.follow
-    return (c.name, c.kind, c.cc, c.bend, c.osc, c.channel, f.range, f.to, f.curve, f.smooth_s, f.source.describe())
+    return (c.name, c.kind, c.cc, c.bend, c.osc, c.channel, *_following(c.follow))
+
+
+def _setting(value: Any) -> str:
+    """A play parameter as the composer wrote it (a pattern by its repr, a follow by its source)."""
+    return repr(_following(value)) if isinstance(value, Follow) else repr(value)
+
+
+def _action(a: Any) -> tuple[str, dict[str, str]]:
+    """An action as the watch line names it, and a play's parameters, which its name leaves out."""
+    settings = {p: _setting(getattr(a, p)) for p in PARAMETERS} if isinstance(a, Play) else {}
+    return a.describe(), settings
+
+
+def _retuned(before: list[tuple[str, dict[str, str]]], after: list[tuple[str, dict[str, str]]]) -> list[str]:
+    """The parameters that changed in actions that kept their names, as ``transpose 5 → 7``."""
+    if [name for name, _ in before] != [name for name, _ in after]:
+        return []
+    return [
+        f"{p} {old[p]} → {new[p]}" for (_, old), (_, new) in zip(before, after) for p in new if old.get(p) != new[p]
+    ]
 
 
 def changes(old_piece: Piece, new_piece: Piece, old: Section, new: Section) -> list[str]:
@@ -69,11 +93,13 @@ def changes(old_piece: Piece, new_piece: Piece, old: Section, new: Section) -> l
     ]
     if edited:
         out.append("phrases " + ", ".join(edited))
-    olds = {c.gesture.name: [a.describe() for a in c.actions] for c in old.cues}
+    olds = {c.gesture.name: [_action(a) for a in c.actions] for c in old.cues}
     for k, c in enumerate(new.cues):
-        now = [a.describe() for a in c.actions]
+        now = [_action(a) for a in c.actions]
         if olds.get(c.gesture.name) != now:
-            out.append(f"cue {k + 1} ({c.gesture.name}) → {', '.join(now)}")
+            retuned = _retuned(olds.get(c.gesture.name, []), now)
+            said = f" ({', '.join(retuned)})" if retuned else ""
+            out.append(f"cue {k + 1} ({c.gesture.name}) → {', '.join(name for name, _ in now)}{said}")
     gone = sorted(set(olds) - {c.gesture.name for c in new.cues})
     if gone:
         out.append("no more cue on " + ", ".join(gone))

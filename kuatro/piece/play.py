@@ -125,6 +125,8 @@ _CHECKS: dict[str, Callable[[Any, Where, str], Any]] = {
     "quantise": _quantise,
     "program": _program,
 }
+#: The parameters of ``play()`` that a composer sets, each possibly a pattern.
+PARAMETERS: tuple[str, ...] = tuple(_CHECKS)
 #: What a rest (None, "~") drawn from a parameter's pattern gives: the parameter's default.
 PATTERN_DEFAULTS: dict[str, Any] = {
     "dynamics": "movement",
