@@ -4,8 +4,10 @@
 
 A simulated performance of ``sensors`` × ``dancers`` is played to three cores, the same messages
 to each: ``FusionCore`` (compiled when Numba is installed), ``FusionCore(compiled=False)`` (the
-numpy kernel), the compiled one with re-entry on (``reenter_s``, as the commands run it) and
-the per-person step it replaced (``bench/_fusion_reference.py``).
+numpy kernel), the compiled one with re-entry on (``reenter_s``, as the commands run it), the
+compiled one with the views fused as they are (``instant=None``: not brought to the step's
+instant, the step before issue 19; ``bench/instant.py`` compares the estimators) and the
+per-person step it replaced (``bench/_fusion_reference.py``).
 Each step (transform, identity, mirror check, fusion, hand votes, the scene frame) is timed with
 its input already received. The cores take turns playing the whole performance, ``rounds``
 times each, so that they share the machine's load; beside them, as a floor, a numpy
@@ -103,6 +105,8 @@ def run(
     scene, steps = simulate(sensors, dancers, seconds, seed)
     makers = {
         "vectorised": FusionCore,
+        # the views fused as they are, not brought to the step's instant (issue 19)
+        "instant off": lambda calibration: FusionCore(calibration, instant=None),
         # as the commands run it: re-entry on, the signatures sampled (issue 19)
         "re-entry on": lambda calibration: FusionCore(calibration, reenter_s=REENTER_S),
         "numpy": lambda calibration: FusionCore(calibration, compiled=False),

@@ -306,6 +306,8 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
     if inst is not None and inst.reenter_s is not None:
         grace["reenter_s"] = inst.reenter_s
+    if inst is not None and not inst.one_instant:
+        grace["instant"] = None  # the views fused as they are (kuatro.fusion.instant)
     # Live re-calibration stays a server feature: a rehearsal must not rewrite the room's file.
     core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **grace)
     if not args.sensor and not args.listen:

@@ -59,6 +59,7 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
         reserve_ids=ids.reserve,
         max_bodies=max_bodies,
         **({} if inst.reenter_s is None else {"reenter_s": inst.reenter_s}),
+        **({} if inst.one_instant else {"instant": None}),
     )
     named, addresses = views_from_options(args.view, plugins)
     views = [*views_from_specs(inst.views, plugins), *named, *monitor_views(args, plugins, inst)]

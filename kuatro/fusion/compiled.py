@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
+from kuatro.fusion.instant import InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import TRUNK, HandState
@@ -47,6 +48,12 @@ LayoutArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # SteadyLa
 PeopleArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # People's weight, gather, views, previous
 Shape = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # LEFT, RIGHT, LIMB_GROUP, TRUNK (int64)
 Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand states
+Estimates = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, estimate, est_row, instant
+InstantNumbers = tuple[
+    float, float, float, float, float, float, float, float, float, float
+]  # InstantSettings.numbers()
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -492,6 +499,9 @@ def _step_fused(
     shape: Shape,
     limits: Limits,
     gather_rows: bool,
+    est: Estimates,
+    instant_numbers: InstantNumbers,
+    bring: bool,
 ) -> tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]:
@@ -501,7 +511,12 @@ def _step_fused(
     last step's ``people`` have a weight for every fresh row and the padding, their fusion
     (``_fuse_table``). Returns ``(state, positions, confidences, hands, centres, steady, fused
     positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
-    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused."""
+    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused. With ``bring``,
+    first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
+    positions, estimate, est_row and instant, the last being ``tab``'s positions): in the same
+    call, as each call costs several µs once the step's other work has left the caches."""
+    if bring:
+        _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], timing[0], instant_numbers)
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
@@ -642,6 +657,82 @@ def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons
     return track_of
 
 
+def _bring_forward(
+    rows: np.ndarray,
+    table: tuple[np.ndarray, np.ndarray, np.ndarray],
+    estimate: np.ndarray,
+    est_row: np.ndarray,
+    instant: np.ndarray,
+    now: float,
+    numbers: InstantNumbers,
+) -> None:
+    """``kuatro.fusion.instant.bring_forward`` in one loop over the rows: each joint's filter
+    takes in its track's new frame (the same operations as the numpy form, joint by joint),
+    then the row's view at ``now``. ``table``: a TrackTable's positions, confidence and t;
+    ``estimate``, ``est_row``: its filters (``TrackTable.estimate``: per joint x, v, covariance,
+    noise, outlier; ``est_row``: per row the capture time last taken in and the frame interval)."""
+    positions, confidence, t = table
+    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered = numbers
+    n_joints = positions.shape[1]
+    for i in range(len(rows)):
+        row = rows[i]
+        t_new = t[row]
+        if not t_new == est_row[row, 0]:  # a new frame (NaN: the row's first)
+            dt = t_new - est_row[row, 0]
+            restart = not dt > 0 or dt > reset_s
+            if restart:
+                dt = 0.0
+            for j in range(n_joints):
+                e = estimate[row, j]
+                z0, z1, z2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
+                x0, x1, x2 = e[0] + e[3] * dt, e[1] + e[4] * dt, e[2] + e[5] * dt
+                y0, y1, y2 = z0 - x0, z1 - x1, z2 - x2
+                d2 = y0 * y0 + y1 * y1 + y2 * y2
+                c = confidence[row, j]
+                seen = c >= min_conf and c > 0 and math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
+                prior = seen and not restart and math.isfinite(d2)
+                inside = prior and d2 <= gate2
+                coast = prior and d2 > gate2 and e[10] == 0.0
+                pp = e[6] + dt * (2.0 * e[7] + dt * e[8]) + q * dt * dt * dt / 3.0
+                pv = e[7] + dt * e[8] + q * dt * dt / 2.0
+                vv = e[8] + q * dt
+                if inside:
+                    r = e[9]
+                    kp, kv = pp / (pp + r), pv / (pp + r)
+                    e[0], e[1], e[2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
+                    e[3], e[4], e[5] = e[3] + kv * y0, e[4] + kv * y1, e[5] + kv * y2
+                    e[6], e[7], e[8] = (1.0 - kp) * pp, (1.0 - kp) * pv, vv - kv * pv
+                    if adapt > 0:
+                        e[9] = r + adapt * (max(d2 / 3.0 - pp, r_min) - r)
+                elif coast:
+                    e[0], e[1], e[2] = x0, x1, x2
+                    e[6], e[7], e[8] = pp, pv, vv
+                else:
+                    e[0], e[1], e[2] = z0, z1, z2
+                    e[3] = e[4] = e[5] = 0.0
+                    e[6], e[7], e[8] = r0, 0.0, v0
+                    e[9] = r0 / max(c, 0.25) ** 2
+                e[10] = 1.0 if coast else 0.0
+            est_row[row, 0], est_row[row, 1] = t_new, dt
+        ahead = now - t_new
+        if ahead < 0:
+            ahead = 0.0
+        limit = ahead_periods * est_row[row, 1]
+        if ahead > limit:
+            ahead = limit
+        for j in range(n_joints):
+            e = estimate[row, j]
+            if filtered:
+                b0, b1, b2 = e[0], e[1], e[2]
+            else:
+                b0, b1, b2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
+            instant[row, j, 0], instant[row, j, 1], instant[row, j, 2] = (
+                b0 + e[3] * ahead,
+                b1 + e[4] * ahead,
+                b2 + e[5] * ahead,
+            )
+
+
 if njit is not None:
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
     _median = njit(cache=True, inline="always", error_model="numpy")(_median)
@@ -661,10 +752,12 @@ if njit is not None:
     _sensor_steady = njit(cache=True, error_model="numpy")(_sensor_steady)
     _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
     _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
+    _bring_forward = njit(cache=True, error_model="numpy")(_bring_forward)
 
 _SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
 _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
 _NO_STATE = np.zeros(0, dtype=np.int8)
+_NO_INSTANT = InstantSettings().numbers()  # (not used: the types the compiled step takes)
 _NO_LAYOUT = SteadyLayout(
     np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
 )
@@ -673,7 +766,7 @@ _warm = False
 
 
 def _arrays(table: TrackTable) -> TableArrays:
-    return table.positions, table.confidence, table.matrix, table.hands
+    return table.view_positions, table.confidence, table.matrix, table.hands
 
 
 def _people(people: People) -> PeopleArrays:
@@ -695,6 +788,11 @@ class CompiledKernel:
             raise RuntimeError("the compiled fusion needs Numba (pip install kuatro[fast])")
         warm_up()
 
+    def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
+        raw = (table.positions, table.confidence, table.t)
+        est, instant = table.estimate, table.instant
+        _bring_forward(rows, raw, est, table.est_row, instant, float(now), numbers)  # type: ignore[arg-type]
+
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout
         if last_state is None or layout is None:
@@ -713,6 +811,9 @@ class CompiledKernel:
             _SHAPE,
             _LIMITS,
             step.gather_views,
+            (table.positions, table.estimate, table.est_row, table.instant),
+            _NO_INSTANT if step.instant is None else step.instant,
+            step.instant is not None,
         )
         # the kernel fuses exactly when steady with a weight for every fresh row and the padding
         fused = (
@@ -759,7 +860,7 @@ def cache_is_cold() -> bool:
     if njit is None:
         return False
     try:
-        for kernel in (_step_fused, _steady, _sensors_steady, _fuse_table, _layout_source):
+        for kernel in (_step_fused, _steady, _sensors_steady, _fuse_table, _layout_source, _bring_forward):
             if not kernel._cache._cache_file._load_index():  # {} when missing or stale
                 return True
     except Exception:  # Numba's cache internals moved: say nothing rather than fail the start
@@ -787,10 +888,14 @@ def warm_up() -> None:
     layout = SteadyLayout(np.zeros((1, 3)), np.array([[-1], [0]], dtype=np.intp), rows, rows)
     people = People(np.ones(2), np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     step = StepInput(0.0, 0.25, 5.0, 0.3, 0.6)
+    kernel.bring_forward(table, rows, 0.0, _NO_INSTANT)
     kernel.begin(table, rows, step)
+    table.brought_forward = True
+    kernel.begin(table, rows, StepInput(0.0, 0.25, 5.0, 0.3, 0.6, instant=_NO_INSTANT))
     kernel.begin(table, rows, StepInput(0.0, 0.25, 5.0, 0.3, 0.6, np.ones(1, dtype=np.int8), layout, people, True))
     kernel.fuse(table, rows, people, None)
     centres = np.zeros((1, 3))
+    kernel.steady(centres, layout, 0.3, 0.6)
     kernel.sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
     kernel.layout_source(rows, rows, 1, 1)
 

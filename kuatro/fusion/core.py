@@ -27,6 +27,7 @@ from kuatro.calibration.file import CalibrationSet
 from kuatro.errors import BadInput
 from kuatro.fusion.fuse import fuse_many
 from kuatro.fusion.identity import IdentityTracker
+from kuatro.fusion.instant import InstantSettings
 from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, Views
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
@@ -55,6 +56,7 @@ PEOPLE_LOG_EVERY_S = 1.0  # the people count is logged at most once a second, su
 STATES_EVERY_S = 0.1  # how often the clients' states are looked at (not at every step)
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
+DEFAULT_INSTANT = InstantSettings()  # each view brought to the step's instant (kuatro.fusion.instant)
 _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
 
 
@@ -191,6 +193,7 @@ class FusionCore:
         reserve_ids: Any = None,
         compiled: bool = True,
         reenter_s: float = 0.0,
+        instant: InstantSettings | None = DEFAULT_INSTANT,
     ) -> None:
         """:param reenter_s: a person lost for less than this who comes back has her id again
             (``IdentityTracker.resolve``); 0, the library's default: never. The commands use
@@ -203,7 +206,10 @@ class FusionCore:
         :param max_bodies: bodies a sensor type may report at once (default 6, SPEC.md §9).
         :param first_id: the first server user id; ``reserve_ids`` as ``IdentityTracker``'s.
         :param compiled: False: the numpy step even with Numba installed (the reference the
-            compiled one is tested against)."""
+            compiled one is tested against).
+        :param instant: how each view is brought to the step's instant before it is fused
+            (``kuatro.fusion.instant``); None: the newest frames fused as they are (the
+            installation file's ``one_instant: false``)."""
         self.calibration = calibration or CalibrationSet()
         # The compiled kernel (kuatro.fusion.compiled) when Numba is installed; imported here, not
         # with the module, so that commands that build no core do not pay for Numba.
@@ -225,6 +231,9 @@ class FusionCore:
         self._last_observe = -np.inf
         self.clients: dict[str, ClientState] = {}
         self._table = TrackTable()
+        self.instant = instant
+        self._table.brought_forward = instant is not None
+        self._instant_numbers = None if instant is None else instant.numbers()
         #: every track (one client's view of one body), read-only: copies of the table's rows
         self.tracks = TrackView(self._table)
         self.stats = Stats()
@@ -623,11 +632,17 @@ class FusionCore:
         # 1. Each client's newest skeleton per body, transformed into the output frame: the fresh
         # tracks (stale by arrival, not by capture time: frames that come late still see the
         # body, issue 10), their centres, and the identity's steady-state test when the same
-        # tracks are fresh again. The views are the newest frames as they are: carrying them
-        # forward by their velocity amplifies tracking noise more than it removes lag.
+        # tracks are fresh again. Each view is first brought to the step's instant (issue 19,
+        # kuatro.fusion.instant, in the kernel's same call): fused as they were, the newest frames
+        # were 0–33 ms old, a mix of instants (noise-free, 4 sensors × 3 dancers dancing in place:
+        # 13.9 mm p95, 17 ms lag). The velocity of the last two frames removed the lag but
+        # amplified the noise (fused median with the usual noise 16.8 → 25.7 mm); each joint's
+        # constant-velocity Kalman filter, its noise estimated from its own innovations, gives
+        # 1.6 mm p95, 0 ms lag noise-free and 16.3 mm with noise (bench/instant.py).
         all_keys, all_rows = table.order()
         last = self._selection
         step = StepInput(now, self.stale_s, max(identity.grace_s, 5.0), identity.sticky_m, identity.match_m)
+        step.instant = self._instant_numbers  # (None: the frames fused as they are)
         if last is not None and last.version == table.version:  # the same rows: the same tracks may be fresh
             step.last_state, step.layout = self._last_state, identity.steady_layout(last.name)
         # A steady step fuses the last step's people in the same pass (issue 10: each call into
@@ -831,7 +846,12 @@ class FusionCore:
             key = person_keys[j][i]
             r = table.row[key]
             self.monitor.observe(
-                float(table.t[r]), key[0], table.positions[r].copy(), table.confidence[r].copy(), o_pos[q], o_conf[q]
+                float(table.t[r]),
+                key[0],
+                table.view_positions[r].copy(),
+                table.confidence[r].copy(),
+                o_pos[q],
+                o_conf[q],
             )
 
 

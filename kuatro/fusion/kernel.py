@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from kuatro.fusion import instant
 from kuatro.fusion.fuse import OUTLIER_M, fuse_many, unswap_many, vote_hands_many
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import body_centres
@@ -76,6 +77,7 @@ class StepInput:
     layout: SteadyLayout | None = None  # the assignment the steady-state test checks (None: no test)
     people: People | None = None  # the last step's people, fused in the same pass when the step is steady
     gather_views: bool = False  # the step's ``Views`` are wanted (the drift monitor reads them)
+    instant: tuple[float, ...] | None = None  # ``InstantSettings.numbers()``: bring the rows to ``now`` first
 
 
 @dataclass(slots=True)
@@ -94,8 +96,14 @@ class StepKernel(Protocol):
 
     compiled: bool
 
+    def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
+        """One instant (``kuatro.fusion.instant.bring_forward``): the filters of ``rows`` with
+        a new frame updated, each row's view at ``now`` in ``table.instant``."""
+        ...
+
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
-        """Note the arrivals of the table's ``rows`` (``seen_t``/``arrived`` updated in place:
+        """With ``step.instant``, first ``bring_forward`` of the rows to ``step.now``. Note the
+        arrivals of the table's ``rows`` (``seen_t``/``arrived`` updated in place:
         a capture time that changed since the last step arrived by ``step.now``) and sort them:
         EXPIRED where nothing arrived for ``expire_s``, FRESH where a frame arrived within
         ``stale_s`` and it reports a joint. Then the fresh rows' centres; when the fresh rows are
@@ -158,7 +166,13 @@ class NumpyKernel:
 
     compiled = False
 
+    @staticmethod
+    def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
+        instant.bring_forward(table, rows, now, numbers)  # type: ignore[arg-type]
+
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
+        if step.instant is not None:
+            self.bring_forward(table, rows, step.now, step.instant)
         state = self.note_rows(table, rows, step.now, step.stale_s, step.expire_s)
         fresh = np.ascontiguousarray(rows[state == FRESH])
         views, centres = self.gather(table, fresh)
@@ -189,7 +203,7 @@ class NumpyKernel:
         n = len(fresh)
         m = table.matrix[fresh]
         pos = np.full((n + 1, table.positions.shape[1], 3), np.nan)
-        pos[:n] = table.positions[fresh] @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
+        pos[:n] = table.view_positions[fresh] @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
         conf = np.zeros((n + 1, table.confidence.shape[1]))
         conf[:n] = table.confidence[fresh]
         hands = np.zeros((n + 1, 2), dtype=np.int8)

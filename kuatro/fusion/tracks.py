@@ -18,6 +18,7 @@ import numpy as np
 from kuatro.skeleton import N_JOINTS
 
 TrackKey = tuple[str, int]  # (client_id, client user id)
+ESTIMATE = 11  # numbers per joint of a track's filter (``TrackTable.estimate``)
 
 
 @dataclass
@@ -38,6 +39,8 @@ class TrackTable:
         self.row: dict[TrackKey, int] = {}
         self.per_client: dict[str, int] = {}  # tracks of each client (the too-many-bodies check)
         self.version = 0
+        #: the step fuses ``instant`` (each frame brought to the step's time) instead of ``positions``
+        self.brought_forward = False
         self._order: tuple[int, list[TrackKey], np.ndarray] | None = None
         self._allocate(capacity)
         self._free = list(range(capacity - 1, -1, -1))
@@ -51,26 +54,47 @@ class TrackTable:
         self.arrived = np.full(capacity, np.nan)  # the step time by which that frame had come
         self.hands = np.zeros((capacity, 2), dtype=np.int8)
         self.matrix = np.tile(np.eye(4), (capacity, 1, 1))  # sensor space → output frame
+        # One instant (kuatro.fusion.instant): each row's filter, in two arrays (the compiled step
+        # takes few arguments: each costs its call a fraction of a µs), read through named views.
+        # float32: half the memory a step touches (it is cold by the next step); the arithmetic is float64
+        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE), dtype=np.float32)  # per joint: x, v, P, r, outlier
+        self.est_row = np.zeros((capacity, 2))  # per row: the capture time last taken in, the frame interval
+        self.est_t = self.est_row[:, 0]  # the capture time its filter last took in (NaN: none yet)
+        self.est_dt = self.est_row[:, 1]  # the interval between its last two frames (0: just started)
+        self.est_x = self.estimate[..., 0:3]  # filtered positions
+        self.est_v = self.estimate[..., 3:6]  # filtered velocities (0: not carried forward)
+        self.est_p = self.estimate[..., 6:9]  # the covariance (position, cross, velocity)
+        self.est_r = self.estimate[..., 9]  # the noise (variance per axis) its frames show
+        self.est_miss = self.estimate[..., 10]  # 1: the last frame's joint was taken for an outlier
+        self.est_t[:] = np.nan
+        self.instant = np.full((capacity, N_JOINTS, 3), np.nan)  # the newest frame brought to the step's time
+
+    _ARRAYS = (
+        "positions",
+        "confidence",
+        "t",
+        "stamp",
+        "seen_t",
+        "arrived",
+        "hands",
+        "matrix",
+        "estimate",
+        "est_row",
+        "instant",
+    )
 
     def _grow(self) -> None:
         old = self.positions.shape[0]
-        arrays = (
-            self.positions,
-            self.confidence,
-            self.t,
-            self.stamp,
-            self.seen_t,
-            self.arrived,
-            self.hands,
-            self.matrix,
-        )
+        arrays = [getattr(self, name) for name in self._ARRAYS]
         self._allocate(2 * old)
-        for new, kept in zip(
-            (self.positions, self.confidence, self.t, self.stamp, self.seen_t, self.arrived, self.hands, self.matrix),
-            arrays,
-        ):
-            new[:old] = kept
+        for name, kept in zip(self._ARRAYS, arrays):
+            getattr(self, name)[:old] = kept
         self._free = list(range(2 * old - 1, old - 1, -1))
+
+    @property
+    def view_positions(self) -> np.ndarray:
+        """What the step fuses: ``instant`` when the frames are brought forward, else ``positions``."""
+        return self.instant if self.brought_forward else self.positions
 
     def add(self, key: TrackKey, matrix: np.ndarray) -> int:
         """A new, empty row for ``key`` (which has none), with its output ``matrix``."""
@@ -84,6 +108,8 @@ class TrackTable:
         self.t[r] = self.stamp[r] = self.seen_t[r] = self.arrived[r] = np.nan
         self.hands[r] = 0
         self.matrix[r] = matrix
+        self.est_t[r] = np.nan  # (its filter starts over with its first frame)
+        self.instant[r] = np.nan
         self.version += 1
         return r
 

@@ -7,6 +7,7 @@ allowed_networks: [192.168.1.0/24] # senders outside these are dropped (empty: e
 calibration: room.calibration.yaml # relative to this file
 grace_s: 1.0                       # keep a person's id through this much loss of tracking
 reenter_s: 10.0                    # lost for less than this and back: her id again (0: never)
+one_instant: true                  # views brought to the step's instant before fusing (false: fused as they are)
 max_output_hz: 1000                # at most this many frames a second (the server steps on the sensors' frames)
 view_bundles: false                # true: each view gets one OSC bundle per step instead of bare messages
 view_registration: same-host      # any (default) | same-host | off: who may /registerView
@@ -49,6 +50,7 @@ KEYS = (
     "calibration",
     "grace_s",
     "reenter_s",
+    "one_instant",
     "max_output_hz",
     "view_bundles",
     "view_targets",
@@ -107,6 +109,7 @@ class Installation:
     calibration: Path | None = None
     grace_s: float | None = None
     reenter_s: float | None = None
+    one_instant: bool = True  # kuatro.fusion.instant; False: each sensor's newest frame fused as it is
     max_output_hz: float | None = None
     view_bundles: bool = False
     view_targets: list[str] = field(default_factory=list)
@@ -166,6 +169,10 @@ def load_installation(path: str | Path) -> Installation:
                         f"{where}: allowed_networks: {net!r} is not a network like 192.168.1.0/24"
                     ) from None
             inst.allowed_networks = [str(n) for n in value]
+        elif key == "one_instant":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}: one_instant: expected true or false, got {value!r}")
+            inst.one_instant = value
         elif key == "view_bundles":
             if not isinstance(value, bool):
                 raise ConfigError(f"{where}: view_bundles: expected true or false, got {value!r}")

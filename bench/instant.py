@@ -1,0 +1,223 @@
+"""One instant (issue 19): how the estimators that bring each view to the step's time compare,
+on the simulator's truth, against the step that fuses the newest frames as they are.
+
+    python bench/instant.py [--sensors 4] [--dancers 3] [--seconds 8] [--seeds 1 2] [--rounds 3]
+
+For each estimator, the same simulated performance (``SimScene.around``, dancers wandering) is
+played to a ``FusionCore`` with the true matrices, once noise-free (``SensorFaults.perfect``:
+no noise, outliers, swaps or clock errors; occlusion and tracking delays stay) and once with
+the usual faults (1 cm noise, 2 % outliers, swaps, clock offsets and drift), and its output is
+compared with the dancers' true joints at each step's time (tracked joints, each user against
+the nearest dancer):
+
+- ``noise-free p95`` and ``median`` (mm): the lag and the views' disagreement alone;
+- ``noisy median`` (mm): must not grow over "off" (the naive estimator's trouble);
+- ``lag`` (ms): the time shift τ that best aligns the output with the truth (the least mean
+  squared error against ``truth(t − τ)``, τ in 1 ms steps), on the noise-free run;
+- ``step`` (µs): the median time of ``FusionCore.step`` (compiled kernel when Numba is
+  installed) on the noisy run, the estimators taking turns ``rounds`` times, and its ratio to
+  "off" measured in the same run.
+
+Estimators: ``off`` (the step before issue 19), ``naive`` (the velocity of the last two frames,
+what the old comment in ``FusionCore.step`` referred to), the constant-velocity Kalman filter of
+``kuatro.fusion.instant`` as first tried (a fixed noise, tracked joints only, the frame carried
+by the filter's velocity), with each joint's noise estimated from its innovations ("adaptive"),
+and fusing the filter's positions ("filtered") with several process noises (``accel``).
+"kalman 10, adaptive, filtered" is ``InstantSettings()``, the default. Figures (2 seeds × 8 s,
+``--dance "in place"``; then the default, dancers walking the area):
+
+| estimator                      | noise-free p95 mm | noisy median mm | lag ms | noisy lag ms |
+|--------------------------------|-------------------|-----------------|--------|--------------|
+| off                            | 13.89 / 21.94     | 16.78 / 17.40   | 17 / 17 | 18 / 17     |
+| naive                          |  1.96 /  3.70     | 25.66 / 25.25   |  0 / 1  |  1 / 2      |
+| kalman 10, fixed, tracked      |  4.79 /  9.15     | 19.55 / 19.47   |  3 / 4  |  3 / 5      |
+| kalman 10, adaptive, frame     |  1.54 /  4.35     | 19.23 / 19.16   |  0 / 1  |  2 / 5      |
+| kalman 5, adaptive, filtered   |  1.85 / 17.35     | 14.40 / 15.07   |  0 / 6  | 11 / 16     |
+| kalman 10, adaptive, filtered  |  1.61 /  5.94     | 16.27 / 16.52   |  0 / 2  |  6 / 11     |
+| kalman 20, adaptive, filtered  |  1.53 /  3.93     | 19.37 / 19.29   |  0 / 2  |  4 / 8      |
+
+Only the filtered ones keep the noisy median from growing; of them accel 10 removes the lag
+without smoothing it back in (accel 5). The step times of this script are noisy (a few hundred
+steps of 4 × 3); ``bench/fusion.py`` times the step at 8 × 6 with and without (``instant off``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from kuatro.clock import VirtualClock  # noqa: E402
+from kuatro.fusion.core import FusionCore  # noqa: E402
+from kuatro.fusion.instant import InstantSettings  # noqa: E402
+from kuatro.fusion.kernel import StepInput, StepStart  # noqa: E402
+from kuatro.fusion.tracks import TrackTable  # noqa: E402
+from kuatro.server.pipeline import TimeMerger  # noqa: E402
+from kuatro.sim import Choreography, SensorFaults, SimScene, scene_sensors  # noqa: E402
+from kuatro.sim.choreography import free_dance  # noqa: E402
+
+SHIFTS_MS = np.arange(-10, 41)  # the lags tried
+
+
+def simulate(
+    sensors: int, dancers: int, seconds: float, seed: int, faults: SensorFaults, dance: str = "wander"
+) -> tuple[SimScene, list]:
+    """For each step at 30 Hz: its time and the messages that came since the step before.
+    ``dance``: "wander" (the simulator's free dance, walking the area) or "in place"."""
+    who: int | list[Choreography] = dancers
+    if dance == "in place":
+        who = [Choreography([free_dance(0.0, 3600.0)]) for _ in range(dancers)]
+    scene = SimScene.around(sensors, 3.0, who, seed, faults=faults)
+    clock = VirtualClock(0.0)
+    merger = TimeMerger([s.captures(clock) for s in scene_sensors(scene)])
+    steps = []
+    for k in range(1, int(seconds * 30)):
+        t = k / 30
+        clock.sleep_until(t)
+        steps.append((t, [(a, args, c.timetag, c.t) for c in merger.pop_due(t) for a, args in c.messages]))
+    return scene, steps
+
+
+class Naive:
+    """The naive estimator, for comparison: each view carried forward by the difference of its
+    track's last two frames over their interval (clamped as the filter's is)."""
+
+    def __init__(self, ahead_periods: float = 1.5) -> None:
+        self.ahead_periods = ahead_periods
+
+    def __call__(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
+        t = table.t[rows]
+        changed = rows[~(t == table.est_t[rows])]
+        if len(changed):
+            dt = table.t[changed] - table.est_t[changed]
+            ok = (dt > 0) & (dt < 0.2)
+            v = (table.positions[changed] - table.est_x[changed]) / np.where(ok, dt, 1.0)[:, None, None]
+            table.est_v[changed] = np.where(ok[:, None, None] & np.isfinite(v), v, 0.0)
+            table.est_dt[changed] = np.where(ok, dt, 0.0)
+            table.est_x[changed] = table.positions[changed]
+            table.est_t[changed] = table.t[changed]
+        ahead = np.minimum(np.maximum(now - t, 0.0), self.ahead_periods * table.est_dt[rows])
+        table.instant[rows] = table.positions[rows] + table.est_v[rows] * ahead[:, None, None]
+
+
+def estimators() -> dict[str, tuple[InstantSettings | None, object]]:
+    """The estimators compared; "kalman 10" is ``InstantSettings()``, the default."""
+    base = InstantSettings()
+    out: dict[str, tuple[InstantSettings | None, object]] = {"off": (None, None), "naive": (base, Naive())}
+    first = dataclasses.replace(base, adapt=0.0, min_confidence=1.0, filtered=False)
+    out["kalman 10, fixed noise, tracked joints only, frame + v·dt"] = (first, None)
+    out["kalman 10, adaptive, frame + v·dt"] = (dataclasses.replace(base, filtered=False), None)
+    for accel in (5.0, 10.0, 20.0):
+        out[f"kalman {accel:g}, adaptive, filtered + v·dt"] = (dataclasses.replace(base, accel_m_s2=accel), None)
+    return out
+
+
+def make_core(scene: SimScene, settings: InstantSettings | None, replace: object) -> FusionCore:
+    core = FusionCore(scene.true_calibration("sim0"), instant=settings)
+    if replace is not None:  # the step's estimator replaced: ``replace`` brings the rows forward instead
+        begin = core.kernel.begin
+
+        def replaced(table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
+            replace(table, rows, step.now, ())  # type: ignore[operator]
+            step.instant = None
+            return begin(table, rows, step)
+
+        core.kernel.begin = replaced  # type: ignore[method-assign]
+    return core
+
+
+def play(core: FusionCore, steps: list, truth: np.ndarray | None) -> tuple[list[float], list]:
+    """Feed ``core`` the performance; each step timed with its input already received. With
+    ``truth`` (the dancers' joints at each step's time and shifted by each of ``SHIFTS_MS``,
+    ``(steps, shifts, dancers, 25, 3)``): each step's tracked fused joints, matched to the
+    nearest dancer, as ``(errors at τ = 0, squared errors per shift)``."""
+    times, errs = [], []
+    zero = int(np.flatnonzero(SHIFTS_MS == 0)[0])
+    for i, (t, messages) in enumerate(steps):
+        for address, args, timetag, arrival in messages:
+            core.receive(address, args, timetag=timetag, arrival_t=arrival)
+        t0 = time.perf_counter()
+        frame = core.step(t)
+        dt = time.perf_counter() - t0
+        if t <= 1.0:  # once every dancer is in
+            continue
+        times.append(dt)
+        if truth is None:
+            continue
+        for pos, conf in zip(frame.positions, frame.confidence):
+            ok = conf == 1.0
+            if not ok.any():
+                continue
+            d = np.linalg.norm(pos[None, None, ok] - truth[i][:, :, ok], axis=3)  # (shifts, dancers, joints)
+            who = int(np.argmin(d[zero].mean(axis=1)))
+            errs.append((d[zero, who], (d[:, who] ** 2).mean(axis=1)))
+    return times, errs
+
+
+def shifted_truth(scene: SimScene, steps: list) -> np.ndarray:
+    ts = np.array([t for t, _ in steps])
+    many = ts[:, None] - SHIFTS_MS[None, :] * 1e-3
+    return scene.truth_many(many.reshape(-1)).reshape(len(ts), len(SHIFTS_MS), scene.n_dancers, 25, 3)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sensors", type=int, default=4)
+    ap.add_argument("--dancers", type=int, default=3)
+    ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--rounds", type=int, default=3, help="timed plays of each estimator (noisy run)")
+    ap.add_argument("--dance", choices=("wander", "in place"), default="wander")
+    args = ap.parse_args()
+    table = estimators()
+    results: dict[str, dict[str, list]] = {
+        name: {"clean": [], "lag": [], "noisy": [], "noisy lag": [], "time": []} for name in table
+    }
+    for seed in args.seeds:
+        for faults, kind in ((SensorFaults.perfect(), "clean"), (SensorFaults(), "noisy")):
+            scene, steps = simulate(args.sensors, args.dancers, args.seconds, seed, faults, args.dance)
+            truth = shifted_truth(scene, steps)
+            for name, (settings, replace) in table.items():
+                _, errs = play(make_core(scene, settings, replace), steps, truth)
+                results[name][kind] += [e for e, _ in errs]
+                results[name]["lag" if kind == "clean" else "noisy lag"] += [s for _, s in errs]
+            if kind == "noisy":
+                for r in range(args.rounds):
+                    for name in table if r % 2 == 0 else reversed(list(table)):
+                        times, _ = play(make_core(scene, *table[name]), steps, None)
+                        results[name]["time"] += times
+    off_time = float(np.median(results["off"]["time"]))
+    print(
+        f"{args.sensors} sensors × {args.dancers} dancers, {args.seconds:g} s, seeds {args.seeds}, "
+        f"{args.rounds} timed rounds"
+    )
+    head = (
+        "estimator",
+        "noise-free p95 mm",
+        "noise-free median mm",
+        "noisy median mm",
+        "lag ms",
+        "noisy lag ms",
+        "step µs",
+        "÷ off",
+    )
+    print("| " + " | ".join(head) + " |")
+    print("|" + "|".join("-" * (len(h) + 2) for h in head) + "|")
+    for name, f in results.items():
+        clean, noisy = np.concatenate(f["clean"]), np.concatenate(f["noisy"])
+        lag, noisy_lag = (float(SHIFTS_MS[np.argmin(np.mean(f[k], axis=0))]) for k in ("lag", "noisy lag"))
+        step = float(np.median(f["time"]))
+        print(
+            f"| {name} | {np.percentile(clean, 95) * 1e3:.2f} | {np.median(clean) * 1e3:.2f} | "
+            f"{np.median(noisy) * 1e3:.2f} | {lag:.0f} | {noisy_lag:.0f} | {step * 1e6:.0f} | {step / off_time:.2f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

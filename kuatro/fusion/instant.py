@@ -1,0 +1,159 @@
+"""One instant: every track's view brought to the step's time before it is fused (issue 19).
+
+Each sensor's newest frame is up to a frame period old when a step fuses it, and the sensors'
+frames are not taken at the same instants: fused as they are, a moving dancer's joints are a
+mix of positions 0–33 ms old (noise-free, 4 sensors × 3 dancers dancing in place: 13.9 mm p95
+error, 17 ms lag; walking the area: 21.9 mm). Here each joint of each track has a
+constant-velocity Kalman filter (state: position and velocity, the three axes sharing one
+covariance) that takes in the track's frames; a step takes each view forward from its frame's
+capture time to the step's, at most ``ahead_periods`` of the track's frame interval:
+
+    view(now) = x + v · min(now − t_capture, ahead_periods · interval)
+
+The naive estimate, the difference of the last two frames, removes the lag but adds √2 · 30 ×
+the frame noise to the velocity: more noise than lag (fused median with the usual faults 16.8 →
+25.7 mm). A filter with a fixed noise either smooths a noise-free scene into lag or follows the
+noise; so each joint's filter estimates its noise from its own innovations (the part of their
+square its prediction does not explain, followed at the rate ``adapt``, at least ``min_noise_m``):
+noise-free, it follows the frames and extrapolates (1.6 mm p95, 0 ms lag); with the usual noise,
+it averages over several frames (median 16.3 mm, below the 16.8 mm of the frames as they are;
+5–6 ms lag). Inferred joints (confidence 0.5: four times the noise on a Kinect) start with the
+noise their confidence says and find their own.
+
+Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
+coasts on its prediction: the view does not carry it); twice in a row, for a jump (the joint
+starts over from the frame, at rest); a joint not reported (confidence 0) is forgotten; a track
+whose frames stop for ``reset_s``, or new, starts over. A frame that came between two steps and
+was replaced before the second is not seen: the filter takes the longer interval.
+
+``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here); the compiled kernel runs
+the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py);
+the filters' state is float32 (``TrackTable.estimate``: the step touches it cold, and half the
+memory is several µs), the arithmetic float64. Chosen by measurement: ``bench/instant.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kuatro.fusion.tracks import TrackTable
+
+
+@dataclass(frozen=True)
+class InstantSettings:
+    """The estimator's parameters (``FusionCore(instant=...)``; ``None`` there: views fused as they are)."""
+
+    accel_m_s2: float = 10.0  # process noise: the white acceleration's density is accel² · (1 frame)
+    noise_m: float = 0.01  # a tracked joint's noise (per axis) as a filter assumes it at first (then its own)
+    gate_m: float = 0.12  # an innovation beyond this is an outlier (once) or a jump (twice running)
+    reset_s: float = 0.2  # a gap this long between a track's frames: it starts over
+    ahead_periods: float = 1.5  # never carried further than this many of the track's frame intervals
+    min_confidence: float = 0.0  # joints reported with less are fused as they are
+    initial_speed_m_s: float = 1.0  # the velocity's prior standard deviation, when a track starts
+    adapt: float = 0.1  # how fast each joint's noise estimate follows its innovations (0: noise_m throughout)
+    min_noise_m: float = 0.0003  # the least noise a joint's estimate assumes
+    filtered: bool = True  # fuse the filter's positions (False: the frames as reported, carried forward)
+
+    def __post_init__(self) -> None:
+        for name in ("accel_m_s2", "noise_m", "gate_m", "reset_s", "ahead_periods", "initial_speed_m_s", "min_noise_m"):
+            value = getattr(self, name)
+            if not value >= 0:
+                raise ValueError(f"instant: {name} must be ≥ 0, got {value!r}")
+        if not 0 <= self.adapt <= 1:
+            raise ValueError(f"instant: adapt must be within 0..1, got {self.adapt!r}")
+
+    @property
+    def q(self) -> float:
+        """The process noise's density (m²/s³): ``accel²`` over a 30 fps frame."""
+        return self.accel_m_s2**2 / 30.0
+
+    @property
+    def r(self) -> float:
+        return self.noise_m**2
+
+    def numbers(self) -> tuple[float, ...]:
+        """``(q, r, gate², reset_s, ahead_periods, min_confidence, initial velocity variance,
+        adapt, least r, filtered)`` as the kernels take them."""
+        return (
+            self.q,
+            self.r,
+            self.gate_m**2,
+            self.reset_s,
+            self.ahead_periods,
+            self.min_confidence,
+            self.initial_speed_m_s**2,
+            self.adapt,
+            self.min_noise_m**2,
+            float(self.filtered),
+        )
+
+
+def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
+    """The numpy form: the filter of each of ``rows`` that has a new frame (a capture time other
+    than the one it last took in) updated, then every row's view at ``now`` written into
+    ``table.instant``. ``numbers``: ``InstantSettings.numbers()``."""
+    q, r, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered = numbers
+    t = table.t[rows]
+    changed = rows[~(t == table.est_t[rows])]  # NaN: a row that never took a frame in
+    if len(changed):
+        _update(table, changed, q, r, gate2, reset_s, min_conf, v0, adapt, r_min)
+    ahead = np.minimum(np.maximum(now - t, 0.0), ahead_periods * table.est_dt[rows])
+    base = table.est_x[rows] if filtered else table.positions[rows]
+    table.instant[rows] = base + table.est_v[rows] * ahead[:, None, None]
+
+
+def _update(
+    table: TrackTable,
+    c: np.ndarray,
+    q: float,
+    r0: float,
+    gate2: float,
+    reset_s: float,
+    min_conf: float,
+    v0: float,
+    adapt: float,
+    r_min: float,
+) -> None:
+    """The filters of rows ``c`` take in their new frames (see the module docstring)."""
+    z, conf, t_new = table.positions[c], table.confidence[c], table.t[c]
+    dt = t_new - table.est_t[c]
+    restart = ~(dt > 0) | (dt > reset_s)  # new, or after a gap (or a capture time that went back)
+    dt = np.where(restart, 0.0, dt)[:, None]  # (n, 1): against the joints
+    v = table.est_v[c]
+    x_pred = table.est_x[c] + v * dt[..., None]
+    y = z - x_pred
+    d2 = np.einsum("njd,njd->nj", y, y)  # NaN where the frame or the prediction has none
+    seen = (conf >= min_conf) & (conf > 0) & np.isfinite(z).all(axis=2)
+    prior = seen & ~restart[:, None] & np.isfinite(d2)
+    inside = prior & (d2 <= gate2)
+    coast = prior & (d2 > gate2) & (table.est_miss[c] == 0)  # an outlier, once
+    start = ~inside & ~coast  # a jump, a joint that comes back, a new track: from the frame, at rest
+    p, r = table.est_p[c], table.est_r[c]
+    pp = p[..., 0] + dt * (2.0 * p[..., 1] + dt * p[..., 2]) + q * dt * dt * dt / 3.0
+    pv = p[..., 1] + dt * p[..., 2] + q * dt * dt / 2.0
+    vv = p[..., 2] + q * dt
+    with np.errstate(invalid="ignore", divide="ignore"):  # (0/0 where a joint starts over: not used)
+        kp, kv = pp / (pp + r), pv / (pp + r)
+    table.est_x[c] = np.where(inside[..., None], x_pred + kp[..., None] * y, np.where(coast[..., None], x_pred, z))
+    table.est_v[c] = np.where(inside[..., None], v + kv[..., None] * y, np.where(coast[..., None], v, 0.0))
+    # the covariance: updated where the frame was taken in, predicted where it coasted
+    p_new = np.stack(
+        (
+            np.where(inside, (1.0 - kp) * pp, np.where(coast, pp, r0)),
+            np.where(inside, (1.0 - kp) * pv, np.where(coast, pv, 0.0)),
+            np.where(inside, vv - kv * pv, np.where(coast, vv, v0)),
+        ),
+        axis=-1,
+    )
+    table.est_p[c] = p_new
+    if adapt > 0:  # the noise the innovations show, beyond what the prediction explains
+        r = np.where(inside, r + adapt * (np.maximum(d2 / 3.0 - pp, r_min) - r), r)
+    table.est_r[c] = np.where(start, r0 / np.maximum(conf, 0.25) ** 2, r)  # inferred joints: noisier
+    table.est_miss[c] = coast
+    table.est_dt[c] = dt[:, 0]
+    table.est_t[c] = t_new
+
+
+__all__ = ["InstantSettings", "bring_forward"]
