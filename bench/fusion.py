@@ -159,6 +159,8 @@ def main() -> None:
             f"| {name:<12} | {np.median(f['time']) * 1e6:>9.0f} | {np.percentile(f['time'], 90) * 1e6:>8.0f} | "
             f"{np.median(f['time']) / floor:>12.1f} | {e50:>15} | {e90:>6} |"
         )
+    off = float(np.median(figures["instant off"]["time"]))
+    print(f"vectorised / instant off = {new / off:.2f} (the cost of bringing the views to one instant, issue 19)")
     if "per person" in figures:
         old = float(np.median(figures["per person"]["time"]))
         print(f"per person / vectorised = {old / new:.1f}× (the issue's target, 2.9 ms → 100 µs, is 29×)")

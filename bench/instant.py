@@ -23,18 +23,18 @@ what the old comment in ``FusionCore.step`` referred to), the constant-velocity 
 ``kuatro.fusion.instant`` as first tried (a fixed noise, tracked joints only, the frame carried
 by the filter's velocity), with each joint's noise estimated from its innovations ("adaptive"),
 and fusing the filter's positions ("filtered") with several process noises (``accel``).
-"kalman 10, adaptive, filtered" is ``InstantSettings()``, the default. Figures (2 seeds × 8 s,
-``--dance "in place"``; then the default, dancers walking the area):
+"kalman 10, adaptive, filtered" is ``InstantSettings()``, the default. Figures (``--seeds 1 2 3 4
+--dance "in place"``; then the default, ``--seeds 1 2``, dancers walking the area):
 
-| estimator                      | noise-free p95 mm | noisy median mm | lag ms | noisy lag ms |
-|--------------------------------|-------------------|-----------------|--------|--------------|
-| off                            | 13.89 / 21.94     | 16.78 / 17.40   | 17 / 17 | 18 / 17     |
-| naive                          |  1.96 /  3.70     | 25.66 / 25.25   |  0 / 1  |  1 / 2      |
-| kalman 10, fixed, tracked      |  4.79 /  9.15     | 19.55 / 19.47   |  3 / 4  |  3 / 5      |
-| kalman 10, adaptive, frame     |  1.54 /  4.35     | 19.23 / 19.16   |  0 / 1  |  2 / 5      |
-| kalman 5, adaptive, filtered   |  1.85 / 17.35     | 14.40 / 15.07   |  0 / 6  | 11 / 16     |
-| kalman 10, adaptive, filtered  |  1.61 /  5.94     | 16.27 / 16.52   |  0 / 2  |  6 / 11     |
-| kalman 20, adaptive, filtered  |  1.53 /  3.93     | 19.37 / 19.29   |  0 / 2  |  4 / 8      |
+| estimator                      | noise-free p95 mm | noisy median mm | lag ms  | noisy lag ms |
+|--------------------------------|-------------------|-----------------|---------|--------------|
+| off                            | 16.71 / 21.94     | 16.21 / 17.40   | 20 / 17 | 20 / 17      |
+| naive                          |  2.56 /  3.70     | 27.00 / 25.25   |  1 / 1  |  1 / 2       |
+| kalman 10, fixed, tracked      |  7.15 / 10.79     | 18.12 / 18.35   |  6 / 5  |  4 / 6       |
+| kalman 10, adaptive, frame     |  2.14 /  4.89     | 19.13 / 19.09   |  0 / 2  |  3 / 6       |
+| kalman 5, adaptive, filtered   |  2.82 / 20.46     | 14.13 / 14.84   |  1 / 7  | 13 / 17      |
+| kalman 10, adaptive, filtered  |  2.29 /  7.58     | 16.06 / 16.22   |  0 / 3  |  7 / 12      |
+| kalman 20, adaptive, filtered  |  2.09 /  4.64     | 19.30 / 18.78   |  0 / 2  |  5 / 9       |
 
 Only the filtered ones keep the noisy median from growing; of them accel 10 removes the lag
 without smoothing it back in (accel 5). The step times of this script are noisy (a few hundred

@@ -513,10 +513,10 @@ def _step_fused(
     positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
     gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused. With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
-    positions, estimate, est_row and instant, the last being ``tab``'s positions): in the same
+    positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions): in the same
     call, as each call costs several µs once the step's other work has left the caches."""
     if bring:
-        _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], timing[0], instant_numbers)
+        _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], est[4], timing[0], instant_numbers)
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
@@ -660,6 +660,7 @@ def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons
 def _bring_forward(
     rows: np.ndarray,
     table: tuple[np.ndarray, np.ndarray, np.ndarray],
+    est_x: np.ndarray,
     estimate: np.ndarray,
     est_row: np.ndarray,
     instant: np.ndarray,
@@ -669,8 +670,9 @@ def _bring_forward(
     """``kuatro.fusion.instant.bring_forward`` in one loop over the rows: each joint's filter
     takes in its track's new frame (the same operations as the numpy form, joint by joint),
     then the row's view at ``now``. ``table``: a TrackTable's positions, confidence and t;
-    ``estimate``, ``est_row``: its filters (``TrackTable.estimate``: per joint x, v, covariance,
-    noise, outlier; ``est_row``: per row the capture time last taken in and the frame interval)."""
+    ``est_x``, ``estimate``, ``est_row``: its filters (``TrackTable.estimate``: per joint v,
+    covariance, noise, outlier; ``est_row``: per row the capture time last taken in and the
+    frame interval)."""
     positions, confidence, t = table
     q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered = numbers
     n_joints = positions.shape[1]
@@ -682,37 +684,45 @@ def _bring_forward(
             restart = not dt > 0 or dt > reset_s
             if restart:
                 dt = 0.0
+            q3, q2, q1 = q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt  # the row's process noise
             for j in range(n_joints):
-                e = estimate[row, j]
+                # indices, not slices: a slice in a compiled loop costs a reference count (see _dist)
+                v_0, v_1, v_2 = float(estimate[row, j, 0]), float(estimate[row, j, 1]), float(estimate[row, j, 2])
                 z0, z1, z2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
-                x0, x1, x2 = e[0] + e[3] * dt, e[1] + e[4] * dt, e[2] + e[5] * dt
+                x0, x1, x2 = est_x[row, j, 0] + v_0 * dt, est_x[row, j, 1] + v_1 * dt, est_x[row, j, 2] + v_2 * dt
                 y0, y1, y2 = z0 - x0, z1 - x1, z2 - x2
                 d2 = y0 * y0 + y1 * y1 + y2 * y2
                 c = confidence[row, j]
                 seen = c >= min_conf and c > 0 and math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
                 prior = seen and not restart and math.isfinite(d2)
                 inside = prior and d2 <= gate2
-                coast = prior and d2 > gate2 and e[10] == 0.0
-                pp = e[6] + dt * (2.0 * e[7] + dt * e[8]) + q * dt * dt * dt / 3.0
-                pv = e[7] + dt * e[8] + q * dt * dt / 2.0
-                vv = e[8] + q * dt
+                coast = prior and d2 > gate2 and estimate[row, j, 7] == 0.0
+                p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
+                pp = p0 + dt * (2.0 * p1 + dt * p2) + q3
+                pv = p1 + dt * p2 + q2
+                vv = p2 + q1
                 if inside:
-                    r = e[9]
-                    kp, kv = pp / (pp + r), pv / (pp + r)
-                    e[0], e[1], e[2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
-                    e[3], e[4], e[5] = e[3] + kv * y0, e[4] + kv * y1, e[5] + kv * y2
-                    e[6], e[7], e[8] = (1.0 - kp) * pp, (1.0 - kp) * pv, vv - kv * pv
+                    r = float(estimate[row, j, 6])
+                    s = 1.0 / (pp + r)
+                    kp, kv = pp * s, pv * s
+                    est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
+                    estimate[row, j, 0] = v_0 + kv * y0
+                    estimate[row, j, 1] = v_1 + kv * y1
+                    estimate[row, j, 2] = v_2 + kv * y2
+                    estimate[row, j, 3] = (1.0 - kp) * pp
+                    estimate[row, j, 4] = (1.0 - kp) * pv
+                    estimate[row, j, 5] = vv - kv * pv
                     if adapt > 0:
-                        e[9] = r + adapt * (max(d2 / 3.0 - pp, r_min) - r)
+                        estimate[row, j, 6] = r + adapt * (max(d2 * THIRD - pp, r_min) - r)
                 elif coast:
-                    e[0], e[1], e[2] = x0, x1, x2
-                    e[6], e[7], e[8] = pp, pv, vv
+                    est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0, x1, x2
+                    estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = pp, pv, vv
                 else:
-                    e[0], e[1], e[2] = z0, z1, z2
-                    e[3] = e[4] = e[5] = 0.0
-                    e[6], e[7], e[8] = r0, 0.0, v0
-                    e[9] = r0 / max(c, 0.25) ** 2
-                e[10] = 1.0 if coast else 0.0
+                    est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = z0, z1, z2
+                    estimate[row, j, 0] = estimate[row, j, 1] = estimate[row, j, 2] = 0.0
+                    estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = r0, 0.0, v0
+                    estimate[row, j, 6] = r0 / max(c, 0.25) ** 2
+                estimate[row, j, 7] = 1.0 if coast else 0.0
             est_row[row, 0], est_row[row, 1] = t_new, dt
         ahead = now - t_new
         if ahead < 0:
@@ -720,17 +730,10 @@ def _bring_forward(
         limit = ahead_periods * est_row[row, 1]
         if ahead > limit:
             ahead = limit
+        base = est_x if filtered else positions
         for j in range(n_joints):
-            e = estimate[row, j]
-            if filtered:
-                b0, b1, b2 = e[0], e[1], e[2]
-            else:
-                b0, b1, b2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
-            instant[row, j, 0], instant[row, j, 1], instant[row, j, 2] = (
-                b0 + e[3] * ahead,
-                b1 + e[4] * ahead,
-                b2 + e[5] * ahead,
-            )
+            for d in range(3):
+                instant[row, j, d] = base[row, j, d] + float(estimate[row, j, d]) * ahead
 
 
 if njit is not None:
@@ -756,6 +759,7 @@ if njit is not None:
 
 _SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
 _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
+THIRD = 1.0 / 3.0  # (a product is cheaper than a division, in the compiled loop and the same in numpy)
 _NO_STATE = np.zeros(0, dtype=np.int8)
 _NO_INSTANT = InstantSettings().numbers()  # (not used: the types the compiled step takes)
 _NO_LAYOUT = SteadyLayout(
@@ -789,9 +793,8 @@ class CompiledKernel:
         warm_up()
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
-        raw = (table.positions, table.confidence, table.t)
-        est, instant = table.estimate, table.instant
-        _bring_forward(rows, raw, est, table.est_row, instant, float(now), numbers)  # type: ignore[arg-type]
+        raw, filters = (table.positions, table.confidence, table.t), (table.est_x, table.estimate, table.est_row)
+        _bring_forward(rows, raw, *filters, table.instant, float(now), numbers)  # type: ignore[arg-type]
 
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout
@@ -811,7 +814,7 @@ class CompiledKernel:
             _SHAPE,
             _LIMITS,
             step.gather_views,
-            (table.positions, table.estimate, table.est_row, table.instant),
+            (table.positions, table.est_x, table.estimate, table.est_row, table.instant),
             _NO_INSTANT if step.instant is None else step.instant,
             step.instant is not None,
         )

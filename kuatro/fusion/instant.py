@@ -2,8 +2,8 @@
 
 Each sensor's newest frame is up to a frame period old when a step fuses it, and the sensors'
 frames are not taken at the same instants: fused as they are, a moving dancer's joints are a
-mix of positions 0–33 ms old (noise-free, 4 sensors × 3 dancers dancing in place: 13.9 mm p95
-error, 17 ms lag; walking the area: 21.9 mm). Here each joint of each track has a
+mix of positions 0–33 ms old (noise-free, 4 sensors × 3 dancers dancing in place, 4 seeds:
+16.7 mm p95 error, 20 ms lag; walking the area: 21.9 mm). Here each joint of each track has a
 constant-velocity Kalman filter (state: position and velocity, the three axes sharing one
 covariance) that takes in the track's frames; a step takes each view forward from its frame's
 capture time to the step's, at most ``ahead_periods`` of the track's frame interval:
@@ -11,14 +11,15 @@ capture time to the step's, at most ``ahead_periods`` of the track's frame inter
     view(now) = x + v · min(now − t_capture, ahead_periods · interval)
 
 The naive estimate, the difference of the last two frames, removes the lag but adds √2 · 30 ×
-the frame noise to the velocity: more noise than lag (fused median with the usual faults 16.8 →
-25.7 mm). A filter with a fixed noise either smooths a noise-free scene into lag or follows the
+the frame noise to the velocity: more noise than lag (fused median with the usual faults 16.2 →
+27.0 mm). A filter with a fixed noise either smooths a noise-free scene into lag or follows the
 noise; so each joint's filter estimates its noise from its own innovations (the part of their
 square its prediction does not explain, followed at the rate ``adapt``, at least ``min_noise_m``):
-noise-free, it follows the frames and extrapolates (1.6 mm p95, 0 ms lag); with the usual noise,
-it averages over several frames (median 16.3 mm, below the 16.8 mm of the frames as they are;
-5–6 ms lag). Inferred joints (confidence 0.5: four times the noise on a Kinect) start with the
-noise their confidence says and find their own.
+noise-free, it follows the frames and extrapolates (2.3 mm p95, 0 ms lag); with the usual noise,
+it averages over several frames (median 16.1 mm against 16.2 mm, 7 ms lag). A joint starts from
+``noise_m`` (2 cm), over its usual noise: a newcomer's views are then no noisier than the others'
+(less noisy bones: re-entry's signatures compare a newcomer with those who left, within 3 %);
+inferred joints (confidence 0.5) start with four times the variance.
 
 Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
 coasts on its prediction: the view does not carry it); twice in a row, for a jump (the joint
@@ -28,8 +29,9 @@ was replaced before the second is not seen: the filter takes the longer interval
 
 ``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here); the compiled kernel runs
 the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py);
-the filters' state is float32 (``TrackTable.estimate``: the step touches it cold, and half the
-memory is several µs), the arithmetic float64. Chosen by measurement: ``bench/instant.py``.
+the filters' velocities, covariances and noises are float32 (``TrackTable.estimate``: the step
+touches them cold, and half the memory is several µs), the positions and the arithmetic float64.
+Chosen by measurement: ``bench/instant.py``.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ class InstantSettings:
     """The estimator's parameters (``FusionCore(instant=...)``; ``None`` there: views fused as they are)."""
 
     accel_m_s2: float = 10.0  # process noise: the white acceleration's density is accel² · (1 frame)
-    noise_m: float = 0.01  # a tracked joint's noise (per axis) as a filter assumes it at first (then its own)
+    noise_m: float = 0.02  # a tracked joint's noise (per axis) as a filter assumes it at first (then its own)
     gate_m: float = 0.12  # an innovation beyond this is an outlier (once) or a jump (twice running)
     reset_s: float = 0.2  # a gap this long between a track's frames: it starts over
     ahead_periods: float = 1.5  # never carried further than this many of the track's frame intervals
@@ -135,7 +137,8 @@ def _update(
     pv = p[..., 1] + dt * p[..., 2] + q * dt * dt / 2.0
     vv = p[..., 2] + q * dt
     with np.errstate(invalid="ignore", divide="ignore"):  # (0/0 where a joint starts over: not used)
-        kp, kv = pp / (pp + r), pv / (pp + r)
+        s = 1.0 / (pp + r)
+        kp, kv = pp * s, pv * s
     table.est_x[c] = np.where(inside[..., None], x_pred + kp[..., None] * y, np.where(coast[..., None], x_pred, z))
     table.est_v[c] = np.where(inside[..., None], v + kv[..., None] * y, np.where(coast[..., None], v, 0.0))
     # the covariance: updated where the frame was taken in, predicted where it coasted
@@ -149,7 +152,7 @@ def _update(
     )
     table.est_p[c] = p_new
     if adapt > 0:  # the noise the innovations show, beyond what the prediction explains
-        r = np.where(inside, r + adapt * (np.maximum(d2 / 3.0 - pp, r_min) - r), r)
+        r = np.where(inside, r + adapt * (np.maximum(d2 * (1.0 / 3.0) - pp, r_min) - r), r)
     table.est_r[c] = np.where(start, r0 / np.maximum(conf, 0.25) ** 2, r)  # inferred joints: noisier
     table.est_miss[c] = coast
     table.est_dt[c] = dt[:, 0]

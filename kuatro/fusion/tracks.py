@@ -18,7 +18,7 @@ import numpy as np
 from kuatro.skeleton import N_JOINTS
 
 TrackKey = tuple[str, int]  # (client_id, client user id)
-ESTIMATE = 11  # numbers per joint of a track's filter (``TrackTable.estimate``)
+ESTIMATE = 8  # numbers per joint of a track's filter besides its position (``TrackTable.estimate``)
 
 
 @dataclass
@@ -54,18 +54,19 @@ class TrackTable:
         self.arrived = np.full(capacity, np.nan)  # the step time by which that frame had come
         self.hands = np.zeros((capacity, 2), dtype=np.int8)
         self.matrix = np.tile(np.eye(4), (capacity, 1, 1))  # sensor space → output frame
-        # One instant (kuatro.fusion.instant): each row's filter, in two arrays (the compiled step
+        # One instant (kuatro.fusion.instant): each row's filter, in few arrays (the compiled step
         # takes few arguments: each costs its call a fraction of a µs), read through named views.
-        # float32: half the memory a step touches (it is cold by the next step); the arithmetic is float64
-        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE), dtype=np.float32)  # per joint: x, v, P, r, outlier
+        # Its velocity, covariance and noise in float32: half the memory a step touches (it is
+        # cold by the next step); the filtered positions, which views may receive, in float64.
+        self.est_x = np.full((capacity, N_JOINTS, 3), np.nan)  # filtered positions
+        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE), dtype=np.float32)  # per joint: v, P, r, outlier
         self.est_row = np.zeros((capacity, 2))  # per row: the capture time last taken in, the frame interval
         self.est_t = self.est_row[:, 0]  # the capture time its filter last took in (NaN: none yet)
         self.est_dt = self.est_row[:, 1]  # the interval between its last two frames (0: just started)
-        self.est_x = self.estimate[..., 0:3]  # filtered positions
-        self.est_v = self.estimate[..., 3:6]  # filtered velocities (0: not carried forward)
-        self.est_p = self.estimate[..., 6:9]  # the covariance (position, cross, velocity)
-        self.est_r = self.estimate[..., 9]  # the noise (variance per axis) its frames show
-        self.est_miss = self.estimate[..., 10]  # 1: the last frame's joint was taken for an outlier
+        self.est_v = self.estimate[..., 0:3]  # filtered velocities (0: not carried forward)
+        self.est_p = self.estimate[..., 3:6]  # the covariance (position, cross, velocity)
+        self.est_r = self.estimate[..., 6]  # the noise (variance per axis) its frames show
+        self.est_miss = self.estimate[..., 7]  # 1: the last frame's joint was taken for an outlier
         self.est_t[:] = np.nan
         self.instant = np.full((capacity, N_JOINTS, 3), np.nan)  # the newest frame brought to the step's time
 
@@ -78,6 +79,7 @@ class TrackTable:
         "arrived",
         "hands",
         "matrix",
+        "est_x",
         "estimate",
         "est_row",
         "instant",

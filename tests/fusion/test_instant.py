@@ -55,19 +55,35 @@ def test_a_noise_free_scene_is_fused_at_one_instant():
     scene = dancing(SensorFaults.perfect())
     cal = scene.true_calibration("sim0")
     (on, on_shift), (off, off_shift) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)))
-    assert np.percentile(on, 95) <= 0.002  # metres
-    assert np.percentile(off, 95) > 2.5 * np.percentile(on, 95)  # what the views' ages cost before
+    assert np.percentile(on, 95) <= 0.002  # metres (seeds 2–4: 2.2–2.9 mm, from 15–19 mm)
+    assert np.percentile(off, 95) > 5 * np.percentile(on, 95)  # what the views' ages cost before
     assert abs(lag_ms(on_shift)) <= 5
     assert lag_ms(off_shift) >= 10  # fused as they are, the views lag by about half a frame
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_with_the_usual_noise_the_fused_error_does_not_grow(seed):
-    scene = dancing(SensorFaults(), seed)
+@pytest.mark.parametrize("seed", [2, 3, 4])
+def test_other_noise_free_scenes_lose_most_of_their_error_and_all_their_lag(seed):
+    scene = dancing(SensorFaults.perfect(), seed)
     cal = scene.true_calibration("sim0")
     (on, on_shift), (off, _) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)))
-    assert np.median(on) <= np.median(off)
-    assert abs(lag_ms(on_shift)) <= 8  # (with the noise the best shift is less sharp than without)
+    assert np.percentile(on, 95) <= 0.003 and np.percentile(off, 95) > 5 * np.percentile(on, 95)
+    assert abs(lag_ms(on_shift)) <= 5
+
+
+def test_with_the_usual_noise_the_fused_error_does_not_grow():
+    """Four seeds pooled (each alone: −1.0 to +0.5 mm on a median of 15–18 mm); the lag, less
+    sharp with the noise than without, 6–8 ms instead of 17–26 ms."""
+    pooled: list[list[np.ndarray]] = [[], []]
+    for seed in (1, 2, 3, 4):
+        scene = dancing(SensorFaults(), seed)
+        cal = scene.true_calibration("sim0")
+        (on, on_shift), (off, off_shift) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)))
+        pooled[0].append(on)
+        pooled[1].append(off)
+        assert np.median(on) <= 1.05 * np.median(off)
+        assert np.percentile(on, 95) < np.percentile(off, 95)
+        assert abs(lag_ms(on_shift)) <= 10 and lag_ms(off_shift) >= 15
+    assert np.median(np.concatenate(pooled[0])) <= np.median(np.concatenate(pooled[1]))
 
 
 @pytest.mark.skipif(not fusion_kernel.AVAILABLE, reason="Numba is not installed (pip install kuatro[fast])")
