@@ -28,10 +28,9 @@ whose frames stop for ``reset_s``, or new, starts over. A frame that came betwee
 was replaced before the second is not seen: the filter takes the longer interval.
 
 ``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here); the compiled kernel runs
-the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py);
-the filters' velocities, covariances and noises are float32 (``TrackTable.estimate``: the step
-touches them cold, and half the memory is several µs), the positions and the arithmetic float64.
-Chosen by measurement: ``bench/instant.py``.
+the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py),
+on the track table's ``est_x``, ``estimate`` and ``est_row``. Chosen by measurement:
+``bench/instant.py``.
 """
 
 from __future__ import annotations

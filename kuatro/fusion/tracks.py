@@ -56,10 +56,8 @@ class TrackTable:
         self.matrix = np.tile(np.eye(4), (capacity, 1, 1))  # sensor space → output frame
         # One instant (kuatro.fusion.instant): each row's filter, in few arrays (the compiled step
         # takes few arguments: each costs its call a fraction of a µs), read through named views.
-        # Its velocity, covariance and noise in float32: half the memory a step touches (it is
-        # cold by the next step); the filtered positions, which views may receive, in float64.
         self.est_x = np.full((capacity, N_JOINTS, 3), np.nan)  # filtered positions
-        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE), dtype=np.float32)  # per joint: v, P, r, outlier
+        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE))  # per joint: v, P, r, outlier
         self.est_row = np.zeros((capacity, 2))  # per row: the capture time last taken in, the frame interval
         self.est_t = self.est_row[:, 0]  # the capture time its filter last took in (NaN: none yet)
         self.est_dt = self.est_row[:, 1]  # the interval between its last two frames (0: just started)

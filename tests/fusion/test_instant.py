@@ -168,7 +168,7 @@ def test_a_new_track_a_gap_and_a_joint_not_reported_start_over(kernel):
     speed = np.array([0.8, 0.0, 0.0])
     table, r = one_track()
     first = feed(kernel, table, r, STANDING, 0.0, 0.03)
-    np.testing.assert_allclose(first, STANDING, atol=1e-6)  # one frame says nothing of its speed (float32 kept)
+    np.testing.assert_allclose(first, STANDING, atol=1e-6)  # one frame says nothing of its speed
     for k in range(1, 20):
         feed(kernel, table, r, STANDING + speed * k / 30, k / 30)
     assert np.abs(table.est_v[r] - speed).max() < 0.05
