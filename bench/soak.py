@@ -270,6 +270,14 @@ def restart_soak(minutes: float, every: float) -> None:
             return s.getsockname()[1]
 
     tmp = Path(tempfile.mkdtemp(prefix="kuatro-soak-"))
+    # The commands as installed: pip compiles the bytecode at install. A tree without it (an
+    # editable install under PYTHONDONTWRITEBYTECODE=1) compiles ~150 modules from source at
+    # every start: 0.8 s of each server restart on this bench's machine, not Kuatro's own cost.
+    import compileall
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("kuatro", "plugins"):
+        compileall.compile_dir(root / package, quiet=1)
     calibration = tmp / "room.yaml"
     SimulatedSensor("sensors=2,index=0,dancers=1", seed=7).scene.true_calibration("sim0").save(calibration)
     port, view_port = free_port(), free_port()

@@ -38,6 +38,7 @@ from kuatro.piece.loader import load_piece
 from kuatro.piece.mappings import MappingView
 from kuatro.piece.performance import Performance
 from kuatro.piece.score import Piece
+from kuatro.piece.summary import Stopped
 from kuatro.piece.timeline import TimelineRecorder, draw_timeline
 from kuatro.registry import Plugins
 from kuatro.sensor import Sensor
@@ -256,7 +257,16 @@ class _Watcher:
 
 
 def _sigterm_as_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+    raise Stopped("SIGTERM")  # as Ctrl-C, and the summary says which
+
+
+def source_ends(args: argparse.Namespace) -> str:
+    """What the end of the frames means for this run, in the summary's words."""
+    if args.sensor:
+        return f"the sensors ended ({', '.join(args.sensor)})"
+    if args.listen:
+        return "the network input ended"
+    return "the choreography ended (the simulated dancers stopped)"
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -362,6 +372,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
             show=Show(core=core, server=network, clock=clock, calibration_path=args.calibration, hook=plugins.pm.hook),
             from_section=getattr(args, "from_section", None),
             keys=keys,
+            source_ends=source_ends(args),
         )
         if not args.sensor and not args.listen:
             performance.tracker.cast(len(piece.choreographies))  # as the identity casts them (above)
@@ -402,6 +413,9 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
                 close_keys()  # the terminal back as it was
             if network is not None:
                 network.close()
+            if not completed and performance.summary:
+                # An error ended it: what played, and the error, before the error's own line.
+                print(performance.summary, flush=True)
         if args.midi_file and not Path(args.midi_file).is_file():
             raise KuatroError(
                 f"--midi-file {args.midi_file}: the MIDI file was not written (the error is logged above)"

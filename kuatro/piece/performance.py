@@ -32,12 +32,13 @@ from kuatro.piece.gestures import Fire, Motion, MotionTracker
 from kuatro.piece.listeners import Listener, Listeners
 from kuatro.piece.live_edit import changes, graft
 from kuatro.piece.near_misses import NearMisses
+from kuatro.piece.outages import Outages
 from kuatro.piece.people import People
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play, Section
 from kuatro.piece.sections import Sections
 from kuatro.piece.status import Status, Trigger
-from kuatro.piece.summary import summarise
+from kuatro.piece.summary import error_words, stop_words, summarise
 from kuatro.scene import SceneFrame
 from kuatro.sound import ControlEvent
 from kuatro.view import View
@@ -65,6 +66,8 @@ class Performance:
     :param from_section: begin at this section instead of the first (a rehearsal).
     :param keys: polled once per frame for the keys pressed since (``kuatro.piece.keys``):
         a digit fires that cue of the section by hand, ``n`` its transition.
+    :param source_ends: what the end of the frames means, for the summary ("the choreography
+        ended", "the sensors ended (replay:take.json)"); by default ``summary.REASONS``' words.
     """
 
     def __init__(
@@ -79,8 +82,11 @@ class Performance:
         show: Show | None = None,
         from_section: str | None = None,
         keys: Callable[[], list[str]] | None = None,
+        source_ends: str | None = None,
     ) -> None:
         self.piece = piece
+        self.source_ends = source_ends
+        self.why = ""  # the words of the end's reason when more is known (summary.summarise)
         if from_section is not None:
             # A name, a number (2) or the numeral a name begins with (II): the full name from here on.
             from_section = piece.find_section(from_section).name
@@ -92,6 +98,8 @@ class Performance:
         show = show if show is not None else Show()
         show.performance = self
         self.host = ViewHost(views, strict=strict, show=show)
+        # With a fusion core behind the frames: what the performance went without (issue 18).
+        self.outages = Outages(show.core, self._emit, self.now) if show.core is not None else None
         self._listeners = Listeners(listeners)
         self.strict = strict
         self.tracker = MotionTracker()
@@ -195,31 +203,49 @@ class Performance:
     def run(self, frames: Iterable[SceneFrame], clock: Clock, *, duration_s: float | None = None) -> str:
         """Perform over ``frames`` (from a ``Pipeline``), then let the last notes ring and close
         the views. Returns why it ended: ``piece`` (the last section ended), ``duration``,
-        ``frames`` (the sensors or the choreography ended) or ``interrupted`` (Ctrl-C). Any other
-        exception propagates after the views are closed."""
+        ``frames`` (the sensors or the choreography ended) or ``interrupted`` (Ctrl-C, or a
+        ``summary.Stopped`` signal). Any other exception propagates after the views are closed
+        (``error``, the summary naming it)."""
         self.begin(clock.now())
         iterator = iter(frames)
         reason = "frames"
+        last_t = gap = None
         try:
             try:
                 for frame in iterator:
                     self.step(frame)
+                    if last_t is not None:
+                        gap = frame.t - last_t
+                    last_t = frame.t
                     if self.ended:
                         reason = self.ended
                         break
                     if duration_s is not None and self.now(frame.t) >= duration_s - 1e-9:
                         reason = "duration"
                         break
+                else:
+                    # Frames that stop at --duration stop short of it by up to a frame (a fixed
+                    # tick that does not divide it, or frames that follow the network's datagrams
+                    # and end when the time is up): that is still the duration's end, not the
+                    # sensors' (issue 18: "--duration 70" said "the choreography ended").
+                    if duration_s is not None and last_t is not None:
+                        reached = max(clock.now(), last_t + (gap or 0.0))
+                        if self.now(reached) >= duration_s - 1e-9:
+                            reason = "duration"
             finally:
                 close = getattr(iterator, "close", None)
                 if close is not None:
                     close()  # stops the pipeline's sensors
+            if reason == "frames" and self.source_ends:
+                self.why = self.source_ends
             if reason == "piece":
                 self.ring_out(clock)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as e:
             reason = "interrupted"
-        except BaseException:
+            self.why = stop_words(e)
+        except BaseException as e:
             reason = "error"
+            self.why = error_words(e)
             raise
         finally:
             # Whatever happened, the views close: every sounding note ends.
@@ -267,6 +293,8 @@ class Performance:
         if self.start_t is None:
             self.begin(frame.t)
         t = self.now(frame.t)
+        if self.outages is not None:
+            self.outages.update(t)
         m = self.tracker.update(_at(frame, t))
         self.last_motion = m
         self.people.update(frame, m)
@@ -415,9 +443,16 @@ class Performance:
         self.status.ended = reason
         self.status.t = t
         self.status.notes = self.notes_played
+        if self.outages is not None:
+            self.outages.finish(t)
         # Before the views close: an osc view sends /kuatro/end, so a patch can release its voices.
         self._emit(
-            t, "end", reason=reason, section=self.section.name if self.section else None, notes=self.notes_played
+            t,
+            "end",
+            reason=reason,
+            section=self.section.name if self.section else None,
+            notes=self.notes_played,
+            **({"why": self.why} if self.why else {}),
         )
         self.host.close()
         merged = f" ({self.notes_merged} more merged into unisons)" if self.notes_merged else ""
@@ -437,6 +472,8 @@ class Performance:
             [s.name for s in piece.sections],
             planned=piece.planned_starts if piece.plans_sections else None,
             from_section=self.from_section,
+            why=self.why or None,
+            outages=self.outages.lines() if self.outages is not None else (),
         )
         return "\n".join([words, *self.people.losses()])
 
