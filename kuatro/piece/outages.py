@@ -1,6 +1,7 @@
 """What a performance went without (issue 18): the stretches in which no skeleton reached the
 fusion core for longer than ``GAP_S`` ("no input from 12.3 s to 15.8 s (3.5 s)": the sensors,
-their clients or the network were down, or nobody was in any sensor's view), and each client
+their clients or the network were down, or nobody was in any sensor's view; "from the start":
+the first skeleton came late, as when the clients start after the performance), and each client
 that went silent and came back, exactly as the server's log tells it (``kuatro.fusion.core``:
 "client 'sim1' silent for 1 s", "… sending again after 7.8 s").
 
@@ -41,8 +42,9 @@ class Outage:
 
     def words(self) -> str:
         what = "no input" if self.client is None else f"client {self.client!r} silent"
+        since = "the start" if self.client is None and self.start == 0.0 else f"{self.start:.1f} s"
         until = "the end" if self.to_end else f"{self.end:.1f} s"
-        return f"{what} from {self.start:.1f} s to {until} ({self.seconds:.1f} s)"
+        return f"{what} from {since} to {until} ({self.seconds:.1f} s)"
 
 
 class Outages:

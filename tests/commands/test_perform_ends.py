@@ -45,7 +45,7 @@ def test_duration_with_network_clients_and_no_input_is_an_outage_to_the_end(tmp_
     assert main([*argv, "--midi-file", str(tmp_path / "m.mid")]) == 0
     out = capsys.readouterr().out
     assert "because --duration was reached;" in out
-    assert "no input from 0.0 s to the end (1.5 s)" in out
+    assert "no input from the start to the end (1.5 s)" in out
     lines = [json.loads(line) for line in ev.read_text().splitlines()]
     outage = [e for e in lines if e["event"] == "outage"]
     assert len(outage) == 1 and outage[0]["client"] is None and outage[0]["to_end"] is True

@@ -98,4 +98,5 @@ def test_a_short_gap_is_no_outage():
 
 def test_the_words_of_an_outage():
     assert Outage(12.3, 15.8).words() == "no input from 12.3 s to 15.8 s (3.5 s)"
+    assert Outage(0.0, 1.9).words() == "no input from the start to 1.9 s (1.9 s)"
     assert Outage(1.0, 4.0, "sim1", to_end=True).words() == "client 'sim1' silent from 1.0 s to the end (3.0 s)"

@@ -8,6 +8,7 @@ is for a condition, with a deadline."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -27,6 +28,7 @@ pytestmark = pytest.mark.slow
 
 KEY = "gallery-key"
 SEED = 7
+MINIMAL = Path(__file__).resolve().parents[2] / "examples" / "minimal_piece.py"
 
 
 class Collector:
@@ -256,3 +258,113 @@ def test_a_view_registered_with_the_key_is_remembered_across_a_server_restart(sh
         assert any(at >= stopped and m.address == "/newUser" for at, m in list(other.got))
     finally:
         other.close()
+
+
+# --------------------------------------------------------------------------- a performance
+
+
+def perform(show: Show, *extra: str) -> subprocess.Popen:
+    """``kuatro perform`` taking the real clients (``--listen`` with the key and the room's
+    calibration), its scene to the view: the commands a builder runs for a show with sensors on
+    other machines. Its log goes where the server's would (the same lines: the same core)."""
+    argv = [sys.executable, "-m", "kuatro", "perform", str(MINIMAL), "--sound", "off", "--duration", "300"]
+    argv += ["--listen", f"127.0.0.1:{show.port}", "--key", KEY, "--calibration", str(show.calibration)]
+    argv += ["--view", f"osc:127.0.0.1:{show.view_port}", "--midi-file", str(show.tmp / "show.mid"), *extra]
+    with open(show.log, "a") as err:
+        proc = subprocess.Popen(argv, stderr=err, stdout=subprocess.PIPE, text=True, env=show.env)
+    show.server_proc = proc  # stopped with the rest if the test fails
+    wait_for(lambda: "performing Minimal" in show.text(), 120, "the performance starts")
+    return proc
+
+
+def test_a_performance_with_a_client_away_goes_on_and_names_the_outage(show: Show):
+    show.open_view()
+    proc = perform(show, "--events", str(show.tmp / "show.jsonl"))
+    show.client(0)
+    show.client(1)
+    for cid in ("sim0", "sim1"):
+        wait_for(lambda cid=cid: f"client '{cid}' ('simulated') registered" in show.text(), 30, f"{cid} registers")
+    wait_for(lambda: show.view.joints_since(0), 30, "the first skeletons reach the view")
+    show.one_dancer(10)
+    (pid,) = show.people()
+    show.clients["sim1"].kill()  # one sensor's machine goes down
+    show.clients["sim1"].wait(10)
+    away = time.monotonic()
+    wait_for(lambda: show.count("client 'sim1' silent for 1 s") == 1, 5, "the silence logged")
+    wait_for(lambda: time.monotonic() - away > 3.0, 4, "three seconds away")
+    show.client(1)  # and comes back
+    wait_for(lambda: show.count("client 'sim1' sending again after") == 1, 20, "its return logged")
+    back = time.monotonic()
+    show.one_dancer()
+    wait_for(lambda: time.monotonic() - back > 2.0, 3, "two seconds back")
+    heard = [at for at, _ in show.view.joints_since(away)]
+    assert max(b - a for a, b in zip(heard, heard[1:])) < 0.5  # the other sensor carried the show
+    assert {p for _, p in show.view.joints_since(away)} == {pid}  # her id throughout: no ghost
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert "because it was stopped by SIGTERM" in out
+    lines = [line for line in out.splitlines() if "client 'sim1' silent from" in line]
+    assert len(lines) == 1 and "to the end" not in lines[0], out
+    seconds = float(lines[0].rsplit("(", 1)[1].split(" s)")[0])
+    assert 3.0 <= seconds < 30.0
+    assert "client 'sim0' silent" not in out
+    # No input at all only before the clients' first skeleton (they start after the performance).
+    assert [line for line in out.splitlines() if "no input from" in line and "from the start" not in line] == []
+    events = [json.loads(line) for line in (show.tmp / "show.jsonl").read_text().splitlines()]
+    assert [e["client"] for e in events if e["event"] == "outage" and e["client"]] == ["sim1"]
+
+
+# --------------------------------------------------------------------------- file failures
+
+
+def perform_offline(tmp: Path, events: Path, **popen: object) -> tuple[int, str, str]:
+    """``kuatro perform liminal`` on its own simulated dancers (``--fast``), its events to
+    ``events``: 30 s of the piece write about 44 kB of them."""
+    argv = [sys.executable, "-m", "kuatro", "perform", "liminal", "--fast", "--duration", "30", "--sound", "off"]
+    argv += ["--events", str(events), "--midi-file", str(tmp / "show.mid")]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300, env=os.environ, **popen)
+    return done.returncode, done.stdout, done.stderr
+
+
+def assert_the_show_went_on(status: int, out: str, err: str, events: Path, why: str) -> None:
+    """Exit 0, the whole summary, one log line for the failure, the events up to it kept."""
+    assert status == 0, err
+    assert "because --duration was reached" in out  # the show ran to its end
+    failed = [line for line in err.splitlines() if f"--events {events}: cannot write at" in line]
+    assert len(failed) == 1, err
+    assert why in failed[0] and "the show goes on without it" in failed[0]
+    kept = Path(failed[0].rsplit(" kept in ", 1)[1])
+    lines = kept.read_bytes().decode().splitlines()
+    assert len(lines) > 10
+    for line in lines[:-1]:  # whole events, up to the one the disk cut short
+        json.loads(line)
+    assert json.loads(lines[0])["event"] == "start"
+
+
+def test_events_on_a_small_tmpfs_that_fills_up(tmp_path: Path):
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(disk)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.decode().strip() or 'not permitted'})")
+    try:
+        events = disk / "show.jsonl"
+        status, out, err = perform_offline(tmp_path, events)
+        assert_the_show_went_on(status, out, err, events, "No space left on device")
+        assert not events.exists()  # nothing half-written under the name itself
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_events_on_a_file_system_that_fails_writes(tmp_path: Path):
+    """The stand-in for a full disk anywhere (no mount needed): the process may not write a
+    file past 16 kB (RLIMIT_FSIZE: EFBIG, "File too large"; Python ignores SIGXFSZ)."""
+    import resource
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (16 * 1024, 16 * 1024))
+
+    events = tmp_path / "show.jsonl"
+    status, out, err = perform_offline(tmp_path, events, preexec_fn=small_files)
+    assert_the_show_went_on(status, out, err, events, "File too large")
