@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
+import sys
 import threading
 from typing import Any
 
@@ -21,6 +23,7 @@ from kuatro.commands.hosting import (
     with_mappings,
 )
 from kuatro.errors import ConfigError
+from kuatro.fusion.core import FusionCore
 from kuatro.registry import Plugins
 from kuatro.server.installation import Installation, load_installation
 from kuatro.server.pipeline import Pipeline
@@ -58,6 +61,8 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
         first_id=ids.first(),
         reserve_ids=ids.reserve,
         max_bodies=max_bodies,
+        # The compiled step loads while the server already serves (``CompiledLater``).
+        compiled=False,
         **({} if inst.reenter_s is None else {"reenter_s": inst.reenter_s}),
     )
     named, addresses = views_from_options(args.view, plugins)
@@ -94,6 +99,61 @@ def build_server(args: argparse.Namespace, plugins: Plugins) -> tuple[FusionServ
     return server, sensors
 
 
+class CompiledLater:
+    """The compiled fusion step (Numba), loaded on a thread of its own while the server already
+    serves with the numpy step, which gives the same results; swapped in between two steps
+    (call it after each step). Loading it took half a second of every restart with the port
+    closed, and compiling it at the first start after an install about 30 s (issue 18: a
+    restart must lose at most 3 s of output); the port is open and the show on meanwhile.
+
+    The loading thread holds the interpreter lock much of the time: while it runs, the thread
+    switch interval is 0.5 ms (as a re-calibration fit's), so that the serving thread waits that
+    long at most for it, and the interval is put back once the step is swapped in."""
+
+    SWITCH_S = 0.0005
+
+    def __init__(self, core: FusionCore) -> None:
+        self.core = core
+        self.kernel: Any = None
+        self.done = False
+        self._ready = threading.Event()
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch, self.SWITCH_S))
+        self._thread = threading.Thread(target=self._load, name="kuatro-kernel", daemon=True)
+        self._thread.start()
+
+    def _load(self) -> None:
+        try:
+            from kuatro.fusion.compiled import AVAILABLE, CompiledKernel
+
+            if AVAILABLE:
+                self.kernel = CompiledKernel()
+        except Exception:  # the numpy step serves on: slower, the same results
+            log.exception("the compiled fusion step failed to load; the numpy step serves on")
+        finally:
+            self._ready.set()
+
+    def __call__(self, frame: Any = None) -> None:
+        """Between two steps: the compiled step from now on, once it is ready."""
+        if self.done or not self._ready.is_set():
+            return
+        self.done = True
+        sys.setswitchinterval(self._switch)
+        kernel = self.kernel
+        if kernel is None:
+            return
+        core = self.core
+        core.kernel = core.identity.kernel = kernel
+        core.compiled = True
+        gc.freeze()  # what the load made lives as long as the server, as the start-up's does
+        log.debug("the compiled fusion step is in use")
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Until the compiled step is ready, then swap it in (tests; a run that steps never needs it)."""
+        self._ready.wait(timeout)
+        self()
+
+
 def _describe_view(view: Any) -> str:
     """``osc 127.0.0.1:9000``, ``handspan``: a hosted view as the start line names it."""
     address = getattr(view, "address", None) or getattr(view, "target", None)
@@ -114,6 +174,7 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
         ", ".join(named + targets) or "none yet (views can register: /registerView)",
     )
     stop = threading.Event()
+    compiled = CompiledLater(server.core)
 
     def on_signal(signum: int, frame: Any) -> None:
         stop.set()
@@ -124,11 +185,12 @@ def run(args: argparse.Namespace, plugins: Plugins) -> int:
     try:
         if sensors:
             pipeline = Pipeline(server.core, sensors, RealClock(), frame_hz=60.0, network=server)
-            for _ in pipeline.frames(args.duration):
+            for frame in pipeline.frames(args.duration):
+                compiled(frame)
                 if stop.is_set():
                     break
         else:
-            server.serve(duration_s=args.duration)
+            server.serve(duration_s=args.duration, on_frame=compiled)
     finally:
         server.close()
         stats = server.core.stats
