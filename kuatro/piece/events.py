@@ -2,7 +2,10 @@
 
 One object per line, ``t`` first (performance seconds, virtual under ``--fast``), then
 ``event``: ``start``, ``section``, ``trigger``, ``transition``, ``note``, ``enter``, ``leave``,
-``return`` (the people, ``kuatro.piece.people``), ``end``. Numbers are
+``return`` (the people, ``kuatro.piece.people``), ``outage`` (no input, or a client silent:
+``from``, ``to``, ``seconds``, ``client``, ``to_end``; ``kuatro.piece.outages``), ``end``
+(``reason``, and ``why`` in words when more is known: which source ended, which signal, which
+error). Numbers are
 rounded (times to a microsecond, metres to a tenth of a millimetre) so that the file is the
 same for the same seed on any machine.
 """
