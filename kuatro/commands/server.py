@@ -138,7 +138,9 @@ class CompiledLater:
         if self.done or not self._ready.is_set():
             return
         self.done = True
-        sys.setswitchinterval(self._switch)
+        # Put back, unless a re-calibration worker came meanwhile: it wants the short interval too.
+        if not any(t.name.startswith("kuatro-refit") for t in threading.enumerate()):
+            sys.setswitchinterval(self._switch)
         kernel = self.kernel
         if kernel is None:
             return

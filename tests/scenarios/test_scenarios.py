@@ -368,3 +368,26 @@ def test_events_on_a_file_system_that_fails_writes(tmp_path: Path):
     events = tmp_path / "show.jsonl"
     status, out, err = perform_offline(tmp_path, events, preexec_fn=small_files)
     assert_the_show_went_on(status, out, err, events, "File too large")
+
+
+def test_a_take_recorded_to_a_small_tmpfs_that_fills_up(tmp_path: Path):
+    """``kuatro record`` on a disk that fills: a recording cannot go on without one, so it ends
+    with one line naming the problem (exit 2, no traceback), leaves the take's name alone and
+    keeps what it recorded (the show it records is other processes, and goes on)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(disk)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.decode().strip() or 'not permitted'})")
+    try:
+        take = disk / "take.jsonl"
+        argv = [sys.executable, "-m", "kuatro", "record", "--sensor", "simulated", "--fast", "--duration", "5"]
+        done = subprocess.run([*argv, "--out", str(take)], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        assert "Traceback" not in done.stderr
+        assert f"{take}: cannot write: No space left on device" in done.stderr.splitlines()[-1]
+        assert not take.exists()
+        (kept,) = disk.glob("take.jsonl.*.partial")
+        assert json.loads(kept.read_text().splitlines()[0])["format"]  # the header: it reads as a take
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
