@@ -103,9 +103,13 @@ class Show:
         argv += ["--sensor", f"simulated:sensors=2,index={index},dancers=1,start={self.start}", "--seed", str(SEED)]
         if client_id is not None:
             argv += ["--id", client_id]
-        self.clients[name or f"sim{index}"] = subprocess.Popen(
-            argv, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=self.env
-        )
+        name = name or f"sim{index}"
+        with open(self.tmp / f"client-{name}.log", "a") as err:
+            self.clients[name] = subprocess.Popen(argv, stderr=err, stdout=subprocess.DEVNULL, env=self.env)
+
+    def client_log(self, name: str) -> str:
+        path = self.tmp / f"client-{name}.log"
+        return path.read_text() if path.exists() else ""
 
     def open_view(self) -> Collector:
         self.view = Collector(self.view_port)
@@ -182,6 +186,13 @@ def test_server_restart_output_resumes_ids_continue(show: Show):
         wait_for(
             lambda cid=cid: show.count(f"client '{cid}' ('simulated') registered") == 2, 3, f"{cid} registers again"
         )
+    # Each client saw the server go and come back, and said so once each way: meanwhile every
+    # frame it sent registered it, so the new server knew it from its first frame.
+    server = f"server 127.0.0.1:{show.port}"
+    for cid in ("sim0", "sim1"):
+        wait_for(lambda cid=cid: f"{server} reachable again" in show.client_log(cid), 3, f"{cid} says it is back")
+        assert show.client_log(cid).count(f"{server} unreachable (nothing listens there); retrying") == 1
+        assert show.client_log(cid).count(f"{server} reachable again after") == 1
 
 
 def test_client_kill_and_restart_no_ghost(show: Show):
