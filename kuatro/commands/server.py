@@ -145,9 +145,7 @@ class CompiledLater:
         kernel = self.kernel
         if kernel is None:
             return
-        core = self.core
-        core.kernel = core.identity.kernel = kernel
-        core.compiled = True
+        self.core.use_kernel(kernel)
         gc.freeze()  # what the load made lives as long as the server, as the start-up's does
         log.debug("the compiled fusion step is in use")
 

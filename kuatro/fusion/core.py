@@ -255,6 +255,13 @@ class FusionCore:
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
 
+    def use_kernel(self, kernel: StepKernel) -> None:
+        """Step with ``kernel`` from the next step on (between two steps only): the server
+        serves with the numpy step while the compiled twin loads, which gives the same people
+        and ids (``kuatro.commands.server.CompiledLater``)."""
+        self.kernel = self.identity.kernel = kernel
+        self.compiled = kernel.compiled
+
     @property
     def live_recalibration(self) -> bool:
         """Whether a drift monitor (live re-calibration) is active. Setting False stashes it;
