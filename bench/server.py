@@ -4,6 +4,7 @@
     python bench/server.py            # full run (a few minutes)
     python bench/server.py --quick
     python bench/server.py --baseline /tmp/base   # and a checkout of an earlier commit, in the same run
+    python bench/server.py --only latency --mode synchronised --baseline /tmp/base   # the bursts case
 
 Every target runs in its own process (bench/_relay.py) and is fed the same packets by this one:
 8 clients × 6 users, each skeleton a 25-joint ``/jointCoordinates`` in a bundle stamped with its
@@ -440,6 +441,12 @@ def main() -> None:
     ap.add_argument(
         "--phases", action="store_true", help="latency: also time the server's steps inside it, phase by phase"
     )
+    ap.add_argument(
+        "--mode",
+        choices=("staggered", "synchronised"),
+        action="append",
+        help="latency: only these ways of sending an instant's frames (synchronised: the bursts case)",
+    )
     ap.add_argument("--baseline", type=Path, help="also measure the Kuatro of this checkout (a commit before a change)")
     args = ap.parse_args()
     if args.baseline is not None:
@@ -470,7 +477,8 @@ def main() -> None:
         f"(relay and kuatro alternating, {blocks} runs of {lat_seconds / blocks:g} s each) =="
     )
     lat: dict[tuple[str, bool], np.ndarray] = {}
-    for synchronised in (False, True) if "latency" in parts else ():
+    modes = [m == "synchronised" for m in args.mode or ("staggered", "synchronised")]
+    for synchronised in modes if "latency" in parts else ():
         both, timings = latency(lat_seconds, synchronised, blocks, args.phases)
         mode = "synchronised" if synchronised else "staggered"
         for kind in ("relay", *TREES):
@@ -499,7 +507,7 @@ def main() -> None:
                 f"CPU per input message:     {cpu[name] * 1e6:.2f} µs = {cpu[name] / cpu['ceiling']:.2f} × "
                 f"the ceiling's {cpu['ceiling'] * 1e6:.2f} µs  (target ≤ 3×)"
             )
-        for synchronised, limit in ((False, 1.0), (True, 2.0)) if "latency" in parts else ():
+        for synchronised, limit in ((m, 2.0 if m else 1.0) for m in modes) if "latency" in parts else ():
             k99, r99 = np.percentile(lat[name, synchronised], 99), np.percentile(lat["relay", synchronised], 99)
             mode = "synchronised" if synchronised else "staggered"
             print(

@@ -17,8 +17,9 @@ import difflib
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import groupby
 from typing import Any, Protocol
 
 import numpy as np
@@ -112,6 +113,19 @@ class ClientState:
         return not (now - last < IDLE_S)
 
 
+def _clock_state(client: ClientState) -> tuple[Any, ...]:
+    """Everything of ``client`` that ``FusionCore._server_time`` reads or writes."""
+    return (
+        client.frames == 0,
+        client.first_arrival,
+        client.rate_hz,
+        client.last_arrival,
+        client.offset_s,
+        client.behind_since,
+        client.behind_min,
+    )
+
+
 @dataclass
 class Stats:
     """Counters for the monitor and the logs."""
@@ -139,6 +153,85 @@ class SkeletonIn:
     hands: np.ndarray | None = None  # (2,) the hand states sent with it (in-process); kept even when it is late
     superseded: bool = False  # a newer frame of its track came in the same batch: counted, not used
     part: int = -1  # the part of the choreography this body dances, when a simulation knows it; -1: unknown
+
+
+@dataclass(slots=True)
+class SkeletonBatch:
+    """Checked skeletons for ``FusionCore.receive_skeletons``, in arrival order: what a list of
+    ``SkeletonIn`` says, as columns, the joints as arrays (one write into the track table per
+    batch, issue 19). ``with_hands`` says which skeletons came with hand states (None: none did)."""
+
+    client_ids: list[str]
+    user_ids: list[int]
+    positions: np.ndarray  # (n, 25, 3) in each client's camera space, NaN where not reported
+    confidence: np.ndarray  # (n, 25)
+    timetags: list[float | None]
+    arrivals: list[float]
+    senders: list[str]
+    superseded: list[bool]
+    hands: np.ndarray | None = None  # (n, 2) where ``with_hands``
+    with_hands: np.ndarray | None = None  # (n,) bool
+    parts: list[int] | None = None  # (the simulation's casting; None: all unknown)
+
+    def __len__(self) -> int:
+        return len(self.client_ids)
+
+    @classmethod
+    def of(cls, skeletons: Sequence[SkeletonIn]) -> SkeletonBatch:
+        """The batch of ``skeletons`` (in their order)."""
+        n = len(skeletons)
+        given = [s.hands is not None for s in skeletons]
+        hands = with_hands = None
+        if any(given):
+            with_hands = np.array(given, dtype=bool)
+            hands = np.zeros((n, 2), dtype=np.int8)
+            for k, s in enumerate(skeletons):
+                if s.hands is not None:
+                    hands[k] = s.hands
+        parts = [s.part for s in skeletons]
+        return cls(
+            [s.client_id for s in skeletons],
+            [s.user_id for s in skeletons],
+            np.array([s.positions for s in skeletons], dtype=np.float64).reshape(n, N_JOINTS, 3),
+            np.array([s.confidence for s in skeletons], dtype=np.float64).reshape(n, N_JOINTS),
+            [s.timetag for s in skeletons],
+            [s.arrival_t for s in skeletons],
+            [s.sender for s in skeletons],
+            [s.superseded for s in skeletons],
+            hands,
+            with_hands,
+            parts if any(p >= 0 for p in parts) else None,
+        )
+
+    def skeleton(self, k: int) -> SkeletonIn:
+        """The ``k``-th skeleton, as the one-skeleton door takes it."""
+        hands = None if self.with_hands is None or not self.with_hands[k] else self.hands[k]  # type: ignore[index]
+        return SkeletonIn(
+            self.client_ids[k],
+            self.user_ids[k],
+            self.positions[k],
+            self.confidence[k],
+            self.timetags[k],
+            self.arrivals[k],
+            self.senders[k],
+            hands,
+            self.superseded[k],
+            -1 if self.parts is None else self.parts[k],
+        )
+
+
+@dataclass(slots=True)
+class _Pending:
+    """A batch's writes into the track table not made yet (``FusionCore._write_pending``): the
+    batch's index, row, capture time (server clock) and timetag (NaN: none) of each, and the
+    clients whose datagrams they came in, as ``(client, first, end)`` spans of these lists."""
+
+    index: list[int] = field(default_factory=list)
+    rows: list[int] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)
+    spans: list[tuple[ClientState, int, int]] = field(default_factory=list)
+    taken: set[int] = field(default_factory=set)  # ``rows`` as a set
 
 
 @dataclass(slots=True)
@@ -349,13 +442,101 @@ class FusionCore:
             return
         self.stats.messages += 1
 
-    def _client(self, client_id: str, sender: str, arrival_t: float) -> ClientState:
-        """The registered client that may send data from ``sender`` (its data arrived now)."""
+    def receive_skeletons(self, batch: SkeletonBatch) -> None:
+        """Take checked skeletons in arrival order, with exactly what ``receive_skeleton`` does to
+        each one in turn (the same checks, counts, refusals, log lines and rows), but one pass per
+        datagram (issue 19: a burst of 8 × 6 skeletons cost 48 rounds of Python). The skeletons of
+        one datagram (consecutive, of one client, sender, timetag and arrival) whose client
+        registered from that sender and whose tracks exist, each once, are checked as a group:
+        the sender's check and the clock-offset bookkeeping once, then every group's late check
+        and row write as array operations at the end. Any other group (an unregistered client,
+        another address, a new track, a track twice) goes through ``receive_skeleton`` one by one,
+        after the writes before it."""
+        cids, uids, senders, stamps, arrivals, superseded = (
+            batch.client_ids,
+            batch.user_ids,
+            batch.senders,
+            batch.timetags,
+            batch.arrivals,
+            batch.superseded,
+        )
+        row = self._table.row
+        pending = _Pending()
+        any_superseded = any(superseded)
+        j = 0
+        for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
+            i, j = j, j + len(list(members))
+            client = self.clients.get(cid)
+            rows = [row.get((cid, u)) for u in uids[i:j]]
+            if any_superseded:
+                writers = [k for k in range(i, j) if not superseded[k]]
+                written = [rows[k - i] for k in writers]
+            else:
+                writers, written = list(range(i, j)), rows
+            if client is None or sender != client.sender or None in rows or len(set(written)) < len(written):
+                self._write_pending(batch, pending)
+                for k in range(i, j):
+                    self.receive_skeleton(batch.skeleton(k))
+            else:
+                if not pending.taken.isdisjoint(written):  # its late check must see the earlier write
+                    self._write_pending(batch, pending)
+                self._client(cid, sender, arrival, count=j - i)
+                if writers:
+                    first = len(pending.rows)
+                    pending.index += writers
+                    pending.rows += written  # type: ignore[arg-type]
+                    pending.taken.update(written)  # type: ignore[arg-type]
+                    pending.times += self._server_times(client, stamp, arrival, len(writers))
+                    pending.stamps += [math.nan if stamp is None else stamp] * len(writers)
+                    pending.spans.append((client, first, len(pending.rows)))
+                self.stats.messages += j - i
+        self._write_pending(batch, pending)
+
+    def _write_pending(self, batch: SkeletonBatch, pending: _Pending) -> None:
+        """``receive_skeletons``' writes so far, as ``_skeleton`` makes each: a late skeleton
+        counted and dropped (its hands kept), the others into their rows; then none pending."""
+        if not pending.rows:
+            return
+        table = self._table
+        index = np.array(pending.index, dtype=np.intp)
+        rows = np.array(pending.rows, dtype=np.intp)
+        t = np.array(pending.times)
+        stamp = np.array(pending.stamps)
+        if batch.with_hands is not None:  # a late skeleton's hands are kept too
+            given = batch.with_hands[index]
+            table.hands[rows[given]] = batch.hands[index[given]]  # type: ignore[index]
+        late = self._late(rows, t, stamp)
+        spans = pending.spans
+        if late.any():
+            self.stats.late += int(late.sum())
+            for client, a, b in spans:
+                client.frames += b - a - int(late[a:b].sum())
+            keep = ~late
+            index, rows, t, stamp = index[keep], rows[keep], t[keep], stamp[keep]
+        else:
+            for client, a, b in spans:
+                client.frames += b - a
+        table.positions[rows] = batch.positions[index]
+        table.confidence[rows] = batch.confidence[index]
+        table.t[rows] = t
+        table.stamp[rows] = stamp
+        if batch.parts is not None:
+            parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids
+            for k in index.tolist():
+                if parts[k] >= 0:
+                    self.identity.track_parts[(cids[k], uids[k])] = parts[k]
+        self.stats.frames_in += len(rows)
+        pending.index, pending.rows, pending.times, pending.stamps, pending.spans = [], [], [], [], []
+        pending.taken.clear()
+
+    def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState:
+        """The registered client that may send data from ``sender`` (``count`` data messages of
+        it arrived now; more than one only from the address it registered from)."""
         client = self.clients.get(client_id)
         if client is None:
             raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
         if sender == client.sender:
-            client.owner_data += 1
+            client.owner_data += count
             client.owner_last = arrival_t
         else:
             self._other_address(client, sender, arrival_t)
@@ -416,7 +597,7 @@ class FusionCore:
                     f"client {short(s.client_id)} reports more than {limit} bodies ({client.sensor_type})",
                 )
             r = table.add(key, self._output_matrix(s.client_id))
-        elif self._late(r, t, s.timetag):
+        elif self._late(r, t, math.nan if s.timetag is None else s.timetag):
             self.stats.late += 1
             if s.hands is not None:
                 table.hands[r] = s.hands  # a late skeleton is dropped, its hands are not
@@ -543,16 +724,30 @@ class FusionCore:
             self._table.remove(key)
         self._matrices.pop(client_id, None)
 
-    def _late(self, r: int, t: float, timetag: float | None) -> bool:
-        """Whether a frame captured at ``t`` (server clock; ``timetag`` on the client's) is older
-        than row ``r``'s. Two frames of one client are ordered by the client's own clock: the
-        offset onto the server clock may have dropped between them (a frame with less network
-        delay), which would make the newer one look older. The server clock decides when either
-        has no timetag, or the client's clock jumped between them (as ``_server_time`` sees it)."""
+    def _late(self, r: Any, t: Any, timetag: Any) -> Any:
+        """Whether a frame captured at ``t`` (server clock; ``timetag`` on the client's, NaN:
+        none) is older than row ``r``'s; rows, times and timetags may be arrays of the same
+        length (``receive_skeletons``). Two frames of one client are ordered by the client's own
+        clock: the offset onto the server clock may have dropped between them (a frame with less
+        network delay), which would make the newer one look older. The server clock decides when
+        either has no timetag, or the client's clock jumped between them (as ``_server_time``
+        sees it)."""
         stamp = self._table.stamp[r]
-        if timetag is not None and abs(timetag - stamp) <= CLOCK_JUMP_S:  # False while stamp is NaN
-            return timetag < stamp
-        return not t >= self._table.t[r]
+        near = abs(timetag - stamp) <= CLOCK_JUMP_S  # False where either is NaN
+        return (near & (timetag < stamp)) | (~near & ~(t >= self._table.t[r]))
+
+    def _server_times(self, client: ClientState, timetag: float | None, arrival_t: float, count: int) -> list[float]:
+        """What ``count`` successive ``_server_time`` calls for the same datagram (the skeletons of
+        a bundle) return, each in turn, and the client's state after them. Once a call leaves the
+        state as it found it, every later one returns the same: the estimator runs once or twice
+        per datagram, not once per skeleton."""
+        times: list[float] = []
+        while len(times) < count:
+            before = _clock_state(client)
+            times.append(self._server_time(client, timetag, arrival_t))
+            if _clock_state(client) == before:  # (NaNs compare unequal: one call more, never one less)
+                times += [times[-1]] * (count - len(times))
+        return times
 
     def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:
         """A capture time on the server clock. Bundled frames carry the client's capture time;

@@ -30,7 +30,7 @@ import numpy as np
 
 from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
-from kuatro.fusion.core import SkeletonIn
+from kuatro.fusion.core import SkeletonBatch, SkeletonIn
 from kuatro.fusion.tracks import TrackKey
 from kuatro.skeleton import JOINTS
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
@@ -69,6 +69,7 @@ class Skeleton:
     status: str = ""
     reason: str = ""
     values: np.ndarray | None = None  # (25, 4) x, y, z, confidence once checked
+    index: int = -1  # its row in the ``JointIntake.values`` of the ``take`` that checked it
 
     @property
     def message(self) -> bytes:
@@ -145,6 +146,8 @@ class JointIntake:
         self._kept: list[Skeleton] = []
         self._offsets: list[int] = []
         self._clients: dict[bytes, str | None] = {}  # client id bytes → str (None: not UTF-8)
+        #: the last ``take``'s skeletons' values, (taken, 25, 4) x, y, z, confidence
+        self.values = np.zeros((0, len(JOINTS), 4))
         #: client id → arrival of its newest kept skeleton (what a step trigger waits for)
         self.latest: dict[str, float] = {}
 
@@ -222,13 +225,18 @@ class JointIntake:
         )
         # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
         finite = np.isfinite(values.sum(axis=(1, 2)))
+        self.values = values
         conf = values[:, :, 3]
-        good = (names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)).tolist()
+        checks = names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)
+        if checks.all() and self._all_new(kept):  # the usual burst: every one good, each track once
+            for k, s in enumerate(kept):
+                s.status, s.values, s.index = "new", values[k], k
+            return kept
+        good = checks.tolist()
         best: dict[tuple[str, int, str], tuple[float, int]] = {}
         for k, s in enumerate(kept):
             if good[k] and 0 <= s.user_id <= MAX_CLIENT_USER_ID and 0 < len(s.client_id) <= MAX_CLIENT_ID:
-                s.status = "old"
-                s.values = values[k]
+                s.status, s.values, s.index = "old", values[k], k
                 key = (s.client_id, s.user_id, s.sender)
                 t = s.arrival if s.timetag is None else s.timetag
                 if key not in best or t >= best[key][0]:
@@ -254,6 +262,35 @@ class JointIntake:
         for _, k in best.values():
             kept[k].status = "new"
         return kept
+
+    @staticmethod
+    def _all_new(kept: list[Skeleton]) -> bool:
+        """Whether skeletons whose joints are good are all good and each the only one of its track
+        (client, user, sender), so that each is its track's newest."""
+        ids = {s.client_id for s in kept}
+        if not all(0 < len(c) <= MAX_CLIENT_ID for c in ids):
+            return False
+        users = [s.user_id for s in kept]
+        if not 0 <= min(users) <= max(users) <= MAX_CLIENT_USER_ID:
+            return False
+        return len({(s.client_id, s.user_id, s.sender) for s in kept}) == len(kept)
+
+    def batch(self, good: list[Skeleton]) -> SkeletonBatch:
+        """Good skeletons of the last ``take`` (in arrival order) as the core's batch: what their
+        ``checked()`` say, the joints gathered in one operation (``FusionCore.receive_skeletons``)."""
+        first, last = good[0].index, good[-1].index
+        rows = slice(first, last + 1) if last - first == len(good) - 1 else [s.index for s in good]
+        values = self.values[rows]
+        return SkeletonBatch(
+            [s.client_id for s in good],
+            [s.user_id for s in good],
+            values[:, :, :3],
+            values[:, :, 3],
+            [s.timetag for s in good],
+            [s.arrival for s in good],
+            [s.sender for s in good],
+            [s.status == "old" for s in good],
+        )
 
 
 __all__ = ["Datagrams", "JointIntake", "Other", "Skeleton", "checked_joints", "frame_input"]

@@ -443,21 +443,32 @@ class FusionServer:
         """Hand the step's input to the core in arrival order: every good skeleton checked (of
         each track's, the ones a newer one superseded marked so: the core counts them), bad
         input refused by kind. Returns how many skeletons the core took."""
-        core = self.core
+        core, intake = self.core, self._input.skeletons
         before = core.stats.frames_in
+        good: list[Skeleton] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
             if isinstance(item, Skeleton):
                 status = item.status
                 if status == "new" or status == "old":  # good
-                    core.receive_skeleton(item.checked())
-                elif status == "layout":  # names not in SPEC order: the ordinary decoder
+                    good.append(item)
+                    continue
+                if good:
+                    core.receive_skeletons(intake.batch(good))
+                    good = []
+                if status == "layout":  # names not in SPEC order: the ordinary decoder
                     self._packet(item.message, item.timetag, item.arrival, item.sender)
                 else:
                     core.refuse(BadInput(item.status, item.reason), item.sender)
-            elif item.message is not None:
+                continue
+            if good:
+                core.receive_skeletons(intake.batch(good))
+                good = []
+            if item.message is not None:
                 self._message(item.message, item.arrival, item.sender)
             elif item.packet is not None:
                 self._packet(item.packet, None, item.arrival, item.sender)
+        if good:
+            core.receive_skeletons(intake.batch(good))
         return core.stats.frames_in - before
 
     def _packet(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> None:

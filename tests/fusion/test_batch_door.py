@@ -1,0 +1,180 @@
+"""The core's batch door (``FusionCore.receive_skeletons``, issue 19) does exactly what its one-skeleton
+door does to each skeleton in turn: simulated sensors' frames, with frames that come late, tracks
+sent twice, senders that are refused and a client that registers late, give byte-identical scenes,
+counts, client clocks and log lines through either door."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from kuatro.clock import VirtualClock
+from kuatro.fusion.core import FusionCore, SkeletonBatch, SkeletonIn
+from kuatro.server.intake import frame_input
+from kuatro.server.pipeline import TimeMerger
+from kuatro.sim.scene import SimScene
+from kuatro.sim.sensor import scene_sensors
+
+
+class _Lines(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(f"{record.levelname} {record.getMessage()}")
+
+
+def _sender(k: int) -> str:
+    return f"127.0.0.1:{9000 + k}"
+
+
+def _perform(seed: int, batched: bool, seconds: float = 3.0) -> dict[str, object]:
+    """A 4-sensor, 3-dancer simulated scene through one core: every tick's skeletons (several
+    sensors' frames) through one door or the other. Seeded mischief, the same for both doors: a
+    frame held back a tick (late), a frame's skeletons sent twice (the first copy superseded), a
+    frame from another port of the host or another host (refused once it is not a stray), the
+    last sensor registering only after a second (refused until then)."""
+    scene = SimScene.around(4, 3.0, 3, seed=seed)
+    sensors = scene_sensors(scene)
+    core = FusionCore(scene.true_calibration(sensors[0].client_id))
+    clock = VirtualClock(0.0)
+    merger = TimeMerger([s.frames(clock) for s in sensors])
+    index = {s.client_id: k for k, s in enumerate(sensors)}
+    rng = np.random.default_rng([seed, 19])
+    lines = _Lines()
+    logger = logging.getLogger("kuatro.fusion.core")
+    logger.addHandler(lines)
+    old_level = logger.level
+    logger.setLevel(logging.DEBUG)
+    held: list[tuple[str, object]] = []
+    out = []
+    try:
+        for s in sensors[:-1]:
+            core.receive(
+                "/registerDevice",
+                (s.client_id, "simulated"),
+                timetag=None,
+                arrival_t=0.0,
+                sender=_sender(index[s.client_id]),
+            )
+        for k in range(1, int(seconds * 30)):
+            t = k / 30
+            clock.sleep_until(t)
+            if k == 30:
+                last = sensors[-1].client_id
+                core.receive("/registerDevice", (last, "simulated"), timetag=None, arrival_t=t, sender=_sender(3))
+            due = [(sensors[i].client_id, f) for i, f in merger.pop_due_indexed(t)] + held  # held: after newer ones
+            held = []
+            events: list[tuple[str, object]] = []
+            for cid, frame in due:
+                if rng.random() < 0.1 and k > 5:
+                    held.append((cid, frame))  # delivered after the next tick's frames: late
+                    continue
+                lost, skeletons = frame_input(cid, frame, core.tracks)
+                events += [("lost", (cid, u)) for u in lost]
+                sender = _sender(index[cid])
+                roll = rng.random()
+                if roll < 0.04:
+                    sender = f"127.0.0.1:{7000 + int(rng.integers(3))}"  # another port of its host
+                elif roll < 0.07:
+                    sender = "10.0.0.9:9000"  # another host
+                for s in skeletons:
+                    s.sender, s.arrival_t = sender, t
+                if skeletons and rng.random() < 0.1:  # the frame twice: the first copy superseded
+                    events += [("skeleton", _copy(s, superseded=True)) for s in skeletons]
+                events += [("skeleton", s) for s in skeletons]
+            _deliver(core, events, batched)
+            out.append(core.step(t))
+    finally:
+        logger.removeHandler(lines)
+        logger.setLevel(old_level)
+    return {
+        "frames": [_bytes_of(f) for f in out],
+        "stats": (core.stats.messages, core.stats.frames_in, core.stats.late, dict(core.stats.bad)),
+        "clients": {cid: _clock_of(c) for cid, c in core.clients.items()},
+        "log": lines.lines,
+    }
+
+
+def _copy(s: SkeletonIn, *, superseded: bool) -> SkeletonIn:
+    return SkeletonIn(
+        s.client_id, s.user_id, s.positions, s.confidence, s.timetag, s.arrival_t, s.sender, s.hands, superseded, s.part
+    )
+
+
+def _deliver(core: FusionCore, events: list[tuple[str, object]], batched: bool) -> None:
+    """The events in order; with ``batched``, each run of consecutive skeletons as one batch."""
+    run: list[SkeletonIn] = []
+    for kind, what in [*events, ("end", None)]:
+        if kind == "skeleton":
+            if batched:
+                run.append(what)  # type: ignore[arg-type]
+            else:
+                core.receive_skeleton(what)  # type: ignore[arg-type]
+            continue
+        if run:
+            core.receive_skeletons(SkeletonBatch.of(run))
+            run = []
+        if kind == "lost":
+            core.receive("/lostUser", what, timetag=None, arrival_t=core.last_step_t)  # type: ignore[arg-type]
+
+
+def _bytes_of(frame) -> tuple[object, ...]:
+    return (
+        frame.user_ids.tobytes(),
+        frame.positions.tobytes(),
+        frame.confidence.tobytes(),
+        frame.hands.tobytes(),
+        frame.new_users,
+        frame.lost_users,
+        frame.returned_users,
+    )
+
+
+def _clock_of(client) -> tuple[object, ...]:
+    return (
+        client.offset_s,
+        client.rate_hz,
+        client.frames,
+        client.behind_since,
+        client.owner_data,
+        client.last_data,
+        sorted(client.strays),
+    )
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_batch_door_leaves_the_core_as_the_one_skeleton_door_does(seed):
+    one, batch = _perform(seed, batched=False), _perform(seed, batched=True)
+    assert batch["stats"] == one["stats"]
+    assert batch["clients"] == one["clients"]
+    assert batch["log"] == one["log"]
+    assert batch["frames"] == one["frames"]
+    messages, frames_in, late, bad = one["stats"]  # the mischief happened
+    assert late > 0 and messages > frames_in + late
+    assert {"unregistered-client", "wrong-sender"} <= set(bad)
+    assert any(len(f[0]) for f in one["frames"])
+
+
+def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_as_often_as_needed_only():
+    """The skeletons of one bundle share its timetag and arrival: after the first of them (or the
+    second, when it moved the estimate) the estimator's state is what it was, and the rest take
+    the same capture time."""
+    core = FusionCore()
+    core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
+    client = core.clients["k1"]
+    calls = []
+    real = core._server_time
+
+    def counted(*args):
+        calls.append(args)
+        return real(*args)
+
+    core._server_time = counted  # type: ignore[method-assign]
+    times = core._server_times(client, 10.0, 10.5, 6)
+    assert times == [10.5] * 6 and len(calls) == 2  # the first moves the state, the second does not
+    calls.clear()
+    assert core._server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 1

@@ -1,0 +1,126 @@
+"""The server hands each run of good skeletons to the core as one batch (issue 19): for any datagrams —
+bundles of several skeletons, bad joints, late frames, a track twice, hand states between them,
+unregistered or wrong senders — the core ends as it would taking every skeleton one by one:
+the same tracks to the bit (capture times included), counts, client clocks and scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bodies import body_at, joints
+from kuatro.fusion.core import FusionCore, SkeletonBatch
+from kuatro.server.server import FusionServer
+from kuatro.wire.osc import encode_bundle, encode_message
+
+
+class OneByOne(FusionCore):
+    """The reference: a batch taken through the one-skeleton door, skeleton by skeleton."""
+
+    def receive_skeletons(self, batch: SkeletonBatch) -> None:
+        for k in range(len(batch)):
+            self.receive_skeleton(batch.skeleton(k))
+
+
+def _element(cid: str, user: int, kind: str, x: float) -> bytes:
+    address, args = joints(cid, user, body_at(x + 1.5 * user, 2.0))
+    args = list(args)
+    if kind == "nan":
+        args[4] = float("nan")
+    elif kind == "conf":
+        args[6] = 1.5
+    elif kind == "hand":
+        return encode_message("/handState", [cid, user, "left", "open" if int(10 * x) % 2 else "closed"])
+    return encode_message(address, args)
+
+
+datagram = st.tuples(
+    st.sampled_from(["k1", "k1", "k2", "ghost"]),  # ghost never registered
+    st.lists(
+        st.tuples(st.integers(0, 3), st.sampled_from(["ok", "ok", "ok", "ok", "nan", "conf", "hand"])),
+        min_size=1,
+        max_size=6,
+    ),
+    st.sampled_from(["127.0.0.1:9", "127.0.0.1:9", "127.0.0.1:9", "127.0.0.1:8", "10.0.0.3:9"]),  # a stray, a stranger
+    st.integers(-3, 0),  # captured this many hundredths earlier than it comes (late)
+    st.booleans(),  # a step after it
+)
+
+
+@settings(max_examples=120, deadline=None)
+@given(plan=st.lists(datagram, min_size=1, max_size=24))
+def test_batched_skeletons_leave_the_core_as_one_by_one_does(plan):
+    servers = [FusionServer(core, ("127.0.0.1", 0)) for core in (FusionCore(), OneByOne())]
+    scenes: list[list[tuple[object, ...]]] = [[], []]
+    try:
+        for srv, out in zip(servers, scenes):
+            for cid in ("k1", "k2"):
+                srv._input.add(encode_message("/registerDevice", [cid, "test"]), 0.5, "127.0.0.1:9")
+            for k, (cid, elements, sender, late, step) in enumerate(plan):
+                x = 0.1 * k
+                data = encode_bundle(1.0 + (k + late) / 100, [_element(cid, u, kind, x) for u, kind in elements])
+                srv._input.add(data, 1.0 + k / 100, sender)
+                if step:
+                    srv._take_input()
+                    f = srv.core.step(1.0 + k / 100 + 0.001)
+                    out.append((f.user_ids.tobytes(), f.positions.tobytes(), f.confidence.tobytes(), f.new_users))
+            srv._take_input()
+        batched, one = (s.core for s in servers)
+        assert scenes[0] == scenes[1]
+        assert dict(batched.stats.bad) == dict(one.stats.bad)
+        assert (batched.stats.messages, batched.stats.frames_in, batched.stats.late) == (
+            one.stats.messages,
+            one.stats.frames_in,
+            one.stats.late,
+        )
+        assert list(batched.tracks) == list(one.tracks)
+        for key in one.tracks:
+            a, b = batched.tracks[key], one.tracks[key]
+            assert (a.positions.tobytes(), a.confidence.tobytes(), a.t, a.hands.tobytes()) == (
+                b.positions.tobytes(),
+                b.confidence.tobytes(),
+                b.t,
+                b.hands.tobytes(),
+            )
+        for cid, c in one.clients.items():
+            d = batched.clients[cid]
+            assert (d.offset_s, d.rate_hz, d.frames, d.owner_data, d.behind_since, d.strays) == (
+                c.offset_s,
+                c.rate_hz,
+                c.frames,
+                c.owner_data,
+                c.behind_since,
+                c.strays,
+            )
+    finally:
+        for srv in servers:
+            srv.close()
+
+
+def test_a_burst_of_bundles_is_one_batch_for_the_core():
+    """8 clients' bundles of 6 skeletons, all at once: one call of the batch door, every
+    skeleton taken in."""
+    calls = []
+
+    class Counting(FusionCore):
+        def receive_skeletons(self, batch: SkeletonBatch) -> None:
+            calls.append(len(batch))
+            super().receive_skeletons(batch)
+
+    srv = FusionServer(Counting(), ("127.0.0.1", 0))
+    try:
+        for s in range(8):
+            srv._input.add(encode_message("/registerDevice", [f"k{s}", "test"]), 0.5, f"127.0.0.1:{9000 + s}")
+        srv._take_input()
+        for frame in range(3):
+            for s in range(8):
+                elements = [_element(f"k{s}", u, "ok", 0.01 * frame) for u in range(6)]
+                srv._input.add(encode_bundle(1.0 + frame / 30, elements), 1.001 + frame / 30, f"127.0.0.1:{9000 + s}")
+            srv._take_input()
+            srv.core.step(1.002 + frame / 30)
+        assert calls == [48, 48, 48]
+        assert srv.core.stats.frames_in == 144 and not srv.core.stats.bad
+        np.testing.assert_array_equal(srv.core.step(1.1).user_ids, np.arange(6))
+    finally:
+        srv.close()
