@@ -19,7 +19,7 @@ import math
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from itertools import groupby
+from itertools import groupby, repeat
 from typing import Any, Protocol
 
 import numpy as np
@@ -111,19 +111,6 @@ class ClientState:
         """Sent no data for ``IDLE_S`` (and registered that long ago): may make room."""
         last = self.last_data if self.last_data == self.last_data else self.registered_at
         return not (now - last < IDLE_S)
-
-
-def _clock_state(client: ClientState) -> tuple[Any, ...]:
-    """Everything of ``client`` that ``FusionCore._server_time`` reads or writes."""
-    return (
-        client.frames == 0,
-        client.first_arrival,
-        client.rate_hz,
-        client.last_arrival,
-        client.offset_s,
-        client.behind_since,
-        client.behind_min,
-    )
 
 
 @dataclass
@@ -467,7 +454,7 @@ class FusionCore:
         for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
             i, j = j, j + len(list(members))
             client = self.clients.get(cid)
-            rows = [row.get((cid, u)) for u in uids[i:j]]
+            rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
             if any_superseded:
                 writers = [k for k in range(i, j) if not superseded[k]]
                 written = [rows[k - i] for k in writers]
@@ -741,12 +728,18 @@ class FusionCore:
         a bundle) return, each in turn, and the client's state after them. Once a call leaves the
         state as it found it, every later one returns the same: the estimator runs once or twice
         per datagram, not once per skeleton."""
-        times: list[float] = []
-        while len(times) < count:
-            before = _clock_state(client)
-            times.append(self._server_time(client, timetag, arrival_t))
-            if _clock_state(client) == before:  # (NaNs compare unequal: one call more, never one less)
-                times += [times[-1]] * (count - len(times))
+        t = self._server_time(client, timetag, arrival_t)
+        times = [t]
+        # From the second call on, only these can change: the time since the previous arrival is
+        # 0 (the rate stays), the first and last arrival are set.
+        for _ in range(count - 1):
+            before = (client.offset_s, client.behind_since, client.behind_min)
+            t = self._server_time(client, timetag, arrival_t)
+            times.append(t)
+            if (client.offset_s, client.behind_since, client.behind_min) == before:
+                break
+        if len(times) < count:
+            times += [t] * (count - len(times))
         return times
 
     def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:

@@ -198,6 +198,31 @@ class JointIntake:
             self.latest[client_id] = arrival
         return kept
 
+    def keep_many(
+        self,
+        data: bytes,
+        client_id: str,
+        users: list[int],
+        joints_at: int,
+        step: int,
+        timetag: float | None,
+        arrival: float,
+        sender: str,
+    ) -> list[Skeleton]:
+        """Keep the skeletons of a bundle's elements, each as ``keep`` would: ``client_id``'s, of
+        ``users``, one every ``step`` bytes, the first's message at byte 20 and its joints at
+        ``joints_at``."""
+        size = step - 4
+        kept = [
+            Skeleton(client_id, u, timetag, arrival, sender, data, a, a + size)
+            for u, a in zip(users, range(20, 20 + step * len(users), step))
+        ]
+        self._kept += kept
+        self._offsets += range(joints_at, joints_at + step * len(users), step)
+        if client_id:
+            self.latest[client_id] = arrival
+        return kept
+
     def offer(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Skeleton | None:
         """Keep ``data`` (one OSC message, as bytes) if it is a skeleton in the common layout;
         None (nothing kept) for anything else, which the caller decodes the ordinary way."""
@@ -358,10 +383,12 @@ class Datagrams:
         if n < 16:
             return False
         timetag = ntp_to_unix(int.from_bytes(data[8:16], "big"))
+        check = self.skeletons.check
+        if self._skeletons_of_one_client(data, timetag, arrival, sender):
+            return True
         # Every element's span and what it is, before anything is kept: one bad element makes
         # the whole packet bad, counted once, as before.
         pending: list[tuple[int, int, OscMessage | tuple[str, int, int]]] = []
-        check = self.skeletons.check
         i = 16
         while i < n:
             if i + 4 > n:
@@ -387,6 +414,30 @@ class Datagrams:
                 items.append(keep(data, what, timetag, arrival, sender, a, b))
             else:
                 items.append(Other(arrival, sender, message=what))
+        return True
+
+    def _skeletons_of_one_client(self, data: bytes, timetag: float, arrival: float, sender: str) -> bool:
+        """A sensor's usual bundle, its frame (issue 19): skeletons of one client, every element
+        the size of the first and with its header (size, address, types, client id), so that the
+        first's ``check`` says what each one's would; kept, True. False (nothing kept) otherwise."""
+        n = len(data)
+        if n < 20 or not data.startswith(HEAD, 20):
+            return False
+        size = int.from_bytes(data[16:20], "big", signed=True)
+        step = size + 4
+        if size <= 0 or size % 4 or (n - 16) % step:
+            return False
+        checked = self.skeletons.check(data, 20, 20 + size)
+        if checked is None:
+            return False
+        client_id, _, joints_at = checked
+        head = data[16 : joints_at - 4]  # up to the user id
+        starts = range(16, n, step)
+        if not all(data.startswith(head, i) for i in starts):
+            return False
+        user_at = joints_at - 4 - 16
+        users = [int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True) for i in starts]
+        self._items += self.skeletons.keep_many(data, client_id, users, joints_at, step, timetag, arrival, sender)
         return True
 
     def take(self) -> list[Skeleton | Other]:

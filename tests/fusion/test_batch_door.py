@@ -159,10 +159,10 @@ def test_the_batch_door_leaves_the_core_as_the_one_skeleton_door_does(seed):
     assert any(len(f[0]) for f in one["frames"])
 
 
-def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_as_often_as_needed_only():
-    """The skeletons of one bundle share its timetag and arrival: after the first of them (or the
-    second, when it moved the estimate) the estimator's state is what it was, and the rest take
-    the same capture time."""
+def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_twice_not_once_a_skeleton():
+    """The skeletons of one bundle share its timetag and arrival: once a second call leaves the
+    estimate as the first did, the rest take the same capture time; a call that still moves it
+    (a client falling behind: the spell's minimum becomes its offset) is followed by another."""
     core = FusionCore()
     core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
     client = core.clients["k1"]
@@ -174,7 +174,22 @@ def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_as_often_as_ne
         return real(*args)
 
     core._server_time = counted  # type: ignore[method-assign]
-    times = core._server_times(client, 10.0, 10.5, 6)
-    assert times == [10.5] * 6 and len(calls) == 2  # the first moves the state, the second does not
+    assert core._server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 2
+    assert core._server_times(client, 10.1, 10.6, 1) == [10.6] and len(calls) == 3
+    # Behind for longer than FALL_BEHIND_S: the first call takes the spell's best latency and
+    # ends the spell, the second starts a new one (this frame is later than that best), the
+    # third changes nothing. One by one, the same.
+    twin = FusionCore()
+    twin.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
+    other = twin.clients["k1"]
+    for c in (client, other):
+        c.offset_s, c.behind_since, c.behind_min, c.last_arrival = 0.5, 10.0, 0.6, 12.9
     calls.clear()
-    assert core._server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 1
+    times = core._server_times(client, 12.0, 13.0, 4)
+    one = [twin._server_time(other, 12.0, 13.0) for _ in range(4)]
+    assert times == one and len(calls) == 3
+    assert (client.offset_s, client.behind_since, client.behind_min) == (
+        other.offset_s,
+        other.behind_since,
+        other.behind_min,
+    )

@@ -124,3 +124,36 @@ def test_a_burst_of_bundles_is_one_batch_for_the_core():
         np.testing.assert_array_equal(srv.core.step(1.1).user_ids, np.arange(6))
     finally:
         srv.close()
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    elements=st.lists(
+        st.tuples(st.sampled_from(["k1", "k1", "k1", "k22", "ü", "kkkkk"]), st.integers(-2, 70), st.booleans()),
+        min_size=1,
+        max_size=8,
+    ),
+    stamp=st.floats(0.0, 1e6),
+)
+def test_a_bundle_of_skeletons_is_kept_element_by_element_as_the_decoder_reads_it(elements, stamp):
+    """Whatever the bundle (one client's skeletons, several clients', another message among
+    them), the kept skeletons are its skeleton elements, in order, with the client, user and
+    timetag the ordinary decoder reads, and the other elements decoded."""
+    from kuatro.server.intake import Datagrams, Other
+    from kuatro.wire.osc import decode_message, ntp_to_unix, unix_to_ntp
+
+    messages = [
+        encode_message("/handState", [cid, user, "left", "open"]) if hand else _element(cid, user, "ok", 0.0)
+        for cid, user, hand in elements
+    ]
+    data = encode_bundle(stamp, messages)
+    d = Datagrams()
+    d.add(data, 5.0, "127.0.0.1:9")
+    items = d.take()
+    assert len(items) == len(messages)
+    for item, m, (cid, user, hand) in zip(items, messages, elements):
+        if hand:
+            assert isinstance(item, Other) and item.message == decode_message(m, item.message.timetag)
+        else:
+            assert (item.client_id, item.user_id, item.message) == (cid, user, m)
+            assert item.timetag == ntp_to_unix(unix_to_ntp(stamp)) and item.arrival == 5.0
