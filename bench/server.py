@@ -447,13 +447,17 @@ def main() -> None:
         action="append",
         help="latency: only these ways of sending an instant's frames (synchronised: the bursts case)",
     )
+    ap.add_argument(
+        "--latency-seconds", type=float, help="latency: seconds per mode and target (default 12, --quick 4)"
+    )
+    ap.add_argument("--blocks", type=int, help="latency: alternating runs per mode (default 4, --quick 2)")
     ap.add_argument("--baseline", type=Path, help="also measure the Kuatro of this checkout (a commit before a change)")
     args = ap.parse_args()
     if args.baseline is not None:
         TREES["baseline"] = args.baseline.resolve()
     parts = set(args.only or ("throughput", "cpu", "latency"))
     seconds = 1.0 if args.quick else 2.0
-    lat_seconds = 4.0 if args.quick else 12.0
+    lat_seconds = args.latency_seconds or (4.0 if args.quick else 12.0)
     print(
         f"== throughput: 8 clients × 6 users, highest lossless rate ({args.tries} tries a rate, {seconds:g} s each) =="
     )
@@ -470,7 +474,7 @@ def main() -> None:
     for kind in ("ceiling", *TREES) if "cpu" in parts else ():
         cpu[kind] = cpu_per_message(kind, args.cpu_rate, max(seconds, 3.0))
         print(f"{kind:>11}: {cpu[kind] * 1e6:6.2f} µs/msg  ({cpu[kind] / cpu['ceiling']:.2f} × ceiling)", flush=True)
-    blocks = 2 if args.quick else 4
+    blocks = args.blocks or (2 if args.quick else 4)
     print(
         f"== latency at {SENSORS} × {USERS} × {FPS:g} fps = {SENSORS * USERS * FPS:.0f} msgs/s: "
         "last sensor's datagram → view "

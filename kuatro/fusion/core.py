@@ -2,7 +2,8 @@
 with no sockets, so that it runs the same on stage, in tests and under a virtual clock.
 
 Two doors take input: ``receive_skeleton`` for a body's skeleton whose message checks are done
-(the server's intake, an in-process sensor's frame, a parsed message), ``receive`` for any
+(the server's intake, an in-process sensor's frame, a parsed message), with its batch twin
+``receive_skeletons`` for a run of them (the same checks, a datagram at a time), ``receive`` for any
 Client→Server message as (address, arguments); ``refuse`` counts and logs what is bad. A
 skeleton is kept in its *track*'s row (``kuatro.fusion.tracks``) in sensor space, its capture
 time mapped onto the server clock. ``step`` then reads like docs/architecture.md's "Fusion, in

@@ -18,13 +18,15 @@ names what is wrong with them).
 The checks and the kinds of bad input are exactly ``checked_joints``' (the client id's length,
 then ``wire.protocol.joints_from_values``), which checks a skeleton of the fast decoder. What the
 core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
-``FusionCore.receive_skeleton``). ``frame_input`` does the same for an in-process sensor's frame.
+``FusionCore.receive_skeleton``; the server hands a run of good ones over as one ``SkeletonBatch``,
+``JointIntake.batch``, issue 19). ``frame_input`` does the same for an in-process sensor's frame.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import repeat
 
 import numpy as np
 
@@ -97,6 +99,38 @@ class Skeleton:
         )
 
 
+@dataclass(slots=True)
+class Run:
+    """The skeletons of a sensor's usual bundle, its frame (issue 19): one client's, an element
+    each, every element the size and header of the first, kept as one item. ``take`` checks
+    them with the rest; when every skeleton kept is good and its track's only frame, the run
+    stays whole and goes to the core as part of one batch; otherwise ``skeletons`` holds it as
+    the ``Skeleton``s it is, each with its status, and they take its place."""
+
+    client_id: str
+    users: list[int]
+    timetag: float | None
+    arrival: float
+    sender: str
+    element: bytes  # the bundle
+    joints_at: int  # where the first skeleton's joints start; the others' every ``step`` bytes
+    step: int
+    index: int = -1  # its first row in the ``JointIntake.values`` of the ``take`` that checked it
+    skeletons: list[Skeleton] | None = None
+
+    def expand(self) -> list[Skeleton]:
+        """Its skeletons, one by one, as ``JointIntake.keep`` keeps each."""
+        size, step = self.step - 4, self.step
+        return [
+            Skeleton(self.client_id, u, self.timetag, self.arrival, self.sender, self.element, a, a + size)
+            for u, a in zip(self.users, range(20, 20 + step * len(self.users), step))
+        ]
+
+    def offsets(self) -> range:
+        """Where each skeleton's joints start."""
+        return range(self.joints_at, self.joints_at + self.step * len(self.users), self.step)
+
+
 def checked_joints(
     client_id: str, user_id: int, values: np.ndarray, timetag: float | None, arrival: float, sender: str
 ) -> SkeletonIn:
@@ -143,8 +177,8 @@ class JointIntake:
     """Keeps the skeletons of the common layout as they come; ``take`` checks them all at once."""
 
     def __init__(self) -> None:
-        self._kept: list[Skeleton] = []
-        self._offsets: list[int] = []
+        self._kept: list[Skeleton | Run] = []
+        self._offsets: list[int] = []  # each kept skeleton's joints (a run's first)
         self._clients: dict[bytes, str | None] = {}  # client id bytes → str (None: not UTF-8)
         #: the last ``take``'s skeletons' values, (taken, 25, 4) x, y, z, confidence
         self.values = np.zeros((0, len(JOINTS), 4))
@@ -198,7 +232,7 @@ class JointIntake:
             self.latest[client_id] = arrival
         return kept
 
-    def keep_many(
+    def keep_run(
         self,
         data: bytes,
         client_id: str,
@@ -208,20 +242,15 @@ class JointIntake:
         timetag: float | None,
         arrival: float,
         sender: str,
-    ) -> list[Skeleton]:
-        """Keep the skeletons of a bundle's elements, each as ``keep`` would: ``client_id``'s, of
-        ``users``, one every ``step`` bytes, the first's message at byte 20 and its joints at
-        ``joints_at``."""
-        size = step - 4
-        kept = [
-            Skeleton(client_id, u, timetag, arrival, sender, data, a, a + size)
-            for u, a in zip(users, range(20, 20 + step * len(users), step))
-        ]
-        self._kept += kept
-        self._offsets += range(joints_at, joints_at + step * len(users), step)
+    ) -> Run:
+        """Keep the skeletons of a bundle's elements as one ``Run``: ``client_id``'s, of ``users``,
+        one every ``step`` bytes, the first's message at byte 20 and its joints at ``joints_at``."""
+        run = Run(client_id, users, timetag, arrival, sender, data, joints_at, step)
+        self._kept.append(run)
+        self._offsets.append(joints_at)
         if client_id:
             self.latest[client_id] = arrival
-        return kept
+        return run
 
     def offer(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Skeleton | None:
         """Keep ``data`` (one OSC message, as bytes) if it is a skeleton in the common layout;
@@ -229,17 +258,28 @@ class JointIntake:
         checked = self.check(data)
         return None if checked is None else self.keep(data, checked, timetag, arrival, sender)
 
-    def take(self) -> list[Skeleton]:
+    def take(self) -> list[Skeleton | Run]:
         """Every kept skeleton in arrival order, checked in one batched operation, and forget
         them. Marks the newest good frame of each ``(client, user, sender)`` ``"new"``: the
-        latest capture time (timetag; arrival without one), the later arrival on a tie."""
+        latest capture time (timetag; arrival without one), the later arrival on a tie. Runs
+        stay whole when every skeleton is good and its track's only one; otherwise each is
+        expanded (``Run.skeletons``) and its skeletons are in the list in its place."""
         kept, offsets = self._kept, self._offsets
         self._kept, self._offsets = [], []
         self.latest.clear()
-        n = len(kept)
-        if not n:
+        if not kept:
             return kept
-        raw = b"".join([memoryview(s.element)[o : o + BLOCK_LEN] for s, o in zip(kept, offsets)])
+        runs = False
+        parts = []
+        for s, o in zip(kept, offsets):
+            if type(s) is Run:
+                runs = True
+                view = memoryview(s.element)
+                parts += [view[at : at + BLOCK_LEN] for at in s.offsets()]
+            else:
+                parts.append(memoryview(s.element)[o : o + BLOCK_LEN])
+        n = len(parts)
+        raw = b"".join(parts)
         words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
         names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
         values = (
@@ -253,10 +293,25 @@ class JointIntake:
         self.values = values
         conf = values[:, :, 3]
         checks = names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)
-        if checks.all() and self._all_new(kept):  # the usual burst: every one good, each track once
-            for k, s in enumerate(kept):
-                s.status, s.values, s.index = "new", values[k], k
+        if checks.all() and self._all_new(kept, n):  # the usual burst: every one good, each track once
+            k = 0
+            for s in kept:
+                if type(s) is Run:
+                    s.index = k
+                    k += len(s.users)
+                else:
+                    s.status, s.values, s.index = "new", values[k], k
+                    k += 1
             return kept
+        if runs:  # one by one, each with its status
+            flat: list[Skeleton] = []
+            for s in kept:
+                if type(s) is Run:
+                    s.skeletons = s.expand()
+                    flat += s.skeletons
+                else:
+                    flat.append(s)  # type: ignore[arg-type]
+            kept = flat  # type: ignore[assignment]
         good = checks.tolist()
         best: dict[tuple[str, int, str], tuple[float, int]] = {}
         for k, s in enumerate(kept):
@@ -289,36 +344,60 @@ class JointIntake:
         return kept
 
     @staticmethod
-    def _all_new(kept: list[Skeleton]) -> bool:
-        """Whether skeletons whose joints are good are all good and each the only one of its track
-        (client, user, sender), so that each is its track's newest."""
-        ids = {s.client_id for s in kept}
-        if not all(0 < len(c) <= MAX_CLIENT_ID for c in ids):
+    def _all_new(kept: list[Skeleton | Run], n: int) -> bool:
+        """Whether ``n`` skeletons (kept alone or in runs) whose joints are good are all good and
+        each the only one of its track (client, user, sender), so that each is its track's newest."""
+        if not all(0 < len(c) <= MAX_CLIENT_ID for c in {s.client_id for s in kept}):
             return False
-        users = [s.user_id for s in kept]
-        if not 0 <= min(users) <= max(users) <= MAX_CLIENT_USER_ID:
-            return False
-        return len({(s.client_id, s.user_id, s.sender) for s in kept}) == len(kept)
+        tracks: set[tuple[str, int, str]] = set()
+        low, high = 0, MAX_CLIENT_USER_ID
+        for s in kept:
+            if type(s) is Run:
+                users = s.users
+                if not low <= min(users) <= max(users) <= high:
+                    return False
+                tracks.update(zip(repeat(s.client_id), users, repeat(s.sender)))
+            else:
+                if not low <= s.user_id <= high:  # type: ignore[union-attr]
+                    return False
+                tracks.add((s.client_id, s.user_id, s.sender))  # type: ignore[union-attr]
+        return len(tracks) == n
 
-    def batch(self, good: list[Skeleton]) -> SkeletonBatch:
-        """Good skeletons of the last ``take`` (in arrival order) as the core's batch: what their
-        ``checked()`` say, the joints gathered in one operation (``FusionCore.receive_skeletons``)."""
-        first, last = good[0].index, good[-1].index
-        rows = slice(first, last + 1) if last - first == len(good) - 1 else [s.index for s in good]
-        values = self.values[rows]
-        return SkeletonBatch(
-            [s.client_id for s in good],
-            [s.user_id for s in good],
-            values[:, :, :3],
-            values[:, :, 3],
-            [s.timetag for s in good],
-            [s.arrival for s in good],
-            [s.sender for s in good],
-            [s.status == "old" for s in good],
-        )
+    def batch(self, good: list[Skeleton | Run]) -> SkeletonBatch:
+        """Good skeletons and whole runs of the last ``take`` (in arrival order) as the core's
+        batch: what their ``checked()`` say, the joints gathered in one operation
+        (``FusionCore.receive_skeletons``)."""
+        cids: list[str] = []
+        users: list[int] = []
+        stamps: list[float | None] = []
+        arrivals: list[float] = []
+        senders: list[str] = []
+        superseded: list[bool] = []
+        rows: list[int] = []
+        for s in good:
+            if type(s) is Run:
+                n = len(s.users)
+                cids += [s.client_id] * n
+                users += s.users
+                stamps += [s.timetag] * n
+                arrivals += [s.arrival] * n
+                senders += [s.sender] * n
+                superseded += [False] * n
+                rows += range(s.index, s.index + n)
+            else:
+                cids.append(s.client_id)
+                users.append(s.user_id)  # type: ignore[union-attr]
+                stamps.append(s.timetag)
+                arrivals.append(s.arrival)
+                senders.append(s.sender)
+                superseded.append(s.status == "old")  # type: ignore[union-attr]
+                rows.append(s.index)
+        contiguous = rows[-1] - rows[0] == len(rows) - 1
+        values = self.values[rows[0] : rows[-1] + 1] if contiguous else self.values[rows]
+        return SkeletonBatch(cids, users, values[:, :, :3], values[:, :, 3], stamps, arrivals, senders, superseded)
 
 
-__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton", "checked_joints", "frame_input"]
+__all__ = ["Datagrams", "JointIntake", "Other", "Run", "Skeleton", "checked_joints", "frame_input"]
 
 
 @dataclass(slots=True)
@@ -343,7 +422,7 @@ class Datagrams:
 
     def __init__(self) -> None:
         self.skeletons = JointIntake()
-        self._items: list[Skeleton | Other] = []
+        self._items: list[Skeleton | Run | Other] = []
 
     def __len__(self) -> int:
         return len(self._items)
@@ -437,11 +516,14 @@ class Datagrams:
             return False
         user_at = joints_at - 4 - 16
         users = [int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True) for i in starts]
-        self._items += self.skeletons.keep_many(data, client_id, users, joints_at, step, timetag, arrival, sender)
+        self._items.append(self.skeletons.keep_run(data, client_id, users, joints_at, step, timetag, arrival, sender))
         return True
 
-    def take(self) -> list[Skeleton | Other]:
-        """Everything since the last ``take``, in arrival order; the skeletons checked."""
+    def take(self) -> list[Skeleton | Run | Other]:
+        """Everything since the last ``take``, in arrival order; the skeletons checked (a run left
+        whole is all good: see ``Run``)."""
         items, self._items = self._items, []
         self.skeletons.take()
+        if any(type(i) is Run and i.skeletons is not None for i in items):
+            items = [s for i in items for s in (i.skeletons if type(i) is Run and i.skeletons is not None else (i,))]
         return items

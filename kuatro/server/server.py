@@ -28,7 +28,7 @@ from kuatro.clock import Clock, RealClock
 from kuatro.errors import BadInput, ConfigError
 from kuatro.fusion.core import FusionCore
 from kuatro.scene import SceneFrame
-from kuatro.server.intake import Datagrams, Skeleton, checked_joints
+from kuatro.server.intake import Datagrams, Run, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
 from kuatro.server.trust import Gate, ip_of, is_loopback
 from kuatro.skeleton import JOINTS, body_centre
@@ -445,8 +445,11 @@ class FusionServer:
         input refused by kind. Returns how many skeletons the core took."""
         core, intake = self.core, self._input.skeletons
         before = core.stats.frames_in
-        good: list[Skeleton] = []  # consecutive good skeletons: one batch for the core (issue 19)
+        good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
+            if type(item) is Run:  # (left whole: every skeleton in it good)
+                good.append(item)
+                continue
             if isinstance(item, Skeleton):
                 status = item.status
                 if status == "new" or status == "old":  # good

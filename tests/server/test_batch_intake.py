@@ -139,7 +139,7 @@ def test_a_bundle_of_skeletons_is_kept_element_by_element_as_the_decoder_reads_i
     """Whatever the bundle (one client's skeletons, several clients', another message among
     them), the kept skeletons are its skeleton elements, in order, with the client, user and
     timetag the ordinary decoder reads, and the other elements decoded."""
-    from kuatro.server.intake import Datagrams, Other
+    from kuatro.server.intake import Datagrams, Other, Run
     from kuatro.wire.osc import decode_message, ntp_to_unix, unix_to_ntp
 
     messages = [
@@ -149,7 +149,7 @@ def test_a_bundle_of_skeletons_is_kept_element_by_element_as_the_decoder_reads_i
     data = encode_bundle(stamp, messages)
     d = Datagrams()
     d.add(data, 5.0, "127.0.0.1:9")
-    items = d.take()
+    items = [s for i in d.take() for s in (i.expand() if isinstance(i, Run) else [i])]
     assert len(items) == len(messages)
     for item, m, (cid, user, hand) in zip(items, messages, elements):
         if hand:
