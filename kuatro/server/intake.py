@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import repeat
+from typing import TypeVar
 
 import numpy as np
 
@@ -131,6 +132,9 @@ class Run:
         return range(self.joints_at, self.joints_at + self.step * len(self.users), self.step)
 
 
+K = TypeVar("K", Skeleton, Run)
+
+
 def checked_joints(
     client_id: str, user_id: int, values: np.ndarray, timetag: float | None, arrival: float, sender: str
 ) -> SkeletonIn:
@@ -225,12 +229,7 @@ class JointIntake:
     ) -> Skeleton:
         """Keep a skeleton that ``check`` recognised (``data[start:stop]``)."""
         client_id, user_id, at = checked
-        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop)
-        self._kept.append(kept)
-        self._offsets.append(at)
-        if client_id:
-            self.latest[client_id] = arrival
-        return kept
+        return self._keep(Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop), at)
 
     def keep_run(
         self,
@@ -245,12 +244,15 @@ class JointIntake:
     ) -> Run:
         """Keep the skeletons of a bundle's elements as one ``Run``: ``client_id``'s, of ``users``,
         one every ``step`` bytes, the first's message at byte 20 and its joints at ``joints_at``."""
-        run = Run(client_id, users, timetag, arrival, sender, data, joints_at, step)
-        self._kept.append(run)
-        self._offsets.append(joints_at)
-        if client_id:
-            self.latest[client_id] = arrival
-        return run
+        return self._keep(Run(client_id, users, timetag, arrival, sender, data, joints_at, step), joints_at)
+
+    def _keep(self, kept: K, at: int) -> K:
+        """Keep a skeleton or a run whose (first) joints start at ``at``."""
+        self._kept.append(kept)
+        self._offsets.append(at)
+        if kept.client_id:
+            self.latest[kept.client_id] = kept.arrival
+        return kept
 
     def offer(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Skeleton | None:
         """Keep ``data`` (one OSC message, as bytes) if it is a skeleton in the common layout;
