@@ -211,13 +211,13 @@ class SkeletonBatch:
 @dataclass(slots=True)
 class _Pending:
     """A batch's writes into the track table not made yet (``FusionCore._write_pending``): the
-    batch's index, row, capture time (server clock) and timetag (NaN: none) of each, and the
+    batch's index, row, capture time (server clock) and timetag of each, and the
     clients whose datagrams they came in, as ``(client, first, end)`` spans of these lists."""
 
     index: list[int] = field(default_factory=list)
     rows: list[int] = field(default_factory=list)
     times: list[float] = field(default_factory=list)
-    stamps: list[float] = field(default_factory=list)
+    timetags: list[float | None] = field(default_factory=list)
     spans: list[tuple[ClientState, int, int]] = field(default_factory=list)
     taken: set[int] = field(default_factory=set)  # ``rows`` as a set
 
@@ -475,7 +475,7 @@ class FusionCore:
                     pending.rows += written  # type: ignore[arg-type]
                     pending.taken.update(written)  # type: ignore[arg-type]
                     pending.times += self._server_times(client, stamp, arrival, len(writers))
-                    pending.stamps += [math.nan if stamp is None else stamp] * len(writers)
+                    pending.timetags += [stamp] * len(writers)
                     pending.spans.append((client, first, len(pending.rows)))
                 self.stats.messages += j - i
         self._write_pending(batch, pending)
@@ -486,35 +486,40 @@ class FusionCore:
         if not pending.rows:
             return
         table = self._table
-        index = np.array(pending.index, dtype=np.intp)
+        first, n = pending.index[0], len(pending.index)
+        # (the batch's skeletons in order, usually: a slice, not a gather)
+        index: Any = slice(first, first + n) if pending.index[-1] - first == n - 1 else np.array(pending.index)
         rows = np.array(pending.rows, dtype=np.intp)
-        t = np.array(pending.times)
-        stamp = np.array(pending.stamps)
         if batch.with_hands is not None:  # a late skeleton's hands are kept too
             given = batch.with_hands[index]
-            table.hands[rows[given]] = batch.hands[index[given]]  # type: ignore[index]
-        late = self._late(rows, t, stamp)
-        spans = pending.spans
-        if late.any():
-            self.stats.late += int(late.sum())
+            table.hands[rows[given]] = batch.hands[index][given]  # type: ignore[index]
+        # The late check is ``_skeleton``'s, skeleton by skeleton (the rows are distinct: each
+        # sees its row as the one-by-one door would).
+        late = list(map(self._late, pending.rows, pending.times, pending.timetags))
+        t, timetags, spans = pending.times, pending.timetags, pending.spans
+        if any(late):
+            self.stats.late += int(sum(late))
             for client, a, b in spans:
-                client.frames += b - a - int(late[a:b].sum())
-            keep = ~late
-            index, rows, t, stamp = index[keep], rows[keep], t[keep], stamp[keep]
+                client.frames += b - a - int(sum(late[a:b]))
+            keep = ~np.array(late, dtype=bool)
+            index = np.arange(first, first + n)[keep] if isinstance(index, slice) else index[keep]
+            rows = rows[keep]
+            t = [x for x, old in zip(t, late) if not old]
+            timetags = [x for x, old in zip(timetags, late) if not old]
         else:
             for client, a, b in spans:
                 client.frames += b - a
         table.positions[rows] = batch.positions[index]
         table.confidence[rows] = batch.confidence[index]
         table.t[rows] = t
-        table.stamp[rows] = stamp
+        table.stamp[rows] = [math.nan if x is None else x for x in timetags]
         if batch.parts is not None:
             parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids
-            for k in index.tolist():
+            for k in range(first, first + n) if isinstance(index, slice) else index.tolist():
                 if parts[k] >= 0:
                     self.identity.track_parts[(cids[k], uids[k])] = parts[k]
         self.stats.frames_in += len(rows)
-        pending.index, pending.rows, pending.times, pending.stamps, pending.spans = [], [], [], [], []
+        pending.index, pending.rows, pending.times, pending.timetags, pending.spans = [], [], [], [], []
         pending.taken.clear()
 
     def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState:
@@ -585,7 +590,7 @@ class FusionCore:
                     f"client {short(s.client_id)} reports more than {limit} bodies ({client.sensor_type})",
                 )
             r = table.add(key, self._output_matrix(s.client_id))
-        elif self._late(r, t, math.nan if s.timetag is None else s.timetag):
+        elif self._late(r, t, s.timetag):
             self.stats.late += 1
             if s.hands is not None:
                 table.hands[r] = s.hands  # a late skeleton is dropped, its hands are not
@@ -712,17 +717,16 @@ class FusionCore:
             self._table.remove(key)
         self._matrices.pop(client_id, None)
 
-    def _late(self, r: Any, t: Any, timetag: Any) -> Any:
-        """Whether a frame captured at ``t`` (server clock; ``timetag`` on the client's, NaN:
-        none) is older than row ``r``'s; rows, times and timetags may be arrays of the same
-        length (``receive_skeletons``). Two frames of one client are ordered by the client's own
-        clock: the offset onto the server clock may have dropped between them (a frame with less
-        network delay), which would make the newer one look older. The server clock decides when
-        either has no timetag, or the client's clock jumped between them (as ``_server_time``
-        sees it)."""
+    def _late(self, r: int, t: float, timetag: float | None) -> bool:
+        """Whether a frame captured at ``t`` (server clock; ``timetag`` on the client's) is older
+        than row ``r``'s. Two frames of one client are ordered by the client's own clock: the
+        offset onto the server clock may have dropped between them (a frame with less network
+        delay), which would make the newer one look older. The server clock decides when either
+        has no timetag, or the client's clock jumped between them (as ``_server_time`` sees it)."""
         stamp = self._table.stamp[r]
-        near = abs(timetag - stamp) <= CLOCK_JUMP_S  # False where either is NaN
-        return (near & (timetag < stamp)) | (~near & ~(t >= self._table.t[r]))
+        if timetag is not None and abs(timetag - stamp) <= CLOCK_JUMP_S:  # False while stamp is NaN
+            return timetag < stamp
+        return not t >= self._table.t[r]
 
     def _server_times(self, client: ClientState, timetag: float | None, arrival_t: float, count: int) -> list[float]:
         """What ``count`` successive ``_server_time`` calls for the same datagram (the skeletons of

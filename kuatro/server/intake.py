@@ -186,6 +186,7 @@ class JointIntake:
         self._clients: dict[bytes, str | None] = {}  # client id bytes → str (None: not UTF-8)
         #: the last ``take``'s skeletons' values, (taken, 25, 4) x, y, z, confidence
         self.values = np.zeros((0, len(JOINTS), 4))
+        self.expanded = False  # whether the last ``take`` expanded a run into its skeletons
         #: client id → arrival of its newest kept skeleton (what a step trigger waits for)
         self.latest: dict[str, float] = {}
 
@@ -269,6 +270,7 @@ class JointIntake:
         kept, offsets = self._kept, self._offsets
         self._kept, self._offsets = [], []
         self.latest.clear()
+        self.expanded = False
         if not kept:
             return kept
         runs = False
@@ -306,6 +308,7 @@ class JointIntake:
                     k += 1
             return kept
         if runs:  # one by one, each with its status
+            self.expanded = True
             flat: list[Skeleton] = []
             for s in kept:
                 if type(s) is Run:
@@ -364,6 +367,21 @@ class JointIntake:
                     return False
                 tracks.add((s.client_id, s.user_id, s.sender))  # type: ignore[union-attr]
         return len(tracks) == n
+
+    def checked(self, good: list[Skeleton | Run]) -> list[SkeletonIn]:
+        """Good skeletons and whole runs of the last ``take`` as what the core takes one by one:
+        each skeleton's ``checked()``, a run's skeletons as theirs would be."""
+        out: list[SkeletonIn] = []
+        for s in good:
+            if type(s) is Run:
+                values = self.values[s.index : s.index + len(s.users)]
+                out += [
+                    SkeletonIn(s.client_id, u, v[:, :3], v[:, 3], s.timetag, s.arrival, s.sender)
+                    for u, v in zip(s.users, values)
+                ]
+            else:
+                out.append(s.checked())  # type: ignore[union-attr]
+        return out
 
     def batch(self, good: list[Skeleton | Run]) -> SkeletonBatch:
         """Good skeletons and whole runs of the last ``take`` (in arrival order) as the core's
@@ -526,6 +544,6 @@ class Datagrams:
         whole is all good: see ``Run``)."""
         items, self._items = self._items, []
         self.skeletons.take()
-        if any(type(i) is Run and i.skeletons is not None for i in items):
+        if self.skeletons.expanded:
             items = [s for i in items for s in (i.skeletons if type(i) is Run and i.skeletons is not None else (i,))]
         return items

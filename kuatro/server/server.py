@@ -75,6 +75,9 @@ MAX_BUNDLE = 8192
 #: frame between two steps anyway, so nothing is taken in that the step's batch would have
 #: skipped as superseded. Faster senders (a flood, a bench) keep the batch.
 EARLY_INPUT_HZ = 240.0
+#: Consecutive good skeletons go to the core as one batch from this many on: the batch's array
+#: operations cost about 20 µs, then 1 µs a skeleton, against 4 µs a skeleton one by one.
+BATCH_FROM = 8
 VIEW_REGISTRATION = ("any", "same-host", "off")
 
 
@@ -443,36 +446,45 @@ class FusionServer:
         """Hand the step's input to the core in arrival order: every good skeleton checked (of
         each track's, the ones a newer one superseded marked so: the core counts them), bad
         input refused by kind. Returns how many skeletons the core took."""
-        core, intake = self.core, self._input.skeletons
+        core = self.core
         before = core.stats.frames_in
         good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
-            if type(item) is Run:  # (left whole: every skeleton in it good)
+            kind = type(item)
+            if kind is Run:  # (left whole: every skeleton in it good)
                 good.append(item)
                 continue
-            if isinstance(item, Skeleton):
-                status = item.status
-                if status == "new" or status == "old":  # good
-                    good.append(item)
-                    continue
-                if good:
-                    core.receive_skeletons(intake.batch(good))
-                    good = []
-                if status == "layout":  # names not in SPEC order: the ordinary decoder
-                    self._packet(item.message, item.timetag, item.arrival, item.sender)
-                else:
-                    core.refuse(BadInput(item.status, item.reason), item.sender)
+            if kind is Skeleton and (item.status == "new" or item.status == "old"):  # type: ignore[union-attr]
+                good.append(item)  # type: ignore[arg-type]
                 continue
             if good:
-                core.receive_skeletons(intake.batch(good))
+                if len(good) == 1 and type(good[0]) is Skeleton:  # (a bundle of skeletons and hand states)
+                    core.receive_skeleton(good[0].checked())
+                else:
+                    self._hand_over(good)
                 good = []
-            if item.message is not None:
-                self._message(item.message, item.arrival, item.sender)
-            elif item.packet is not None:
-                self._packet(item.packet, None, item.arrival, item.sender)
+            if kind is Skeleton:
+                if item.status == "layout":  # type: ignore[union-attr]  # names not in SPEC order: the ordinary decoder
+                    self._packet(item.message, item.timetag, item.arrival, item.sender)  # type: ignore[union-attr]
+                else:
+                    core.refuse(BadInput(item.status, item.reason), item.sender)  # type: ignore[union-attr]
+            elif item.message is not None:  # type: ignore[union-attr]
+                self._message(item.message, item.arrival, item.sender)  # type: ignore[union-attr]
+            elif item.packet is not None:  # type: ignore[union-attr]
+                self._packet(item.packet, None, item.arrival, item.sender)  # type: ignore[union-attr]
         if good:
-            core.receive_skeletons(intake.batch(good))
+            self._hand_over(good)
         return core.stats.frames_in - before
+
+    def _hand_over(self, good: list[Skeleton | Run]) -> None:
+        """Consecutive good skeletons to the core: one batch, or one by one when they are too few
+        for the batch's array operations to pay."""
+        intake = self._input.skeletons
+        if sum(len(s.users) if type(s) is Run else 1 for s in good) < BATCH_FROM:  # type: ignore[union-attr]
+            for skeleton in intake.checked(good):
+                self.core.receive_skeleton(skeleton)
+        else:
+            self.core.receive_skeletons(intake.batch(good))
 
     def _packet(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> None:
         """One datagram (or one bundle element, with its bundle's ``timetag``) the ordinary way."""

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from bodies import body_at, joints
 from kuatro.fusion.core import FusionCore, SkeletonBatch
-from kuatro.server.server import FusionServer
+from kuatro.server import server as server_module
+from kuatro.server.server import BATCH_FROM, FusionServer
 from kuatro.wire.osc import encode_bundle, encode_message
 
 
@@ -51,10 +52,13 @@ datagram = st.tuples(
 @settings(max_examples=120, deadline=None)
 @given(plan=st.lists(datagram, min_size=1, max_size=24))
 def test_batched_skeletons_leave_the_core_as_one_by_one_does(plan):
-    servers = [FusionServer(core, ("127.0.0.1", 0)) for core in (FusionCore(), OneByOne())]
-    scenes: list[list[tuple[object, ...]]] = [[], []]
+    """Every run of good skeletons through the batch door (``BATCH_FROM`` 1), or every one through
+    the one-skeleton door (the server's own way for short runs, and the reference core's)."""
+    servers = [FusionServer(core, ("127.0.0.1", 0)) for core in (FusionCore(), FusionCore(), OneByOne())]
+    scenes: list[list[tuple[object, ...]]] = [[], [], []]
     try:
-        for srv, out in zip(servers, scenes):
+        for srv, out, batch_from in zip(servers, scenes, (1, 10**9, 1)):
+            server_module.BATCH_FROM = batch_from
             for cid in ("k1", "k2"):
                 srv._input.add(encode_message("/registerDevice", [cid, "test"]), 0.5, "127.0.0.1:9")
             for k, (cid, elements, sender, late, step) in enumerate(plan):
@@ -66,36 +70,43 @@ def test_batched_skeletons_leave_the_core_as_one_by_one_does(plan):
                     f = srv.core.step(1.0 + k / 100 + 0.001)
                     out.append((f.user_ids.tobytes(), f.positions.tobytes(), f.confidence.tobytes(), f.new_users))
             srv._take_input()
-        batched, one = (s.core for s in servers)
-        assert scenes[0] == scenes[1]
-        assert dict(batched.stats.bad) == dict(one.stats.bad)
-        assert (batched.stats.messages, batched.stats.frames_in, batched.stats.late) == (
-            one.stats.messages,
-            one.stats.frames_in,
-            one.stats.late,
-        )
-        assert list(batched.tracks) == list(one.tracks)
-        for key in one.tracks:
-            a, b = batched.tracks[key], one.tracks[key]
-            assert (a.positions.tobytes(), a.confidence.tobytes(), a.t, a.hands.tobytes()) == (
-                b.positions.tobytes(),
-                b.confidence.tobytes(),
-                b.t,
-                b.hands.tobytes(),
-            )
-        for cid, c in one.clients.items():
-            d = batched.clients[cid]
-            assert (d.offset_s, d.rate_hz, d.frames, d.owner_data, d.behind_since, d.strays) == (
-                c.offset_s,
-                c.rate_hz,
-                c.frames,
-                c.owner_data,
-                c.behind_since,
-                c.strays,
-            )
+        server_module.BATCH_FROM = BATCH_FROM
+        _same(servers[0].core, servers[2].core)
+        _same(servers[1].core, servers[2].core)
+        assert scenes[0] == scenes[2] and scenes[1] == scenes[2]
     finally:
+        server_module.BATCH_FROM = BATCH_FROM
         for srv in servers:
             srv.close()
+
+
+def _same(batched: FusionCore, one: FusionCore) -> None:
+    """The two cores' counts, tracks (to the bit) and clients' clocks are the same."""
+    assert dict(batched.stats.bad) == dict(one.stats.bad)
+    assert (batched.stats.messages, batched.stats.frames_in, batched.stats.late) == (
+        one.stats.messages,
+        one.stats.frames_in,
+        one.stats.late,
+    )
+    assert list(batched.tracks) == list(one.tracks)
+    for key in one.tracks:
+        a, b = batched.tracks[key], one.tracks[key]
+        assert (a.positions.tobytes(), a.confidence.tobytes(), a.t, a.hands.tobytes()) == (
+            b.positions.tobytes(),
+            b.confidence.tobytes(),
+            b.t,
+            b.hands.tobytes(),
+        )
+    for cid, c in one.clients.items():
+        d = batched.clients[cid]
+        assert (d.offset_s, d.rate_hz, d.frames, d.owner_data, d.behind_since, d.strays) == (
+            c.offset_s,
+            c.rate_hz,
+            c.frames,
+            c.owner_data,
+            c.behind_since,
+            c.strays,
+        )
 
 
 def test_a_burst_of_bundles_is_one_batch_for_the_core():
