@@ -436,8 +436,8 @@ class FusionCore:
         datagram (issue 19: a burst of 8 × 6 skeletons cost 48 rounds of Python). The skeletons of
         one datagram (consecutive, of one client, sender, timetag and arrival) whose client
         registered from that sender and whose tracks exist, each once, are checked as a group:
-        the sender's check and the clock-offset bookkeeping once, then every group's late check
-        and row write as array operations at the end. Any other group (an unregistered client,
+        the sender's check and the clock-offset bookkeeping once, then ``_late`` row by row and
+        every group's row writes as array operations at the end. Any other group (an unregistered client,
         another address, a new track, a track twice) goes through ``receive_skeleton`` one by one,
         after the writes before it."""
         cids, uids, senders, stamps, arrivals, superseded = (
