@@ -33,7 +33,7 @@ from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, 
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
-from kuatro.skeleton import N_JOINTS
+from kuatro.skeleton import HANDS, N_JOINTS, HandState
 from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
 from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
@@ -147,7 +147,12 @@ class SkeletonIn:
 class SkeletonBatch:
     """Checked skeletons for ``FusionCore.receive_skeletons``, in arrival order: what a list of
     ``SkeletonIn`` says, as columns, the joints as arrays (one write into the track table per
-    batch, issue 19). ``with_hands`` says which skeletons came with hand states (None: none did)."""
+    batch, issue 19). ``with_hands`` says which skeletons came with hand states (None: none did);
+    ``hand_states`` are ``/handState`` messages that came between them (a client's bundle: each
+    body's skeleton, then its hands), each as ``(k, user, hand, state)``: it came right after
+    skeleton ``k``, in the same datagram, from the same client; checked (the user id in range,
+    the hand 0 left or 1 right, the state a ``HandState``), in order. A batch has one kind of
+    hands or the other, not both."""
 
     client_ids: list[str]
     user_ids: list[int]
@@ -160,6 +165,7 @@ class SkeletonBatch:
     hands: np.ndarray | None = None  # (n, 2) where ``with_hands``
     with_hands: np.ndarray | None = None  # (n,) bool
     parts: list[int] | None = None  # (the simulation's casting; None: all unknown)
+    hand_states: list[tuple[int, int, int, int]] | None = None
 
     def __len__(self) -> int:
         return len(self.client_ids)
@@ -220,6 +226,7 @@ class _Pending:
     timetags: list[float | None] = field(default_factory=list)
     spans: list[tuple[ClientState, int, int]] = field(default_factory=list)
     taken: set[int] = field(default_factory=set)  # ``rows`` as a set
+    hands: list[tuple[int, int, int]] = field(default_factory=list)  # hand states: (row, hand, state), in order
 
 
 @dataclass(slots=True)
@@ -451,9 +458,15 @@ class FusionCore:
         row = self._table.row
         pending = _Pending()
         any_superseded = any(superseded)
+        hand_states = batch.hand_states or ()
+        h = 0  # the next hand state
         j = 0
         for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
             i, j = j, j + len(list(members))
+            hands_of = h
+            while h < len(hand_states) and hand_states[h][0] < j:
+                h += 1
+            hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
             client = self.clients.get(cid)
             rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
             if any_superseded:
@@ -463,29 +476,69 @@ class FusionCore:
                 writers, written = list(range(i, j)), rows
             if client is None or sender != client.sender or None in rows or len(set(written)) < len(written):
                 self._write_pending(batch, pending)
+                g = 0
                 for k in range(i, j):
                     self.receive_skeleton(batch.skeleton(k))
+                    while g < len(hands) and hands[g][0] == k:
+                        _, user, hand, state = hands[g]
+                        self.receive(
+                            "/handState",
+                            (cid, user, HANDS[hand], HandState(state).label),
+                            timetag=stamp,
+                            arrival_t=arrival,
+                            sender=sender,
+                        )
+                        g += 1
             else:
                 if not pending.taken.isdisjoint(written):  # its late check must see the earlier write
                     self._write_pending(batch, pending)
-                self._client(cid, sender, arrival, count=j - i)
+                self._client(cid, sender, arrival, count=j - i + len(hands))
+                if hands:
+                    # Each hand state runs the clock-offset estimator too, in its place among the
+                    # skeletons; its row is the one of its client and body, if there is one.
+                    calls, call_of, g = 0, {}, 0
+                    for k in range(i, j):
+                        if not superseded[k]:
+                            call_of[k] = calls
+                            calls += 1
+                        while g < len(hands) and hands[g][0] == k:
+                            calls += 1
+                            g += 1
+                    times = self._server_times(client, stamp, arrival, calls)
+                    times = [times[call_of[k]] for k in writers]
+                    for _, user, hand, state in hands:
+                        r = row.get((cid, user))
+                        if r is not None:
+                            pending.hands.append((r, hand, state))
+                elif writers:
+                    times = self._server_times(client, stamp, arrival, len(writers))
                 if writers:
                     first = len(pending.rows)
                     pending.index += writers
                     pending.rows += written  # type: ignore[arg-type]
                     pending.taken.update(written)  # type: ignore[arg-type]
-                    pending.times += self._server_times(client, stamp, arrival, len(writers))
+                    pending.times += times
                     pending.timetags += [stamp] * len(writers)
                     pending.spans.append((client, first, len(pending.rows)))
-                self.stats.messages += j - i
+                self.stats.messages += j - i + len(hands)
         self._write_pending(batch, pending)
 
     def _write_pending(self, batch: SkeletonBatch, pending: _Pending) -> None:
         """``receive_skeletons``' writes so far, as ``_skeleton`` makes each: a late skeleton
-        counted and dropped (its hands kept), the others into their rows; then none pending."""
+        counted and dropped (its hands kept), the others into their rows, and the hand states
+        taken so far into theirs; then none pending."""
+        table = self._table
+        if pending.hands:
+            hands = pending.hands
+            if len({(r, hand) for r, hand, _ in hands}) == len(hands):
+                rows_, sides, states = zip(*hands)
+                table.hands[list(rows_), list(sides)] = states
+            else:  # (a row's hand twice: the later state stays, as one by one)
+                for r, hand, state in hands:
+                    table.hands[r, hand] = state
+            pending.hands = []
         if not pending.rows:
             return
-        table = self._table
         first, n = pending.index[0], len(pending.index)
         # (the batch's skeletons in order, usually: a slice, not a gather)
         index: Any = slice(first, first + n) if pending.index[-1] - first == n - 1 else np.array(pending.index)

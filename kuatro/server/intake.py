@@ -24,7 +24,7 @@ core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from itertools import repeat
 from typing import TypeVar
@@ -35,7 +35,7 @@ from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
 from kuatro.fusion.core import SkeletonBatch, SkeletonIn
 from kuatro.fusion.tracks import TrackKey
-from kuatro.skeleton import JOINTS
+from kuatro.skeleton import HANDS, JOINTS, HandState
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
 from kuatro.wire.peers import MAX_CLIENT_ID, short
 from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID, check_body_frame, joints_from_values
@@ -103,10 +103,12 @@ class Skeleton:
 @dataclass(slots=True)
 class Run:
     """The skeletons of a sensor's usual bundle, its frame (issue 19): one client's, an element
-    each, every element the size and header of the first, kept as one item. ``take`` checks
-    them with the rest; when every skeleton kept is good and its track's only frame, the run
-    stays whole and goes to the core as part of one batch; otherwise ``skeletons`` holds it as
-    the ``Skeleton``s it is, each with its status, and they take its place."""
+    each, every skeleton element the size and header of the first, kept as one item, with the
+    client's ``/handState`` messages between them as ``kuatro client`` sends them (``hands``).
+    ``take`` checks the skeletons with the rest; when every skeleton kept is good and its
+    track's only frame, the run stays whole and goes to the core as part of one batch;
+    otherwise ``items`` holds it as the ``Skeleton``s and hand-state messages (``Other``) it
+    is, each skeleton with its status, and they take its place."""
 
     client_id: str
     users: list[int]
@@ -115,21 +117,47 @@ class Run:
     sender: str
     element: bytes  # the bundle
     joints_at: int  # where the first skeleton's joints start; the others' every ``step`` bytes
-    step: int
+    step: int  # a skeleton element's size, with its size word
     index: int = -1  # its first row in the ``JointIntake.values`` of the ``take`` that checked it
-    skeletons: list[Skeleton] | None = None
+    items: list[Skeleton | Other] | None = None
+    #: where each skeleton's message starts when hand states lie between them (None: every ``step`` bytes from 20)
+    starts: list[int] | None = None
+    #: its ``/handState`` messages in order: (the run's skeleton it follows, user, hand, state, where it starts)
+    hands: list[tuple[int, int, int, int, int]] | None = None
+    hand_size: int = 0  # a hand-state message's size
 
-    def expand(self) -> list[Skeleton]:
-        """Its skeletons, one by one, as ``JointIntake.keep`` keeps each."""
-        size, step = self.step - 4, self.step
-        return [
+    def expand(self) -> list[Skeleton | Other]:
+        """Its skeletons and hand-state messages, one by one, in order, as ``Datagrams`` keeps
+        each: a skeleton as ``JointIntake.keep`` does, a hand state decoded."""
+        size = self.step - 4
+        starts = self.starts if self.starts is not None else range(20, 20 + self.step * len(self.users), self.step)
+        skeletons = [
             Skeleton(self.client_id, u, self.timetag, self.arrival, self.sender, self.element, a, a + size)
-            for u, a in zip(self.users, range(20, 20 + step * len(self.users), step))
+            for u, a in zip(self.users, starts)
         ]
+        if not self.hands:
+            return skeletons  # type: ignore[return-value]
+        out: list[Skeleton | Other] = []
+        hands, h, data = self.hands, 0, self.element
+        for k, skeleton in enumerate(skeletons):
+            out.append(skeleton)
+            while h < len(hands) and hands[h][0] == k:
+                at = hands[h][4]
+                message = decode_message(data[at : at + self.hand_size], self.timetag)
+                out.append(Other(self.arrival, self.sender, message=message))
+                h += 1
+        return out
 
-    def offsets(self) -> range:
+    def offsets(self) -> Sequence[int]:
         """Where each skeleton's joints start."""
+        if self.starts is not None:
+            into = self.joints_at - 20
+            return [a + into for a in self.starts]
         return range(self.joints_at, self.joints_at + self.step * len(self.users), self.step)
+
+    def hand_messages(self) -> int:
+        """How many ``/handState`` messages it carries."""
+        return 0 if self.hands is None else len(self.hands)
 
 
 K = TypeVar("K", Skeleton, Run)
@@ -242,10 +270,15 @@ class JointIntake:
         timetag: float | None,
         arrival: float,
         sender: str,
+        starts: list[int] | None = None,
+        hands: list[tuple[int, int, int, int, int]] | None = None,
+        hand_size: int = 0,
     ) -> Run:
         """Keep the skeletons of a bundle's elements as one ``Run``: ``client_id``'s, of ``users``,
-        one every ``step`` bytes, the first's message at byte 20 and its joints at ``joints_at``."""
-        return self._keep(Run(client_id, users, timetag, arrival, sender, data, joints_at, step), joints_at)
+        one every ``step`` bytes (or at ``starts``, with ``hands`` between them), the first's
+        message at byte 20 and its joints at ``joints_at``."""
+        run = Run(client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, starts, hands, hand_size)
+        return self._keep(run, joints_at)
 
     def _keep(self, kept: K, at: int) -> K:
         """Keep a skeleton or a run whose (first) joints start at ``at``."""
@@ -266,7 +299,7 @@ class JointIntake:
         them. Marks the newest good frame of each ``(client, user, sender)`` ``"new"``: the
         latest capture time (timetag; arrival without one), the later arrival on a tie. Runs
         stay whole when every skeleton is good and its track's only one; otherwise each is
-        expanded (``Run.skeletons``) and its skeletons are in the list in its place."""
+        expanded (``Run.items``) and its skeletons and hand states are in the list in its place."""
         kept, offsets = self._kept, self._offsets
         self._kept, self._offsets = [], []
         self.latest.clear()
@@ -312,8 +345,8 @@ class JointIntake:
             flat: list[Skeleton] = []
             for s in kept:
                 if type(s) is Run:
-                    s.skeletons = s.expand()
-                    flat += s.skeletons
+                    s.items = s.expand()
+                    flat += [x for x in s.items if type(x) is Skeleton]  # type: ignore[misc]
                 else:
                     flat.append(s)  # type: ignore[arg-type]
             kept = flat  # type: ignore[assignment]
@@ -368,25 +401,32 @@ class JointIntake:
                 tracks.add((s.client_id, s.user_id, s.sender))  # type: ignore[union-attr]
         return len(tracks) == n
 
-    def checked(self, good: list[Skeleton | Run]) -> list[SkeletonIn]:
-        """Good skeletons and whole runs of the last ``take`` as what the core takes one by one:
-        each skeleton's ``checked()``, a run's skeletons as theirs would be."""
-        out: list[SkeletonIn] = []
+    def checked(self, good: list[Skeleton | Run]) -> list[SkeletonIn | Other]:
+        """Good skeletons and whole runs of the last ``take`` as what the core takes one by one, in
+        order: each skeleton's ``checked()``, a run's skeletons as theirs would be, its hand states
+        as the decoded messages they are (``Other``)."""
+        out: list[SkeletonIn | Other] = []
         for s in good:
             if type(s) is Run:
                 values = self.values[s.index : s.index + len(s.users)]
-                out += [
+                skeletons = [
                     SkeletonIn(s.client_id, u, v[:, :3], v[:, 3], s.timetag, s.arrival, s.sender)
                     for u, v in zip(s.users, values)
                 ]
+                if not s.hands:
+                    out += skeletons
+                    continue
+                items = iter(skeletons)
+                for item in s.expand():
+                    out.append(next(items) if type(item) is Skeleton else item)  # type: ignore[arg-type]
             else:
                 out.append(s.checked())  # type: ignore[union-attr]
         return out
 
     def batch(self, good: list[Skeleton | Run]) -> SkeletonBatch:
         """Good skeletons and whole runs of the last ``take`` (in arrival order) as the core's
-        batch: what their ``checked()`` say, the joints gathered in one operation
-        (``FusionCore.receive_skeletons``)."""
+        batch: what their ``checked()`` say, the joints gathered in one operation, the runs' hand
+        states as the batch's ``hand_states`` (``FusionCore.receive_skeletons``)."""
         cids: list[str] = []
         users: list[int] = []
         stamps: list[float | None] = []
@@ -394,9 +434,13 @@ class JointIntake:
         senders: list[str] = []
         superseded: list[bool] = []
         rows: list[int] = []
+        hand_states: list[tuple[int, int, int, int]] = []
         for s in good:
             if type(s) is Run:
                 n = len(s.users)
+                if s.hands:
+                    first = len(cids)
+                    hand_states += [(first + k, u, side, state) for k, u, side, state, _ in s.hands]
                 cids += [s.client_id] * n
                 users += s.users
                 stamps += [s.timetag] * n
@@ -414,7 +458,17 @@ class JointIntake:
                 rows.append(s.index)
         contiguous = rows[-1] - rows[0] == len(rows) - 1
         values = self.values[rows[0] : rows[-1] + 1] if contiguous else self.values[rows]
-        return SkeletonBatch(cids, users, values[:, :, :3], values[:, :, 3], stamps, arrivals, senders, superseded)
+        return SkeletonBatch(
+            cids,
+            users,
+            values[:, :, :3],
+            values[:, :, 3],
+            stamps,
+            arrivals,
+            senders,
+            superseded,
+            hand_states=hand_states or None,
+        )
 
 
 __all__ = ["Datagrams", "JointIntake", "Other", "Run", "Skeleton", "checked_joints", "frame_input"]
@@ -432,6 +486,12 @@ class Other:
 
 
 _BUNDLE = b"#bundle\x00"
+# A ``/handState`` the core takes, as ``encode_message`` writes it: the address and types, then
+# the client id, the user id, and a hand and a state of 8 bytes each (every name is 4 to 7 letters).
+_HAND_HEAD = encode_string("/handState") + encode_string(",siss")
+_HAND_SIDES = {encode_string(name): k for k, name in enumerate(HANDS)}
+_HAND_STATES = {encode_string(state.label): int(state) for state in HandState}
+assert all(len(b) == 8 for b in (*_HAND_SIDES, *_HAND_STATES))
 
 
 class Datagrams:
@@ -515,28 +575,64 @@ class Datagrams:
                 items.append(Other(arrival, sender, message=what))
         return True
 
-    def _skeletons_of_one_client(self, data: bytes, timetag: float, arrival: float, sender: str) -> bool:
-        """A sensor's usual bundle, its frame (issue 19): skeletons of one client, every element
-        the size of the first and with its header (size, address, types, client id), so that the
-        first's ``check`` says what each one's would; kept, True. False (nothing kept) otherwise."""
+    def _skeletons_of_one_client(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> bool:
+        """A sensor's usual bundle, its frame (issue 19): skeletons of one client, every skeleton
+        element the size of the first and with its header (size, address, types, client id), so
+        that the first's ``check`` says what each one's would, with the client's ``/handState``
+        messages after any of them (``kuatro client``'s layout: each body's skeleton, then its
+        hands), each hand, state and user id one the core takes; kept, True. False (nothing
+        kept) otherwise: anything else, a hand state the core refuses among them, goes the
+        ordinary way."""
         n = len(data)
         if n < 20 or not data.startswith(HEAD, 20):
             return False
         size = int.from_bytes(data[16:20], "big", signed=True)
         step = size + 4
-        if size <= 0 or size % 4 or (n - 16) % step:
+        if size <= 0 or size % 4 or 16 + step > n:
             return False
         checked = self.skeletons.check(data, 20, 20 + size)
         if checked is None:
             return False
         client_id, _, joints_at = checked
         head = data[16 : joints_at - 4]  # up to the user id
-        starts = range(16, n, step)
-        if not all(data.startswith(head, i) for i in starts):
-            return False
         user_at = joints_at - 4 - 16
-        users = [int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True) for i in starts]
-        self._items.append(self.skeletons.keep_run(data, client_id, users, joints_at, step, timetag, arrival, sender))
+        if not (n - 16) % step:
+            starts = range(16, n, step)
+            if all(data.startswith(head, i) for i in starts):
+                users = [int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True) for i in starts]
+                run = self.skeletons.keep_run(data, client_id, users, joints_at, step, timetag, arrival, sender)
+                self._items.append(run)
+                return True
+        # Hand states among them: every element is one of the two.
+        client = data[20 + len(HEAD) : joints_at - 4]  # the client id, padded
+        hand_size = len(_HAND_HEAD) + len(client) + 4 + 16
+        hand_head = hand_size.to_bytes(4, "big") + _HAND_HEAD + client
+        hand_step, at_user = hand_size + 4, len(hand_head)
+        users, skeleton_at, hands = [], [], []
+        i = 16
+        while i < n:
+            if data.startswith(head, i):
+                if i + step > n:
+                    return False
+                users.append(int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True))
+                skeleton_at.append(i + 4)
+                i += step
+            elif data.startswith(hand_head, i):
+                if i + hand_step > n:
+                    return False
+                a = i + at_user
+                user = int.from_bytes(data[a : a + 4], "big", signed=True)
+                hand, state = _HAND_SIDES.get(data[a + 4 : a + 12]), _HAND_STATES.get(data[a + 12 : a + 20])
+                if hand is None or state is None or not 0 <= user <= MAX_CLIENT_USER_ID:
+                    return False
+                hands.append((len(users) - 1, user, hand, state, i + 4))
+                i += hand_step
+            else:
+                return False
+        run = self.skeletons.keep_run(
+            data, client_id, users, joints_at, step, timetag, arrival, sender, skeleton_at, hands, hand_size
+        )
+        self._items.append(run)
         return True
 
     def take(self) -> list[Skeleton | Run | Other]:
@@ -545,5 +641,5 @@ class Datagrams:
         items, self._items = self._items, []
         self.skeletons.take()
         if self.skeletons.expanded:
-            items = [s for i in items for s in (i.skeletons if type(i) is Run and i.skeletons is not None else (i,))]
+            items = [s for i in items for s in (i.items if type(i) is Run and i.items is not None else (i,))]
         return items

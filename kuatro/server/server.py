@@ -26,7 +26,7 @@ from typing import Any
 
 from kuatro.clock import Clock, RealClock
 from kuatro.errors import BadInput, ConfigError
-from kuatro.fusion.core import FusionCore
+from kuatro.fusion.core import FusionCore, SkeletonIn
 from kuatro.scene import SceneFrame
 from kuatro.server.intake import Datagrams, Run, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
@@ -451,8 +451,8 @@ class FusionServer:
         good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
             kind = type(item)
-            if kind is Run:  # (left whole: every skeleton in it good)
-                good.append(item)
+            if kind is Run and (not item.hands or self._trusted(item.sender)):  # type: ignore[union-attr]
+                good.append(item)  # (left whole: every skeleton in it good)
                 continue
             if kind is Skeleton and (item.status == "new" or item.status == "old"):  # type: ignore[union-attr]
                 good.append(item)  # type: ignore[arg-type]
@@ -463,7 +463,9 @@ class FusionServer:
                 else:
                     self._hand_over(good)
                 good = []
-            if kind is Skeleton:
+            if kind is Run:  # hand states from a host no longer trusted: refused one by one, as the ordinary way
+                self._one_by_one([item])  # type: ignore[list-item]
+            elif kind is Skeleton:
                 if item.status == "layout":  # type: ignore[union-attr]  # names not in SPEC order: the ordinary decoder
                     self._packet(item.message, item.timetag, item.arrival, item.sender)  # type: ignore[union-attr]
                 else:
@@ -477,14 +479,26 @@ class FusionServer:
         return core.stats.frames_in - before
 
     def _hand_over(self, good: list[Skeleton | Run]) -> None:
-        """Consecutive good skeletons to the core: one batch, or one by one when they are too few
-        for the batch's array operations to pay."""
+        """Consecutive good skeletons (with the hand states of their runs) to the core: one batch,
+        or one by one when they are too few messages for the batch's array operations to pay."""
         intake = self._input.skeletons
-        if sum(len(s.users) if type(s) is Run else 1 for s in good) < BATCH_FROM:  # type: ignore[union-attr]
-            for skeleton in intake.checked(good):
-                self.core.receive_skeleton(skeleton)
+        messages = sum(len(s.users) + s.hand_messages() if type(s) is Run else 1 for s in good)  # type: ignore[union-attr]
+        if messages < BATCH_FROM:
+            self._one_by_one(good)
         else:
             self.core.receive_skeletons(intake.batch(good))
+
+    def _one_by_one(self, good: list[Skeleton | Run]) -> None:
+        """Good skeletons and whole runs through the one-skeleton door, their hand states as messages."""
+        for one in self._input.skeletons.checked(good):
+            if type(one) is SkeletonIn:
+                self.core.receive_skeleton(one)
+            else:
+                self._message(one.message, one.arrival, one.sender)  # type: ignore[union-attr,arg-type]
+
+    def _trusted(self, sender: str) -> bool:
+        """Whether a sender's hand states pass the installation key's check now (``Gate.check``)."""
+        return self.gate.key is None or self.gate.trusts(host_of(sender))
 
     def _packet(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> None:
         """One datagram (or one bundle element, with its bundle's ``timetag``) the ordinary way."""

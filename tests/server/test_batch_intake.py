@@ -5,6 +5,8 @@ the same tracks to the bit (capture times included), counts, client clocks and s
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -13,15 +15,30 @@ from bodies import body_at, joints
 from kuatro.fusion.core import FusionCore, SkeletonBatch
 from kuatro.server import server as server_module
 from kuatro.server.server import BATCH_FROM, FusionServer
+from kuatro.skeleton import HANDS, HandState
 from kuatro.wire.osc import encode_bundle, encode_message
 
 
 class OneByOne(FusionCore):
-    """The reference: a batch taken through the one-skeleton door, skeleton by skeleton."""
+    """The reference: a batch taken through the one-skeleton door, skeleton by skeleton, each
+    hand state after its skeleton as its message."""
 
     def receive_skeletons(self, batch: SkeletonBatch) -> None:
+        hands = list(batch.hand_states or ())
         for k in range(len(batch)):
             self.receive_skeleton(batch.skeleton(k))
+            while hands and hands[0][0] == k:
+                _, user, hand, state = hands.pop(0)
+                args = (batch.client_ids[k], user, HANDS[hand], HandState(state).label)
+                self.receive(
+                    "/handState", args, timetag=batch.timetags[k], arrival_t=batch.arrivals[k], sender=batch.senders[k]
+                )
+
+
+def _plain(srv: FusionServer) -> FusionServer:
+    """``srv`` with no runs: every bundle element by element, as before issue 19 (the hand states decoded)."""
+    srv._input._skeletons_of_one_client = lambda *args: False  # type: ignore[method-assign]
+    return srv
 
 
 def _element(cid: str, user: int, kind: str, x: float) -> bytes:
@@ -33,7 +50,36 @@ def _element(cid: str, user: int, kind: str, x: float) -> bytes:
         args[6] = 1.5
     elif kind == "hand":
         return encode_message("/handState", [cid, user, "left", "open" if int(10 * x) % 2 else "closed"])
+    elif kind.startswith("hand:"):  # hand:HAND:STATE, and bad ones: a hand or state the core refuses
+        _, hand, state = kind.split(":")
+        return encode_message(
+            "/handState", [cid, user if state != "user" else 300, hand, state.replace("user", "lasso")]
+        )
     return encode_message(address, args)
+
+
+_STATES = ["unknown", "open", "closed", "lasso"]
+
+
+@st.composite
+def _client_layout(draw: st.DrawFn) -> list[tuple[int, str]]:
+    """``kuatro client``'s bundle (``wire.client.ClientEncoder``): each body's skeleton, then its
+    left and right hand states; now and then a hand state for a body with no skeleton in it, a
+    bad skeleton, or a hand state the core refuses (a bad state or hand, its user out of range,
+    a state in capitals the core takes but the run does not)."""
+    out: list[tuple[int, str]] = []
+    users = st.lists(st.integers(0, 5), min_size=1, max_size=6, unique=True) | st.lists(
+        st.integers(0, 3), min_size=1, max_size=4
+    )
+    for user in draw(users):
+        kind = draw(st.sampled_from(["ok"] * 30 + ["nan", "conf"]))
+        out.append((user, kind))
+        for hand in ("left", "right"):
+            state = draw(st.sampled_from(_STATES * 30 + ["jump", "OPEN", "user"]))
+            out.append((user, f"hand:{hand if draw(st.integers(0, 80)) else 'middle'}:{state}"))
+        if not draw(st.integers(0, 5)):  # a body with no skeleton here
+            out.append((draw(st.integers(0, 3)), f"hand:right:{draw(st.sampled_from(_STATES))}"))
+    return out
 
 
 datagram = st.tuples(
@@ -42,22 +88,41 @@ datagram = st.tuples(
         st.tuples(st.integers(0, 3), st.sampled_from(["ok", "ok", "ok", "ok", "nan", "conf", "hand"])),
         min_size=1,
         max_size=6,
-    ),
+    )
+    | _client_layout(),
     st.sampled_from(["127.0.0.1:9", "127.0.0.1:9", "127.0.0.1:9", "127.0.0.1:8", "10.0.0.3:9"]),  # a stray, a stranger
     st.integers(-3, 0),  # captured this many hundredths earlier than it comes (late)
     st.booleans(),  # a step after it
 )
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(plan=st.lists(datagram, min_size=1, max_size=24))
 def test_batched_skeletons_leave_the_core_as_one_by_one_does(plan):
-    """Every run of good skeletons through the batch door (``BATCH_FROM`` 1), or every one through
-    the one-skeleton door (the server's own way for short runs, and the reference core's)."""
-    servers = [FusionServer(core, ("127.0.0.1", 0)) for core in (FusionCore(), FusionCore(), OneByOne())]
-    scenes: list[list[tuple[object, ...]]] = [[], [], []]
+    """Every run of good skeletons (with its hand states) through the batch door (``BATCH_FROM``
+    1), or every one through the one-skeleton door and its hand states as messages (the server's
+    own way for short runs), or through a core that takes a batch one by one: each as a server
+    with no runs (every bundle element by element, the hand states decoded) leaves its core, to
+    the bit, with the same log lines."""
+    _through_every_door(plan)
+
+
+def _through_every_door(plan: list[tuple[str, list[tuple[int, str]], str, int, bool]]) -> None:
+    """``plan``'s datagrams (client, elements, sender, lateness, a step after it) through the four
+    servers; each leaves its core as the server with no runs does."""
+    cores = (FusionCore(), FusionCore(), OneByOne(), FusionCore())
+    servers = [FusionServer(core, ("127.0.0.1", 0)) for core in cores]
+    _plain(servers[3])
+    scenes: list[list[tuple[object, ...]]] = [[], [], [], []]
+    logs: list[list[str]] = [[], [], [], []]
+    lines = _Lines()
+    logger = logging.getLogger("kuatro.fusion.core")
+    logger.addHandler(lines)
+    old_level = logger.level
+    logger.setLevel(logging.DEBUG)
     try:
-        for srv, out, batch_from in zip(servers, scenes, (1, 10**9, 1)):
+        for srv, out, batch_from, said in zip(servers, scenes, (1, 10**9, 1, 1), logs):
+            lines.lines = said
             server_module.BATCH_FROM = batch_from
             for cid in ("k1", "k2"):
                 srv._input.add(encode_message("/registerDevice", [cid, "test"]), 0.5, "127.0.0.1:9")
@@ -71,13 +136,24 @@ def test_batched_skeletons_leave_the_core_as_one_by_one_does(plan):
                     out.append((f.user_ids.tobytes(), f.positions.tobytes(), f.confidence.tobytes(), f.new_users))
             srv._take_input()
         server_module.BATCH_FROM = BATCH_FROM
-        _same(servers[0].core, servers[2].core)
-        _same(servers[1].core, servers[2].core)
-        assert scenes[0] == scenes[2] and scenes[1] == scenes[2]
+        for srv, out, said in zip(servers[:3], scenes, logs):
+            _same(srv.core, servers[3].core)
+            assert out == scenes[3] and said == logs[3]
     finally:
         server_module.BATCH_FROM = BATCH_FROM
+        logger.removeHandler(lines)
+        logger.setLevel(old_level)
         for srv in servers:
             srv.close()
+
+
+class _Lines(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(f"{record.levelname} {record.getMessage()}")
 
 
 def _same(batched: FusionCore, one: FusionCore) -> None:
@@ -107,6 +183,31 @@ def _same(batched: FusionCore, one: FusionCore) -> None:
             c.behind_since,
             c.strays,
         )
+        assert repr((d.last_arrival, d.first_arrival, d.last_data, d.owner_last, d.behind_min)) == repr(
+            (c.last_arrival, c.first_arrival, c.last_data, c.owner_last, c.behind_min)
+        )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    frames=st.lists(
+        st.lists(
+            st.tuples(_client_layout(), st.sampled_from(["127.0.0.1:9"] * 12 + ["127.0.0.1:8"])), min_size=2, max_size=2
+        ),
+        min_size=1,
+        max_size=8,
+    ),
+    late=st.lists(st.integers(-3, 0), min_size=8, max_size=8),
+)
+def test_bursts_of_client_bundles_with_hand_states_leave_the_core_as_one_by_one_does(frames, late):
+    """The bursts case in ``kuatro client``'s own layout: every frame, k1 and k2 (and a sender
+    that is refused now and then) each send a bundle of skeletons and hand states, then a step."""
+    plan = [
+        (f"k{1 + c % 2}", elements, sender, late[k], c == len(frame) - 1)
+        for k, frame in enumerate(frames)
+        for c, (elements, sender) in enumerate(frame)
+    ]
+    _through_every_door(plan)
 
 
 def test_a_burst_of_bundles_is_one_batch_for_the_core():
