@@ -58,6 +58,8 @@ MARK = SENSORS - 1  # joint index whose confidence carries the last sensor's fra
 #: The Kuatro targets and the tree each runs from: this one, and with ``--baseline TREE`` another
 #: checkout (a commit before a change) measured in the same run.
 TREES: dict[str, Path] = {"kuatro": HERE.parent}
+#: latency: whether each body's skeleton comes with its two ``/handState`` (``--form client``)
+FORM = {"client": False}
 
 
 def cpu_s(pid: int) -> float:
@@ -366,7 +368,12 @@ def latency_run(target: Target, view: View, seconds: float, synchronised: bool) 
         for s in range(SENSORS):
             conf = np.ones(25)
             conf[MARK] = (marker + 50) / 1000.0 if s == SENSORS - 1 else 0.01
-            datagrams.append(osc_bundle(stamp, [joints_message(f"k{s}", u, b[u], conf) for u in range(USERS)]))
+            elements = []
+            for u in range(USERS):
+                elements.append(joints_message(f"k{s}", u, b[u], conf))
+                if FORM["client"]:  # kuatro client's layout: each body's skeleton, then its hands
+                    elements += [osc_message("/handState", [f"k{s}", u, hand, "open"]) for hand in ("left", "right")]
+            datagrams.append(osc_bundle(stamp, elements))
         for s, data in enumerate(datagrams):
             when = base if synchronised else base + s * period / SENSORS
             delay = when - time.perf_counter()
@@ -452,7 +459,14 @@ def main() -> None:
     )
     ap.add_argument("--blocks", type=int, help="latency: alternating runs per mode (default 4, --quick 2)")
     ap.add_argument("--baseline", type=Path, help="also measure the Kuatro of this checkout (a commit before a change)")
+    ap.add_argument(
+        "--form",
+        choices=("skeletons", "client"),
+        default="skeletons",
+        help="latency: a sensor's bundle of skeletons, or kuatro client's (each skeleton, then its two /handState)",
+    )
     args = ap.parse_args()
+    FORM["client"] = args.form == "client"
     if args.baseline is not None:
         TREES["baseline"] = args.baseline.resolve()
     parts = set(args.only or ("throughput", "cpu", "latency"))
