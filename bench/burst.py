@@ -109,9 +109,8 @@ def main() -> None:
     med: dict[str, dict[str, float]] = {}
     for name in trees:
         med[name] = {part: sorted(r[part] for r in got[name])[len(got[name]) // 2] for part in ("intake", "whole")}
-        print(
-            f"{name:>9}: intake {med[name]['intake'] * 1e6:7.1f} µs   with the step {med[name]['whole'] * 1e6:7.1f} µs"
-        )
+        intake, whole = med[name]["intake"] * 1e6, med[name]["whole"] * 1e6
+        print(f"{name:>9}: intake {intake:7.1f} µs   with the step {whole:7.1f} µs")
     if "baseline" in med:
         for part in ("intake", "whole"):
             print(f"{part:>9}: {med['kuatro'][part] / med['baseline'][part]:.2f} × the baseline")

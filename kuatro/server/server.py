@@ -482,7 +482,8 @@ class FusionServer:
         """Consecutive good skeletons (with the hand states of their runs) to the core: one batch,
         or one by one when they are too few messages for the batch's array operations to pay."""
         intake = self._input.skeletons
-        messages = sum(len(s.users) + s.hand_messages() if type(s) is Run else 1 for s in good)  # type: ignore[union-attr]
+        runs = (s for s in good if type(s) is Run)
+        messages = len(good) + sum(len(s.users) - 1 + s.hand_messages() for s in runs)  # type: ignore[union-attr]
         if messages < BATCH_FROM:
             self._one_by_one(good)
         else:

@@ -16,6 +16,7 @@ from kuatro.server.intake import frame_input
 from kuatro.server.pipeline import TimeMerger
 from kuatro.sim.scene import SimScene
 from kuatro.sim.sensor import scene_sensors
+from kuatro.skeleton import HANDS, HandState
 
 
 class _Lines(logging.Handler):
@@ -31,12 +32,15 @@ def _sender(k: int) -> str:
     return f"127.0.0.1:{9000 + k}"
 
 
-def _perform(seed: int, batched: bool, seconds: float = 3.0) -> dict[str, object]:
+def _perform(seed: int, batched: bool, seconds: float = 3.0, wire: bool = False) -> dict[str, object]:
     """A 4-sensor, 3-dancer simulated scene through one core: every tick's skeletons (several
     sensors' frames) through one door or the other. Seeded mischief, the same for both doors: a
     frame held back a tick (late), a frame's skeletons sent twice (the first copy superseded), a
     frame from another port of the host or another host (refused once it is not a stray), the
-    last sensor registering only after a second (refused until then)."""
+    last sensor registering only after a second (refused until then). ``wire``: the skeletons as
+    ``kuatro client`` sends them, each followed by its left and right ``/handState`` (the batch's
+    ``hand_states``, or the messages one by one), now and then a hand state for a body that has
+    no skeleton in the frame."""
     scene = SimScene.around(4, 3.0, 3, seed=seed)
     sensors = scene_sensors(scene)
     core = FusionCore(scene.true_calibration(sensors[0].client_id))
@@ -84,8 +88,17 @@ def _perform(seed: int, batched: bool, seconds: float = 3.0) -> dict[str, object
                 for s in skeletons:
                     s.sender, s.arrival_t = sender, t
                 if skeletons and rng.random() < 0.1:  # the frame twice: the first copy superseded
-                    events += [("skeleton", _copy(s, superseded=True)) for s in skeletons]
-                events += [("skeleton", s) for s in skeletons]
+                    events += [("skeleton", _copy(s, superseded=True, wire=wire)) for s in skeletons]
+                for s in skeletons:
+                    states, stamp = [] if s.hands is None else s.hands.tolist(), s.timetag
+                    events.append(("skeleton", _copy(s, superseded=False, wire=wire)))
+                    if wire:
+                        for h in (0, 1):
+                            events.append(("hand", (cid, s.user_id, h, states[h], stamp, t, sender)))
+                        if rng.random() < 0.1:  # a body with no skeleton here (one lost, or never seen)
+                            events.append(
+                                ("hand", (cid, int(rng.integers(4)), 1, int(rng.integers(4)), stamp, t, sender))
+                            )
             _deliver(core, events, batched)
             out.append(core.step(t))
     finally:
@@ -99,15 +112,18 @@ def _perform(seed: int, batched: bool, seconds: float = 3.0) -> dict[str, object
     }
 
 
-def _copy(s: SkeletonIn, *, superseded: bool) -> SkeletonIn:
+def _copy(s: SkeletonIn, *, superseded: bool, wire: bool = False) -> SkeletonIn:
+    hands = None if wire else s.hands  # (on the wire, the hands are messages of their own)
     return SkeletonIn(
-        s.client_id, s.user_id, s.positions, s.confidence, s.timetag, s.arrival_t, s.sender, s.hands, superseded, s.part
+        s.client_id, s.user_id, s.positions, s.confidence, s.timetag, s.arrival_t, s.sender, hands, superseded, s.part
     )
 
 
 def _deliver(core: FusionCore, events: list[tuple[str, object]], batched: bool) -> None:
-    """The events in order; with ``batched``, each run of consecutive skeletons as one batch."""
+    """The events in order; with ``batched``, each run of consecutive skeletons (and the hand
+    states after them) as one batch, else each hand state as its ``/handState`` message."""
     run: list[SkeletonIn] = []
+    hands: list[tuple[int, int, int, int]] = []
     for kind, what in [*events, ("end", None)]:
         if kind == "skeleton":
             if batched:
@@ -115,9 +131,19 @@ def _deliver(core: FusionCore, events: list[tuple[str, object]], batched: bool) 
             else:
                 core.receive_skeleton(what)  # type: ignore[arg-type]
             continue
+        if kind == "hand":
+            cid, user, hand, state, stamp, t, sender = what  # type: ignore[misc]
+            if batched:
+                hands.append((len(run) - 1, user, hand, state))
+            else:
+                args = (cid, user, HANDS[hand], HandState(state).label)
+                core.receive("/handState", args, timetag=stamp, arrival_t=t, sender=sender)
+            continue
         if run:
-            core.receive_skeletons(SkeletonBatch.of(run))
-            run = []
+            batch = SkeletonBatch.of(run)
+            batch.hand_states = hands or None
+            core.receive_skeletons(batch)
+            run, hands = [], []
         if kind == "lost":
             core.receive("/lostUser", what, timetag=None, arrival_t=core.last_step_t)  # type: ignore[arg-type]
 
@@ -157,6 +183,20 @@ def test_the_batch_door_leaves_the_core_as_the_one_skeleton_door_does(seed):
     assert late > 0 and messages > frames_in + late
     assert {"unregistered-client", "wrong-sender"} <= set(bad)
     assert any(len(f[0]) for f in one["frames"])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_batch_door_takes_hand_states_as_their_messages_one_by_one_would(seed):
+    """The client's layout: each skeleton then its two hand states, and hand states for bodies
+    with no skeleton in the frame; the same scenes (hands included), counts, clocks and log lines."""
+    one, batch = _perform(seed, batched=False, wire=True), _perform(seed, batched=True, wire=True)
+    assert batch["stats"] == one["stats"]
+    assert batch["clients"] == one["clients"]
+    assert batch["log"] == one["log"]
+    assert batch["frames"] == one["frames"]
+    messages, frames_in, late, bad = one["stats"]
+    assert late > 0 and messages > 2 * frames_in and {"unregistered-client", "wrong-sender"} <= set(bad)
+    assert len({f[3] for f in one["frames"]}) > 3  # the hands changed from frame to frame
 
 
 def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_twice_not_once_a_skeleton():
