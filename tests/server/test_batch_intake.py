@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -107,9 +108,9 @@ def test_batched_skeletons_leave_the_core_as_one_by_one_does(plan):
     _through_every_door(plan)
 
 
-def _through_every_door(plan: list[tuple[str, list[tuple[int, str]], str, int, bool]]) -> None:
+def _through_every_door(plan: list[tuple[str, list[tuple[int, str]], str, int, bool]]) -> FusionCore:
     """``plan``'s datagrams (client, elements, sender, lateness, a step after it) through the four
-    servers; each leaves its core as the server with no runs does."""
+    servers; each leaves its core as the server with no runs does (returned)."""
     cores = (FusionCore(), FusionCore(), OneByOne(), FusionCore())
     servers = [FusionServer(core, ("127.0.0.1", 0)) for core in cores]
     _plain(servers[3])
@@ -139,6 +140,7 @@ def _through_every_door(plan: list[tuple[str, list[tuple[int, str]], str, int, b
         for srv, out, said in zip(servers[:3], scenes, logs):
             _same(srv.core, servers[3].core)
             assert out == scenes[3] and said == logs[3]
+        return servers[3].core
     finally:
         server_module.BATCH_FROM = BATCH_FROM
         logger.removeHandler(lines)
@@ -208,6 +210,29 @@ def test_bursts_of_client_bundles_with_hand_states_leave_the_core_as_one_by_one_
         for c, (elements, sender) in enumerate(frame)
     ]
     _through_every_door(plan)
+
+
+@pytest.mark.parametrize(
+    ("hand", "kind"),
+    [
+        ("hand:left:jump", "bad-hand-state"),
+        ("hand:middle:open", "bad-hand-state"),
+        ("hand:right:user", "bad-user-id"),
+        ("hand:left:OPEN", None),  # the core takes it: a run does not, the ordinary way does
+    ],
+)
+def test_a_client_bundle_with_a_hand_state_out_of_the_common_form_goes_as_before(hand, kind):
+    """Steady bursts of two clients' bundles in kuatro client's layout (batched), then one whose
+    hand state the core refuses or a run would not read: the same refusal, counts and log line
+    through every door, and the hand states before and after it taken."""
+    good = [(u, k) for u in range(6) for k in ("ok", "hand:left:open", "hand:right:closed")]
+    odd = [*good[:4], (1, hand), *good[5:]]
+    frames = [good, good, odd, good]
+    plan = [(cid, elements, "127.0.0.1:9", 0, cid == "k2") for elements in frames for cid in ("k1", "k2")]
+    core = _through_every_door(plan)
+    assert core.stats.bad == ({kind: 2} if kind else {})  # (k1 and k2)
+    assert core.stats.messages == 2 + 2 * len(good) * len(frames)
+    assert core.tracks[("k1", 1)].hands.tolist() == [1, 2]
 
 
 def test_a_burst_of_bundles_is_one_batch_for_the_core():
