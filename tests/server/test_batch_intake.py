@@ -235,6 +235,34 @@ def test_a_client_bundle_with_a_hand_state_out_of_the_common_form_goes_as_before
     assert core.tracks[("k1", 1)].hands.tolist() == [1, 2]
 
 
+def test_a_client_bundle_from_a_host_no_longer_trusted_has_its_hand_states_refused_as_before():
+    """With the installation key, a host trusted when its bundle came but not when the step takes
+    it (forgotten among too many hosts): its skeletons are taken, as always, its hand states
+    refused as their messages are the ordinary way."""
+    good = [(u, k) for u in range(6) for k in ("ok", "hand:left:open", "hand:right:closed")]
+    cores = []
+    for runs in (True, False):
+        srv = FusionServer(FusionCore(), ("127.0.0.1", 0), key="s3cret")
+        if not runs:
+            _plain(srv)
+        try:
+            for cid in ("k1", "k2"):
+                srv._input.add(encode_message("/registerDevice", [cid, "test", "s3cret"]), 0.5, "127.0.0.1:9")
+            for k in range(3):
+                for cid in ("k1", "k2"):
+                    elements = [_element(cid, u, kind, 0.1 * k) for u, kind in good]
+                    srv._input.add(encode_bundle(1.0 + k / 100, elements), 1.0 + k / 100, "127.0.0.1:9")
+                if k == 2:
+                    srv.gate.trusted.clear()
+                srv._take_input()
+                srv.core.step(1.0 + k / 100 + 0.001)
+        finally:
+            srv.close()
+        cores.append(srv.core)
+    _same(*cores)
+    assert cores[1].stats.bad == {"untrusted-sender": 24} and cores[1].stats.frames_in == 36
+
+
 def test_a_burst_of_bundles_is_one_batch_for_the_core():
     """8 clients' bundles of 6 skeletons, all at once: one call of the batch door, every
     skeleton taken in."""
