@@ -92,7 +92,7 @@ def test_the_newest_good_frame_of_each_track_is_the_one_to_use():
 
 
 def test_datagrams_keep_the_order_of_a_bundle_and_take_a_bad_bundle_whole():
-    from kuatro.server.intake import Datagrams, Other, Skeleton
+    from kuatro.server.intake import Datagrams, Other, Run, Skeleton
     from kuatro.wire.osc import encode_bundle
 
     v = np.full((25, 4), 0.5)
@@ -103,7 +103,10 @@ def test_datagrams_keep_the_order_of_a_bundle_and_take_a_bad_bundle_whole():
     d.add(encode_bundle(5.0, [skeleton("k1", 0, v), b"/bad"]), 1.2, "a:1")  # one bad element
     d.add(encode_bundle(5.0, [encode_bundle(6.0, [skeleton("k1", 0, v)])]), 1.3, "a:1")  # nested
     d.add(skeleton("k1", 2, v), 1.4, "a:1", skeletons=False)
-    items = d.take()
+    taken = d.take()
+    # (kuatro client's bundle of skeletons and hand states is one run, issue 19; here its elements)
+    runs = [i for i in taken if isinstance(i, Run)]
+    items = [x for i in taken for x in (i.expand() if isinstance(i, Run) else [i])]
     kinds = [
         type(i).__name__ + (":" + (i.message.address if i.message else "packet") if isinstance(i, Other) else "")
         for i in items
@@ -117,7 +120,10 @@ def test_datagrams_keep_the_order_of_a_bundle_and_take_a_bad_bundle_whole():
         "Other:packet",
         "Other:packet",
     ]
-    assert [i.status for i in items if isinstance(i, Skeleton)] == ["new", "new"]
+    assert len(runs) == 1 and runs[0].items is None  # left whole: its skeletons good, each "new"
+    checked = d.skeletons.checked(runs)  # what the core gets of it one by one: both good, neither superseded
+    assert [type(c).__name__ for c in checked] == ["SkeletonIn", "Other", "SkeletonIn"]
+    assert [(c.user_id, c.superseded) for c in checked if not isinstance(c, Other)] == [(0, False), (1, False)]
     assert items[2].message.timetag == 5.0 and items[1].timetag == 5.0
     assert len(d) == 0
 
