@@ -92,7 +92,7 @@ def test_the_newest_good_frame_of_each_track_is_the_one_to_use():
 
 
 def test_datagrams_keep_the_order_of_a_bundle_and_take_a_bad_bundle_whole():
-    from kuatro.server.intake import Datagrams, Other, Run, Skeleton
+    from kuatro.server.intake import Datagrams, Other, Run
     from kuatro.wire.osc import encode_bundle
 
     v = np.full((25, 4), 0.5)
