@@ -492,6 +492,8 @@ _HAND_HEAD = encode_string("/handState") + encode_string(",siss")
 _HAND_SIDES = {encode_string(name): k for k, name in enumerate(HANDS)}
 _HAND_STATES = {encode_string(state.label): int(state) for state in HandState}
 assert all(len(b) == 8 for b in (*_HAND_SIDES, *_HAND_STATES))
+#: a hand and a state's 16 bytes → (hand, state): one look-up a message
+_HAND_WORDS = {h + v: (k, state) for h, k in _HAND_SIDES.items() for v, state in _HAND_STATES.items()}
 
 
 class Datagrams:
@@ -622,10 +624,10 @@ class Datagrams:
                     return False
                 a = i + at_user
                 user = int.from_bytes(data[a : a + 4], "big", signed=True)
-                hand, state = _HAND_SIDES.get(data[a + 4 : a + 12]), _HAND_STATES.get(data[a + 12 : a + 20])
-                if hand is None or state is None or not 0 <= user <= MAX_CLIENT_USER_ID:
+                what = _HAND_WORDS.get(data[a + 4 : a + 20])
+                if what is None or not 0 <= user <= MAX_CLIENT_USER_ID:
                     return False
-                hands.append((len(users) - 1, user, hand, state, i + 4))
+                hands.append((len(users) - 1, user, *what, i + 4))
                 i += hand_step
             else:
                 return False
