@@ -459,6 +459,8 @@ class FusionCore:
         pending = _Pending()
         any_superseded = any(superseded)
         hand_states = batch.hand_states or ()
+        if hand_states and batch.with_hands is not None:  # (their order against each other would be lost)
+            raise ValueError("a SkeletonBatch carries hands with its skeletons or as hand states, not both")
         h = 0  # the next hand state
         j = 0
         for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
