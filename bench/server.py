@@ -4,6 +4,7 @@
     python bench/server.py            # full run (a few minutes)
     python bench/server.py --quick
     python bench/server.py --baseline /tmp/base   # and a checkout of an earlier commit, in the same run
+    python bench/server.py --only latency --mode synchronised --baseline /tmp/base   # the bursts case
 
 Every target runs in its own process (bench/_relay.py) and is fed the same packets by this one:
 8 clients × 6 users, each skeleton a 25-joint ``/jointCoordinates`` in a bundle stamped with its
@@ -57,6 +58,8 @@ MARK = SENSORS - 1  # joint index whose confidence carries the last sensor's fra
 #: The Kuatro targets and the tree each runs from: this one, and with ``--baseline TREE`` another
 #: checkout (a commit before a change) measured in the same run.
 TREES: dict[str, Path] = {"kuatro": HERE.parent}
+#: latency: whether each body's skeleton comes with its two ``/handState`` (``--form client``)
+FORM = {"client": False}
 
 
 def cpu_s(pid: int) -> float:
@@ -365,7 +368,12 @@ def latency_run(target: Target, view: View, seconds: float, synchronised: bool) 
         for s in range(SENSORS):
             conf = np.ones(25)
             conf[MARK] = (marker + 50) / 1000.0 if s == SENSORS - 1 else 0.01
-            datagrams.append(osc_bundle(stamp, [joints_message(f"k{s}", u, b[u], conf) for u in range(USERS)]))
+            elements = []
+            for u in range(USERS):
+                elements.append(joints_message(f"k{s}", u, b[u], conf))
+                if FORM["client"]:  # kuatro client's layout: each body's skeleton, then its hands
+                    elements += [osc_message("/handState", [f"k{s}", u, hand, "open"]) for hand in ("left", "right")]
+            datagrams.append(osc_bundle(stamp, elements))
         for s, data in enumerate(datagrams):
             when = base if synchronised else base + s * period / SENSORS
             delay = when - time.perf_counter()
@@ -440,13 +448,30 @@ def main() -> None:
     ap.add_argument(
         "--phases", action="store_true", help="latency: also time the server's steps inside it, phase by phase"
     )
+    ap.add_argument(
+        "--mode",
+        choices=("staggered", "synchronised"),
+        action="append",
+        help="latency: only these ways of sending an instant's frames (synchronised: the bursts case)",
+    )
+    ap.add_argument(
+        "--latency-seconds", type=float, help="latency: seconds per mode and target (default 12, --quick 4)"
+    )
+    ap.add_argument("--blocks", type=int, help="latency: alternating runs per mode (default 4, --quick 2)")
     ap.add_argument("--baseline", type=Path, help="also measure the Kuatro of this checkout (a commit before a change)")
+    ap.add_argument(
+        "--form",
+        choices=("skeletons", "client"),
+        default="skeletons",
+        help="latency: a sensor's bundle of skeletons, or kuatro client's (each skeleton, then its two /handState)",
+    )
     args = ap.parse_args()
+    FORM["client"] = args.form == "client"
     if args.baseline is not None:
         TREES["baseline"] = args.baseline.resolve()
     parts = set(args.only or ("throughput", "cpu", "latency"))
     seconds = 1.0 if args.quick else 2.0
-    lat_seconds = 4.0 if args.quick else 12.0
+    lat_seconds = args.latency_seconds or (4.0 if args.quick else 12.0)
     print(
         f"== throughput: 8 clients × 6 users, highest lossless rate ({args.tries} tries a rate, {seconds:g} s each) =="
     )
@@ -463,14 +488,15 @@ def main() -> None:
     for kind in ("ceiling", *TREES) if "cpu" in parts else ():
         cpu[kind] = cpu_per_message(kind, args.cpu_rate, max(seconds, 3.0))
         print(f"{kind:>11}: {cpu[kind] * 1e6:6.2f} µs/msg  ({cpu[kind] / cpu['ceiling']:.2f} × ceiling)", flush=True)
-    blocks = 2 if args.quick else 4
+    blocks = args.blocks or (2 if args.quick else 4)
     print(
         f"== latency at {SENSORS} × {USERS} × {FPS:g} fps = {SENSORS * USERS * FPS:.0f} msgs/s: "
         "last sensor's datagram → view "
         f"(relay and kuatro alternating, {blocks} runs of {lat_seconds / blocks:g} s each) =="
     )
     lat: dict[tuple[str, bool], np.ndarray] = {}
-    for synchronised in (False, True) if "latency" in parts else ():
+    modes = [m == "synchronised" for m in args.mode or ("staggered", "synchronised")]
+    for synchronised in modes if "latency" in parts else ():
         both, timings = latency(lat_seconds, synchronised, blocks, args.phases)
         mode = "synchronised" if synchronised else "staggered"
         for kind in ("relay", *TREES):
@@ -499,7 +525,7 @@ def main() -> None:
                 f"CPU per input message:     {cpu[name] * 1e6:.2f} µs = {cpu[name] / cpu['ceiling']:.2f} × "
                 f"the ceiling's {cpu['ceiling'] * 1e6:.2f} µs  (target ≤ 3×)"
             )
-        for synchronised, limit in ((False, 1.0), (True, 2.0)) if "latency" in parts else ():
+        for synchronised, limit in ((m, 2.0 if m else 1.0) for m in modes) if "latency" in parts else ():
             k99, r99 = np.percentile(lat[name, synchronised], 99), np.percentile(lat["relay", synchronised], 99)
             mode = "synchronised" if synchronised else "staggered"
             print(

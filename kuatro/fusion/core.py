@@ -2,7 +2,8 @@
 with no sockets, so that it runs the same on stage, in tests and under a virtual clock.
 
 Two doors take input: ``receive_skeleton`` for a body's skeleton whose message checks are done
-(the server's intake, an in-process sensor's frame, a parsed message), ``receive`` for any
+(the server's intake, an in-process sensor's frame, a parsed message), with its batch twin
+``receive_skeletons`` for a run of them (the same checks, a datagram at a time), ``receive`` for any
 Client→Server message as (address, arguments); ``refuse`` counts and logs what is bad. A
 skeleton is kept in its *track*'s row (``kuatro.fusion.tracks``) in sensor space, its capture
 time mapped onto the server clock. ``step`` then reads like docs/architecture.md's "Fusion, in
@@ -17,8 +18,9 @@ import difflib
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import groupby, repeat
 from typing import Any, Protocol
 
 import numpy as np
@@ -32,7 +34,7 @@ from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, 
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
-from kuatro.skeleton import N_JOINTS
+from kuatro.skeleton import HANDS, N_JOINTS, HandState
 from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
 from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
@@ -141,6 +143,92 @@ class SkeletonIn:
     hands: np.ndarray | None = None  # (2,) the hand states sent with it (in-process); kept even when it is late
     superseded: bool = False  # a newer frame of its track came in the same batch: counted, not used
     part: int = -1  # the part of the choreography this body dances, when a simulation knows it; -1: unknown
+
+
+@dataclass(slots=True)
+class SkeletonBatch:
+    """Checked skeletons for ``FusionCore.receive_skeletons``, in arrival order: what a list of
+    ``SkeletonIn`` says, as columns, the joints as arrays (one write into the track table per
+    batch, issue 19). ``with_hands`` says which skeletons came with hand states (None: none did);
+    ``hand_states`` are ``/handState`` messages that came between them (a client's bundle: each
+    body's skeleton, then its hands), each as ``(k, user, hand, state)``: it came right after
+    skeleton ``k``, in the same datagram, from the same client; checked (the user id in range,
+    the hand 0 left or 1 right, the state a ``HandState``), in order. A batch has one kind of
+    hands or the other, not both."""
+
+    client_ids: list[str]
+    user_ids: list[int]
+    positions: np.ndarray  # (n, 25, 3) in each client's camera space, NaN where not reported
+    confidence: np.ndarray  # (n, 25)
+    timetags: list[float | None]
+    arrivals: list[float]
+    senders: list[str]
+    superseded: list[bool]
+    hands: np.ndarray | None = None  # (n, 2) where ``with_hands``
+    with_hands: np.ndarray | None = None  # (n,) bool
+    parts: list[int] | None = None  # (the simulation's casting; None: all unknown)
+    hand_states: list[tuple[int, int, int, int]] | None = None
+
+    def __len__(self) -> int:
+        return len(self.client_ids)
+
+    @classmethod
+    def of(cls, skeletons: Sequence[SkeletonIn]) -> SkeletonBatch:
+        """The batch of ``skeletons`` (in their order)."""
+        n = len(skeletons)
+        given = [s.hands is not None for s in skeletons]
+        hands = with_hands = None
+        if any(given):
+            with_hands = np.array(given, dtype=bool)
+            hands = np.zeros((n, 2), dtype=np.int8)
+            for k, s in enumerate(skeletons):
+                if s.hands is not None:
+                    hands[k] = s.hands
+        parts = [s.part for s in skeletons]
+        return cls(
+            [s.client_id for s in skeletons],
+            [s.user_id for s in skeletons],
+            np.array([s.positions for s in skeletons], dtype=np.float64).reshape(n, N_JOINTS, 3),
+            np.array([s.confidence for s in skeletons], dtype=np.float64).reshape(n, N_JOINTS),
+            [s.timetag for s in skeletons],
+            [s.arrival_t for s in skeletons],
+            [s.sender for s in skeletons],
+            [s.superseded for s in skeletons],
+            hands,
+            with_hands,
+            parts if any(p >= 0 for p in parts) else None,
+        )
+
+    def skeleton(self, k: int) -> SkeletonIn:
+        """The ``k``-th skeleton, as the one-skeleton door takes it."""
+        hands = None if self.with_hands is None or not self.with_hands[k] else self.hands[k]  # type: ignore[index]
+        return SkeletonIn(
+            self.client_ids[k],
+            self.user_ids[k],
+            self.positions[k],
+            self.confidence[k],
+            self.timetags[k],
+            self.arrivals[k],
+            self.senders[k],
+            hands,
+            self.superseded[k],
+            -1 if self.parts is None else self.parts[k],
+        )
+
+
+@dataclass(slots=True)
+class _Pending:
+    """A batch's writes into the track table not made yet (``FusionCore._write_pending``): the
+    batch's index, row, capture time (server clock) and timetag of each, and the
+    clients whose datagrams they came in, as ``(client, first, end)`` spans of these lists."""
+
+    index: list[int] = field(default_factory=list)
+    rows: list[int] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    timetags: list[float | None] = field(default_factory=list)
+    spans: list[tuple[ClientState, int, int]] = field(default_factory=list)
+    taken: set[int] = field(default_factory=set)  # ``rows`` as a set
+    hands: list[tuple[int, int, int]] = field(default_factory=list)  # hand states: (row, hand, state), in order
 
 
 @dataclass(slots=True)
@@ -365,13 +453,154 @@ class FusionCore:
             return
         self.stats.messages += 1
 
-    def _client(self, client_id: str, sender: str, arrival_t: float) -> ClientState:
-        """The registered client that may send data from ``sender`` (its data arrived now)."""
+    def receive_skeletons(self, batch: SkeletonBatch) -> None:
+        """Take checked skeletons in arrival order, with exactly what ``receive_skeleton`` does to
+        each one in turn (the same checks, counts, refusals, log lines and rows), but one pass per
+        datagram (issue 19: a burst of 8 × 6 skeletons cost 48 rounds of Python). The skeletons of
+        one datagram (consecutive, of one client, sender, timetag and arrival) whose client
+        registered from that sender and whose tracks exist, each once, are checked as a group:
+        the sender's check and the clock-offset bookkeeping once, then ``_late`` row by row and
+        every group's row writes as array operations at the end. Any other group (an unregistered client,
+        another address, a new track, a track twice) goes through ``receive_skeleton`` one by one,
+        after the writes before it."""
+        cids, uids, senders, stamps, arrivals, superseded = (
+            batch.client_ids,
+            batch.user_ids,
+            batch.senders,
+            batch.timetags,
+            batch.arrivals,
+            batch.superseded,
+        )
+        row = self._table.row
+        pending = _Pending()
+        any_superseded = any(superseded)
+        hand_states = batch.hand_states or ()
+        if hand_states and batch.with_hands is not None:  # (their order against each other would be lost)
+            raise ValueError("a SkeletonBatch carries hands with its skeletons or as hand states, not both")
+        h = 0  # the next hand state
+        j = 0
+        for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
+            i, j = j, j + len(list(members))
+            hands_of = h
+            while h < len(hand_states) and hand_states[h][0] < j:
+                h += 1
+            hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
+            client = self.clients.get(cid)
+            rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
+            if any_superseded:
+                writers = [k for k in range(i, j) if not superseded[k]]
+                written = [rows[k - i] for k in writers]
+            else:
+                writers, written = list(range(i, j)), rows
+            if client is None or sender != client.sender or None in rows or len(set(written)) < len(written):
+                self._write_pending(batch, pending)
+                g = 0
+                for k in range(i, j):
+                    self.receive_skeleton(batch.skeleton(k))
+                    while g < len(hands) and hands[g][0] == k:
+                        _, user, hand, state = hands[g]
+                        self.receive(
+                            "/handState",
+                            (cid, user, HANDS[hand], HandState(state).label),
+                            timetag=stamp,
+                            arrival_t=arrival,
+                            sender=sender,
+                        )
+                        g += 1
+            else:
+                if not pending.taken.isdisjoint(written):  # its late check must see the earlier write
+                    self._write_pending(batch, pending)
+                self._client(cid, sender, arrival, count=j - i + len(hands))
+                if hands:
+                    # Each hand state runs the clock-offset estimator too, in its place among the
+                    # skeletons; its row is the one of its client and body, if there is one.
+                    calls, call_of, g = 0, {}, 0
+                    for k in range(i, j):
+                        if not superseded[k]:
+                            call_of[k] = calls
+                            calls += 1
+                        while g < len(hands) and hands[g][0] == k:
+                            calls += 1
+                            g += 1
+                    times = self._server_times(client, stamp, arrival, calls)
+                    times = [times[call_of[k]] for k in writers]
+                    for _, user, hand, state in hands:
+                        r = row.get((cid, user))
+                        if r is not None:
+                            pending.hands.append((r, hand, state))
+                elif writers:
+                    times = self._server_times(client, stamp, arrival, len(writers))
+                if writers:
+                    first = len(pending.rows)
+                    pending.index += writers
+                    pending.rows += written  # type: ignore[arg-type]
+                    pending.taken.update(written)  # type: ignore[arg-type]
+                    pending.times += times
+                    pending.timetags += [stamp] * len(writers)
+                    pending.spans.append((client, first, len(pending.rows)))
+                self.stats.messages += j - i + len(hands)
+        self._write_pending(batch, pending)
+
+    def _write_pending(self, batch: SkeletonBatch, pending: _Pending) -> None:
+        """``receive_skeletons``' writes so far, as ``_skeleton`` makes each: a late skeleton
+        counted and dropped (its hands kept), the others into their rows, and the hand states
+        taken so far into theirs; then none pending."""
+        table = self._table
+        if pending.hands:
+            hands = pending.hands
+            if len({(r, hand) for r, hand, _ in hands}) == len(hands):
+                rows_, sides, states = zip(*hands)
+                table.hands[list(rows_), list(sides)] = states
+            else:  # (a row's hand twice: the later state stays, as one by one)
+                for r, hand, state in hands:
+                    table.hands[r, hand] = state
+            pending.hands = []
+        if not pending.rows:
+            return
+        first, n = pending.index[0], len(pending.index)
+        # (the batch's skeletons in order, usually: a slice, not a gather)
+        index: Any = slice(first, first + n) if pending.index[-1] - first == n - 1 else np.array(pending.index)
+        rows = np.array(pending.rows, dtype=np.intp)
+        if batch.with_hands is not None:  # a late skeleton's hands are kept too
+            given = batch.with_hands[index]
+            table.hands[rows[given]] = batch.hands[index][given]  # type: ignore[index]
+        # The late check is ``_skeleton``'s, skeleton by skeleton (the rows are distinct: each
+        # sees its row as the one-by-one door would).
+        late = list(map(self._late, pending.rows, pending.times, pending.timetags))
+        t, timetags, spans = pending.times, pending.timetags, pending.spans
+        if any(late):
+            self.stats.late += int(sum(late))
+            for client, a, b in spans:
+                client.frames += b - a - int(sum(late[a:b]))
+            keep = ~np.array(late, dtype=bool)
+            index = np.arange(first, first + n)[keep] if isinstance(index, slice) else index[keep]
+            rows = rows[keep]
+            t = [x for x, old in zip(t, late) if not old]
+            timetags = [x for x, old in zip(timetags, late) if not old]
+        else:
+            for client, a, b in spans:
+                client.frames += b - a
+        table.positions[rows] = batch.positions[index]
+        table.confidence[rows] = batch.confidence[index]
+        table.t[rows] = t
+        table.stamp[rows] = [math.nan if x is None else x for x in timetags]
+        if batch.parts is not None:
+            parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids
+            for k in range(first, first + n) if isinstance(index, slice) else index.tolist():
+                if parts[k] >= 0:
+                    self.identity.track_parts[(cids[k], uids[k])] = parts[k]
+        self.stats.frames_in += len(rows)
+        pending.index, pending.rows, pending.times, pending.timetags, pending.spans = [], [], [], [], []
+        pending.taken.clear()
+
+    def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState:
+        """The registered client that may send data from ``sender`` (``count`` data messages of
+        it arrived now; more than one only from the address it registered from)."""
         client = self.clients.get(client_id)
         if client is None:
             raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
         if sender == client.sender:
-            client.owner_data += 1
+            client.owner_data += count
             client.owner_last = arrival_t
         else:
             self._other_address(client, sender, arrival_t)
@@ -569,6 +798,25 @@ class FusionCore:
         if timetag is not None and abs(timetag - stamp) <= CLOCK_JUMP_S:  # False while stamp is NaN
             return timetag < stamp
         return not t >= self._table.t[r]
+
+    def _server_times(self, client: ClientState, timetag: float | None, arrival_t: float, count: int) -> list[float]:
+        """What ``count`` successive ``_server_time`` calls for the same datagram (the skeletons of
+        a bundle) return, each in turn, and the client's state after them. Once a call leaves the
+        state as it found it, every later one returns the same: the estimator runs once or twice
+        per datagram, not once per skeleton."""
+        t = self._server_time(client, timetag, arrival_t)
+        times = [t]
+        # From the second call on, only these can change: the time since the previous arrival is
+        # 0 (the rate stays), the first and last arrival are set.
+        for _ in range(count - 1):
+            before = (client.offset_s, client.behind_since, client.behind_min)
+            t = self._server_time(client, timetag, arrival_t)
+            times.append(t)
+            if (client.offset_s, client.behind_since, client.behind_min) == before:
+                break
+        if len(times) < count:
+            times += [t] * (count - len(times))
+        return times
 
     def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:
         """A capture time on the server clock. Bundled frames carry the client's capture time;

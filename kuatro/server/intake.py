@@ -18,21 +18,24 @@ names what is wrong with them).
 The checks and the kinds of bad input are exactly ``checked_joints``' (the client id's length,
 then ``wire.protocol.joints_from_values``), which checks a skeleton of the fast decoder. What the
 core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
-``FusionCore.receive_skeleton``). ``frame_input`` does the same for an in-process sensor's frame.
+``FusionCore.receive_skeleton``; the server hands a run of good ones over as one ``SkeletonBatch``,
+``JointIntake.batch``, issue 19). ``frame_input`` does the same for an in-process sensor's frame.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from itertools import repeat
+from typing import TypeVar
 
 import numpy as np
 
 from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
-from kuatro.fusion.core import SkeletonIn
+from kuatro.fusion.core import SkeletonBatch, SkeletonIn
 from kuatro.fusion.tracks import TrackKey
-from kuatro.skeleton import JOINTS
+from kuatro.skeleton import HANDS, JOINTS, HandState
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
 from kuatro.wire.peers import MAX_CLIENT_ID, short
 from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID, check_body_frame, joints_from_values
@@ -69,6 +72,7 @@ class Skeleton:
     status: str = ""
     reason: str = ""
     values: np.ndarray | None = None  # (25, 4) x, y, z, confidence once checked
+    index: int = -1  # its row in the ``JointIntake.values`` of the ``take`` that checked it
 
     @property
     def message(self) -> bytes:
@@ -94,6 +98,69 @@ class Skeleton:
             self.sender,
             superseded=self.status == "old",
         )
+
+
+@dataclass(slots=True)
+class Run:
+    """The skeletons of a sensor's usual bundle, its frame (issue 19): one client's, an element
+    each, every skeleton element the size and header of the first, kept as one item, with the
+    client's ``/handState`` messages between them as ``kuatro client`` sends them (``hands``).
+    ``take`` checks the skeletons with the rest; when every skeleton kept is good and its
+    track's only frame, the run stays whole and goes to the core as part of one batch;
+    otherwise ``items`` holds it as the ``Skeleton``s and hand-state messages (``Other``) it
+    is, each skeleton with its status, and they take its place."""
+
+    client_id: str
+    users: list[int]
+    timetag: float | None
+    arrival: float
+    sender: str
+    element: bytes  # the bundle
+    joints_at: int  # where the first skeleton's joints start; the others' every ``step`` bytes
+    step: int  # a skeleton element's size, with its size word
+    index: int = -1  # its first row in the ``JointIntake.values`` of the ``take`` that checked it
+    items: list[Skeleton | Other] | None = None
+    #: where each skeleton's message starts when hand states lie between them (None: every ``step`` bytes from 20)
+    starts: list[int] | None = None
+    #: its ``/handState`` messages in order: (the run's skeleton it follows, user, hand, state, where it starts)
+    hands: list[tuple[int, int, int, int, int]] | None = None
+    hand_size: int = 0  # a hand-state message's size
+
+    def expand(self) -> list[Skeleton | Other]:
+        """Its skeletons and hand-state messages, one by one, in order, as ``Datagrams`` keeps
+        each: a skeleton as ``JointIntake.keep`` does, a hand state decoded."""
+        size = self.step - 4
+        starts = self.starts if self.starts is not None else range(20, 20 + self.step * len(self.users), self.step)
+        skeletons = [
+            Skeleton(self.client_id, u, self.timetag, self.arrival, self.sender, self.element, a, a + size)
+            for u, a in zip(self.users, starts)
+        ]
+        if not self.hands:
+            return skeletons  # type: ignore[return-value]
+        out: list[Skeleton | Other] = []
+        hands, h, data = self.hands, 0, self.element
+        for k, skeleton in enumerate(skeletons):
+            out.append(skeleton)
+            while h < len(hands) and hands[h][0] == k:
+                at = hands[h][4]
+                message = decode_message(data[at : at + self.hand_size], self.timetag)
+                out.append(Other(self.arrival, self.sender, message=message))
+                h += 1
+        return out
+
+    def offsets(self) -> Sequence[int]:
+        """Where each skeleton's joints start."""
+        if self.starts is not None:
+            into = self.joints_at - 20
+            return [a + into for a in self.starts]
+        return range(self.joints_at, self.joints_at + self.step * len(self.users), self.step)
+
+    def hand_messages(self) -> int:
+        """How many ``/handState`` messages it carries."""
+        return 0 if self.hands is None else len(self.hands)
+
+
+K = TypeVar("K", Skeleton, Run)
 
 
 def checked_joints(
@@ -142,9 +209,12 @@ class JointIntake:
     """Keeps the skeletons of the common layout as they come; ``take`` checks them all at once."""
 
     def __init__(self) -> None:
-        self._kept: list[Skeleton] = []
-        self._offsets: list[int] = []
+        self._kept: list[Skeleton | Run] = []
+        self._offsets: list[int] = []  # each kept skeleton's joints (a run's first)
         self._clients: dict[bytes, str | None] = {}  # client id bytes → str (None: not UTF-8)
+        #: the last ``take``'s skeletons' values, (taken, 25, 4) x, y, z, confidence
+        self.values = np.zeros((0, len(JOINTS), 4))
+        self.expanded = False  # whether the last ``take`` expanded a run into its skeletons
         #: client id → arrival of its newest kept skeleton (what a step trigger waits for)
         self.latest: dict[str, float] = {}
 
@@ -188,11 +258,34 @@ class JointIntake:
     ) -> Skeleton:
         """Keep a skeleton that ``check`` recognised (``data[start:stop]``)."""
         client_id, user_id, at = checked
-        kept = Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop)
+        return self._keep(Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop), at)
+
+    def keep_run(
+        self,
+        data: bytes,
+        client_id: str,
+        users: list[int],
+        joints_at: int,
+        step: int,
+        timetag: float | None,
+        arrival: float,
+        sender: str,
+        starts: list[int] | None = None,
+        hands: list[tuple[int, int, int, int, int]] | None = None,
+        hand_size: int = 0,
+    ) -> Run:
+        """Keep the skeletons of a bundle's elements as one ``Run``: ``client_id``'s, of ``users``,
+        one every ``step`` bytes (or at ``starts``, with ``hands`` between them), the first's
+        message at byte 20 and its joints at ``joints_at``."""
+        run = Run(client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, starts, hands, hand_size)
+        return self._keep(run, joints_at)
+
+    def _keep(self, kept: K, at: int) -> K:
+        """Keep a skeleton or a run whose (first) joints start at ``at``."""
         self._kept.append(kept)
         self._offsets.append(at)
-        if client_id:
-            self.latest[client_id] = arrival
+        if kept.client_id:
+            self.latest[kept.client_id] = kept.arrival
         return kept
 
     def offer(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Skeleton | None:
@@ -201,17 +294,29 @@ class JointIntake:
         checked = self.check(data)
         return None if checked is None else self.keep(data, checked, timetag, arrival, sender)
 
-    def take(self) -> list[Skeleton]:
+    def take(self) -> list[Skeleton | Run]:
         """Every kept skeleton in arrival order, checked in one batched operation, and forget
         them. Marks the newest good frame of each ``(client, user, sender)`` ``"new"``: the
-        latest capture time (timetag; arrival without one), the later arrival on a tie."""
+        latest capture time (timetag; arrival without one), the later arrival on a tie. Runs
+        stay whole when every skeleton is good and its track's only one; otherwise each is
+        expanded (``Run.items``) and its skeletons and hand states are in the list in its place."""
         kept, offsets = self._kept, self._offsets
         self._kept, self._offsets = [], []
         self.latest.clear()
-        n = len(kept)
-        if not n:
+        self.expanded = False
+        if not kept:
             return kept
-        raw = b"".join([memoryview(s.element)[o : o + BLOCK_LEN] for s, o in zip(kept, offsets)])
+        runs = False
+        parts = []
+        for s, o in zip(kept, offsets):
+            if type(s) is Run:
+                runs = True
+                view = memoryview(s.element)
+                parts += [view[at : at + BLOCK_LEN] for at in s.offsets()]
+            else:
+                parts.append(memoryview(s.element)[o : o + BLOCK_LEN])
+        n = len(parts)
+        raw = b"".join(parts)
         words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
         names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
         values = (
@@ -222,13 +327,34 @@ class JointIntake:
         )
         # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
         finite = np.isfinite(values.sum(axis=(1, 2)))
+        self.values = values
         conf = values[:, :, 3]
-        good = (names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)).tolist()
+        checks = names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)
+        if checks.all() and self._all_new(kept, n):  # the usual burst: every one good, each track once
+            k = 0
+            for s in kept:
+                if type(s) is Run:
+                    s.index = k
+                    k += len(s.users)
+                else:
+                    s.status, s.values, s.index = "new", values[k], k
+                    k += 1
+            return kept
+        if runs:  # one by one, each with its status
+            self.expanded = True
+            flat: list[Skeleton] = []
+            for s in kept:
+                if type(s) is Run:
+                    s.items = s.expand()
+                    flat += [x for x in s.items if type(x) is Skeleton]  # type: ignore[misc]
+                else:
+                    flat.append(s)  # type: ignore[arg-type]
+            kept = flat  # type: ignore[assignment]
+        good = checks.tolist()
         best: dict[tuple[str, int, str], tuple[float, int]] = {}
         for k, s in enumerate(kept):
             if good[k] and 0 <= s.user_id <= MAX_CLIENT_USER_ID and 0 < len(s.client_id) <= MAX_CLIENT_ID:
-                s.status = "old"
-                s.values = values[k]
+                s.status, s.values, s.index = "old", values[k], k
                 key = (s.client_id, s.user_id, s.sender)
                 t = s.arrival if s.timetag is None else s.timetag
                 if key not in best or t >= best[key][0]:
@@ -255,8 +381,97 @@ class JointIntake:
             kept[k].status = "new"
         return kept
 
+    @staticmethod
+    def _all_new(kept: list[Skeleton | Run], n: int) -> bool:
+        """Whether ``n`` skeletons (kept alone or in runs) whose joints are good are all good and
+        each the only one of its track (client, user, sender), so that each is its track's newest."""
+        if not all(0 < len(c) <= MAX_CLIENT_ID for c in {s.client_id for s in kept}):
+            return False
+        tracks: set[tuple[str, int, str]] = set()
+        low, high = 0, MAX_CLIENT_USER_ID
+        for s in kept:
+            if type(s) is Run:
+                users = s.users
+                if not low <= min(users) <= max(users) <= high:
+                    return False
+                tracks.update(zip(repeat(s.client_id), users, repeat(s.sender)))
+            else:
+                if not low <= s.user_id <= high:  # type: ignore[union-attr]
+                    return False
+                tracks.add((s.client_id, s.user_id, s.sender))  # type: ignore[union-attr]
+        return len(tracks) == n
 
-__all__ = ["Datagrams", "JointIntake", "Other", "Skeleton", "checked_joints", "frame_input"]
+    def checked(self, good: list[Skeleton | Run]) -> list[SkeletonIn | Other]:
+        """Good skeletons and whole runs of the last ``take`` as what the core takes one by one, in
+        order: each skeleton's ``checked()``, a run's skeletons as theirs would be, its hand states
+        as the decoded messages they are (``Other``)."""
+        out: list[SkeletonIn | Other] = []
+        for s in good:
+            if type(s) is Run:
+                values = self.values[s.index : s.index + len(s.users)]
+                skeletons = [
+                    SkeletonIn(s.client_id, u, v[:, :3], v[:, 3], s.timetag, s.arrival, s.sender)
+                    for u, v in zip(s.users, values)
+                ]
+                if not s.hands:
+                    out += skeletons
+                    continue
+                items = iter(skeletons)
+                for item in s.expand():
+                    out.append(next(items) if type(item) is Skeleton else item)  # type: ignore[arg-type]
+            else:
+                out.append(s.checked())  # type: ignore[union-attr]
+        return out
+
+    def batch(self, good: list[Skeleton | Run]) -> SkeletonBatch:
+        """Good skeletons and whole runs of the last ``take`` (in arrival order) as the core's
+        batch: what their ``checked()`` say, the joints gathered in one operation, the runs' hand
+        states as the batch's ``hand_states`` (``FusionCore.receive_skeletons``)."""
+        cids: list[str] = []
+        users: list[int] = []
+        stamps: list[float | None] = []
+        arrivals: list[float] = []
+        senders: list[str] = []
+        superseded: list[bool] = []
+        rows: list[int] = []
+        hand_states: list[tuple[int, int, int, int]] = []
+        for s in good:
+            if type(s) is Run:
+                n = len(s.users)
+                if s.hands:
+                    first = len(cids)
+                    hand_states += [(first + k, u, side, state) for k, u, side, state, _ in s.hands]
+                cids += [s.client_id] * n
+                users += s.users
+                stamps += [s.timetag] * n
+                arrivals += [s.arrival] * n
+                senders += [s.sender] * n
+                superseded += [False] * n
+                rows += range(s.index, s.index + n)
+            else:
+                cids.append(s.client_id)
+                users.append(s.user_id)  # type: ignore[union-attr]
+                stamps.append(s.timetag)
+                arrivals.append(s.arrival)
+                senders.append(s.sender)
+                superseded.append(s.status == "old")  # type: ignore[union-attr]
+                rows.append(s.index)
+        contiguous = rows[-1] - rows[0] == len(rows) - 1
+        values = self.values[rows[0] : rows[-1] + 1] if contiguous else self.values[rows]
+        return SkeletonBatch(
+            cids,
+            users,
+            values[:, :, :3],
+            values[:, :, 3],
+            stamps,
+            arrivals,
+            senders,
+            superseded,
+            hand_states=hand_states or None,
+        )
+
+
+__all__ = ["Datagrams", "JointIntake", "Other", "Run", "Skeleton", "checked_joints", "frame_input"]
 
 
 @dataclass(slots=True)
@@ -271,6 +486,14 @@ class Other:
 
 
 _BUNDLE = b"#bundle\x00"
+# A ``/handState`` the core takes, as ``encode_message`` writes it: the address and types, then
+# the client id, the user id, and a hand and a state of 8 bytes each (every name is 4 to 7 letters).
+_HAND_HEAD = encode_string("/handState") + encode_string(",siss")
+_HAND_SIDES = {encode_string(name): k for k, name in enumerate(HANDS)}
+_HAND_STATES = {encode_string(state.label): int(state) for state in HandState}
+assert all(len(b) == 8 for b in (*_HAND_SIDES, *_HAND_STATES))
+#: a hand and a state's 16 bytes → (hand, state): one look-up a message
+_HAND_WORDS = {h + v: (k, state) for h, k in _HAND_SIDES.items() for v, state in _HAND_STATES.items()}
 
 
 class Datagrams:
@@ -281,7 +504,7 @@ class Datagrams:
 
     def __init__(self) -> None:
         self.skeletons = JointIntake()
-        self._items: list[Skeleton | Other] = []
+        self._items: list[Skeleton | Run | Other] = []
 
     def __len__(self) -> int:
         return len(self._items)
@@ -321,10 +544,12 @@ class Datagrams:
         if n < 16:
             return False
         timetag = ntp_to_unix(int.from_bytes(data[8:16], "big"))
+        check = self.skeletons.check
+        if self._skeletons_of_one_client(data, timetag, arrival, sender):
+            return True
         # Every element's span and what it is, before anything is kept: one bad element makes
         # the whole packet bad, counted once, as before.
         pending: list[tuple[int, int, OscMessage | tuple[str, int, int]]] = []
-        check = self.skeletons.check
         i = 16
         while i < n:
             if i + 4 > n:
@@ -352,8 +577,71 @@ class Datagrams:
                 items.append(Other(arrival, sender, message=what))
         return True
 
-    def take(self) -> list[Skeleton | Other]:
-        """Everything since the last ``take``, in arrival order; the skeletons checked."""
+    def _skeletons_of_one_client(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> bool:
+        """A sensor's usual bundle, its frame (issue 19): skeletons of one client, every skeleton
+        element the size of the first and with its header (size, address, types, client id), so
+        that the first's ``check`` says what each one's would, with the client's ``/handState``
+        messages after any of them (``kuatro client``'s layout: each body's skeleton, then its
+        hands), each hand, state and user id one the core takes; kept, True. False (nothing
+        kept) otherwise: anything else, a hand state the core refuses among them, goes the
+        ordinary way."""
+        n = len(data)
+        if n < 20 or not data.startswith(HEAD, 20):
+            return False
+        size = int.from_bytes(data[16:20], "big", signed=True)
+        step = size + 4
+        if size <= 0 or size % 4 or 16 + step > n:
+            return False
+        checked = self.skeletons.check(data, 20, 20 + size)
+        if checked is None:
+            return False
+        client_id, _, joints_at = checked
+        head = data[16 : joints_at - 4]  # up to the user id
+        user_at = joints_at - 4 - 16
+        if not (n - 16) % step:
+            starts = range(16, n, step)
+            if all(data.startswith(head, i) for i in starts):
+                users = [int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True) for i in starts]
+                run = self.skeletons.keep_run(data, client_id, users, joints_at, step, timetag, arrival, sender)
+                self._items.append(run)
+                return True
+        # Hand states among them: every element is one of the two.
+        client = data[20 + len(HEAD) : joints_at - 4]  # the client id, padded
+        hand_size = len(_HAND_HEAD) + len(client) + 4 + 16
+        hand_head = hand_size.to_bytes(4, "big") + _HAND_HEAD + client
+        hand_step, at_user = hand_size + 4, len(hand_head)
+        users, skeleton_at, hands = [], [], []
+        i = 16
+        while i < n:
+            if data.startswith(head, i):
+                if i + step > n:
+                    return False
+                users.append(int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True))
+                skeleton_at.append(i + 4)
+                i += step
+            elif data.startswith(hand_head, i):
+                if i + hand_step > n:
+                    return False
+                a = i + at_user
+                user = int.from_bytes(data[a : a + 4], "big", signed=True)
+                what = _HAND_WORDS.get(data[a + 4 : a + 20])
+                if what is None or not 0 <= user <= MAX_CLIENT_USER_ID:
+                    return False
+                hands.append((len(users) - 1, user, *what, i + 4))
+                i += hand_step
+            else:
+                return False
+        run = self.skeletons.keep_run(
+            data, client_id, users, joints_at, step, timetag, arrival, sender, skeleton_at, hands, hand_size
+        )
+        self._items.append(run)
+        return True
+
+    def take(self) -> list[Skeleton | Run | Other]:
+        """Everything since the last ``take``, in arrival order; the skeletons checked (a run left
+        whole is all good: see ``Run``)."""
         items, self._items = self._items, []
         self.skeletons.take()
+        if self.skeletons.expanded:
+            items = [s for i in items for s in (i.items if type(i) is Run and i.items is not None else (i,))]
         return items

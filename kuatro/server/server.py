@@ -26,9 +26,9 @@ from typing import Any
 
 from kuatro.clock import Clock, RealClock
 from kuatro.errors import BadInput, ConfigError
-from kuatro.fusion.core import FusionCore
+from kuatro.fusion.core import FusionCore, SkeletonIn
 from kuatro.scene import SceneFrame
-from kuatro.server.intake import Datagrams, Skeleton, checked_joints
+from kuatro.server.intake import Datagrams, Run, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
 from kuatro.server.trust import Gate, ip_of, is_loopback
 from kuatro.skeleton import JOINTS, body_centre
@@ -75,6 +75,9 @@ MAX_BUNDLE = 8192
 #: frame between two steps anyway, so nothing is taken in that the step's batch would have
 #: skipped as superseded. Faster senders (a flood, a bench) keep the batch.
 EARLY_INPUT_HZ = 240.0
+#: Consecutive good skeletons go to the core as one batch from this many on: the batch's array
+#: operations cost about 20 µs, then 1 µs a skeleton, against 4 µs a skeleton one by one.
+BATCH_FROM = 8
 VIEW_REGISTRATION = ("any", "same-host", "off")
 
 
@@ -445,20 +448,58 @@ class FusionServer:
         input refused by kind. Returns how many skeletons the core took."""
         core = self.core
         before = core.stats.frames_in
+        good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
-            if isinstance(item, Skeleton):
-                status = item.status
-                if status == "new" or status == "old":  # good
-                    core.receive_skeleton(item.checked())
-                elif status == "layout":  # names not in SPEC order: the ordinary decoder
-                    self._packet(item.message, item.timetag, item.arrival, item.sender)
+            kind = type(item)
+            if kind is Run and (not item.hands or self._trusted(item.sender)):  # type: ignore[union-attr]
+                good.append(item)  # (left whole: every skeleton in it good)
+                continue
+            if kind is Skeleton and (item.status == "new" or item.status == "old"):  # type: ignore[union-attr]
+                good.append(item)  # type: ignore[arg-type]
+                continue
+            if good:
+                if len(good) == 1 and type(good[0]) is Skeleton:  # (a bundle of skeletons and hand states)
+                    core.receive_skeleton(good[0].checked())
                 else:
-                    core.refuse(BadInput(item.status, item.reason), item.sender)
-            elif item.message is not None:
-                self._message(item.message, item.arrival, item.sender)
-            elif item.packet is not None:
-                self._packet(item.packet, None, item.arrival, item.sender)
+                    self._hand_over(good)
+                good = []
+            if kind is Run:  # hand states from a host no longer trusted: refused one by one, as the ordinary way
+                self._one_by_one([item])  # type: ignore[list-item]
+            elif kind is Skeleton:
+                if item.status == "layout":  # type: ignore[union-attr]  # names not in SPEC order: the ordinary decoder
+                    self._packet(item.message, item.timetag, item.arrival, item.sender)  # type: ignore[union-attr]
+                else:
+                    core.refuse(BadInput(item.status, item.reason), item.sender)  # type: ignore[union-attr]
+            elif item.message is not None:  # type: ignore[union-attr]
+                self._message(item.message, item.arrival, item.sender)  # type: ignore[union-attr]
+            elif item.packet is not None:  # type: ignore[union-attr]
+                self._packet(item.packet, None, item.arrival, item.sender)  # type: ignore[union-attr]
+        if good:
+            self._hand_over(good)
         return core.stats.frames_in - before
+
+    def _hand_over(self, good: list[Skeleton | Run]) -> None:
+        """Consecutive good skeletons (with the hand states of their runs) to the core: one batch,
+        or one by one when they are too few messages for the batch's array operations to pay."""
+        intake = self._input.skeletons
+        runs = (s for s in good if type(s) is Run)
+        messages = len(good) + sum(len(s.users) - 1 + s.hand_messages() for s in runs)  # type: ignore[union-attr]
+        if messages < BATCH_FROM:
+            self._one_by_one(good)
+        else:
+            self.core.receive_skeletons(intake.batch(good))
+
+    def _one_by_one(self, good: list[Skeleton | Run]) -> None:
+        """Good skeletons and whole runs through the one-skeleton door, their hand states as messages."""
+        for one in self._input.skeletons.checked(good):
+            if type(one) is SkeletonIn:
+                self.core.receive_skeleton(one)
+            else:
+                self._message(one.message, one.arrival, one.sender)  # type: ignore[union-attr,arg-type]
+
+    def _trusted(self, sender: str) -> bool:
+        """Whether a sender's hand states pass the installation key's check now (``Gate.check``)."""
+        return self.gate.key is None or self.gate.trusts(host_of(sender))
 
     def _packet(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> None:
         """One datagram (or one bundle element, with its bundle's ``timetag``) the ordinary way."""
