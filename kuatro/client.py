@@ -20,6 +20,7 @@ from kuatro.errors import ConfigError
 from kuatro.sensor import Sensor
 from kuatro.wire.client import Capture
 from kuatro.wire.osc import encode_bundle, encode_message
+from kuatro.wire.udp import resolve
 
 log = logging.getLogger("kuatro.client")
 
@@ -43,13 +44,7 @@ class ServerLink:
     :raises ConfigError: the host does not resolve (one line, not a ``socket.gaierror``)."""
 
     def __init__(self, address: tuple[str, int]) -> None:
-        try:
-            info = socket.getaddrinfo(address[0], address[1], 0, socket.SOCK_DGRAM)[0]
-        except (socket.gaierror, UnicodeError) as e:
-            reason = getattr(e, "strerror", None) or str(e)
-            raise ConfigError(
-                f"cannot send to {address[0]}:{address[1]}: cannot resolve host {address[0]!r}: {reason}"
-            ) from None
+        info = resolve(address)
         self.address = info[4]
         self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
         self.sock.setblocking(False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import logging
 import re
 import shutil
 import socket
@@ -159,6 +160,17 @@ def step_side_by_side(scene, cores, steps: int) -> Iterator[list]:
                 for core in cores:
                     core.receive(address, args, timetag=capture.timetag, arrival_t=capture.t)
         yield [core.step(k / 30) for core in cores]
+
+
+class LogLines(logging.Handler):
+    """Every log record as ``LEVEL message``, to compare what two runs said line by line."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(f"{record.levelname} {record.getMessage()}")
 
 
 class UdpPeer:

@@ -11,6 +11,19 @@ from kuatro.wire.address import Address
 log = logging.getLogger("kuatro.wire")
 
 
+def resolve(address: Address) -> tuple:
+    """``address``'s first UDP ``getaddrinfo`` entry (family, type, proto, name, sockaddr).
+
+    :raises ConfigError: the host does not resolve (one line, not a ``socket.gaierror``)."""
+    try:
+        return socket.getaddrinfo(address[0], address[1], 0, socket.SOCK_DGRAM)[0]
+    except (socket.gaierror, UnicodeError) as e:
+        reason = getattr(e, "strerror", None) or str(e)
+        raise ConfigError(
+            f"cannot send to {address[0]}:{address[1]}: cannot resolve host {address[0]!r}: {reason}"
+        ) from None
+
+
 class UdpSender:
     """Sends datagrams to one address, never blocking the caller: a full buffer or a peer that
     is not up yet loses that datagram (counted in ``dropped``, the first loss logged).
@@ -19,13 +32,7 @@ class UdpSender:
     """
 
     def __init__(self, address: Address) -> None:
-        try:
-            info = socket.getaddrinfo(address[0], address[1], 0, socket.SOCK_DGRAM)[0]
-        except (socket.gaierror, UnicodeError) as e:
-            reason = getattr(e, "strerror", None) or str(e)
-            raise ConfigError(
-                f"cannot send to {address[0]}:{address[1]}: cannot resolve host {address[0]!r}: {reason}"
-            ) from None
+        info = resolve(address)
         self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.address = info[4]
@@ -45,4 +52,4 @@ class UdpSender:
         self.sock.close()
 
 
-__all__ = ["UdpSender"]
+__all__ = ["UdpSender", "resolve"]

@@ -10,6 +10,7 @@ import logging
 import numpy as np
 import pytest
 
+from conftest import LogLines
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import FusionCore, SkeletonBatch, SkeletonIn
 from kuatro.server.intake import frame_input
@@ -17,15 +18,6 @@ from kuatro.server.pipeline import TimeMerger
 from kuatro.sim.scene import SimScene
 from kuatro.sim.sensor import scene_sensors
 from kuatro.skeleton import HANDS, HandState
-
-
-class _Lines(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__(logging.DEBUG)
-        self.lines: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.lines.append(f"{record.levelname} {record.getMessage()}")
 
 
 def _sender(k: int) -> str:
@@ -48,7 +40,7 @@ def _perform(seed: int, batched: bool, seconds: float = 3.0, wire: bool = False)
     merger = TimeMerger([s.frames(clock) for s in sensors])
     index = {s.client_id: k for k, s in enumerate(sensors)}
     rng = np.random.default_rng([seed, 19])
-    lines = _Lines()
+    lines = LogLines()
     logger = logging.getLogger("kuatro.fusion.core")
     logger.addHandler(lines)
     old_level = logger.level

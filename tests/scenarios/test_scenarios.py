@@ -8,6 +8,7 @@ is for a condition, with a deadline."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -16,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -156,16 +158,21 @@ def show(tmp_path: Path):
     s.close()
 
 
+def both_seen(show: Show) -> None:
+    """Both clients registered, and the view hears the dancer as one person."""
+    for cid in ("sim0", "sim1"):
+        wait_for(lambda cid=cid: f"client '{cid}' ('simulated') registered" in show.text(), 30, f"{cid} registers")
+    wait_for(lambda: show.view.joints_since(0), 30, "the first skeletons reach the view")
+    show.one_dancer(10)
+
+
 def running(show: Show) -> None:
     """Server, both clients, the view: the dancer is seen as one person."""
     show.open_view()
     show.server()
     show.client(0)
     show.client(1)
-    for cid in ("sim0", "sim1"):
-        wait_for(lambda cid=cid: f"client '{cid}' ('simulated') registered" in show.text(), 30, f"{cid} registers")
-    wait_for(lambda: show.view.joints_since(0), 30, "the first skeletons reach the view")
-    show.one_dancer(10)
+    both_seen(show)
     settled = time.monotonic()
     wait_for(lambda: time.monotonic() - settled > 1.0, 2, "a second of the show")
 
@@ -293,10 +300,7 @@ def test_a_performance_with_a_client_away_goes_on_and_names_the_outage(show: Sho
     proc = perform(show, "--events", str(show.tmp / "show.jsonl"))
     show.client(0)
     show.client(1)
-    for cid in ("sim0", "sim1"):
-        wait_for(lambda cid=cid: f"client '{cid}' ('simulated') registered" in show.text(), 30, f"{cid} registers")
-    wait_for(lambda: show.view.joints_since(0), 30, "the first skeletons reach the view")
-    show.one_dancer(10)
+    both_seen(show)
     (pid,) = show.people()
     show.clients["sim1"].kill()  # one sensor's machine goes down
     show.clients["sim1"].wait(10)
@@ -353,19 +357,27 @@ def assert_the_show_went_on(status: int, out: str, err: str, events: Path, why: 
     assert json.loads(lines[0])["event"] == "start"
 
 
-def test_events_on_a_small_tmpfs_that_fills_up(tmp_path: Path):
+@contextlib.contextmanager
+def small_tmpfs(tmp_path: Path) -> Iterator[Path]:
+    """A 16 kB tmpfs at ``tmp_path/disk`` for the test's length (skips where mounting is not
+    permitted): a disk that fills up."""
     disk = tmp_path / "disk"
     disk.mkdir()
     mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(disk)], capture_output=True)
     if mounted.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.decode().strip() or 'not permitted'})")
     try:
+        yield disk
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_events_on_a_small_tmpfs_that_fills_up(tmp_path: Path):
+    with small_tmpfs(tmp_path) as disk:
         events = disk / "show.jsonl"
         status, out, err = perform_offline(tmp_path, events)
         assert_the_show_went_on(status, out, err, events, "No space left on device")
         assert not events.exists()  # nothing half-written under the name itself
-    finally:
-        subprocess.run(["umount", str(disk)], check=True)
 
 
 def test_events_on_a_file_system_that_fails_writes(tmp_path: Path):
@@ -385,12 +397,7 @@ def test_a_take_recorded_to_a_small_tmpfs_that_fills_up(tmp_path: Path):
     """``kuatro record`` on a disk that fills: a recording cannot go on without one, so it ends
     with one line naming the problem (exit 2, no traceback), leaves the take's name alone and
     keeps what it recorded (the show it records is other processes, and goes on)."""
-    disk = tmp_path / "disk"
-    disk.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(disk)], capture_output=True)
-    if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.decode().strip() or 'not permitted'})")
-    try:
+    with small_tmpfs(tmp_path) as disk:
         take = disk / "take.jsonl"
         argv = [sys.executable, "-m", "kuatro", "record", "--sensor", "simulated", "--fast", "--duration", "5"]
         done = subprocess.run([*argv, "--out", str(take)], capture_output=True, text=True, timeout=120)
@@ -400,5 +407,3 @@ def test_a_take_recorded_to_a_small_tmpfs_that_fills_up(tmp_path: Path):
         assert not take.exists()
         (kept,) = disk.glob("take.jsonl.*.partial")
         assert json.loads(kept.read_text().splitlines()[0])["format"]  # the header: it reads as a take
-    finally:
-        subprocess.run(["umount", str(disk)], check=True)

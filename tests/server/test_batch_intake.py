@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bodies import body_at, joints
+from conftest import LogLines
 from kuatro.fusion.core import FusionCore, SkeletonBatch
 from kuatro.server import server as server_module
 from kuatro.server.server import BATCH_FROM, FusionServer
@@ -116,7 +117,7 @@ def _through_every_door(plan: list[tuple[str, list[tuple[int, str]], str, int, b
     _plain(servers[3])
     scenes: list[list[tuple[object, ...]]] = [[], [], [], []]
     logs: list[list[str]] = [[], [], [], []]
-    lines = _Lines()
+    lines = LogLines()
     logger = logging.getLogger("kuatro.fusion.core")
     logger.addHandler(lines)
     old_level = logger.level
@@ -147,15 +148,6 @@ def _through_every_door(plan: list[tuple[str, list[tuple[int, str]], str, int, b
         logger.setLevel(old_level)
         for srv in servers:
             srv.close()
-
-
-class _Lines(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__(logging.DEBUG)
-        self.lines: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.lines.append(f"{record.levelname} {record.getMessage()}")
 
 
 def _same(batched: FusionCore, one: FusionCore) -> None:

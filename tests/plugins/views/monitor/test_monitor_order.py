@@ -3,8 +3,6 @@ does (issue 19): ``/api/state``'s ``left_to_right``, against the simulator's tru
 
 from __future__ import annotations
 
-import http.client
-import json
 from pathlib import Path
 
 import numpy as np
@@ -21,20 +19,10 @@ from kuatro.server.pipeline import Pipeline
 from kuatro.sim.sensor import scene_sensors
 from kuatro.skeleton import JOINT_INDEX
 from kuatro.viewhost import Show
+from tests.plugins.views.monitor.test_monitor_perform import get_state
 
 # Two dancers who change sides: the audience's left (+x) is dancer 1's at first, then dancer 0's.
 SIDES = Path(__file__).with_name("sides_piece.py")
-
-
-def get_state(view: MonitorView) -> dict:
-    conn = http.client.HTTPConnection(*view.httpd.server_address[:2], timeout=10)
-    try:
-        conn.request("GET", "/api/state")
-        response = conn.getresponse()
-        assert response.status == 200
-        return json.loads(response.read())
-    finally:
-        conn.close()
 
 
 def test_left_to_right_is_the_audiences_order():
