@@ -80,6 +80,70 @@ def simulated_scene(piece: Piece, seed: int, *, begun: list[str] | None = None) 
     )
 
 
+def section_offset(piece: Piece, args: argparse.Namespace) -> float:
+    """How far into the choreography ``--from-section`` begins (0 without it), worked out once.
+
+    Moves timed ``in_section`` are placed by the plan, so the plan's start is where they are.
+    A choreography timed from the start of the piece says nothing of when a section begins
+    (the plan only knows its transitions' timeouts: Liminal's V "at 240 s" of a 160 s dance),
+    so the piece is rehearsed first, muted, on the same simulated dancers and seed, until the
+    section begins."""
+    name = getattr(args, "from_section", None)
+    if not name:
+        return 0.0
+    if getattr(args, "section_offset", None) is None:
+        planned = piece.planned_starts.get(name, 0.0)
+        args.section_offset = planned
+        if not piece.plans_sections and piece.written_choreographies:
+            log.info(
+                "from section %r: finding where the dancers are then (the piece rehearsed muted from its start)", name
+            )
+            found = rehearsed_start(piece, args.seed, name)
+            if found is None:
+                log.warning(
+                    "from section %r: a rehearsal from the start never reached it; the plan's %.1f s", name, planned
+                )
+            else:
+                args.section_offset = found
+    return float(args.section_offset)
+
+
+def rehearsed_start(piece: Piece, seed: int, section: str) -> float | None:
+    """When ``section`` begins in a muted ``--fast`` performance of ``piece`` from its start on
+    its simulated dancers (choreography seconds), or None if it never does."""
+    from kuatro.fusion.core import FusionCore
+    from kuatro.sim.sensor import scene_sensors
+    from kuatro.view import Show
+
+    scene = simulated_scene(piece, seed, begun=None)
+    clock = VirtualClock(0.0)
+    sensors = scene_sensors(scene, duration_s=piece.end_s + CHOREOGRAPHY_TAIL_S, start=0.0)
+    core = FusionCore(scene.true_calibration())
+    core.identity.cast(len(piece.written_choreographies))
+    began: list[float] = []
+
+    def heard(t: float, event: str, fields: dict[str, Any]) -> None:
+        if event == "section" and fields.get("section") == section and not began:
+            began.append(clock.now())
+
+    def until_it_begins() -> Iterator[Any]:
+        for frame in Pipeline(core, sensors, clock).frames():
+            yield frame
+            if began:
+                return
+
+    performance = Performance(piece, seed=seed, listeners=[heard], show=Show(core=core))
+    performance.tracker.cast(len(piece.written_choreographies))
+    previous = logging.root.manager.disable
+    logging.disable(logging.WARNING)  # the rehearsal is not the show: its lines would be read as the show's
+    try:
+        performance.run(until_it_begins(), clock)
+    finally:
+        logging.disable(previous)
+        piece.reset()
+    return began[0] if began else None
+
+
 def begun_sections(piece: Piece, from_section: str | None) -> list[str]:
     """The sections whose moves the simulated dancers know at the start: the plan's sections up
     to the first one performed (``from_section``, else the first); the rest wait for the
@@ -137,7 +201,7 @@ def build_sensors(
     # The simulation ends a little after the choreography, so a piece whose last gesture
     # never comes still ends ("or when the choreography ends"). From a section on, the dancers
     # begin where the plan puts that section (kuatro.piece.rehearsal).
-    offset = piece.planned_starts.get(args.from_section, 0.0) if getattr(args, "from_section", None) else 0.0
+    offset = section_offset(piece, args)
     start = None
     if offset:
         start = (clock.now() if clock is not None else 0.0) - offset
@@ -474,7 +538,7 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         for failure in args.view_failures:
             print(f"view disabled during the show: {failure}")
         if timeline is not None:
-            offset = piece.planned_starts.get(args.from_section, 0.0) if getattr(args, "from_section", None) else 0.0
+            offset = section_offset(piece, args)
             print(f"timeline: {draw_timeline(performance.piece, timeline, args.timeline, offset_s=offset)}")
         for view in views:
             if view.name == "sound" and hasattr(view, "stats"):

@@ -1,7 +1,9 @@
 """What a performance went without (issue 18): the stretches in which no skeleton reached the
-fusion core for longer than ``GAP_S`` ("no input from 12.3 s to 15.8 s (3.5 s)": the sensors,
-their clients or the network were down, or nobody was in any sensor's view; "from the start":
-the first skeleton came late, as when the clients start after the performance), and each client
+fusion core for longer than ``GAP_S`` while it still held bodies that no sensor had said were
+lost, or while no client was registered at all ("no input from 12.3 s to 15.8 s (3.5 s)": the
+sensors, their clients or the network went down mid-sight; "from the start": no client came, as
+when the clients start after the performance; a dancer who leaves every sensor's view is lost
+by her sensors, and a stage nobody is on is no outage), and each client
 that went silent and came back, exactly as the server's log tells it (``kuatro.fusion.core``:
 "client 'sim1' silent for 1 s", "… sending again after 7.8 s").
 
@@ -23,6 +25,7 @@ class CoreLike(Protocol):
     """What ``Outages`` reads of a ``FusionCore``."""
 
     stats: Any  # .frames_in: skeletons accepted so far
+    tracks: Any  # the bodies the sensors see (a mapping; a body said lost is gone from it)
     clients: dict[str, Any]  # client id -> state with .silent, .last_data, .registered_at (core clock)
 
 
@@ -69,24 +72,35 @@ class Outages:
         self.outages: list[Outage] = []
         self._frames_in = core.stats.frames_in
         self._input_at: float | None = None  # performance time of the latest frame with new input
+        self._gap_counts: bool | None = None  # whether the gap going on is an outage, once it is long enough
         self._silent: dict[str, float] = {}  # client id -> performance time of its last data
+        self._unseeing: set[str] = set()  # clients silent because their sensors see nobody
         self._finished = False
 
     def update(self, t: float) -> None:
         """After the frame at performance time ``t``."""
         frames_in = self.core.stats.frames_in
+        since = self._input_at if self._input_at is not None else 0.0
         if frames_in != self._frames_in:
             self._frames_in = frames_in
-            since = self._input_at if self._input_at is not None else 0.0
-            if t - since > self.gap_s:
+            if t - since > self.gap_s and self._gap_counts:
                 self._close(Outage(since, t), t)
-            self._input_at = t
+            self._input_at, self._gap_counts = t, None
+        elif self._gap_counts is None and t - since > self.gap_s:
+            # Bodies still held: their sensors went quiet mid-sight (a sensor that loses a
+            # dancer says so). None held and clients registered: nobody is in view.
+            self._gap_counts = len(self.core.tracks) > 0 or not self.core.clients
         for cid, client in self.core.clients.items():
             if client.silent:
-                if cid not in self._silent:
-                    last = client.last_data if client.last_data == client.last_data else client.registered_at
-                    self._silent[cid] = self._now(last)
-            elif cid in self._silent and client.last_data == client.last_data:
+                if cid not in self._silent and cid not in self._unseeing:
+                    if any(key[0] == cid for key in self.core.tracks):  # quiet mid-sight
+                        last = client.last_data if client.last_data == client.last_data else client.registered_at
+                        self._silent[cid] = self._now(last)
+                    else:  # its sensor said it sees nobody: no outage
+                        self._unseeing.add(cid)
+                continue
+            self._unseeing.discard(cid)
+            if cid in self._silent and client.last_data == client.last_data:
                 back = self._now(client.last_data)
                 start = self._silent.pop(cid)
                 self._close(Outage(start, max(back, start), cid), t)
@@ -97,11 +111,15 @@ class Outages:
             return
         self._finished = True
         since = self._input_at if self._input_at is not None else 0.0
-        if t - since > self.gap_s:
+        counts = self._gap_counts
+        if counts is None:
+            counts = len(self.core.tracks) > 0 or not self.core.clients
+        if t - since > self.gap_s and counts:
             self._close(Outage(since, t, to_end=True), t)
         for cid, start in sorted(self._silent.items(), key=lambda item: item[1]):
             self._close(Outage(start, max(t, start), cid, to_end=True), t)
         self._silent.clear()
+        self._unseeing.clear()
 
     def _close(self, outage: Outage, t: float) -> None:
         """Record ``outage``, known at performance time ``t`` (the event's time: the file stays in time order)."""

@@ -122,6 +122,17 @@ def test_from_section_takes_the_numeral_or_the_number():
     assert piece.find_section("ii").name == "II. Apart"
 
 
+def test_from_section_of_a_piece_timed_from_its_start_finds_where_the_dancers_are(tmp_path, capsys):
+    """Liminal's choreography is timed from the piece's start, so its plan cannot say when V
+    begins (its timeouts put it at 240 s of a 160 s dance, and V used to play nothing): a muted
+    rehearsal from the start finds it, and V plays as it does in the whole piece."""
+    argv = ["--no-entry-points", "perform", "liminal", "--fast", "--sound", "off", "--from-section", "V"]
+    assert main([*argv, "--midi-file", str(tmp_path / "v.mid")]) == 0
+    out = capsys.readouterr().out
+    assert "because the last section ended" in out
+    assert re.search(r"played 'V\. Return' from 0\.0 s, ended on 'stillness' after 3\d\.\d s", out), out
+
+
 def test_the_live_display_shows_the_stage_near_misses_and_keys(tmp_path):
     from rich.console import Console
 

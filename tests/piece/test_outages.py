@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -43,10 +44,30 @@ class Away(Sensor):
                 yield frame
 
 
-def perform(away: dict[int, tuple[float, float]], seconds: float = 9.0) -> tuple[Performance, list]:
+class Empty(Away):
+    """A simulated sensor that sees nobody from ``gone`` to ``back``: the dancer left every
+    sensor's view (each sensor says she is lost), which is no outage."""
+
+    def _frames(self, clock) -> Iterator[BodyFrame]:
+        for frame in self.inner.frames(clock):
+            if self.gone <= frame.t < self.back:
+                frame = replace(
+                    frame,
+                    ids=frame.ids[:0],
+                    positions=frame.positions[:0],
+                    confidence=frame.confidence[:0],
+                    hands=frame.hands[:0],
+                    parts=None if frame.parts is None else frame.parts[:0],
+                )
+            yield frame
+
+
+def perform(
+    away: dict[int, tuple[float, float]], seconds: float = 9.0, kind: type[Away] = Away
+) -> tuple[Performance, list]:
     sensors = [SimulatedSensor(f"sensors=2,index={i},dancers=1", seed=7) for i in (0, 1)]
     core = FusionCore(sensors[0].scene.true_calibration("sim0"))
-    feeds = [Away(s, *away[i]) if i in away else s for i, s in enumerate(sensors)]
+    feeds = [kind(s, *away[i]) if i in away else s for i, s in enumerate(sensors)]
     events: list = []
     clock = VirtualClock(0.0)
     performance = Performance(
@@ -92,6 +113,12 @@ def test_a_client_that_never_comes_back_is_silent_to_the_end():
 
 def test_a_short_gap_is_no_outage():
     performance, events = perform({0: (3.0, 3.5), 1: (3.0, 3.5)})
+    assert events == []
+    assert "no input" not in performance.summary and "silent" not in performance.summary
+
+
+def test_a_dancer_out_of_every_sensors_view_is_no_outage():
+    performance, events = perform({0: (3.0, 6.0), 1: (3.0, 6.0)}, kind=Empty)
     assert events == []
     assert "no input" not in performance.summary and "silent" not in performance.summary
 
