@@ -76,9 +76,11 @@ class Outages:
         self._silent: dict[str, float] = {}  # client id -> performance time of its last data
         self._unseeing: set[str] = set()  # clients silent because their sensors see nobody
         self._finished = False
+        self._last_t: float | None = None  # the latest frame's time: the frames may end before the notes ring out
 
     def update(self, t: float) -> None:
         """After the frame at performance time ``t``."""
+        self._last_t = t
         frames_in = self.core.stats.frames_in
         since = self._input_at if self._input_at is not None else 0.0
         if frames_in != self._frames_in:
@@ -106,10 +108,12 @@ class Outages:
                 self._close(Outage(start, max(back, start), cid), t)
 
     def finish(self, t: float) -> None:
-        """The performance ended at ``t``: what is still going on is an outage to the end."""
+        """The performance ended at ``t``: what is still going on is an outage to the end (of
+        the frames: the last notes ringing out after them are no outage)."""
         if self._finished:
             return
         self._finished = True
+        t = t if self._last_t is None else min(t, self._last_t)
         since = self._input_at if self._input_at is not None else 0.0
         counts = self._gap_counts
         if counts is None:

@@ -61,10 +61,8 @@ def in_words(error: BaseException, namespace: dict[str, object] | None = None) -
     message = str(error)
     if isinstance(error, NameError):
         match = _NAME.match(message)
-        if match:
-            from kuatro.piece import api
-
-            names = sorted({*(namespace or {}), *api.__all__} - {match.group(1)})
+        if match:  # the script's names, the composer's API among them (``import *``)
+            names = sorted({n for n in namespace or {} if not n.startswith("_")} - {match.group(1)})
             return f"name {match.group(1)!r} is not defined{did_you_mean(match.group(1), names)}"
     if isinstance(error, KeyError):
         return f"no such key: {message}" if message else "a key is missing"

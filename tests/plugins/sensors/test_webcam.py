@@ -8,6 +8,7 @@ import importlib.util
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -161,7 +162,7 @@ def test_the_cli_fails_cleanly_without_a_camera():
     if any(Path("/dev").glob("video*")):
         pytest.skip("this machine has a camera device")
     p = subprocess.run(
-        ["kuatro", "client", "--sensor", "webcam", "--server", "127.0.0.1:9"],
+        [sys.executable, "-m", "kuatro", "client", "--sensor", "webcam", "--server", "127.0.0.1:9"],
         capture_output=True,
         text=True,
         timeout=60,
