@@ -8,6 +8,7 @@ import re
 import shutil
 import socket
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -197,6 +198,37 @@ class UdpPeer:
         return out
 
     def close(self) -> None:
+        self.sock.close()
+
+
+class UdpListener:
+    """A view on ``port`` that takes every datagram on a thread of its own, as it arrives
+    (``received(data, now)``, now monotonic): for processes that send in their own time."""
+
+    def __init__(self, port: int, *, buffer: int | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if buffer is not None:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, buffer)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def received(self, data: bytes, now: float) -> None:
+        raise NotImplementedError
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65536)
+            except (TimeoutError, OSError):
+                continue
+            self.received(data, time.monotonic())
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
         self.sock.close()
 
 

@@ -15,14 +15,13 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from conftest import free_udp_port
+from conftest import UdpListener, free_udp_port
 from kuatro.sim.sensor import SimulatedSensor
 from kuatro.wire.osc import decode_packet, encode_message
 
@@ -33,34 +32,18 @@ SEED = 7
 MINIMAL = Path(__file__).resolve().parents[2] / "examples" / "minimal_piece.py"
 
 
-class Collector:
+class Collector(UdpListener):
     """A view: every message received, with its arrival (monotonic)."""
 
     def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.05)
         self.got: list[tuple[float, object]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        super().__init__(port)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.sock.recv(65536)
-            except (TimeoutError, OSError):
-                continue
-            now = time.monotonic()
-            self.got.extend((now, m) for m in decode_packet(data))
+    def received(self, data: bytes, now: float) -> None:
+        self.got.extend((now, m) for m in decode_packet(data))
 
     def joints_since(self, t: float) -> list[tuple[float, int]]:
         return [(at, m.args[0]) for at, m in list(self.got) if at >= t and m.address == "/jointCoordinates"]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(1.0)
-        self.sock.close()
 
 
 def wait_for(condition, timeout: float, what: str) -> float:

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from bodies import body_at, joints
-from conftest import free_udp_port
+from conftest import UdpListener, free_udp_port
 from kuatro.wire.osc import encode_bundle, encode_message
 
 pytestmark = pytest.mark.slow
@@ -27,35 +27,19 @@ pytestmark = pytest.mark.slow
 FPS = 30.0
 
 
-class Counter:
+class Counter(UdpListener):
     """The view: the arrival (monotonic) of every skeleton the server sends it."""
 
     def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.05)
         self.arrivals: list[float] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        super().__init__(port, buffer=1 << 20)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.sock.recv(65536)
-            except (TimeoutError, OSError):
-                continue
-            if data.startswith(b"/jointCoordinates\x00"):
-                self.arrivals.append(time.monotonic())
+    def received(self, data: bytes, now: float) -> None:
+        if data.startswith(b"/jointCoordinates\x00"):
+            self.arrivals.append(now)
 
     def between(self, t0: float, t1: float) -> int:
         return sum(t0 <= t <= t1 for t in list(self.arrivals))
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(1.0)
-        self.sock.close()
 
 
 def _stream(server: tuple[str, int], view: Counter, flood_per_s: int, seconds: float = 3.0) -> list[tuple[int, int]]:
