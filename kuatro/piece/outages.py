@@ -3,9 +3,9 @@ fusion core for longer than ``GAP_S`` while it still held bodies that no sensor 
 lost, or while no client was registered at all ("no input from 12.3 s to 15.8 s (3.5 s)": the
 sensors, their clients or the network went down mid-sight; "from the start": no client came, as
 when the clients start after the performance; a dancer who leaves every sensor's view is lost
-by her sensors, and a stage nobody is on is no outage), and each client
-that went silent and came back, exactly as the server's log tells it (``kuatro.fusion.core``:
-"client 'sim1' silent for 1 s", "… sending again after 7.8 s").
+by her sensors, and a stage nobody is on is no outage), and each client that went silent and
+came back, exactly as the server's log tells it (``kuatro.fusion.core``: "client 'sim1' silent
+for 1 s", "… sending again after 7.8 s": a client that sends no skeleton, down or seeing nobody).
 
 Both are said in the end summary and, as ``outage`` events, in the events file: one event when
 an outage ends (or at the end of the performance for one still going on), with ``from``, ``to``
@@ -74,7 +74,6 @@ class Outages:
         self._input_at: float | None = None  # performance time of the latest frame with new input
         self._gap_counts: bool | None = None  # whether the gap going on is an outage, once it is long enough
         self._silent: dict[str, float] = {}  # client id -> performance time of its last data
-        self._unseeing: set[str] = set()  # clients silent because their sensors see nobody
         self._finished = False
         self._last_t: float | None = None  # the latest frame's time: the frames may end before the notes ring out
 
@@ -94,15 +93,10 @@ class Outages:
             self._gap_counts = len(self.core.tracks) > 0 or not self.core.clients
         for cid, client in self.core.clients.items():
             if client.silent:
-                if cid not in self._silent and cid not in self._unseeing:
-                    if any(key[0] == cid for key in self.core.tracks):  # quiet mid-sight
-                        last = client.last_data if client.last_data == client.last_data else client.registered_at
-                        self._silent[cid] = self._now(last)
-                    else:  # its sensor said it sees nobody: no outage
-                        self._unseeing.add(cid)
-                continue
-            self._unseeing.discard(cid)
-            if cid in self._silent and client.last_data == client.last_data:
+                if cid not in self._silent:
+                    last = client.last_data if client.last_data == client.last_data else client.registered_at
+                    self._silent[cid] = self._now(last)
+            elif cid in self._silent and client.last_data == client.last_data:
                 back = self._now(client.last_data)
                 start = self._silent.pop(cid)
                 self._close(Outage(start, max(back, start), cid), t)
@@ -123,7 +117,6 @@ class Outages:
         for cid, start in sorted(self._silent.items(), key=lambda item: item[1]):
             self._close(Outage(start, max(t, start), cid, to_end=True), t)
         self._silent.clear()
-        self._unseeing.clear()
 
     def _close(self, outage: Outage, t: float) -> None:
         """Record ``outage``, known at performance time ``t`` (the event's time: the file stays in time order)."""

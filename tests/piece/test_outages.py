@@ -46,7 +46,7 @@ class Away(Sensor):
 
 class Empty(Away):
     """A simulated sensor that sees nobody from ``gone`` to ``back``: the dancer left every
-    sensor's view (each sensor says she is lost), which is no outage."""
+    sensor's view (each sensor says she is lost)."""
 
     def _frames(self, clock) -> Iterator[BodyFrame]:
         for frame in self.inner.frames(clock):
@@ -117,10 +117,12 @@ def test_a_short_gap_is_no_outage():
     assert "no input" not in performance.summary and "silent" not in performance.summary
 
 
-def test_a_dancer_out_of_every_sensors_view_is_no_outage():
+def test_a_dancer_out_of_every_sensors_view_is_no_input_outage():
+    """Her sensors said she was lost: no body went unheard, so no "no input"; each client sent
+    no skeleton meanwhile, which the summary says as the server's log does ("silent")."""
     performance, events = perform({0: (3.0, 6.0), 1: (3.0, 6.0)}, kind=Empty)
-    assert events == []
-    assert "no input" not in performance.summary and "silent" not in performance.summary
+    assert "no input" not in performance.summary
+    assert sorted(str(f["client"]) for _, f in events) == ["sim0", "sim1"]
 
 
 def test_the_words_of_an_outage():
