@@ -306,11 +306,9 @@ class JointIntake:
         self.expanded = False
         if not kept:
             return kept
-        runs = False
         parts = []
         for s, o in zip(kept, offsets):
-            if type(s) is Run:
-                runs = True
+            if isinstance(s, Run):
                 view = memoryview(s.element)
                 parts += [view[at : at + BLOCK_LEN] for at in s.offsets()]
             else:
@@ -333,26 +331,24 @@ class JointIntake:
         if checks.all() and self._all_new(kept, n):  # the usual burst: every one good, each track once
             k = 0
             for s in kept:
-                if type(s) is Run:
+                if isinstance(s, Run):
                     s.index = k
                     k += len(s.users)
                 else:
                     s.status, s.values, s.index = "new", values[k], k
                     k += 1
             return kept
-        if runs:  # one by one, each with its status
-            self.expanded = True
-            flat: list[Skeleton] = []
-            for s in kept:
-                if type(s) is Run:
-                    s.items = s.expand()
-                    flat += [x for x in s.items if type(x) is Skeleton]  # type: ignore[misc]
-                else:
-                    flat.append(s)  # type: ignore[arg-type]
-            kept = flat  # type: ignore[assignment]
+        singles: list[Skeleton] = []  # runs one by one, each skeleton with its status
+        for s in kept:
+            if isinstance(s, Run):
+                self.expanded = True
+                s.items = s.expand()
+                singles += [x for x in s.items if isinstance(x, Skeleton)]
+            else:
+                singles.append(s)
         good = checks.tolist()
         best: dict[tuple[str, int, str], tuple[float, int]] = {}
-        for k, s in enumerate(kept):
+        for k, s in enumerate(singles):
             if good[k] and 0 <= s.user_id <= MAX_CLIENT_USER_ID and 0 < len(s.client_id) <= MAX_CLIENT_ID:
                 s.status, s.values, s.index = "old", values[k], k
                 key = (s.client_id, s.user_id, s.sender)
@@ -378,8 +374,8 @@ class JointIntake:
             else:
                 s.status, s.reason = "bad-confidence", "/jointCoordinates: confidence outside [0, 1]"
         for _, k in best.values():
-            kept[k].status = "new"
-        return kept
+            singles[k].status = "new"
+        return [*singles]
 
     @staticmethod
     def _all_new(kept: list[Skeleton | Run], n: int) -> bool:
@@ -390,15 +386,15 @@ class JointIntake:
         tracks: set[tuple[str, int, str]] = set()
         low, high = 0, MAX_CLIENT_USER_ID
         for s in kept:
-            if type(s) is Run:
+            if isinstance(s, Run):
                 users = s.users
                 if not low <= min(users) <= max(users) <= high:
                     return False
                 tracks.update(zip(repeat(s.client_id), users, repeat(s.sender)))
             else:
-                if not low <= s.user_id <= high:  # type: ignore[union-attr]
+                if not low <= s.user_id <= high:
                     return False
-                tracks.add((s.client_id, s.user_id, s.sender))  # type: ignore[union-attr]
+                tracks.add((s.client_id, s.user_id, s.sender))
         return len(tracks) == n
 
     def checked(self, good: list[Skeleton | Run]) -> list[SkeletonIn | Other]:
@@ -407,7 +403,7 @@ class JointIntake:
         as the decoded messages they are (``Other``)."""
         out: list[SkeletonIn | Other] = []
         for s in good:
-            if type(s) is Run:
+            if isinstance(s, Run):
                 values = self.values[s.index : s.index + len(s.users)]
                 skeletons = [
                     SkeletonIn(s.client_id, u, v[:, :3], v[:, 3], s.timetag, s.arrival, s.sender)
@@ -418,9 +414,9 @@ class JointIntake:
                     continue
                 items = iter(skeletons)
                 for item in s.expand():
-                    out.append(next(items) if type(item) is Skeleton else item)  # type: ignore[arg-type]
+                    out.append(next(items) if isinstance(item, Skeleton) else item)
             else:
-                out.append(s.checked())  # type: ignore[union-attr]
+                out.append(s.checked())
         return out
 
     def batch(self, good: list[Skeleton | Run]) -> SkeletonBatch:
@@ -436,7 +432,7 @@ class JointIntake:
         rows: list[int] = []
         hand_states: list[tuple[int, int, int, int]] = []
         for s in good:
-            if type(s) is Run:
+            if isinstance(s, Run):
                 n = len(s.users)
                 if s.hands:
                     first = len(cids)
@@ -450,11 +446,11 @@ class JointIntake:
                 rows += range(s.index, s.index + n)
             else:
                 cids.append(s.client_id)
-                users.append(s.user_id)  # type: ignore[union-attr]
+                users.append(s.user_id)
                 stamps.append(s.timetag)
                 arrivals.append(s.arrival)
                 senders.append(s.sender)
-                superseded.append(s.status == "old")  # type: ignore[union-attr]
+                superseded.append(s.status == "old")
                 rows.append(s.index)
         contiguous = rows[-1] - rows[0] == len(rows) - 1
         values = self.values[rows[0] : rows[-1] + 1] if contiguous else self.values[rows]

@@ -450,30 +450,31 @@ class FusionServer:
         before = core.stats.frames_in
         good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
-            kind = type(item)
-            if kind is Run and (not item.hands or self._trusted(item.sender)):  # type: ignore[union-attr]
+            if isinstance(item, Run) and (not item.hands or self._trusted(item.sender)):
                 good.append(item)  # (left whole: every skeleton in it good)
                 continue
-            if kind is Skeleton and (item.status == "new" or item.status == "old"):  # type: ignore[union-attr]
-                good.append(item)  # type: ignore[arg-type]
+            if isinstance(item, Skeleton) and (item.status == "new" or item.status == "old"):
+                good.append(item)
                 continue
             if good:
-                if len(good) == 1 and type(good[0]) is Skeleton:  # (a bundle of skeletons and hand states)
+                if len(good) == 1 and isinstance(good[0], Skeleton):  # (a bundle of skeletons and hand states)
                     core.receive_skeleton(good[0].checked())
                 else:
                     self._hand_over(good)
                 good = []
-            if kind is Run:  # hand states from a host no longer trusted: refused one by one, as the ordinary way
-                self._one_by_one([item])  # type: ignore[list-item]
-            elif kind is Skeleton:
-                if item.status == "layout":  # type: ignore[union-attr]  # names not in SPEC order: the ordinary decoder
-                    self._packet(item.message, item.timetag, item.arrival, item.sender)  # type: ignore[union-attr]
+            if isinstance(
+                item, Run
+            ):  # hand states from a host no longer trusted: refused one by one, as the ordinary way
+                self._one_by_one([item])
+            elif isinstance(item, Skeleton):
+                if item.status == "layout":  # names not in SPEC order: the ordinary decoder
+                    self._packet(item.message, item.timetag, item.arrival, item.sender)
                 else:
-                    core.refuse(BadInput(item.status, item.reason), item.sender)  # type: ignore[union-attr]
-            elif item.message is not None:  # type: ignore[union-attr]
-                self._message(item.message, item.arrival, item.sender)  # type: ignore[union-attr]
-            elif item.packet is not None:  # type: ignore[union-attr]
-                self._packet(item.packet, None, item.arrival, item.sender)  # type: ignore[union-attr]
+                    core.refuse(BadInput(item.status, item.reason), item.sender)
+            elif item.message is not None:
+                self._message(item.message, item.arrival, item.sender)
+            elif item.packet is not None:
+                self._packet(item.packet, None, item.arrival, item.sender)
         if good:
             self._hand_over(good)
         return core.stats.frames_in - before
@@ -482,8 +483,7 @@ class FusionServer:
         """Consecutive good skeletons (with the hand states of their runs) to the core: one batch,
         or one by one when they are too few messages for the batch's array operations to pay."""
         intake = self._input.skeletons
-        runs = (s for s in good if type(s) is Run)
-        messages = len(good) + sum(len(s.users) - 1 + s.hand_messages() for s in runs)  # type: ignore[union-attr]
+        messages = len(good) + sum(len(s.users) - 1 + s.hand_messages() for s in good if isinstance(s, Run))
         if messages < BATCH_FROM:
             self._one_by_one(good)
         else:
@@ -492,10 +492,10 @@ class FusionServer:
     def _one_by_one(self, good: list[Skeleton | Run]) -> None:
         """Good skeletons and whole runs through the one-skeleton door, their hand states as messages."""
         for one in self._input.skeletons.checked(good):
-            if type(one) is SkeletonIn:
+            if isinstance(one, SkeletonIn):
                 self.core.receive_skeleton(one)
-            else:
-                self._message(one.message, one.arrival, one.sender)  # type: ignore[union-attr,arg-type]
+            elif one.message is not None:  # (a run's hand states are decoded messages)
+                self._message(one.message, one.arrival, one.sender)
 
     def _trusted(self, sender: str) -> bool:
         """Whether a sender's hand states pass the installation key's check now (``Gate.check``)."""
