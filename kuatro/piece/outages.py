@@ -107,15 +107,15 @@ class Outages:
         if self._finished:
             return
         self._finished = True
-        t = t if self._last_t is None else min(t, self._last_t)
+        end = t if self._last_t is None else min(t, self._last_t)  # the spans end with the frames
         since = self._input_at if self._input_at is not None else 0.0
         counts = self._gap_counts
         if counts is None:
             counts = len(self.core.tracks) > 0 or not self.core.clients
-        if t - since > self.gap_s and counts:
-            self._close(Outage(since, t, to_end=True), t)
+        if end - since > self.gap_s and counts:
+            self._close(Outage(since, end, to_end=True), t)  # said at t: the events stay in time order
         for cid, start in sorted(self._silent.items(), key=lambda item: item[1]):
-            self._close(Outage(start, max(t, start), cid, to_end=True), t)
+            self._close(Outage(start, max(end, start), cid, to_end=True), t)
         self._silent.clear()
 
     def _close(self, outage: Outage, t: float) -> None:

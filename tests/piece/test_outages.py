@@ -125,6 +125,24 @@ def test_a_dancer_out_of_every_sensors_view_is_no_input_outage():
     assert sorted(str(f["client"]) for _, f in events) == ["sim0", "sim1"]
 
 
+def test_an_outage_to_the_end_spans_the_frames_and_is_said_at_the_end():
+    """The notes ring out after the last frame: that is no outage, but the event that says the
+    outage comes at the performance's end, after every event before it."""
+    from types import SimpleNamespace
+
+    from kuatro.piece.outages import Outages
+
+    core = SimpleNamespace(stats=SimpleNamespace(frames_in=0), tracks={("a", 0): 0}, clients={})
+    said: list[tuple[float, dict]] = []
+    outages = Outages(core, lambda t, event, **fields: said.append((t, fields)), lambda t: t)
+    for k in range(1, 31):  # input for 1 s, then none for 3 s of frames with the body still held
+        core.stats.frames_in += k <= 10
+        outages.update(k / 10)
+    outages.finish(7.0)  # 4 s of ringing out after the last frame
+    ((t, fields),) = said
+    assert t == 7.0 and fields["from"] == 1.0 and fields["to"] == 3.0 and fields["to_end"] is True
+
+
 def test_the_words_of_an_outage():
     assert Outage(12.3, 15.8).words() == "no input from 12.3 s to 15.8 s (3.5 s)"
     assert Outage(0.0, 1.9).words() == "no input from the start to 1.9 s (1.9 s)"
