@@ -222,6 +222,7 @@ def _follower(performance: Performance, sensors: list[Sensor]) -> Any:
         sensors,  # type: ignore[arg-type]
         lambda t: (performance.start_t or 0.0) + t,
         tail_s=CHOREOGRAPHY_TAIL_S,
+        piece_of=lambda: performance.piece,
     )
 
 

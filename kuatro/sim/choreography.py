@@ -623,6 +623,38 @@ class Choreography:
             out.append(replace(m, at=at))
         return Choreography(out, energy=self.energy)
 
+    def continued_by(
+        self,
+        edit: Choreography,
+        since: float,
+        starts: Mapping[str, float],
+        floors: Mapping[str, float] | None = None,
+    ) -> Choreography:
+        """This choreography until scene time ``since``, ``edit`` from then on (``--watch``):
+        the moves of this one that have begun showing by ``since`` (lead-in included, sections
+        placed by ``starts`` and ``floors`` as in ``resolved``), then those of ``edit`` that
+        begin showing later, or whose section has not begun (not in ``starts``). Moves keep
+        their timing as written, so ``resolved`` places them as before; the energy stays this
+        one's (it shapes the idle dance throughout, the past included)."""
+        floors = floors or {}
+
+        def shows_from(m: Move) -> float | None:  # None: its section has not begun
+            if not isinstance(m.at, InSection):
+                return m.at - m.lead_s()
+            if m.at.section not in starts:
+                return None
+            at = starts[m.at.section] + m.at.at
+            if m.at.section in floors:
+                at = max(at, floors[m.at.section] + m.lead_s())
+            return at - m.lead_s()
+
+        def begun(m: Move) -> bool:
+            t = shows_from(m)
+            return t is not None and t < since
+
+        kept = [m for m in (*self.moves, *self.pending) if begun(m)]
+        return Choreography(kept + [m for m in (*edit.moves, *edit.pending) if not begun(m)], energy=self.energy)
+
     @property
     def sections(self) -> frozenset[str]:
         """The sections some move is timed in (``in_section``)."""

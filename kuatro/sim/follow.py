@@ -8,7 +8,9 @@ when a gesture is seen, earlier or later. ``SectionFollower`` is a performance l
 dancers with moves in it again, those moves placed from there. The sections not begun yet wait:
 their dancers hold the idle dance meanwhile. The past is never changed (the scene re-seeds the
 compiler and places the moves no earlier than the last frame its sensors have produced), so a
-seeded ``--fast`` run stays one run, and the real clock behaves the same.
+seeded ``--fast`` run stays one run, and the real clock behaves the same. With ``--watch``, an edited
+piece's parts take over from the frames already produced (``SimScene.take_edit``) when the
+follower sees the performance's piece change, at an ``edit`` or a ``section`` event.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import logging
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from kuatro.errors import ConfigError
 from kuatro.sim.scene import SimScene
 from kuatro.sim.sensor import SimulatedSensor
 
@@ -30,6 +33,8 @@ class SectionFollower:
     :param sensors: the scene's sensors: scene time 0 is their ``started_at``; their run is
         lengthened to end ``tail_s`` after the last move placed (never shortened).
     :param clock_of: the clock time of a performance time (``start_t + t``).
+    :param piece_of: the piece being performed now (``--watch`` may give a new one): when it
+        changes, its choreography takes over from the frames produced (``SimScene.take_edit``).
     """
 
     def __init__(
@@ -39,8 +44,11 @@ class SectionFollower:
         clock_of: Callable[[float], float],
         *,
         tail_s: float = 5.0,
+        piece_of: Callable[[], Any] | None = None,
     ) -> None:
         self.scene = scene
+        self.piece_of = piece_of
+        self._piece = piece_of() if piece_of is not None else None
         self.sensors = list(sensors)
         self.clock_of = clock_of
         self.tail_s = float(tail_s)
@@ -55,6 +63,8 @@ class SectionFollower:
         return self.clock_of(t) - min(origins)
 
     def __call__(self, t: float, event: str, fields: dict[str, Any]) -> None:
+        if event in ("section", "edit"):
+            self._edited(t)
         if event != "section":
             return
         name = str(fields["section"])
@@ -71,6 +81,28 @@ class SectionFollower:
             "none" if planned is None else f"{planned:.1f} s",
             placed,  # the frames the sensors have made already stay as they are
         )
+        self._lengthen()
+
+    def _edited(self, t: float) -> None:
+        """``--watch`` gave a new piece: its parts take over from the frames already produced."""
+        piece = self.piece_of() if self.piece_of is not None else None
+        if piece is None or piece is self._piece:
+            return
+        self._piece = piece
+        try:
+            since = self.scene.take_edit(list(piece.written_choreographies), piece.planned_starts)
+        except ConfigError as e:
+            log.warning("--watch: the simulated dancers keep their parts (%s)", e)
+            return
+        if since is not None:
+            log.info(
+                "--watch: the simulated dancers dance the edited choreography from %.1f s of it (t=%.1f s)",
+                max(since, 0.0),
+                t,
+            )
+            self._lengthen()
+
+    def _lengthen(self) -> None:
         end = self.scene.end_s + self.tail_s
         for s in self.sensors:
             if s.duration_s is not None and s.duration_s < end:

@@ -182,6 +182,36 @@ class SimScene:
         self.revision += 1
         return placed
 
+    def take_edit(self, parts: Sequence[Choreography], planned: Mapping[str, float]) -> float | None:
+        """An edited piece (``--watch``): its ``parts`` (one per dancer, in order) take over from
+        the last frame a sensor has produced, and ``planned`` (its sections' planned starts) for
+        the sections not begun yet: each dancer keeps the moves she has begun and dances the
+        edit's later ones (``Choreography.continued_by``), so a renamed or re-timed section that
+        has not begun is danced as edited. Nothing produced changes. Returns the scene time the
+        edit takes over from, or None when no dancer's part changed. ``ConfigError`` when the
+        edit has another number of parts than the scene has dancers."""
+        if len(parts) != len(self.dancers):
+            raise ConfigError(f"the edit has {len(parts)} parts, the scene {len(self.dancers)} dancers")
+        since = self.produced_s
+        begun = {k: v for k, v in self.planned.items() if k in self.section_starts}
+        self.planned = {**dict(planned), **begun}
+        changed = False
+        dancers = list(self.dancers)
+        for i, (d, part) in enumerate(zip(self.dancers, parts)):
+            if d.choreography is None:
+                continue  # a free dancer dances on
+            edited = d.choreography.continued_by(part, since, self.section_starts, self.floors)
+            if (edited.moves, edited.pending) != (d.choreography.moves, d.choreography.pending):
+                dancers[i] = replace(d, choreography=edited)
+                changed = True
+        if not changed:
+            return None
+        self.dancers = tuple(dancers)
+        self.performers = [self._compile(i) for i in range(len(self.dancers))]
+        self._idle = Idle.stack([p.idle for p in self.performers])
+        self.revision += 1
+        return since
+
     @property
     def end_s(self) -> float:
         """When the last move placed so far ends (scene seconds, walks counted as instant)."""

@@ -4,7 +4,10 @@ when their section really begins, the past never changes, seeded runs stay one r
 from __future__ import annotations
 
 import json
+import logging
 import math
+import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +15,7 @@ import pytest
 
 import kuatro.commands.perform as perform_command
 from kuatro.cli import main
+from kuatro.errors import ConfigError
 from kuatro.piece.loader import load_piece
 from kuatro.sim.choreography import Choreography, in_section, keep_still, kick, raise_hand, walk_to
 from kuatro.sim.scene import SimScene
@@ -209,3 +213,93 @@ def test_from_section_begins_there_and_follows_on(tmp_path, scenes):
     # The dancers begin where the plan puts III: its moves at its planned start.
     assert live.section_starts == piece.planned_starts
     assert not math.isinf(live.produced_s)
+
+
+# ---------------------------------------------------------------------- --watch: an edited choreography
+
+
+def renamed_score() -> list[Choreography]:
+    """``score()`` with its section III renamed "Three" and its moves there changed (dancer 0
+    raises her left hand where she raised her right)."""
+    out = []
+    for part in score():
+        moves = []
+        for m in (*part.moves, *part.pending):
+            if getattr(m.at, "section", None) == "III":
+                m = replace(m, at=in_section("Three", m.at.at))
+                if getattr(m, "hand", None) == "right":
+                    m = replace(m, hand="left")
+            moves.append(m)
+        out.append(Choreography(moves, energy=part.energy))
+    return out
+
+
+def test_an_edit_takes_over_from_the_last_frame_produced_and_the_past_stays():
+    live = scene(["I", "II"])
+    produced = 6.0
+    live.produced_s = produced  # the sensors have made their frames up to 6 s
+    ts = np.arange(0.0, produced, FRAME_S / 4)
+    before = live.truth_many(ts)
+    revision = live.revision
+    since = live.take_edit(renamed_score(), {**PLAN, "Three": PLAN["III"]})
+    assert since == produced and live.revision == revision + 1
+    assert np.array_equal(live.truth_many(ts), before)  # nothing produced changes
+    assert live.planned["Three"] == PLAN["III"]
+    assert live.begin_section("III", 7.0) is None  # the old name has no moves any more
+    assert live.begin_section("Three", 7.0) == 7.0
+    moves = live.dancers[0].choreography.resolved(live.section_starts, waiting=True, floors=live.floors).moves
+    hands = [(m.hand, m.at) for m in moves if type(m).__name__ == "RaiseHand"]
+    assert hands == [("left", 5.0), ("left", 8.0)]  # II's as it was danced, then the edit's in Three
+    # The edit's section is danced where it began: the left hand is up after 8 s.
+    t = np.arange(8.0, 9.5, 0.1)
+    assert (live.truth_many(t)[:, 0, JOINT_INDEX["HandLeft"], 1] > live.truth_many(t)[:, 0, HEAD, 1]).any()
+    # The same edit again changes nothing.
+    assert live.take_edit(renamed_score(), {**PLAN, "Three": PLAN["III"]}) is None
+
+
+def test_an_edit_keeps_the_moves_begun_and_refuses_another_number_of_parts():
+    live = scene(["I", "II"])
+    live.produced_s = 5.2  # II's left hand (at 5.0) has begun rising
+    edited = [Choreography([walk_to((0.4, 0.0), at=0.0, speed=0.6)]), score()[1]]  # dancer 0's II and III gone
+    live.take_edit(edited, PLAN)
+    moves = live.dancers[0].choreography.resolved(live.section_starts, waiting=True, floors=live.floors)
+    assert [type(m).__name__ for m in moves.moves] == ["WalkTo", "RaiseHand"]  # begun: danced to its end
+    assert not live.dancers[0].choreography.pending or all(
+        m.at.section in live.section_starts for m in live.dancers[0].choreography.pending
+    )
+    with pytest.raises(ConfigError, match="the edit has 1 parts, the scene 2 dancers"):
+        live.take_edit(edited[:1], PLAN)
+
+
+class _EditingWatcher(perform_command._Watcher):
+    """The real ``--watch`` reader, and the composer saving an edit at the 3rd look (1.5 s in)."""
+
+    edit: tuple[str, str] = ("", "")
+    looks = 0
+
+    def __call__(self):
+        type(self).looks += 1
+        if type(self).looks == 3:
+            text = self.path.read_text().replace(*self.edit)
+            self.path.write_text(text)
+            st = self.path.stat()
+            os.utime(self.path, ns=(st.st_mtime_ns + 10**9, st.st_mtime_ns + 10**9))
+        return super().__call__()
+
+
+def test_watch_renaming_a_section_moves_the_simulated_dancers_with_it(tmp_path, scenes, monkeypatch, caplog):
+    """Renamed while section I plays, III is danced under its new name: its right hand rises and
+    ends the piece on its gesture (without the edit's choreography it would wait for its
+    timeout: the old name never begins)."""
+    monkeypatch.setattr(_EditingWatcher, "edit", ('"III"', '"III. Reach"'))
+    monkeypatch.setattr(_EditingWatcher, "looks", 0)
+    monkeypatch.setattr(perform_command, "_Watcher", _EditingWatcher)
+    with caplog.at_level(logging.INFO, logger="kuatro.perform"):
+        events = run_early(tmp_path, 3, scenes, "--watch")
+    assert [e["section"] for e in events if e["event"] == "section"] == ["I", "II", "III. Reach"]
+    assert any(e["event"] == "edit" for e in events)
+    ends = [e for e in events if e["event"] == "transition" and e["section"] == "III. Reach"]
+    assert ends and ends[0]["gesture"] == "right-up"
+    (live,) = scenes
+    assert "III. Reach" in live.section_starts and "III" not in live.section_starts
+    assert "the simulated dancers dance the edited choreography from" in caplog.text
