@@ -40,8 +40,8 @@ AVAILABLE = njit is not None
 # The compiled functions take the step's arrays in tuples, as they are grouped in the seam's
 # records (Numba passes a tuple of arrays as cheaply as the arrays one by one).
 TableArrays = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]  # a TrackTable's positions, confidence, matrix, hands
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, confidence, matrix, hands, instant_w
 Arrivals = tuple[np.ndarray, np.ndarray, np.ndarray]  # a TrackTable's t, seen_t, arrived
 Timing = tuple[float, float, float, float, float]  # StepInput's now, stale_s, expire_s, sticky_m, match_m
 LayoutArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # SteadyLayout's start, source, sens, cols
@@ -49,10 +49,10 @@ PeopleArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # People's
 Shape = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # LEFT, RIGHT, LIMB_GROUP, TRUNK (int64)
 Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand states
 Estimates = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]  # a TrackTable's positions, estimate, est_row, instant
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, est_x, estimate, est_row, instant
 InstantNumbers = tuple[
-    float, float, float, float, float, float, float, float, float, float
+    float, float, float, float, float, float, float, float, float, float, float, float, float
 ]  # InstantSettings.numbers()
 
 
@@ -160,7 +160,7 @@ def _fuse_rows(
     into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
     view), with fusion weight ``weight[g]``. The fresh rows are not gathered first (issue 10: on
     a busy machine the step's time follows the memory it touches)."""
-    positions, confidence, matrix, _ = tab
+    positions, confidence, matrix, _, joint_weight = tab
     weight, gather, views, previous = people
     left, right, group, _ = shape
     outlier_m, swap_gain_m, _ = limits
@@ -188,6 +188,7 @@ def _fuse_rows(
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
     seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (never swapped)
+    seen_jw = np.ones((n_views, n_joints))  # each view's one-instant weights (never swapped either)
     for p in range(n_people):
         k = views[p]
         for v in range(n_views):
@@ -197,6 +198,7 @@ def _fuse_rows(
                     pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
                     finite[v, j] = False
                     seen_conf[v, j] = 0.0
+                    seen_jw[v, j] = 1.0
             else:
                 tr = table_rows[r]
                 for j in range(n_joints):
@@ -207,6 +209,7 @@ def _fuse_rows(
                         )
                     finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
                     seen_conf[v, j] = confidence[tr, j]
+                    seen_jw[v, j] = joint_weight[tr, j]
         # --- the mirror check (unswap_many)
         median_ok[:] = False
         if k >= 2 and n_views >= 2:
@@ -315,7 +318,7 @@ def _fuse_rows(
             total = x0 = x1 = x2 = conf = 0.0
             for v in range(n_views):
                 if keep[v]:
-                    wk = w[v, j] * fade[v]
+                    wk = w[v, j] * fade[v] * seen_jw[v, j]
                     total += wk
                     if valid[v, j]:
                         x0 += wk * pos[v, j, 0]
@@ -393,7 +396,7 @@ def _gather_tracks(
     """Rows of a track table in the output frame: ``(n + 1, 25, 3)`` positions (each row's
     ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
     confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
-    positions, confidence, matrix, hands = tab
+    positions, confidence, matrix, hands, _ = tab
     n, n_joints = len(rows), positions.shape[1]
     pos = np.empty((n + 1, n_joints, 3))  # every row written once: the rows, then the padding
     conf = np.empty((n + 1, n_joints))
@@ -513,10 +516,13 @@ def _step_fused(
     positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
     gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused. With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
-    positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions): in the same
+    positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions; ``tab``'s
+    weights the one-instant weights it writes): in the same
     call, as each call costs several µs once the step's other work has left the caches."""
     if bring:
-        _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], est[4], timing[0], instant_numbers)
+        _bring_forward(
+            rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], est[4], tab[4], timing[0], instant_numbers
+        )
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
@@ -664,6 +670,7 @@ def _bring_forward(
     estimate: np.ndarray,
     est_row: np.ndarray,
     instant: np.ndarray,
+    instant_w: np.ndarray,
     now: float,
     numbers: InstantNumbers,
 ) -> None:
@@ -671,10 +678,10 @@ def _bring_forward(
     takes in its track's new frame (the same operations as the numpy form, joint by joint),
     then the row's view at ``now``. ``table``: a TrackTable's positions, confidence and t;
     ``est_x``, ``estimate``, ``est_row``: its filters (``TrackTable.estimate``: per joint v,
-    covariance, noise, outlier; ``est_row``: per row the capture time last taken in and the
-    frame interval)."""
+    covariance, noise, outlier, frames; ``est_row``: per row the capture time last taken in and
+    the frame interval); ``instant_w``: each joint's weight in the fusion, when weighted."""
     positions, confidence, t = table
-    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered = numbers
+    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers
     n_joints = positions.shape[1]
     for i in range(len(rows)):
         row = rows[i]
@@ -712,8 +719,11 @@ def _bring_forward(
                     estimate[row, j, 3] = (1.0 - kp) * pp
                     estimate[row, j, 4] = (1.0 - kp) * pv
                     estimate[row, j, 5] = vv - kv * pv
+                    n = estimate[row, j, 8] + 1.0
+                    estimate[row, j, 8] = n
                     if adapt > 0:
-                        estimate[row, j, 6] = r + adapt * (max(d2 * THIRD - pp, r_min) - r)
+                        rate = max(adapt, 1.0 / (n + settle))
+                        estimate[row, j, 6] = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
                 elif coast:
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0, x1, x2
                     estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = pp, pv, vv
@@ -722,6 +732,7 @@ def _bring_forward(
                     estimate[row, j, 0] = estimate[row, j, 1] = estimate[row, j, 2] = 0.0
                     estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = r0, 0.0, v0
                     estimate[row, j, 6] = r0 / max(c, 0.25) ** 2
+                    estimate[row, j, 8] = 0.0
                 estimate[row, j, 7] = 1.0 if coast else 0.0
             est_row[row, 0], est_row[row, 1] = t_new, dt
         ahead = now - t_new
@@ -734,6 +745,9 @@ def _bring_forward(
         for j in range(n_joints):
             for d in range(3):
                 instant[row, j, d] = base[row, j, d] + float(estimate[row, j, d]) * ahead
+            if weighted:
+                p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
+                instant_w[row, j] = 1.0 / (p0 + ahead * (2.0 * p1 + ahead * p2) + q * ahead * ahead * ahead * THIRD)
 
 
 if njit is not None:
@@ -770,7 +784,7 @@ _warm = False
 
 
 def _arrays(table: TrackTable) -> TableArrays:
-    return table.view_positions, table.confidence, table.matrix, table.hands
+    return table.view_positions, table.confidence, table.matrix, table.hands, table.instant_w
 
 
 def _people(people: People) -> PeopleArrays:
@@ -794,7 +808,7 @@ class CompiledKernel:
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
         raw, filters = (table.positions, table.confidence, table.t), (table.est_x, table.estimate, table.est_row)
-        _bring_forward(rows, raw, *filters, table.instant, float(now), numbers)  # type: ignore[arg-type]
+        _bring_forward(rows, raw, *filters, table.instant, table.instant_w, float(now), numbers)  # type: ignore[arg-type]
 
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout

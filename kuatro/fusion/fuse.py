@@ -41,6 +41,7 @@ def fuse_many(
     *,
     outlier_m: float = OUTLIER_M,
     previous: np.ndarray | None = None,
+    joint_weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fuse the views of ``p`` people at once.
 
@@ -51,6 +52,9 @@ def fuse_many(
         suspect sensor down); ones by default.
     :param previous: ``(p, 25, 3)`` the last fused skeletons (NaN for someone new), which break
         a two-sensor disagreement of equal confidence in favour of continuity.
+    :param joint_weight: ``(p, k, 25)`` > 0 where valid: multiplies each kept view's weight in
+        the average only (not in the choice of the consensus or of the views kept): one instant's
+        inverse predicted variances (``kuatro.fusion.instant``); ones by default.
     :returns: ``(p, 25, 3)`` positions (NaN where no sensor reports) and ``(p, 25)`` confidences
         (the best confidence among the sensors kept).
     """
@@ -90,6 +94,8 @@ def fuse_many(
         keep[pp, best[pp, jj], jj] = True
         fade[pp, best[pp, jj], jj] = 1.0
     wk = np.where(keep, w * fade, 0.0)
+    if joint_weight is not None:
+        wk *= joint_weight
     total = wk.sum(axis=1)
     reported = total > 0
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -56,6 +56,9 @@ class InstantSettings:
     adapt: float = 0.1  # how fast each joint's noise estimate follows its innovations (0: noise_m throughout)
     min_noise_m: float = 0.0003  # the least noise a joint's estimate assumes
     filtered: bool = True  # fuse the filter's positions (False: the frames as reported, carried forward)
+    settle: float = 1.0  # noise_m's weight, in frames, in a joint's first noise estimates (the mean of its innovations)
+    r_clip: float = 4.0
+    weighted: bool = True  # each view's joint weighed by the inverse of its predicted variance at the step
 
     def __post_init__(self) -> None:
         for name in ("accel_m_s2", "noise_m", "gate_m", "reset_s", "ahead_periods", "initial_speed_m_s", "min_noise_m"):
@@ -76,7 +79,7 @@ class InstantSettings:
 
     def numbers(self) -> tuple[float, ...]:
         """``(q, r, gate², reset_s, ahead_periods, min_confidence, initial velocity variance,
-        adapt, least r, filtered)`` as the kernels take them."""
+        adapt, least r, filtered, settle, weighted)`` as the kernels take them."""
         return (
             self.q,
             self.r,
@@ -88,6 +91,9 @@ class InstantSettings:
             self.adapt,
             self.min_noise_m**2,
             float(self.filtered),
+            float(self.settle),
+            float(self.r_clip),
+            float(self.weighted),
         )
 
 
@@ -95,14 +101,19 @@ def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tupl
     """The numpy form: the filter of each of ``rows`` that has a new frame (a capture time other
     than the one it last took in) updated, then every row's view at ``now`` written into
     ``table.instant``. ``numbers``: ``InstantSettings.numbers()``."""
-    q, r, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered = numbers
+    q, r, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers
     t = table.t[rows]
     changed = rows[~(t == table.est_t[rows])]  # NaN: a row that never took a frame in
     if len(changed):
-        _update(table, changed, q, r, gate2, reset_s, min_conf, v0, adapt, r_min)
+        _update(table, changed, q, r, gate2, reset_s, min_conf, v0, adapt, r_min, settle, r_clip)
     ahead = np.minimum(np.maximum(now - t, 0.0), ahead_periods * table.est_dt[rows])
     base = table.est_x[rows] if filtered else table.positions[rows]
     table.instant[rows] = base + table.est_v[rows] * ahead[:, None, None]
+    if weighted:  # each joint's variance at ``now``: the covariance carried forward by ``ahead``
+        a = ahead[:, None]
+        p = table.est_p[rows]
+        with np.errstate(divide="ignore"):  # (a joint never reported: not fused)
+            table.instant_w[rows] = 1.0 / (p[..., 0] + a * (2.0 * p[..., 1] + a * p[..., 2]) + q * a * a * a * THIRD)
 
 
 def _update(
@@ -116,6 +127,8 @@ def _update(
     v0: float,
     adapt: float,
     r_min: float,
+    settle: float,
+    r_clip: float,
 ) -> None:
     """The filters of rows ``c`` take in their new frames (see the module docstring)."""
     z, conf, t_new = table.positions[c], table.confidence[c], table.t[c]
@@ -150,12 +163,19 @@ def _update(
         axis=-1,
     )
     table.est_p[c] = p_new
+    n = table.est_n[c] + inside
     if adapt > 0:  # the noise the innovations show, beyond what the prediction explains
-        r = np.where(inside, r + adapt * (np.maximum(d2 * (1.0 / 3.0) - pp, r_min) - r), r)
+        rate = np.maximum(adapt, 1.0 / (n + settle))  # (settle = inf: adapt from the first frame)
+        with np.errstate(invalid="ignore"):  # (NaN where not inside: not used)
+            x = np.minimum(np.maximum(d2 * THIRD - pp, r_min), r_clip * r)
+        r = np.where(inside, r + rate * (x - r), r)
     table.est_r[c] = np.where(start, r0 / np.maximum(conf, 0.25) ** 2, r)  # inferred joints: noisier
     table.est_miss[c] = coast
+    table.est_n[c] = np.where(start, 0.0, n)
     table.est_dt[c] = dt[:, 0]
     table.est_t[c] = t_new
 
+
+THIRD = 1.0 / 3.0  # (a product is cheaper than a division, in the compiled loop and the same in numpy)
 
 __all__ = ["InstantSettings", "bring_forward"]

@@ -218,12 +218,15 @@ class NumpyKernel:
         gather = people.gather
         seen_pos, seen_conf, seen_weight = views.positions[gather], views.confidence[gather], people.weight[gather]
         previous = people.previous
+        joint_weight = np.ones((len(fresh) + 1, table.instant_w.shape[1]))  # the padding row's: 1
+        joint_weight[:-1] = table.instant_w[fresh]
         pos, conf = fuse_many(
             unswap_many(seen_pos, people.views, previous),
             seen_conf,
             seen_weight,
             previous=previous,
             outlier_m=outlier_m,
+            joint_weight=joint_weight[gather],
         )
         hands = vote_hands_many(views.hands[gather], gather < len(views.positions) - 1)
         return Fused(pos, conf, hands, body_centres(pos, conf))

@@ -18,7 +18,7 @@ import numpy as np
 from kuatro.skeleton import N_JOINTS
 
 TrackKey = tuple[str, int]  # (client_id, client user id)
-ESTIMATE = 8  # numbers per joint of a track's filter besides its position (``TrackTable.estimate``)
+ESTIMATE = 9  # numbers per joint of a track's filter besides its position (``TrackTable.estimate``)
 
 
 @dataclass
@@ -57,7 +57,7 @@ class TrackTable:
         # One instant (kuatro.fusion.instant): each row's filter, in few arrays (the compiled step
         # takes few arguments: each costs its call a fraction of a µs), read through named views.
         self.est_x = np.full((capacity, N_JOINTS, 3), np.nan)  # filtered positions
-        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE))  # per joint: v, P, r, outlier
+        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE))  # per joint: v, P, r, outlier, frames
         self.est_row = np.zeros((capacity, 2))  # per row: the capture time last taken in, the frame interval
         self.est_t = self.est_row[:, 0]  # the capture time its filter last took in (NaN: none yet)
         self.est_dt = self.est_row[:, 1]  # the interval between its last two frames (0: just started)
@@ -65,8 +65,11 @@ class TrackTable:
         self.est_p = self.estimate[..., 3:6]  # the covariance (position, cross, velocity)
         self.est_r = self.estimate[..., 6]  # the noise (variance per axis) its frames show
         self.est_miss = self.estimate[..., 7]  # 1: the last frame's joint was taken for an outlier
+        self.est_n = self.estimate[..., 8]  # the frames its filter took in since it started over
         self.est_t[:] = np.nan
         self.instant = np.full((capacity, N_JOINTS, 3), np.nan)  # the newest frame brought to the step's time
+        # each view's joint's fusion weight (the inverse of its predicted variance; ones when not weighted)
+        self.instant_w = np.ones((capacity, N_JOINTS))
 
     _ARRAYS = (
         "positions",
@@ -81,6 +84,7 @@ class TrackTable:
         "estimate",
         "est_row",
         "instant",
+        "instant_w",
     )
 
     def _grow(self) -> None:
@@ -110,6 +114,7 @@ class TrackTable:
         self.matrix[r] = matrix
         self.est_t[r] = np.nan  # (its filter starts over with its first frame)
         self.instant[r] = np.nan
+        self.instant_w[r] = 1.0
         self.version += 1
         return r
 
