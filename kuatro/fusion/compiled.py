@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
-from kuatro.fusion.instant import InstantSettings
+from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import TRUNK, HandState
@@ -51,9 +51,7 @@ Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand 
 Estimates = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]  # a TrackTable's positions, est_x, estimate, est_row, instant
-InstantNumbers = tuple[
-    float, float, float, float, float, float, float, float, float, float, float, float, float
-]  # InstantSettings.numbers()
+InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 17 floats
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -681,8 +679,12 @@ def _bring_forward(
     covariance, noise, outlier, frames; ``est_row``: per row the capture time last taken in and
     the frame interval); ``instant_w``: each joint's weight in the fusion, when weighted."""
     positions, confidence, t = table
-    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers
+    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers[:13]
     n_joints = positions.shape[1]
+    q_joint = np.empty(n_joints)  # each joint's process noise (its group's factor)
+    for j in range(n_joints):
+        g = _JOINT_GROUP[j]
+        q_joint[j] = q * (numbers[13] if g == 0 else numbers[14] if g == 1 else numbers[15] if g == 2 else numbers[16])
     for i in range(len(rows)):
         row = rows[i]
         t_new = t[row]
@@ -691,8 +693,9 @@ def _bring_forward(
             restart = not dt > 0 or dt > reset_s
             if restart:
                 dt = 0.0
-            q3, q2, q1 = q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt  # the row's process noise
             for j in range(n_joints):
+                qj = q_joint[j]
+                q3, q2, q1 = qj * dt * dt * dt / 3.0, qj * dt * dt / 2.0, qj * dt  # the joint's process noise
                 # indices, not slices: a slice in a compiled loop costs a reference count (see _dist)
                 v_0, v_1, v_2 = float(estimate[row, j, 0]), float(estimate[row, j, 1]), float(estimate[row, j, 2])
                 z0, z1, z2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
@@ -747,7 +750,9 @@ def _bring_forward(
                 instant[row, j, d] = base[row, j, d] + float(estimate[row, j, d]) * ahead
             if weighted:
                 p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
-                instant_w[row, j] = 1.0 / (p0 + ahead * (2.0 * p1 + ahead * p2) + q * ahead * ahead * ahead * THIRD)
+                instant_w[row, j] = 1.0 / (
+                    p0 + ahead * (2.0 * p1 + ahead * p2) + q_joint[j] * ahead * ahead * ahead * THIRD
+                )
 
 
 if njit is not None:
@@ -773,6 +778,7 @@ if njit is not None:
 
 _SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
 _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
+_JOINT_GROUP = JOINT_GROUP.copy()  # (a global array: Numba compiles it in as a constant)
 THIRD = 1.0 / 3.0  # (a product is cheaper than a division, in the compiled loop and the same in numpy)
 _NO_STATE = np.zeros(0, dtype=np.int8)
 _NO_INSTANT = InstantSettings().numbers()  # (not used: the types the compiled step takes)

@@ -40,6 +40,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from kuatro.fusion.tracks import TrackTable
+from kuatro.skeleton import JOINT_INDEX, N_JOINTS
+
+# Each joint's group for its process noise (``InstantSettings.q_scale``): the trunk, elbows and
+# knees, wrists, ankles and feet, the hands (hands and feet accelerate more than the spine).
+_GROUPS = (
+    ("Elbow", "Knee"),
+    ("Wrist", "Ankle", "Foot"),
+    ("Hand", "HandTip", "Thumb"),
+)
+JOINT_GROUP = np.zeros(N_JOINTS, dtype=np.int64)
+for _g, _names in enumerate(_GROUPS, start=1):
+    for _name in _names:
+        JOINT_GROUP[[JOINT_INDEX[_name + "Left"], JOINT_INDEX[_name + "Right"]]] = _g
 
 
 @dataclass(frozen=True)
@@ -47,6 +60,7 @@ class InstantSettings:
     """The estimator's parameters (``FusionCore(instant=...)``; ``None`` there: views fused as they are)."""
 
     accel_m_s2: float = 10.0  # process noise: the white acceleration's density is accel² · (1 frame)
+    q_scale: tuple[float, float, float, float] = (0.25, 1.0, 2.0, 3.0)  # that density's factor per JOINT_GROUP
     noise_m: float = 0.02  # a tracked joint's noise (per axis) as a filter assumes it at first (then its own)
     gate_m: float = 0.12  # an innovation beyond this is an outlier (once) or a jump (twice running)
     reset_s: float = 0.2  # a gap this long between a track's frames: it starts over
@@ -56,15 +70,18 @@ class InstantSettings:
     adapt: float = 0.1  # how fast each joint's noise estimate follows its innovations (0: noise_m throughout)
     min_noise_m: float = 0.0003  # the least noise a joint's estimate assumes
     filtered: bool = True  # fuse the filter's positions (False: the frames as reported, carried forward)
-    settle: float = 1.0  # noise_m's weight, in frames, in a joint's first noise estimates (the mean of its innovations)
-    r_clip: float = 4.0
+    settle: float = 1.0  # noise_m's weight, in frames, in a joint's first noise estimates (inf: adapt throughout)
+    r_clip: float = 4.0  # one frame raises a joint's noise estimate towards at most this many times itself
     weighted: bool = True  # each view's joint weighed by the inverse of its predicted variance at the step
 
     def __post_init__(self) -> None:
-        for name in ("accel_m_s2", "noise_m", "gate_m", "reset_s", "ahead_periods", "initial_speed_m_s", "min_noise_m"):
+        names = ("accel_m_s2", "noise_m", "gate_m", "reset_s", "ahead_periods", "initial_speed_m_s", "min_noise_m")
+        for name in (*names, "settle", "r_clip"):
             value = getattr(self, name)
             if not value >= 0:
                 raise ValueError(f"instant: {name} must be ≥ 0, got {value!r}")
+        if len(self.q_scale) != len(_GROUPS) + 1 or not all(f >= 0 for f in self.q_scale):
+            raise ValueError(f"instant: q_scale must be {len(_GROUPS) + 1} factors ≥ 0, got {self.q_scale!r}")
         if not 0 <= self.adapt <= 1:
             raise ValueError(f"instant: adapt must be within 0..1, got {self.adapt!r}")
 
@@ -79,7 +96,7 @@ class InstantSettings:
 
     def numbers(self) -> tuple[float, ...]:
         """``(q, r, gate², reset_s, ahead_periods, min_confidence, initial velocity variance,
-        adapt, least r, filtered, settle, weighted)`` as the kernels take them."""
+        adapt, least r, filtered, settle, r_clip, weighted, *q_scale)`` as the kernels take them."""
         return (
             self.q,
             self.r,
@@ -94,6 +111,7 @@ class InstantSettings:
             float(self.settle),
             float(self.r_clip),
             float(self.weighted),
+            *(float(f) for f in self.q_scale),
         )
 
 
@@ -101,7 +119,8 @@ def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tupl
     """The numpy form: the filter of each of ``rows`` that has a new frame (a capture time other
     than the one it last took in) updated, then every row's view at ``now`` written into
     ``table.instant``. ``numbers``: ``InstantSettings.numbers()``."""
-    q, r, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers
+    q, r, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers[:13]
+    q = q * np.array(numbers[13:])[JOINT_GROUP]  # (25,): each joint's
     t = table.t[rows]
     changed = rows[~(t == table.est_t[rows])]  # NaN: a row that never took a frame in
     if len(changed):
@@ -119,7 +138,7 @@ def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tupl
 def _update(
     table: TrackTable,
     c: np.ndarray,
-    q: float,
+    q: np.ndarray,
     r0: float,
     gate2: float,
     reset_s: float,
