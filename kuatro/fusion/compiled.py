@@ -693,9 +693,10 @@ def _bring_forward(
             restart = not dt > 0 or dt > reset_s
             if restart:
                 dt = 0.0
+            dt3, dt2 = dt * dt * dt * THIRD, dt * dt * 0.5  # (the process noise's: times each joint's q)
             for j in range(n_joints):
                 qj = q_joint[j]
-                q3, q2, q1 = qj * dt * dt * dt / 3.0, qj * dt * dt / 2.0, qj * dt  # the joint's process noise
+                q3, q2, q1 = qj * dt3, qj * dt2, qj * dt
                 # indices, not slices: a slice in a compiled loop costs a reference count (see _dist)
                 v_0, v_1, v_2 = float(estimate[row, j, 0]), float(estimate[row, j, 1]), float(estimate[row, j, 2])
                 z0, z1, z2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
@@ -703,7 +704,7 @@ def _bring_forward(
                 y0, y1, y2 = z0 - x0, z1 - x1, z2 - x2
                 d2 = y0 * y0 + y1 * y1 + y2 * y2
                 c = confidence[row, j]
-                seen = c >= min_conf and c > 0 and math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
+                seen = c >= min_conf and c > 0 and math.isfinite(z0 + z1 + z2)  # (NaN and inf propagate)
                 prior = seen and not restart and math.isfinite(d2)
                 inside = prior and d2 <= gate2
                 coast = prior and d2 > gate2 and estimate[row, j, 7] == 0.0
@@ -725,7 +726,9 @@ def _bring_forward(
                     n = estimate[row, j, 8] + 1.0
                     estimate[row, j, 8] = n
                     if adapt > 0:
-                        rate = max(adapt, 1.0 / (n + settle))
+                        rate = adapt
+                        if (n + settle) * adapt < 1.0:  # (the division only while the estimate settles)
+                            rate = 1.0 / (n + settle)
                         estimate[row, j, 6] = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
                 elif coast:
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0, x1, x2

@@ -164,8 +164,8 @@ def _update(
     coast = prior & (d2 > gate2) & (table.est_miss[c] == 0)  # an outlier, once
     start = ~inside & ~coast  # a jump, a joint that comes back, a new track: from the frame, at rest
     p, r = table.est_p[c], table.est_r[c]
-    pp = p[..., 0] + dt * (2.0 * p[..., 1] + dt * p[..., 2]) + q * dt * dt * dt / 3.0
-    pv = p[..., 1] + dt * p[..., 2] + q * dt * dt / 2.0
+    pp = p[..., 0] + dt * (2.0 * p[..., 1] + dt * p[..., 2]) + q * (dt * dt * dt * THIRD)
+    pv = p[..., 1] + dt * p[..., 2] + q * (dt * dt * 0.5)
     vv = p[..., 2] + q * dt
     with np.errstate(invalid="ignore", divide="ignore"):  # (0/0 where a joint starts over: not used)
         s = 1.0 / (pp + r)
