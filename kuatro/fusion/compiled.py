@@ -51,7 +51,7 @@ Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand 
 Estimates = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]  # a TrackTable's positions, est_x, estimate, est_row, instant
-InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 17 floats
+InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 18 floats
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -685,6 +685,7 @@ def _bring_forward(
     for j in range(n_joints):
         g = _JOINT_GROUP[j]
         q_joint[j] = q * (numbers[13] if g == 0 else numbers[14] if g == 1 else numbers[15] if g == 2 else numbers[16])
+    r_acc = numbers[17]
     for i in range(len(rows)):
         row = rows[i]
         t_new = t[row]
@@ -717,9 +718,11 @@ def _bring_forward(
                     s = 1.0 / (pp + r)
                     kp, kv = pp * s, pv * s
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
-                    estimate[row, j, 0] = v_0 + kv * y0
-                    estimate[row, j, 1] = v_1 + kv * y1
-                    estimate[row, j, 2] = v_2 + kv * y2
+                    w0, w1, w2 = v_0 + kv * y0, v_1 + kv * y1, v_2 + kv * y2
+                    estimate[row, j, 0], estimate[row, j, 1], estimate[row, j, 2] = w0, w1, w2
+                    estimate[row, j, 9] = (w0 - v_0) / dt  # the velocity's change per second
+                    estimate[row, j, 10] = (w1 - v_1) / dt
+                    estimate[row, j, 11] = (w2 - v_2) / dt
                     estimate[row, j, 3] = (1.0 - kp) * pp
                     estimate[row, j, 4] = (1.0 - kp) * pv
                     estimate[row, j, 5] = vv - kv * pv
@@ -736,6 +739,7 @@ def _bring_forward(
                 else:
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = z0, z1, z2
                     estimate[row, j, 0] = estimate[row, j, 1] = estimate[row, j, 2] = 0.0
+                    estimate[row, j, 9] = estimate[row, j, 10] = estimate[row, j, 11] = 0.0
                     estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = r0, 0.0, v0
                     estimate[row, j, 6] = r0 / max(c, 0.25) ** 2
                     estimate[row, j, 8] = 0.0
@@ -751,6 +755,10 @@ def _bring_forward(
         for j in range(n_joints):
             for d in range(3):
                 instant[row, j, d] = base[row, j, d] + float(estimate[row, j, d]) * ahead
+            if r_acc > 0:  # clean joints: their acceleration too
+                f = 0.5 * ahead * ahead * (r_acc / (r_acc + float(estimate[row, j, 6])))
+                for d in range(3):
+                    instant[row, j, d] += float(estimate[row, j, 9 + d]) * f
             if weighted:
                 p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
                 instant_w[row, j] = 1.0 / (

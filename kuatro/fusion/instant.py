@@ -73,10 +73,13 @@ class InstantSettings:
     settle: float = 1.0  # noise_m's weight, in frames, in a joint's first noise estimates (inf: adapt throughout)
     r_clip: float = 4.0  # one frame raises a joint's noise estimate towards at most this many times itself
     weighted: bool = True  # each view's joint weighed by the inverse of its predicted variance at the step
+    # a joint whose noise estimate r is about this or less is carried by its last change of velocity
+    # too (its share r₀ / (r₀ + r)); 0: by its velocity alone
+    accel_noise_m: float = 0.003
 
     def __post_init__(self) -> None:
         names = ("accel_m_s2", "noise_m", "gate_m", "reset_s", "ahead_periods", "initial_speed_m_s", "min_noise_m")
-        for name in (*names, "settle", "r_clip"):
+        for name in (*names, "settle", "r_clip", "accel_noise_m"):
             value = getattr(self, name)
             if not value >= 0:
                 raise ValueError(f"instant: {name} must be ≥ 0, got {value!r}")
@@ -96,7 +99,8 @@ class InstantSettings:
 
     def numbers(self) -> tuple[float, ...]:
         """``(q, r, gate², reset_s, ahead_periods, min_confidence, initial velocity variance,
-        adapt, least r, filtered, settle, r_clip, weighted, *q_scale)`` as the kernels take them."""
+        adapt, least r, filtered, settle, r_clip, weighted, *q_scale, accel_noise_m²)`` as the
+        kernels take them."""
         return (
             self.q,
             self.r,
@@ -112,6 +116,7 @@ class InstantSettings:
             float(self.r_clip),
             float(self.weighted),
             *(float(f) for f in self.q_scale),
+            self.accel_noise_m**2,
         )
 
 
@@ -120,7 +125,8 @@ def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tupl
     than the one it last took in) updated, then every row's view at ``now`` written into
     ``table.instant``. ``numbers``: ``InstantSettings.numbers()``."""
     q, r, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers[:13]
-    q = q * np.array(numbers[13:])[JOINT_GROUP]  # (25,): each joint's
+    q = q * np.array(numbers[13:17])[JOINT_GROUP]  # (25,): each joint's
+    r_acc = numbers[17]
     t = table.t[rows]
     changed = rows[~(t == table.est_t[rows])]  # NaN: a row that never took a frame in
     if len(changed):
@@ -128,6 +134,9 @@ def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tupl
     ahead = np.minimum(np.maximum(now - t, 0.0), ahead_periods * table.est_dt[rows])
     base = table.est_x[rows] if filtered else table.positions[rows]
     table.instant[rows] = base + table.est_v[rows] * ahead[:, None, None]
+    if r_acc > 0:  # clean joints: their acceleration too (with noise it would add more than it removes)
+        share = r_acc / (r_acc + table.est_r[rows])
+        table.instant[rows] += table.est_a[rows] * ((0.5 * ahead * ahead)[:, None] * share)[..., None]
     if weighted:  # each joint's variance at ``now``: the covariance carried forward by ``ahead``
         a = ahead[:, None]
         p = table.est_p[rows]
@@ -171,7 +180,11 @@ def _update(
         s = 1.0 / (pp + r)
         kp, kv = pp * s, pv * s
     table.est_x[c] = np.where(inside[..., None], x_pred + kp[..., None] * y, np.where(coast[..., None], x_pred, z))
-    table.est_v[c] = np.where(inside[..., None], v + kv[..., None] * y, np.where(coast[..., None], v, 0.0))
+    v_new = np.where(inside[..., None], v + kv[..., None] * y, np.where(coast[..., None], v, 0.0))
+    step = np.where(dt > 0, dt, 1.0)[..., None]  # (dt > 0 wherever a frame was taken in)
+    a = np.where(inside[..., None], (v_new - v) / step, np.where(coast[..., None], table.est_a[c], 0.0))
+    table.est_v[c] = v_new
+    table.est_a[c] = a
     # the covariance: updated where the frame was taken in, predicted where it coasted
     p_new = np.stack(
         (

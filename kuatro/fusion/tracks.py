@@ -18,7 +18,7 @@ import numpy as np
 from kuatro.skeleton import N_JOINTS
 
 TrackKey = tuple[str, int]  # (client_id, client user id)
-ESTIMATE = 9  # numbers per joint of a track's filter besides its position (``TrackTable.estimate``)
+ESTIMATE = 12  # numbers per joint of a track's filter besides its position (``TrackTable.estimate``)
 
 
 @dataclass
@@ -57,7 +57,7 @@ class TrackTable:
         # One instant (kuatro.fusion.instant): each row's filter, in few arrays (the compiled step
         # takes few arguments: each costs its call a fraction of a µs), read through named views.
         self.est_x = np.full((capacity, N_JOINTS, 3), np.nan)  # filtered positions
-        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE))  # per joint: v, P, r, outlier, frames
+        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE))  # per joint: v, P, r, outlier, frames, acceleration
         self.est_row = np.zeros((capacity, 2))  # per row: the capture time last taken in, the frame interval
         self.est_t = self.est_row[:, 0]  # the capture time its filter last took in (NaN: none yet)
         self.est_dt = self.est_row[:, 1]  # the interval between its last two frames (0: just started)
@@ -65,7 +65,10 @@ class TrackTable:
         self.est_p = self.estimate[..., 3:6]  # the covariance (position, cross, velocity)
         self.est_r = self.estimate[..., 6]  # the noise (variance per axis) its frames show
         self.est_miss = self.estimate[..., 7]  # 1: the last frame's joint was taken for an outlier
-        self.est_n = self.estimate[..., 8]  # the frames its filter took in since it started over
+        self.est_n = self.estimate[..., 8]
+        self.est_a = self.estimate[
+            ..., 9:12
+        ]  # the change of its velocity over the last interval, per second  # the frames its filter took in since it started over
         self.est_t[:] = np.nan
         self.instant = np.full((capacity, N_JOINTS, 3), np.nan)  # the newest frame brought to the step's time
         # each view's joint's fusion weight (the inverse of its predicted variance; ones when not weighted)
