@@ -55,24 +55,40 @@ def test_a_noise_free_scene_is_fused_at_one_instant():
     scene = dancing(SensorFaults.perfect())
     cal = scene.true_calibration("sim0")
     (on, on_shift), (off, off_shift) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)))
-    assert np.percentile(on, 95) <= 0.002  # metres (seeds 2–4: 2.2–2.9 mm, from 15–19 mm)
+    assert np.percentile(on, 95) <= 0.002  # metres (0.42 mm, from 13.1 mm)
     assert np.percentile(off, 95) > 5 * np.percentile(on, 95)  # what the views' ages cost before
     assert abs(lag_ms(on_shift)) <= 5
     assert lag_ms(off_shift) >= 10  # fused as they are, the views lag by about half a frame
 
 
-@pytest.mark.parametrize("seed", [2, 3, 4])
+@pytest.mark.parametrize("seed", [2, 3, 4, 5, 6])
 def test_other_noise_free_scenes_lose_most_of_their_error_and_all_their_lag(seed):
+    """Seeds 2–6: 0.2–1.2 mm p95, from 6.9–18.6 mm."""
     scene = dancing(SensorFaults.perfect(), seed)
     cal = scene.true_calibration("sim0")
     (on, on_shift), (off, _) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)))
-    assert np.percentile(on, 95) <= 0.003 and np.percentile(off, 95) > 5 * np.percentile(on, 95)
+    assert np.percentile(on, 95) <= 0.002 and np.percentile(off, 95) > 5 * np.percentile(on, 95)
     assert abs(lag_ms(on_shift)) <= 5
 
 
+@pytest.mark.parametrize("seed", [1, 2, 5])
+def test_dancers_walking_the_area_are_fused_at_one_instant_too(seed):
+    """The simulator's free dance, walking the area (8 s): 0.8–1.4 mm p95 noise-free, from
+    17–26 mm; with the usual noise the median falls by 2–3 mm. (Seed 3, a dancer whose hands
+    move at 2–3 m/s, stays at 4.6 mm, from 45 mm.)"""
+    for faults in (SensorFaults.perfect(), SensorFaults()):
+        scene = SimScene.around(4, 3.0, 3, seed, faults=faults)
+        cal = scene.true_calibration("sim0")
+        (on, _), (off, _) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)), 240)
+        if faults.noise_m == 0:
+            assert np.percentile(on, 95) <= 0.002 and np.percentile(off, 95) > 5 * np.percentile(on, 95)
+        else:
+            assert np.median(on) <= np.median(off)
+
+
 def test_with_the_usual_noise_the_fused_error_does_not_grow():
-    """Four seeds pooled (each alone: −1.0 to +0.5 mm on a median of 15–18 mm); the lag, less
-    sharp with the noise than without, 6–8 ms instead of 17–26 ms."""
+    """Each seed's median falls by 0.6–2.5 mm (of 15–18 mm); the lag, less sharp with the noise
+    than without, 3–5 ms instead of 17–26 ms."""
     pooled: list[list[np.ndarray]] = [[], []]
     for seed in (1, 2, 3, 4):
         scene = dancing(SensorFaults(), seed)
@@ -80,9 +96,9 @@ def test_with_the_usual_noise_the_fused_error_does_not_grow():
         (on, on_shift), (off, off_shift) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)))
         pooled[0].append(on)
         pooled[1].append(off)
-        assert np.median(on) <= 1.05 * np.median(off)
+        assert np.median(on) <= np.median(off)
         assert np.percentile(on, 95) < np.percentile(off, 95)
-        assert abs(lag_ms(on_shift)) <= 10 and lag_ms(off_shift) >= 15
+        assert abs(lag_ms(on_shift)) <= 5 and lag_ms(off_shift) >= 15
     assert np.median(np.concatenate(pooled[0])) <= np.median(np.concatenate(pooled[1]))
 
 
@@ -120,9 +136,17 @@ def one_track() -> tuple[TrackTable, int]:
     return table, r
 
 
-def feed(kernel, table: TrackTable, r: int, body: np.ndarray, t: float, step_t: float | None = None) -> np.ndarray:
+def feed(
+    kernel,
+    table: TrackTable,
+    r: int,
+    body: np.ndarray,
+    t: float,
+    step_t: float | None = None,
+    numbers: tuple[float, ...] = NUMBERS,
+) -> np.ndarray:
     table.positions[r], table.t[r] = body, t
-    kernel.bring_forward(table, np.array([r]), t if step_t is None else step_t, NUMBERS)
+    kernel.bring_forward(table, np.array([r]), t if step_t is None else step_t, numbers)
     return table.instant[r].copy()
 
 
@@ -207,3 +231,86 @@ def test_the_installation_file_turns_it_off(tmp_path):
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="gate_m"):
         InstantSettings(gate_m=-1.0)
+
+
+# ---------------------------------------------------------------------- the fusion over time
+
+
+def test_the_weights_of_one_instant_weigh_the_average_only():
+    """``fuse_many``'s ``joint_weight`` multiplies each kept view's weight in the average; which
+    views are kept (the consensus, the outlier fade) does not depend on it."""
+    from kuatro.fusion.fuse import fuse_many
+
+    views = np.stack([STANDING, STANDING + [0.01, 0.0, 0.0], STANDING + [0.0, 0.5, 0.0]])[None]  # (1, 3, 25, 3)
+    conf = np.ones((1, 3, 25))
+    joint_weight = np.ones((1, 3, 25))
+    joint_weight[0, 0], joint_weight[0, 1], joint_weight[0, 2] = 3.0, 1.0, 1e6  # the far view weighs most
+    fused, fused_conf = fuse_many(views, conf, joint_weight=joint_weight)
+    np.testing.assert_allclose(fused[0], STANDING + [0.0025, 0.0, 0.0], atol=1e-12)  # (3·0 + 1·1 cm) / 4
+    np.testing.assert_array_equal(fused_conf, 1.0)
+    plain, _ = fuse_many(views, conf)
+    np.testing.assert_allclose(plain[0], STANDING + [0.005, 0.0, 0.0], atol=1e-12)
+
+
+def two_tracks() -> tuple[TrackTable, np.ndarray]:
+    table = TrackTable(4)
+    rows = np.array([table.add(("a", 0), np.eye(4)), table.add(("b", 0), np.eye(4))])
+    table.confidence[rows] = 1.0
+    return table, rows
+
+
+@pytest.mark.parametrize("kernel", kernels(), ids=lambda k: type(k).__name__)
+def test_the_newest_view_and_the_settled_filter_weigh_most(kernel):
+    speed = np.array([1.0, 0.0, 0.0])
+    table, rows = two_tracks()
+    for k in range(30):  # two sensors, frames 20 ms apart
+        for r, t in zip(rows, (k / 30, k / 30 + 0.02)):
+            table.positions[r], table.t[r] = STANDING + speed * t, t
+        kernel.bring_forward(table, rows, k / 30 + 0.025, NUMBERS)
+    older, newer = table.instant_w[rows]
+    assert (newer > 3 * older).all()  # carried 5 ms against 25 ms
+    table.remove(("a", 0))
+    r = table.add(("c", 0), np.eye(4))
+    table.confidence[r] = 1.0
+    table.positions[r], table.t[r] = STANDING + speed, 1.0
+    table.positions[rows[1]], table.t[rows[1]] = STANDING + speed * (1.0 + 0.02), 1.0 + 0.02
+    kernel.bring_forward(table, np.array([r, rows[1]]), 1.03, NUMBERS)
+    assert (table.instant_w[rows[1]] > 10 * table.instant_w[r]).all()  # a new track: not yet worth much
+
+
+@pytest.mark.parametrize("kernel", kernels(), ids=lambda k: type(k).__name__)
+def test_a_clean_joint_is_carried_by_its_acceleration_and_a_noisy_one_is_not(kernel):
+    accel = np.array([0.0, 4.0, 0.0])  # m/s², a hand pulled up
+    ahead = 0.025
+
+    def carried(settings: InstantSettings, noise: float) -> float:
+        table, r = one_track()
+        rng = np.random.default_rng(3)
+        for k in range(40):
+            t = k / 30
+            body = STANDING + 0.5 * accel * t * t + noise * rng.standard_normal(STANDING.shape)
+            view = feed(kernel, table, r, body, t, t + ahead, settings.numbers())
+        t += ahead
+        return float(np.abs(view - (STANDING + 0.5 * accel * t * t)).max())
+
+    with_acc, without = carried(InstantSettings(), 0.0), carried(InstantSettings(accel_noise_m=0.0), 0.0)
+    # ½ · 4 · 0.025² = 1.25 mm less (3.1 → 2.0 mm: the velocity's own lag behind a steady pull stays)
+    assert without - with_acc > 0.8e-3
+    # with 1 cm of noise the acceleration hardly counts: within 1 mm of the view without it (the
+    # worst joint 4 cm off either way)
+    noisy = carried(InstantSettings(), 0.01)
+    assert noisy == pytest.approx(carried(InstantSettings(accel_noise_m=0.0), 0.01), abs=1e-3)
+
+
+def test_the_process_noise_is_chosen_per_joint_group():
+    from kuatro.fusion.instant import JOINT_GROUP
+    from kuatro.skeleton import JOINT_INDEX
+
+    groups = {
+        name: int(JOINT_GROUP[JOINT_INDEX[name]]) for name in ("SpineMid", "KneeLeft", "WristRight", "HandTipLeft")
+    }
+    assert groups == {"SpineMid": 0, "KneeLeft": 1, "WristRight": 2, "HandTipLeft": 3}
+    with pytest.raises(ValueError, match="q_scale"):
+        InstantSettings(q_scale=(1.0, 1.0))
+    with pytest.raises(ValueError, match="accel_noise_m"):
+        InstantSettings(accel_noise_m=-0.001)
