@@ -12,8 +12,11 @@ Each step (transform, identity, mirror check, fusion, hand votes, the scene fram
 its input already received. The cores take turns playing the whole performance, ``rounds``
 times each, so that they share the machine's load; beside them, as a floor, a numpy
 confidence-weighted mean of the same ``(people, views, 25, 3)`` views.
-The fused error (median and p90, cm, tracked joints, each user against the nearest dancer) of
-both cores over the same steps shows that the faster step did not get worse.
+"CPU µs": the median over the steps of each step's least thread CPU time over the rounds
+(``time.thread_time_ns``: the time other processes took the core left out), the figure to
+compare on a shared machine. The fused error (median and p90, cm, tracked joints, each user
+against the nearest dancer) of both cores over the same steps shows that the faster step did
+not get worse.
 """
 
 from __future__ import annotations
@@ -59,6 +62,14 @@ def timed(fn, *args):  # type: ignore[no-untyped-def]
     return out, time.perf_counter() - t0
 
 
+def cpu_timed(fn, *args):  # type: ignore[no-untyped-def]
+    """``(result, wall seconds, this thread's CPU seconds)``: the CPU time leaves out the time
+    other processes took the core (the machine is shared), though not their effect on the caches."""
+    c0, t0 = time.thread_time_ns(), time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t0, (time.thread_time_ns() - c0) * 1e-9
+
+
 def simulate(
     sensors: int, dancers: int, seconds: float, seed: int
 ) -> tuple[SimScene, list[tuple[float, list, np.ndarray]]]:
@@ -78,21 +89,23 @@ def simulate(
 
 def play(  # type: ignore[no-untyped-def]
     core, steps: list[tuple[float, list, np.ndarray]], *, errors: bool
-) -> tuple[list[float], list[np.ndarray]]:
-    """Feed ``core`` the whole performance; each step is timed with its input already received."""
-    times, errs = [], []
+) -> tuple[list[float], list[np.ndarray], list[float]]:
+    """Feed ``core`` the whole performance; each step is timed with its input already received
+    (wall and thread CPU time)."""
+    times, errs, cpu = [], [], []
     # The core's message door (``receive_message`` before it was ``receive``: this script also
     # times the core of an older checkout, PYTHONPATH=that checkout, beside the current one).
     receive = getattr(core, "receive", None) or core.receive_message
     for t, messages, truth in steps:
         for address, args, timetag, arrival in messages:
             receive(address, args, timetag=timetag, arrival_t=arrival)
-        frame, dt = timed(core.step, t)
+        frame, dt, dc = cpu_timed(core.step, t)
         if t > 1.0:  # once every dancer is in
             times.append(dt)
+            cpu.append(dc)
             if errors:
                 errs.append(fused_errors(frame, truth))
-    return times, errs
+    return times, errs, cpu
 
 
 def run(
@@ -112,22 +125,33 @@ def run(
         "numpy": lambda calibration: FusionCore(calibration, compiled=False),
         **({"per person": ReferenceCore} if reference else {}),
     }
-    figures: dict[str, dict[str, list]] = {name: {"time": [], "error": []} for name in [*makers, "numpy mean"]}
+    figures: dict[str, dict[str, list]] = {
+        name: {"time": [], "error": [], "cpu": []} for name in [*makers, "numpy mean"]
+    }
     rng = np.random.default_rng(0)
     pos = rng.normal(size=(dancers, sensors, N_JOINTS, 3))
     w = rng.random((dancers, sensors, N_JOINTS))
     n_timed = sum(1 for t, _, _ in steps if t > 1.0)
     for r in range(rounds):
         for name in makers if r % 2 == 0 else reversed(list(makers)):
-            times, errs = play(makers[name](scene.true_calibration("sim0")), steps, errors=r < 2)
+            times, errs, cpu = play(makers[name](scene.true_calibration("sim0")), steps, errors=r < 2)
             figures[name]["time"] += times
+            figures[name]["cpu"].append(cpu)
             if r < 2:  # the same every round: two show that it is
                 figures[name]["error"] += errs
+        cpu = []
         for _ in range(n_timed):
-            _, dt = timed(lambda: np.einsum("pvj,pvjd->pjd", w, pos) / w.sum(axis=1)[..., None])
+            _, dt, dc = cpu_timed(lambda: np.einsum("pvj,pvjd->pjd", w, pos) / w.sum(axis=1)[..., None])
             figures["numpy mean"]["time"].append(dt)
+            cpu.append(dc)
+        figures["numpy mean"]["cpu"].append(cpu)
     return {
-        name: {"time": np.array(f["time"]), "error": np.concatenate(f["error"]) if f["error"] else np.zeros(0)}
+        name: {
+            "time": np.array(f["time"]),
+            "error": np.concatenate(f["error"]) if f["error"] else np.zeros(0),
+            # each step's least CPU time over the rounds: what the step costs, the load taken out
+            "cpu": np.array(f["cpu"]).min(axis=0),
+        }
         for name, f in figures.items()
     }
 
@@ -148,19 +172,24 @@ def main() -> None:
         f"({args.rounds} rounds), seed {args.seed}"
     )
     print(
-        f"| {'step':<12} | {'median µs':>9} | {'p90 µs':>8} | {'÷ numpy mean':>12} "
+        f"| {'step':<12} | {'median µs':>9} | {'p90 µs':>8} | {'CPU µs':>6} | {'÷ numpy mean':>12} "
         f"| {'error median cm':>15} | {'p90 cm':>6} |"
     )
-    print(f"|{'-' * 14}|{'-' * 11}|{'-' * 10}|{'-' * 14}|{'-' * 17}|{'-' * 8}|")
+    print(f"|{'-' * 14}|{'-' * 11}|{'-' * 10}|{'-' * 8}|{'-' * 14}|{'-' * 17}|{'-' * 8}|")
     for name, f in figures.items():
         err = f["error"]
         e50, e90 = (f"{np.percentile(err, q) * 100:.2f}" if len(err) else "-" for q in (50, 90))
         print(
             f"| {name:<12} | {np.median(f['time']) * 1e6:>9.0f} | {np.percentile(f['time'], 90) * 1e6:>8.0f} | "
+            f"{np.median(f['cpu']) * 1e6:>6.0f} | "
             f"{np.median(f['time']) / floor:>12.1f} | {e50:>15} | {e90:>6} |"
         )
     off = float(np.median(figures["instant off"]["time"]))
-    print(f"vectorised / instant off = {new / off:.2f} (the cost of bringing the views to one instant, issue 19)")
+    cpu_on, cpu_off = (float(np.median(figures[n]["cpu"])) for n in ("vectorised", "instant off"))
+    print(
+        f"vectorised / instant off = {new / off:.2f} wall, {cpu_on / cpu_off:.2f} CPU (each step's least thread "
+        "CPU time over the rounds; the cost of bringing the views to one instant, issue 19)"
+    )
     if "per person" in figures:
         old = float(np.median(figures["per person"]["time"]))
         print(f"per person / vectorised = {old / new:.1f}× (the issue's target, 2.9 ms → 100 µs, is 29×)")

@@ -22,29 +22,40 @@ Estimators: ``off`` (the step before issue 19), ``naive`` (the velocity of the l
 what the old comment in ``FusionCore.step`` referred to), the constant-velocity Kalman filter of
 ``kuatro.fusion.instant`` as first tried (a fixed noise, tracked joints only, the frame carried
 by the filter's velocity), with each joint's noise estimated from its innovations ("adaptive"),
-and fusing the filter's positions ("filtered") with several process noises (``accel``).
-"kalman 10, adaptive, filtered" is ``InstantSettings()``, the default. Figures (``--seeds 1 2 3 4
---dance "in place"``; then the default, ``--seeds 1 2``, dancers walking the area):
+fusing the filter's positions ("filtered": the first round merged), then what was added to it,
+one after the other, each row with the ones above: the views' joints weighed by the inverse of
+their predicted variance at the step; the noise estimate's settling over the first frames and
+its rise clipped (4× per frame); the process noise per joint group; clean joints carried by their
+acceleration too. The last is ``InstantSettings()``, the default. Figures (``--seeds 1 2 3 4
+--dance "in place" --rounds 1``; then ``--seeds 1 2 3 --rounds 1``, dancers walking the area):
 
-| estimator                      | noise-free p95 mm | noisy median mm | lag ms  | noisy lag ms |
-|--------------------------------|-------------------|-----------------|---------|--------------|
-| off                            | 16.71 / 21.94     | 16.21 / 17.40   | 20 / 17 | 20 / 17      |
-| naive                          |  2.56 /  3.70     | 27.00 / 25.25   |  1 / 1  |  1 / 2       |
-| kalman 10, fixed, tracked      |  7.15 / 10.79     | 18.12 / 18.35   |  6 / 5  |  4 / 6       |
-| kalman 10, adaptive, frame     |  2.14 /  4.89     | 19.13 / 19.09   |  0 / 2  |  3 / 6       |
-| kalman 5, adaptive, filtered   |  2.82 / 20.46     | 14.13 / 14.84   |  1 / 7  | 13 / 17      |
-| kalman 10, adaptive, filtered  |  2.29 /  7.58     | 16.06 / 16.22   |  0 / 3  |  7 / 12      |
-| kalman 20, adaptive, filtered  |  2.09 /  4.64     | 19.30 / 18.78   |  0 / 2  |  5 / 9       |
+| estimator                                   | noise-free p95 mm | noisy median mm | lag ms  | noisy lag ms |
+|---------------------------------------------|-------------------|-----------------|---------|--------------|
+| off                                         | 16.71 / 27.64     | 16.21 / 17.64   | 20 / 20 | 20 / 21      |
+| naive                                       |  2.56 /  5.11     | 27.00 / 26.84   |  1 / 1  |  1 / 5       |
+| kalman 10, fixed, tracked                   |  7.15 / 13.95     | 18.12 / 18.71   |  6 / 7  |  4 / 7       |
+| kalman 10, adaptive, frame                  |  2.14 /  6.65     | 19.13 / 19.62   |  0 / 5  |  3 / 7       |
+| kalman 10, adaptive, filtered (first)       |  2.29 /  9.66     | 16.06 / 16.72   |  0 / 5  |  7 / 13      |
+| + weighed by predicted variance             |  1.64 /  7.37     | 14.90 / 15.56   |  0 / 5  |  5 / 10      |
+| + noise settling, rise clipped              |  1.44 /  3.91     | 15.12 / 15.75   |  0 / 1  |  4 / 10      |
+| + process noise per joint group             |  1.42 /  3.20     | 14.77 / 15.34   |  0 / 1  |  3 / 8       |
+| + clean joints' acceleration (the default)  |  0.78 /  2.23     | 14.81 / 15.38   |  0 / 1  |  3 / 8       |
 
-Only the filtered ones keep the noisy median from growing; of them accel 10 removes the lag
-without smoothing it back in (accel 5). The step times of this script are noisy (a few hundred
-steps of 4 × 3); ``bench/fusion.py`` times the step at 8 × 6 with and without (``instant off``).
+The weights do most for the noisy median (each view counted by what it is worth at the step,
+rather than equally) and the acceleration most for the noise-free p95 (the views are 20–55 ms
+old: a constant velocity misses ½ · acc · a² of a hand). Walking, seed 3 (hands at 2–3 m/s) alone
+is 4.6 mm; seeds 1 and 2 are 1.4 and 0.8 mm. Before the first round, process noises 5 and 20
+were tried (first round's table): 5 smoothed the lag back in, 20 grew the noisy median; the
+per-group scale keeps 10 for elbows and knees. The step times of this script are noisy (a few
+hundred steps of 4 × 3); ``bench/fusion.py`` times the step at 8 × 6 with and without
+(``instant off``), in thread CPU time as well.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
@@ -107,14 +118,29 @@ class Naive:
 
 
 def estimators() -> dict[str, tuple[InstantSettings | None, object]]:
-    """The estimators compared; "kalman 10" is ``InstantSettings()``, the default."""
+    """The estimators compared, in the order they were tried; the last is ``InstantSettings()``."""
     base = InstantSettings()
     out: dict[str, tuple[InstantSettings | None, object]] = {"off": (None, None), "naive": (base, Naive())}
-    first = dataclasses.replace(base, adapt=0.0, min_confidence=1.0, filtered=False)
-    out["kalman 10, fixed noise, tracked joints only, frame + v·dt"] = (first, None)
-    out["kalman 10, adaptive, frame + v·dt"] = (dataclasses.replace(base, filtered=False), None)
-    for accel in (5.0, 10.0, 20.0):
-        out[f"kalman {accel:g}, adaptive, filtered + v·dt"] = (dataclasses.replace(base, accel_m_s2=accel), None)
+    # the filter as first merged: each view as it is brought forward, fused with the others as before
+    first = dataclasses.replace(
+        base, settle=math.inf, r_clip=math.inf, weighted=False, q_scale=(1.0, 1.0, 1.0, 1.0), accel_noise_m=0.0
+    )
+    out["kalman 10, fixed noise, tracked joints only, frame + v·dt"] = (
+        dataclasses.replace(first, adapt=0.0, min_confidence=1.0, filtered=False),
+        None,
+    )
+    out["kalman 10, adaptive, frame + v·dt"] = (dataclasses.replace(first, filtered=False), None)
+    out["kalman 10, adaptive, filtered + v·dt (first merged)"] = (first, None)
+    weighted = dataclasses.replace(first, weighted=True)
+    out["+ views weighed by their predicted variance"] = (weighted, None)
+    settled = dataclasses.replace(weighted, settle=base.settle, r_clip=base.r_clip)
+    out["+ noise estimate settling, a frame's rise clipped at 4×"] = (settled, None)
+    grouped = dataclasses.replace(settled, q_scale=base.q_scale)
+    out["+ process noise per joint group"] = (grouped, None)
+    out["+ clean joints carried by their acceleration (default)"] = (
+        dataclasses.replace(grouped, accel_noise_m=base.accel_noise_m),
+        None,
+    )
     return out
 
 

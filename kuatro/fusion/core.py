@@ -889,11 +889,13 @@ class FusionCore:
         # body, issue 10), their centres, and the identity's steady-state test when the same
         # tracks are fresh again. Each view is first brought to the step's instant (issue 19,
         # kuatro.fusion.instant, in the kernel's same call): fused as they were, the newest frames
-        # were 0–33 ms old, a mix of instants (noise-free, 4 sensors × 3 dancers dancing in place,
+        # were 20–55 ms old, a mix of instants (noise-free, 4 sensors × 3 dancers dancing in place,
         # 4 seeds: 16.7 mm p95, 20 ms lag). The velocity of the last two frames removed the lag
         # but amplified the noise (fused median with the usual noise 16.2 → 27.0 mm); each joint's
-        # constant-velocity Kalman filter, its noise estimated from its own innovations, gives
-        # 2.3 mm p95 and 0 ms lag noise-free, and 16.1 mm, 7 ms with noise (bench/instant.py).
+        # constant-velocity Kalman filter, its noise estimated from its own innovations, and the
+        # views weighed by their predicted variance at the step (the newest count most) give
+        # 0.8 mm p95 and 0 ms lag noise-free, and 14.8 mm (from 16.2), 3 ms with noise
+        # (bench/instant.py).
         all_keys, all_rows = table.order()
         last = self._selection
         step = StepInput(now, self.stale_s, max(identity.grace_s, 5.0), identity.sticky_m, identity.match_m)

@@ -1,25 +1,44 @@
 """One instant: every track's view brought to the step's time before it is fused (issue 19).
 
-Each sensor's newest frame is up to a frame period old when a step fuses it, and the sensors'
-frames are not taken at the same instants: fused as they are, a moving dancer's joints are a
-mix of positions 0–33 ms old (noise-free, 4 sensors × 3 dancers dancing in place, 4 seeds:
-16.7 mm p95 error, 20 ms lag; walking the area: 21.9 mm). Here each joint of each track has a
-constant-velocity Kalman filter (state: position and velocity, the three axes sharing one
-covariance) that takes in the track's frames; a step takes each view forward from its frame's
-capture time to the step's, at most ``ahead_periods`` of the track's frame interval:
+Each sensor's newest frame is up to a frame period old when a step fuses it (and 20 ms more on
+the way), and the sensors' frames are not taken at the same instants: fused as they are, a
+moving dancer's joints are a mix of positions 20–55 ms old (noise-free, 4 sensors × 3 dancers
+dancing in place, 4 seeds: 16.7 mm p95 error, 20 ms lag; walking the area: 21.9 mm). Here each
+joint of each track has a constant-velocity Kalman filter (state: position and velocity, the
+three axes sharing one covariance) that takes in the track's frames; a step takes each view
+forward from its frame's capture time to the step's, ``a = min(now − t_capture, ahead_periods ·
+interval)``:
 
-    view(now) = x + v · min(now − t_capture, ahead_periods · interval)
+    view(now) = x + v · a  (+ ½ · Δv/Δt · a² · r₀ / (r₀ + r) for a clean joint)
+    weight    = 1 / (P_xx + 2a · P_xv + a² · P_vv + q · a³ / 3)   (its predicted variance)
 
 The naive estimate, the difference of the last two frames, removes the lag but adds √2 · 30 ×
 the frame noise to the velocity: more noise than lag (fused median with the usual faults 16.2 →
 27.0 mm). A filter with a fixed noise either smooths a noise-free scene into lag or follows the
-noise; so each joint's filter estimates its noise from its own innovations (the part of their
-square its prediction does not explain, followed at the rate ``adapt``, at least ``min_noise_m``):
-noise-free, it follows the frames and extrapolates (2.3 mm p95, 0 ms lag); with the usual noise,
-it averages over several frames (median 16.1 mm against 16.2 mm, 7 ms lag). A joint starts from
-``noise_m`` (2 cm), over its usual noise: a newcomer's views are then no noisier than the others'
-(less noisy bones: re-entry's signatures compare a newcomer with those who left, within 3 %);
-inferred joints (confidence 0.5) start with four times the variance.
+noise; so each joint's filter estimates its noise ``r`` from its own innovations (the part of
+their square its prediction does not explain, followed at the rate ``adapt``, at least
+``min_noise_m``). A joint starts from ``noise_m`` (2 cm), over its usual noise, which counts as
+``settle`` frames in the mean of its first innovations (then ``adapt``: a newcomer's views are
+no noisier than the others' after a few frames, nor do they lag for a second); one frame can
+raise the estimate at most ``r_clip``-fold (a heel strike's innovation is not noise). Inferred
+joints (confidence 0.5) start with four times the variance.
+
+The fusion then weighs each view's joint by the inverse of its variance at ``now`` (times its
+confidence, as before; ``fuse_many``'s ``joint_weight``, in the average only): noise-free, the
+newest frames count most; with noise it stays near an average; a track that just started, a
+joint that coasts, count little. The process noise ``q`` (``accel_m_s2``) is scaled per joint
+group (``q_scale``: the trunk a quarter, elbows and knees 1, wrists, ankles and feet 2, hands 3):
+less smoothing where joints accelerate, more where they do not. A joint whose noise estimate is
+about ``accel_noise_m`` (3 mm) or less is carried by its last change of velocity too: the
+½ · acc · a² a constant velocity misses over the 20–55 ms (with noise that change is mostly
+noise, and its share ``r₀ / (r₀ + r)`` falls to a few %).
+
+Figures (``bench/instant.py --seeds 1 2 3 4 --dance "in place"``, the table there): noise-free
+p95 16.71 → 0.78 mm, lag 20 → 0 ms; usual noise, median 16.21 → 14.81 mm, lag 20 → 3 ms (the
+filter as first merged: 2.29 mm, 16.06 mm, 7 ms). Walking the area (``--seeds 1 2 3``):
+noise-free p95 27.64 → 2.23 mm (first merged: 9.66; seeds 1 and 2 alone under 2 mm, seed 3
+4.6 mm: hands at 2–3 m/s), median with noise 17.64 → 15.38 mm, its lag 21 → 8 ms (first
+merged: 13 ms). The cost: bench/fusion.py's "vectorised / instant off".
 
 Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
 coasts on its prediction: the view does not carry it); twice in a row, for a jump (the joint
@@ -29,8 +48,8 @@ was replaced before the second is not seen: the filter takes the longer interval
 
 ``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here); the compiled kernel runs
 the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py),
-on the track table's ``est_x``, ``estimate`` and ``est_row``. Chosen by measurement:
-``bench/instant.py``.
+on the track table's ``est_x``, ``estimate``, ``est_row``, writing ``instant`` and ``instant_w``
+(the weights both kernels' fusions read). Chosen by measurement: ``bench/instant.py``.
 """
 
 from __future__ import annotations
