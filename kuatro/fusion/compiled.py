@@ -695,6 +695,7 @@ def _bring_forward(
             if restart:
                 dt = 0.0
             dt3, dt2 = dt * dt * dt * THIRD, dt * dt * 0.5  # (the process noise's: times each joint's q)
+            per_s = 1.0 / (dt if dt > 0 else 1.0)  # (one division per row, not three per joint)
             for j in range(n_joints):
                 qj = q_joint[j]
                 q3, q2, q1 = qj * dt3, qj * dt2, qj * dt
@@ -720,9 +721,9 @@ def _bring_forward(
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
                     w0, w1, w2 = v_0 + kv * y0, v_1 + kv * y1, v_2 + kv * y2
                     estimate[row, j, 0], estimate[row, j, 1], estimate[row, j, 2] = w0, w1, w2
-                    estimate[row, j, 9] = (w0 - v_0) / dt  # the velocity's change per second
-                    estimate[row, j, 10] = (w1 - v_1) / dt
-                    estimate[row, j, 11] = (w2 - v_2) / dt
+                    estimate[row, j, 9] = (w0 - v_0) * per_s  # the velocity's change per second
+                    estimate[row, j, 10] = (w1 - v_1) * per_s
+                    estimate[row, j, 11] = (w2 - v_2) * per_s
                     estimate[row, j, 3] = (1.0 - kp) * pp
                     estimate[row, j, 4] = (1.0 - kp) * pv
                     estimate[row, j, 5] = vv - kv * pv

@@ -200,8 +200,8 @@ def _update(
         kp, kv = pp * s, pv * s
     table.est_x[c] = np.where(inside[..., None], x_pred + kp[..., None] * y, np.where(coast[..., None], x_pred, z))
     v_new = np.where(inside[..., None], v + kv[..., None] * y, np.where(coast[..., None], v, 0.0))
-    step = np.where(dt > 0, dt, 1.0)[..., None]  # (dt > 0 wherever a frame was taken in)
-    a = np.where(inside[..., None], (v_new - v) / step, np.where(coast[..., None], table.est_a[c], 0.0))
+    per_s = (1.0 / np.where(dt > 0, dt, 1.0))[..., None]  # (dt > 0 wherever a frame was taken in)
+    a = np.where(inside[..., None], (v_new - v) * per_s, np.where(coast[..., None], table.est_a[c], 0.0))
     table.est_v[c] = v_new
     table.est_a[c] = a
     # the covariance: updated where the frame was taken in, predicted where it coasted
