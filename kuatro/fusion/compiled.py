@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
-from kuatro.fusion.instant import InstantSettings
+from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import TRUNK, HandState
@@ -40,8 +40,8 @@ AVAILABLE = njit is not None
 # The compiled functions take the step's arrays in tuples, as they are grouped in the seam's
 # records (Numba passes a tuple of arrays as cheaply as the arrays one by one).
 TableArrays = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]  # a TrackTable's positions, confidence, matrix, hands
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, confidence, matrix, hands, instant_w
 Arrivals = tuple[np.ndarray, np.ndarray, np.ndarray]  # a TrackTable's t, seen_t, arrived
 Timing = tuple[float, float, float, float, float]  # StepInput's now, stale_s, expire_s, sticky_m, match_m
 LayoutArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # SteadyLayout's start, source, sens, cols
@@ -49,11 +49,9 @@ PeopleArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # People's
 Shape = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # LEFT, RIGHT, LIMB_GROUP, TRUNK (int64)
 Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand states
 Estimates = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]  # a TrackTable's positions, estimate, est_row, instant
-InstantNumbers = tuple[
-    float, float, float, float, float, float, float, float, float, float
-]  # InstantSettings.numbers()
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, est_x, estimate, est_row, instant
+InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 18 floats
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -160,7 +158,7 @@ def _fuse_rows(
     into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
     view), with fusion weight ``weight[g]``. The fresh rows are not gathered first (issue 10: on
     a busy machine the step's time follows the memory it touches)."""
-    positions, confidence, matrix, _ = tab
+    positions, confidence, matrix, _, joint_weight = tab
     weight, gather, views, previous = people
     left, right, group, _ = shape
     outlier_m, swap_gain_m, _ = limits
@@ -188,6 +186,7 @@ def _fuse_rows(
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
     seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (never swapped)
+    seen_jw = np.ones((n_views, n_joints))  # each view's one-instant weights (never swapped either)
     for p in range(n_people):
         k = views[p]
         for v in range(n_views):
@@ -197,6 +196,7 @@ def _fuse_rows(
                     pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
                     finite[v, j] = False
                     seen_conf[v, j] = 0.0
+                    seen_jw[v, j] = 1.0
             else:
                 tr = table_rows[r]
                 for j in range(n_joints):
@@ -207,6 +207,7 @@ def _fuse_rows(
                         )
                     finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
                     seen_conf[v, j] = confidence[tr, j]
+                    seen_jw[v, j] = joint_weight[tr, j]
         # --- the mirror check (unswap_many)
         median_ok[:] = False
         if k >= 2 and n_views >= 2:
@@ -315,7 +316,7 @@ def _fuse_rows(
             total = x0 = x1 = x2 = conf = 0.0
             for v in range(n_views):
                 if keep[v]:
-                    wk = w[v, j] * fade[v]
+                    wk = w[v, j] * fade[v] * seen_jw[v, j]
                     total += wk
                     if valid[v, j]:
                         x0 += wk * pos[v, j, 0]
@@ -393,7 +394,7 @@ def _gather_tracks(
     """Rows of a track table in the output frame: ``(n + 1, 25, 3)`` positions (each row's
     ``matrix`` applied), confidences and ``(n + 1, 2)`` hands, the last row padding (NaN,
     confidence 0, hands unknown), and the ``(n, 3)`` body centres."""
-    positions, confidence, matrix, hands = tab
+    positions, confidence, matrix, hands, _ = tab
     n, n_joints = len(rows), positions.shape[1]
     pos = np.empty((n + 1, n_joints, 3))  # every row written once: the rows, then the padding
     conf = np.empty((n + 1, n_joints))
@@ -513,10 +514,13 @@ def _step_fused(
     positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
     gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused. With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
-    positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions): in the same
+    positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions; ``tab``'s
+    weights the one-instant weights it writes): in the same
     call, as each call costs several µs once the step's other work has left the caches."""
     if bring:
-        _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], est[4], timing[0], instant_numbers)
+        _bring_forward(
+            rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], est[4], tab[4], timing[0], instant_numbers
+        )
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
@@ -664,6 +668,7 @@ def _bring_forward(
     estimate: np.ndarray,
     est_row: np.ndarray,
     instant: np.ndarray,
+    instant_w: np.ndarray,
     now: float,
     numbers: InstantNumbers,
 ) -> None:
@@ -671,11 +676,16 @@ def _bring_forward(
     takes in its track's new frame (the same operations as the numpy form, joint by joint),
     then the row's view at ``now``. ``table``: a TrackTable's positions, confidence and t;
     ``est_x``, ``estimate``, ``est_row``: its filters (``TrackTable.estimate``: per joint v,
-    covariance, noise, outlier; ``est_row``: per row the capture time last taken in and the
-    frame interval)."""
+    covariance, noise, outlier, frames; ``est_row``: per row the capture time last taken in and
+    the frame interval); ``instant_w``: each joint's weight in the fusion, when weighted."""
     positions, confidence, t = table
-    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered = numbers
+    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers[:13]
     n_joints = positions.shape[1]
+    q_joint = np.empty(n_joints)  # each joint's process noise (its group's factor)
+    for j in range(n_joints):
+        g = _JOINT_GROUP[j]
+        q_joint[j] = q * (numbers[13] if g == 0 else numbers[14] if g == 1 else numbers[15] if g == 2 else numbers[16])
+    r_acc = numbers[17]
     for i in range(len(rows)):
         row = rows[i]
         t_new = t[row]
@@ -684,8 +694,11 @@ def _bring_forward(
             restart = not dt > 0 or dt > reset_s
             if restart:
                 dt = 0.0
-            q3, q2, q1 = q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt  # the row's process noise
+            dt3, dt2 = dt * dt * dt * THIRD, dt * dt * 0.5  # (the process noise's: times each joint's q)
+            per_s = 1.0 / (dt if dt > 0 else 1.0)  # (one division per row, not three per joint)
             for j in range(n_joints):
+                qj = q_joint[j]
+                q3, q2, q1 = qj * dt3, qj * dt2, qj * dt
                 # indices, not slices: a slice in a compiled loop costs a reference count (see _dist)
                 v_0, v_1, v_2 = float(estimate[row, j, 0]), float(estimate[row, j, 1]), float(estimate[row, j, 2])
                 z0, z1, z2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
@@ -693,7 +706,7 @@ def _bring_forward(
                 y0, y1, y2 = z0 - x0, z1 - x1, z2 - x2
                 d2 = y0 * y0 + y1 * y1 + y2 * y2
                 c = confidence[row, j]
-                seen = c >= min_conf and c > 0 and math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
+                seen = c >= min_conf and c > 0 and math.isfinite(z0 + z1 + z2)  # (NaN and inf propagate)
                 prior = seen and not restart and math.isfinite(d2)
                 inside = prior and d2 <= gate2
                 coast = prior and d2 > gate2 and estimate[row, j, 7] == 0.0
@@ -706,22 +719,31 @@ def _bring_forward(
                     s = 1.0 / (pp + r)
                     kp, kv = pp * s, pv * s
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
-                    estimate[row, j, 0] = v_0 + kv * y0
-                    estimate[row, j, 1] = v_1 + kv * y1
-                    estimate[row, j, 2] = v_2 + kv * y2
+                    w0, w1, w2 = v_0 + kv * y0, v_1 + kv * y1, v_2 + kv * y2
+                    estimate[row, j, 0], estimate[row, j, 1], estimate[row, j, 2] = w0, w1, w2
+                    estimate[row, j, 9] = (w0 - v_0) * per_s  # the velocity's change per second
+                    estimate[row, j, 10] = (w1 - v_1) * per_s
+                    estimate[row, j, 11] = (w2 - v_2) * per_s
                     estimate[row, j, 3] = (1.0 - kp) * pp
                     estimate[row, j, 4] = (1.0 - kp) * pv
                     estimate[row, j, 5] = vv - kv * pv
+                    n = estimate[row, j, 8] + 1.0
+                    estimate[row, j, 8] = n
                     if adapt > 0:
-                        estimate[row, j, 6] = r + adapt * (max(d2 * THIRD - pp, r_min) - r)
+                        rate = adapt
+                        if (n + settle) * adapt < 1.0:  # (the division only while the estimate settles)
+                            rate = 1.0 / (n + settle)
+                        estimate[row, j, 6] = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
                 elif coast:
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0, x1, x2
                     estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = pp, pv, vv
                 else:
                     est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = z0, z1, z2
                     estimate[row, j, 0] = estimate[row, j, 1] = estimate[row, j, 2] = 0.0
+                    estimate[row, j, 9] = estimate[row, j, 10] = estimate[row, j, 11] = 0.0
                     estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = r0, 0.0, v0
                     estimate[row, j, 6] = r0 / max(c, 0.25) ** 2
+                    estimate[row, j, 8] = 0.0
                 estimate[row, j, 7] = 1.0 if coast else 0.0
             est_row[row, 0], est_row[row, 1] = t_new, dt
         ahead = now - t_new
@@ -734,6 +756,15 @@ def _bring_forward(
         for j in range(n_joints):
             for d in range(3):
                 instant[row, j, d] = base[row, j, d] + float(estimate[row, j, d]) * ahead
+            if r_acc > 0:  # clean joints: their acceleration too
+                f = 0.5 * ahead * ahead * (r_acc / (r_acc + float(estimate[row, j, 6])))
+                for d in range(3):
+                    instant[row, j, d] += float(estimate[row, j, 9 + d]) * f
+            if weighted:
+                p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
+                instant_w[row, j] = 1.0 / (
+                    p0 + ahead * (2.0 * p1 + ahead * p2) + q_joint[j] * ahead * ahead * ahead * THIRD
+                )
 
 
 if njit is not None:
@@ -759,6 +790,7 @@ if njit is not None:
 
 _SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
 _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
+_JOINT_GROUP = JOINT_GROUP.copy()  # (a global array: Numba compiles it in as a constant)
 THIRD = 1.0 / 3.0  # (a product is cheaper than a division, in the compiled loop and the same in numpy)
 _NO_STATE = np.zeros(0, dtype=np.int8)
 _NO_INSTANT = InstantSettings().numbers()  # (not used: the types the compiled step takes)
@@ -770,7 +802,7 @@ _warm = False
 
 
 def _arrays(table: TrackTable) -> TableArrays:
-    return table.view_positions, table.confidence, table.matrix, table.hands
+    return table.view_positions, table.confidence, table.matrix, table.hands, table.instant_w
 
 
 def _people(people: People) -> PeopleArrays:
@@ -794,7 +826,7 @@ class CompiledKernel:
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
         raw, filters = (table.positions, table.confidence, table.t), (table.est_x, table.estimate, table.est_row)
-        _bring_forward(rows, raw, *filters, table.instant, float(now), numbers)  # type: ignore[arg-type]
+        _bring_forward(rows, raw, *filters, table.instant, table.instant_w, float(now), numbers)  # type: ignore[arg-type]
 
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout
