@@ -17,6 +17,7 @@ from __future__ import annotations
 import difflib
 import logging
 import math
+from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -477,13 +478,12 @@ class FusionCore:
         hand_states = batch.hand_states or ()
         if hand_states and batch.with_hands is not None:  # (their order against each other would be lost)
             raise ValueError("a SkeletonBatch carries hands with its skeletons or as hand states, not both")
+        hand_of = [hs[0] for hs in hand_states]  # the skeleton each hand state follows (ascending)
         h = 0  # the next hand state
         j = 0
         for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
             i, j = j, j + len(list(members))
-            hands_of = h
-            while h < len(hand_states) and hand_states[h][0] < j:
-                h += 1
+            hands_of, h = h, bisect_left(hand_of, j, h)
             hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
             client = self.clients.get(cid)
             rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
@@ -513,21 +513,24 @@ class FusionCore:
                 self._client(cid, sender, arrival, count=j - i + len(hands))
                 if hands:
                     # Each hand state runs the clock-offset estimator too, in its place among the
-                    # skeletons; its row is the one of its client and body, if there is one.
-                    calls, call_of, g = 0, {}, 0
-                    for k in range(i, j):
-                        if not superseded[k]:
-                            call_of[k] = calls
-                            calls += 1
-                        while g < len(hands) and hands[g][0] == k:
-                            calls += 1
-                            g += 1
-                    times = self._server_times(client, stamp, arrival, calls)
-                    times = [times[call_of[k]] for k in writers]
-                    for _, user, hand, state in hands:
-                        r = row.get((cid, user))
-                        if r is not None:
-                            pending.hands.append((r, hand, state))
+                    # skeletons: a writer's call comes after the writers and hand states before it.
+                    # Its row is the one of its client and body, if there is one.
+                    group_hands = hand_of[hands_of:h]
+                    times = self._server_times(client, stamp, arrival, len(writers) + len(hands))
+                    if any_superseded:
+                        times = [times[w + bisect_left(group_hands, k)] for w, k in enumerate(writers)]
+                    elif (
+                        times[1:].count(times[-1]) == len(times) - 1
+                    ):  # (the usual: every call after the first the same)
+                        times = times[:1] + [times[-1]] * (len(writers) - 1)
+                    else:
+                        times = [times[k - i + bisect_left(group_hands, k)] for k in writers]
+                    _, users, sides, states = zip(*hands)
+                    hand_rows = list(map(row.get, zip(repeat(cid), users)))
+                    if None in hand_rows:
+                        pending.hands += [x for x in zip(hand_rows, sides, states) if x[0] is not None]
+                    else:
+                        pending.hands += zip(hand_rows, sides, states)
                 elif writers:
                     times = self._server_times(client, stamp, arrival, len(writers))
                 if writers:
@@ -564,26 +567,29 @@ class FusionCore:
         if batch.with_hands is not None:  # a late skeleton's hands are kept too
             given = batch.with_hands[index]
             table.hands[rows[given]] = batch.hands[index][given]  # type: ignore[index]
-        # The late check is ``_skeleton``'s, skeleton by skeleton (the rows are distinct: each
-        # sees its row as the one-by-one door would).
-        late = list(map(self._late, pending.rows, pending.times, pending.timetags))
-        t, timetags, spans = pending.times, pending.timetags, pending.spans
-        if any(late):
-            self.stats.late += int(sum(late))
+        # The late check is ``_late``'s, as array operations (the rows are distinct: each sees
+        # its row as the one-by-one door would; NaN compares as there: never within the jump).
+        t = np.array(pending.times, dtype=np.float64)
+        stamps = np.array([math.nan if x is None else x for x in pending.timetags], dtype=np.float64)
+        row_stamps = table.stamp[rows]
+        by_client = np.abs(stamps - row_stamps) <= CLOCK_JUMP_S
+        late = np.where(by_client, stamps < row_stamps, ~(t >= table.t[rows]))
+        spans = pending.spans
+        if late.any():
+            counts = late.tolist()
+            self.stats.late += int(late.sum())
             for client, a, b in spans:
-                client.frames += b - a - int(sum(late[a:b]))
-            keep = ~np.array(late, dtype=bool)
+                client.frames += b - a - sum(counts[a:b])
+            keep = ~late
             index = np.arange(first, first + n)[keep] if isinstance(index, slice) else index[keep]
-            rows = rows[keep]
-            t = [x for x, old in zip(t, late) if not old]
-            timetags = [x for x, old in zip(timetags, late) if not old]
+            rows, t, stamps = rows[keep], t[keep], stamps[keep]
         else:
             for client, a, b in spans:
                 client.frames += b - a
         table.positions[rows] = batch.positions[index]
         table.confidence[rows] = batch.confidence[index]
         table.t[rows] = t
-        table.stamp[rows] = [math.nan if x is None else x for x in timetags]
+        table.stamp[rows] = stamps
         if batch.parts is not None:
             parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids
             for k in range(first, first + n) if isinstance(index, slice) else index.tolist():

@@ -24,6 +24,7 @@ core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from itertools import repeat
@@ -260,25 +261,9 @@ class JointIntake:
         client_id, user_id, at = checked
         return self._keep(Skeleton(client_id, user_id, timetag, arrival, sender, data, start, stop), at)
 
-    def keep_run(
-        self,
-        data: bytes,
-        client_id: str,
-        users: list[int],
-        joints_at: int,
-        step: int,
-        timetag: float | None,
-        arrival: float,
-        sender: str,
-        starts: list[int] | None = None,
-        hands: list[tuple[int, int, int, int, int]] | None = None,
-        hand_size: int = 0,
-    ) -> Run:
-        """Keep the skeletons of a bundle's elements as one ``Run``: ``client_id``'s, of ``users``,
-        one every ``step`` bytes (or at ``starts``, with ``hands`` between them), the first's
-        message at byte 20 and its joints at ``joints_at``."""
-        run = Run(client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, starts, hands, hand_size)
-        return self._keep(run, joints_at)
+    def keep_run(self, run: Run) -> Run:
+        """Keep the skeletons of a bundle's elements as one ``Run`` (``Datagrams._skeletons_of_one_client``)."""
+        return self._keep(run, run.joints_at)
 
     def _keep(self, kept: K, at: int) -> K:
         """Keep a skeleton or a run whose (first) joints start at ``at``."""
@@ -492,6 +477,111 @@ assert all(len(b) == 8 for b in (*_HAND_SIDES, *_HAND_STATES))
 _HAND_WORDS = {h + v: (k, state) for h, k in _HAND_SIDES.items() for v, state in _HAND_STATES.items()}
 
 
+#: a state's 8 bytes (its name, padded) → the state: what follows a hand's side in a hand state
+_STATE_OF = {encode_string(state.label): int(state) for state in HandState}
+#: learned layouts kept at most (a flood of senders and sizes must not grow the cache forever)
+MAX_LAYOUTS = 256
+
+
+@dataclass(slots=True)
+class RunLayout:
+    """Where the parts of one sender's usual bundle lie, learned from one that
+    ``Datagrams._skeletons_of_one_client`` read element by element (issue 19: that read was 30 µs
+    of a burst's datagram, the most of any part). A datagram of the same size whose fixed words
+    (``mask``: the bundle's and elements' heads and sizes, the client id, the joint names, the
+    hands' sides) equal the learned one's (``template``) reads as that one did, with its own
+    timetag, user ids and hand states, in one numpy comparison and two ``struct`` reads; anything
+    else (another layout, a hand state the core refuses, a user id out of range in one) goes the
+    element-by-element way, which names what it is."""
+
+    mask: np.ndarray  # (words,) uint32: the fixed bits of every word
+    template: bytes  # the learned datagram's words, masked
+    users: struct.Struct  # the skeletons' user ids, in order
+    hand_fields: struct.Struct | None  # each hand state's user id and state (8 bytes), in order
+    client_id: str
+    joints_at: int
+    step: int
+    starts: list[int] | None
+    hand_slots: list[tuple[int, int, int]]  # each hand state's (skeleton it follows, hand, where it starts)
+    hand_size: int
+
+    @classmethod
+    def learn(cls, run: Run) -> RunLayout:
+        """The layout of ``run``'s bundle (as ``_skeletons_of_one_client`` kept it)."""
+        data = run.element
+        words = len(data) // 4
+        mask = np.full(words, 0xFFFFFFFF, dtype=np.uint32)
+        mask[2:4] = 0  # the timetag
+        user_at = [at - 4 for at in run.offsets()]
+        for at in run.offsets():
+            mask[at // 4 - 1] = 0  # the user id
+            mask[at // 4 + FLOAT_WORDS] = 0
+        slots: list[tuple[int, int, int]] = []
+        hand_at: list[int] = []
+        if run.hands:
+            into = len(_HAND_HEAD) + len(data[20 + len(HEAD) : run.joints_at - 4])  # to the user id
+            for k, _, side, _, at in run.hands:
+                user = at + into
+                mask[user // 4] = 0
+                mask[user // 4 + 3 : user // 4 + 5] = 0  # the state, after the hand's 8 bytes
+                slots.append((k, side, at))
+                hand_at.append(user)
+        fields = None
+        if hand_at:
+            fmt, pos = ">", 0
+            for user in hand_at:
+                fmt += f"{user - pos}xi8x8s"
+                pos = user + 20
+            fields = struct.Struct(fmt)
+        fmt, pos = ">", 0
+        for at in user_at:
+            fmt += f"{at - pos}xi"
+            pos = at + 4
+        template = (np.frombuffer(data, dtype=np.uint32, count=words) & mask).tobytes()
+        return cls(
+            mask,
+            template,
+            struct.Struct(fmt),
+            fields,
+            run.client_id,
+            run.joints_at,
+            run.step,
+            run.starts,
+            slots,
+            run.hand_size,
+        )
+
+    def read(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Run | None:
+        """``data`` as the run the element-by-element read would keep, or None when it is not
+        this layout or would not be kept as a run (then that read decides)."""
+        if (np.frombuffer(data, dtype=np.uint32) & self.mask).tobytes() != self.template:
+            return None
+        hands = None
+        if self.hand_fields is not None:
+            got = self.hand_fields.unpack_from(data)
+            hands = []
+            for (k, side, at), user, name in zip(self.hand_slots, got[::2], got[1::2]):
+                state = _STATE_OF.get(name)
+                if state is None or not 0 <= user <= MAX_CLIENT_USER_ID:
+                    return None
+                hands.append((k, user, side, state, at))
+        return Run(
+            self.client_id,
+            list(self.users.unpack_from(data)),
+            timetag,
+            arrival,
+            sender,
+            data,
+            self.joints_at,
+            self.step,
+            -1,
+            None,
+            self.starts,
+            hands,
+            self.hand_size,
+        )
+
+
 class Datagrams:
     """The datagrams since the last step, in arrival order, split cheaply: the skeletons of a
     datagram (bare, or elements of a bundle) go to a ``JointIntake``; a bundle's other elements
@@ -501,6 +591,8 @@ class Datagrams:
     def __init__(self) -> None:
         self.skeletons = JointIntake()
         self._items: list[Skeleton | Run | Other] = []
+        #: (sender, size) → the layout of its last bundle read element by element (``RunLayout``)
+        self._layouts: dict[tuple[str, int], RunLayout] = {}
 
     def __len__(self) -> int:
         return len(self._items)
@@ -584,13 +676,29 @@ class Datagrams:
         n = len(data)
         if n < 20 or not data.startswith(HEAD, 20):
             return False
+        layout = self._layouts.get((sender, n))
+        if layout is not None and (run := layout.read(data, timetag, arrival, sender)) is not None:
+            self._items.append(self.skeletons.keep_run(run))
+            return True
+        run = self._read_run(data, timetag, arrival, sender)
+        if run is None:
+            return False
+        if len(self._layouts) >= MAX_LAYOUTS:
+            self._layouts.clear()
+        self._layouts[(sender, n)] = RunLayout.learn(run)
+        self._items.append(self.skeletons.keep_run(run))
+        return True
+
+    def _read_run(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Run | None:
+        """``_skeletons_of_one_client``'s read, element by element: the run, or None."""
+        n = len(data)
         size = int.from_bytes(data[16:20], "big", signed=True)
         step = size + 4
         if size <= 0 or size % 4 or 16 + step > n:
-            return False
+            return None
         checked = self.skeletons.check(data, 20, 20 + size)
         if checked is None:
-            return False
+            return None
         client_id, _, joints_at = checked
         head = data[16 : joints_at - 4]  # up to the user id
         user_at = joints_at - 4 - 16
@@ -598,40 +706,38 @@ class Datagrams:
             starts = range(16, n, step)
             if all(data.startswith(head, i) for i in starts):
                 users = [int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True) for i in starts]
-                run = self.skeletons.keep_run(data, client_id, users, joints_at, step, timetag, arrival, sender)
-                self._items.append(run)
-                return True
+                return Run(client_id, users, timetag, arrival, sender, data, joints_at, step)
         # Hand states among them: every element is one of the two.
         client = data[20 + len(HEAD) : joints_at - 4]  # the client id, padded
         hand_size = len(_HAND_HEAD) + len(client) + 4 + 16
         hand_head = hand_size.to_bytes(4, "big") + _HAND_HEAD + client
         hand_step, at_user = hand_size + 4, len(hand_head)
-        users, skeleton_at, hands = [], [], []
+        users: list[int] = []
+        skeleton_at: list[int] = []
+        hands: list[tuple[int, int, int, int, int]] = []
         i = 16
         while i < n:
             if data.startswith(head, i):
                 if i + step > n:
-                    return False
+                    return None
                 users.append(int.from_bytes(data[i + user_at : i + user_at + 4], "big", signed=True))
                 skeleton_at.append(i + 4)
                 i += step
             elif data.startswith(hand_head, i):
                 if i + hand_step > n:
-                    return False
+                    return None
                 a = i + at_user
                 user = int.from_bytes(data[a : a + 4], "big", signed=True)
                 what = _HAND_WORDS.get(data[a + 4 : a + 20])
                 if what is None or not 0 <= user <= MAX_CLIENT_USER_ID:
-                    return False
+                    return None
                 hands.append((len(users) - 1, user, *what, i + 4))
                 i += hand_step
             else:
-                return False
-        run = self.skeletons.keep_run(
-            data, client_id, users, joints_at, step, timetag, arrival, sender, skeleton_at, hands, hand_size
+                return None
+        return Run(
+            client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, skeleton_at, hands, hand_size
         )
-        self._items.append(run)
-        return True
 
     def take(self) -> list[Skeleton | Run | Other]:
         """Everything since the last ``take``, in arrival order; the skeletons checked (a run left

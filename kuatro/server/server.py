@@ -75,6 +75,11 @@ MAX_BUNDLE = 8192
 #: frame between two steps anyway, so nothing is taken in that the step's batch would have
 #: skipped as superseded. Faster senders (a flood, a bench) keep the batch.
 EARLY_INPUT_HZ = 240.0
+#: ... and only once the socket has been quiet this long: the rest of a synchronised burst comes
+#: within a few tens of µs of its first datagram, and taking in one datagram early then the
+#: seven others (two takes, the first on a cold cache) cost more than one take of all eight
+#: (issue 19: 0.4 ms more of an instant's latency, in about one instant of two).
+EARLY_QUIET_S = 0.0003
 #: Consecutive good skeletons go to the core as one batch from this many on: the batch's array
 #: operations cost about 20 µs, then 1 µs a skeleton, against 4 µs a skeleton one by one.
 BATCH_FROM = 8
@@ -646,6 +651,7 @@ class FusionServer:
                             len(self._input)
                             and trigger.frames_at_most(EARLY_INPUT_HZ, now)
                             and clock.now() < self._due(min_gap)
+                            and not selector.select(max(0.0, min(EARLY_QUIET_S, self._due(min_gap) - clock.now())))
                         ):
                             # The rest of an instant's frames are on their way: hand the core
                             # what came meanwhile, so that the step that follows the last one

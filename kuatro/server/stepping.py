@@ -28,6 +28,14 @@ from typing import Protocol
 ACTIVE_S = 0.25
 #: Arrivals of one client closer than this are one frame (a sensor sending a datagram per body).
 FRAME_GAP_S = 0.002
+#: How much earlier than its frame period foretells a sensor's next frame may come and still be
+#: waited for. Arrival times are when the server read a datagram, so a sensor read late in the
+#: last instant (behind the seven others of a burst, 0.5–1.5 ms on a busy machine) looks due later
+#: than it is: with the coalescing window alone, a synchronised burst was stepped with one
+#: sensor's frame and again with the seven others in about one instant of two (issue 19), which
+#: doubled the work and the latency of those instants. Staggered sensors 4 ms apart (8 at 30 fps)
+#: are still not waited for.
+ARRIVAL_JITTER_S = 0.0015
 
 
 class _Client(Protocol):
@@ -54,12 +62,16 @@ class StepTrigger:
         idle_s: float = 1 / 30,
         active_s: float = ACTIVE_S,
         pending: Mapping[str, float] | None = None,
+        jitter_s: float = ARRIVAL_JITTER_S,
     ) -> None:
         """:param pending: client id → arrival of its newest frame that the core has not been
-        handed yet (the server's kept skeletons); only registered clients count."""
+        handed yet (the server's kept skeletons); only registered clients count.
+        :param jitter_s: a sensor whose next frame is foretold within ``coalesce_s + jitter_s``
+        is waited for (``ARRIVAL_JITTER_S``); the wait itself never exceeds ``coalesce_s``."""
         self.core = core
         self.pending = pending
         self.coalesce_s = coalesce_s
+        self.jitter_s = jitter_s
         self.idle_s = idle_s
         self.active_s = active_s
         self.last_step = -math.inf
@@ -119,8 +131,9 @@ class StepTrigger:
 
     def _expected_soon(self, client: _Client, now: float, t: float, seen: tuple[float, float] | None) -> bool:
         """Whether ``client``'s next frame (its latest came at ``t``) is due within the
-        coalescing window (or overdue), by the trigger's frame period or the core's rate."""
-        soon = now + self.coalesce_s
+        coalescing window and the arrivals' jitter (or overdue), by the trigger's frame period or
+        the core's rate."""
+        soon = now + self.coalesce_s + self.jitter_s
         if seen is not None and seen[1] == seen[1] and t + seen[1] <= soon:
             return True
         rate = client.rate_hz
@@ -159,4 +172,4 @@ class StepTrigger:
         self._all_in = False
 
 
-__all__ = ["ACTIVE_S", "StepTrigger"]
+__all__ = ["ACTIVE_S", "ARRIVAL_JITTER_S", "StepTrigger"]
