@@ -46,7 +46,7 @@ from kuatro.wire.osc import (
 )
 from kuatro.wire.peers import IDLE_S, host_of
 from kuatro.wire.protocol import ViewRegistration
-from kuatro.wire.scene import SceneEncoder
+from kuatro.wire.scene import SceneEncoder, bundle_elements
 
 log = logging.getLogger(__name__)
 
@@ -555,9 +555,12 @@ class FusionServer:
         plugin views."""
         self._last_frame = frame
         if self.views:
-            messages = self.encoder.encode(frame)
             pack = (lambda ms: pack_bundles(ms, MAX_BUNDLE)) if self.view_bundles else list
-            datagrams = pack(messages)
+            messages: list[bytes] | None
+            if self.view_bundles:  # (the usual frame built as its one bundle: messages None)
+                datagrams, messages = self.encoder.bundles(frame, MAX_BUNDLE)
+            else:
+                datagrams = messages = self.encoder.encode(frame)
             unreachable = False
             now = self.clock.now()
             self._view_states(now)
@@ -569,7 +572,9 @@ class FusionServer:
                     # has just started (boot order, a restart) knows nobody yet.
                     target.tried_at, target.hello_due, target.hello_at = now, True, -1e18
                 hello = self._hello(target, frame)
-                for data in pack(hello + messages) if hello else datagrams:
+                if hello and messages is None:
+                    messages = [m for d in datagrams for m in bundle_elements(d)]
+                for data in pack(hello + messages) if hello and messages is not None else datagrams:
                     for attempt in range(2):
                         try:
                             self.sock.sendto(data, target.address)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from kuatro.scene import SceneFrame
 from kuatro.skeleton import JOINTS, HandState
-from kuatro.wire.osc import JointMessageEncoder, encode_message, encode_string
+from kuatro.wire.osc import IMMEDIATELY, JointMessageEncoder, encode_message, encode_string, pack_bundles
 from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS
 
 _JOINTS_ADDRESS = "/jointCoordinates"
@@ -44,6 +46,8 @@ class SceneEncoder:
         self._size = 4 * self._words
         self._buffer = np.empty(0, dtype=">u4")  # grown to the most people seen
         self._index: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k → flat word indices
+        #: k → one bundle of k people's ``/jointCoordinates`` (``bundles``): its words and flat word indices
+        self._bundle: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _hand_rows(self, frame: SceneFrame) -> list[int]:
         rows = []
@@ -105,7 +109,52 @@ class SceneEncoder:
 
     def encode(self, frame: SceneFrame) -> list[bytes]:
         """One datagram per message, in SPEC order: new users, skeletons, hands, lost users."""
+        return self._encode(frame, self._hand_rows(frame))
+
+    def bundles(self, frame: SceneFrame, limit: int) -> tuple[list[bytes], list[bytes] | None]:
+        """``pack_bundles(self.encode(frame), limit)``, and the messages (``encode``'s). The usual
+        frame of a show — everyone with all 25 joints, no one new or lost, no hand state to send,
+        all in one bundle — is built as that bundle in one numpy operation (the messages None:
+        ``bundle_elements`` reads them back), its bytes the same (tests/wire/test_scene_encoder.py)."""
         hand_rows = self._hand_rows(frame)
+        n = len(frame.user_ids)
+        if (
+            n
+            and not hand_rows
+            and not len(frame.new_users)
+            and not len(frame.lost_users)
+            and 16 + n * (4 + self._size) <= limit
+        ):
+            ids = frame.user_ids.tolist()
+            # (a finite sum: every number finite; one that overflows goes the messages' way)
+            if math.isfinite(frame.positions.sum()) and min(ids) >= -(2**31) and max(ids) < 2**31:
+                return [self._one_bundle(frame, n)], None
+        messages = self._encode(frame, hand_rows)
+        return pack_bundles(messages, limit), messages
+
+    def _one_bundle(self, frame: SceneFrame, n: int) -> bytes:
+        """The bundle (stamped "immediately") of the ``/jointCoordinates`` of ``n`` people, all joints reported."""
+        layout = self._bundle.get(n)
+        if layout is None:
+            head = np.frombuffer(b"#bundle\x00" + IMMEDIATELY.to_bytes(8, "big"), dtype=">u4")
+            element = np.concatenate([np.array([self._size], dtype=">u4"), self._template])
+            base = (4 + 1 + np.arange(n) * len(element))[:, None]  # each message's first word
+            layout = self._bundle[n] = (
+                np.concatenate([head, np.tile(element, n)]).astype(">u4"),  # (concatenate gives native order)
+                (base + self._id_word).ravel(),
+                (base + self._xyz_words).ravel(),
+                (base + self._conf_words).ravel(),
+            )
+        template, id_words, xyz_words, conf_words = layout
+        words = template.copy()
+        # The casts to big-endian int32 / float32 happen in the assignments, as in ``joint_messages``.
+        words.view(">i4")[id_words] = frame.user_ids
+        floats = words.view(">f4")
+        floats[xyz_words] = frame.positions.reshape(-1)
+        floats[conf_words] = frame.confidence.reshape(-1)
+        return words.tobytes()
+
+    def _encode(self, frame: SceneFrame, hand_rows: list[int]) -> list[bytes]:
         out = []
         for pid, centre in zip(frame.new_users, frame.new_user_centres):
             out.append(encode_message("/newUser", [int(pid), *map(float, centre)]))
@@ -120,4 +169,14 @@ class SceneEncoder:
         return out
 
 
-__all__ = ["SceneEncoder"]
+def bundle_elements(data: bytes) -> list[bytes]:
+    """The elements of a bundle that ``pack_bundles`` made (not nested), in order."""
+    out, at = [], 16
+    while at < len(data):
+        size = int.from_bytes(data[at : at + 4], "big")
+        out.append(data[at + 4 : at + 4 + size])
+        at += 4 + size
+    return out
+
+
+__all__ = ["SceneEncoder", "bundle_elements"]

@@ -88,3 +88,62 @@ def test_hand_states_go_out_on_change_and_every_refresh():
     )
     assert sum(m.startswith(b"/handState") for m in enc.encode(changed)) == 2
     assert sum(m.startswith(b"/handState") for m in enc.encode(frame_of(1, 2, 0.0, [5, 6], t=1.7))) == 4
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    frames=st.lists(
+        st.tuples(
+            st.integers(0, 12),  # people
+            st.sampled_from([0.0, 0.0, 0.0, 0.05]),  # joints missing
+            st.booleans(),  # someone new or lost
+            st.sampled_from([0.0, 0.0, 0.3, 1.2]),  # time since the last frame (hands refreshed each 1 s)
+        ),
+        min_size=1,
+        max_size=8,
+    ),
+    limit=st.sampled_from([1400, 4000, 8192]),
+    big_id=st.booleans(),
+)
+def test_a_frame_in_one_bundle_is_the_bundle_of_its_messages(seed, frames, limit, big_id):
+    """``bundles`` (the usual frame built as its bundle at once) gives, frame after frame, the bytes
+    ``pack_bundles`` makes of ``encode``'s messages, and reads back as them."""
+    from kuatro.wire.osc import pack_bundles
+    from kuatro.wire.scene import bundle_elements
+
+    fast, generic = SceneEncoder(), SceneEncoder()
+    rng = np.random.default_rng(seed)
+    t = 0.0
+    for k, (n, missing, changes, dt) in enumerate(frames):
+        t += dt
+        ids = list(range(n)) if not big_id else [*range(n - 1), 2**31 + 5][:n]
+        frame = frame_of(seed + k, n, missing, ids, t)
+        hands = np.zeros((n, 2), dtype=np.int8) if rng.random() < 0.8 else frame.hands
+        frame = SceneFrame(
+            t=t,
+            user_ids=frame.user_ids,
+            positions=frame.positions,
+            confidence=frame.confidence,
+            hands=hands,
+            new_users=frame.new_users if changes else (),
+            new_user_centres=frame.new_user_centres if changes else (),
+            lost_users=frame.lost_users if changes else (),
+        )
+        datagrams, messages = fast.bundles(frame, limit)
+        expected = generic.encode(frame)
+        assert datagrams == pack_bundles(expected, limit)
+        assert (messages if messages is not None else [m for d in datagrams for m in bundle_elements(d)]) == expected
+
+
+def test_the_usual_frame_is_built_as_its_bundle():
+    """Six people with all joints, nobody new or lost, hands unchanged: the one bundle at once."""
+    from kuatro.wire.osc import pack_bundles
+
+    encoder, generic = SceneEncoder(), SceneEncoder()
+    for t, built in ((0.0, False), (0.1, True), (1.5, False), (1.6, True)):  # hands sent, then again after 1 s
+        frame = frame_of(7, 6, 0.0, list(range(6)), t)
+        frame = SceneFrame(t, frame.user_ids, frame.positions, frame.confidence, np.zeros((6, 2), dtype=np.int8))
+        datagrams, messages = encoder.bundles(frame, 8192)
+        assert (messages is None) == built
+        assert datagrams == pack_bundles(generic.encode(frame), 8192)
