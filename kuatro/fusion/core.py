@@ -22,6 +22,7 @@ from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import groupby, repeat
+from operator import itemgetter
 from typing import Any, Protocol
 
 import numpy as np
@@ -40,6 +41,7 @@ from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of
 from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
 log = logging.getLogger(__name__)
+_first = itemgetter(0)
 
 STALE_S = 0.25  # a track none of whose frames *arrived* for this long no longer sees its body
 MAX_CLIENTS = 64
@@ -229,7 +231,10 @@ class _Pending:
     timetags: list[float | None] = field(default_factory=list)
     spans: list[tuple[ClientState, int, int]] = field(default_factory=list)
     taken: set[int] = field(default_factory=set)  # ``rows`` as a set
-    hands: list[tuple[int, int, int]] = field(default_factory=list)  # hand states: (row, hand, state), in order
+    # hand states, in order: each one's row, hand and state
+    hand_rows: list[int] = field(default_factory=list)
+    hand_sides: list[int] = field(default_factory=list)
+    hand_states: list[int] = field(default_factory=list)
 
 
 @dataclass(slots=True)
@@ -340,6 +345,7 @@ class FusionCore:
         self._last_state = np.zeros(0, dtype=np.int8)
         self._ones = np.ones(1)  # the fusion weights without a drift monitor (read only)
         self._gathering: Gathering | None = None  # the last step's gather of people
+        self._offset_reset = False  # (``_server_time`` gave a client the best latency of a spell behind)
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
@@ -478,12 +484,11 @@ class FusionCore:
         hand_states = batch.hand_states or ()
         if hand_states and batch.with_hands is not None:  # (their order against each other would be lost)
             raise ValueError("a SkeletonBatch carries hands with its skeletons or as hand states, not both")
-        hand_of = [hs[0] for hs in hand_states]  # the skeleton each hand state follows (ascending)
         h = 0  # the next hand state
         j = 0
         for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
             i, j = j, j + len(list(members))
-            hands_of, h = h, bisect_left(hand_of, j, h)
+            hands_of, h = h, bisect_left(hand_states, j, h, key=_first)  # (each follows skeleton hs[0], ascending)
             hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
             client = self.clients.get(cid)
             rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
@@ -515,7 +520,7 @@ class FusionCore:
                     # Each hand state runs the clock-offset estimator too, in its place among the
                     # skeletons: a writer's call comes after the writers and hand states before it.
                     # Its row is the one of its client and body, if there is one.
-                    group_hands = hand_of[hands_of:h]
+                    group_hands = [hs[0] for hs in hands]
                     times = self._server_times(client, stamp, arrival, len(writers) + len(hands))
                     if any_superseded:
                         times = [times[w + bisect_left(group_hands, k)] for w, k in enumerate(writers)]
@@ -528,9 +533,12 @@ class FusionCore:
                     _, users, sides, states = zip(*hands)
                     hand_rows = list(map(row.get, zip(repeat(cid), users)))
                     if None in hand_rows:
-                        pending.hands += [x for x in zip(hand_rows, sides, states) if x[0] is not None]
-                    else:
-                        pending.hands += zip(hand_rows, sides, states)
+                        kept = [k for k, r in enumerate(hand_rows) if r is not None]
+                        hand_rows = [hand_rows[k] for k in kept]
+                        sides, states = tuple(sides[k] for k in kept), tuple(states[k] for k in kept)
+                    pending.hand_rows += hand_rows  # type: ignore[arg-type]
+                    pending.hand_sides += sides
+                    pending.hand_states += states
                 elif writers:
                     times = self._server_times(client, stamp, arrival, len(writers))
                 if writers:
@@ -549,15 +557,16 @@ class FusionCore:
         counted and dropped (its hands kept), the others into their rows, and the hand states
         taken so far into theirs; then none pending."""
         table = self._table
-        if pending.hands:
-            hands = pending.hands
-            if len({(r, hand) for r, hand, _ in hands}) == len(hands):
-                rows_, sides, states = zip(*hands)
-                table.hands[list(rows_), list(sides)] = states
+        if pending.hand_rows:
+            rows_ = np.array(pending.hand_rows, dtype=np.intp)
+            sides = np.array(pending.hand_sides, dtype=np.intp)
+            keys = np.sort(rows_ * 2 + sides)
+            if not (keys[1:] == keys[:-1]).any():  # (each row's hand once)
+                table.hands[rows_, sides] = pending.hand_states
             else:  # (a row's hand twice: the later state stays, as one by one)
-                for r, hand, state in hands:
+                for r, hand, state in zip(pending.hand_rows, pending.hand_sides, pending.hand_states):
                     table.hands[r, hand] = state
-            pending.hands = []
+            pending.hand_rows, pending.hand_sides, pending.hand_states = [], [], []
         if not pending.rows:
             return
         first, n = pending.index[0], len(pending.index)
@@ -810,7 +819,13 @@ class FusionCore:
         a bundle) return, each in turn, and the client's state after them. Once a call leaves the
         state as it found it, every later one returns the same: the estimator runs once or twice
         per datagram, not once per skeleton."""
+        self._offset_reset = False
         t = self._server_time(client, timetag, arrival_t)
+        if not self._offset_reset and arrival_t == arrival_t and (timetag is None or timetag == timetag):
+            # The usual: the first call leaves the state where a second finds it (the time since
+            # the previous arrival is then 0: the rate, the offset and a spell behind stay as they
+            # are), unless it gave the client the best latency of a spell behind as its offset.
+            return [t] * count
         times = [t]
         # From the second call on, only these can change: the time since the previous arrival is
         # 0 (the rate stays), the first and last arrival are set.
@@ -853,6 +868,7 @@ class FusionCore:
             client.behind_min = min(client.behind_min, sample)
             if arrival_t - client.behind_since >= FALL_BEHIND_S:
                 client.offset_s, client.behind_since = client.behind_min, None
+                self._offset_reset = True  # (``_server_times``: a second call may differ)
         return min(timetag + client.offset_s, arrival_t)
 
     def set_calibration(self, calibration: CalibrationSet) -> None:

@@ -126,6 +126,8 @@ class Run:
     #: its ``/handState`` messages in order: (the run's skeleton it follows, user, hand, state, where it starts)
     hands: list[tuple[int, int, int, int, int]] | None = None
     hand_size: int = 0  # a hand-state message's size
+    #: where each skeleton's joints start, and that their names are SPEC's, when its layout says so (``RunLayout``)
+    joints: list[int] | None = None
 
     def expand(self) -> list[Skeleton | Other]:
         """Its skeletons and hand-state messages, one by one, in order, as ``Datagrams`` keeps
@@ -151,6 +153,8 @@ class Run:
 
     def offsets(self) -> Sequence[int]:
         """Where each skeleton's joints start."""
+        if self.joints is not None:
+            return self.joints
         if self.starts is not None:
             into = self.joints_at - 20
             return [a + into for a in self.starts]
@@ -300,8 +304,11 @@ class JointIntake:
                 parts.append(memoryview(s.element)[o : o + BLOCK_LEN])
         n = len(parts)
         raw = b"".join(parts)
-        words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
-        names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
+        if all(type(s) is Run and s.joints is not None for s in kept):  # (their layout compared the names)
+            names_ok = np.ones(n, dtype=bool)
+        else:
+            words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
+            names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
         values = (
             np.frombuffer(raw, dtype=">f4")
             .reshape(n, _WORDS)[:, FLOAT_WORDS]
@@ -368,6 +375,13 @@ class JointIntake:
         each the only one of its track (client, user, sender), so that each is its track's newest."""
         if not all(0 < len(c) <= MAX_CLIENT_ID for c in {s.client_id for s in kept}):
             return False
+        if all(type(s) is Run for s in kept) and len({(s.client_id, s.sender) for s in kept}) == len(kept):
+            # Runs of distinct clients or senders: tracks of two never meet.
+            for s in kept:
+                users = s.users  # type: ignore[union-attr]
+                if not 0 <= min(users) <= max(users) <= MAX_CLIENT_USER_ID or len(set(users)) < len(users):
+                    return False
+            return True
         tracks: set[tuple[str, int, str]] = set()
         low, high = 0, MAX_CLIENT_USER_ID
         for s in kept:
@@ -504,6 +518,7 @@ class RunLayout:
     starts: list[int] | None
     hand_slots: list[tuple[int, int, int]]  # each hand state's (skeleton it follows, hand, where it starts)
     hand_size: int
+    joints: list[int] | None  # where each skeleton's joints start, when their names are SPEC's (else None)
 
     @classmethod
     def learn(cls, run: Run) -> RunLayout:
@@ -538,6 +553,10 @@ class RunLayout:
             fmt += f"{at - pos}xi"
             pos = at + 4
         template = (np.frombuffer(data, dtype=np.uint32, count=words) & mask).tobytes()
+        # (the names are part of the template: a run read through it has SPEC's when this one has)
+        joints = list(run.offsets())
+        blocks = np.frombuffer(data, dtype=np.uint32)[np.add.outer(np.array(joints) // 4, np.arange(_WORDS))]
+        names_ok = bool(((blocks & NAME_MASK) == NAME_WORDS).all())
         return cls(
             mask,
             template,
@@ -549,6 +568,7 @@ class RunLayout:
             run.starts,
             slots,
             run.hand_size,
+            joints if names_ok else None,
         )
 
     def read(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Run | None:
@@ -579,6 +599,7 @@ class RunLayout:
             self.starts,
             hands,
             self.hand_size,
+            self.joints,
         )
 
 

@@ -9,6 +9,8 @@ import logging
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import LogLines
 from kuatro.clock import VirtualClock
@@ -191,10 +193,11 @@ def test_the_batch_door_takes_hand_states_as_their_messages_one_by_one_would(see
     assert len({f[3] for f in one["frames"]}) > 3  # the hands changed from frame to frame
 
 
-def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_twice_not_once_a_skeleton():
-    """The skeletons of one bundle share its timetag and arrival: once a second call leaves the
-    estimate as the first did, the rest take the same capture time; a call that still moves it
-    (a client falling behind: the spell's minimum becomes its offset) is followed by another."""
+def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_once_not_once_a_skeleton():
+    """The skeletons of one bundle share its timetag and arrival: after the first call a second
+    leaves the estimate as it is (the time since the previous arrival is 0), so the rest take
+    the same capture time, one call in all; a call that still moves it (a client falling behind:
+    the spell's minimum becomes its offset) is followed by others until one leaves it."""
     core = FusionCore()
     core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
     client = core.clients["k1"]
@@ -206,8 +209,11 @@ def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_twice_not_once
         return real(*args)
 
     core._server_time = counted  # type: ignore[method-assign]
-    assert core._server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 2
-    assert core._server_times(client, 10.1, 10.6, 1) == [10.6] and len(calls) == 3
+    twin = FusionCore()
+    twin.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
+    assert core._server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 1
+    assert [twin._server_time(twin.clients["k1"], 10.0, 10.5) for _ in range(6)] == [10.5] * 6
+    assert core._server_times(client, 10.1, 10.6, 1) == [10.6] and len(calls) == 2
     # Behind for longer than FALL_BEHIND_S: the first call takes the spell's best latency and
     # ends the spell, the second starts a new one (this frame is later than that best), the
     # third changes nothing. One by one, the same.
@@ -225,3 +231,41 @@ def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_twice_not_once
         other.behind_since,
         other.behind_min,
     )
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    offset=st.one_of(st.none(), st.floats(-100.0, 100.0)),
+    behind=st.one_of(st.none(), st.floats(0.0, 20.0)),
+    behind_min=st.floats(-100.0, 100.0),
+    last=st.one_of(st.just(float("nan")), st.floats(0.0, 20.0)),
+    rate=st.floats(0.0, 200.0),
+    frames=st.integers(0, 2),
+    timetag=st.one_of(st.none(), st.floats(-100.0, 100.0)),
+    arrival=st.floats(0.0, 30.0),
+    count=st.integers(1, 20),
+)
+def test_the_estimator_for_a_datagram_is_its_calls_one_by_one(
+    offset, behind, behind_min, last, rate, frames, timetag, arrival, count
+):
+    """Whatever the client's clock state (an offset or none, a spell behind or none, a jump, no
+    timetag), ``_server_times`` gives what ``count`` calls of ``_server_time`` give, and leaves
+    the client as they do."""
+    cores = (FusionCore(), FusionCore())
+    clients = []
+    for core in cores:
+        core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
+        c = core.clients["k1"]
+        c.offset_s, c.behind_since, c.behind_min, c.last_arrival, c.rate_hz, c.frames = (
+            offset,
+            behind,
+            behind_min,
+            last,
+            rate,
+            frames,
+        )
+        clients.append(c)
+    times = cores[0]._server_times(clients[0], timetag, arrival, count)
+    one = [cores[1]._server_time(clients[1], timetag, arrival) for _ in range(count)]
+    assert repr(times) == repr(one)
+    assert repr(clients[0]) == repr(clients[1])
