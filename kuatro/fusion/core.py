@@ -520,16 +520,15 @@ class FusionCore:
                     # Each hand state runs the clock-offset estimator too, in its place among the
                     # skeletons: a writer's call comes after the writers and hand states before it.
                     # Its row is the one of its client and body, if there is one.
-                    group_hands = [hs[0] for hs in hands]
                     times = self._server_times(client, stamp, arrival, len(writers) + len(hands))
                     if any_superseded:
-                        times = [times[w + bisect_left(group_hands, k)] for w, k in enumerate(writers)]
+                        times = [times[w + bisect_left(hands, k, key=_first)] for w, k in enumerate(writers)]
                     elif (
                         times[1:].count(times[-1]) == len(times) - 1
                     ):  # (the usual: every call after the first the same)
                         times = times[:1] + [times[-1]] * (len(writers) - 1)
                     else:
-                        times = [times[k - i + bisect_left(group_hands, k)] for k in writers]
+                        times = [times[k - i + bisect_left(hands, k, key=_first)] for k in writers]
                     _, users, sides, states = zip(*hands)
                     hand_rows = list(map(row.get, zip(repeat(cid), users)))
                     if None in hand_rows:
@@ -558,10 +557,8 @@ class FusionCore:
         taken so far into theirs; then none pending."""
         table = self._table
         if pending.hand_rows:
-            rows_ = np.array(pending.hand_rows, dtype=np.intp)
-            sides = np.array(pending.hand_sides, dtype=np.intp)
-            keys = np.sort(rows_ * 2 + sides)
-            if not (keys[1:] == keys[:-1]).any():  # (each row's hand once)
+            rows_, sides = pending.hand_rows, pending.hand_sides
+            if len(set(zip(rows_, sides))) == len(rows_):  # (each row's hand once)
                 table.hands[rows_, sides] = pending.hand_states
             else:  # (a row's hand twice: the later state stays, as one by one)
                 for r, hand, state in zip(pending.hand_rows, pending.hand_sides, pending.hand_states):

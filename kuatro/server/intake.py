@@ -435,7 +435,8 @@ class JointIntake:
                 n = len(s.users)
                 if s.hands:
                     first = len(cids)
-                    hand_states += [(first + k, u, side, state) for k, u, side, state, _ in s.hands]
+                    ks, us, sides, states, _ = zip(*s.hands)
+                    hand_states += zip(map(first.__add__, ks), us, sides, states)
                 cids += [s.client_id] * n
                 users += s.users
                 stamps += [s.timetag] * n
@@ -516,7 +517,8 @@ class RunLayout:
     joints_at: int
     step: int
     starts: list[int] | None
-    hand_slots: list[tuple[int, int, int]]  # each hand state's (skeleton it follows, hand, where it starts)
+    #: each hand state's skeleton it follows, hand, and where it starts, as three columns
+    hand_slots: tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]
     hand_size: int
     joints: list[int] | None  # where each skeleton's joints start, when their names are SPEC's (else None)
 
@@ -566,7 +568,7 @@ class RunLayout:
             run.joints_at,
             run.step,
             run.starts,
-            slots,
+            tuple(zip(*slots)) if slots else ((), (), ()),  # type: ignore[arg-type]
             run.hand_size,
             joints if names_ok else None,
         )
@@ -579,12 +581,11 @@ class RunLayout:
         hands = None
         if self.hand_fields is not None:
             got = self.hand_fields.unpack_from(data)
-            hands = []
-            for (k, side, at), user, name in zip(self.hand_slots, got[::2], got[1::2]):
-                state = _STATE_OF.get(name)
-                if state is None or not 0 <= user <= MAX_CLIENT_USER_ID:
-                    return None
-                hands.append((k, user, side, state, at))
+            users, states = got[::2], list(map(_STATE_OF.get, got[1::2]))
+            if None in states or not 0 <= min(users) <= max(users) <= MAX_CLIENT_USER_ID:
+                return None
+            ks, sides, ats = self.hand_slots
+            hands = list(zip(ks, users, sides, states, ats))
         return Run(
             self.client_id,
             list(self.users.unpack_from(data)),
@@ -624,6 +625,14 @@ class Datagrams:
         items = self._items
         if skeletons and len(data) <= MAX_PACKET:
             intake = self.skeletons
+            layout = self._layouts.get((sender, len(data)))
+            if layout is not None:
+                # A sender's usual bundle: what ``_skeletons_of_one_client`` would keep (a datagram
+                # of its layout is nothing that the lines below keep otherwise), in one comparison.
+                run = layout.read(data, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender)
+                if run is not None:
+                    items.append(intake.keep_run(run))
+                    return
             if (
                 data.startswith(HEAD, 20)
                 and data.startswith(_BUNDLE)
@@ -697,10 +706,7 @@ class Datagrams:
         n = len(data)
         if n < 20 or not data.startswith(HEAD, 20):
             return False
-        layout = self._layouts.get((sender, n))
-        if layout is not None and (run := layout.read(data, timetag, arrival, sender)) is not None:
-            self._items.append(self.skeletons.keep_run(run))
-            return True
+        # (one of a learned layout was kept by ``add`` already: this one is new, or other)
         run = self._read_run(data, timetag, arrival, sender)
         if run is None:
             return False

@@ -314,3 +314,93 @@ def test_a_bundle_of_skeletons_is_kept_element_by_element_as_the_decoder_reads_i
         else:
             assert (item.client_id, item.user_id, item.message) == (cid, user, m)
             assert item.timetag == ntp_to_unix(unix_to_ntp(stamp)) and item.arrival == 5.0
+
+
+def _described(d, items: list) -> list[tuple[object, ...]]:
+    """What ``Datagrams.take`` made of a datagram, comparable between two ``Datagrams``."""
+    from kuatro.server.intake import Other, Run, Skeleton
+
+    out: list[tuple[object, ...]] = []
+    for item in items:
+        if isinstance(item, Run):
+            values = d.skeletons.values[item.index : item.index + len(item.users)].tobytes()
+            out.append(
+                ("run", item.client_id, item.users, item.timetag, item.starts, item.hands, item.hand_size, values)
+            )
+        elif isinstance(item, Skeleton):
+            values = None if item.values is None else item.values.tobytes()
+            out.append(("skeleton", item.client_id, item.user_id, item.timetag, item.status, item.reason, values))
+        else:
+            assert isinstance(item, Other)
+            out.append(("other", item.message, item.packet))
+    return out
+
+
+_WORD_VALUES = st.sampled_from(
+    [0, 1, 5, 63, 64, 300, -1, 0x7FC00000, 0x3F800000, 0x3FC00000]
+    + [int.from_bytes(w[:4], "big") for w in (b"jump", b"OPEN", b"open", b"lass", b"clos", b"left", b"righ", b"midd")]
+)
+
+
+_FIELDS = ("client", "user", "name", "hand client", "hand user", "hand", "state", "any")
+
+
+def _fields(data: bytes) -> dict[str, list[int]]:
+    """Where the words a layout leaves open, and their neighbours, lie in a bundle of ``k1``'s
+    skeletons and hand states: each skeleton's client id, user id and first joint name, each
+    hand state's client id, user id, hand and state (two words each)."""
+    from kuatro.server.intake import HEAD
+    from kuatro.wire.osc import encode_string
+
+    client = len(encode_string("k1"))
+    out: dict[str, list[int]] = {name: [] for name in _FIELDS}
+    for address, head, names in (
+        (b"/jointCoordinates", len(HEAD), ("client", "user", "name")),
+        (b"/handState", len(encode_string("/handState") + encode_string(",siss")), ("hand client", "hand user")),
+    ):
+        at = data.find(address)
+        while at >= 0:
+            user = at + head + client
+            out[names[0]].append(user - 4)
+            out[names[1]].append(user)
+            if address == b"/handState":
+                out["hand"] += [user + 4, user + 8]
+                out["state"] += [user + 12, user + 16]
+            else:
+                out["name"] += [user + 4, user + 8]
+            at = data.find(address, at + 4)
+    out["any"] = list(range(0, len(data), 4))
+    return out
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    hands=st.booleans(),
+    users=st.integers(1, 6),
+    changes=st.lists(
+        st.tuples(st.sampled_from(_FIELDS), st.integers(0, 200), _WORD_VALUES | st.integers(-(2**31), 2**32 - 1)),
+        max_size=3,
+    ),
+)
+def test_a_bundle_of_a_learned_layout_reads_as_the_first_of_its_layout_did(hands, users, changes):
+    """A sender's bundle read through the layout learned from its previous one (``RunLayout``)
+    gives what reading it element by element gives, whatever words of it changed — a user id, a
+    hand's side or state, a float, a joint name, a size, the client id, the address: the same
+    runs, skeletons with the same statuses and reasons, messages, or the whole packet."""
+    from kuatro.server.intake import Datagrams
+
+    kinds = ["ok", "hand:left:open", "hand:right:closed"] if hands else ["ok"]
+    first = encode_bundle(1.0, [_element("k1", u, kind, 0.0) for u in range(users) for kind in kinds])
+    data = bytearray(encode_bundle(1.1, [_element("k1", u, kind, 0.1) for u in range(users) for kind in kinds]))
+    fields = _fields(first)
+    for field, which, value in changes:  # one of a field's words, or any word
+        at = fields[field if fields[field] else "any"]
+        at = at[which % len(at)]
+        data[at : at + 4] = (value % 2**32).to_bytes(4, "big")
+    learned, fresh = Datagrams(), Datagrams()
+    learned.add(first, 1.0, "127.0.0.1:9")
+    learned.take()
+    assert learned._layouts or (users == 1 and not hands)  # (what the next one is read through; one skeleton: as ever)
+    for d in (learned, fresh):
+        d.add(bytes(data), 1.2, "127.0.0.1:9")
+    assert _described(learned, learned.take()) == _described(fresh, fresh.take())
