@@ -403,4 +403,4 @@ def test_a_bundle_of_a_learned_layout_reads_as_the_first_of_its_layout_did(hands
     assert learned._layouts or (users == 1 and not hands)  # (what the next one is read through; one skeleton: as ever)
     for d in (learned, fresh):
         d.add(bytes(data), 1.2, "127.0.0.1:9")
-    assert _described(learned, learned.take()) == _described(fresh, fresh.take())
+    assert repr(_described(learned, learned.take())) == repr(_described(fresh, fresh.take()))  # (NaN among them)
