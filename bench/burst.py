@@ -2,6 +2,7 @@
 
     python bench/burst.py                      # this checkout
     python bench/burst.py --baseline /tmp/base # and a checkout of an earlier commit, in the same run
+    python bench/burst.py --gap-ms 30          # a show's pace: the server sleeps between instants
 
 A burst is what 8 sensors send at one instant: each sensor's frame one bundle of 6 bodies, in
 ``kuatro client``'s layout (``wire.client.ClientEncoder``: each body's ``/jointCoordinates``,
@@ -32,7 +33,7 @@ from _relay import joints_message, osc_bundle
 from kuatro.server.server import FusionServer
 from kuatro.wire.osc import encode_message
 
-form, bursts = sys.argv[3], int(sys.argv[4])
+form, bursts, gap = sys.argv[3], int(sys.argv[4]), float(sys.argv[5])
 SENSORS, USERS = 8, 6
 rng = np.random.default_rng(0)
 body = rng.normal(scale=0.3, size=(USERS, 25, 3)) + np.array([[[u * 1.5, 1.0, 2.5]] for u in range(USERS)])
@@ -64,6 +65,8 @@ intake, whole = [], []
 clock = time.thread_time
 for k, (stamp, datagrams) in enumerate(frames):
     arrival = stamp + 0.002
+    if gap:
+        time.sleep(gap)  # as a show's server sleeps between instants: its caches go cold
     t0 = clock()
     for s, data in enumerate(datagrams):
         srv._input.add(data, arrival, senders[s])
@@ -81,9 +84,9 @@ print(json.dumps({"intake": sum(intake) / len(intake), "whole": sum(whole) / len
 """
 
 
-def measure(tree: Path, form: str, bursts: int) -> dict[str, float]:
+def measure(tree: Path, form: str, bursts: int, gap_s: float = 0.0) -> dict[str, float]:
     out = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(tree), str(HERE), form, str(bursts)],
+        [sys.executable, "-c", _CHILD, str(tree), str(HERE), form, str(bursts), str(gap_s)],
         check=True,
         capture_output=True,
         text=True,
@@ -97,6 +100,12 @@ def main() -> None:
     ap.add_argument("--form", choices=("client", "skeletons"), default="client", help="the bundles' layout")
     ap.add_argument("--bursts", type=int, default=300, help="bursts per round")
     ap.add_argument("--repeats", type=int, default=5, help="rounds per tree, alternating")
+    ap.add_argument(
+        "--gap-ms",
+        type=float,
+        default=0.0,
+        help="sleep this long before each burst (30: a show's instants, caches cold as on stage; default: back to back)",
+    )
     args = ap.parse_args()
     trees = {"kuatro": HERE.parent}
     if args.baseline is not None:
@@ -104,8 +113,11 @@ def main() -> None:
     got: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
     for _ in range(args.repeats):
         for name, tree in trees.items():
-            got[name].append(measure(tree, args.form, args.bursts))
-    print(f"== 8 sensors × 6 bodies, {args.form} bundles: thread CPU per burst (median of {args.repeats} rounds) ==")
+            got[name].append(measure(tree, args.form, args.bursts, args.gap_ms / 1e3))
+    gap = f", {args.gap_ms:g} ms between bursts" if args.gap_ms else ""
+    print(
+        f"== 8 sensors × 6 bodies, {args.form} bundles{gap}: thread CPU per burst (median of {args.repeats} rounds) =="
+    )
     med: dict[str, dict[str, float]] = {}
     for name in trees:
         med[name] = {part: sorted(r[part] for r in got[name])[len(got[name]) // 2] for part in ("intake", "whole")}

@@ -28,14 +28,15 @@ from typing import Protocol
 ACTIVE_S = 0.25
 #: Arrivals of one client closer than this are one frame (a sensor sending a datagram per body).
 FRAME_GAP_S = 0.002
-#: How much earlier than its frame period foretells a sensor's next frame may come and still be
-#: waited for. Arrival times are when the server read a datagram, so a sensor read late in the
-#: last instant (behind the seven others of a burst, 0.5–1.5 ms on a busy machine) looks due later
-#: than it is: with the coalescing window alone, a synchronised burst was stepped with one
-#: sensor's frame and again with the seven others in about one instant of two (issue 19), which
-#: doubled the work and the latency of those instants. Staggered sensors 4 ms apart (8 at 30 fps)
-#: are still not waited for.
-ARRIVAL_JITTER_S = 0.0015
+#: How much later than the coalescing window its frame period may foretell a sensor's next frame
+#: and it is still waited for. Arrival times are when the server read a datagram, so a sensor read
+#: late in the last instant (behind the seven others of a burst, 0.3–1 ms on a busy machine) looks
+#: due later than it is: with the coalescing window alone, a synchronised burst was stepped with
+#: one sensor's frame and again with the seven others in about one instant of two (issue 19),
+#: which doubled the work and the latency of those instants. Sensors staggered 2 ms or more apart
+#: (16 at 30 fps) are not waited for: the window is measured from when the frames that came were
+#: foretold, not from when they were read (``arrived``).
+ARRIVAL_JITTER_S = 0.001
 
 
 class _Client(Protocol):
@@ -80,6 +81,8 @@ class StepTrigger:
         self._latest = -math.inf  # the latest arrival of a registered client's accepted data
         # client → (latest arrival seen, frame period; NaN: unknown)
         self._frames: dict[str, tuple[float, float]] = {}
+        #: when the earliest of the frames since the last step was foretold (by its sensor's period)
+        self._foretold = math.inf
 
     def arrived(self, now: float) -> None:
         """New input was handed to the core by ``now``: note whether a sensor's frame came, and
@@ -91,6 +94,7 @@ class StepTrigger:
         frames = self._frames
         clients = self.core.clients
         latest = -math.inf
+        quiet: list[tuple[_Client, float, str]] = []  # the active sensors with nothing since the last step
         for cid, client in clients.items():
             t = client.last_arrival
             if t > latest:  # (the core's own: accepted data only, not what a forger claims)
@@ -104,13 +108,24 @@ class StepTrigger:
             elif t > seen[0]:
                 gap, period = t - seen[0], seen[1]
                 if gap >= FRAME_GAP_S:  # a new frame: the period follows within a few frames
+                    if t > last and seen[0] + period < self._foretold:  # (NaN: not known)
+                        self._foretold = seen[0] + period
                     period = gap if period != period else period + 0.25 * (min(gap, 2 * period) - period)
                 frames[cid] = (t, period)
             if not t > last:  # NaN (never sent) or nothing since the last step
-                if now - t <= self.active_s and self._expected_soon(client, now, t, frames.get(cid)):
-                    waiting = True
+                if now - t <= self.active_s:
+                    quiet.append((client, t, cid))
                 continue
             fresh = True
+        # A quiet sensor is waited for when its next frame is due soon after now, or after when
+        # the frames that came were foretold if they came late (the server read them late: busy
+        # with the instant before, or the other sensors of the burst): staggered sensors stay
+        # apart however late they are read, the sensors of one burst together.
+        soon = min(now, self._foretold)
+        for client, t, cid in quiet:
+            if self._expected_soon(client, soon, t, frames.get(cid)):
+                waiting = True
+                break
         if len(frames) > 2 * len(clients) + 16:  # clients that were dropped
             for cid in [c for c in frames if c not in clients]:
                 del frames[cid]
@@ -170,6 +185,7 @@ class StepTrigger:
         self.last_step = now
         self.first_new = None
         self._all_in = False
+        self._foretold = math.inf
 
 
 __all__ = ["ACTIVE_S", "ARRIVAL_JITTER_S", "StepTrigger"]

@@ -136,3 +136,40 @@ def test_datagrams_of_one_frame_are_not_frames():
         core.clients["a"].last_arrival = 10.0 + (k // 6) / 30 + (k % 6) * 1e-4
         trigger.arrived(core.clients["a"].last_arrival)
     assert trigger.frames_at_most(60.0, 10.04) and not trigger.frames_at_most(20.0, 10.04)
+
+
+def _two_sensors(trigger: StepTrigger, core: Core, a: list[float], b: list[float]) -> None:
+    """Frames of sensors a and b that came at these times, each instant stepped once both are in."""
+    for ta, tb in zip(a, b):
+        core.clients["a"].last_arrival = ta
+        trigger.arrived(ta)
+        core.clients["b"].last_arrival = tb
+        trigger.arrived(tb)
+        trigger.stepped(max(ta, tb) + 0.0005)
+
+
+def test_a_sensor_of_the_burst_read_late_last_instant_is_still_waited_for():
+    """Issue 19: b was read 1.5 ms after a in the last instants (behind the rest of the burst), so
+    its next frame looks due 1.5 ms after a's: it is waited for, and the burst is one step."""
+    core = Core({c: Client(rate_hz=30.0) for c in "ab"})
+    trigger = StepTrigger(core)
+    period = 1 / 30
+    _two_sensors(trigger, core, [10.0, 10.0 + period], [10.0015, 10.0015 + period])
+    core.clients["a"].last_arrival = now = 10.0 + 2 * period + 0.0002
+    trigger.arrived(now)
+    assert trigger.due() == now + trigger.coalesce_s  # b is waited for (at most the coalescing window)
+    core.clients["b"].last_arrival = 10.0004 + 2 * period
+    trigger.arrived(10.0004 + 2 * period)
+    assert trigger.due() == now
+
+
+def test_a_staggered_sensor_is_not_waited_for_when_the_frame_before_it_is_read_late():
+    """a and b 4.2 ms apart: a's frame read 1.8 ms late (the server busy) does not make b's look
+    due within the window; the step goes at once."""
+    core = Core({c: Client(rate_hz=30.0) for c in "ab"})
+    trigger = StepTrigger(core)
+    period = 1 / 30
+    _two_sensors(trigger, core, [10.0, 10.0 + period], [10.0042, 10.0042 + period])
+    core.clients["a"].last_arrival = now = 10.0 + 2 * period + 0.0018
+    trigger.arrived(now)
+    assert trigger.due() == now
