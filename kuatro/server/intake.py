@@ -24,6 +24,7 @@ core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -304,9 +305,8 @@ class JointIntake:
                 parts.append(memoryview(s.element)[o : o + BLOCK_LEN])
         n = len(parts)
         raw = b"".join(parts)
-        if all(type(s) is Run and s.joints is not None for s in kept):  # (their layout compared the names)
-            names_ok = np.ones(n, dtype=bool)
-        else:
+        names_ok = None  # (None: every name SPEC's, their layouts compared them)
+        if not all(type(s) is Run and s.joints is not None for s in kept):
             words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
             names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
         values = (
@@ -315,12 +315,17 @@ class JointIntake:
             .reshape(n, len(JOINTS), 4)
             .astype(np.float64)
         )
-        # A NaN or an infinity anywhere makes the sum so (float32s cannot overflow a float64 sum).
-        finite = np.isfinite(values.sum(axis=(1, 2)))
         self.values = values
         conf = values[:, :, 3]
-        checks = names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)
-        if checks.all() and self._all_new(kept, n):  # the usual burst: every one good, each track once
+        # Every skeleton good, checked at once: a NaN or an infinity anywhere makes the sum so
+        # (float32s cannot overflow a float64 sum), a NaN confidence the minimum.
+        good_all = (
+            (names_ok is None or bool(names_ok.all()))
+            and math.isfinite(values.sum())
+            and conf.min() >= 0
+            and conf.max() <= 1
+        )
+        if good_all and self._all_new(kept, n):  # the usual burst: every one good, each track once
             k = 0
             for s in kept:
                 if isinstance(s, Run):
@@ -330,6 +335,11 @@ class JointIntake:
                     s.status, s.values, s.index = "new", values[k], k
                     k += 1
             return kept
+        if names_ok is None:
+            names_ok = np.ones(n, dtype=bool)
+        # (each skeleton's: the same checks, row by row)
+        finite = np.isfinite(values.sum(axis=(1, 2)))
+        checks = names_ok & finite & ((conf >= 0) & (conf <= 1)).all(axis=1)
         singles: list[Skeleton] = []  # runs one by one, each skeleton with its status
         for s in kept:
             if isinstance(s, Run):
