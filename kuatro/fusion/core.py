@@ -17,10 +17,12 @@ from __future__ import annotations
 import difflib
 import logging
 import math
+from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import groupby, repeat
+from operator import itemgetter
 from typing import Any, Protocol
 
 import numpy as np
@@ -39,6 +41,7 @@ from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of
 from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
 log = logging.getLogger(__name__)
+_first = itemgetter(0)
 
 STALE_S = 0.25  # a track none of whose frames *arrived* for this long no longer sees its body
 MAX_CLIENTS = 64
@@ -228,7 +231,10 @@ class _Pending:
     timetags: list[float | None] = field(default_factory=list)
     spans: list[tuple[ClientState, int, int]] = field(default_factory=list)
     taken: set[int] = field(default_factory=set)  # ``rows`` as a set
-    hands: list[tuple[int, int, int]] = field(default_factory=list)  # hand states: (row, hand, state), in order
+    # hand states, in order: each one's row, hand and state
+    hand_rows: list[int] = field(default_factory=list)
+    hand_sides: list[int] = field(default_factory=list)
+    hand_states: list[int] = field(default_factory=list)
 
 
 @dataclass(slots=True)
@@ -339,6 +345,7 @@ class FusionCore:
         self._last_state = np.zeros(0, dtype=np.int8)
         self._ones = np.ones(1)  # the fusion weights without a drift monitor (read only)
         self._gathering: Gathering | None = None  # the last step's gather of people
+        self._offset_reset = False  # (``_server_time`` gave a client the best latency of a spell behind)
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
@@ -481,9 +488,7 @@ class FusionCore:
         j = 0
         for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
             i, j = j, j + len(list(members))
-            hands_of = h
-            while h < len(hand_states) and hand_states[h][0] < j:
-                h += 1
+            hands_of, h = h, bisect_left(hand_states, j, h, key=_first)  # (each follows skeleton hs[0], ascending)
             hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
             client = self.clients.get(cid)
             rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
@@ -513,21 +518,26 @@ class FusionCore:
                 self._client(cid, sender, arrival, count=j - i + len(hands))
                 if hands:
                     # Each hand state runs the clock-offset estimator too, in its place among the
-                    # skeletons; its row is the one of its client and body, if there is one.
-                    calls, call_of, g = 0, {}, 0
-                    for k in range(i, j):
-                        if not superseded[k]:
-                            call_of[k] = calls
-                            calls += 1
-                        while g < len(hands) and hands[g][0] == k:
-                            calls += 1
-                            g += 1
-                    times = self._server_times(client, stamp, arrival, calls)
-                    times = [times[call_of[k]] for k in writers]
-                    for _, user, hand, state in hands:
-                        r = row.get((cid, user))
-                        if r is not None:
-                            pending.hands.append((r, hand, state))
+                    # skeletons: a writer's call comes after the writers and hand states before it.
+                    # Its row is the one of its client and body, if there is one.
+                    times = self._server_times(client, stamp, arrival, len(writers) + len(hands))
+                    if any_superseded:
+                        times = [times[w + bisect_left(hands, k, key=_first)] for w, k in enumerate(writers)]
+                    elif (
+                        times[1:].count(times[-1]) == len(times) - 1
+                    ):  # (the usual: every call after the first the same)
+                        times = times[:1] + [times[-1]] * (len(writers) - 1)
+                    else:
+                        times = [times[k - i + bisect_left(hands, k, key=_first)] for k in writers]
+                    _, users, sides, states = zip(*hands)
+                    hand_rows = list(map(row.get, zip(repeat(cid), users)))
+                    if None in hand_rows:
+                        kept = [k for k, r in enumerate(hand_rows) if r is not None]
+                        hand_rows = [hand_rows[k] for k in kept]
+                        sides, states = tuple(sides[k] for k in kept), tuple(states[k] for k in kept)
+                    pending.hand_rows += hand_rows  # type: ignore[arg-type]
+                    pending.hand_sides += sides
+                    pending.hand_states += states
                 elif writers:
                     times = self._server_times(client, stamp, arrival, len(writers))
                 if writers:
@@ -546,15 +556,14 @@ class FusionCore:
         counted and dropped (its hands kept), the others into their rows, and the hand states
         taken so far into theirs; then none pending."""
         table = self._table
-        if pending.hands:
-            hands = pending.hands
-            if len({(r, hand) for r, hand, _ in hands}) == len(hands):
-                rows_, sides, states = zip(*hands)
-                table.hands[list(rows_), list(sides)] = states
+        if pending.hand_rows:
+            rows_, sides = pending.hand_rows, pending.hand_sides
+            if len(set(zip(rows_, sides))) == len(rows_):  # (each row's hand once)
+                table.hands[rows_, sides] = pending.hand_states
             else:  # (a row's hand twice: the later state stays, as one by one)
-                for r, hand, state in hands:
+                for r, hand, state in zip(pending.hand_rows, pending.hand_sides, pending.hand_states):
                     table.hands[r, hand] = state
-            pending.hands = []
+            pending.hand_rows, pending.hand_sides, pending.hand_states = [], [], []
         if not pending.rows:
             return
         first, n = pending.index[0], len(pending.index)
@@ -564,26 +573,29 @@ class FusionCore:
         if batch.with_hands is not None:  # a late skeleton's hands are kept too
             given = batch.with_hands[index]
             table.hands[rows[given]] = batch.hands[index][given]  # type: ignore[index]
-        # The late check is ``_skeleton``'s, skeleton by skeleton (the rows are distinct: each
-        # sees its row as the one-by-one door would).
-        late = list(map(self._late, pending.rows, pending.times, pending.timetags))
-        t, timetags, spans = pending.times, pending.timetags, pending.spans
-        if any(late):
-            self.stats.late += int(sum(late))
+        # The late check is ``_late``'s, as array operations (the rows are distinct: each sees
+        # its row as the one-by-one door would; NaN compares as there: never within the jump).
+        t = np.array(pending.times, dtype=np.float64)
+        stamps = np.array([math.nan if x is None else x for x in pending.timetags], dtype=np.float64)
+        row_stamps = table.stamp[rows]
+        by_client = np.abs(stamps - row_stamps) <= CLOCK_JUMP_S
+        late = np.where(by_client, stamps < row_stamps, ~(t >= table.t[rows]))
+        spans = pending.spans
+        if late.any():
+            counts = late.tolist()
+            self.stats.late += int(late.sum())
             for client, a, b in spans:
-                client.frames += b - a - int(sum(late[a:b]))
-            keep = ~np.array(late, dtype=bool)
+                client.frames += b - a - sum(counts[a:b])
+            keep = ~late
             index = np.arange(first, first + n)[keep] if isinstance(index, slice) else index[keep]
-            rows = rows[keep]
-            t = [x for x, old in zip(t, late) if not old]
-            timetags = [x for x, old in zip(timetags, late) if not old]
+            rows, t, stamps = rows[keep], t[keep], stamps[keep]
         else:
             for client, a, b in spans:
                 client.frames += b - a
         table.positions[rows] = batch.positions[index]
         table.confidence[rows] = batch.confidence[index]
         table.t[rows] = t
-        table.stamp[rows] = [math.nan if x is None else x for x in timetags]
+        table.stamp[rows] = stamps
         if batch.parts is not None:
             parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids
             for k in range(first, first + n) if isinstance(index, slice) else index.tolist():
@@ -804,7 +816,13 @@ class FusionCore:
         a bundle) return, each in turn, and the client's state after them. Once a call leaves the
         state as it found it, every later one returns the same: the estimator runs once or twice
         per datagram, not once per skeleton."""
+        self._offset_reset = False
         t = self._server_time(client, timetag, arrival_t)
+        if not self._offset_reset and arrival_t == arrival_t and (timetag is None or timetag == timetag):
+            # The usual: the first call leaves the state where a second finds it (the time since
+            # the previous arrival is then 0: the rate, the offset and a spell behind stay as they
+            # are), unless it gave the client the best latency of a spell behind as its offset.
+            return [t] * count
         times = [t]
         # From the second call on, only these can change: the time since the previous arrival is
         # 0 (the rate stays), the first and last arrival are set.
@@ -847,6 +865,7 @@ class FusionCore:
             client.behind_min = min(client.behind_min, sample)
             if arrival_t - client.behind_since >= FALL_BEHIND_S:
                 client.offset_s, client.behind_since = client.behind_min, None
+                self._offset_reset = True  # (``_server_times``: a second call may differ)
         return min(timetag + client.offset_s, arrival_t)
 
     def set_calibration(self, calibration: CalibrationSet) -> None:

@@ -46,7 +46,7 @@ from kuatro.wire.osc import (
 )
 from kuatro.wire.peers import IDLE_S, host_of
 from kuatro.wire.protocol import ViewRegistration
-from kuatro.wire.scene import SceneEncoder
+from kuatro.wire.scene import SceneEncoder, bundle_elements
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +75,11 @@ MAX_BUNDLE = 8192
 #: frame between two steps anyway, so nothing is taken in that the step's batch would have
 #: skipped as superseded. Faster senders (a flood, a bench) keep the batch.
 EARLY_INPUT_HZ = 240.0
+#: ... and only once the socket has been quiet this long: the rest of a synchronised burst comes
+#: within a few tens of µs of its first datagram, and taking in one datagram early then the
+#: seven others (two takes, the first on a cold cache) cost more than one take of all eight
+#: (issue 19: 0.4 ms more of an instant's latency, in about one instant of two).
+EARLY_QUIET_S = 0.0003
 #: Consecutive good skeletons go to the core as one batch from this many on: the batch's array
 #: operations cost about 20 µs, then 1 µs a skeleton, against 4 µs a skeleton one by one.
 BATCH_FROM = 8
@@ -550,9 +555,12 @@ class FusionServer:
         plugin views."""
         self._last_frame = frame
         if self.views:
-            messages = self.encoder.encode(frame)
             pack = (lambda ms: pack_bundles(ms, MAX_BUNDLE)) if self.view_bundles else list
-            datagrams = pack(messages)
+            messages: list[bytes] | None
+            if self.view_bundles:  # (the usual frame built as its one bundle: messages None)
+                datagrams, messages = self.encoder.bundles(frame, MAX_BUNDLE)
+            else:
+                datagrams = messages = self.encoder.encode(frame)
             unreachable = False
             now = self.clock.now()
             self._view_states(now)
@@ -564,7 +572,9 @@ class FusionServer:
                     # has just started (boot order, a restart) knows nobody yet.
                     target.tried_at, target.hello_due, target.hello_at = now, True, -1e18
                 hello = self._hello(target, frame)
-                for data in pack(hello + messages) if hello else datagrams:
+                if hello and messages is None:
+                    messages = [m for d in datagrams for m in bundle_elements(d)]
+                for data in pack(hello + messages) if hello and messages is not None else datagrams:
                     for attempt in range(2):
                         try:
                             self.sock.sendto(data, target.address)
@@ -646,6 +656,7 @@ class FusionServer:
                             len(self._input)
                             and trigger.frames_at_most(EARLY_INPUT_HZ, now)
                             and clock.now() < self._due(min_gap)
+                            and not selector.select(max(0.0, min(EARLY_QUIET_S, self._due(min_gap) - clock.now())))
                         ):
                             # The rest of an instant's frames are on their way: hand the core
                             # what came meanwhile, so that the step that follows the last one
