@@ -26,7 +26,7 @@ from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
 from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
-from kuatro.skeleton import TRUNK, HandState
+from kuatro.skeleton import N_JOINTS, TRUNK, HandState
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,7 @@ Estimates = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]  # a TrackTable's positions, est_x, estimate, est_row, instant
 InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 18 floats
+Empties = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # (0, 25, 3), (0, 25), (0, 2) int8, (0, 3)
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -503,6 +504,7 @@ def _step_fused(
     est: Estimates,
     instant_numbers: InstantNumbers,
     bring: bool,
+    empty: Empties,
 ) -> tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]:
@@ -512,7 +514,9 @@ def _step_fused(
     last step's ``people`` have a weight for every fresh row and the padding, their fusion
     (``_fuse_table``). Returns ``(state, positions, confidences, hands, centres, steady, fused
     positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
-    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused. With ``bring``,
+    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused: the empty ones
+    are ``empty``'s, passed in (an array made here costs its allocation and a new Python object
+    on the way out, about 0.5 µs each, where one passed in goes back as it came). With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
     positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions; ``tab``'s
     weights the one-instant weights it writes): in the same
@@ -524,7 +528,6 @@ def _step_fused(
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
-    n_joints = tab[0].shape[1]
     trunk = shape[3]
     if same and len(layout[2]) == n and n > 0:
         centres = _table_centres(tab[0], tab[1], tab[2], fresh, trunk)
@@ -533,9 +536,9 @@ def _step_fused(
             f_pos, f_conf, f_hands, f_centres = _fuse_table(tab, fresh, people, shape, limits)
             return (
                 state,
-                np.zeros((0, n_joints, 3)),
-                np.zeros((0, n_joints)),
-                np.zeros((0, 2), dtype=np.int8),
+                empty[0],
+                empty[1],
+                empty[2],
                 centres,
                 steady,
                 f_pos,
@@ -549,7 +552,7 @@ def _step_fused(
     if gather_rows:
         pos, conf, out_hands, centres = _gather_tracks(tab, fresh, trunk)
     else:
-        pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
+        pos, conf, out_hands = empty[0], empty[1], empty[2]
     return (
         state,
         pos,
@@ -557,10 +560,10 @@ def _step_fused(
         out_hands,
         centres,
         steady,
-        np.zeros((0, n_joints, 3)),
-        np.zeros((0, n_joints)),
-        np.zeros((0, 2), dtype=np.int8),
-        np.zeros((0, 3)),
+        empty[0],
+        empty[1],
+        empty[2],
+        empty[3],
     )
 
 
@@ -798,6 +801,14 @@ _NO_LAYOUT = SteadyLayout(
     np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
 )
 _NO_PEOPLE = People(np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 25, 3)))
+# what a step returns for the arrays it did not make (empty: nothing to write into; writeable, as
+# the arrays it makes are: Numba types a read-only array apart)
+_EMPTY: Empties = (
+    np.zeros((0, N_JOINTS, 3)),
+    np.zeros((0, N_JOINTS)),
+    np.zeros((0, 2), dtype=np.int8),
+    np.zeros((0, 3)),
+)
 _warm = False
 
 
@@ -849,6 +860,7 @@ class CompiledKernel:
             (table.positions, table.est_x, table.estimate, table.est_row, table.instant),
             _NO_INSTANT if step.instant is None else step.instant,
             step.instant is not None,
+            _EMPTY,
         )
         # the kernel fuses exactly when steady with a weight for every fresh row and the padding
         fused = (
