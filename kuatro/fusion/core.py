@@ -58,6 +58,7 @@ PEOPLE_LOG_EVERY_S = 1.0  # the people count is logged at most once a second, su
 STATES_EVERY_S = 0.1  # how often the clients' states are looked at (not at every step)
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
+_EXPIRED_BYTE = bytes([EXPIRED])  # (a step's states are int8: a row is one byte of the selection's mask)
 DEFAULT_INSTANT = InstantSettings()  # each view brought to the step's instant (kuatro.fusion.instant)
 _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
 
@@ -916,12 +917,13 @@ class FusionCore:
         start = kernel.begin(table, all_rows, step)
         self._last_state = state = start.state
         selection = self._select(table.version, state, all_keys, all_rows)
-        if state.max(initial=0) == EXPIRED:  # a body whose client went silent without /lostUser
+        if _EXPIRED_BYTE in selection.mask:  # a body whose client went silent without /lostUser
             for i in np.flatnonzero(state == EXPIRED).tolist():
                 table.remove(all_keys[i])  # (never fresh: the selection stands)
         # 2. Identity: the fresh tracks assigned to persons; new and lost persons.
         keys, centres = selection.keys, start.centres
-        if np.isfinite(centres).all():
+        # (a sum is finite only when every centre is: one reduction instead of a test and another)
+        if math.isfinite(centres.sum()):
             new, lost = identity.update(now, keys, centres, selection.name, start.steady)
         else:
             ok = np.isfinite(centres).all(axis=1)
@@ -957,8 +959,8 @@ class FusionCore:
         if monitor is not None:
             self._recalibrate(now, monitor, gathering_now, start.views, people.weight)
         persons = identity.persons
-        new_users = tuple(pid for pid in new if pid in persons)
-        new_centres = tuple(tuple(float(v) for v in persons[pid].centre) for pid in new_users)
+        new_users = tuple(pid for pid in new if pid in persons) if new else ()
+        new_centres = tuple(tuple(persons[pid].centre.tolist()) for pid in new_users) if new_users else ()
         self.stats.frames_out += 1
         positions, confidence, hands = fused.positions, fused.confidence, fused.hands
         if identity.provisional:

@@ -15,6 +15,7 @@ whenever she enters, and the others' ids follow them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 
@@ -410,6 +411,12 @@ class IdentityTracker:
     def set_centres(self, person_ids: np.ndarray, centres: np.ndarray) -> None:
         """``set_centre`` for ``(n,)`` ids and their ``(n, 3)`` centres."""
         persons = self.persons
+        if math.isfinite(centres.sum()):  # (every centre finite, as nearly always: no test per row)
+            for pid, centre in zip(person_ids.tolist(), centres):
+                person = persons.get(pid)
+                if person is not None:
+                    person.centre = centre
+            return
         for pid, centre, good in zip(person_ids.tolist(), centres, np.isfinite(centres).all(axis=1).tolist()):
             person = persons.get(pid)
             if good and person is not None:
