@@ -833,6 +833,9 @@ class CompiledKernel:
     def __init__(self) -> None:
         if njit is None:
             raise RuntimeError("the compiled fusion needs Numba (pip install kuatro[fast])")
+        # the table's arrays as the step takes them, in their tuples: built again only when the
+        # table's arrays are new (it grew) or it fuses other positions (``view_positions``)
+        self._table_args: tuple[np.ndarray, np.ndarray, Arrivals, TableArrays, Estimates] | None = None
         warm_up()
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
@@ -845,11 +848,20 @@ class CompiledKernel:
             last_state, layout = _NO_STATE, _NO_LAYOUT
         people = _NO_PEOPLE if step.people is None else step.people
         timing = (float(step.now), float(step.stale_s), float(step.expire_s), float(step.sticky_m), float(step.match_m))
-        arrivals = (table.t, table.seen_t, table.arrived)
+        args, view = self._table_args, table.view_positions
+        if args is None or args[0] is not view or args[1] is not table.positions:
+            est = (table.positions, table.est_x, table.estimate, table.est_row, table.instant)
+            args = self._table_args = (
+                view,
+                table.positions,
+                (table.t, table.seen_t, table.arrived),
+                _arrays(table),
+                est,
+            )
         state, pos, conf, hands, centres, steady, f_pos, f_conf, f_hands, f_centres = _step_fused(
             rows,
-            arrivals,
-            _arrays(table),
+            args[2],
+            args[3],
             timing,
             last_state,
             _layout(layout),
@@ -857,7 +869,7 @@ class CompiledKernel:
             _SHAPE,
             _LIMITS,
             step.gather_views,
-            (table.positions, table.est_x, table.estimate, table.est_row, table.instant),
+            args[4],
             _NO_INSTANT if step.instant is None else step.instant,
             step.instant is not None,
             _EMPTY,
