@@ -505,18 +505,17 @@ def _step_fused(
     instant_numbers: InstantNumbers,
     bring: bool,
     empty: Empties,
-) -> tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]:
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The start of a step (``StepKernel.begin``) in one call: ``_note_rows``, the fresh rows'
     centres (``_table_centres``) and — when the same rows are fresh again and a layout is given
     — the steady-state test (``_steady``: 1 holds, 0 not, -1 not made); when it holds and the
     last step's ``people`` have a weight for every fresh row and the padding, their fusion
-    (``_fuse_table``). Returns ``(state, positions, confidences, hands, centres, steady, fused
-    positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
-    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused: the empty ones
-    are ``empty``'s, passed in (an array made here costs its allocation and a new Python object
-    on the way out, about 0.5 µs each, where one passed in goes back as it came). With ``bring``,
+    (``_fuse_table``). Returns ``(state, centres, steady, positions, confidences, hands,
+    centres)``: the last four the fused people's when fused, else the gathered rows'
+    (``_gather_tracks``: positions, confidences, hands, and ``empty``'s centres) when
+    ``gather_rows``, else ``empty``'s. One set of four for both: each array a call returns costs
+    its boxing into a Python object (about 0.5 µs), and an array made here its allocation too,
+    where one passed in goes back as it came. With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
     positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions; ``tab``'s
     weights the one-instant weights it writes): in the same
@@ -534,37 +533,14 @@ def _step_fused(
         steady = 1 if _steady(centres, layout, timing[3], timing[4]) else 0
         if steady == 1 and len(people[0]) == n + 1:
             f_pos, f_conf, f_hands, f_centres = _fuse_table(tab, fresh, people, shape, limits)
-            return (
-                state,
-                empty[0],
-                empty[1],
-                empty[2],
-                centres,
-                steady,
-                f_pos,
-                f_conf,
-                f_hands,
-                f_centres,
-            )
+            return state, centres, steady, f_pos, f_conf, f_hands, f_centres
     else:
         steady = -1
         centres = _table_centres(tab[0], tab[1], tab[2], fresh, trunk)
     if gather_rows:
         pos, conf, out_hands, centres = _gather_tracks(tab, fresh, trunk)
-    else:
-        pos, conf, out_hands = empty[0], empty[1], empty[2]
-    return (
-        state,
-        pos,
-        conf,
-        out_hands,
-        centres,
-        steady,
-        empty[0],
-        empty[1],
-        empty[2],
-        empty[3],
-    )
+        return state, centres, steady, pos, conf, out_hands, empty[3]
+    return state, centres, steady, empty[0], empty[1], empty[2], empty[3]
 
 
 def _steady(centres: np.ndarray, layout: LayoutArrays, sticky_m: float, match_m: float) -> bool:
@@ -858,7 +834,7 @@ class CompiledKernel:
                 _arrays(table),
                 est,
             )
-        state, pos, conf, hands, centres, steady, f_pos, f_conf, f_hands, f_centres = _step_fused(
+        state, centres, steady, a_pos, a_conf, a_hands, a_centres = _step_fused(
             rows,
             args[2],
             args[3],
@@ -875,10 +851,11 @@ class CompiledKernel:
             _EMPTY,
         )
         # the kernel fuses exactly when steady with a weight for every fresh row and the padding
+        # (the four arrays after steady: the fused people's, or else the gathered rows')
         fused = (
-            Fused(f_pos, f_conf, f_hands, f_centres) if steady == 1 and len(people.weight) == len(centres) + 1 else None
+            Fused(a_pos, a_conf, a_hands, a_centres) if steady == 1 and len(people.weight) == len(centres) + 1 else None
         )
-        views = Views(pos, conf, hands) if step.gather_views and fused is None else None
+        views = Views(a_pos, a_conf, a_hands) if step.gather_views and fused is None else None
         return StepStart(state, centres, steady, views, fused)
 
     def fuse(self, table: TrackTable, fresh: np.ndarray, people: People, views: Views | None) -> Fused:
