@@ -26,7 +26,7 @@ from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
 from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
-from kuatro.skeleton import TRUNK, HandState
+from kuatro.skeleton import N_JOINTS, TRUNK, HandState
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,7 @@ Estimates = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]  # a TrackTable's positions, est_x, estimate, est_row, instant
 InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 18 floats
+Empties = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # (0, 25, 3), (0, 25), (0, 2) int8, (0, 3)
 
 
 def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
@@ -503,16 +504,18 @@ def _step_fused(
     est: Estimates,
     instant_numbers: InstantNumbers,
     bring: bool,
-) -> tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]:
+    empty: Empties,
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The start of a step (``StepKernel.begin``) in one call: ``_note_rows``, the fresh rows'
     centres (``_table_centres``) and — when the same rows are fresh again and a layout is given
     — the steady-state test (``_steady``: 1 holds, 0 not, -1 not made); when it holds and the
     last step's ``people`` have a weight for every fresh row and the padding, their fusion
-    (``_fuse_table``). Returns ``(state, positions, confidences, hands, centres, steady, fused
-    positions, confidences, hands, centres)``: the fused arrays empty unless fused; the
-    gathered ones (``_gather_tracks``) only when ``gather_rows`` and not fused. With ``bring``,
+    (``_fuse_table``). Returns ``(state, centres, steady, positions, confidences, hands,
+    centres)``: the last four the fused people's when fused, else the gathered rows'
+    (``_gather_tracks``: positions, confidences, hands, and ``empty``'s centres) when
+    ``gather_rows``, else ``empty``'s. One set of four for both: each array a call returns costs
+    its boxing into a Python object (about 0.5 µs), and an array made here its allocation too,
+    where one passed in goes back as it came. With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
     positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions; ``tab``'s
     weights the one-instant weights it writes): in the same
@@ -524,44 +527,20 @@ def _step_fused(
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
-    n_joints = tab[0].shape[1]
     trunk = shape[3]
     if same and len(layout[2]) == n and n > 0:
         centres = _table_centres(tab[0], tab[1], tab[2], fresh, trunk)
         steady = 1 if _steady(centres, layout, timing[3], timing[4]) else 0
         if steady == 1 and len(people[0]) == n + 1:
             f_pos, f_conf, f_hands, f_centres = _fuse_table(tab, fresh, people, shape, limits)
-            return (
-                state,
-                np.zeros((0, n_joints, 3)),
-                np.zeros((0, n_joints)),
-                np.zeros((0, 2), dtype=np.int8),
-                centres,
-                steady,
-                f_pos,
-                f_conf,
-                f_hands,
-                f_centres,
-            )
+            return state, centres, steady, f_pos, f_conf, f_hands, f_centres
     else:
         steady = -1
         centres = _table_centres(tab[0], tab[1], tab[2], fresh, trunk)
     if gather_rows:
         pos, conf, out_hands, centres = _gather_tracks(tab, fresh, trunk)
-    else:
-        pos, conf, out_hands = np.zeros((0, n_joints, 3)), np.zeros((0, n_joints)), np.zeros((0, 2), dtype=np.int8)
-    return (
-        state,
-        pos,
-        conf,
-        out_hands,
-        centres,
-        steady,
-        np.zeros((0, n_joints, 3)),
-        np.zeros((0, n_joints)),
-        np.zeros((0, 2), dtype=np.int8),
-        np.zeros((0, 3)),
-    )
+        return state, centres, steady, pos, conf, out_hands, empty[3]
+    return state, centres, steady, empty[0], empty[1], empty[2], empty[3]
 
 
 def _steady(centres: np.ndarray, layout: LayoutArrays, sticky_m: float, match_m: float) -> bool:
@@ -798,6 +777,14 @@ _NO_LAYOUT = SteadyLayout(
     np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
 )
 _NO_PEOPLE = People(np.zeros(0), np.zeros((0, 1), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 25, 3)))
+# what a step returns for the arrays it did not make (empty: nothing to write into; writeable, as
+# the arrays it makes are: Numba types a read-only array apart)
+_EMPTY: Empties = (
+    np.zeros((0, N_JOINTS, 3)),
+    np.zeros((0, N_JOINTS)),
+    np.zeros((0, 2), dtype=np.int8),
+    np.zeros((0, 3)),
+)
 _warm = False
 
 
@@ -822,6 +809,9 @@ class CompiledKernel:
     def __init__(self) -> None:
         if njit is None:
             raise RuntimeError("the compiled fusion needs Numba (pip install kuatro[fast])")
+        # the table's arrays as the step takes them, in their tuples: built again only when the
+        # table's arrays are new (it grew) or it fuses other positions (``view_positions``)
+        self._table_args: tuple[np.ndarray, np.ndarray, Arrivals, TableArrays, Estimates] | None = None
         warm_up()
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
@@ -834,11 +824,20 @@ class CompiledKernel:
             last_state, layout = _NO_STATE, _NO_LAYOUT
         people = _NO_PEOPLE if step.people is None else step.people
         timing = (float(step.now), float(step.stale_s), float(step.expire_s), float(step.sticky_m), float(step.match_m))
-        arrivals = (table.t, table.seen_t, table.arrived)
-        state, pos, conf, hands, centres, steady, f_pos, f_conf, f_hands, f_centres = _step_fused(
+        args, view = self._table_args, table.view_positions
+        if args is None or args[0] is not view or args[1] is not table.positions:
+            est = (table.positions, table.est_x, table.estimate, table.est_row, table.instant)
+            args = self._table_args = (
+                view,
+                table.positions,
+                (table.t, table.seen_t, table.arrived),
+                _arrays(table),
+                est,
+            )
+        state, centres, steady, a_pos, a_conf, a_hands, a_centres = _step_fused(
             rows,
-            arrivals,
-            _arrays(table),
+            args[2],
+            args[3],
             timing,
             last_state,
             _layout(layout),
@@ -846,15 +845,17 @@ class CompiledKernel:
             _SHAPE,
             _LIMITS,
             step.gather_views,
-            (table.positions, table.est_x, table.estimate, table.est_row, table.instant),
+            args[4],
             _NO_INSTANT if step.instant is None else step.instant,
             step.instant is not None,
+            _EMPTY,
         )
         # the kernel fuses exactly when steady with a weight for every fresh row and the padding
+        # (the four arrays after steady: the fused people's, or else the gathered rows')
         fused = (
-            Fused(f_pos, f_conf, f_hands, f_centres) if steady == 1 and len(people.weight) == len(centres) + 1 else None
+            Fused(a_pos, a_conf, a_hands, a_centres) if steady == 1 and len(people.weight) == len(centres) + 1 else None
         )
-        views = Views(pos, conf, hands) if step.gather_views and fused is None else None
+        views = Views(a_pos, a_conf, a_hands) if step.gather_views and fused is None else None
         return StepStart(state, centres, steady, views, fused)
 
     def fuse(self, table: TrackTable, fresh: np.ndarray, people: People, views: Views | None) -> Fused:
