@@ -65,10 +65,8 @@ class TrackTable:
         self.est_p = self.estimate[..., 3:6]  # the covariance (position, cross, velocity)
         self.est_r = self.estimate[..., 6]  # the noise (variance per axis) its frames show
         self.est_miss = self.estimate[..., 7]  # 1: the last frame's joint was taken for an outlier
-        self.est_n = self.estimate[..., 8]
-        self.est_a = self.estimate[
-            ..., 9:12
-        ]  # the change of its velocity over the last interval, per second  # the frames its filter took in since it started over
+        self.est_n = self.estimate[..., 8]  # the frames its filter took in since it started over
+        self.est_a = self.estimate[..., 9:12]  # the change of its velocity over the last interval, per second
         self.est_t[:] = np.nan
         self.instant = np.full((capacity, N_JOINTS, 3), np.nan)  # the newest frame brought to the step's time
         # each view's joint's fusion weight (the inverse of its predicted variance; ones when not weighted)
