@@ -35,7 +35,7 @@ import numpy as np
 
 from kuatro.bodyframe import BodyFrame
 from kuatro.errors import BadInput
-from kuatro.fusion.core import SkeletonBatch, SkeletonIn
+from kuatro.fusion.inputs import SkeletonBatch, SkeletonIn
 from kuatro.fusion.tracks import TrackKey
 from kuatro.skeleton import HANDS, JOINTS, HandState
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix

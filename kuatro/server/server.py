@@ -26,7 +26,8 @@ from typing import Any
 
 from kuatro.clock import Clock, RealClock
 from kuatro.errors import BadInput, ConfigError
-from kuatro.fusion.core import FusionCore, SkeletonIn
+from kuatro.fusion.core import FusionCore
+from kuatro.fusion.inputs import SkeletonIn
 from kuatro.scene import SceneFrame
 from kuatro.server.intake import Datagrams, Run, Skeleton, checked_joints
 from kuatro.server.stepping import StepTrigger
