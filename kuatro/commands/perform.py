@@ -586,7 +586,8 @@ def _sound_words(view: View) -> str:
     words = [getattr(view, "description_line", "sound").removeprefix("sound: ")]
     words.append(f"{stats.get('notes', 0)} notes")
     if stats.get("late"):
-        words.append(f"{stats['late']} events later than their time")
+        late = stats["late"]
+        words.append(f"{late} events later than their time" if late > 1 else "1 event later than its time")
     if "xruns" in stats:
         words.append(f"{stats['xruns']} xruns")
     if "cpu_median" in stats:
