@@ -309,12 +309,13 @@ class JointIntake:
         if not all(type(s) is Run and s.joints is not None for s in kept):
             words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
             names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
-        values = (
-            np.frombuffer(raw, dtype=">f4")
-            .reshape(n, _WORDS)[:, FLOAT_WORDS]
-            .reshape(n, len(JOINTS), 4)
-            .astype(np.float64)
-        )
+        with np.errstate(invalid="ignore"):  # (a sender's signalling NaN: refused below, not warned of)
+            values = (
+                np.frombuffer(raw, dtype=">f4")
+                .reshape(n, _WORDS)[:, FLOAT_WORDS]
+                .reshape(n, len(JOINTS), 4)
+                .astype(np.float64)
+            )
         self.values = values
         conf = values[:, :, 3]
         # Every skeleton good, checked at once: a NaN or an infinity anywhere makes the sum so
