@@ -38,6 +38,8 @@ from kuatro.fusion.identity import REENTER_S  # noqa: E402
 from kuatro.scene import SceneFrame  # noqa: E402
 from kuatro.server.pipeline import TimeMerger  # noqa: E402
 from kuatro.sim import (
+    Choreography,  # noqa: E402
+    SensorFaults,  # noqa: E402
     SimScene,  # type: ignore[attr-defined]  # noqa: E402
     scene_sensors,  # noqa: E402
 )
@@ -71,11 +73,16 @@ def cpu_timed(fn, *args):  # type: ignore[no-untyped-def]
 
 
 def simulate(
-    sensors: int, dancers: int, seconds: float, seed: int
+    sensors: int,
+    dancers: int | list[Choreography],
+    seconds: float,
+    seed: int,
+    faults: SensorFaults | None = None,
 ) -> tuple[SimScene, list[tuple[float, list, np.ndarray]]]:
     """The performance as the cores will get it: for each step, its time, the messages that
-    came since the step before, and the dancers' true joints."""
-    scene = SimScene.around(sensors, 3.0, dancers, seed)
+    came since the step before, and the dancers' true joints. ``dancers``: how many dance
+    freely, or their choreographies; ``faults``: the sensors' (default: the usual ones)."""
+    scene = SimScene.around(sensors, 3.0, dancers, seed, faults=faults)
     clock = VirtualClock(0.0)
     merger = TimeMerger([s.captures(clock) for s in scene_sensors(scene)])
     steps = []

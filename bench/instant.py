@@ -64,13 +64,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from kuatro.clock import VirtualClock  # noqa: E402
+import fusion as fusion_bench  # noqa: E402
 from kuatro.fusion.core import FusionCore  # noqa: E402
 from kuatro.fusion.instant import InstantSettings  # noqa: E402
 from kuatro.fusion.kernel import StepInput, StepStart  # noqa: E402
 from kuatro.fusion.tracks import TrackTable  # noqa: E402
-from kuatro.server.pipeline import TimeMerger  # noqa: E402
-from kuatro.sim import Choreography, SensorFaults, SimScene, scene_sensors  # noqa: E402
+from kuatro.sim import Choreography, SensorFaults, SimScene  # noqa: E402
 from kuatro.sim.choreography import free_dance  # noqa: E402
 
 SHIFTS_MS = np.arange(-10, 41)  # the lags tried
@@ -79,20 +78,13 @@ SHIFTS_MS = np.arange(-10, 41)  # the lags tried
 def simulate(
     sensors: int, dancers: int, seconds: float, seed: int, faults: SensorFaults, dance: str = "wander"
 ) -> tuple[SimScene, list]:
-    """For each step at 30 Hz: its time and the messages that came since the step before.
-    ``dance``: "wander" (the simulator's free dance, walking the area) or "in place"."""
+    """``bench/fusion.py``'s performance for each step (its time, the messages that came since
+    the step before, the truth). ``dance``: "wander" (the simulator's free dance, walking the
+    area) or "in place"."""
     who: int | list[Choreography] = dancers
     if dance == "in place":
         who = [Choreography([free_dance(0.0, 3600.0)]) for _ in range(dancers)]
-    scene = SimScene.around(sensors, 3.0, who, seed, faults=faults)
-    clock = VirtualClock(0.0)
-    merger = TimeMerger([s.captures(clock) for s in scene_sensors(scene)])
-    steps = []
-    for k in range(1, int(seconds * 30)):
-        t = k / 30
-        clock.sleep_until(t)
-        steps.append((t, [(a, args, c.timetag, c.t) for c in merger.pop_due(t) for a, args in c.messages]))
-    return scene, steps
+    return fusion_bench.simulate(sensors, who, seconds, seed, faults)
 
 
 class Naive:
@@ -165,7 +157,7 @@ def play(core: FusionCore, steps: list, truth: np.ndarray | None) -> tuple[list[
     nearest dancer, as ``(errors at τ = 0, squared errors per shift)``."""
     times, errs = [], []
     zero = int(np.flatnonzero(SHIFTS_MS == 0)[0])
-    for i, (t, messages) in enumerate(steps):
+    for i, (t, messages, _) in enumerate(steps):
         for address, args, timetag, arrival in messages:
             core.receive(address, args, timetag=timetag, arrival_t=arrival)
         t0 = time.perf_counter()
@@ -187,7 +179,7 @@ def play(core: FusionCore, steps: list, truth: np.ndarray | None) -> tuple[list[
 
 
 def shifted_truth(scene: SimScene, steps: list) -> np.ndarray:
-    ts = np.array([t for t, _ in steps])
+    ts = np.array([t for t, *_ in steps])
     many = ts[:, None] - SHIFTS_MS[None, :] * 1e-3
     return scene.truth_many(many.reshape(-1)).reshape(len(ts), len(SHIFTS_MS), scene.n_dancers, 25, 3)
 
