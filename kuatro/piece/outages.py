@@ -88,9 +88,7 @@ class Outages:
                 self._close(Outage(since, t), t)
             self._input_at, self._gap_counts = t, None
         elif self._gap_counts is None and t - since > self.gap_s:
-            # Bodies still held: their sensors went quiet mid-sight (a sensor that loses a
-            # dancer says so). None held and clients registered: nobody is in view.
-            self._gap_counts = len(self.core.tracks) > 0 or not self.core.clients
+            self._gap_counts = self._gap_is_outage()
         for cid, client in self.core.clients.items():
             if client.silent:
                 if cid not in self._silent:
@@ -109,14 +107,18 @@ class Outages:
         self._finished = True
         end = t if self._last_t is None else min(t, self._last_t)  # the spans end with the frames
         since = self._input_at if self._input_at is not None else 0.0
-        counts = self._gap_counts
-        if counts is None:
-            counts = len(self.core.tracks) > 0 or not self.core.clients
+        counts = self._gap_counts if self._gap_counts is not None else self._gap_is_outage()
         if end - since > self.gap_s and counts:
             self._close(Outage(since, end, to_end=True), t)  # said at t: the events stay in time order
         for cid, start in sorted(self._silent.items(), key=lambda item: item[1]):
             self._close(Outage(start, max(end, start), cid, to_end=True), t)
         self._silent.clear()
+
+    def _gap_is_outage(self) -> bool:
+        """Whether a gap in the input, long enough, is an outage: bodies still held (their sensors
+        went quiet mid-sight; a sensor that loses a dancer says so), or no client registered.
+        None held and clients registered: nobody is in view."""
+        return len(self.core.tracks) > 0 or not self.core.clients
 
     def _close(self, outage: Outage, t: float) -> None:
         """Record ``outage``, known at performance time ``t`` (the event's time: the file stays in time order)."""
