@@ -166,7 +166,7 @@ class Play:
     """
 
     #: The parameters that take a pattern (``PATTERN_DEFAULTS``: what a rest in it gives).
-    PATTERNED = ("dynamics", "slow_m_s", "fast_m_s", "channel", "transpose", "quantise", "program")
+    PATTERNED = PARAMETERS  # (every one: the same names as ``PARAMETERS``)
 
     def __init__(
         self,
