@@ -576,6 +576,19 @@ def wander(at: float = 0.0, duration: float = 3600.0, *, seed: int = 0) -> Wande
     return Wander(_check_time("at", at), _check_positive("duration", duration), int(seed))
 
 
+def _placed(m: Move, starts: Mapping[str, float], floors: Mapping[str, float]) -> float | None:
+    """When move ``m``, timed ``in_section``, begins: ``at`` seconds after its section's start in
+    ``starts``, but none of it showing (lead-in included) before its section's floor; None when
+    ``starts`` does not have its section."""
+    ref: InSection = m.at  # type: ignore[assignment]
+    if ref.section not in starts:
+        return None
+    at = starts[ref.section] + ref.at
+    if ref.section in floors:
+        at = max(at, floors[ref.section] + m.lead_s())
+    return at
+
+
 class Choreography:
     """A score: moves in time order (given in any order), and the idle ``energy`` between them
     (0 still, 0.35 gentle, 1 dancing)."""
@@ -609,17 +622,14 @@ class Choreography:
         if not self.pending:
             return self
         out = list(self.moves)
-        floors = floors or {}
         for m in self.pending:
-            ref: InSection = m.at  # type: ignore[assignment]
-            if ref.section not in starts:
+            at = _placed(m, starts, floors or {})
+            if at is None:
                 if waiting:
                     continue
+                ref: InSection = m.at  # type: ignore[assignment]
                 known = ", ".join(starts) or "none"
                 raise ValueError(f"{ref!r}: no section {ref.section!r} starts at a planned time (planned: {known})")
-            at = starts[ref.section] + ref.at
-            if ref.section in floors:
-                at = max(at, floors[ref.section] + m.lead_s())
             out.append(replace(m, at=at))
         return Choreography(out, energy=self.energy)
 
@@ -638,19 +648,9 @@ class Choreography:
         one's (it shapes the idle dance throughout, the past included)."""
         floors = floors or {}
 
-        def shows_from(m: Move) -> float | None:  # None: its section has not begun
-            if not isinstance(m.at, InSection):
-                return m.at - m.lead_s()
-            if m.at.section not in starts:
-                return None
-            at = starts[m.at.section] + m.at.at
-            if m.at.section in floors:
-                at = max(at, floors[m.at.section] + m.lead_s())
-            return at - m.lead_s()
-
         def begun(m: Move) -> bool:
-            t = shows_from(m)
-            return t is not None and t < since
+            at = _placed(m, starts, floors) if isinstance(m.at, InSection) else m.at
+            return at is not None and at - m.lead_s() < since  # (None: its section has not begun)
 
         kept = [m for m in (*self.moves, *self.pending) if begun(m)]
         return Choreography(kept + [m for m in (*edit.moves, *edit.pending) if not begun(m)], energy=self.energy)
