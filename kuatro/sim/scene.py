@@ -176,10 +176,7 @@ class SimScene:
         ]
         if not changed:
             return None
-        for i in changed:
-            self.performers[i] = self._compile(i)
-        self._idle = Idle.stack([p.idle for p in self.performers])
-        self.revision += 1
+        self._recompile(changed)
         return placed
 
     def take_edit(self, parts: Sequence[Choreography], planned: Mapping[str, float]) -> float | None:
@@ -207,10 +204,15 @@ class SimScene:
         if not changed:
             return None
         self.dancers = tuple(dancers)
-        self.performers = [self._compile(i) for i in range(len(self.dancers))]
+        self._recompile(range(len(self.dancers)))  # (all: the plan, which places each one's opening, changed)
+        return since
+
+    def _recompile(self, dancers: Iterable[int]) -> None:
+        """These dancers' performers compiled again; the sensors told (``revision``) to read afresh."""
+        for i in dancers:
+            self.performers[i] = self._compile(i)
         self._idle = Idle.stack([p.idle for p in self.performers])
         self.revision += 1
-        return since
 
     @property
     def end_s(self) -> float:
