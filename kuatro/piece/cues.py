@@ -28,6 +28,7 @@ from kuatro.piece.actions import Call, Hold, Loop, Moment, as_action
 from kuatro.piece.controls import Control
 from kuatro.piece.gestures import Fire, Motion
 from kuatro.piece.material import Markov, realise
+from kuatro.piece.play import endless  # a loop plays an endless pattern on, a bar a turn
 from kuatro.piece.schedule import Schedule
 from kuatro.piece.score import Piece, Play
 from kuatro.piece.status import Status, Trigger
@@ -264,7 +265,7 @@ class CuePlayer:
 
     def hold(self, fire: Fire, action: Hold) -> None:
         ends_at = fire.t + HAND_HOLD_S if fire.by_hand else None
-        if _endless(self._material(action.play)):
+        if endless(self._material(action.play)):
             # An endless note pattern plays on, a bar a turn, while the gesture is held.
             name = action.voice
             if name in self.loops:
@@ -429,7 +430,7 @@ class CuePlayer:
         if grid == "default":
             grid = self.clock.quantise_default
         start = self.clock.quantise(lp.next_at, grid) if grid is not None else lp.next_at
-        made = self._next_bar(lp) if _endless(self._material(play)) else None
+        made = self._next_bar(lp) if endless(self._material(play)) else None
         if made is not None and not made.notes and lp.stream is None:
             del self.loops[name]  # an endless pattern that ran dry
             return
@@ -566,12 +567,6 @@ class CuePlayer:
         self.schedule.drop_voice(name)
         for ev, voice in self.schedule.sounding_now(t, name):
             self.schedule.release(ev, t, voice)
-
-
-def _endless(material: Any) -> bool:
-    """A note pattern whose stream never ends (``kuatro.music.patterns.NotePattern``): a loop
-    plays it on, a bar a turn, instead of restarting it."""
-    return hasattr(material, "stream") and hasattr(material, "phrase") and getattr(material, "finite", True) is False
 
 
 def _generic(material: Any, phrase: Phrase) -> bool:

@@ -17,6 +17,7 @@ from kuatro.music.phrase import Phrase
 from kuatro.music.scales import Scale
 from kuatro.music.scales import scale as make_scale
 from kuatro.music.stochastic import Choice, PhraseMarkov, humanize
+from kuatro.piece.play import endless
 from kuatro.piece.where import Where, caller
 
 Lookup = Callable[[str], Phrase]
@@ -24,11 +25,6 @@ _ENDLESS = (
     "{verb}(): a note pattern in it never ends, and what it chooses plays to its end: give it events=N "
     "(notes(..., events=16))"
 )
-
-
-def _endless(material: Any) -> bool:
-    """A note pattern that never ends by itself (``kuatro.music.patterns.NotePattern.endless``)."""
-    return getattr(material, "endless", False) is True and hasattr(material, "stream")
 
 
 class Material:
@@ -79,7 +75,7 @@ class OneOf(Material):
         if not table:
             raise self.where.error("one_of() needs something to choose from")
         for item in table:
-            if _endless(item):
+            if endless(item):
                 raise self.where.error(_ENDLESS.format(verb="one_of"))
         try:
             self._choice: Choice[Any] = Choice(table, repeat=repeat)  # validates the weights now
@@ -165,7 +161,7 @@ class Humanized(Material):
         self, material: Any, *, timing_beats: float = 0.02, velocity: float = 6.0, where: Where | None = None
     ) -> None:
         self.where = where or caller()
-        if _endless(material):
+        if endless(material):
             raise self.where.error(_ENDLESS.format(verb="humanized"))
         self.material, self.timing_beats, self.velocity = material, timing_beats, velocity
         self.name = material if isinstance(material, str) else getattr(material, "name", "")
