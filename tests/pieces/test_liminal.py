@@ -15,7 +15,6 @@ from kuatro.music import phrase
 from kuatro.piece.loader import load_piece
 from kuatro.pieces._sarabande import BARS, PHRASES
 
-SARABANDE_MID = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "music" / "bwv1007-sarabande.mid"
 SECTIONS = ["I. Threshold", "II. Memory", "III. Mirror", "IV. Chance", "V. Return"]
 MOVERS = {"left-hand-rises", "head-turns", "right-foot-kicks"}
 
@@ -54,10 +53,8 @@ def performance(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], P
 
 
 def sarabande_pitches() -> set[int]:
-    """Every pitch of the Sarabande: from the reference MIDI file when it is here, else from
-    the transcription."""
-    if SARABANDE_MID.is_file():
-        return {m.note for m in mido.MidiFile(SARABANDE_MID) if m.type == "note_on" and m.velocity > 0}
+    """Every pitch of the Sarabande, from the transcription (which tests/music/test_sarabande.py
+    checks note for note against the reference MIDI file, where ../shared has it)."""
     return {n.pitch for text in BARS.values() for n in phrase(text).notes}
 
 
