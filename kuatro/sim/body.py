@@ -287,7 +287,7 @@ class PoseBatch:
     """Pose parameters of ``n`` dancers at one instant: ``pelvis`` (n, 3) world SpineBase,
     ``angles`` (n, len(ANGLES)), ``ankles`` (n, 2, 3) world ankle targets (left, right),
     ``foot_pitch`` (n, 2) (rad, + toes down), ``foot_yaw`` (n, 2) world headings of the feet,
-    ``planted`` (n, 2) feet standing on the floor."""
+    ``planted`` (n, 2) how much each foot stands on the floor (0..1)."""
 
     pelvis: np.ndarray
     angles: np.ndarray
@@ -334,7 +334,13 @@ def pose_joints(lengths: np.ndarray, pose: PoseBatch) -> np.ndarray:
     reach = pose.ankles - hips
     dist = np.sqrt((reach * reach).sum(-1, keepdims=True))
     u = reach / np.maximum(dist, 1e-9)
-    d = np.clip(dist, np.abs(thigh - shank) + 1e-6, (thigh + shank) * (1 - 1e-6))
+    # Towards full extension the reach is softened (C1, approaching the leg's length within
+    # KNEE_SOFTNESS_M): a hard limit would move the knee infinitely fast as the leg unlocks.
+    full = thigh + shank
+    over = dist - (full - KNEE_SOFTNESS_M)
+    with np.errstate(over="ignore"):  # (a bent leg's exponential is not used)
+        d = np.where(over > 0, full - KNEE_SOFTNESS_M * np.exp(-over / KNEE_SOFTNESS_M), dist)
+    d = np.clip(d, np.abs(thigh - shank) + 1e-6, full * (1 - 1e-6))
     along = (thigh * thigh - shank * shank + d * d) / (2 * d)
     across = np.sqrt(np.maximum(thigh * thigh - along * along, 0.0))
     pole = _POLE @ r_pelvis.transpose(0, 2, 1)
@@ -351,8 +357,12 @@ def pose_joints(lengths: np.ndarray, pose: PoseBatch) -> np.ndarray:
     # Feet: pitched down to the forefoot; a planted foot pivots on its toes (heel-off) rather
     # than pushing the Foot joint through the floor.
     ankle_y = hips[..., 1] + d[..., 0] * u[..., 1]
-    floor_pitch = np.arcsin(np.clip((ankle_y - FOOT_CLEARANCE_M) / lengths[:, _FOOT], -1.0, 1.0))
-    pitch = np.where(pose.planted, np.maximum(pose.foot_pitch, floor_pitch), pose.foot_pitch)
+    rise = (ankle_y - FOOT_CLEARANCE_M) / lengths[:, _FOOT]
+    # (a foot on its toes tilts at most ~53°, levelling off smoothly: past it the toes leave the
+    # floor, rather than the foot swinging through the vertical in an instant)
+    rise = rise - _soft_positive(rise - 0.8, 0.1)
+    floor_pitch = np.arcsin(np.clip(rise, -1.0, 1.0))
+    pitch = pose.foot_pitch + pose.planted * _soft_positive(floor_pitch - pose.foot_pitch, 0.05)
     cp = np.cos(pitch)
     foot = direction[:, _FOOT]
     foot[..., 0] = np.sin(pose.foot_yaw) * cp
@@ -361,6 +371,13 @@ def pose_joints(lengths: np.ndarray, pose: PoseBatch) -> np.ndarray:
     direction[:, _FOOT] = foot
 
     return pose.pelvis[:, None, :] + ANCESTORS @ (lengths[..., None] * direction)
+
+
+def _soft_positive(x: np.ndarray, width: float) -> np.ndarray:
+    """``max(x, 0)`` rounded within ``width`` of 0 (C1: a foot that meets the floor turns
+    without a jolt)."""
+    inside = (x + width) ** 2 / (4.0 * width)
+    return np.where(x >= width, x, np.where(x <= -width, 0.0, inside))
 
 
 def bone_lengths(joints: np.ndarray) -> np.ndarray:

@@ -111,7 +111,7 @@ for _s in "lr":
 _LIMITS_LOW[CH["drop"]] = 0.0
 
 WALK_DROP_M = 0.025  # the pelvis rides a little lower when walking
-SWING_LIFT_M = 0.08  # peak ankle lift of a swinging foot
+SWING_LIFT_M = 0.08  # peak ankle lift of a swinging foot (sin²: it leaves and meets the floor at rest)
 STEP_LEAD = 0.35  # a foot lands this fraction of a step ahead of the body
 RAMP_S = 0.5  # speeding up and slowing down at the ends of a walk
 
@@ -194,7 +194,8 @@ def clamp_channels(q: np.ndarray) -> np.ndarray:
 class Ground:
     """Where a dancer stands at one instant: floor position ``(x, z)``, ``heading`` (rad),
     ``walking`` weight 0..1, distance ``travel_m`` into the current walk, and when walking the
-    world ankle targets ``feet (2, 3)`` with ``planted (2,)``."""
+    world ankle targets ``feet (2, 3)`` with ``planted (2,)``: how much each foot stands on the
+    floor, 0..1 (a foot is let go of and taken back gradually: a body does not jump)."""
 
     position: np.ndarray
     heading: float
@@ -219,7 +220,7 @@ class _Stand:
         return Ground(self.position, self.h_from + (self.h_to - self.h_from) * u, walking, 0.0, None, _PLANTED)
 
 
-_PLANTED = np.array([True, True])
+_PLANTED = np.ones(2)
 
 
 @dataclass
@@ -287,28 +288,34 @@ class _Walk:
             self.s_from.append(arr[:, 2])
             self.s_to.append(arr[:, 3])
 
+    def _heel_off(self, s_body: float, s_foot: float) -> float:
+        """A stance foot's ankle lift: a trailing foot rises on its toes before it swings."""
+        behind = (s_body - s_foot) / self.step_m
+        return 0.06 * smoothstep((behind - 0.2) / 0.5)
+
     def at(self, t: float, lateral_m: float, ankle_m: float) -> Ground:
         s_body = self.s(t)
         direction = np.array([math.sin(self.heading), math.cos(self.heading)])
         left = np.array([math.cos(self.heading), -math.sin(self.heading)])
         feet = np.empty((2, 3))
-        planted = np.empty(2, dtype=bool)
+        planted = np.ones(2)
         for foot, side in ((0, 1.0), (1, -1.0)):
             i = int(np.searchsorted(self.lift[foot], t, side="right")) - 1
-            lift_m = 0.0
             if i < 0:
-                s_f, planted[foot] = 0.0, True
+                s_f = 0.0
+                lift_m = self._heel_off(s_body, s_f)
             elif t < self.land[foot][i]:
-                u = (t - self.lift[foot][i]) / (self.land[foot][i] - self.lift[foot][i])
+                lift_t, land_t = self.lift[foot][i], self.land[foot][i]
+                u = (t - lift_t) / (land_t - lift_t)
                 s_f = self.s_from[foot][i] + (self.s_to[foot][i] - self.s_from[foot][i]) * smoothstep(u)
-                lift_m = SWING_LIFT_M * math.sin(math.pi * u)
-                planted[foot] = False
+                # The swing rises from where the heel-off had taken the foot, and the floor lets
+                # go of it (and takes it back) over the first (last) quarter of the swing.
+                heel = self._heel_off(self.s(lift_t), self.s_from[foot][i])
+                lift_m = SWING_LIFT_M * math.sin(math.pi * u) ** 2 + heel * (1.0 - smoothstep(u))
+                planted[foot] = max(1.0 - smoothstep(4.0 * u), smoothstep(4.0 * u - 3.0))
             else:
-                s_f, planted[foot] = self.s_to[foot][i], True
-            if planted[foot]:
-                # Heel-off: a trailing stance foot rises on its toes before it swings.
-                behind = (s_body - s_f) / self.step_m
-                lift_m = 0.06 * min(max((behind - 0.2) / 0.5, 0.0), 1.0)
+                s_f = self.s_to[foot][i]
+                lift_m = self._heel_off(s_body, s_f)
             xz = self.start + direction * s_f + left * (side * lateral_m)
             feet[foot] = (xz[0], ankle_m + lift_m, xz[1])
         return Ground(self.start + direction * s_body, self.heading, 1.0, s_body, feet, planted)
@@ -388,7 +395,7 @@ class PathPlan:
         self._add(seg)
         self.position = target_xz.copy()
         # Slow down out of the walk: the locomotion weight falls over a short stand.
-        settle = _Settle(seg.t1, seg.t1 + 0.4, self.position.copy(), self.heading, self.heading)
+        settle = _Settle(seg.t1, seg.t1 + 0.4, self.position.copy(), self.heading, self.heading, travel_m=distance)
         self._segments.append(settle)
         self._t0s.append(settle.t0)
         self.cursor_s = settle.t1
@@ -405,12 +412,16 @@ class PathPlan:
         return seg.at(t, lateral, ankle)
 
 
+@dataclass
 class _Settle(_Stand):
-    """The short stand after a walk, with the locomotion weight falling from 1 to 0."""
+    """The short stand after a walk, with the locomotion weight falling from 1 to 0; the gait's
+    phase stays where the walk ended (``travel_m``), so the arms swing back rather than jump."""
+
+    travel_m: float = 0.0
 
     def at(self, t: float, lateral_m: float, ankle_m: float) -> Ground:
         u = smoothstep((t - self.t0) / (self.t1 - self.t0))
-        return Ground(self.position, self.h_from, 1.0 - u, 0.0, None, _PLANTED)
+        return Ground(self.position, self.h_from, 1.0 - u, self.travel_m, None, _PLANTED)
 
 
 # ----------------------------------------------------------------------------- performer

@@ -395,11 +395,12 @@ class SimScene:
         base = to_world(lateral[:, None] + zeros, ankle_h[:, None] + zeros, zeros)
         base[..., 0] += xz[:, None, 0]
         base[..., 2] += xz[:, None, 1]
-        planted = foot[..., 1] < 0.02
+        # a foot the idle lifts leaves the floor between 1 and 3 cm up (gradually: no jump)
+        planted = np.clip((0.03 - foot[..., 1]) / 0.02, 0.0, 1.0)
         for i, g in enumerate(grounds):
             if g.feet is not None:  # walking: the planned footsteps
                 base[i] = g.feet
-                planted[i] &= g.planted
+                planted[i] *= g.planted
         ankles = base + offsets
         angles = np.empty((n, len(ANGLES)))
         angles[:, 0] = heading

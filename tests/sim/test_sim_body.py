@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -75,6 +76,20 @@ def test_motion_is_smooth():
     assert speed.max() < 9.0  # no jumps (a spinning hand tip is the fastest thing)
     acc = np.linalg.norm(np.diff(joints[:, :, J["SpineBase"]], 2, axis=0), axis=-1) * 900
     assert acc.max() < 25.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_wandering_bodies_never_jump_between_frames(seed):
+    # Sampled every 2 ms, far finer than any sensor: a walk's start and end, a foot's lift-off
+    # and landing, a leg unlocking and a foot meeting the floor all move the joints continuously
+    # and their velocities too (before: both arms 14–19 cm in one instant at the end of a walk,
+    # knees 10 cm at a step; 90 m/s and 45,000 m/s² — what no estimator of a body can follow).
+    scene = SimScene.around(4, 3.0, 3, seed)
+    h = 0.002
+    joints = scene.truth_many(np.arange(0.0, 8.0, h))  # (samples, dancers, 25, 3)
+    velocity = np.diff(joints, axis=0) / h
+    assert np.linalg.norm(velocity, axis=-1).max() < 7.0
+    assert np.linalg.norm(np.diff(velocity, axis=0), axis=-1).max() / h < 1500.0
 
 
 @settings(max_examples=50, deadline=None)
