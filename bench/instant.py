@@ -26,25 +26,30 @@ fusing the filter's positions ("filtered": the first round merged), then what wa
 one after the other, each row with the ones above: the views' joints weighed by the inverse of
 their predicted variance at the step; the noise estimate's settling over the first frames and
 its rise clipped (4× per frame); the process noise per joint group; clean joints carried by their
-acceleration too. The last is ``InstantSettings()``, the default. Figures (``--seeds 1 2 3 4
---dance "in place" --rounds 1``; then ``--seeds 1 2 3 --rounds 1``, dancers walking the area):
+acceleration too; the outlier gate widened from 12 to 20 cm. The last is ``InstantSettings()``,
+the default. Figures (``--seeds 1 2 3 4 --dance "in place" --rounds 1``; then ``--seeds 1 2 3
+--rounds 1``, dancers walking the area; walking measured since the simulator's bodies move
+continuously, see ``tests/sim/test_sim_body.py``):
 
 | estimator                                   | noise-free p95 mm | noisy median mm | lag ms  | noisy lag ms |
 |---------------------------------------------|-------------------|-----------------|---------|--------------|
-| off                                         | 16.71 / 27.64     | 16.21 / 17.64   | 20 / 20 | 20 / 21      |
-| naive                                       |  2.56 /  5.11     | 27.00 / 26.84   |  1 / 1  |  1 / 5       |
-| kalman 10, fixed, tracked                   |  7.15 / 13.95     | 18.12 / 18.71   |  6 / 7  |  4 / 7       |
-| kalman 10, adaptive, frame                  |  2.14 /  6.65     | 19.13 / 19.62   |  0 / 5  |  3 / 7       |
-| kalman 10, adaptive, filtered (first)       |  2.29 /  9.66     | 16.06 / 16.72   |  0 / 5  |  7 / 13      |
-| + weighed by predicted variance             |  1.64 /  7.37     | 14.90 / 15.56   |  0 / 5  |  5 / 10      |
-| + noise settling, rise clipped              |  1.44 /  3.91     | 15.12 / 15.75   |  0 / 1  |  4 / 10      |
-| + process noise per joint group             |  1.42 /  3.20     | 14.77 / 15.34   |  0 / 1  |  3 / 8       |
-| + clean joints' acceleration (the default)  |  0.78 /  2.23     | 14.81 / 15.38   |  0 / 1  |  3 / 8       |
+| off                                         | 16.71 / 27.14     | 16.21 / 17.62   | 20 / 20 | 20 / 20      |
+| naive                                       |  2.56 /  4.94     | 27.00 / 26.81   |  1 / 1  |  1 / 1       |
+| kalman 10, fixed, tracked                   |  7.14 / 13.56     | 18.12 / 18.69   |  6 / 7  |  4 / 7       |
+| kalman 10, adaptive, frame                  |  2.14 /  4.96     | 19.13 / 19.57   |  0 / 1  |  3 / 6       |
+| kalman 10, adaptive, filtered (first)       |  2.29 /  6.32     | 16.06 / 16.68   |  0 / 1  |  7 / 13      |
+| + weighed by predicted variance             |  1.64 /  4.35     | 14.90 / 15.52   |  0 / 1  |  5 / 10      |
+| + noise settling, rise clipped              |  1.44 /  3.10     | 15.12 / 15.72   |  0 / 0  |  4 / 10      |
+| + process noise per joint group             |  1.42 /  2.69     | 14.77 / 15.29   |  0 / 0  |  3 / 8       |
+| + clean joints' acceleration                |  0.78 /  1.70     | 14.81 / 15.33   |  0 / 0  |  3 / 8       |
+| + outlier gate 20 cm, not 12 (the default)  |  0.78 /  1.71     | 14.73 / 15.24   |  0 / 0  |  2 / 4       |
 
 The weights do most for the noisy median (each view counted by what it is worth at the step,
 rather than equally) and the acceleration most for the noise-free p95 (the views are 20–55 ms
-old: a constant velocity misses ½ · acc · a² of a hand). Walking, seed 3 (hands at 2–3 m/s) alone
-is 4.6 mm; seeds 1 and 2 are 1.4 and 0.8 mm. Before the first round, process noises 5 and 20
+old: a constant velocity misses ½ · acc · a² of a hand), and the wider gate most for the lag with
+noise walking (a quick noisy hand was often taken for an outlier, then started over at rest).
+Walking, seed 3 (hands and kicks at 2–4 m/s) alone is 3.7 mm; seeds 1, 2, 4 and 5 are 0.4–1.0 mm.
+Before the first round, process noises 5 and 20
 were tried (first round's table): 5 smoothed the lag back in, 20 grew the noisy median; the
 per-group scale keeps 10 for elbows and knees. The step times of this script are noisy (a few
 hundred steps of 4 × 3); ``bench/fusion.py`` times the step at 8 × 6 with and without
@@ -115,7 +120,13 @@ def estimators() -> dict[str, tuple[InstantSettings | None, object]]:
     out: dict[str, tuple[InstantSettings | None, object]] = {"off": (None, None), "naive": (base, Naive())}
     # the filter as first merged: each view as it is brought forward, fused with the others as before
     first = dataclasses.replace(
-        base, settle=math.inf, r_clip=math.inf, weighted=False, q_scale=(1.0, 1.0, 1.0, 1.0), accel_noise_m=0.0
+        base,
+        settle=math.inf,
+        r_clip=math.inf,
+        weighted=False,
+        q_scale=(1.0, 1.0, 1.0, 1.0),
+        accel_noise_m=0.0,
+        gate_m=0.12,
     )
     out["kalman 10, fixed noise, tracked joints only, frame + v·dt"] = (
         dataclasses.replace(first, adapt=0.0, min_confidence=1.0, filtered=False),
@@ -129,10 +140,9 @@ def estimators() -> dict[str, tuple[InstantSettings | None, object]]:
     out["+ noise estimate settling, a frame's rise clipped at 4×"] = (settled, None)
     grouped = dataclasses.replace(settled, q_scale=base.q_scale)
     out["+ process noise per joint group"] = (grouped, None)
-    out["+ clean joints carried by their acceleration (default)"] = (
-        dataclasses.replace(grouped, accel_noise_m=base.accel_noise_m),
-        None,
-    )
+    accelerated = dataclasses.replace(grouped, accel_noise_m=base.accel_noise_m)
+    out["+ clean joints carried by their acceleration"] = (accelerated, None)
+    out["+ outlier gate at 20 cm, not 12 (default)"] = (dataclasses.replace(accelerated, gate_m=base.gate_m), None)
     return out
 
 

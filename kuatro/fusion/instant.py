@@ -34,11 +34,11 @@ about ``accel_noise_m`` (3 mm) or less is carried by its last change of velocity
 noise, and its share ``r₀ / (r₀ + r)`` falls to a few %).
 
 Figures (``bench/instant.py --seeds 1 2 3 4 --dance "in place"``, the table there): noise-free
-p95 16.71 → 0.78 mm, lag 20 → 0 ms; usual noise, median 16.21 → 14.81 mm, lag 20 → 3 ms (the
+p95 16.71 → 0.78 mm, lag 20 → 0 ms; usual noise, median 16.21 → 14.73 mm, lag 20 → 2 ms (the
 filter as first merged: 2.29 mm, 16.06 mm, 7 ms). Walking the area (``--seeds 1 2 3``):
-noise-free p95 27.64 → 2.23 mm (first merged: 9.66; seeds 1 and 2 alone under 2 mm, seed 3
-4.6 mm: hands at 2–3 m/s), median with noise 17.64 → 15.38 mm, its lag 21 → 8 ms (first
-merged: 13 ms). The cost: bench/fusion.py's "vectorised / instant off".
+noise-free p95 27.14 → 1.71 mm (first merged: 6.32; seed 3 alone 3.7 mm: hands and kicks at
+2–4 m/s), median with noise 17.62 → 15.24 mm, its lag 20 → 4 ms (first merged: 13 ms). The
+cost: bench/fusion.py's "vectorised / instant off".
 
 Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
 coasts on its prediction: the view does not carry it); twice in a row, for a jump (the joint
@@ -81,7 +81,10 @@ class InstantSettings:
     accel_m_s2: float = 10.0  # process noise: the white acceleration's density is accel² · (1 frame)
     q_scale: tuple[float, float, float, float] = (0.25, 1.0, 2.0, 3.0)  # that density's factor per JOINT_GROUP
     noise_m: float = 0.02  # a tracked joint's noise (per axis) as a filter assumes it at first (then its own)
-    gate_m: float = 0.12  # an innovation beyond this is an outlier (once) or a jump (twice running)
+    # an innovation beyond this is an outlier (once) or a jump (twice running); at 12 cm a quick
+    # noisy hand (2–3 m/s, 2.5 cm of noise per axis, 4 cm inferred) was often taken for one and
+    # started over at rest: hands lagged 11 ms walking, against 5 ms at 20 cm
+    gate_m: float = 0.2
     reset_s: float = 0.2  # a gap this long between a track's frames: it starts over
     ahead_periods: float = 1.5  # never carried further than this many of the track's frame intervals
     min_confidence: float = 0.0  # joints reported with less are fused as they are
