@@ -71,19 +71,21 @@ def test_other_noise_free_scenes_lose_most_of_their_error_and_all_their_lag(seed
     assert abs(lag_ms(on_shift)) <= 5
 
 
-@pytest.mark.parametrize("seed", [1, 2, 5])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
 def test_dancers_walking_the_area_are_fused_at_one_instant_too(seed):
-    """The simulator's free dance, walking the area (8 s): 0.8–1.4 mm p95 noise-free, from
-    17–26 mm; with the usual noise the median falls by 2–3 mm. (Seed 3, a dancer whose hands
-    move at 2–3 m/s, stays at 4.6 mm, from 45 mm.)"""
+    """The simulator's free dance, walking the area (8 s): 0.4–1.0 mm p95 noise-free, from
+    17–26 mm (seed 3, a dancer whose hands and kicks move at 2–4 m/s, 3.8 mm, from 44 mm); with
+    the usual noise the median falls by 1.5–3 mm and the lag is 2–5 ms, from 12–25 ms."""
     for faults in (SensorFaults.perfect(), SensorFaults()):
         scene = SimScene.around(4, 3.0, 3, seed, faults=faults)
         cal = scene.true_calibration("sim0")
-        (on, _), (off, _) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)), 240)
+        (on, on_shift), (off, _) = errors(scene, (FusionCore(cal), FusionCore(cal, instant=None)), 240)
         if faults.noise_m == 0:
-            assert np.percentile(on, 95) <= 0.002 and np.percentile(off, 95) > 5 * np.percentile(on, 95)
+            assert np.percentile(on, 95) <= (0.005 if seed == 3 else 0.002)
+            assert np.percentile(off, 95) > 5 * np.percentile(on, 95)
         else:
             assert np.median(on) <= np.median(off)
+        assert abs(lag_ms(on_shift)) <= 5
 
 
 def test_with_the_usual_noise_the_fused_error_does_not_grow():
