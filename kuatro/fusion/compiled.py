@@ -153,7 +153,8 @@ def _gain(
 def _fuse_rows(
     tab: TableArrays, table_rows: np.ndarray, people: PeopleArrays, shape: Shape, limits: Limits
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``fuse_many(unswap_many(views[gather], views, previous), ...)`` of a track table's
+    """``fuse_many(unswap_many(views[gather], views, previous), ...)`` (a mirrored view's
+    confidences and one-instant weights swapped with its positions: ``NumpyKernel.fuse``) of a track table's
     ``positions``, ``confidence`` and ``matrix`` without gathering: person ``p``'s view ``v`` is
     row ``g = gather[p, v]`` of the fresh rows ``table_rows``, table row ``table_rows[g]`` taken
     into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
@@ -186,8 +187,8 @@ def _fuse_rows(
     flip = np.zeros((n_views, 2), dtype=np.bool_)
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
-    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (never swapped)
-    seen_jw = np.ones((n_views, n_joints))  # each view's one-instant weights (never swapped either)
+    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (swapped with its positions)
+    seen_jw = np.ones((n_views, n_joints))  # each view's one-instant weights (swapped with them too)
     for p in range(n_people):
         k = views[p]
         for v in range(n_views):
@@ -259,6 +260,9 @@ def _fuse_rows(
                             for d in range(3):
                                 pos[v, a, d], pos[v, b, d] = pos[v, b, d], pos[v, a, d]
                             finite[v, a], finite[v, b] = finite[v, b], finite[v, a]
+                            # what the view says of a joint goes with it (``fuse.swap_sides``)
+                            seen_conf[v, a], seen_conf[v, b] = seen_conf[v, b], seen_conf[v, a]
+                            seen_jw[v, a], seen_jw[v, b] = seen_jw[v, b], seen_jw[v, a]
         # --- the fusion (fuse_many)
         for v in range(n_views):
             r = gather[p, v]

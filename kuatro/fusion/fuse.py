@@ -152,7 +152,16 @@ def _mirror_gain(views: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
 
 def unswap_many(positions: np.ndarray, views: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-    """``positions`` ``(p, k, 25, 3)`` with mirrored limbs put back; person ``i`` has its
+    """``positions`` ``(p, k, 25, 3)`` with mirrored limbs put back (``mirror_flips``, then
+    ``swap_sides``); person ``i`` has its ``views[i]`` views in the first slots, NaN padding after
+    them. Returns a new array when anything changed."""
+    flip = mirror_flips(positions, views, previous)
+    return positions if flip is None else swap_sides(positions, flip)
+
+
+def mirror_flips(positions: np.ndarray, views: np.ndarray, previous: np.ndarray | None) -> np.ndarray | None:
+    """Which views of ``positions`` ``(p, k, 25, 3)`` are mirrored: ``(p, k, groups)``, True where
+    a view's arms (or legs) are to be swapped back; None when none is. Person ``i`` has its
     ``views[i]`` views in the first slots, NaN padding after them.
 
     A view whose left and right arms (or legs) are each much nearer the other side of what the
@@ -160,10 +169,10 @@ def unswap_many(positions: np.ndarray, views: np.ndarray, previous: np.ndarray |
     Only two views that mirror each other fall back on the ``previous`` fused skeleton (``(p,
     25, 3)``, NaN for someone new) to tell which one is mirrored. A lone view is left as it is:
     judged against the fused past, one wrong frame would lock the mirror in (measured on the
-    simulator: kicks and still legs were flipped). Returns a new array when anything changed."""
+    simulator: kicks and still legs were flipped)."""
     p, k = positions.shape[:2]
     if k < 2:
-        return positions
+        return None
     views = np.asarray(views)
     pair = views == 2
     if k == 2:
@@ -186,11 +195,17 @@ def unswap_many(positions: np.ndarray, views: np.ndarray, previous: np.ndarray |
             judged = both & np.isfinite(prev_gains).all(axis=1)
             wrong = (prev_gains == prev_gains.max(axis=1, keepdims=True)) & (prev_gains > 2 * SWAP_GAIN_M)
             flip[:, :2] |= judged[:, None] & wrong
-    if not flip.any():
-        return positions
-    swap = np.repeat(flip, _GROUP_SIZE, axis=2)[..., None]  # (p, k, limb joints, 1)
-    out = positions.copy()
-    left, right = positions[:, :, LEFT], positions[:, :, RIGHT]
+    return flip if flip.any() else None
+
+
+def swap_sides(values: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    """A copy of ``values`` ``(p, k, 25, ...)`` (positions, confidences, weights: anything per
+    joint) with the left and right joints of each limb group ``flip`` ``(p, k, groups)`` marks
+    exchanged: what a mirrored view reported of a joint goes with it (the simulator's sensors,
+    like a Kinect seeing a back, report each joint's confidence with its position)."""
+    swap = np.repeat(flip, _GROUP_SIZE, axis=2).reshape(flip.shape[:2] + (len(LEFT),) + (1,) * (values.ndim - 3))
+    out = values.copy()
+    left, right = values[:, :, LEFT], values[:, :, RIGHT]
     out[:, :, LEFT] = np.where(swap, right, left)
     out[:, :, RIGHT] = np.where(swap, left, right)
     return out

@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from kuatro.fusion import instant
-from kuatro.fusion.fuse import OUTLIER_M, fuse_many, unswap_many, vote_hands_many
+from kuatro.fusion.fuse import OUTLIER_M, fuse_many, mirror_flips, swap_sides, vote_hands_many
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import body_centres
 
@@ -113,7 +113,8 @@ class StepKernel(Protocol):
 
     def fuse(self, table: TrackTable, fresh: np.ndarray, people: People, views: Views | None) -> Fused:
         """The table's ``fresh`` rows fused per person (``views``: those rows as ``begin`` gave
-        them, if it did): ``fuse_many(unswap_many(...))``, ``vote_hands_many`` and the fused
+        them, if it did): ``fuse_many(unswap_many(...))`` (each mirrored joint's confidence and
+        one-instant weight swapped with its position), ``vote_hands_many`` and the fused
         ``body_centres``."""
         ...
 
@@ -220,13 +221,14 @@ class NumpyKernel:
         previous = people.previous
         joint_weight = np.ones((len(fresh) + 1, table.instant_w.shape[1]))  # the padding row's: 1
         joint_weight[:-1] = table.instant_w[fresh]
+        seen_jw = joint_weight[gather]
+        # A mirrored view's limbs put back: with each joint's position go what the view says of
+        # it, its confidence and its one-instant weight (the filter that followed that position).
+        flip = mirror_flips(seen_pos, people.views, previous)
+        if flip is not None:
+            seen_pos, seen_conf, seen_jw = (swap_sides(a, flip) for a in (seen_pos, seen_conf, seen_jw))
         pos, conf = fuse_many(
-            unswap_many(seen_pos, people.views, previous),
-            seen_conf,
-            seen_weight,
-            previous=previous,
-            outlier_m=outlier_m,
-            joint_weight=joint_weight[gather],
+            seen_pos, seen_conf, seen_weight, previous=previous, outlier_m=outlier_m, joint_weight=seen_jw
         )
         hands = vote_hands_many(views.hands[gather], gather < len(views.positions) - 1)
         return Fused(pos, conf, hands, body_centres(pos, conf))

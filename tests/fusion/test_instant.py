@@ -314,3 +314,37 @@ def test_the_process_noise_is_chosen_per_joint_group():
         InstantSettings(q_scale=(1.0, 1.0))
     with pytest.raises(ValueError, match="accel_noise_m"):
         InstantSettings(accel_noise_m=-0.001)
+
+
+@pytest.mark.parametrize("n_views", [2, 3, 5])
+@pytest.mark.parametrize("seed", range(4))
+def test_a_mirrored_view_brings_its_weights_and_confidences_back_with_its_joints(n_views, seed):
+    """A sensor that sees a back reports the body mirrored, each joint's confidence with its
+    position (as the simulator's sensors do), and the filter of each of its slots followed the
+    joint reported there. Put back, each joint keeps what the view said of it: the fusion of
+    the mirrored view is the fusion of the view as it should have been (both kernels)."""
+    from kuatro.fusion.fuse import LEFT, RIGHT, fuse_many, unswap_many
+    from kuatro.fusion.kernel import People
+
+    rng = np.random.default_rng(seed)
+    mirror = np.arange(25)
+    mirror[LEFT], mirror[RIGHT] = RIGHT, LEFT
+    pos = STANDING + rng.normal(0, 0.005, (n_views, 25, 3))  # within the outlier margin: every view kept
+    conf = rng.choice([1.0, 0.5], (n_views, 25))
+    jw = rng.uniform(0.2, 5.0, (n_views, 25))  # unequal left and right
+    previous = STANDING[None].copy()  # two views that mirror each other are judged against the past
+    seen_pos, seen_conf, seen_jw = pos.copy(), conf.copy(), jw.copy()
+    m = n_views - 1  # the last view is seen mirrored
+    seen_pos[m], seen_conf[m], seen_jw[m] = pos[m, mirror], conf[m, mirror], jw[m, mirror]
+    np.testing.assert_array_equal(unswap_many(seen_pos[None], np.array([n_views]), previous)[0], pos)  # put back
+    expected = fuse_many(pos[None], conf[None], previous=previous, joint_weight=jw[None])
+    table = TrackTable(n_views)
+    rows = np.array([table.add(("k", v), np.eye(4)) for v in range(n_views)], dtype=np.intp)
+    table.positions[rows], table.confidence[rows], table.instant_w[rows] = seen_pos, seen_conf, seen_jw
+    people = People(np.ones(n_views + 1), rows[None].copy(), np.array([n_views], dtype=np.intp), previous)
+    results = [kernel.fuse(table, rows, people, None) for kernel in kernels()]
+    for fused in results:
+        np.testing.assert_allclose(fused.positions, expected[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(fused.confidence, expected[1])
+    for fused in results[1:]:  # the compiled kernel: the numpy one's numbers
+        np.testing.assert_allclose(fused.positions, results[0].positions, rtol=1e-12, atol=1e-12)
