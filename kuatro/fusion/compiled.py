@@ -49,8 +49,8 @@ PeopleArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # People's
 Shape = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # LEFT, RIGHT, LIMB_GROUP, TRUNK (int64)
 Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand states
 Estimates = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]  # a TrackTable's positions, est_x, estimate, est_row, instant
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]  # a TrackTable's positions, est_flat, est_row, instant (positions and instant as (rows, 25 · 3))
 InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 18 floats
 Empties = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # (0, 25, 3), (0, 25), (0, 2) int8, (0, 3)
 
@@ -525,9 +525,7 @@ def _step_fused(
     weights the one-instant weights it writes): in the same
     call, as each call costs several µs once the step's other work has left the caches."""
     if bring:
-        _bring_forward(
-            rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], est[4], tab[4], timing[0], instant_numbers
-        )
+        _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], tab[4], timing[0], instant_numbers)
     state = _note_rows(rows, arrivals, tab[1], timing)
     fresh, same = _fresh_rows(rows, state, last_state)
     n = len(fresh)
@@ -647,107 +645,139 @@ def _layout_source(sens: np.ndarray, cols: np.ndarray, n_sensors: int, n_persons
 def _bring_forward(
     rows: np.ndarray,
     table: tuple[np.ndarray, np.ndarray, np.ndarray],
-    est_x: np.ndarray,
-    estimate: np.ndarray,
+    state: np.ndarray,
     est_row: np.ndarray,
     instant: np.ndarray,
     instant_w: np.ndarray,
     now: float,
     numbers: InstantNumbers,
 ) -> None:
-    """``kuatro.fusion.instant.bring_forward`` in one loop over the rows: each joint's filter
-    takes in its track's new frame (the same operations as the numpy form, joint by joint),
-    then the row's view at ``now``. ``table``: a TrackTable's positions, confidence and t;
-    ``est_x``, ``estimate``, ``est_row``: its filters (``TrackTable.estimate``: per joint v,
-    covariance, noise, outlier, frames; ``est_row``: per row the capture time last taken in and
-    the frame interval); ``instant_w``: each joint's weight in the fusion, when weighted."""
+    """``kuatro.fusion.instant.bring_forward``, row by row: each joint's filter takes in its
+    track's new frame (the same operations as the numpy form), then the row's view at ``now``.
+    ``table``: a TrackTable's positions as ``(rows, 25 · 3)``, confidence and t; ``state``: its
+    ``estimate`` as ``(rows, ESTIMATE · 25)`` (``est_flat``: component ``k`` of joint ``j`` at
+    ``k · 25 + j``); ``est_row``: per row the capture time last taken in and the frame interval;
+    ``instant`` ``(rows, 25 · 3)``; ``instant_w``: each joint's weight in the fusion, when weighted.
+
+    The state is laid out component by component over the joints, at offsets Numba knows, so
+    that LLVM runs the view's loop four joints at a time (the default settings' loop has no test
+    in it: LLVM would mask its loads and stores, which AMD's CPUs run slowly). The update keeps
+    its branches: computed without them, every case's value (five divisions a joint) then one
+    kept, it vectorised too but ran 1.5–2× slower than branch by branch, whose branches the CPU
+    predicts (most joints are taken in; measured on a recorded step of 8 sensors × 6 dancers)."""
     positions, confidence, t = table
     q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers[:13]
-    n_joints = positions.shape[1]
-    q_joint = np.empty(n_joints)  # each joint's process noise (its group's factor)
-    for j in range(n_joints):
-        g = _JOINT_GROUP[j]
-        q_joint[j] = q * (numbers[13] if g == 0 else numbers[14] if g == 1 else numbers[15] if g == 2 else numbers[16])
+    q_0, q_1, q_2, q_3 = q * numbers[13], q * numbers[14], q * numbers[15], q * numbers[16]  # per joint group
     r_acc = numbers[17]
+    use_x, use_acc, use_w = filtered != 0.0, r_acc > 0, weighted != 0.0
+    N = N_JOINTS
     for i in range(len(rows)):
         row = rows[i]
         t_new = t[row]
         if not t_new == est_row[row, 0]:  # a new frame (NaN: the row's first)
             dt = t_new - est_row[row, 0]
-            restart = not dt > 0 or dt > reset_s
-            if restart:
+            if not dt > 0 or dt > reset_s:  # new, or after a gap (or a capture time that went back)
                 dt = 0.0
+            restart = dt == 0.0
+            est_row[row, 0], est_row[row, 1] = t_new, dt
             dt3, dt2 = dt * dt * dt * THIRD, dt * dt * 0.5  # (the process noise's: times each joint's q)
             per_s = 1.0 / (dt if dt > 0 else 1.0)  # (one division per row, not three per joint)
-            for j in range(n_joints):
-                qj = q_joint[j]
+            for j in range(N):
+                g = _JOINT_GROUP[j]
+                qj = q_0 if g == 0 else q_1 if g == 1 else q_2 if g == 2 else q_3
                 q3, q2, q1 = qj * dt3, qj * dt2, qj * dt
-                # indices, not slices: a slice in a compiled loop costs a reference count (see _dist)
-                v_0, v_1, v_2 = float(estimate[row, j, 0]), float(estimate[row, j, 1]), float(estimate[row, j, 2])
-                z0, z1, z2 = positions[row, j, 0], positions[row, j, 1], positions[row, j, 2]
-                x0, x1, x2 = est_x[row, j, 0] + v_0 * dt, est_x[row, j, 1] + v_1 * dt, est_x[row, j, 2] + v_2 * dt
+                v_0, v_1, v_2 = state[row, j], state[row, N + j], state[row, 2 * N + j]
+                p0, p1, p2 = state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j]
+                r, miss, n_old = state[row, 6 * N + j], state[row, 7 * N + j], state[row, 8 * N + j]
+                z0, z1, z2 = positions[row, 3 * j], positions[row, 3 * j + 1], positions[row, 3 * j + 2]
+                x0 = state[row, 12 * N + j] + v_0 * dt
+                x1 = state[row, 13 * N + j] + v_1 * dt
+                x2 = state[row, 14 * N + j] + v_2 * dt
                 y0, y1, y2 = z0 - x0, z1 - x1, z2 - x2
                 d2 = y0 * y0 + y1 * y1 + y2 * y2
                 c = confidence[row, j]
-                seen = c >= min_conf and c > 0 and math.isfinite(z0 + z1 + z2)  # (NaN and inf propagate)
-                prior = seen and not restart and math.isfinite(d2)
-                inside = prior and d2 <= gate2
-                coast = prior and d2 > gate2 and estimate[row, j, 7] == 0.0
-                p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
+                seen = (c >= min_conf) & (c > 0) & math.isfinite(z0 + z1 + z2)  # (NaN and inf propagate)
+                prior = seen & (not restart) & math.isfinite(d2)
+                inside = prior & (d2 <= gate2)
+                coast = prior & (d2 > gate2) & (miss == 0.0)  # an outlier, once
                 pp = p0 + dt * (2.0 * p1 + dt * p2) + q3
                 pv = p1 + dt * p2 + q2
                 vv = p2 + q1
                 if inside:
-                    r = float(estimate[row, j, 6])
                     s = 1.0 / (pp + r)
                     kp, kv = pp * s, pv * s
-                    est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0 + kp * y0, x1 + kp * y1, x2 + kp * y2
                     w0, w1, w2 = v_0 + kv * y0, v_1 + kv * y1, v_2 + kv * y2
-                    estimate[row, j, 0], estimate[row, j, 1], estimate[row, j, 2] = w0, w1, w2
-                    estimate[row, j, 9] = (w0 - v_0) * per_s  # the velocity's change per second
-                    estimate[row, j, 10] = (w1 - v_1) * per_s
-                    estimate[row, j, 11] = (w2 - v_2) * per_s
-                    estimate[row, j, 3] = (1.0 - kp) * pp
-                    estimate[row, j, 4] = (1.0 - kp) * pv
-                    estimate[row, j, 5] = vv - kv * pv
-                    n = estimate[row, j, 8] + 1.0
-                    estimate[row, j, 8] = n
+                    state[row, j], state[row, N + j], state[row, 2 * N + j] = w0, w1, w2
+                    state[row, 9 * N + j] = (w0 - v_0) * per_s  # the velocity's change per second
+                    state[row, 10 * N + j] = (w1 - v_1) * per_s
+                    state[row, 11 * N + j] = (w2 - v_2) * per_s
+                    state[row, 3 * N + j] = (1.0 - kp) * pp
+                    state[row, 4 * N + j] = (1.0 - kp) * pv
+                    state[row, 5 * N + j] = vv - kv * pv
+                    n = n_old + 1.0
+                    state[row, 8 * N + j] = n
                     if adapt > 0:
                         rate = adapt
                         if (n + settle) * adapt < 1.0:  # (the division only while the estimate settles)
                             rate = 1.0 / (n + settle)
-                        estimate[row, j, 6] = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
+                        state[row, 6 * N + j] = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
+                    state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j] = (
+                        x0 + kp * y0,
+                        x1 + kp * y1,
+                        x2 + kp * y2,
+                    )
                 elif coast:
-                    est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = x0, x1, x2
-                    estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = pp, pv, vv
+                    state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j] = x0, x1, x2
+                    state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j] = pp, pv, vv
                 else:
-                    est_x[row, j, 0], est_x[row, j, 1], est_x[row, j, 2] = z0, z1, z2
-                    estimate[row, j, 0] = estimate[row, j, 1] = estimate[row, j, 2] = 0.0
-                    estimate[row, j, 9] = estimate[row, j, 10] = estimate[row, j, 11] = 0.0
-                    estimate[row, j, 3], estimate[row, j, 4], estimate[row, j, 5] = r0, 0.0, v0
-                    estimate[row, j, 6] = r0 / max(c, 0.25) ** 2
-                    estimate[row, j, 8] = 0.0
-                estimate[row, j, 7] = 1.0 if coast else 0.0
-            est_row[row, 0], est_row[row, 1] = t_new, dt
+                    state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j] = z0, z1, z2
+                    state[row, j] = state[row, N + j] = state[row, 2 * N + j] = 0.0
+                    state[row, 9 * N + j] = state[row, 10 * N + j] = state[row, 11 * N + j] = 0.0
+                    state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j] = r0, 0.0, v0
+                    state[row, 6 * N + j] = r0 / max(c, 0.25) ** 2
+                    state[row, 8 * N + j] = 0.0
+                state[row, 7 * N + j] = 1.0 if coast else 0.0
+        # the view at ``now``: at most ahead_periods of its frame interval forward
         ahead = now - t_new
         if ahead < 0:
             ahead = 0.0
         limit = ahead_periods * est_row[row, 1]
         if ahead > limit:
             ahead = limit
-        base = est_x if filtered else positions
-        for j in range(n_joints):
-            for d in range(3):
-                instant[row, j, d] = base[row, j, d] + float(estimate[row, j, d]) * ahead
-            if r_acc > 0:  # clean joints: their acceleration too
-                f = 0.5 * ahead * ahead * (r_acc / (r_acc + float(estimate[row, j, 6])))
-                for d in range(3):
-                    instant[row, j, d] += float(estimate[row, j, 9 + d]) * f
-            if weighted:
-                p0, p1, p2 = float(estimate[row, j, 3]), float(estimate[row, j, 4]), float(estimate[row, j, 5])
-                instant_w[row, j] = 1.0 / (
-                    p0 + ahead * (2.0 * p1 + ahead * p2) + q_joint[j] * ahead * ahead * ahead * THIRD
-                )
+        half_a2 = 0.5 * ahead * ahead  # (the acceleration's factor before each joint's share)
+        if use_x and use_acc and use_w:  # the settings' defaults: a loop without a test in it
+            for j in range(N):
+                i0 = state[row, 12 * N + j] + state[row, j] * ahead
+                i1 = state[row, 13 * N + j] + state[row, N + j] * ahead
+                i2 = state[row, 14 * N + j] + state[row, 2 * N + j] * ahead
+                f = half_a2 * (r_acc / (r_acc + state[row, 6 * N + j]))
+                instant[row, 3 * j] = i0 + state[row, 9 * N + j] * f
+                instant[row, 3 * j + 1] = i1 + state[row, 10 * N + j] * f
+                instant[row, 3 * j + 2] = i2 + state[row, 11 * N + j] * f
+                g = _JOINT_GROUP[j]
+                qj = q_0 if g == 0 else q_1 if g == 1 else q_2 if g == 2 else q_3
+                p0, p1, p2 = state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j]
+                instant_w[row, j] = 1.0 / (p0 + ahead * (2.0 * p1 + ahead * p2) + qj * ahead * ahead * ahead * THIRD)
+            continue
+        for j in range(N):  # (a test in a loop: LLVM would mask its loads and stores, slow on some CPUs)
+            if use_x:
+                b0, b1, b2 = state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j]
+            else:
+                b0, b1, b2 = positions[row, 3 * j], positions[row, 3 * j + 1], positions[row, 3 * j + 2]
+            i0 = b0 + state[row, j] * ahead
+            i1 = b1 + state[row, N + j] * ahead
+            i2 = b2 + state[row, 2 * N + j] * ahead
+            if use_acc:  # clean joints: their acceleration too
+                f = half_a2 * (r_acc / (r_acc + state[row, 6 * N + j]))
+                i0 += state[row, 9 * N + j] * f
+                i1 += state[row, 10 * N + j] * f
+                i2 += state[row, 11 * N + j] * f
+            instant[row, 3 * j], instant[row, 3 * j + 1], instant[row, 3 * j + 2] = i0, i1, i2
+            if use_w:
+                g = _JOINT_GROUP[j]
+                qj = q_0 if g == 0 else q_1 if g == 1 else q_2 if g == 2 else q_3
+                p0, p1, p2 = state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j]
+                instant_w[row, j] = 1.0 / (p0 + ahead * (2.0 * p1 + ahead * p2) + qj * ahead * ahead * ahead * THIRD)
 
 
 if njit is not None:
@@ -796,6 +826,11 @@ def _arrays(table: TrackTable) -> TableArrays:
     return table.view_positions, table.confidence, table.matrix, table.hands, table.instant_w
 
 
+def _flat(joints: np.ndarray) -> np.ndarray:
+    """``(rows, 25, 3)`` as ``(rows, 75)``, the same memory (the one-instant loops' offsets)."""
+    return joints.reshape(len(joints), -1)
+
+
 def _people(people: People) -> PeopleArrays:
     return people.weight, people.gather, people.views, people.previous
 
@@ -819,8 +854,10 @@ class CompiledKernel:
         warm_up()
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
-        raw, filters = (table.positions, table.confidence, table.t), (table.est_x, table.estimate, table.est_row)
-        _bring_forward(rows, raw, *filters, table.instant, table.instant_w, float(now), numbers)  # type: ignore[arg-type]
+        raw = (_flat(table.positions), table.confidence, table.t)
+        _bring_forward(
+            rows, raw, table.est_flat, table.est_row, _flat(table.instant), table.instant_w, float(now), numbers
+        )  # type: ignore[arg-type]
 
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout
@@ -830,7 +867,7 @@ class CompiledKernel:
         timing = (float(step.now), float(step.stale_s), float(step.expire_s), float(step.sticky_m), float(step.match_m))
         args, view = self._table_args, table.view_positions
         if args is None or args[0] is not view or args[1] is not table.positions:
-            est = (table.positions, table.est_x, table.estimate, table.est_row, table.instant)
+            est = (_flat(table.positions), table.est_flat, table.est_row, _flat(table.instant))
             args = self._table_args = (
                 view,
                 table.positions,

@@ -46,10 +46,13 @@ starts over from the frame, at rest); a joint not reported (confidence 0) is for
 whose frames stop for ``reset_s``, or new, starts over. A frame that came between two steps and
 was replaced before the second is not seen: the filter takes the longer interval.
 
-``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here); the compiled kernel runs
-the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py),
-on the track table's ``est_x``, ``estimate``, ``est_row``, writing ``instant`` and ``instant_w``
-(the weights both kernels' fusions read). Chosen by measurement: ``bench/instant.py``.
+``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here, on the track table's
+``(rows, 25, 3)`` and ``(rows, 25)`` views ``est_x``, ``est_v``, ``est_p``, ...); the compiled
+kernel runs the same operations joint by joint at the start of its step call
+(kuatro/fusion/compiled.py), on the memory behind them: ``estimate`` ``(rows, 15, 25)``, each
+row's filter component by component over the joints, and ``est_row``; both write ``instant``
+and ``instant_w`` (the weights both kernels' fusions read). Chosen by measurement:
+``bench/instant.py``.
 """
 
 from __future__ import annotations

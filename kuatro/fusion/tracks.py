@@ -18,7 +18,7 @@ import numpy as np
 from kuatro.skeleton import N_JOINTS
 
 TrackKey = tuple[str, int]  # (client_id, client user id)
-ESTIMATE = 12  # numbers per joint of a track's filter besides its position (``TrackTable.estimate``)
+ESTIMATE = 15  # numbers per joint of a track's filter (``TrackTable.estimate``)
 
 
 @dataclass
@@ -54,19 +54,26 @@ class TrackTable:
         self.arrived = np.full(capacity, np.nan)  # the step time by which that frame had come
         self.hands = np.zeros((capacity, 2), dtype=np.int8)
         self.matrix = np.tile(np.eye(4), (capacity, 1, 1))  # sensor space → output frame
-        # One instant (kuatro.fusion.instant): each row's filter, in few arrays (the compiled step
-        # takes few arguments: each costs its call a fraction of a µs), read through named views.
-        self.est_x = np.full((capacity, N_JOINTS, 3), np.nan)  # filtered positions
-        self.estimate = np.zeros((capacity, N_JOINTS, ESTIMATE))  # per joint: v, P, r, outlier, frames, acceleration
+        # One instant (kuatro.fusion.instant): each row's filter in one array, component by
+        # component over the joints (``estimate[row, k, joint]``: the compiled view of a row runs
+        # over its joints through contiguous memory, four at a time), read through named views.
+        self.estimate = np.zeros((capacity, ESTIMATE, N_JOINTS))  # per joint: v, P, r, outlier, frames, acceleration, x
+        # (the same memory as the compiled kernel takes it: component k of joint j at k · 25 + j)
+        self.est_flat = self.estimate.reshape(capacity, ESTIMATE * N_JOINTS)
         self.est_row = np.zeros((capacity, 2))  # per row: the capture time last taken in, the frame interval
         self.est_t = self.est_row[:, 0]  # the capture time its filter last took in (NaN: none yet)
         self.est_dt = self.est_row[:, 1]  # the interval between its last two frames (0: just started)
-        self.est_v = self.estimate[..., 0:3]  # filtered velocities (0: not carried forward)
-        self.est_p = self.estimate[..., 3:6]  # the covariance (position, cross, velocity)
-        self.est_r = self.estimate[..., 6]  # the noise (variance per axis) its frames show
-        self.est_miss = self.estimate[..., 7]  # 1: the last frame's joint was taken for an outlier
-        self.est_n = self.estimate[..., 8]  # the frames its filter took in since it started over
-        self.est_a = self.estimate[..., 9:12]  # the change of its velocity over the last interval, per second
+        # (n, 25, 3) and (n, 25) views, as the numpy form reads them
+        self.est_v = self.estimate[:, 0:3].transpose(0, 2, 1)  # filtered velocities (0: not carried forward)
+        self.est_p = self.estimate[:, 3:6].transpose(0, 2, 1)  # the covariance (position, cross, velocity)
+        self.est_r = self.estimate[:, 6]  # the noise (variance per axis) its frames show
+        self.est_miss = self.estimate[:, 7]  # 1: the last frame's joint was taken for an outlier
+        self.est_n = self.estimate[:, 8]  # the frames its filter took in since it started over
+        self.est_a = self.estimate[:, 9:12].transpose(
+            0, 2, 1
+        )  # the change of its velocity over the last interval, per second
+        self.est_x = self.estimate[:, 12:15].transpose(0, 2, 1)  # filtered positions
+        self.est_x[:] = np.nan
         self.est_t[:] = np.nan
         self.instant = np.full((capacity, N_JOINTS, 3), np.nan)  # the newest frame brought to the step's time
         # each view's joint's fusion weight (the inverse of its predicted variance; ones when not weighted)
@@ -81,7 +88,6 @@ class TrackTable:
         "arrived",
         "hands",
         "matrix",
-        "est_x",
         "estimate",
         "est_row",
         "instant",
