@@ -51,7 +51,7 @@ Limits = tuple[float, float, int]  # OUTLIER_M, SWAP_GAIN_M, the number of hand 
 Estimates = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray
 ]  # a TrackTable's positions, est_flat, est_row, instant (positions and instant as (rows, 25 · 3))
-InstantNumbers = tuple[float, ...]  # InstantSettings.numbers(): 18 floats
+InstantNumbers = np.ndarray  # InstantSettings.numbers(): 18 floats (an array: one object to unbox, not 18)
 Empties = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # (0, 25, 3), (0, 25), (0, 2) int8, (0, 3)
 
 
@@ -502,8 +502,6 @@ def _step_fused(
     last_state: np.ndarray,
     layout: LayoutArrays,
     people: PeopleArrays,
-    shape: Shape,
-    limits: Limits,
     gather_rows: bool,
     est: Estimates,
     instant_numbers: InstantNumbers,
@@ -521,9 +519,12 @@ def _step_fused(
     its boxing into a Python object (about 0.5 µs), and an array made here its allocation too,
     where one passed in goes back as it came. With ``bring``,
     first the rows brought to the step's instant (``_bring_forward`` of ``est``: the table's raw
-    positions, est_x, estimate, est_row and instant, the last being ``tab``'s positions; ``tab``'s
+    positions, est_flat, est_row and instant, the last being ``tab``'s positions; ``tab``'s
     weights the one-instant weights it writes): in the same
     call, as each call costs several µs once the step's other work has left the caches."""
+    # the mirror check's and the hand vote's constants: compiled in, not unboxed at each call
+    shape = (_LEFT, _RIGHT, _LIMB_GROUP, _TRUNK)
+    limits = (_OUTLIER_M, _SWAP_GAIN_M, _N_STATES)
     if bring:
         _bring_forward(rows, (est[0], tab[1], arrivals[0]), est[1], est[2], est[3], tab[4], timing[0], instant_numbers)
     state = _note_rows(rows, arrivals, tab[1], timing)
@@ -666,7 +667,9 @@ def _bring_forward(
     kept, it vectorised too but ran 1.5–2× slower than branch by branch, whose branches the CPU
     predicts (most joints are taken in; measured on a recorded step of 8 sensors × 6 dancers)."""
     positions, confidence, t = table
-    q, r0, gate2, reset_s, ahead_periods, min_conf, v0, adapt, r_min, filtered, settle, r_clip, weighted = numbers[:13]
+    q, r0, gate2, reset_s, ahead_periods = numbers[0], numbers[1], numbers[2], numbers[3], numbers[4]
+    min_conf, v0, adapt, r_min, filtered = numbers[5], numbers[6], numbers[7], numbers[8], numbers[9]
+    settle, r_clip, weighted = numbers[10], numbers[11], numbers[12]
     q_0, q_1, q_2, q_3 = q * numbers[13], q * numbers[14], q * numbers[15], q * numbers[16]  # per joint group
     r_acc = numbers[17]
     use_x, use_acc, use_w = filtered != 0.0, r_acc > 0, weighted != 0.0
@@ -803,10 +806,14 @@ if njit is not None:
 
 _SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
 _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
+# the same as globals, which the compiled step takes in as constants (each argument of a call
+# into Numba is unboxed at every call: a tuple of four arrays about 0.7 µs)
+_LEFT, _RIGHT, _LIMB_GROUP, _TRUNK = _SHAPE
+_OUTLIER_M, _SWAP_GAIN_M, _N_STATES = _LIMITS
 _JOINT_GROUP = JOINT_GROUP.copy()  # (a global array: Numba compiles it in as a constant)
 THIRD = 1.0 / 3.0  # (a product is cheaper than a division, in the compiled loop and the same in numpy)
 _NO_STATE = np.zeros(0, dtype=np.int8)
-_NO_INSTANT = InstantSettings().numbers()  # (not used: the types the compiled step takes)
+_NO_INSTANT = np.array(InstantSettings().numbers())  # (not used: the types the compiled step takes)
 _NO_LAYOUT = SteadyLayout(
     np.zeros((0, 3)), np.zeros((1, 0), dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
 )
@@ -851,10 +858,22 @@ class CompiledKernel:
         # the table's arrays as the step takes them, in their tuples: built again only when the
         # table's arrays are new (it grew) or it fuses other positions (``view_positions``)
         self._table_args: tuple[np.ndarray, np.ndarray, Arrivals, TableArrays, Estimates] | None = None
+        self._kept_numbers: tuple[tuple[float, ...], np.ndarray] | None = None
         warm_up()
+
+    def _numbers(self, numbers: tuple[float, ...] | None) -> np.ndarray:
+        """``InstantSettings.numbers()`` as the compiled step takes them: an array, kept while
+        the step gets the same tuple (a core's, every step)."""
+        if numbers is None:
+            return _NO_INSTANT
+        kept = self._kept_numbers
+        if kept is None or kept[0] is not numbers:
+            kept = self._kept_numbers = (numbers, np.array(numbers, dtype=np.float64))
+        return kept[1]
 
     def bring_forward(self, table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
         raw = (_flat(table.positions), table.confidence, table.t)
+        numbers = self._numbers(numbers)  # type: ignore[assignment]
         _bring_forward(
             rows, raw, table.est_flat, table.est_row, _flat(table.instant), table.instant_w, float(now), numbers
         )  # type: ignore[arg-type]
@@ -883,11 +902,9 @@ class CompiledKernel:
             last_state,
             _layout(layout),
             _people(people),
-            _SHAPE,
-            _LIMITS,
             step.gather_views,
             args[4],
-            _NO_INSTANT if step.instant is None else step.instant,
+            self._numbers(step.instant),
             step.instant is not None,
             _EMPTY,
         )
@@ -965,10 +982,10 @@ def warm_up() -> None:
     layout = SteadyLayout(np.zeros((1, 3)), np.array([[-1], [0]], dtype=np.intp), rows, rows)
     people = People(np.ones(2), np.zeros((1, 1), dtype=np.intp), np.ones(1, dtype=np.intp), np.full((1, 25, 3), np.nan))
     step = StepInput(0.0, 0.25, 5.0, 0.3, 0.6)
-    kernel.bring_forward(table, rows, 0.0, _NO_INSTANT)
+    kernel.bring_forward(table, rows, 0.0, InstantSettings().numbers())
     kernel.begin(table, rows, step)
     table.brought_forward = True
-    kernel.begin(table, rows, StepInput(0.0, 0.25, 5.0, 0.3, 0.6, instant=_NO_INSTANT))
+    kernel.begin(table, rows, StepInput(0.0, 0.25, 5.0, 0.3, 0.6, instant=InstantSettings().numbers()))
     kernel.begin(table, rows, StepInput(0.0, 0.25, 5.0, 0.3, 0.6, np.ones(1, dtype=np.int8), layout, people, True))
     kernel.fuse(table, rows, people, None)
     centres = np.zeros((1, 3))
