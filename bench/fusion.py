@@ -1,6 +1,7 @@
 """How long the fusion core's step takes, and how close its output is to the simulator's truth.
 
     python bench/fusion.py [--sensors 8] [--dancers 6] [--seconds 6] [--seed 1] [--rounds 5]
+    python bench/fusion.py --against CHECKOUT [--turns 4] [--rounds 3] [...]
 
 A simulated performance of ``sensors`` × ``dancers`` is played to three cores, the same messages
 to each: ``FusionCore`` (compiled when Numba is installed), ``FusionCore(compiled=False)`` (the
@@ -17,12 +18,21 @@ confidence-weighted mean of the same ``(people, views, 25, 3)`` views.
 compare on a shared machine. The fused error (median and p90, cm, tracked joints, each user
 against the nearest dancer) of both cores over the same steps shows that the faster step did
 not get worse.
+
+``--against CHECKOUT`` compares the step with another checkout's instead (``git worktree add
+/tmp/base COMMIT``): the same recorded messages played through each side's ``FusionCore`` in a
+process of its own (``bench/_play_steps.py``), this checkout with one instant on and off, the
+sides taking turns.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import pickle
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -163,6 +173,56 @@ def run(
     }
 
 
+def against(checkout: Path, sensors: int, dancers: int, seconds: float, seed: int, cycles: int, rounds: int) -> None:
+    """This checkout's step (one instant on and off) beside another checkout's (``checkout``,
+    e.g. a ``git worktree`` of an older commit), each in a process of its own
+    (``bench/_play_steps.py``: two versions of Kuatro cannot share one), taking turns
+    ``cycles`` times, ``rounds`` fresh cores each: each step's least thread CPU time over all
+    its rounds, the median and p10 of those, and the ratios to the other checkout's."""
+    scene, steps = simulate(sensors, dancers, seconds, seed)
+    here = Path(__file__).resolve().parent.parent
+    sides = {
+        f"{checkout.name}": (checkout, []),
+        "this, instant on": (here, []),
+        "this, instant off": (here, ["--instant-off"]),
+    }
+    got: dict[str, list[np.ndarray]] = {name: [] for name in sides}
+    with tempfile.TemporaryDirectory() as tmp:
+        steps_file = Path(tmp) / "steps.pkl"
+        with open(steps_file, "wb") as f:
+            pickle.dump((steps, scene.true_calibration("sim0")), f)
+        for cycle in range(cycles):
+            for name in sides if cycle % 2 == 0 else reversed(list(sides)):
+                tree, extra = sides[name]
+                out = Path(tmp) / "out.npy"
+                env = {**os.environ, "PYTHONPATH": str(tree)}
+                cmd = [sys.executable, str(Path(__file__).with_name("_play_steps.py")), str(steps_file), str(out)]
+                done = subprocess.run(
+                    [*cmd, str(rounds), *extra], env=env, check=True, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
+                )
+                imported = done.stdout.decode().strip()
+                if not Path(imported).resolve().is_relative_to(tree):
+                    raise SystemExit(f"{name}: imported {imported}, not {tree}'s kuatro")
+                got[name].append(np.load(out))
+    least = {name: np.concatenate(runs).min(axis=0) / 1e3 for name, runs in got.items()}
+    print(
+        f"{sensors} sensors × {dancers} dancers, seed {seed}: {cycles} turns × {rounds} rounds each, "
+        "each step's least thread CPU time over its rounds"
+    )
+    turns_head = "each turn's median µs"
+    print(f"| {'step':<18} | {'median µs':>9} | {'p10 µs':>7} | {turns_head:<24} |")
+    print(f"|{'-' * 20}|{'-' * 11}|{'-' * 9}|{'-' * 26}|")
+    for name, runs in got.items():
+        turns = " ".join(f"{np.median(r.min(axis=0)) / 1e3:.0f}" for r in runs)
+        print(f"| {name:<18} | {np.median(least[name]):>9.1f} | {np.percentile(least[name], 10):>7.1f} | {turns:<24} |")
+    base = least[checkout.name]
+    for name in list(sides)[1:]:
+        print(
+            f"{name} / {checkout.name} = {np.median(least[name]) / np.median(base):.3f} median, "
+            f"{np.percentile(least[name], 10) / np.percentile(base, 10):.3f} p10"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sensors", type=int, default=8)
@@ -171,7 +231,17 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rounds", type=int, default=5, help="times each core plays the performance")
     ap.add_argument("--no-reference", action="store_true", help="leave out the per-person core (the slowest)")
+    ap.add_argument(
+        "--against",
+        type=Path,
+        metavar="CHECKOUT",
+        help="instead: this checkout's step beside CHECKOUT's (a git worktree of another commit), taking turns",
+    )
+    ap.add_argument("--turns", type=int, default=4, help="with --against: turns each side takes")
     args = ap.parse_args()
+    if args.against is not None:
+        against(args.against.resolve(), args.sensors, args.dancers, args.seconds, args.seed, args.turns, args.rounds)
+        return
     figures = run(args.sensors, args.dancers, args.seconds, args.seed, args.rounds, reference=not args.no_reference)
     new, floor = (float(np.median(figures[n]["time"])) for n in ("vectorised", "numpy mean"))
     print(
