@@ -38,7 +38,8 @@ p95 16.71 → 0.78 mm, lag 20 → 0 ms; usual noise, median 16.21 → 14.81 mm, 
 filter as first merged: 2.29 mm, 16.06 mm, 7 ms). Walking the area (``--seeds 1 2 3``):
 noise-free p95 27.64 → 2.23 mm (first merged: 9.66; seeds 1 and 2 alone under 2 mm, seed 3
 4.6 mm: hands at 2–3 m/s), median with noise 17.64 → 15.38 mm, its lag 21 → 8 ms (first
-merged: 13 ms). The cost: bench/fusion.py's "vectorised / instant off".
+merged: 13 ms). The cost: bench/fusion.py's "vectorised / instant off" (1.21 CPU at 8 × 6),
+and ``bench/fusion.py --against`` a checkout of the step before it (1.25×).
 
 Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
 coasts on its prediction: the view does not carry it); twice in a row, for a jump (the joint
