@@ -38,7 +38,8 @@ p95 16.71 → 0.78 mm, lag 20 → 0 ms; usual noise, median 16.21 → 14.73 mm, 
 filter as first merged: 2.29 mm, 16.06 mm, 7 ms). Walking the area (``--seeds 1 2 3``):
 noise-free p95 27.14 → 1.71 mm (first merged: 6.32; seed 3 alone 3.7 mm: hands and kicks at
 2–4 m/s), median with noise 17.62 → 15.24 mm, its lag 20 → 4 ms (first merged: 13 ms). The
-cost: bench/fusion.py's "vectorised / instant off".
+cost: bench/fusion.py's "vectorised / instant off" (1.21 CPU at 8 × 6), and ``bench/fusion.py
+--against`` a checkout of the step before it (1.25×).
 
 Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
 coasts on its prediction: the view does not carry it); twice in a row, for a jump (the joint
@@ -46,10 +47,13 @@ starts over from the frame, at rest); a joint not reported (confidence 0) is for
 whose frames stop for ``reset_s``, or new, starts over. A frame that came between two steps and
 was replaced before the second is not seen: the filter takes the longer interval.
 
-``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here); the compiled kernel runs
-the same operations joint by joint at the start of its step call (kuatro/fusion/compiled.py),
-on the track table's ``est_x``, ``estimate``, ``est_row``, writing ``instant`` and ``instant_w``
-(the weights both kernels' fusions read). Chosen by measurement: ``bench/instant.py``.
+``NumpyKernel.bring_forward`` runs it in numpy (``bring_forward`` here, on the track table's
+``(rows, 25, 3)`` and ``(rows, 25)`` views ``est_x``, ``est_v``, ``est_p``, ...); the compiled
+kernel runs the same operations joint by joint at the start of its step call
+(kuatro/fusion/compiled.py), on the memory behind them: ``estimate`` ``(rows, 15, 25)``, each
+row's filter component by component over the joints, and ``est_row``; both write ``instant``
+and ``instant_w`` (the weights both kernels' fusions read). Chosen by measurement:
+``bench/instant.py``.
 """
 
 from __future__ import annotations
