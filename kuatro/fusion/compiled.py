@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from kuatro.fusion.fuse import LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
+from kuatro.fusion.fuse import ARMS, LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
 from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
@@ -151,14 +151,20 @@ def _gain(
 
 
 def _fuse_rows(
-    tab: TableArrays, table_rows: np.ndarray, people: PeopleArrays, shape: Shape, limits: Limits
+    tab: TableArrays,
+    table_rows: np.ndarray,
+    people: PeopleArrays,
+    shape: Shape,
+    limits: Limits,
+    seen_hands: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``fuse_many(unswap_many(views[gather], views, previous), ...)`` (a mirrored view's
     confidences and one-instant weights swapped with its positions: ``NumpyKernel.fuse``) of a track table's
     ``positions``, ``confidence`` and ``matrix`` without gathering: person ``p``'s view ``v`` is
     row ``g = gather[p, v]`` of the fresh rows ``table_rows``, table row ``table_rows[g]`` taken
     into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
-    view), with fusion weight ``weight[g]``. The fresh rows are not gathered first (issue 10: on
+    view), with fusion weight ``weight[g]``; a view whose arms are put back has its hands'
+    states in ``seen_hands`` ``(people, slots, 2)`` exchanged (``fuse.swap_hands``). The fresh rows are not gathered first (issue 10: on
     a busy machine the step's time follows the memory it touches)."""
     positions, confidence, matrix, _, joint_weight = tab
     weight, gather, views, previous = people
@@ -263,6 +269,8 @@ def _fuse_rows(
                             # what the view says of a joint goes with it (``fuse.swap_sides``)
                             seen_conf[v, a], seen_conf[v, b] = seen_conf[v, b], seen_conf[v, a]
                             seen_jw[v, a], seen_jw[v, b] = seen_jw[v, b], seen_jw[v, a]
+                    if flip[v, ARMS]:  # (a compiled-in constant)
+                        seen_hands[p, v, 0], seen_hands[p, v, 1] = seen_hands[p, v, 1], seen_hands[p, v, 0]
         # --- the fusion (fuse_many)
         for v in range(n_views):
             r = gather[p, v]
@@ -456,7 +464,7 @@ def _fuse_table(
             present[p, s] = r < n
             if r < n:
                 seen_hands[p, s, 0], seen_hands[p, s, 1] = hands[fresh[r], 0], hands[fresh[r], 1]
-    out_pos, out_conf = _fuse_rows(tab, fresh, people, shape, limits)
+    out_pos, out_conf = _fuse_rows(tab, fresh, people, shape, limits, seen_hands)
     return out_pos, out_conf, _votes(seen_hands, present, n_states), _centres(out_pos, out_conf, trunk)
 
 

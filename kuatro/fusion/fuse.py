@@ -28,6 +28,7 @@ _GROUP_START = np.cumsum([0] + [len(g) for g in _LIMBS.values()])[:-1]  # of eac
 _GROUP_SIZE = np.array([len(g) for g in _LIMBS.values()])
 LIMB_GROUP = np.repeat(np.arange(len(_LIMBS)), _GROUP_SIZE)  # the limb group of each entry of LEFT and RIGHT
 SWAP_GAIN_M = 0.10  # mean distance per joint that a swap must save before it is believed
+ARMS = list(_LIMBS).index("arms")  # the limb group whose swap swaps the hands' states too
 
 _ONES3 = np.ones(3)
 
@@ -209,6 +210,13 @@ def swap_sides(values: np.ndarray, flip: np.ndarray) -> np.ndarray:
     out[:, :, LEFT] = np.where(swap, right, left)
     out[:, :, RIGHT] = np.where(swap, left, right)
     return out
+
+
+def swap_hands(states: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    """A copy of the views' hand states ``(p, k, 2)`` with left and right exchanged where
+    ``flip`` ``(p, k, groups)`` puts a view's arms back: a sensor that sees a back reports the
+    left hand's state as the right's."""
+    return np.where(flip[:, :, ARMS, None], states[:, :, ::-1], states)
 
 
 def unswap(positions: np.ndarray, previous: np.ndarray | None) -> np.ndarray:

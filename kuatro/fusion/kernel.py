@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from kuatro.fusion import instant
-from kuatro.fusion.fuse import OUTLIER_M, fuse_many, mirror_flips, swap_sides, vote_hands_many
+from kuatro.fusion.fuse import OUTLIER_M, fuse_many, mirror_flips, swap_hands, swap_sides, vote_hands_many
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import body_centres
 
@@ -224,13 +224,16 @@ class NumpyKernel:
         seen_jw = joint_weight[gather]
         # A mirrored view's limbs put back: with each joint's position go what the view says of
         # it, its confidence and its one-instant weight (the filter that followed that position).
+        # A mirrored view's arms put back bring their hands' states too.
+        seen_hands = views.hands[gather]
         flip = mirror_flips(seen_pos, people.views, previous)
         if flip is not None:
             seen_pos, seen_conf, seen_jw = (swap_sides(a, flip) for a in (seen_pos, seen_conf, seen_jw))
+            seen_hands = swap_hands(seen_hands, flip)
         pos, conf = fuse_many(
             seen_pos, seen_conf, seen_weight, previous=previous, outlier_m=outlier_m, joint_weight=seen_jw
         )
-        hands = vote_hands_many(views.hands[gather], gather < len(views.positions) - 1)
+        hands = vote_hands_many(seen_hands, gather < len(views.positions) - 1)
         return Fused(pos, conf, hands, body_centres(pos, conf))
 
     @staticmethod

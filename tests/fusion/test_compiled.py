@@ -9,7 +9,16 @@ import numpy as np
 import pytest
 
 from kuatro.fusion import compiled as fusion_kernel
-from kuatro.fusion.fuse import LEFT, RIGHT, fuse_many, mirror_flips, swap_sides, unswap_many, vote_hands_many
+from kuatro.fusion.fuse import (
+    LEFT,
+    RIGHT,
+    fuse_many,
+    mirror_flips,
+    swap_hands,
+    swap_sides,
+    unswap_many,
+    vote_hands_many,
+)
 from kuatro.fusion.kernel import FRESH, NumpyKernel, People, SteadyLayout, StepInput
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import body_centres
@@ -75,15 +84,17 @@ def test_the_compiled_fusion_is_the_numpy_fusion(seed):
     pos, conf, weight, views, previous = random_people(rng, int(rng.integers(1, 7)), int(rng.integers(1, 9)))
     hands = rng.integers(0, 4, (pos.shape[0] * pos.shape[1], 2)).astype(np.int8)
     plain, compiled = fuse_both(pos, conf, weight, views, previous, hands)
-    # a mirrored view's confidences go back with its positions (``NumpyKernel.fuse``)
+    # a mirrored view's confidences and hands' states go back with its positions (``NumpyKernel.fuse``)
     flip = mirror_flips(pos, views, previous)
     seen_conf = conf if flip is None else swap_sides(conf, flip)
+    seen_hands = hands.reshape(*pos.shape[:2], 2)
+    seen_hands = seen_hands if flip is None else swap_hands(seen_hands, flip)
     expected = fuse_many(unswap_many(pos, views, previous), seen_conf, weight, previous=previous)
     for e, a, b in zip(expected, (plain.positions, plain.confidence), (compiled.positions, compiled.confidence)):
         np.testing.assert_allclose(a, e, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(b, e, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(compiled.hands, plain.hands)
-    np.testing.assert_array_equal(plain.hands, vote_hands_many(hands.reshape(*pos.shape[:2], 2)))
+    np.testing.assert_array_equal(plain.hands, vote_hands_many(seen_hands))
     np.testing.assert_allclose(compiled.centres, plain.centres, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(plain.centres, body_centres(*expected), rtol=1e-12, atol=1e-12)
 

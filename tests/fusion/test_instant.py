@@ -320,13 +320,15 @@ def test_the_process_noise_is_chosen_per_joint_group():
 
 @pytest.mark.parametrize("n_views", [2, 3, 5])
 @pytest.mark.parametrize("seed", range(4))
-def test_a_mirrored_view_brings_its_weights_and_confidences_back_with_its_joints(n_views, seed):
+def test_a_mirrored_view_brings_its_weights_confidences_and_hands_back_with_its_joints(n_views, seed):
     """A sensor that sees a back reports the body mirrored, each joint's confidence with its
     position (as the simulator's sensors do), and the filter of each of its slots followed the
-    joint reported there. Put back, each joint keeps what the view said of it: the fusion of
-    the mirrored view is the fusion of the view as it should have been (both kernels)."""
-    from kuatro.fusion.fuse import LEFT, RIGHT, fuse_many, unswap_many
+    joint reported there; its hands' states come swapped too. Put back, each joint keeps what the
+    view said of it: the fusion of the mirrored view, hands voted, is the fusion of the view as it
+    should have been (both kernels)."""
+    from kuatro.fusion.fuse import LEFT, RIGHT, fuse_many, unswap_many, vote_hands_many
     from kuatro.fusion.kernel import People
+    from kuatro.skeleton import HandState
 
     rng = np.random.default_rng(seed)
     mirror = np.arange(25)
@@ -338,15 +340,21 @@ def test_a_mirrored_view_brings_its_weights_and_confidences_back_with_its_joints
     seen_pos, seen_conf, seen_jw = pos.copy(), conf.copy(), jw.copy()
     m = n_views - 1  # the last view is seen mirrored
     seen_pos[m], seen_conf[m], seen_jw[m] = pos[m, mirror], conf[m, mirror], jw[m, mirror]
+    hands = rng.choice([HandState.OPEN, HandState.CLOSED, HandState.LASSO], (n_views, 2)).astype(np.int8)
+    seen_hands = hands.copy()
+    seen_hands[m] = hands[m, ::-1]  # its left hand's state reported as the right's
     np.testing.assert_array_equal(unswap_many(seen_pos[None], np.array([n_views]), previous)[0], pos)  # put back
     expected = fuse_many(pos[None], conf[None], previous=previous, joint_weight=jw[None])
+    expected_hands = vote_hands_many(hands[None])
     table = TrackTable(n_views)
     rows = np.array([table.add(("k", v), np.eye(4)) for v in range(n_views)], dtype=np.intp)
     table.positions[rows], table.confidence[rows], table.instant_w[rows] = seen_pos, seen_conf, seen_jw
+    table.hands[rows] = seen_hands
     people = People(np.ones(n_views + 1), rows[None].copy(), np.array([n_views], dtype=np.intp), previous)
     results = [kernel.fuse(table, rows, people, None) for kernel in kernels()]
     for fused in results:
         np.testing.assert_allclose(fused.positions, expected[0], rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(fused.confidence, expected[1])
+        np.testing.assert_array_equal(fused.hands, expected_hands)
     for fused in results[1:]:  # the compiled kernel: the numpy one's numbers
         np.testing.assert_allclose(fused.positions, results[0].positions, rtol=1e-12, atol=1e-12)
