@@ -19,7 +19,7 @@ import logging
 import math
 from bisect import bisect_left
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import groupby, repeat
 from operator import itemgetter
@@ -246,6 +246,8 @@ class FusionCore:
         self.stats = Stats()
         self._logged: set[str] = set()
         self._first_step = math.nan
+        #: the track table's version, and the rows of (client, users) looked up at it (``_rows_of``)
+        self._rows_known: tuple[int, dict[tuple[str, tuple[int, ...]], tuple[list[int | None], bool]]] = (-1, {})
         self._named_missing = False  # the calibration's entries that never registered: logged once
         self._states_at = -math.inf
         self._people_logged, self._people_at, self._people_changes, self._people_now = 0, -math.inf, 0, 0
@@ -391,26 +393,36 @@ class FusionCore:
             batch.arrivals,
             batch.superseded,
         )
-        row = self._table.row
+        table = self._table
         pending = _Pending()
         any_superseded = any(superseded)
         hand_states = batch.hand_states or ()
         if hand_states and batch.with_hands is not None:  # (their order against each other would be lost)
             raise ValueError("a SkeletonBatch carries hands with its skeletons or as hand states, not both")
+        groups = batch.groups
+        if groups is None:
+            groups = self._groups(batch)
         h = 0  # the next hand state
         j = 0
-        for (cid, sender, stamp, arrival), members in groupby(zip(cids, senders, stamps, arrivals)):
-            i, j = j, j + len(list(members))
-            hands_of, h = h, bisect_left(hand_states, j, h, key=_first)  # (each follows skeleton hs[0], ascending)
+        for end, hands_end in groups:
+            i, j = j, end
+            cid, sender, stamp, arrival = cids[i], senders[i], stamps[i], arrivals[i]
+            hands_of, h = h, hands_end
             hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
             client = self.clients.get(cid)
-            rows = list(map(row.get, zip(repeat(cid, j - i), uids[i:j])))
+            if self._rows_known[0] != table.version:  # (tracks came or went, perhaps in this batch)
+                self._rows_known = (table.version, {})
+            known = self._rows_known[1]
+            users = tuple(uids[i:j])
+            rows, distinct = known.get((cid, users)) or self._rows_of(cid, users)
+            writers: Sequence[int]
             if any_superseded:
                 writers = [k for k in range(i, j) if not superseded[k]]
                 written = [rows[k - i] for k in writers]
+                distinct = None not in written and len(set(written)) == len(written)
             else:
-                writers, written = list(range(i, j)), rows
-            if client is None or sender != client.sender or None in rows or len(set(written)) < len(written):
+                writers, written = range(i, j), rows
+            if client is None or sender != client.sender or not distinct or None in rows:
                 self._write_pending(batch, pending)
                 g = 0
                 for k in range(i, j):
@@ -442,8 +454,8 @@ class FusionCore:
                         times = times[:1] + [times[-1]] * (len(writers) - 1)
                     else:
                         times = [times[k - i + bisect_left(hands, k, key=_first)] for k in writers]
-                    _, users, sides, states = zip(*hands)
-                    hand_rows = list(map(row.get, zip(repeat(cid), users)))
+                    _, hand_users, sides, states = zip(*hands)
+                    hand_rows = (known.get((cid, hand_users)) or self._rows_of(cid, hand_users))[0]
                     if None in hand_rows:
                         kept = [k for k, r in enumerate(hand_rows) if r is not None]
                         hand_rows = [hand_rows[k] for k in kept]
@@ -463,6 +475,30 @@ class FusionCore:
                     pending.spans.append((client, first, len(pending.rows)))
                 self.stats.messages += j - i + len(hands)
         self._write_pending(batch, pending)
+
+    def _rows_of(self, cid: str, users: tuple[int, ...]) -> tuple[list[int | None], bool]:
+        """The track table's rows of ``cid``'s ``users`` (None: no track yet) and whether they
+        are distinct tracks that all exist, remembered while the table's tracks stay the same."""
+        rows = list(map(self._table.row.get, zip(repeat(cid), users)))
+        got = (rows, None not in rows and len(set(rows)) == len(rows))
+        known = self._rows_known[1]
+        if len(known) < 4096:  # (bounded: a flood of made-up ids must not grow it)
+            known[(cid, users)] = got
+        return got
+
+    @staticmethod
+    def _groups(batch: SkeletonBatch) -> list[tuple[int, int]]:
+        """``batch.groups`` as ``receive_skeletons`` finds them: runs of consecutive skeletons of
+        one client, sender, timetag and arrival, and where the hand states that follow their
+        skeletons end (each follows skeleton ``hs[0]``, ascending)."""
+        hand_states = batch.hand_states or ()
+        out: list[tuple[int, int]] = []
+        h = j = 0
+        for _, members in groupby(zip(batch.client_ids, batch.senders, batch.timetags, batch.arrivals)):
+            j += len(list(members))
+            h = bisect_left(hand_states, j, h, key=_first)
+            out.append((j, h))
+        return out
 
     def _write_pending(self, batch: SkeletonBatch, pending: _Pending) -> None:
         """``receive_skeletons``' writes so far, as ``_skeleton`` makes each: a late skeleton
@@ -489,7 +525,7 @@ class FusionCore:
         # The late check is ``_late``'s, as array operations (the rows are distinct: each sees
         # its row as the one-by-one door would; NaN compares as there: never within the jump).
         t = np.array(pending.times, dtype=np.float64)
-        stamps = np.array([math.nan if x is None else x for x in pending.timetags], dtype=np.float64)
+        stamps = np.array(pending.timetags, dtype=np.float64)  # (None: NaN)
         row_stamps = table.stamp[rows]
         by_client = np.abs(stamps - row_stamps) <= CLOCK_JUMP_S
         late = np.where(by_client, stamps < row_stamps, ~(t >= table.t[rows]))

@@ -54,6 +54,10 @@ class SkeletonBatch:
     with_hands: np.ndarray | None = None  # (n,) bool
     parts: list[int] | None = None  # (the simulation's casting; None: all unknown)
     hand_states: list[tuple[int, int, int, int]] | None = None
+    #: the groups ``FusionCore.receive_skeletons`` takes as one (consecutive skeletons of one client,
+    #: sender, timetag and arrival: a datagram's), when the batch's maker knows them (the server's
+    #: intake, issue 19): where each one's skeletons and hand states end. None: the core finds them.
+    groups: list[tuple[int, int]] | None = None
 
     def __len__(self) -> int:
         return len(self.client_ids)

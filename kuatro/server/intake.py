@@ -124,11 +124,19 @@ class Run:
     items: list[Skeleton | Other] | None = None
     #: where each skeleton's message starts when hand states lie between them (None: every ``step`` bytes from 20)
     starts: list[int] | None = None
-    #: its ``/handState`` messages in order: (the run's skeleton it follows, user, hand, state, where it starts)
-    hands: list[tuple[int, int, int, int, int]] | None = None
+    #: its ``/handState`` messages in order, as columns (issue 19: read once, never rebuilt as tuples):
+    #: the run's skeleton each follows, its user, hand, state, and where it starts
+    hand_columns: tuple[Sequence[int], Sequence[int], Sequence[int], Sequence[int], Sequence[int]] | None = None
     hand_size: int = 0  # a hand-state message's size
     #: where each skeleton's joints start, and that their names are SPEC's, when its layout says so (``RunLayout``)
     joints: list[int] | None = None
+
+    @property
+    def hands(self) -> list[tuple[int, int, int, int, int]] | None:
+        """Its ``/handState`` messages in order: (the run's skeleton it follows, user, hand, state,
+        where it starts)."""
+        columns = self.hand_columns
+        return None if columns is None else list(zip(*columns))
 
     def expand(self) -> list[Skeleton | Other]:
         """Its skeletons and hand-state messages, one by one, in order, as ``Datagrams`` keeps
@@ -139,10 +147,11 @@ class Run:
             Skeleton(self.client_id, u, self.timetag, self.arrival, self.sender, self.element, a, a + size)
             for u, a in zip(self.users, starts)
         ]
-        if not self.hands:
+        hands = self.hands
+        if not hands:
             return skeletons  # type: ignore[return-value]
         out: list[Skeleton | Other] = []
-        hands, h, data = self.hands, 0, self.element
+        h, data = 0, self.element
         for k, skeleton in enumerate(skeletons):
             out.append(skeleton)
             while h < len(hands) and hands[h][0] == k:
@@ -163,7 +172,7 @@ class Run:
 
     def hand_messages(self) -> int:
         """How many ``/handState`` messages it carries."""
-        return 0 if self.hands is None else len(self.hands)
+        return 0 if self.hand_columns is None else len(self.hand_columns[0])
 
 
 K = TypeVar("K", Skeleton, Run)
@@ -419,7 +428,7 @@ class JointIntake:
                     SkeletonIn(s.client_id, u, v[:, :3], v[:, 3], s.timetag, s.arrival, s.sender)
                     for u, v in zip(s.users, values)
                 ]
-                if not s.hands:
+                if not s.hand_messages():
                     out += skeletons
                     continue
                 items = iter(skeletons)
@@ -441,12 +450,14 @@ class JointIntake:
         superseded: list[bool] = []
         rows: list[int] = []
         hand_states: list[tuple[int, int, int, int]] = []
+        groups: list[tuple[int, int]] = []  # (the core's groups: a datagram's, merged as its groupby would)
+        key: tuple[str, str, float | None, float] | None = None
         for s in good:
             if isinstance(s, Run):
                 n = len(s.users)
-                if s.hands:
+                if s.hand_columns is not None and s.hand_columns[0]:
                     first = len(cids)
-                    ks, us, sides, states, _ = zip(*s.hands)
+                    ks, us, sides, states, _ = s.hand_columns
                     hand_states += zip(map(first.__add__, ks), us, sides, states)
                 cids += [s.client_id] * n
                 users += s.users
@@ -463,6 +474,12 @@ class JointIntake:
                 senders.append(s.sender)
                 superseded.append(s.status == "old")
                 rows.append(s.index)
+            this = (s.client_id, s.sender, s.timetag, s.arrival)
+            if this == key:
+                groups[-1] = (len(cids), len(hand_states))
+            else:
+                groups.append((len(cids), len(hand_states)))
+                key = this
         contiguous = rows[-1] - rows[0] == len(rows) - 1
         values = self.values[rows[0] : rows[-1] + 1] if contiguous else self.values[rows]
         return SkeletonBatch(
@@ -475,6 +492,7 @@ class JointIntake:
             senders,
             superseded,
             hand_states=hand_states or None,
+            groups=groups,
         )
 
 
@@ -592,11 +610,11 @@ class RunLayout:
         hands = None
         if self.hand_fields is not None:
             got = self.hand_fields.unpack_from(data)
-            users, states = got[::2], list(map(_STATE_OF.get, got[1::2]))
+            users, states = got[::2], tuple(map(_STATE_OF.get, got[1::2]))
             if None in states or not 0 <= min(users) <= max(users) <= MAX_CLIENT_USER_ID:
                 return None
             ks, sides, ats = self.hand_slots
-            hands = list(zip(ks, users, sides, states, ats))
+            hands = (ks, users, sides, states, ats)
         return Run(
             self.client_id,
             list(self.users.unpack_from(data)),
@@ -773,8 +791,9 @@ class Datagrams:
                 i += hand_step
             else:
                 return None
+        columns = tuple(zip(*hands)) if hands else ((), (), (), (), ())
         return Run(
-            client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, skeleton_at, hands, hand_size
+            client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, skeleton_at, columns, hand_size
         )
 
     def take(self) -> list[Skeleton | Run | Other]:

@@ -456,7 +456,7 @@ class FusionServer:
         before = core.stats.frames_in
         good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
         for item in self._input.take():
-            if isinstance(item, Run) and (not item.hands or self._trusted(item.sender)):
+            if isinstance(item, Run) and (not item.hand_messages() or self._trusted(item.sender)):
                 good.append(item)  # (left whole: every skeleton in it good)
                 continue
             if isinstance(item, Skeleton) and (item.status == "new" or item.status == "old"):
