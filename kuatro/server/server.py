@@ -85,6 +85,11 @@ EARLY_QUIET_S = 0.0003
 #: operations cost about 20 µs, then 1 µs a skeleton, against 4 µs a skeleton one by one.
 BATCH_FROM = 8
 VIEW_REGISTRATION = ("any", "same-host", "off")
+#: The cyclic collector's young generation is collected after a step once it is this full (a share
+#: of its threshold), in the time before the next instant's frames, rather than by the collector
+#: itself once it is full: that came in the middle of a burst, when its datagrams' records make the
+#: count peak (issue 19: one instant in about 230, 40-60 µs, more with cold caches).
+GC_EARLY_SHARE = 0.5
 
 
 @dataclass
@@ -640,6 +645,7 @@ class FusionServer:
         # one walking the ~125 k start-up objects with Numba loaded stalls 30–60 ms (issue 10).
         gc.collect()
         gc.freeze()
+        collect_early = _early_collector()
         start = clock.now()
         trigger.stepped(start)
         min_gap = 1.0 / self.max_output_hz
@@ -673,6 +679,7 @@ class FusionServer:
                 frame = self.step()
                 if on_frame is not None:
                     on_frame(frame)
+                collect_early()
         finally:
             gc.unfreeze()
             selector.close()
@@ -699,3 +706,22 @@ class FusionServer:
                 self.hook.server_stopped(server=self)
         finally:
             self.sock.close()
+
+
+def _early_collector() -> Callable[[], None]:
+    """What runs after each step: the collection that the cyclic collector would make within the
+    next few hundred allocations (``GC_EARLY_SHARE``), made now. The generation is the one it
+    would collect (CPython: the oldest whose count is past its threshold, a collection counting
+    once in the next generation's count), so the older generations are still collected as often
+    as before; a collector disabled or without thresholds is left alone."""
+    threshold0, threshold1, threshold2 = gc.get_threshold()
+    early = int(threshold0 * GC_EARLY_SHARE)
+    if not threshold0:
+        return lambda: None
+
+    def collect() -> None:
+        count0, count1, count2 = gc.get_count()
+        if count0 >= early and gc.isenabled():
+            gc.collect(2 if count2 > threshold2 else 1 if count1 > threshold1 else 0)
+
+    return collect
