@@ -524,13 +524,13 @@ class FusionCore:
             table.hands[rows[given]] = batch.hands[index][given]  # type: ignore[index]
         # The late check is ``_late``'s, as array operations (the rows are distinct: each sees
         # its row as the one-by-one door would; NaN compares as there: never within the jump).
-        t = np.array(pending.times, dtype=np.float64)
-        stamps = np.array(pending.timetags, dtype=np.float64)  # (None: NaN)
-        row_stamps = table.stamp[rows]
-        by_client = np.abs(stamps - row_stamps) <= CLOCK_JUMP_S
-        late = np.where(by_client, stamps < row_stamps, ~(t >= table.t[rows]))
+        t, stamps = np.array((pending.times, pending.timetags), dtype=np.float64)  # (a timetag None: NaN)
+        ahead = stamps - table.stamp[rows]
         spans = pending.spans
-        if late.any():
+        # The usual: every frame's timetag later than its row's by less than a clock jump, so none
+        # is late (every array operation costs a few µs: issue 19); a NaN fails this and is checked.
+        late = None if ahead.min() >= 0 and ahead.max() <= CLOCK_JUMP_S else self._late_rows(ahead, t, rows)
+        if late is not None and late.any():
             counts = late.tolist()
             self.stats.late += int(late.sum())
             for client, a, b in spans:
@@ -553,6 +553,12 @@ class FusionCore:
         self.stats.frames_in += len(rows)
         pending.index, pending.rows, pending.times, pending.timetags, pending.spans = [], [], [], [], []
         pending.taken.clear()
+
+    def _late_rows(self, ahead: np.ndarray, t: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """``_late`` of each of ``rows`` (distinct), as array operations: ``ahead`` is each frame's
+        timetag less its row's (NaN: either has none), ``t`` its capture time on the server clock."""
+        by_client = np.abs(ahead) <= CLOCK_JUMP_S  # (NaN: never within the jump, as ``_late``)
+        return np.where(by_client, ahead < 0, ~(t >= self._table.t[rows]))
 
     def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState:
         """The registered client that may send data from ``sender`` (``count`` data messages of
