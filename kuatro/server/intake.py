@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from itertools import repeat
+from operator import itemgetter
 from typing import TypeVar
 
 import numpy as np
@@ -130,6 +131,11 @@ class Run:
     hand_size: int = 0  # a hand-state message's size
     #: where each skeleton's joints start, and that their names are SPEC's, when its layout says so (``RunLayout``)
     joints: list[int] | None = None
+    #: read through a layout whose joint names are SPEC's, its client id's length good, its users in
+    #: range and distinct: its skeletons are tracks of their own, good once their numbers are (``take``)
+    plain: bool = False
+    #: its skeletons' joint blocks, as bytes, in order (a ``plain`` run's layout's getter)
+    blocks: Callable[[bytes], tuple[bytes, ...]] | None = None
 
     @property
     def hands(self) -> list[tuple[int, int, int, int, int]] | None:
@@ -226,6 +232,7 @@ class JointIntake:
     def __init__(self) -> None:
         self._kept: list[Skeleton | Run] = []
         self._offsets: list[int] = []  # each kept skeleton's joints (a run's first)
+        self._plain = 0  # how many of the kept are ``plain`` runs
         self._clients: dict[bytes, str | None] = {}  # client id bytes → str (None: not UTF-8)
         #: the last ``take``'s skeletons' values, (taken, 25, 4) x, y, z, confidence
         self.values = np.zeros((0, len(JOINTS), 4))
@@ -277,6 +284,8 @@ class JointIntake:
 
     def keep_run(self, run: Run) -> Run:
         """Keep the skeletons of a bundle's elements as one ``Run`` (``Datagrams._skeletons_of_one_client``)."""
+        if run.plain:
+            self._plain += 1
         return self._keep(run, run.joints_at)
 
     def _keep(self, kept: K, at: int) -> K:
@@ -300,22 +309,26 @@ class JointIntake:
         stay whole when every skeleton is good and its track's only one; otherwise each is
         expanded (``Run.items``) and its skeletons and hand states are in the list in its place."""
         kept, offsets = self._kept, self._offsets
-        self._kept, self._offsets = [], []
+        plain = self._plain == len(kept)  # (the usual burst: only plain runs, ``Run.plain``)
+        self._kept, self._offsets, self._plain = [], [], 0
         self.latest.clear()
         self.expanded = False
         if not kept:
             return kept
-        parts = []
+        parts: list[bytes | memoryview] = []
         for s, o in zip(kept, offsets):
             if isinstance(s, Run):
-                view = memoryview(s.element)
-                parts += [view[at : at + BLOCK_LEN] for at in s.offsets()]
+                if s.blocks is not None:
+                    parts += s.blocks(s.element)
+                else:
+                    view = memoryview(s.element)
+                    parts += [view[at : at + BLOCK_LEN] for at in s.offsets()]
             else:
                 parts.append(memoryview(s.element)[o : o + BLOCK_LEN])
         n = len(parts)
         raw = b"".join(parts)
         names_ok = None  # (None: every name SPEC's, their layouts compared them)
-        if not all(type(s) is Run and s.joints is not None for s in kept):
+        if not plain and not all(type(s) is Run and s.joints is not None for s in kept):
             words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
             names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
         with np.errstate(invalid="ignore"):  # (a sender's signalling NaN: refused below, not warned of)
@@ -335,7 +348,9 @@ class JointIntake:
             and conf.min() >= 0
             and conf.max() <= 1
         )
-        if good_all and self._all_new(kept, n):  # the usual burst: every one good, each track once
+        if good_all and (  # the usual burst: every one good, each track once
+            len({(s.client_id, s.sender) for s in kept}) == len(kept) if plain else self._all_new(kept, n)
+        ):
             k = 0
             for s in kept:
                 if isinstance(s, Run):
@@ -550,6 +565,8 @@ class RunLayout:
     hand_slots: tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]
     hand_size: int
     joints: list[int] | None  # where each skeleton's joints start, when their names are SPEC's (else None)
+    #: its runs' joint blocks (``Run.blocks``), when their names are SPEC's and the client id's length good
+    blocks: Callable[[bytes], tuple[bytes, ...]] | None
 
     @classmethod
     def learn(cls, run: Run) -> RunLayout:
@@ -588,6 +605,11 @@ class RunLayout:
         joints = list(run.offsets())
         blocks = np.frombuffer(data, dtype=np.uint32)[np.add.outer(np.array(joints) // 4, np.arange(_WORDS))]
         names_ok = bool(((blocks & NAME_MASK) == NAME_WORDS).all())
+        getter = None
+        if names_ok and 0 < len(run.client_id) <= MAX_CLIENT_ID:
+            spans = [slice(at, at + BLOCK_LEN) for at in joints]
+            # (``itemgetter`` of one item gives the item, not a tuple of it)
+            getter = itemgetter(*spans) if len(spans) > 1 else lambda data, one=spans[0]: (data[one],)
         return cls(
             mask,
             template,
@@ -600,6 +622,7 @@ class RunLayout:
             tuple(zip(*slots)) if slots else ((), (), ()),  # type: ignore[arg-type]
             run.hand_size,
             joints if names_ok else None,
+            getter,
         )
 
     def read(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Run | None:
@@ -615,9 +638,13 @@ class RunLayout:
                 return None
             ks, sides, ats = self.hand_slots
             hands = (ks, users, sides, states, ats)
+        ids = list(self.users.unpack_from(data))
+        plain = (
+            self.blocks is not None and 0 <= min(ids) <= max(ids) <= MAX_CLIENT_USER_ID and len(set(ids)) == len(ids)
+        )
         return Run(
             self.client_id,
-            list(self.users.unpack_from(data)),
+            ids,
             timetag,
             arrival,
             sender,
@@ -630,6 +657,8 @@ class RunLayout:
             hands,
             self.hand_size,
             self.joints,
+            plain,
+            self.blocks if plain else None,
         )
 
 
