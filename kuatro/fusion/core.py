@@ -448,9 +448,9 @@ class FusionCore:
                     times = self._server_times(client, stamp, arrival, len(writers) + len(hands))
                     if any_superseded:
                         times = [times[w + bisect_left(hands, k, key=_first)] for w, k in enumerate(writers)]
-                    elif (
-                        times[1:].count(times[-1]) == len(times) - 1
-                    ):  # (the usual: every call after the first the same)
+                    elif times.count(times[0]) == len(times):  # (the usual: one estimate for every call)
+                        times = times[: len(writers)]
+                    elif times[1:].count(times[-1]) == len(times) - 1:  # (every call after the first the same)
                         times = times[:1] + [times[-1]] * (len(writers) - 1)
                     else:
                         times = [times[k - i + bisect_left(hands, k, key=_first)] for k in writers]
@@ -508,7 +508,8 @@ class FusionCore:
         if pending.hand_rows:
             rows_, sides = pending.hand_rows, pending.hand_sides
             if len(set(zip(rows_, sides))) == len(rows_):  # (each row's hand once)
-                table.hands[rows_, sides] = pending.hand_states
+                at = np.array((rows_, sides, pending.hand_states), dtype=np.intp)  # (one conversion, not three)
+                table.hands[at[0], at[1]] = at[2]
             else:  # (a row's hand twice: the later state stays, as one by one)
                 for r, hand, state in zip(pending.hand_rows, pending.hand_sides, pending.hand_states):
                     table.hands[r, hand] = state
