@@ -114,8 +114,8 @@ class StepKernel(Protocol):
     def fuse(self, table: TrackTable, fresh: np.ndarray, people: People, views: Views | None) -> Fused:
         """The table's ``fresh`` rows fused per person (``views``: those rows as ``begin`` gave
         them, if it did): ``fuse_many(unswap_many(...))`` (each mirrored joint's confidence and
-        one-instant weight swapped with its position), ``vote_hands_many`` and the fused
-        ``body_centres``."""
+        one-instant weight swapped with its position), ``vote_hands_many`` (a mirrored view's
+        hands swapped with its arms) and the fused ``body_centres``."""
         ...
 
     def steady(self, centres: np.ndarray, layout: SteadyLayout, sticky_m: float, match_m: float) -> bool:
@@ -223,8 +223,8 @@ class NumpyKernel:
         joint_weight[:-1] = table.instant_w[fresh]
         seen_jw = joint_weight[gather]
         # A mirrored view's limbs put back: with each joint's position go what the view says of
-        # it, its confidence and its one-instant weight (the filter that followed that position).
-        # A mirrored view's arms put back bring their hands' states too.
+        # it, its confidence and its one-instant weight (the filter that followed that position),
+        # and with its arms, its hands' states.
         seen_hands = views.hands[gather]
         flip = mirror_flips(seen_pos, people.views, previous)
         if flip is not None:

@@ -69,9 +69,8 @@ class TrackTable:
         self.est_r = self.estimate[:, 6]  # the noise (variance per axis) its frames show
         self.est_miss = self.estimate[:, 7]  # 1: the last frame's joint was taken for an outlier
         self.est_n = self.estimate[:, 8]  # the frames its filter took in since it started over
-        self.est_a = self.estimate[:, 9:12].transpose(
-            0, 2, 1
-        )  # the change of its velocity over the last interval, per second
+        # the change of its velocity over the last interval, per second
+        self.est_a = self.estimate[:, 9:12].transpose(0, 2, 1)
         self.est_x = self.estimate[:, 12:15].transpose(0, 2, 1)  # filtered positions
         self.est_x[:] = np.nan
         self.est_t[:] = np.nan
