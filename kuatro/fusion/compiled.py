@@ -159,13 +159,14 @@ def _fuse_rows(
     seen_hands: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``fuse_many(unswap_many(views[gather], views, previous), ...)`` (a mirrored view's
-    confidences and one-instant weights swapped with its positions: ``NumpyKernel.fuse``) of a track table's
-    ``positions``, ``confidence`` and ``matrix`` without gathering: person ``p``'s view ``v`` is
-    row ``g = gather[p, v]`` of the fresh rows ``table_rows``, table row ``table_rows[g]`` taken
-    into the output frame as ``_gather_tracks`` does (``g == len(table_rows)``: the padding
-    view), with fusion weight ``weight[g]``; a view whose arms are put back has its hands'
-    states in ``seen_hands`` ``(people, slots, 2)`` exchanged (``fuse.swap_hands``). The fresh rows are not gathered first (issue 10: on
-    a busy machine the step's time follows the memory it touches)."""
+    confidences and one-instant weights swapped with its positions: ``NumpyKernel.fuse``) of a
+    track table's ``positions``, ``confidence`` and ``matrix`` without gathering: person ``p``'s
+    view ``v`` is row ``g = gather[p, v]`` of the fresh rows ``table_rows``, table row
+    ``table_rows[g]`` taken into the output frame as ``_gather_tracks`` does (``g ==
+    len(table_rows)``: the padding view), with fusion weight ``weight[g]``; a view whose arms
+    are put back has its hands' states in ``seen_hands`` ``(people, slots, 2)`` exchanged
+    (``fuse.swap_hands``). The fresh rows are not gathered first (issue 10: on a busy machine
+    the step's time follows the memory it touches)."""
     positions, confidence, matrix, _, joint_weight = tab
     weight, gather, views, previous = people
     left, right, group, _ = shape
