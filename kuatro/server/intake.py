@@ -628,8 +628,16 @@ class RunLayout:
     def read(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Run | None:
         """``data`` as the run the element-by-element read would keep, or None when it is not
         this layout or would not be kept as a run (then that read decides)."""
-        if (np.frombuffer(data, dtype=np.uint32) & self.mask).tobytes() != self.template:
-            return None
+        return self.parse(data, timetag, arrival, sender) if self.matches(data) else None
+
+    def matches(self, data: bytes) -> bool:
+        """Whether ``data`` (of the learned size) has the learned datagram's fixed words."""
+        return (np.frombuffer(data, dtype=np.uint32) & self.mask).tobytes() == self.template
+
+    def parse(self, data: bytes, timetag: float | None, arrival: float, sender: str) -> Run | None:
+        """``read`` without looking at the fixed words (``matches``: for a datagram whose words
+        are compared with others', ``Datagrams.settle``): the run, or None when it would not be
+        kept as one."""
         hands = None
         if self.hand_fields is not None:
             got = self.hand_fields.unpack_from(data)
@@ -673,20 +681,82 @@ class Datagrams:
         self._items: list[Skeleton | Run | Other] = []
         #: (sender, size) → the layout of its last bundle read element by element (``RunLayout``)
         self._layouts: dict[tuple[str, int], RunLayout] = {}
+        #: the runs read through a layout since the last ``settle``, their fixed words not compared
+        #: yet (they are the last of ``_items``, and kept nowhere else)
+        self._unsettled: list[tuple[RunLayout, Run]] = []
+        #: the layouts of the last ``settle`` (their ids, and the layouts, kept alive so that an id
+        #: is never another's), with their masks and templates joined and a buffer of their size
+        #: with its words (the masked datagrams): one burst's, the next's too
+        self._joined: tuple[tuple[int, ...], tuple[RunLayout, ...], np.ndarray, bytes, bytearray, np.ndarray] | None = (
+            None
+        )
 
     def __len__(self) -> int:
         return len(self._items)
 
     def add(self, data: bytes, arrival: float, sender: str, *, skeletons: bool = True) -> None:
         """One datagram. ``skeletons=False``: keep it whole (a sender whose skeletons must be
-        refused one by one, as the ordinary path does)."""
-        items = self._items
+        refused one by one, as the ordinary path does).
+
+        A datagram of a sender's learned layout (``RunLayout``) is read as that layout's run at
+        once, but its fixed words are compared with the layout's in ``settle``, with those of
+        the others that came meanwhile, in one operation (issue 19: three numpy calls for a
+        burst, not for each datagram); until then it is not kept (``JointIntake.latest`` knows
+        nothing of it). Anything else settles those first, so that what is kept, learned or
+        decoded happens in arrival order, as if each were compared as it came."""
         if skeletons and len(data) <= MAX_PACKET:
-            intake = self.skeletons
             layout = self._layouts.get((sender, len(data)))
             if layout is not None:
                 # A sender's usual bundle: what ``_skeletons_of_one_client`` would keep (a datagram
-                # of its layout is nothing that the lines below keep otherwise), in one comparison.
+                # of its layout is nothing that ``_add`` keeps otherwise), once ``settle`` says so.
+                run = layout.parse(data, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender)
+                if run is not None:
+                    self._unsettled.append((layout, run))
+                    self._items.append(run)
+                    return
+        if self._unsettled:
+            self.settle()
+        self._add(data, arrival, sender, skeletons, False)
+
+    def settle(self) -> None:
+        """Compare the fixed words of the runs read through layouts since the last ``settle`` with
+        their layouts', all in one operation, and keep them; when one does not match (junk of a
+        layout's size, another layout), every one of them goes again the way it would have gone
+        alone, in arrival order (``_add``: the same checks, counts and errors). Call it before
+        looking at what was kept (``JointIntake.latest``: the step trigger); ``take`` does."""
+        unsettled = self._unsettled
+        if not unsettled:
+            return
+        self._unsettled = []
+        layouts = tuple([layout for layout, _ in unsettled])
+        ids = tuple(map(id, layouts))
+        joined = self._joined
+        if joined is None or joined[0] != ids:
+            mask = np.concatenate([layout.mask for layout in layouts])
+            masked = bytearray(mask.nbytes)
+            template = b"".join([layout.template for layout in layouts])
+            joined = self._joined = (ids, layouts, mask, template, masked, np.frombuffer(masked, dtype=np.uint32))
+        data = b"".join([run.element for _, run in unsettled])
+        keep_run = self.skeletons.keep_run
+        # (into a buffer kept for it, compared as bytes: no array made, no copy of it)
+        np.bitwise_and(np.frombuffer(data, dtype=np.uint32), joined[2], out=joined[5])
+        if joined[4] == joined[3]:
+            for _, run in unsettled:
+                keep_run(run)
+            return
+        del self._items[len(self._items) - len(unsettled) :]
+        for _, run in unsettled:
+            self._add(run.element, run.arrival, run.sender, True, True)
+
+    def _add(self, data: bytes, arrival: float, sender: str, skeletons: bool, learned: bool) -> None:
+        """``add``'s ordinary way, everything before it settled; ``learned``: first through the
+        sender's learned layout, if any, compared alone (``settle``'s way for a burst with one
+        that does not match)."""
+        items = self._items
+        if skeletons and len(data) <= MAX_PACKET:
+            intake = self.skeletons
+            layout = self._layouts.get((sender, len(data))) if learned else None
+            if layout is not None:
                 run = layout.read(data, ntp_to_unix(int.from_bytes(data[8:16], "big")), arrival, sender)
                 if run is not None:
                     items.append(intake.keep_run(run))
@@ -828,6 +898,7 @@ class Datagrams:
     def take(self) -> list[Skeleton | Run | Other]:
         """Everything since the last ``take``, in arrival order; the skeletons checked (a run left
         whole is all good: see ``Run``)."""
+        self.settle()
         items, self._items = self._items, []
         self.skeletons.take()
         if self.skeletons.expanded:

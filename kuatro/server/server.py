@@ -450,6 +450,8 @@ class FusionServer:
                 continue
             # An untrusted host's skeletons go the ordinary way, refused one by one (SPEC §9).
             add(bytes(view[:size]), clock.now() if now is None else now, sender, skeletons=keyless or trusts(host))
+        # (what was kept, compared in one operation: before the step trigger looks at it)
+        self._input.settle()
         self.datagrams += n
         return n
 

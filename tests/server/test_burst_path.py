@@ -56,14 +56,15 @@ def test_the_intakes_groups_are_the_ones_the_core_finds(plan, repeat):
 
 
 def _not_plain(layout: intake_module.RunLayout, *args: object) -> intake_module.Run | None:
-    """``RunLayout.read`` as if no run were ever plain (the general check of every run)."""
+    """``RunLayout.parse`` (``read``'s, once the fixed words match) as if no run were ever plain
+    (the general check of every run)."""
     run = _read(layout, *args)
     if run is not None:
         run.plain, run.blocks = False, None
     return run
 
 
-_read = intake_module.RunLayout.read
+_read = intake_module.RunLayout.parse
 
 
 @settings(max_examples=150, deadline=None)
@@ -103,12 +104,13 @@ def test_a_burst_of_plain_runs_is_checked_as_any_runs_are(bursts):
         ]
         for data, arrival, sender in datagrams:
             plain.add(data, arrival, sender)
-        intake_module.RunLayout.read = _not_plain  # type: ignore[method-assign]
+        intake_module.RunLayout.parse = _not_plain  # type: ignore[method-assign]
         try:
             for data, arrival, sender in datagrams:
                 general.add(data, arrival, sender)
+            general.settle()  # (a run that does not match its layout read again: not plain either)
         finally:
-            intake_module.RunLayout.read = _read  # type: ignore[method-assign]
+            intake_module.RunLayout.parse = _read  # type: ignore[method-assign]
         assert _described(plain, plain.take()) == _described(general, general.take())
 
 
@@ -183,3 +185,84 @@ def test_a_senders_usual_bundle_is_read_as_a_plain_run_unless_its_users_make_no_
         "twice": ["old", "new", "new"],
         "out of range": ["new", "bad-user-id", "new"],
     }
+
+
+def _usual(cid: str, users: list[int], frame: int, hands: bool) -> bytes:
+    """A sensor's usual bundle: each body's skeleton, with its hand states as ``kuatro client`` sends them."""
+    elements: list[bytes] = []
+    for u in users:
+        elements.append(_element(cid, u, "ok", frame / 10))
+        if hands:
+            elements += [
+                encode_message("/handState", [cid, u, h, "open" if frame % 2 else "closed"]) for h in ("left", "right")
+            ]
+    return encode_bundle(4.0 + frame / 30, elements)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    bursts=st.lists(
+        st.lists(
+            st.tuples(
+                st.sampled_from(["k1", "k2", "k3"]),
+                st.sampled_from(["127.0.0.1:9", "127.0.0.1:8"]),
+                st.booleans(),  # hand states among the skeletons
+                # as sent; a byte changed (a fixed word: another layout, or a number); junk of its size;
+                # a skeleton's user twice; sent by a host whose skeletons go the ordinary way
+                st.sampled_from(["ok"] * 6 + ["flip", "junk", "twice", "whole"]),
+                st.integers(0, 10**6),
+            ),
+            min_size=1,
+            max_size=8,
+        ),
+        min_size=1,
+        max_size=5,
+    )
+)
+def test_a_bursts_layouts_compared_at_once_decide_what_each_compared_alone_does(bursts):
+    """Bursts of usual bundles (of a size again and again: read through their layouts), some
+    with a byte changed, some junk of a layout's size, some kept whole: with the fixed words of
+    a burst compared in one operation (``settle``), what is kept, what the step trigger sees
+    (``latest``) and what ``take`` makes of each is what comparing each datagram as it comes
+    (the way before) makes, statuses, reasons, values and all."""
+    at_once, alone = Datagrams(), Datagrams()
+    for b, burst in enumerate(bursts):
+        for k, (cid, sender, hands, kind, seed) in enumerate(burst):
+            rng = np.random.default_rng(seed)
+            data = _usual(cid, [1, 1, 2] if kind == "twice" else [0, 1, 2], b, hands)
+            if kind == "flip":
+                raw = bytearray(data)
+                raw[seed % len(raw)] ^= 1 + seed % 255
+                data = bytes(raw)
+            elif kind == "junk":
+                data = rng.integers(0, 256, len(data), dtype=np.uint8).tobytes()
+            arrival = 4.0 + b / 30 + k / 1e4
+            for d in (at_once, alone):
+                d.add(data, arrival, sender, skeletons=kind != "whole")
+            alone.settle()  # (each compared as it comes)
+        at_once.settle()
+        assert at_once.skeletons.latest == alone.skeletons.latest
+        assert list(at_once._layouts) == list(alone._layouts)
+        assert _described(at_once, at_once.take()) == _described(alone, alone.take())
+
+
+def test_junk_of_a_layouts_size_is_never_a_sensors_frame_to_the_step_trigger():
+    """A datagram of a learned layout's size whose fixed words are not the layout's is not kept
+    until it is read the ordinary way (which refuses it): the step trigger, which waits for the
+    kept frames (``JointIntake.latest``), sees nothing of it (SPEC §9: junk never makes the
+    server send more)."""
+    d = Datagrams()
+    usual = _usual("k1", [0, 1, 2], 0, True)
+    d.add(usual, 4.0, "127.0.0.1:9")
+    d.take()  # (its layout learned)
+    junk = bytearray(_usual("k1", [0, 1, 2], 1, True))
+    junk[21] ^= 0xFF  # in the first skeleton's address
+    d.add(bytes(junk), 4.1, "127.0.0.1:9")
+    d.settle()
+    assert d.skeletons.latest == {}
+    assert [type(item).__name__ for item in d.take()] == ["Other"]
+    d.add(_usual("k1", [0, 1, 2], 2, True), 4.2, "127.0.0.1:9")
+    assert d.skeletons.latest == {}  # (read through its layout, compared at ``settle``)
+    d.settle()
+    assert d.skeletons.latest == {"k1": 4.2}
+    assert [type(item).__name__ for item in d.take()] == ["Run"]
