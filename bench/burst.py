@@ -8,7 +8,8 @@ A burst is what 8 sensors send at one instant: each sensor's frame one bundle of
 ``kuatro client``'s layout (``wire.client.ClientEncoder``: each body's ``/jointCoordinates``,
 then its left and right ``/handState``), or skeletons only (``--form skeletons``, bench/server.py's
 form). Each tree runs in its own process (the same packets, built here with bench/_relay.py):
-the datagrams go into a ``FusionServer``'s input as its socket reader puts them (``_input.add``),
+the datagrams go into a ``FusionServer``'s input as its socket reader puts them (into its buffer,
+then a copy of it to ``_input.add``),
 then ``_take_input`` hands them to the core, then the core steps. Thread CPU time
 (``time.thread_time``) of the intake (add + take) and of the whole (with the step), per burst:
 the median of ``--repeats`` rounds of ``--bursts`` bursts, the rounds of the trees alternating.
@@ -61,6 +62,8 @@ def burst(frame):
 
 
 frames = [burst(k) for k in range(bursts + 20)]
+buf = bytearray(65536)
+view = memoryview(buf)
 intake, whole = [], []
 clock = time.thread_time
 for k, (stamp, datagrams) in enumerate(frames):
@@ -69,7 +72,10 @@ for k, (stamp, datagrams) in enumerate(frames):
         time.sleep(gap)  # as a show's server sleeps between instants: its caches go cold
     t0 = clock()
     for s, data in enumerate(datagrams):
-        srv._input.add(data, arrival, senders[s])
+        # (as the socket reader takes each: into its buffer, then a copy of it, warm in the cache)
+        size = len(data)
+        buf[:size] = data
+        srv._input.add(bytes(view[:size]), arrival, senders[s])
     srv._take_input()
     t1 = clock()
     srv.core.step(arrival + 0.0005)
