@@ -349,7 +349,9 @@ class JointIntake:
             and conf.max() <= 1
         )
         if good_all and (  # the usual burst: every one good, each track once
-            len({(s.client_id, s.sender) for s in kept}) == len(kept) if plain else self._all_new(kept, n)
+            # (plain runs of distinct clients or senders: tracks of their own; two of one sender's
+            # client, its users distinct across them: the general look at the tracks says so)
+            (plain and len({(s.client_id, s.sender) for s in kept}) == len(kept)) or self._all_new(kept, n)
         ):
             k = 0
             for s in kept:
@@ -540,6 +542,9 @@ _HAND_WORDS = {h + v: (k, state) for h, k in _HAND_SIDES.items() for v, state in
 _STATE_OF = {encode_string(state.label): int(state) for state in HandState}
 #: learned layouts kept at most (a flood of senders and sizes must not grow the cache forever)
 MAX_LAYOUTS = 256
+#: datagrams read through layouts and compared at once at most (``Datagrams.settle``): a burst
+#: of many sensors, but a flood in one read is compared in parts, never joined whole
+MAX_UNSETTLED = 32
 
 
 @dataclass(slots=True)
@@ -713,6 +718,8 @@ class Datagrams:
                 if run is not None:
                     self._unsettled.append((layout, run))
                     self._items.append(run)
+                    if len(self._unsettled) >= MAX_UNSETTLED:  # (a flood must not join without end)
+                        self.settle()
                     return
         if self._unsettled:
             self.settle()

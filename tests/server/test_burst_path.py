@@ -266,3 +266,19 @@ def test_junk_of_a_layouts_size_is_never_a_sensors_frame_to_the_step_trigger():
     d.settle()
     assert d.skeletons.latest == {"k1": 4.2}
     assert [type(item).__name__ for item in d.take()] == ["Run"]
+
+
+def test_a_flood_of_a_layouts_datagrams_is_compared_in_parts():
+    """More datagrams of a learned layout than ``MAX_UNSETTLED`` in one read: compared (and kept)
+    in parts as they come, never joined whole, and every one kept, in order."""
+    d = Datagrams()
+    d.add(_usual("k1", [0, 1, 2], 0, False), 4.0, "127.0.0.1:9")
+    d.take()  # (its layout learned)
+    flood = intake_module.MAX_UNSETTLED * 2 + 3
+    for k in range(flood):
+        d.add(_usual("k1", [0, 1, 2], 1 + k, False), 4.0 + k / 1e3, "127.0.0.1:9")
+        assert len(d._unsettled) < intake_module.MAX_UNSETTLED
+    assert len(d.skeletons) == flood - len(d._unsettled)
+    taken = d.take()  # (one client's bodies again and again: the newest of each track is the one to use)
+    assert [item.status for item in taken] == ["old"] * 3 * (flood - 1) + ["new"] * 3
+    assert [item.arrival for item in taken[::3]] == [4.0 + k / 1e3 for k in range(flood)]
