@@ -24,6 +24,7 @@ core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 from collections.abc import Callable, Iterable, Sequence
@@ -690,11 +691,13 @@ class Datagrams:
         #: yet (they are the last of ``_items``, and kept nowhere else)
         self._unsettled: list[tuple[RunLayout, Run]] = []
         #: the layouts of the last ``settle`` (their ids, and the layouts, kept alive so that an id
-        #: is never another's), with their masks and templates joined and a buffer of their size
-        #: with its words (the masked datagrams): one burst's, the next's too
-        self._joined: tuple[tuple[int, ...], tuple[RunLayout, ...], np.ndarray, bytes, bytearray, np.ndarray] | None = (
-            None
-        )
+        #: is never another's), with their masks and templates joined, a buffer of their size with
+        #: its words (the datagrams, masked in place) and where each datagram goes in it: one
+        #: burst's, the next's too (no allocation per burst: a burst's 46 kB joined and freed each
+        #: time cost more than the comparisons it saved)
+        self._joined: (
+            tuple[tuple[int, ...], tuple[RunLayout, ...], np.ndarray, bytes, bytearray, np.ndarray, list[slice]] | None
+        ) = None
 
     def __len__(self) -> int:
         return len(self._items)
@@ -742,12 +745,24 @@ class Datagrams:
             mask = np.concatenate([layout.mask for layout in layouts])
             masked = bytearray(mask.nbytes)
             template = b"".join([layout.template for layout in layouts])
-            joined = self._joined = (ids, layouts, mask, template, masked, np.frombuffer(masked, dtype=np.uint32))
-        data = b"".join([run.element for _, run in unsettled])
+            ends = list(itertools.accumulate(len(layout.template) for layout in layouts))
+            spans = [slice(a, b) for a, b in zip([0, *ends], ends)]
+            joined = self._joined = (
+                ids,
+                layouts,
+                mask,
+                template,
+                masked,
+                np.frombuffer(masked, dtype=np.uint32),
+                spans,
+            )
+        buffer, words = joined[4], joined[5]
+        for span, (_, run) in zip(joined[6], unsettled):
+            buffer[span] = run.element  # (the same size: a copy into place)
         keep_run = self.skeletons.keep_run
-        # (into a buffer kept for it, compared as bytes: no array made, no copy of it)
-        np.bitwise_and(np.frombuffer(data, dtype=np.uint32), joined[2], out=joined[5])
-        if joined[4] == joined[3]:
+        # (masked in place, compared as bytes: no array made, no copy of it)
+        np.bitwise_and(words, joined[2], out=words)
+        if buffer == joined[3]:
             for _, run in unsettled:
                 keep_run(run)
             return
