@@ -15,7 +15,7 @@ import signal
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from kuatro.commands.hosting import (
     with_mappings,
 )
 from kuatro.errors import ConfigError, KuatroError, PieceError, PluginError
+from kuatro.fusion.identity import REENTER_S
 from kuatro.piece.display import display_for
 from kuatro.piece.events import EventWriter
 from kuatro.piece.keys import key_source
@@ -80,14 +81,14 @@ def simulated_scene(piece: Piece, seed: int, *, begun: list[str] | None = None) 
     )
 
 
-def section_offset(piece: Piece, args: argparse.Namespace) -> float:
+def section_offset(piece: Piece, args: argparse.Namespace, core_options: Mapping[str, Any] | None = None) -> float:
     """How far into the choreography ``--from-section`` begins (0 without it), worked out once.
 
     Moves timed ``in_section`` are placed by the plan, so the plan's start is where they are.
     A choreography timed from the start of the piece says nothing of when a section begins
     (the plan only knows its transitions' timeouts: Liminal's V "at 240 s" of a 160 s dance),
-    so the piece is rehearsed first, muted, on the same simulated dancers and seed, until the
-    section begins."""
+    so the piece is rehearsed first, muted, on the same simulated dancers and seed, with a core
+    of the show's settings (``core_options``: ``core_settings``), until the section begins."""
     name = getattr(args, "from_section", None)
     if not name:
         return 0.0
@@ -98,7 +99,7 @@ def section_offset(piece: Piece, args: argparse.Namespace) -> float:
             log.info(
                 "from section %r: finding where the dancers are then (the piece rehearsed muted from its start)", name
             )
-            found = rehearsed_start(piece, args.seed, name)
+            found = rehearsed_start(piece, args.seed, name, core_options)
             if found is None:
                 log.warning(
                     "from section %r: a rehearsal from the start never reached it; the plan's %.1f s", name, planned
@@ -108,9 +109,13 @@ def section_offset(piece: Piece, args: argparse.Namespace) -> float:
     return float(args.section_offset)
 
 
-def rehearsed_start(piece: Piece, seed: int, section: str) -> float | None:
+def rehearsed_start(
+    piece: Piece, seed: int, section: str, core_options: Mapping[str, Any] | None = None
+) -> float | None:
     """When ``section`` begins in a muted ``--fast`` performance of ``piece`` from its start on
-    its simulated dancers (choreography seconds), or None if it never does."""
+    its simulated dancers (choreography seconds), or None if it never does. ``core_options``:
+    the show's core's settings (``core_settings``), so that the rehearsal's people are the
+    show's (a dancer back within ``reenter_s`` is herself again in both)."""
     from kuatro.fusion.core import FusionCore
     from kuatro.sim.sensor import scene_sensors
     from kuatro.view import Show
@@ -118,7 +123,7 @@ def rehearsed_start(piece: Piece, seed: int, section: str) -> float | None:
     scene = simulated_scene(piece, seed, begun=None)
     clock = VirtualClock(0.0)
     sensors = scene_sensors(scene, duration_s=piece.end_s + CHOREOGRAPHY_TAIL_S, start=0.0)
-    core = FusionCore(scene.true_calibration())
+    core = FusionCore(scene.true_calibration(), **(core_settings(None) if core_options is None else core_options))
     core.identity.cast(len(piece.written_choreographies))
     began: list[float] = []
 
@@ -160,11 +165,30 @@ def _calibration(args: argparse.Namespace) -> CalibrationSet | None:
     return load_calibration(args.calibration) if args.calibration else None
 
 
+def core_settings(inst: Installation | None) -> dict[str, Any]:
+    """The fusion core's settings for a performance: the installation file's ``grace_s``,
+    ``reenter_s`` (``REENTER_S`` unless it says) and ``one_instant``."""
+    options: dict[str, Any] = {"reenter_s": REENTER_S}
+    if inst is not None and inst.grace_s:
+        options["grace_s"] = inst.grace_s
+    if inst is not None and inst.reenter_s is not None:
+        options["reenter_s"] = inst.reenter_s
+    if inst is not None and not inst.one_instant:
+        options["instant"] = None  # the views fused as they are (kuatro.fusion.instant)
+    return options
+
+
 def build_sensors(
-    args: argparse.Namespace, plugins: Plugins, piece: Piece, clock: Clock | None = None
+    args: argparse.Namespace,
+    plugins: Plugins,
+    piece: Piece,
+    clock: Clock | None = None,
+    core_options: Mapping[str, Any] | None = None,
 ) -> tuple[list[Sensor], CalibrationSet, str]:
     """The in-process sensors, the calibration and a description of where skeletons come from.
-    ``args.calibration`` and ``args.listen`` already hold the installation file's defaults.
+    ``args.calibration`` and ``args.listen`` already hold the installation file's defaults;
+    ``core_options`` are the show's core's settings (``core_settings``: a rehearsal for
+    ``--from-section`` fuses as the show will).
 
     ``--sensor`` without ``--calibration`` is an error unless every sensor carries its own
     calibration (``simulated`` knows its scene's truth): stage zones and heights mean nothing
@@ -201,7 +225,7 @@ def build_sensors(
     # The simulation ends a little after the choreography, so a piece whose last gesture
     # never comes still ends ("or when the choreography ends"). From a section on, the dancers
     # begin where the plan puts that section (kuatro.piece.rehearsal).
-    offset = section_offset(piece, args)
+    offset = section_offset(piece, args, core_options)
     start = None
     if offset:
         start = (clock.now() if clock is not None else 0.0) - offset
@@ -412,14 +436,10 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
     if getattr(args, "from_section", None):
         args.from_section = piece.find_section(args.from_section).name  # II or 2 as well as the name
     clock: Clock = VirtualClock(0.0) if args.fast else RealClock()
-    sensors, calibration, source = build_sensors(args, plugins, piece, clock)
-    grace = {"grace_s": inst.grace_s} if inst is not None and inst.grace_s else {}
-    if inst is not None and inst.reenter_s is not None:
-        grace["reenter_s"] = inst.reenter_s
-    if inst is not None and not inst.one_instant:
-        grace["instant"] = None  # the views fused as they are (kuatro.fusion.instant)
+    options = core_settings(inst)
+    sensors, calibration, source = build_sensors(args, plugins, piece, clock, options)
     # Live re-calibration stays a server feature: a rehearsal must not rewrite the room's file.
-    core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **grace)
+    core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **options)
     if not args.sensor and not args.listen:
         # The piece's own choreography: the simulation knows which part each body dances, so
         # part k is person(k) however the dancers enter (docs/pieces.md, "Choreography").

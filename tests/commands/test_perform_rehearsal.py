@@ -133,6 +133,29 @@ def test_from_section_of_a_piece_timed_from_its_start_finds_where_the_dancers_ar
     assert re.search(r"played 'V\. Return' from 0\.0 s, ended on 'stillness' after 3\d\.\d s", out), out
 
 
+def test_the_rehearsal_for_a_section_fuses_with_the_shows_settings(tmp_path, monkeypatch):
+    """The muted rehearsal that finds where section V begins builds its core with the
+    installation file's settings, as the show's: a dancer back within ``reenter_s`` is herself
+    in both, or the rehearsal's gestures could miss a section the show's would reach."""
+    from kuatro.fusion import core as fusion_core
+
+    built: list[dict] = []
+    init = fusion_core.FusionCore.__init__
+
+    def noted(self, *args, **kwargs):  # the real constructor, its settings noted
+        built.append(kwargs)
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(fusion_core.FusionCore, "__init__", noted)
+    config = tmp_path / "room.yaml"
+    config.write_text("reenter_s: 3\none_instant: false\n")
+    argv = ["--no-entry-points", "perform", "liminal", "--fast", "--sound", "off", "--from-section", "V"]
+    assert main([*argv, "--config", str(config), "--duration", "1", "--midi-file", str(tmp_path / "v.mid")]) == 0
+    assert len(built) == 2  # the rehearsal's core, then the show's
+    for kwargs in built:
+        assert kwargs["reenter_s"] == 3.0 and kwargs["instant"] is None
+
+
 def test_the_live_display_shows_the_stage_near_misses_and_keys(tmp_path):
     from rich.console import Console
 
