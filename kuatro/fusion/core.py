@@ -393,7 +393,6 @@ class FusionCore:
             batch.arrivals,
             batch.superseded,
         )
-        table = self._table
         pending = _Pending()
         any_superseded = any(superseded)
         hand_states = batch.hand_states or ()
@@ -410,11 +409,7 @@ class FusionCore:
             hands_of, h = h, hands_end
             hands = hand_states[hands_of:h]  # the group's hand states (each after one of its skeletons)
             client = self.clients.get(cid)
-            if self._rows_known[0] != table.version:  # (tracks came or went, perhaps in this batch)
-                self._rows_known = (table.version, {})
-            known = self._rows_known[1]
-            users = tuple(uids[i:j])
-            rows, distinct = known.get((cid, users)) or self._rows_of(cid, users)
+            rows, distinct = self._rows_of(cid, tuple(uids[i:j]))
             writers: Sequence[int]
             if any_superseded:
                 writers = [k for k in range(i, j) if not superseded[k]]
@@ -455,7 +450,7 @@ class FusionCore:
                     else:
                         times = [times[k - i + bisect_left(hands, k, key=_first)] for k in writers]
                     _, hand_users, sides, states = zip(*hands)
-                    hand_rows = (known.get((cid, hand_users)) or self._rows_of(cid, hand_users))[0]
+                    hand_rows = self._rows_of(cid, hand_users)[0]
                     if None in hand_rows:
                         kept = [k for k, r in enumerate(hand_rows) if r is not None]
                         hand_rows = [hand_rows[k] for k in kept]
@@ -478,12 +473,19 @@ class FusionCore:
 
     def _rows_of(self, cid: str, users: tuple[int, ...]) -> tuple[list[int | None], bool]:
         """The track table's rows of ``cid``'s ``users`` (None: no track yet) and whether they
-        are distinct tracks that all exist, remembered while the table's tracks stay the same."""
-        rows = list(map(self._table.row.get, zip(repeat(cid), users)))
-        got = (rows, None not in rows and len(set(rows)) == len(rows))
-        known = self._rows_known[1]
-        if len(known) < 4096:  # (bounded: a flood of made-up ids must not grow it)
-            known[(cid, users)] = got
+        are distinct tracks that all exist, remembered while the table's tracks stay the same
+        (the caller does not change the list)."""
+        table = self._table
+        version, known = self._rows_known
+        if version != table.version:  # (tracks came or went, perhaps earlier in this batch)
+            known = {}
+            self._rows_known = (table.version, known)
+        got = known.get((cid, users))
+        if got is None:
+            rows = list(map(table.row.get, zip(repeat(cid), users)))
+            got = (rows, None not in rows and len(set(rows)) == len(rows))
+            if len(known) < 4096:  # (bounded: a flood of made-up ids must not grow it)
+                known[(cid, users)] = got
         return got
 
     @staticmethod
