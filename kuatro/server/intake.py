@@ -549,6 +549,36 @@ MAX_UNSETTLED = 32
 
 
 @dataclass(slots=True)
+class _Joined:
+    """Layouts of one burst's datagrams joined, for ``Datagrams.settle``'s one comparison, kept
+    while the next burst's are the same (no allocation per burst: a burst's 46 kB joined and
+    freed each time cost more than the comparisons it saved)."""
+
+    ids: tuple[int, ...]  # the layouts' ids ...
+    layouts: tuple[RunLayout, ...]  # ... and the layouts, kept alive so that an id is never another's
+    mask: np.ndarray  # their masks, joined (uint32)
+    template: bytes  # their templates, joined
+    buffer: bytearray  # a buffer of their size: the datagrams copied in, masked in place ...
+    words: np.ndarray  # ... through this uint32 view of it
+    spans: list[slice]  # where each datagram goes in it
+
+    @classmethod
+    def of(cls, ids: tuple[int, ...], layouts: tuple[RunLayout, ...]) -> _Joined:
+        mask = np.concatenate([layout.mask for layout in layouts])
+        buffer = bytearray(mask.nbytes)
+        ends = list(itertools.accumulate(len(layout.template) for layout in layouts))
+        return cls(
+            ids,
+            layouts,
+            mask,
+            b"".join([layout.template for layout in layouts]),
+            buffer,
+            np.frombuffer(buffer, dtype=np.uint32),
+            [slice(a, b) for a, b in zip([0, *ends], ends)],
+        )
+
+
+@dataclass(slots=True)
 class RunLayout:
     """Where the parts of one sender's usual bundle lie, learned from one that
     ``Datagrams._skeletons_of_one_client`` read element by element (issue 19: that read was 30 µs
@@ -690,14 +720,8 @@ class Datagrams:
         #: the runs read through a layout since the last ``settle``, their fixed words not compared
         #: yet (they are the last of ``_items``, and kept nowhere else)
         self._unsettled: list[tuple[RunLayout, Run]] = []
-        #: the layouts of the last ``settle`` (their ids, and the layouts, kept alive so that an id
-        #: is never another's), with their masks and templates joined, a buffer of their size with
-        #: its words (the datagrams, masked in place) and where each datagram goes in it: one
-        #: burst's, the next's too (no allocation per burst: a burst's 46 kB joined and freed each
-        #: time cost more than the comparisons it saved)
-        self._joined: (
-            tuple[tuple[int, ...], tuple[RunLayout, ...], np.ndarray, bytes, bytearray, np.ndarray, list[slice]] | None
-        ) = None
+        #: the last ``settle``'s layouts joined (``_Joined``): one burst's, the next's too
+        self._joined: _Joined | None = None
 
     def __len__(self) -> int:
         return len(self._items)
@@ -741,28 +765,15 @@ class Datagrams:
         layouts = tuple([layout for layout, _ in unsettled])
         ids = tuple(map(id, layouts))
         joined = self._joined
-        if joined is None or joined[0] != ids:
-            mask = np.concatenate([layout.mask for layout in layouts])
-            masked = bytearray(mask.nbytes)
-            template = b"".join([layout.template for layout in layouts])
-            ends = list(itertools.accumulate(len(layout.template) for layout in layouts))
-            spans = [slice(a, b) for a, b in zip([0, *ends], ends)]
-            joined = self._joined = (
-                ids,
-                layouts,
-                mask,
-                template,
-                masked,
-                np.frombuffer(masked, dtype=np.uint32),
-                spans,
-            )
-        buffer, words = joined[4], joined[5]
-        for span, (_, run) in zip(joined[6], unsettled):
+        if joined is None or joined.ids != ids:
+            joined = self._joined = _Joined.of(ids, layouts)
+        buffer, words = joined.buffer, joined.words
+        for span, (_, run) in zip(joined.spans, unsettled):
             buffer[span] = run.element  # (the same size: a copy into place)
         keep_run = self.skeletons.keep_run
         # (masked in place, compared as bytes: no array made, no copy of it)
-        np.bitwise_and(words, joined[2], out=words)
-        if buffer == joined[3]:
+        np.bitwise_and(words, joined.mask, out=words)
+        if buffer == joined.template:
             for _, run in unsettled:
                 keep_run(run)
             return
