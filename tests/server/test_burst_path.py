@@ -67,21 +67,21 @@ def _not_plain(layout: intake_module.RunLayout, *args: object) -> intake_module.
 _read = intake_module.RunLayout.parse
 
 
+def _bursts(datagram: st.SearchStrategy, per_burst: int) -> st.SearchStrategy:
+    """Up to five bursts of 1..``per_burst`` datagrams each described by ``datagram``."""
+    return st.lists(st.lists(datagram, min_size=1, max_size=per_burst), min_size=1, max_size=5)
+
+
 @settings(max_examples=150, deadline=None)
 @given(
-    bursts=st.lists(
-        st.lists(
-            st.tuples(
-                st.sampled_from(["k1", "k2", "k3"]),
-                st.lists(st.integers(-1, 66), min_size=1, max_size=4),  # (out of range, twice in one run)
-                st.sampled_from(["127.0.0.1:9", "127.0.0.1:9", "127.0.0.1:8"]),
-                st.sampled_from(["ok"] * 8 + ["nan", "conf"]),
-            ),
-            min_size=1,
-            max_size=5,
+    bursts=_bursts(
+        st.tuples(
+            st.sampled_from(["k1", "k2", "k3"]),
+            st.lists(st.integers(-1, 66), min_size=1, max_size=4),  # (out of range, twice in one run)
+            st.sampled_from(["127.0.0.1:9", "127.0.0.1:9", "127.0.0.1:8"]),
+            st.sampled_from(["ok"] * 8 + ["nan", "conf"]),
         ),
-        min_size=1,
-        max_size=5,
+        5,
     )
 )
 def test_a_burst_of_plain_runs_is_checked_as_any_runs_are(bursts):
@@ -201,22 +201,17 @@ def _usual(cid: str, users: list[int], frame: int, hands: bool) -> bytes:
 
 @settings(max_examples=150, deadline=None)
 @given(
-    bursts=st.lists(
-        st.lists(
-            st.tuples(
-                st.sampled_from(["k1", "k2", "k3"]),
-                st.sampled_from(["127.0.0.1:9", "127.0.0.1:8"]),
-                st.booleans(),  # hand states among the skeletons
-                # as sent; a byte changed (a fixed word: another layout, or a number); junk of its size;
-                # a skeleton's user twice; sent by a host whose skeletons go the ordinary way
-                st.sampled_from(["ok"] * 6 + ["flip", "junk", "twice", "whole"]),
-                st.integers(0, 10**6),
-            ),
-            min_size=1,
-            max_size=8,
+    bursts=_bursts(
+        st.tuples(
+            st.sampled_from(["k1", "k2", "k3"]),
+            st.sampled_from(["127.0.0.1:9", "127.0.0.1:8"]),
+            st.booleans(),  # hand states among the skeletons
+            # as sent; a byte changed (a fixed word: another layout, or a number); junk of its size;
+            # a skeleton's user twice; sent by a host whose skeletons go the ordinary way
+            st.sampled_from(["ok"] * 6 + ["flip", "junk", "twice", "whole"]),
+            st.integers(0, 10**6),
         ),
-        min_size=1,
-        max_size=5,
+        8,
     )
 )
 def test_a_bursts_layouts_compared_at_once_decide_what_each_compared_alone_does(bursts):
