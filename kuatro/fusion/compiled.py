@@ -37,6 +37,29 @@ except ImportError:  # the numpy form is used instead
 
 AVAILABLE = njit is not None
 
+
+def _select(cond: bool, a: float, b: float) -> float:
+    """``a if cond else b`` as one LLVM ``select`` when compiled: a conditional expression
+    compiles to branches, which LLVM's vectoriser turns into masked loads and stores (slow on
+    AMD's CPUs) or gives up on. Both values are computed, so keep them cheap and safe."""
+    return a if cond else b
+
+
+if njit is not None:
+    from numba.core import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _select(typingctx, cond, a, b):  # type: ignore[no-redef]  # noqa: F811
+        if a != b or not isinstance(cond, types.Boolean):
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.select(*args)
+
+        return a(cond, a, b), codegen
+
+
 # The compiled functions take the step's arrays in tuples, as they are grouped in the seam's
 # records (Numba passes a tuple of arrays as cheaply as the arrays one by one).
 TableArrays = tuple[
@@ -131,14 +154,84 @@ def _dist(a: np.ndarray, i: int, b: np.ndarray, k: int) -> float:
     return math.sqrt((a[i, 0] - b[k, 0]) ** 2 + (a[i, 1] - b[k, 1]) ** 2 + (a[i, 2] - b[k, 2]) ** 2)
 
 
-def _gain(
-    pos: np.ndarray, ref: np.ndarray, left: np.ndarray, right: np.ndarray, group: np.ndarray, out: np.ndarray
+def _median8(
+    x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, x6: float, x7: float, rows: int
+) -> float:
+    """``_median`` of eight values, NaN standing for a value that is not there (sorted last, as
+    +inf): the median of ``rows`` wholly valid rows. Straight-line code (no branch, no memory),
+    so that a loop of it over the joints runs four joints at a time."""
+    v0, v1, v2, v3 = _inf_nan(x0), _inf_nan(x1), _inf_nan(x2), _inf_nan(x3)
+    v4, v5, v6, v7 = _inf_nan(x4), _inf_nan(x5), _inf_nan(x6), _inf_nan(x7)
+    # the sorting network of ``_median`` (Knuth, TAOCP vol. 3, §5.3.4), the same 19 comparators
+    v0, v2 = min(v0, v2), max(v0, v2)
+    v1, v3 = min(v1, v3), max(v1, v3)
+    v4, v6 = min(v4, v6), max(v4, v6)
+    v5, v7 = min(v5, v7), max(v5, v7)
+    v0, v4 = min(v0, v4), max(v0, v4)
+    v1, v5 = min(v1, v5), max(v1, v5)
+    v2, v6 = min(v2, v6), max(v2, v6)
+    v3, v7 = min(v3, v7), max(v3, v7)
+    v0, v1 = min(v0, v1), max(v0, v1)
+    v2, v3 = min(v2, v3), max(v2, v3)
+    v4, v5 = min(v4, v5), max(v4, v5)
+    v6, v7 = min(v6, v7), max(v6, v7)
+    v2, v4 = min(v2, v4), max(v2, v4)
+    v3, v5 = min(v3, v5), max(v3, v5)
+    v1, v4 = min(v1, v4), max(v1, v4)
+    v3, v6 = min(v3, v6), max(v3, v6)
+    v1, v2 = min(v1, v2), max(v1, v2)
+    v3, v4 = min(v3, v4), max(v3, v4)
+    v5, v6 = min(v5, v6), max(v5, v6)
+    lo, hi = max((rows - 1) // 2, 0), max(rows // 2, 0)
+    median = 0.5 * (_pick8(v0, v1, v2, v3, v4, v5, v6, v7, lo) + _pick8(v0, v1, v2, v3, v4, v5, v6, v7, hi))
+    return _select(rows > 0, median, math.nan)
+
+
+def _inf_nan(x: float) -> float:
+    return _select(x != x, math.inf, x)
+
+
+def _pick8(v0: float, v1: float, v2: float, v3: float, v4: float, v5: float, v6: float, v7: float, k: int) -> float:
+    """The ``k``-th of eight values, by selects (no indexing: it stays in registers)."""
+    out = v0
+    out = _select(k == 1, v1, out)
+    out = _select(k == 2, v2, out)
+    out = _select(k == 3, v3, out)
+    out = _select(k == 4, v4, out)
+    out = _select(k == 5, v5, out)
+    out = _select(k == 6, v6, out)
+    return _select(k == 7, v7, out)
+
+
+def _side_gains(
+    pos: np.ndarray,
+    v: int,
+    ref: np.ndarray,
+    ref_mirrored: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    group: np.ndarray,
+    near: np.ndarray,
+    across: np.ndarray,
+    out: np.ndarray,
 ) -> None:
-    """``fusion._mirror_gain`` of one view ``(25, 3)`` against one reference → ``out (2,)``."""
+    """``fusion._mirror_gain`` of view ``v`` of ``pos`` ``(views, 3, 25)`` against ``ref`` ``(3,
+    25)`` → ``out (2,)``; ``ref_mirrored``: ``ref`` with each side's joints in the other's place.
+    Each joint's distance to the reference's same joint and to its other side's, over all the
+    joints at once (``near``, ``across``: scratch of 25), then the pairs' sums in their order."""
+    for j in range(pos.shape[2]):
+        near[j] = math.sqrt(
+            (pos[v, 0, j] - ref[0, j]) ** 2 + (pos[v, 1, j] - ref[1, j]) ** 2 + (pos[v, 2, j] - ref[2, j]) ** 2
+        )
+        across[j] = math.sqrt(
+            (pos[v, 0, j] - ref_mirrored[0, j]) ** 2
+            + (pos[v, 1, j] - ref_mirrored[1, j]) ** 2
+            + (pos[v, 2, j] - ref_mirrored[2, j]) ** 2
+        )
     s0 = s1 = c0 = c1 = 0.0
     for i in range(len(left)):
         a, b = left[i], right[i]
-        g = _dist(pos, a, ref, a) - _dist(pos, a, ref, b) + _dist(pos, b, ref, b) - _dist(pos, b, ref, a)
+        g = near[a] - across[a] + near[b] - across[b]
         if not math.isnan(g):
             if group[i] == 0:
                 s0 += g
@@ -148,6 +241,53 @@ def _gain(
                 c1 += 1
     out[0] = s0 / c0 if c0 > 0 else math.nan
     out[1] = s1 / c1 if c1 > 0 else math.nan
+
+
+def _mirrored(ref: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``ref`` ``(3, 25)`` with each side's joints in the other's place (``_MIRROR``) → ``out``."""
+    for d in range(3):
+        for j in range(ref.shape[1]):
+            out[d, j] = ref[d, _MIRROR[j]]
+    return out
+
+
+def _view_medians(
+    pos: np.ndarray,
+    finite: np.ndarray,
+    n_views: int,
+    rows: np.ndarray,
+    whole: np.ndarray,
+    median: np.ndarray,
+    column: np.ndarray,
+) -> None:
+    """Each joint's median over the views ``pos`` ``(slots, 3, 25)`` (``_median``'s: of the
+    non-NaN values, with ``rows[j]`` the number of wholly finite views) → ``median`` ``(3, 25)``;
+    ``whole[j]``: no view has some of the joint's coordinates NaN. Up to eight views, all the
+    joints at once through ``_median8`` (the slots after ``n_views`` are NaN)."""
+    n_joints = pos.shape[2]
+    rows[:] = 0
+    for v in range(n_views):
+        for j in range(n_joints):
+            rows[j] += finite[v, j]
+    whole[:] = True
+    for d in range(3):
+        if pos.shape[0] == 8:
+            for j in range(n_joints):
+                x0, x1, x2, x3 = pos[0, d, j], pos[1, d, j], pos[2, d, j], pos[3, d, j]
+                x4, x5, x6, x7 = pos[4, d, j], pos[5, d, j], pos[6, d, j], pos[7, d, j]
+                count = (x0 == x0) + (x1 == x1) + (x2 == x2) + (x3 == x3)
+                count += (x4 == x4) + (x5 == x5) + (x6 == x6) + (x7 == x7)
+                whole[j] &= count == rows[j]
+                median[d, j] = _median8(x0, x1, x2, x3, x4, x5, x6, x7, rows[j])
+        else:  # more than eight views: ``_median``'s ranking
+            for j in range(n_joints):
+                count = 0
+                for v in range(n_views):
+                    if not math.isnan(pos[v, d, j]):
+                        column[count] = pos[v, d, j]
+                        count += 1
+                whole[j] &= count == rows[j]
+                median[d, j] = _median(column, count, rows[j])
 
 
 def _fuse_rows(
@@ -166,7 +306,14 @@ def _fuse_rows(
     len(table_rows)``: the padding view), with fusion weight ``weight[g]``; a view whose arms
     are put back has its hands' states in ``seen_hands`` ``(people, slots, 2)`` exchanged
     (``fuse.swap_hands``). The fresh rows are not gathered first (issue 10: on a busy machine
-    the step's time follows the memory it touches)."""
+    the step's time follows the memory it touches).
+
+    A person's views are laid out axis by axis over the joints, ``(views, 3, 25)``, and the work
+    that is the same for every joint (the medians, the distances, the weighted sums) runs over
+    all the joints in loops without a branch, which LLVM runs four joints at a time; what
+    depends on one joint's case (two views, a median of other views, every view an outlier)
+    runs joint by joint after. The same operations in the same order as ``NumpyKernel``'s:
+    the same bits."""
     positions, confidence, matrix, _, joint_weight = tab
     weight, gather, views, previous = people
     left, right, group, _ = shape
@@ -176,172 +323,191 @@ def _fuse_rows(
     n_rows = len(table_rows)
     out_pos = np.full((n_people, n_joints, 3), np.nan)
     out_conf = np.zeros((n_people, n_joints))
-    # scratch, allocated once: allocations in the loops would cost most
-    column = np.empty(max(n_views, 8))  # the sorting network pads to eight
-    consensus = np.empty(3)
-    fade = np.zeros(n_views)
-    keep = np.zeros(n_views, dtype=np.bool_)
-    pos = np.empty((n_views, n_joints, 3))
+    # scratch, allocated once: allocations in the loops would cost most. At least eight view
+    # slots, the ones after the person's NaN: the medians' sorting network reads eight.
+    slots = max(n_views, 8)
+    pos = np.full((slots, 3, n_joints), np.nan)
     finite = np.zeros((n_views, n_joints), dtype=np.bool_)
+    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (swapped with its positions)
+    seen_jw = np.ones((n_views, n_joints))  # each view's one-instant weights (swapped with them too)
+    column = np.empty(slots)
+    rows = np.zeros(n_joints, dtype=np.int64)  # each joint's wholly finite views
+    whole = np.zeros(n_joints, dtype=np.bool_)
+    median = np.full((3, n_joints), np.nan)
+    mirrored = np.empty((3, n_joints))
+    prev = np.empty((3, n_joints))
+    near = np.empty(n_joints)
+    across = np.empty(n_joints)
     gains = np.empty((n_views, 2))
     prev_gains = np.empty((2, 2))
-    median = np.full((n_joints, 3), np.nan)  # of the limb joints only: all the gains read
-    # median[j] is also the fusion's consensus of joint j when every view whose position is
-    # finite is valid, no view has some coordinates NaN and none was flipped: the same values
-    # (this spares most of the fusion's medians when three or more views see a person)
-    median_ok = np.zeros(n_joints, dtype=np.bool_)
-    median_rows = np.zeros(n_joints, dtype=np.int64)
     flip = np.zeros((n_views, 2), dtype=np.bool_)
     w = np.zeros((n_views, n_joints))
     valid = np.zeros((n_views, n_joints), dtype=np.bool_)
-    seen_conf = np.zeros((n_views, n_joints))  # each view's confidences (swapped with its positions)
-    seen_jw = np.ones((n_views, n_joints))  # each view's one-instant weights (swapped with them too)
+    n_valid = np.zeros(n_joints, dtype=np.int64)
+    consensus = np.empty((3, n_joints))
+    kept = np.zeros(n_joints, dtype=np.bool_)
+    total = np.zeros(n_joints)
+    sums = np.zeros((3, n_joints))
+    conf = np.zeros(n_joints)
     for p in range(n_people):
         k = views[p]
         for v in range(n_views):
             r = gather[p, v]
             if r >= n_rows:  # the padding view: NaN, confidence 0
                 for j in range(n_joints):
-                    pos[v, j, 0] = pos[v, j, 1] = pos[v, j, 2] = math.nan
+                    pos[v, 0, j] = pos[v, 1, j] = pos[v, 2, j] = math.nan
                     finite[v, j] = False
                     seen_conf[v, j] = 0.0
                     seen_jw[v, j] = 1.0
             else:
                 tr = table_rows[r]
-                for j in range(n_joints):
+                m00, m01, m02, m03 = matrix[tr, 0, 0], matrix[tr, 0, 1], matrix[tr, 0, 2], matrix[tr, 0, 3]
+                m10, m11, m12, m13 = matrix[tr, 1, 0], matrix[tr, 1, 1], matrix[tr, 1, 2], matrix[tr, 1, 3]
+                m20, m21, m22, m23 = matrix[tr, 2, 0], matrix[tr, 2, 1], matrix[tr, 2, 2], matrix[tr, 2, 3]
+                for j in range(n_joints):  # as _gather_tracks: the same operations, the same bits
                     a, b, c = positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2]
-                    for d in range(3):  # as _gather_tracks: the same operations, the same bits
-                        pos[v, j, d] = (
-                            a * matrix[tr, d, 0] + b * matrix[tr, d, 1] + c * matrix[tr, d, 2] + matrix[tr, d, 3]
-                        )
-                    finite[v, j] = math.isfinite(pos[v, j, 0] + pos[v, j, 1] + pos[v, j, 2])
+                    x = a * m00 + b * m01 + c * m02 + m03
+                    y = a * m10 + b * m11 + c * m12 + m13
+                    z = a * m20 + b * m21 + c * m22 + m23
+                    pos[v, 0, j], pos[v, 1, j], pos[v, 2, j] = x, y, z
+                    finite[v, j] = math.isfinite(x + y + z)
                     seen_conf[v, j] = confidence[tr, j]
                     seen_jw[v, j] = joint_weight[tr, j]
         # --- the mirror check (unswap_many)
-        median_ok[:] = False
-        if k >= 2 and n_views >= 2:
+        medians = k >= 2 and n_views >= 2 and k != 2
+        if medians:  # three views or more: each against the views' median
+            _view_medians(pos, finite, n_views, rows, whole, median, column)
+            _mirrored(median, mirrored)
             gains[:] = math.nan
-            if k == 2:
-                _gain(pos[0], pos[1], left, right, group, gains[0])
-                _gain(pos[1], pos[0], left, right, group, gains[1])
-            else:
-                for side in range(2 * len(left)):
-                    j = left[side] if side < len(left) else right[side - len(left)]
-                    rows = 0
-                    for v in range(n_views):
-                        rows += finite[v, j]
-                    whole = True
-                    for d in range(3):
-                        count = 0
-                        for v in range(n_views):
-                            if not math.isnan(pos[v, j, d]):
-                                column[count] = pos[v, j, d]
-                                count += 1
-                        median[j, d] = _median(column, count, rows)
-                        whole &= count == rows
-                    median_ok[j], median_rows[j] = whole, rows
-                for v in range(min(k, n_views)):  # the empty slots after them stay NaN
-                    _gain(pos[v], median, left, right, group, gains[v])
-            any_flip = False
+            for v in range(min(k, n_views)):  # the empty slots after them stay NaN
+                _side_gains(pos, v, median, mirrored, left, right, group, near, across, gains[v])
+        elif k == 2 and n_views >= 2:  # two views: each against the other
+            gains[:] = math.nan
+            for v in range(2):
+                for d in range(3):
+                    for j in range(n_joints):
+                        prev[d, j] = pos[1 - v, d, j]
+                _side_gains(pos, v, prev, _mirrored(prev, mirrored), left, right, group, near, across, gains[v])
+        any_flip = False
+        if k >= 2 and n_views >= 2:
             for v in range(n_views):
                 for g in range(2):
                     flip[v, g] = gains[v, g] > 2 * swap_gain_m
                     any_flip |= flip[v, g]
-            if k == 2 and any_flip:
-                prev_gains[:] = math.nan
-                _gain(pos[0], previous[p], left, right, group, prev_gains[0])
-                _gain(pos[1], previous[p], left, right, group, prev_gains[1])
-                for g in range(2):
-                    if flip[0, g] and flip[1, g]:
-                        flip[0, g] = flip[1, g] = False
-                        if math.isfinite(prev_gains[0, g]) and math.isfinite(prev_gains[1, g]):
-                            top = max(prev_gains[0, g], prev_gains[1, g])
-                            for v in range(2):
-                                flip[v, g] = prev_gains[v, g] == top and prev_gains[v, g] > 2 * swap_gain_m
-            if any_flip:
-                median_ok[:] = False
-                for v in range(n_views):
-                    for i in range(len(left)):
-                        if flip[v, group[i]]:
-                            a, b = left[i], right[i]
-                            for d in range(3):
-                                pos[v, a, d], pos[v, b, d] = pos[v, b, d], pos[v, a, d]
-                            finite[v, a], finite[v, b] = finite[v, b], finite[v, a]
-                            # what the view says of a joint goes with it (``fuse.swap_sides``)
-                            seen_conf[v, a], seen_conf[v, b] = seen_conf[v, b], seen_conf[v, a]
-                            seen_jw[v, a], seen_jw[v, b] = seen_jw[v, b], seen_jw[v, a]
-                    if flip[v, ARMS]:  # (a compiled-in constant)
-                        seen_hands[p, v, 0], seen_hands[p, v, 1] = seen_hands[p, v, 1], seen_hands[p, v, 0]
-        # --- the fusion (fuse_many)
-        for v in range(n_views):
-            r = gather[p, v]
-            for j in range(n_joints):
-                x = seen_conf[v, j] * weight[r]
-                good = x > 0 and finite[v, j]
-                valid[v, j] = good
-                w[v, j] = x if good else 0.0
-        for j in range(n_joints):
-            n_valid = 0
+        if k == 2 and any_flip:
+            prev_gains[:] = math.nan
+            for d in range(3):
+                for j in range(n_joints):
+                    prev[d, j] = previous[p, j, d]
+            _mirrored(prev, mirrored)
+            for v in range(2):
+                _side_gains(pos, v, prev, mirrored, left, right, group, near, across, prev_gains[v])
+            for g in range(2):
+                if flip[0, g] and flip[1, g]:
+                    flip[0, g] = flip[1, g] = False
+                    if math.isfinite(prev_gains[0, g]) and math.isfinite(prev_gains[1, g]):
+                        top = max(prev_gains[0, g], prev_gains[1, g])
+                        for v in range(2):
+                            flip[v, g] = prev_gains[v, g] == top and prev_gains[v, g] > 2 * swap_gain_m
+        if any_flip:
             for v in range(n_views):
-                n_valid += valid[v, j]
-            if n_valid == 0:
+                for i in range(len(left)):
+                    if flip[v, group[i]]:
+                        a, b = left[i], right[i]
+                        for d in range(3):
+                            pos[v, d, a], pos[v, d, b] = pos[v, d, b], pos[v, d, a]
+                        finite[v, a], finite[v, b] = finite[v, b], finite[v, a]
+                        # what the view says of a joint goes with it (``fuse.swap_sides``)
+                        seen_conf[v, a], seen_conf[v, b] = seen_conf[v, b], seen_conf[v, a]
+                        seen_jw[v, a], seen_jw[v, b] = seen_jw[v, b], seen_jw[v, a]
+                if flip[v, ARMS]:  # (a compiled-in constant)
+                    seen_hands[p, v, 0], seen_hands[p, v, 1] = seen_hands[p, v, 1], seen_hands[p, v, 0]
+            if medians:  # the medians of the views as they are now (the fusion's consensus)
+                _view_medians(pos, finite, n_views, rows, whole, median, column)
+        # --- the fusion (fuse_many)
+        n_valid[:] = 0
+        for v in range(n_views):
+            wr = weight[gather[p, v]]
+            for j in range(n_joints):
+                x = seen_conf[v, j] * wr
+                good = (x > 0) & finite[v, j]
+                valid[v, j] = good
+                w[v, j] = _select(good, x, 0.0)
+                n_valid[j] += good
+        # each joint's consensus: the views' median (taken again after a flip: a view seen from
+        # behind is usual) when every finite view is valid and none has some coordinates NaN
+        # (the same values); else its own case
+        for j in range(n_joints):
+            nv = n_valid[j]
+            if nv == 0:
                 continue
-            if n_valid == 2:
+            if nv == 2:
                 best, best_score = -1, -np.inf
                 for v in range(n_views):
                     if not valid[v, j]:
                         continue
                     score = w[v, j]
-                    dist = _dist(pos[v], j, previous[p], j)
+                    dist = math.sqrt(
+                        (pos[v, 0, j] - previous[p, j, 0]) ** 2
+                        + (pos[v, 1, j] - previous[p, j, 1]) ** 2
+                        + (pos[v, 2, j] - previous[p, j, 2]) ** 2
+                    )
                     score -= 1e-3 * (1e3 * math.sqrt(3.0) if math.isnan(dist) else dist)
                     if best < 0 or score > best_score:
                         best, best_score = v, score
-                consensus[0], consensus[1], consensus[2] = pos[best, j, 0], pos[best, j, 1], pos[best, j, 2]
-            elif median_ok[j] and n_valid == median_rows[j]:  # the valid views are the finite ones
-                consensus[0], consensus[1], consensus[2] = median[j, 0], median[j, 1], median[j, 2]
+                for d in range(3):
+                    consensus[d, j] = pos[best, d, j]
+            elif medians and whole[j] and nv == rows[j]:  # the valid views are the finite ones
+                for d in range(3):
+                    consensus[d, j] = median[d, j]
             else:
                 for d in range(3):
                     count = 0
                     for v in range(n_views):
                         if valid[v, j]:
-                            column[count] = pos[v, j, d]
+                            column[count] = pos[v, d, j]
                             count += 1
-                    consensus[d] = _median(column, count, n_valid)
-            kept = False
-            for v in range(n_views):
-                fade[v] = 0.0
-                keep[v] = False
-                if valid[v, j]:
-                    dist = math.sqrt(
-                        (pos[v, j, 0] - consensus[0]) ** 2
-                        + (pos[v, j, 1] - consensus[1]) ** 2
-                        + (pos[v, j, 2] - consensus[2]) ** 2
-                    )
-                    fade[v] = min(max((2 * outlier_m - dist) / outlier_m, 0.0), 1.0)
-                    keep[v] = fade[v] > 0
-                    kept |= keep[v]
-            if not kept:  # every view disagrees: keep the best-weighted one
+                    consensus[d, j] = _median(column, count, nv)
+        # each view's fade by its distance to the consensus, and the weighted sums, view by view
+        # in their order (a term not kept adds +0.0: the same sums)
+        total[:] = 0.0
+        sums[:] = 0.0
+        conf[:] = 0.0
+        kept[:] = False
+        for v in range(n_views):
+            for j in range(n_joints):
+                dist = math.sqrt(
+                    (pos[v, 0, j] - consensus[0, j]) ** 2
+                    + (pos[v, 1, j] - consensus[1, j]) ** 2
+                    + (pos[v, 2, j] - consensus[2, j]) ** 2
+                )
+                f = min(max((2 * outlier_m - dist) / outlier_m, 0.0), 1.0)
+                keep = valid[v, j] & (f > 0)
+                wk = w[v, j] * f * seen_jw[v, j]
+                total[j] += _select(keep, wk, 0.0)
+                sums[0, j] += _select(keep, wk * pos[v, 0, j], 0.0)
+                sums[1, j] += _select(keep, wk * pos[v, 1, j], 0.0)
+                sums[2, j] += _select(keep, wk * pos[v, 2, j], 0.0)
+                conf[j] = _select(keep, max(conf[j], seen_conf[v, j]), conf[j])
+                kept[j] |= keep
+        for j in range(n_joints):
+            if n_valid[j] > 0 and not kept[j]:  # every view disagrees: the best-weighted one alone
                 best = 0
                 for v in range(n_views):
                     if w[v, j] > w[best, j]:
                         best = v
-                keep[best] = True
-                fade[best] = 1.0
-            total = x0 = x1 = x2 = conf = 0.0
-            for v in range(n_views):
-                if keep[v]:
-                    wk = w[v, j] * fade[v] * seen_jw[v, j]
-                    total += wk
-                    if valid[v, j]:
-                        x0 += wk * pos[v, j, 0]
-                        x1 += wk * pos[v, j, 1]
-                        x2 += wk * pos[v, j, 2]
-                    conf = max(conf, seen_conf[v, j])
-            if total > 0:
-                out_pos[p, j, 0] = x0 / total
-                out_pos[p, j, 1] = x1 / total
-                out_pos[p, j, 2] = x2 / total
-                out_conf[p, j] = conf
+                wk = w[best, j] * 1.0 * seen_jw[best, j]
+                total[j] = 0.0 + wk
+                if valid[best, j]:
+                    for d in range(3):
+                        sums[d, j] = 0.0 + wk * pos[best, d, j]
+                conf[j] = max(0.0, seen_conf[best, j])
+        for j in range(n_joints):
+            if total[j] > 0:
+                out_pos[p, j, 0] = sums[0, j] / total[j]
+                out_pos[p, j, 1] = sums[1, j] / total[j]
+                out_pos[p, j, 2] = sums[2, j] / total[j]
+                out_conf[p, j] = conf[j]
     return out_pos, out_conf
 
 
@@ -670,11 +836,11 @@ def _bring_forward(
     ``instant`` ``(rows, 25 · 3)``; ``instant_w``: each joint's weight in the fusion, when weighted.
 
     The state is laid out component by component over the joints, at offsets Numba knows, so
-    that LLVM runs the view's loop four joints at a time (the default settings' loop has no test
-    in it: LLVM would mask its loads and stores, which AMD's CPUs run slowly). The update keeps
-    its branches: computed without them, every case's value (five divisions a joint) then one
-    kept, it vectorised too but ran 1.5–2× slower than branch by branch, whose branches the CPU
-    predicts (most joints are taken in; measured on a recorded step of 8 sensors × 6 dancers)."""
+    that LLVM runs both loops four joints at a time. The update computes every case's values
+    and keeps its case's by ``_select``: three divisions a joint where branch by branch made one
+    or two, yet 0.64× the time of that form on a recorded step of 8 sensors × 6 dancers. The
+    default settings' view loop has no test in it (LLVM would mask its loads and stores, which
+    AMD's CPUs run slowly)."""
     positions, confidence, t = table
     q, r0, gate2, reset_s, ahead_periods = numbers[0], numbers[1], numbers[2], numbers[3], numbers[4]
     min_conf, v0, adapt, r_min, filtered = numbers[5], numbers[6], numbers[7], numbers[8], numbers[9]
@@ -683,6 +849,10 @@ def _bring_forward(
     r_acc = numbers[17]
     use_x, use_acc, use_w = filtered != 0.0, r_acc > 0, weighted != 0.0
     N = N_JOINTS
+    q_joint = np.empty(N)  # each joint's process noise, by its group
+    for j in range(N):
+        g = _JOINT_GROUP[j]
+        q_joint[j] = q_0 if g == 0 else q_1 if g == 1 else q_2 if g == 2 else q_3
     for i in range(len(rows)):
         row = rows[i]
         t_new = t[row]
@@ -694,13 +864,16 @@ def _bring_forward(
             est_row[row, 0], est_row[row, 1] = t_new, dt
             dt3, dt2 = dt * dt * dt * THIRD, dt * dt * 0.5  # (the process noise's: times each joint's q)
             per_s = 1.0 / (dt if dt > 0 else 1.0)  # (one division per row, not three per joint)
+            # Every case's values, then the case's kept, by selects (no branch: four joints at a
+            # time). Three divisions a joint, of which the settling rate's and the restart's noise
+            # are seldom kept; the branch-by-branch form made one or two but ran scalar.
             for j in range(N):
-                g = _JOINT_GROUP[j]
-                qj = q_0 if g == 0 else q_1 if g == 1 else q_2 if g == 2 else q_3
+                qj = q_joint[j]
                 q3, q2, q1 = qj * dt3, qj * dt2, qj * dt
                 v_0, v_1, v_2 = state[row, j], state[row, N + j], state[row, 2 * N + j]
                 p0, p1, p2 = state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j]
                 r, miss, n_old = state[row, 6 * N + j], state[row, 7 * N + j], state[row, 8 * N + j]
+                a_0, a_1, a_2 = state[row, 9 * N + j], state[row, 10 * N + j], state[row, 11 * N + j]
                 z0, z1, z2 = positions[row, 3 * j], positions[row, 3 * j + 1], positions[row, 3 * j + 2]
                 x0 = state[row, 12 * N + j] + v_0 * dt
                 x1 = state[row, 13 * N + j] + v_1 * dt
@@ -715,40 +888,34 @@ def _bring_forward(
                 pp = p0 + dt * (2.0 * p1 + dt * p2) + q3
                 pv = p1 + dt * p2 + q2
                 vv = p2 + q1
-                if inside:
-                    s = 1.0 / (pp + r)
-                    kp, kv = pp * s, pv * s
-                    w0, w1, w2 = v_0 + kv * y0, v_1 + kv * y1, v_2 + kv * y2
-                    state[row, j], state[row, N + j], state[row, 2 * N + j] = w0, w1, w2
-                    state[row, 9 * N + j] = (w0 - v_0) * per_s  # the velocity's change per second
-                    state[row, 10 * N + j] = (w1 - v_1) * per_s
-                    state[row, 11 * N + j] = (w2 - v_2) * per_s
-                    state[row, 3 * N + j] = (1.0 - kp) * pp
-                    state[row, 4 * N + j] = (1.0 - kp) * pv
-                    state[row, 5 * N + j] = vv - kv * pv
-                    n = n_old + 1.0
-                    state[row, 8 * N + j] = n
-                    if adapt > 0:
-                        rate = adapt
-                        if (n + settle) * adapt < 1.0:  # (the division only while the estimate settles)
-                            rate = 1.0 / (n + settle)
-                        state[row, 6 * N + j] = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
-                    state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j] = (
-                        x0 + kp * y0,
-                        x1 + kp * y1,
-                        x2 + kp * y2,
-                    )
-                elif coast:
-                    state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j] = x0, x1, x2
-                    state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j] = pp, pv, vv
-                else:
-                    state[row, 12 * N + j], state[row, 13 * N + j], state[row, 14 * N + j] = z0, z1, z2
-                    state[row, j] = state[row, N + j] = state[row, 2 * N + j] = 0.0
-                    state[row, 9 * N + j] = state[row, 10 * N + j] = state[row, 11 * N + j] = 0.0
-                    state[row, 3 * N + j], state[row, 4 * N + j], state[row, 5 * N + j] = r0, 0.0, v0
-                    state[row, 6 * N + j] = r0 / max(c, 0.25) ** 2
-                    state[row, 8 * N + j] = 0.0
-                state[row, 7 * N + j] = 1.0 if coast else 0.0
+                # taken in
+                s = 1.0 / (pp + r)
+                kp, kv = pp * s, pv * s
+                w0, w1, w2 = v_0 + kv * y0, v_1 + kv * y1, v_2 + kv * y2
+                n = n_old + 1.0
+                settling = 1.0 / (n + settle)
+                rate = _select((n + settle) * adapt < 1.0, settling, adapt)  # (while the estimate settles)
+                r_adapted = r + rate * (min(max(d2 * THIRD - pp, r_min), r_clip * r) - r)
+                r_in = _select(adapt > 0, r_adapted, r)
+                # started over: from the frame, at rest
+                cc = max(c, 0.25)
+                r_start = r0 / (cc * cc)
+                state[row, j] = _select(inside, w0, _select(coast, v_0, 0.0))
+                state[row, N + j] = _select(inside, w1, _select(coast, v_1, 0.0))
+                state[row, 2 * N + j] = _select(inside, w2, _select(coast, v_2, 0.0))
+                # the velocity's change per second
+                state[row, 9 * N + j] = _select(inside, (w0 - v_0) * per_s, _select(coast, a_0, 0.0))
+                state[row, 10 * N + j] = _select(inside, (w1 - v_1) * per_s, _select(coast, a_1, 0.0))
+                state[row, 11 * N + j] = _select(inside, (w2 - v_2) * per_s, _select(coast, a_2, 0.0))
+                state[row, 3 * N + j] = _select(inside, (1.0 - kp) * pp, _select(coast, pp, r0))
+                state[row, 4 * N + j] = _select(inside, (1.0 - kp) * pv, _select(coast, pv, 0.0))
+                state[row, 5 * N + j] = _select(inside, vv - kv * pv, _select(coast, vv, v0))
+                state[row, 6 * N + j] = _select(inside, r_in, _select(coast, r, r_start))
+                state[row, 8 * N + j] = _select(inside, n, _select(coast, n_old, 0.0))
+                state[row, 12 * N + j] = _select(inside, x0 + kp * y0, _select(coast, x0, z0))
+                state[row, 13 * N + j] = _select(inside, x1 + kp * y1, _select(coast, x1, z1))
+                state[row, 14 * N + j] = _select(inside, x2 + kp * y2, _select(coast, x2, z2))
+                state[row, 7 * N + j] = _select(coast, 1.0, 0.0)
         # the view at ``now``: at most ahead_periods of its frame interval forward
         ahead = now - t_new
         if ahead < 0:
@@ -796,7 +963,12 @@ if njit is not None:
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
     _median = njit(cache=True, inline="always", error_model="numpy")(_median)
     _dist = njit(cache=True, inline="always", error_model="numpy")(_dist)
-    _gain = njit(cache=True, inline="always", error_model="numpy")(_gain)
+    _inf_nan = njit(cache=True, inline="always", error_model="numpy")(_inf_nan)
+    _pick8 = njit(cache=True, inline="always", error_model="numpy")(_pick8)
+    _median8 = njit(cache=True, inline="always", error_model="numpy")(_median8)
+    _view_medians = njit(cache=True, inline="always", error_model="numpy")(_view_medians)
+    _mirrored = njit(cache=True, inline="always", error_model="numpy")(_mirrored)
+    _side_gains = njit(cache=True, inline="always", error_model="numpy")(_side_gains)
     _fresh_rows = njit(cache=True, inline="always", error_model="numpy")(_fresh_rows)
     _nearest_own = njit(cache=True, inline="always", error_model="numpy")(_nearest_own)
     _fuse_rows = njit(cache=True, error_model="numpy")(_fuse_rows)
@@ -819,6 +991,8 @@ _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
 # into Numba is unboxed at every call: a tuple of four arrays about 0.7 µs)
 _LEFT, _RIGHT, _LIMB_GROUP, _TRUNK = _SHAPE
 _OUTLIER_M, _SWAP_GAIN_M, _N_STATES = _LIMITS
+_MIRROR = np.arange(N_JOINTS)  # each joint's other side (a trunk joint's: itself)
+_MIRROR[_LEFT], _MIRROR[_RIGHT] = _RIGHT, _LEFT
 _JOINT_GROUP = JOINT_GROUP.copy()  # (a global array: Numba compiles it in as a constant)
 THIRD = 1.0 / 3.0  # (a product is cheaper than a division, in the compiled loop and the same in numpy)
 _NO_STATE = np.zeros(0, dtype=np.int8)
