@@ -99,6 +99,21 @@ def test_the_compiled_fusion_is_the_numpy_fusion(seed):
     np.testing.assert_allclose(plain.centres, body_centres(*expected), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_the_compiled_fusion_is_the_numpy_fusion_beyond_eight_views_and_with_joints_partly_missing(seed):
+    """The compiled fusion's medians take eight views at once (its sorting network) and rank
+    more one by one; a joint with some coordinates NaN is not the views' median's either."""
+    rng = np.random.default_rng(100 + seed)
+    pos, conf, weight, views, previous = random_people(rng, int(rng.integers(1, 5)), int(rng.integers(6, 13)))
+    partly = rng.random(pos.shape) < 0.03
+    pos[partly & ~np.isnan(pos).all(axis=-1, keepdims=True)] = np.nan
+    plain, compiled = fuse_both(pos, conf, weight, views, previous)
+    for a, b in ((plain.positions, compiled.positions), (plain.confidence, compiled.confidence)):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(compiled.hands, plain.hands)
+    np.testing.assert_allclose(compiled.centres, plain.centres, rtol=1e-12, atol=1e-12)
+
+
 def test_no_people_and_lone_views():
     empty = (np.zeros((0, 1, 25, 3)), np.zeros((0, 1, 25)), np.zeros((0, 1)), np.zeros(0, int), np.zeros((0, 25, 3)))
     for fused in fuse_both(*empty):
