@@ -33,7 +33,7 @@ from kuatro.fusion.fuse import fuse_many
 from kuatro.fusion.identity import IdentityTracker
 from kuatro.fusion.inputs import SkeletonBatch, SkeletonIn
 from kuatro.fusion.instant import InstantSettings
-from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, Views
+from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, Views, all_finite
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
@@ -898,8 +898,8 @@ class FusionCore:
                 table.remove(all_keys[i])  # (never fresh: the selection stands)
         # 2. Identity: the fresh tracks assigned to persons; new and lost persons.
         keys, centres = selection.keys, start.centres
-        # (a sum is finite only when every centre is: one reduction instead of a test and another)
-        if math.isfinite(centres.sum()):
+        # (one finiteness test for all the centres, then a test per centre only when it fails)
+        if all_finite(centres):
             new, lost = identity.update(now, keys, centres, selection.name, start.steady)
         else:
             ok = np.isfinite(centres).all(axis=1)

@@ -15,13 +15,12 @@ whenever she enters, and the others' ids follow them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from kuatro.fusion.kernel import SteadyLayout, StepKernel
+from kuatro.fusion.kernel import SteadyLayout, StepKernel, all_finite
 from kuatro.fusion.tracks import TrackKey
 from kuatro.skeleton import BONES
 
@@ -411,7 +410,7 @@ class IdentityTracker:
     def set_centres(self, person_ids: np.ndarray, centres: np.ndarray) -> None:
         """``set_centre`` for ``(n,)`` ids and their ``(n, 3)`` centres."""
         persons = self.persons
-        if math.isfinite(centres.sum()):  # (every centre finite, as nearly always: no test per row)
+        if all_finite(centres):  # (every centre finite, as nearly always: no test per row)
             for pid, centre in zip(person_ids.tolist(), centres):
                 person = persons.get(pid)
                 if person is not None:

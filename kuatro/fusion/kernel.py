@@ -11,6 +11,7 @@ when Numba is installed. Everything the compiled kernel computes exists here onc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -150,6 +151,15 @@ class StepKernel(Protocol):
         any) and person (-1: the person's own), or None when two tracks of one sensor are on one
         person."""
         ...
+
+
+def all_finite(values: np.ndarray) -> bool:
+    """Whether every value of a small array (a step's body centres) is finite: the sum of its
+    values as Python floats, which NaN and inf reach (about half the time of
+    ``math.isfinite(values.sum())``, which goes through numpy's Python-level wrapper, and no
+    floating-point warning). A sum that overflows says False: the caller's per-value path then
+    decides, as it does for a NaN."""
+    return math.isfinite(sum(values.ravel().tolist()))
 
 
 def same_fresh(state: np.ndarray, last_state: np.ndarray | None) -> bool:

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from kuatro.fusion.fuse import fuse, vote_hands
+from kuatro.fusion.kernel import all_finite
 from kuatro.skeleton import HandState
 
 
@@ -110,3 +112,20 @@ def test_a_growing_disagreement_moves_the_fused_joint_smoothly():
     steps = np.abs(np.diff(path))
     assert steps.max() < 0.01
     assert path[-1] == truth[0, 0]  # far apart: the more confident view alone
+
+
+@given(
+    hnp.arrays(
+        np.float64,
+        hnp.array_shapes(min_dims=1, max_dims=3, max_side=8),
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    )
+)
+def test_all_finite_is_numpys_every_value_finite_up_to_overflow(values):
+    """``all_finite`` (the step's one test of all the centres) says what ``np.isfinite(...).all()``
+    says, except that a sum over the largest float says False (the caller then tests each)."""
+    got = all_finite(values)
+    if not np.isfinite(values).all():
+        assert got is False
+    elif np.abs(values).max(initial=0.0) < 1e150:
+        assert got is True
