@@ -922,10 +922,12 @@ class FusionCore:
         # one fusion, one hand vote for all (issue 10) — done already when the step was steady.
         gathering_now = self._gather(selection)
         fused = start.fused if start.fused is not None and gathering_now is gathering else None
-        people = People(
-            self._weights(keys), gathering_now.gather, gathering_now.views, self._previous_of(gathering_now)
-        )
-        if fused is None:
+        weight = None
+        if fused is None:  # (a steady step's people were fused with the same weights and previous)
+            people = People(
+                self._weights(keys), gathering_now.gather, gathering_now.views, self._previous_of(gathering_now)
+            )
+            weight = people.weight
             fused = kernel.fuse(table, selection.rows, people, start.views)
         ids = gathering_now.ids
         identity.set_centres(ids, fused.centres)
@@ -933,7 +935,9 @@ class FusionCore:
         self._last = LastOutput(gathering_now.id_tuple, fused.positions)
         # Live re-calibration: each sensor beside the others' fusion; its changes from the next step.
         if monitor is not None:
-            self._recalibrate(now, monitor, gathering_now, start.views, people.weight)
+            self._recalibrate(
+                now, monitor, gathering_now, start.views, self._weights(keys) if weight is None else weight
+            )
         persons = identity.persons
         new_users = tuple(pid for pid in new if pid in persons) if new else ()
         new_centres = tuple(tuple(persons[pid].centre.tolist()) for pid in new_users) if new_users else ()
