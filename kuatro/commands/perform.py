@@ -81,32 +81,29 @@ def simulated_scene(piece: Piece, seed: int, *, begun: list[str] | None = None) 
     )
 
 
-def section_offset(piece: Piece, args: argparse.Namespace, core_options: Mapping[str, Any] | None = None) -> float:
-    """How far into the choreography ``--from-section`` begins (0 without it), worked out once.
+def section_offset(
+    piece: Piece, args: argparse.Namespace, core_options: Mapping[str, Any] | None = None, *, rehearse: bool = True
+) -> float:
+    """How far into the choreography ``--from-section`` begins (0 without it).
 
     Moves timed ``in_section`` are placed by the plan, so the plan's start is where they are.
     A choreography timed from the start of the piece says nothing of when a section begins
     (the plan only knows its transitions' timeouts: Liminal's V "at 240 s" of a 160 s dance),
-    so the piece is rehearsed first, muted, on the same simulated dancers and seed, with a core
-    of the show's settings (``core_options``: ``core_settings``), until the section begins."""
+    so, with ``rehearse``, the piece is rehearsed first, muted, on the same simulated dancers
+    and seed, with a core of the show's settings (``core_options``: ``core_settings``), until
+    the section begins. ``perform`` works it out once, before the show."""
     name = getattr(args, "from_section", None)
     if not name:
         return 0.0
-    if getattr(args, "section_offset", None) is None:
-        planned = piece.planned_starts.get(name, 0.0)
-        args.section_offset = planned
-        if not piece.plans_sections and piece.written_choreographies:
-            log.info(
-                "from section %r: finding where the dancers are then (the piece rehearsed muted from its start)", name
-            )
-            found = rehearsed_start(piece, args.seed, name, core_options)
-            if found is None:
-                log.warning(
-                    "from section %r: a rehearsal from the start never reached it; the plan's %.1f s", name, planned
-                )
-            else:
-                args.section_offset = found
-    return float(args.section_offset)
+    planned = piece.planned_starts.get(name, 0.0)
+    if not rehearse or piece.plans_sections or not piece.written_choreographies:
+        return planned
+    log.info("from section %r: finding where the dancers are then (the piece rehearsed muted from its start)", name)
+    found = rehearsed_start(piece, args.seed, name, core_options)
+    if found is None:
+        log.warning("from section %r: a rehearsal from the start never reached it; the plan's %.1f s", name, planned)
+        return planned
+    return found
 
 
 def rehearsed_start(
@@ -183,12 +180,11 @@ def build_sensors(
     plugins: Plugins,
     piece: Piece,
     clock: Clock | None = None,
-    core_options: Mapping[str, Any] | None = None,
+    offset_s: float = 0.0,
 ) -> tuple[list[Sensor], CalibrationSet, str]:
     """The in-process sensors, the calibration and a description of where skeletons come from.
     ``args.calibration`` and ``args.listen`` already hold the installation file's defaults;
-    ``core_options`` are the show's core's settings (``core_settings``: a rehearsal for
-    ``--from-section`` fuses as the show will).
+    ``offset_s``: how far into the choreography the simulated dancers begin (``section_offset``).
 
     ``--sensor`` without ``--calibration`` is an error unless every sensor carries its own
     calibration (``simulated`` knows its scene's truth): stage zones and heights mean nothing
@@ -225,11 +221,10 @@ def build_sensors(
     # The simulation ends a little after the choreography, so a piece whose last gesture
     # never comes still ends ("or when the choreography ends"). From a section on, the dancers
     # begin where the plan puts that section (kuatro.piece.rehearsal).
-    offset = section_offset(piece, args, core_options)
     start = None
-    if offset:
-        start = (clock.now() if clock is not None else 0.0) - offset
-        log.info("from section %r: the dancers begin %.1f s into the choreography", args.from_section, offset)
+    if offset_s:
+        start = (clock.now() if clock is not None else 0.0) - offset_s
+        log.info("from section %r: the dancers begin %.1f s into the choreography", args.from_section, offset_s)
     sensors = scene_sensors(scene, duration_s=piece.end_s + CHOREOGRAPHY_TAIL_S, start=start)
     if calibration is None:
         calibration = scene.true_calibration()
@@ -437,7 +432,11 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         args.from_section = piece.find_section(args.from_section).name  # II or 2 as well as the name
     clock: Clock = VirtualClock(0.0) if args.fast else RealClock()
     options = core_settings(inst)
-    sensors, calibration, source = build_sensors(args, plugins, piece, clock, options)
+    # From a section on: where the choreography is then. The simulated dancers begin there (a
+    # muted rehearsal finds it, with the show's settings); with real dancers it is the plan's
+    # start, where the timeline is drawn from.
+    offset = section_offset(piece, args, options, rehearse=not args.sensor and not args.listen)
+    sensors, calibration, source = build_sensors(args, plugins, piece, clock, offset)
     # Live re-calibration stays a server feature: a rehearsal must not rewrite the room's file.
     core = build_core(calibration, plugins, calibration_path=args.calibration, recalibrate="off", **options)
     if not args.sensor and not args.listen:
@@ -559,7 +558,6 @@ def perform(args: argparse.Namespace, plugins: Plugins, *, live: bool | None = N
         for failure in args.view_failures:
             print(f"view disabled during the show: {failure}")
         if timeline is not None:
-            offset = section_offset(piece, args)
             print(f"timeline: {draw_timeline(performance.piece, timeline, args.timeline, offset_s=offset)}")
         for view in views:
             if view.name == "sound" and hasattr(view, "stats"):
