@@ -18,7 +18,7 @@ import difflib
 import logging
 import math
 from bisect import bisect_left
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import groupby, repeat
@@ -65,6 +65,9 @@ _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
 _EXPIRED_BYTE = bytes([EXPIRED])  # (a step's states are int8: a row is one byte of the selection's mask)
 DEFAULT_INSTANT = InstantSettings()  # each view brought to the step's instant (kuatro.fusion.instant)
 _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
+# A candidate's held data (``ClientState.candidate``) keeps at most this many messages, the newest:
+# the stale time of 6 bodies' skeletons and hand states at 30 Hz is about 140.
+HELD_MAX = 512
 
 
 class DriftMonitorLike(Protocol):
@@ -88,6 +91,9 @@ class DriftMonitorLike(Protocol):
     def accept(self, client_id: str) -> Any: ...
 
 
+_Held = SkeletonIn | tuple[Any, float | None, float]  # a skeleton, or (record, timetag, arrival) of another message
+
+
 @dataclass
 class ClientState:
     client_id: str
@@ -102,12 +108,17 @@ class ClientState:
     behind_min: float = 0.0  # the least delay in that spell
     registered_at: float = float("nan")  # arrival time of the (latest) /registerDevice
     last_data: float = float("nan")  # arrival time of its latest data message
-    previous: str | None = None  # the address it was registered from before the latest takeover
-    previous_data: float = float("nan")  # that address's latest data
     owner_data: int = 0  # data messages from ``sender`` since it became the client's address
     owner_last: float = float("nan")  # the latest of them
     strays: set[str] = field(default_factory=set)  # other ports of its host that sent one message
     rival: str | None = None  # a second address claiming the id while the first still sends
+    # Another address that registered the id: a restart, or a second process with the same id.
+    # Its data is held, in arrival order, until ``sender`` has sent nothing for the stale time
+    # since then (it takes over) or sends again (it is the rival).
+    candidate: str | None = None
+    nominated_at: float = float("nan")  # the arrival of the candidate's first /registerDevice
+    held: deque[_Held] = field(default_factory=deque)
+    displaced: str | None = None  # the address the id was taken over from (while it was silent)
     silent: bool = False  # logged as silent; its next data is logged as back
     gone: bool = False  # logged as gone (silent for IDLE_S)
 
@@ -237,6 +248,7 @@ class FusionCore:
         self.smoother = None if smoothing is None else OneEuro(smoothing)
         self._last_observe = -np.inf
         self.clients: dict[str, ClientState] = {}
+        self._contested: set[str] = set()  # the clients with a candidate (``ClientState.candidate``)
         self._table = TrackTable()
         self.instant = instant
         self._table.brought_forward = instant is not None
@@ -315,6 +327,10 @@ class FusionCore:
         """Count a bad message (a message, and bad input of its kind); log the first of each
         kind with its sender."""
         self.stats.messages += 1
+        self._count_bad(error, sender)
+
+    def _count_bad(self, error: BadInput, sender: str) -> None:
+        """``refuse`` for a message counted already (a candidate's held data)."""
         self.stats.bad[error.kind] += 1
         if error.kind not in self._logged:
             self._logged.add(error.kind)
@@ -563,17 +579,31 @@ class FusionCore:
         by_client = np.abs(ahead) <= CLOCK_JUMP_S  # (NaN: never within the jump, as ``_late``)
         return np.where(by_client, ahead < 0, ~(t >= self._table.t[rows]))
 
-    def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState:
+    def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState | None:
         """The registered client that may send data from ``sender`` (``count`` data messages of
-        it arrived now; more than one only from the address it registered from)."""
+        it arrived now; more than one only from the address it registered from). None: the data
+        is its candidate's, to be held (``_hold``) while the address it registered from may
+        still be sending."""
         client = self.clients.get(client_id)
         if client is None:
             raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
         if sender == client.sender:
+            if client.candidate is not None:
+                self._two_at_once(client)
+            client.owner_data += count
+            client.owner_last = arrival_t
+        elif sender == client.displaced:
+            self._give_back(client)
+            client.owner_data += count
+            client.owner_last = arrival_t
+        elif sender == client.candidate:
+            if self._waits(client, arrival_t):
+                return None
+            self._take_over(client, sender)
             client.owner_data += count
             client.owner_last = arrival_t
         else:
-            self._other_address(client, sender, arrival_t)
+            self._other_address(client, sender)
         if client.silent:
             client.silent = client.gone = False
             since = client.last_data if client.last_data == client.last_data else client.registered_at
@@ -581,29 +611,13 @@ class FusionCore:
         client.last_data = arrival_t
         return client
 
-    def _other_address(self, client: ClientState, sender: str, arrival_t: float) -> None:
-        """Data for ``client`` from an address other than the one that registered it (SPEC.md §9:
-        a client id belongs to its address, host and port). The address it was taken over from,
-        still sending, is a second process with the same id: the id goes back to it and the
-        newcomer is refused until the first has been silent for the stale time. Another port of
-        the registered host may send one message for the id while the owner streams nothing
-        (liblo's ``oscsend`` sends each message from a new port); anything else is refused: a
-        same-host sender cannot feed data under a client's id (a client that restarted on a
-        new port registers again first)."""
-        if sender == client.previous and arrival_t - client.previous_data < self.stale_s:
-            log.warning(
-                "client %s sends from two addresses at once (%s and %s: a second process with the same id?): "
-                "%s refused until %s has been silent for %g s",
-                short(client.client_id),
-                sender,
-                client.sender,
-                client.sender,
-                sender,
-                self.stale_s,
-            )
-            client.rival, client.sender, client.previous = client.sender, sender, None
-            client.owner_last, client.owner_data = arrival_t, 2
-            return
+    def _other_address(self, client: ClientState, sender: str) -> None:
+        """Data for ``client`` from an address that is neither the one it registered from nor
+        its candidate (SPEC.md §9: a client id belongs to its address, host and port). Another
+        port of the registered host may send one message for the id while the owner streams
+        nothing (liblo's ``oscsend`` sends each message from a new port); anything else is
+        refused: a same-host sender cannot feed data under a client's id (a client that
+        restarted on a new port registers again first)."""
         if client.host == host_of(sender) and client.owner_data < 2 and sender not in client.strays:
             if len(client.strays) >= 256:  # bounded: a flood of ports must not grow it
                 client.strays.clear()
@@ -614,14 +628,157 @@ class FusionCore:
             f"data for client {short(client.client_id)} from {sender}; it registered from {client.sender}",
         )
 
+    def _hold(self, client_id: str, item: _Held) -> None:
+        """Keep a candidate's data message (``ClientState.candidate``) for when it takes over.
+        A held skeleton counts in its client's ``frames`` from now (it is taken: a restarted
+        client's frames are, at once); one given up later is taken back out (``_give_up``)."""
+        client = self.clients[client_id]
+        if len(client.held) >= HELD_MAX:  # (bounded: the newest data wins)
+            if isinstance(client.held.popleft(), SkeletonIn):
+                client.frames -= 1
+                self.stats.late += 1
+        if isinstance(item, SkeletonIn):
+            client.frames += 1
+        client.held.append(item)
+        self._contested.add(client_id)
+
+    def _nominate(self, client: ClientState, sender: str, arrival_t: float) -> None:
+        """``sender`` registered ``client``'s id from another address: it is the candidate (its
+        data held) until the id's address has sent nothing for the stale time since (``_waits``)."""
+        if client.candidate != sender:
+            self._give_up(client)
+            client.candidate = sender
+            log.info(
+                "client %s registered from %s too: its data waits until %s has sent nothing for %g s",
+                short(client.client_id),
+                sender,
+                client.sender,
+                self.stale_s,
+            )
+            client.nominated_at = arrival_t
+        self._contested.add(client.client_id)
+
+    def _waits(self, client: ClientState, now: float) -> bool:
+        """Whether ``client``'s candidate still waits: its address sent data, or the candidate
+        registered, less than the stale time ago. Silence is measured from the registration too:
+        a server that was itself held up (a loaded machine) reads the owner's queued frames
+        just after a copy's registration, and an owner silent before it may be only that."""
+        since = client.owner_last if client.owner_last > client.nominated_at else client.nominated_at  # (NaN: never)
+        return now - since < self.stale_s
+
+    def _give_up(self, client: ClientState) -> None:
+        """Drop the candidate's held data as what it was, data from an address the id does not
+        belong to (counted as ``wrong-sender``, as its later data will be)."""
+        if client.held:
+            frames = sum(isinstance(item, SkeletonIn) for item in client.held)
+            client.frames -= frames
+            self.stats.bad["wrong-sender"] += len(client.held)
+            client.held.clear()
+        client.candidate = None
+        self._contested.discard(client.client_id)
+
+    def _two_at_once(self, client: ClientState) -> None:
+        """The address the id belongs to sent while a candidate waited: two processes with the
+        same id (a copied launch line). The candidate's held data is never used and it is the
+        rival, refused while the owner sends."""
+        rival = client.candidate
+        if rival != client.rival:  # (said once: a rival registers again every few seconds)
+            log.warning(
+                "client %s sends from two addresses at once (%s and %s: a second process with the same id?): "
+                "%s refused until %s has been silent for %g s",
+                short(client.client_id),
+                client.sender,
+                rival,
+                rival,
+                client.sender,
+                self.stale_s,
+            )
+        self._give_up(client)
+        client.rival = rival
+
+    def _take_over(self, client: ClientState, sender: str) -> None:
+        """``sender`` is ``client``'s address from now: a restarted client (a new port), or one
+        moved with the key, whose former address is silent. Its held data, if it was the
+        candidate, goes in now, in the order it came: the newest data wins, as ever."""
+        log.info("client %s now registered from %s (was %s)", short(client.client_id), sender, client.sender)
+        held = client.held if client.candidate == sender else deque[_Held]()
+        if client.candidate != sender:
+            self._give_up(client)
+        client.held = deque()
+        client.candidate = None
+        self._contested.discard(client.client_id)
+        # Should the former address send again (it was only stalled, on a loaded machine), two
+        # processes have the id: it goes back to the former, the first to have it (``_give_back``).
+        client.displaced = client.sender
+        client.sender, client.owner_last, client.owner_data = sender, math.nan, 0
+        if client.rival == sender:
+            client.rival = None
+        for item in held:
+            client.owner_data += 1
+            try:
+                if isinstance(item, SkeletonIn):
+                    client.owner_last = item.arrival_t
+                    if not self._write_skeleton(client, item):
+                        client.frames -= 1
+                else:
+                    record, timetag, arrival_t = item
+                    client.owner_last = arrival_t
+                    self._apply_record(client, record, timetag, arrival_t)
+            except BadInput as e:  # (counted as a message when it came)
+                if isinstance(item, SkeletonIn):
+                    client.frames -= 1
+                self._count_bad(e, sender)
+
+    def _give_back(self, client: ClientState) -> None:
+        """The address the id was taken over from, while it was silent, sends again: the id is
+        its own again and the address that took it is its rival, refused while it sends. The client's tracks are dropped (they
+        hold the rival's view: a second process's frames must not stay a person) and its clock
+        offset is measured afresh (the rival's clock may be another's)."""
+        owner, rival = client.displaced, client.sender
+        assert owner is not None
+        log.warning(
+            "client %s sends from %s again: the id is its own again, %s refused (a second process with the same id?)",
+            short(client.client_id),
+            owner,
+            rival,
+        )
+        for key in [k for k in self._table.row if k[0] == client.client_id]:
+            self._table.remove(key)
+        client.sender, client.rival, client.displaced = owner, rival, None
+        client.owner_last, client.owner_data = math.nan, 0
+        client.offset_s, client.behind_since = None, None
+
+    def _settle(self, now: float) -> None:
+        """Candidates whose client's address has been silent for the stale time take over (their
+        held data is then used), without waiting for their next message."""
+        for cid in list(self._contested):
+            client = self.clients[cid]
+            if client.candidate is None:
+                self._contested.discard(cid)
+            elif not self._waits(client, now):
+                self._take_over(client, client.candidate)
+
     def _skeleton(self, s: SkeletonIn) -> None:
-        """The one write of a skeleton into its track's row."""
+        """A skeleton's sender checked, then its one write into its track's row (held instead,
+        for a candidate whose client's address may still be sending)."""
         client = self._client(s.client_id, s.sender, s.arrival_t)
+        if client is None:
+            hands = None if s.hands is None else s.hands.copy()
+            positions, confidence = s.positions.copy(), s.confidence.copy()  # (a batch's arrays are reused)
+            held = SkeletonIn(s.client_id, s.user_id, positions, confidence, s.timetag, s.arrival_t, s.sender, hands)
+            held.superseded, held.part = s.superseded, s.part
+            self._hold(s.client_id, held)
+        elif self._write_skeleton(client, s):
+            client.frames += 1
+
+    def _write_skeleton(self, client: ClientState, s: SkeletonIn) -> bool:
+        """The one write of a skeleton into its track's row; False when it is not written (late:
+        older than the row's, the newest data wins; or superseded)."""
         table = self._table
         key = (s.client_id, s.user_id)
         r = table.row.get(key)
         if s.superseded and r is not None:
-            return  # a newer one of its track came with it (a track's first frame is kept: what follows finds it)
+            return False  # a newer one of its track came with it (a track's first frame is kept: what follows finds it)
         t = self._server_time(client, s.timetag, s.arrival_t)
         if r is None:
             limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
@@ -635,15 +792,15 @@ class FusionCore:
             self.stats.late += 1
             if s.hands is not None:
                 table.hands[r] = s.hands  # a late skeleton is dropped, its hands are not
-            return  # the newest data wins (STYLE.md, time)
+            return False  # the newest data wins (STYLE.md, time)
         table.positions[r], table.confidence[r], table.t[r] = s.positions, s.confidence, t
         if s.part >= 0:
             self.identity.track_parts[key] = s.part  # (a simulated sensor's bodies only)
         table.stamp[r] = math.nan if s.timetag is None else s.timetag
         if s.hands is not None:
             table.hands[r] = s.hands
-        client.frames += 1
         self.stats.frames_in += 1
+        return True
 
     def _record(self, record: Any, timetag: float | None, arrival_t: float, sender: str, keyed: bool) -> None:
         """A message other than a skeleton."""
@@ -651,6 +808,13 @@ class FusionCore:
             self._register(record, arrival_t, sender, keyed)
             return
         client = self._client(record.client_id, sender, arrival_t)
+        if client is None:
+            self._hold(record.client_id, (record, timetag, arrival_t))
+        else:
+            self._apply_record(client, record, timetag, arrival_t)
+
+    def _apply_record(self, client: ClientState, record: Any, timetag: float | None, arrival_t: float) -> None:
+        """A data message other than a skeleton, its sender checked."""
         self._server_time(client, timetag, arrival_t)
         key = (record.client_id, record.user_id)
         table = self._table
@@ -666,10 +830,19 @@ class FusionCore:
     def _register(self, record: RegisterDevice, arrival_t: float, sender: str, keyed: bool) -> None:
         """A ``/registerDevice``. A client id registered from another host is taken over only
         with the installation key or when its owner has been idle for ``IDLE_S``; a full server
-        makes room by dropping the registration idle longest (SPEC.md §9)."""
+        makes room by dropping the registration idle longest (SPEC.md §9). A new address is
+        the candidate (``_nominate``): it takes over once the id's address has sent nothing for
+        the stale time, its data held till then, so that a second process with the same id never
+        feeds it (issue 19: a copied launch line's frames made a ghost, and moved the dancer,
+        until the real client's next frame took the id back)."""
         client = self.clients.get(record.client_id)
         if client is not None:
-            if sender != client.sender:
+            if sender == client.displaced:
+                self._give_back(client)
+            elif sender == client.sender:
+                if client.candidate is not None:  # the owner speaks: it is still there
+                    self._two_at_once(client)
+            else:
                 owner_sends = arrival_t - client.owner_last < self.stale_s
                 if (client.host != host_of(sender) and not (keyed or client.idle(arrival_t))) or (
                     sender == client.rival and owner_sends
@@ -678,13 +851,7 @@ class FusionCore:
                         "client-id-taken",
                         f"/registerDevice {short(record.client_id)} from {sender}: registered from {client.sender}",
                     )
-                # A restarted client (a new port), or one moved with the key. Should the old
-                # address go on sending, the id goes back to it (``_other_address``).
-                log.info("client %s now registered from %s (was %s)", short(record.client_id), sender, client.sender)
-                client.previous, client.previous_data = client.sender, client.owner_last
-                client.sender, client.owner_last, client.owner_data = sender, math.nan, 0
-                if client.rival == sender:
-                    client.rival = None
+                self._nominate(client, sender, arrival_t)
             client.registered_at = arrival_t
             return
         if len(self.clients) >= MAX_CLIENTS:
@@ -754,6 +921,7 @@ class FusionCore:
         """Drop a client and its bodies."""
         if self.clients.pop(client_id, None) is not None:
             log.info("client %s dropped: %s", short(client_id), why)
+        self._contested.discard(client_id)
         for key in [k for k in self._table.row if k[0] == client_id]:
             self._table.remove(key)
         self._matrices.pop(client_id, None)
@@ -859,6 +1027,8 @@ class FusionCore:
         if math.isnan(self._first_step):
             self._first_step = now
         kernel, table, identity, monitor = self.kernel, self._table, self.identity, self.monitor
+        if self._contested:
+            self._settle(now)
         if self._matrices_changed:
             self._refresh_matrices()
         # 1. Each client's newest skeleton per body, transformed into the output frame: the fresh
