@@ -110,6 +110,7 @@ class ClientState:
     last_data: float = float("nan")  # arrival time of its latest data message
     owner_data: int = 0  # data messages from ``sender`` since it became the client's address
     owner_last: float = float("nan")  # the latest of them
+    owner_arrivals: int = 0  # the arrivals they came in (two or more: it streams; one bundle does not)
     strays: set[str] = field(default_factory=set)  # other ports of its host that sent one message
     rival: str | None = None  # a second address claiming the id while the first still sends
     # Another address that registered the id: a restart, or a second process with the same id.
@@ -118,7 +119,7 @@ class ClientState:
     candidate: str | None = None
     nominated_at: float = float("nan")  # the arrival of the candidate's first /registerDevice
     held: deque[_Held] = field(default_factory=deque)
-    displaced: str | None = None  # the address the id was taken over from (while it was silent)
+    displaced: str | None = None  # the streaming address the id was taken over from (while it was silent)
     silent: bool = False  # logged as silent; its next data is logged as back
     gone: bool = False  # logged as gone (silent for IDLE_S)
 
@@ -590,18 +591,15 @@ class FusionCore:
         if sender == client.sender:
             if client.candidate is not None:
                 self._two_at_once(client)
-            client.owner_data += count
-            client.owner_last = arrival_t
+            self._owner_sent(client, arrival_t, count)
         elif sender == client.displaced:
             self._give_back(client)
-            client.owner_data += count
-            client.owner_last = arrival_t
+            self._owner_sent(client, arrival_t, count)
         elif sender == client.candidate:
             if self._waits(client, arrival_t):
                 return None
             self._take_over(client, sender)
-            client.owner_data += count
-            client.owner_last = arrival_t
+            self._owner_sent(client, arrival_t, count)
         else:
             self._other_address(client, sender)
         if client.silent:
@@ -610,6 +608,14 @@ class FusionCore:
             log.info("client %s sending again after %.1f s", short(client_id), arrival_t - since)
         client.last_data = arrival_t
         return client
+
+    @staticmethod
+    def _owner_sent(client: ClientState, arrival_t: float, count: int) -> None:
+        """``count`` data messages from the client's address arrived at ``arrival_t``."""
+        if arrival_t != client.owner_last:  # (a datagram's messages share their arrival)
+            client.owner_arrivals += 1
+        client.owner_data += count
+        client.owner_last = arrival_t
 
     def _other_address(self, client: ClientState, sender: str) -> None:
         """Data for ``client`` from an address that is neither the one it registered from nor
@@ -698,31 +704,31 @@ class FusionCore:
 
     def _take_over(self, client: ClientState, sender: str) -> None:
         """``sender`` is ``client``'s address from now: a restarted client (a new port), or one
-        moved with the key, whose former address is silent. Its held data, if it was the
-        candidate, goes in now, in the order it came: the newest data wins, as ever."""
+        moved with the key, whose former address is not streaming, or has sent nothing since it
+        registered (it was the candidate). Its held data goes in now, in the order it came: the
+        newest data wins, as ever."""
         log.info("client %s now registered from %s (was %s)", short(client.client_id), sender, client.sender)
-        held = client.held if client.candidate == sender else deque[_Held]()
-        if client.candidate != sender:
-            self._give_up(client)
-        client.held = deque()
-        client.candidate = None
-        self._contested.discard(client.client_id)
-        # Should the former address send again (it was only stalled, on a loaded machine), two
-        # processes have the id: it goes back to the former, the first to have it (``_give_back``).
-        client.displaced = client.sender
-        client.sender, client.owner_last, client.owner_data = sender, math.nan, 0
+        held: Sequence[_Held] = ()
+        if client.candidate == sender:
+            held, client.held, client.candidate = client.held, deque(), None
+            self._contested.discard(client.client_id)
+        else:
+            self._give_up(client)  # (a third address's: the latest registration is the one)
+        # Should the former address, if it streamed, send again (it was only stalled, on a loaded
+        # machine), two processes have the id: it goes back to the former (``_give_back``).
+        client.displaced = client.sender if client.owner_arrivals >= 2 else None
+        client.sender, client.owner_last, client.owner_data, client.owner_arrivals = sender, math.nan, 0, 0
         if client.rival == sender:
             client.rival = None
         for item in held:
-            client.owner_data += 1
             try:
                 if isinstance(item, SkeletonIn):
-                    client.owner_last = item.arrival_t
+                    self._owner_sent(client, item.arrival_t, 1)
                     if not self._write_skeleton(client, item):
                         client.frames -= 1
                 else:
                     record, timetag, arrival_t = item
-                    client.owner_last = arrival_t
+                    self._owner_sent(client, arrival_t, 1)
                     self._apply_record(client, record, timetag, arrival_t)
             except BadInput as e:  # (counted as a message when it came)
                 if isinstance(item, SkeletonIn):
@@ -730,10 +736,11 @@ class FusionCore:
                 self._count_bad(e, sender)
 
     def _give_back(self, client: ClientState) -> None:
-        """The address the id was taken over from, while it was silent, sends again: the id is
-        its own again and the address that took it is its rival, refused while it sends. The client's tracks are dropped (they
-        hold the rival's view: a second process's frames must not stay a person) and its clock
-        offset is measured afresh (the rival's clock may be another's)."""
+        """The streaming address the id was taken over from, while it was silent, sends again:
+        the id is its own again and the address that took it is its rival, refused while it
+        sends. The client's tracks are dropped (they hold the rival's view: a second process's
+        frames must not stay a person) and its clock offset is measured afresh (the rival's
+        clock may be another's)."""
         owner, rival = client.displaced, client.sender
         assert owner is not None
         log.warning(
@@ -745,7 +752,7 @@ class FusionCore:
         for key in [k for k in self._table.row if k[0] == client.client_id]:
             self._table.remove(key)
         client.sender, client.rival, client.displaced = owner, rival, None
-        client.owner_last, client.owner_data = math.nan, 0
+        client.owner_last, client.owner_data, client.owner_arrivals = math.nan, 0, 0
         client.offset_s, client.behind_since = None, None
 
     def _settle(self, now: float) -> None:
@@ -830,11 +837,12 @@ class FusionCore:
     def _register(self, record: RegisterDevice, arrival_t: float, sender: str, keyed: bool) -> None:
         """A ``/registerDevice``. A client id registered from another host is taken over only
         with the installation key or when its owner has been idle for ``IDLE_S``; a full server
-        makes room by dropping the registration idle longest (SPEC.md §9). A new address is
-        the candidate (``_nominate``): it takes over once the id's address has sent nothing for
-        the stale time, its data held till then, so that a second process with the same id never
-        feeds it (issue 19: a copied launch line's frames made a ghost, and moved the dancer,
-        until the real client's next frame took the id back)."""
+        makes room by dropping the registration idle longest (SPEC.md §9). A new address takes
+        over at once from one that never streamed; else it is the candidate (``_nominate``): it
+        takes over once the id's address has sent nothing for the stale time, its data held till
+        then, so that a second process with the same id never feeds it (issue 19: a copied
+        launch line's frames made a ghost, and moved the dancer, until the real client's next
+        frame took the id back)."""
         client = self.clients.get(record.client_id)
         if client is not None:
             if sender == client.displaced:
@@ -851,7 +859,10 @@ class FusionCore:
                         "client-id-taken",
                         f"/registerDevice {short(record.client_id)} from {sender}: registered from {client.sender}",
                     )
-                self._nominate(client, sender, arrival_t)
+                if client.owner_arrivals >= 2:  # the id's address streams
+                    self._nominate(client, sender, arrival_t)
+                else:
+                    self._take_over(client, sender)
             client.registered_at = arrival_t
             return
         if len(self.clients) >= MAX_CLIENTS:
