@@ -119,7 +119,7 @@ class ClientState:
     candidate: str | None = None
     nominated_at: float = float("nan")  # the arrival of the candidate's first /registerDevice
     held: deque[_Held] = field(default_factory=deque)
-    displaced: str | None = None  # the streaming address the id was taken over from (while it was silent)
+    displaced: str | None = None  # the address the id was taken over from (while it was silent)
     silent: bool = False  # logged as silent; its next data is logged as back
     gone: bool = False  # logged as gone (silent for IDLE_S)
 
@@ -623,8 +623,13 @@ class FusionCore:
         port of the registered host may send one message for the id while the owner streams
         nothing (liblo's ``oscsend`` sends each message from a new port); anything else is
         refused: a same-host sender cannot feed data under a client's id (a client that
-        restarted on a new port registers again first)."""
-        if client.host == host_of(sender) and client.owner_data < 2 and sender not in client.strays:
+        restarted on a new port registers again first), nor can its rival."""
+        if (
+            client.host == host_of(sender)
+            and client.owner_data < 2
+            and sender not in client.strays
+            and sender != client.rival
+        ):
             if len(client.strays) >= 256:  # bounded: a flood of ports must not grow it
                 client.strays.clear()
             client.strays.add(sender)
@@ -714,9 +719,10 @@ class FusionCore:
             self._contested.discard(client.client_id)
         else:
             self._give_up(client)  # (a third address's: the latest registration is the one)
-        # Should the former address, if it streamed, send again (it was only stalled, on a loaded
-        # machine), two processes have the id: it goes back to the former (``_give_back``).
-        client.displaced = client.sender if client.owner_arrivals >= 2 else None
+        # Should the former address send again (it was only stalled, on a loaded machine; or two
+        # processes started at once), two processes have the id: it goes back to the former, the
+        # first to have it (``_give_back``).
+        client.displaced = client.sender
         client.sender, client.owner_last, client.owner_data, client.owner_arrivals = sender, math.nan, 0, 0
         if client.rival == sender:
             client.rival = None
@@ -736,11 +742,11 @@ class FusionCore:
                 self._count_bad(e, sender)
 
     def _give_back(self, client: ClientState) -> None:
-        """The streaming address the id was taken over from, while it was silent, sends again:
-        the id is its own again and the address that took it is its rival, refused while it
-        sends. The client's tracks are dropped (they hold the rival's view: a second process's
-        frames must not stay a person) and its clock offset is measured afresh (the rival's
-        clock may be another's)."""
+        """The address the id was taken over from, while it was silent, sends again: the id is
+        its own again and the address that took it is its rival, refused while it sends. The
+        client's tracks are dropped (they hold the rival's view: a second process's frames must
+        not stay a person) and its clock offset is measured afresh (the rival's clock may be
+        another's)."""
         owner, rival = client.displaced, client.sender
         assert owner is not None
         log.warning(

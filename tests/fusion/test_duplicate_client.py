@@ -18,6 +18,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from bodies import body_at, joints
 from kuatro.client import REGISTER_EVERY_S
 from kuatro.clock import VirtualClock
 from kuatro.fusion.core import STALE_S, FusionCore
@@ -174,3 +175,25 @@ def test_a_client_restarted_on_a_new_port_within_the_stale_time_takes_over(caplo
     assert said(caplog, f"client 'sim1' now registered from {RESTARTED} (was {REAL})") == 1
     (track,) = [core.tracks[k] for k in core.tracks if k[0] == "sim1"]  # the new process's frames: sim1's
     assert track.t > END - 0.1
+
+
+def test_two_processes_started_at_once_the_first_to_register_keeps_the_id(caplog):
+    """A launch script that starts the real client and a copy together: the copy registers
+    before the first has sent anything and takes the id, but the first's frames have it back;
+    from then on only the first's view is fused (a body at x = 0, the copy's at 1.5 m)."""
+    core = FusionCore()
+    with caplog.at_level(logging.INFO, logger="kuatro.fusion.core"):
+        core.receive("/registerDevice", ("left", "kinect2"), timetag=None, arrival_t=0.0, sender=REAL)
+        core.receive("/registerDevice", ("left", "kinect2"), timetag=None, arrival_t=0.001, sender=COPY)
+        for k in range(1, 60):
+            t = k / 30
+            for sender, x in ((COPY, 1.5), (REAL, 0.0)):
+                address, args = joints("left", 0, body_at(x, 2.0))
+                core.receive(address, args, timetag=t, arrival_t=t + 0.001, sender=sender)
+            frame = core.step(t + 0.002)
+            if k > 1:
+                assert len(frame.user_ids) == 1 and abs(frame.positions[0, 0, 0]) < 0.05
+    left = core.clients["left"]
+    assert (left.sender, left.rival) == (REAL, COPY)
+    assert said(caplog, f"client 'left' sends from {REAL} again: the id is its own again, {COPY} refused") == 1
+    assert core.stats.bad["wrong-sender"] == 58
