@@ -68,6 +68,9 @@ _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server'
 # A candidate's held data (``ClientState.candidate``) keeps at most this many messages, the newest:
 # the stale time of 6 bodies' skeletons and hand states at 30 Hz is about 140.
 HELD_MAX = 512
+# The address an id was taken over from gets it back if it sends again within this long (it was
+# only held up, on a loaded machine); later it is any other address, its data bad input (SPEC §9).
+GIVE_BACK_S = 2.0
 
 
 class DriftMonitorLike(Protocol):
@@ -120,6 +123,7 @@ class ClientState:
     nominated_at: float = float("nan")  # the arrival of the candidate's first /registerDevice
     held: deque[_Held] = field(default_factory=deque)
     displaced: str | None = None  # the address the id was taken over from (while it was silent)
+    displaced_at: float = float("nan")  # when (``GIVE_BACK_S``)
     silent: bool = False  # logged as silent; its next data is logged as back
     gone: bool = False  # logged as gone (silent for IDLE_S)
 
@@ -592,13 +596,13 @@ class FusionCore:
             if client.candidate is not None:
                 self._two_at_once(client)
             self._owner_sent(client, arrival_t, count)
-        elif sender == client.displaced:
+        elif sender == client.displaced and arrival_t - client.displaced_at < GIVE_BACK_S:
             self._give_back(client)
             self._owner_sent(client, arrival_t, count)
         elif sender == client.candidate:
             if self._waits(client, arrival_t):
                 return None
-            self._take_over(client, sender)
+            self._take_over(client, sender, arrival_t)
             self._owner_sent(client, arrival_t, count)
         else:
             self._other_address(client, sender)
@@ -707,7 +711,7 @@ class FusionCore:
         self._give_up(client)
         client.rival = rival
 
-    def _take_over(self, client: ClientState, sender: str) -> None:
+    def _take_over(self, client: ClientState, sender: str, now: float) -> None:
         """``sender`` is ``client``'s address from now: a restarted client (a new port), or one
         moved with the key, whose former address is not streaming, or has sent nothing since it
         registered (it was the candidate). Its held data goes in now, in the order it came: the
@@ -719,10 +723,10 @@ class FusionCore:
             self._contested.discard(client.client_id)
         else:
             self._give_up(client)  # (a third address's: the latest registration is the one)
-        # Should the former address send again (it was only stalled, on a loaded machine; or two
-        # processes started at once), two processes have the id: it goes back to the former, the
-        # first to have it (``_give_back``).
-        client.displaced = client.sender
+        # Should the former address send again within GIVE_BACK_S (it was only stalled, on a
+        # loaded machine; or two processes started at once), two processes have the id: it goes
+        # back to the former, the first to have it (``_give_back``).
+        client.displaced, client.displaced_at = client.sender, now
         client.sender, client.owner_last, client.owner_data, client.owner_arrivals = sender, math.nan, 0, 0
         if client.rival == sender:
             client.rival = None
@@ -769,7 +773,7 @@ class FusionCore:
             if client.candidate is None:
                 self._contested.discard(cid)
             elif not self._waits(client, now):
-                self._take_over(client, client.candidate)
+                self._take_over(client, client.candidate, now)
 
     def _skeleton(self, s: SkeletonIn) -> None:
         """A skeleton's sender checked, then its one write into its track's row (held instead,
@@ -851,7 +855,7 @@ class FusionCore:
         frame took the id back)."""
         client = self.clients.get(record.client_id)
         if client is not None:
-            if sender == client.displaced:
+            if sender == client.displaced and arrival_t - client.displaced_at < GIVE_BACK_S:
                 self._give_back(client)
             elif sender == client.sender:
                 if client.candidate is not None:  # the owner speaks: it is still there
@@ -868,7 +872,7 @@ class FusionCore:
                 if client.owner_arrivals >= 2:  # the id's address streams
                     self._nominate(client, sender, arrival_t)
                 else:
-                    self._take_over(client, sender)
+                    self._take_over(client, sender, arrival_t)
             client.registered_at = arrival_t
             return
         if len(self.clients) >= MAX_CLIENTS:

@@ -197,3 +197,33 @@ def test_two_processes_started_at_once_the_first_to_register_keeps_the_id(caplog
     assert (left.sender, left.rival) == (REAL, COPY)
     assert said(caplog, f"client 'left' sends from {REAL} again: the id is its own again, {COPY} refused") == 1
     assert core.stats.bad["wrong-sender"] == 58
+
+
+def test_an_old_address_heard_long_after_a_restart_does_not_get_the_id_back(caplog):
+    """A client restarted on a new port has the id. Its old port heard again after
+    ``GIVE_BACK_S`` (a stale process, a datagram replayed) is any other address: its data is bad
+    input (SPEC §9), counted, and the restarted client is fused as before. Within it, the old
+    port would be a client that was only held up (the test above)."""
+    core = FusionCore()
+    with caplog.at_level(logging.INFO, logger="kuatro.fusion.core"):
+        core.receive("/registerDevice", ("left", "kinect2"), timetag=None, arrival_t=0.0, sender=REAL)
+        for k in range(1, 121):  # 4 s at 30 Hz: the old port streams for 1 s, the new one from 1.1 s
+            t = k / 30
+            if t <= 1.0:
+                address, args = joints("left", 0, body_at(0.0, 2.0))
+                core.receive(address, args, timetag=t, arrival_t=t + 0.001, sender=REAL)
+            if abs(t - 1.1) < 1e-9:
+                core.receive("/registerDevice", ("left", "kinect2"), timetag=None, arrival_t=t, sender=RESTARTED)
+            if t >= 1.1:
+                address, args = joints("left", 0, body_at(0.01, 2.0))
+                core.receive(address, args, timetag=t, arrival_t=t + 0.001, sender=RESTARTED)
+            if abs(t - 3.7) < 1e-9:  # the old port, 2.3 s after the new one took the id over
+                address, args = joints("left", 0, body_at(1.5, 2.0))
+                core.receive(address, args, timetag=t, arrival_t=t + 0.002, sender=REAL)
+            frame = core.step(t + 0.003)
+            if t > 1.1 + STALE_S + 0.05:  # (the new port's frames wait the stale time: a restart)
+                assert len(frame.user_ids) == 1 and abs(frame.positions[0, 0, 0]) < 0.05, f"at {t:.3f}"
+    left = core.clients["left"]
+    assert left.sender == RESTARTED and left.candidate is None
+    assert core.stats.bad["wrong-sender"] == 1
+    assert said(caplog, "the id is its own again") == 0
