@@ -20,7 +20,8 @@ branch, which LLVM runs four joints at a time (AVX2): the one-instant filter's u
 person's views laid out ``(views, 3, 25)``). A value that depends on a test is taken by
 ``_select`` (one LLVM ``select``), not by a conditional expression, which Numba compiles to
 branches that LLVM then masks or leaves scalar. Bit-equal to the branch-by-branch forms they
-replaced, and together 0.78× their time on recorded steps of 8 sensors × 6 dancers.
+replaced; on recorded steps of 8 sensors × 6 dancers the step's first call takes 0.71–0.75× their time
+(the filter 0.63×, the fusion 0.72–0.76×).
 """
 
 from __future__ import annotations
