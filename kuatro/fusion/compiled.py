@@ -94,56 +94,16 @@ def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
 
     Without a branch on the data: a sort's branches depend on the values, and each new frame's
     values defeat the branch predictor (an insertion sort took half of the fusion on the
-    simulator's frames, issue 10). Up to eight values go through a sorting network of min and
-    max (padded with +inf); more are ranked by counting."""
+    simulator's frames, issue 10). Up to eight values go through ``_median8``'s sorting network
+    of min and max; more are ranked by counting."""
     if valid_rows == 0:
         return math.nan
     lo, hi = max((valid_rows - 1) // 2, 0), max(valid_rows // 2, 0)
     if count <= 8 and len(values) >= 8:
         for i in range(count, 8):
-            values[i] = math.inf
-        # An optimal sorting network for eight values (Knuth, TAOCP vol. 3, §5.3.4), 19 comparators,
-        # written out: a loop over a table of them would not compile to straight min and max.
-        v0, v1, v2, v3, v4, v5, v6, v7 = (
-            values[0],
-            values[1],
-            values[2],
-            values[3],
-            values[4],
-            values[5],
-            values[6],
-            values[7],
-        )
-        v0, v2 = min(v0, v2), max(v0, v2)
-        v1, v3 = min(v1, v3), max(v1, v3)
-        v4, v6 = min(v4, v6), max(v4, v6)
-        v5, v7 = min(v5, v7), max(v5, v7)
-        v0, v4 = min(v0, v4), max(v0, v4)
-        v1, v5 = min(v1, v5), max(v1, v5)
-        v2, v6 = min(v2, v6), max(v2, v6)
-        v3, v7 = min(v3, v7), max(v3, v7)
-        v0, v1 = min(v0, v1), max(v0, v1)
-        v2, v3 = min(v2, v3), max(v2, v3)
-        v4, v5 = min(v4, v5), max(v4, v5)
-        v6, v7 = min(v6, v7), max(v6, v7)
-        v2, v4 = min(v2, v4), max(v2, v4)
-        v3, v5 = min(v3, v5), max(v3, v5)
-        v1, v4 = min(v1, v4), max(v1, v4)
-        v3, v6 = min(v3, v6), max(v3, v6)
-        v1, v2 = min(v1, v2), max(v1, v2)
-        v3, v4 = min(v3, v4), max(v3, v4)
-        v5, v6 = min(v5, v6), max(v5, v6)
-        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7] = (
-            v0,
-            v1,
-            v2,
-            v3,
-            v4,
-            v5,
-            v6,
-            v7,
-        )
-        return 0.5 * (values[lo] + values[hi])
+            values[i] = math.nan  # (not there: sorted last)
+        v = values
+        return _median8(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], valid_rows)
     a = b = 0.0
     for i in range(count):
         x = values[i]
@@ -166,12 +126,13 @@ def _dist(a: np.ndarray, i: int, b: np.ndarray, k: int) -> float:
 def _median8(
     x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, x6: float, x7: float, rows: int
 ) -> float:
-    """``_median`` of eight values, NaN standing for a value that is not there (sorted last, as
-    +inf): the median of ``rows`` wholly valid rows. Straight-line code (no branch, no memory),
-    so that a loop of it over the joints runs four joints at a time."""
+    """The median of eight values, NaN standing for a value that is not there (sorted last, as
+    +inf), as ``_median`` takes it for ``rows`` wholly valid rows. Straight-line code (no branch,
+    no memory), so that a loop of it over the joints runs four joints at a time."""
     v0, v1, v2, v3 = _inf_nan(x0), _inf_nan(x1), _inf_nan(x2), _inf_nan(x3)
     v4, v5, v6, v7 = _inf_nan(x4), _inf_nan(x5), _inf_nan(x6), _inf_nan(x7)
-    # the sorting network of ``_median`` (Knuth, TAOCP vol. 3, §5.3.4), the same 19 comparators
+    # an optimal sorting network for eight values (Knuth, TAOCP vol. 3, §5.3.4), 19 comparators:
+    # written out, as a loop over a table of them would not compile to straight min and max
     v0, v2 = min(v0, v2), max(v0, v2)
     v1, v3 = min(v1, v3), max(v1, v3)
     v4, v6 = min(v4, v6), max(v4, v6)
