@@ -40,7 +40,7 @@ noise-free p95 27.14 → 1.71 mm (first merged: 6.32; seed 3 alone 3.7 mm: hands
 2–4 m/s), median with noise 17.62 → 15.24 mm, its lag 20 → 4 ms (first merged: 13 ms). The
 cost at 8 × 6: about 12 µs of the compiled step (its update and view run four joints at a time;
 19–20 µs branch by branch); ``bench/fusion.py --against`` a checkout of the step before it:
-0.93–1.02× on a quiet machine, up to 1.15× on a loaded one, where the filter's state often comes
+0.92–1.02× on a quiet machine, up to 1.15× on a loaded one, where the filter's state often comes
 from memory (1.25× before).
 
 Per joint: a frame whose innovation exceeds ``gate_m`` is taken for an outlier once (the filter
