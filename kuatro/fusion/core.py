@@ -136,6 +136,11 @@ class ClientState:
         last = self.last_data if self.last_data == self.last_data else self.registered_at
         return not (now - last < IDLE_S)
 
+    def reclaims(self, sender: str, now: float) -> bool:
+        """Whether ``sender`` is the address the id was taken over from, heard again within
+        ``GIVE_BACK_S`` (it was only held up): the id goes back to it (``_give_back``)."""
+        return sender == self.displaced and now - self.displaced_at < GIVE_BACK_S
+
 
 @dataclass
 class Stats:
@@ -596,7 +601,7 @@ class FusionCore:
             if client.candidate is not None:
                 self._two_at_once(client)
             self._owner_sent(client, arrival_t, count)
-        elif sender == client.displaced and arrival_t - client.displaced_at < GIVE_BACK_S:
+        elif client.reclaims(sender, arrival_t):
             self._give_back(client)
             self._owner_sent(client, arrival_t, count)
         elif sender == client.candidate:
@@ -759,8 +764,7 @@ class FusionCore:
             owner,
             rival,
         )
-        for key in [k for k in self._table.row if k[0] == client.client_id]:
-            self._table.remove(key)
+        self._drop_tracks(client.client_id)
         client.sender, client.rival, client.displaced = owner, rival, None
         client.owner_last, client.owner_data, client.owner_arrivals = math.nan, 0, 0
         client.offset_s, client.behind_since = None, None
@@ -855,7 +859,7 @@ class FusionCore:
         frame took the id back)."""
         client = self.clients.get(record.client_id)
         if client is not None:
-            if sender == client.displaced and arrival_t - client.displaced_at < GIVE_BACK_S:
+            if client.reclaims(sender, arrival_t):
                 self._give_back(client)
             elif sender == client.sender:
                 if client.candidate is not None:  # the owner speaks: it is still there
@@ -943,9 +947,13 @@ class FusionCore:
         if self.clients.pop(client_id, None) is not None:
             log.info("client %s dropped: %s", short(client_id), why)
         self._contested.discard(client_id)
+        self._drop_tracks(client_id)
+        self._matrices.pop(client_id, None)
+
+    def _drop_tracks(self, client_id: str) -> None:
+        """Remove every track of ``client_id`` from the track table."""
         for key in [k for k in self._table.row if k[0] == client_id]:
             self._table.remove(key)
-        self._matrices.pop(client_id, None)
 
     def _late(self, r: int, t: float, timetag: float | None) -> bool:
         """Whether a frame captured at ``t`` (server clock; ``timetag`` on the client's) is older
