@@ -98,12 +98,12 @@ def _median(values: np.ndarray, count: int, valid_rows: int) -> float:
     of min and max; more are ranked by counting."""
     if valid_rows == 0:
         return math.nan
-    lo, hi = max((valid_rows - 1) // 2, 0), max(valid_rows // 2, 0)
     if count <= 8 and len(values) >= 8:
         for i in range(count, 8):
             values[i] = math.nan  # (not there: sorted last)
         v = values
         return _median8(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], valid_rows)
+    lo, hi = max((valid_rows - 1) // 2, 0), max(valid_rows // 2, 0)
     a = b = 0.0
     for i in range(count):
         x = values[i]
@@ -344,14 +344,15 @@ def _fuse_rows(
                     seen_conf[v, j] = confidence[tr, j]
                     seen_jw[v, j] = joint_weight[tr, j]
         # --- the mirror check (unswap_many)
-        medians = k >= 2 and n_views >= 2 and k != 2
+        checked = k >= 2 and n_views >= 2  # (a mirror check needs two views)
+        medians = checked and k > 2
         if medians:  # three views or more: each against the views' median
             _view_medians(pos, finite, n_views, rows, whole, median, column)
             _mirrored(median, mirrored)
             gains[:] = math.nan
             for v in range(min(k, n_views)):  # the empty slots after them stay NaN
                 _side_gains(pos, v, median, mirrored, left, right, group, near, across, gains[v])
-        elif k == 2 and n_views >= 2:  # two views: each against the other
+        elif checked:  # two views: each against the other
             gains[:] = math.nan
             for v in range(2):
                 for d in range(3):
@@ -359,7 +360,7 @@ def _fuse_rows(
                         prev[d, j] = pos[1 - v, d, j]
                 _side_gains(pos, v, prev, _mirrored(prev, mirrored), left, right, group, near, across, gains[v])
         any_flip = False
-        if k >= 2 and n_views >= 2:
+        if checked:
             for v in range(n_views):
                 for g in range(2):
                     flip[v, g] = gains[v, g] > 2 * swap_gain_m
