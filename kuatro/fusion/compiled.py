@@ -14,6 +14,11 @@ another when the people changed. Both read the views from the track table as the
 joint taken into the output frame on the way (the same operations as gathering them first, the
 same bits).
 
+The intake's two doors are a call each too: ``_decode_blocks`` (a burst's joint blocks
+byte-swapped, widened and checked in one pass: 0.45-0.5x the time of the numpy form's gather,
+conversion and three reductions, in the server's take) and ``_write_frames`` (a batch's hand
+states, the late test and the rows' writes).
+
 Inside a call the work that is the same for every joint runs over the joints in loops without a
 branch, which LLVM runs four joints at a time (AVX2): the one-instant filter's update and view
 (``_bring_forward``), and the fusion's medians, distances, weights and sums (``_fuse_rows``, a
@@ -36,6 +41,7 @@ from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
 from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import N_JOINTS, TRUNK, HandState
+from kuatro.wire.protocol import JOINT_BLOCK, NUMBER_WORDS
 
 log = logging.getLogger(__name__)
 
@@ -930,6 +936,65 @@ def _bring_forward(
                 instant_w[row, j] = 1.0 / (p0 + ahead * (2.0 * p1 + ahead * p2) + qj * ahead * ahead * ahead * THIRD)
 
 
+def _decode_blocks(words: np.ndarray, number_words: np.ndarray, out: np.ndarray) -> bool:
+    """``decode_joint_blocks``: the joint blocks' words (big-endian, as they came) → their numbers
+    in ``out`` ``(n, 25, 4)``; whether every number is finite and every confidence in [0, 1]."""
+    n = out.shape[0]
+    per = number_words.shape[0]
+    block = words.shape[0] // n if n else 0
+    swapped = np.empty(n * per, dtype=np.uint32)
+    for k in range(n):
+        base = k * block
+        for f in range(per):
+            w = words[base + number_words[f]]
+            swapped[k * per + f] = ((w & 0xFF) << 24) | ((w & 0xFF00) << 8) | ((w >> 8) & 0xFF00) | (w >> 24)
+    numbers = swapped.view(np.float32)
+    flat = out.reshape(n * per)
+    bad = False
+    for i in range(n * per):
+        v = np.float64(numbers[i])
+        flat[i] = v
+        bad |= not (v - v == 0.0)  # (NaN and the infinities)
+    for i in range(3, n * per, 4):
+        bad |= not (flat[i] >= 0.0 and flat[i] <= 1.0)
+    return not bad
+
+
+def _write_frames(
+    rows: np.ndarray,
+    index: np.ndarray,
+    first: int,
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    times: np.ndarray,
+    hands: np.ndarray,
+    jump_s: float,
+    table: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> bool:
+    """``NumpyKernel.write_frames`` on the table's positions, confidence, t, stamp and hands."""
+    t_positions, t_confidence, t_t, t_stamp, t_hands = table
+    for h in range(hands.shape[1]):  # (in order: a later state of a row's hand wins)
+        t_hands[hands[0, h], hands[1, h]] = hands[2, h]
+    n = rows.shape[0]
+    if jump_s < np.inf:
+        for k in range(n):
+            ahead = times[1, k] - t_stamp[rows[k]]
+            if not (ahead >= 0.0 and ahead <= jump_s):  # (NaN: not within)
+                return False
+    gather = index.shape[0] > 0
+    for k in range(n):
+        r = rows[k]
+        i = index[k] if gather else first + k
+        for j in range(positions.shape[1]):
+            t_positions[r, j, 0] = positions[i, j, 0]
+            t_positions[r, j, 1] = positions[i, j, 1]
+            t_positions[r, j, 2] = positions[i, j, 2]
+            t_confidence[r, j] = confidence[i, j]
+        t_t[r] = times[0, k]
+        t_stamp[r] = times[1, k]
+    return True
+
+
 if njit is not None:
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
     _median = njit(cache=True, inline="always", error_model="numpy")(_median)
@@ -955,6 +1020,8 @@ if njit is not None:
     _sensors_steady = njit(cache=True, error_model="numpy")(_sensors_steady)
     _layout_source = njit(cache=True, error_model="numpy")(_layout_source)
     _bring_forward = njit(cache=True, error_model="numpy")(_bring_forward)
+    _decode_blocks = njit(cache=True, error_model="numpy")(_decode_blocks)
+    _write_frames = njit(cache=True, error_model="numpy")(_write_frames)
 
 _SHAPE: Shape = (LEFT.astype(np.int64), RIGHT.astype(np.int64), LIMB_GROUP.astype(np.int64), TRUNK.astype(np.int64))
 _LIMITS: Limits = (OUTLIER_M, SWAP_GAIN_M, len(HandState))
@@ -1032,6 +1099,26 @@ class CompiledKernel:
             rows, raw, table.est_flat, table.est_row, _flat(table.instant), table.instant_w, float(now), numbers
         )  # type: ignore[arg-type]
 
+    @staticmethod
+    def decode_joints(raw: bytes, n: int) -> tuple[np.ndarray, bool]:
+        out = np.empty((n, N_JOINTS, 4))
+        return out, _decode_blocks(np.frombuffer(raw, dtype=np.uint32), NUMBER_WORDS, out)
+
+    @staticmethod
+    def write_frames(
+        table: TrackTable,
+        rows: np.ndarray,
+        index: np.ndarray,
+        first: int,
+        positions: np.ndarray,
+        confidence: np.ndarray,
+        times: np.ndarray,
+        hands: np.ndarray,
+        jump_s: float,
+    ) -> bool:
+        arrays = (table.positions, table.confidence, table.t, table.stamp, table.hands)
+        return _write_frames(rows, index, first, positions, confidence, times, hands, float(jump_s), arrays)
+
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout
         if last_state is None or layout is None:
@@ -1108,7 +1195,16 @@ def cache_is_cold() -> bool:
     if njit is None:
         return False
     try:
-        for kernel in (_step_fused, _steady, _sensors_steady, _fuse_table, _layout_source, _bring_forward):
+        for kernel in (
+            _step_fused,
+            _steady,
+            _sensors_steady,
+            _fuse_table,
+            _layout_source,
+            _bring_forward,
+            _decode_blocks,
+            _write_frames,
+        ):
             if not kernel._cache._cache_file._load_index():  # {} when missing or stale
                 return True
     except Exception:  # Numba's cache internals moved: say nothing rather than fail the start
@@ -1146,6 +1242,11 @@ def warm_up() -> None:
     kernel.steady(centres, layout, 0.3, 0.6)
     kernel.sensors_steady(centres, rows, np.zeros(2, dtype=np.intp), 0, rows, centres.copy(), rows.copy(), 0.3, 0.6)
     kernel.layout_source(rows, rows, 1, 1)
+    # the intake's: the server's batches (views of its decoded numbers) and in-process ones
+    values, _ = kernel.decode_joints(JOINT_BLOCK, 1)
+    times, hands = np.zeros((2, 1)), np.zeros((3, 1), dtype=np.intp)
+    for positions, confidence in ((values[:, :, :3], values[:, :, 3]), (np.zeros((1, 25, 3)), np.zeros((1, 25)))):
+        kernel.write_frames(table, rows, np.zeros(0, dtype=np.intp), 0, positions, confidence, times, hands, 60.0)
 
 
 __all__ = ["AVAILABLE", "CompiledKernel", "cache_is_cold", "make_kernel", "warm_up"]

@@ -62,6 +62,9 @@ PEOPLE_LOG_EVERY_S = 1.0  # the people count is logged at most once a second, su
 STATES_EVERY_S = 0.1  # how often the clients' states are looked at (not at every step)
 
 _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
+_NO_ROWS = np.zeros(0, dtype=np.intp)
+_NO_TIMES = np.zeros((2, 0))
+_NO_HANDS = np.zeros((3, 0), dtype=np.intp)  # (``StepKernel.write_frames``: no hand states)
 _EXPIRED_BYTE = bytes([EXPIRED])  # (a step's states are int8: a row is one byte of the selection's mask)
 DEFAULT_INSTANT = InstantSettings()  # each view brought to the step's instant (kuatro.fusion.instant)
 _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
@@ -531,52 +534,53 @@ class FusionCore:
     def _write_pending(self, batch: SkeletonBatch, pending: _Pending) -> None:
         """``receive_skeletons``' writes so far, as ``_skeleton`` makes each: a late skeleton
         counted and dropped (its hands kept), the others into their rows, and the hand states
-        taken so far into theirs; then none pending."""
-        table = self._table
+        taken so far into theirs; then none pending. The writes are the kernel's
+        (``StepKernel.write_frames``: one call for the usual batch, none of whose frames is late)."""
+        table, kernel = self._table, self.kernel
+        hands = _NO_HANDS
         if pending.hand_rows:
-            rows_, sides = pending.hand_rows, pending.hand_sides
-            if len(set(zip(rows_, sides))) == len(rows_):  # (each row's hand once)
-                at = np.array((rows_, sides, pending.hand_states), dtype=np.intp)  # (one conversion, not three)
-                table.hands[at[0], at[1]] = at[2]
-            else:  # (a row's hand twice: the later state stays, as one by one)
-                for r, hand, state in zip(pending.hand_rows, pending.hand_sides, pending.hand_states):
-                    table.hands[r, hand] = state
+            hands = np.array((pending.hand_rows, pending.hand_sides, pending.hand_states), dtype=np.intp)
             pending.hand_rows, pending.hand_sides, pending.hand_states = [], [], []
         if not pending.rows:
+            if hands is not _NO_HANDS:
+                kernel.write_frames(
+                    table, _NO_ROWS, _NO_ROWS, 0, batch.positions, batch.confidence, _NO_TIMES, hands, 0.0
+                )
             return
         first, n = pending.index[0], len(pending.index)
-        # (the batch's skeletons in order, usually: a slice, not a gather)
-        index: Any = slice(first, first + n) if pending.index[-1] - first == n - 1 else np.array(pending.index)
+        # (the batch's skeletons in order, usually: from ``first`` on, not a gather)
+        index = _NO_ROWS if pending.index[-1] - first == n - 1 else np.array(pending.index, dtype=np.intp)
         rows = np.array(pending.rows, dtype=np.intp)
         if batch.with_hands is not None:  # a late skeleton's hands are kept too
-            given = batch.with_hands[index]
-            table.hands[rows[given]] = batch.hands[index][given]  # type: ignore[index]
-        # The late check is ``_late``'s, as array operations (the rows are distinct: each sees
-        # its row as the one-by-one door would; NaN compares as there: never within the jump).
-        t, stamps = np.array((pending.times, pending.timetags), dtype=np.float64)  # (a timetag None: NaN)
-        ahead = stamps - table.stamp[rows]
+            at: Any = slice(first, first + n) if not len(index) else index
+            given = batch.with_hands[at]
+            table.hands[rows[given]] = batch.hands[at][given]  # type: ignore[index]
+        times = np.array((pending.times, pending.timetags), dtype=np.float64)  # (a timetag None: NaN)
         spans = pending.spans
         # The usual: every frame's timetag later than its row's by less than a clock jump, so none
-        # is late (every array operation costs a few µs: issue 19); a NaN fails this and is checked.
-        late = None if ahead.min() >= 0 and ahead.max() <= CLOCK_JUMP_S else self._late_rows(ahead, t, rows)
-        if late is not None and late.any():
+        # is late (one call: every array operation costs a few µs, issue 19); else each is checked.
+        if kernel.write_frames(
+            table, rows, index, first, batch.positions, batch.confidence, times, hands, CLOCK_JUMP_S
+        ):
+            for client, a, b in spans:
+                client.frames += b - a
+            written = range(first, first + n) if not len(index) else pending.index
+        else:
+            late = self._late_rows(times[1] - table.stamp[rows], times[0], rows)
             counts = late.tolist()
-            self.stats.late += int(late.sum())
+            self.stats.late += sum(counts)
             for client, a, b in spans:
                 client.frames += b - a - sum(counts[a:b])
             keep = ~late
-            index = np.arange(first, first + n)[keep] if isinstance(index, slice) else index[keep]
-            rows, t, stamps = rows[keep], t[keep], stamps[keep]
-        else:
-            for client, a, b in spans:
-                client.frames += b - a
-        table.positions[rows] = batch.positions[index]
-        table.confidence[rows] = batch.confidence[index]
-        table.t[rows] = t
-        table.stamp[rows] = stamps
+            kept = (np.arange(first, first + n) if not len(index) else index)[keep]
+            rows = rows[keep]
+            kernel.write_frames(
+                table, rows, kept, 0, batch.positions, batch.confidence, times[:, keep], _NO_HANDS, math.inf
+            )
+            written = kept.tolist()
         if batch.parts is not None:
             parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids
-            for k in range(first, first + n) if isinstance(index, slice) else index.tolist():
+            for k in written:
                 if parts[k] >= 0:
                     self.identity.track_parts[(cids[k], uids[k])] = parts[k]
         self.stats.frames_in += len(rows)

@@ -3,7 +3,11 @@
 A step kernel does the step's arithmetic on the track table (``kuatro.fusion.tracks``): it notes
 which tracks have a new frame and which are fresh, takes the fresh ones into the output frame
 (their views and body centres), makes the identity's steady-state test, and fuses each person's
-views (mirror check, fusion, hand votes, fused centres). Two kernels implement it:
+views (mirror check, fusion, hand votes, fused centres). It also does the intake's arithmetic,
+which the same argument makes worth compiling (issue 19: a synchronised burst's 48 skeletons cost
+some 25 numpy calls between the datagrams and the table): a burst's joint blocks decoded and
+checked at once (``decode_joints``) and a batch's frames written into their rows (``write_frames``).
+Two kernels implement it:
 ``NumpyKernel`` here, the reference, and ``kuatro.fusion.compiled.CompiledKernel`` (Numba),
 which must give the same results (``tests/fusion/test_compiled.py``) and is the one a core uses
 when Numba is installed. Everything the compiled kernel computes exists here once, in numpy.
@@ -21,6 +25,7 @@ from kuatro.fusion import instant
 from kuatro.fusion.fuse import OUTLIER_M, fuse_many, mirror_flips, swap_hands, swap_sides, vote_hands_many
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import body_centres
+from kuatro.wire.protocol import decode_joint_blocks
 
 #: A track's state after a step noted its arrivals (``StepStart.state``).
 STALE, FRESH, EXPIRED = 0, 1, 2
@@ -152,6 +157,32 @@ class StepKernel(Protocol):
         person."""
         ...
 
+    def decode_joints(self, raw: bytes, n: int) -> tuple[np.ndarray, bool]:
+        """The intake's: ``n`` joint blocks joined in ``raw`` as ``wire.protocol.decode_joint_blocks``
+        gives them (their numbers, and whether every one is good)."""
+        ...
+
+    def write_frames(
+        self,
+        table: TrackTable,
+        rows: np.ndarray,
+        index: np.ndarray,
+        first: int,
+        positions: np.ndarray,
+        confidence: np.ndarray,
+        times: np.ndarray,
+        hands: np.ndarray,
+        jump_s: float,
+    ) -> bool:
+        """The intake's writes (``FusionCore.receive_skeletons``): first ``hands`` (``(3, h)``:
+        each hand state's row, hand and state, in order, a later one of a row's hand winning);
+        then the frames ``positions[index]``/``confidence[index]`` (``index`` empty: ``first``
+        on, one a row) into the distinct ``rows``, with ``times`` (``(2, n)``: each one's capture
+        time on the server clock and its timetag, NaN: none) as the rows' ``t`` and ``stamp`` —
+        unless a timetag is not within ``[0, jump_s]`` after its row's (NaN: never), when no frame is
+        written and it returns False (the caller looks at each: ``FusionCore._late``)."""
+        ...
+
 
 def all_finite(values: np.ndarray) -> bool:
     """Whether every value of a small array (a step's body centres) is finite: the sum of its
@@ -180,6 +211,40 @@ class NumpyKernel:
     @staticmethod
     def bring_forward(table: TrackTable, rows: np.ndarray, now: float, numbers: tuple[float, ...]) -> None:
         instant.bring_forward(table, rows, now, numbers)  # type: ignore[arg-type]
+
+    decode_joints = staticmethod(decode_joint_blocks)
+
+    @staticmethod
+    def write_frames(
+        table: TrackTable,
+        rows: np.ndarray,
+        index: np.ndarray,
+        first: int,
+        positions: np.ndarray,
+        confidence: np.ndarray,
+        times: np.ndarray,
+        hands: np.ndarray,
+        jump_s: float,
+    ) -> bool:
+        if hands.shape[1]:
+            if len(set(zip(hands[0].tolist(), hands[1].tolist()))) == hands.shape[1]:  # (each row's hand once)
+                table.hands[hands[0], hands[1]] = hands[2]
+            else:  # (a row's hand twice: the later state stays)
+                for r, hand, state in hands.T.tolist():
+                    table.hands[r, hand] = state
+        if not len(rows):
+            return True
+        t, stamps = times
+        if jump_s < math.inf:
+            ahead = stamps - table.stamp[rows]
+            if not (ahead.min() >= 0 and ahead.max() <= jump_s):  # (NaN fails both)
+                return False
+        at = slice(first, first + len(rows)) if not len(index) else index
+        table.positions[rows] = positions[at]
+        table.confidence[rows] = confidence[at]
+        table.t[rows] = t
+        table.stamp[rows] = stamps
+        return True
 
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         if step.instant is not None:

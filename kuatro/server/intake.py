@@ -25,7 +25,6 @@ core gets of all of them is the same: checked skeletons (``SkeletonIn``, through
 from __future__ import annotations
 
 import itertools
-import math
 import struct
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -42,15 +41,25 @@ from kuatro.fusion.tracks import TrackKey
 from kuatro.skeleton import HANDS, JOINTS, HandState
 from kuatro.wire.osc import MAX_PACKET, OscMessage, decode_message, encode_string, ntp_to_unix
 from kuatro.wire.peers import MAX_CLIENT_ID, short
-from kuatro.wire.protocol import JOINT_BLOCK, JOINT_WORDS, MAX_CLIENT_USER_ID, check_body_frame, joints_from_values
+from kuatro.wire.protocol import (
+    BLOCK_WORDS,
+    JOINT_BLOCK,
+    MAX_CLIENT_USER_ID,
+    NUMBER_WORDS,
+    check_body_frame,
+    decode_joint_blocks,
+    joints_from_values,
+)
 
 ADDRESS = encode_string("/jointCoordinates")
 HEAD = ADDRESS + encode_string(",si" + "sffff" * len(JOINTS))
 BLOCK_LEN = len(JOINT_BLOCK)
 # A block matches SPEC's joint names when, with its float words masked out, it equals the
 # template; its floats are 100 words.
-_WORDS = BLOCK_LEN // 4
-FLOAT_WORDS = JOINT_WORDS.ravel()
+_WORDS = BLOCK_WORDS
+FLOAT_WORDS = NUMBER_WORDS
+#: ``n`` joint blocks joined → their numbers ``(n, 25, 4)`` and whether all are good
+Decode = Callable[[bytes, int], tuple[np.ndarray, bool]]
 NAME_MASK = np.full(_WORDS, 0xFFFFFFFF, dtype=np.uint32)
 NAME_MASK[FLOAT_WORDS] = 0
 NAME_WORDS = np.frombuffer(JOINT_BLOCK, dtype=np.uint32) & NAME_MASK
@@ -303,8 +312,9 @@ class JointIntake:
         checked = self.check(data)
         return None if checked is None else self.keep(data, checked, timetag, arrival, sender)
 
-    def take(self) -> list[Skeleton | Run]:
-        """Every kept skeleton in arrival order, checked in one batched operation, and forget
+    def take(self, decode: Decode = decode_joint_blocks) -> list[Skeleton | Run]:
+        """Every kept skeleton in arrival order, checked in one batched operation (``decode``:
+        ``wire.protocol.decode_joint_blocks`` or a kernel's, ``StepKernel.decode_joints``), and forget
         them. Marks the newest good frame of each ``(client, user, sender)`` ``"new"``: the
         latest capture time (timetag; arrival without one), the later arrival on a tie. Runs
         stay whole when every skeleton is good and its track's only one; otherwise each is
@@ -332,23 +342,11 @@ class JointIntake:
         if not plain and not all(type(s) is Run and s.joints is not None for s in kept):
             words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
             names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
-        with np.errstate(invalid="ignore"):  # (a sender's signalling NaN: refused below, not warned of)
-            values = (
-                np.frombuffer(raw, dtype=">f4")
-                .reshape(n, _WORDS)[:, FLOAT_WORDS]
-                .reshape(n, len(JOINTS), 4)
-                .astype(np.float64)
-            )
+        # Every skeleton good, checked at once (the numbers; the names above, or by their layouts).
+        values, numbers_ok = decode(raw, n)
         self.values = values
         conf = values[:, :, 3]
-        # Every skeleton good, checked at once: a NaN or an infinity anywhere makes the sum so
-        # (float32s cannot overflow a float64 sum), a NaN confidence the minimum.
-        good_all = (
-            (names_ok is None or bool(names_ok.all()))
-            and math.isfinite(values.sum())
-            and conf.min() >= 0
-            and conf.max() <= 1
-        )
+        good_all = numbers_ok and (names_ok is None or bool(names_ok.all()))
         if good_all and (  # the usual burst: every one good, each track once
             # (plain runs of distinct clients or senders: tracks of their own; two of one sender's
             # client, its users distinct across them: the general look at the tracks says so)
@@ -928,12 +926,12 @@ class Datagrams:
             client_id, users, timetag, arrival, sender, data, joints_at, step, -1, None, skeleton_at, columns, hand_size
         )
 
-    def take(self) -> list[Skeleton | Run | Other]:
+    def take(self, decode: Decode = decode_joint_blocks) -> list[Skeleton | Run | Other]:
         """Everything since the last ``take``, in arrival order; the skeletons checked (a run left
-        whole is all good: see ``Run``)."""
+        whole is all good: see ``Run``; ``decode``: ``JointIntake.take``'s)."""
         self.settle()
         items, self._items = self._items, []
-        self.skeletons.take()
+        self.skeletons.take(decode)
         if self.skeletons.expanded:
             items = [s for i in items for s in (i.items if type(i) is Run and i.items is not None else (i,))]
         return items

@@ -462,7 +462,7 @@ class FusionServer:
         core = self.core
         before = core.stats.frames_in
         good: list[Skeleton | Run] = []  # consecutive good skeletons: one batch for the core (issue 19)
-        for item in self._input.take():
+        for item in self._input.take(core.kernel.decode_joints):
             if isinstance(item, Run) and (not item.hand_messages() or self._trusted(item.sender)):
                 good.append(item)  # (left whole: every skeleton in it good)
                 continue

@@ -37,6 +37,28 @@ def _joint_block() -> tuple[bytes, np.ndarray]:
 
 
 JOINT_BLOCK, JOINT_WORDS = _joint_block()
+#: a joint block's words, and the words of its numbers in order (x, y, z, c of each joint)
+BLOCK_WORDS = len(JOINT_BLOCK) // 4
+NUMBER_WORDS = JOINT_WORDS.ravel()
+
+
+def decode_joint_blocks(raw: bytes, n: int) -> tuple[np.ndarray, bool]:
+    """``n`` joint blocks joined in ``raw`` (each laid out as ``JOINT_BLOCK``, its numbers
+    big-endian float32): their numbers as ``(n, 25, 4)`` float64 x, y, z, confidence, and whether
+    every number is finite and every confidence in [0, 1] (the batch's test that every skeleton
+    is good; a caller looks at each one only when it is not). The names are not looked at."""
+    # (a sender's signalling NaN, or an infinity and its negative summed: refused, not warned of)
+    with np.errstate(invalid="ignore"):
+        values = (
+            np.frombuffer(raw, dtype=">f4")
+            .reshape(n, BLOCK_WORDS)[:, NUMBER_WORDS]
+            .reshape(n, N_JOINTS, 4)
+            .astype(np.float64)
+        )
+        conf = values[:, :, 3]
+        # (a NaN or an infinity anywhere makes the sum so: float32s cannot overflow a float64 sum;
+        # a NaN confidence the minimum)
+        return values, bool(math.isfinite(values.sum()) and conf.min() >= 0 and conf.max() <= 1)
 
 
 @dataclass(frozen=True, slots=True)
