@@ -99,7 +99,6 @@ def test_the_compiled_writes_are_the_numpy_writes(seed):
         np.testing.assert_array_equal(want_table.t[rows], times[0])
     elif n:  # a frame not within the jump: none written
         assert not np.isfinite(want_table.t[rows]).any()
-    for r, hand, state in hands.T.tolist()[::-1]:  # the last state of each hand stays
-        if (hands[0] == r).any():
-            last = np.flatnonzero((hands[0] == r) & (hands[1] == hand))[-1]
-            assert want_table.hands[r, hand] == hands[2, last]
+    for r, hand in set(zip(hands[0].tolist(), hands[1].tolist())):  # the last state of each hand stays
+        last = np.flatnonzero((hands[0] == r) & (hands[1] == hand))[-1]
+        assert want_table.hands[r, hand] == hands[2, last]
