@@ -225,6 +225,8 @@ def timed_server_class() -> type:
             }
             self._input_s = self._early_s = self._send_s = 0.0
             self._read_at = self._stepped_at = 0.0
+            self.taken: list[int] = []  # skeletons each data step took in (an instant split: fewer)
+            self._taken = 0  # skeletons taken in since the last step
 
         def _read(self, *args: object) -> int:
             n = super()._read(*args)  # type: ignore[arg-type]
@@ -235,9 +237,12 @@ def timed_server_class() -> type:
         def _take_input(self) -> int:
             early = self.clock.now() < self._due(1.0 / self.max_output_hz)  # while the step is not due yet
             t = perf_counter()
+            taken = 0
             try:
-                return super()._take_input()
+                taken = super()._take_input()
+                return taken
             finally:
+                self._taken += taken
                 if early:
                     self._early_s += perf_counter() - t
                 else:
@@ -255,6 +260,7 @@ def timed_server_class() -> type:
             frame = super().step()
             done = perf_counter()
             if data:
+                self.taken.append(self._taken)
                 in_step = self._input_s - before
                 self.phases["input → core"].append(self._input_s * 1e3)
                 self.phases["(earlier, waiting)"].append(self._early_s * 1e3)
@@ -262,6 +268,7 @@ def timed_server_class() -> type:
                 self.phases["encode + send"].append(self._send_s * 1e3)
                 self.phases["last read → sent"].append((done - self._read_at) * 1e3)
             self._input_s = self._early_s = 0.0
+            self._taken = 0
             self._stepped_at = done
             return frame
 
@@ -296,6 +303,7 @@ class KuatroTarget:
         }
         if self.phases:
             out["phases"] = {k: v[15:] for k, v in server.phases.items()}  # past the warm-up
+            out["taken"] = server.taken[15:]
         return out
 
 

@@ -25,7 +25,9 @@ capture time (SPEC §2).
    blocks in ``recv`` on its own thread, stamping each datagram as it arrives. The relay and
    Kuatro run in alternating blocks (each a fresh server, its first 15 instants left out), so
    that on a shared machine both see the same load; ``--phases`` also prints where the
-   server's time goes in each data step (bench/_relay.py ``TimedServer``).
+   server's time goes in each data step (bench/_relay.py ``TimedServer``), and how many data
+   steps took only part of an instant's skeletons (an instant split in two steps: its last
+   sensor's frame waits for a whole step more, the usual cause of the p99 on a loaded machine).
 """
 
 from __future__ import annotations
@@ -428,7 +430,7 @@ def latency(
                 lat, counts = latency_run(targets[kind], views[kind], seconds / blocks, synchronised)
                 out[kind].append(lat)
                 if "phases" in counts and kind == "kuatro":
-                    timings.append(counts["phases"])
+                    timings.append({**counts["phases"], "taken": counts["taken"]})
     finally:
         for target in targets.values():
             target.close()
@@ -508,6 +510,12 @@ def main() -> None:
             )
         for phase in timings[0] if timings else ():
             x = np.concatenate([t[phase] for t in timings])
+            if phase == "taken":  # an instant's frames stepped in two steps or more (the tail's usual cause)
+                print(
+                    f"{'':>11} {'':>12}  {'split instants':>18}: {int((x < SENSORS * USERS).sum())} of "
+                    f"{len(x)} data steps took part of an instant's {SENSORS * USERS} skeletons"
+                )
+                continue
             print(
                 f"{'':>11} {'':>12}  {phase:>18}: p50 {np.percentile(x, 50):6.3f} ms  "
                 f"p99 {np.percentile(x, 99):6.3f} ms  ({len(x)} steps)"
