@@ -37,6 +37,9 @@ FRAME_GAP_S = 0.002
 #: (16 at 30 fps) are not waited for: the window is measured from when the frames that came were
 #: foretold, not from when they were read (``arrived``).
 ARRIVAL_JITTER_S = 0.001
+#: How much earlier than foretold a frame may come and still foretell when the rest of its burst
+#: is due (a quarter of a frame at 30 fps): further off, the sensor's rate changed.
+EARLY_S = 0.008
 
 
 class _Client(Protocol):
@@ -117,11 +120,15 @@ class StepTrigger:
                     quiet.append((client, t, cid))
                 continue
             fresh = True
-        # A quiet sensor is waited for when its next frame is due soon after now, or after when
-        # the frames that came were foretold if they came late (the server read them late: busy
-        # with the instant before, or the other sensors of the burst): staggered sensors stay
-        # apart however late they are read, the sensors of one burst together.
-        soon = min(now, self._foretold)
+        # A quiet sensor is waited for when its next frame is due soon after when the frames that
+        # came were foretold: staggered sensors stay apart however late or early they come, the
+        # sensors of one burst together. Late: the server read them late (busy with the instant
+        # before, or the other sensors of the burst). Early: the burst before came late (the
+        # sensors' machine was held up), so every one of its sensors' frames looks due later
+        # than it is (issue 19: an instant in about twenty was stepped with one sensor's frame
+        # and again with the seven others, on a loaded machine). Early by ``EARLY_S`` at most.
+        foretold = self._foretold
+        soon = now if foretold == math.inf else min(foretold, now + EARLY_S)
         for client, t, cid in quiet:
             if self._expected_soon(client, soon, t, frames.get(cid)):
                 waiting = True
@@ -188,4 +195,4 @@ class StepTrigger:
         self._foretold = math.inf
 
 
-__all__ = ["ACTIVE_S", "ARRIVAL_JITTER_S", "StepTrigger"]
+__all__ = ["ACTIVE_S", "ARRIVAL_JITTER_S", "EARLY_S", "StepTrigger"]
