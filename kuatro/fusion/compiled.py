@@ -337,14 +337,9 @@ def _fuse_rows(
                     seen_jw[v, j] = 1.0
             else:
                 tr = table_rows[r]
-                m00, m01, m02, m03 = matrix[tr, 0, 0], matrix[tr, 0, 1], matrix[tr, 0, 2], matrix[tr, 0, 3]
-                m10, m11, m12, m13 = matrix[tr, 1, 0], matrix[tr, 1, 1], matrix[tr, 1, 2], matrix[tr, 1, 3]
-                m20, m21, m22, m23 = matrix[tr, 2, 0], matrix[tr, 2, 1], matrix[tr, 2, 2], matrix[tr, 2, 3]
-                for j in range(n_joints):  # as _gather_tracks: the same operations, the same bits
-                    a, b, c = positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2]
-                    x = a * m00 + b * m01 + c * m02 + m03
-                    y = a * m10 + b * m11 + c * m12 + m13
-                    z = a * m20 + b * m21 + c * m22 + m23
+                m = _row_matrix(matrix, tr)
+                for j in range(n_joints):
+                    x, y, z = _to_output(m, positions[tr, j, 0], positions[tr, j, 1], positions[tr, j, 2])
                     pos[v, 0, j], pos[v, 1, j], pos[v, 2, j] = x, y, z
                     finite[v, j] = math.isfinite(x + y + z)
                     seen_conf[v, j] = confidence[tr, j]
@@ -545,6 +540,28 @@ def _note_rows(rows: np.ndarray, arrivals: Arrivals, confidence: np.ndarray, tim
     return out
 
 
+def _row_matrix(matrix: np.ndarray, r: int) -> tuple[float, ...]:
+    """The top three rows of row ``r``'s 4 × 4 matrix (sensor space → output frame), as twelve
+    numbers: loaded once for a row's joints (a kernel's writes may alias the table to LLVM,
+    which then loads them again for every joint)."""
+    return (
+        matrix[r, 0, 0], matrix[r, 0, 1], matrix[r, 0, 2], matrix[r, 0, 3],
+        matrix[r, 1, 0], matrix[r, 1, 1], matrix[r, 1, 2], matrix[r, 1, 3],
+        matrix[r, 2, 0], matrix[r, 2, 1], matrix[r, 2, 2], matrix[r, 2, 3],
+    )  # fmt: skip
+
+
+def _to_output(m: tuple[float, ...], a: float, b: float, c: float) -> tuple[float, float, float]:
+    """The point ``(a, b, c)`` of a sensor's space in the output frame (``m``: ``_row_matrix``).
+    Every kernel that takes a joint into the output frame does it here: the same operations
+    in the same order, so that the views fused and the centres tested are the same bits."""
+    return (
+        a * m[0] + b * m[1] + c * m[2] + m[3],
+        a * m[4] + b * m[5] + c * m[6] + m[7],
+        a * m[8] + b * m[9] + c * m[10] + m[11],
+    )
+
+
 def _gather_tracks(
     tab: TableArrays, rows: np.ndarray, trunk: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -561,10 +578,11 @@ def _gather_tracks(
     out_hands[n] = 0
     for i in range(n):
         r = rows[i]
+        m = _row_matrix(matrix, r)
         for j in range(n_joints):
-            x, y, z = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
-            for d in range(3):
-                pos[i, j, d] = x * matrix[r, d, 0] + y * matrix[r, d, 1] + z * matrix[r, d, 2] + matrix[r, d, 3]
+            pos[i, j, 0], pos[i, j, 1], pos[i, j, 2] = _to_output(
+                m, positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
+            )
             conf[i, j] = confidence[r, j]
         out_hands[i, 0], out_hands[i, 1] = hands[r, 0], hands[r, 1]
     return pos, conf, out_hands, _centres(pos[:n], conf[:n], trunk)
@@ -625,16 +643,14 @@ def _table_centres(
         is_trunk[j] = True
     for i in range(n):
         r = fresh[i]
+        m = _row_matrix(matrix, r)
         for only_trunk in (True, False):
             x0 = x1 = x2 = 0.0
             count = 0
             for j in range(n_joints):
                 if only_trunk and not is_trunk[j]:
                     continue
-                a, b, c = positions[r, j, 0], positions[r, j, 1], positions[r, j, 2]
-                p0 = a * matrix[r, 0, 0] + b * matrix[r, 0, 1] + c * matrix[r, 0, 2] + matrix[r, 0, 3]
-                p1 = a * matrix[r, 1, 0] + b * matrix[r, 1, 1] + c * matrix[r, 1, 2] + matrix[r, 1, 3]
-                p2 = a * matrix[r, 2, 0] + b * matrix[r, 2, 1] + c * matrix[r, 2, 2] + matrix[r, 2, 3]
+                p0, p1, p2 = _to_output(m, positions[r, j, 0], positions[r, j, 1], positions[r, j, 2])
                 if confidence[r, j] > 0 and math.isfinite(p0 + p1 + p2):
                     x0 += p0
                     x1 += p1
@@ -998,6 +1014,8 @@ def _write_frames(
 if njit is not None:
     # inlined: a call that passes arrays costs reference counting, in loops run a thousand times
     _median = njit(cache=True, inline="always", error_model="numpy")(_median)
+    _row_matrix = njit(cache=True, inline="always", error_model="numpy")(_row_matrix)
+    _to_output = njit(cache=True, inline="always", error_model="numpy")(_to_output)
     _dist = njit(cache=True, inline="always", error_model="numpy")(_dist)
     _inf_nan = njit(cache=True, inline="always", error_model="numpy")(_inf_nan)
     _pick8 = njit(cache=True, inline="always", error_model="numpy")(_pick8)
