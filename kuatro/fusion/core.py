@@ -18,7 +18,7 @@ import difflib
 import logging
 import math
 from bisect import bisect_left
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import groupby, repeat
@@ -29,6 +29,8 @@ import numpy as np
 
 from kuatro.calibration.file import CalibrationSet
 from kuatro.errors import BadInput
+from kuatro.fusion.clients import MAX_CLIENTS as MAX_CLIENTS  # (re-exported: where it was before)
+from kuatro.fusion.clients import ClientBook, ClientState
 from kuatro.fusion.fuse import fuse_many
 from kuatro.fusion.identity import IdentityTracker
 from kuatro.fusion.inputs import SkeletonBatch, SkeletonIn
@@ -38,14 +40,13 @@ from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
 from kuatro.skeleton import HANDS, N_JOINTS, HandState
-from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, host_of, short
+from kuatro.wire.peers import DEFAULT_MAX_BODIES, IDLE_S, MAX_CLIENT_ID, short
 from kuatro.wire.protocol import Hand, Joints, LostUser, NewUser, RegisterDevice, ViewRegistration, parse_client_message
 
 log = logging.getLogger(__name__)
 _first = itemgetter(0)
 
 STALE_S = 0.25  # a track none of whose frames *arrived* for this long no longer sees its body
-MAX_CLIENTS = 64
 # The server allows each client's clock to run this much faster than its own, per second,
 # before the capture-time offset estimate follows it (it follows a slower clock at once).
 CLOCK_DRIFT_ALLOWANCE = 1e-3
@@ -65,12 +66,6 @@ _NAN_BODY = np.full((N_JOINTS, 3), np.nan)
 _EXPIRED_BYTE = bytes([EXPIRED])  # (a step's states are int8: a row is one byte of the selection's mask)
 DEFAULT_INSTANT = InstantSettings()  # each view brought to the step's instant (kuatro.fusion.instant)
 _VIEW_ADDRESSES = frozenset(("/registerView", "/unregisterView"))  # the server's (their first argument is a host)
-# A candidate's held data (``ClientState.candidate``) keeps at most this many messages, the newest:
-# the stale time of 6 bodies' skeletons and hand states at 30 Hz is about 140.
-HELD_MAX = 512
-# The address an id was taken over from gets it back if it sends again within this long (it was
-# only held up, on a loaded machine); later it is any other address, its data bad input (SPEC §9).
-GIVE_BACK_S = 2.0
 
 
 class DriftMonitorLike(Protocol):
@@ -92,54 +87,6 @@ class DriftMonitorLike(Protocol):
     def proposals(self) -> Mapping[str, Any]: ...
 
     def accept(self, client_id: str) -> Any: ...
-
-
-_Held = SkeletonIn | tuple[Any, float | None, float]  # a skeleton, or (record, timetag, arrival) of another message
-
-
-@dataclass
-class ClientState:
-    client_id: str
-    sensor_type: str
-    sender: str
-    offset_s: float | None = None  # server time − client capture time (min over arrivals)
-    last_arrival: float = float("nan")
-    frames: int = 0
-    first_arrival: float = float("nan")
-    rate_hz: float = 0.0
-    behind_since: float | None = None  # first arrival of a spell later than the offset allows
-    behind_min: float = 0.0  # the least delay in that spell
-    registered_at: float = float("nan")  # arrival time of the (latest) /registerDevice
-    last_data: float = float("nan")  # arrival time of its latest data message
-    owner_data: int = 0  # data messages from ``sender`` since it became the client's address
-    owner_last: float = float("nan")  # the latest of them
-    owner_arrivals: int = 0  # the arrivals they came in (two or more: it streams; one bundle does not)
-    strays: set[str] = field(default_factory=set)  # other ports of its host that sent one message
-    rival: str | None = None  # a second address claiming the id while the first still sends
-    # Another address that registered the id: a restart, or a second process with the same id.
-    # Its data is held, in arrival order, until ``sender`` has sent nothing for the stale time
-    # since then (it takes over) or sends again (it is the rival).
-    candidate: str | None = None
-    nominated_at: float = float("nan")  # the arrival of the candidate's first /registerDevice
-    held: deque[_Held] = field(default_factory=deque)
-    displaced: str | None = None  # the address the id was taken over from (while it was silent)
-    displaced_at: float = float("nan")  # when (``GIVE_BACK_S``)
-    silent: bool = False  # logged as silent; its next data is logged as back
-    gone: bool = False  # logged as gone (silent for IDLE_S)
-
-    @property
-    def host(self) -> str:
-        return host_of(self.sender)  # cached: this runs for every message
-
-    def idle(self, now: float) -> bool:
-        """Sent no data for ``IDLE_S`` (and registered that long ago): may make room."""
-        last = self.last_data if self.last_data == self.last_data else self.registered_at
-        return not (now - last < IDLE_S)
-
-    def reclaims(self, sender: str, now: float) -> bool:
-        """Whether ``sender`` is the address the id was taken over from, heard again within
-        ``GIVE_BACK_S`` (it was only held up): the id goes back to it (``_give_back``)."""
-        return sender == self.displaced and now - self.displaced_at < GIVE_BACK_S
 
 
 @dataclass
@@ -257,15 +204,26 @@ class FusionCore:
         self.on_recalibration = on_recalibration
         self.smoother = None if smoothing is None else OneEuro(smoothing)
         self._last_observe = -np.inf
-        self.clients: dict[str, ClientState] = {}
-        self._contested: set[str] = set()  # the clients with a candidate (``ClientState.candidate``)
+        self.stats = Stats()
+        #: the registered clients and who may send for each (SPEC.md §9, ``kuatro.fusion.clients``)
+        self.book = ClientBook(
+            stale_s,
+            self.stats,
+            log,
+            count_bad=self._count_bad,
+            write_skeleton=self._write_skeleton,
+            apply_record=self._apply_record,
+            drop_tracks=self._drop_tracks,
+            forget=self.forget_client,
+        )
+        self.clients = self.book.clients
+        self._contested = self.book.contested  # the clients with a candidate (``ClientState.candidate``)
         self._table = TrackTable()
         self.instant = instant
         self._table.brought_forward = instant is not None
         self._instant_numbers = None if instant is None else instant.numbers()
         #: every track (one client's view of one body), read-only: copies of the table's rows
         self.tracks = TrackView(self._table)
-        self.stats = Stats()
         self._logged: set[str] = set()
         self._first_step = math.nan
         #: the track table's version, and the rows of (client, users) looked up at it (``_rows_of``)
@@ -461,7 +419,7 @@ class FusionCore:
             else:
                 if not pending.taken.isdisjoint(written):  # its late check must see the earlier write
                     self._write_pending(batch, pending)
-                self._client(cid, sender, arrival, count=j - i + len(hands))
+                self.book.admit(cid, sender, arrival, count=j - i + len(hands))
                 if hands:
                     # Each hand state runs the clock-offset estimator too, in its place among the
                     # skeletons: a writer's call comes after the writers and hand states before it.
@@ -589,206 +547,16 @@ class FusionCore:
         by_client = np.abs(ahead) <= CLOCK_JUMP_S  # (NaN: never within the jump, as ``_late``)
         return np.where(by_client, ahead < 0, ~(t >= self._table.t[rows]))
 
-    def _client(self, client_id: str, sender: str, arrival_t: float, count: int = 1) -> ClientState | None:
-        """The registered client that may send data from ``sender`` (``count`` data messages of
-        it arrived now; more than one only from the address it registered from). None: the data
-        is its candidate's, to be held (``_hold``) while the address it registered from may
-        still be sending."""
-        client = self.clients.get(client_id)
-        if client is None:
-            raise BadInput("unregistered-client", f"{short(client_id)} sent data before /registerDevice")
-        if sender == client.sender:
-            if client.candidate is not None:
-                self._two_at_once(client)
-            self._owner_sent(client, arrival_t, count)
-        elif client.reclaims(sender, arrival_t):
-            self._give_back(client)
-            self._owner_sent(client, arrival_t, count)
-        elif sender == client.candidate:
-            if self._waits(client, arrival_t):
-                return None
-            self._take_over(client, sender, arrival_t)
-            self._owner_sent(client, arrival_t, count)
-        else:
-            self._other_address(client, sender)
-        if client.silent:
-            client.silent = client.gone = False
-            since = client.last_data if client.last_data == client.last_data else client.registered_at
-            log.info("client %s sending again after %.1f s", short(client_id), arrival_t - since)
-        client.last_data = arrival_t
-        return client
-
-    @staticmethod
-    def _owner_sent(client: ClientState, arrival_t: float, count: int) -> None:
-        """``count`` data messages from the client's address arrived at ``arrival_t``."""
-        if arrival_t != client.owner_last:  # (a datagram's messages share their arrival)
-            client.owner_arrivals += 1
-        client.owner_data += count
-        client.owner_last = arrival_t
-
-    def _other_address(self, client: ClientState, sender: str) -> None:
-        """Data for ``client`` from an address that is neither the one it registered from nor
-        its candidate (SPEC.md §9: a client id belongs to its address, host and port). Another
-        port of the registered host may send one message for the id while the owner streams
-        nothing (liblo's ``oscsend`` sends each message from a new port); anything else is
-        refused: a same-host sender cannot feed data under a client's id (a client that
-        restarted on a new port registers again first), nor can its rival."""
-        if (
-            client.host == host_of(sender)
-            and client.owner_data < 2
-            and sender not in client.strays
-            and sender != client.rival
-        ):
-            if len(client.strays) >= 256:  # bounded: a flood of ports must not grow it
-                client.strays.clear()
-            client.strays.add(sender)
-            return
-        raise BadInput(
-            "wrong-sender",
-            f"data for client {short(client.client_id)} from {sender}; it registered from {client.sender}",
-        )
-
-    def _hold(self, client_id: str, item: _Held) -> None:
-        """Keep a candidate's data message (``ClientState.candidate``) for when it takes over.
-        A held skeleton counts in its client's ``frames`` from now (it is taken: a restarted
-        client's frames are, at once); one given up later is taken back out (``_give_up``)."""
-        client = self.clients[client_id]
-        if len(client.held) >= HELD_MAX:  # (bounded: the newest data wins)
-            if isinstance(client.held.popleft(), SkeletonIn):
-                client.frames -= 1
-                self.stats.late += 1
-        if isinstance(item, SkeletonIn):
-            client.frames += 1
-        client.held.append(item)
-        self._contested.add(client_id)
-
-    def _nominate(self, client: ClientState, sender: str, arrival_t: float) -> None:
-        """``sender`` registered ``client``'s id from another address: it is the candidate (its
-        data held) until the id's address has sent nothing for the stale time since (``_waits``)."""
-        if client.candidate != sender:
-            self._give_up(client)
-            client.candidate = sender
-            log.info(
-                "client %s registered from %s too: its data waits until %s has sent nothing for %g s",
-                short(client.client_id),
-                sender,
-                client.sender,
-                self.stale_s,
-            )
-            client.nominated_at = arrival_t
-        self._contested.add(client.client_id)
-
-    def _waits(self, client: ClientState, now: float) -> bool:
-        """Whether ``client``'s candidate still waits: its address sent data, or the candidate
-        registered, less than the stale time ago. Silence is measured from the registration too:
-        a server that was itself held up (a loaded machine) reads the owner's queued frames
-        just after a copy's registration, and an owner silent before it may be only that."""
-        since = client.owner_last if client.owner_last > client.nominated_at else client.nominated_at  # (NaN: never)
-        return now - since < self.stale_s
-
-    def _give_up(self, client: ClientState) -> None:
-        """Drop the candidate's held data as what it was, data from an address the id does not
-        belong to (counted as ``wrong-sender``, as its later data will be)."""
-        if client.held:
-            frames = sum(isinstance(item, SkeletonIn) for item in client.held)
-            client.frames -= frames
-            self.stats.bad["wrong-sender"] += len(client.held)
-            client.held.clear()
-        client.candidate = None
-        self._contested.discard(client.client_id)
-
-    def _two_at_once(self, client: ClientState) -> None:
-        """The address the id belongs to sent while a candidate waited: two processes with the
-        same id (a copied launch line). The candidate's held data is never used and it is the
-        rival, refused while the owner sends."""
-        rival = client.candidate
-        if rival != client.rival:  # (said once: a rival registers again every few seconds)
-            log.warning(
-                "client %s sends from two addresses at once (%s and %s: a second process with the same id?): "
-                "%s refused until %s has been silent for %g s",
-                short(client.client_id),
-                client.sender,
-                rival,
-                rival,
-                client.sender,
-                self.stale_s,
-            )
-        self._give_up(client)
-        client.rival = rival
-
-    def _take_over(self, client: ClientState, sender: str, now: float) -> None:
-        """``sender`` is ``client``'s address from now: a restarted client (a new port), or one
-        moved with the key, whose former address is not streaming, or has sent nothing since it
-        registered (it was the candidate). Its held data goes in now, in the order it came: the
-        newest data wins, as ever."""
-        log.info("client %s now registered from %s (was %s)", short(client.client_id), sender, client.sender)
-        held: Sequence[_Held] = ()
-        if client.candidate == sender:
-            held, client.held, client.candidate = client.held, deque(), None
-            self._contested.discard(client.client_id)
-        else:
-            self._give_up(client)  # (a third address's: the latest registration is the one)
-        # Should the former address send again within GIVE_BACK_S (it was only stalled, on a
-        # loaded machine; or two processes started at once), two processes have the id: it goes
-        # back to the former, the first to have it (``_give_back``).
-        client.displaced, client.displaced_at = client.sender, now
-        client.sender, client.owner_last, client.owner_data, client.owner_arrivals = sender, math.nan, 0, 0
-        if client.rival == sender:
-            client.rival = None
-        for item in held:
-            try:
-                if isinstance(item, SkeletonIn):
-                    self._owner_sent(client, item.arrival_t, 1)
-                    if not self._write_skeleton(client, item):
-                        client.frames -= 1
-                else:
-                    record, timetag, arrival_t = item
-                    self._owner_sent(client, arrival_t, 1)
-                    self._apply_record(client, record, timetag, arrival_t)
-            except BadInput as e:  # (counted as a message when it came)
-                if isinstance(item, SkeletonIn):
-                    client.frames -= 1
-                self._count_bad(e, sender)
-
-    def _give_back(self, client: ClientState) -> None:
-        """The address the id was taken over from, while it was silent, sends again: the id is
-        its own again and the address that took it is its rival, refused while it sends. The
-        client's tracks are dropped (they hold the rival's view: a second process's frames must
-        not stay a person) and its clock offset is measured afresh (the rival's clock may be
-        another's)."""
-        owner, rival = client.displaced, client.sender
-        assert owner is not None
-        log.warning(
-            "client %s sends from %s again: the id is its own again, %s refused (a second process with the same id?)",
-            short(client.client_id),
-            owner,
-            rival,
-        )
-        self._drop_tracks(client.client_id)
-        client.sender, client.rival, client.displaced = owner, rival, None
-        client.owner_last, client.owner_data, client.owner_arrivals = math.nan, 0, 0
-        client.offset_s, client.behind_since = None, None
-
-    def _settle(self, now: float) -> None:
-        """Candidates whose client's address has been silent for the stale time take over (their
-        held data is then used), without waiting for their next message."""
-        for cid in list(self._contested):
-            client = self.clients[cid]
-            if client.candidate is None:
-                self._contested.discard(cid)
-            elif not self._waits(client, now):
-                self._take_over(client, client.candidate, now)
-
     def _skeleton(self, s: SkeletonIn) -> None:
         """A skeleton's sender checked, then its one write into its track's row (held instead,
         for a candidate whose client's address may still be sending)."""
-        client = self._client(s.client_id, s.sender, s.arrival_t)
+        client = self.book.admit(s.client_id, s.sender, s.arrival_t)
         if client is None:
             hands = None if s.hands is None else s.hands.copy()
             positions, confidence = s.positions.copy(), s.confidence.copy()  # (a batch's arrays are reused)
             held = SkeletonIn(s.client_id, s.user_id, positions, confidence, s.timetag, s.arrival_t, s.sender, hands)
             held.superseded, held.part = s.superseded, s.part
-            self._hold(s.client_id, held)
+            self.book.hold(s.client_id, held)
         elif self._write_skeleton(client, s):
             client.frames += 1
 
@@ -828,9 +596,9 @@ class FusionCore:
         if isinstance(record, RegisterDevice):
             self._register(record, arrival_t, sender, keyed)
             return
-        client = self._client(record.client_id, sender, arrival_t)
+        client = self.book.admit(record.client_id, sender, arrival_t)
         if client is None:
-            self._hold(record.client_id, (record, timetag, arrival_t))
+            self.book.hold(record.client_id, (record, timetag, arrival_t))
         else:
             self._apply_record(client, record, timetag, arrival_t)
 
@@ -849,45 +617,10 @@ class FusionCore:
             pass  # the track starts with its first skeleton; the centre alone says too little
 
     def _register(self, record: RegisterDevice, arrival_t: float, sender: str, keyed: bool) -> None:
-        """A ``/registerDevice``. A client id registered from another host is taken over only
-        with the installation key or when its owner has been idle for ``IDLE_S``; a full server
-        makes room by dropping the registration idle longest (SPEC.md §9). A new address takes
-        over at once from one that never streamed; else it is the candidate (``_nominate``): it
-        takes over once the id's address has sent nothing for the stale time, its data held till
-        then, so that a second process with the same id never feeds it (issue 19: a copied
-        launch line's frames made a ghost, and moved the dancer, until the real client's next
-        frame took the id back)."""
-        client = self.clients.get(record.client_id)
-        if client is not None:
-            if client.reclaims(sender, arrival_t):
-                self._give_back(client)
-            elif sender == client.sender:
-                if client.candidate is not None:  # the owner speaks: it is still there
-                    self._two_at_once(client)
-            else:
-                owner_sends = arrival_t - client.owner_last < self.stale_s
-                if (client.host != host_of(sender) and not (keyed or client.idle(arrival_t))) or (
-                    sender == client.rival and owner_sends
-                ):
-                    raise BadInput(
-                        "client-id-taken",
-                        f"/registerDevice {short(record.client_id)} from {sender}: registered from {client.sender}",
-                    )
-                if client.owner_arrivals >= 2:  # the id's address streams
-                    self._nominate(client, sender, arrival_t)
-                else:
-                    self._take_over(client, sender, arrival_t)
-            client.registered_at = arrival_t
+        """A ``/registerDevice``: who may have the id is the book's (``ClientBook.register``, SPEC.md
+        §9). A new client the calibration does not name is said, with a did-you-mean."""
+        if not self.book.register(record, arrival_t, sender, keyed):
             return
-        if len(self.clients) >= MAX_CLIENTS:
-            idle = [c for c in self.clients.values() if c.idle(arrival_t)]
-            if not idle:
-                raise BadInput(
-                    "too-many-clients", f"client {short(record.client_id)} refused: {MAX_CLIENTS} clients, none idle"
-                )
-            oldest = min(idle, key=lambda c: c.last_data if c.last_data == c.last_data else c.registered_at)
-            self.forget_client(oldest.client_id, f"idle for {IDLE_S:g} s, making room for {short(record.client_id)}")
-        log.info("client %s (%s) registered from %s", short(record.client_id), short(record.sensor_type), sender)
         named = self._calibrated_ids()
         if named and record.client_id not in named:
             close = difflib.get_close_matches(record.client_id, sorted(named), n=1, cutoff=0.5)
@@ -898,9 +631,10 @@ class FusionCore:
                 ", ".join(sorted(named)),
                 f"; did you mean {close[0]!r}?" if close else "",
             )
-        self.clients[record.client_id] = ClientState(
-            record.client_id, record.sensor_type, sender, registered_at=arrival_t
-        )
+
+    def _settle(self, now: float) -> None:
+        """A step's look at the candidates: ``ClientBook.settle``."""
+        self.book.settle(now)
 
     def _calibrated_ids(self) -> set[str]:
         """The client ids the calibration names (its reference among them)."""
@@ -944,9 +678,7 @@ class FusionCore:
 
     def forget_client(self, client_id: str, why: str) -> None:
         """Drop a client and its bodies."""
-        if self.clients.pop(client_id, None) is not None:
-            log.info("client %s dropped: %s", short(client_id), why)
-        self._contested.discard(client_id)
+        self.book.remove(client_id, why)
         self._drop_tracks(client_id)
         self._matrices.pop(client_id, None)
 
