@@ -52,6 +52,9 @@ _Held = SkeletonIn | tuple[Any, float | None, float]  # a skeleton, or (record, 
 
 @dataclass
 class ClientState:
+    """One registered client: the address that owns its id and what the rules keep about it (the
+    candidate, its held data, the rival, the give-back), and its clock, which the core keeps."""
+
     client_id: str
     sensor_type: str
     sender: str

@@ -4,12 +4,14 @@ with no sockets, so that it runs the same on stage, in tests and under a virtual
 Two doors take input: ``receive_skeleton`` for a body's skeleton whose message checks are done
 (the server's intake, an in-process sensor's frame, a parsed message), with its batch twin
 ``receive_skeletons`` for a run of them (the same checks, a datagram at a time), ``receive`` for any
-Client→Server message as (address, arguments); ``refuse`` counts and logs what is bad. A
-skeleton is kept in its *track*'s row (``kuatro.fusion.tracks``) in sensor space, its capture
-time mapped onto the server clock. ``step`` then reads like docs/architecture.md's "Fusion, in
-order": the fresh tracks taken into the output frame, assigned to persons (``identity``), each
-person fused (``fuse``, mirror check, fusion, hand votes: one ``StepKernel`` call or two), then
-live re-calibration and the optional smoothing → ``SceneFrame``.
+Client→Server message as (address, arguments); ``refuse`` counts and logs what is bad. Whether
+a message's sender may send for its client id is asked first of the ``ClientBook``
+(``kuatro.fusion.clients``: who owns an id, SPEC.md §9). A skeleton is kept in its *track*'s row
+(``kuatro.fusion.tracks``) in sensor space, its capture time mapped onto the server clock.
+``step`` then reads like docs/architecture.md's "Fusion, in order": the fresh tracks taken into
+the output frame, assigned to persons (``identity``), each person fused (``fuse``, mirror check,
+fusion, hand votes: one ``StepKernel`` call or two), then live re-calibration and the optional
+smoothing → ``SceneFrame``.
 """
 
 from __future__ import annotations
@@ -643,7 +645,7 @@ class FusionCore:
 
     def _log_states(self, now: float, people: int) -> None:
         """One line per state change an unattended show's log should tell: a client goes
-        silent, goes (dropped when idle: ``forget_client``), comes back (``_client``); the people
+        silent, goes (dropped when idle: ``forget_client``), comes back (``ClientBook.admit``); the people
         count, at most once a second; after a few seconds, calibration entries that never registered."""
         if now - self._states_at >= STATES_EVERY_S:
             self._states_at = now
