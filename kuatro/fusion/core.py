@@ -645,8 +645,9 @@ class FusionCore:
 
     def _log_states(self, now: float, people: int) -> None:
         """One line per state change an unattended show's log should tell: a client goes
-        silent, goes (dropped when idle: ``forget_client``), comes back (``ClientBook.admit``); the people
-        count, at most once a second; after a few seconds, calibration entries that never registered."""
+        silent, goes (dropped when idle: ``forget_client``), comes back (``ClientBook.admit``);
+        the people count, at most once a second; after a few seconds, calibration entries that
+        never registered."""
         if now - self._states_at >= STATES_EVERY_S:
             self._states_at = now
             for client in self.clients.values():
