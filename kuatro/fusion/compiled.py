@@ -15,9 +15,10 @@ joint taken into the output frame on the way (the same operations as gathering t
 same bits).
 
 The intake's two doors are a call each too: ``_decode_blocks`` (a burst's joint blocks
-byte-swapped, widened and checked in one pass: 0.45-0.5x the time of the numpy form's gather,
-conversion and three reductions, in the server's take) and ``_write_frames`` (a batch's hand
-states, the late test and the rows' writes).
+byte-swapped, widened and checked in one pass, where the numpy form gathers, converts and makes
+three reductions) and ``_write_frames`` (a batch's hand states, the late test and the rows'
+writes, a dozen numpy calls). In the server, a synchronised burst of 8 × 6 is taken in 0.47×
+the time and handed to the core in 0.70× (issue 19).
 
 Inside a call the work that is the same for every joint runs over the joints in loops without a
 branch, which LLVM runs four joints at a time (AVX2): the one-instant filter's update and view
