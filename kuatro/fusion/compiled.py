@@ -39,7 +39,17 @@ import numpy as np
 
 from kuatro.fusion.fuse import ARMS, LEFT, LIMB_GROUP, OUTLIER_M, RIGHT, SWAP_GAIN_M
 from kuatro.fusion.instant import JOINT_GROUP, InstantSettings
-from kuatro.fusion.kernel import Fused, NumpyKernel, People, SteadyLayout, StepInput, StepKernel, StepStart, Views
+from kuatro.fusion.kernel import (
+    FrameWrites,
+    Fused,
+    NumpyKernel,
+    People,
+    SteadyLayout,
+    StepInput,
+    StepKernel,
+    StepStart,
+    Views,
+)
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import N_JOINTS, TRUNK, HandState
 from kuatro.wire.protocol import JOINT_BLOCK, NUMBER_WORDS
@@ -988,7 +998,8 @@ def _write_frames(
     jump_s: float,
     table: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> bool:
-    """``NumpyKernel.write_frames`` on the table's positions, confidence, t, stamp and hands."""
+    """``NumpyKernel.write_frames``, a ``FrameWrites`` as its arrays, on the table's positions,
+    confidence, t, stamp and hands."""
     t_positions, t_confidence, t_t, t_stamp, t_hands = table
     for h in range(hands.shape[1]):  # (in order: a later state of a row's hand wins)
         t_hands[hands[0, h], hands[1, h]] = hands[2, h]
@@ -1124,19 +1135,12 @@ class CompiledKernel:
         return out, _decode_blocks(np.frombuffer(raw, dtype=np.uint32), NUMBER_WORDS, out)
 
     @staticmethod
-    def write_frames(
-        table: TrackTable,
-        rows: np.ndarray,
-        index: np.ndarray,
-        first: int,
-        positions: np.ndarray,
-        confidence: np.ndarray,
-        times: np.ndarray,
-        hands: np.ndarray,
-        jump_s: float,
-    ) -> bool:
+    def write_frames(table: TrackTable, writes: FrameWrites, jump_s: float) -> bool:
+        w = writes
         arrays = (table.positions, table.confidence, table.t, table.stamp, table.hands)
-        return _write_frames(rows, index, first, positions, confidence, times, hands, float(jump_s), arrays)
+        return _write_frames(
+            w.rows, w.index, w.first, w.positions, w.confidence, w.times, w.hands, float(jump_s), arrays
+        )
 
     def begin(self, table: TrackTable, rows: np.ndarray, step: StepInput) -> StepStart:
         last_state, layout = step.last_state, step.layout
@@ -1265,7 +1269,9 @@ def warm_up() -> None:
     values, _ = kernel.decode_joints(JOINT_BLOCK, 1)
     times, hands = np.zeros((2, 1)), np.zeros((3, 1), dtype=np.intp)
     for positions, confidence in ((values[:, :, :3], values[:, :, 3]), (np.zeros((1, 25, 3)), np.zeros((1, 25)))):
-        kernel.write_frames(table, rows, np.zeros(0, dtype=np.intp), 0, positions, confidence, times, hands, 60.0)
+        kernel.write_frames(
+            table, FrameWrites(rows, np.zeros(0, dtype=np.intp), 0, positions, confidence, times, hands), 60.0
+        )
 
 
 __all__ = ["AVAILABLE", "CompiledKernel", "cache_is_cold", "make_kernel", "warm_up"]

@@ -37,7 +37,7 @@ from kuatro.fusion.fuse import fuse_many
 from kuatro.fusion.identity import IdentityTracker
 from kuatro.fusion.inputs import SkeletonBatch, SkeletonIn
 from kuatro.fusion.instant import InstantSettings
-from kuatro.fusion.kernel import EXPIRED, FRESH, People, StepInput, StepKernel, Views, all_finite
+from kuatro.fusion.kernel import EXPIRED, FRESH, FrameWrites, People, StepInput, StepKernel, Views, all_finite
 from kuatro.fusion.smoothing import OneEuro, SmoothingSettings
 from kuatro.fusion.tracks import Track, TrackKey, TrackTable, TrackView
 from kuatro.scene import SceneFrame
@@ -503,9 +503,8 @@ class FusionCore:
             pending.hand_rows, pending.hand_sides, pending.hand_states = [], [], []
         if not pending.rows:
             if hands is not _NO_HANDS:
-                kernel.write_frames(
-                    table, _NO_ROWS, _NO_ROWS, 0, batch.positions, batch.confidence, _NO_TIMES, hands, 0.0
-                )
+                only = FrameWrites(_NO_ROWS, _NO_ROWS, 0, batch.positions, batch.confidence, _NO_TIMES, hands)
+                kernel.write_frames(table, only, 0.0)
             return
         first, n = pending.index[0], len(pending.index)
         # (the batch's skeletons in order, usually: from ``first`` on, not a gather)
@@ -520,7 +519,7 @@ class FusionCore:
         # The usual: every frame's timetag later than its row's by less than a clock jump, so none
         # is late (one call: every array operation costs a few µs, issue 19); else each is checked.
         if kernel.write_frames(
-            table, rows, index, first, batch.positions, batch.confidence, times, hands, CLOCK_JUMP_S
+            table, FrameWrites(rows, index, first, batch.positions, batch.confidence, times, hands), CLOCK_JUMP_S
         ):
             for client, a, b in spans:
                 client.frames += b - a
@@ -534,9 +533,8 @@ class FusionCore:
             keep = ~late
             kept = (np.arange(first, first + n) if not len(index) else index)[keep]
             rows = rows[keep]
-            kernel.write_frames(
-                table, rows, kept, 0, batch.positions, batch.confidence, times[:, keep], _NO_HANDS, math.inf
-            )
+            kept_writes = FrameWrites(rows, kept, 0, batch.positions, batch.confidence, times[:, keep], _NO_HANDS)
+            kernel.write_frames(table, kept_writes, math.inf)
             written = kept.tolist()
         if batch.parts is not None:
             parts, cids, uids = batch.parts, batch.client_ids, batch.user_ids

@@ -97,6 +97,19 @@ class StepStart:
     fused: Fused | None  # ``StepInput.people`` fused, when given and the step is steady
 
 
+@dataclass(slots=True)
+class FrameWrites:
+    """A batch's writes into the track table (``StepKernel.write_frames``)."""
+
+    rows: np.ndarray  # (n,) intp: the distinct rows the frames go into
+    index: np.ndarray  # (n,) intp: each one's skeleton in the batch; empty: ``first`` on, one a row
+    first: int
+    positions: np.ndarray  # (batch, 25, 3) the batch's skeletons
+    confidence: np.ndarray  # (batch, 25)
+    times: np.ndarray  # (2, n) each frame's capture time on the server clock, and its timetag (NaN: none)
+    hands: np.ndarray  # (3, h) intp: hand states in order, each one's row, hand and state
+
+
 class StepKernel(Protocol):
     """The step's arithmetic (see the module docstring). Implementations give the same results."""
 
@@ -162,25 +175,12 @@ class StepKernel(Protocol):
         gives them (their numbers, and whether every one is good)."""
         ...
 
-    def write_frames(
-        self,
-        table: TrackTable,
-        rows: np.ndarray,
-        index: np.ndarray,
-        first: int,
-        positions: np.ndarray,
-        confidence: np.ndarray,
-        times: np.ndarray,
-        hands: np.ndarray,
-        jump_s: float,
-    ) -> bool:
-        """The intake's writes (``FusionCore.receive_skeletons``): first ``hands`` (``(3, h)``:
-        each hand state's row, hand and state, in order, a later one of a row's hand winning);
-        then the frames ``positions[index]``/``confidence[index]`` (``index`` empty: ``first``
-        on, one a row) into the distinct ``rows``, with ``times`` (``(2, n)``: each one's capture
-        time on the server clock and its timetag, NaN: none) as the rows' ``t`` and ``stamp`` —
-        unless a timetag is not within ``[0, jump_s]`` after its row's (NaN: never), when no frame is
-        written and it returns False (the caller looks at each: ``FusionCore._late``)."""
+    def write_frames(self, table: TrackTable, writes: FrameWrites, jump_s: float) -> bool:
+        """The intake's writes (``FusionCore.receive_skeletons``): first ``writes.hands`` (a later
+        state of a row's hand winning); then each frame into its row, with its capture time and
+        timetag as the row's ``t`` and ``stamp`` — unless a timetag is not within ``[0, jump_s]``
+        after its row's (NaN: never), when no frame is written and it returns False (the caller
+        then looks at each: ``FusionCore._late``)."""
         ...
 
 
@@ -215,17 +215,8 @@ class NumpyKernel:
     decode_joints = staticmethod(decode_joint_blocks)
 
     @staticmethod
-    def write_frames(
-        table: TrackTable,
-        rows: np.ndarray,
-        index: np.ndarray,
-        first: int,
-        positions: np.ndarray,
-        confidence: np.ndarray,
-        times: np.ndarray,
-        hands: np.ndarray,
-        jump_s: float,
-    ) -> bool:
+    def write_frames(table: TrackTable, writes: FrameWrites, jump_s: float) -> bool:
+        rows, hands = writes.rows, writes.hands
         if hands.shape[1]:
             if len(set(zip(hands[0].tolist(), hands[1].tolist()))) == hands.shape[1]:  # (each row's hand once)
                 table.hands[hands[0], hands[1]] = hands[2]
@@ -234,14 +225,15 @@ class NumpyKernel:
                     table.hands[r, hand] = state
         if not len(rows):
             return True
-        t, stamps = times
+        t, stamps = writes.times
         if jump_s < math.inf:
             ahead = stamps - table.stamp[rows]
             if not (ahead.min() >= 0 and ahead.max() <= jump_s):  # (NaN fails both)
                 return False
+        first, index = writes.first, writes.index
         at = slice(first, first + len(rows)) if not len(index) else index
-        table.positions[rows] = positions[at]
-        table.confidence[rows] = confidence[at]
+        table.positions[rows] = writes.positions[at]
+        table.confidence[rows] = writes.confidence[at]
         table.t[rows] = t
         table.stamp[rows] = stamps
         return True

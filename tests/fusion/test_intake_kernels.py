@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kuatro.fusion import compiled as fusion_kernel
-from kuatro.fusion.kernel import NumpyKernel
+from kuatro.fusion.kernel import FrameWrites, NumpyKernel
 from kuatro.fusion.tracks import TrackTable
 from kuatro.wire.protocol import BLOCK_WORDS, JOINT_BLOCK, NUMBER_WORDS
 
@@ -88,8 +88,9 @@ def test_the_compiled_writes_are_the_numpy_writes(seed):
     h = int(rng.integers(0, 6))
     hands = np.array((rng.integers(0, 3, h), rng.integers(0, 2, h), rng.integers(0, 5, h)), dtype=np.intp)
     jump = float(rng.choice([60.0, 1.0, math.inf]))
-    want = NUMPY.write_frames(want_table, rows, index, first, positions, confidence, times, hands, jump)
-    got = COMPILED.write_frames(got_table, rows, index, first, positions, confidence, times, hands, jump)
+    writes = FrameWrites(rows, index, first, positions, confidence, times, hands)
+    want = NUMPY.write_frames(want_table, writes, jump)
+    got = COMPILED.write_frames(got_table, writes, jump)
     assert got is want
     for name in ("positions", "confidence", "t", "stamp", "hands"):
         np.testing.assert_array_equal(getattr(got_table, name), getattr(want_table, name), err_msg=name)

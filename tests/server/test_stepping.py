@@ -175,22 +175,23 @@ def test_a_staggered_sensor_is_not_waited_for_when_the_frame_before_it_is_read_l
     assert trigger.due() == now
 
 
-def test_a_burst_that_comes_early_still_waits_for_its_other_sensors():
-    """Issue 19: the burst before came 3 ms late (the sensors' machine held up), so the next, on
-    time, comes 3 ms before its sensors' frames are foretold; b's frame, as early as a's, is
-    waited for: the burst is one step, not a's frame alone and then b's."""
+def _after_a_late_burst(b_after_a: float) -> tuple[StepTrigger, Core, float]:
+    """Sensors a and b ``b_after_a`` s apart, their third frames 3 ms late (the sensors' machine
+    held up), and a's fourth on time: 3 ms before its period foretells it. Returns when it came."""
     core = Core({c: Client(rate_hz=30.0) for c in "ab"})
     trigger = StepTrigger(core)
     period = 1 / 30
-    late = 0.003
-    _two_sensors(
-        trigger,
-        core,
-        [10.0, 10.0 + period, 10.0 + 2 * period + late],
-        [10.0001 + k * period for k in (0, 1)] + [10.0001 + 2 * period + late],
-    )
+    came = [10.0, 10.0 + period, 10.0 + 2 * period + 0.003]
+    _two_sensors(trigger, core, came, [t + b_after_a for t in came])
     core.clients["a"].last_arrival = now = 10.0 + 3 * period
     trigger.arrived(now)
+    return trigger, core, now
+
+
+def test_a_burst_that_comes_early_still_waits_for_its_other_sensors():
+    """Issue 19: b's frame, as early as a's, is waited for: the burst is one step, not a's frame
+    alone and then b's."""
+    trigger, core, now = _after_a_late_burst(0.0001)
     assert trigger.due() == now + trigger.coalesce_s  # b is waited for (at most the coalescing window)
     core.clients["b"].last_arrival = now + 0.0001
     trigger.arrived(now + 0.0001)
@@ -198,17 +199,6 @@ def test_a_burst_that_comes_early_still_waits_for_its_other_sensors():
 
 
 def test_a_staggered_sensor_is_not_waited_for_when_the_frame_before_it_comes_early():
-    """a and b 4.2 ms apart, a's frame 3 ms earlier than foretold: b's is still 4.2 ms after it."""
-    core = Core({c: Client(rate_hz=30.0) for c in "ab"})
-    trigger = StepTrigger(core)
-    period = 1 / 30
-    late = 0.003
-    _two_sensors(
-        trigger,
-        core,
-        [10.0, 10.0 + period, 10.0 + 2 * period + late],
-        [10.0042 + k * period for k in (0, 1)] + [10.0042 + 2 * period + late],
-    )
-    core.clients["a"].last_arrival = now = 10.0 + 3 * period
-    trigger.arrived(now)
+    """a and b 4.2 ms apart: b's frame is still 4.2 ms after a's early one."""
+    trigger, _, now = _after_a_late_burst(0.0042)
     assert trigger.due() == now
