@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 
 import numpy as np
 
@@ -52,7 +53,7 @@ from kuatro.fusion.kernel import (
 )
 from kuatro.fusion.tracks import TrackTable
 from kuatro.skeleton import N_JOINTS, TRUNK, HandState
-from kuatro.wire.protocol import JOINT_BLOCK, NUMBER_WORDS
+from kuatro.wire.protocol import JOINT_BLOCK, NUMBER_WORDS, decode_joint_blocks
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +63,7 @@ except ImportError:  # the numpy form is used instead
     njit = None
 
 AVAILABLE = njit is not None
+_LITTLE_ENDIAN = sys.byteorder == "little"
 
 
 def _select(cond: bool, a: float, b: float) -> float:
@@ -1131,6 +1133,8 @@ class CompiledKernel:
 
     @staticmethod
     def decode_joints(raw: bytes, n: int) -> tuple[np.ndarray, bool]:
+        if not _LITTLE_ENDIAN:  # (``_decode_blocks`` swaps the bytes of a little-endian machine's words)
+            return decode_joint_blocks(raw, n)
         out = np.empty((n, N_JOINTS, 4))
         return out, _decode_blocks(np.frombuffer(raw, dtype=np.uint32), NUMBER_WORDS, out)
 
