@@ -31,6 +31,8 @@ import numpy as np
 
 from kuatro.calibration.file import CalibrationSet
 from kuatro.errors import BadInput
+from kuatro.fusion.client_clock import CLOCK_DRIFT_ALLOWANCE as CLOCK_DRIFT_ALLOWANCE  # (re-exported)
+from kuatro.fusion.client_clock import CLOCK_JUMP_S, server_time, server_times
 from kuatro.fusion.clients import MAX_CLIENTS as MAX_CLIENTS  # (re-exported: where it was before)
 from kuatro.fusion.clients import ClientBook, ClientState
 from kuatro.fusion.fuse import fuse_many
@@ -49,15 +51,6 @@ log = logging.getLogger(__name__)
 _first = itemgetter(0)
 
 STALE_S = 0.25  # a track none of whose frames *arrived* for this long no longer sees its body
-# The server allows each client's clock to run this much faster than its own, per second,
-# before the capture-time offset estimate follows it (it follows a slower clock at once).
-CLOCK_DRIFT_ALLOWANCE = 1e-3
-# A client whose every frame arrives this much later than its offset says, for this long, has
-# fallen behind (a queue, a slower network path): its offset follows at once (issue 10).
-FALL_BEHIND_MARGIN_S = 0.02
-FALL_BEHIND_S = 2.0
-# A capture-time offset that changes by more than this at once is the client's clock jumping.
-CLOCK_JUMP_S = 60.0
 # Said out loud for a builder reading the log of an unattended show (issue 18):
 SILENT_S = 1.0  # a client that sent no data this long is logged as silent, once
 REGISTER_GRACE_S = 5.0  # after the first step, calibration entries not registered yet are named
@@ -245,7 +238,6 @@ class FusionCore:
         self._last_state = np.zeros(0, dtype=np.int8)
         self._ones = np.ones(1)  # the fusion weights without a drift monitor (read only)
         self._gathering: Gathering | None = None  # the last step's gather of people
-        self._offset_reset = False  # (``_server_time`` gave a client the best latency of a spell behind)
         #: the time of the last ``step``: "now" for the core's arrivals and tracks (the monitor
         #: measures ages against it; a loop running late must not make every sensor look silent)
         self.last_step_t = float("nan")
@@ -429,7 +421,7 @@ class FusionCore:
                     # Each hand state runs the clock-offset estimator too, in its place among the
                     # skeletons: a writer's call comes after the writers and hand states before it.
                     # Its row is the one of its client and body, if there is one.
-                    times = self._server_times(client, stamp, arrival, len(writers) + len(hands))
+                    times = server_times(client, stamp, arrival, len(writers) + len(hands))
                     if any_superseded:
                         times = [times[w + bisect_left(hands, k, key=_first)] for w, k in enumerate(writers)]
                     elif times.count(times[0]) == len(times):  # (the usual: one estimate for every call)
@@ -448,7 +440,7 @@ class FusionCore:
                     pending.hand_sides += sides
                     pending.hand_states += states
                 elif writers:
-                    times = self._server_times(client, stamp, arrival, len(writers))
+                    times = server_times(client, stamp, arrival, len(writers))
                 if writers:
                     first = len(pending.rows)
                     pending.index += writers
@@ -572,7 +564,7 @@ class FusionCore:
         r = table.row.get(key)
         if s.superseded and r is not None:
             return False  # a newer one of its track came with it (a track's first frame is kept: what follows finds it)
-        t = self._server_time(client, s.timetag, s.arrival_t)
+        t = server_time(client, s.timetag, s.arrival_t)[0]
         if r is None:
             limit = self.max_bodies.get(client.sensor_type, DEFAULT_MAX_BODIES)
             if table.per_client.get(s.client_id, 0) >= limit:
@@ -608,7 +600,7 @@ class FusionCore:
 
     def _apply_record(self, client: ClientState, record: Any, timetag: float | None, arrival_t: float) -> None:
         """A data message other than a skeleton, its sender checked."""
-        self._server_time(client, timetag, arrival_t)
+        server_time(client, timetag, arrival_t)
         key = (record.client_id, record.user_id)
         table = self._table
         if isinstance(record, Hand):
@@ -697,68 +689,11 @@ class FusionCore:
         than row ``r``'s. Two frames of one client are ordered by the client's own clock: the
         offset onto the server clock may have dropped between them (a frame with less network
         delay), which would make the newer one look older. The server clock decides when either
-        has no timetag, or the client's clock jumped between them (as ``_server_time`` sees it)."""
+        has no timetag, or the client's clock jumped between them (as ``server_time`` sees it)."""
         stamp = self._table.stamp[r]
         if timetag is not None and abs(timetag - stamp) <= CLOCK_JUMP_S:  # False while stamp is NaN
             return timetag < stamp
         return not t >= self._table.t[r]
-
-    def _server_times(self, client: ClientState, timetag: float | None, arrival_t: float, count: int) -> list[float]:
-        """What ``count`` successive ``_server_time`` calls for the same datagram (the skeletons of
-        a bundle) return, each in turn, and the client's state after them. Once a call leaves the
-        state as it found it, every later one returns the same: the estimator runs once or twice
-        per datagram, not once per skeleton."""
-        self._offset_reset = False
-        t = self._server_time(client, timetag, arrival_t)
-        if not self._offset_reset and arrival_t == arrival_t and (timetag is None or timetag == timetag):
-            # The usual: the first call leaves the state where a second finds it (the time since
-            # the previous arrival is then 0: the rate, the offset and a spell behind stay as they
-            # are), unless it gave the client the best latency of a spell behind as its offset.
-            return [t] * count
-        times = [t]
-        # From the second call on, only these can change: the time since the previous arrival is
-        # 0 (the rate stays), the first and last arrival are set.
-        for _ in range(count - 1):
-            before = (client.offset_s, client.behind_since, client.behind_min)
-            t = self._server_time(client, timetag, arrival_t)
-            times.append(t)
-            if (client.offset_s, client.behind_since, client.behind_min) == before:
-                break
-        if len(times) < count:
-            times += [t] * (count - len(times))
-        return times
-
-    def _server_time(self, client: ClientState, timetag: float | None, arrival_t: float) -> float:
-        """A capture time on the server clock. Bundled frames carry the client's capture time;
-        the offset between the two clocks is the smallest seen (least network delay), allowed to
-        drift slowly."""
-        if client.frames == 0 and math.isnan(client.first_arrival):
-            client.first_arrival = arrival_t
-        since = arrival_t - client.last_arrival  # NaN for the first arrival
-        if since > 0:  # False while it is NaN
-            client.rate_hz += (min(1.0 / since, 1000.0) - client.rate_hz) * min(1.0, since * 2)
-        client.last_arrival = arrival_t
-        if timetag is None:
-            return arrival_t
-        sample = arrival_t - timetag
-        if client.offset_s is None or abs(sample - client.offset_s) > CLOCK_JUMP_S:
-            client.offset_s = sample  # first frame, or the client's clock jumped
-        else:
-            # The allowance grows with the time since this client's previous datagram, not per
-            # datagram: the six skeletons of one frame allow one frame's drift, not six.
-            client.offset_s = min(sample, client.offset_s + CLOCK_DRIFT_ALLOWANCE * (since if since > 0 else 0.0))
-        # A client that falls behind (every frame for FALL_BEHIND_S later than the best latency
-        # by more than the margin) gets the best latency of that spell as its new offset.
-        if sample <= client.offset_s + FALL_BEHIND_MARGIN_S:
-            client.behind_since = None
-        elif client.behind_since is None:
-            client.behind_since, client.behind_min = arrival_t, sample
-        else:
-            client.behind_min = min(client.behind_min, sample)
-            if arrival_t - client.behind_since >= FALL_BEHIND_S:
-                client.offset_s, client.behind_since = client.behind_min, None
-                self._offset_reset = True  # (``_server_times``: a second call may differ)
-        return min(timetag + client.offset_s, arrival_t)
 
     def set_calibration(self, calibration: CalibrationSet) -> None:
         """Use ``calibration`` from the next ``step`` on (the monitor's Accept); the live

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from conftest import LogLines
 from kuatro.clock import VirtualClock
+from kuatro.fusion import client_clock
 from kuatro.fusion.core import FusionCore, SkeletonBatch, SkeletonIn
 from kuatro.server.intake import frame_input
 from kuatro.server.pipeline import TimeMerger
@@ -193,7 +194,7 @@ def test_the_batch_door_takes_hand_states_as_their_messages_one_by_one_would(see
     assert len({f[3] for f in one["frames"]}) > 3  # the hands changed from frame to frame
 
 
-def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_once_not_once_a_skeleton():
+def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_once_not_once_a_skeleton(monkeypatch):
     """The skeletons of one bundle share its timetag and arrival: after the first call a second
     leaves the estimate as it is (the time since the previous arrival is 0), so the rest take
     the same capture time, one call in all; a call that still moves it (a client falling behind:
@@ -202,18 +203,18 @@ def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_once_not_once_
     core.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
     client = core.clients["k1"]
     calls = []
-    real = core._server_time
+    real = client_clock.server_time
 
     def counted(*args):
         calls.append(args)
         return real(*args)
 
-    core._server_time = counted  # type: ignore[method-assign]
+    monkeypatch.setattr(client_clock, "server_time", counted)
     twin = FusionCore()
     twin.receive("/registerDevice", ("k1", "test"), timetag=None, arrival_t=0.0, sender="a:1")
-    assert core._server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 1
-    assert [twin._server_time(twin.clients["k1"], 10.0, 10.5) for _ in range(6)] == [10.5] * 6
-    assert core._server_times(client, 10.1, 10.6, 1) == [10.6] and len(calls) == 2
+    assert client_clock.server_times(client, 10.0, 10.5, 6) == [10.5] * 6 and len(calls) == 1
+    assert [real(twin.clients["k1"], 10.0, 10.5)[0] for _ in range(6)] == [10.5] * 6
+    assert client_clock.server_times(client, 10.1, 10.6, 1) == [10.6] and len(calls) == 2
     # Behind for longer than FALL_BEHIND_S: the first call takes the spell's best latency and
     # ends the spell, the second starts a new one (this frame is later than that best), the
     # third changes nothing. One by one, the same.
@@ -223,8 +224,8 @@ def test_a_datagram_of_one_client_runs_the_clock_offset_estimator_once_not_once_
     for c in (client, other):
         c.offset_s, c.behind_since, c.behind_min, c.last_arrival = 0.5, 10.0, 0.6, 12.9
     calls.clear()
-    times = core._server_times(client, 12.0, 13.0, 4)
-    one = [twin._server_time(other, 12.0, 13.0) for _ in range(4)]
+    times = client_clock.server_times(client, 12.0, 13.0, 4)
+    one = [real(other, 12.0, 13.0)[0] for _ in range(4)]
     assert times == one and len(calls) == 3
     assert (client.offset_s, client.behind_since, client.behind_min) == (
         other.offset_s,
@@ -249,7 +250,7 @@ def test_the_estimator_for_a_datagram_is_its_calls_one_by_one(
     offset, behind, behind_min, last, rate, frames, timetag, arrival, count
 ):
     """Whatever the client's clock state (an offset or none, a spell behind or none, a jump, no
-    timetag), ``_server_times`` gives what ``count`` calls of ``_server_time`` give, and leaves
+    timetag), ``server_times`` gives what ``count`` calls of ``server_time`` give, and leaves
     the client as they do."""
     cores = (FusionCore(), FusionCore())
     clients = []
@@ -265,7 +266,7 @@ def test_the_estimator_for_a_datagram_is_its_calls_one_by_one(
             frames,
         )
         clients.append(c)
-    times = cores[0]._server_times(clients[0], timetag, arrival, count)
-    one = [cores[1]._server_time(clients[1], timetag, arrival) for _ in range(count)]
+    times = client_clock.server_times(clients[0], timetag, arrival, count)
+    one = [client_clock.server_time(clients[1], timetag, arrival)[0] for _ in range(count)]
     assert repr(times) == repr(one)
     assert repr(clients[0]) == repr(clients[1])
