@@ -15,14 +15,15 @@ from conftest import REPO
 
 
 def _build_isolation() -> list[str]:
-    """Build with the running environment's setuptools when it is recent enough (offline and
-    quick); otherwise let pip make an isolated build environment (it may need the index)."""
+    """Build with the running environment's setuptools when it is recent enough (77, as pyproject
+    asks; offline and quick); otherwise let pip make an isolated build environment (it may need
+    the index)."""
     try:
         import setuptools
     except ImportError:
         return []
     major = int(setuptools.__version__.split(".")[0])
-    return ["--no-build-isolation"] if major >= 68 else []
+    return ["--no-build-isolation"] if major >= 77 else []
 
 
 def _dependency_paths() -> list[str]:
