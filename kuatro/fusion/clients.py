@@ -87,10 +87,15 @@ class ClientState:
     def host(self) -> str:
         return host_of(self.sender)  # cached: this runs for every message
 
+    @property
+    def heard_at(self) -> float:
+        """When the client was last heard of: its latest data message, or its registration
+        before any (what its silence is measured from)."""
+        return self.last_data if self.last_data == self.last_data else self.registered_at
+
     def idle(self, now: float) -> bool:
         """Sent no data for ``IDLE_S`` (and registered that long ago): may make room."""
-        last = self.last_data if self.last_data == self.last_data else self.registered_at
-        return not (now - last < IDLE_S)
+        return not (now - self.heard_at < IDLE_S)
 
     def reclaims(self, sender: str, now: float) -> bool:
         """Whether ``sender`` is the address the id was taken over from, heard again within
@@ -165,8 +170,7 @@ class ClientBook:
             self._other_address(client, sender)
         if client.silent:
             client.silent = client.gone = False
-            since = client.last_data if client.last_data == client.last_data else client.registered_at
-            self._log.info("client %s sending again after %.1f s", short(client_id), arrival_t - since)
+            self._log.info("client %s sending again after %.1f s", short(client_id), arrival_t - client.heard_at)
         client.last_data = arrival_t
         return client
 
@@ -218,7 +222,7 @@ class ClientBook:
                 raise BadInput(
                     "too-many-clients", f"client {short(record.client_id)} refused: {MAX_CLIENTS} clients, none idle"
                 )
-            oldest = min(idle, key=lambda c: c.last_data if c.last_data == c.last_data else c.registered_at)
+            oldest = min(idle, key=lambda c: c.heard_at)
             self._forget(oldest.client_id, f"idle for {IDLE_S:g} s, making room for {short(record.client_id)}")
         self._log.info("client %s (%s) registered from %s", short(record.client_id), short(record.sensor_type), sender)
         self.clients[record.client_id] = ClientState(

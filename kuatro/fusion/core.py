@@ -215,7 +215,6 @@ class FusionCore:
             forget=self.forget_client,
         )
         self.clients = self.book.clients
-        self._contested = self.book.contested  # the clients with a candidate (``ClientState.candidate``)
         self._table = TrackTable()
         self.instant = instant
         self._table.brought_forward = instant is not None
@@ -628,10 +627,6 @@ class FusionCore:
                 f"; did you mean {close[0]!r}?" if close else "",
             )
 
-    def _settle(self, now: float) -> None:
-        """A step's look at the candidates: ``ClientBook.settle``."""
-        self.book.settle(now)
-
     def _calibrated_ids(self) -> set[str]:
         """The client ids the calibration names (its reference among them)."""
         cal = self.calibration
@@ -645,7 +640,7 @@ class FusionCore:
         if now - self._states_at >= STATES_EVERY_S:
             self._states_at = now
             for client in self.clients.values():
-                last = client.last_data if client.last_data == client.last_data else client.registered_at
+                last = client.heard_at
                 if not client.silent and now - last >= SILENT_S:
                     client.silent = True
                     log.warning("client %s silent for %g s (from %s)", short(client.client_id), SILENT_S, client.sender)
@@ -728,8 +723,8 @@ class FusionCore:
         if math.isnan(self._first_step):
             self._first_step = now
         kernel, table, identity, monitor = self.kernel, self._table, self.identity, self.monitor
-        if self._contested:
-            self._settle(now)
+        if self.book.contested:  # (candidates whose client's address fell silent take over)
+            self.book.settle(now)
         if self._matrices_changed:
             self._refresh_matrices()
         # 1. Each client's newest skeleton per body, transformed into the output frame: the fresh

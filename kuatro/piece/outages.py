@@ -92,8 +92,7 @@ class Outages:
         for cid, client in self.core.clients.items():
             if client.silent:
                 if cid not in self._silent:
-                    last = client.last_data if client.last_data == client.last_data else client.registered_at
-                    self._silent[cid] = self._now(last)
+                    self._silent[cid] = self._now(client.heard_at)
             elif cid in self._silent and client.last_data == client.last_data:
                 back = self._now(client.last_data)
                 start = self._silent.pop(cid)
