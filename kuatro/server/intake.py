@@ -54,14 +54,12 @@ from kuatro.wire.protocol import (
 ADDRESS = encode_string("/jointCoordinates")
 HEAD = ADDRESS + encode_string(",si" + "sffff" * len(JOINTS))
 BLOCK_LEN = len(JOINT_BLOCK)
-# A block matches SPEC's joint names when, with its float words masked out, it equals the
-# template; its floats are 100 words.
-_WORDS = BLOCK_WORDS
-FLOAT_WORDS = NUMBER_WORDS
 #: ``n`` joint blocks joined → their numbers ``(n, 25, 4)`` and whether all are good
 Decode = Callable[[bytes, int], tuple[np.ndarray, bool]]
-NAME_MASK = np.full(_WORDS, 0xFFFFFFFF, dtype=np.uint32)
-NAME_MASK[FLOAT_WORDS] = 0
+# A block matches SPEC's joint names when, with its number words (``NUMBER_WORDS``, 100 of its
+# ``BLOCK_WORDS``) masked out, it equals the template.
+NAME_MASK = np.full(BLOCK_WORDS, 0xFFFFFFFF, dtype=np.uint32)
+NAME_MASK[NUMBER_WORDS] = 0
 NAME_WORDS = np.frombuffer(JOINT_BLOCK, dtype=np.uint32) & NAME_MASK
 
 
@@ -340,7 +338,7 @@ class JointIntake:
         raw = b"".join(parts)
         names_ok = None  # (None: every name SPEC's, their layouts compared them)
         if not plain and not all(type(s) is Run and s.joints is not None for s in kept):
-            words = np.frombuffer(raw, dtype=np.uint32).reshape(n, _WORDS)
+            words = np.frombuffer(raw, dtype=np.uint32).reshape(n, BLOCK_WORDS)
             names_ok = ((words & NAME_MASK) == NAME_WORDS).all(axis=1)
         # Every skeleton good, checked at once (the numbers; the names above, or by their layouts).
         values, numbers_ok = decode(raw, n)
@@ -612,7 +610,7 @@ class RunLayout:
         user_at = [at - 4 for at in run.offsets()]
         for at in run.offsets():
             mask[at // 4 - 1] = 0  # the user id
-            mask[at // 4 + FLOAT_WORDS] = 0
+            mask[at // 4 + NUMBER_WORDS] = 0
         slots: list[tuple[int, int, int]] = []
         hand_at: list[int] = []
         if run.hands:
@@ -637,7 +635,7 @@ class RunLayout:
         template = (np.frombuffer(data, dtype=np.uint32, count=words) & mask).tobytes()
         # (the names are part of the template: a run read through it has SPEC's when this one has)
         joints = list(run.offsets())
-        blocks = np.frombuffer(data, dtype=np.uint32)[np.add.outer(np.array(joints) // 4, np.arange(_WORDS))]
+        blocks = np.frombuffer(data, dtype=np.uint32)[np.add.outer(np.array(joints) // 4, np.arange(BLOCK_WORDS))]
         names_ok = bool(((blocks & NAME_MASK) == NAME_WORDS).all())
         getter = None
         if names_ok and 0 < len(run.client_id) <= MAX_CLIENT_ID:
